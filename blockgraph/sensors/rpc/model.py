@@ -258,10 +258,13 @@ class RpcModel:
         lim = self.domain_limit
         for s in range(0, n, _CHUNK):
             sl = slice(s, min(n, s + _CHUNK))
-            cn, rn, j, dok = self._eval_normalised(x[sl], y[sl], z[sl], jacobian)
+            xs, ys, zs = x[sl], y[sl], z[sl]
+            inside = (np.abs(xs) <= lim) & (np.abs(ys) <= lim) & (np.abs(zs) <= lim)  # False for NaN
+            if not inside.all():  # evaluate far/non-finite points at the centre, then mask them
+                xs, ys, zs = np.where(inside, xs, 0.0), np.where(inside, ys, 0.0), np.where(inside, zs, 0.0)
+            cn, rn, j, dok = self._eval_normalised(xs, ys, zs, jacobian)
             col[sl] = cn * self.col_scale + self.col_off
             row[sl] = rn * self.row_scale + self.row_off
-            inside = (np.abs(x[sl]) <= lim) & (np.abs(y[sl]) <= lim) & (np.abs(z[sl]) <= lim)
             ok[sl] = dok & inside & np.isfinite(col[sl]) & np.isfinite(row[sl])
             if jac is not None and j is not None:
                 jac[sl] = j * self._jac_scale
@@ -318,10 +321,11 @@ class RpcModel:
         lon_out = np.full(n, np.nan)
         lat_out = np.full(n, np.nan)
         conv = np.zeros(n, dtype=bool)
-        for s in range(0, n, _CHUNK):
-            sl = slice(s, min(n, s + _CHUNK))
-            lo, la, ok = self._localise_chunk(c[sl], r[sl], h[sl], tol_px, max_iterations)
-            lon_out[sl], lat_out[sl], conv[sl] = lo, la, ok
+        fin = np.flatnonzero(np.isfinite(c) & np.isfinite(r) & np.isfinite(h))
+        for s in range(0, fin.size, _CHUNK):
+            sel = fin[s : s + _CHUNK]
+            lo, la, ok = self._localise_chunk(c[sel], r[sel], h[sel], tol_px, max_iterations)
+            lon_out[sel], lat_out[sel], conv[sel] = lo, la, ok
         return lon_out, lat_out, conv
 
     def _localise_chunk(self, c: F64, r: F64, h: F64, tol_px: float, max_iterations: int) -> tuple[F64, F64, NDArray[np.bool_]]:
