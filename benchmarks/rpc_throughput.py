@@ -34,7 +34,9 @@ def best_of(fn, repeat: int) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--rpc", type=Path, default=DEFAULT_RPC, help="an RPC file both libraries read")
     ap.add_argument("--n-project", type=int, default=1_000_000)
     ap.add_argument("--n-localise", type=int, default=100_000)
@@ -70,7 +72,11 @@ def main() -> None:
     loc_err = float(np.nanmax(np.hypot(c2 - cl, r2 - rl)))
 
     results = {
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+        },
         "rpc": str(args.rpc.name),
         "n_project": n,
         "n_localise": m,
@@ -103,10 +109,18 @@ def main() -> None:
 
     print(f"RPC throughput on {results['rpc']} ({platform.machine()}, {os.cpu_count()} cores)")
     print(f"{'operation':38s} {'blockgraph':>12s} {'rpcm':>12s} {'speed-up':>9s}")
-    print(f"{'project ' + format(n, ',') + ' points':38s} {t_bg:11.3f}s {t_rpcm:11.3f}s {t_rpcm / t_bg:8.2f}x")
-    print(f"{'project + Jacobian (vs rpcm project)':38s} {t_bg_jac:11.3f}s {t_rpcm:11.3f}s {t_rpcm / t_bg_jac:8.2f}x")
-    print(f"{'localise ' + format(m, ',') + ' points':38s} {t_loc:11.3f}s {t_loc_rpcm:11.3f}s {t_loc_rpcm / t_loc:8.2f}x")
-    print(f"max |blockgraph - rpcm| projection: {proj_diff:.2e} px; localisation round trip: {loc_err:.2e} px")
+    print(
+        f"{'project ' + format(n, ',') + ' points':38s} {t_bg:11.3f}s {t_rpcm:11.3f}s {t_rpcm / t_bg:8.2f}x"
+    )
+    print(
+        f"{'project + Jacobian (vs rpcm project)':38s} {t_bg_jac:11.3f}s {t_rpcm:11.3f}s {t_rpcm / t_bg_jac:8.2f}x"
+    )
+    print(
+        f"{'localise ' + format(m, ',') + ' points':38s} {t_loc:11.3f}s {t_loc_rpcm:11.3f}s {t_loc_rpcm / t_loc:8.2f}x"
+    )
+    print(
+        f"max |blockgraph - rpcm| projection: {proj_diff:.2e} px; localisation round trip: {loc_err:.2e} px"
+    )
     print(f"targets met: {results['targets_met']}")
     print(f"wrote {args.out}")
 

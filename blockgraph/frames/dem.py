@@ -31,7 +31,9 @@ class ConstantHeight:
     h_m: float
 
     def height_at(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> NDArray[np.float64]:
-        return np.full(np.broadcast(np.asarray(lon_deg), np.asarray(lat_deg)).shape, float(self.h_m))
+        return np.full(
+            np.broadcast(np.asarray(lon_deg), np.asarray(lat_deg)).shape, float(self.h_m)
+        )
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,14 @@ class GridDem:
     def __post_init__(self) -> None:
         h = np.asarray(self.heights_m, dtype=float)
         if h.ndim != 2 or min(h.shape) < 2:
-            raise InvalidInputError(f"DEM {self.name}: heights must be a 2-D grid of at least 2x2, got shape {h.shape}")
-        if self.dlon_deg == 0 or self.dlat_deg == 0 or not np.isfinite([self.dlon_deg, self.dlat_deg]).all():
+            raise InvalidInputError(
+                f"DEM {self.name}: heights must be a 2-D grid of at least 2x2, got shape {h.shape}"
+            )
+        if (
+            self.dlon_deg == 0
+            or self.dlat_deg == 0
+            or not np.isfinite([self.dlon_deg, self.dlat_deg]).all()
+        ):
             raise InvalidInputError(f"DEM {self.name}: grid steps must be finite and non-zero")
         if not np.isfinite(h).any():
             raise InvalidInputError(f"DEM {self.name}: every height is void (NaN)")
@@ -85,4 +93,11 @@ class GridDem:
 
     def with_offset(self, offset_m: float | NDArray[np.float64]) -> GridDem:
         """Heights plus ``offset_m`` (scalar or grid): e.g. a geoid undulation to get ellipsoidal heights."""
-        return GridDem(self.heights_m + offset_m, self.lon0_deg, self.lat0_deg, self.dlon_deg, self.dlat_deg, self.name)
+        return GridDem(
+            self.heights_m + offset_m,
+            self.lon0_deg,
+            self.lat0_deg,
+            self.dlon_deg,
+            self.dlat_deg,
+            self.name,
+        )

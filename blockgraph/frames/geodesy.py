@@ -46,9 +46,13 @@ class Ellipsoid:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.a_m) and np.isfinite(self.b_m)) or self.a_m <= 0 or self.b_m <= 0:
-            raise InvalidInputError(f"ellipsoid radii must be positive and finite, got a={self.a_m}, b={self.b_m}")
+            raise InvalidInputError(
+                f"ellipsoid radii must be positive and finite, got a={self.a_m}, b={self.b_m}"
+            )
         if self.b_m > self.a_m:
-            raise InvalidInputError(f"ellipsoid polar radius b={self.b_m} exceeds equatorial radius a={self.a_m}")
+            raise InvalidInputError(
+                f"ellipsoid polar radius b={self.b_m} exceeds equatorial radius a={self.a_m}"
+            )
 
     @classmethod
     def from_flattening(cls, a_m: float, inv_f: float, name: str = "") -> Ellipsoid:
@@ -91,7 +95,9 @@ def ecef_from_geodetic(
     return np.stack(np.broadcast_arrays(x, y, z), axis=-1)
 
 
-def geodetic_from_ecef(points_ecef: ArrayLike, ellipsoid: Ellipsoid = WGS84) -> tuple[F64, F64, F64]:
+def geodetic_from_ecef(
+    points_ecef: ArrayLike, ellipsoid: Ellipsoid = WGS84
+) -> tuple[F64, F64, F64]:
     """Return ``(lon_deg, lat_deg, h_m)`` for ``points_ecef (..., 3)``.
 
     Bowring's initial guess refined by Newton-like fixed-point steps; converges to well below
@@ -196,7 +202,9 @@ class LocalFrame:
             if not np.isfinite(getattr(self, name)):
                 raise InvalidInputError(f"LocalFrame.{name} must be finite")
         if abs(self.lat0_deg) > 90:
-            raise InvalidInputError(f"LocalFrame.lat0_deg must be in [-90, 90], got {self.lat0_deg}")
+            raise InvalidInputError(
+                f"LocalFrame.lat0_deg must be in [-90, 90], got {self.lat0_deg}"
+            )
 
     @property
     def origin_ecef(self) -> F64:
@@ -220,6 +228,11 @@ class LocalFrame:
     def geodetic_from_enu(self, points_enu: ArrayLike) -> tuple[F64, F64, F64]:
         return geodetic_from_ecef(self.ecef_from_enu(points_enu), self.ellipsoid)
 
-    def jacobian_geodetic_from_enu(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike) -> F64:
+    def jacobian_geodetic_from_enu(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
+    ) -> F64:
         """d(lon_deg, lat_deg, h_m)/d(points_enu) at geodetic points, shape ``(N, 3, 3)``."""
-        return jacobian_geodetic_from_ecef(lon_deg, lat_deg, h_m, self.ellipsoid) @ self.enu_from_ecef_rotation.T
+        return (
+            jacobian_geodetic_from_ecef(lon_deg, lat_deg, h_m, self.ellipsoid)
+            @ self.enu_from_ecef_rotation.T
+        )

@@ -35,7 +35,11 @@ class ImageExtent:
         vals = [self.col_min, self.col_max, self.row_min, self.row_max, self.h_min_m, self.h_max_m]
         if not np.isfinite(vals).all():
             raise InvalidInputError(f"ImageExtent values must be finite, got {vals}")
-        if self.col_max <= self.col_min or self.row_max <= self.row_min or self.h_max_m < self.h_min_m:
+        if (
+            self.col_max <= self.col_min
+            or self.row_max <= self.row_min
+            or self.h_max_m < self.h_min_m
+        ):
             raise InvalidInputError(f"ImageExtent is empty: {self}")
 
     @property
@@ -53,7 +57,9 @@ class SensorModel(Protocol):
 
     name: str
 
-    def image_from_ground(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike) -> tuple[F64, F64]:
+    def image_from_ground(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
+    ) -> tuple[F64, F64]:
         """Project N ground points; returns ``(col, row)`` arrays (NaN where the model is invalid)."""
         ...
 

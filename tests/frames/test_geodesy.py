@@ -45,9 +45,7 @@ def test_geodetic_round_trip_sub_micrometre() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(
-    st.floats(-180, 180), st.floats(-89.99, 89.99), st.floats(-1000, 1_000_000)
-)
+@given(st.floats(-180, 180), st.floats(-89.99, 89.99), st.floats(-1000, 1_000_000))
 def test_geodetic_from_ecef_property(lon: float, lat: float, h: float) -> None:
     lon2, lat2, h2 = geodetic_from_ecef(ecef_from_geodetic(lon, lat, h))
     assert abs(float(h2) - h) < 1e-5
@@ -66,7 +64,9 @@ def test_jacobians_against_finite_differences() -> None:
         args_p[a] += eps
         args_m[a] -= eps
         fd = (ecef_from_geodetic(*args_p) - ecef_from_geodetic(*args_m)) / (2 * eps)
-        assert np.max(np.abs(fd - jac[:, :, a])) < 1e-4 * max(1.0, np.abs(jac[:, :, a]).max()) * 1e-3
+        assert (
+            np.max(np.abs(fd - jac[:, :, a])) < 1e-4 * max(1.0, np.abs(jac[:, :, a]).max()) * 1e-3
+        )
     inv = jacobian_geodetic_from_ecef(lon, lat, h)
     eye = np.einsum("nij,njk->nik", inv, jac)
     assert np.max(np.abs(eye - np.eye(3))) < 1e-9

@@ -18,7 +18,9 @@ def sample_image_points(model: SensorModel, n: int, rng: np.random.Generator, ma
     return col, row, h
 
 
-def check_sensor_contract(model: SensorModel, rng: np.random.Generator, *, tol_px: float = 1e-6) -> None:
+def check_sensor_contract(
+    model: SensorModel, rng: np.random.Generator, *, tol_px: float = 1e-6
+) -> None:
     assert isinstance(model, SensorModel)
     col, row, h = sample_image_points(model, 1000, rng)
     lon, lat = model.ground_from_image(col, row, h)
@@ -34,6 +36,8 @@ def check_sensor_contract(model: SensorModel, rng: np.random.Generator, *, tol_p
     lo1, la1 = model.ground_from_image(col[3], row[3], h[3])
     assert abs(lo1[0] - lon[3]) < 1e-12 and abs(la1[0] - lat[3]) < 1e-12
     # Non-finite input gives NaN output (masked), never an exception.
-    c_bad, r_bad = model.image_from_ground(np.array([np.nan, lon[0]]), np.array([lat[0], lat[0]]), np.array([h[0], h[0]]))
+    c_bad, r_bad = model.image_from_ground(
+        np.array([np.nan, lon[0]]), np.array([lat[0], lat[0]]), np.array([h[0], h[0]])
+    )
     assert np.isnan(c_bad[0]) and np.isnan(r_bad[0])
     assert abs(c_bad[1] - col2[0]) < 1e-9

@@ -50,7 +50,9 @@ def test_projection_matches_a_direct_evaluation(rng) -> None:
     z = (h - model.h_off) / model.h_scale
 
     def poly(c):
-        return sum(c[i] * x**ex * y**ey * z**ez for i, (ex, ey, ez) in enumerate(MONOMIAL_EXPONENTS))
+        return sum(
+            c[i] * x**ex * y**ey * z**ez for i, (ex, ey, ez) in enumerate(MONOMIAL_EXPONENTS)
+        )
 
     col = poly(model.col_num) / poly(model.col_den) * model.col_scale + model.col_off
     row = poly(model.row_num) / poly(model.row_den) * model.row_scale + model.row_off

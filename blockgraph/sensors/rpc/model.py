@@ -57,7 +57,9 @@ for _i, (_ex, _ey, _ez) in enumerate(MONOMIAL_EXPONENTS):
         _DERIV[_a, _i, MONOMIAL_EXPONENTS.index(tuple(_red))] = _e
 del _i, _ex, _ey, _ez, _a, _e, _red
 
-_CHUNK = 1 << 13  # points per vectorised block (8192 measured fastest here: work arrays stay in cache)
+_CHUNK = (
+    1 << 13
+)  # points per vectorised block (8192 measured fastest here: work arrays stay in cache)
 
 
 def rpc_monomials(x: F64, y: F64, z: F64) -> F64:
@@ -106,9 +108,13 @@ def rpc_monomial_derivatives(x: F64, y: F64, z: F64) -> tuple[F64, F64, F64]:
 def _coeffs(name: str, values: ArrayLike) -> F64:
     arr = np.asarray(values, dtype=float)
     if arr.shape != (20,):
-        raise InvalidInputError(f"RPC field {name!r}: expected 20 coefficients, got shape {arr.shape}")
+        raise InvalidInputError(
+            f"RPC field {name!r}: expected 20 coefficients, got shape {arr.shape}"
+        )
     if not np.isfinite(arr).all():
-        raise InvalidInputError(f"RPC field {name!r}: coefficients must be finite (got NaN or inf at index {int(np.flatnonzero(~np.isfinite(arr))[0])})")
+        raise InvalidInputError(
+            f"RPC field {name!r}: coefficients must be finite (got NaN or inf at index {int(np.flatnonzero(~np.isfinite(arr))[0])})"
+        )
     return arr
 
 
@@ -185,14 +191,18 @@ class RpcModel:
             try:
                 v = float(v)
             except (TypeError, ValueError):
-                raise InvalidInputError(f"RPC field {fname!r}: expected a number, got {v!r}") from None
+                raise InvalidInputError(
+                    f"RPC field {fname!r}: expected a number, got {v!r}"
+                ) from None
             if not np.isfinite(v):
                 raise InvalidInputError(f"RPC field {fname!r}: must be finite, got {v}")
             if fname.endswith("scale") and v == 0.0:
                 raise InvalidInputError(f"RPC field {fname!r}: scale must be non-zero")
             object.__setattr__(self, fname, v)
         if abs(self.lat_off) > 90:
-            raise InvalidInputError(f"RPC field 'lat_off': latitude offset {self.lat_off} outside [-90, 90]")
+            raise InvalidInputError(
+                f"RPC field 'lat_off': latitude offset {self.lat_off} outside [-90, 90]"
+            )
         if not np.any(self.col_den) or not np.any(self.row_den):
             raise InvalidInputError("RPC denominators are identically zero")
         if not (self.domain_limit > 0):
@@ -205,9 +215,15 @@ class RpcModel:
         object.__setattr__(self, "_dc", np.einsum("pi,aij->apj", c, _DERIV))
 
     # ------------------------------------------------------------------ normalisation
-    def normalise_ground(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike) -> tuple[F64, F64, F64]:
+    def normalise_ground(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
+    ) -> tuple[F64, F64, F64]:
         lon, lat, h = as_float_arrays(lon_deg, lat_deg, h_m)
-        return (lon - self.lon_off) / self.lon_scale, (lat - self.lat_off) / self.lat_scale, (h - self.h_off) / self.h_scale
+        return (
+            (lon - self.lon_off) / self.lon_scale,
+            (lat - self.lat_off) / self.lat_scale,
+            (h - self.h_off) / self.h_scale,
+        )
 
     def extent(self) -> ImageExtent:
         """The image and height domain implied by offsets and scales (the vendor's validity box)."""
@@ -220,12 +236,16 @@ class RpcModel:
             h_max_m=self.h_off + abs(self.h_scale),
         )
 
-    def valid_ground(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike) -> NDArray[np.bool_]:
+    def valid_ground(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
+    ) -> NDArray[np.bool_]:
         """Mask of points inside the normalised ground domain with non-vanishing denominators."""
         return self.project(lon_deg, lat_deg, h_m).valid
 
     # ------------------------------------------------------------------ projection
-    def _eval_normalised(self, x: F64, y: F64, z: F64, jacobian: bool) -> tuple[F64, F64, F64 | None, NDArray[np.bool_]]:
+    def _eval_normalised(
+        self, x: F64, y: F64, z: F64, jacobian: bool
+    ) -> tuple[F64, F64, F64 | None, NDArray[np.bool_]]:
         """Normalised (col_n, row_n), d(col_n,row_n)/d(x,y,z) as (N,2,3), and denominator validity."""
         m = rpc_monomials(x, y, z)
         v = self._c @ m  # (4, N): col_num, col_den, row_num, row_den
@@ -247,7 +267,9 @@ class RpcModel:
             jac = jt.transpose(2, 0, 1)
         return cn, rn, jac, ok
 
-    def project(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike, jacobian: bool = False) -> RpcProjection:
+    def project(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike, jacobian: bool = False
+    ) -> RpcProjection:
         """Project N ground points; with ``jacobian=True`` also d(col,row)/d(lon_deg, lat_deg, h_m)."""
         x, y, z = self.normalise_ground(lon_deg, lat_deg, h_m)
         n = x.shape[0]
@@ -259,9 +281,15 @@ class RpcModel:
         for s in range(0, n, _CHUNK):
             sl = slice(s, min(n, s + _CHUNK))
             xs, ys, zs = x[sl], y[sl], z[sl]
-            inside = (np.abs(xs) <= lim) & (np.abs(ys) <= lim) & (np.abs(zs) <= lim)  # False for NaN
+            inside = (
+                (np.abs(xs) <= lim) & (np.abs(ys) <= lim) & (np.abs(zs) <= lim)
+            )  # False for NaN
             if not inside.all():  # evaluate far/non-finite points at the centre, then mask them
-                xs, ys, zs = np.where(inside, xs, 0.0), np.where(inside, ys, 0.0), np.where(inside, zs, 0.0)
+                xs, ys, zs = (
+                    np.where(inside, xs, 0.0),
+                    np.where(inside, ys, 0.0),
+                    np.where(inside, zs, 0.0),
+                )
             cn, rn, j, dok = self._eval_normalised(xs, ys, zs, jacobian)
             col[sl] = cn * self.col_scale + self.col_off
             row[sl] = rn * self.row_scale + self.row_off
@@ -274,12 +302,16 @@ class RpcModel:
             jac[~ok] = np.nan
         return RpcProjection(col=col, row=row, valid=ok, jac_geodetic=jac)
 
-    def image_from_ground(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike) -> tuple[F64, F64]:
+    def image_from_ground(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
+    ) -> tuple[F64, F64]:
         """Project N ground points to ``(col, row)`` (NaN where :meth:`valid_ground` is False)."""
         p = self.project(lon_deg, lat_deg, h_m)
         return p.col, p.row
 
-    def jacobian_ecef(self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike) -> tuple[RpcProjection, F64]:
+    def jacobian_ecef(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
+    ) -> tuple[RpcProjection, F64]:
         """Projection and d(col,row)/d(points_ecef) at the given points, ``(N, 2, 3)``.
 
         Compose with a local frame's rotation for ENU: ``J_enu = J_ecef @ R_enu_from_ecef.T``.
@@ -328,7 +360,9 @@ class RpcModel:
             lon_out[sel], lat_out[sel], conv[sel] = lo, la, ok
         return lon_out, lat_out, conv
 
-    def _localise_chunk(self, c: F64, r: F64, h: F64, tol_px: float, max_iterations: int) -> tuple[F64, F64, NDArray[np.bool_]]:
+    def _localise_chunk(
+        self, c: F64, r: F64, h: F64, tol_px: float, max_iterations: int
+    ) -> tuple[F64, F64, NDArray[np.bool_]]:
         ct = (c - self.col_off) / self.col_scale
         rt = (r - self.row_off) / self.row_scale
         z = (h - self.h_off) / self.h_scale
@@ -380,8 +414,14 @@ class RpcModel:
         return lon, lat
 
     def ground_from_image_dem(
-        self, col: ArrayLike, row: ArrayLike, dem: object, *, h_start_m: float | None = None,
-        tol_m: float = 1e-4, max_iterations: int = 50,
+        self,
+        col: ArrayLike,
+        row: ArrayLike,
+        dem: object,
+        *,
+        h_start_m: float | None = None,
+        tol_m: float = 1e-4,
+        max_iterations: int = 50,
     ) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
         """Localise on a height surface (anything with ``height_at(lon_deg, lat_deg)``).
 
@@ -389,7 +429,9 @@ class RpcModel:
         """
         height_at = getattr(dem, "height_at", None)
         if height_at is None:
-            raise InvalidInputError(f"dem must have a height_at(lon_deg, lat_deg) method, got {type(dem).__name__}")
+            raise InvalidInputError(
+                f"dem must have a height_at(lon_deg, lat_deg) method, got {type(dem).__name__}"
+            )
         c, r = as_float_arrays(col, row)
         h = np.full(c.shape, self.h_off if h_start_m is None else float(h_start_m))
         conv = np.zeros(c.shape, dtype=bool)
@@ -404,7 +446,12 @@ class RpcModel:
                 break
         lon, lat, ok = self.localise(c, r, h)
         conv &= ok
-        return np.where(conv, lon, np.nan), np.where(conv, lat, np.nan), np.where(conv, h, np.nan), conv
+        return (
+            np.where(conv, lon, np.nan),
+            np.where(conv, lat, np.nan),
+            np.where(conv, h, np.nan),
+            conv,
+        )
 
     # ------------------------------------------------------------------ helpers
     def with_name(self, name: str) -> RpcModel:
@@ -419,9 +466,13 @@ class RpcModel:
     def check_localisation(self, n: int = 25) -> float:
         """Max round-trip error (px) of localise→project on an n×n grid at mid height; raises if it fails."""
         e = self.extent()
-        cc, rr = np.meshgrid(np.linspace(e.col_min, e.col_max, n), np.linspace(e.row_min, e.row_max, n))
+        cc, rr = np.meshgrid(
+            np.linspace(e.col_min, e.col_max, n), np.linspace(e.row_min, e.row_max, n)
+        )
         lon, lat, ok = self.localise(cc.ravel(), rr.ravel(), self.h_off)
         if not ok.any():
-            raise SensorModelError(f"RPC {self.name!r}: localisation failed everywhere on the image grid")
+            raise SensorModelError(
+                f"RPC {self.name!r}: localisation failed everywhere on the image grid"
+            )
         c2, r2 = self.image_from_ground(lon[ok], lat[ok], self.h_off)
         return float(np.nanmax(np.hypot(c2 - cc.ravel()[ok], r2 - rr.ravel()[ok])))

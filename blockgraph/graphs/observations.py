@@ -1,0 +1,203 @@
+"""Ground points and image observations of a block: pure, validated, vectorised data.
+
+Index letters: ``i`` images, ``j`` ground points, ``k`` observations. An observation is
+identified by its ``(image, point)`` pair; image coordinates are in the internal convention
+(0-based, pixel centre, (col, row)).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError, closest_key_hint
+
+__all__ = ["PointRole", "GroundPoints", "ImageObservations"]
+
+F64 = NDArray[np.float64]
+
+
+class PointRole(Enum):
+    """What a ground point is used for. Check points are never used in the solve."""
+
+    GCP = "gcp"
+    CHECK = "check"
+    TIE = "tie"
+
+    @classmethod
+    def parse(cls, text: str, where: str = "") -> PointRole:
+        try:
+            return cls(text.strip().lower())
+        except ValueError:
+            valid = [r.value for r in cls]
+            raise InvalidInputError(
+                f"{where}unknown point role {text!r}; expected one of {valid}{closest_key_hint(text.strip().lower(), valid)}"
+            ) from None
+
+
+@dataclass(frozen=True)
+class GroundPoints:
+    """N ground points: ids, roles, geodetic coordinates (NaN when unknown) and prior sigmas.
+
+    ``lon_deg, lat_deg, h_m``: ``(N,)``, WGS84, ellipsoidal heights; NaN for tie points without
+    coordinates. ``sigma_xy_m, sigma_h_m``: ``(N,)`` horizontal/vertical prior sigmas of surveyed
+    coordinates (NaN where not given: the adjustment's defaults apply).
+    """
+
+    ids: tuple[str, ...]
+    roles: tuple[PointRole, ...]
+    lon_deg: F64
+    lat_deg: F64
+    h_m: F64
+    sigma_xy_m: F64
+    sigma_h_m: F64
+    _index: dict[str, int] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.ids)
+        if len(self.roles) != n:
+            raise InvalidInputError(f"GroundPoints: {len(self.roles)} roles for {n} ids")
+        for name in ("lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m"):
+            arr = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if arr.shape != (n,):
+                raise InvalidInputError(
+                    f"GroundPoints.{name}: expected shape ({n},), got {arr.shape}"
+                )
+            object.__setattr__(self, name, arr)
+        dup = [k for k, c in Counter(self.ids).items() if c > 1]
+        if dup:
+            raise InvalidInputError(f"GroundPoints: duplicate point ids {dup[:5]}")
+        has = self.has_coordinates
+        partial = (
+            np.isfinite(self.lon_deg) | np.isfinite(self.lat_deg) | np.isfinite(self.h_m)
+        ) & ~has
+        if partial.any():
+            j = int(np.flatnonzero(partial)[0])
+            raise InvalidInputError(
+                f"point {self.ids[j]!r}: coordinates must be all given or all empty"
+            )
+        for j, role in enumerate(self.roles):
+            if role is not PointRole.TIE and not has[j]:
+                raise InvalidInputError(
+                    f"point {self.ids[j]!r} has role {role.value} but no coordinates"
+                )
+        bad_lat = has & (np.abs(self.lat_deg) > 90)
+        if bad_lat.any():
+            j = int(np.flatnonzero(bad_lat)[0])
+            raise InvalidInputError(
+                f"point {self.ids[j]!r}: latitude {self.lat_deg[j]} outside [-90, 90]"
+            )
+        for name in ("sigma_xy_m", "sigma_h_m"):
+            s = getattr(self, name)
+            bad = np.isfinite(s) & (s <= 0)
+            if bad.any():
+                j = int(np.flatnonzero(bad)[0])
+                raise InvalidInputError(
+                    f"point {self.ids[j]!r}: {name} must be positive, got {s[j]}"
+                )
+        object.__setattr__(self, "_index", {pid: j for j, pid in enumerate(self.ids)})
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def has_coordinates(self) -> NDArray[np.bool_]:
+        return np.isfinite(self.lon_deg) & np.isfinite(self.lat_deg) & np.isfinite(self.h_m)
+
+    def role_mask(self, role: PointRole) -> NDArray[np.bool_]:
+        return np.array([r is role for r in self.roles], dtype=bool)
+
+    def index_of(self, point_ids: list[str] | tuple[str, ...]) -> NDArray[np.int64]:
+        """Indices ``j`` of the given ids; unknown ids raise with the closest id named."""
+        out = np.empty(len(point_ids), dtype=np.int64)
+        for k, pid in enumerate(point_ids):
+            j = self._index.get(pid)
+            if j is None:
+                raise InvalidInputError(
+                    f"unknown point id {pid!r}{closest_key_hint(pid, self.ids)}"
+                )
+            out[k] = j
+        return out
+
+    def with_roles(self, roles: dict[str, PointRole]) -> GroundPoints:
+        """A copy with some points' roles changed (e.g. a GCP subset turned into check points)."""
+        new = list(self.roles)
+        for pid, role in roles.items():
+            new[int(self.index_of([pid])[0])] = role
+        return GroundPoints(
+            self.ids,
+            tuple(new),
+            self.lon_deg,
+            self.lat_deg,
+            self.h_m,
+            self.sigma_xy_m,
+            self.sigma_h_m,
+        )
+
+
+@dataclass(frozen=True)
+class ImageObservations:
+    """K image observations: ``image[k]`` sees ``point[k]`` at ``(col[k], row[k])`` ± ``sigma_px[k]``."""
+
+    image: tuple[str, ...]
+    point: tuple[str, ...]
+    col: F64
+    row: F64
+    sigma_px: F64
+
+    def __post_init__(self) -> None:
+        n = len(self.image)
+        if len(self.point) != n:
+            raise InvalidInputError(
+                f"ImageObservations: {len(self.point)} point ids for {n} images"
+            )
+        for name in ("col", "row", "sigma_px"):
+            arr = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if arr.shape != (n,):
+                raise InvalidInputError(
+                    f"ImageObservations.{name}: expected shape ({n},), got {arr.shape}"
+                )
+            object.__setattr__(self, name, arr)
+        bad = ~(np.isfinite(self.col) & np.isfinite(self.row))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise InvalidInputError(
+                f"observation ({self.image[k]!r}, {self.point[k]!r}): col/row must be finite"
+            )
+        bad = ~(np.isfinite(self.sigma_px) & (self.sigma_px > 0))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise InvalidInputError(
+                f"observation ({self.image[k]!r}, {self.point[k]!r}): sigma_px must be positive, got {self.sigma_px[k]}"
+            )
+        dup = [k for k, c in Counter(zip(self.image, self.point, strict=True)).items() if c > 1]
+        if dup:
+            raise InvalidInputError(f"duplicate observations (image, point): {dup[:5]}")
+
+    def __len__(self) -> int:
+        return len(self.image)
+
+    @property
+    def image_names(self) -> tuple[str, ...]:
+        """Distinct image names in order of first appearance."""
+        return tuple(dict.fromkeys(self.image))
+
+    def select(self, mask: NDArray[np.bool_]) -> ImageObservations:
+        idx = np.flatnonzero(mask)
+        return ImageObservations(
+            tuple(self.image[k] for k in idx), tuple(self.point[k] for k in idx),
+            self.col[idx], self.row[idx], self.sigma_px[idx],
+        )  # fmt: skip
+
+    @staticmethod
+    def concatenate(parts: list[ImageObservations]) -> ImageObservations:
+        return ImageObservations(
+            tuple(x for p in parts for x in p.image), tuple(x for p in parts for x in p.point),
+            np.concatenate([p.col for p in parts]) if parts else np.zeros(0),
+            np.concatenate([p.row for p in parts]) if parts else np.zeros(0),
+            np.concatenate([p.sigma_px for p in parts]) if parts else np.zeros(0),
+        )  # fmt: skip

@@ -1,0 +1,358 @@
+"""Readers and writers of the observation tables of an adjustment.
+
+``points.csv``
+    header ``id,role,lon_deg,lat_deg,h_m`` with optional ``sigma_xy_m,sigma_h_m``; ``role`` is
+    ``gcp``, ``check`` or ``tie``; heights ellipsoidal (WGS84); tie rows may leave the
+    coordinates empty. Sigmas left empty take the adjustment's defaults.
+``obs.csv``
+    header ``image,point,col,row`` with optional ``sigma_px``; ``image`` is the image's name (the
+    RPC file stem); col/row in the internal convention (0-based, pixel centre).
+``strips.csv``
+    header ``image,strip``: which images form one (virtual) strip.
+ASP ``.gcp``
+    one GCP per line: ``id lat lon height sigma_x sigma_y sigma_z`` then, per image,
+    ``image col row sigma_col sigma_row`` (whitespace or commas; ``#`` comments). Latitude comes
+    first in this format; pixels are 0-based with the pixel centre at integer values. The image is
+    named by its file stem.
+
+Every problem is reported with the file, the 1-based line and the column name.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from blockgraph.errors import FileFormatError, InvalidInputError, closest_key_hint
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+
+__all__ = [
+    "read_points_csv",
+    "read_observations_csv",
+    "read_strips_csv",
+    "read_asp_gcp",
+    "write_points_csv",
+    "write_observations_csv",
+    "image_name_from_path",
+    "atomic_write_text",
+]
+
+POINT_COLUMNS = ("id", "role", "lon_deg", "lat_deg", "h_m")
+POINT_OPTIONAL = ("sigma_xy_m", "sigma_h_m")
+OBS_COLUMNS = ("image", "point", "col", "row")
+OBS_OPTIONAL = ("sigma_px",)
+
+
+def image_name_from_path(path: str | Path) -> str:
+    """The image name of a model file: its stem without ``_RPC``/``_rpc`` (``foo_RPC.TXT`` → ``foo``)."""
+    stem = Path(path).name
+    for suffix in (".gz",):
+        stem = stem.removesuffix(suffix)
+    stem = stem.rsplit(".", 1)[0] if "." in stem else stem
+    for tail in ("_RPC", "_rpc", "_Rpc"):
+        if stem.endswith(tail) and len(stem) > len(tail):
+            return stem[: -len(tail)]
+    return stem
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _rows(
+    path: Path, required: tuple[str, ...], optional: tuple[str, ...]
+) -> Iterator[tuple[int, dict[str, str]]]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InvalidInputError(f"{path}: file not found") from None
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(
+            f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path=path
+        ) from None
+    lines = text.splitlines()
+    reader = csv.reader(lines)
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise FileFormatError(
+            f"empty file; expected a header {','.join(required)}", path=path, line=1
+        ) from None
+    allowed = required + optional
+    for name in header:
+        if name not in allowed:
+            raise FileFormatError(
+                f"unknown column {name!r}; expected {list(allowed)}{closest_key_hint(name, allowed)}",
+                path=path, line=1, field=name,
+            )  # fmt: skip
+    for name in required:
+        if name not in header:
+            raise FileFormatError(
+                f"missing column {name!r}; header is {header}", path=path, line=1, field=name
+            )
+    dups = {h for h in header if header.count(h) > 1}
+    if dups:
+        raise FileFormatError(f"duplicated column(s) {sorted(dups)}", path=path, line=1)
+    for lineno, values in enumerate(reader, start=2):
+        if not values or all(not v.strip() for v in values) or values[0].lstrip().startswith("#"):
+            continue
+        if len(values) != len(header):
+            raise FileFormatError(
+                f"expected {len(header)} values, got {len(values)}", path=path, line=lineno
+            )
+        yield lineno, {h: v.strip() for h, v in zip(header, values, strict=True)}
+
+
+def _number(row: dict[str, str], name: str, path: Path, line: int, *, allow_empty: bool) -> float:
+    text = row.get(name, "")
+    if text == "":
+        if allow_empty:
+            return float("nan")
+        raise FileFormatError("value is empty; expected a number", path=path, line=line, field=name)
+    try:
+        value = float(text)
+    except ValueError:
+        raise FileFormatError(
+            f"expected a number, got {text!r}", path=path, line=line, field=name
+        ) from None
+    if not np.isfinite(value):
+        raise FileFormatError(
+            f"expected a finite number, got {text!r}", path=path, line=line, field=name
+        )
+    return value
+
+
+def read_points_csv(path: str | Path) -> GroundPoints:
+    """Read ``points.csv`` (see the module docstring) into :class:`GroundPoints`."""
+    path = Path(path)
+    ids: list[str] = []
+    roles: list[PointRole] = []
+    vals: list[list[float]] = []
+    seen: dict[str, int] = {}
+    for line, row in _rows(path, POINT_COLUMNS, POINT_OPTIONAL):
+        pid = row["id"]
+        if not pid:
+            raise FileFormatError("empty point id", path=path, line=line, field="id")
+        if pid in seen:
+            raise FileFormatError(
+                f"duplicate point id {pid!r} (first on line {seen[pid]})",
+                path=path,
+                line=line,
+                field="id",
+            )
+        seen[pid] = line
+        try:
+            role = PointRole.parse(row["role"])
+        except InvalidInputError as exc:
+            raise FileFormatError(str(exc), path=path, line=line, field="role") from None
+        coords = [
+            _number(row, c, path, line, allow_empty=role is PointRole.TIE)
+            for c in ("lon_deg", "lat_deg", "h_m")
+        ]
+        n_given = sum(np.isfinite(c) for c in coords)
+        if n_given not in (0, 3):
+            missing = [
+                c
+                for c, v in zip(("lon_deg", "lat_deg", "h_m"), coords, strict=True)
+                if not np.isfinite(v)
+            ]
+            raise FileFormatError(
+                "coordinates must be all given or all empty", path=path, line=line, field=missing[0]
+            )
+        if np.isfinite(coords[1]) and abs(coords[1]) > 90:
+            raise FileFormatError(
+                f"latitude {coords[1]} outside [-90, 90] (lon before lat?)",
+                path=path,
+                line=line,
+                field="lat_deg",
+            )
+        sig = [_number(row, c, path, line, allow_empty=True) for c in POINT_OPTIONAL]
+        for c, s in zip(POINT_OPTIONAL, sig, strict=True):
+            if np.isfinite(s) and s <= 0:
+                raise FileFormatError(
+                    f"sigma must be positive, got {s}", path=path, line=line, field=c
+                )
+        ids.append(pid)
+        roles.append(role)
+        vals.append(coords + sig)
+    if not ids:
+        raise FileFormatError("no points", path=path)
+    a = np.array(vals, dtype=float)
+    return GroundPoints(tuple(ids), tuple(roles), a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+
+
+def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) -> ImageObservations:
+    """Read ``obs.csv`` (see the module docstring); rows without ``sigma_px`` get ``default_sigma_px``."""
+    path = Path(path)
+    images: list[str] = []
+    points: list[str] = []
+    vals: list[tuple[float, float, float]] = []
+    seen: dict[tuple[str, str], int] = {}
+    for line, row in _rows(path, OBS_COLUMNS, OBS_OPTIONAL):
+        for name in ("image", "point"):
+            if not row[name]:
+                raise FileFormatError(f"empty {name} name", path=path, line=line, field=name)
+        key = (row["image"], row["point"])
+        if key in seen:
+            raise FileFormatError(
+                f"duplicate observation of point {key[1]!r} in image {key[0]!r} (first on line {seen[key]})",
+                path=path, line=line,
+            )  # fmt: skip
+        seen[key] = line
+        col = _number(row, "col", path, line, allow_empty=False)
+        rw = _number(row, "row", path, line, allow_empty=False)
+        sigma = _number(row, "sigma_px", path, line, allow_empty=True)
+        if not np.isfinite(sigma):
+            sigma = default_sigma_px
+        elif sigma <= 0:
+            raise FileFormatError(
+                f"sigma must be positive, got {sigma}", path=path, line=line, field="sigma_px"
+            )
+        images.append(row["image"])
+        points.append(row["point"])
+        vals.append((col, rw, sigma))
+    if not images:
+        raise FileFormatError("no observations", path=path)
+    a = np.array(vals, dtype=float)
+    return ImageObservations(tuple(images), tuple(points), a[:, 0], a[:, 1], a[:, 2])
+
+
+def read_strips_csv(path: str | Path) -> dict[str, str]:
+    """Read ``strips.csv``: returns ``{image: strip}``."""
+    path = Path(path)
+    out: dict[str, str] = {}
+    for line, row in _rows(path, ("image", "strip"), ()):
+        if not row["image"] or not row["strip"]:
+            raise FileFormatError("empty image or strip name", path=path, line=line)
+        if row["image"] in out:
+            raise FileFormatError(
+                f"image {row['image']!r} listed twice", path=path, line=line, field="image"
+            )
+        out[row["image"]] = row["strip"]
+    if not out:
+        raise FileFormatError("no rows", path=path)
+    return out
+
+
+def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
+    """Read an ASP-style ``.gcp`` file (see the module docstring): GCPs and their image observations."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InvalidInputError(f"{path}: file not found") from None
+    ids: list[str] = []
+    coords: list[tuple[float, float, float, float, float]] = []
+    o_img: list[str] = []
+    o_pt: list[str] = []
+    o_val: list[tuple[float, float, float]] = []
+    fields = ("id", "lat_deg", "lon_deg", "h_m", "sigma_x_m", "sigma_y_m", "sigma_z_m")
+    for line, raw in enumerate(text.splitlines(), start=1):
+        s = raw.split("#", 1)[0].strip()
+        if not s or s.upper().startswith(("WKT", "PROJCS", "GEOGCS", "GEOGCRS")):
+            continue
+        tok = s.replace(",", " ").split()
+        if len(tok) < 7 or (len(tok) - 7) % 5 != 0:
+            raise FileFormatError(
+                f"expected 7 values (id lat lon height sigma_x sigma_y sigma_z) plus 5 per image "
+                f"(image col row sigma_col sigma_row), got {len(tok)}",
+                path=path, line=line,
+            )  # fmt: skip
+        nums = []
+        for name, t in zip(fields[1:], tok[1:7], strict=True):
+            try:
+                v = float(t)
+            except ValueError:
+                raise FileFormatError(
+                    f"expected a number, got {t!r}", path=path, line=line, field=name
+                ) from None
+            if not np.isfinite(v):
+                raise FileFormatError(
+                    f"expected a finite number, got {t!r}", path=path, line=line, field=name
+                )
+            nums.append(v)
+        lat, lon, h, sx, sy, sz = nums
+        if abs(lat) > 90:
+            raise FileFormatError(
+                f"latitude {lat} outside [-90, 90] (ASP files put latitude first)",
+                path=path,
+                line=line,
+                field="lat_deg",
+            )
+        if min(sx, sy, sz) <= 0:
+            raise FileFormatError("sigmas must be positive", path=path, line=line, field="sigma")
+        pid = tok[0]
+        if pid in ids:
+            raise FileFormatError(f"duplicate GCP id {pid!r}", path=path, line=line, field="id")
+        ids.append(pid)
+        coords.append((lon, lat, h, float(np.hypot(sx, sy) / np.sqrt(2.0)), sz))
+        for b in range(7, len(tok), 5):
+            img = image_name_from_path(tok[b])
+            try:
+                c, r, sc, sr = (float(t) for t in tok[b + 1 : b + 5])
+            except ValueError:
+                raise FileFormatError(
+                    f"image block {tok[b : b + 5]} has a non-numeric value", path=path, line=line
+                ) from None
+            if not (np.isfinite([c, r, sc, sr]).all() and sc > 0 and sr > 0):
+                raise FileFormatError(
+                    f"image block {tok[b : b + 5]}: values must be finite, sigmas positive",
+                    path=path,
+                    line=line,
+                )
+            o_img.append(img)
+            o_pt.append(pid)
+            o_val.append((c, r, float(np.sqrt(sc * sr))))
+    if not ids:
+        raise FileFormatError("no GCPs", path=path)
+    a = np.array(coords, dtype=float)
+    pts = GroundPoints(
+        tuple(ids), tuple(PointRole.GCP for _ in ids), a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4]
+    )
+    ov = np.array(o_val, dtype=float).reshape(-1, 3)
+    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2])
+    return pts, obs
+
+
+def _fmt(v: float) -> str:
+    return "" if not np.isfinite(v) else repr(float(v))
+
+
+def write_points_csv(path: str | Path, points: GroundPoints) -> None:
+    """Write ``points.csv`` with full double precision (atomically)."""
+    lines = [",".join(POINT_COLUMNS + POINT_OPTIONAL)]
+    for j, pid in enumerate(points.ids):
+        vals = (
+            points.lon_deg[j],
+            points.lat_deg[j],
+            points.h_m[j],
+            points.sigma_xy_m[j],
+            points.sigma_h_m[j],
+        )
+        lines.append(",".join([pid, points.roles[j].value] + [_fmt(v) for v in vals]))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def write_observations_csv(path: str | Path, obs: ImageObservations) -> None:
+    """Write ``obs.csv`` with full double precision (atomically)."""
+    lines = [",".join(OBS_COLUMNS + OBS_OPTIONAL)]
+    for k in range(len(obs)):
+        lines.append(
+            f"{obs.image[k]},{obs.point[k]},{_fmt(obs.col[k])},{_fmt(obs.row[k])},{_fmt(obs.sigma_px[k])}"
+        )
+    atomic_write_text(path, "\n".join(lines) + "\n")
