@@ -49,7 +49,9 @@ class IntersectionResult:
     iterations: int
 
 
-def projection_jacobian_enu(model: SensorModel, frame: LocalFrame, points_enu: F64) -> tuple[F64, F64, F64]:
+def projection_jacobian_enu(
+    model: SensorModel, frame: LocalFrame, points_enu: F64
+) -> tuple[F64, F64, F64]:
     """``(col, row, J)`` with ``J = d(col,row)/d(points_enu)`` of shape ``(N, 2, 3)``."""
     lon, lat, h = frame.geodetic_from_enu(points_enu)
     jac_ecef = getattr(model, "jacobian_ecef", None)
@@ -93,7 +95,9 @@ def intersect(
     sig = np.ones(n_obs) if sigma_px is None else np.asarray(sigma_px, dtype=float)
     for name in dict.fromkeys(image):
         if name not in models:
-            raise InvalidInputError(f"intersect: no sensor model for image {name!r}{closest_key_hint(name, models)}")
+            raise InvalidInputError(
+                f"intersect: no sensor model for image {name!r}{closest_key_hint(name, models)}"
+            )
     ids = tuple(dict.fromkeys(point))
     index = {pid: j for j, pid in enumerate(ids)}
     pj = np.fromiter((index[p] for p in point), dtype=np.int64, count=n_obs)
@@ -127,9 +131,10 @@ def intersect(
     active = (n_rays >= 2) & np.isfinite(lon0)
     x[~active] = np.nan
     by_image = [np.flatnonzero(ik == i) for i in range(len(img_names))]
-    it = 0
+    iterations = 0
     hess = np.zeros((n_pts, 3, 3))
-    for it in range(1, max_iterations + 1):
+    for _ in range(max_iterations):
+        iterations += 1
         hess = np.zeros((n_pts, 3, 3))
         grad = np.zeros((n_pts, 3))
         for i, ks in enumerate(by_image):
@@ -178,5 +183,5 @@ def intersect(
     return IntersectionResult(
         point_ids=ids, frame=frame, points_enu=x,
         lon_deg=np.where(nan, np.nan, lon), lat_deg=np.where(nan, np.nan, lat), h_m=np.where(nan, np.nan, h),
-        n_rays=n_rays, rms_px=rms, sigma_enu_m=sigma, ok=ok, iterations=it,
+        n_rays=n_rays, rms_px=rms, sigma_enu_m=sigma, ok=ok, iterations=iterations,
     )  # fmt: skip

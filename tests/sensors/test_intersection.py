@@ -63,7 +63,14 @@ def test_noisy_intersection_scatter_matches_formal_sigma() -> None:
         point += [f"p{j}" for j in range(n)]
         col.append(c + rng.normal(scale=sigma_px, size=n))
         row.append(r + rng.normal(scale=sigma_px, size=n))
-    res = intersect(models, image, point, np.concatenate(col), np.concatenate(row), sigma_px=np.full(2 * n, sigma_px))
+    res = intersect(
+        models,
+        image,
+        point,
+        np.concatenate(col),
+        np.concatenate(row),
+        sigma_px=np.full(2 * n, sigma_px),
+    )
     truth = res.frame.enu_from_geodetic(lon, lat, h)
     err = res.points_enu - truth
     ratio = err.std(axis=0) / np.median(res.sigma_enu_m, axis=0)
