@@ -1,0 +1,193 @@
+"""Virtual strips: the known shifts that put adjacent scenes of one strip into one image frame.
+
+Adjacent standard scenes cut from one pushbroom strip are, up to a shift, windows of the same
+image: scene ``i+1`` starts some lines after scene ``i`` (and may be offset across track). The
+shift ``(sx_i, sy_i)`` of every scene into the strip's coordinates (those of the first scene) is
+derived from the scenes' own sensor models and a mean height (or a DEM), without tie points
+(virtual-strip method for ZiYuan-3, equations 6–8 and 18 of the seed paper):
+
+1. on a grid over the part of scene ``i+1`` that overlaps scene ``i``, localise through model
+   ``i+1`` at the height surface and project into scene ``i``;
+2. the mean of ``(col_i − col_{i+1}, row_i − row_{i+1})`` over the grid is the relative shift,
+   its spread over the grid is the consistency of the two models (should be ≪ 1 px);
+3. shifts are chained from the first scene: ``s_0 = (0, 0)``, ``s_{i+1} = s_i + mean``.
+
+A point of scene ``i`` at ``(col, row)`` then lies at ``(col, row) + s_i`` in strip coordinates,
+which is where the strip's shared bias is evaluated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError
+from blockgraph.frames.dem import ConstantHeight, HeightSurface
+from blockgraph.sensors.base import SensorModel
+
+F64 = NDArray[np.float64]
+
+__all__ = ["StripShifts", "PairShift", "derive_strip_shifts", "order_along_track"]
+
+
+@dataclass(frozen=True)
+class PairShift:
+    """Relative shift of scene ``later`` into scene ``earlier`` measured on their overlap grid."""
+
+    earlier: str
+    later: str
+    shift_px: tuple[float, float]
+    std_px: tuple[float, float]
+    max_dev_px: float
+    n_grid: int
+
+
+@dataclass(frozen=True)
+class StripShifts:
+    """Per-scene shifts into the strip frame (first scene = strip frame) and their consistency."""
+
+    strip: str
+    images: tuple[str, ...]
+    shift_px: F64  # (n_images, 2): (sx, sy) per image, in `images` order
+    pairs: tuple[PairShift, ...]
+
+    def shift_of(self, image: str) -> tuple[float, float]:
+        i = self.images.index(image)
+        return float(self.shift_px[i, 0]), float(self.shift_px[i, 1])
+
+    def as_dict(self) -> dict:
+        return {
+            "strip": self.strip,
+            "images": {n: {"sx_px": float(s[0]), "sy_px": float(s[1])} for n, s in zip(self.images, self.shift_px, strict=True)},
+            "pairs": [
+                {
+                    "earlier": p.earlier, "later": p.later,
+                    "shift_px": list(p.shift_px), "std_px": list(p.std_px),
+                    "max_deviation_px": p.max_dev_px, "n_grid": p.n_grid,
+                }
+                for p in self.pairs
+            ],
+        }  # fmt: skip
+
+
+def _centre_line_ground(model: SensorModel, surface: HeightSurface) -> tuple[F64, F64]:
+    """Ground positions (lon, lat) of the first and last line's centre."""
+    e = model.extent()
+    col = np.full(2, 0.5 * (e.col_min + e.col_max))
+    row = np.array([e.row_min, e.row_max])
+    h = np.full(2, 0.5 * (e.h_min_m + e.h_max_m))
+    lon, lat = model.ground_from_image(col, row, h)
+    return lon, lat
+
+
+def order_along_track(
+    models: Mapping[str, SensorModel], names: Sequence[str], surface: HeightSurface | None = None
+) -> tuple[str, ...]:
+    """Sort scenes of one strip by the position of their centres along the flight direction."""
+    surface = surface or ConstantHeight(0.0)
+    ends = {n: _centre_line_ground(models[n], surface) for n in names}
+    lon0, lat0 = ends[names[0]]
+    coslat = np.cos(np.radians(lat0[0]))
+    direction = np.array([(lon0[1] - lon0[0]) * coslat, lat0[1] - lat0[0]])
+    norm = np.linalg.norm(direction)
+    if not np.isfinite(norm) or norm == 0:
+        raise InvalidInputError(f"cannot determine the along-track direction of scene {names[0]!r}")
+    direction /= norm
+
+    def key(n: str) -> float:
+        lo, la = ends[n]
+        return float(np.dot([(lo.mean() - lon0[0]) * coslat, la.mean() - lat0[0]], direction))
+
+    return tuple(sorted(names, key=key))
+
+
+def _pair_shift(
+    earlier: SensorModel,
+    later: SensorModel,
+    surface: HeightSurface,
+    n_grid: int,
+    names: tuple[str, str],
+) -> PairShift:
+    e_l = later.extent()
+    e_e = earlier.extent()
+    cc, rr = np.meshgrid(
+        np.linspace(e_l.col_min, e_l.col_max, n_grid),
+        np.linspace(e_l.row_min, e_l.row_max, 4 * n_grid),
+    )
+    col, row = cc.ravel(), rr.ravel()
+    h = surface.height_at(
+        *later.ground_from_image(col, row, np.full(col.size, 0.5 * (e_l.h_min_m + e_l.h_max_m)))
+    )
+    # Refine the localisation on the surface (a few fixed-point steps).
+    for _ in range(5):
+        lon, lat = later.ground_from_image(col, row, h)
+        h = surface.height_at(lon, lat)
+    lon, lat = later.ground_from_image(col, row, h)
+    ce, re = earlier.image_from_ground(lon, lat, h)
+    inside = (
+        np.isfinite(ce)
+        & np.isfinite(re)
+        & (ce >= e_e.col_min)
+        & (ce <= e_e.col_max)
+        & (re >= e_e.row_min)
+        & (re <= e_e.row_max)
+    )
+    if inside.sum() < 6:
+        raise InvalidInputError(
+            f"scenes {names[0]!r} and {names[1]!r} do not overlap on the ground "
+            f"({int(inside.sum())} of {col.size} grid points of {names[1]!r} fall in {names[0]!r}): not adjacent scenes of one strip?"
+        )
+    d = np.column_stack([ce[inside] - col[inside], re[inside] - row[inside]])
+    mean = d.mean(axis=0)
+    return PairShift(
+        earlier=names[0], later=names[1],
+        shift_px=(float(mean[0]), float(mean[1])), std_px=(float(d[:, 0].std()), float(d[:, 1].std())),
+        max_dev_px=float(np.max(np.hypot(*(d - mean).T))), n_grid=int(inside.sum()),
+    )  # fmt: skip
+
+
+def derive_strip_shifts(
+    strip: str,
+    models: Mapping[str, SensorModel],
+    images: Sequence[str],
+    *,
+    surface: HeightSurface | None = None,
+    mean_height_m: float | None = None,
+    n_grid: int = 15,
+    ordered: bool = False,
+) -> StripShifts:
+    """Shifts of ``images`` (one strip) into the strip frame, from their models and a height surface.
+
+    Give either a ``surface`` (e.g. a :class:`~blockgraph.frames.dem.GridDem`) or a
+    ``mean_height_m`` (default: the mean of the models' height ranges). Scenes are ordered along
+    track unless ``ordered`` is True.
+    """
+    names = list(images)
+    if not names:
+        raise InvalidInputError(f"strip {strip!r} has no images")
+    missing = [n for n in names if n not in models]
+    if missing:
+        raise InvalidInputError(f"strip {strip!r}: no sensor model for images {missing}")
+    if surface is None:
+        if mean_height_m is None:
+            mean_height_m = float(
+                np.mean(
+                    [0.5 * (models[n].extent().h_min_m + models[n].extent().h_max_m) for n in names]
+                )
+            )
+        surface = ConstantHeight(mean_height_m)
+    order = (
+        tuple(names) if ordered or len(names) == 1 else order_along_track(models, names, surface)
+    )
+    shifts = np.zeros((len(order), 2))
+    pairs = []
+    for i in range(1, len(order)):
+        p = _pair_shift(
+            models[order[i - 1]], models[order[i]], surface, n_grid, (order[i - 1], order[i])
+        )
+        pairs.append(p)
+        shifts[i] = shifts[i - 1] + np.asarray(p.shift_px)
+    return StripShifts(strip=strip, images=order, shift_px=shifts, pairs=tuple(pairs))
