@@ -1,0 +1,273 @@
+"""Frame-camera factors built from GTSAM's C++ built-ins (no Python callbacks in the solve loop).
+
+Three layers, as for every factor family:
+
+* a vectorised numpy residual, :func:`project_points` (the Cal3DS2 / Cal3_S2 projection of K
+  observations at once), used for residual tables, outlier flags and tests;
+* its Jacobian: the built-in C++ factors (``GenericProjectionFactorCal3DS2``,
+  ``GeneralSFMFactor2Cal3DS2``, ``GPSFactorArm``, ``PriorFactorPoint3``) carry GTSAM's analytic
+  Jacobians; tests check the numpy residual against their ``unwhitenedError``;
+* thin adapters (:func:`projection_factor`, :func:`gps_factor`, :func:`gcp_prior_factor`) that
+  choose the factor class and the (robust) noise model.
+
+Frames and units: poses are GTSAM ``Pose3`` ``world_from_cam`` (GTSAM's ``wTc``) in the block's
+local ENU frame (metres); camera axes are x right, y down, z forward (OpenCV / COLMAP). Residuals
+are measured − predicted; image residuals are ``(dcol_px, drow_px)`` in the internal pixel
+convention (0-based, pixel centre). Tangent order of a ``Pose3`` is (rotation, translation), of a
+``Point3`` (x, y, z), of ``Cal3DS2`` (fx, fy, s, u0, v0, k1, k2, p1, p2), of ``Cal3_S2``
+(fx, fy, s, u0, v0).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import gtsam
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from blockgraph.errors import InvalidInputError, closest_key_hint
+from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
+
+__all__ = [
+    "RobustLoss",
+    "CalibrationModel",
+    "calibration_model_for",
+    "calibration_from_intrinsics",
+    "intrinsics_from_calibration",
+    "intrinsics_vector",
+    "robust_noise",
+    "project_points",
+    "projection_factor",
+    "gps_factor",
+    "gcp_prior_factor",
+    "calibration_prior_factor",
+    "DEFAULT_HUBER_K",
+    "DEFAULT_TUKEY_C",
+]
+
+F64 = NDArray[np.float64]
+
+DEFAULT_HUBER_K = 1.345  #: Huber threshold on whitened residuals (95 % efficiency)
+DEFAULT_TUKEY_C = 4.685  #: Tukey biweight threshold on whitened residuals (95 % efficiency)
+
+
+class RobustLoss(Enum):
+    """The loss applied to whitened residuals."""
+
+    NONE = "none"
+    HUBER = "huber"
+    TUKEY = "tukey"
+
+    @classmethod
+    def parse(cls, text: str) -> RobustLoss:
+        key = text.strip().lower()
+        try:
+            return cls(key)
+        except ValueError:
+            valid = [m.value for m in cls]
+            raise InvalidInputError(
+                f"unknown robust loss {text!r}; expected one of {valid}{closest_key_hint(key, valid)}"
+            ) from None
+
+
+class CalibrationModel(Enum):
+    """GTSAM calibration class used for a camera: ``Cal3_S2`` (pinhole) or ``Cal3DS2`` (Brown)."""
+
+    PINHOLE = "pinhole"
+    BROWN = "brown"
+
+
+def calibration_model_for(
+    intrinsics: FrameIntrinsics, self_calibrate: bool = False
+) -> CalibrationModel:
+    """Brown when the camera has distortion or its distortion is to be estimated, else pinhole."""
+    if self_calibrate or not intrinsics.distortion.is_zero:
+        return CalibrationModel.BROWN
+    return CalibrationModel.PINHOLE
+
+
+def _check_no_k3(intrinsics: FrameIntrinsics) -> None:
+    if intrinsics.distortion.k3 != 0.0:
+        raise InvalidInputError(
+            f"GTSAM Cal3DS2 has no k3 term; got k3={intrinsics.distortion.k3} "
+            "(refit the distortion with k3 = 0 or use a 4-parameter Brown model)"
+        )
+
+
+def calibration_from_intrinsics(
+    intrinsics: FrameIntrinsics, model: CalibrationModel
+) -> gtsam.Cal3_S2 | gtsam.Cal3DS2:
+    """The GTSAM calibration object of ``intrinsics`` (pixels in the internal convention)."""
+    k = intrinsics
+    if model is CalibrationModel.PINHOLE:
+        if not k.distortion.is_zero:
+            raise InvalidInputError(
+                "a pinhole (Cal3_S2) calibration cannot hold non-zero distortion"
+            )
+        return gtsam.Cal3_S2(k.fx_px, k.fy_px, 0.0, k.cx_px, k.cy_px)
+    _check_no_k3(k)
+    d = k.distortion
+    return gtsam.Cal3DS2(k.fx_px, k.fy_px, 0.0, k.cx_px, k.cy_px, d.k1, d.k2, d.p1, d.p2)
+
+
+def intrinsics_from_calibration(
+    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2, template: FrameIntrinsics
+) -> FrameIntrinsics:
+    """Intrinsics with the image size of ``template`` and the parameters of ``calibration``."""
+    v = np.asarray(calibration.vector(), dtype=float)
+    dist = BrownDistortion()
+    if v.size == 9:
+        dist = BrownDistortion(k1=v[5], k2=v[6], p1=v[7], p2=v[8])
+    return FrameIntrinsics(template.width_px, template.height_px, v[0], v[1], v[3], v[4], dist)
+
+
+def intrinsics_vector(intrinsics: FrameIntrinsics) -> F64:
+    """``(8,)``: fx_px, fy_px, cx_px, cy_px, k1, k2, p1, p2 (the :func:`project_points` layout)."""
+    k, d = intrinsics, intrinsics.distortion
+    return np.array([k.fx_px, k.fy_px, k.cx_px, k.cy_px, d.k1, d.k2, d.p1, d.p2])
+
+
+def project_points(
+    world_from_cam_rotation: ArrayLike,
+    centre_world: ArrayLike,
+    points_world: ArrayLike,
+    intrinsics_k: ArrayLike,
+) -> tuple[F64, F64]:
+    """Project K points through K cameras (Cal3DS2 model without skew), vectorised.
+
+    ``world_from_cam_rotation (K, 3, 3)``, ``centre_world (K, 3)``, ``points_world (K, 3)`` in
+    one metric frame; ``intrinsics_k (K, 8)`` rows as :func:`intrinsics_vector`. Returns
+    ``uv_px (K, 2)`` (internal convention; NaN behind the camera) and ``depth_m (K,)``.
+    """
+    r = np.asarray(world_from_cam_rotation, dtype=float)
+    c = np.asarray(centre_world, dtype=float)
+    p = np.asarray(points_world, dtype=float)
+    q = np.asarray(intrinsics_k, dtype=float)
+    if r.shape[1:] != (3, 3) or c.shape[1:] != (3,) or p.shape[1:] != (3,) or q.shape[1:] != (8,):
+        raise InvalidInputError(
+            f"project_points: shapes (K,3,3), (K,3), (K,3), (K,8) expected, got {r.shape}, {c.shape}, {p.shape}, {q.shape}"
+        )
+    pc = np.einsum("kji,kj->ki", r, p - c)  # R^T (P - C)
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = pc[:, 0] / z
+        y = pc[:, 1] / z
+    fx, fy, cx, cy, k1, k2, p1, p2 = q.T
+    r2 = x * x + y * y
+    rad = 1.0 + r2 * (k1 + r2 * k2)
+    xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    uv = np.column_stack([fx * xd + cx, fy * yd + cy])
+    uv[~(z > 0)] = np.nan
+    return uv, z
+
+
+def robust_noise(
+    base: gtsam.noiseModel.Base, loss: RobustLoss, threshold: float
+) -> gtsam.noiseModel.Base:
+    """Wrap ``base`` in a Huber or Tukey M-estimator on the whitened residual norm."""
+    if loss is RobustLoss.NONE:
+        return base
+    if not threshold > 0:
+        raise InvalidInputError(f"robust threshold must be positive, got {threshold}")
+    if loss is RobustLoss.HUBER:
+        est = gtsam.noiseModel.mEstimator.Huber.Create(threshold)
+    else:
+        est = gtsam.noiseModel.mEstimator.Tukey.Create(threshold)
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def projection_factor(
+    uv_px: ArrayLike,
+    noise: gtsam.noiseModel.Base,
+    pose_key: int,
+    point_key: int,
+    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2,
+    calibration_key: int | None = None,
+) -> gtsam.NonlinearFactor:
+    """A reprojection factor: fixed calibration (``GenericProjectionFactor``) or, with
+    ``calibration_key``, a shared estimated one (``GeneralSFMFactor2``). Residual order
+    ``(dcol, drow)`` px; variables ``Pose3 world_from_cam``, ``Point3`` (and the calibration)."""
+    uv = np.asarray(uv_px, dtype=float).reshape(2)
+    pinhole = isinstance(calibration, gtsam.Cal3_S2)
+    if calibration_key is None:
+        cls = (
+            gtsam.GenericProjectionFactorCal3_S2
+            if pinhole
+            else gtsam.GenericProjectionFactorCal3DS2
+        )
+        return cls(uv, noise, pose_key, point_key, calibration)
+    cls2 = gtsam.GeneralSFMFactor2Cal3_S2 if pinhole else gtsam.GeneralSFMFactor2Cal3DS2
+    return cls2(uv, noise, pose_key, point_key, calibration_key)
+
+
+def enu_diagonal_noise(sigma_h_m: float, sigma_v_m: float) -> gtsam.noiseModel.Base:
+    """Diagonal ENU noise ``(σh, σh, σv)``; raises unless both sigmas are positive and finite."""
+    if not (np.isfinite(sigma_h_m) and np.isfinite(sigma_v_m) and sigma_h_m > 0 and sigma_v_m > 0):
+        raise InvalidInputError(
+            f"sigmas must be positive and finite, got h={sigma_h_m}, v={sigma_v_m}"
+        )
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_h_m, sigma_h_m, sigma_v_m]))
+
+
+def gps_factor(
+    pose_key: int,
+    antenna_enu: ArrayLike,
+    sigma_h_m: float,
+    sigma_v_m: float,
+    lever_arm_cam: ArrayLike | None = None,
+    loss: RobustLoss = RobustLoss.NONE,
+    threshold: float = DEFAULT_TUKEY_C,
+) -> gtsam.NonlinearFactor:
+    """GPS prior on the antenna position ``centre + R_world_from_cam @ lever_arm_cam``.
+
+    Residual ``(dE, dN, dU)`` m, predicted − measured as GTSAM defines it (the sign does not matter
+    for the cost); the variable is the image's ``Pose3``. Without a lever arm this is ``GPSFactor``.
+    """
+    gps = np.asarray(antenna_enu, dtype=float).reshape(3)
+    noise = robust_noise(enu_diagonal_noise(sigma_h_m, sigma_v_m), loss, threshold)
+    if lever_arm_cam is None or not np.any(np.asarray(lever_arm_cam, dtype=float)):
+        return gtsam.GPSFactor(pose_key, gps, noise)
+    return gtsam.GPSFactorArm(
+        pose_key, gps, np.asarray(lever_arm_cam, dtype=float).reshape(3), noise
+    )
+
+
+def gcp_prior_factor(
+    point_key: int,
+    control_enu: ArrayLike,
+    sigma_h_m: float,
+    sigma_v_m: float,
+    loss: RobustLoss = RobustLoss.NONE,
+    threshold: float = DEFAULT_TUKEY_C,
+) -> gtsam.NonlinearFactor:
+    """Ground prior of a GCP (``PriorFactorPoint3``) with horizontal/vertical sigmas in ENU."""
+    noise = robust_noise(enu_diagonal_noise(sigma_h_m, sigma_v_m), loss, threshold)
+    return gtsam.PriorFactorPoint3(
+        point_key, np.asarray(control_enu, dtype=float).reshape(3), noise
+    )
+
+
+def calibration_prior_factor(
+    calibration_key: int,
+    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2,
+    sigma_focal_px: float,
+    sigma_principal_px: float,
+    sigma_distortion: float = 0.5,
+) -> gtsam.NonlinearFactor:
+    """Weak prior on a self-calibrated camera (keeps the skew at 0 with a tight sigma)."""
+    if isinstance(calibration, gtsam.Cal3_S2):
+        sig = np.array(
+            [sigma_focal_px, sigma_focal_px, 1e-6, sigma_principal_px, sigma_principal_px]
+        )
+        return gtsam.PriorFactorCal3_S2(
+            calibration_key, calibration, gtsam.noiseModel.Diagonal.Sigmas(sig)
+        )
+    sig = np.array(
+        [sigma_focal_px, sigma_focal_px, 1e-6, sigma_principal_px, sigma_principal_px]
+        + [sigma_distortion] * 4
+    )
+    return gtsam.PriorFactorCal3DS2(
+        calibration_key, calibration, gtsam.noiseModel.Diagonal.Sigmas(sig)
+    )

@@ -1,0 +1,443 @@
+"""A frame-camera block (UAV / aerial): pure, validated data, and its GTSAM graph.
+
+Index letters: ``i`` images, ``c`` cameras (intrinsics shared by images), ``j`` ground points,
+``k`` image observations. Every coordinate is in the block's local ENU frame (``frame``), metres;
+image coordinates are in the internal convention (0-based, pixel centre, ``(col, row)``).
+Poses are ``world_from_cam`` (GTSAM's ``wTc``): ``points_enu = R @ points_cam + centre_enu``.
+
+Check points are carried in the block (so that analysis can intersect them) but their image
+observations never enter the graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import gtsam
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.factors.frame import (
+    DEFAULT_TUKEY_C,
+    CalibrationModel,
+    RobustLoss,
+    calibration_from_intrinsics,
+    calibration_model_for,
+    calibration_prior_factor,
+    gcp_prior_factor,
+    gps_factor,
+    projection_factor,
+    robust_noise,
+)
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.observations import PointRole
+from blockgraph.sensors.frame import FrameIntrinsics
+
+__all__ = [
+    "PointRole",
+    "FrameBlock",
+    "FrameGraph",
+    "GraphLosses",
+    "pose_key",
+    "point_key",
+    "calibration_key",
+    "build_frame_graph",
+    "triangulate_points",
+]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+def pose_key(i: int) -> int:
+    """GTSAM key of image ``i``'s ``Pose3 world_from_cam``."""
+    return gtsam.symbol("x", i)
+
+
+def point_key(j: int) -> int:
+    """GTSAM key of ground point ``j``'s ``Point3`` (ENU)."""
+    return gtsam.symbol("p", j)
+
+
+def calibration_key(c: int) -> int:
+    """GTSAM key of camera ``c``'s calibration (only when self-calibrating)."""
+    return gtsam.symbol("k", c)
+
+
+def _array(name: str, value: ArrayLike, shape: tuple[int, ...], dtype: type = float) -> NDArray:
+    arr = np.array(value, dtype=dtype)
+    if arr.shape != shape:
+        raise InvalidInputError(f"FrameBlock.{name}: expected shape {shape}, got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class FrameBlock:
+    """Images, cameras, ground points, observations and GPS of a frame-camera block.
+
+    Images (I): ``image_names``, ``camera_index (I,)`` into ``cameras`` (C intrinsics),
+    ``world_from_cam_rotation (I, 3, 3)`` and ``centre_enu (I, 3)`` — the initial poses.
+    GPS (per image, NaN rows for images without GPS): ``gps_enu (I, 3)`` antenna positions,
+    ``gps_sigma_h_m, gps_sigma_v_m (I,)``; ``lever_arm_cam (3,)`` antenna offset in camera axes.
+    Points (J): ``point_names``, ``point_roles``, ``points_enu (J, 3)`` initial values,
+    ``control_enu (J, 3)`` surveyed coordinates (NaN for ties), ``control_sigma_h_m,
+    control_sigma_v_m (J,)``.
+    Observations (K): ``obs_image (K,)``, ``obs_point (K,)``, ``obs_uv_px (K, 2)``,
+    ``obs_sigma_px (K,)``; one observation per (image, point) pair.
+    """
+
+    frame: LocalFrame
+    image_names: tuple[str, ...]
+    cameras: tuple[FrameIntrinsics, ...]
+    camera_index: I64
+    world_from_cam_rotation: F64
+    centre_enu: F64
+    point_names: tuple[str, ...]
+    point_roles: tuple[PointRole, ...]
+    points_enu: F64
+    control_enu: F64
+    control_sigma_h_m: F64
+    control_sigma_v_m: F64
+    obs_image: I64
+    obs_point: I64
+    obs_uv_px: F64
+    obs_sigma_px: F64
+    gps_enu: F64
+    gps_sigma_h_m: F64
+    gps_sigma_v_m: F64
+    lever_arm_cam: F64 = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        n_i, n_j = len(self.image_names), len(self.point_names)
+        n_k = int(np.asarray(self.obs_image).size)
+        if len(set(self.image_names)) != n_i:
+            raise InvalidInputError("FrameBlock.image_names: duplicate image names")
+        if len(set(self.point_names)) != n_j:
+            raise InvalidInputError("FrameBlock.point_names: duplicate point names")
+        if len(self.point_roles) != n_j:
+            raise InvalidInputError(
+                f"FrameBlock.point_roles: {len(self.point_roles)} roles for {n_j} points"
+            )
+        if not self.cameras:
+            raise InvalidInputError("FrameBlock.cameras: at least one camera is required")
+        spec = {
+            "camera_index": ((n_i,), np.int64),
+            "world_from_cam_rotation": ((n_i, 3, 3), float),
+            "centre_enu": ((n_i, 3), float),
+            "points_enu": ((n_j, 3), float),
+            "control_enu": ((n_j, 3), float),
+            "control_sigma_h_m": ((n_j,), float),
+            "control_sigma_v_m": ((n_j,), float),
+            "obs_image": ((n_k,), np.int64),
+            "obs_point": ((n_k,), np.int64),
+            "obs_uv_px": ((n_k, 2), float),
+            "obs_sigma_px": ((n_k,), float),
+            "gps_enu": ((n_i, 3), float),
+            "gps_sigma_h_m": ((n_i,), float),
+            "gps_sigma_v_m": ((n_i,), float),
+            "lever_arm_cam": ((3,), float),
+        }
+        for name, (shape, dtype) in spec.items():
+            object.__setattr__(self, name, _array(name, getattr(self, name), shape, dtype))
+        if n_i and (self.camera_index.min() < 0 or self.camera_index.max() >= len(self.cameras)):
+            raise InvalidInputError("FrameBlock.camera_index: index out of range of cameras")
+        if n_k:
+            if self.obs_image.min() < 0 or self.obs_image.max() >= n_i:
+                raise InvalidInputError("FrameBlock.obs_image: image index out of range")
+            if self.obs_point.min() < 0 or self.obs_point.max() >= n_j:
+                raise InvalidInputError("FrameBlock.obs_point: point index out of range")
+            pair = self.obs_image * max(n_j, 1) + self.obs_point
+            uniq, counts = np.unique(pair, return_counts=True)
+            if (counts > 1).any():
+                k = int(uniq[counts > 1][0])
+                raise InvalidInputError(
+                    f"FrameBlock: duplicate observation of point {self.point_names[k % n_j]!r} "
+                    f"in image {self.image_names[k // n_j]!r}"
+                )
+        for name in ("world_from_cam_rotation", "centre_enu", "obs_uv_px"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise InvalidInputError(f"FrameBlock.{name}: values must be finite")
+        if not (np.isfinite(self.obs_sigma_px).all() and (self.obs_sigma_px > 0).all()):
+            raise InvalidInputError("FrameBlock.obs_sigma_px: sigmas must be positive and finite")
+        ctrl = self.control_mask
+        has = np.isfinite(self.control_enu).all(axis=1)
+        if (ctrl & ~has).any():
+            j = int(np.flatnonzero(ctrl & ~has)[0])
+            raise InvalidInputError(
+                f"FrameBlock: {self.point_roles[j].value} point {self.point_names[j]!r} has no coordinates"
+            )
+        sig_ok = (self.control_sigma_h_m > 0) & (self.control_sigma_v_m > 0)
+        if (self.gcp_mask & ~sig_ok).any():
+            j = int(np.flatnonzero(self.gcp_mask & ~sig_ok)[0])
+            raise InvalidInputError(
+                f"FrameBlock: GCP {self.point_names[j]!r} needs positive sigmas"
+            )
+        g = self.has_gps
+        partial = np.isfinite(self.gps_enu).any(axis=1) & ~g
+        if partial.any():
+            raise InvalidInputError(
+                f"FrameBlock.gps_enu: image {self.image_names[int(np.flatnonzero(partial)[0])]!r} has partial GPS"
+            )
+
+    # ------------------------------------------------------------------ views
+    @property
+    def n_images(self) -> int:
+        return len(self.image_names)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.point_names)
+
+    def _role_mask(self, role: PointRole) -> NDArray[np.bool_]:
+        return np.array([r is role for r in self.point_roles], dtype=bool).reshape(-1)
+
+    @property
+    def gcp_mask(self) -> NDArray[np.bool_]:
+        return self._role_mask(PointRole.GCP)
+
+    @property
+    def check_mask(self) -> NDArray[np.bool_]:
+        return self._role_mask(PointRole.CHECK)
+
+    @property
+    def tie_mask(self) -> NDArray[np.bool_]:
+        return self._role_mask(PointRole.TIE)
+
+    @property
+    def control_mask(self) -> NDArray[np.bool_]:
+        return self.gcp_mask | self.check_mask
+
+    @property
+    def has_gps(self) -> NDArray[np.bool_]:
+        return (
+            np.isfinite(self.gps_enu).all(axis=1)
+            & (self.gps_sigma_h_m > 0)
+            & (self.gps_sigma_v_m > 0)
+        )
+
+    def image_index(self, name: str) -> int:
+        try:
+            return self.image_names.index(name)
+        except ValueError:
+            raise InvalidInputError(f"unknown image {name!r}") from None
+
+    def with_poses(
+        self,
+        world_from_cam_rotation: ArrayLike,
+        centre_enu: ArrayLike,
+        points_enu: ArrayLike | None = None,
+    ) -> FrameBlock:
+        """A copy with other initial poses (and points)."""
+        pts = self.points_enu if points_enu is None else points_enu
+        return replace(
+            self,
+            world_from_cam_rotation=world_from_cam_rotation,
+            centre_enu=centre_enu,
+            points_enu=pts,
+        )
+
+    def with_roles(self, point_roles: tuple[PointRole, ...]) -> FrameBlock:
+        """A copy with other point roles (e.g. a different GCP / check split)."""
+        return replace(self, point_roles=tuple(point_roles))
+
+
+@dataclass(frozen=True)
+class GraphLosses:
+    """Robust loss and threshold per residual family (image, GPS, GCP prior)."""
+
+    image: RobustLoss = RobustLoss.NONE
+    gps: RobustLoss = RobustLoss.NONE
+    gcp: RobustLoss = RobustLoss.NONE
+    threshold: float = DEFAULT_TUKEY_C
+
+    @classmethod
+    def uniform(cls, loss: RobustLoss, threshold: float) -> GraphLosses:
+        return cls(loss, loss, loss, threshold)
+
+
+@dataclass(frozen=True)
+class FrameGraph:
+    """A block's factor graph and the block row of each factor.
+
+    ``obs_rows (F_obs,)`` are observation indices k, ``gps_rows`` image indices i, ``gcp_rows``
+    point indices j, each in factor order; the graph holds the observation factors first, then GPS,
+    then GCP priors, then calibration priors. ``point_used (J,)`` marks points with a variable.
+    """
+
+    graph: gtsam.NonlinearFactorGraph
+    obs_rows: I64
+    gps_rows: I64
+    gcp_rows: I64
+    point_used: NDArray[np.bool_]
+    calibration_models: tuple[CalibrationModel, ...]
+    self_calibrate: bool
+
+
+def used_observations(block: FrameBlock) -> NDArray[np.bool_]:
+    """Observations that enter the graph: not of check points, and of points that are
+    determined (ties seen by ≥ 2 images, GCPs seen by ≥ 1)."""
+    k_ok = ~block.check_mask[block.obs_point]
+    counts = np.bincount(block.obs_point[k_ok], minlength=block.n_points)
+    determined = (block.tie_mask & (counts >= 2)) | (block.gcp_mask & (counts >= 1))
+    return k_ok & determined[block.obs_point]
+
+
+def build_frame_graph(
+    block: FrameBlock,
+    losses: GraphLosses = GraphLosses(),
+    self_calibrate: bool = False,
+    calibration_sigma_focal_px: float | None = None,
+) -> FrameGraph:
+    """The GTSAM graph of ``block``: one built-in factor per observation, GPS prior and GCP prior.
+
+    Raises :class:`UnderconstrainedError` when the datum is not fixed (fewer than 3 images with
+    GPS and fewer than 3 GCPs with observations) or when an image has no usable observation.
+    """
+    k_used = used_observations(block)
+    obs_rows = np.flatnonzero(k_used)
+    gps_rows = np.flatnonzero(block.has_gps)
+    obs_points = block.obs_point[obs_rows]
+    point_used = np.zeros(block.n_points, dtype=bool)
+    point_used[obs_points] = True
+    gcp_rows = np.flatnonzero(block.gcp_mask & point_used)
+    seen = np.bincount(block.obs_image[obs_rows], minlength=block.n_images)
+    if (seen == 0).any():
+        free = [f"{block.image_names[i]}.pose" for i in np.flatnonzero(seen == 0)]
+        raise UnderconstrainedError(f"{len(free)} images have no usable observation", free)
+    if len(gps_rows) < 3 and len(gcp_rows) < 3:
+        raise UnderconstrainedError(
+            f"the datum is not fixed: {len(gps_rows)} images with GPS and {len(gcp_rows)} observed GCPs "
+            "(need 3 of either)",
+            ["datum.translation", "datum.rotation", "datum.scale"],
+        )
+    models = tuple(calibration_model_for(cam, self_calibrate) for cam in block.cameras)
+    cals = [calibration_from_intrinsics(cam, m) for cam, m in zip(block.cameras, models)]
+    graph = gtsam.NonlinearFactorGraph()
+    unit_noise: dict[float, gtsam.noiseModel.Base] = {}
+    img = block.obs_image[obs_rows]
+    cam_of = block.camera_index[img]
+    for k, i, j, c in zip(obs_rows.tolist(), img.tolist(), obs_points.tolist(), cam_of.tolist()):
+        s = float(block.obs_sigma_px[k])
+        noise = unit_noise.get(s)
+        if noise is None:
+            noise = robust_noise(
+                gtsam.noiseModel.Isotropic.Sigma(2, s), losses.image, losses.threshold
+            )
+            unit_noise[s] = noise
+        graph.add(
+            projection_factor(
+                block.obs_uv_px[k],
+                noise,
+                pose_key(i),
+                point_key(j),
+                cals[c],
+                calibration_key(c) if self_calibrate else None,
+            )
+        )
+    for i in gps_rows.tolist():
+        graph.add(
+            gps_factor(
+                pose_key(i),
+                block.gps_enu[i],
+                float(block.gps_sigma_h_m[i]),
+                float(block.gps_sigma_v_m[i]),
+                block.lever_arm_cam,
+                losses.gps,
+                losses.threshold,
+            )
+        )
+    for j in gcp_rows.tolist():
+        graph.add(
+            gcp_prior_factor(
+                point_key(j),
+                block.control_enu[j],
+                float(block.control_sigma_h_m[j]),
+                float(block.control_sigma_v_m[j]),
+                losses.gcp,
+                losses.threshold,
+            )
+        )
+    if self_calibrate:
+        for c, cal in enumerate(cals):
+            focal = block.cameras[c].fx_px
+            sf = (
+                calibration_sigma_focal_px
+                if calibration_sigma_focal_px is not None
+                else 0.2 * focal
+            )
+            graph.add(calibration_prior_factor(calibration_key(c), cal, sf, 0.05 * focal))
+    return FrameGraph(graph, obs_rows, gps_rows, gcp_rows, point_used, models, self_calibrate)
+
+
+def initial_values(
+    block: FrameBlock, fgraph: FrameGraph, intrinsics: tuple[FrameIntrinsics, ...] | None = None
+) -> gtsam.Values:
+    """``gtsam.Values`` with the block's initial poses, used points and (self-calibration) cameras."""
+    values = gtsam.Values()
+    for i in range(block.n_images):
+        values.insert(
+            pose_key(i),
+            gtsam.Pose3(gtsam.Rot3(block.world_from_cam_rotation[i]), block.centre_enu[i]),
+        )
+    for j in np.flatnonzero(fgraph.point_used).tolist():
+        values.insert(point_key(j), block.points_enu[j])
+    if fgraph.self_calibrate:
+        cams = intrinsics if intrinsics is not None else block.cameras
+        for c, (cam, m) in enumerate(zip(cams, fgraph.calibration_models)):
+            values.insert(calibration_key(c), calibration_from_intrinsics(cam, m))
+    return values
+
+
+def triangulate_points(
+    block: FrameBlock,
+    world_from_cam_rotation: ArrayLike | None = None,
+    centre_enu: ArrayLike | None = None,
+    cameras: tuple[FrameIntrinsics, ...] | None = None,
+    obs_mask: ArrayLike | None = None,
+) -> tuple[F64, NDArray[np.int64]]:
+    """Multi-ray forward intersection of every point (least-squares ray midpoint), vectorised.
+
+    Uses the block's (or the given) poses and intrinsics and the observations in ``obs_mask``
+    (default all). Returns ``points_enu (J, 3)`` (NaN with fewer than 2 rays or degenerate
+    geometry) and ``n_rays (J,)``.
+    """
+    rot = (
+        block.world_from_cam_rotation
+        if world_from_cam_rotation is None
+        else np.asarray(world_from_cam_rotation, float)
+    )
+    cen = block.centre_enu if centre_enu is None else np.asarray(centre_enu, float)
+    cams = block.cameras if cameras is None else cameras
+    mask = np.ones(block.obs_image.size, bool) if obs_mask is None else np.asarray(obs_mask, bool)
+    k = np.flatnonzero(mask)
+    i, j = block.obs_image[k], block.obs_point[k]
+    uv = block.obs_uv_px[k]
+    dirs_cam = np.empty((k.size, 3))
+    cam_of = block.camera_index[i]
+    for c, cam in enumerate(cams):
+        sel = cam_of == c
+        if not sel.any():
+            continue
+        xd = (uv[sel, 0] - cam.cx_px) / cam.fx_px
+        yd = (uv[sel, 1] - cam.cy_px) / cam.fy_px
+        x, y = cam.distortion.undistort(xd, yd)
+        dirs_cam[sel] = np.column_stack([x, y, np.ones_like(x)])
+    d = np.einsum("kab,kb->ka", rot[i], dirs_cam)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ok = np.isfinite(d).all(axis=1)
+    d, i, j = d[ok], i[ok], j[ok]
+    proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]  # (K,3,3) I - d d^T
+    a = np.zeros((block.n_points, 3, 3))
+    b = np.zeros((block.n_points, 3))
+    np.add.at(a, j, proj)
+    np.add.at(b, j, np.einsum("kab,kb->ka", proj, cen[i]))
+    n_rays = np.bincount(j, minlength=block.n_points)
+    out = np.full((block.n_points, 3), np.nan)
+    good = n_rays >= 2
+    if good.any():
+        cond = np.linalg.cond(a[good])
+        sub = np.flatnonzero(good)[cond < 1e8]
+        out[sub] = np.linalg.solve(a[sub], b[sub][:, :, None])[:, :, 0]
+    return out, n_rays

@@ -1,0 +1,389 @@
+"""Robust bundle adjustment of a :class:`~blockgraph.graphs.frame_block.FrameBlock`.
+
+Plain Tukey from a poor start can lock onto a wrong minimum (measured in issue 5: 15 px RMSE
+from a 22 px start), so the robust loss is reached through a schedule: an L2 solve, then Huber,
+then Tukey, each Levenberg–Marquardt run starting from the previous optimum (graduated
+robustness). GTSAM's graduated non-convexity (``GncLMOptimizer`` with a truncated-least-squares
+loss) is the alternative strategy. All factors are GTSAM C++ built-ins, so the optimiser never
+calls back into Python.
+
+Outliers are flagged after the final stage from the whitened residual norm
+``‖Σ^{-1/2} r‖ > outlier_threshold`` (default the Tukey constant 4.685) for every image
+observation, GPS prior and GCP prior, whatever the loss.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, replace
+from enum import Enum
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import ConvergenceError, InvalidInputError, closest_key_hint
+from blockgraph.factors.frame import (
+    DEFAULT_HUBER_K,
+    DEFAULT_TUKEY_C,
+    RobustLoss,
+    intrinsics_from_calibration,
+    intrinsics_vector,
+    project_points,
+)
+from blockgraph.graphs.frame_block import (
+    FrameBlock,
+    FrameGraph,
+    GraphLosses,
+    build_frame_graph,
+    calibration_key,
+    initial_values,
+    point_key,
+    pose_key,
+)
+from blockgraph.sensors.frame import FrameIntrinsics
+
+__all__ = [
+    "RobustStrategy",
+    "Termination",
+    "FrameAdjustOptions",
+    "StageReport",
+    "FrameAdjustmentResult",
+    "adjust_frame_block",
+    "evaluate_block",
+]
+
+log = logging.getLogger(__name__)
+F64 = NDArray[np.float64]
+B = NDArray[np.bool_]
+
+
+class RobustStrategy(Enum):
+    """How the robust loss is reached: a loss schedule (L2 → Huber → Tukey) or GTSAM's GNC."""
+
+    SCHEDULE = "schedule"
+    GNC = "gnc"
+
+    @classmethod
+    def parse(cls, text: str) -> RobustStrategy:
+        key = text.strip().lower()
+        try:
+            return cls(key)
+        except ValueError:
+            valid = [m.value for m in cls]
+            raise InvalidInputError(
+                f"unknown robust strategy {text!r}{closest_key_hint(key, valid)}"
+            ) from None
+
+
+class Termination(Enum):
+    """Why the last optimisation stage stopped."""
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+
+
+@dataclass(frozen=True)
+class FrameAdjustOptions:
+    """Solver options (separate from the block).
+
+    ``robust``: the final loss (NONE: L2 only; HUBER: L2 → Huber; TUKEY: L2 → Huber → Tukey).
+    ``robust_gps`` / ``robust_gcp``: apply the loss to GPS and GCP priors too. ``huber_k`` and
+    ``tukey_c`` are thresholds on whitened residual norms. ``max_iterations`` is per stage.
+    ``ordering``: GTSAM elimination ordering, ``"METIS"`` or ``"COLAMD"``.
+    """
+
+    robust: RobustLoss = RobustLoss.TUKEY
+    strategy: RobustStrategy = RobustStrategy.SCHEDULE
+    huber_k: float = DEFAULT_HUBER_K
+    tukey_c: float = DEFAULT_TUKEY_C
+    outlier_threshold: float = DEFAULT_TUKEY_C
+    robust_gps: bool = True
+    robust_gcp: bool = True
+    self_calibrate: bool = False
+    max_iterations: int = 100
+    relative_error_tol: float = 1e-10
+    absolute_error_tol: float = 1e-10
+    ordering: str = "METIS"
+
+    def __post_init__(self) -> None:
+        for name in ("huber_k", "tukey_c", "outlier_threshold", "relative_error_tol"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InvalidInputError(f"FrameAdjustOptions.{name} must be positive, got {v}")
+        if self.max_iterations < 1:
+            raise InvalidInputError(
+                f"FrameAdjustOptions.max_iterations must be >= 1, got {self.max_iterations}"
+            )
+        if self.ordering not in ("METIS", "COLAMD"):
+            raise InvalidInputError(
+                f"FrameAdjustOptions.ordering must be METIS or COLAMD, got {self.ordering!r}"
+            )
+
+
+@dataclass(frozen=True)
+class StageReport:
+    """One optimisation stage: its loss, LM iterations and costs (GTSAM error = ½‖r‖² robustified)."""
+
+    loss: str
+    iterations: int
+    initial_cost: float
+    final_cost: float
+
+
+@dataclass(frozen=True)
+class FrameAdjustmentResult:
+    """Adjusted block state and per-residual diagnostics.
+
+    ``world_from_cam_rotation (I, 3, 3)``, ``centre_enu (I, 3)``, ``points_enu (J, 3)`` (NaN for
+    points without a variable, e.g. check points), ``cameras`` (adjusted intrinsics).
+    Image observations ``(K, ...)``: ``obs_residual_px`` measured − predicted, ``obs_used`` (in the
+    graph), ``obs_weight`` (final robust weight, 0 when unused), ``obs_outlier``.
+    GPS ``(I, ...)``: ``gps_residual_enu`` measured − adjusted antenna (NaN without GPS),
+    ``gps_outlier``. GCP priors ``(J, ...)``: ``gcp_residual_enu`` surveyed − adjusted,
+    ``gcp_outlier`` (False for non-GCPs).
+    """
+
+    block: FrameBlock
+    options: FrameAdjustOptions
+    world_from_cam_rotation: F64
+    centre_enu: F64
+    points_enu: F64
+    cameras: tuple[FrameIntrinsics, ...]
+    termination: Termination
+    iterations: int
+    initial_cost: float
+    final_cost: float
+    stages: tuple[StageReport, ...]
+    obs_residual_px: F64
+    obs_used: B
+    obs_weight: F64
+    obs_outlier: B
+    gps_residual_enu: F64
+    gps_outlier: B
+    gcp_residual_enu: F64
+    gcp_outlier: B
+    solve_s: float
+
+    def adjusted_block(self) -> FrameBlock:
+        """The input block with the adjusted poses, points and intrinsics as initial values."""
+        pts = np.where(np.isfinite(self.points_enu), self.points_enu, self.block.points_enu)
+        return replace(
+            self.block,
+            world_from_cam_rotation=self.world_from_cam_rotation,
+            centre_enu=self.centre_enu,
+            points_enu=pts,
+            cameras=self.cameras,
+        )
+
+
+def _weights(norm: F64, loss: RobustLoss, threshold: float) -> F64:
+    if loss is RobustLoss.NONE:
+        return np.ones_like(norm)
+    if loss is RobustLoss.HUBER:
+        with np.errstate(divide="ignore"):
+            return np.where(norm <= threshold, 1.0, threshold / norm)
+    return np.where(norm <= threshold, (1.0 - (norm / threshold) ** 2) ** 2, 0.0)
+
+
+def _stage_losses(opts: FrameAdjustOptions) -> list[GraphLosses]:
+    chain = {
+        RobustLoss.NONE: [RobustLoss.NONE],
+        RobustLoss.HUBER: [RobustLoss.NONE, RobustLoss.HUBER],
+    }
+    seq = chain.get(opts.robust, [RobustLoss.NONE, RobustLoss.HUBER, RobustLoss.TUKEY])
+    out = []
+    for loss in seq:
+        thr = opts.huber_k if loss is RobustLoss.HUBER else opts.tukey_c
+        out.append(
+            GraphLosses(
+                image=loss,
+                gps=loss if opts.robust_gps else RobustLoss.NONE,
+                gcp=loss if opts.robust_gcp else RobustLoss.NONE,
+                threshold=thr,
+            )
+        )
+    return out
+
+
+def _lm_params(opts: FrameAdjustOptions) -> gtsam.LevenbergMarquardtParams:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(opts.max_iterations)
+    params.setRelativeErrorTol(opts.relative_error_tol)
+    params.setAbsoluteErrorTol(opts.absolute_error_tol)
+    params.setOrderingType(opts.ordering)
+    return params
+
+
+def _unpack(
+    block: FrameBlock, fgraph: FrameGraph, values: gtsam.Values
+) -> tuple[F64, F64, F64, tuple[FrameIntrinsics, ...]]:
+    rot = np.empty((block.n_images, 3, 3))
+    cen = np.empty((block.n_images, 3))
+    for i in range(block.n_images):
+        pose = values.atPose3(pose_key(i))
+        rot[i] = pose.rotation().matrix()
+        cen[i] = pose.translation()
+    pts = np.full((block.n_points, 3), np.nan)
+    for j in np.flatnonzero(fgraph.point_used).tolist():
+        pts[j] = values.atPoint3(point_key(j))
+    cams = block.cameras
+    if fgraph.self_calibrate:
+        new = []
+        for c, cam in enumerate(block.cameras):
+            key = calibration_key(c)
+            cal = (
+                values.atCal3DS2(key)
+                if fgraph.calibration_models[c].value == "brown"
+                else values.atCal3_S2(key)
+            )
+            new.append(intrinsics_from_calibration(cal, cam))
+        cams = tuple(new)
+    return rot, cen, pts, cams
+
+
+def evaluate_block(
+    block: FrameBlock,
+    world_from_cam_rotation: F64,
+    centre_enu: F64,
+    points_enu: F64,
+    cameras: tuple[FrameIntrinsics, ...],
+) -> tuple[F64, F64, F64]:
+    """Residuals of a block state, vectorised (numpy, no GTSAM).
+
+    Returns ``obs_residual_px (K, 2)`` (measured − projected; NaN where the point is NaN or
+    behind the camera), ``gps_residual_enu (I, 3)`` (measured − antenna) and
+    ``gcp_residual_enu (J, 3)`` (surveyed − ``points_enu``; NaN for ties).
+    """
+    i, j = block.obs_image, block.obs_point
+    q = np.array([intrinsics_vector(c) for c in cameras])[block.camera_index[i]]
+    uv, _ = project_points(world_from_cam_rotation[i], centre_enu[i], points_enu[j], q)
+    obs_res = block.obs_uv_px - uv
+    antenna = centre_enu + np.einsum("iab,b->ia", world_from_cam_rotation, block.lever_arm_cam)
+    gps_res = block.gps_enu - antenna
+    gcp_res = block.control_enu - points_enu
+    return obs_res, gps_res, gcp_res
+
+
+def _whitened_enu(res: F64, sigma_h: F64, sigma_v: F64) -> F64:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt((res[:, 0] ** 2 + res[:, 1] ** 2) / sigma_h**2 + res[:, 2] ** 2 / sigma_v**2)
+
+
+def adjust_frame_block(
+    block: FrameBlock, options: FrameAdjustOptions = FrameAdjustOptions()
+) -> FrameAdjustmentResult:
+    """Adjust ``block`` (poses, used points and, with self-calibration, intrinsics).
+
+    Raises :class:`~blockgraph.errors.UnderconstrainedError` for a block without datum and
+    :class:`~blockgraph.errors.ConvergenceError` if the cost becomes non-finite.
+    """
+    t0 = time.perf_counter()
+    stages: list[StageReport] = []
+    values: gtsam.Values | None = None
+    fgraph: FrameGraph | None = None
+    termination = Termination.CONVERGED
+    gnc_weights: F64 | None = None
+    if options.strategy is RobustStrategy.GNC and options.robust is not RobustLoss.NONE:
+        fgraph = build_frame_graph(block, GraphLosses(), options.self_calibrate)
+        values = initial_values(block, fgraph)
+        # Start GNC from the L2 optimum (GNC's convex surrogate needs a reasonable linearisation point).
+        lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options))
+        e0 = fgraph.graph.error(values)
+        values = lm.optimize()
+        stages.append(StageReport("none", lm.iterations(), e0, fgraph.graph.error(values)))
+        gparams = gtsam.GncLMParams(_lm_params(options))
+        gparams.setLossType(gtsam.GncLossType.TLS)
+        n_obs = len(fgraph.obs_rows)
+        n_fac = fgraph.graph.size()
+        if not options.robust_gcp or not options.robust_gps:
+            known = []
+            if not options.robust_gps:
+                known += list(range(n_obs, n_obs + len(fgraph.gps_rows)))
+            if not options.robust_gcp:
+                known += list(
+                    range(
+                        n_obs + len(fgraph.gps_rows),
+                        n_obs + len(fgraph.gps_rows) + len(fgraph.gcp_rows),
+                    )
+                )
+            gparams.setKnownInliers(known)
+        gnc = gtsam.GncLMOptimizer(fgraph.graph, values, gparams)
+        # TLS: a factor is an inlier when ½‖r‖² ≤ ½ c² (c on the whitened norm).
+        gnc.setInlierCostThresholds(0.5 * options.tukey_c**2)
+        e1 = fgraph.graph.error(values)
+        values = gnc.optimize()
+        gnc_weights = np.asarray(gnc.getWeights(), dtype=float)[:n_fac]
+        stages.append(StageReport("gnc-tls", -1, e1, fgraph.graph.error(values)))
+    else:
+        for losses in _stage_losses(options):
+            fgraph = build_frame_graph(block, losses, options.self_calibrate)
+            if values is None:
+                values = initial_values(block, fgraph)
+            lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options))
+            e0 = fgraph.graph.error(values)
+            values = lm.optimize()
+            e1 = fgraph.graph.error(values)
+            if not np.isfinite(e1):
+                raise ConvergenceError(f"stage {losses.image.value}: cost became non-finite")
+            termination = (
+                Termination.MAX_ITERATIONS
+                if lm.iterations() >= options.max_iterations
+                else Termination.CONVERGED
+            )
+            stages.append(StageReport(losses.image.value, lm.iterations(), e0, e1))
+            log.info(
+                "stage %s: %d iterations, cost %.6g -> %.6g",
+                losses.image.value,
+                lm.iterations(),
+                e0,
+                e1,
+            )
+    assert fgraph is not None and values is not None  # noqa: S101 (internal invariant)
+    solve_s = time.perf_counter() - t0
+    rot, cen, pts, cams = _unpack(block, fgraph, values)
+    obs_res, gps_res, gcp_res = evaluate_block(block, rot, cen, pts, cams)
+    used = np.zeros(block.obs_image.size, bool)
+    used[fgraph.obs_rows] = True
+    thr = options.outlier_threshold
+    obs_norm = np.linalg.norm(obs_res, axis=1) / block.obs_sigma_px
+    obs_outlier = used & ~(obs_norm <= thr)
+    gps_norm = _whitened_enu(gps_res, block.gps_sigma_h_m, block.gps_sigma_v_m)
+    gps_outlier = np.zeros(block.n_images, bool)
+    gps_outlier[fgraph.gps_rows] = ~(gps_norm[fgraph.gps_rows] <= thr)
+    gcp_norm = _whitened_enu(gcp_res, block.control_sigma_h_m, block.control_sigma_v_m)
+    gcp_outlier = np.zeros(block.n_points, bool)
+    gcp_outlier[fgraph.gcp_rows] = ~(gcp_norm[fgraph.gcp_rows] <= thr)
+    weight = np.zeros(block.obs_image.size)
+    if gnc_weights is not None:
+        weight[fgraph.obs_rows] = gnc_weights[: len(fgraph.obs_rows)]
+        gnc_gps = gnc_weights[len(fgraph.obs_rows) : len(fgraph.obs_rows) + len(fgraph.gps_rows)]
+        gps_outlier[fgraph.gps_rows] |= gnc_gps < 0.5
+        obs_outlier |= used & (weight < 0.5)
+    else:
+        last = _stage_losses(options)[-1]
+        weight[fgraph.obs_rows] = _weights(obs_norm[fgraph.obs_rows], last.image, last.threshold)
+    gps_res[~block.has_gps] = np.nan
+    return FrameAdjustmentResult(
+        block=block,
+        options=options,
+        world_from_cam_rotation=rot,
+        centre_enu=cen,
+        points_enu=pts,
+        cameras=cams,
+        termination=termination,
+        iterations=int(sum(max(s.iterations, 0) for s in stages)),
+        initial_cost=stages[0].initial_cost,
+        final_cost=stages[-1].final_cost,
+        stages=tuple(stages),
+        obs_residual_px=obs_res,
+        obs_used=used,
+        obs_weight=weight,
+        obs_outlier=obs_outlier,
+        gps_residual_enu=gps_res,
+        gps_outlier=gps_outlier,
+        gcp_residual_enu=gcp_res,
+        gcp_outlier=gcp_outlier,
+        solve_s=solve_s,
+    )
