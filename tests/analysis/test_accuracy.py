@@ -1,0 +1,73 @@
+"""Check-point accuracy: known model errors give the expected pixel and metre RMSEs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from blockgraph.analysis.accuracy import point_errors, summarise
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.sensors.rpc.correction import CorrectedRpc
+from tests.sensors.test_intersection import _stereo
+
+
+def _block(n=50, seed=0):
+    rng = np.random.default_rng(seed)
+    models = _stereo(rng)
+    a = models["a"]
+    lon = a.lon_off + 0.6 * a.lon_scale * rng.uniform(-1, 1, n)
+    lat = a.lat_off + 0.6 * a.lat_scale * rng.uniform(-1, 1, n)
+    h = a.h_off + 0.5 * a.h_scale * rng.uniform(-1, 1, n)
+    ids = tuple(f"c{j}" for j in range(n))
+    roles = tuple(PointRole.CHECK if j % 2 else PointRole.GCP for j in range(n))
+    pts = GroundPoints(ids, roles, lon, lat, h, np.full(n, np.nan), np.full(n, np.nan))
+    image, point, col, row = [], [], [], []
+    for name, m in models.items():
+        c, r = m.image_from_ground(lon, lat, h)
+        image += [name] * n
+        point += list(ids)
+        col.append(c)
+        row.append(r)
+    # One extra single-ray check point, seen only in image a.
+    obs = ImageObservations(
+        tuple(image), tuple(point), np.concatenate(col), np.concatenate(row), np.ones(2 * n)
+    )
+    return models, pts, obs, LocalFrame(a.lon_off, a.lat_off, a.h_off)
+
+
+def test_exact_models_give_zero_errors() -> None:
+    models, pts, obs, frame = _block()
+    err = point_errors(models, pts, obs, frame)
+    s = summarise(err, PointRole.CHECK)
+    assert s.count == 25 and s.n_observations == 50
+    assert s.rmse_px < 1e-6 and s.rmse_3d_m < 1e-4
+
+
+def test_known_shift_in_one_image_shows_in_pixels_and_metres() -> None:
+    models, pts, obs, frame = _block()
+    shifted = dict(models)
+    shifted["a"] = CorrectedRpc.from_affine(models["a"], np.array([[2.0, 0, 0], [0.0, 0, 0]]))
+    err = point_errors(shifted, pts, obs, frame)
+    s = summarise(err, PointRole.CHECK)
+    # Image a's residuals are -2 px in col, image b's are 0: rmse_col = sqrt(4/2).
+    assert np.isclose(s.rmse_col_px, np.sqrt(2.0), atol=1e-6)
+    assert s.rmse_row_px < 1e-6
+    # Ground error: the two rays disagree by 2 px across track; least squares splits it, so the
+    # point moves east by about one ground pixel (0.2 deg of longitude over 20000 columns).
+    gsd_x_m = 0.2 * 111_320.0 * np.cos(np.radians(52.5)) / 20000.0
+    assert abs(s.rmse_x_m - gsd_x_m) < 0.1 * gsd_x_m
+    assert s.rmse_y_m < 0.1 * s.rmse_x_m
+    g = summarise(err, PointRole.GCP)
+    assert g.count == 25
+    d = s.as_dict()
+    assert set(d) >= {
+        "count",
+        "rmse_col_px",
+        "rmse_row_px",
+        "rmse_px",
+        "rmse_x_m",
+        "rmse_y_m",
+        "rmse_plane_m",
+        "rmse_h_m",
+        "rmse_3d_m",
+    }
