@@ -313,12 +313,16 @@ def build_frame_graph(
             ["datum.translation", "datum.rotation", "datum.scale"],
         )
     models = tuple(calibration_model_for(cam, self_calibrate) for cam in block.cameras)
-    cals = [calibration_from_intrinsics(cam, m) for cam, m in zip(block.cameras, models)]
+    cals = [
+        calibration_from_intrinsics(cam, m) for cam, m in zip(block.cameras, models, strict=True)
+    ]
     graph = gtsam.NonlinearFactorGraph()
     unit_noise: dict[float, gtsam.noiseModel.Base] = {}
     img = block.obs_image[obs_rows]
     cam_of = block.camera_index[img]
-    for k, i, j, c in zip(obs_rows.tolist(), img.tolist(), obs_points.tolist(), cam_of.tolist()):
+    for k, i, j, c in zip(
+        obs_rows.tolist(), img.tolist(), obs_points.tolist(), cam_of.tolist(), strict=True
+    ):
         s = float(block.obs_sigma_px[k])
         noise = unit_noise.get(s)
         if noise is None:
@@ -385,7 +389,7 @@ def initial_values(
         values.insert(point_key(j), block.points_enu[j])
     if fgraph.self_calibrate:
         cams = intrinsics if intrinsics is not None else block.cameras
-        for c, (cam, m) in enumerate(zip(cams, fgraph.calibration_models)):
+        for c, (cam, m) in enumerate(zip(cams, fgraph.calibration_models, strict=True)):
             values.insert(calibration_key(c), calibration_from_intrinsics(cam, m))
     return values
 

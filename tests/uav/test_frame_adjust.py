@@ -45,7 +45,7 @@ def test_numpy_projection_matches_gtsam_factor():
     rots = [gtsam.Rot3.Expmap(rng.normal(0, 0.3, 3)) for _ in range(n)]
     cens = rng.normal(0, 5, (n, 3))
     pts = []
-    for r, c in zip(rots, cens):
+    for r, c in zip(rots, cens, strict=True):
         pc = np.array([rng.uniform(-3, 3), rng.uniform(-2, 2), rng.uniform(8, 20)])
         pts.append(r.matrix() @ pc + c)
     pts = np.array(pts)
