@@ -1,0 +1,143 @@
+"""Residual plots saved as PNG (matplotlib with the non-interactive Agg backend).
+
+* :func:`residual_vector_map`: image footprints on the ground with the planimetric error vector
+  of each check point / GCP, exaggerated by a scale factor shown in the legend (as in the plates of
+  the virtual-strip paper);
+* :func:`residual_histogram`: distribution of the radial image residuals per role.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.sensors.base import SensorModel
+
+F64 = NDArray[np.float64]
+
+__all__ = ["footprint_enu", "residual_vector_map", "residual_histogram"]
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def footprint_enu(
+    model: SensorModel, frame: LocalFrame, h_m: float | None = None, n: int = 9
+) -> F64:
+    """The image border localised at ``h_m`` (default mid height), as ``(M, 2)`` east/north metres."""
+    e = model.extent()
+    h = 0.5 * (e.h_min_m + e.h_max_m) if h_m is None else h_m
+    t = np.linspace(0.0, 1.0, n)
+    cols = np.concatenate(
+        [
+            e.col_min + t * e.width_px,
+            np.full(n, e.col_max),
+            e.col_max - t * e.width_px,
+            np.full(n, e.col_min),
+        ]
+    )
+    rows = np.concatenate(
+        [
+            np.full(n, e.row_min),
+            e.row_min + t * e.height_px,
+            np.full(n, e.row_max),
+            e.row_max - t * e.height_px,
+        ]
+    )
+    lon, lat = model.ground_from_image(cols, rows, np.full(cols.size, h))
+    ok = np.isfinite(lon) & np.isfinite(lat)
+    return frame.enu_from_geodetic(lon[ok], lat[ok], np.full(int(ok.sum()), h))[:, :2]
+
+
+def residual_vector_map(
+    path: str | Path,
+    models: Mapping[str, SensorModel],
+    frame: LocalFrame,
+    points_en_m: F64,
+    errors_en_m: F64,
+    labels: list[str],
+    *,
+    title: str = "planimetric residuals (intersected − surveyed)",
+) -> None:
+    """Save a vector map: footprints, and one arrow per point coloured by its label (role)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    for name, m in models.items():
+        fp = footprint_enu(m, frame) / 1000.0
+        if fp.shape[0] >= 3:
+            ax.fill(
+                fp[:, 0], fp[:, 1], facecolor=(0.5, 0.5, 0.5, 0.06), edgecolor="0.3", linewidth=0.8
+            )
+            c = fp.mean(axis=0)
+            ax.text(c[0], c[1], name, fontsize=7, color="0.35", ha="center", va="center")
+    pts = np.asarray(points_en_m, dtype=float) / 1000.0
+    err = np.asarray(errors_en_m, dtype=float)
+    finite = np.isfinite(err).all(axis=1) & np.isfinite(pts).all(axis=1)
+    extent_km = float(np.ptp(pts[finite], axis=0).max()) if finite.sum() > 1 else 1.0
+    max_err = float(np.nanmax(np.hypot(err[finite, 0], err[finite, 1]))) if finite.any() else 0.0
+    # Exaggerate so the largest vector is about 8 % of the block's extent.
+    scale = (0.08 * extent_km * 1000.0 / max_err) if max_err > 0 else 1.0
+    colors = {"check": "tab:red", "gcp": "tab:blue", "tie": "tab:gray"}
+    for lab in dict.fromkeys(labels):
+        sel = finite & np.array([x == lab for x in labels])
+        if not sel.any():
+            continue
+        ax.quiver(
+            pts[sel, 0], pts[sel, 1], err[sel, 0] * scale / 1000.0, err[sel, 1] * scale / 1000.0,
+            angles="xy", scale_units="xy", scale=1.0, color=colors.get(lab, "k"), width=0.003, label=f"{lab} ({int(sel.sum())})",
+        )  # fmt: skip
+        ax.plot(pts[sel, 0], pts[sel, 1], ".", color=colors.get(lab, "k"), markersize=3)
+    if max_err > 0:
+        ref = 10 ** np.floor(np.log10(max_err))
+        ax.plot(
+            [],
+            [],
+            " ",
+            label=f"vectors ×{scale:.0f} (max {max_err:.3g} m; {ref:g} m = {ref * scale / 1000:.3g} km)",
+        )
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (km, local ENU)")
+    ax.set_ylabel("north (km, local ENU)")
+    ax.set_title(title)
+    ax.grid(True, linewidth=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.08), fontsize=8, ncol=2, frameon=False)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def residual_histogram(
+    path: str | Path, radial_px: Mapping[str, F64], *, title: str = "image residuals"
+) -> None:
+    """Save histograms of radial image residuals (px), one series per label."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    vals = [np.asarray(v, dtype=float) for v in radial_px.values()]
+    vals = [v[np.isfinite(v)] for v in vals]
+    top = max((float(v.max()) for v in vals if v.size), default=1.0)
+    bins = np.linspace(0.0, top if top > 0 else 1.0, 40)
+    for (lab, _), v in zip(radial_px.items(), vals, strict=True):
+        if v.size:
+            ax.hist(
+                v,
+                bins=bins,
+                alpha=0.5,
+                label=f"{lab} (n={v.size}, rms {np.sqrt(np.mean(v**2)):.3g} px)",
+            )
+    ax.set_xlabel("radial residual (px)")
+    ax.set_ylabel("observations")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

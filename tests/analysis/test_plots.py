@@ -1,0 +1,25 @@
+"""Plots are written as real PNG images with content."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from blockgraph.analysis.plots import footprint_enu, residual_histogram, residual_vector_map
+from blockgraph.frames.geodesy import LocalFrame
+from tests.sensors.test_intersection import _stereo
+
+
+def test_vector_map_and_histogram_are_pngs(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    models = _stereo(rng)
+    a = models["a"]
+    frame = LocalFrame(a.lon_off, a.lat_off, a.h_off)
+    fp = footprint_enu(a, frame)
+    assert fp.shape[0] == 36 and np.ptp(fp[:, 0]) > 5000  # a ~13 km wide footprint
+    pts = rng.uniform(-5000, 5000, size=(30, 2))
+    err = rng.normal(scale=0.5, size=(30, 2))
+    residual_vector_map(tmp_path / "r.png", models, frame, pts, err, ["check"] * 15 + ["gcp"] * 15)
+    residual_histogram(tmp_path / "h.png", {"check": np.abs(rng.normal(size=100))})
+    for name in ("r.png", "h.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
