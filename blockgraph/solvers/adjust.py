@@ -1,0 +1,294 @@
+"""Batch adjustment of an :class:`RpcBlockProblem`: IRLS stages of Levenberg–Marquardt with Schur.
+
+Per LM iteration the cost is one vectorised linearisation of all factors (one RPC evaluation per
+image, numpy Jacobians), one ``bincount`` assembly of the normal equations, one numpy elimination
+of all ground points and one dense (or GTSAM) factorisation of the small reduced system: linear in
+the number of observations. No GTSAM ``Values`` and no Python callbacks are involved.
+
+Robust estimation (:class:`RobustSchedule`): each stage runs LM to convergence with IRLS weights
+recomputed at every linearisation (the robust cost ``Σ rho`` drives the gain ratio, as GTSAM's
+robust noise models do); the default L2 → Huber → Tukey converges from a poor (20+ px) start.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.factors.bias_prior import BiasPrior
+from blockgraph.factors.linearized import LinearizedFamily
+from blockgraph.factors.robust import RobustSchedule, RobustStage
+from blockgraph.graphs.problem import RpcBlockProblem
+from blockgraph.solvers.covariance import posterior_covariance
+from blockgraph.solvers.lm import LMOptions, ProgressCallback, levenberg_marquardt
+from blockgraph.solvers.rank import check_determined
+from blockgraph.solvers.result import AdjustmentResult, BiasEstimate, StageReport, Timing
+from blockgraph.solvers.schur import (
+    BlockLayout,
+    NormalEquations,
+    ReducedBackend,
+    SchurStep,
+    SchurStructure,
+    damped_step,
+    reduce,
+)
+
+logger = logging.getLogger(__name__)
+
+F64 = NDArray[np.float64]
+
+__all__ = ["SolverOptions", "BlockState", "RpcObjective", "adjust"]
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """How to solve (separate from the problem).
+
+    * ``robust``: IRLS schedule (default L2 → Huber 1.345 → Tukey 4.685);
+    * ``lm``: LM options per stage;
+    * ``backend``: who factorises the reduced system;
+    * ``bias_prior_sigma_px``: if set, a zero-mean weak prior of this sigma on every bias parameter
+      (added unless the problem already has bias priors);
+    * ``rank_rtol``: relative eigenvalue threshold of :func:`~blockgraph.solvers.rank.check_determined`;
+    * ``scale_covariance``: multiply covariances by σ0².
+    """
+
+    robust: RobustSchedule = field(default_factory=RobustSchedule.tukey)
+    lm: LMOptions = field(default_factory=LMOptions)
+    backend: ReducedBackend = ReducedBackend.NUMPY
+    bias_prior_sigma_px: float | None = None
+    rank_rtol: float = 1e-10
+    scale_covariance: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.backend, ReducedBackend):
+            raise InvalidInputError(
+                f"SolverOptions.backend must be a ReducedBackend, got {self.backend!r}"
+            )
+        if self.bias_prior_sigma_px is not None and not self.bias_prior_sigma_px > 0:
+            raise InvalidInputError(
+                f"bias_prior_sigma_px must be positive, got {self.bias_prior_sigma_px}"
+            )
+
+
+@dataclass(frozen=True)
+class BlockState:
+    """Solver state: all bias parameters stacked ``(nb,)`` and ground points ``(J, 3)`` ENU m."""
+
+    theta: F64
+    points_enu: F64
+
+
+class RpcObjective:
+    """:class:`~blockgraph.solvers.lm.LMProblem` for one IRLS stage of an :class:`RpcBlockProblem`."""
+
+    def __init__(self, problem: RpcBlockProblem, stage: RobustStage, backend: ReducedBackend = ReducedBackend.NUMPY,
+                 structure: SchurStructure | None = None) -> None:  # fmt: skip
+        self.problem = problem
+        self.stage = stage
+        self.backend = backend
+        self.layout = BlockLayout(problem.block_dims, problem.n_points)
+        self._off = self.layout.offsets
+        self.structure = structure
+        self.linearize_calls = 0
+
+    def thetas(self, theta: F64) -> list[F64]:
+        return [theta[self._off[g] : self._off[g + 1]] for g in range(len(self._off) - 1)]
+
+    def families(self, state: BlockState, jacobians: bool = True) -> list[LinearizedFamily]:
+        return self.problem.families(
+            state.points_enu, self.thetas(state.theta), jacobians=jacobians
+        )
+
+    def weights_and_cost(self, fams: Sequence[LinearizedFamily]) -> tuple[list[F64], float]:
+        ws, cost = [], 0.0
+        for f in fams:
+            s = f.norms()
+            if f.robust:
+                w, rho = self.stage.weight(s), self.stage.rho(s)
+            else:
+                w, rho = np.ones_like(s), 0.5 * s * s
+            if f.valid is not None:
+                w = np.where(f.valid, w, 0.0)
+                rho = np.where(f.valid, rho, 0.0)
+            ws.append(w)
+            cost += float(np.sum(rho))
+        return ws, cost
+
+    def linearize(self, state: BlockState) -> NormalEquations:
+        fams = self.families(state)
+        if self.structure is None:
+            self.structure = SchurStructure(self.layout, fams)
+        ws, cost = self.weights_and_cost(fams)
+        self.linearize_calls += 1
+        return self.structure.assemble(fams, ws, cost)
+
+    def cost(self, state: BlockState) -> float | None:
+        fams = self.families(state, jacobians=False)
+        for f in fams:
+            if f.valid is not None and not f.valid.all():
+                return None
+        return self.weights_and_cost(fams)[1]
+
+    def step(self, neq: NormalEquations, lam: float) -> SchurStep | None:
+        return damped_step(neq, lam, self.backend, self.problem.point_names)
+
+    def retract(self, state: BlockState, step: SchurStep) -> BlockState:
+        return BlockState(state.theta + step.d_b, state.points_enu + step.d_p)
+
+
+def _with_weak_prior(problem: RpcBlockProblem, sigma_px: float | None) -> RpcBlockProblem:
+    if sigma_px is None or problem.bias_prior is not None:
+        return problem
+    return problem.replace(bias_prior=BiasPrior.weak(problem.block_dims, sigma_px))
+
+
+def _check_structure(problem: RpcBlockProblem) -> None:
+    obs = problem.observations
+    n_obs = np.bincount(obs.point_index, minlength=problem.n_points)
+    has_prior = np.zeros(problem.n_points, dtype=bool)
+    if problem.gcp is not None:
+        has_prior[problem.gcp.point_index] = True
+    lonely = np.flatnonzero((n_obs < 2) & ~has_prior)
+    if lonely.size:
+        names = [problem.point_names[j] for j in lonely]
+        raise UnderconstrainedError(
+            f"{len(names)} point(s) without a ground prior are observed in fewer than two images: "
+            + ", ".join(names[:10])
+            + (" ..." if len(names) > 10 else ""),
+            free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
+        )
+
+
+def adjust(
+    problem: RpcBlockProblem,
+    options: SolverOptions | None = None,
+    *,
+    callback: ProgressCallback | None = None,
+) -> AdjustmentResult:
+    """Adjust bias parameters and ground points; see the module docstring.
+
+    Raises :class:`UnderconstrainedError` (naming the free parameters or points) when the
+    observations and priors do not determine the unknowns.
+    """
+    opts = options or SolverOptions()
+    t_start = time.perf_counter()
+    prob = _with_weak_prior(problem, opts.bias_prior_sigma_px)
+    _check_structure(prob)
+    state = BlockState(
+        np.concatenate(prob.thetas0) if prob.thetas0 else np.zeros(0), prob.points_enu0.copy()
+    )
+    structure: SchurStructure | None = None
+    stages: list[StageReport] = []
+    t_lin = t_sol = 0.0
+    neq: NormalEquations | None = None
+    obj: RpcObjective | None = None
+    for q, stage in enumerate(opts.robust.stages):
+        obj = RpcObjective(prob, stage, opts.backend, structure)
+        if q == 0:
+            neq0 = obj.linearize(state)
+            s0, *_ = reduce(neq0, 0.0, prob.point_names)
+            has_control = (
+                prob.gcp is not None and prob.gcp.size > 0
+            ) or prob.bias_prior is not None
+            check_determined(s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol)
+        state, neq, rep = levenberg_marquardt(obj, state, opts.lm, callback)
+        structure = obj.structure
+        t_lin += rep.linearize_s
+        t_sol += rep.solve_s
+        stages.append(
+            StageReport(
+                stage.loss,
+                stage.threshold,
+                rep.termination,
+                rep.iterations,
+                rep.initial_cost,
+                rep.final_cost,
+            )
+        )
+        logger.info("stage %s(%.3g): %s after %d iterations, cost %.6g -> %.6g", stage.loss.value, stage.threshold,
+                    rep.termination.value, rep.iterations, rep.initial_cost, rep.final_cost)  # fmt: skip
+    assert neq is not None and obj is not None
+    return _result(prob, opts, obj, state, neq, stages, t_start, t_lin, t_sol)
+
+
+def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
+            stages: list[StageReport], t_start: float, t_lin: float, t_sol: float) -> AdjustmentResult:  # fmt: skip
+    t0 = time.perf_counter()
+    fams = obj.families(state, jacobians=False)
+    ws, _ = obj.weights_and_cost(fams)
+    obs = prob.observations
+    k = obs.size
+    rows = obs.family_rows()
+    res_w = np.zeros((k, 2))
+    w_obs = np.zeros(k)
+    used = 0
+    wsum = 0.0
+    for (_model, sel), f, w in zip(rows.items(), fams, ws, strict=False):
+        res_w[sel] = f.residual
+        w_obs[sel] = w
+    for f, w in zip(fams, ws, strict=False):
+        used += int(np.count_nonzero(w > 1e-12)) * f.dim
+        wsum += float(np.sum(w * np.einsum("km,km->k", f.residual, f.residual)))
+    res_px = obs.residual_px(state.points_enu, obj.thetas(state.theta))
+    nq = prob.gcp.size if prob.gcp is not None else 0
+    if nq and prob.gcp is not None:
+        gf = fams[len(rows)]
+        gcp_w = ws[len(rows)]
+        gcp_res = prob.gcp.residual_m(state.points_enu)
+        gcp_out = opts.robust.outliers(gf.norms())
+    else:
+        gcp_w, gcp_res, gcp_out = np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    outliers = opts.robust.outliers(np.sqrt(np.sum(res_w * res_w, axis=1)))
+    n_unknown = obj.layout.n_params + 3 * prob.n_points
+    redundancy = used - n_unknown
+    sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
+    scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
+    cov = posterior_covariance(neq, scale)
+    off = obj.layout.offsets
+    sig_b = np.sqrt(np.maximum(np.diag(cov.bias), 0.0))
+    bias = tuple(
+        BiasEstimate(
+            g.name,
+            g.model,
+            g.model.param_names,
+            state.theta[off[q] : off[q + 1]].copy(),
+            sig_b[off[q] : off[q + 1]].copy(),
+        )
+        for q, g in enumerate(prob.groups)
+    )
+    lon, lat, h = prob.frame.geodetic_from_enu(state.points_enu)
+    t_cov = time.perf_counter() - t0
+    return AdjustmentResult(
+        termination=stages[-1].termination,
+        iterations=sum(s.iterations for s in stages),
+        initial_cost=stages[0].initial_cost,
+        final_cost=stages[-1].final_cost,
+        stages=tuple(stages),
+        residuals_px=res_px,
+        residuals_whitened=res_w,
+        weights=w_obs,
+        outliers=outliers,
+        gcp_residuals_m=gcp_res,
+        gcp_weights=gcp_w,
+        gcp_outliers=gcp_out,
+        bias=bias,
+        image_names=tuple(im.name for im in obs.images),
+        image_group=np.array([im.group for im in obs.images], dtype=np.int64),
+        bias_covariance=cov.bias,
+        point_names=prob.point_names,
+        points_enu=state.points_enu,
+        points_cov_enu=cov.points,
+        points_sigma_enu=np.sqrt(np.maximum(np.einsum("jaa->ja", cov.points), 0.0)),
+        points_lonlath=np.stack([lon, lat, h], axis=1),
+        sigma0_squared=sigma0_sq,
+        redundancy=int(redundancy),
+        covariance_scale=scale,
+        timing=Timing(time.perf_counter() - t_start, t_lin, t_sol, t_cov),
+    )

@@ -1,0 +1,89 @@
+"""Detect free (undetermined) parameters of the reduced system and name them.
+
+The reduced normal matrix ``S`` (points eliminated) is scaled to unit diagonal
+(``Ŝ = D^-½ S D^-½``, so the test does not depend on units) and eigen-decomposed. Directions whose
+eigenvalue is below ``rtol · λ_max`` are free; each is reported by the parameters carrying at
+least ``loading`` of its largest component. A parameter with no information at all (zero
+diagonal) is free on its own.
+
+A block without any absolute control (no ground prior and no bias prior) is free by construction:
+a common translation of the ground together with the image shifts it induces leaves every image
+residual unchanged, up to the RPCs' slight non-linearity, so its eigenvalue is small but not zero.
+:func:`check_determined` then names the three weakest directions (the datum) explicitly instead
+of trusting a threshold.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import UnderconstrainedError
+
+F64 = NDArray[np.float64]
+
+__all__ = ["free_directions", "check_determined"]
+
+
+def _loaded(v: F64, names: Sequence[str], idx: NDArray[np.int64], loading: float) -> list[str]:
+    a = np.abs(v)
+    return [names[idx[i]] for i in np.flatnonzero(a >= loading * a.max())]
+
+
+def free_directions(
+    s: F64, names: Sequence[str], rtol: float = 1e-10, loading: float = 0.3, force: int = 0
+) -> list[tuple[float, list[str]]]:
+    """Free directions of ``S`` as ``(relative eigenvalue, parameter names)``, weakest first.
+
+    ``force`` reports at least that many of the weakest directions whatever their eigenvalue.
+    """
+    d = np.diag(s).copy()
+    out: list[tuple[float, list[str]]] = []
+    zero = ~(d > 0)
+    for i in np.flatnonzero(zero):
+        out.append((0.0, [names[i]]))
+    idx = np.flatnonzero(~zero)
+    if idx.size == 0:
+        return out
+    sc = 1.0 / np.sqrt(d[idx])
+    sh = s[np.ix_(idx, idx)] * sc[:, None] * sc[None, :]
+    ev, vec = np.linalg.eigh(0.5 * (sh + sh.T))
+    top = max(float(ev[-1]), 1e-300)
+    for q in range(ev.size):
+        rel = float(ev[q]) / top
+        if rel < rtol or q < force:
+            out.append((rel, _loaded(vec[:, q], names, idx, loading)))
+        else:
+            break
+    return out
+
+
+def check_determined(
+    s: F64, names: Sequence[str], *, has_control: bool, rtol: float = 1e-10
+) -> None:
+    """Raise :class:`UnderconstrainedError` naming free parameters of the reduced matrix ``S``."""
+    dirs = free_directions(s, names, rtol=rtol, force=0 if has_control else 3)
+    if not dirs:
+        return
+    free: list[str] = []
+    for _, ns in dirs:
+        for n in ns:
+            if n not in free:
+                free.append(n)
+    parts = [
+        f"[{', '.join(ns[:8])}{', ...' if len(ns) > 8 else ''}] (relative eigenvalue {rel:.1e})"
+        for rel, ns in dirs[:6]
+    ]
+    why = (
+        ""
+        if has_control
+        else "the block has no ground control and no bias priors, so its datum is free; "
+    )
+    raise UnderconstrainedError(
+        f"{why}{len(dirs)} free direction(s) in the bias parameters: "
+        + "; ".join(parts)
+        + ". Add GCPs, observations or weak bias priors (SolverOptions.bias_prior_sigma_px).",
+        free=free,
+    )
