@@ -1,0 +1,81 @@
+"""Atomic output folders: a failed run leaves no half-written files.
+
+::
+
+    with staged_output(out_dir) as stage:
+        (stage / "report.json").write_text(...)
+        write_rpc_txt(model, stage / "rpc" / "img_RPC.TXT")
+    # only now are the files moved into out_dir (each with os.replace)
+
+Files are written into a hidden staging folder inside ``out_dir`` (same file system, so the final
+moves are atomic renames). If the block raises, the staging folder is removed and ``out_dir`` is
+left as it was. Existing files of the same name are replaced; other files are kept.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blockgraph.errors import InvalidInputError
+
+__all__ = ["staged_output", "to_jsonable", "write_json"]
+
+
+@contextmanager
+def staged_output(out_dir: str | Path) -> Iterator[Path]:
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"output path {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    try:
+        for src in sorted(p for p in stage.rglob("*") if p.is_file()):
+            dst = out / src.relative_to(stage)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, dst)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Plain JSON types: numpy scalars/arrays → Python, non-finite floats → None, enums → value."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, Enum):
+        return to_jsonable(obj.value)
+    return obj
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
