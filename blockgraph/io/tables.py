@@ -48,6 +48,15 @@ OBS_COLUMNS = ("image", "point", "col", "row")
 OBS_OPTIONAL = ("sigma_px",)
 
 
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
 def image_name_from_path(path: str | Path) -> str:
     """The image name of a model file: its stem without ``_RPC``/``_rpc`` (``foo_RPC.TXT`` → ``foo``)."""
     stem = Path(path).name
@@ -68,6 +77,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

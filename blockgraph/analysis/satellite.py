@@ -1,0 +1,395 @@
+"""Satellite RPC block adjustment end to end: solve, corrected models, accuracy, write-back, outputs.
+
+:func:`adjust_satellite` is the one library call behind ``blockgraph adjust satellite``;
+:func:`write_satellite_outputs` writes the output folder (report.json, residuals.csv, points.csv,
+rpc/<image>_RPC.TXT, residuals.png) atomically.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
+from blockgraph.errors import InvalidInputError
+from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
+from blockgraph.factors.robust import RobustLoss, RobustSchedule
+from blockgraph.graphs.observations import PointRole
+from blockgraph.graphs.satellite_block import (
+    DEFAULT_GCP_SIGMA_H_M,
+    DEFAULT_GCP_SIGMA_XY_M,
+    BiasScope,
+    ProblemInfo,
+    SatelliteBlock,
+)
+from blockgraph.sensors.rpc.correction import CorrectedRpc, WriteBack, write_back
+from blockgraph.solvers.adjust import SolverOptions, adjust
+from blockgraph.solvers.lm import LMOptions
+from blockgraph.solvers.result import AdjustmentResult
+
+logger = logging.getLogger(__name__)
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "SatelliteOptions",
+    "SatelliteAdjustment",
+    "adjust_satellite",
+    "write_satellite_outputs",
+    "corrected_models",
+]
+
+
+@dataclass(frozen=True)
+class SatelliteOptions:
+    """Options of a satellite adjustment (the defaults of ``blockgraph adjust satellite``)."""
+
+    bias: BiasModel = BiasModel.AFFINE
+    scope: BiasScope = BiasScope.SCENE
+    robust: RobustLoss = RobustLoss.TUKEY
+    tukey_threshold: float = 4.685
+    image_sigma_px: float = 1.0
+    gcp_sigma_xy_m: float = DEFAULT_GCP_SIGMA_XY_M
+    gcp_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M
+    bias_prior_sigma_px: float | None = None
+    max_iterations: int = 50
+    gcp_ids: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("image_sigma_px", "gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InvalidInputError(f"option {name} must be positive, got {v}")
+        if self.max_iterations < 1:
+            raise InvalidInputError(f"max_iterations must be >= 1, got {self.max_iterations}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "bias": self.bias.value,
+            "scope": self.scope.value,
+            "robust": self.robust.value,
+            "tukey_threshold": self.tukey_threshold,
+            "image_sigma_px": self.image_sigma_px,
+            "gcp_sigma_xy_m": self.gcp_sigma_xy_m,
+            "gcp_sigma_h_m": self.gcp_sigma_h_m,
+            "bias_prior_sigma_px": self.bias_prior_sigma_px,
+            "max_iterations": self.max_iterations,
+        }
+
+    def solver_options(self) -> SolverOptions:
+        schedule = (
+            RobustSchedule.tukey(self.tukey_threshold)
+            if self.robust is RobustLoss.TUKEY
+            else RobustSchedule.from_loss(self.robust)
+        )
+        return SolverOptions(
+            robust=schedule,
+            lm=LMOptions(max_iterations=self.max_iterations),
+            bias_prior_sigma_px=self.bias_prior_sigma_px,
+        )
+
+
+def _bias_function(
+    group: BiasGroup, offset_px: tuple[float, float], theta: F64
+) -> Callable[[F64, F64], tuple[F64, F64]]:
+    fr = group.frame
+
+    def bias(col: F64, row: F64) -> tuple[F64, F64]:
+        c = np.atleast_1d(np.asarray(col, dtype=float))
+        r = np.atleast_1d(np.asarray(row, dtype=float))
+        cr = np.column_stack([c + offset_px[0], r + offset_px[1]])
+        d, _, _ = evaluate_bias(
+            group.model,
+            fr.col0_px,
+            fr.row0_px,
+            fr.scale_px,
+            cr,
+            np.broadcast_to(theta, (c.size, theta.size)),
+            jacobians=False,
+        )
+        return d[:, 0], d[:, 1]
+
+    return bias
+
+
+def corrected_models(
+    block: SatelliteBlock, info: ProblemInfo, result: AdjustmentResult, groups: Sequence[BiasGroup]
+) -> dict[str, CorrectedRpc]:
+    """The adjusted sensor model of every image: its RPC followed by its group's bias."""
+    shifts = {name: s.shift_of(name) for s in info.strip_shifts for name in s.images}
+    out = {}
+    for i, m in enumerate(block.models):
+        g = info.image_group[i]
+        fn = _bias_function(groups[g], shifts.get(m.name, (0.0, 0.0)), result.bias[g].values)
+        affine = None
+        if groups[g].model is not BiasModel.POLY2:
+            # The other models are affine in (col, row): read the exact pixel affine off three points.
+            d0 = np.array(fn(np.array([0.0]), np.array([0.0])))[:, 0]
+            dc = np.array(fn(np.array([1.0]), np.array([0.0])))[:, 0] - d0
+            dr = np.array(fn(np.array([0.0]), np.array([1.0])))[:, 0] - d0
+            affine = np.column_stack([d0, dc, dr])
+        out[m.name] = CorrectedRpc(m, fn, affine, m.name)
+    return out
+
+
+@dataclass(frozen=True)
+class SatelliteAdjustment:
+    """Everything one satellite adjustment produced."""
+
+    block: SatelliteBlock
+    options: SatelliteOptions
+    info: ProblemInfo
+    result: AdjustmentResult
+    models: dict[str, CorrectedRpc]
+    errors: PointErrors
+    checkpoints: AccuracySummary
+    gcps: AccuracySummary
+    initial_checkpoints: AccuracySummary
+    writeback: dict[str, WriteBack]
+    timing: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def rpc_writeback_max_px(self) -> float:
+        return max((w.max_error_px for w in self.writeback.values()), default=0.0)
+
+
+def adjust_satellite(
+    block: SatelliteBlock,
+    options: SatelliteOptions | None = None,
+    *,
+    write_back_rpcs: bool = True,
+    callback: Callable[..., None] | None = None,
+) -> SatelliteAdjustment:
+    """Adjust the block's RPC biases with its GCPs and tie points; evaluate check points."""
+    opts = options or SatelliteOptions()
+    t0 = time.perf_counter()
+    problem, info = block.problem(
+        opts.bias,
+        opts.scope,
+        gcp_ids=opts.gcp_ids,
+        default_sigma_xy_m=opts.gcp_sigma_xy_m,
+        default_sigma_h_m=opts.gcp_sigma_h_m,
+    )
+    t_build = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    result = adjust(problem, opts.solver_options(), callback=callback)
+    t_solve = time.perf_counter() - t1
+    models = corrected_models(block, info, result, problem.groups)
+    pts = block.points
+    if opts.gcp_ids is not None:
+        wanted = set(opts.gcp_ids)
+        pts = pts.with_roles(
+            {
+                pid: (PointRole.GCP if pid in wanted else PointRole.CHECK)
+                for pid, r in zip(pts.ids, pts.roles, strict=True)
+                if r is not PointRole.TIE
+            }
+        )
+    errors = point_errors(models, pts, block.observations, block.frame)
+    raw = {m.name: m for m in block.models}
+    initial = summarise(
+        point_errors(raw, pts, block.observations, block.frame, roles=(PointRole.CHECK,)),
+        PointRole.CHECK,
+    )
+    wb: dict[str, WriteBack] = {}
+    if write_back_rpcs:
+        wb = {name: write_back(m, name=name) for name, m in models.items()}
+    timing = {"build_s": t_build, "solve_s": t_solve, "total_s": time.perf_counter() - t0}
+    return SatelliteAdjustment(
+        block=block, options=opts, info=info, result=result, models=models, errors=errors,
+        checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
+        initial_checkpoints=initial, writeback=wb, timing=timing,
+    )  # fmt: skip
+
+
+def _f(v: float) -> str:
+    """Full double precision text of a number (empty for NaN)."""
+    v = float(v)
+    return repr(v) if np.isfinite(v) else ""
+
+
+def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
+    """The report.json content (see issue 3's contract)."""
+    r = adj.result
+    images = {}
+    for i, name in enumerate(r.image_names):
+        est = r.image_bias(i)
+        entry: dict[str, Any] = {
+            "group": est.group,
+            "bias_model": est.model.value,
+            "parameters_px": {n: float(v) for n, v in zip(est.names, est.values, strict=True)},
+            "sigmas_px": {n: float(s) for n, s in zip(est.names, est.sigmas, strict=True)},
+        }
+        if name in adj.writeback:
+            w = adj.writeback[name]
+            entry["rpc_writeback"] = {
+                "exact": w.exact,
+                "max_px": w.max_error_px,
+                "rms_px": w.rms_error_px,
+            }
+        images[name] = entry
+    obs_idx = adj.info.obs_index
+    outliers = [
+        {
+            "image": adj.block.observations.image[obs_idx[k]],
+            "point": adj.block.observations.point[obs_idx[k]],
+        }
+        for k in np.flatnonzero(r.outliers)
+    ]
+    gcp_names = adj.info.gcp_ids
+    outliers += [{"image": None, "point": gcp_names[q]} for q in np.flatnonzero(r.gcp_outliers)]
+    return {
+        "blockgraph_report": "satellite",
+        "options": adj.options.as_dict(),
+        "checkpoints": adj.checkpoints.as_dict(),
+        "checkpoints_before_adjustment": adj.initial_checkpoints.as_dict(),
+        "gcps": adj.gcps.as_dict(),
+        "images": images,
+        "strips": [s.as_dict() for s in adj.info.strip_shifts],
+        "termination": r.termination.value,
+        "iterations": r.iterations,
+        "initial_cost": r.initial_cost,
+        "final_cost": r.final_cost,
+        "stages": [
+            {
+                "loss": s.loss.value,
+                "threshold": s.threshold,
+                "termination": s.termination.value,
+                "iterations": s.iterations,
+                "initial_cost": s.initial_cost,
+                "final_cost": s.final_cost,
+            }
+            for s in r.stages
+        ],  # fmt: skip
+        "sigma0": float(np.sqrt(r.sigma0_squared)),
+        "redundancy": r.redundancy,
+        "n_observations": int(obs_idx.size),
+        "n_points": len(r.point_names),
+        "dropped_points": list(adj.info.dropped_points),
+        "outliers": outliers,
+        "timing": {
+            "total_s": adj.timing.get("total_s"),
+            "solve_s": adj.timing.get("solve_s"),
+            "build_s": adj.timing.get("build_s"),
+        },
+        "rpc_writeback_max_px": adj.rpc_writeback_max_px if adj.writeback else None,
+    }
+
+
+def write_satellite_outputs(
+    adj: SatelliteAdjustment, out_dir: str | Path, *, plots: bool = True
+) -> Path:
+    """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically."""
+    from blockgraph.io import write_rpc_txt
+    from blockgraph.io.outputs import staged_output, write_json
+    from blockgraph.io.tables import atomic_write_text
+
+    out = Path(out_dir)
+    with staged_output(out) as stage:
+        report = report_dict(adj)
+        # residuals.csv: every observation of the block (solve and check), measured - predicted.
+        block = adj.block
+        o = block.observations
+        roles = {pid: r for pid, r in zip(block.points.ids, block.points.roles, strict=True)}
+        if adj.options.gcp_ids is not None:
+            wanted = set(adj.options.gcp_ids)
+            roles = {
+                p: (
+                    PointRole.GCP if p in wanted else (PointRole.CHECK if r is PointRole.GCP else r)
+                )
+                for p, r in roles.items()
+            }
+        r = adj.result
+        solve_pos = {int(k): q for q, k in enumerate(adj.info.obs_index)}
+        pid_index = {p: q for q, p in enumerate(r.point_names)}
+        lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
+        pred: dict[int, tuple[float, float]] = {}
+        for name in o.image_names:
+            ks = np.array([k for k in range(len(o)) if o.image[k] == name])
+            lon = np.full(ks.size, np.nan)
+            lat = np.full(ks.size, np.nan)
+            h = np.full(ks.size, np.nan)
+            for t, k in enumerate(ks):
+                p = o.point[k]
+                if p in pid_index and roles[p] is not PointRole.CHECK:
+                    lon[t], lat[t], h[t] = r.points_lonlath[pid_index[p]]
+                else:
+                    j = int(block.points.index_of([p])[0])
+                    lon[t], lat[t], h[t] = (
+                        block.points.lon_deg[j],
+                        block.points.lat_deg[j],
+                        block.points.h_m[j],
+                    )
+            c, rw = adj.models[name].image_from_ground(lon, lat, h)
+            for t, k in enumerate(ks):
+                pred[int(k)] = (float(c[t]), float(rw[t]))
+        for k in range(len(o)):
+            q = solve_pos.get(k)
+            w = float(r.weights[q]) if q is not None else 0.0
+            out_flag = bool(r.outliers[q]) if q is not None else False
+            pc, pr = pred[k]
+            lines.append(
+                f"{o.image[k]},{o.point[k]},{roles[o.point[k]].value},{_f(o.col[k] - pc)},{_f(o.row[k] - pr)},{_f(w)},{str(out_flag).lower()}"
+            )
+        atomic_write_text(stage / "residuals.csv", "\n".join(lines) + "\n")
+        # points.csv: adjusted tie and GCP points, and check points by forward intersection.
+        pl = ["id,role,lon_deg,lat_deg,h_m,sigma_x_m,sigma_y_m,sigma_h_m"]
+        for q, pid in enumerate(r.point_names):
+            lon, lat, h = r.points_lonlath[q]
+            sx, sy, sh = r.points_sigma_enu[q]
+            pl.append(
+                ",".join([pid, roles[pid].value] + [_f(v) for v in (lon, lat, h, sx, sy, sh)])
+            )
+        from blockgraph.sensors.intersection import intersect
+
+        chk = [k for k in range(len(o)) if roles[o.point[k]] is PointRole.CHECK]
+        if chk:
+            res = intersect(adj.models, [o.image[k] for k in chk], [o.point[k] for k in chk], o.col[chk], o.row[chk],
+                            sigma_px=o.sigma_px[chk], frame=block.frame)  # fmt: skip
+            for q, pid in enumerate(res.point_ids):
+                if res.ok[q]:
+                    sx, sy, sh = res.sigma_enu_m[q]
+                    pl.append(
+                        ",".join(
+                            [pid, "check"]
+                            + [
+                                _f(v)
+                                for v in (res.lon_deg[q], res.lat_deg[q], res.h_m[q], sx, sy, sh)
+                            ]
+                        )
+                    )
+        atomic_write_text(stage / "points.csv", "\n".join(pl) + "\n")
+        if adj.writeback:
+            (stage / "rpc").mkdir()
+        for name, w in adj.writeback.items():
+            write_rpc_txt(w.rpc, stage / "rpc" / f"{name}_RPC.TXT")
+        if plots:
+            from blockgraph.analysis.plots import residual_histogram, residual_vector_map
+
+            e = adj.errors
+            jp = block.points.index_of(list(e.point_ids))
+            pts_en = block.frame.enu_from_geodetic(
+                block.points.lon_deg[jp], block.points.lat_deg[jp], block.points.h_m[jp]
+            )[:, :2]
+            residual_vector_map(stage / "residuals.png", adj.models, block.frame, pts_en, np.column_stack([e.dx_m, e.dy_m]),
+                                [rl.value for rl in e.roles], title="check points and GCPs: intersected − surveyed")  # fmt: skip
+            radial = np.hypot(e.dcol_px, e.drow_px)
+            by_role = {
+                rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
+                for rl in (PointRole.CHECK, PointRole.GCP)
+            }
+            residual_histogram(
+                stage / "residuals_hist.png",
+                by_role,
+                title="image residuals of check points and GCPs (px)",
+            )
+            report["plots"] = ["residuals.png", "residuals_hist.png"]
+        write_json(stage / "report.json", report)
+    return out

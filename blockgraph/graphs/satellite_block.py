@@ -1,0 +1,319 @@
+"""A satellite RPC block: images, ground points and observations → an adjustment problem.
+
+:class:`SatelliteBlock` is pure, validated data (STYLE: the Block holds no readers and no metrics).
+:meth:`SatelliteBlock.problem` turns it into a :class:`~blockgraph.graphs.problem.RpcBlockProblem`
+for a chosen bias model and scope, so one block serves many runs (other GCP subsets, bias
+models, scopes) without re-reading or re-intersecting anything:
+
+* GCPs: ground priors (per-point sigmas, defaults where the file gives none) plus their image
+  observations; check points are never used in the solve; tie points start at the multi-ray
+  forward intersection of their observations (through the unadjusted RPCs);
+* scope :attr:`BiasScope.SCENE`: one bias group per image; :attr:`BiasScope.VIRTUAL_STRIP`: the
+  scenes of one strip (``strips``) share one bias group, each with its known shift into the strip
+  frame derived from the RPCs (:func:`blockgraph.sensors.strip.derive_strip_shifts`);
+* tie points seen in fewer than two images and points never observed are left out (listed in
+  :attr:`ProblemInfo.dropped_points`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError, closest_key_hint
+from blockgraph.factors.bias import BiasFrame, BiasGroup, BiasModel
+from blockgraph.factors.ground_prior import GroundPrior
+from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
+from blockgraph.frames.dem import HeightSurface
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.graphs.problem import RpcBlockProblem
+from blockgraph.sensors.intersection import IntersectionResult, intersect
+from blockgraph.sensors.rpc.model import RpcModel
+from blockgraph.sensors.strip import StripShifts, derive_strip_shifts
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "BiasScope",
+    "SatelliteBlock",
+    "ProblemInfo",
+    "DEFAULT_GCP_SIGMA_XY_M",
+    "DEFAULT_GCP_SIGMA_H_M",
+]
+
+DEFAULT_GCP_SIGMA_XY_M = 0.5
+DEFAULT_GCP_SIGMA_H_M = 1.0
+
+
+class BiasScope(Enum):
+    """Which images share one bias parameter vector."""
+
+    SCENE = "scene"  #: one bias per image (a standard scene, or a whole strip product)
+    VIRTUAL_STRIP = (
+        "virtual-strip"  #: adjacent scenes of one strip share one bias, with known shifts
+    )
+
+    @classmethod
+    def parse(cls, text: str) -> BiasScope:
+        key = text.strip().lower().replace("_", "-")
+        for s in cls:
+            if s.value == key:
+                return s
+        raise InvalidInputError(
+            f"unknown bias scope {text!r}; expected one of {[s.value for s in cls]}{closest_key_hint(key, [s.value for s in cls])}"
+        )
+
+
+@dataclass(frozen=True)
+class ProblemInfo:
+    """What :meth:`SatelliteBlock.problem` did: groups, strip shifts, dropped points, index maps."""
+
+    group_names: tuple[str, ...]
+    image_group: tuple[int, ...]
+    strip_shifts: tuple[StripShifts, ...]
+    dropped_points: tuple[str, ...]
+    gcp_ids: tuple[str, ...]
+    obs_index: NDArray[np.int64]  # (K_solve,) rows of block.observations used in the solve
+
+
+@dataclass(frozen=True)
+class SatelliteBlock:
+    """RPC images, ground points and their image observations (see the module docstring)."""
+
+    models: tuple[RpcModel, ...]
+    points: GroundPoints
+    observations: ImageObservations
+    strips: Mapping[str, str] | None = None
+    surface: HeightSurface | None = None
+    _image_index: dict[str, int] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        names = [m.name for m in self.models]
+        if not names:
+            raise InvalidInputError("a block needs at least one image")
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise InvalidInputError(
+                f"duplicate image names {dup} (image names are the RPC file stems)"
+            )
+        index = {n: i for i, n in enumerate(names)}
+        for name in self.observations.image_names:
+            if name not in index:
+                raise InvalidInputError(
+                    f"observations refer to unknown image {name!r}{closest_key_hint(name, names)}; images are {names}"
+                )
+        self.points.index_of(list(dict.fromkeys(self.observations.point)))  # raises on unknown ids
+        if self.strips is not None:
+            for img in self.strips:
+                if img not in index:
+                    raise InvalidInputError(
+                        f"strips: unknown image {img!r}{closest_key_hint(img, names)}"
+                    )
+            missing = [n for n in names if n not in self.strips]
+            if missing:
+                raise InvalidInputError(f"strips: images {missing} are in no strip")
+        self._check_domain()
+        object.__setattr__(self, "_image_index", index)
+
+    def _check_domain(self) -> None:
+        """Surveyed points observed in an image must lie in that RPC's ground domain."""
+        has = self.points.has_coordinates
+        for model in self.models:
+            sel = np.array([i == model.name for i in self.observations.image], dtype=bool)
+            if not sel.any():
+                continue
+            j = self.points.index_of(
+                [p for p, s in zip(self.observations.point, sel, strict=True) if s]
+            )
+            j = j[has[j]]
+            if j.size == 0:
+                continue
+            ok = model.valid_ground(
+                self.points.lon_deg[j], self.points.lat_deg[j], self.points.h_m[j]
+            )
+            if not ok.all():
+                bad = int(j[np.flatnonzero(~ok)[0]])
+                p = self.points
+                raise InvalidInputError(
+                    f"point {p.ids[bad]!r} (lon {p.lon_deg[bad]:.6f}, lat {p.lat_deg[bad]:.6f}, h {p.h_m[bad]:.1f} m) "
+                    f"lies outside the ground domain of image {model.name!r} "
+                    f"(lon {model.lon_off:.4f}±{abs(model.lon_scale):.4f}, lat {model.lat_off:.4f}±{abs(model.lat_scale):.4f}, "
+                    f"h {model.h_off:.0f}±{abs(model.h_scale):.0f} m): check lon/lat order and that heights are ellipsoidal (WGS84)"
+                )
+
+    # ------------------------------------------------------------------ derived data
+    @property
+    def image_names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.models)
+
+    def model(self, name: str) -> RpcModel:
+        try:
+            return self.models[self._image_index[name]]
+        except KeyError:
+            raise InvalidInputError(
+                f"unknown image {name!r}{closest_key_hint(name, self.image_names)}"
+            ) from None
+
+    @cached_property
+    def frame(self) -> LocalFrame:
+        """Local ENU frame at the block centre (mean of the RPC ground domains' centres)."""
+        lon = float(np.mean([m.lon_off for m in self.models]))
+        lat = float(np.mean([m.lat_off for m in self.models]))
+        h = float(np.mean([m.h_off for m in self.models]))
+        return LocalFrame(lon, lat, h)
+
+    @cached_property
+    def intersection(self) -> IntersectionResult:
+        """Forward intersection of every observed point through the unadjusted RPCs."""
+        o = self.observations
+        models = {m.name: m for m in self.models}
+        return intersect(
+            models, o.image, o.point, o.col, o.row, sigma_px=o.sigma_px, frame=self.frame
+        )
+
+    def strip_shifts(self, mean_height_m: float | None = None) -> tuple[StripShifts, ...]:
+        """Derived shifts of every strip (see :mod:`blockgraph.sensors.strip`)."""
+        if self.strips is None:
+            raise InvalidInputError("virtual strips need a strips table (image,strip)")
+        return self._strip_shifts(mean_height_m)
+
+    def _strip_shifts(self, mean_height_m: float | None) -> tuple[StripShifts, ...]:
+        key = ("_strip_cache", mean_height_m)
+        cache = self.__dict__.setdefault("_strip_cache_store", {})
+        if key not in cache:
+            assert self.strips is not None
+            by_strip: dict[str, list[str]] = {}
+            for img in self.image_names:
+                by_strip.setdefault(self.strips[img], []).append(img)
+            models = {m.name: m for m in self.models}
+            if mean_height_m is None and self.points.has_coordinates.any():
+                mean_height_m = float(np.mean(self.points.h_m[self.points.has_coordinates]))
+            cache[key] = tuple(
+                derive_strip_shifts(
+                    s, models, imgs, surface=self.surface, mean_height_m=mean_height_m
+                )
+                for s, imgs in by_strip.items()
+            )
+        return cache[key]
+
+    # ------------------------------------------------------------------ problem
+    def problem(
+        self,
+        bias: BiasModel = BiasModel.AFFINE,
+        scope: BiasScope = BiasScope.SCENE,
+        *,
+        gcp_ids: Sequence[str] | None = None,
+        default_sigma_xy_m: float = DEFAULT_GCP_SIGMA_XY_M,
+        default_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M,
+    ) -> tuple[RpcBlockProblem, ProblemInfo]:
+        """The adjustment problem; ``gcp_ids`` restricts control to a subset (others become checks)."""
+        pts = self.points
+        roles = list(pts.roles)
+        if gcp_ids is not None:
+            wanted = set(gcp_ids)
+            for pid in wanted:
+                j = int(pts.index_of([pid])[0])
+                if not pts.has_coordinates[j]:
+                    raise InvalidInputError(f"point {pid!r} has no coordinates and cannot be a GCP")
+            roles = [
+                PointRole.GCP if pid in wanted else (PointRole.CHECK if r is PointRole.GCP else r)
+                for pid, r in zip(pts.ids, roles, strict=True)
+            ]
+        obs = self.observations
+        pj_all = pts.index_of(list(obs.point))
+        in_solve = np.array([roles[j] is not PointRole.CHECK for j in pj_all], dtype=bool)
+        inter = self.intersection
+        inter_index = {pid: k for k, pid in enumerate(inter.point_ids)}
+        # Points in the solve: GCPs observed at least once; ties intersected from >= 2 rays.
+        solve_points: list[int] = []
+        dropped: list[str] = []
+        for j in dict.fromkeys(pj_all[in_solve].tolist()):
+            pid = pts.ids[j]
+            if roles[j] is PointRole.GCP:
+                solve_points.append(j)
+            elif inter.ok[inter_index[pid]]:
+                solve_points.append(j)
+            else:
+                dropped.append(pid)
+        local = {j: q for q, j in enumerate(solve_points)}
+        keep = in_solve & np.array([j in local for j in pj_all], dtype=bool)
+        obs_index = np.flatnonzero(keep)
+        point_names = tuple(pts.ids[j] for j in solve_points)
+        frame = self.frame
+        p0 = np.empty((len(solve_points), 3))
+        for q, j in enumerate(solve_points):
+            if roles[j] is PointRole.GCP:
+                p0[q] = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+            else:
+                p0[q] = inter.points_enu[inter_index[pts.ids[j]]]
+        gcp_rows = [q for q, j in enumerate(solve_points) if roles[j] is PointRole.GCP]
+        gcp = None
+        if gcp_rows:
+            gj = np.array([solve_points[q] for q in gcp_rows])
+            sxy = np.where(np.isfinite(pts.sigma_xy_m[gj]), pts.sigma_xy_m[gj], default_sigma_xy_m)
+            sh = np.where(np.isfinite(pts.sigma_h_m[gj]), pts.sigma_h_m[gj], default_sigma_h_m)
+            gcp = GroundPrior(np.array(gcp_rows), p0[gcp_rows], sxy, sh)
+        groups, images, shifts = self._groups(bias, scope)
+        ii = np.array([self._image_index[obs.image[k]] for k in obs_index], dtype=np.int64)
+        pjl = np.array([local[int(pj_all[k])] for k in obs_index], dtype=np.int64)
+        reproj = RpcReprojection(
+            frame, images, groups, ii, pjl,
+            np.column_stack([obs.col[obs_index], obs.row[obs_index]]), obs.sigma_px[obs_index],
+        )  # fmt: skip
+        prob = RpcBlockProblem(
+            reproj, point_names, p0, tuple(np.zeros(g.n_params) for g in groups), gcp, None
+        )
+        info = ProblemInfo(
+            group_names=tuple(g.name for g in groups),
+            image_group=tuple(im.group for im in images),
+            strip_shifts=shifts,
+            dropped_points=tuple(dropped),
+            gcp_ids=tuple(point_names[q] for q in gcp_rows),
+            obs_index=obs_index,
+        )
+        return prob, info
+
+    def _groups(
+        self, bias: BiasModel, scope: BiasScope
+    ) -> tuple[tuple[BiasGroup, ...], tuple[RpcImage, ...], tuple[StripShifts, ...]]:
+        if scope is BiasScope.SCENE:
+            groups = []
+            for m in self.models:
+                e = m.extent()
+                groups.append(
+                    BiasGroup(
+                        m.name,
+                        bias,
+                        BiasFrame.for_extent(e.col_min, e.col_max, e.row_min, e.row_max),
+                    )
+                )
+            return tuple(groups), tuple(RpcImage(m, i) for i, m in enumerate(self.models)), ()
+        shifts = self._strip_shifts(None)
+        groups = []
+        image_of: dict[str, RpcImage] = {}
+        for g, s in enumerate(shifts):
+            ext = []
+            for name, sh in zip(s.images, s.shift_px, strict=True):
+                m = self.model(name)
+                e = m.extent()
+                ext.append(
+                    (e.col_min + sh[0], e.col_max + sh[0], e.row_min + sh[1], e.row_max + sh[1])
+                )
+                image_of[name] = RpcImage(m, g, (float(sh[0]), float(sh[1])))
+            a = np.array(ext)
+            groups.append(
+                BiasGroup(
+                    s.strip,
+                    bias,
+                    BiasFrame.for_extent(
+                        a[:, 0].min(), a[:, 1].max(), a[:, 2].min(), a[:, 3].max()
+                    ),
+                )
+            )
+        return tuple(groups), tuple(image_of[m.name] for m in self.models), shifts
