@@ -1,0 +1,119 @@
+"""GPS positions of images from a CSV file.
+
+Header ``image,x,y,z`` with optional ``sigma_h_m,sigma_v_m`` (any column order; extra columns
+are ignored). ``image`` is the image file name as in the COLMAP / OpenSfM model; coordinates are
+in the CRS given by the caller (``--gps-crs``, default ``EPSG:4979``: x = lon_deg, y = lat_deg,
+z = ellipsoidal height). Empty sigma cells mean "use the default".
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import FileFormatError, closest_key_hint
+from blockgraph.frames.crs import GEODETIC_3D
+
+__all__ = ["GpsTable", "read_gps_csv", "write_gps_csv"]
+
+F64 = NDArray[np.float64]
+REQUIRED = ("image", "x", "y", "z")
+OPTIONAL = ("sigma_h_m", "sigma_v_m")
+
+
+@dataclass(frozen=True)
+class GpsTable:
+    """``images (N,)``, ``xyz_map (N, 3)`` in ``crs``, ``sigma_h_m, sigma_v_m (N,)`` (NaN = default)."""
+
+    images: tuple[str, ...]
+    xyz_map: F64
+    sigma_h_m: F64
+    sigma_v_m: F64
+    crs: str = GEODETIC_3D
+
+
+def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
+    """Read a GPS CSV; bad rows raise :class:`FileFormatError` with line and column."""
+    p = Path(path)
+    try:
+        fh = p.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise FileFormatError(f"cannot read GPS file: {exc.strerror}", path=p) from None
+    with fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise FileFormatError(
+                "empty GPS file (expected header image,x,y,z)", path=p, line=1
+            ) from None
+        for col in REQUIRED:
+            if col not in header:
+                near = next((h for h in header if closest_key_hint(h, [col])), "")
+                raise FileFormatError(
+                    f"missing column {col!r}{f' (found {near!r})' if near else ''}; header must contain {list(REQUIRED)}",
+                    path=p,
+                    line=1,
+                    field=col,
+                )
+        idx = {h: header.index(h) for h in REQUIRED + OPTIONAL if h in header}
+        images: list[str] = []
+        rows: list[list[float]] = []
+        for n, rec in enumerate(reader, start=2):
+            if not rec or all(not c.strip() for c in rec):
+                continue
+            if len(rec) < len(header):
+                raise FileFormatError(
+                    f"expected {len(header)} fields, got {len(rec)}", path=p, line=n
+                )
+            name = rec[idx["image"]].strip()
+            if not name:
+                raise FileFormatError("empty image name", path=p, line=n, field="image")
+            if name in images:
+                raise FileFormatError(f"duplicate image {name!r}", path=p, line=n, field="image")
+            vals = []
+            for col in ("x", "y", "z") + OPTIONAL:
+                if col not in idx:
+                    vals.append(np.nan)
+                    continue
+                cell = rec[idx[col]].strip()
+                if not cell and col in OPTIONAL:
+                    vals.append(np.nan)
+                    continue
+                try:
+                    v = float(cell)
+                except ValueError:
+                    raise FileFormatError(
+                        f"expected a number, got {cell!r}", path=p, line=n, field=col
+                    ) from None
+                if not np.isfinite(v) or (col in OPTIONAL and v <= 0):
+                    raise FileFormatError(
+                        f"{'sigma must be positive' if col in OPTIONAL else 'value must be finite'}, got {cell!r}",
+                        path=p,
+                        line=n,
+                        field=col,
+                    )
+                vals.append(v)
+            images.append(name)
+            rows.append(vals)
+    a = np.array(rows, float).reshape(-1, 5)
+    return GpsTable(tuple(images), a[:, :3], a[:, 3], a[:, 4], crs)
+
+
+def write_gps_csv(table: GpsTable, path: str | Path) -> None:
+    """Write ``table`` with the sigma columns (empty cells for NaN)."""
+    with Path(path).open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(REQUIRED + OPTIONAL)
+        for name, xyz, sh, sv in zip(
+            table.images, table.xyz_map, table.sigma_h_m, table.sigma_v_m, strict=True
+        ):
+            w.writerow(
+                [name]
+                + [repr(float(v)) for v in xyz]
+                + ["" if np.isnan(s) else repr(float(s)) for s in (sh, sv)]
+            )

@@ -1,0 +1,256 @@
+"""OpenDroneMap ``gcp_list.txt``: ground control (and check) points with image observations.
+
+Format (ODM): the first non-empty line is the projection — a PROJ string
+(``+proj=utm +zone=11 +datum=WGS84 ...``), an ``EPSG:<code>`` or ODM's ``WGS84 UTM <zone><N|S>``.
+Then one observation per line, whitespace- or tab-separated::
+
+    geo_x geo_y geo_z px py image_name [gcp_name] [key=value ...]
+
+``px, py`` are (column, row) pixels with the first pixel centre at (0, 0) — the internal
+convention, as OpenSfM reads them (no conversion). Lines starting with ``#`` are comments.
+Rows without a name are named from their coordinates; rows sharing a name must share
+coordinates.
+
+blockgraph extension (ignored by ODM, which skips extra columns): ``key=value`` tokens after
+the image name (and name) —
+
+* ``sigma_h_m=<float>`` / ``sigma_v_m=<float>``: per-point horizontal / vertical prior sigma (m);
+* ``role=check``: the point is a check point (never used in the solve); ``role=gcp`` is the default.
+
+Heights are in the CRS's vertical datum: ellipsoidal for a horizontal-only CRS, geoid for a
+compound one (see :mod:`blockgraph.frames.map_crs`).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import BlockgraphError, FileFormatError, closest_key_hint
+from blockgraph.frames.crs import parse_crs
+from blockgraph.graphs.observations import PointRole
+
+__all__ = ["GcpList", "read_odm_gcp_list", "write_odm_gcp_list", "odm_projection_to_crs"]
+
+F64 = NDArray[np.float64]
+_KEYS = ("sigma_h_m", "sigma_v_m", "role")
+_ODM_UTM = re.compile(r"^\s*WGS84\s+UTM\s+(\d{1,2})\s*([NS])\s*$", re.IGNORECASE)
+
+
+def odm_projection_to_crs(text: str) -> str:
+    """ODM's projection line → a CRS string pyproj accepts (raises on unknown text)."""
+    s = text.strip()
+    m = _ODM_UTM.match(s)
+    if m:
+        zone, hemi = int(m.group(1)), m.group(2).upper()
+        return f"EPSG:{(32600 if hemi == 'N' else 32700) + zone}"
+    parse_crs(s)  # raises InvalidInputError with pyproj's reason
+    return s
+
+
+@dataclass(frozen=True)
+class GcpList:
+    """Points ``(P,)``: ``names``, ``roles``, ``xyz_map (P, 3)`` in ``crs``, ``sigma_h_m,
+    sigma_v_m (P,)`` (NaN = use the defaults). Observations ``(M,)``: ``obs_point`` (index into
+    names), ``obs_image`` (image file names), ``obs_uv_px (M, 2)`` internal convention."""
+
+    crs: str
+    names: tuple[str, ...]
+    roles: tuple[PointRole, ...]
+    xyz_map: F64
+    sigma_h_m: F64
+    sigma_v_m: F64
+    obs_point: NDArray[np.int64]
+    obs_image: tuple[str, ...]
+    obs_uv_px: F64
+    path: Path | None = None
+
+    def with_checks(self, check_names: set[str] | frozenset[str]) -> GcpList:
+        """A copy where the named points are check points (unknown names raise)."""
+        unknown = sorted(set(check_names) - set(self.names))
+        if unknown:
+            raise BlockgraphError(
+                f"check point names not in {self.path or 'the GCP list'}: {unknown}{closest_key_hint(unknown[0], self.names)}"
+            )
+        roles = tuple(
+            PointRole.CHECK if n in check_names else r
+            for n, r in zip(self.names, self.roles, strict=True)
+        )
+        return GcpList(
+            self.crs,
+            self.names,
+            roles,
+            self.xyz_map,
+            self.sigma_h_m,
+            self.sigma_v_m,
+            self.obs_point,
+            self.obs_image,
+            self.obs_uv_px,
+            self.path,
+        )
+
+    def as_checks(self) -> GcpList:
+        """All points as check points (for a ``--checks`` file)."""
+        return self.with_checks(frozenset(self.names))
+
+
+def _float(path: Path, n: int, field: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise FileFormatError(
+            f"expected a number, got {text!r}", path=path, line=n, field=field
+        ) from None
+    if not np.isfinite(v):
+        raise FileFormatError(f"value must be finite, got {text!r}", path=path, line=n, field=field)
+    return v
+
+
+def read_odm_gcp_list(path: str | Path) -> GcpList:
+    """Read an ODM ``gcp_list.txt`` (with the optional blockgraph key=value extension)."""
+    p = Path(path)
+    try:
+        raw = p.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise FileFormatError(f"cannot read GCP list: {exc.strerror}", path=p) from None
+    lines = [
+        (n, s.strip())
+        for n, s in enumerate(raw, start=1)
+        if s.strip() and not s.strip().startswith("#")
+    ]
+    if not lines:
+        raise FileFormatError("empty GCP list (expected a projection line)", path=p, line=1)
+    n0, header = lines[0]
+    try:
+        crs = odm_projection_to_crs(header)
+    except BlockgraphError as exc:
+        raise FileFormatError(
+            f"unrecognised projection {header!r}: {exc}", path=p, line=n0, field="projection"
+        ) from None
+    names: list[str] = []
+    index: dict[str, int] = {}
+    xyz: list[list[float]] = []
+    sig_h: list[float] = []
+    sig_v: list[float] = []
+    roles: list[PointRole] = []
+    obs_point: list[int] = []
+    obs_image: list[str] = []
+    obs_uv: list[list[float]] = []
+    seen_obs: set[tuple[str, str]] = set()
+    for n, s in lines[1:]:
+        tok = s.split()
+        if len(tok) < 6:
+            raise FileFormatError(
+                f"expected 'geo_x geo_y geo_z px py image [name]', got {len(tok)} fields",
+                path=p,
+                line=n,
+            )
+        x, y, z = (
+            _float(p, n, f, t) for f, t in zip(("geo_x", "geo_y", "geo_z"), tok[:3], strict=True)
+        )
+        u, v = _float(p, n, "px", tok[3]), _float(p, n, "py", tok[4])
+        image = tok[5]
+        rest = tok[6:]
+        name = None
+        if rest and "=" not in rest[0]:
+            name, rest = rest[0], rest[1:]
+        extra: dict[str, str] = {}
+        for t in rest:
+            if "=" not in t:
+                continue  # ODM tolerates extra columns
+            k, val = t.split("=", 1)
+            if k not in _KEYS:
+                raise FileFormatError(
+                    f"unknown key {k!r}; expected one of {list(_KEYS)}{closest_key_hint(k, _KEYS)}",
+                    path=p,
+                    line=n,
+                    field=k,
+                )
+            extra[k] = val
+        sh = _float(p, n, "sigma_h_m", extra["sigma_h_m"]) if "sigma_h_m" in extra else np.nan
+        sv = _float(p, n, "sigma_v_m", extra["sigma_v_m"]) if "sigma_v_m" in extra else np.nan
+        for f, val in (("sigma_h_m", sh), ("sigma_v_m", sv)):
+            if not (np.isnan(val) or val > 0):
+                raise FileFormatError(f"sigma must be positive, got {val}", path=p, line=n, field=f)
+        role = PointRole.GCP
+        if "role" in extra:
+            try:
+                role = PointRole.parse(extra["role"])
+            except BlockgraphError as exc:
+                raise FileFormatError(str(exc), path=p, line=n, field="role") from None
+            if role is PointRole.TIE:
+                raise FileFormatError("role must be gcp or check", path=p, line=n, field="role")
+        if name is None:
+            name = f"gcp@{x:.3f},{y:.3f},{z:.3f}"
+        if name in index:
+            j = index[name]
+            if np.abs(np.array(xyz[j]) - [x, y, z]).max() > 1e-6:
+                raise FileFormatError(
+                    f"point {name!r} has coordinates {[x, y, z]} here but {xyz[j]} earlier",
+                    path=p,
+                    line=n,
+                    field="geo_x",
+                )
+            if not np.isnan(sh):
+                sig_h[j] = sh
+            if not np.isnan(sv):
+                sig_v[j] = sv
+            if "role" in extra:
+                roles[j] = role
+        else:
+            index[name] = len(names)
+            names.append(name)
+            xyz.append([x, y, z])
+            sig_h.append(sh)
+            sig_v.append(sv)
+            roles.append(role)
+        if (name, image) in seen_obs:
+            raise FileFormatError(
+                f"point {name!r} observed twice in image {image!r}", path=p, line=n, field="image"
+            )
+        seen_obs.add((name, image))
+        obs_point.append(index[name])
+        obs_image.append(image)
+        obs_uv.append([u, v])
+    return GcpList(
+        crs,
+        tuple(names),
+        tuple(roles),
+        np.array(xyz, float).reshape(-1, 3),
+        np.array(sig_h),
+        np.array(sig_v),
+        np.array(obs_point, np.int64),
+        tuple(obs_image),
+        np.array(obs_uv, float).reshape(-1, 2),
+        p,
+    )
+
+
+def write_odm_gcp_list(gcps: GcpList, path: str | Path) -> None:
+    """Write ``gcps`` in ODM format, with the key=value extension where sigmas/roles are set."""
+    out = [gcps.crs]
+    for m in range(len(gcps.obs_image)):
+        j = int(gcps.obs_point[m])
+        x, y, z = gcps.xyz_map[j]
+        u, v = gcps.obs_uv_px[m]
+        row = [
+            repr(float(x)),
+            repr(float(y)),
+            repr(float(z)),
+            repr(float(u)),
+            repr(float(v)),
+            gcps.obs_image[m],
+            gcps.names[j],
+        ]
+        if np.isfinite(gcps.sigma_h_m[j]):
+            row.append(f"sigma_h_m={float(gcps.sigma_h_m[j])!r}")
+        if np.isfinite(gcps.sigma_v_m[j]):
+            row.append(f"sigma_v_m={float(gcps.sigma_v_m[j])!r}")
+        if gcps.roles[j] is PointRole.CHECK:
+            row.append("role=check")
+        out.append("\t".join(row))
+    Path(path).write_text("\n".join(out) + "\n", encoding="utf-8")
