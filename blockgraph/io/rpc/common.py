@@ -224,7 +224,7 @@ class RpcFields:
         v = self._values.get(key)
         if v is None:
             raise FileFormatError(
-                f"missing required field: expected a {self.format_label} RPC to define it",
+                f"missing required field: every {self.format_label} RPC file must define it",
                 path=self.path,
                 field=vendor_names.get(key, key),
             )

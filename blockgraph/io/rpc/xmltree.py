@@ -27,22 +27,31 @@ class XmlNode:
     path: Path
     children: list[XmlNode] = field(default_factory=list)
     text: str = ""
+    parent: XmlNode | None = field(default=None, repr=False)
+
+    @property
+    def xpath(self) -> str:
+        """``Root/…/tag`` path of this element, for messages."""
+        parts, node = [], self
+        while node is not None:
+            parts.append(node.tag)
+            node = node.parent
+        return "/".join(reversed(parts))
 
     def all(self, tag: str) -> list[XmlNode]:
         return [c for c in self.children if c.tag == tag]
 
     def find(self, tag_path: str) -> XmlNode | None:
         """The unique node at ``a/b/c`` below this one, None if absent; duplicates raise."""
-        node: XmlNode | None = self
+        node = self
         for tag in tag_path.split("/"):
-            assert node is not None
             hits = node.all(tag)
             if not hits:
                 return None
             if len(hits) > 1:
                 raise FileFormatError(
                     f"duplicated element (first at line {hits[0].line}): expected one <{tag}> in <{node.tag}>",
-                    path=self.path, line=hits[1].line, field=tag,
+                    path=self.path, line=hits[1].line, field=hits[1].xpath,
                 )  # fmt: skip
             node = hits[0]
         return node
@@ -54,7 +63,7 @@ class XmlNode:
             extra = f" ({what})" if what else ""
             raise FileFormatError(
                 f"missing element <{tag_path.rsplit('/', 1)[-1]}> in <{self.tag}> (line {self.line}){extra}",
-                path=self.path, field=f"{self.tag}/{tag_path}",
+                path=self.path, field=f"{self.xpath}/{tag_path}",
             )  # fmt: skip
         return node
 
@@ -78,7 +87,13 @@ def parse_xml(data: bytes, path: Path) -> XmlNode:
     root: list[XmlNode] = []
 
     def start(name: str, attrs: dict[str, str]) -> None:
-        node = XmlNode(name.rsplit(":", 1)[-1], dict(attrs), parser.CurrentLineNumber, path)
+        node = XmlNode(
+            name.rsplit(":", 1)[-1],
+            dict(attrs),
+            parser.CurrentLineNumber,
+            path,
+            parent=stack[-1] if stack else None,
+        )
         if stack:
             stack[-1].children.append(node)
         else:
