@@ -12,6 +12,7 @@ robust noise models do); the default L2 → Huber → Tukey converges from a poo
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -43,6 +44,9 @@ logger = logging.getLogger(__name__)
 
 F64 = NDArray[np.float64]
 
+#: Smallest IRLS weight used in the normal equations (reported weights are not floored).
+_WEIGHT_FLOOR = 1e-6
+
 __all__ = ["SolverOptions", "BlockState", "RpcObjective", "adjust"]
 
 
@@ -56,7 +60,10 @@ class SolverOptions:
     * ``bias_prior_sigma_px``: if set, a zero-mean weak prior of this sigma on every bias parameter
       (added unless the problem already has bias priors);
     * ``rank_rtol``: relative eigenvalue threshold of :func:`~blockgraph.solvers.rank.check_determined`;
-    * ``scale_covariance``: multiply covariances by σ0².
+    * ``scale_covariance``: multiply covariances by σ0²;
+    * ``stage_ftol``: relative cost (and step) tolerance of the stages before the last, which
+      only provide the start of the next stage (IRLS converges linearly: tight tolerances there
+      cost many iterations for nothing).
     """
 
     robust: RobustSchedule = field(default_factory=RobustSchedule.tukey)
@@ -65,6 +72,7 @@ class SolverOptions:
     bias_prior_sigma_px: float | None = None
     rank_rtol: float = 1e-10
     scale_covariance: bool = True
+    stage_ftol: float = 1e-6
 
     def __post_init__(self) -> None:
         if not isinstance(self.backend, ReducedBackend):
@@ -127,6 +135,11 @@ class RpcObjective:
             self.structure = SchurStructure(self.layout, fams)
         ws, cost = self.weights_and_cost(fams)
         self.linearize_calls += 1
+        # A rejected ray (Tukey weight 0) may leave a two-ray tie point with one ray; a weight
+        # floor keeps its 3×3 block invertible without moving anything else measurably.
+        ws = [
+            np.maximum(w, _WEIGHT_FLOOR) if f.robust else w for f, w in zip(fams, ws, strict=True)
+        ]
         return self.structure.assemble(fams, ws, cost)
 
     def cost(self, state: BlockState) -> float | None:
@@ -198,7 +211,17 @@ def adjust(
                 prob.gcp is not None and prob.gcp.size > 0
             ) or prob.bias_prior is not None
             check_determined(s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol)
-        state, neq, rep = levenberg_marquardt(obj, state, opts.lm, callback)
+        last = q == len(opts.robust.stages) - 1
+        lm = (
+            opts.lm
+            if last
+            else dataclasses.replace(
+                opts.lm,
+                ftol=max(opts.lm.ftol, opts.stage_ftol),
+                xtol=max(opts.lm.xtol, opts.stage_ftol),
+            )
+        )
+        state, neq, rep = levenberg_marquardt(obj, state, lm, callback)
         structure = obj.structure
         t_lin += rep.linearize_s
         t_sol += rep.solve_s

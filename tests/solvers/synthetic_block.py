@@ -209,3 +209,50 @@ def make_block(
     return SyntheticBlock(
         prob, tuple(thetas), pts_true_k, gcp_k, blunder[keep_obs], gcp_blunder, noise_px
     )
+
+
+def subset_problem(
+    problem: RpcBlockProblem, keep_obs: np.ndarray, keep_gcp: np.ndarray | None = None
+) -> tuple[RpcBlockProblem, np.ndarray]:
+    """The problem restricted to some observations (and GCP priors); points left with fewer
+    than two rays and no prior are dropped with their observations. Returns it and the kept
+    point indices (into the original problem)."""
+    from blockgraph.factors.rpc_reprojection import RpcReprojection
+
+    obs = problem.observations
+    keep = np.asarray(keep_obs, dtype=bool).copy()
+    gcp = problem.gcp
+    if gcp is not None and keep_gcp is not None:
+        gcp = gcp.subset(np.asarray(keep_gcp, dtype=bool))
+    has_prior = np.zeros(problem.n_points, dtype=bool)
+    if gcp is not None:
+        has_prior[gcp.point_index] = True
+    while True:
+        n = np.bincount(obs.point_index[keep], minlength=problem.n_points)
+        bad = keep & ((n < 2) & ~has_prior)[obs.point_index]
+        if not bad.any():
+            break
+        keep &= ~bad
+    used = np.unique(np.concatenate([obs.point_index[keep], np.flatnonzero(has_prior)]))
+    remap = -np.ones(problem.n_points, np.int64)
+    remap[used] = np.arange(used.size)
+    new_obs = RpcReprojection(
+        obs.frame,
+        obs.images,
+        obs.groups,
+        obs.image_index[keep],
+        remap[obs.point_index[keep]],
+        obs.uv_px[keep],
+        obs.sigma_px[keep],
+    )
+    if gcp is not None:
+        gcp = GroundPrior(remap[gcp.point_index], gcp.points_enu, gcp.sigma_xy_m, gcp.sigma_h_m)
+    prob = RpcBlockProblem(
+        new_obs,
+        tuple(problem.point_names[j] for j in used),
+        problem.points_enu0[used],
+        problem.thetas0,
+        gcp,
+        problem.bias_prior,
+    )
+    return prob, used

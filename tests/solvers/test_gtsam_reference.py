@@ -1,0 +1,101 @@
+"""Independent references: GTSAM's own LM on the CustomFactor graph, GTSAM elimination of the full
+linear system, and a dense inverse of the full normal matrix for the covariance."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+from blockgraph.factors.bias import BiasModel
+from blockgraph.factors.robust import RobustSchedule
+from blockgraph.graphs.graph import build_graph, state_from_values
+from blockgraph.graphs.linear import jacobian_factor_graph, vector_values_to_arrays
+from blockgraph.solvers.adjust import BlockState, RpcObjective, SolverOptions, adjust
+from blockgraph.solvers.covariance import posterior_covariance
+from blockgraph.solvers.lm import LMOptions
+from blockgraph.solvers.schur import damped_step
+from tests.solvers.synthetic_block import make_block
+
+TIGHT = SolverOptions(
+    robust=RobustSchedule.none(),
+    lm=LMOptions(max_iterations=100, ftol=1e-15, xtol=1e-12, gtol=1e-12),
+)
+
+
+def _small_block():
+    return make_block(
+        np.random.default_rng(31),
+        n_scenes=1,
+        views=3,
+        n_points=25,
+        n_gcp=5,
+        bias_model=BiasModel.AFFINE,
+    )
+
+
+def test_gtsam_lm_on_custom_factor_graph_reaches_the_same_optimum() -> None:
+    blk = _small_block()
+    prob = blk.problem.replace(bias_prior=None)
+    ours = adjust(prob, TIGHT)
+    graph, values = build_graph(prob)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-15)
+    params.setAbsoluteErrorTol(1e-15)
+    params.setMaxIterations(200)
+    out = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    thetas, pts = state_from_values(out, len(prob.groups), prob.n_points)
+    obs = prob.observations
+    pred_gtsam = obs.predict(pts, thetas, jacobians=False).predicted_px
+    pred_ours = obs.predict(ours.points_enu, ours.thetas, jacobians=False).predicted_px
+    assert np.max(np.abs(pred_gtsam - pred_ours)) <= 1e-6
+    # same cost: GTSAM's error is ½ Σ whitened² as ours
+    assert abs(graph.error(out) - ours.final_cost) <= 1e-9 * ours.final_cost
+
+
+def test_schur_step_equals_gtsam_elimination_of_full_linear_system() -> None:
+    blk = _small_block()
+    prob = blk.problem
+    obj = RpcObjective(prob, RobustSchedule.none().final)
+    state = BlockState(np.concatenate(prob.thetas0), prob.points_enu0)
+    neq = obj.linearize(state)
+    step = damped_step(neq, 0.0)
+    fams = obj.families(state)
+    gfg = jacobian_factor_graph(fams)
+    d_b, d_p = vector_values_to_arrays(gfg.optimize(), prob.block_dims, prob.n_points)
+    np.testing.assert_allclose(step.d_b, d_b, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(step.d_p, d_p, rtol=1e-7, atol=1e-7)
+
+
+def test_covariance_equals_dense_inverse_of_full_normal_matrix() -> None:
+    blk = _small_block()
+    res = adjust(blk.problem, SolverOptions(robust=RobustSchedule.none(), scale_covariance=False))
+    prob = blk.problem
+    obj = RpcObjective(prob, RobustSchedule.none().final)
+    state = BlockState(np.concatenate(res.thetas), res.points_enu)
+    fams = obj.families(state)
+    nb, jn = sum(prob.block_dims), prob.n_points
+    off = np.concatenate([[0], np.cumsum(prob.block_dims)])
+    rows = []
+    for f in fams:
+        for k in range(f.size):
+            a = np.zeros((f.dim, nb + 3 * jn))
+            if f.jac_block is not None:
+                b = f.block_index[k]
+                a[:, off[b] : off[b + 1]] = f.jac_block[k]
+            if f.jac_point is not None:
+                j = f.point_index[k]
+                a[:, nb + 3 * j : nb + 3 * j + 3] = f.jac_point[k]
+            rows.append(a)
+    jac = np.vstack(rows)
+    cov = np.linalg.inv(jac.T @ jac)
+    np.testing.assert_allclose(res.bias_covariance, cov[:nb, :nb], rtol=1e-6, atol=1e-12)
+    for j in range(jn):
+        np.testing.assert_allclose(
+            res.points_cov_enu[j],
+            cov[nb + 3 * j : nb + 3 * j + 3, nb + 3 * j : nb + 3 * j + 3],
+            rtol=1e-6,
+            atol=1e-10,
+        )
+    neq = obj.linearize(state)
+    assert posterior_covariance(neq, 2.0).bias == pytest.approx(2.0 * cov[:nb, :nb], rel=1e-6)
