@@ -1,0 +1,5 @@
+import sys
+
+from blockgraph.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,240 @@
+"""``blockgraph adjust satellite``: RPC bias compensation of a satellite block."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+DESCRIPTION = """\
+Adjust the image-space biases of RPC images with GCPs and tie points (one GTSAM-style factor
+graph solved by Levenberg-Marquardt with Schur elimination of the ground points).
+
+inputs
+  --rpc FILE...        RPC files in any format blockgraph reads; each image is named by the file
+                       stem without _RPC (foo_RPC.TXT and foo.RPB -> foo)
+  --points FILE        points.csv: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m]; role is
+                       gcp, check or tie; WGS84 degrees, ellipsoidal heights; tie rows may leave
+                       coordinates empty. An ASP .gcp file is accepted too (its image
+                       observations are added).
+  --observations FILE  obs.csv: image,point,col,row[,sigma_px]; col/row 0-based, pixel centre
+                       (the GDAL/rpcm convention)
+  --strips FILE        strips.csv: image,strip; scenes of one strip share one bias (virtual strip)
+
+outputs in --out DIR (written only when the run succeeds)
+  report.json          options, check point and GCP RMSEs (px and m: X, Y, plane, H, 3-D),
+                       per-image bias parameters and sigmas, termination, costs, outliers, timing,
+                       rpc_writeback_max_px
+  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted)
+  points.csv           adjusted tie/GCP points and intersected check points with sigmas
+  rpc/<image>_RPC.TXT  adjusted RPCs (GDAL format) reproducing RPC + bias
+  residuals.png        check point and GCP residual vectors over the image footprints
+"""
+
+EPILOG = """\
+defaults: --bias affine, --robust tukey (L2 -> Huber -> Tukey 4.685 schedule), image sigma 1 px,
+GCP sigmas 0.5 m horizontal / 1.0 m vertical where points.csv gives none. Check points are never
+used in the solve. A block that the observations cannot determine (e.g. an affine bias on an
+image without GCPs and without a bias prior) stops with an error naming the free parameters;
+add GCPs or --bias-prior-sigma.
+
+example:
+  blockgraph adjust satellite --rpc img1_RPC.TXT img2_RPC.TXT --points points.csv \\
+      --observations obs.csv --bias affine --out result/
+"""
+
+
+def register_adjust(adjust_sub: Any) -> None:
+    p = adjust_sub.add_parser(
+        "satellite",
+        help="RPC bias compensation (shift, shift-drift, affine, poly2) with GCPs and tie points",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--rpc",
+        type=Path,
+        nargs="+",
+        required=True,
+        metavar="FILE",
+        help="RPC files, one per image",
+    )
+    p.add_argument(
+        "--points",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="points.csv (or an ASP .gcp file)",
+    )
+    p.add_argument(
+        "--observations",
+        type=Path,
+        metavar="FILE",
+        help="obs.csv (required unless --points is a .gcp file)",
+    )
+    p.add_argument(
+        "--bias",
+        default="affine",
+        choices=["shift", "shift-drift", "affine", "poly2"],
+        help="image-space bias model (default: affine)",
+    )
+    p.add_argument(
+        "--strips",
+        type=Path,
+        metavar="FILE",
+        help="strips.csv (image,strip): enables virtual strips",
+    )
+    p.add_argument("--scope", default="auto", choices=["auto", "scene", "virtual-strip"],
+                   help="which images share a bias: auto = virtual-strip when --strips is given, else scene")  # fmt: skip
+    p.add_argument(
+        "--robust",
+        default="tukey",
+        choices=["none", "huber", "tukey"],
+        help="robust loss (default: tukey)",
+    )
+    p.add_argument(
+        "--tukey-threshold",
+        type=float,
+        default=4.685,
+        help="Tukey threshold on whitened residuals (default 4.685)",
+    )
+    p.add_argument(
+        "--dem",
+        type=Path,
+        metavar="FILE",
+        help="DEM (SRTM .hgt or GeoTIFF) for the virtual-strip shifts",
+    )
+    p.add_argument("--dem-geoid-offset", type=float, metavar="N_M",
+                   help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N)")  # fmt: skip
+    p.add_argument(
+        "--image-sigma",
+        type=float,
+        default=1.0,
+        metavar="PX",
+        help="image sigma where obs.csv gives none (default 1)",
+    )
+    p.add_argument(
+        "--gcp-sigma-xy",
+        type=float,
+        default=0.5,
+        metavar="M",
+        help="GCP horizontal sigma default (0.5 m)",
+    )
+    p.add_argument(
+        "--gcp-sigma-h",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="GCP vertical sigma default (1.0 m)",
+    )
+    p.add_argument(
+        "--bias-prior-sigma",
+        type=float,
+        metavar="PX",
+        help="weak zero-mean prior on every bias parameter",
+    )
+    p.add_argument(
+        "--gcps",
+        nargs="+",
+        metavar="ID",
+        help="use only these GCPs as control (the others become check points)",
+    )
+    p.add_argument(
+        "--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)"
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from blockgraph.analysis.satellite import (
+        SatelliteOptions,
+        adjust_satellite,
+        write_satellite_outputs,
+    )
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.factors.bias import BiasModel
+    from blockgraph.factors.robust import RobustLoss
+    from blockgraph.graphs.observations import ImageObservations
+    from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
+    from blockgraph.io import read_dem, read_rpc
+    from blockgraph.io.tables import (
+        read_asp_gcp,
+        read_observations_csv,
+        read_points_csv,
+        read_strips_csv,
+    )
+
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    models = tuple(read_rpc(p) for p in args.rpc)
+    say(f"read {len(models)} RPC models: {', '.join(m.name for m in models)}")
+    if args.points.suffix.lower() == ".gcp":
+        points, obs = read_asp_gcp(args.points)
+        if args.observations is not None:
+            obs = ImageObservations.concatenate(
+                [obs, read_observations_csv(args.observations, default_sigma_px=args.image_sigma)]
+            )
+    else:
+        if args.observations is None:
+            raise InvalidInputError(
+                "--observations is required unless --points is an ASP .gcp file"
+            )
+        points = read_points_csv(args.points)
+        obs = read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+    strips = read_strips_csv(args.strips) if args.strips else None
+    surface = None
+    if args.dem:
+        surface = (
+            read_dem(args.dem, geoid_offset_m=args.dem_geoid_offset)
+            if args.dem_geoid_offset is not None
+            else read_dem(args.dem)
+        )
+    scope = (
+        BiasScope.VIRTUAL_STRIP
+        if (args.scope == "virtual-strip" or (args.scope == "auto" and strips))
+        else BiasScope.SCENE
+    )
+    if scope is BiasScope.VIRTUAL_STRIP and strips is None:
+        raise InvalidInputError("--scope virtual-strip needs --strips")
+    block = SatelliteBlock(models, points, obs, strips, surface)
+    say(
+        f"block: {len(points)} points, {len(obs)} observations, scope {scope.value}, bias {args.bias}"
+    )
+    options = SatelliteOptions(
+        bias=BiasModel.parse(args.bias), scope=scope, robust=RobustLoss.parse(args.robust),
+        tukey_threshold=args.tukey_threshold, image_sigma_px=args.image_sigma,
+        gcp_sigma_xy_m=args.gcp_sigma_xy, gcp_sigma_h_m=args.gcp_sigma_h,
+        bias_prior_sigma_px=args.bias_prior_sigma, max_iterations=args.max_iterations,
+        gcp_ids=tuple(args.gcps) if args.gcps else None,
+    )  # fmt: skip
+
+    def progress(iteration: int, cost: float, lam: float) -> None:
+        say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
+
+    adj = adjust_satellite(block, options, callback=None if args.quiet else progress)
+    out = write_satellite_outputs(adj, args.out, plots=not args.no_plots)
+    c, g = adj.checkpoints, adj.gcps
+    r = adj.result
+    print(
+        f"termination {r.termination.value} after {r.iterations} iterations; cost {r.initial_cost:.6g} -> {r.final_cost:.6g}"
+    )
+    if c.count:
+        b = adj.initial_checkpoints
+        print(f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after; "
+              f"plane {c.rmse_plane_m:.3f} m, height {c.rmse_h_m:.3f} m")  # fmt: skip
+    if g.count:
+        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px, plane {g.rmse_plane_m:.3f} m")
+    n_out = int(r.outliers.sum() + r.gcp_outliers.sum())
+    print(f"outliers: {n_out}; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px")
+    print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {adj.timing['solve_s']:.2f} s)")
+    return 0

@@ -1,0 +1,68 @@
+"""The ``blockgraph`` command line: parses arguments and calls one library function per command.
+
+Each sub-command lives in its own module with a ``register(subparsers)`` function; this module
+only assembles them and turns blockgraph errors into a one-line message and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from blockgraph import __version__
+from blockgraph.errors import BlockgraphError
+
+EPILOG = """\
+examples:
+  blockgraph demo                         simulate a small satellite block and adjust it
+  blockgraph adjust satellite --rpc a_RPC.TXT b_RPC.TXT --points points.csv --observations obs.csv --out result/
+  blockgraph rpc info scene_RPC.TXT       show an RPC model's domain and consistency
+  blockgraph rpc project scene.RPB --lon 13.4 --lat 52.5 --h 40
+
+conventions: image coordinates are (col, row), 0-based, pixel centre (GDAL/rpcm);
+ground coordinates are lon, lat in degrees and heights above the WGS84 ellipsoid in metres.
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from blockgraph.cli import adjust, demo, rpc_tools
+
+    parser = argparse.ArgumentParser(
+        prog="blockgraph",
+        description="Factor-graph block adjustment for photogrammetry: satellite RPC and pushbroom "
+        "images, UAV frame cameras, ground control and tie points in one GTSAM graph.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"blockgraph {__version__}")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)"
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    demo.register(sub)
+    adjust.register(sub)
+    rpc_tools.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 1
+    try:
+        return int(args.func(args) or 0)
+    except BlockgraphError as exc:
+        print(f"blockgraph {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
