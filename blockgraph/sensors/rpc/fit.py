@@ -176,19 +176,22 @@ def _solve_axis(
     rhs = np.concatenate([target, np.zeros(19)])
     weight = np.ones(n)
     x = np.zeros(39)
+    pred = np.zeros(n)
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007 (the count is returned)
         a = np.concatenate([design * weight[:, None], reg_rows])
         rhs[:n] = target * weight
         rhs[n:] = sqrt_reg * x[20:]
-        x_new = np.linalg.lstsq(a, rhs, rcond=None)[0]
-        den = 1.0 + x_new[20:] @ m[1:]
+        x = np.linalg.lstsq(a, rhs, rcond=None)[0]
+        den = 1.0 + x[20:] @ m[1:]
         if not np.all(np.abs(den) > 1e-6):
             raise SensorModelError(
                 "RPC fit: the fitted denominator vanishes inside the fit grid; increase regularisation"
             )
-        step = np.max(np.abs(x_new - x))
-        x = x_new
+        pred_new = (x[:20] @ m) / den
+        # Converged when the fitted image coordinates (normalised) stop moving.
+        step = np.max(np.abs(pred_new - pred))
+        pred = pred_new
         weight = 1.0 / den
         if step < tol:
             break
@@ -207,7 +210,7 @@ def fit_rpc_to_correspondences(
     image_extent: ImageExtent | None = None,
     regularisation: float = 1e-14,
     max_iterations: int = 20,
-    tol: float = 1e-10,
+    tol_px: float = 1e-8,
     name: str = "",
 ) -> tuple[RpcModel, int]:
     """Fit an RPC00B to N ground ↔ image correspondences (all arrays ``(N,)``).
@@ -251,8 +254,12 @@ def fit_rpc_to_correspondences(
     m = rpc_monomials(
         (lon - lon_off) / lon_scale, (lat - lat_off) / lat_scale, (h - h_off) / h_scale
     )
-    cn, cd, it_c = _solve_axis(m, (c - col_off) / col_scale, regularisation, max_iterations, tol)
-    rn, rd, it_r = _solve_axis(m, (r - row_off) / row_scale, regularisation, max_iterations, tol)
+    cn, cd, it_c = _solve_axis(
+        m, (c - col_off) / col_scale, regularisation, max_iterations, tol_px / col_scale
+    )
+    rn, rd, it_r = _solve_axis(
+        m, (r - row_off) / row_scale, regularisation, max_iterations, tol_px / row_scale
+    )
     rpc = RpcModel(
         col_num=cn, col_den=cd, row_num=rn, row_den=rd,
         lon_off=lon_off, lon_scale=lon_scale, lat_off=lat_off, lat_scale=lat_scale,

@@ -1,0 +1,692 @@
+"""Satellite blocks with known truth: ZiYuan-3-like strips of standard scenes and a Kompsat-3A-like scene.
+
+Truth and delivery
+------------------
+* The TRUE geometry of every scene is a rigorous :class:`~blockgraph.sensors.pushbroom.PushbroomModel`
+  on a circular orbit (:mod:`blockgraph.sensors.pushbroom.synthetic`). Image observations are
+  projections of true ground points through it, plus noise.
+* The DELIVERED RPC of a scene is :func:`~blockgraph.sensors.rpc.fit.fit_rpc` of a *perturbed*
+  model: the true model with a :class:`~blockgraph.sensors.pushbroom.PushbroomCorrection`
+  (attitude offsets and drifts, ephemeris offsets and drifts) as a vendor's navigation errors
+  would give. The perturbation is continuous along a pass: each pass (orbit) has one ephemeris
+  error and one attitude drift; each camera (view) has its own boresight offset; the correction
+  time frame is the pass's nadir strip (``tau = ±1`` at its ends). So scenes of one strip share
+  one smooth bias (the virtual-strip assumption holds), and the bias of a scene is shift + drift
+  + skew (yaw), a few to ~30 px.
+* The RPC bias recorded per observation is ``rpc_bias = true − rpc`` (px), i.e. the image-space
+  correction an adjustment must add to the delivered RPC's projection (``measured ≈ RPC + bias``).
+  Per scene, :class:`SceneTruth` also holds the least-squares affine of that field in the
+  normalisation of :class:`blockgraph.factors.bias.BiasFrame` (``u = (col − col0)/scale``,
+  ``v = (row − row0)/scale``, centre of the image, half its larger side) evaluated at the RPC
+  projection: ``bias_col ≈ a0 + a1 u + a2 v`` and ``bias_row ≈ b0 + b1 u + b2 v``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.observations import PointRole
+from blockgraph.sensors.base import ImageExtent
+from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel
+from blockgraph.sensors.pushbroom.synthetic import CircularOrbit, split_strip, synthetic_pushbroom
+from blockgraph.sensors.rpc.fit import RpcFitResult, fit_rpc
+from blockgraph.sensors.rpc.model import RpcModel
+from blockgraph.simulation.observations import (
+    ImageFootprint,
+    SimulatedObservations,
+    SimulatedPoints,
+    add_blunders,
+    concatenate_observations,
+    concatenate_points,
+    footprint,
+    observe_points,
+    sample_on_terrain,
+)
+from blockgraph.simulation.terrain import SyntheticTerrain, TerrainSpec, make_terrain
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "SatelliteView",
+    "PerturbationSpec",
+    "ObservationSpec",
+    "Zy3BlockSpec",
+    "Kompsat3aSpec",
+    "SceneTruth",
+    "SatelliteBlock",
+    "simulate_zy3_block",
+    "simulate_kompsat3a_block",
+    "affine_bias_truth",
+]
+
+logger = logging.getLogger(__name__)
+
+
+class SatelliteView(Enum):
+    """Camera of a along-track stereo satellite: forward, nadir, backward (and single-camera)."""
+
+    FORWARD = "fwd"
+    NADIR = "nad"
+    BACKWARD = "bwd"
+
+
+def _range(name: str, r: tuple[float, float]) -> None:
+    if len(r) != 2 or not np.isfinite(r).all() or not (0 <= r[0] <= r[1]):
+        raise InvalidInputError(f"{name} must be (low, high) with 0 <= low <= high, got {r}")
+
+
+@dataclass(frozen=True)
+class PerturbationSpec:
+    """Errors of the delivered geometry: magnitudes uniform in ``(low, high)``, random signs.
+
+    ``attitude_offset_urad``: per view, roll and pitch boresight offsets (µrad; 1 µrad ≈ 0.5 m
+    from 505 km); ``yaw_offset_urad``: per view yaw offset (a skew/rotation of the scene);
+    ``attitude_drift_urad``: per pass, roll/pitch change from the pass centre to its end;
+    ``position_offset_m``: per pass along/across/radial ephemeris offsets;
+    ``position_drift_m``: per pass along/across ephemeris change from the pass centre to its end.
+    """
+
+    attitude_offset_urad: tuple[float, float] = (10.0, 40.0)
+    yaw_offset_urad: tuple[float, float] = (50.0, 300.0)
+    attitude_drift_urad: tuple[float, float] = (2.0, 10.0)
+    position_offset_m: tuple[float, float] = (1.0, 8.0)
+    position_drift_m: tuple[float, float] = (0.5, 4.0)
+
+    def __post_init__(self) -> None:
+        for name in (
+            "attitude_offset_urad",
+            "yaw_offset_urad",
+            "attitude_drift_urad",
+            "position_offset_m",
+            "position_drift_m",
+        ):
+            _range(f"PerturbationSpec.{name}", getattr(self, name))
+
+    @classmethod
+    def none(cls) -> PerturbationSpec:
+        """No perturbation: the delivered RPCs fit the true geometry."""
+        z = (0.0, 0.0)
+        return cls(z, z, z, z, z)
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """Ground points and image measurements of a satellite block.
+
+    ``n_gcp, n_check`` surveyed points (survey noise drawn at ``gcp_sigma_xy_m, gcp_sigma_h_m``),
+    ``n_tie`` tie points seen in at least ``min_tie_views`` images; ``sigma_px`` image noise;
+    ``tie_blunder_fraction`` of the tie points and ``gcp_blunder_count`` GCPs get one blunder
+    observation of magnitude ``blunder_px``; ``image_margin_px`` keeps observations off the border.
+    """
+
+    n_gcp: int = 100
+    n_check: int = 50
+    n_tie: int = 2000
+    min_tie_views: int = 2
+    gcp_sigma_xy_m: float = 0.5
+    gcp_sigma_h_m: float = 1.0
+    sigma_px: float = 0.3
+    tie_blunder_fraction: float = 0.0
+    gcp_blunder_count: int = 0
+    blunder_px: tuple[float, float] = (5.0, 30.0)
+    image_margin_px: float = 5.0
+
+    def __post_init__(self) -> None:
+        if (
+            min(self.n_gcp, self.n_check, self.n_tie, self.gcp_blunder_count) < 0
+            or self.min_tie_views < 2
+        ):
+            raise InvalidInputError("ObservationSpec counts must be >= 0 and min_tie_views >= 2")
+        if not (self.sigma_px > 0 and self.gcp_sigma_xy_m > 0 and self.gcp_sigma_h_m > 0):
+            raise InvalidInputError("ObservationSpec sigmas must be > 0")
+        if not 0 <= self.tie_blunder_fraction <= 1:
+            raise InvalidInputError("ObservationSpec.tie_blunder_fraction must be in [0, 1]")
+        if self.gcp_blunder_count > self.n_gcp:
+            raise InvalidInputError("ObservationSpec.gcp_blunder_count exceeds n_gcp")
+        _range("ObservationSpec.blunder_px", self.blunder_px)
+
+
+@dataclass(frozen=True)
+class Zy3BlockSpec:
+    """ZiYuan-3-like strips: ``scenes_per_pass`` scenes on each of ``len(scenes_per_pass)`` adjacent passes.
+
+    505 km, 97.4° sun-synchronous descending orbits; nadir camera ``nadir_cols`` × ``nadir_gsd_m``;
+    forward/backward cameras at ``±view_angle_deg`` with ``oblique_cols`` × ``oblique_gsd_m``.
+    Nadir scenes have ``scene_rows`` lines and overlap by ``overlap_rows`` (oblique scenes cover the
+    same ground: rows scaled by the GSD ratio). Pass k's centre line is ``k * pass_separation_m``
+    east (across track) of the first; all passes start at the same along-track position.
+    ``centre_lon_deg, centre_lat_deg``: centre of the first pass's strip.
+    """
+
+    centre_lon_deg: float = 110.0
+    centre_lat_deg: float = 35.0
+    scenes_per_pass: tuple[int, ...] = (7, 12)
+    views: tuple[SatelliteView, ...] = (
+        SatelliteView.FORWARD,
+        SatelliteView.NADIR,
+        SatelliteView.BACKWARD,
+    )
+    nadir_cols: int = 24000
+    nadir_gsd_m: float = 2.1
+    oblique_cols: int = 16384
+    oblique_gsd_m: float = 3.5
+    view_angle_deg: float = 22.0
+    scene_rows: int = 12000
+    overlap_rows: int = 400
+    pass_separation_m: float = 45000.0
+    altitude_m: float = 505e3
+    base_h_m: float = 800.0
+    relief_m: float = 1200.0
+    roughness_m: float = 20.0
+    terrain_spacing_m: float = 90.0
+    perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)
+    observations: ObservationSpec = field(default_factory=lambda: ObservationSpec(n_tie=10000))
+    fit_n_xy: int = 11
+    fit_n_h: int = 5
+
+    def __post_init__(self) -> None:
+        if not self.scenes_per_pass or min(self.scenes_per_pass) < 1:
+            raise InvalidInputError(
+                f"Zy3BlockSpec.scenes_per_pass must hold positive counts, got {self.scenes_per_pass}"
+            )
+        if (
+            not self.views
+            or any(not isinstance(v, SatelliteView) for v in self.views)
+            or len(set(self.views)) != len(self.views)
+        ):
+            raise InvalidInputError(
+                f"Zy3BlockSpec.views must be distinct SatelliteView values, got {self.views}"
+            )
+        if not (0 <= self.overlap_rows < self.scene_rows):
+            raise InvalidInputError(
+                f"Zy3BlockSpec: need 0 <= overlap_rows < scene_rows, got {self.overlap_rows}, {self.scene_rows}"
+            )
+        if (
+            min(self.nadir_cols, self.oblique_cols) < 2
+            or min(self.nadir_gsd_m, self.oblique_gsd_m, self.altitude_m) <= 0
+        ):
+            raise InvalidInputError("Zy3BlockSpec camera sizes, GSDs and altitude must be positive")
+
+
+@dataclass(frozen=True)
+class Kompsat3aSpec:
+    """A Kompsat-3A-like single scene: 528 km orbit, 0.55 m GSD, ``n_cols × n_rows`` pixels.
+
+    The default perturbation gives biases of ~5–30 px (as the Kompsat-3A GCP study reports).
+    """
+
+    centre_lon_deg: float = 127.0
+    centre_lat_deg: float = 37.5
+    n_cols: int = 24000
+    n_rows: int = 24000
+    view_roll_deg: float = 5.0
+    view_pitch_deg: float = 3.0
+    base_h_m: float = 200.0
+    relief_m: float = 600.0
+    roughness_m: float = 10.0
+    terrain_spacing_m: float = 30.0
+    perturbation: PerturbationSpec = field(
+        default_factory=lambda: PerturbationSpec(
+            attitude_offset_urad=(8.0, 25.0),
+            yaw_offset_urad=(30.0, 150.0),
+            attitude_drift_urad=(1.0, 6.0),
+            position_offset_m=(0.5, 4.0),
+            position_drift_m=(0.2, 2.0),
+        )  # fmt: skip
+    )
+    observations: ObservationSpec = field(
+        default_factory=lambda: ObservationSpec(n_gcp=90, n_check=45, n_tie=0)
+    )
+    fit_n_xy: int = 11
+    fit_n_h: int = 5
+
+    def __post_init__(self) -> None:
+        if min(self.n_cols, self.n_rows) < 2:
+            raise InvalidInputError("Kompsat3aSpec image size must be >= 2")
+
+
+@dataclass(frozen=True)
+class SceneTruth:
+    """One scene: its TRUE model, the perturbed model its RPC was fitted to, and the RPC.
+
+    ``strip``: the strip (pass × view) it belongs to; ``first_strip_row``: strip row of its
+    row 0 (so scene ``(col, row)`` is strip ``(col, row + first_strip_row)``);
+    ``bias_affine_col_px, bias_affine_row_px (3,)``: affine fit of the RPC bias field (see the
+    module docstring) and ``bias_affine_residual_px`` its RMS residual; ``bias_mean_px (2,)``
+    the mean (col, row) bias over the scene.
+    """
+
+    name: str
+    strip: str
+    pass_index: int
+    view: SatelliteView
+    first_strip_row: int
+    true_model: PushbroomModel
+    perturbed_model: PushbroomModel
+    rpc: RpcModel
+    fit: RpcFitResult
+    bias_affine_col_px: F64
+    bias_affine_row_px: F64
+    bias_affine_residual_px: float
+    bias_mean_px: F64
+
+    def __post_init__(self) -> None:
+        if not (
+            isinstance(self.true_model, PushbroomModel)
+            and isinstance(self.perturbed_model, PushbroomModel)
+            and isinstance(self.rpc, RpcModel)
+        ):
+            raise InvalidInputError(f"SceneTruth {self.name!r}: wrong model types")
+        for f in ("bias_affine_col_px", "bias_affine_row_px", "bias_mean_px"):
+            a = np.asarray(getattr(self, f), dtype=float)
+            if a.shape != ((3,) if "affine" in f else (2,)) or not np.isfinite(a).all():
+                raise InvalidInputError(f"SceneTruth {self.name!r}: bad {f} {a}")
+            object.__setattr__(self, f, a)
+
+
+@dataclass(frozen=True)
+class SatelliteBlock:
+    """A simulated satellite block with its truth.
+
+    ``scenes (I,)``; ``points`` (J) and ``observations`` (K) with truth; ``rpc_bias_col_px,
+    rpc_bias_row_px (K,)`` = true projection − delivered RPC projection of the TRUE ground point
+    for each observation; ``corrections`` the perturbation of each strip (name → correction).
+    """
+
+    spec: Zy3BlockSpec | Kompsat3aSpec
+    seed: int
+    terrain: SyntheticTerrain
+    scenes: tuple[SceneTruth, ...]
+    points: SimulatedPoints
+    observations: SimulatedObservations
+    rpc_bias_col_px: F64
+    rpc_bias_row_px: F64
+    corrections: dict[str, PushbroomCorrection]
+
+    def __post_init__(self) -> None:
+        k = self.observations.size
+        for f in ("rpc_bias_col_px", "rpc_bias_row_px"):
+            a = np.asarray(getattr(self, f), dtype=float)
+            if a.shape != (k,) or not np.isfinite(a).all():
+                raise InvalidInputError(f"SatelliteBlock.{f} must be finite with shape ({k},)")
+            a.setflags(write=False)
+            object.__setattr__(self, f, a)
+        names = [s.name for s in self.scenes]
+        if len(set(names)) != len(names):
+            raise InvalidInputError("SatelliteBlock scene names must be unique")
+        if k and (
+            self.observations.image_index.max() >= len(names)
+            or self.observations.point_index.max() >= self.points.size
+        ):
+            raise InvalidInputError("SatelliteBlock observations index unknown scenes or points")
+
+    @property
+    def image_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.scenes)
+
+    @property
+    def rpcs(self) -> tuple[RpcModel, ...]:
+        return tuple(s.rpc for s in self.scenes)
+
+    @property
+    def strips(self) -> dict[str, str]:
+        """Image name → strip name (the content of ``strips.csv``)."""
+        return {s.name: s.strip for s in self.scenes}
+
+
+# ---------------------------------------------------------------------------------------------
+def _signed_uniform(rng: np.random.Generator, r: tuple[float, float], size: int) -> F64:
+    return rng.uniform(r[0], r[1], size) * rng.choice([-1.0, 1.0], size)
+
+
+def _pass_correction(
+    rng: np.random.Generator, p: PerturbationSpec, t_ref_s: float, t_scale_s: float
+) -> tuple[F64, F64]:
+    """Per-pass attitude drift (rad, (3,2)) and ephemeris offset+drift (m, (3,2))."""
+    att = np.zeros((3, 2))
+    att[:2, 1] = _signed_uniform(rng, p.attitude_drift_urad, 2) * 1e-6
+    pos = np.zeros((3, 2))
+    pos[:, 0] = _signed_uniform(rng, p.position_offset_m, 3)
+    pos[:2, 1] = _signed_uniform(rng, p.position_drift_m, 2)
+    return att, pos
+
+
+def _view_offset(rng: np.random.Generator, p: PerturbationSpec) -> F64:
+    """Per-view boresight offset (roll, pitch, yaw) in rad."""
+    rp = _signed_uniform(rng, p.attitude_offset_urad, 2)
+    yaw = _signed_uniform(rng, p.yaw_offset_urad, 1)
+    return np.concatenate([rp, yaw]) * 1e-6
+
+
+def affine_bias_truth(
+    true_model: PushbroomModel, rpc: RpcModel, h_m: float, n: int = 15
+) -> tuple[F64, F64, float, F64]:
+    """Affine fit of the bias field ``true − rpc`` over an ``n × n`` image grid at height ``h_m``.
+
+    Ground points: the grid localised through the TRUE model. Returns ``(a (3,), b (3,),
+    residual_rms_px, mean (2,))`` in the :class:`~blockgraph.factors.bias.BiasFrame` normalisation
+    of the image extent, evaluated at the RPC projection.
+    """
+    e = true_model.extent()
+    cc, rr = np.meshgrid(np.linspace(e.col_min, e.col_max, n), np.linspace(e.row_min, e.row_max, n))
+    c_true, r_true = cc.ravel(), rr.ravel()
+    lon, lat = true_model.ground_from_image(c_true, r_true, h_m)
+    c_rpc, r_rpc = rpc.image_from_ground(lon, lat, h_m)
+    ok = np.isfinite(c_rpc) & np.isfinite(r_rpc)
+    col0, row0 = 0.5 * (e.col_min + e.col_max), 0.5 * (e.row_min + e.row_max)
+    scale = 0.5 * max(e.width_px, e.height_px)
+    basis = np.column_stack(
+        [np.ones(ok.sum()), (c_rpc[ok] - col0) / scale, (r_rpc[ok] - row0) / scale]
+    )
+    dc, dr = (c_true - c_rpc)[ok], (r_true - r_rpc)[ok]
+    a = np.linalg.lstsq(basis, dc, rcond=None)[0]
+    b = np.linalg.lstsq(basis, dr, rcond=None)[0]
+    res = np.hypot(dc - basis @ a, dr - basis @ b)
+    return a, b, float(np.sqrt(np.mean(res**2))), np.array([dc.mean(), dr.mean()])
+
+
+def _make_scene(name: str, strip: str, pass_index: int, view: SatelliteView, first_row: int, true_model: PushbroomModel,
+                correction: PushbroomCorrection, fit_extent_h: tuple[float, float], h_mean: float, n_xy: int, n_h: int) -> SceneTruth:  # fmt: skip
+    perturbed = true_model.with_correction(correction)
+    e = true_model.extent()
+    ext = ImageExtent(e.col_min, e.col_max, e.row_min, e.row_max, fit_extent_h[0], fit_extent_h[1])
+    fit = fit_rpc(perturbed, extent=ext, n_xy=n_xy, n_h=n_h, name=name)
+    a, b, res, mean = affine_bias_truth(true_model, fit.rpc, h_mean)
+    return SceneTruth(
+        name,
+        strip,
+        pass_index,
+        view,
+        first_row,
+        true_model,
+        perturbed,
+        fit.rpc,
+        fit,
+        a,
+        b,
+        res,
+        mean,
+    )
+
+
+def _assemble(spec: Zy3BlockSpec | Kompsat3aSpec, seed: int, rng: np.random.Generator, terrain: SyntheticTerrain,
+              scenes: list[SceneTruth], corrections: dict[str, PushbroomCorrection]) -> SatelliteBlock:  # fmt: skip
+    o = spec.observations
+    models = [s.true_model for s in scenes]
+    h_lo, h_hi = terrain.height_range_m
+    fps = [footprint(m, h_min_m=h_lo, h_max_m=h_hi) for m in models]
+    union = ImageFootprint(
+        min(f.lon_min_deg for f in fps),
+        max(f.lon_max_deg for f in fps),
+        min(f.lat_min_deg for f in fps),
+        max(f.lat_max_deg for f in fps),
+    )
+    margin = o.image_margin_px
+
+    def visible(
+        n_want: int, min_views: int, oversample: float
+    ) -> tuple[F64, F64, F64, SimulatedObservations]:
+        """``n_want`` random terrain points seen by >= ``min_views`` images, and their observations."""
+        n_try = int(n_want * oversample) + 50
+        for _ in range(6):  # grow the sample until enough points are visible
+            lon, lat, h = sample_on_terrain(terrain, n_try, union, rng)
+            obs = observe_points(
+                models, lon, lat, h, sigma_px=o.sigma_px, rng=rng, footprints=fps, margin_px=margin
+            )
+            keep = np.flatnonzero(obs.views_per_point(lon.size) >= min_views)
+            if keep.size >= n_want:
+                break
+            n_try = int(n_try * 1.3 * n_want / max(keep.size, 1)) + 50
+        else:
+            raise InvalidInputError(
+                f"satellite block: only {keep.size} of {n_want} points are seen by {min_views} image(s); increase overlap or lower the count"
+            )
+        keep = keep[:n_want]
+        remap = np.full(lon.size, -1)
+        remap[keep] = np.arange(keep.size)
+        obs = obs.select(remap[obs.point_index] >= 0)
+        obs = SimulatedObservations(
+            obs.image_index,
+            remap[obs.point_index],
+            obs.col_px,
+            obs.row_px,
+            obs.col_true_px,
+            obs.row_true_px,
+            obs.sigma_px,
+            obs.blunder_col_px,
+            obs.blunder_row_px,
+        )
+        return lon[keep], lat[keep], h[keep], obs
+
+    def shifted(obs: SimulatedObservations, offset: int) -> SimulatedObservations:
+        return SimulatedObservations(
+            obs.image_index,
+            obs.point_index + offset,
+            obs.col_px,
+            obs.row_px,
+            obs.col_true_px,
+            obs.row_true_px,
+            obs.sigma_px,
+            obs.blunder_col_px,
+            obs.blunder_row_px,
+        )
+
+    n_ctrl = o.n_gcp + o.n_check
+    parts_pts, parts_obs = [], []
+    if n_ctrl:
+        lon, lat, h, obs_c = visible(n_ctrl, 1, 1.5 if len(scenes) > 1 else 1.1)
+        parts_pts.append(SimulatedPoints.create([f"gcp_{j:04d}" for j in range(o.n_gcp)], PointRole.GCP, lon[: o.n_gcp], lat[: o.n_gcp], h[: o.n_gcp],
+                                                sigma_xy_m=o.gcp_sigma_xy_m, sigma_h_m=o.gcp_sigma_h_m, rng=rng))  # fmt: skip
+        parts_pts.append(SimulatedPoints.create([f"chk_{j:04d}" for j in range(o.n_check)], PointRole.CHECK, lon[o.n_gcp :], lat[o.n_gcp :], h[o.n_gcp :],
+                                                sigma_xy_m=o.gcp_sigma_xy_m, sigma_h_m=o.gcp_sigma_h_m, rng=rng))  # fmt: skip
+        parts_obs.append(obs_c)
+    if o.n_tie:
+        if len(scenes) < 2:
+            raise InvalidInputError("satellite block: tie points need at least two images")
+        lon, lat, h, obs_t = visible(o.n_tie, o.min_tie_views, 4.0)
+        parts_pts.append(
+            SimulatedPoints.create(
+                [f"tie_{j:05d}" for j in range(o.n_tie)], PointRole.TIE, lon, lat, h
+            )
+        )
+        parts_obs.append(shifted(obs_t, n_ctrl))
+    if not parts_pts:
+        raise InvalidInputError("satellite block: no points requested")
+    points = concatenate_points(*parts_pts)
+    obs = concatenate_observations(*parts_obs)
+    n_bl = int(round(o.tie_blunder_fraction * o.n_tie))
+    blunder_pts = rng.choice(o.n_tie, n_bl, replace=False) + n_ctrl if n_bl else np.zeros(0, int)
+    if o.gcp_blunder_count:
+        blunder_pts = np.concatenate(
+            [rng.choice(o.n_gcp, o.gcp_blunder_count, replace=False), blunder_pts]
+        )
+    obs = add_blunders(obs, blunder_pts, magnitude_px=o.blunder_px, rng=rng)
+    # RPC bias at each observation: true − delivered RPC, at the true ground point.
+    bias_c = np.empty(obs.size)
+    bias_r = np.empty(obs.size)
+    for i, s in enumerate(scenes):
+        k = np.flatnonzero(obs.image_index == i)
+        j = obs.point_index[k]
+        c, r = s.rpc.image_from_ground(points.lon_deg[j], points.lat_deg[j], points.h_m[j])
+        bias_c[k] = obs.col_true_px[k] - c
+        bias_r[k] = obs.row_true_px[k] - r
+    return SatelliteBlock(
+        spec, seed, terrain, tuple(scenes), points, obs, bias_c, bias_r, corrections
+    )
+
+
+def _terrain_for(
+    rng: np.random.Generator,
+    box: ImageFootprint,
+    base_h_m: float,
+    relief_m: float,
+    roughness_m: float,
+    spacing_m: float,
+) -> SyntheticTerrain:
+    spec = TerrainSpec(
+        box.lon_min_deg,
+        box.lon_max_deg,
+        box.lat_min_deg,
+        box.lat_max_deg,
+        base_h_m=base_h_m,
+        relief_m=relief_m,
+        roughness_m=roughness_m,
+        spacing_m=spacing_m,
+    )
+    return make_terrain(spec, seed=int(rng.integers(2**31)))
+
+
+def _union_box(models: list[PushbroomModel], h_m: float, grow: float = 0.05) -> ImageFootprint:
+    fps = [footprint(m, h_min_m=h_m - 1500.0, h_max_m=h_m + 2500.0, margin=grow) for m in models]
+    return ImageFootprint(
+        min(f.lon_min_deg for f in fps),
+        max(f.lon_max_deg for f in fps),
+        min(f.lat_min_deg for f in fps),
+        max(f.lat_max_deg for f in fps),
+    )
+
+
+def simulate_zy3_block(spec: Zy3BlockSpec | None = None, seed: int = 0) -> SatelliteBlock:
+    """Generate ZiYuan-3-like strips of standard scenes (default: passes of 7 and 12 triplet scenes).
+
+    Scene names ``zy3_p{pass}_{view}_s{k:02d}``; strips ``zy3_p{pass}_{view}``.
+    """
+    spec = Zy3BlockSpec() if spec is None else spec
+    rng = np.random.default_rng(seed)
+    step = spec.scene_rows - spec.overlap_rows
+    # Along-track direction from a short provisional nadir strip at the block centre.
+    orbit0 = CircularOrbit.over(
+        spec.centre_lon_deg, spec.centre_lat_deg, spec.altitude_m, 97.4, True
+    )
+    probe = synthetic_pushbroom(
+        orbit0,
+        lon_deg=spec.centre_lon_deg,
+        lat_deg=spec.centre_lat_deg,
+        h_m=spec.base_h_m,
+        n_cols=spec.nadir_cols,
+        n_rows=1001,
+        gsd_m=spec.nadir_gsd_m,
+        name="probe",
+    )
+    frame = LocalFrame(spec.centre_lon_deg, spec.centre_lat_deg, spec.base_h_m)
+    lon_a, lat_a = probe.ground_from_image(
+        [0.5 * (spec.nadir_cols - 1)] * 2, [0.0, 1000.0], spec.base_h_m
+    )
+    p = frame.enu_from_geodetic(lon_a, lat_a, spec.base_h_m)
+    along = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+    across = np.array([along[1], -along[0], 0.0])  # to the right of the flight direction
+    if across[0] < 0:
+        across = -across  # passes stack eastwards
+    first_len_m = (spec.scenes_per_pass[0] * step + spec.overlap_rows) * spec.nadir_gsd_m
+    scenes: list[SceneTruth] = []
+    corrections: dict[str, PushbroomCorrection] = {}
+    strip_models: list[tuple[int, SatelliteView, PushbroomModel, int]] = []
+    for k, n_sc in enumerate(spec.scenes_per_pass):
+        n_rows_nad = n_sc * step + spec.overlap_rows
+        # All passes start level with the first: shift the centre along track by the length difference.
+        shift_m = 0.5 * (n_rows_nad * spec.nadir_gsd_m - first_len_m)
+        centre = k * spec.pass_separation_m * across + shift_m * along
+        clon, clat, _ = frame.geodetic_from_enu(centre[None, :])
+        clon_deg, clat_deg = float(clon[0]), float(clat[0])
+        orbit = CircularOrbit.over(clon_deg, clat_deg, spec.altitude_m, 97.4, True)
+        for view in spec.views:
+            oblique = view is not SatelliteView.NADIR
+            gsd = spec.oblique_gsd_m if oblique else spec.nadir_gsd_m
+            ratio = spec.nadir_gsd_m / gsd
+            pitch = {
+                SatelliteView.FORWARD: spec.view_angle_deg,
+                SatelliteView.NADIR: 0.0,
+                SatelliteView.BACKWARD: -spec.view_angle_deg,
+            }[view]
+            sc_rows, ov_rows = (
+                int(round(spec.scene_rows * ratio)),
+                int(round(spec.overlap_rows * ratio)),
+            )
+            n_rows = n_sc * (sc_rows - ov_rows) + ov_rows
+            strip = synthetic_pushbroom(orbit, lon_deg=clon_deg, lat_deg=clat_deg, h_m=spec.base_h_m, n_cols=spec.oblique_cols if oblique else spec.nadir_cols,
+                                        n_rows=n_rows, gsd_m=gsd, view_pitch_deg=pitch, name=f"zy3_p{k}_{view.value}")  # fmt: skip
+            strip_models.append((k, view, strip, sc_rows - ov_rows))
+    box = _union_box([m for _, _, m, _ in strip_models], spec.base_h_m)
+    terrain = _terrain_for(
+        rng, box, spec.base_h_m, spec.relief_m, spec.roughness_m, spec.terrain_spacing_m
+    )
+    h_lo, h_hi = terrain.height_range_m
+    fit_h = (h_lo - 200.0, h_hi + 200.0)
+    h_mean = float(np.nanmean(terrain.dem.heights_m))
+    pass_terms: dict[int, tuple[F64, F64, float, float]] = {}
+    for k, view, strip, step_rows in strip_models:
+        if k not in pass_terms:
+            nadir = (
+                next(m for kk, v, m, _ in strip_models if kk == k and v is SatelliteView.NADIR)
+                if SatelliteView.NADIR in spec.views
+                else strip
+            )
+            t0, t1 = nadir.image_time_span_s
+            att, pos = _pass_correction(rng, spec.perturbation, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
+            pass_terms[k] = (att, pos, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
+        att, pos, t_ref, t_scale = pass_terms[k]
+        att = att.copy()
+        att[:, 0] += _view_offset(rng, spec.perturbation)
+        corr = PushbroomCorrection(att, pos, 0.0, t_ref, t_scale)
+        corrections[strip.name] = corr
+        sc_rows = strip.n_rows - (spec.scenes_per_pass[k] - 1) * step_rows
+        for idx, scene in enumerate(split_strip(strip, sc_rows, sc_rows - step_rows)):
+            scenes.append(
+                _make_scene(
+                    scene.name,
+                    strip.name,
+                    k,
+                    view,
+                    idx * step_rows,
+                    scene,
+                    corr,
+                    fit_h,
+                    h_mean,
+                    spec.fit_n_xy,
+                    spec.fit_n_h,
+                )
+            )
+    return _assemble(spec, seed, rng, terrain, scenes, corrections)
+
+
+def simulate_kompsat3a_block(spec: Kompsat3aSpec | None = None, seed: int = 0) -> SatelliteBlock:
+    """Generate a Kompsat-3A-like single scene with dense GCPs and check points (name ``k3a``)."""
+    spec = Kompsat3aSpec() if spec is None else spec
+    rng = np.random.default_rng(seed)
+    orbit = CircularOrbit.over(spec.centre_lon_deg, spec.centre_lat_deg, 528e3, 97.5, True)
+    model = synthetic_pushbroom(orbit, lon_deg=spec.centre_lon_deg, lat_deg=spec.centre_lat_deg, h_m=spec.base_h_m, n_cols=spec.n_cols, n_rows=spec.n_rows,
+                                gsd_m=0.55, detector_pitch_m=8.75e-6, view_pitch_deg=spec.view_pitch_deg, view_roll_deg=spec.view_roll_deg, name="k3a")  # fmt: skip
+    terrain = _terrain_for(
+        rng,
+        _union_box([model], spec.base_h_m),
+        spec.base_h_m,
+        spec.relief_m,
+        spec.roughness_m,
+        spec.terrain_spacing_m,
+    )
+    h_lo, h_hi = terrain.height_range_m
+    t0, t1 = model.image_time_span_s
+    att, pos = _pass_correction(rng, spec.perturbation, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
+    att[:, 0] += _view_offset(rng, spec.perturbation)
+    corr = PushbroomCorrection(att, pos, 0.0, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
+    scene = _make_scene(
+        "k3a",
+        "k3a",
+        0,
+        SatelliteView.NADIR,
+        0,
+        model,
+        corr,
+        (h_lo - 200.0, h_hi + 200.0),
+        float(np.nanmean(terrain.dem.heights_m)),
+        spec.fit_n_xy,
+        spec.fit_n_h,
+    )
+    return _assemble(spec, seed, rng, terrain, [scene], {"k3a": corr})

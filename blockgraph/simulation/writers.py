@@ -1,0 +1,260 @@
+"""Write simulated blocks to disk in the formats the adjustment CLIs read, plus their truth.
+
+Satellite block (:func:`write_satellite_block`), in ``out_dir``::
+
+    <image>_RPC.TXT   delivered RPCs (GDAL text, via blockgraph.io.write_rpc_txt)
+    points.csv        id,role,lon_deg,lat_deg,h_m,sigma_xy_m,sigma_h_m (surveyed gcp/check; ties empty)
+    obs.csv           image,point,col,row,sigma_px (measured; internal pixel convention)
+    strips.csv        image,strip
+    truth.json        seed, spec, per-scene truth (bias affine, fit accuracy, perturbation),
+                      true point coordinates, per-observation truth (true col/row, noise,
+                      blunder, RPC bias = true − RPC)
+
+UAV block (:func:`write_uav_block`), in ``out_dir``::
+
+    gcp_list.txt      ODM: first line the CRS (``EPSG:326zz`` UTM by default: ellipsoidal
+                      heights), then ``x y z px py image name`` per GCP observation (measured)
+    check_list.txt    the check points in the same format (never to be used in a solve)
+    gps.csv           image,x,y,z,sigma_h_m,sigma_v_m (GPS centres; EPSG:4979 lon/lat/h by default)
+    truth.json        seed, spec, frame, cameras (true pose, centre), GPS noise and jumps,
+                      true points and per-observation truth (tie tracks included)
+
+Pixel coordinates are the internal convention (0-based, pixel centre) everywhere, also in
+``gcp_list.txt``. Every number is written with ``repr`` (round-trips exactly); every file is
+written atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blockgraph.errors import InvalidInputError
+from blockgraph.frames.crs import GEODETIC_3D, transform_points
+from blockgraph.graphs.observations import PointRole
+from blockgraph.io import write_rpc_txt
+from blockgraph.io.tables import atomic_write_text, write_observations_csv, write_points_csv
+from blockgraph.simulation.observations import SimulatedObservations, SimulatedPoints
+from blockgraph.simulation.satellite import SatelliteBlock
+from blockgraph.simulation.uav import UavBlock
+
+__all__ = ["write_satellite_block", "write_uav_block", "utm_crs_for", "to_jsonable"]
+
+
+def _r(v: float) -> str:
+    return repr(float(v))
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Dataclasses, enums, numpy arrays and scalars → JSON-compatible values (floats exact)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {
+            f.name: to_jsonable(getattr(obj, f.name))
+            for f in dataclasses.fields(obj)
+            if not f.name.startswith("_")
+        }
+    if isinstance(obj, Enum):
+        return obj.value
+    if isinstance(obj, np.ndarray):
+        return (
+            [to_jsonable(v) for v in obj.tolist()]
+            if obj.dtype.kind not in "fiub"
+            else _nan_to_none(obj.tolist())
+        )
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    return obj
+
+
+def _nan_to_none(v: Any) -> Any:
+    if isinstance(v, list):
+        return [_nan_to_none(x) for x in v]
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
+
+
+def _points_truth(points: SimulatedPoints) -> dict[str, Any]:
+    return {
+        "id": points.ids.tolist(),
+        "role": points.roles.tolist(),
+        "lon_deg": to_jsonable(points.lon_deg),
+        "lat_deg": to_jsonable(points.lat_deg),
+        "h_m": to_jsonable(points.h_m),
+        "surveyed_lon_deg": to_jsonable(points.surveyed_lon_deg),
+        "surveyed_lat_deg": to_jsonable(points.surveyed_lat_deg),
+        "surveyed_h_m": to_jsonable(points.surveyed_h_m),
+    }
+
+
+def _obs_truth(
+    obs: SimulatedObservations, image_names: tuple[str, ...], point_ids: list[str]
+) -> dict[str, Any]:
+    return {
+        "image": [image_names[i] for i in obs.image_index.tolist()],
+        "point": [point_ids[j] for j in obs.point_index.tolist()],
+        "col_true_px": to_jsonable(obs.col_true_px),
+        "row_true_px": to_jsonable(obs.row_true_px),
+        "noise_col_px": to_jsonable(obs.noise_col_px),
+        "noise_row_px": to_jsonable(obs.noise_row_px),
+        "blunder_col_px": to_jsonable(obs.blunder_col_px),
+        "blunder_row_px": to_jsonable(obs.blunder_row_px),
+        "is_blunder": obs.is_blunder.tolist(),
+    }
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    atomic_write_text(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+
+
+def _prepare(out_dir: str | Path) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not out.is_dir():
+        raise InvalidInputError(f"cannot write a block to {out}: not a directory")
+    return out
+
+
+def write_satellite_block(block: SatelliteBlock, out_dir: str | Path) -> Path:
+    """Write ``block`` to ``out_dir`` (created if needed); returns the directory."""
+    out = _prepare(out_dir)
+    for s in block.scenes:
+        write_rpc_txt(s.rpc, out / f"{s.name}_RPC.TXT")
+    names = block.image_names
+    ids = block.points.ids.tolist()
+    write_points_csv(out / "points.csv", block.points.delivered())
+    write_observations_csv(out / "obs.csv", block.observations.delivered(names, ids))
+    atomic_write_text(
+        out / "strips.csv", "image,strip\n" + "".join(f"{s.name},{s.strip}\n" for s in block.scenes)
+    )
+    obs_truth = _obs_truth(block.observations, names, ids)
+    obs_truth["rpc_bias_col_px"] = to_jsonable(block.rpc_bias_col_px)
+    obs_truth["rpc_bias_row_px"] = to_jsonable(block.rpc_bias_row_px)
+    scenes = []
+    for s in block.scenes:
+        corr = block.corrections[s.strip]
+        scenes.append({
+            "name": s.name, "strip": s.strip, "pass": s.pass_index, "view": s.view.value,
+            "first_strip_row": s.first_strip_row, "n_cols": s.true_model.n_cols, "n_rows": s.true_model.n_rows,
+            "bias_affine_col_px": to_jsonable(s.bias_affine_col_px), "bias_affine_row_px": to_jsonable(s.bias_affine_row_px),
+            "bias_affine_residual_px": s.bias_affine_residual_px, "bias_mean_px": to_jsonable(s.bias_mean_px),
+            "rpc_fit": {"fit_rms_px": s.fit.fit_rms_px, "fit_max_px": s.fit.fit_max_px,
+                        "check_rms_px": s.fit.check_rms_px, "check_max_px": s.fit.check_max_px},
+            "perturbation": to_jsonable(corr),
+        })  # fmt: skip
+    truth = {
+        "kind": "satellite",
+        "seed": block.seed,
+        "spec": to_jsonable(block.spec),
+        "conventions": {
+            "pixels": "internal: 0-based, pixel centre, (col, row)",
+            "heights": "ellipsoidal WGS84",
+            "rpc_bias": "true projection - delivered RPC projection of the true ground point (px)",
+            "bias_affine": "bias ~ c0 + c1*u + c2*v, u=(col-col0)/s, v=(row-row0)/s at the RPC projection; centre and half the larger side (blockgraph.factors.bias.BiasFrame.for_extent)",
+        },
+        "scenes": scenes,
+        "points": _points_truth(block.points),
+        "observations": obs_truth,
+    }
+    _write_json(out / "truth.json", truth)
+    return out
+
+
+def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
+    """The WGS84 UTM zone CRS (``EPSG:326zz`` north, ``EPSG:327zz`` south) containing a point."""
+    zone = int(np.floor((lon_deg + 180.0) / 6.0)) % 60 + 1
+    return f"EPSG:{32600 + zone if lat_deg >= 0 else 32700 + zone}"
+
+
+def _gcp_lines(block: UavBlock, role: PointRole, crs: str) -> str:
+    pts = block.points
+    obs = block.observations
+    mask_pts = pts.mask(role)
+    k = np.flatnonzero(mask_pts[obs.point_index])
+    j = obs.point_index[k]
+    xyz = (
+        transform_points(
+            GEODETIC_3D,
+            crs,
+            np.column_stack(
+                [pts.surveyed_lon_deg[j], pts.surveyed_lat_deg[j], pts.surveyed_h_m[j]]
+            ),
+        )
+        if k.size
+        else np.zeros((0, 3))
+    )
+    names = block.image_names
+    lines = [crs]
+    for n, kk in enumerate(k):
+        x, y, z = xyz[n]
+        lines.append(
+            f"{_r(x)} {_r(y)} {_r(z)} {_r(obs.col_px[kk])} {_r(obs.row_px[kk])} {names[obs.image_index[kk]]} {pts.ids[obs.point_index[kk]]}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_uav_block(
+    block: UavBlock, out_dir: str | Path, *, gcp_crs: str | None = None, gps_crs: str = GEODETIC_3D
+) -> Path:
+    """Write ``block`` to ``out_dir``; ``gcp_crs`` defaults to the UTM zone of the block centre."""
+    out = _prepare(out_dir)
+    f = block.frame
+    crs = utm_crs_for(f.lon0_deg, f.lat0_deg) if gcp_crs is None else gcp_crs
+    atomic_write_text(out / "gcp_list.txt", _gcp_lines(block, PointRole.GCP, crs))
+    atomic_write_text(out / "check_list.txt", _gcp_lines(block, PointRole.CHECK, crs))
+    lon, lat, h = f.geodetic_from_enu(block.gps_enu)
+    gps_xyz = transform_points(GEODETIC_3D, gps_crs, np.column_stack([lon, lat, h]))
+    spec = block.spec
+    rows = ["image,x,y,z,sigma_h_m,sigma_v_m"]
+    for i, name in enumerate(block.image_names):
+        x, y, z = gps_xyz[i]
+        rows.append(
+            f"{name},{_r(x)},{_r(y)},{_r(z)},{_r(spec.gps_sigma_h_m)},{_r(spec.gps_sigma_v_m)}"
+        )
+    atomic_write_text(out / "gps.csv", "\n".join(rows) + "\n")
+    clon, clat, ch = f.geodetic_from_enu(block.centres_enu)
+    k = block.intrinsics
+    truth = {
+        "kind": "uav",
+        "seed": block.seed,
+        "spec": to_jsonable(spec),
+        "gcp_crs": crs,
+        "gps_crs": gps_crs,
+        "conventions": {
+            "pixels": "internal: 0-based, pixel centre, (col, row); gcp_list.txt uses the same",
+            "camera": "OpenCV axes (x right, y down, z forward); world = local ENU frame 'frame'; world_from_cam rotation",
+            "heights": "ellipsoidal WGS84",
+        },
+        "frame": {"lon0_deg": f.lon0_deg, "lat0_deg": f.lat0_deg, "h0_m": f.h0_m},
+        "intrinsics": to_jsonable(k),
+        "cameras": {
+            "image": list(block.image_names),
+            "centre_enu": to_jsonable(block.centres_enu),
+            "world_from_cam_rotation": [
+                to_jsonable(c.world_from_cam_rotation) for c in block.cameras
+            ],
+            "lon_deg": to_jsonable(clon),
+            "lat_deg": to_jsonable(clat),
+            "h_m": to_jsonable(ch),
+            "gps_enu": to_jsonable(block.gps_enu),
+            "gps_jump_enu": to_jsonable(block.gps_jump_enu),
+            "gps_outlier": block.gps_outlier.tolist(),
+        },  # fmt: skip
+        "points": _points_truth(block.points),
+        "observations": _obs_truth(
+            block.observations, block.image_names, block.points.ids.tolist()
+        ),
+    }
+    _write_json(out / "truth.json", truth)
+    return out
