@@ -1,15 +1,108 @@
-"""``blockgraph demo``: simulate a satellite block with known truth, adjust it, report."""
+"""``blockgraph demo``: simulate a satellite block with known truth, adjust it from files, report.
+
+The demo is a real job: it simulates a ZiYuan-3-like strip (rigorous pushbroom truth; delivered
+RPCs fitted to a perturbed model, so they carry a realistic bias), writes it in the formats a
+user would have (``*_RPC.TXT``, ``points.csv``, ``obs.csv``, ``strips.csv``), reads it back,
+adjusts it (affine bias per virtual strip, Tukey-robust), compares the recovered bias with the
+truth and writes the usual output folder.
+"""
 
 from __future__ import annotations
 
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("demo", help="simulate a small block with known truth and adjust it")
+    p = sub.add_parser(
+        "demo",
+        help="simulate a small satellite block with known truth and adjust it",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="keep the simulated inputs and the results here (default: a temporary folder)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
+    p.add_argument("--scenes", type=int, default=3, help="scenes per strip (default 3)")
+    p.add_argument("--ties", type=int, default=1500, help="tie points (default 1500)")
     p.set_defaults(func=run)
 
 
-def run(args: Any) -> int:
-    print("demo: pending the simulator")
+def run(args: argparse.Namespace) -> int:
+    from blockgraph.analysis.satellite import (
+        SatelliteOptions,
+        adjust_satellite,
+        write_satellite_outputs,
+    )
+    from blockgraph.factors.bias import BiasModel
+    from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
+    from blockgraph.io import read_rpc
+    from blockgraph.io.tables import read_observations_csv, read_points_csv, read_strips_csv
+    from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+    from blockgraph.simulation.writers import write_satellite_block
+
+    t0 = time.perf_counter()
+    if args.scenes < 1 or args.ties < 0:
+        print("demo: --scenes must be >= 1 and --ties >= 0", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="blockgraph-demo-") as tmp:
+        root = args.out if args.out is not None else Path(tmp)
+        inputs, outputs = root / "inputs", root / "results"
+        spec = Zy3BlockSpec(
+            scenes_per_pass=(args.scenes,),
+            observations=ObservationSpec(n_gcp=12, n_check=40, n_tie=args.ties),
+        )
+        print(
+            f"simulating a ZiYuan-3-like strip: 3 views x {args.scenes} scenes, 12 GCPs, 40 check points, {args.ties} tie points ..."
+        )
+        sim = simulate_zy3_block(spec, seed=args.seed)
+        write_satellite_block(sim, inputs)
+        print(f"  wrote the block to {inputs} ({time.perf_counter() - t0:.1f} s)")
+
+        models = tuple(read_rpc(p) for p in sorted(inputs.glob("*_RPC.TXT")))
+        block = SatelliteBlock(
+            models, read_points_csv(inputs / "points.csv"), read_observations_csv(inputs / "obs.csv"),
+            read_strips_csv(inputs / "strips.csv"),
+        )  # fmt: skip
+        adj = adjust_satellite(
+            block, SatelliteOptions(bias=BiasModel.AFFINE, scope=BiasScope.VIRTUAL_STRIP)
+        )
+        write_satellite_outputs(adj, outputs)
+
+        c0, c = adj.initial_checkpoints, adj.checkpoints
+        r = adj.result
+        print(
+            f"adjusted {len(models)} scenes in {adj.timing['solve_s']:.2f} s: {r.termination.value} after {r.iterations} iterations"
+        )
+        print(f"{'check points':24s} {'before':>10s} {'after':>10s}")
+        print(f"{'  image RMSE (px)':24s} {c0.rmse_px:10.3f} {c.rmse_px:10.3f}")
+        print(f"{'  plane RMSE (m)':24s} {c0.rmse_plane_m:10.3f} {c.rmse_plane_m:10.3f}")
+        print(f"{'  height RMSE (m)':24s} {c0.rmse_h_m:10.3f} {c.rmse_h_m:10.3f}")
+        # Truth: the RPC bias field at every observation (true - RPC projection) vs the recovered correction.
+        errs = []
+        for s in sim.scenes:
+            sel = sim.observations.image_index == sim.image_names.index(s.name)
+            k = np.flatnonzero(sel)
+            if k.size == 0:
+                continue
+            col = sim.observations.col_true_px[k] - sim.rpc_bias_col_px[k]
+            row = sim.observations.row_true_px[k] - sim.rpc_bias_row_px[k]
+            dc, dr = adj.models[s.name].bias(col, row)
+            errs.append(np.hypot(dc - sim.rpc_bias_col_px[k], dr - sim.rpc_bias_row_px[k]))
+        e = np.concatenate(errs) if errs else np.zeros(0)
+        if e.size:
+            print(
+                f"recovered bias vs truth at {e.size} observations: RMS {np.sqrt(np.mean(e**2)):.3f} px, max {e.max():.3f} px"
+            )
+        print(f"results in {outputs} (report.json, residuals.csv, points.csv, rpc/, residuals.png)")
+        print(f"demo finished in {time.perf_counter() - t0:.1f} s")
     return 0
