@@ -33,6 +33,7 @@ import re
 import warnings
 from enum import Enum
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -175,17 +176,16 @@ def read_srtm_hgt(
     )
 
 
-def _declared_vertical(crs: object) -> _Declared:
-    wkt = crs.to_wkt() if hasattr(crs, "to_wkt") else str(crs)  # rasterio CRS
-    up = wkt.upper()
-    if "VERT_CS" in up or "VERTCRS" in up:
+def _declared_vertical(crs: Any) -> _Declared:
+    """What a rasterio CRS says about heights: a geoid vertical CRS, 3-D ellipsoidal, or nothing."""
+    wkt = str(crs.to_wkt()).upper()
+    if "VERT_CS" in wkt or "VERTCRS" in wkt:
         return (
             _Declared.GEOID
-            if any(k in up for k in ("EGM", "GEOID", "NAVD", "MSL"))
+            if any(k in wkt for k in ("EGM", "GEOID", "NAVD", "MSL"))
             else _Declared.UNKNOWN
         )
-    epsg = crs.to_epsg() if hasattr(crs, "to_epsg") else None
-    return _Declared.ELLIPSOIDAL if epsg == 4979 else _Declared.UNKNOWN
+    return _Declared.ELLIPSOIDAL if crs.to_epsg() == 4979 else _Declared.UNKNOWN
 
 
 def read_geotiff_dem(

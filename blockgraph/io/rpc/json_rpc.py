@@ -15,6 +15,7 @@ Pixel convention: rpcm's, 0-based pixel centre — no shift. Duplicate keys are 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,9 @@ _GDAL_JSON_FIELDS = {
 }
 
 
-def _no_duplicates(path: Path):  # noqa: ANN202 - a json object_pairs_hook
+def _no_duplicates(path: Path) -> Callable[[list[tuple[str, Any]]], dict[str, Any]]:
+    """A ``json`` ``object_pairs_hook`` that rejects duplicated keys."""
+
     def hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for k, v in pairs:
