@@ -197,3 +197,40 @@ def test_dimap_v2_matches_ventoux_grid(shared_data: Path) -> None:
         "GTiff",
     )
     assert len(res) >= 3 and max(res) < 0.005  # SOURCE.md: 0.001 px after the 0.5 px shift
+
+
+def test_dg_style_rpb_matches_dg_xml(shared_data: Path, tmp_path: Path) -> None:
+    """The WV2 XML's RPB block, re-typed as a DigitalGlobe .RPB (DG's layout), reads identically."""
+    from xml.etree import ElementTree
+
+    img = (
+        ElementTree.parse(shared_data / "rpc_samples_rpcm/rpc_WV2.xml").getroot().find("RPB/IMAGE")
+    )
+    assert img is not None
+    tags = {"errBias": "ERRBIAS", "errRand": "ERRRAND", "lineOffset": "LINEOFFSET", "sampOffset": "SAMPOFFSET",
+            "latOffset": "LATOFFSET", "longOffset": "LONGOFFSET", "heightOffset": "HEIGHTOFFSET",
+            "lineScale": "LINESCALE", "sampScale": "SAMPSCALE", "latScale": "LATSCALE",
+            "longScale": "LONGSCALE", "heightScale": "HEIGHTSCALE"}  # fmt: skip
+    lines = ['satId = "WV02";', 'bandId = "RGB";', 'SpecId = "RPC00B";', "BEGIN_GROUP = IMAGE"]
+    lines += [f"\t{k} = {img.findtext(v)};" for k, v in tags.items()]
+    for k, v in (
+        ("lineNumCoef", "LINENUMCOEF"),
+        ("lineDenCoef", "LINEDENCOEF"),
+        ("sampNumCoef", "SAMPNUMCOEF"),
+        ("sampDenCoef", "SAMPDENCOEF"),
+    ):
+        vals = img.findtext(f"{v}List/{v}").split()
+        lines.append(f"\t{k} = (\n" + ",\n".join(f"\t\t\t{float(x):+.6e}" for x in vals) + ");")
+    lines += ["END_GROUP = IMAGE", "END;"]
+    rpb = tmp_path / "wv2.RPB"
+    rpb.write_text("\n".join(lines) + "\n")
+    a, b = read_rpc(rpb), read_rpc(shared_data / "rpc_samples_rpcm/rpc_WV2.xml")
+    assert detect_rpc_format(rpb) is RpcFormat.RPB
+    for f in ("col_num", "col_den", "row_num", "row_den"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))  # 7 significant digits in both
+    assert (a.row_off, a.col_scale, a.err_bias_m, a.err_rand_m) == (
+        b.row_off,
+        b.col_scale,
+        b.err_bias_m,
+        b.err_rand_m,
+    )
