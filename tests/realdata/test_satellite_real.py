@@ -1,0 +1,93 @@
+"""Satellite adjustment on real RPCs and real measured GCPs (../shared/data; skipped without it)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite
+from blockgraph.factors.bias import BiasModel
+from blockgraph.factors.robust import RobustLoss
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.graphs.satellite_block import SatelliteBlock
+from blockgraph.io import read_rpc
+
+
+def _table_block(shared_data, table: str, rpc_file: str) -> SatelliteBlock:
+    d = shared_data / "gcp_tables_ikonos_spot6"
+    model = read_rpc(d / rpc_file)
+    with open(d / table, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["lon_deg"]]
+    ids = tuple(r["name"] for r in rows)
+    n = len(ids)
+
+    def col(k: str) -> np.ndarray:
+        return np.array([float(r[k]) for r in rows])
+
+    nan = np.full(n, np.nan)
+    pts = GroundPoints(
+        ids, (PointRole.GCP,) * n, col("lon_deg"), col("lat_deg"), col("height_m"), nan, nan
+    )
+    obs = ImageObservations((model.name,) * n, ids, col("sample_col"), col("line_row"), np.ones(n))
+    return SatelliteBlock((model,), pts, obs)
+
+
+def _qb2_block(shared_data) -> SatelliteBlock:
+    d = shared_data / "orthority_testdata" / "rpc"
+    model = read_rpc(d / "qb2_basic1b.tif")
+    feats = json.loads((d / "gcps.geojson").read_text())["features"]
+    ids = tuple(f["properties"]["id"] for f in feats)
+    lon, lat, h = np.array([f["geometry"]["coordinates"] for f in feats]).T
+    col, row = np.array([f["properties"]["ji"] for f in feats]).T
+    n = len(ids)
+    pts = GroundPoints(
+        ids, (PointRole.GCP,) * n, lon, lat, h, np.full(n, np.nan), np.full(n, np.nan)
+    )
+    return SatelliteBlock(
+        (model,), pts, ImageObservations((model.name,) * n, ids, col, row, np.ones(n))
+    )
+
+
+def test_quickbird_shift_removes_the_three_pixel_bias(shared_data) -> None:
+    block = _qb2_block(shared_data)
+    adj = adjust_satellite(
+        block, SatelliteOptions(bias=BiasModel.SHIFT, robust=RobustLoss.L2), write_back_rpcs=True
+    )
+    shift = adj.result.bias[0].values
+    # Raw residuals are (-2.98, -2.09) px on average (measured - projected): the shift is that.
+    assert shift == pytest.approx([-2.98, -2.09], abs=0.1)
+    assert adj.gcps.rmse_px <= 0.15
+    assert adj.rpc_writeback_max_px < 1e-6
+
+
+def test_spot6_good_table_affine_within_published_residual(shared_data) -> None:
+    adj = adjust_satellite(
+        _table_block(shared_data, "GCP3.csv", "RPC2.XML"),
+        SatelliteOptions(robust=RobustLoss.L2),
+        write_back_rpcs=False,
+    )
+    assert adj.gcps.count == 8
+    assert adj.gcps.rmse_px <= 2.1
+
+
+def test_ikonos_affine_beats_shift(shared_data) -> None:
+    for table, rpc, affine_max in (
+        ("GCP_IKONOS_pan1.csv", "RPC_IKONOS_pan1.txt", 12.5),
+        ("GCP_IKONOS_bgrn.csv", "RPC_IKONOS_bgrn.txt", 3.3),
+    ):
+        block = _table_block(shared_data, table, rpc)
+        shift = adjust_satellite(
+            block,
+            SatelliteOptions(bias=BiasModel.SHIFT, robust=RobustLoss.L2),
+            write_back_rpcs=False,
+        )
+        affine = adjust_satellite(
+            block,
+            SatelliteOptions(bias=BiasModel.AFFINE, robust=RobustLoss.L2),
+            write_back_rpcs=False,
+        )
+        assert affine.gcps.rmse_px < shift.gcps.rmse_px
+        assert affine.gcps.rmse_px <= affine_max
