@@ -9,8 +9,9 @@ the local map (ENU) frame.
 * :func:`similarity_least_squares`: Gauss–Newton weighted least squares with per-coordinate
   target sigmas ``(N, 3)`` (e.g. GCP horizontal / vertical sigmas), giving the a-posteriori
   variance factor and parameter sigmas; starts from the closed form.
-* :func:`check_table`: per point ``dE, dN, dH`` (reference − estimate), horizontal and vertical
-  differences and their RMSEs, as in the UAV seed papers.
+* :func:`check_table`: per point ``dE, dN, dH`` (estimate − reference, the sign of the report
+  contract in :mod:`blockgraph.analysis.accuracy`), horizontal and vertical differences and their
+  RMSEs, as in the UAV seed papers.
 """
 
 from __future__ import annotations
@@ -223,7 +224,7 @@ def similarity_least_squares(
 
 @dataclass(frozen=True)
 class CheckTable:
-    """Differences reference − estimate for N points in a metric ENU/map frame.
+    """Differences estimate − reference for N points in a metric ENU/map frame.
 
     ``d_enu (N, 3)`` = (dE, dN, dH) metres; ``horizontal_m (N,)`` = √(dE² + dN²);
     ``vertical_m (N,)`` = |dH|; RMSEs over the finite rows.
@@ -266,7 +267,7 @@ def check_table(
         raise InvalidInputError(
             f"check_table: {len(names)} names, estimated {est.shape}, reference {ref.shape}"
         )
-    d = ref - est
+    d = est - ref
     hz = np.hypot(d[:, 0], d[:, 1])
     vt = np.abs(d[:, 2])
     ok = np.isfinite(d).all(axis=1)

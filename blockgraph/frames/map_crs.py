@@ -33,6 +33,7 @@ __all__ = [
     "enu_from_map",
     "map_from_enu",
     "map_axes_from_enu_rotation",
+    "is_geographic",
 ]
 
 F64 = NDArray[np.float64]
@@ -42,6 +43,11 @@ def has_geoid_heights(crs: str) -> bool:
     """True when ``crs`` is compound with a vertical (geoid / orthometric) component."""
     c = parse_crs(crs)
     return bool(c.is_compound and any(s.is_vertical for s in c.sub_crs_list))
+
+
+def is_geographic(crs: str) -> bool:
+    """True for a geographic (lon/lat degrees) CRS, 2D or 3D."""
+    return bool(parse_crs(horizontal_crs(crs)).is_geographic)
 
 
 def horizontal_crs(crs: str) -> str:
@@ -128,7 +134,10 @@ def map_axes_from_enu_rotation(
 ) -> F64:
     """The rotation ``(3, 3)`` closest to d(map)/d(enu) at ``at_enu (3,)`` (grid convergence, and
     for projected CRSs a near-identity; the scale factor is removed). Use it to express camera
-    orientations in a map CRS: ``world_from_cam_map = R @ world_from_cam_enu``."""
+    orientations in a map CRS: ``world_from_cam_map = R @ world_from_cam_enu``. For a geographic
+    CRS (degrees) angles refer to the block's ENU axes: the identity is returned."""
+    if is_geographic(crs):
+        return np.eye(3)
     c = np.asarray(at_enu, dtype=float).reshape(3)
     pts = np.vstack([c, c + step_m * np.eye(3), c - step_m * np.eye(3)])
     m = map_from_enu(pts, crs, frame, geoid_undulation_m)

@@ -73,4 +73,4 @@ def test_check_table():
     np.testing.assert_allclose(tab.vertical_m, [0.1, 0.2])
     assert tab.rmse_plane_m == pytest.approx(np.sqrt(0.05**2 / 2))
     assert tab.rmse_h_m == pytest.approx(np.sqrt((0.01 + 0.04) / 2))
-    assert tab.rows()[0]["dE_m"] == pytest.approx(0.03)
+    assert tab.rows()[0]["dE_m"] == pytest.approx(-0.03)  # estimate - reference

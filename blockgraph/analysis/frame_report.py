@@ -1,0 +1,427 @@
+"""Accuracy, report and output files of a frame-camera (UAV / aerial) adjustment.
+
+Same report contract as the satellite adjustment (:mod:`blockgraph.analysis.accuracy`):
+
+* image residuals of surveyed points are measured − projection of the *surveyed* coordinates
+  through the adjusted cameras;
+* ground errors are the forward intersection of the point's (non-outlier) observations through
+  the adjusted cameras minus the surveyed coordinates, in the block's ENU frame (X east, Y north,
+  H up, metres). A single-ray point is intersected with the horizontal plane at its surveyed
+  height: planimetric error only.
+
+Outputs (:func:`write_frame_outputs`, atomically): ``report.json`` (``options``,
+``checkpoints``, ``gcps`` with count / rmse_col_px / rmse_row_px / rmse_px / rmse_x_m / rmse_y_m /
+rmse_plane_m / rmse_h_m / rmse_3d_m, the check table, per-image GPS residuals, ``termination``,
+``iterations``, ``initial_cost``, ``final_cost``, ``outliers``, ``timing``), ``residuals.csv``
+(``image,point,role,dcol_px,drow_px,weight,outlier``), ``cameras.csv``
+(``image,x,y,z,omega_deg,phi_deg,kappa_deg`` in the output CRS), the adjusted model as COLMAP
+text in ``colmap/`` (same frame) and ``residuals.png``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.analysis.accuracy import AccuracySummary
+from blockgraph.frames.helmert import CheckTable, check_table
+from blockgraph.frames.map_crs import is_geographic, map_axes_from_enu_rotation, map_from_enu
+from blockgraph.frames.opk import opk_from_world_from_cam
+from blockgraph.graphs.frame_block import PointRole, triangulate_points
+from blockgraph.solvers.frame_adjust import FrameAdjustmentResult, evaluate_block
+
+__all__ = [
+    "FrameAccuracy",
+    "frame_accuracy",
+    "frame_report_dict",
+    "write_frame_outputs",
+    "cameras_in_crs",
+]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FrameAccuracy:
+    """Errors at surveyed points (GCPs and check points), indices into the block.
+
+    ``points (P,)`` point indices j; ``d_enu (P, 3)`` intersected − surveyed (dH NaN for
+    single-ray points); ``n_rays (P,)``. ``obs (M,)`` observation indices k of these points and
+    ``obs_residual_px (M, 2)`` measured − projection of the surveyed point.
+    """
+
+    points: NDArray[np.int64]
+    d_enu: F64
+    n_rays: NDArray[np.int64]
+    obs: NDArray[np.int64]
+    obs_residual_px: F64
+    checkpoints: AccuracySummary
+    gcps: AccuracySummary
+    check_table: CheckTable
+
+
+def _rms(a: F64) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.sqrt(np.mean(a**2))) if a.size else float("nan")
+
+
+def _summary(d: F64, res_px: F64, n_obs: int) -> AccuracySummary:
+    has_h = np.isfinite(d[:, 2])
+    radial = np.hypot(res_px[:, 0], res_px[:, 1])
+    plane = np.hypot(d[:, 0], d[:, 1])
+    return AccuracySummary(
+        count=int(len(d)),
+        n_observations=n_obs,
+        rmse_col_px=_rms(res_px[:, 0]),
+        rmse_row_px=_rms(res_px[:, 1]),
+        rmse_px=_rms(radial),
+        max_px=float(np.nanmax(radial)) if np.isfinite(radial).any() else float("nan"),
+        rmse_x_m=_rms(d[:, 0]),
+        rmse_y_m=_rms(d[:, 1]),
+        rmse_plane_m=_rms(plane),
+        rmse_h_m=_rms(d[has_h, 2]),
+        rmse_3d_m=_rms(np.linalg.norm(d[has_h], axis=1)),
+        max_plane_m=float(np.nanmax(plane)) if np.isfinite(plane).any() else float("nan"),
+    )
+
+
+def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
+    """Check-point and GCP accuracy of an adjustment (see the module docstring)."""
+    b = result.block
+    ctrl = np.flatnonzero(b.control_mask)
+    k_ctrl = np.flatnonzero(b.control_mask[b.obs_point])
+    # Image residuals at the surveyed coordinates.
+    surveyed = np.where(np.isfinite(b.control_enu), b.control_enu, np.nan)
+    res_px, _, _ = evaluate_block(
+        b, result.world_from_cam_rotation, result.centre_enu, surveyed, result.cameras
+    )
+    use = np.zeros(b.obs_image.size, bool)
+    use[k_ctrl] = True
+    use &= ~result.obs_outlier
+    pts, n_rays = triangulate_points(
+        b, result.world_from_cam_rotation, result.centre_enu, result.cameras, use
+    )
+    est = pts[ctrl].copy()
+    # Single-ray points: intersect with the plane at the surveyed height.
+    single = np.flatnonzero(n_rays[ctrl] == 1)
+    if single.size:
+        j = ctrl[single]
+        k1 = np.array([np.flatnonzero(use & (b.obs_point == jj))[0] for jj in j])
+        i = b.obs_image[k1]
+        cams = result.cameras
+        d_cam = []
+        for k, ii in zip(k1, i, strict=True):
+            cam = cams[b.camera_index[ii]]
+            x, y = cam.distortion.undistort(
+                np.array([(b.obs_uv_px[k, 0] - cam.cx_px) / cam.fx_px]),
+                np.array([(b.obs_uv_px[k, 1] - cam.cy_px) / cam.fy_px]),
+            )
+            d_cam.append([x[0], y[0], 1.0])
+        d = np.einsum("nab,nb->na", result.world_from_cam_rotation[i], np.array(d_cam))
+        c = result.centre_enu[i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (b.control_enu[j, 2] - c[:, 2]) / d[:, 2]
+        p = c + t[:, None] * d
+        p[:, 2] = np.nan
+        est[single] = p
+    d_enu = est - b.control_enu[ctrl]
+    roles = np.array([b.point_roles[j] for j in ctrl], dtype=object)
+    summaries = {}
+    for role in (PointRole.CHECK, PointRole.GCP):
+        sel = roles == role
+        ks = k_ctrl[np.isin(b.obs_point[k_ctrl], ctrl[sel])]
+        summaries[role] = _summary(
+            d_enu[sel].reshape(-1, 3), res_px[ks].reshape(-1, 2), int(ks.size)
+        )
+    chk = roles == PointRole.CHECK
+    table = check_table(
+        [b.point_names[j] for j in ctrl[chk]],
+        est[chk].reshape(-1, 3),
+        b.control_enu[ctrl[chk]].reshape(-1, 3),
+    )
+    return FrameAccuracy(
+        ctrl,
+        d_enu,
+        n_rays[ctrl],
+        k_ctrl,
+        res_px[k_ctrl],
+        summaries[PointRole.CHECK],
+        summaries[PointRole.GCP],
+        table,
+    )
+
+
+def cameras_in_crs(
+    result: FrameAdjustmentResult, crs: str, geoid_undulation_m: float | None = None
+) -> tuple[F64, F64, F64]:
+    """Adjusted camera centres ``(I, 3)`` in ``crs``, ``world_from_cam (I, 3, 3)`` in the CRS's
+    axes and omega/phi/kappa ``(I, 3)`` degrees (:mod:`blockgraph.frames.opk`)."""
+    b = result.block
+    xyz = map_from_enu(result.centre_enu, crs, b.frame, geoid_undulation_m)
+    rot = np.empty_like(result.world_from_cam_rotation)
+    for i in range(b.n_images):
+        rot[i] = (
+            map_axes_from_enu_rotation(result.centre_enu[i], crs, b.frame, geoid_undulation_m)
+            @ result.world_from_cam_rotation[i]
+        )
+    return xyz, rot, opk_from_world_from_cam(rot)
+
+
+def frame_report_dict(
+    result: FrameAdjustmentResult,
+    accuracy: FrameAccuracy,
+    options: dict[str, Any],
+    timing: dict[str, float],
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The report.json content (satellite schema plus the frame-camera extras)."""
+    b = result.block
+    images: dict[str, Any] = {}
+    used = result.obs_used & ~result.obs_outlier
+    for i, name in enumerate(b.image_names):
+        ks = used & (b.obs_image == i)
+        entry: dict[str, Any] = {
+            "n_observations": int((b.obs_image == i).sum()),
+            "rms_px": _rms(np.linalg.norm(result.obs_residual_px[ks], axis=1)),
+        }
+        if b.has_gps[i]:
+            g = result.gps_residual_enu[i]
+            entry["gps_residual_m"] = {
+                "dE": float(g[0]),
+                "dN": float(g[1]),
+                "dU": float(g[2]),
+                "horizontal": float(np.hypot(g[0], g[1])),
+            }
+            entry["gps_sigma_m"] = {"h": float(b.gps_sigma_h_m[i]), "v": float(b.gps_sigma_v_m[i])}
+            entry["gps_outlier"] = bool(result.gps_outlier[i])
+        images[name] = entry
+    gps_ok = b.has_gps & ~result.gps_outlier
+    g = result.gps_residual_enu[gps_ok]
+    outliers: list[dict[str, Any]] = [
+        {
+            "image": b.image_names[b.obs_image[k]],
+            "point": b.point_names[b.obs_point[k]],
+            "kind": "image",
+        }
+        for k in np.flatnonzero(result.obs_outlier)
+    ]
+    outliers += [
+        {"image": b.image_names[i], "point": None, "kind": "gps"}
+        for i in np.flatnonzero(result.gps_outlier)
+    ]
+    outliers += [
+        {"image": None, "point": b.point_names[j], "kind": "gcp"}
+        for j in np.flatnonzero(result.gcp_outlier)
+    ]
+    k_tie = used & b.tie_mask[b.obs_point]
+    n_used = int(result.obs_used.sum())
+    return {
+        "blockgraph_report": "frame",
+        "options": options,
+        "checkpoints": accuracy.checkpoints.as_dict(),
+        "gcps": accuracy.gcps.as_dict(),
+        "check_table": accuracy.check_table.rows(),
+        "control_points": [
+            {
+                "point": b.point_names[j],
+                "role": b.point_roles[j].value,
+                "n_rays": int(n),
+                "dE_m": float(d[0]),
+                "dN_m": float(d[1]),
+                "dH_m": float(d[2]),
+            }
+            for j, n, d in zip(
+                accuracy.points.tolist(), accuracy.n_rays, accuracy.d_enu, strict=True
+            )
+        ],
+        "gps": {
+            "count": int(b.has_gps.sum()),
+            "inliers": int(gps_ok.sum()),
+            "rmse_e_m": _rms(g[:, 0]),
+            "rmse_n_m": _rms(g[:, 1]),
+            "rmse_u_m": _rms(g[:, 2]),
+            "rmse_plane_m": _rms(np.hypot(g[:, 0], g[:, 1])),
+        },
+        "tie_points": {
+            "rmse_px": _rms(np.linalg.norm(result.obs_residual_px[k_tie], axis=1)),
+            "n_observations": int(k_tie.sum()),
+        },
+        "images": images,
+        "cameras": [
+            {
+                "fx_px": c.fx_px,
+                "fy_px": c.fy_px,
+                "cx_px": c.cx_px,
+                "cy_px": c.cy_px,
+                "k1": c.distortion.k1,
+                "k2": c.distortion.k2,
+                "p1": c.distortion.p1,
+                "p2": c.distortion.p2,
+            }
+            for c in result.cameras
+        ],
+        "termination": result.termination.value,
+        "iterations": result.iterations,
+        "initial_cost": result.initial_cost,
+        "final_cost": result.final_cost,
+        "stages": [s.__dict__ for s in result.stages],
+        "n_images": b.n_images,
+        "n_points": int(np.isfinite(result.points_enu).all(axis=1).sum()),
+        "n_observations": n_used,
+        "outliers": outliers,
+        "timing": {
+            "total_s": timing.get("total_s"),
+            "solve_s": result.solve_s,
+            **{k: v for k, v in timing.items() if k not in ("total_s", "solve_s")},
+        },
+        **(extra or {}),
+    }
+
+
+def _fmt(v: float) -> str:
+    v = float(v)
+    return repr(v) if np.isfinite(v) else ""
+
+
+def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    b = result.block
+    fig, (ax, hx) = plt.subplots(1, 2, figsize=(13, 6))
+    ax.plot(result.centre_enu[:, 0], result.centre_enu[:, 1], "k.", ms=4, label="cameras")
+    if b.has_gps.any():
+        g = result.gps_residual_enu
+        ok = b.has_gps
+        ax.quiver(
+            result.centre_enu[ok, 0],
+            result.centre_enu[ok, 1],
+            g[ok, 0],
+            g[ok, 1],
+            color="0.5",
+            angles="xy",
+            label="GPS residual",
+        )
+        bad = result.gps_outlier
+        ax.plot(
+            result.centre_enu[bad, 0], result.centre_enu[bad, 1], "rx", ms=9, label="GPS outlier"
+        )
+    d = accuracy.d_enu
+    p = b.control_enu[accuracy.points]
+    span = float(np.ptp(result.centre_enu[:, :2], axis=0).max() or 1.0)
+    plane = np.hypot(d[:, 0], d[:, 1])
+    scale = 0.1 * span / max(float(np.nanmax(plane)) if np.isfinite(plane).any() else 1.0, 1e-6)
+    for role, colour in ((PointRole.GCP, "tab:blue"), (PointRole.CHECK, "tab:red")):
+        sel = np.array([b.point_roles[j] is role for j in accuracy.points], bool)
+        if sel.any():
+            ax.quiver(
+                p[sel, 0],
+                p[sel, 1],
+                d[sel, 0] * scale,
+                d[sel, 1] * scale,
+                color=colour,
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                label=f"{role.value} error x{scale:.0f}",
+            )
+            ax.plot(p[sel, 0], p[sel, 1], "^", color=colour, ms=6)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=8)
+    ax.set_title("planimetric errors of control points (intersected − surveyed)")
+    r = np.linalg.norm(result.obs_residual_px[result.obs_used], axis=1)
+    r = r[np.isfinite(r)]
+    if r.size:
+        hx.hist(np.clip(r, 0, 10), bins=50, color="tab:gray")
+        hx.axvline(
+            result.options.outlier_threshold * float(np.median(b.obs_sigma_px)),
+            color="r",
+            ls="--",
+            label="outlier threshold",
+        )
+        hx.legend(fontsize=8)
+    hx.set_xlabel("image residual [px] (clipped at 10)")
+    hx.set_ylabel("observations")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_frame_outputs(
+    result: FrameAdjustmentResult,
+    out_dir: str | Path,
+    crs: str,
+    options: dict[str, Any],
+    timing: dict[str, float],
+    extra: dict[str, Any] | None = None,
+    geoid_undulation_m: float | None = None,
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Write report.json, residuals.csv, cameras.csv, colmap/ and residuals.png into ``out_dir``
+    atomically; return the report dict."""
+    from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
+    from blockgraph.io.outputs import staged_output, write_json
+
+    b = result.block
+    acc = frame_accuracy(result)
+    xyz, rot_map, opk = cameras_in_crs(result, crs, geoid_undulation_m)
+    report = frame_report_dict(result, acc, options, timing, extra)
+    geographic = is_geographic(crs)
+    report["output_crs"] = crs
+    report["colmap_frame"] = (
+        f"local ENU at lon {b.frame.lon0_deg}, lat {b.frame.lat0_deg}, h {b.frame.h0_m} (output CRS is geographic)"
+        if geographic
+        else crs
+    )
+    with staged_output(out_dir) as stage:
+        # residuals.csv: measured - predicted for every observation (check points: surveyed coordinates).
+        pts = np.where(np.isfinite(result.points_enu), result.points_enu, b.control_enu)
+        res, _, _ = evaluate_block(
+            b, result.world_from_cam_rotation, result.centre_enu, pts, result.cameras
+        )
+        lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
+        for k in range(b.obs_image.size):
+            j = int(b.obs_point[k])
+            lines.append(
+                f"{b.image_names[b.obs_image[k]]},{b.point_names[j]},{b.point_roles[j].value},{_fmt(res[k, 0])},{_fmt(res[k, 1])},"
+                f"{_fmt(result.obs_weight[k])},{str(bool(result.obs_outlier[k])).lower()}"
+            )
+        (stage / "residuals.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        lines = ["image,x,y,z,omega_deg,phi_deg,kappa_deg"]
+        for i, name in enumerate(b.image_names):
+            lines.append(",".join([name] + [_fmt(v) for v in xyz[i]] + [_fmt(v) for v in opk[i]]))
+        (stage / "cameras.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        keep = np.isfinite(result.points_enu).all(axis=1)
+        new_index = np.cumsum(keep) - 1
+        k_keep = keep[b.obs_point] & result.obs_used & ~result.obs_outlier
+        if geographic:
+            cen_out, rot_out, pts_out = (
+                result.centre_enu,
+                result.world_from_cam_rotation,
+                result.points_enu[keep],
+            )
+        else:
+            cen_out, rot_out = xyz, rot_map
+            pts_out = (
+                map_from_enu(result.points_enu[keep], crs, b.frame, geoid_undulation_m)
+                if keep.any()
+                else np.zeros((0, 3))
+            )
+        parts = FrameModelParts(
+            b.image_names, result.cameras, b.camera_index, rot_out, cen_out,
+            tuple(n for n, kp in zip(b.point_names, keep, strict=True) if kp), pts_out,
+            b.obs_image[k_keep], new_index[b.obs_point[k_keep]], b.obs_uv_px[k_keep],
+        )  # fmt: skip
+        write_colmap_text(colmap_from_parts(parts), stage / "colmap")
+        if plots:
+            _plot(result, acc, stage / "residuals.png")
+        write_json(stage / "report.json", report)
+    return report
