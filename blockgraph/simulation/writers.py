@@ -13,9 +13,11 @@ Satellite block (:func:`write_satellite_block`), in ``out_dir``::
 UAV block (:func:`write_uav_block`), in ``out_dir``::
 
     gcp_list.txt      ODM: first line the CRS (``EPSG:326zz`` UTM by default: ellipsoidal
-                      heights), then ``x y z px py image name`` per GCP observation (measured)
-    check_list.txt    the check points in the same format (never to be used in a solve)
+                      heights), then ``x y z px py image name sigma_h_m=.. sigma_v_m=..`` per
+                      GCP observation (measured; blockgraph.io.odm_gcp writer)
+    check_list.txt    the check points in the same format, ``role=check`` (never for a solve)
     gps.csv           image,x,y,z,sigma_h_m,sigma_v_m (GPS centres; EPSG:4979 lon/lat/h by default)
+    colmap/           COLMAP text model: TRUE poses and tie tracks in the local ENU frame
     truth.json        seed, spec, frame, cameras (true pose, centre), GPS noise and jumps,
                       true points and per-observation truth (tie tracks included)
 
@@ -38,6 +40,9 @@ from blockgraph.errors import InvalidInputError
 from blockgraph.frames.crs import GEODETIC_3D, transform_points
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io import write_rpc_txt
+from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
+from blockgraph.io.gps_csv import GpsTable, write_gps_csv
+from blockgraph.io.odm_gcp import GcpList, write_odm_gcp_list
 from blockgraph.io.tables import atomic_write_text, write_observations_csv, write_points_csv
 from blockgraph.simulation.observations import SimulatedObservations, SimulatedPoints
 from blockgraph.simulation.satellite import SatelliteBlock
@@ -177,54 +182,79 @@ def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
     return f"EPSG:{32600 + zone if lat_deg >= 0 else 32700 + zone}"
 
 
-def _gcp_lines(block: UavBlock, role: PointRole, crs: str) -> str:
-    pts = block.points
-    obs = block.observations
-    mask_pts = pts.mask(role)
-    k = np.flatnonzero(mask_pts[obs.point_index])
-    j = obs.point_index[k]
+def _gcp_list(block: UavBlock, role: PointRole, crs: str) -> GcpList:
+    """The measured observations of the points of ``role`` as a :class:`GcpList` in ``crs``."""
+    pts, obs = block.points, block.observations
+    j_pts = np.flatnonzero(pts.mask(role))
     xyz = (
         transform_points(
             GEODETIC_3D,
             crs,
             np.column_stack(
-                [pts.surveyed_lon_deg[j], pts.surveyed_lat_deg[j], pts.surveyed_h_m[j]]
+                [pts.surveyed_lon_deg[j_pts], pts.surveyed_lat_deg[j_pts], pts.surveyed_h_m[j_pts]]
             ),
         )
-        if k.size
+        if j_pts.size
         else np.zeros((0, 3))
     )
+    local = np.full(pts.size, -1)
+    local[j_pts] = np.arange(j_pts.size)
+    k = np.flatnonzero(local[obs.point_index] >= 0)
     names = block.image_names
-    lines = [crs]
-    for n, kk in enumerate(k):
-        x, y, z = xyz[n]
-        lines.append(
-            f"{_r(x)} {_r(y)} {_r(z)} {_r(obs.col_px[kk])} {_r(obs.row_px[kk])} {names[obs.image_index[kk]]} {pts.ids[obs.point_index[kk]]}"
-        )
-    return "\n".join(lines) + "\n"
+    return GcpList(
+        crs=crs, names=tuple(pts.ids[j_pts].tolist()), roles=tuple(role for _ in j_pts), xyz_map=xyz,
+        sigma_h_m=pts.sigma_xy_m[j_pts], sigma_v_m=pts.sigma_h_m[j_pts], obs_point=local[obs.point_index[k]],
+        obs_image=tuple(names[i] for i in obs.image_index[k].tolist()), obs_uv_px=np.column_stack([obs.col_px[k], obs.row_px[k]]),
+    )  # fmt: skip
+
+
+def _colmap_parts(block: UavBlock) -> FrameModelParts:
+    """The TRUE cameras and the tie tracks (measured keypoints, true points) in the ENU frame."""
+    pts, obs = block.points, block.observations
+    j_tie = np.flatnonzero(pts.mask(PointRole.TIE))
+    local = np.full(pts.size, -1)
+    local[j_tie] = np.arange(j_tie.size)
+    k = np.flatnonzero(local[obs.point_index] >= 0)
+    return FrameModelParts(
+        image_names=block.image_names, cameras=(block.intrinsics,), camera_index=np.zeros(len(block.cameras), np.int64),
+        world_from_cam_rotation=np.array([c.world_from_cam_rotation for c in block.cameras]), centre=block.centres_enu,
+        point_names=tuple(pts.ids[j_tie].tolist()), points_xyz=block.points_enu[j_tie],
+        obs_image=obs.image_index[k], obs_point=local[obs.point_index[k]], obs_uv_px=np.column_stack([obs.col_px[k], obs.row_px[k]]),
+    )  # fmt: skip
 
 
 def write_uav_block(
-    block: UavBlock, out_dir: str | Path, *, gcp_crs: str | None = None, gps_crs: str = GEODETIC_3D
+    block: UavBlock,
+    out_dir: str | Path,
+    *,
+    gcp_crs: str | None = None,
+    gps_crs: str = GEODETIC_3D,
+    colmap: bool = True,
 ) -> Path:
-    """Write ``block`` to ``out_dir``; ``gcp_crs`` defaults to the UTM zone of the block centre."""
+    """Write ``block`` to ``out_dir`` with the ``blockgraph.io`` writers.
+
+    ``gcp_crs`` defaults to the UTM zone of the block centre (a horizontal-only CRS: heights
+    are ellipsoidal); GCP sigmas go into the documented ``sigma_h_m=/sigma_v_m=`` extension and
+    check points carry ``role=check``. With ``colmap`` a COLMAP text model ``colmap/`` holds the
+    TRUE camera poses in the local ENU frame (``truth.json['frame']``) and the tie tracks with
+    their measured keypoints and TRUE points — perturb it to make an initial model.
+    """
     out = _prepare(out_dir)
     f = block.frame
     crs = utm_crs_for(f.lon0_deg, f.lat0_deg) if gcp_crs is None else gcp_crs
-    atomic_write_text(out / "gcp_list.txt", _gcp_lines(block, PointRole.GCP, crs))
-    atomic_write_text(out / "check_list.txt", _gcp_lines(block, PointRole.CHECK, crs))
+    write_odm_gcp_list(_gcp_list(block, PointRole.GCP, crs), out / "gcp_list.txt")
+    write_odm_gcp_list(_gcp_list(block, PointRole.CHECK, crs), out / "check_list.txt")
     lon, lat, h = f.geodetic_from_enu(block.gps_enu)
-    gps_xyz = transform_points(GEODETIC_3D, gps_crs, np.column_stack([lon, lat, h]))
     spec = block.spec
-    rows = ["image,x,y,z,sigma_h_m,sigma_v_m"]
-    for i, name in enumerate(block.image_names):
-        x, y, z = gps_xyz[i]
-        rows.append(
-            f"{name},{_r(x)},{_r(y)},{_r(z)},{_r(spec.gps_sigma_h_m)},{_r(spec.gps_sigma_v_m)}"
-        )
-    atomic_write_text(out / "gps.csv", "\n".join(rows) + "\n")
+    n_img = len(block.cameras)
+    gps = GpsTable(
+        block.image_names, transform_points(GEODETIC_3D, gps_crs, np.column_stack([lon, lat, h])),
+        np.full(n_img, spec.gps_sigma_h_m), np.full(n_img, spec.gps_sigma_v_m), gps_crs,
+    )  # fmt: skip
+    write_gps_csv(gps, out / "gps.csv")
+    if colmap:
+        write_colmap_text(colmap_from_parts(_colmap_parts(block)), out / "colmap")
     clon, clat, ch = f.geodetic_from_enu(block.centres_enu)
-    k = block.intrinsics
     truth = {
         "kind": "uav",
         "seed": block.seed,
@@ -232,12 +262,13 @@ def write_uav_block(
         "gcp_crs": crs,
         "gps_crs": gps_crs,
         "conventions": {
-            "pixels": "internal: 0-based, pixel centre, (col, row); gcp_list.txt uses the same",
+            "pixels": "internal: 0-based, pixel centre, (col, row); gcp_list.txt uses the same (COLMAP files: +0.5)",
             "camera": "OpenCV axes (x right, y down, z forward); world = local ENU frame 'frame'; world_from_cam rotation",
             "heights": "ellipsoidal WGS84",
+            "colmap": "colmap/ holds the TRUE poses and points in the ENU frame, tie tracks only",
         },
         "frame": {"lon0_deg": f.lon0_deg, "lat0_deg": f.lat0_deg, "h0_m": f.h0_m},
-        "intrinsics": to_jsonable(k),
+        "intrinsics": to_jsonable(block.intrinsics),
         "cameras": {
             "image": list(block.image_names),
             "centre_enu": to_jsonable(block.centres_enu),

@@ -11,6 +11,9 @@ import pytest
 from blockgraph.frames.crs import GEODETIC_3D, transform_points
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io import read_rpc
+from blockgraph.io.colmap import read_colmap_text
+from blockgraph.io.gps_csv import read_gps_csv
+from blockgraph.io.odm_gcp import read_odm_gcp_list
 from blockgraph.io.tables import read_observations_csv, read_points_csv, read_strips_csv
 from blockgraph.simulation.satellite import (
     ObservationSpec,
@@ -73,38 +76,38 @@ def test_satellite_block_round_trip(sat: SatelliteBlock, tmp_path: Path) -> None
 
 def test_uav_block_files(uav: UavBlock, tmp_path: Path) -> None:
     write_uav_block(uav, tmp_path)
-    lines = (tmp_path / "gcp_list.txt").read_text().splitlines()
     crs = utm_crs_for(uav.frame.lon0_deg, uav.frame.lat0_deg)
-    assert lines[0] == crs == "EPSG:32632"
-    rows = [ln.split() for ln in lines[1:]]
-    gcp_obs = uav.points.roles[uav.observations.point_index] == "gcp"
-    assert len(rows) == gcp_obs.sum() and all(len(r) == 7 for r in rows)
-    xyz = np.array([[float(v) for v in r[:3]] for r in rows])
-    geo = transform_points(crs, GEODETIC_3D, xyz)
-    j = uav.points.ids.tolist().index(rows[0][6])
-    np.testing.assert_allclose(
-        geo[0],
-        [
-            uav.points.surveyed_lon_deg[j],
-            uav.points.surveyed_lat_deg[j],
-            uav.points.surveyed_h_m[j],
-        ],
-        rtol=0,
-        atol=1e-8,
-    )
-    k = np.flatnonzero(gcp_obs)[0]
-    assert (
-        float(rows[0][3]) == uav.observations.col_px[k]
-        and rows[0][5] == uav.image_names[uav.observations.image_index[k]]
-    )
-    chk = (tmp_path / "check_list.txt").read_text().splitlines()
-    assert chk[0] == crs and all(r.split()[6].startswith("chk_") for r in chk[1:])
-    gps = (tmp_path / "gps.csv").read_text().splitlines()
-    assert gps[0] == "image,x,y,z,sigma_h_m,sigma_v_m" and len(gps) == len(uav.cameras) + 1
-    name, x, y, z, sh, sv = gps[1].split(",")
-    lon, lat, h = uav.frame.geodetic_from_enu(uav.gps_enu[:1])
-    assert name == uav.image_names[0] and (float(x), float(y), float(z)) == (lon[0], lat[0], h[0])
-    assert float(sh) == uav.spec.gps_sigma_h_m
+    assert crs == "EPSG:32632"
+    assert (tmp_path / "gcp_list.txt").read_text().splitlines()[0] == crs
+    pts, obs = uav.points, uav.observations
+    for fname, role in (("gcp_list.txt", PointRole.GCP), ("check_list.txt", PointRole.CHECK)):
+        g = read_odm_gcp_list(tmp_path / fname)
+        assert set(g.roles) == {role}
+        is_role = pts.roles[obs.point_index] == role.value
+        assert len(g.obs_image) == is_role.sum()
+        geo = transform_points(g.crs, GEODETIC_3D, g.xyz_map)
+        j = np.array([pts.ids.tolist().index(n) for n in g.names])
+        np.testing.assert_allclose(geo[:, 0], pts.surveyed_lon_deg[j], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(geo[:, 2], pts.surveyed_h_m[j], rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(g.sigma_h_m, pts.sigma_xy_m[j])
+        np.testing.assert_array_equal(g.sigma_v_m, pts.sigma_h_m[j])
+        k = np.flatnonzero(is_role)
+        np.testing.assert_array_equal(np.sort(g.obs_uv_px[:, 0]), np.sort(obs.col_px[k]))
+    gps = read_gps_csv(tmp_path / "gps.csv")
+    assert gps.images == uav.image_names
+    lon, lat, h = uav.frame.geodetic_from_enu(uav.gps_enu)
+    np.testing.assert_array_equal(gps.xyz_map, np.column_stack([lon, lat, h]))
+    assert (gps.sigma_h_m == uav.spec.gps_sigma_h_m).all() and (
+        gps.sigma_v_m == uav.spec.gps_sigma_v_m
+    ).all()
+    model = read_colmap_text(tmp_path / "colmap")
+    assert len(model.images) == len(uav.cameras) and model.images[0].name == uav.image_names[0]
+    np.testing.assert_allclose(model.images[3].centre, uav.centres_enu[3], atol=1e-9)
+    assert model.cameras[1].intrinsics() == uav.intrinsics
+    ii, jj, uv = model.observations()
+    tie_obs = pts.roles[obs.point_index] == "tie"
+    assert ii.size == tie_obs.sum()
+    np.testing.assert_allclose(np.sort(uv[:, 0]), np.sort(obs.col_px[tie_obs]), atol=1e-9)
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["cameras"]["gps_outlier"] == uav.gps_outlier.tolist()
     np.testing.assert_array_equal(truth["cameras"]["centre_enu"], uav.centres_enu)
