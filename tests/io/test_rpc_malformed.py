@@ -325,7 +325,7 @@ CASES: list[tuple[str, str, str | bytes, type[Exception], str, int | None]] = [
         "a.RPB",
         _rpb().rsplit(");", 1)[0],
         FileFormatError,
-        "'sampDenCoef'",
+        "'IMAGE.sampDenCoef'",
         None,
     ),
     (

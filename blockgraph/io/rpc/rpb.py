@@ -103,7 +103,7 @@ def _statements(text: str, path: Path) -> list[tuple[str, str, int, str | None]]
             "unterminated coefficient list: expected ')' before the end of the file",
             path=path,
             line=pending[1],
-            field=pending[0],
+            field=f"{group}.{pending[0]}" if group else pending[0],
         )
     if group is not None:
         raise FileFormatError(
