@@ -1,0 +1,158 @@
+"""The ``blockgraph adjust satellite`` contract: options, output files, report keys, named errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blockgraph.cli.main import main
+from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+from blockgraph.simulation.writers import write_satellite_block
+
+REPORT_KEYS = {
+    "count",
+    "rmse_col_px",
+    "rmse_row_px",
+    "rmse_px",
+    "rmse_x_m",
+    "rmse_y_m",
+    "rmse_plane_m",
+    "rmse_h_m",
+    "rmse_3d_m",
+}
+
+
+@pytest.fixture(scope="module")
+def sim_dir(tmp_path_factory) -> Path:
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=12, n_check=20, n_tie=300)
+    )
+    sim = simulate_zy3_block(spec, seed=3)
+    return write_satellite_block(sim, tmp_path_factory.mktemp("sim"))
+
+
+def _args(d: Path, out: Path, *extra: str) -> list[str]:
+    return ["adjust", "satellite", "--rpc", *map(str, sorted(d.glob("*_RPC.TXT"))), "--points", str(d / "points.csv"),
+            "--observations", str(d / "obs.csv"), "--out", str(out), "--quiet", *extra]  # fmt: skip
+
+
+def test_outputs_and_report_contract(sim_dir: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    assert (
+        main(_args(sim_dir, out, "--strips", str(sim_dir / "strips.csv"), "--bias", "affine")) == 0
+    )
+    printed = capsys.readouterr().out
+    assert "check points (20)" in printed
+    for name in ("report.json", "residuals.csv", "points.csv", "residuals.png"):
+        assert (out / name).is_file(), name
+    report = json.loads((out / "report.json").read_text())
+    assert report["options"]["bias"] == "affine" and report["options"]["robust"] == "tukey"
+    assert report["options"]["image_sigma_px"] == 1.0
+    assert report["options"]["gcp_sigma_xy_m"] == 0.5 and report["options"]["gcp_sigma_h_m"] == 1.0
+    for key in ("checkpoints", "gcps"):
+        assert REPORT_KEYS <= set(report[key])
+    assert report["checkpoints"]["count"] == 20
+    assert (
+        report["checkpoints"]["rmse_px"] < 1.5 < report["checkpoints_before_adjustment"]["rmse_px"]
+    )
+    for key in (
+        "termination",
+        "iterations",
+        "initial_cost",
+        "final_cost",
+        "outliers",
+        "timing",
+        "rpc_writeback_max_px",
+        "images",
+    ):
+        assert key in report
+    assert {"total_s", "solve_s"} <= set(report["timing"])
+    assert report["rpc_writeback_max_px"] <= 0.01
+    assert len(report["strips"]) == 3  # fwd, nad, bwd strips of one pass
+    images = sorted(p.stem.removesuffix("_RPC") for p in sim_dir.glob("*_RPC.TXT"))
+    assert sorted(report["images"]) == images
+    assert sorted(p.name for p in (out / "rpc").iterdir()) == [f"{n}_RPC.TXT" for n in images]
+    with open(out / "residuals.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["image", "point", "role", "dcol_px", "drow_px", "weight", "outlier"]
+    with open(out / "points.csv", newline="") as fh:
+        prow = list(csv.DictReader(fh))
+    assert list(prow[0]) == [
+        "id",
+        "role",
+        "lon_deg",
+        "lat_deg",
+        "h_m",
+        "sigma_x_m",
+        "sigma_y_m",
+        "sigma_h_m",
+    ]
+    assert {r["role"] for r in prow} == {"gcp", "tie", "check"}
+    assert all(np.isfinite(float(r["lon_deg"])) for r in prow)
+
+
+def test_adjusted_rpcs_are_read_back_by_rpcm(sim_dir: Path, tmp_path: Path) -> None:
+    rpcm = pytest.importorskip("rpcm")
+    from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite
+    from blockgraph.graphs.satellite_block import SatelliteBlock
+    from blockgraph.io import read_rpc
+    from blockgraph.io.tables import read_observations_csv, read_points_csv
+
+    out = tmp_path / "o"
+    assert main(_args(sim_dir, out, "--bias", "affine")) == 0
+    models = tuple(read_rpc(p) for p in sorted(sim_dir.glob("*_RPC.TXT")))
+    block = SatelliteBlock(
+        models, read_points_csv(sim_dir / "points.csv"), read_observations_csv(sim_dir / "obs.csv")
+    )
+    adj = adjust_satellite(block, SatelliteOptions(), write_back_rpcs=False)
+    rng = np.random.default_rng(0)
+    for m in models:
+        ref = rpcm.rpc_from_rpc_file(str(out / "rpc" / f"{m.name}_RPC.TXT"))
+        lon = m.lon_off + 0.9 * m.lon_scale * rng.uniform(-1, 1, 500)
+        lat = m.lat_off + 0.9 * m.lat_scale * rng.uniform(-1, 1, 500)
+        h = m.h_off + 0.9 * m.h_scale * rng.uniform(-1, 1, 500)
+        c1, r1 = adj.models[m.name].image_from_ground(lon, lat, h)
+        c2, r2 = ref.projection(lon, lat, h)
+        assert np.max(np.hypot(c2 - c1, r2 - r1)) < 0.01
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda d: (d / "obs.csv").write_text(
+                (d / "obs.csv").read_text().replace("zy3_p0_nad_s00,", "zy3_p0_nad_s0O,", 1)
+            ),
+            "unknown image 'zy3_p0_nad_s0O'",
+        ),
+        (
+            lambda d: (d / "obs.csv").write_text(
+                (d / "obs.csv").read_text() + "zy3_p0_nad_s00,nosuchpoint,1,2,1\n"
+            ),
+            "unknown point id 'nosuchpoint'",
+        ),
+        (
+            lambda d: (d / "points.csv").write_text(
+                (d / "points.csv").read_text().replace("gcp_0001,gcp,", "gcp_0001,gcp,nan_x", 1)
+            ),
+            "points.csv",
+        ),
+    ],
+)
+def test_bad_inputs_exit_2_with_a_named_error(
+    sim_dir: Path, tmp_path: Path, capsys, edit, message
+) -> None:
+    d = tmp_path / "in"
+    d.mkdir()
+    for p in sim_dir.iterdir():
+        (d / p.name).write_bytes(p.read_bytes())
+    edit(d)
+    out = tmp_path / "out"
+    assert main(_args(d, out)) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert not (out / "report.json").exists()
