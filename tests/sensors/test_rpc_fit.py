@@ -103,3 +103,53 @@ def test_invalid_input() -> None:
     x = np.linspace(0, 1, 100)
     with pytest.raises(InvalidInputError, match="height"):
         fit_rpc_to_correspondences(x, x[::-1], np.zeros(100), x, x)
+
+
+@pytest.mark.parametrize("view_pitch_deg", [0.0, 22.0, -22.0])
+def test_fit_to_synthetic_pushbroom_is_below_a_centipixel(view_pitch_deg: float) -> None:
+    synthetic = pytest.importorskip("blockgraph.sensors.pushbroom.synthetic")
+    orbit = synthetic.CircularOrbit.over(110.0, 35.0, 505e3, 97.4)
+    model = synthetic.synthetic_pushbroom(
+        orbit, lon_deg=110.0, lat_deg=35.0, h_m=800.0, n_cols=24000, n_rows=12000,
+        gsd_m=2.1 if view_pitch_deg == 0 else 3.5, view_pitch_deg=view_pitch_deg, name="zy3",
+    )  # fmt: skip
+    e = model.extent()
+    res = fit_rpc(
+        model, extent=ImageExtent(e.col_min, e.col_max, e.row_min, e.row_max, -200.0, 2500.0)
+    )
+    assert res.fit_rms_px <= 0.01 and res.check_rms_px <= 0.01
+    assert res.check_max_px <= 0.01  # measured ~3e-7 px
+    # Random points anywhere in the 3-D domain agree too.
+    rng = np.random.default_rng(8)
+    col, row, h = (
+        rng.uniform(0, 23999, 3000),
+        rng.uniform(0, 11999, 3000),
+        rng.uniform(-200.0, 2500.0, 3000),
+    )
+    lon, lat = model.ground_from_image(col, row, h)
+    c, r = res.rpc.image_from_ground(lon, lat, h)
+    assert np.hypot(c - col, r - row).max() <= 0.01
+
+
+def test_fit_to_kompsat_like_scene_full_height_range() -> None:
+    synthetic = pytest.importorskip("blockgraph.sensors.pushbroom.synthetic")
+    model = synthetic.kompsat3a_like_scene(127.0, 37.5, view_roll_deg=10.0)
+    res = fit_rpc(model)  # the model's own height range, -500 .. 9000 m
+    assert res.check_rms_px <= 0.01 and res.check_max_px <= 0.01
+
+
+PLEIADES = ("PHRDIMAP_P1BP--2017030824934340CP.XML", "PHRDIMAP_P1BP--2018122638935449CP.XML")
+
+
+@pytest.mark.parametrize("fname", PLEIADES)
+def test_fit_to_real_pleiades_physical_model(shared_data, fname: str) -> None:
+    dimap = pytest.importorskip("blockgraph.io.physical.dimap")
+    model = dimap.read_dimap_physical(shared_data / "pleiades_shareloc" / "physical_model" / fname)
+    e = model.extent()
+    for h_min, h_max in ((-500.0, 9000.0), (0.0, 2000.0)):
+        res = fit_rpc(
+            model, extent=ImageExtent(e.col_min, e.col_max, e.row_min, e.row_max, h_min, h_max)
+        )
+        # Measured: 2e-5 .. 3e-4 px RMS, max <= 2e-3 px.
+        assert res.fit_rms_px <= 0.01 and res.check_rms_px <= 0.01
+        assert res.check_max_px <= 0.01
