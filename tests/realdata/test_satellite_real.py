@@ -91,3 +91,27 @@ def test_ikonos_affine_beats_shift(shared_data) -> None:
         )
         assert affine.gcps.rmse_px < shift.gcps.rmse_px
         assert affine.gcps.rmse_px <= affine_max
+
+
+def test_localisation_across_a_huge_domain_masks_without_warnings(shared_data) -> None:
+    # SkySat's RPC has a 1-degree ground domain around a small image: far from the image the
+    # ground->image polynomial is not invertible; those points must come back NaN, silently masked.
+    model = read_rpc(
+        shared_data
+        / "rpc_samples_rpcm"
+        / "20191015_073816_ssc1d3_0011_basic_l1a_panchromatic_dn_RPC.TXT"
+    )
+    rng = np.random.default_rng(0)
+    n = 2000
+    lon = model.lon_off + model.lon_scale * rng.uniform(-1, 1, n)
+    lat = model.lat_off + model.lat_scale * rng.uniform(-1, 1, n)
+    h = model.h_off + model.h_scale * rng.uniform(-1, 1, n)
+    col, row = model.image_from_ground(lon, lat, h)
+    lo, la, ok = model.localise(
+        col, row, h
+    )  # filterwarnings=error turns any RuntimeWarning into a failure
+    assert 0 < ok.mean() < 1
+    assert np.isnan(lo[~ok]).all() and np.isnan(la[~ok]).all()
+    e = model.extent()
+    inside = ok & (col > e.col_min) & (col < e.col_max)
+    assert np.max(np.abs(lo[inside] - lon[inside])) < 1e-9

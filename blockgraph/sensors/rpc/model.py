@@ -393,7 +393,7 @@ class RpcModel:
             with np.errstate(divide="ignore", invalid="ignore"):
                 dx = (d * fc - b * fr) / det
                 dy = (-cc * fc + a * fr) / det
-            step_small = (np.abs(dx * a + dy * b) < tol_c) & (np.abs(dx * cc + dy * d) < tol_r)
+                step_small = (np.abs(dx * a + dy * b) < tol_c) & (np.abs(dx * cc + dy * d) < tol_r)
             x[ai] = np.where(good, xa - dx, np.nan)
             y[ai] = np.where(good, ya - dy, np.nan)
             conv_now = good & (((np.abs(fc) < tol_c) & (np.abs(fr) < tol_r)) | step_small)
