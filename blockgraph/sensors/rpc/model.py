@@ -394,6 +394,8 @@ class RpcModel:
                 dx = (d * fc - b * fr) / det
                 dy = (-cc * fc + a * fr) / det
                 step_small = (np.abs(dx * a + dy * b) < tol_c) & (np.abs(dx * cc + dy * d) < tol_r)
+                # Newton left any meaningful domain: the polynomial is not invertible there.
+                good &= (np.abs(xa - dx) < _DIVERGED) & (np.abs(ya - dy) < _DIVERGED)
             x[ai] = np.where(good, xa - dx, np.nan)
             y[ai] = np.where(good, ya - dy, np.nan)
             conv_now = good & (((np.abs(fc) < tol_c) & (np.abs(fr) < tol_r)) | step_small)
