@@ -57,6 +57,7 @@ for _i, (_ex, _ey, _ez) in enumerate(MONOMIAL_EXPONENTS):
         _DERIV[_a, _i, MONOMIAL_EXPONENTS.index(tuple(_red))] = _e
 del _i, _ex, _ey, _ez, _a, _e, _red
 
+_DIVERGED = 1e3  # normalised ground coordinate beyond which a localisation is declared diverged
 _CHUNK = (
     1 << 13
 )  # points per vectorised block (8192 measured fastest here: work arrays stay in cache)
