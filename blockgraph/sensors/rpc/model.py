@@ -58,9 +58,8 @@ for _i, (_ex, _ey, _ez) in enumerate(MONOMIAL_EXPONENTS):
 del _i, _ex, _ey, _ez, _a, _e, _red
 
 _DIVERGED = 1e3  # normalised ground coordinate beyond which a localisation is declared diverged
-_CHUNK = (
-    1 << 13
-)  # points per vectorised block (8192 measured fastest here: work arrays stay in cache)
+# Points per vectorised block: 8192 measured fastest here (the work arrays stay in cache).
+_CHUNK = 1 << 13
 
 
 def rpc_monomials(x: F64, y: F64, z: F64) -> F64:
