@@ -26,7 +26,7 @@ from blockgraph.factors.bias_prior import BiasPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustSchedule, RobustStage
 from blockgraph.graphs.problem import RpcBlockProblem
-from blockgraph.solvers.covariance import posterior_covariance
+from blockgraph.solvers.covariance import Covariance, posterior_covariance
 from blockgraph.solvers.lm import LMOptions, ProgressCallback, levenberg_marquardt
 from blockgraph.solvers.rank import check_determined
 from blockgraph.solvers.result import AdjustmentResult, BiasEstimate, StageReport, Timing
@@ -63,7 +63,8 @@ class SolverOptions:
     * ``scale_covariance``: multiply covariances by σ0²;
     * ``stage_ftol``: relative cost (and step) tolerance of the stages before the last, which
       only provide the start of the next stage (IRLS converges linearly: tight tolerances there
-      cost many iterations for nothing).
+      cost many iterations for nothing);
+    * ``compute_covariance``: False skips the posterior covariance (sigmas are then NaN).
     """
 
     robust: RobustSchedule = field(default_factory=RobustSchedule.tukey)
@@ -73,6 +74,7 @@ class SolverOptions:
     rank_rtol: float = 1e-10
     scale_covariance: bool = True
     stage_ftol: float = 1e-6
+    compute_covariance: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.backend, ReducedBackend):
@@ -105,6 +107,7 @@ class RpcObjective:
         self._off = self.layout.offsets
         self.structure = structure
         self.linearize_calls = 0
+        self._trial: tuple[BlockState, list[LinearizedFamily]] | None = None
 
     def thetas(self, theta: F64) -> list[F64]:
         return [theta[self._off[g] : self._off[g + 1]] for g in range(len(self._off) - 1)]
@@ -130,7 +133,9 @@ class RpcObjective:
         return ws, cost
 
     def linearize(self, state: BlockState) -> NormalEquations:
-        fams = self.families(state)
+        cached = self._trial
+        fams = cached[1] if cached is not None and cached[0] is state else self.families(state)
+        self._trial = None
         if self.structure is None:
             self.structure = SchurStructure(self.layout, fams)
         ws, cost = self.weights_and_cost(fams)
@@ -143,7 +148,10 @@ class RpcObjective:
         return self.structure.assemble(fams, ws, cost)
 
     def cost(self, state: BlockState) -> float | None:
-        fams = self.families(state, jacobians=False)
+        # Linearise the trial fully: LM accepts most trials and then linearises there, so the
+        # Jacobians are kept for that (one RPC evaluation per iteration instead of two).
+        fams = self.families(state, jacobians=True)
+        self._trial = (state, fams)
         for f in fams:
             if f.valid is not None and not f.valid.all():
                 return None
@@ -206,7 +214,7 @@ def adjust(
         obj = RpcObjective(prob, stage, opts.backend, structure)
         if q == 0:
             neq0 = obj.linearize(state)
-            s0, *_ = reduce(neq0, 0.0, prob.point_names)
+            s0 = reduce(neq0, 0.0, prob.point_names).s
             has_control = (
                 prob.gcp is not None and prob.gcp.size > 0
             ) or prob.bias_prior is not None
@@ -273,7 +281,11 @@ def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state
     redundancy = used - n_unknown
     sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
     scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
-    cov = posterior_covariance(neq, scale)
+    if opts.compute_covariance:
+        cov = posterior_covariance(neq, scale)
+    else:
+        nb = obj.layout.n_params
+        cov = Covariance(np.full((nb, nb), np.nan), np.full((prob.n_points, 3, 3), np.nan), scale)
     off = obj.layout.offsets
     sig_b = np.sqrt(np.maximum(np.diag(cov.bias), 0.0))
     bias = tuple(

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from blockgraph.solvers.schur import NormalEquations, reduce
@@ -36,25 +35,31 @@ class Covariance:
 
 
 def posterior_covariance(
-    neq: NormalEquations, scale: float = 1.0, chunk_points: int = 4096
+    neq: NormalEquations, scale: float = 1.0, chunk_pairs: int = 200_000
 ) -> Covariance:
     """Covariances at the normal equations ``neq`` (see the module docstring)."""
-    s, _, hinv, t, _ = reduce(neq, 0.0)
-    nb = s.shape[0]
+    red = reduce(neq, 0.0)
+    st = neq.structure
+    nb = red.s.shape[0]
     if nb:
-        c = scipy.linalg.cho_factor(s, lower=True, check_finite=False)
+        c = scipy.linalg.cho_factor(red.s, lower=True, check_finite=False)
         cbb = scipy.linalg.cho_solve(c, np.eye(nb), check_finite=False)
         cbb = 0.5 * (cbb + cbb.T)
     else:
         cbb = np.zeros((0, 0))
-    cpp = hinv.copy()
-    jn = hinv.shape[0]
-    tcsc = sp.csc_matrix(t)
-    for a in range(0, jn, chunk_points):
-        b = min(jn, a + chunk_points)
-        tc = tcsc[:, 3 * a : 3 * b].toarray()  # (nb, 3c)
-        if nb == 0:
-            break
-        y = cbb @ tc
-        cpp[a:b] += np.einsum("rja,rjc->jac", tc.reshape(nb, b - a, 3), y.reshape(nb, b - a, 3))
+    cpp = red.h_pp_inv.copy()
+    jn = cpp.shape[0]
+    if nb and st.n_pairs:
+        add = np.zeros((jn, 9))
+        for a in range(0, st.n_pairs, chunk_pairs):
+            sl = slice(a, min(st.n_pairs, a + chunk_pairs))
+            pu, pv = st.pair_u[sl], st.pair_v[sl]
+            cblk = st.pair_blocks_slice(cbb, sl)
+            g = np.matmul(
+                np.matmul(red.t_blocks[pu].transpose(0, 2, 1), cblk), red.t_blocks[pv]
+            ).reshape(-1, 9)
+            j = st.u_point[pu]
+            for q in range(9):
+                add[:, q] += np.bincount(j, weights=g[:, q], minlength=jn)
+        cpp += add.reshape(jn, 3, 3)
     return Covariance(bias=cbb * scale, points=cpp * scale, scale=scale)

@@ -103,8 +103,8 @@ class FrameAdjustOptions:
     robust_gcp: bool = True
     self_calibrate: bool = False
     max_iterations: int = 100
-    relative_error_tol: float = 1e-10
-    absolute_error_tol: float = 1e-10
+    relative_error_tol: float = 1e-7
+    absolute_error_tol: float = 1e-9
     ordering: str = "METIS"
 
     def __post_init__(self) -> None:

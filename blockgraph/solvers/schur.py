@@ -12,10 +12,14 @@ once), leaving the reduced camera system over the bias parameters only::
 
     S = H_bb - E H_pp⁻¹ Eᵀ,   S δb = -g_b + E H_pp⁻¹ g_p,   δp_j = -H_pp_j⁻¹ (g_p_j + E_jᵀ δb)
 
-Assembly cost is linear in the number of observations: every accumulation is one ``np.bincount``
-over index arrays computed once (:class:`SchurStructure`), and ``E`` is a CSR matrix whose
-sparsity pattern is fixed. ``S`` is dense (nb × nb: a few hundred to a few thousand) and is solved
-by Cholesky in numpy, or handed to GTSAM as ``HessianFactor``\\ s (``ReducedBackend.GTSAM``).
+Everything is linear in the number of observations: accumulations are ``np.bincount`` over index
+arrays computed once (:class:`SchurStructure`). ``E`` is kept as one dense ``(p, 3)`` block per
+distinct (parameter block, point) pair ``u``; the elimination forms ``T_u = E_u H_pp_j⁻¹`` and, for
+every pair ``(u, v)`` of such blocks on the same point, ``T_u E_vᵀ`` — Σ_j m_j² small products
+(m_j = blocks seeing point j, 2–5 for satellite tie points) — summed into ``S`` by one
+``np.add.reduceat`` over pairs pre-sorted by block pair. ``S`` is dense (nb × nb: a few hundred to
+a few thousand) and is solved by Cholesky in numpy, or handed to GTSAM as ``HessianFactor``\\ s
+(``ReducedBackend.GTSAM``). Blocks of different dimensions are zero-padded to the largest.
 
 Levenberg–Marquardt damping is Marquardt's ``H + λ·diag(H)`` applied to every variable before the
 elimination.
@@ -29,7 +33,6 @@ from enum import Enum
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
@@ -70,17 +73,22 @@ class BlockLayout:
 class NormalEquations:
     """Undamped normal equations at one linearisation point (see the module docstring).
 
-    ``h_bb (nb, nb)``, ``g_b (nb,)``, ``h_pp (J, 3, 3)``, ``g_p (J, 3)``, ``e`` CSR ``(nb, 3J)``;
-    ``cost`` is the robust cost ``Σ rho`` at the linearisation point.
+    ``h_bb (nb, nb)``, ``g_b (nb,)``, ``h_pp (J, 3, 3)``, ``g_p (J, 3)``; ``e_blocks (U, pmax, 3)``
+    the coupling blocks of the structure's (block, point) pairs; ``cost`` is the robust cost
+    ``Σ rho`` at the linearisation point.
     """
 
-    layout: BlockLayout
+    structure: SchurStructure
     h_bb: F64
     g_b: F64
     h_pp: F64
     g_p: F64
-    e: sp.csr_matrix
+    e_blocks: F64
     cost: float
+
+    @property
+    def layout(self) -> BlockLayout:
+        return self.structure.layout
 
     @property
     def gradient(self) -> F64:
@@ -93,10 +101,28 @@ class NormalEquations:
         dp = np.maximum(np.einsum("jaa->ja", self.h_pp), _DIAG_FLOOR)
         return db, dp
 
+    def e_matvec(self, d_p: F64) -> F64:
+        """``E d_p`` as ``(nb,)``."""
+        st = self.structure
+        v = np.einsum("uac,uc->ua", self.e_blocks, d_p[st.u_point])
+        return st.to_params(
+            np.bincount(st.u_pad_ids.ravel(), weights=v.ravel(), minlength=st.n_pad)
+        )
+
+    def et_matvec(self, d_b: F64) -> F64:
+        """``Eᵀ d_b`` as ``(J, 3)``."""
+        st = self.structure
+        db_pad = st.from_params(d_b).reshape(-1, st.pmax)[st.u_block]
+        v = np.einsum("uac,ua->uc", self.e_blocks, db_pad)
+        out = np.zeros((st.layout.n_points, 3))
+        for c in range(3):
+            out[:, c] = np.bincount(st.u_point, weights=v[:, c], minlength=st.layout.n_points)
+        return out
+
     def quadratic(self, d_b: F64, d_p: F64) -> float:
         """``δᵀ H δ`` for a step."""
         v = float(d_b @ self.h_bb @ d_b)
-        v += 2.0 * float(d_b @ (self.e @ d_p.ravel()))
+        v += 2.0 * float(d_b @ self.e_matvec(d_p))
         v += float(np.einsum("ja,jac,jc->", d_p, self.h_pp, d_p))
         return v
 
@@ -113,9 +139,11 @@ class SchurStep:
 class SchurStructure:
     """Index arrays of one block's factor families, computed once and reused every iteration.
 
-    ``signature`` is the list of ``(point_index, block_index, m, p)`` per family; a linearisation
-    with another signature is rejected (the structure of a problem does not change between
-    iterations).
+    A linearisation whose families differ in name, size or shape from the first one is rejected
+    (the structure of a problem does not change between iterations).
+
+    Padded parameter layout: block ``b``'s parameter ``a`` sits at ``b·pmax + a``; ``pad_index``
+    maps the real parameters into it.
     """
 
     def __init__(self, layout: BlockLayout, families: Sequence[LinearizedFamily]) -> None:
@@ -123,16 +151,26 @@ class SchurStructure:
         self._fams = [
             (f.name, f.size, f.dim, f.block_dim, f.point_index is not None) for f in families
         ]
+        dims = np.asarray(layout.block_dims, dtype=np.int64)
+        nblk = dims.size
         off = layout.offsets
-        nb, n3 = layout.n_params, 3 * layout.n_points
-        self._bb_ids, self._gb_ids, self._pp_ids, self._gp_ids, e_ids = [], [], [], [], []
+        nb, jn = layout.n_params, layout.n_points
+        self.pmax = pmax = int(dims.max()) if nblk else 0
+        self.n_pad = nblk * pmax
+        self.pad_index = (
+            np.repeat(np.arange(nblk) * pmax, dims) + np.arange(nb) - np.repeat(off[:-1], dims)
+        ).astype(np.int64)
+        self._bb_ids: list[I64 | None] = []
+        self._gb_ids: list[I64 | None] = []
+        self._pp_ids: list[I64 | None] = []
+        self._gp_ids: list[I64 | None] = []
+        keys = []
         for f in families:
             if f.block_index is not None:
-                p = f.block_dim
-                b = f.block_index
-                if b.size and (b.min() < 0 or b.max() >= len(layout.block_dims)):
+                p, b = f.block_dim, f.block_index
+                if b.size and (b.min() < 0 or b.max() >= nblk):
                     raise InvalidInputError(f"family {f.name!r}: block index out of range")
-                if np.any(np.asarray(layout.block_dims)[b] != p):
+                if np.any(dims[b] != p):
                     raise InvalidInputError(
                         f"family {f.name!r}: jac_block width {p} does not match its blocks' dimensions"
                     )
@@ -144,35 +182,69 @@ class SchurStructure:
                 self._gb_ids.append(None)
             if f.point_index is not None:
                 j = f.point_index
-                if j.size and (j.min() < 0 or j.max() >= layout.n_points):
+                if j.size and (j.min() < 0 or j.max() >= jn):
                     raise InvalidInputError(f"family {f.name!r}: point index out of range")
-                cols = 3 * j[:, None] + np.arange(3)[None, :]  # (K, 3)
                 self._pp_ids.append((9 * j[:, None] + np.arange(9)[None, :]).ravel())
-                self._gp_ids.append(cols.ravel())
+                self._gp_ids.append((3 * j[:, None] + np.arange(3)[None, :]).ravel())
             else:
                 self._pp_ids.append(None)
                 self._gp_ids.append(None)
             if f.block_index is not None and f.point_index is not None:
-                e_ids.append((rows[:, :, None] * n3 + cols[:, None, :]).ravel())
+                keys.append(f.point_index * max(nblk, 1) + f.block_index)
             else:
-                e_ids.append(None)
-        present = [x for x in e_ids if x is not None]
-        allids = np.concatenate(present) if present else np.zeros(0, np.int64)
-        uniq, inverse = np.unique(allids, return_inverse=True)
-        self._e_inverse = []
+                keys.append(None)
+        present = [k for k in keys if k is not None]
+        allk = np.concatenate(present) if present else np.zeros(0, np.int64)
+        uniq, inverse = np.unique(allk, return_inverse=True)  # sorted by point, then block
+        self.u_point = (uniq // max(nblk, 1)).astype(np.int64)
+        self.u_block = (uniq % max(nblk, 1)).astype(np.int64)
+        n_u = uniq.size
+        self._u_of: list[I64 | None] = []
+        self._u_identity: list[bool] = []
         start = 0
-        for x in e_ids:
-            if x is None:
-                self._e_inverse.append(None)
+        for k in keys:
+            if k is None:
+                self._u_of.append(None)
+                self._u_identity.append(False)
             else:
-                self._e_inverse.append(inverse[start : start + x.size])
-                start += x.size
-        self._e_nnz = uniq.size
-        e_rows = uniq // max(n3, 1)
-        self._e_indices = (uniq % max(n3, 1)).astype(np.int32)
-        self._e_indptr = np.concatenate([[0], np.cumsum(np.bincount(e_rows, minlength=nb))]).astype(
-            np.int32
+                inv = inverse[start : start + k.size]
+                start += k.size
+                self._u_of.append(inv)
+                self._u_identity.append(k.size == n_u and bool(np.all(inv == np.arange(n_u))))
+        self.n_u = n_u
+        self.u_pad_ids = self.u_block[:, None] * pmax + np.arange(pmax)[None, :]  # (U, pmax)
+        # all (u, v) pairs on the same point, sorted by (block_u, block_v)
+        counts = np.bincount(self.u_point, minlength=jn)
+        first = np.concatenate([[0], np.cumsum(counts)])[:-1]
+        cu = counts[self.u_point]
+        pu = np.repeat(np.arange(n_u), cu)
+        within = np.arange(pu.size) - np.repeat(np.cumsum(cu) - cu, cu)
+        pv = first[self.u_point[pu]] + within
+        pair_key = self.u_block[pu] * max(nblk, 1) + self.u_block[pv]
+        order = np.argsort(pair_key, kind="stable")
+        self.pair_u, self.pair_v = pu[order], pv[order]
+        sk = pair_key[order]
+        self._pair_starts = (
+            np.flatnonzero(np.concatenate([[True], sk[1:] != sk[:-1]]))
+            if sk.size
+            else np.zeros(0, np.int64)
         )
+        kk = sk[self._pair_starts]
+        self._pair_bu = kk // max(nblk, 1)
+        self._pair_bv = kk % max(nblk, 1)
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.pair_u.size)
+
+    def to_params(self, padded: F64) -> F64:
+        """Padded vector ``(n_pad,)`` → real parameters ``(nb,)``."""
+        return padded[self.pad_index]
+
+    def from_params(self, x: F64) -> F64:
+        out = np.zeros(self.n_pad)
+        out[self.pad_index] = x
+        return out
 
     def check(self, families: Sequence[LinearizedFamily]) -> None:
         sig = [(f.name, f.size, f.dim, f.block_dim, f.point_index is not None) for f in families]
@@ -185,20 +257,21 @@ class SchurStructure:
         """Normal equations for families with per-factor weights (one ``(K,)`` array per family)."""
         self.check(families)
         lay = self.layout
-        nb, jn = lay.n_params, lay.n_points
+        nb, jn, pmax = lay.n_params, lay.n_points, self.pmax
         h_bb = np.zeros(nb * nb)
         g_b = np.zeros(nb)
         h_pp = np.zeros(9 * jn)
         g_p = np.zeros(3 * jn)
-        e_data = np.zeros(self._e_nnz)
-        for t, (f, w) in enumerate(zip(families, weights, strict=False)):
+        e_blocks = np.zeros((self.n_u, pmax, 3))
+        for t, (f, w) in enumerate(zip(families, weights, strict=True)):
             r = f.residual * w[:, None]  # weighted residual (K, m)
+            wjb = None
             if f.jac_block is not None:
                 jb = f.jac_block
                 wjb = jb * w[:, None, None]
                 h_bb += np.bincount(
                     self._bb_ids[t],
-                    weights=np.einsum("kma,kmc->kac", wjb, jb).ravel(),
+                    weights=np.matmul(wjb.transpose(0, 2, 1), jb).ravel(),
                     minlength=nb * nb,
                 )
                 g_b += np.bincount(
@@ -209,7 +282,7 @@ class SchurStructure:
                 wjp = jp * w[:, None, None]
                 h_pp += np.bincount(
                     self._pp_ids[t],
-                    weights=np.einsum("kma,kmc->kac", wjp, jp).ravel(),
+                    weights=np.matmul(wjp.transpose(0, 2, 1), jp).ravel(),
                     minlength=9 * jn,
                 )
                 g_p += np.bincount(
@@ -217,62 +290,107 @@ class SchurStructure:
                     weights=np.einsum("kma,km->ka", jp, r).ravel(),
                     minlength=3 * jn,
                 )
-            if (
-                self._e_inverse[t] is not None
-                and f.jac_block is not None
-                and f.jac_point is not None
-            ):
-                blk = np.einsum("kma,kmc->kac", f.jac_block * w[:, None, None], f.jac_point)
-                e_data += np.bincount(
-                    self._e_inverse[t], weights=blk.ravel(), minlength=self._e_nnz
-                )
-        e = sp.csr_matrix((e_data, self._e_indices, self._e_indptr), shape=(nb, 3 * jn))
+            u_of = self._u_of[t]
+            if u_of is not None and wjb is not None and f.jac_point is not None:
+                blk = np.matmul(wjb.transpose(0, 2, 1), f.jac_point)  # (K, p, 3)
+                p = blk.shape[1]
+                if self._u_identity[t] and p == pmax:
+                    e_blocks += blk
+                else:
+                    ids = (
+                        u_of[:, None] * (pmax * 3)
+                        + (np.arange(p)[:, None] * 3 + np.arange(3)[None, :]).ravel()[None, :]
+                    ).ravel()
+                    e_blocks += np.bincount(
+                        ids, weights=blk.ravel(), minlength=self.n_u * pmax * 3
+                    ).reshape(self.n_u, pmax, 3)
         return NormalEquations(
-            lay, h_bb.reshape(nb, nb), g_b, h_pp.reshape(jn, 3, 3), g_p.reshape(jn, 3), e, cost
+            self,
+            h_bb.reshape(nb, nb),
+            g_b,
+            h_pp.reshape(jn, 3, 3),
+            g_p.reshape(jn, 3),
+            e_blocks,
+            cost,
         )
+
+    def reduced_matrix(self, t_blocks: F64, e_blocks: F64) -> F64:
+        """``Σ_pairs T_u E_vᵀ`` scattered into the ``(nb, nb)`` parameter layout."""
+        pmax, nblk = self.pmax, len(self.layout.block_dims)
+        prod = np.matmul(
+            t_blocks[self.pair_u], e_blocks[self.pair_v].transpose(0, 2, 1)
+        )  # (P, pmax, pmax)
+        s4 = np.zeros((nblk, pmax, nblk, pmax))
+        if prod.shape[0]:
+            red = np.add.reduceat(prod, self._pair_starts, axis=0)
+            s4[self._pair_bu, :, self._pair_bv, :] = red
+        s = s4.reshape(nblk * pmax, nblk * pmax)
+        return s[np.ix_(self.pad_index, self.pad_index)]
+
+    def pair_blocks_slice(self, c_bb: F64, sl: slice) -> F64:
+        """``C[b_u, b_v]`` for the pairs in ``sl``, padded ``(P_sl, pmax, pmax)`` (point covariances)."""
+        pmax, nblk = self.pmax, len(self.layout.block_dims)
+        c4 = np.zeros((nblk * pmax, nblk * pmax))
+        c4[np.ix_(self.pad_index, self.pad_index)] = c_bb
+        c4 = c4.reshape(nblk, pmax, nblk, pmax).transpose(0, 2, 1, 3)  # (B, B, pmax, pmax)
+        return c4[self.u_block[self.pair_u[sl]], self.u_block[self.pair_v[sl]]]
 
 
 def invert_point_blocks(
-    h_pp: F64, point_names: Sequence[str] | None = None, rtol: float = 1e-10
+    h_pp: F64, point_names: Sequence[str] | None = None, rtol: float = 1e-10, check: bool = True
 ) -> F64:
     """Inverses of the 3×3 point blocks ``(J, 3, 3)``; raises :class:`UnderconstrainedError` for singular ones.
 
     A point is singular when its smallest eigenvalue is below ``rtol`` times its largest (e.g. a
-    tie point seen in one image only: one ray fixes two of its three coordinates).
+    tie point seen in one image only: one ray fixes two of its three coordinates). ``check=False``
+    skips the test (damped blocks are positive definite by construction).
     """
     if h_pp.shape[0] == 0:
         return h_pp.copy()
-    ev = np.linalg.eigvalsh(h_pp)
-    bad = ~(ev[:, 0] > rtol * np.maximum(ev[:, 2], 1e-300))
-    if bad.any():
-        idx = np.flatnonzero(bad)
-        names = [point_names[j] if point_names is not None else f"point {j}" for j in idx]
-        shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
-        raise UnderconstrainedError(
-            f"{len(names)} ground point(s) are not determined by their observations and priors "
-            f"(need two or more rays with different views, or a ground prior): {shown}",
-            free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
-        )
+    if check:
+        ev = np.linalg.eigvalsh(h_pp)
+        bad = ~(ev[:, 0] > rtol * np.maximum(ev[:, 2], 1e-300))
+        if bad.any():
+            idx = np.flatnonzero(bad)
+            names = [point_names[j] if point_names is not None else f"point {j}" for j in idx]
+            shown = ", ".join(names[:10]) + (
+                f" and {len(names) - 10} more" if len(names) > 10 else ""
+            )
+            raise UnderconstrainedError(
+                f"{len(names)} ground point(s) are not determined by their observations and priors "
+                f"(need two or more rays with different views, or a ground prior): {shown}",
+                free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
+            )
     return np.linalg.inv(h_pp)
 
 
-def reduce(
-    neq: NormalEquations, lam: float, point_names: Sequence[str] | None = None
-) -> tuple[F64, F64, F64, sp.csr_matrix, F64]:
-    """Damped reduced system: returns ``(S, rhs, h_pp_inv, T = E·H_pp⁻¹, damped diag_b)``."""
+@dataclass(frozen=True)
+class Reduced:
+    """The damped reduced system ``S δb = rhs`` and what back-substitution needs."""
+
+    s: F64
+    rhs: F64
+    h_pp_inv: F64
+    t_blocks: F64  # T_u = E_u H_pp_j⁻¹, (U, pmax, 3)
+
+
+def reduce(neq: NormalEquations, lam: float, point_names: Sequence[str] | None = None) -> Reduced:
+    """Eliminate all points from the (Marquardt-damped) normal equations."""
+    st = neq.structure
     db, dp = neq.diag()
     h_pp = neq.h_pp.copy()
     if lam > 0:
         h_pp[:, [0, 1, 2], [0, 1, 2]] += lam * dp
-    hinv = invert_point_blocks(h_pp, point_names)
-    jn = neq.layout.n_points
-    hinv_bsr = sp.bsr_matrix((hinv, np.arange(jn), np.arange(jn + 1)), shape=(3 * jn, 3 * jn))
-    t = (neq.e @ hinv_bsr).tocsr()
-    s = neq.h_bb - (t @ neq.e.T).toarray()
+    hinv = invert_point_blocks(h_pp, point_names, check=lam <= 0)
+    t_blocks = np.matmul(neq.e_blocks, hinv[st.u_point])
+    s = neq.h_bb - st.reduced_matrix(t_blocks, neq.e_blocks)
     if lam > 0:
         s[np.diag_indices_from(s)] += lam * db
-    rhs = -neq.g_b + t @ neq.g_p.ravel()
-    return s, rhs, hinv, t, db
+    tg = np.einsum("uac,uc->ua", t_blocks, neq.g_p[st.u_point])
+    rhs = -neq.g_b + st.to_params(
+        np.bincount(st.u_pad_ids.ravel(), weights=tg.ravel(), minlength=st.n_pad)
+    )
+    return Reduced(s, rhs, hinv, t_blocks)
 
 
 def solve_reduced(
@@ -303,12 +421,12 @@ def damped_step(
     point_names: Sequence[str] | None = None,
 ) -> SchurStep | None:
     """One damped Gauss–Newton step by Schur elimination of the points; None if ``S`` is not PD."""
-    s, rhs, hinv, t, _ = reduce(neq, lam, point_names)
-    d_b = solve_reduced(s, rhs, backend, neq.layout.block_dims)
+    red = reduce(neq, lam, point_names)
+    d_b = solve_reduced(red.s, red.rhs, backend, neq.layout.block_dims)
     if d_b is None:
         return None
-    rp = neq.g_p + (neq.e.T @ d_b).reshape(-1, 3)
-    d_p = -np.einsum("jac,jc->ja", hinv, rp)
+    rp = neq.g_p + neq.et_matvec(d_b)
+    d_p = -np.einsum("jac,jc->ja", red.h_pp_inv, rp)
     pred = -(
         float(neq.g_b @ d_b) + float(np.einsum("ja,ja->", neq.g_p, d_p))
     ) - 0.5 * neq.quadratic(d_b, d_p)

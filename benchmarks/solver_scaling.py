@@ -1,0 +1,332 @@
+"""Solver scaling: blockgraph's Schur LM vs a plain numpy-Schur reference vs scipy least_squares.
+
+Synthetic RPC strips (tests/solvers/synthetic_block.py) of 1k → 64k observations (``--million``
+adds ~1M), affine biases of ~10 px, 0.5 px noise, 10 GCPs, every solver from the same start
+(zero bias, forward-intersected points) to the same plain least-squares optimum. Per size and
+solver: wall time, iterations, final cost, max difference of the bias-corrected projections to
+blockgraph's (px), and peak resident memory (VmHWM, reset before each run).
+
+Targets (issue 3): blockgraph ≤ 1.5× the numpy-Schur reference; ≥ 3× faster than scipy at ~30k
+observations; 4× observations → ≤ 4.5× time. Prints a table and writes
+``benchmarks/results/solver_scaling.json``.
+
+Run: ``python benchmarks/solver_scaling.py [--million] [--scipy-max 40000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import sys
+
+# Small dense factorisations (the reduced system has a few hundred unknowns) are 100-500x slower
+# with OpenBLAS's thread pool on a loaded 2-core machine than single-threaded (measured: a 240x240
+# Cholesky 0.27 s vs 0.5 ms). Every solver below gets the same single-threaded BLAS.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from blockgraph.factors.bias import BiasModel  # noqa: E402
+from blockgraph.factors.robust import RobustSchedule  # noqa: E402
+from blockgraph.graphs.problem import RpcBlockProblem  # noqa: E402
+from blockgraph.solvers.adjust import SolverOptions, adjust  # noqa: E402
+from tests.solvers.synthetic_block import make_block  # noqa: E402
+
+log = logging.getLogger("solver_scaling")
+
+
+# ---------------------------------------------------------------------------- memory
+def _reset_peak() -> None:
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+
+
+def _peak_mib() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+# ---------------------------------------------------------------------------- problems
+def build(n_obs: int, seed: int = 0) -> RpcBlockProblem:
+    n_scenes = max(2, int(round(n_obs / 1600)))
+    n_points = int(n_obs / 2.15)
+    blk = make_block(
+        np.random.default_rng(seed),
+        n_scenes=n_scenes,
+        views=2,
+        n_points=n_points,
+        n_gcp=10,
+        bias_model=BiasModel.AFFINE,
+        shift_px=10.0,
+    )
+    return blk.problem
+
+
+def _linearise_plain(problem: RpcBlockProblem, theta: np.ndarray, pts: np.ndarray):
+    """Whitened residuals r (K,2), J_b (K,2,6), J_p (K,2,3) for an affine one-group-per-image block."""
+    obs = problem.observations
+    fams = obs.linearize(pts, [theta[6 * g : 6 * g + 6] for g in range(len(problem.groups))])
+    (f,) = fams
+    return f.residual, f.jac_block, f.jac_point, f.block_index, f.point_index
+
+
+def _gcp_terms(problem: RpcBlockProblem, pts: np.ndarray):
+    g = problem.gcp
+    s = g.sigmas_enu
+    return (g.points_enu - pts[g.point_index]) / s, g.point_index, 1.0 / s
+
+
+# ---------------------------------------------------------------------------- numpy-Schur reference
+def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: float = 1e-12):
+    """A plain normal-equation Gauss–Newton/LM with Schur complement of the points (np.add.at)."""
+    nimg = len(problem.groups)
+    nb = 6 * nimg
+    jn = problem.n_points
+    theta = np.concatenate(problem.thetas0)
+    pts = problem.points_enu0.copy()
+    lam = 1e-5
+
+    def cost_of(theta, pts):
+        r, *_ = _linearise_plain(problem, theta, pts)
+        rg, _, _ = _gcp_terms(problem, pts)
+        return 0.5 * (np.sum(r * r) + np.sum(rg * rg))
+
+    cost = cost_of(theta, pts)
+    it = 0
+    for it in range(1, max_iter + 1):
+        r, jb, jp, bi, pi = _linearise_plain(problem, theta, pts)
+        rg, gi, ginv = _gcp_terms(problem, pts)
+        hpp = np.zeros((jn, 3, 3))
+        gp = np.zeros((jn, 3))
+        np.add.at(hpp, pi, np.einsum("kma,kmc->kac", jp, jp))
+        np.add.at(gp, pi, np.einsum("kma,km->ka", jp, r))
+        hpp[gi[:, None], [0, 1, 2], [0, 1, 2]] += ginv**2
+        gp[gi] += -ginv * rg
+        hbb = np.zeros((nimg, 6, 6))
+        gb = np.zeros((nimg, 6))
+        np.add.at(hbb, bi, np.einsum("kma,kmc->kac", jb, jb))
+        np.add.at(gb, bi, np.einsum("kma,km->ka", jb, r))
+        w = np.einsum("kma,kmc->kac", jb, jp)  # (K, 6, 3)
+        hpp_d = hpp.copy()
+        hpp_d[:, [0, 1, 2], [0, 1, 2]] *= 1 + lam
+        hinv = np.linalg.inv(hpp_d)
+        t = np.einsum("kac,kcd->kad", w, hinv[pi])  # W H⁻¹ per observation
+        # S = Hbb - Σ_j W_j H_j⁻¹ W_jᵀ via a sparse (nb × 3J) E
+        rows = (6 * bi[:, None, None] + np.arange(6)[None, :, None]) * np.ones((1, 1, 3), int)
+        cols = (3 * pi[:, None, None] + np.arange(3)[None, None, :]) * np.ones((1, 6, 1), int)
+        e = sp.csr_matrix((w.ravel(), (rows.ravel(), cols.ravel())), shape=(nb, 3 * jn))
+        tm = sp.csr_matrix((t.ravel(), (rows.ravel(), cols.ravel())), shape=(nb, 3 * jn))
+        s = scipy.linalg.block_diag(*hbb) - (tm @ e.T).toarray()
+        s[np.diag_indices(nb)] *= 1 + lam
+        rhs = -gb.ravel() + tm @ gp.ravel()
+        db = scipy.linalg.cho_solve(scipy.linalg.cho_factor(s), rhs)
+        dp = -np.einsum("jac,jc->ja", hinv, gp + (e.T @ db).reshape(-1, 3))
+        new = cost_of(theta + db, pts + dp)
+        if new < cost:
+            theta, pts = theta + db, pts + dp
+            done = cost - new <= ftol * cost
+            cost = new
+            lam = max(lam / 3, 1e-12)
+            if done:
+                break
+        else:
+            lam *= 10
+    return theta, pts, cost, it
+
+
+# ---------------------------------------------------------------------------- scipy
+def scipy_reference(problem: RpcBlockProblem):
+    nimg = len(problem.groups)
+    nb = 6 * nimg
+    jn = problem.n_points
+    x0 = np.concatenate([np.concatenate(problem.thetas0), problem.points_enu0.ravel()])
+    g = problem.gcp
+
+    def split(x):
+        return x[:nb], x[nb:].reshape(jn, 3)
+
+    def fun(x):
+        th, pts = split(x)
+        r, *_ = _linearise_plain(problem, th, pts)
+        rg, _, _ = _gcp_terms(problem, pts)
+        return -np.concatenate([r.ravel(), rg.ravel()])
+
+    def jac(x):
+        th, pts = split(x)
+        _, jb, jp, bi, pi = _linearise_plain(problem, th, pts)
+        k = bi.size
+        rr = np.repeat(np.arange(2 * k).reshape(k, 2), 6, axis=1).reshape(k, 2, 6)
+        cb = (6 * bi[:, None, None] + np.arange(6)[None, None, :]) * np.ones((1, 2, 1), int)
+        rp = np.repeat(np.arange(2 * k).reshape(k, 2), 3, axis=1).reshape(k, 2, 3)
+        cp = nb + (3 * pi[:, None, None] + np.arange(3)[None, None, :]) * np.ones((1, 2, 1), int)
+        q = g.size
+        rg = 2 * k + np.arange(3 * q)
+        cg = nb + (3 * g.point_index[:, None] + np.arange(3)[None, :]).ravel()
+        data = np.concatenate([-jb.ravel(), -jp.ravel(), (1.0 / g.sigmas_enu).ravel()])
+        rows = np.concatenate([rr.ravel(), rp.ravel(), rg])
+        cols = np.concatenate([cb.ravel(), cp.ravel(), cg])
+        return sp.csr_matrix((data, (rows, cols)), shape=(2 * k + 3 * q, nb + 3 * jn))
+
+    sol = least_squares(
+        fun,
+        x0,
+        jac=jac,
+        method="trf",
+        x_scale="jac",
+        ftol=1e-12,
+        xtol=1e-12,
+        gtol=1e-12,
+        tr_solver="lsmr",
+        tr_options={"atol": 1e-12, "btol": 1e-12},
+    )
+    th, pts = split(sol.x)
+    return th, pts, float(sol.cost), int(sol.nfev)
+
+
+# ---------------------------------------------------------------------------- main
+def _pred(problem, theta, pts):
+    return problem.observations.predict(
+        pts, [theta[6 * g : 6 * g + 6] for g in range(len(problem.groups))], jacobians=False
+    ).predicted_px
+
+
+def run(sizes: list[int], scipy_max: int, repeats: int) -> dict:
+    rows = []
+    opts = SolverOptions(robust=RobustSchedule.none(), compute_covariance=False)
+    for n in sizes:
+        prob = build(n)
+        k = prob.observations.size
+        entry: dict = {
+            "target_obs": n,
+            "observations": k,
+            "points": prob.n_points,
+            "images": len(prob.groups),
+            "params": sum(prob.block_dims),
+        }
+        best = np.inf
+        res = None
+        for _ in range(repeats):
+            _reset_peak()
+            t0 = time.perf_counter()
+            res = adjust(prob, opts)
+            best = min(best, time.perf_counter() - t0)
+        assert res is not None
+        entry["blockgraph"] = {
+            "time_s": best,
+            "iterations": res.iterations,
+            "final_cost": res.final_cost,
+            "peak_rss_mib": _peak_mib(),
+            "termination": res.termination.value,
+        }
+        theta_bg = np.concatenate(res.thetas)
+        pred_bg = _pred(prob, theta_bg, res.points_enu)
+        _reset_peak()
+        t0 = time.perf_counter()
+        res_cov = adjust(prob, SolverOptions(robust=RobustSchedule.none()))
+        entry["blockgraph_with_covariance"] = {
+            "time_s": time.perf_counter() - t0,
+            "covariance_s": res_cov.timing.covariance_s,
+            "peak_rss_mib": _peak_mib(),
+        }
+        best = np.inf
+        for _ in range(repeats):
+            _reset_peak()
+            t0 = time.perf_counter()
+            th, pts, cost, it = numpy_schur_reference(prob)
+            best = min(best, time.perf_counter() - t0)
+        entry["numpy_schur"] = {"time_s": best, "iterations": it, "final_cost": cost, "peak_rss_mib": _peak_mib(),
+                                "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
+        if k <= scipy_max:
+            _reset_peak()
+            t0 = time.perf_counter()
+            th, pts, cost, nfev = scipy_reference(prob)
+            entry["scipy"] = {"time_s": time.perf_counter() - t0, "nfev": nfev, "final_cost": cost, "peak_rss_mib": _peak_mib(),
+                              "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
+        rows.append(entry)
+        log.info("%d observations done", k)
+    return {
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        },
+        "sizes": rows,
+    }
+
+
+def summarise(out: dict) -> list[str]:
+    rows = out["sizes"]
+    lines = [
+        f"{'obs':>8} {'imgs':>5} {'params':>6} | {'blockgraph s':>12} {'it':>3} {'MiB':>6} | {'+cov s':>7} | {'numpy-Schur s':>13} {'ratio':>5} {'dpx':>8} | {'scipy s':>8} {'speed-up':>8} {'dpx':>8}",
+    ]
+    for r in rows:
+        bg, ns = r["blockgraph"], r["numpy_schur"]
+        sc = r.get("scipy")
+        s_txt = (
+            f"{sc['time_s']:8.2f} {sc['time_s'] / bg['time_s']:7.1f}x {sc['max_dpx_vs_blockgraph']:8.1e}"
+            if sc
+            else f"{'-':>8} {'-':>8} {'-':>8}"
+        )
+        lines.append(
+            f"{r['observations']:>8} {r['images']:>5} {r['params']:>6} | {bg['time_s']:12.3f} {bg['iterations']:>3} {bg['peak_rss_mib']:6.0f} | "
+            f"{r['blockgraph_with_covariance']['time_s']:7.3f} | {ns['time_s']:13.3f} {bg['time_s'] / ns['time_s']:5.2f} {ns['max_dpx_vs_blockgraph']:8.1e} | {s_txt}"
+        )
+    for a, b in zip(rows, rows[1:], strict=False):
+        fo = b["observations"] / a["observations"]
+        ft = b["blockgraph"]["time_s"] / a["blockgraph"]["time_s"]
+        lines.append(
+            f"scaling {a['observations']} -> {b['observations']}: {fo:.2f}x observations -> {ft:.2f}x time"
+        )
+    out["summary"] = lines
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--million", action="store_true", help="add a ~1M-observation block (minutes, several GiB)"
+    )
+    ap.add_argument(
+        "--scipy-max", type=int, default=40000, help="largest block (observations) scipy is run on"
+    )
+    ap.add_argument(
+        "--repeats", type=int, default=2, help="best of N runs for blockgraph and numpy-Schur"
+    )
+    ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 4000, 16000, 32000, 64000])
+    ap.add_argument(
+        "--out", type=Path, default=REPO / "benchmarks" / "results" / "solver_scaling.json"
+    )
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    sizes = list(args.sizes) + ([1_000_000] if args.million else [])
+    out = run(sizes, args.scipy_max, args.repeats)
+    for line in summarise(out):
+        print(line)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
