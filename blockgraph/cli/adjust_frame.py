@@ -1,0 +1,574 @@
+"""``blockgraph adjust frame``: UAV / aerial frame-camera block adjustment from the shell.
+
+Registration: the ``adjust`` command group is shared with ``adjust satellite``; the CLI's
+``main.py`` creates it and calls :func:`register_adjust` with its sub-parsers. :func:`register`
+creates the group itself for a CLI where no other module does.
+
+Pipeline (:func:`run_frame_adjustment`): read the model (COLMAP text, OpenSfM reconstruction, or
+images → SIFT tie points + GPS/EXIF initialisation), GPS and GCP / check files; build the local
+ENU frame; bring the model into it (OpenSfM: its reference frame; then a 7-parameter Helmert from
+the model to GPS or GCPs, with a robust refit); adjust with the robust schedule; write the
+outputs atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.factors.frame import RobustLoss
+from blockgraph.frames.crs import GEODETIC_3D
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.frames.helmert import Similarity3, similarity_least_squares
+from blockgraph.frames.map_crs import geodetic_from_map
+from blockgraph.graphs.frame_block import FrameBlock, PointRole, triangulate_points
+from blockgraph.io.colmap import FrameModelParts
+from blockgraph.io.odm_gcp import GcpList
+from blockgraph.solvers.frame_adjust import FrameAdjustOptions, RobustStrategy, adjust_frame_block
+
+__all__ = [
+    "register",
+    "register_adjust",
+    "FrameInputs",
+    "FrameDefaults",
+    "assemble_frame_block",
+    "run_frame_adjustment",
+]
+
+log = logging.getLogger(__name__)
+F64 = NDArray[np.float64]
+
+DESCRIPTION = """\
+Adjust a frame-camera block (UAV, aerial) on a GTSAM factor graph: reprojection of tie points,
+GPS priors on the camera centres, GCP priors and observations, robust schedule L2 -> Huber ->
+Tukey (or GTSAM GNC). Check points (--checks, or role=check in the GCP file) are never used in the
+solve. An imported model in an arbitrary frame is first brought into the map frame by a
+7-parameter Helmert from GPS or GCPs.
+
+Files: --gps CSV header image,x,y,z[,sigma_h_m,sigma_v_m] in --gps-crs (default EPSG:4979:
+x=lon, y=lat, z=ellipsoidal height). --gcps / --checks: ODM gcp_list.txt (projection line,
+then 'x y z px py image [name] [sigma_h_m=.. sigma_v_m=.. role=check]'); heights in the CRS's
+vertical datum (a compound CRS such as EPSG:32633+5773 means geoid heights: give
+--geoid-undulation when PROJ has no geoid grid offline).
+Outputs in --out: report.json, residuals.csv, cameras.csv (image,x,y,z,omega_deg,phi_deg,
+kappa_deg in --crs), colmap/ (adjusted model as COLMAP text) and residuals.png.
+"""
+
+
+@dataclass(frozen=True)
+class FrameDefaults:
+    """Default sigmas (used where a file gives none); echoed in report.json ``options``."""
+
+    image_sigma_px: float = 1.0
+    gcp_sigma_h_m: float = 0.02
+    gcp_sigma_v_m: float = 0.05
+    gps_sigma_h_m: float = 3.0
+    gps_sigma_v_m: float = 5.0
+
+
+@dataclass(frozen=True)
+class FrameInputs:
+    """Everything read from files, before the block is built.
+
+    ``parts``: the model (its frame: ``model_frame`` ENU, or None for an arbitrary SfM frame).
+    ``gps_lonlath (I, 3)``: per image of ``parts`` (NaN rows without GPS), EPSG:4979;
+    ``gps_sigma_h_m, gps_sigma_v_m (I,)`` (NaN = default). ``gcps`` and ``checks``: control in
+    their own CRS.
+    """
+
+    parts: FrameModelParts
+    model_frame: LocalFrame | None
+    gps_lonlath: F64
+    gps_sigma_h_m: F64
+    gps_sigma_v_m: F64
+    gcps: GcpList | None = None
+    checks: GcpList | None = None
+
+
+def _control_arrays(
+    inputs: FrameInputs, geoid_undulation_m: float | None
+) -> tuple[list[str], list[PointRole], F64, F64, F64, list[tuple[int, str, F64]]]:
+    names: list[str] = []
+    roles: list[PointRole] = []
+    lonlath, sh, sv = [], [], []
+    obs: list[tuple[int, str, F64]] = []
+    for lst in (inputs.gcps, inputs.checks):
+        if lst is None:
+            continue
+        g = (
+            geodetic_from_map(lst.xyz_map, lst.crs, geoid_undulation_m)
+            if len(lst.names)
+            else np.zeros((0, 3))
+        )
+        for q, name in enumerate(lst.names):
+            if name in names:
+                raise InvalidInputError(
+                    f"control point {name!r} appears in both the GCP and the check file"
+                )
+            names.append(name)
+            roles.append(lst.roles[q] if lst is inputs.gcps else PointRole.CHECK)
+            lonlath.append(g[q])
+            sh.append(lst.sigma_h_m[q])
+            sv.append(lst.sigma_v_m[q])
+        base = len(names) - len(lst.names)
+        for m in range(len(lst.obs_image)):
+            obs.append((base + int(lst.obs_point[m]), lst.obs_image[m], lst.obs_uv_px[m]))
+    return (
+        names,
+        roles,
+        np.array(lonlath, float).reshape(-1, 3),
+        np.array(sh, float),
+        np.array(sv, float),
+        obs,
+    )
+
+
+def _robust_helmert(
+    source: F64, target: F64, sigma: F64
+) -> tuple[Similarity3, NDArray[np.bool_], float]:
+    """Helmert fit with one robust refit (drops pairs whose residual exceeds 3× the median and 3σ)."""
+    fit = similarity_least_squares(source, target, sigma)
+    r = np.linalg.norm(fit.residuals, axis=1)
+    keep = ~((r > 3.0 * np.median(r)) & (r > 3.0 * np.linalg.norm(sigma, axis=1)))
+    if (~keep).any() and keep.sum() >= 3:
+        fit = similarity_least_squares(source[keep], target[keep], sigma[keep])
+    res = target - fit.transform.apply(source)
+    return fit.transform, keep, float(np.sqrt(np.mean(np.sum(res[keep] ** 2, axis=1))))
+
+
+def assemble_frame_block(
+    inputs: FrameInputs,
+    defaults: FrameDefaults = FrameDefaults(),
+    geoid_undulation_m: float | None = None,
+) -> tuple[FrameBlock, dict[str, Any]]:
+    """Build the :class:`FrameBlock` in a local ENU frame; returns it and a dict of georeferencing
+    information (Helmert parameters, which data fixed the datum) for the report."""
+    p = inputs.parts
+    n_img = len(p.image_names)
+    names, roles, ctrl_llh, ctrl_sh, ctrl_sv, ctrl_obs = _control_arrays(inputs, geoid_undulation_m)
+    has_gps = np.isfinite(inputs.gps_lonlath).all(axis=1)
+    ref = inputs.gps_lonlath[has_gps] if has_gps.any() else ctrl_llh
+    if len(ref) == 0:
+        if inputs.model_frame is None:
+            raise UnderconstrainedError(
+                "no GPS and no GCPs: the model's datum cannot be fixed", ["datum"]
+            )
+        frame = inputs.model_frame
+    else:
+        frame = LocalFrame(
+            float(np.mean(ref[:, 0])), float(np.mean(ref[:, 1])), float(np.mean(ref[:, 2]))
+        )
+    gps_enu = np.full((n_img, 3), np.nan)
+    if has_gps.any():
+        g = inputs.gps_lonlath[has_gps]
+        gps_enu[has_gps] = frame.enu_from_geodetic(g[:, 0], g[:, 1], g[:, 2])
+    ctrl_enu = frame.enu_from_geodetic(ctrl_llh[:, 0], ctrl_llh[:, 1], ctrl_llh[:, 2]).reshape(
+        -1, 3
+    )
+    # Model frame -> this ENU frame.
+    rot, cen, pts = p.world_from_cam_rotation, p.centre, p.points_xyz
+    if inputs.model_frame is not None and inputs.model_frame != frame:
+        mf = inputs.model_frame
+        r = frame.enu_from_ecef_rotation @ mf.enu_from_ecef_rotation.T
+        cen = frame.enu_from_ecef(mf.ecef_from_enu(cen))
+        pts = frame.enu_from_ecef(mf.ecef_from_enu(pts)) if len(pts) else pts
+        rot = np.einsum("ab,ibc->iac", r, rot)
+    # Observations: model tie points, then control points.
+    img_index = {n: i for i, n in enumerate(p.image_names)}
+    tie_names = tuple(f"tie:{n}" for n in p.point_names)
+    n_tie = len(tie_names)
+    c_obs = [(j, img_index[im], uv) for j, im, uv in ctrl_obs if im in img_index]
+    dropped = sorted({im for _, im, _ in ctrl_obs if im not in img_index})
+    if dropped:
+        log.info(
+            "%d control observations are in images not in the model: %s",
+            len(ctrl_obs) - len(c_obs),
+            dropped[:10],
+        )
+    obs_image = np.concatenate([p.obs_image, np.array([i for _, i, _ in c_obs], np.int64)])
+    obs_point = np.concatenate([p.obs_point, n_tie + np.array([j for j, _, _ in c_obs], np.int64)])
+    obs_uv = np.vstack([p.obs_uv_px, np.array([uv for _, _, uv in c_obs], float).reshape(-1, 2)])
+    control = np.vstack([np.full((n_tie, 3), np.nan), ctrl_enu])
+    sig_h = np.concatenate(
+        [np.full(n_tie, np.nan), np.where(np.isfinite(ctrl_sh), ctrl_sh, defaults.gcp_sigma_h_m)]
+    )
+    sig_v = np.concatenate(
+        [np.full(n_tie, np.nan), np.where(np.isfinite(ctrl_sv), ctrl_sv, defaults.gcp_sigma_v_m)]
+    )
+    gps_sh = np.where(
+        np.isfinite(inputs.gps_sigma_h_m), inputs.gps_sigma_h_m, defaults.gps_sigma_h_m
+    )
+    gps_sv = np.where(
+        np.isfinite(inputs.gps_sigma_v_m), inputs.gps_sigma_v_m, defaults.gps_sigma_v_m
+    )
+
+    def make(rot_: F64, cen_: F64, pts_: F64) -> FrameBlock:
+        return FrameBlock(
+            frame=frame, image_names=p.image_names, cameras=p.cameras, camera_index=p.camera_index,
+            world_from_cam_rotation=rot_, centre_enu=cen_, point_names=tie_names + tuple(names),
+            point_roles=(PointRole.TIE,) * n_tie + tuple(roles), points_enu=pts_, control_enu=control,
+            control_sigma_h_m=sig_h, control_sigma_v_m=sig_v, obs_image=obs_image, obs_point=obs_point,
+            obs_uv_px=obs_uv, obs_sigma_px=np.full(obs_image.size, defaults.image_sigma_px),
+            gps_enu=gps_enu, gps_sigma_h_m=gps_sh, gps_sigma_v_m=gps_sv,
+        )  # fmt: skip
+
+    init_pts = np.vstack([pts.reshape(-1, 3), ctrl_enu])
+    block = make(rot, cen, init_pts)
+    info: dict[str, Any] = {
+        "frame": {"lon0_deg": frame.lon0_deg, "lat0_deg": frame.lat0_deg, "h0_m": frame.h0_m}
+    }
+    # Helmert: model -> map, from GPS centres, else from intersected GCPs.
+    src = tgt = sig = None
+    how = None
+    georeferenced = (
+        inputs.model_frame is not None
+    )  # e.g. OpenSfM: already aligned to its GPS / GCPs
+    if has_gps.sum() >= 3 and not georeferenced:
+        src, tgt = cen[has_gps], gps_enu[has_gps]
+        sig = np.column_stack([gps_sh, gps_sh, gps_sv])[has_gps]
+        how = "gps"
+    gcp_idx = np.flatnonzero(np.array([r is PointRole.GCP for r in block.point_roles]))
+    if how is None and gcp_idx.size >= 3 and not georeferenced:
+        tri, n_rays = triangulate_points(block, obs_mask=block.control_mask[block.obs_point])
+        ok = gcp_idx[(n_rays[gcp_idx] >= 2) & np.isfinite(tri[gcp_idx]).all(axis=1)]
+        if ok.size >= 3:
+            src, tgt = tri[ok], control[ok]
+            sig = np.column_stack([sig_h[ok], sig_h[ok], sig_v[ok]])
+            how = "gcp"
+    if how is not None:
+        try:
+            h, keep, rms = _robust_helmert(src, tgt, sig)
+        except UnderconstrainedError as exc:
+            if inputs.model_frame is None:
+                raise UnderconstrainedError(
+                    f"cannot georeference the model: {exc}", exc.free
+                ) from None
+            h, keep, rms, how = Similarity3.identity(), np.ones(len(src), bool), float("nan"), None
+        if how is not None:
+            block = make(
+                h.apply_rotation(rot),
+                h.apply(cen),
+                np.vstack([h.apply(pts.reshape(-1, 3)), ctrl_enu]),
+            )
+            info["helmert"] = {
+                "from": how, "scale": h.scale, "rotation": h.rotation.tolist(), "translation_m": h.translation.tolist(),
+                "n_points": int(len(src)), "n_rejected": int((~keep).sum()), "rms_m": rms,
+            }  # fmt: skip
+    elif inputs.model_frame is None:
+        raise UnderconstrainedError(
+            "the model is in an arbitrary frame and neither 3 GPS positions nor 3 GCPs seen in 2 images "
+            "are available to georeference it", ["datum"],
+        )  # fmt: skip
+    return block, info
+
+
+def _gps_from_args(
+    args: argparse.Namespace, parts: FrameModelParts, image_dir: Path | None
+) -> tuple[F64, F64, F64]:
+    n = len(parts.image_names)
+    llh = np.full((n, 3), np.nan)
+    sh = np.full(n, np.nan)
+    sv = np.full(n, np.nan)
+    if args.gps is None:
+        return llh, sh, sv
+    if args.gps == "exif":
+        from blockgraph.io.exif import read_exif
+
+        if image_dir is None:
+            raise InvalidInputError(
+                "--gps exif needs --images DIR (or --image-dir) to read the EXIF from"
+            )
+        for i, name in enumerate(parts.image_names):
+            path = image_dir / name
+            if path.is_file():
+                e = read_exif(path)
+                if e.has_gps:
+                    llh[i] = geodetic_from_map(
+                        np.array([[e.lon_deg, e.lat_deg, e.alt_m]]),
+                        args.gps_crs,
+                        args.geoid_undulation,
+                    )[0]
+        return llh, sh, sv
+    from blockgraph.io.gps_csv import read_gps_csv
+
+    table = read_gps_csv(Path(args.gps), args.gps_crs)
+    g = (
+        geodetic_from_map(table.xyz_map, table.crs, args.geoid_undulation)
+        if len(table.images)
+        else np.zeros((0, 3))
+    )
+    index = {nm: i for i, nm in enumerate(parts.image_names)}
+    unknown = [nm for nm in table.images if nm not in index]
+    if unknown:
+        log.warning("%d GPS rows name images not in the model (e.g. %r)", len(unknown), unknown[0])
+    for q, nm in enumerate(table.images):
+        if nm in index:
+            llh[index[nm]] = g[q]
+            sh[index[nm]] = table.sigma_h_m[q]
+            sv[index[nm]] = table.sigma_v_m[q]
+    return llh, sh, sv
+
+
+def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the whole pipeline for parsed CLI arguments; returns the report dict."""
+    from blockgraph.analysis.frame_report import write_frame_outputs
+    from blockgraph.io.odm_gcp import read_odm_gcp_list
+
+    t0 = time.perf_counter()
+    model_frame: LocalFrame | None = None
+    image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
+    timing: dict[str, float] = {}
+    gcps = None
+    if args.gcps and Path(args.gcps).suffix.lower() == ".json":
+        gcps = "opensfm"  # read once the image sizes are known
+    elif args.gcps:
+        gcps = read_odm_gcp_list(args.gcps)
+    if isinstance(gcps, GcpList) and args.check_names:
+        gcps = gcps.with_checks(
+            frozenset(s.strip() for s in args.check_names.split(",") if s.strip())
+        )
+    checks = read_odm_gcp_list(args.checks).as_checks() if args.checks else None
+    if args.colmap:
+        from blockgraph.io.colmap import parts_from_colmap, read_colmap_text
+
+        parts = parts_from_colmap(read_colmap_text(args.colmap))
+        gps_llh, gps_sh, gps_sv = _gps_from_args(args, parts, image_dir)
+    elif args.opensfm:
+        from blockgraph.io.opensfm import read_opensfm_reconstruction, read_opensfm_tracks
+
+        rec = read_opensfm_reconstruction(args.opensfm)
+        tracks = Path(args.tracks) if args.tracks else Path(args.opensfm).with_name("tracks.csv")
+        if not tracks.is_file():
+            raise InvalidInputError(f"OpenSfM tracks file {tracks} not found (give --tracks FILE)")
+        rec = rec.with_tracks(*read_opensfm_tracks(tracks, rec.image_sizes()))
+        parts, model_frame = rec.parts, rec.frame
+        if args.gps == "opensfm":
+            ok = np.isfinite(rec.gps_enu).all(axis=1)
+            gps_llh = np.full((len(parts.image_names), 3), np.nan)
+            lon, lat, h = rec.frame.geodetic_from_enu(rec.gps_enu[ok])
+            gps_llh[ok] = np.column_stack([lon, lat, h])
+            gps_sh = np.where(ok, rec.gps_dop_m, np.nan)
+            gps_sv = 2.0 * gps_sh
+        else:
+            gps_llh, gps_sh, gps_sv = _gps_from_args(args, parts, image_dir)
+    else:
+        from blockgraph.features.initialise import parts_from_images
+
+        image_dir = Path(args.images)
+        t1 = time.perf_counter()
+        exif_gps = args.gps == "exif" or args.gps is None
+        parts, gps_llh, info_feat = parts_from_images(
+            image_dir, gps_csv=None if exif_gps else Path(args.gps), gps_crs=args.gps_crs,
+            geoid_undulation_m=args.geoid_undulation, focal_px=args.focal_px,
+        )  # fmt: skip
+        timing["features_s"] = time.perf_counter() - t1
+        gps_sh = np.full(len(parts.image_names), np.nan)
+        gps_sv = np.full(len(parts.image_names), np.nan)
+    if gcps == "opensfm":
+        from blockgraph.io.opensfm import read_opensfm_gcps
+
+        sizes = {
+            n: (parts.cameras[c].width_px, parts.cameras[c].height_px)
+            for n, c in zip(parts.image_names, parts.camera_index.tolist(), strict=True)
+        }
+        gcps = read_opensfm_gcps(args.gcps, sizes)
+        if args.check_names:
+            gcps = gcps.with_checks(
+                frozenset(s.strip() for s in args.check_names.split(",") if s.strip())
+            )
+    defaults = FrameDefaults(
+        args.image_sigma, args.gcp_sigma_h, args.gcp_sigma_v, args.gps_sigma_h, args.gps_sigma_v
+    )
+    inputs = FrameInputs(parts, model_frame, gps_llh, gps_sh, gps_sv, gcps, checks)
+    block, info = assemble_frame_block(inputs, defaults, args.geoid_undulation)
+    opts = FrameAdjustOptions(
+        robust=RobustLoss.parse(args.robust), strategy=RobustStrategy.parse(args.strategy), self_calibrate=args.self_calibrate,
+        max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_threshold=args.tukey_c,
+    )  # fmt: skip
+    result = adjust_frame_block(block, opts)
+    crs = args.crs or (
+        gcps.crs if gcps is not None else (checks.crs if checks is not None else GEODETIC_3D)
+    )
+    options = {
+        "input": "colmap" if args.colmap else ("opensfm" if args.opensfm else "images"),
+        "robust": opts.robust.value, "strategy": opts.strategy.value, "huber_k": opts.huber_k, "tukey_c": opts.tukey_c,
+        "self_calibrate": opts.self_calibrate, "image_sigma_px": defaults.image_sigma_px,
+        "gcp_sigma_h_m": defaults.gcp_sigma_h_m, "gcp_sigma_v_m": defaults.gcp_sigma_v_m,
+        "gps": args.gps, "gps_crs": args.gps_crs, "gps_sigma_h_m": defaults.gps_sigma_h_m, "gps_sigma_v_m": defaults.gps_sigma_v_m,
+        "crs": crs, "geoid_undulation_m": args.geoid_undulation, "max_iterations": opts.max_iterations,
+    }  # fmt: skip
+    timing["total_s"] = time.perf_counter() - t0
+    return write_frame_outputs(
+        result,
+        args.out,
+        crs,
+        options,
+        timing,
+        {"georeferencing": info},
+        args.geoid_undulation,
+        plots=not args.no_plots,
+    )
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    report = run_frame_adjustment(args)
+    c, g = report["checkpoints"], report["gcps"]
+
+    def f(v: Any) -> str:
+        return "n/a" if v is None else f"{v:.4g}"
+
+    print(
+        f"{report['termination']} after {report['iterations']} iterations; "
+        f"checks: {c['count']} pts rmse plane {f(c['rmse_plane_m'])} m, h {f(c['rmse_h_m'])} m, {f(c['rmse_px'])} px; "
+        f"GCPs: {g['count']} pts rmse plane {f(g['rmse_plane_m'])} m; outliers: {len(report['outliers'])}; "
+        f"tie rmse {f(report['tie_points']['rmse_px'])} px -> {args.out}"
+    )
+    return 0
+
+
+def register_adjust(adjust_sub: Any) -> None:
+    """Add ``frame`` to the ``adjust`` command group's sub-parsers."""
+    d = FrameDefaults()
+    p = adjust_sub.add_parser(
+        "frame", help="UAV / aerial frame-camera bundle adjustment with GPS, GCPs and robust tie points",
+        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument(
+        "--colmap", metavar="DIR", help="COLMAP text model (cameras.txt, images.txt, points3D.txt)"
+    )
+    src.add_argument(
+        "--opensfm",
+        metavar="FILE",
+        help="OpenSfM reconstruction.json (tracks from --tracks or tracks.csv beside it)",
+    )
+    src.add_argument(
+        "--images",
+        metavar="DIR",
+        help="images: SIFT tie points, initialisation from GPS + EXIF focal length",
+    )
+    p.add_argument(
+        "--tracks", metavar="FILE", help="OpenSfM tracks.csv (default: beside reconstruction.json)"
+    )
+    p.add_argument(
+        "--image-dir", metavar="DIR", help="image folder for --gps exif with --colmap/--opensfm"
+    )
+    p.add_argument(
+        "--gps",
+        metavar="exif|opensfm|FILE",
+        help="GPS source: EXIF of the images, the OpenSfM shots, or a CSV image,x,y,z[,sigma_h_m,sigma_v_m]",
+    )
+    p.add_argument(
+        "--gps-crs",
+        default=GEODETIC_3D,
+        metavar="CRS",
+        help="CRS of the GPS coordinates (default %(default)s: lon, lat, ellipsoidal h)",
+    )
+    p.add_argument(
+        "--gcps",
+        metavar="FILE",
+        help="control points: ODM gcp_list.txt, or OpenSfM ground_control_points.json",
+    )
+    p.add_argument(
+        "--checks",
+        metavar="FILE",
+        help="check points in gcp_list.txt format (never used in the solve)",
+    )
+    p.add_argument(
+        "--check-names", metavar="A,B,...", help="names in --gcps to use as check points instead"
+    )
+    p.add_argument(
+        "--crs",
+        metavar="CRS",
+        help="output CRS of cameras.csv and colmap/ (default: the GCP file's, else EPSG:4979)",
+    )
+    p.add_argument(
+        "--geoid-undulation",
+        type=float,
+        metavar="N_M",
+        help="constant geoid undulation N (m) for compound CRSs when PROJ has no geoid grid",
+    )
+    p.add_argument(
+        "--robust",
+        default="tukey",
+        choices=[m.value for m in RobustLoss],
+        help="final robust loss (default %(default)s; reached via L2 -> Huber -> Tukey)",
+    )
+    p.add_argument(
+        "--strategy",
+        default="schedule",
+        choices=[m.value for m in RobustStrategy],
+        help="robust strategy: loss schedule or GTSAM GNC (default %(default)s)",
+    )
+    p.add_argument(
+        "--tukey-c",
+        type=float,
+        default=4.685,
+        help="Tukey threshold and outlier flag on whitened residuals (default %(default)s)",
+    )
+    p.add_argument(
+        "--image-sigma",
+        type=float,
+        default=d.image_sigma_px,
+        metavar="PX",
+        help="image observation sigma (default %(default)s px)",
+    )
+    p.add_argument(
+        "--gcp-sigma-h",
+        type=float,
+        default=d.gcp_sigma_h_m,
+        metavar="M",
+        help="GCP horizontal sigma when the file gives none (default %(default)s m)",
+    )
+    p.add_argument(
+        "--gcp-sigma-v",
+        type=float,
+        default=d.gcp_sigma_v_m,
+        metavar="M",
+        help="GCP vertical sigma when the file gives none (default %(default)s m)",
+    )
+    p.add_argument(
+        "--gps-sigma-h",
+        type=float,
+        default=d.gps_sigma_h_m,
+        metavar="M",
+        help="GPS horizontal sigma when the file gives none (default %(default)s m)",
+    )
+    p.add_argument(
+        "--gps-sigma-v",
+        type=float,
+        default=d.gps_sigma_v_m,
+        metavar="M",
+        help="GPS vertical sigma when the file gives none (default %(default)s m)",
+    )
+    p.add_argument(
+        "--self-calibrate",
+        action="store_true",
+        help="estimate focal length, principal point and k1, k2, p1, p2 (default: intrinsics fixed)",
+    )
+    p.add_argument(
+        "--focal-px", type=float, help="focal length in pixels for --images when EXIF has none"
+    )
+    p.add_argument(
+        "--max-iterations",
+        type=int,
+        default=100,
+        help="LM iterations per stage (default %(default)s)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (written atomically)")
+    p.set_defaults(func=_cmd)
+
+
+def register(sub: Any) -> None:
+    """Create the ``adjust`` group and add ``frame`` (only for a CLI where nothing else creates it)."""
+    p = sub.add_parser("adjust", help="block adjustment (frame cameras, satellites)")
+    register_adjust(p.add_subparsers(dest="adjust_command", metavar="SENSOR", required=True))
