@@ -6,6 +6,7 @@ Satellite block (:func:`write_satellite_block`), in ``out_dir``::
     points.csv        id,role,lon_deg,lat_deg,h_m,sigma_xy_m,sigma_h_m (surveyed gcp/check; ties empty)
     obs.csv           image,point,col,row,sigma_px (measured; internal pixel convention)
     strips.csv        image,strip
+    dem.tif           the true terrain, EPSG:4979 float64 GeoTIFF (needs rasterio; optional)
     truth.json        seed, spec, per-scene truth (bias affine, fit accuracy, perturbation),
                       true point coordinates, per-observation truth (true col/row, noise,
                       blunder, RPC bias = true − RPC)
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -38,6 +40,7 @@ import numpy as np
 
 from blockgraph.errors import InvalidInputError
 from blockgraph.frames.crs import GEODETIC_3D, transform_points
+from blockgraph.frames.dem import GridDem
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io import write_rpc_txt
 from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
@@ -48,7 +51,15 @@ from blockgraph.simulation.observations import SimulatedObservations, SimulatedP
 from blockgraph.simulation.satellite import SatelliteBlock
 from blockgraph.simulation.uav import UavBlock
 
-__all__ = ["write_satellite_block", "write_uav_block", "utm_crs_for", "to_jsonable"]
+__all__ = [
+    "write_satellite_block",
+    "write_uav_block",
+    "write_dem_geotiff",
+    "utm_crs_for",
+    "to_jsonable",
+]
+
+logger = logging.getLogger(__name__)
 
 
 def _r(v: float) -> str:
@@ -131,9 +142,50 @@ def _prepare(out_dir: str | Path) -> Path:
     return out
 
 
-def write_satellite_block(block: SatelliteBlock, out_dir: str | Path) -> Path:
-    """Write ``block`` to ``out_dir`` (created if needed); returns the directory."""
+def write_dem_geotiff(dem: GridDem, path: str | Path) -> Path:
+    """Write a :class:`GridDem` as a float64 GeoTIFF in EPSG:4979 (ellipsoidal heights).
+
+    Needs rasterio (the ``[raster]`` extra). The geotransform is the GDAL pixel-corner one of
+    the DEM's node-centred grid, so :func:`blockgraph.io.read_dem` reads it back exactly and
+    without a vertical-datum argument (a 3-D geographic CRS is ellipsoidal).
+    """
+    try:
+        import rasterio
+        from rasterio.transform import Affine
+    except ImportError as exc:  # pragma: no cover - depends on the optional extra
+        raise InvalidInputError(
+            "writing a GeoTIFF DEM needs rasterio (pip install 'blockgraph[raster]')"
+        ) from exc
+    p = Path(path)
+    h = dem.heights_m
+    transform = Affine(
+        dem.dlon_deg,
+        0.0,
+        dem.lon0_deg - 0.5 * dem.dlon_deg,
+        0.0,
+        dem.dlat_deg,
+        dem.lat0_deg - 0.5 * dem.dlat_deg,
+    )
+    tmp = p.with_name(f".{p.name}.tmp")
+    with rasterio.open(tmp, "w", driver="GTiff", height=h.shape[0], width=h.shape[1], count=1, dtype="float64",
+                       crs="EPSG:4979", transform=transform, nodata=float("nan")) as ds:  # fmt: skip
+        ds.write(h, 1)
+    tmp.replace(p)
+    return p
+
+
+def write_satellite_block(block: SatelliteBlock, out_dir: str | Path, *, dem: bool = True) -> Path:
+    """Write ``block`` to ``out_dir`` (created if needed); returns the directory.
+
+    With ``dem`` (and rasterio installed) the true terrain is written as ``dem.tif`` (EPSG:4979,
+    ellipsoidal heights) for ``--dem``; without rasterio it is skipped with a log message.
+    """
     out = _prepare(out_dir)
+    if dem:
+        try:
+            write_dem_geotiff(block.terrain.dem, out / "dem.tif")
+        except InvalidInputError as exc:
+            logger.info("dem.tif not written: %s", exc)
     for s in block.scenes:
         write_rpc_txt(s.rpc, out / f"{s.name}_RPC.TXT")
     names = block.image_names

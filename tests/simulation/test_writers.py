@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 
 from blockgraph.frames.crs import GEODETIC_3D, transform_points
 from blockgraph.graphs.observations import PointRole
-from blockgraph.io import read_rpc
+from blockgraph.io import read_dem, read_rpc
 from blockgraph.io.colmap import read_colmap_text
 from blockgraph.io.gps_csv import read_gps_csv
 from blockgraph.io.odm_gcp import read_odm_gcp_list
@@ -66,6 +67,14 @@ def test_satellite_block_round_trip(sat: SatelliteBlock, tmp_path: Path) -> None
     np.testing.assert_array_equal(obs.sigma_px, sat.observations.sigma_px)
     assert obs.image[0] == sat.image_names[sat.observations.image_index[0]]
     assert read_strips_csv(tmp_path / "strips.csv") == sat.strips
+    if importlib.util.find_spec("rasterio") is not None:  # dem.tif needs the [raster] extra
+        dem = read_dem(tmp_path / "dem.tif")
+        np.testing.assert_array_equal(dem.heights_m, sat.terrain.dem.heights_m)
+        assert (dem.lon0_deg, dem.lat0_deg, dem.dlat_deg) == (
+            sat.terrain.dem.lon0_deg,
+            sat.terrain.dem.lat0_deg,
+            sat.terrain.dem.dlat_deg,
+        )
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["seed"] == 2 and len(truth["scenes"]) == len(sat.scenes)
     np.testing.assert_array_equal(truth["observations"]["rpc_bias_col_px"], sat.rpc_bias_col_px)
