@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -120,9 +120,10 @@ def _bias_function(
 
 
 def corrected_models(
-    block: SatelliteBlock, info: ProblemInfo, result: AdjustmentResult, groups: Sequence[BiasGroup]
+    block: SatelliteBlock, info: ProblemInfo, result: AdjustmentResult
 ) -> dict[str, CorrectedRpc]:
     """The adjusted sensor model of every image: its RPC followed by its group's bias."""
+    groups = info.groups
     shifts = {name: s.shift_of(name) for s in info.strip_shifts for name in s.images}
     out = {}
     for i, m in enumerate(block.models):
@@ -181,7 +182,7 @@ def adjust_satellite(
     t1 = time.perf_counter()
     result = adjust(problem, opts.solver_options(), callback=callback)
     t_solve = time.perf_counter() - t1
-    models = corrected_models(block, info, result, problem.groups)
+    models = corrected_models(block, info, result)
     pts = block.points
     if opts.gcp_ids is not None:
         wanted = set(opts.gcp_ids)
@@ -393,3 +394,80 @@ def write_satellite_outputs(
             report["plots"] = ["residuals.png", "residuals_hist.png"]
         write_json(stage / "report.json", report)
     return out
+
+
+def predicted_check_rmse(
+    adj: SatelliteAdjustment, survey_sigma_xy_m: float | F64, survey_sigma_h_m: float | F64
+) -> dict[str, float]:
+    """Covariance-predicted RMSE of the check-point image residuals (px: col, row, radial).
+
+    For a check observation ``k`` the residual ``measured − projection(surveyed point)`` has the
+    covariance ``σ_k² I + J_θ Σ_θ J_θᵀ + J_X Σ_survey J_Xᵀ``: image noise, the posterior
+    uncertainty of its group's bias parameters, and the survey noise of the check point (given
+    here: per point or scalar sigmas, horizontal per axis and vertical). The prediction is the
+    square root of the mean of these variances over the check observations.
+    """
+    from blockgraph.sensors.intersection import projection_jacobian_enu
+
+    block, r = adj.block, adj.result
+    pts = block.points
+    roles = {pid: role for pid, role in zip(pts.ids, pts.roles, strict=True)}
+    if adj.options.gcp_ids is not None:
+        wanted = set(adj.options.gcp_ids)
+        roles = {
+            p: (PointRole.GCP if p in wanted else (PointRole.CHECK if q is PointRole.GCP else q))
+            for p, q in roles.items()
+        }
+    o = block.observations
+    chk = np.array([roles[p] is PointRole.CHECK for p in o.point], dtype=bool)
+    if not chk.any():
+        return {
+            "count": 0,
+            "rmse_col_px": float("nan"),
+            "rmse_row_px": float("nan"),
+            "rmse_px": float("nan"),
+        }
+    sxy = np.broadcast_to(np.asarray(survey_sigma_xy_m, dtype=float), (len(pts),))
+    sh = np.broadcast_to(np.asarray(survey_sigma_h_m, dtype=float), (len(pts),))
+    groups = adj.info.groups
+    offsets = np.concatenate([[0], np.cumsum([g.n_params for g in groups])])
+    shifts = {name: s.shift_of(name) for s in adj.info.strip_shifts for name in s.images}
+    var_c = []
+    var_r = []
+    for name in o.image_names:
+        ks = np.flatnonzero(chk & (np.array(o.image) == name))
+        if ks.size == 0:
+            continue
+        i = block.image_names.index(name)
+        g = adj.info.image_group[i]
+        grp = groups[g]
+        m = block.model(name)
+        j = pts.index_of([o.point[k] for k in ks])
+        x = block.frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        col, row, jx = projection_jacobian_enu(m, block.frame, x)
+        sx, sy = shifts.get(name, (0.0, 0.0))
+        cr = np.column_stack([col + sx, row + sy])
+        theta = np.broadcast_to(r.bias[g].values, (ks.size, grp.n_params))
+        _, d_theta, d_cr = evaluate_bias(
+            grp.model, grp.frame.col0_px, grp.frame.row0_px, grp.frame.scale_px, cr, theta
+        )
+        assert d_theta is not None and d_cr is not None
+        cov_t = r.bias_covariance[offsets[g] : offsets[g + 1], offsets[g] : offsets[g + 1]]
+        jxx = (np.eye(2)[None] + d_cr) @ jx
+        cov_x = np.zeros((ks.size, 3, 3))
+        cov_x[:, 0, 0] = cov_x[:, 1, 1] = sxy[j] ** 2
+        cov_x[:, 2, 2] = sh[j] ** 2
+        cov = (
+            np.einsum("kap,pq,kbq->kab", d_theta, cov_t, d_theta)
+            + np.einsum("kai,kij,kbj->kab", jxx, cov_x, jxx)
+            + (o.sigma_px[ks] ** 2)[:, None, None] * np.eye(2)[None]
+        )
+        var_c.append(cov[:, 0, 0])
+        var_r.append(cov[:, 1, 1])
+    vc, vr = np.concatenate(var_c), np.concatenate(var_r)
+    return {
+        "count": int(vc.size),
+        "rmse_col_px": float(np.sqrt(vc.mean())),
+        "rmse_row_px": float(np.sqrt(vr.mean())),
+        "rmse_px": float(np.sqrt((vc + vr).mean())),
+    }

@@ -74,7 +74,7 @@ class BiasScope(Enum):
 class ProblemInfo:
     """What :meth:`SatelliteBlock.problem` did: groups, strip shifts, dropped points, index maps."""
 
-    group_names: tuple[str, ...]
+    groups: tuple[BiasGroup, ...]
     image_group: tuple[int, ...]
     strip_shifts: tuple[StripShifts, ...]
     dropped_points: tuple[str, ...]
@@ -270,7 +270,7 @@ class SatelliteBlock:
             reproj, point_names, p0, tuple(np.zeros(g.n_params) for g in groups), gcp, None
         )
         info = ProblemInfo(
-            group_names=tuple(g.name for g in groups),
+            groups=groups,
             image_group=tuple(im.group for im in images),
             strip_shifts=shifts,
             dropped_points=tuple(dropped),

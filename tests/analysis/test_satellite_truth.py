@@ -1,0 +1,71 @@
+"""Truth-based satellite adjustment: recovered biases within 3 sigma, check RMSE as predicted."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite, predicted_check_rmse
+from blockgraph.factors.bias import BiasModel
+from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
+from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+
+
+@pytest.fixture(scope="module")
+def sim():
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=30, n_check=300, n_tie=800)
+    )
+    return simulate_zy3_block(spec, seed=11)
+
+
+def _block(sim) -> SatelliteBlock:
+    pts = sim.points.delivered()
+    obs = sim.observations.delivered(sim.image_names, list(sim.points.ids))
+    return SatelliteBlock(sim.rpcs, pts, obs, sim.strips)
+
+
+def test_affine_bias_recovered_within_three_sigma(sim) -> None:
+    adj = adjust_satellite(
+        _block(sim),
+        SatelliteOptions(bias=BiasModel.AFFINE, scope=BiasScope.SCENE),
+        write_back_rpcs=False,
+    )
+    assert adj.result.converged
+    for scene in sim.scenes:
+        est = adj.result.image_bias(scene.name)
+        truth = np.concatenate([scene.bias_affine_col_px, scene.bias_affine_row_px])
+        # The affine is a fit to the true bias field; allow its own residual on top of 3 sigma.
+        tol = 3 * est.sigmas + 2 * scene.bias_affine_residual_px
+        assert np.all(np.abs(est.values - truth) <= tol), (
+            scene.name,
+            est.values - truth,
+            est.sigmas,
+        )
+    assert adj.initial_checkpoints.rmse_px > 5 * adj.checkpoints.rmse_px
+
+
+def test_check_rmse_within_ten_percent_of_prediction(sim) -> None:
+    adj = adjust_satellite(
+        _block(sim),
+        SatelliteOptions(bias=BiasModel.AFFINE, scope=BiasScope.SCENE),
+        write_back_rpcs=False,
+    )
+    spec = sim.spec.observations
+    pred = predicted_check_rmse(adj, spec.gcp_sigma_xy_m, spec.gcp_sigma_h_m)
+    assert pred["count"] == adj.checkpoints.n_observations
+    ratio = adj.checkpoints.rmse_px / pred["rmse_px"]
+    assert 0.9 <= ratio <= 1.1, (adj.checkpoints.rmse_px, pred)
+
+
+def test_virtual_strip_matches_scene_scope_with_fewer_parameters(sim) -> None:
+    block = _block(sim)
+    scene = adjust_satellite(block, SatelliteOptions(scope=BiasScope.SCENE), write_back_rpcs=False)
+    strip = adjust_satellite(
+        block, SatelliteOptions(scope=BiasScope.VIRTUAL_STRIP), write_back_rpcs=False
+    )
+    assert len(strip.result.bias) == 3 and len(scene.result.bias) == 6
+    assert strip.checkpoints.rmse_px <= 1.1 * scene.checkpoints.rmse_px
+    for s in strip.info.strip_shifts:
+        for p in s.pairs:
+            assert p.max_dev_px < 0.05  # adjacent scenes' RPCs agree on their overlap
