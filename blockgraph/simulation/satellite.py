@@ -49,6 +49,13 @@ from blockgraph.simulation.observations import (
     observe_points,
     sample_on_terrain,
 )
+from blockgraph.simulation.perturbation import (
+    PerturbationSpec,
+    affine_bias_truth,
+    check_range,
+    draw_pass_errors,
+    draw_view_offset,
+)
 from blockgraph.simulation.terrain import SyntheticTerrain, TerrainSpec, make_terrain
 
 F64 = NDArray[np.float64]
@@ -75,45 +82,6 @@ class SatelliteView(Enum):
     FORWARD = "fwd"
     NADIR = "nad"
     BACKWARD = "bwd"
-
-
-def _range(name: str, r: tuple[float, float]) -> None:
-    if len(r) != 2 or not np.isfinite(r).all() or not (0 <= r[0] <= r[1]):
-        raise InvalidInputError(f"{name} must be (low, high) with 0 <= low <= high, got {r}")
-
-
-@dataclass(frozen=True)
-class PerturbationSpec:
-    """Errors of the delivered geometry: magnitudes uniform in ``(low, high)``, random signs.
-
-    ``attitude_offset_urad``: per view, roll and pitch boresight offsets (µrad; 1 µrad ≈ 0.5 m
-    from 505 km); ``yaw_offset_urad``: per view yaw offset (a skew/rotation of the scene);
-    ``attitude_drift_urad``: per pass, roll/pitch change from the pass centre to its end;
-    ``position_offset_m``: per pass along/across/radial ephemeris offsets;
-    ``position_drift_m``: per pass along/across ephemeris change from the pass centre to its end.
-    """
-
-    attitude_offset_urad: tuple[float, float] = (10.0, 40.0)
-    yaw_offset_urad: tuple[float, float] = (50.0, 300.0)
-    attitude_drift_urad: tuple[float, float] = (2.0, 10.0)
-    position_offset_m: tuple[float, float] = (1.0, 8.0)
-    position_drift_m: tuple[float, float] = (0.5, 4.0)
-
-    def __post_init__(self) -> None:
-        for name in (
-            "attitude_offset_urad",
-            "yaw_offset_urad",
-            "attitude_drift_urad",
-            "position_offset_m",
-            "position_drift_m",
-        ):
-            _range(f"PerturbationSpec.{name}", getattr(self, name))
-
-    @classmethod
-    def none(cls) -> PerturbationSpec:
-        """No perturbation: the delivered RPCs fit the true geometry."""
-        z = (0.0, 0.0)
-        return cls(z, z, z, z, z)
 
 
 @dataclass(frozen=True)
@@ -150,7 +118,7 @@ class ObservationSpec:
             raise InvalidInputError("ObservationSpec.tie_blunder_fraction must be in [0, 1]")
         if self.gcp_blunder_count > self.n_gcp:
             raise InvalidInputError("ObservationSpec.gcp_blunder_count exceeds n_gcp")
-        _range("ObservationSpec.blunder_px", self.blunder_px)
+        check_range("ObservationSpec.blunder_px", self.blunder_px)
 
 
 @dataclass(frozen=True)
@@ -342,62 +310,15 @@ class SatelliteBlock:
 
 
 # ---------------------------------------------------------------------------------------------
-def _signed_uniform(rng: np.random.Generator, r: tuple[float, float], size: int) -> F64:
-    return rng.uniform(r[0], r[1], size) * rng.choice([-1.0, 1.0], size)
-
-
-def _pass_correction(
-    rng: np.random.Generator, p: PerturbationSpec, t_ref_s: float, t_scale_s: float
-) -> tuple[F64, F64]:
-    """Per-pass attitude drift (rad, (3,2)) and ephemeris offset+drift (m, (3,2))."""
-    att = np.zeros((3, 2))
-    att[:2, 1] = _signed_uniform(rng, p.attitude_drift_urad, 2) * 1e-6
-    pos = np.zeros((3, 2))
-    pos[:, 0] = _signed_uniform(rng, p.position_offset_m, 3)
-    pos[:2, 1] = _signed_uniform(rng, p.position_drift_m, 2)
-    return att, pos
-
-
-def _view_offset(rng: np.random.Generator, p: PerturbationSpec) -> F64:
-    """Per-view boresight offset (roll, pitch, yaw) in rad."""
-    rp = _signed_uniform(rng, p.attitude_offset_urad, 2)
-    yaw = _signed_uniform(rng, p.yaw_offset_urad, 1)
-    return np.concatenate([rp, yaw]) * 1e-6
-
-
-def affine_bias_truth(
-    true_model: PushbroomModel, rpc: RpcModel, h_m: float, n: int = 15
-) -> tuple[F64, F64, float, F64]:
-    """Affine fit of the bias field ``true − rpc`` over an ``n × n`` image grid at height ``h_m``.
-
-    Ground points: the grid localised through the TRUE model. Returns ``(a (3,), b (3,),
-    residual_rms_px, mean (2,))`` in the :class:`~blockgraph.factors.bias.BiasFrame` normalisation
-    of the image extent, evaluated at the RPC projection.
-    """
-    e = true_model.extent()
-    cc, rr = np.meshgrid(np.linspace(e.col_min, e.col_max, n), np.linspace(e.row_min, e.row_max, n))
-    c_true, r_true = cc.ravel(), rr.ravel()
-    lon, lat = true_model.ground_from_image(c_true, r_true, h_m)
-    c_rpc, r_rpc = rpc.image_from_ground(lon, lat, h_m)
-    ok = np.isfinite(c_rpc) & np.isfinite(r_rpc)
-    col0, row0 = 0.5 * (e.col_min + e.col_max), 0.5 * (e.row_min + e.row_max)
-    scale = 0.5 * max(e.width_px, e.height_px)
-    basis = np.column_stack(
-        [np.ones(ok.sum()), (c_rpc[ok] - col0) / scale, (r_rpc[ok] - row0) / scale]
-    )
-    dc, dr = (c_true - c_rpc)[ok], (r_true - r_rpc)[ok]
-    a = np.linalg.lstsq(basis, dc, rcond=None)[0]
-    b = np.linalg.lstsq(basis, dr, rcond=None)[0]
-    res = np.hypot(dc - basis @ a, dr - basis @ b)
-    return a, b, float(np.sqrt(np.mean(res**2))), np.array([dc.mean(), dr.mean()])
-
-
 def _make_scene(name: str, strip: str, pass_index: int, view: SatelliteView, first_row: int, true_model: PushbroomModel,
                 correction: PushbroomCorrection, fit_extent_h: tuple[float, float], h_mean: float, n_xy: int, n_h: int) -> SceneTruth:  # fmt: skip
     perturbed = true_model.with_correction(correction)
     e = true_model.extent()
     ext = ImageExtent(e.col_min, e.col_max, e.row_min, e.row_max, fit_extent_h[0], fit_extent_h[1])
     fit = fit_rpc(perturbed, extent=ext, n_xy=n_xy, n_h=n_h, name=name)
+    logger.debug(
+        "scene %s: RPC fit check RMS %.2e px, max %.2e px", name, fit.check_rms_px, fit.check_max_px
+    )
     a, b, res, mean = affine_bias_truth(true_model, fit.rpc, h_mean)
     return SceneTruth(
         name,
@@ -629,11 +550,11 @@ def simulate_zy3_block(spec: Zy3BlockSpec | None = None, seed: int = 0) -> Satel
                 else strip
             )
             t0, t1 = nadir.image_time_span_s
-            att, pos = _pass_correction(rng, spec.perturbation, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
+            att, pos = draw_pass_errors(rng, spec.perturbation, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
             pass_terms[k] = (att, pos, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
         att, pos, t_ref, t_scale = pass_terms[k]
         att = att.copy()
-        att[:, 0] += _view_offset(rng, spec.perturbation)
+        att[:, 0] += draw_view_offset(rng, spec.perturbation)
         corr = PushbroomCorrection(att, pos, 0.0, t_ref, t_scale)
         corrections[strip.name] = corr
         sc_rows = strip.n_rows - (spec.scenes_per_pass[k] - 1) * step_rows
@@ -673,8 +594,8 @@ def simulate_kompsat3a_block(spec: Kompsat3aSpec | None = None, seed: int = 0) -
     )
     h_lo, h_hi = terrain.height_range_m
     t0, t1 = model.image_time_span_s
-    att, pos = _pass_correction(rng, spec.perturbation, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
-    att[:, 0] += _view_offset(rng, spec.perturbation)
+    att, pos = draw_pass_errors(rng, spec.perturbation, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
+    att[:, 0] += draw_view_offset(rng, spec.perturbation)
     corr = PushbroomCorrection(att, pos, 0.0, 0.5 * (t0 + t1), 0.5 * (t1 - t0))
     scene = _make_scene(
         "k3a",

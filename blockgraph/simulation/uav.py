@@ -268,16 +268,6 @@ def _area_box(plan: FlightPlan, grow_m: float) -> ImageFootprint:
     )
 
 
-def _survey_box(plan: FlightPlan, frame: LocalFrame) -> tuple[F64, F64]:
-    """Corners of the surveyed rectangle in ENU: ``(east (4,), north (4,))``."""
-    hd = plan.heading_deg * DEG
-    fwd = np.array([np.sin(hd), np.cos(hd)])
-    right = np.array([np.cos(hd), -np.sin(hd)])
-    u = np.array([-0.5, 0.5, 0.5, -0.5]) * plan.width_m
-    v = np.array([-0.5, -0.5, 0.5, 0.5]) * plan.length_m
-    return u * right[0] + v * fwd[0], u * right[1] + v * fwd[1]
-
-
 def _sample_in_survey(
     plan: FlightPlan,
     frame: LocalFrame,
