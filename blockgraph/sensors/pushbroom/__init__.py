@@ -8,6 +8,7 @@ Pieces: :mod:`.time` (line times), :mod:`.ephemeris` (positions/velocities), :mo
 
 from blockgraph.sensors.pushbroom.attitude import (
     OrbitalAttitude,
+    PolynomialQuaternionAttitude,
     QuaternionAttitude,
     orbital_frame_ecef,
     quaternion_from_rotation,
@@ -33,6 +34,7 @@ __all__ = [
     "LookAnglePolynomialDetector",
     "LookAngleTableDetector",
     "OrbitalAttitude",
+    "PolynomialQuaternionAttitude",
     "PushbroomCorrection",
     "PushbroomModel",
     "QuaternionAttitude",

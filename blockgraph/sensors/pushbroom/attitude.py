@@ -4,6 +4,8 @@
   each the rotation that maps body-frame vectors to ECEF (``v_ecef = R(q) @ v_body``, active,
   Hamilton product). Interpolated by slerp between the two samples around ``t``. Readers convert
   vendor orders (DigitalGlobe: scalar last; Pleiades: Q0 scalar) and directions to this one.
+* :class:`PolynomialQuaternionAttitude` — quaternion components as polynomials of normalised
+  time, normalised after evaluation (the Pleiades DIMAP ``Sensor_Attitudes`` model);
 * :class:`OrbitalAttitude` — roll/pitch/yaw relative to the **orbital frame** built from the
   ephemeris S(t), V(t) (the LAPAN-A4 formulation), each a polynomial in normalised time plus
   optional sinusoidal jitter.
@@ -39,6 +41,7 @@ F64 = NDArray[np.float64]
 __all__ = [
     "QuaternionAttitude",
     "OrbitalAttitude",
+    "PolynomialQuaternionAttitude",
     "orbital_frame_ecef",
     "rotation_from_quaternion",
     "quaternion_from_rotation",
@@ -230,6 +233,66 @@ class QuaternionAttitude:
 
 
 @dataclass(frozen=True)
+class PolynomialQuaternionAttitude:
+    """``ecef_from_body`` quaternions ``(w,x,y,z)`` as polynomials of ``tau = (t - time_ref_s) / time_scale_s``.
+
+    ``coeffs_wxyz (4,K)``: row per component, column k multiplies ``tau**k``; the evaluated
+    quaternion is normalised. ``valid_span_s (2,)``: times outside it give NaN (the vendor's
+    range, possibly widened by the reader).
+    """
+
+    coeffs_wxyz: F64
+    time_ref_s: float
+    time_scale_s: float
+    valid_span_s: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.coeffs_wxyz, dtype=float)
+        if c.ndim != 2 or c.shape[0] != 4 or c.shape[1] < 1 or not np.isfinite(c).all():
+            raise InvalidInputError(
+                f"PolynomialQuaternionAttitude.coeffs_wxyz must be finite with shape (4, K>=1), got {c.shape}"
+            )
+        object.__setattr__(self, "coeffs_wxyz", c)
+        if not (
+            np.isfinite(self.time_ref_s)
+            and np.isfinite(self.time_scale_s)
+            and self.time_scale_s > 0
+        ):
+            raise InvalidInputError(
+                "PolynomialQuaternionAttitude.time_ref_s must be finite and time_scale_s positive"
+            )
+        span = tuple(float(v) for v in self.valid_span_s)
+        if len(span) != 2 or not np.isfinite(span).all() or span[1] <= span[0]:
+            raise InvalidInputError(
+                f"PolynomialQuaternionAttitude.valid_span_s must be an increasing finite pair, got {self.valid_span_s}"
+            )
+        object.__setattr__(self, "valid_span_s", span)
+        q0 = _poly_eval(c, np.array([0.0]))[:, 0]
+        if abs(np.linalg.norm(q0) - 1.0) > 1e-3:
+            raise InvalidInputError(
+                f"PolynomialQuaternionAttitude: the quaternion at time_ref_s has norm {np.linalg.norm(q0):.6f}, expected ~1 (unnormalised or wrong coefficients)"
+            )
+
+    @property
+    def time_span_s(self) -> tuple[float, float]:
+        return self.valid_span_s
+
+    def covers(self, t_start_s: float, t_end_s: float) -> bool:
+        return bool(self.valid_span_s[0] <= t_start_s and t_end_s <= self.valid_span_s[1])
+
+    def quaternion_at(self, time_s: ArrayLike) -> F64:
+        t = np.atleast_1d(np.asarray(time_s, dtype=float))
+        q = _poly_eval(self.coeffs_wxyz, (t - self.time_ref_s) / self.time_scale_s).T
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+        q[~((t >= self.valid_span_s[0]) & (t <= self.valid_span_s[1]))] = np.nan
+        return q
+
+    def ecef_from_body(self, time_s: ArrayLike, ephemeris: Ephemeris | None = None) -> F64:
+        """Rotations ``(N,3,3)`` (``ephemeris`` is unused)."""
+        return rotation_from_quaternion(self.quaternion_at(time_s))
+
+
+@dataclass(frozen=True)
 class OrbitalAttitude:
     """Roll/pitch/yaw of the body relative to the orbital frame, polynomials in time plus jitter.
 
@@ -274,6 +337,10 @@ class OrbitalAttitude:
         object.__setattr__(self, "jitter_frequency_hz", f)
         object.__setattr__(self, "jitter_phase_rad", ph)
 
+    @property
+    def time_span_s(self) -> tuple[float, float]:
+        return (-np.inf, np.inf)
+
     def covers(self, t_start_s: float, t_end_s: float) -> bool:
         return True
 
@@ -303,4 +370,4 @@ class OrbitalAttitude:
         return orbital_frame_ecef(pos, vel) @ rotation_from_rpy(rpy[0], rpy[1], rpy[2])
 
 
-AttitudeModel = QuaternionAttitude | OrbitalAttitude
+AttitudeModel = QuaternionAttitude | PolynomialQuaternionAttitude | OrbitalAttitude

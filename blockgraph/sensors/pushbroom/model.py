@@ -43,6 +43,7 @@ from blockgraph.frames.geodesy import WGS84, Ellipsoid, ecef_from_geodetic, geod
 from blockgraph.sensors.base import ImageExtent, as_float_arrays
 from blockgraph.sensors.pushbroom.attitude import (
     OrbitalAttitude,
+    PolynomialQuaternionAttitude,
     QuaternionAttitude,
     orbital_frame_ecef,
     rotation_from_rpy,
@@ -63,15 +64,18 @@ DEG = np.pi / 180.0
 __all__ = ["PushbroomModel", "CameraPose"]
 
 _ROW_TOL = 1e-9  # convergence of image_from_ground, in rows
+_C_M_S = 299792458.0  # speed of light
 _DETECTORS = (LinearArrayDetector, LookAnglePolynomialDetector, LookAngleTableDetector)
 
 
 @dataclass(frozen=True)
 class CameraPose:
-    """Perspective centres ``position_ecef (N,3)`` m and rotations ``ecef_from_camera (N,3,3)``."""
+    """Perspective centres ``position_ecef (N,3)`` m, rotations ``ecef_from_camera (N,3,3)`` and
+    sensor velocities ``velocity_ecef (N,3)`` m/s (body-fixed frame)."""
 
     position_ecef: F64
     ecef_from_camera: F64
+    velocity_ecef: F64
 
 
 @dataclass(frozen=True)
@@ -80,24 +84,33 @@ class PushbroomModel:
 
     ``n_cols, n_rows``: image size (the extent is ``[-0.5, n-0.5]`` in internal pixels).
     ``body_from_camera (3,3)``: mounting (boresight) rotation of the camera frame in the body frame.
+    ``lever_arm_body_m (3,)``: perspective centre relative to the ephemeris point, body frame.
     ``ellipsoid``: the body's ellipsoid (WGS84 for Earth; usgscsm ISDs give Mars/Moon radii); all
     positions are in the body-fixed frame centred on it. ``epoch_utc``: ISO-8601 UTC of ``t = 0``
     (informative). ``h_min_m, h_max_m``: the height range the model is meant for.
+    ``velocity_aberration``: the detector sees the apparent direction ``normalise(u + v/c)`` of
+    the geometric ray ``u`` (``v`` the sensor's body-fixed velocity); DigitalGlobe RPCs include it.
+    ``atmospheric_refraction``: Earth only; the arriving ray is bent away from the nadir by
+    Saastamoinen's ``K(H, h) tan(alpha)`` (``alpha`` its off-nadir angle, ``H`` the sensor and
+    ``h`` the target height), so the geometric ray is ``alpha - K tan(alpha)`` off nadir.
     """
 
     line_time: LinearLineTime | TabulatedLineTime
     ephemeris: Ephemeris
-    attitude: QuaternionAttitude | OrbitalAttitude
+    attitude: QuaternionAttitude | PolynomialQuaternionAttitude | OrbitalAttitude
     detector: LinearArrayDetector | LookAnglePolynomialDetector | LookAngleTableDetector
     n_cols: int
     n_rows: int
     body_from_camera: F64 = field(default_factory=lambda: np.eye(3))
+    lever_arm_body_m: F64 = field(default_factory=lambda: np.zeros(3))
     correction: PushbroomCorrection = field(default_factory=PushbroomCorrection)
     ellipsoid: Ellipsoid = WGS84
     h_min_m: float = -500.0
     h_max_m: float = 9000.0
     name: str = "pushbroom"
     epoch_utc: str = ""
+    velocity_aberration: bool = False
+    atmospheric_refraction: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.line_time, LinearLineTime | TabulatedLineTime):
@@ -108,9 +121,11 @@ class PushbroomModel:
             raise InvalidInputError(
                 f"PushbroomModel.ephemeris must be an Ephemeris, got {type(self.ephemeris).__name__}"
             )
-        if not isinstance(self.attitude, QuaternionAttitude | OrbitalAttitude):
+        if not isinstance(
+            self.attitude, QuaternionAttitude | PolynomialQuaternionAttitude | OrbitalAttitude
+        ):
             raise InvalidInputError(
-                f"PushbroomModel.attitude must be a QuaternionAttitude or OrbitalAttitude, got {type(self.attitude).__name__}"
+                f"PushbroomModel.attitude must be a QuaternionAttitude, PolynomialQuaternionAttitude or OrbitalAttitude, got {type(self.attitude).__name__}"
             )
         if not isinstance(self.detector, _DETECTORS):
             raise InvalidInputError(
@@ -142,22 +157,30 @@ class PushbroomModel:
                 f"PushbroomModel.body_from_camera must be a 3x3 rotation matrix, got {r.tolist()}"
             )
         object.__setattr__(self, "body_from_camera", r)
+        lever = np.asarray(self.lever_arm_body_m, dtype=float)
+        if lever.shape != (3,) or not np.isfinite(lever).all():
+            raise InvalidInputError(
+                f"PushbroomModel.lever_arm_body_m must be 3 finite metres, got {lever!r}"
+            )
+        object.__setattr__(self, "lever_arm_body_m", lever)
         if not (
             np.isfinite(self.h_min_m) and np.isfinite(self.h_max_m) and self.h_min_m <= self.h_max_m
         ):
             raise InvalidInputError(
                 f"PushbroomModel height range must be finite and ordered, got [{self.h_min_m}, {self.h_max_m}]"
             )
-        t0, t1 = self.image_time_span_s
+        # The data must cover every row centre (the outer half rows may fall outside by rounding).
+        tc = self.line_time.time_from_row(np.array([0.0, self.n_rows - 1.0]))
+        t0, t1 = float(tc.min()), float(tc.max())
         if not self.ephemeris.covers(t0, t1):
             e0, e1 = self.ephemeris.time_span_s
             raise InvalidInputError(
-                f"PushbroomModel {self.name!r}: the ephemeris ([{e0:.6f}, {e1:.6f}] s) does not cover the image time span [{t0:.6f}, {t1:.6f}] s"
+                f"PushbroomModel {self.name!r}: the ephemeris ([{e0:.6f}, {e1:.6f}] s) does not cover the image rows' time span [{t0:.6f}, {t1:.6f}] s"
             )
         if not self.attitude.covers(t0, t1):
-            a0, a1 = self.attitude.time_span_s  # type: ignore[union-attr]  # only QuaternionAttitude can fail
+            a0, a1 = self.attitude.time_span_s
             raise InvalidInputError(
-                f"PushbroomModel {self.name!r}: the attitude samples ([{a0:.6f}, {a1:.6f}] s) do not cover the image time span [{t0:.6f}, {t1:.6f}] s"
+                f"PushbroomModel {self.name!r}: the attitude samples ([{a0:.6f}, {a1:.6f}] s) do not cover the image rows' time span [{t0:.6f}, {t1:.6f}] s"
             )
 
     # ------------------------------------------------------------------ structure
@@ -194,7 +217,10 @@ class PushbroomModel:
         """Corrected perspective centres and camera rotations at times ``(N,)``; NaN outside the data."""
         t = np.atleast_1d(np.asarray(time_s, dtype=float))
         pos, vel = self.ephemeris.state_at(t)
-        rot = self.attitude.ecef_from_body(t, self.ephemeris) @ self.body_from_camera
+        ecef_from_body = self.attitude.ecef_from_body(t, self.ephemeris)
+        if self.lever_arm_body_m.any():
+            pos = pos + ecef_from_body @ self.lever_arm_body_m
+        rot = ecef_from_body @ self.body_from_camera
         c = self.correction
         if c.position_coeffs_m.any() or c.attitude_coeffs_rad.any():
             orb = orbital_frame_ecef(pos, vel)
@@ -209,7 +235,7 @@ class PushbroomModel:
             if c.attitude_coeffs_rad.any():
                 rpy = c.attitude_rpy_at(t)
                 rot = orb @ rotation_from_rpy(rpy[0], rpy[1], rpy[2]) @ np.swapaxes(orb, 1, 2) @ rot
-        return CameraPose(pos, rot)
+        return CameraPose(pos, rot, vel)
 
     def camera_position_ecef(self, row: ArrayLike) -> F64:
         """Perspective centres ``(N,3)`` (body-fixed m) of rows ``(N,)``."""
@@ -227,19 +253,88 @@ class PushbroomModel:
         v = np.stack([s * ta, s * tc, np.ones_like(ta)], axis=-1)
         return v / np.linalg.norm(v, axis=1, keepdims=True)
 
-    def look_vectors_ecef(self, col: ArrayLike, row: ArrayLike) -> F64:
-        """Unit lines of sight ``(N,3)`` in the body-fixed frame of image points ``(N,)``."""
-        c, r = as_float_arrays(col, row)
-        rot = self.ecef_from_camera(r)
-        return np.einsum("nij,nj->ni", rot, self.look_vectors_camera(c))
+    def look_vectors_ecef(self, col: ArrayLike, row: ArrayLike, h_m: ArrayLike = 0.0) -> F64:
+        """Unit lines of sight ``(N,3)`` in the body-fixed frame of image points ``(N,)``.
+
+        These are the geometric rays from :meth:`camera_position_ecef` to the ground (velocity
+        aberration removed when the model applies it; with atmospheric refraction the ray depends
+        slightly on the target height ``h_m``).
+        """
+        c, r, h = as_float_arrays(col, row, h_m)
+        pose = self.pose_at_time(self.time_from_row(r))
+        return self._rays(c, pose, h)
+
+    def _rays(self, col: F64, pose: CameraPose, h_m: F64) -> F64:
+        """Geometric unit rays ``(N,3)`` of columns seen at ``pose`` towards targets at heights ``h_m``
+        (aberration and refraction removed when the model applies them)."""
+        look = np.einsum("nij,nj->ni", pose.ecef_from_camera, self.look_vectors_camera(col))
+        arrival = self._true_from_apparent(look, pose.velocity_ecef)
+        return self._geometric_from_arrival(arrival, pose.position_ecef, h_m)
+
+    # ------------------------------------------------------------------ aberration
+    def _true_from_apparent(self, look_ecef: F64, velocity_ecef: F64) -> F64:
+        """Geometric ray directions ``u`` of apparent (detector) directions ``L``: ``L = normalise(u + v/c)``.
+
+        Exact inverse of :meth:`_apparent_from_true`; identity unless ``velocity_aberration``.
+        """
+        if not self.velocity_aberration:
+            return look_ecef
+        beta = velocity_ecef / _C_M_S
+        lb = np.sum(look_ecef * beta, axis=1)
+        s = lb + np.sqrt(lb * lb - np.sum(beta * beta, axis=1) + 1.0)
+        return s[:, None] * look_ecef - beta
+
+    def _apparent_from_true(self, ray_ecef: F64, velocity_ecef: F64) -> F64:
+        if not self.velocity_aberration:
+            return ray_ecef
+        u = ray_ecef / np.linalg.norm(ray_ecef, axis=1, keepdims=True)
+        a = u + velocity_ecef / _C_M_S
+        return a / np.linalg.norm(a, axis=1, keepdims=True)
+
+    # ------------------------------------------------------------------ refraction
+    def _refraction_k(self, s_ecef: F64, h_m: F64) -> F64:
+        """Saastamoinen's refraction constant (rad) for sensor positions ``(N,3)`` and target heights ``(N,)``."""
+        _, _, cam_h = geodetic_from_ecef(s_ecef, self.ellipsoid)
+        big_h, small_h = cam_h / 1000.0, np.asarray(h_m, dtype=float) / 1000.0
+        dh = big_h - small_h
+        p1 = (2335.0 / dh) * (1.0 - 0.02257 * small_h) ** 5.256
+        p2 = 0.8540 ** (big_h - 11.0) * (82.2 - 521.0 / dh)
+        return (p1 - p2) * 1e-6
+
+    @staticmethod
+    def _nadir_split(d: F64, s_ecef: F64) -> tuple[F64, F64, F64]:
+        """Off-nadir angle ``(N,)``, nadir unit ``(N,3)`` and in-plane unit ``(N,3)`` of rays ``d``."""
+        n = -s_ecef / np.linalg.norm(s_ecef, axis=1, keepdims=True)
+        u = d / np.linalg.norm(d, axis=1, keepdims=True)
+        c = np.clip(np.sum(u * n, axis=1), -1.0, 1.0)
+        e = u - c[:, None] * n
+        ne = np.linalg.norm(e, axis=1, keepdims=True)
+        e = np.divide(e, ne, out=np.zeros_like(e), where=ne > 0)
+        return np.arccos(c), n, e
+
+    def _geometric_from_arrival(self, d: F64, s_ecef: F64, h_m: F64) -> F64:
+        if not self.atmospheric_refraction:
+            return d
+        alpha, n, e = self._nadir_split(d, s_ecef)
+        a = alpha - self._refraction_k(s_ecef, h_m) * np.tan(alpha)
+        return np.cos(a)[:, None] * n + np.sin(a)[:, None] * e
+
+    def _arrival_from_geometric(self, u: F64, s_ecef: F64, h_m: F64) -> F64:
+        if not self.atmospheric_refraction:
+            return u
+        alpha_u, n, e = self._nadir_split(u, s_ecef)
+        k = self._refraction_k(s_ecef, h_m)
+        a = alpha_u
+        for _ in range(4):  # a - k tan(a) = alpha_u; contraction factor k / cos^2 ~ 1e-5
+            a = alpha_u + k * np.tan(a)
+        return np.cos(a)[:, None] * n + np.sin(a)[:, None] * e
 
     # ------------------------------------------------------------------ image -> ground
     def ground_from_image_ecef(self, col: ArrayLike, row: ArrayLike, h_m: ArrayLike) -> F64:
         """Body-fixed points ``(N,3)`` where the lines of sight reach geodetic height ``h_m``; NaN if they miss."""
         c, r, h = as_float_arrays(col, row, h_m)
         pose = self.pose_at_time(self.time_from_row(r))
-        d = np.einsum("nij,nj->ni", pose.ecef_from_camera, self.look_vectors_camera(c))
-        return self._intersect(pose.position_ecef, d, h)
+        return self._intersect(pose.position_ecef, self._rays(c, pose, h), h)
 
     def _intersect(self, s_ecef: F64, d_ecef: F64, h: F64) -> F64:
         ell = self.ellipsoid
@@ -284,9 +379,10 @@ class PushbroomModel:
         """
         c, r = as_float_arrays(col, row)
         pose = self.pose_at_time(self.time_from_row(r))
-        d = np.einsum("nij,nj->ni", pose.ecef_from_camera, self.look_vectors_camera(c))
+        d0 = self._rays(c, pose, np.zeros(c.shape))
 
         def g(h: F64) -> tuple[F64, F64, F64]:
+            d = self._rays(c, pose, h) if self.atmospheric_refraction else d0
             lo, la, _ = geodetic_from_ecef(
                 self._intersect(pose.position_ecef, d, h), self.ellipsoid
             )
@@ -312,10 +408,16 @@ class PushbroomModel:
         return np.where(bad, np.nan, lon), np.where(bad, np.nan, lat), np.where(bad, np.nan, h1)
 
     # ------------------------------------------------------------------ ground -> image
-    def _residual(self, points_ecef: F64, time_s: F64, col_guess: F64 | None) -> tuple[F64, F64]:
-        """Along-track residual ``r(t)`` and column for points ``(N,3)`` at times ``(N,)``."""
+    def _residual(
+        self, points_ecef: F64, points_h_m: F64, time_s: F64, col_guess: F64 | None
+    ) -> tuple[F64, F64]:
+        """Along-track residual ``r(t)`` and column for points ``(N,3)`` (heights ``(N,)``) at times ``(N,)``."""
         pose = self.pose_at_time(time_s)
-        d = np.einsum("nji,nj->ni", pose.ecef_from_camera, points_ecef - pose.position_ecef)
+        arrival = self._arrival_from_geometric(
+            points_ecef - pose.position_ecef, pose.position_ecef, points_h_m
+        )
+        look = self._apparent_from_true(arrival, pose.velocity_ecef)
+        d = np.einsum("nji,nj->ni", pose.ecef_from_camera, look)
         with np.errstate(divide="ignore", invalid="ignore"):
             dz = np.where(d[:, 2] > 0, d[:, 2], np.nan)
             tx, ty = d[:, 0] / dz, d[:, 1] / dz
@@ -330,10 +432,12 @@ class PushbroomModel:
         if p.ndim != 2 or p.shape[1] != 3:
             raise InvalidInputError(f"points_ecef must have shape (N, 3), got {p.shape}")
         n = p.shape[0]
+        p_h = (
+            geodetic_from_ecef(p, self.ellipsoid)[2] if self.atmospheric_refraction else np.zeros(n)
+        )
         e0, e1 = self.ephemeris.time_span_s
-        if isinstance(self.attitude, QuaternionAttitude):
-            a0, a1 = self.attitude.time_span_s
-            e0, e1 = max(e0, a0), min(e1, a1)
+        a0, a1 = self.attitude.time_span_s
+        e0, e1 = max(e0, a0), min(e1, a1)
         i0, i1 = self.image_time_span_s
         # Coarse scan over the image time span (plus a margin within the data) to bracket the root.
         lo, hi = max(e0, i0 - 0.25 * (i1 - i0)), min(e1, i1 + 0.25 * (i1 - i0))
@@ -341,7 +445,7 @@ class PushbroomModel:
         grid = np.linspace(lo, hi, k)
         res = np.empty((k, n))
         for j, tj in enumerate(grid):
-            res[j], _ = self._residual(p, np.full(n, tj), None)
+            res[j], _ = self._residual(p, p_h, np.full(n, tj), None)
         # First sign change per point (r decreases or increases monotonically with t).
         sgn = np.sign(res)
         change = (sgn[:-1] * sgn[1:]) <= 0
@@ -367,7 +471,9 @@ class PushbroomModel:
             with np.errstate(divide="ignore", invalid="ignore"):
                 tn = (ta[idx] * rb[idx] - tb[idx] * ra[idx]) / (rb[idx] - ra[idx])
             tn = np.where(np.isfinite(tn), tn, 0.5 * (ta[idx] + tb[idx]))
-            rn, cn = self._residual(p[idx], tn, col[idx] if np.isfinite(col[idx]).all() else None)
+            rn, cn = self._residual(
+                p[idx], p_h[idx], tn, col[idx] if np.isfinite(col[idx]).all() else None
+            )
             conv = (np.abs(tn - t[idx]) < t_tol) | (rn == 0)
             t[idx], col[idx] = tn, cn
             same = np.sign(rn) == np.sign(rb[idx])
