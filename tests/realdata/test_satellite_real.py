@@ -115,3 +115,42 @@ def test_localisation_across_a_huge_domain_masks_without_warnings(shared_data) -
     e = model.extent()
     inside = ok & (col > e.col_min) & (col < e.col_max)
     assert np.max(np.abs(lo[inside] - lon[inside])) < 1e-9
+
+
+def test_spot6_noisy_table_is_flagged_by_tukey_and_the_good_table_survives(shared_data) -> None:
+    # GCP2 (44 noisy points, ~25 px even after an affine) and GCP3 (8 good points, 2.05 px after
+    # an affine) measure the same SPOT-6 image. Declared image sigma 3 px for all.
+    d = shared_data / "gcp_tables_ikonos_spot6"
+    model = read_rpc(d / "RPC2.XML")
+    rows = []
+    for table in ("GCP2.csv", "GCP3.csv"):
+        with open(d / table, newline="") as fh:
+            rows += [r for r in csv.DictReader(fh) if r["lon_deg"]]
+    ids = tuple(r["name"] for r in rows)
+    n = len(ids)
+    good = np.array([i.startswith("GCP_new") for i in ids])
+    assert good.sum() == 8 and n == 52
+
+    def col(k: str) -> np.ndarray:
+        return np.array([float(r[k]) for r in rows])
+
+    nan = np.full(n, np.nan)
+    pts = GroundPoints(
+        ids, (PointRole.GCP,) * n, col("lon_deg"), col("lat_deg"), col("height_m"), nan, nan
+    )
+    obs = ImageObservations(
+        (model.name,) * n, ids, col("sample_col"), col("line_row"), np.full(n, 3.0)
+    )
+    block = SatelliteBlock((model,), pts, obs)
+    l2 = adjust_satellite(block, SatelliteOptions(robust=RobustLoss.L2), write_back_rpcs=False)
+    tukey = adjust_satellite(
+        block, SatelliteOptions(robust=RobustLoss.TUKEY), write_back_rpcs=False
+    )
+
+    def rms_good(adj) -> float:
+        return float(np.sqrt(np.mean(np.sum(adj.result.residuals_px[good] ** 2, axis=1))))
+
+    assert rms_good(l2) > 15.0  # least squares is dragged off by the noisy table
+    assert tukey.result.outliers[~good].sum() >= 28  # most of the noisy table is flagged
+    assert not tukey.result.outliers[good].any()  # and none of the good points
+    assert rms_good(tukey) <= 3.0
