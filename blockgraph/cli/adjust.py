@@ -6,7 +6,7 @@ from typing import Any
 
 
 def register(sub: Any) -> None:
-    from blockgraph.cli import adjust_satellite
+    from blockgraph.cli import adjust_frame, adjust_satellite
 
     p = sub.add_parser(
         "adjust",
@@ -15,3 +15,4 @@ def register(sub: Any) -> None:
     )
     asub = p.add_subparsers(dest="adjust_kind", metavar="KIND", required=True)
     adjust_satellite.register_adjust(asub)
+    adjust_frame.register_adjust(asub)
