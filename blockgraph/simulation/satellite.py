@@ -23,7 +23,9 @@ Truth and delivery
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -130,7 +132,8 @@ class Zy3BlockSpec:
     Nadir scenes have ``scene_rows`` lines and overlap by ``overlap_rows`` (oblique scenes cover the
     same ground: rows scaled by the GSD ratio). Pass k's centre line is ``k * pass_separation_m``
     east (across track) of the first; all passes start at the same along-track position.
-    ``centre_lon_deg, centre_lat_deg``: centre of the first pass's strip.
+    ``centre_lon_deg, centre_lat_deg``: centre of the first pass's strip. ``strip_products``:
+    also fit one RPC per whole strip (see :meth:`SatelliteBlock.as_strip_products`).
     """
 
     centre_lon_deg: float = 110.0
@@ -158,6 +161,7 @@ class Zy3BlockSpec:
     observations: ObservationSpec = field(default_factory=lambda: ObservationSpec(n_tie=10000))
     fit_n_xy: int = 11
     fit_n_h: int = 5
+    strip_products: bool = True
 
     def __post_init__(self) -> None:
         if not self.scenes_per_pass or min(self.scenes_per_pass) < 1:
@@ -265,7 +269,9 @@ class SatelliteBlock:
 
     ``scenes (I,)``; ``points`` (J) and ``observations`` (K) with truth; ``rpc_bias_col_px,
     rpc_bias_row_px (K,)`` = true projection − delivered RPC projection of the TRUE ground point
-    for each observation; ``corrections`` the perturbation of each strip (name → correction).
+    for each observation; ``corrections`` the perturbation of each strip (name → correction);
+    ``strip_products`` one :class:`SceneTruth` per strip (the whole strip as one image, its RPC
+    fitted to the perturbed strip model), see :meth:`as_strip_products`.
     """
 
     spec: Zy3BlockSpec | Kompsat3aSpec
@@ -277,6 +283,7 @@ class SatelliteBlock:
     rpc_bias_col_px: F64
     rpc_bias_row_px: F64
     corrections: dict[str, PushbroomCorrection]
+    strip_products: tuple[SceneTruth, ...] = ()
 
     def __post_init__(self) -> None:
         k = self.observations.size
@@ -308,10 +315,65 @@ class SatelliteBlock:
         """Image name → strip name (the content of ``strips.csv``)."""
         return {s.name: s.strip for s in self.scenes}
 
+    def as_strip_products(self) -> SatelliteBlock:
+        """The same block delivered as strip products: one image (and RPC) per strip.
+
+        Scene observations move to strip coordinates (``row + first_strip_row``); a point seen
+        in the overlap of two scenes of one strip keeps the observation of the first scene.
+        Points, noise and blunders are the scene block's; the RPC bias is recomputed against the
+        strip RPCs. Raises if the block has no strip products.
+        """
+        if not self.strip_products:
+            raise InvalidInputError("this satellite block has no strip products (single scenes)")
+        strip_index = {p.name: i for i, p in enumerate(self.strip_products)}
+        o = self.observations
+        img = np.array(
+            [strip_index[self.scenes[i].strip] for i in o.image_index.tolist()], dtype=np.int64
+        )
+        shift = np.array(
+            [self.scenes[i].first_strip_row for i in o.image_index.tolist()], dtype=float
+        )
+        key = img * (int(o.point_index.max(initial=0)) + 1) + o.point_index
+        _, first = np.unique(key, return_index=True)
+        k = np.sort(first)
+        moved = SimulatedObservations(
+            img[k], o.point_index[k], o.col_px[k], o.row_px[k] + shift[k], o.col_true_px[k],
+            o.row_true_px[k] + shift[k], o.sigma_px[k], o.blunder_col_px[k], o.blunder_row_px[k],
+        )  # fmt: skip
+        order = np.lexsort((moved.point_index, moved.image_index))
+        moved = moved.select(order)
+        bias_c, bias_r = _rpc_bias(self.strip_products, self.points, moved)
+        return SatelliteBlock(
+            self.spec,
+            self.seed,
+            self.terrain,
+            self.strip_products,
+            self.points,
+            moved,
+            bias_c,
+            bias_r,
+            self.corrections,
+        )
+
 
 # ---------------------------------------------------------------------------------------------
+def _rpc_bias(
+    scenes: Sequence[SceneTruth], points: SimulatedPoints, obs: SimulatedObservations
+) -> tuple[F64, F64]:
+    """RPC bias at each observation: true projection − delivered RPC of the true ground point."""
+    bias_c = np.empty(obs.size)
+    bias_r = np.empty(obs.size)
+    for i, s in enumerate(scenes):
+        k = np.flatnonzero(obs.image_index == i)
+        j = obs.point_index[k]
+        c, r = s.rpc.image_from_ground(points.lon_deg[j], points.lat_deg[j], points.h_m[j])
+        bias_c[k] = obs.col_true_px[k] - c
+        bias_r[k] = obs.row_true_px[k] - r
+    return bias_c, bias_r
+
+
 def _make_scene(name: str, strip: str, pass_index: int, view: SatelliteView, first_row: int, true_model: PushbroomModel,
-                correction: PushbroomCorrection, fit_extent_h: tuple[float, float], h_mean: float, n_xy: int, n_h: int) -> SceneTruth:  # fmt: skip
+                correction: PushbroomCorrection, fit_extent_h: tuple[float, float], h_mean: float, n_xy: int | tuple[int, int], n_h: int) -> SceneTruth:  # fmt: skip
     perturbed = true_model.with_correction(correction)
     e = true_model.extent()
     ext = ImageExtent(e.col_min, e.col_max, e.row_min, e.row_max, fit_extent_h[0], fit_extent_h[1])
@@ -429,15 +491,7 @@ def _assemble(spec: Zy3BlockSpec | Kompsat3aSpec, seed: int, rng: np.random.Gene
             [rng.choice(o.n_gcp, o.gcp_blunder_count, replace=False), blunder_pts]
         )
     obs = add_blunders(obs, blunder_pts, magnitude_px=o.blunder_px, rng=rng)
-    # RPC bias at each observation: true − delivered RPC, at the true ground point.
-    bias_c = np.empty(obs.size)
-    bias_r = np.empty(obs.size)
-    for i, s in enumerate(scenes):
-        k = np.flatnonzero(obs.image_index == i)
-        j = obs.point_index[k]
-        c, r = s.rpc.image_from_ground(points.lon_deg[j], points.lat_deg[j], points.h_m[j])
-        bias_c[k] = obs.col_true_px[k] - c
-        bias_r[k] = obs.row_true_px[k] - r
+    bias_c, bias_r = _rpc_bias(scenes, points, obs)
     return SatelliteBlock(
         spec, seed, terrain, tuple(scenes), points, obs, bias_c, bias_r, corrections
     )
@@ -574,7 +628,28 @@ def simulate_zy3_block(spec: Zy3BlockSpec | None = None, seed: int = 0) -> Satel
                     spec.fit_n_h,
                 )
             )
-    return _assemble(spec, seed, rng, terrain, scenes, corrections)
+    block = _assemble(spec, seed, rng, terrain, scenes, corrections)
+    if not spec.strip_products:
+        return block
+    products = []
+    for k, view, strip, _ in strip_models:
+        n_row_nodes = max(spec.fit_n_xy, int(np.ceil(spec.fit_n_xy * strip.n_rows / strip.n_cols)))
+        products.append(
+            _make_scene(
+                strip.name,
+                strip.name,
+                k,
+                view,
+                0,
+                strip,
+                corrections[strip.name],
+                fit_h,
+                h_mean,
+                (spec.fit_n_xy, n_row_nodes),
+                spec.fit_n_h,
+            )
+        )
+    return dataclasses.replace(block, strip_products=tuple(products))
 
 
 def simulate_kompsat3a_block(spec: Kompsat3aSpec | None = None, seed: int = 0) -> SatelliteBlock:

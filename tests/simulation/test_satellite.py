@@ -236,3 +236,43 @@ def test_invalid_specs() -> None:
         simulate_kompsat3a_block(
             Kompsat3aSpec(observations=ObservationSpec(n_gcp=5, n_check=0, n_tie=10))
         )
+
+
+def test_strip_products_share_the_scene_truth(block: SatelliteBlock) -> None:
+    sb = block.as_strip_products()
+    assert [s.name for s in sb.scenes] == ["zy3_p0_nad", "zy3_p0_fwd", "zy3_p1_nad", "zy3_p1_fwd"]
+    nad1 = sb.scenes[2].true_model
+    assert nad1.n_rows == 3 * (12000 - 400) + 400
+    obs, pts = sb.observations, sb.points
+    for i, s in enumerate(sb.scenes):
+        assert s.fit.check_max_px < 0.01
+        k = np.flatnonzero(obs.image_index == i)
+        j = obs.point_index[k]
+        c, r = s.true_model.image_from_ground(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        np.testing.assert_allclose(obs.col_true_px[k], c, atol=1e-6)
+        np.testing.assert_allclose(obs.row_true_px[k], r, atol=1e-6)
+    key = obs.image_index * pts.size + obs.point_index
+    assert np.unique(key).size == obs.size
+    # Each (strip, point) pair of the scene block survives exactly once.
+    strip_of = np.array(
+        [
+            [p.name for p in sb.scenes].index(block.scenes[i].strip)
+            for i in block.observations.image_index
+        ]
+    )
+    assert np.unique(strip_of * pts.size + block.observations.point_index).size == obs.size
+    # Scene and strip RPCs fit the same perturbed geometry: the same bias at the same ground point.
+    scene_k = {
+        (int(block.observations.point_index[k]), int(strip_of[k])): k
+        for k in range(block.observations.size)
+    }
+    for kk in range(0, obs.size, 7):
+        k = scene_k[(int(obs.point_index[kk]), int(obs.image_index[kk]))]
+        assert abs(sb.rpc_bias_col_px[kk] - block.rpc_bias_col_px[k]) < 1e-4
+        assert abs(sb.rpc_bias_row_px[kk] - block.rpc_bias_row_px[k]) < 1e-4
+    assert sb.observations.is_blunder.sum() <= block.observations.is_blunder.sum()
+
+
+def test_single_scene_block_has_no_strip_products(kompsat: SatelliteBlock) -> None:
+    with pytest.raises(InvalidInputError):
+        kompsat.as_strip_products()
