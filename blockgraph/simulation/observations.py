@@ -243,6 +243,11 @@ class SimulatedObservations:
         return (self.blunder_col_px != 0) | (self.blunder_row_px != 0)
 
     @property
+    def blunder_index(self) -> I64:
+        """Indices ``k`` of the observations that carry a blunder."""
+        return np.flatnonzero(self.is_blunder)
+
+    @property
     def noise_col_px(self) -> F64:
         return self.col_px - self.col_true_px - self.blunder_col_px
 

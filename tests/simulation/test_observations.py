@@ -93,7 +93,7 @@ def test_blunders_one_per_point_and_recorded() -> None:
     obs = observe_points(cams, lon, lat, h, sigma_px=0.5, rng=rng)
     pts = np.unique(obs.point_index)[:50]
     bad = add_blunders(obs, pts, magnitude_px=(10.0, 50.0), rng=rng)
-    assert bad.is_blunder.sum() == 50
+    assert bad.is_blunder.sum() == 50 and bad.blunder_index.size == 50
     assert set(bad.point_index[bad.is_blunder].tolist()) == set(pts.tolist())
     mag = np.hypot(bad.blunder_col_px, bad.blunder_row_px)[bad.is_blunder]
     assert (mag >= 10.0).all() and (mag <= 50.0).all()
