@@ -329,3 +329,88 @@ def test_bad_inputs_raise_named_errors(forward: PushbroomModel) -> None:
     # Points that cannot be imaged give NaN, not an exception.
     c, r = forward.image_from_ground([LON + 90.0, np.nan], [LAT, LAT], [0.0, 0.0])
     assert np.isnan(c).all() and np.isnan(r).all()
+
+
+def test_light_path_corrections_round_trip_and_size(forward: PushbroomModel) -> None:
+    from dataclasses import replace
+
+    rng = np.random.default_rng(8)
+    full = replace(
+        forward,
+        velocity_aberration=True,
+        atmospheric_refraction=True,
+        lever_arm_body_m=np.array([0.5, -0.2, 1.0]),
+    )
+    check_sensor_contract(full, rng, tol_px=1e-6)
+    # Aberration moves the ground point by ~ v/c x slant range (~2.5e-5 x 545 km ~ 14 m).
+    col, row = np.array([2999.5]), np.array([4499.5])
+    p0 = forward.ground_from_image_ecef(col, row, [0.0])
+    pa = replace(forward, velocity_aberration=True).ground_from_image_ecef(col, row, [0.0])
+    assert 10.0 < np.linalg.norm(pa - p0) < 18.0
+    # Refraction at 22 deg off nadir: K tan(alpha) x slant / cos(incidence) ~ 1 m, towards nadir.
+    pr = replace(forward, atmospheric_refraction=True).ground_from_image_ecef(col, row, [0.0])
+    s = forward.camera_position_ecef(row)[0]
+    shift = np.linalg.norm(pr - p0)
+    assert 0.5 < shift < 2.0
+    nadir_ground = s * (6371e3 / np.linalg.norm(s))
+    assert np.linalg.norm(pr - nadir_ground) < np.linalg.norm(p0 - nadir_ground)
+
+
+def test_projection_jacobian_matches_finite_differences(forward: PushbroomModel) -> None:
+    from dataclasses import replace
+
+    rng = np.random.default_rng(9)
+    for m in (forward, replace(forward, velocity_aberration=True, atmospheric_refraction=True)):
+        col, row = rng.uniform(0, 6000, 100), rng.uniform(0, 9000, 100)
+        h = rng.uniform(0, 2000, 100)
+        lon, lat = m.ground_from_image(col, row, h)
+        proj = m.project(lon, lat, h, jacobian=True)
+        assert proj.valid.all() and np.abs(proj.col - col).max() < 1e-6
+        steps = (2e-6, 2e-6, 0.5)
+        num = np.empty((100, 2, 3))
+        for k, dk in enumerate(steps):
+            d = [np.zeros(100), np.zeros(100), np.zeros(100)]
+            d[k][:] = dk
+            a = m.project(lon + d[0], lat + d[1], h + d[2])
+            b = m.project(lon - d[0], lat - d[1], h - d[2])
+            num[:, 0, k] = (a.col - b.col) / (2 * dk)
+            num[:, 1, k] = (a.row - b.row) / (2 * dk)
+        scale = np.abs(num).max(axis=(0, 2), keepdims=True)  # per image axis
+        assert (np.abs(proj.jac_geodetic - num) / scale).max() < 1e-5
+
+
+def test_polynomial_quaternion_attitude(forward: PushbroomModel) -> None:
+    from dataclasses import replace
+
+    from blockgraph.sensors.pushbroom import PolynomialQuaternionAttitude
+
+    # Fit a cubic through the orbital attitude's quaternions and use it instead.
+    t0, t1 = forward.image_time_span_s
+    ts = np.linspace(t0 - 1, t1 + 1, 50)
+    q = quaternion_from_rotation(forward.attitude.ecef_from_body(ts, forward.ephemeris))
+    q *= np.sign(q[:, :1])
+    tm, sc = 0.5 * (t0 + t1), 0.5 * (t1 - t0)
+    coeffs = np.stack(
+        [np.polynomial.polynomial.polyfit((ts - tm) / sc, q[:, k], 3) for k in range(4)]
+    )
+    att = PolynomialQuaternionAttitude(coeffs, tm, sc, (t0 - 1, t1 + 1))
+    m = replace(forward, attitude=att)
+    check_sensor_contract(m, np.random.default_rng(10))
+    lon, lat = forward.ground_from_image([100.0, 5000.0], [100.0, 8000.0], [0.0, 0.0])
+    c, r = m.image_from_ground(lon, lat, [0.0, 0.0])
+    assert np.hypot(c - [100.0, 5000.0], r - [100.0, 8000.0]).max() < 0.05
+    with pytest.raises(InvalidInputError, match="norm"):
+        PolynomialQuaternionAttitude(coeffs * 1.1, tm, sc, (t0, t1))
+    assert np.isnan(att.ecef_from_body([t1 + 5.0])).all()
+
+
+def test_attitude_drift_correction_grows_with_time(forward: PushbroomModel) -> None:
+    corr = forward.identity_correction(attitude_order=1)
+    drift = corr.with_vector(np.r_[0.0, 0.0, 0.0, 5e-6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # roll drift
+    m = forward.with_correction(drift)
+    rows = np.array([0.0, 4499.5, 8999.0])
+    lon, lat = forward.ground_from_image(np.full(3, 2999.5), rows, np.zeros(3))
+    c, _ = m.image_from_ground(lon, lat, np.zeros(3))
+    dc = c - 2999.5
+    # tau = -1, 0, +1 at the first, middle, last rows: shifts antisymmetric, zero in the middle.
+    assert abs(dc[1]) < 1e-3 and dc[0] < -0.5 and dc[2] > 0.5 and abs(dc[0] + dc[2]) < 0.05

@@ -98,8 +98,9 @@ class _Isd:
         return True
 
     def array(self, key: str, shape_tail: tuple[int, ...] = ()) -> np.ndarray:
+        raw = self.get(key)
         try:
-            a = np.asarray(self.get(key), dtype=float)
+            a = np.asarray(raw, dtype=float)
         except (TypeError, ValueError):
             raise FileFormatError("expected numbers", path=self.path, field=key) from None
         if (
@@ -166,6 +167,12 @@ def _remove_distortion(isd: _Isd, x: np.ndarray, y: np.ndarray) -> tuple[np.ndar
             "expected exactly one distortion model", path=isd.path, field="optical_distortion"
         )
     (kind,) = dist
+    if kind not in ("radial", "lrolrocnac"):
+        raise FileFormatError(
+            f"distortion model {kind!r} is not supported (radial, lrolrocnac)",
+            path=isd.path,
+            field="optical_distortion",
+        )
     coeffs = isd.array(f"optical_distortion.{kind}.coefficients")
     if kind == "radial":
         k = np.zeros(3)
@@ -173,19 +180,13 @@ def _remove_distortion(isd: _Isd, x: np.ndarray, y: np.ndarray) -> tuple[np.ndar
         rr = x * x + y * y
         dr = k[0] + rr * (k[1] + rr * k[2])
         return x * (1.0 - dr), y * (1.0 - dr)
-    if kind == "lrolrocnac":
-        if coeffs.size != 1:
-            raise FileFormatError(
-                f"lrolrocnac needs 1 coefficient, got {coeffs.size}",
-                path=isd.path,
-                field=f"optical_distortion.{kind}.coefficients",
-            )
-        return x, y / (1.0 + coeffs[0] * y * y)
-    raise FileFormatError(
-        f"distortion model {kind!r} is not supported (radial, lrolrocnac)",
-        path=isd.path,
-        field="optical_distortion",
-    )
+    if coeffs.size != 1:  # lrolrocnac
+        raise FileFormatError(
+            f"lrolrocnac needs 1 coefficient, got {coeffs.size}",
+            path=isd.path,
+            field=f"optical_distortion.{kind}.coefficients",
+        )
+    return x, y / (1.0 + coeffs[0] * y * y)
 
 
 def read_usgscsm_isd(path: str | Path) -> PushbroomModel:

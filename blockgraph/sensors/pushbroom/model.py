@@ -39,8 +39,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import InvalidInputError
 from blockgraph.frames.dem import HeightSurface
-from blockgraph.frames.geodesy import WGS84, Ellipsoid, ecef_from_geodetic, geodetic_from_ecef
+from blockgraph.frames.geodesy import (
+    WGS84,
+    Ellipsoid,
+    ecef_from_geodetic,
+    geodetic_from_ecef,
+    jacobian_ecef_from_geodetic,
+)
 from blockgraph.sensors.base import ImageExtent, as_float_arrays
+from blockgraph.sensors.pushbroom import projection
 from blockgraph.sensors.pushbroom.attitude import (
     OrbitalAttitude,
     PolynomialQuaternionAttitude,
@@ -53,18 +60,21 @@ from blockgraph.sensors.pushbroom.detector import (
     LinearArrayDetector,
     LookAnglePolynomialDetector,
     LookAngleTableDetector,
-    col_from_tan_across,
 )
 from blockgraph.sensors.pushbroom.ephemeris import Ephemeris
+from blockgraph.sensors.pushbroom.lightpath import (
+    apparent_from_true,
+    arrival_from_geometric,
+    geometric_from_arrival,
+    true_from_apparent,
+)
 from blockgraph.sensors.pushbroom.time import LinearLineTime, TabulatedLineTime
 
 F64 = NDArray[np.float64]
 DEG = np.pi / 180.0
 
-__all__ = ["PushbroomModel", "CameraPose"]
+__all__ = ["PushbroomModel", "CameraPose", "PushbroomProjection"]
 
-_ROW_TOL = 1e-9  # convergence of image_from_ground, in rows
-_C_M_S = 299792458.0  # speed of light
 _DETECTORS = (LinearArrayDetector, LookAnglePolynomialDetector, LookAngleTableDetector)
 
 
@@ -76,6 +86,17 @@ class CameraPose:
     position_ecef: F64
     ecef_from_camera: F64
     velocity_ecef: F64
+
+
+@dataclass(frozen=True)
+class PushbroomProjection:
+    """Result of :meth:`PushbroomModel.project` for N points: ``col``, ``row`` ``(N,)``, ``valid``
+    ``(N,)`` and, if asked, ``jac_geodetic (N,2,3)`` (rows col,row; columns lon_deg, lat_deg, h_m)."""
+
+    col: F64
+    row: F64
+    valid: NDArray[np.bool_]
+    jac_geodetic: F64 | None = None
 
 
 @dataclass(frozen=True)
@@ -271,63 +292,26 @@ class PushbroomModel:
         arrival = self._true_from_apparent(look, pose.velocity_ecef)
         return self._geometric_from_arrival(arrival, pose.position_ecef, h_m)
 
-    # ------------------------------------------------------------------ aberration
+    # ------------------------------------------------------------------ light path
     def _true_from_apparent(self, look_ecef: F64, velocity_ecef: F64) -> F64:
-        """Geometric ray directions ``u`` of apparent (detector) directions ``L``: ``L = normalise(u + v/c)``.
-
-        Exact inverse of :meth:`_apparent_from_true`; identity unless ``velocity_aberration``.
-        """
         if not self.velocity_aberration:
             return look_ecef
-        beta = velocity_ecef / _C_M_S
-        lb = np.sum(look_ecef * beta, axis=1)
-        s = lb + np.sqrt(lb * lb - np.sum(beta * beta, axis=1) + 1.0)
-        return s[:, None] * look_ecef - beta
+        return true_from_apparent(look_ecef, velocity_ecef)
 
     def _apparent_from_true(self, ray_ecef: F64, velocity_ecef: F64) -> F64:
         if not self.velocity_aberration:
             return ray_ecef
-        u = ray_ecef / np.linalg.norm(ray_ecef, axis=1, keepdims=True)
-        a = u + velocity_ecef / _C_M_S
-        return a / np.linalg.norm(a, axis=1, keepdims=True)
-
-    # ------------------------------------------------------------------ refraction
-    def _refraction_k(self, s_ecef: F64, h_m: F64) -> F64:
-        """Saastamoinen's refraction constant (rad) for sensor positions ``(N,3)`` and target heights ``(N,)``."""
-        _, _, cam_h = geodetic_from_ecef(s_ecef, self.ellipsoid)
-        big_h, small_h = cam_h / 1000.0, np.asarray(h_m, dtype=float) / 1000.0
-        dh = big_h - small_h
-        p1 = (2335.0 / dh) * (1.0 - 0.02257 * small_h) ** 5.256
-        p2 = 0.8540 ** (big_h - 11.0) * (82.2 - 521.0 / dh)
-        return (p1 - p2) * 1e-6
-
-    @staticmethod
-    def _nadir_split(d: F64, s_ecef: F64) -> tuple[F64, F64, F64]:
-        """Off-nadir angle ``(N,)``, nadir unit ``(N,3)`` and in-plane unit ``(N,3)`` of rays ``d``."""
-        n = -s_ecef / np.linalg.norm(s_ecef, axis=1, keepdims=True)
-        u = d / np.linalg.norm(d, axis=1, keepdims=True)
-        c = np.clip(np.sum(u * n, axis=1), -1.0, 1.0)
-        e = u - c[:, None] * n
-        ne = np.linalg.norm(e, axis=1, keepdims=True)
-        e = np.divide(e, ne, out=np.zeros_like(e), where=ne > 0)
-        return np.arccos(c), n, e
+        return apparent_from_true(ray_ecef, velocity_ecef)
 
     def _geometric_from_arrival(self, d: F64, s_ecef: F64, h_m: F64) -> F64:
         if not self.atmospheric_refraction:
             return d
-        alpha, n, e = self._nadir_split(d, s_ecef)
-        a = alpha - self._refraction_k(s_ecef, h_m) * np.tan(alpha)
-        return np.cos(a)[:, None] * n + np.sin(a)[:, None] * e
+        return geometric_from_arrival(d, s_ecef, h_m, self.ellipsoid)
 
     def _arrival_from_geometric(self, u: F64, s_ecef: F64, h_m: F64) -> F64:
         if not self.atmospheric_refraction:
             return u
-        alpha_u, n, e = self._nadir_split(u, s_ecef)
-        k = self._refraction_k(s_ecef, h_m)
-        a = alpha_u
-        for _ in range(4):  # a - k tan(a) = alpha_u; contraction factor k / cos^2 ~ 1e-5
-            a = alpha_u + k * np.tan(a)
-        return np.cos(a)[:, None] * n + np.sin(a)[:, None] * e
+        return arrival_from_geometric(u, s_ecef, h_m, self.ellipsoid)
 
     # ------------------------------------------------------------------ image -> ground
     def ground_from_image_ecef(self, col: ArrayLike, row: ArrayLike, h_m: ArrayLike) -> F64:
@@ -408,92 +392,36 @@ class PushbroomModel:
         return np.where(bad, np.nan, lon), np.where(bad, np.nan, lat), np.where(bad, np.nan, h1)
 
     # ------------------------------------------------------------------ ground -> image
-    def _residual(
-        self, points_ecef: F64, points_h_m: F64, time_s: F64, col_guess: F64 | None
-    ) -> tuple[F64, F64]:
-        """Along-track residual ``r(t)`` and column for points ``(N,3)`` (heights ``(N,)``) at times ``(N,)``."""
-        pose = self.pose_at_time(time_s)
-        arrival = self._arrival_from_geometric(
-            points_ecef - pose.position_ecef, pose.position_ecef, points_h_m
-        )
-        look = self._apparent_from_true(arrival, pose.velocity_ecef)
-        d = np.einsum("nji,nj->ni", pose.ecef_from_camera, look)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dz = np.where(d[:, 2] > 0, d[:, 2], np.nan)
-            tx, ty = d[:, 0] / dz, d[:, 1] / dz
-        scale = 1.0 + self.correction.look_angle_scale
-        col = col_from_tan_across(self.detector, ty, scale, col_guess)
-        ta, _, _, _ = self.detector.tangents(col)
-        return tx - scale * ta, col
-
     def image_from_ecef(self, points_ecef: ArrayLike) -> tuple[F64, F64]:
-        """Project body-fixed points ``(N,3)`` (m); returns ``(col, row)``, NaN where no solution."""
-        p = np.atleast_2d(np.asarray(points_ecef, dtype=float))
-        if p.ndim != 2 or p.shape[1] != 3:
-            raise InvalidInputError(f"points_ecef must have shape (N, 3), got {p.shape}")
-        n = p.shape[0]
-        p_h = (
-            geodetic_from_ecef(p, self.ellipsoid)[2] if self.atmospheric_refraction else np.zeros(n)
-        )
-        e0, e1 = self.ephemeris.time_span_s
-        a0, a1 = self.attitude.time_span_s
-        e0, e1 = max(e0, a0), min(e1, a1)
-        i0, i1 = self.image_time_span_s
-        # Coarse scan over the image time span (plus a margin within the data) to bracket the root.
-        lo, hi = max(e0, i0 - 0.25 * (i1 - i0)), min(e1, i1 + 0.25 * (i1 - i0))
-        k = int(np.clip((hi - lo) / 0.5, 8, 64)) + 1
-        grid = np.linspace(lo, hi, k)
-        res = np.empty((k, n))
-        for j, tj in enumerate(grid):
-            res[j], _ = self._residual(p, p_h, np.full(n, tj), None)
-        # First sign change per point (r decreases or increases monotonically with t).
-        sgn = np.sign(res)
-        change = (sgn[:-1] * sgn[1:]) <= 0
-        change &= np.isfinite(res[:-1]) & np.isfinite(res[1:])
-        has = change.any(axis=0)
-        j0 = np.argmax(change, axis=0)
-        ta = np.where(has, grid[j0], np.nan)
-        tb = np.where(has, grid[np.minimum(j0 + 1, k - 1)], np.nan)
-        ra = np.where(has, res[j0, np.arange(n)], np.nan)
-        rb = np.where(has, res[np.minimum(j0 + 1, k - 1), np.arange(n)], np.nan)
-        # Safeguarded secant (Illinois regula falsi keeps the bracket).
-        t_tol = _ROW_TOL * float(
-            np.min(self.line_time.line_period_at(np.array([0.0, self.n_rows - 1.0])))
-        )
-        col = np.full(n, np.nan)
-        t = np.where(np.abs(ra) < np.abs(rb), ta, tb)
-        active = has.copy()
-        side = np.zeros(n)
-        for _ in range(60):
-            if not active.any():
-                break
-            idx = np.flatnonzero(active)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tn = (ta[idx] * rb[idx] - tb[idx] * ra[idx]) / (rb[idx] - ra[idx])
-            tn = np.where(np.isfinite(tn), tn, 0.5 * (ta[idx] + tb[idx]))
-            rn, cn = self._residual(
-                p[idx], p_h[idx], tn, col[idx] if np.isfinite(col[idx]).all() else None
-            )
-            conv = (np.abs(tn - t[idx]) < t_tol) | (rn == 0)
-            t[idx], col[idx] = tn, cn
-            same = np.sign(rn) == np.sign(rb[idx])
-            # replace b when same sign as b, else a; Illinois: halve the kept end's residual
-            ta_i, tb_i, ra_i, rb_i, side_i = ta[idx], tb[idx], ra[idx], rb[idx], side[idx]
-            tb_i = np.where(same, tn, tb_i)
-            rb_i = np.where(same, rn, rb_i)
-            ra_i = np.where(same & (side_i == 1), 0.5 * ra_i, ra_i)
-            ta_i = np.where(~same, tn, ta_i)
-            ra_i = np.where(~same, rn, ra_i)
-            rb_i = np.where(~same & (side_i == -1), 0.5 * rb_i, rb_i)
-            side_i = np.where(same, 1.0, -1.0)
-            ta[idx], tb[idx], ra[idx], rb[idx], side[idx] = ta_i, tb_i, ra_i, rb_i, side_i
-            bad = ~np.isfinite(rn)
-            active[idx] = ~(conv | bad)
-            t[idx[bad]] = np.nan
-        t[active] = np.nan  # not converged
-        row = np.atleast_1d(self.line_time.row_from_time(t))
-        col = np.where(np.isfinite(row), col, np.nan)
-        return col, row
+        """Project body-fixed points ``(N,3)`` (m); returns ``(col, row)``, NaN where no solution.
+
+        See :mod:`blockgraph.sensors.pushbroom.projection` for the line-time solve.
+        """
+        return projection.image_from_ecef(self, points_ecef)
+
+    def jacobian_image_from_ecef(
+        self, points_ecef: ArrayLike, col: ArrayLike, row: ArrayLike
+    ) -> F64:
+        """d(col, row)/d(points_ecef) ``(N,2,3)`` (px/m) at projected points (see :mod:`.projection`)."""
+        return projection.jacobian_image_from_ecef(self, points_ecef, col, row)
+
+    def project(
+        self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike, jacobian: bool = False
+    ) -> PushbroomProjection:
+        """Project N ground points; with ``jacobian=True`` also d(col,row)/d(lon_deg, lat_deg, h_m) ``(N,2,3)``."""
+        lon, lat, h = as_float_arrays(lon_deg, lat_deg, h_m)
+        pts = ecef_from_geodetic(lon, lat, h, self.ellipsoid)
+        col, row = self.image_from_ecef(pts)
+        valid = np.isfinite(col) & np.isfinite(row)
+        jac = None
+        if jacobian:
+            jac = np.full((lon.size, 2, 3), np.nan)
+            if valid.any():
+                j_ecef = self.jacobian_image_from_ecef(pts[valid], col[valid], row[valid])
+                jac[valid] = j_ecef @ jacobian_ecef_from_geodetic(
+                    lon[valid], lat[valid], h[valid], self.ellipsoid
+                )
+        return PushbroomProjection(col, row, valid, jac)
 
     def image_from_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
