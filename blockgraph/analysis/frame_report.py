@@ -50,7 +50,8 @@ class FrameAccuracy:
     """Errors at surveyed points (GCPs and check points), indices into the block.
 
     ``points (P,)`` point indices j; ``d_enu (P, 3)`` intersected − surveyed (dH NaN for
-    single-ray points); ``n_rays (P,)``. ``obs (M,)`` observation indices k of these points and
+    single-ray points); ``n_rays (P,)`` rays used after dropping outlying rays of ≥ 3-ray points
+    (``rejected_obs``). ``obs (M,)`` observation indices k of these points and
     ``obs_residual_px (M, 2)`` measured − projection of the surveyed point.
     """
 
@@ -62,6 +63,7 @@ class FrameAccuracy:
     checkpoints: AccuracySummary
     gcps: AccuracySummary
     check_table: CheckTable
+    rejected_obs: NDArray[np.bool_]  # (K,) control observations dropped by the robust intersection
 
 
 def _rms(a: F64) -> float:
@@ -92,19 +94,31 @@ def _summary(d: F64, res_px: F64, n_obs: int) -> AccuracySummary:
 def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
     """Check-point and GCP accuracy of an adjustment (see the module docstring)."""
     b = result.block
-    ctrl = np.flatnonzero(b.control_mask)
-    k_ctrl = np.flatnonzero(b.control_mask[b.obs_point])
+    n_obs = np.bincount(b.obs_point, minlength=b.n_points)
+    ctrl = np.flatnonzero(b.control_mask & (n_obs > 0))
+    k_ctrl = np.flatnonzero(np.isin(b.obs_point, ctrl))
+    rot, cen, cams = result.world_from_cam_rotation, result.centre_enu, result.cameras
     # Image residuals at the surveyed coordinates.
     surveyed = np.where(np.isfinite(b.control_enu), b.control_enu, np.nan)
-    res_px, _, _ = evaluate_block(
-        b, result.world_from_cam_rotation, result.centre_enu, surveyed, result.cameras
-    )
+    res_px, _, _ = evaluate_block(b, rot, cen, surveyed, cams)
     use = np.zeros(b.obs_image.size, bool)
     use[k_ctrl] = True
     use &= ~result.obs_outlier
-    pts, n_rays = triangulate_points(
-        b, result.world_from_cam_rotation, result.centre_enu, result.cameras, use
-    )
+    # Robust intersection: drop the worst ray of a >= 3-ray point while it is an outlier.
+    rejected = np.zeros(b.obs_image.size, bool)
+    thr = result.options.outlier_threshold
+    for _ in range(10):
+        pts, n_rays = triangulate_points(b, rot, cen, cams, use)
+        fit, _, _ = evaluate_block(b, rot, cen, pts, cams)
+        norm = np.linalg.norm(fit, axis=1) / b.obs_sigma_px
+        cand = use & (n_rays[b.obs_point] >= 3) & ~(norm <= thr)
+        if not cand.any():
+            break
+        for j in np.unique(b.obs_point[cand]).tolist():
+            ks = np.flatnonzero(cand & (b.obs_point == j))
+            worst = ks[np.argmax(norm[ks])]
+            use[worst] = False
+            rejected[worst] = True
     est = pts[ctrl].copy()
     # Single-ray points: intersect with the plane at the surveyed height.
     single = np.flatnonzero(n_rays[ctrl] == 1)
@@ -152,6 +166,7 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
         summaries[PointRole.CHECK],
         summaries[PointRole.GCP],
         table,
+        rejected,
     )
 
 
@@ -216,6 +231,14 @@ def frame_report_dict(
     outliers += [
         {"image": None, "point": b.point_names[j], "kind": "gcp"}
         for j in np.flatnonzero(result.gcp_outlier)
+    ]
+    outliers += [
+        {
+            "image": b.image_names[b.obs_image[k]],
+            "point": b.point_names[b.obs_point[k]],
+            "kind": "intersection",
+        }
+        for k in np.flatnonzero(accuracy.rejected_obs & ~result.obs_outlier)
     ]
     k_tie = used & b.tie_mask[b.obs_point]
     n_used = int(result.obs_used.sum())

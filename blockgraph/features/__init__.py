@@ -1,0 +1,1 @@
+"""Automatic tie points for frame cameras (OpenCV): SIFT, matching, tracks, initialisation."""

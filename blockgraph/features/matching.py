@@ -1,0 +1,189 @@
+"""Pairwise matching: ratio test, mutual check, geometric verification, sub-pixel refinement.
+
+* candidate pairs from GPS proximity (:func:`pairs_from_positions`) or all pairs;
+* nearest neighbours with OpenCV's FLANN (KD-trees), Lowe's ratio test and a mutual-consistency
+  check;
+* geometric verification: the essential matrix (RANSAC, with known intrinsics) or the
+  fundamental matrix (LMedS, as in the seed paper, or RANSAC);
+* optional sub-pixel refinement of the second point by normalised cross-correlation in a small
+  window with a parabolic peak fit (:func:`refine_subpixel`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import InvalidInputError
+from blockgraph.features.sift import Features
+
+__all__ = [
+    "Verification",
+    "PairMatches",
+    "pairs_from_positions",
+    "match_descriptors",
+    "verify_pair",
+    "refine_subpixel",
+]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+class Verification(Enum):
+    """Geometric model for verification."""
+
+    ESSENTIAL_RANSAC = "essential-ransac"
+    FUNDAMENTAL_LMEDS = "fundamental-lmeds"
+    FUNDAMENTAL_RANSAC = "fundamental-ransac"
+
+
+@dataclass(frozen=True)
+class PairMatches:
+    """Verified matches between images ``i < i2``: keypoint indices ``idx (M, 2)``, refined
+    ``uv2_px (M, 2)`` (second image), and the verifying model ``(3, 3)``."""
+
+    i: int
+    i2: int
+    idx: I64
+    uv2_px: F64
+    model: F64
+
+
+def pairs_from_positions(
+    positions: F64, k: int = 8, max_distance_m: float | None = None
+) -> list[tuple[int, int]]:
+    """Pairs ``(i, i2)``, ``i < i2``, of each image with its ``k`` nearest neighbours by position
+    ``(I, 3)``; NaN rows pair with everything."""
+    p = np.asarray(positions, float)
+    n = len(p)
+    ok = np.isfinite(p).all(axis=1)
+    pairs: set[tuple[int, int]] = set()
+    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+    for i in range(n):
+        if not ok[i]:
+            pairs.update((min(i, q), max(i, q)) for q in range(n) if q != i)
+            continue
+        order = [q for q in np.argsort(d[i]) if q != i and ok[q]]
+        for q in order[:k]:
+            if max_distance_m is None or d[i, q] <= max_distance_m:
+                pairs.add((min(i, int(q)), max(i, int(q))))
+    return sorted(pairs)
+
+
+def match_descriptors(a: Features, b: Features, ratio: float = 0.8, mutual: bool = True) -> I64:
+    """Indices ``(M, 2)`` of ratio-test (and mutually consistent) nearest-neighbour matches."""
+    if not 0 < ratio < 1:
+        raise InvalidInputError(f"ratio must be in (0, 1), got {ratio}")
+    if len(a) < 2 or len(b) < 2:
+        return np.zeros((0, 2), np.int64)
+    flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
+    ab = flann.knnMatch(a.descriptors, b.descriptors, k=2)
+    fwd = np.array(
+        [
+            [m[0].queryIdx, m[0].trainIdx]
+            for m in ab
+            if len(m) == 2 and m[0].distance < ratio * m[1].distance
+        ],
+        np.int64,
+    ).reshape(-1, 2)
+    if not mutual or not len(fwd):
+        return fwd
+    ba = flann.knnMatch(b.descriptors, a.descriptors, k=1)
+    back = np.full(len(b), -1, np.int64)
+    for m in ba:
+        if m:
+            back[m[0].queryIdx] = m[0].trainIdx
+    return fwd[back[fwd[:, 1]] == fwd[:, 0]]
+
+
+def verify_pair(
+    uv1_px: F64,
+    uv2_px: F64,
+    method: Verification = Verification.ESSENTIAL_RANSAC,
+    camera_matrix1: F64 | None = None,
+    camera_matrix2: F64 | None = None,
+    threshold_px: float = 2.0,
+    confidence: float = 0.999,
+) -> tuple[NDArray[np.bool_], F64]:
+    """Inlier mask ``(M,)`` and the 3×3 model. Essential verification works in normalised
+    coordinates (pixels undistorted only by ``K``; pass undistorted pixels for strong lenses)."""
+    m = len(uv1_px)
+    if m < 8:
+        return np.zeros(m, bool), np.full((3, 3), np.nan)
+    if method is Verification.ESSENTIAL_RANSAC:
+        if camera_matrix1 is None or camera_matrix2 is None:
+            raise InvalidInputError("essential-matrix verification needs both camera matrices")
+        n1 = cv2.undistortPoints(uv1_px.reshape(-1, 1, 2), camera_matrix1, None).reshape(-1, 2)
+        n2 = cv2.undistortPoints(uv2_px.reshape(-1, 1, 2), camera_matrix2, None).reshape(-1, 2)
+        f = 0.5 * (camera_matrix1[0, 0] + camera_matrix2[0, 0])
+        e, mask = cv2.findEssentialMat(n1, n2, np.eye(3), cv2.RANSAC, confidence, threshold_px / f)
+        if e is None or e.shape != (3, 3):
+            return np.zeros(m, bool), np.full((3, 3), np.nan)
+        return mask.reshape(-1).astype(bool), e
+    flag = cv2.FM_LMEDS if method is Verification.FUNDAMENTAL_LMEDS else cv2.FM_RANSAC
+    f_mat, mask = cv2.findFundamentalMat(uv1_px, uv2_px, flag, threshold_px, confidence)
+    if f_mat is None or f_mat.shape != (3, 3) or mask is None:
+        return np.zeros(m, bool), np.full((3, 3), np.nan)
+    inl = mask.reshape(-1).astype(bool)
+    if method is Verification.FUNDAMENTAL_LMEDS:
+        # LMedS keeps no threshold: apply one on the Sampson distance.
+        x1 = np.column_stack([uv1_px, np.ones(m)])
+        x2 = np.column_stack([uv2_px, np.ones(m)])
+        fx1 = x1 @ f_mat.T
+        ftx2 = x2 @ f_mat
+        num = np.einsum("ij,ij->i", x2, fx1) ** 2
+        den = fx1[:, 0] ** 2 + fx1[:, 1] ** 2 + ftx2[:, 0] ** 2 + ftx2[:, 1] ** 2
+        inl = num / np.maximum(den, 1e-300) < threshold_px**2
+    return inl, f_mat
+
+
+def refine_subpixel(
+    gray1: NDArray[np.uint8],
+    gray2: NDArray[np.uint8],
+    uv1_px: F64,
+    uv2_px: F64,
+    half_window_px: int = 7,
+    search_px: int = 2,
+    min_ncc: float = 0.7,
+) -> tuple[F64, NDArray[np.bool_]]:
+    """Refine ``uv2_px (M, 2)`` to sub-pixel precision by NCC of a ``(2w+1)²`` template around
+    ``uv1_px`` over ±``search_px``, with a parabolic fit of the peak; returns the refined
+    points and a mask of refinements accepted (NCC ≥ ``min_ncc`` and peak inside the search)."""
+    w, s = half_window_px, search_px
+    out = uv2_px.copy()
+    ok = np.zeros(len(uv1_px), bool)
+    h1, w1 = gray1.shape
+    h2, w2 = gray2.shape
+    for q, ((c1, r1), (c2, r2)) in enumerate(zip(uv1_px, uv2_px, strict=True)):
+        ci1, ri1, ci2, ri2 = round(c1), round(r1), round(c2), round(r2)
+        if not (
+            w <= ci1 < w1 - w
+            and w <= ri1 < h1 - w
+            and w + s <= ci2 < w2 - w - s
+            and w + s <= ri2 < h2 - w - s
+        ):
+            continue
+        tpl = gray1[ri1 - w : ri1 + w + 1, ci1 - w : ci1 + w + 1]
+        if tpl.std() < 2.0:
+            continue
+        win = gray2[ri2 - w - s : ri2 + w + s + 1, ci2 - w - s : ci2 + w + s + 1]
+        ncc = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
+        _, peak, _, (px, py) = cv2.minMaxLoc(ncc)
+        if peak < min_ncc or not (0 < px < 2 * s and 0 < py < 2 * s):
+            continue
+
+        def vertex(a: float, b: float, c: float) -> float:
+            den = a - 2 * b + c
+            return 0.0 if abs(den) < 1e-12 else 0.5 * (a - c) / den
+
+        dx = vertex(ncc[py, px - 1], ncc[py, px], ncc[py, px + 1])
+        dy = vertex(ncc[py - 1, px], ncc[py, px], ncc[py + 1, px])
+        # The template centre sits at integer (ci1, ri1); carry the fractional part of uv1.
+        out[q] = [ci2 - s + px + dx + (c1 - ci1), ri2 - s + py + dy + (r1 - ri1)]
+        ok[q] = True
+    return out, ok

@@ -1,0 +1,75 @@
+"""SIFT keypoints and descriptors (OpenCV), in the internal pixel convention.
+
+OpenCV keypoint coordinates put the first pixel centre at (0, 0) — the internal convention — so
+no offset is applied; only the optional down-scaling for speed is undone
+(``uv = (uv_small + 0.5) · s − 0.5``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.errors import FileFormatError, InvalidInputError
+
+__all__ = ["Features", "read_gray", "detect_sift"]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Features:
+    """Keypoints of one image: ``uv_px (N, 2)`` (internal convention, full resolution),
+    ``scale_px (N,)`` (SIFT size), ``descriptors (N, 128)`` float32 (RootSIFT-normalised)."""
+
+    name: str
+    width_px: int
+    height_px: int
+    uv_px: F64
+    scale_px: F64
+    descriptors: NDArray[np.float32]
+
+    def __len__(self) -> int:
+        return len(self.uv_px)
+
+
+def read_gray(path: str | Path) -> NDArray[np.uint8]:
+    """The image as 8-bit grey (raises :class:`FileFormatError` if OpenCV cannot read it)."""
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise FileFormatError("OpenCV cannot read this image", path=path)
+    return img
+
+
+def detect_sift(
+    gray: NDArray[np.uint8],
+    name: str = "",
+    max_features: int = 8000,
+    max_size_px: int = 2400,
+    root_sift: bool = True,
+) -> Features:
+    """SIFT on ``gray`` (down-scaled so that its larger side is ≤ ``max_size_px``)."""
+    if gray.ndim != 2:
+        raise InvalidInputError(f"detect_sift expects a 2-D grey image, got shape {gray.shape}")
+    h, w = gray.shape
+    s = max(1.0, max(h, w) / float(max_size_px))
+    small = (
+        cv2.resize(gray, (round(w / s), round(h / s)), interpolation=cv2.INTER_AREA)
+        if s > 1
+        else gray
+    )
+    sift = cv2.SIFT_create(nfeatures=max_features)
+    kps, desc = sift.detectAndCompute(small, None)
+    if desc is None or not kps:
+        return Features(name, w, h, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 128), np.float32))
+    uv = (np.array([k.pt for k in kps], float) + 0.5) * s - 0.5
+    size = np.array([k.size for k in kps], float) * s
+    d = desc.astype(np.float32)
+    if root_sift:  # Arandjelović & Zisserman: L1-normalise, square root (Hellinger kernel)
+        d /= np.maximum(d.sum(axis=1, keepdims=True), 1e-12)
+        d = np.sqrt(d)
+    return Features(name, w, h, uv, size, d)
