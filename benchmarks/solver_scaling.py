@@ -66,9 +66,10 @@ def _peak_mib() -> float:
 
 
 # ---------------------------------------------------------------------------- problems
-def build(n_obs: int, seed: int = 0) -> RpcBlockProblem:
-    n_scenes = max(2, int(round(n_obs / 1600)))
-    n_points = int(n_obs / 2.15)
+def build(n_obs: int, n_scenes: int = 20, seed: int = 0) -> RpcBlockProblem:
+    """A strip of ``n_scenes`` scenes × 2 views (the issue's 20-scene block by default) with about
+    ``n_obs`` observations: the image count stays fixed, tie points grow with ``n_obs``."""
+    n_points = int(n_obs / 2.2)
     blk = make_block(
         np.random.default_rng(seed),
         n_scenes=n_scenes,
@@ -112,7 +113,8 @@ def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: fl
 
     cost = cost_of(theta, pts)
     it = 0
-    for it in range(1, max_iter + 1):
+    for _ in range(max_iter):
+        it += 1
         r, jb, jp, bi, pi = _linearise_plain(problem, theta, pts)
         rg, gi, ginv = _gcp_terms(problem, pts)
         hpp = np.zeros((jn, 3, 3))
@@ -148,6 +150,8 @@ def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: fl
             lam = max(lam / 3, 1e-12)
             if done:
                 break
+        elif new - cost <= 1e-10 * cost:
+            break  # numerically flat: converged
         else:
             lam *= 10
     return theta, pts, cost, it
@@ -209,11 +213,11 @@ def _pred(problem, theta, pts):
     ).predicted_px
 
 
-def run(sizes: list[int], scipy_max: int, repeats: int) -> dict:
+def run(sizes: list[int], scipy_max: int, repeats: int, n_scenes: int = 20) -> dict:
     rows = []
     opts = SolverOptions(robust=RobustSchedule.none(), compute_covariance=False)
     for n in sizes:
-        prob = build(n)
+        prob = build(n, n_scenes)
         k = prob.observations.size
         entry: dict = {
             "target_obs": n,
@@ -222,45 +226,56 @@ def run(sizes: list[int], scipy_max: int, repeats: int) -> dict:
             "images": len(prob.groups),
             "params": sum(prob.block_dims),
         }
-        best = np.inf
-        res = None
+        # blockgraph and the numpy-Schur reference alternate, best of ``repeats`` (wall and CPU):
+        # the machine is shared, so interleaving keeps both exposed to the same load.
+        bg_w = bg_c = ns_w = ns_c = np.inf
+        res = ref = None
         for _ in range(repeats):
             _reset_peak()
-            t0 = time.perf_counter()
+            w0, c0 = time.perf_counter(), time.process_time()
             res = adjust(prob, opts)
-            best = min(best, time.perf_counter() - t0)
-        assert res is not None
-        entry["blockgraph"] = {
-            "time_s": best,
-            "iterations": res.iterations,
-            "final_cost": res.final_cost,
-            "peak_rss_mib": _peak_mib(),
-            "termination": res.termination.value,
-        }
-        theta_bg = np.concatenate(res.thetas)
-        pred_bg = _pred(prob, theta_bg, res.points_enu)
+            bg_w, bg_c = min(bg_w, time.perf_counter() - w0), min(bg_c, time.process_time() - c0)
+            bg_mem = _peak_mib()
+            _reset_peak()
+            w0, c0 = time.perf_counter(), time.process_time()
+            ref = numpy_schur_reference(prob)
+            ns_w, ns_c = min(ns_w, time.perf_counter() - w0), min(ns_c, time.process_time() - c0)
+            ns_mem = _peak_mib()
+        assert res is not None and ref is not None
+        entry["blockgraph"] = {"time_s": bg_w, "cpu_s": bg_c, "iterations": res.iterations, "final_cost": res.final_cost,
+                               "peak_rss_mib": bg_mem, "termination": res.termination.value}  # fmt: skip
+        pred_bg = _pred(prob, np.concatenate(res.thetas), res.points_enu)
+        th, pts, cost, it = ref
+        entry["numpy_schur"] = {"time_s": ns_w, "cpu_s": ns_c, "iterations": it, "final_cost": cost, "peak_rss_mib": ns_mem,
+                                "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
         _reset_peak()
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
+        res_rob = adjust(prob, SolverOptions())
+        entry["blockgraph_robust_default"] = {
+            "time_s": time.perf_counter() - w0,
+            "cpu_s": time.process_time() - c0,
+            "iterations": res_rob.iterations,
+            "stages": [
+                [st.loss.value, st.iterations, st.termination.value] for st in res_rob.stages
+            ],
+            "outliers": int(res_rob.outliers.sum()),
+            "peak_rss_mib": _peak_mib(),
+        }
+        _reset_peak()
+        w0, c0 = time.perf_counter(), time.process_time()
         res_cov = adjust(prob, SolverOptions(robust=RobustSchedule.none()))
         entry["blockgraph_with_covariance"] = {
-            "time_s": time.perf_counter() - t0,
+            "time_s": time.perf_counter() - w0,
+            "cpu_s": time.process_time() - c0,
             "covariance_s": res_cov.timing.covariance_s,
             "peak_rss_mib": _peak_mib(),
         }
-        best = np.inf
-        for _ in range(repeats):
-            _reset_peak()
-            t0 = time.perf_counter()
-            th, pts, cost, it = numpy_schur_reference(prob)
-            best = min(best, time.perf_counter() - t0)
-        entry["numpy_schur"] = {"time_s": best, "iterations": it, "final_cost": cost, "peak_rss_mib": _peak_mib(),
-                                "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
         if k <= scipy_max:
             _reset_peak()
-            t0 = time.perf_counter()
+            w0, c0 = time.perf_counter(), time.process_time()
             th, pts, cost, nfev = scipy_reference(prob)
-            entry["scipy"] = {"time_s": time.perf_counter() - t0, "nfev": nfev, "final_cost": cost, "peak_rss_mib": _peak_mib(),
-                              "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
+            entry["scipy"] = {"time_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0, "nfev": nfev, "final_cost": cost,
+                              "peak_rss_mib": _peak_mib(), "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
         rows.append(entry)
         log.info("%d observations done", k)
     return {
@@ -277,26 +292,45 @@ def run(sizes: list[int], scipy_max: int, repeats: int) -> dict:
 def summarise(out: dict) -> list[str]:
     rows = out["sizes"]
     lines = [
-        f"{'obs':>8} {'imgs':>5} {'params':>6} | {'blockgraph s':>12} {'it':>3} {'MiB':>6} | {'+cov s':>7} | {'numpy-Schur s':>13} {'ratio':>5} {'dpx':>8} | {'scipy s':>8} {'speed-up':>8} {'dpx':>8}",
+        "blockgraph = L2 solve (no robust loss, no covariance); +cov = with covariance;",
+        "robust = default schedule L2->Huber->Tukey with covariance; ratio = blockgraph / numpy-Schur;",
+        "speed-up = scipy / blockgraph; dpx = max |bias-corrected projection difference| to blockgraph (px)",
+        f"{'obs':>7} {'imgs':>4} {'par':>4} | {'bg s':>7} {'it':>2} {'ms/it':>6} {'MiB':>5} | {'+cov s':>6} {'robust s':>8} {'it':>3} | "
+        f"{'Schur s':>7} {'it':>2} {'ratio':>5} {'dpx':>7} | {'scipy s':>7} {'spd-up':>6} {'dpx':>7}",
     ]
     for r in rows:
-        bg, ns = r["blockgraph"], r["numpy_schur"]
+        bg, ns, rb = r["blockgraph"], r["numpy_schur"], r["blockgraph_robust_default"]
         sc = r.get("scipy")
         s_txt = (
-            f"{sc['time_s']:8.2f} {sc['time_s'] / bg['time_s']:7.1f}x {sc['max_dpx_vs_blockgraph']:8.1e}"
+            f"{sc['time_s']:7.2f} {sc['time_s'] / bg['time_s']:5.1f}x {sc['max_dpx_vs_blockgraph']:7.0e}"
             if sc
-            else f"{'-':>8} {'-':>8} {'-':>8}"
+            else f"{'-':>7} {'-':>6} {'-':>7}"
         )
         lines.append(
-            f"{r['observations']:>8} {r['images']:>5} {r['params']:>6} | {bg['time_s']:12.3f} {bg['iterations']:>3} {bg['peak_rss_mib']:6.0f} | "
-            f"{r['blockgraph_with_covariance']['time_s']:7.3f} | {ns['time_s']:13.3f} {bg['time_s'] / ns['time_s']:5.2f} {ns['max_dpx_vs_blockgraph']:8.1e} | {s_txt}"
+            f"{r['observations']:>7} {r['images']:>4} {r['params']:>4} | {bg['time_s']:7.3f} {bg['iterations']:>2} "
+            f"{1e3 * bg['time_s'] / max(bg['iterations'], 1):6.1f} {bg['peak_rss_mib']:5.0f} | "
+            f"{r['blockgraph_with_covariance']['time_s']:6.3f} {rb['time_s']:8.2f} {rb['iterations']:>3} | "
+            f"{ns['time_s']:7.3f} {ns['iterations']:>2} {bg['time_s'] / ns['time_s']:5.2f} {ns['max_dpx_vs_blockgraph']:7.0e} | {s_txt}"
         )
     for a, b in zip(rows, rows[1:], strict=False):
         fo = b["observations"] / a["observations"]
         ft = b["blockgraph"]["time_s"] / a["blockgraph"]["time_s"]
-        lines.append(
-            f"scaling {a['observations']} -> {b['observations']}: {fo:.2f}x observations -> {ft:.2f}x time"
+        fi = (b["blockgraph"]["time_s"] / b["blockgraph"]["iterations"]) / (
+            a["blockgraph"]["time_s"] / a["blockgraph"]["iterations"]
         )
+        lines.append(
+            f"scaling {a['observations']} -> {b['observations']}: {fo:.2f}x observations -> {ft:.2f}x time ({fi:.2f}x per iteration)"
+        )
+    lines.append("CPU-time ratios (less sensitive to other load on the shared machine):")
+    for r in rows:
+        bg, ns, sc = r["blockgraph"], r["numpy_schur"], r.get("scipy")
+        extra = f", scipy/blockgraph {sc['cpu_s'] / bg['cpu_s']:.1f}x" if sc else ""
+        lines.append(
+            f"  {r['observations']:>7} obs: blockgraph {bg['cpu_s']:.3f} s CPU, blockgraph/numpy-Schur {bg['cpu_s'] / ns['cpu_s']:.2f}{extra}"
+        )
+    for a, b in zip(rows, rows[1:], strict=False):
+        lines.append(f"  scaling {a['observations']} -> {b['observations']}: {b['observations'] / a['observations']:.2f}x observations -> "
+                     f"{b['blockgraph']['cpu_s'] / a['blockgraph']['cpu_s']:.2f}x CPU time")  # fmt: skip
     out["summary"] = lines
     return lines
 
@@ -312,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--repeats", type=int, default=2, help="best of N runs for blockgraph and numpy-Schur"
     )
+    ap.add_argument("--scenes", type=int, default=20, help="scenes in the strip (2 images each)")
     ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 4000, 16000, 32000, 64000])
     ap.add_argument(
         "--out", type=Path, default=REPO / "benchmarks" / "results" / "solver_scaling.json"
@@ -319,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     sizes = list(args.sizes) + ([1_000_000] if args.million else [])
-    out = run(sizes, args.scipy_max, args.repeats)
+    out = run(sizes, args.scipy_max, args.repeats, args.scenes)
     for line in summarise(out):
         print(line)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias_prior import BiasPrior
 from blockgraph.factors.linearized import LinearizedFamily
-from blockgraph.factors.robust import RobustSchedule, RobustStage
+from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.covariance import Covariance, posterior_covariance
 from blockgraph.solvers.lm import LMOptions, ProgressCallback, levenberg_marquardt
@@ -61,9 +61,11 @@ class SolverOptions:
       (added unless the problem already has bias priors);
     * ``rank_rtol``: relative eigenvalue threshold of :func:`~blockgraph.solvers.rank.check_determined`;
     * ``scale_covariance``: multiply covariances by σ0²;
-    * ``stage_ftol``: relative cost (and step) tolerance of the stages before the last, which
-      only provide the start of the next stage (IRLS converges linearly: tight tolerances there
-      cost many iterations for nothing);
+    * ``stage_ftol``: relative cost (and step) tolerance of every stage except a final L2 one
+      (which uses ``lm``): intermediate stages only provide the start of the next, and IRLS
+      converges linearly — with a redescending loss a two-ray point can keep creeping towards
+      rejecting one of its rays for dozens of iterations at relative cost changes near 1e-6
+      (measured on a clean 34k-observation block: 44 Tukey iterations at 1e-6, 28 at 1e-5);
     * ``compute_covariance``: False skips the posterior covariance (sigmas are then NaN).
     """
 
@@ -73,7 +75,7 @@ class SolverOptions:
     bias_prior_sigma_px: float | None = None
     rank_rtol: float = 1e-10
     scale_covariance: bool = True
-    stage_ftol: float = 1e-6
+    stage_ftol: float = 1e-5
     compute_covariance: bool = True
 
     def __post_init__(self) -> None:
@@ -108,6 +110,8 @@ class RpcObjective:
         self.structure = structure
         self.linearize_calls = 0
         self._trial: tuple[BlockState, list[LinearizedFamily]] | None = None
+        #: the last linearisation ``(state, families, normal equations)`` (reused when asked again)
+        self.last: tuple[BlockState, list[LinearizedFamily], NormalEquations] | None = None
 
     def thetas(self, theta: F64) -> list[F64]:
         return [theta[self._off[g] : self._off[g + 1]] for g in range(len(self._off) - 1)]
@@ -133,6 +137,8 @@ class RpcObjective:
         return ws, cost
 
     def linearize(self, state: BlockState) -> NormalEquations:
+        if self.last is not None and self.last[0] is state:
+            return self.last[2]
         cached = self._trial
         fams = cached[1] if cached is not None and cached[0] is state else self.families(state)
         self._trial = None
@@ -145,7 +151,9 @@ class RpcObjective:
         ws = [
             np.maximum(w, _WEIGHT_FLOOR) if f.robust else w for f, w in zip(fams, ws, strict=True)
         ]
-        return self.structure.assemble(fams, ws, cost)
+        neq = self.structure.assemble(fams, ws, cost)
+        self.last = (state, fams, neq)
+        return neq
 
     def cost(self, state: BlockState) -> float | None:
         # Linearise the trial fully: LM accepts most trials and then linearises there, so the
@@ -211,7 +219,10 @@ def adjust(
     neq: NormalEquations | None = None
     obj: RpcObjective | None = None
     for q, stage in enumerate(opts.robust.stages):
+        prev = obj
         obj = RpcObjective(prob, stage, opts.backend, structure)
+        if prev is not None and prev.last is not None and prev.last[0] is state:
+            obj._trial = (state, prev.last[1])  # same point, new weights: reuse the families
         if q == 0:
             neq0 = obj.linearize(state)
             s0 = reduce(neq0, 0.0, prob.point_names).s
@@ -219,10 +230,10 @@ def adjust(
                 prob.gcp is not None and prob.gcp.size > 0
             ) or prob.bias_prior is not None
             check_determined(s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol)
-        last = q == len(opts.robust.stages) - 1
+        tight = q == len(opts.robust.stages) - 1 and stage.loss is RobustLoss.L2
         lm = (
             opts.lm
-            if last
+            if tight
             else dataclasses.replace(
                 opts.lm,
                 ftol=max(opts.lm.ftol, opts.stage_ftol),
@@ -252,7 +263,11 @@ def adjust(
 def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
             stages: list[StageReport], t_start: float, t_lin: float, t_sol: float) -> AdjustmentResult:  # fmt: skip
     t0 = time.perf_counter()
-    fams = obj.families(state, jacobians=False)
+    fams = (
+        obj.last[1]
+        if obj.last is not None and obj.last[0] is state
+        else obj.families(state, jacobians=False)
+    )
     ws, _ = obj.weights_and_cost(fams)
     obs = prob.observations
     k = obs.size
@@ -267,7 +282,11 @@ def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state
     for f, w in zip(fams, ws, strict=False):
         used += int(np.count_nonzero(w > 1e-12)) * f.dim
         wsum += float(np.sum(w * np.einsum("km,km->k", f.residual, f.residual)))
-    res_px = obs.residual_px(state.points_enu, obj.thetas(state.theta))
+    valid = np.ones(k, dtype=bool)
+    for (_model, sel), f in zip(rows.items(), fams, strict=False):
+        if f.valid is not None:
+            valid[sel] = f.valid
+    res_px = np.where(valid[:, None], res_w * obs.sigma_px[:, None], np.nan)
     nq = prob.gcp.size if prob.gcp is not None else 0
     if nq and prob.gcp is not None:
         gf = fams[len(rows)]

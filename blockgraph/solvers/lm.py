@@ -14,7 +14,9 @@ Convergence tests (F = cost, D = diag(H), g = gradient):
   Jacobian column, as MINPACK);
 * ``STEP``: ``sqrt(Σ D_i δ_i²) <= xtol · (sqrt(2F) + xtol)`` (the step changes the whitened
   residual vector by a negligible amount);
-* ``COST``: an accepted step decreased F by at most ``ftol · F``;
+* ``COST``: an accepted step decreased F by at most ``ftol · F``; or a rejected step changed F
+  only at round-off level (``|ΔF| <= 1e-12 F``) while the model predicted at most
+  ``ftol_flat · F`` (the optimum is reached to machine precision);
 * ``MAX_ITERATIONS`` / ``DAMPING_LIMIT`` (λ exceeded ``lambda_max`` without an acceptable step).
 """
 
@@ -45,6 +47,8 @@ __all__ = [
 
 S = TypeVar("S")
 
+_ROUNDOFF = 1e-12
+
 
 class Termination(Enum):
     GRADIENT_CONVERGED = "gradient"
@@ -70,13 +74,14 @@ class LMOptions:
     ftol: float = 1e-12
     xtol: float = 1e-10
     gtol: float = 1e-10
+    ftol_flat: float = 1e-10
 
     def __post_init__(self) -> None:
         if self.max_iterations < 0:
             raise InvalidInputError(
                 f"LMOptions.max_iterations must be >= 0, got {self.max_iterations}"
             )
-        for name in ("initial_lambda", "lambda_max", "ftol", "xtol", "gtol"):
+        for name in ("initial_lambda", "lambda_max", "ftol", "xtol", "gtol", "ftol_flat"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"LMOptions.{name} must be finite and >= 0, got {v}")
@@ -179,6 +184,15 @@ def levenberg_marquardt(
                     callback(it, cost, lam)
                 if decrease <= options.ftol * max(cost + decrease, 1e-300):
                     term = Termination.COST_CONVERGED
+                break
+            if (
+                new_cost is not None
+                and abs(cost - new_cost) <= _ROUNDOFF * cost
+                and 0 <= pred <= options.ftol_flat * cost
+            ):
+                # the model promises nothing measurable and the cost only moves at round-off
+                # level: further damping would just shrink the step to the xtol limit
+                term = Termination.COST_CONVERGED
                 break
             lam, nu = lam * nu, nu * 2.0
         else:

@@ -99,3 +99,62 @@ def test_covariance_equals_dense_inverse_of_full_normal_matrix() -> None:
         )
     neq = obj.linearize(state)
     assert posterior_covariance(neq, 2.0).bias == pytest.approx(2.0 * cov[:nb, :nb], rel=1e-6)
+
+
+def test_mixed_bias_models_and_shared_group_match_dense_references() -> None:
+    # Groups of different dimensions (padded internally) and a group shared by two images with
+    # overlapping points (duplicate (block, point) pairs): Schur step vs GTSAM's elimination of
+    # the full linear system, covariance vs the dense inverse.
+    from blockgraph.factors.bias import BiasGroup
+    from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
+    from blockgraph.graphs.problem import RpcBlockProblem
+
+    blk = make_block(np.random.default_rng(41), n_scenes=2, views=2, n_points=40, n_gcp=6)
+    p = blk.problem
+    obs = p.observations
+    fr = obs.groups[0].frame
+    groups = (
+        BiasGroup("strip", BiasModel.AFFINE, fr),
+        BiasGroup("v1s0", BiasModel.SHIFT, fr),
+        BiasGroup("v1s1", BiasModel.POLY2, fr),
+    )
+    images = (
+        RpcImage(obs.images[0].model, 0),
+        RpcImage(obs.images[1].model, 1),
+        RpcImage(obs.images[2].model, 0, (0.0, 5400.0)),
+        RpcImage(obs.images[3].model, 2),
+    )
+    new = RpcReprojection(
+        obs.frame, images, groups, obs.image_index, obs.point_index, obs.uv_px, obs.sigma_px
+    )
+    thetas = (np.full(6, 0.3), np.full(2, -0.2), np.full(12, 0.1))
+    prob = RpcBlockProblem(new, p.point_names, p.points_enu0, thetas, p.gcp)
+    obj = RpcObjective(prob, RobustSchedule.none().final)
+    state = BlockState(np.concatenate(thetas), prob.points_enu0)
+    neq = obj.linearize(state)
+    assert neq.structure.pmax == 12 and neq.structure.n_u < sum(
+        f.size
+        for f in obj.families(state)
+        if f.block_index is not None and f.point_index is not None
+    )
+    step = damped_step(neq, 0.0)
+    d_b, d_p = vector_values_to_arrays(
+        jacobian_factor_graph(obj.families(state)).optimize(), prob.block_dims, prob.n_points
+    )
+    np.testing.assert_allclose(step.d_b, d_b, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(step.d_p, d_p, rtol=1e-7, atol=1e-7)
+    cov = posterior_covariance(neq)
+    h = np.zeros((sum(prob.block_dims) + 3 * prob.n_points,) * 2)
+    off = np.concatenate([[0], np.cumsum(prob.block_dims)])
+    nb = off[-1]
+    for f in obj.families(state):
+        for k in range(f.size):
+            a = np.zeros((f.dim, h.shape[0]))
+            if f.jac_block is not None:
+                a[:, off[f.block_index[k]] : off[f.block_index[k] + 1]] = f.jac_block[k]
+            if f.jac_point is not None:
+                a[:, nb + 3 * f.point_index[k] : nb + 3 * f.point_index[k] + 3] = f.jac_point[k]
+            h += a.T @ a
+    full = np.linalg.inv(h)
+    np.testing.assert_allclose(cov.bias, full[:nb, :nb], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(cov.points[5], full[nb + 15 : nb + 18, nb + 15 : nb + 18], rtol=1e-6)
