@@ -35,6 +35,7 @@ __all__ = [
     "footprint",
     "sample_on_terrain",
     "observe_points",
+    "predicted_visibility",
     "add_blunders",
     "concatenate_points",
     "concatenate_observations",
@@ -368,15 +369,17 @@ def observe_points(
     sigma_px: float,
     rng: np.random.Generator,
     footprints: Sequence[ImageFootprint] | None = None,
+    candidates: Sequence[B] | None = None,
     margin_px: float = 0.0,
     point_offset: int = 0,
 ) -> SimulatedObservations:
     """Project points ``(J,)`` through every (TRUE) model and keep those inside the image.
 
     A point is visible in image ``i`` when its projection lies inside the extent shrunk by
-    ``margin_px``. Noise is ``N(0, sigma_px²)`` per axis. ``footprints`` (one per model)
-    restrict the projection to candidate points (speed); ``point_offset`` is added to the
-    point indices (to observe a subset of a larger point table).
+    ``margin_px``. Noise is ``N(0, sigma_px²)`` per axis. ``footprints`` and ``candidates``
+    (one per model; masks ``(J,)``, e.g. from :func:`predicted_visibility`) restrict the
+    projection to candidate points — for speed only: visibility is always decided by ``models``.
+    ``point_offset`` is added to the point indices (to observe a subset of a larger table).
     """
     if not (np.isfinite(sigma_px) and sigma_px > 0):
         raise InvalidInputError(f"sigma_px must be positive, got {sigma_px}")
@@ -385,7 +388,9 @@ def observe_points(
     for i, model in enumerate(models):
         cand = np.arange(lon.size)
         if footprints is not None:
-            cand = cand[footprints[i].contains(lon, lat)]
+            cand = cand[footprints[i].contains(lon[cand], lat[cand])]
+        if candidates is not None:
+            cand = cand[candidates[i][cand]]
         if cand.size == 0:
             continue
         c, r = model.image_from_ground(lon[cand], lat[cand], h[cand])
@@ -424,6 +429,44 @@ def observe_points(
         zero,
         zero,
     )
+
+
+def predicted_visibility(
+    models: Sequence[SensorModel],
+    lon_deg: F64,
+    lat_deg: F64,
+    h_m: F64,
+    *,
+    margin_px: float,
+    footprints: Sequence[ImageFootprint] | None = None,
+) -> list[B]:
+    """Per model, the mask ``(J,)`` of points projecting inside its extent grown by ``margin_px``.
+
+    Meant for fast approximate models (e.g. a scene's delivered RPC instead of its rigorous
+    model) to pick the candidates :func:`observe_points` should try; ``margin_px`` must exceed
+    the approximation's error (the RPC bias) so that no visible point is missed.
+    """
+    lon, lat, h = (np.asarray(a, dtype=float) for a in (lon_deg, lat_deg, h_m))
+    out = []
+    for i, model in enumerate(models):
+        mask = np.zeros(lon.size, dtype=bool)
+        cand = (
+            np.arange(lon.size)
+            if footprints is None
+            else np.flatnonzero(footprints[i].contains(lon, lat))
+        )
+        if cand.size:
+            c, r = model.image_from_ground(lon[cand], lat[cand], h[cand])
+            e = model.extent()
+            with np.errstate(invalid="ignore"):
+                mask[cand] = (
+                    (c >= e.col_min - margin_px)
+                    & (c <= e.col_max + margin_px)
+                    & (r >= e.row_min - margin_px)
+                    & (r <= e.row_max + margin_px)
+                )
+        out.append(mask)
+    return out
 
 
 def add_blunders(

@@ -49,6 +49,7 @@ from blockgraph.simulation.observations import (
     concatenate_points,
     footprint,
     observe_points,
+    predicted_visibility,
     sample_on_terrain,
 )
 from blockgraph.simulation.perturbation import (
@@ -76,6 +77,10 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+#: Margin (px) around a scene within which its delivered RPC proposes candidate points; larger
+#: than any RPC bias the perturbation specs produce (a few tens of px), so no point is missed.
+_PREDICT_MARGIN_PX = 200.0
 
 
 class SatelliteView(Enum):
@@ -403,6 +408,7 @@ def _assemble(spec: Zy3BlockSpec | Kompsat3aSpec, seed: int, rng: np.random.Gene
               scenes: list[SceneTruth], corrections: dict[str, PushbroomCorrection]) -> SatelliteBlock:  # fmt: skip
     o = spec.observations
     models = [s.true_model for s in scenes]
+    rpcs = [s.rpc for s in scenes]
     h_lo, h_hi = terrain.height_range_m
     fps = [footprint(m, h_min_m=h_lo, h_max_m=h_hi) for m in models]
     union = ImageFootprint(
@@ -420,8 +426,23 @@ def _assemble(spec: Zy3BlockSpec | Kompsat3aSpec, seed: int, rng: np.random.Gene
         n_try = int(n_want * oversample) + 50
         for _ in range(6):  # grow the sample until enough points are visible
             lon, lat, h = sample_on_terrain(terrain, n_try, union, rng)
+            # Candidates from the delivered RPCs (fast); the TRUE models decide visibility.
+            pred = predicted_visibility(
+                rpcs, lon, lat, h, margin_px=_PREDICT_MARGIN_PX, footprints=fps
+            )
+            likely = np.sum(pred, axis=0) >= min_views
+            lon, lat, h = lon[likely], lat[likely], h[likely]
+            pred = [m[likely] for m in pred]
             obs = observe_points(
-                models, lon, lat, h, sigma_px=o.sigma_px, rng=rng, footprints=fps, margin_px=margin
+                models,
+                lon,
+                lat,
+                h,
+                sigma_px=o.sigma_px,
+                rng=rng,
+                footprints=fps,
+                candidates=pred,
+                margin_px=margin,
             )
             keep = np.flatnonzero(obs.views_per_point(lon.size) >= min_views)
             if keep.size >= n_want:

@@ -133,7 +133,8 @@ def make_terrain(spec: TerrainSpec, seed: int = 0) -> SyntheticTerrain:
         cx, cy = rng.uniform(0, nx * spacing), rng.uniform(0, ny * spacing)
         sx, sy = rng.uniform(0.05, 0.3, 2) * size
         amp = rng.uniform(0.3, 1.0) * rng.choice([-1.0, 1.0])
-        hills += amp * np.exp(-0.5 * (((x - cx) / sx) ** 2 + ((y - cy) / sy) ** 2))
+        # Separable: an outer product of 1-D Gaussians (no exp over the whole grid).
+        hills += (amp * np.exp(-0.5 * ((y - cy) / sy) ** 2)) * np.exp(-0.5 * ((x - cx) / sx) ** 2)
     tilt = rng.normal(0, 0.1, 2)
     hills += tilt[0] * (x / size - 0.5) + tilt[1] * (y / size - 0.5)
     ptp = float(np.ptp(hills))
