@@ -15,6 +15,7 @@ from blockgraph.simulation.observations import (
     concatenate_observations,
     footprint,
     observe_points,
+    predicted_visibility,
 )
 
 FRAME = LocalFrame(8.5, 47.3, 400.0)
@@ -69,9 +70,24 @@ def test_points_outside_every_image_are_not_observed() -> None:
     assert obs.size == 0
 
 
-def test_footprints_do_not_change_the_result() -> None:
+def test_footprints_and_candidates_do_not_change_the_result() -> None:
     cams = cameras()
     lon, lat, h = ground(500, np.random.default_rng(2))
+    fps = [footprint(c) for c in cams]
+    # Candidates proposed by slightly wrong models (shifted cameras), margin covering the error.
+    wrong = [
+        FrameCamera(
+            c.name,
+            c.intrinsics,
+            FRAME,
+            c.world_from_cam_rotation,
+            c.centre_enu + [0.5, -0.3, 0.0],
+            300.0,
+            500.0,
+        )
+        for c in cams
+    ]
+    cand = predicted_visibility(wrong, lon, lat, h, margin_px=50.0, footprints=fps)
     a = observe_points(cams, lon, lat, h, sigma_px=0.5, rng=np.random.default_rng(3))
     b = observe_points(
         cams,
@@ -80,10 +96,12 @@ def test_footprints_do_not_change_the_result() -> None:
         h,
         sigma_px=0.5,
         rng=np.random.default_rng(3),
-        footprints=[footprint(c) for c in cams],
+        footprints=fps,
+        candidates=cand,
     )
     np.testing.assert_array_equal(a.point_index, b.point_index)
     np.testing.assert_array_equal(a.col_px, b.col_px)
+    assert sum(int(m.sum()) for m in cand) < len(cams) * lon.size
 
 
 def test_blunders_one_per_point_and_recorded() -> None:
