@@ -157,3 +157,61 @@ def test_usgscsm_isds_are_plausible(shared_data: Path) -> None:
     # The ray hits the Moon from the spacecraft's side.
     g = ecef_from_geodetic(lon, lat, 0.0, nac.ellipsoid)[0]
     assert np.dot(g - s, d) > 0
+
+
+def _usgscsm_const_velocity_isd() -> dict:
+    """usgscsm's ``constVelocityLineScan`` test ISD, rebuilt from its parameters (16 x 16 px,
+    a 10 m sphere seen from 1 km, 20 m/s), with the tables one step longer at both ends so that
+    line 0 is covered without extrapolation."""
+    times = [999.0 + 0.2 * k for k in range(11)]
+    n = len(times)
+    body_q = [0.0, -0.707106781186547, 0.0, 0.707106781186547]
+    return {
+        "name_model": "USGS_ASTRO_LINE_SCANNER_SENSOR_MODEL",
+        "center_ephemeris_time": 1000.0,
+        "starting_ephemeris_time": 999.2,
+        "line_scan_rate": [[0.5, -0.85, 0.1]],
+        "detector_sample_summing": 1,
+        "detector_line_summing": 1,
+        "focal2pixel_lines": [0.0, -10.0, 0.0],
+        "focal2pixel_samples": [0.0, 0.0, 10.0],
+        "focal_length_model": {"focal_length": 50},
+        "image_lines": 16,
+        "image_samples": 16,
+        "detector_center": {"line": 0.5, "sample": 8.0},
+        "starting_detector_line": 1,
+        "starting_detector_sample": 0,
+        "interpolation_method": "lagrange",
+        "optical_distortion": {"radial": {"coefficients": [0.0, 0.0, 0.0]}},
+        "radii": {"semimajor": 0.01, "semiminor": 0.01, "unit": "km"},
+        "reference_height": {"maxheight": 1, "minheight": -1, "unit": "m"},
+        "instrument_position": {
+            "ephemeris_times": times,
+            "positions": [[0.02 * (t - 1000.0), 0.0, -1.0] for t in times],
+            "velocities": [[0.02, 0.0, 0.0]] * n,
+            "reference_frame": 1,
+        },
+        "instrument_pointing": {
+            "ephemeris_times": times,
+            "quaternions": [[0.0, 0.0, 0.0, 1.0]] * n,
+            "constant_rotation": [1, 0, 0, 0, 1, 0, 0, 0, 1],
+        },
+        "body_rotation": {"ephemeris_times": times, "quaternions": [body_q] * n},
+    }
+
+
+def test_usgscsm_conventions_reproduce_usgscsm_unit_tests(tmp_path: Path) -> None:
+    import json
+
+    path = tmp_path / "constVelocityLineScan.json"
+    path.write_text(json.dumps(_usgscsm_const_velocity_isd()))
+    m = read_usgscsm_isd(path)
+    # usgscsm LineScanCameraTests "Center": CSM (line 8, sample 8) at height 0.
+    p = m.ground_from_image_ecef([7.5], [7.5], [0.0])[0]
+    assert np.allclose(p, [9.999995, 0.0, 0.00999999500], atol=1e-9), p
+    # "OffBody": CSM (line 0, sample 4) misses the body; usgscsm returns the ray's closest
+    # approach to the body centre.
+    s = m.camera_position_ecef([-0.5])[0]
+    d = m.look_vectors_ecef([3.5], [-0.5])[0]
+    closest = s - np.dot(s, d) * d
+    assert np.allclose(closest, [0.04799688020, -7.99961602495, 16.00004799688], atol=1e-8), closest

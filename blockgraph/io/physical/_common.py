@@ -177,7 +177,7 @@ def check_unit_quaternions(q: F64, path: Path, field: str, tol: float = 1e-6) ->
 def check_covers(
     span_s: tuple[float, float], need_s: tuple[float, float], path: Path, field: str, what: str
 ) -> None:
-    """Raise unless the sample span covers the image's time span."""
+    """Raise unless the sample span covers the times of the image's first and last row centres."""
     if not (span_s[0] <= need_s[0] and need_s[1] <= span_s[1]):
         raise FileFormatError(
             f"{what} samples span [{span_s[0]:.6f}, {span_s[1]:.6f}] s but the image needs [{need_s[0]:.6f}, {need_s[1]:.6f}] s (relative to the first line)",

@@ -139,7 +139,7 @@ def read_dg_physical(
                 path=p,
                 field=tlc_field,
             )
-    t_img = line_time.time_from_row(np.array([-0.5, n_rows - 0.5]))
+    t_img = line_time.time_from_row(np.array([0.0, n_rows - 1.0]))  # row centres
     need = (float(t_img.min()), float(t_img.max()))
 
     # Ephemeris.

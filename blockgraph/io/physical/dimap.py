@@ -136,7 +136,7 @@ def read_dimap_physical(
             field=f"{_SMC}/UTC_Sensor_Model_Range",
         )
     line_time = LinearLineTime(0.0, period_s)
-    need = (-0.5 * period_s, (n_rows - 0.5) * period_s)
+    need = (0.0, (n_rows - 1.0) * period_s)  # times of the first and last row centres
 
     # Ephemeris: positions only (see module docstring about the velocities).
     eph_field = _EPH_SENSOR if xml.has(_EPH_SENSOR) else _EPH_STRIP

@@ -26,12 +26,12 @@ relative to ``center_ephemeris_time``):
 
 Look direction: the sensor frame is the SPICE instrument frame (boresight +z, towards the body),
 and a focal-plane point ``(x, y)`` looks along ``(x, y, f)`` — blockgraph's camera frame directly
-(x along-track = line direction, y across = sample direction). **Caveat**: this convention was
-chosen because it is the only one in which, for both sample ISDs, the detector line is
-perpendicular to the ground track (within 0.3°) and the boresight hits the body (1.6° off nadir
-for LRO NAC, 28° for CTX); it was not compared with usgscsm itself (not installable here), and
-usgscsm writes the look vector as ``(-x, -y, -f)`` — a sign flip of the sample axis relative to
-usgscsm is therefore not excluded. Light-time and aberration corrections are not applied.
+(x along-track = line direction, y across = sample direction). These conventions reproduce
+usgscsm's own unit-test expectations (``ConstVelocityLineScanSensorModel`` Center and OffBody,
+rebuilt in tests/io/test_physical_models.py) to 1e-8 m; for the real CTX and LRO NAC ISDs the
+detector line is perpendicular to the ground track within 0.3°, the CTX footprint covers Jezero
+crater, and the NAC looks 1.6° off nadir. Unlike usgscsm, times outside the position/pointing
+tables are not extrapolated (NaN), and light-time/aberration corrections are not applied.
 """
 
 from __future__ import annotations
@@ -224,11 +224,11 @@ def read_usgscsm_isd(path: str | Path) -> PushbroomModel:
             rates[-1, 1] + rates[-1, 2] * (n_rows + 1.0 - rates[-1, 0]),
         )
         line_time = build_or_raise(p, "line_scan_rate", lambda: TabulatedLineTime(rows, times))
-    t_img = line_time.time_from_row(np.array([-0.5, n_rows - 0.5]))
+    t_img = line_time.time_from_row(np.array([0.0, n_rows - 1.0]))  # row centres
     need = (
         float(t_img.min()) + _TIME_TOL_S,
         float(t_img.max()) - _TIME_TOL_S,
-    )  # edges of rows 0 and n-1
+    )  # ISD tables end exactly at the first/last row: allow rounding
 
     # Body rotation and positions (km -> m, inertial -> body-fixed).
     tb, body_from_inertial = _rotation_table(isd, "body_rotation", t_center)

@@ -192,7 +192,7 @@ class PushbroomModel:
             )
         # The data must cover every row centre (the outer half rows may fall outside by rounding).
         tc = self.line_time.time_from_row(np.array([0.0, self.n_rows - 1.0]))
-        t0, t1 = float(tc.min()), float(tc.max())
+        t0, t1 = float(tc.min()) + 1e-9, float(tc.max()) - 1e-9  # rounding of vendor time tables
         if not self.ephemeris.covers(t0, t1):
             e0, e1 = self.ephemeris.time_span_s
             raise InvalidInputError(
