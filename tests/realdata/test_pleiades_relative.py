@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from blockgraph.analysis.satellite import SatelliteAdjustment, SatelliteOptions, adjust_satellite
-from blockgraph.errors import InvalidInputError, UnsupportedFormatError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError, UnsupportedFormatError
 from blockgraph.factors.bias import BiasModel
 from blockgraph.factors.robust import RobustLoss
 from blockgraph.features.satellite_matching import (
@@ -205,6 +205,9 @@ def test_ventoux_relative_compensation_removes_the_real_bias(ventoux) -> None:
     models = [read_rpc(v / "left_image.geom"), read_rpc(v / "right_image.geom")]
     block = _pair_block(models, crops, uv_a, uv_b)
     assert len(uv_a) >= 300  # measured 453 verified matches of 4000 keypoints per crop
+    # Ties only: the datum (common shift, along-epipolar relative shift) is free.
+    with pytest.raises(UnderconstrainedError, match="3 free direction"):
+        adjust_satellite(block, SatelliteOptions(bias=BiasModel.SHIFT), write_back_rpcs=False)
     before = _rms_before(block)
     assert 2.1 <= before <= 2.7  # measured 2.40 px (per-point median 2.39; SOURCE.md: 2.4)
     shift = _adjust(block, BiasModel.SHIFT)
