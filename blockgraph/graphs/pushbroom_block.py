@@ -1,0 +1,370 @@
+"""A rigorous pushbroom block: images, ground points and observations → an adjustment problem.
+
+:class:`PushbroomBlock` is pure, validated data; :meth:`PushbroomBlock.problem` turns it into a
+:class:`PushbroomBlockProblem` for a chosen :class:`~blockgraph.factors.pushbroom_reprojection.CorrectionSet`
+(attitude polynomial order, position bias, look-angle scale), so one block serves many runs
+(GCP subsets, orders) without re-intersecting anything:
+
+* correction groups: by default one per image; ``groups`` (image → group name) lets the scenes
+  of one strip share one correction, whose time polynomials are normalised over the union of the
+  scenes' time spans (``tau`` in [-1, 1] over the group);
+* GCPs: ground priors (per-point sigmas, defaults where the table gives none) plus their image
+  observations; check points are never used in the solve; tie points start at the multi-ray
+  forward intersection through the unadjusted models; ties seen in fewer than two images are
+  dropped (listed in :attr:`PushbroomProblemInfo.dropped_points`).
+
+:class:`PushbroomBlockProblem` has the interface the solvers consume (``families``,
+``block_dims``, ``n_points``, ``point_names``, ``param_names``, ``gcp``), like
+:class:`~blockgraph.graphs.problem.RpcBlockProblem`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from blockgraph.errors import InvalidInputError, closest_key_hint
+from blockgraph.factors.ground_prior import GroundPrior
+from blockgraph.factors.linearized import LinearizedFamily
+from blockgraph.factors.pushbroom_reprojection import (
+    CorrectionPrior,
+    CorrectionSet,
+    PushbroomImage,
+    PushbroomReprojection,
+)
+from blockgraph.frames.geodesy import LocalFrame, geodetic_from_ecef
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.sensors.intersection import IntersectionResult, intersect
+from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "PushbroomBlock",
+    "PushbroomBlockProblem",
+    "PushbroomProblemInfo",
+    "DEFAULT_GCP_SIGMA_XY_M",
+    "DEFAULT_GCP_SIGMA_H_M",
+]
+
+DEFAULT_GCP_SIGMA_XY_M = 0.5
+DEFAULT_GCP_SIGMA_H_M = 1.0
+
+
+@dataclass(frozen=True)
+class PushbroomBlockProblem:
+    """Everything one pushbroom adjustment needs: observations, initial points and parameters,
+    GCP priors and optional correction priors (theta units)."""
+
+    observations: PushbroomReprojection
+    group_names: tuple[str, ...]
+    point_names: tuple[str, ...]
+    points_enu0: F64
+    thetas0: tuple[F64, ...]
+    gcp: GroundPrior | None = None
+    prior: CorrectionPrior | None = None
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points_enu0, dtype=float)
+        j = len(self.point_names)
+        if pts.shape != (j, 3) or not np.isfinite(pts).all():
+            raise InvalidInputError(
+                f"points_enu0 must be finite with shape ({j}, 3), got {pts.shape}"
+            )
+        if len(set(self.point_names)) != j:
+            raise InvalidInputError("point names must be unique")
+        obs = self.observations
+        if len(self.group_names) != obs.n_groups or len(self.thetas0) != obs.n_groups:
+            raise InvalidInputError(
+                f"{obs.n_groups} correction groups but {len(self.group_names)} names and {len(self.thetas0)} thetas"
+            )
+        if obs.size and obs.point_index.max() >= j:
+            raise InvalidInputError("observation point_index out of range")
+        pairs = obs.image_index * max(j, 1) + obs.point_index
+        if np.unique(pairs).size != pairs.size:
+            raise InvalidInputError("duplicate observation (image, point) pair")
+        p = obs.corrections.n_params
+        th = tuple(np.asarray(t, dtype=float).reshape(p) for t in self.thetas0)
+        if self.gcp is not None and self.gcp.size and self.gcp.point_index.max() >= j:
+            raise InvalidInputError("GCP point_index out of range")
+        object.__setattr__(self, "points_enu0", pts)
+        object.__setattr__(self, "thetas0", th)
+        object.__setattr__(self, "point_names", tuple(self.point_names))
+
+    def replace(self, **changes: object) -> PushbroomBlockProblem:
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]  # fields vary
+
+    @property
+    def frame(self) -> LocalFrame:
+        return self.observations.frame
+
+    @property
+    def corrections(self) -> CorrectionSet:
+        return self.observations.corrections
+
+    @property
+    def n_points(self) -> int:
+        return len(self.point_names)
+
+    @property
+    def block_dims(self) -> tuple[int, ...]:
+        return (self.corrections.n_params,) * self.observations.n_groups
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """Qualified names ``group.param`` of all correction parameters in solver order."""
+        return tuple(f"{g}.{n}" for g in self.group_names for n in self.corrections.param_names)
+
+    @property
+    def has_control(self) -> bool:
+        return (self.gcp is not None and self.gcp.size > 0) or (
+            self.prior is not None and self.prior.size > 0
+        )
+
+    def families(
+        self, points_enu: ArrayLike, thetas: Sequence[ArrayLike], *, jacobians: bool = True
+    ) -> list[LinearizedFamily]:
+        """All factor families at ``(points_enu, thetas)``: pushbroom, then GCP, then priors."""
+        fams = self.observations.linearize(points_enu, thetas, jacobians=jacobians)
+        if self.gcp is not None and self.gcp.size:
+            fams.append(self.gcp.linearize(points_enu, jacobians=jacobians))
+        if self.prior is not None and self.prior.size:
+            fams.append(self.prior.linearize(thetas, jacobians=jacobians))
+        return fams
+
+
+@dataclass(frozen=True)
+class PushbroomProblemInfo:
+    """What :meth:`PushbroomBlock.problem` did: groups, their time frames, dropped points, index maps."""
+
+    group_names: tuple[str, ...]
+    image_group: tuple[int, ...]
+    group_time_frame_s: tuple[tuple[float, float], ...]  # (time_ref_s, time_scale_s) per group
+    dropped_points: tuple[str, ...]
+    gcp_ids: tuple[str, ...]
+    obs_index: NDArray[np.int64]  # (K_solve,) rows of block.observations used in the solve
+
+
+def _base_correction(
+    model: PushbroomModel, cs: CorrectionSet, time_ref_s: float, time_scale_s: float
+) -> PushbroomCorrection:
+    """The correction the adjustment starts from: the model's own, padded to the set's orders."""
+    c = model.correction
+    if c.is_identity:
+        return cs.base_correction(time_ref_s, time_scale_s)
+    if abs(c.time_ref_s - time_ref_s) > 1e-9 or abs(c.time_scale_s - time_scale_s) > 1e-9:
+        raise InvalidInputError(
+            f"image {model.name!r}: its correction uses the time frame (ref {c.time_ref_s}, scale {c.time_scale_s}) s, "
+            f"not its correction group's ({time_ref_s}, {time_scale_s}) s; express it in the group's frame or start from the identity"
+        )
+    att = c.attitude_coeffs_rad
+    if att.shape[1] < cs.attitude_order + 1:
+        att = np.hstack([att, np.zeros((3, cs.attitude_order + 1 - att.shape[1]))])
+    return dataclasses.replace(c, attitude_coeffs_rad=att)
+
+
+@dataclass(frozen=True)
+class PushbroomBlock:
+    """Pushbroom images, ground points and their observations (see the module docstring)."""
+
+    models: tuple[PushbroomModel, ...]
+    points: GroundPoints
+    observations: ImageObservations
+    groups: Mapping[str, str] | None = None
+    _image_index: dict[str, int] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        names = [m.name for m in self.models]
+        if not names:
+            raise InvalidInputError("a block needs at least one image")
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise InvalidInputError(
+                f"duplicate image names {dup} (image names are the model file stems)"
+            )
+        ell = {m.ellipsoid for m in self.models}
+        if len(ell) != 1:
+            raise InvalidInputError(
+                f"all images of a block must share one body ellipsoid, got {sorted(e.name for e in ell)}"
+            )
+        index = {n: i for i, n in enumerate(names)}
+        for name in self.observations.image_names:
+            if name not in index:
+                raise InvalidInputError(
+                    f"observations refer to unknown image {name!r}{closest_key_hint(name, names)}; images are {names}"
+                )
+        self.points.index_of(list(dict.fromkeys(self.observations.point)))
+        if self.groups is not None:
+            for img in self.groups:
+                if img not in index:
+                    raise InvalidInputError(
+                        f"groups: unknown image {img!r}{closest_key_hint(img, names)}"
+                    )
+            missing = [n for n in names if n not in self.groups]
+            if missing:
+                raise InvalidInputError(f"groups: images {missing} are in no group")
+        object.__setattr__(self, "_image_index", index)
+
+    @property
+    def image_names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.models)
+
+    def model(self, name: str) -> PushbroomModel:
+        try:
+            return self.models[self._image_index[name]]
+        except KeyError:
+            raise InvalidInputError(
+                f"unknown image {name!r}{closest_key_hint(name, self.image_names)}"
+            ) from None
+
+    @cached_property
+    def frame(self) -> LocalFrame:
+        """Local ENU frame (the models' ellipsoid) at the mean of the image centres' ground points.
+
+        The height is the mean surveyed height when there are surveyed points, else 0.
+        """
+        has = self.points.has_coordinates
+        h0 = float(np.mean(self.points.h_m[has])) if has.any() else 0.0
+        cen = np.array(
+            [
+                m.ground_from_image_ecef([0.5 * (m.n_cols - 1)], [0.5 * (m.n_rows - 1)], [h0])[0]
+                for m in self.models
+            ]
+        )
+        ell = self.models[0].ellipsoid
+        lon, lat, _ = geodetic_from_ecef(cen.mean(axis=0, keepdims=True), ell)
+        return LocalFrame(float(lon[0]), float(lat[0]), h0, ell)
+
+    @cached_property
+    def intersection(self) -> IntersectionResult:
+        """Forward intersection of every observed point through the unadjusted models."""
+        o = self.observations
+        models = {m.name: m for m in self.models}
+        return intersect(
+            models, o.image, o.point, o.col, o.row, sigma_px=o.sigma_px, frame=self.frame
+        )
+
+    def group_layout(
+        self,
+    ) -> tuple[tuple[str, ...], tuple[int, ...], tuple[tuple[float, float], ...]]:
+        """Group names, the group of each image and each group's ``(time_ref_s, time_scale_s)``."""
+        if self.groups is None:
+            gnames = self.image_names
+            image_group = tuple(range(len(self.models)))
+        else:
+            gnames = tuple(dict.fromkeys(self.groups[n] for n in self.image_names))
+            image_group = tuple(gnames.index(self.groups[n]) for n in self.image_names)
+        frames = []
+        for g in range(len(gnames)):
+            spans = np.array(
+                [
+                    m.image_time_span_s
+                    for m, q in zip(self.models, image_group, strict=True)
+                    if q == g
+                ]
+            )
+            t0, t1 = float(spans.min()), float(spans.max())
+            frames.append((0.5 * (t0 + t1), 0.5 * (t1 - t0)))
+        return gnames, image_group, tuple(frames)
+
+    def problem(
+        self,
+        corrections: CorrectionSet | None = None,
+        *,
+        gcp_ids: Sequence[str] | None = None,
+        default_sigma_xy_m: float = DEFAULT_GCP_SIGMA_XY_M,
+        default_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M,
+        prior_sigmas: Mapping[str, float] | None = None,
+    ) -> tuple[PushbroomBlockProblem, PushbroomProblemInfo]:
+        """The adjustment problem; ``gcp_ids`` restricts control to a subset (others become checks).
+
+        ``prior_sigmas``: zero-mean priors (theta units) by parameter name, e.g.
+        ``{"along_m": 10.0, "look_scale_ppm": 50.0}``; the key ``"attitude"`` puts one on every
+        attitude coefficient (µrad).
+        """
+        cs = corrections or CorrectionSet()
+        pts = self.points
+        roles = list(pts.roles)
+        if gcp_ids is not None:
+            wanted = set(gcp_ids)
+            for pid in wanted:
+                j = int(pts.index_of([pid])[0])
+                if not pts.has_coordinates[j]:
+                    raise InvalidInputError(f"point {pid!r} has no coordinates and cannot be a GCP")
+            roles = [
+                PointRole.GCP if pid in wanted else (PointRole.CHECK if r is PointRole.GCP else r)
+                for pid, r in zip(pts.ids, roles, strict=True)
+            ]
+        obs = self.observations
+        pj_all = pts.index_of(list(obs.point))
+        in_solve = np.array([roles[j] is not PointRole.CHECK for j in pj_all], dtype=bool)
+        n_img = np.bincount(pj_all[in_solve], minlength=len(pts))
+        need_ties = any(
+            roles[j] is PointRole.TIE and n_img[j] >= 2 for j in set(pj_all[in_solve].tolist())
+        )
+        inter = self.intersection if need_ties else None
+        inter_index = {pid: k for k, pid in enumerate(inter.point_ids)} if inter is not None else {}
+        solve_points: list[int] = []
+        dropped: list[str] = []
+        for j in dict.fromkeys(pj_all[in_solve].tolist()):
+            pid = pts.ids[j]
+            if roles[j] is PointRole.GCP or (
+                inter is not None and n_img[j] >= 2 and inter.ok[inter_index[pid]]
+            ):
+                solve_points.append(j)
+            else:
+                dropped.append(pid)
+        local = {j: q for q, j in enumerate(solve_points)}
+        keep = in_solve & np.array([j in local for j in pj_all], dtype=bool)
+        obs_index = np.flatnonzero(keep)
+        point_names = tuple(pts.ids[j] for j in solve_points)
+        frame = self.frame
+        p0 = np.empty((len(solve_points), 3))
+        for q, j in enumerate(solve_points):
+            if roles[j] is PointRole.GCP:
+                p0[q] = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+            else:
+                assert inter is not None  # ties are kept only when intersected
+                p0[q] = inter.points_enu[inter_index[pts.ids[j]]]
+        gcp_rows = [q for q, j in enumerate(solve_points) if roles[j] is PointRole.GCP]
+        gcp = None
+        if gcp_rows:
+            gj = np.array([solve_points[q] for q in gcp_rows])
+            sxy = np.where(np.isfinite(pts.sigma_xy_m[gj]), pts.sigma_xy_m[gj], default_sigma_xy_m)
+            sh = np.where(np.isfinite(pts.sigma_h_m[gj]), pts.sigma_h_m[gj], default_sigma_h_m)
+            gcp = GroundPrior(np.array(gcp_rows), p0[gcp_rows], sxy, sh)
+        gnames, image_group, tframes = self.group_layout()
+        images = tuple(
+            PushbroomImage(m, g, _base_correction(m, cs, *tframes[g]))
+            for m, g in zip(self.models, image_group, strict=True)
+        )
+        ii = np.array([self._image_index[obs.image[k]] for k in obs_index], dtype=np.int64)
+        pjl = np.array([local[int(pj_all[k])] for k in obs_index], dtype=np.int64)
+        reproj = PushbroomReprojection(
+            frame, images, len(gnames), cs, ii, pjl,
+            np.column_stack([obs.col[obs_index], obs.row[obs_index]]), obs.sigma_px[obs_index],
+        )  # fmt: skip
+        prior = CorrectionPrior.on(len(gnames), cs, dict(prior_sigmas)) if prior_sigmas else None
+        prob = PushbroomBlockProblem(
+            reproj,
+            gnames,
+            point_names,
+            p0,
+            tuple(np.zeros(cs.n_params) for _ in gnames),
+            gcp,
+            prior,
+        )
+        info = PushbroomProblemInfo(
+            group_names=gnames,
+            image_group=image_group,
+            group_time_frame_s=tframes,
+            dropped_points=tuple(dropped),
+            gcp_ids=tuple(point_names[q] for q in gcp_rows),
+            obs_index=obs_index,
+        )
+        return prob, info
