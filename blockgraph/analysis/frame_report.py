@@ -106,7 +106,7 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
     use &= ~result.obs_outlier
     # Robust intersection: drop the worst ray of a >= 3-ray point while it is an outlier.
     rejected = np.zeros(b.obs_image.size, bool)
-    thr = result.options.outlier_threshold
+    thr = result.options.flag_threshold(2)
     for _ in range(10):
         pts, n_rays = triangulate_points(b, rot, cen, cams, use)
         fit, _, _ = evaluate_block(b, rot, cen, pts, cams)
@@ -365,7 +365,7 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
     if r.size:
         hx.hist(np.clip(r, 0, 10), bins=50, color="tab:gray")
         hx.axvline(
-            result.options.outlier_threshold * float(np.median(b.obs_sigma_px)),
+            result.options.flag_threshold(2) * float(np.median(b.obs_sigma_px)),
             color="r",
             ls="--",
             label="outlier threshold",

@@ -326,6 +326,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     model_frame: LocalFrame | None = None
     image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
     timing: dict[str, float] = {}
+    info_feat: dict[str, Any] | None = None
     gcps = None
     if args.gcps and Path(args.gcps).suffix.lower() == ".json":
         gcps = "opensfm"  # read once the image sizes are known
@@ -391,7 +392,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     block, info = assemble_frame_block(inputs, defaults, args.geoid_undulation)
     opts = FrameAdjustOptions(
         robust=RobustLoss.parse(args.robust), strategy=RobustStrategy.parse(args.strategy), self_calibrate=args.self_calibrate,
-        max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_threshold=args.tukey_c,
+        max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_probability=args.outlier_probability,
     )  # fmt: skip
     result = adjust_frame_block(block, opts)
     crs = args.crs or (
@@ -399,20 +400,23 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     )
     options = {
         "input": "colmap" if args.colmap else ("opensfm" if args.opensfm else "images"),
-        "robust": opts.robust.value, "strategy": opts.strategy.value, "huber_k": opts.huber_k, "tukey_c": opts.tukey_c,
+        "robust": opts.robust.value, "strategy": opts.strategy.value, "huber_k": opts.huber_k, "tukey_c": opts.tukey_c, "outlier_probability": opts.outlier_probability,
         "self_calibrate": opts.self_calibrate, "image_sigma_px": defaults.image_sigma_px,
         "gcp_sigma_h_m": defaults.gcp_sigma_h_m, "gcp_sigma_v_m": defaults.gcp_sigma_v_m,
         "gps": args.gps, "gps_crs": args.gps_crs, "gps_sigma_h_m": defaults.gps_sigma_h_m, "gps_sigma_v_m": defaults.gps_sigma_v_m,
         "crs": crs, "geoid_undulation_m": args.geoid_undulation, "max_iterations": opts.max_iterations,
     }  # fmt: skip
     timing["total_s"] = time.perf_counter() - t0
+    extra: dict[str, Any] = {"georeferencing": info}
+    if info_feat is not None:
+        extra["matching"] = info_feat
     return write_frame_outputs(
         result,
         args.out,
         crs,
         options,
         timing,
-        {"georeferencing": info},
+        extra,
         args.geoid_undulation,
         plots=not args.no_plots,
     )
@@ -512,7 +516,13 @@ def register_adjust(adjust_sub: Any) -> None:
         "--tukey-c",
         type=float,
         default=4.685,
-        help="Tukey threshold and outlier flag on whitened residuals (default %(default)s)",
+        help="Tukey threshold on whitened residuals (default %(default)s)",
+    )
+    p.add_argument(
+        "--outlier-probability",
+        type=float,
+        default=0.999,
+        help="flag residuals whose squared whitened norm exceeds this chi-square quantile (default %(default)s)",
     )
     p.add_argument(
         "--image-sigma",

@@ -7,9 +7,10 @@ robustness). GTSAM's graduated non-convexity (``GncLMOptimizer`` with a truncate
 loss) is the alternative strategy. All factors are GTSAM C++ built-ins, so the optimiser never
 calls back into Python.
 
-Outliers are flagged after the final stage from the whitened residual norm
-``‖Σ^{-1/2} r‖ > outlier_threshold`` (default the Tukey constant 4.685) for every image
-observation, GPS prior and GCP prior, whatever the loss.
+Outliers are flagged after the final stage from the whitened residual norm: ``‖Σ^{-1/2} r‖² >
+χ²(p, dof)`` with ``p = outlier_probability`` (default 0.999; dof 2 for image observations,
+3 for GPS and GCP priors), for every residual whatever the loss; ``outlier_threshold`` overrides
+it with one fixed norm.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import logging
 import time
 from dataclasses import dataclass, replace
 from enum import Enum
+from statistics import NormalDist
 
 import gtsam
 import numpy as np
@@ -98,7 +100,8 @@ class FrameAdjustOptions:
     strategy: RobustStrategy = RobustStrategy.SCHEDULE
     huber_k: float = DEFAULT_HUBER_K
     tukey_c: float = DEFAULT_TUKEY_C
-    outlier_threshold: float = DEFAULT_TUKEY_C
+    outlier_probability: float = 0.999
+    outlier_threshold: float | None = None
     robust_gps: bool = True
     robust_gcp: bool = True
     self_calibrate: bool = False
@@ -106,9 +109,26 @@ class FrameAdjustOptions:
     relative_error_tol: float = 1e-7
     absolute_error_tol: float = 1e-9
     ordering: str = "METIS"
+    intermediate_relative_error_tol: float = 1e-4
+
+    def flag_threshold(self, dof: int) -> float:
+        """Whitened-norm threshold for flagging a ``dof``-dimensional residual as an outlier."""
+        if self.outlier_threshold is not None:
+            return self.outlier_threshold
+        return chi2_norm_quantile(self.outlier_probability, dof)
 
     def __post_init__(self) -> None:
-        for name in ("huber_k", "tukey_c", "outlier_threshold", "relative_error_tol"):
+        if self.outlier_threshold is not None and not (
+            np.isfinite(self.outlier_threshold) and self.outlier_threshold > 0
+        ):
+            raise InvalidInputError(
+                f"FrameAdjustOptions.outlier_threshold must be positive, got {self.outlier_threshold}"
+            )
+        if not 0.5 < self.outlier_probability < 1:
+            raise InvalidInputError(
+                f"FrameAdjustOptions.outlier_probability must be in (0.5, 1), got {self.outlier_probability}"
+            )
+        for name in ("huber_k", "tukey_c", "relative_error_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InvalidInputError(f"FrameAdjustOptions.{name} must be positive, got {v}")
@@ -207,10 +227,21 @@ def _stage_losses(opts: FrameAdjustOptions) -> list[GraphLosses]:
     return out
 
 
-def _lm_params(opts: FrameAdjustOptions) -> gtsam.LevenbergMarquardtParams:
+def chi2_norm_quantile(p: float, dof: int) -> float:
+    """``sqrt(χ²_dof quantile(p))``: exact for 2 dof, Wilson–Hilferty otherwise (< 0.5 % error)."""
+    if dof == 2:
+        return float(np.sqrt(-2.0 * np.log1p(-p)))
+    z = NormalDist().inv_cdf(p)
+    a = 2.0 / (9.0 * dof)
+    return float(np.sqrt(dof * (1.0 - a + z * np.sqrt(a)) ** 3))
+
+
+def _lm_params(opts: FrameAdjustOptions, final: bool = True) -> gtsam.LevenbergMarquardtParams:
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(opts.max_iterations)
-    params.setRelativeErrorTol(opts.relative_error_tol)
+    params.setRelativeErrorTol(
+        opts.relative_error_tol if final else opts.intermediate_relative_error_tol
+    )
     params.setAbsoluteErrorTol(opts.absolute_error_tol)
     params.setOrderingType(opts.ordering)
     return params
@@ -317,11 +348,13 @@ def adjust_frame_block(
         gnc_weights = np.asarray(gnc.getWeights(), dtype=float)[:n_fac]
         stages.append(StageReport("gnc-tls", -1, e1, fgraph.graph.error(values)))
     else:
-        for losses in _stage_losses(options):
+        schedule = _stage_losses(options)
+        for n_stage, losses in enumerate(schedule):
             fgraph = build_frame_graph(block, losses, options.self_calibrate)
             if values is None:
                 values = initial_values(block, fgraph)
-            lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options))
+            final = n_stage == len(schedule) - 1
+            lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options, final))
             e0 = fgraph.graph.error(values)
             values = lm.optimize()
             e1 = fgraph.graph.error(values)
@@ -340,21 +373,22 @@ def adjust_frame_block(
                 e0,
                 e1,
             )
-    assert fgraph is not None and values is not None  # noqa: S101 (internal invariant)
+    if fgraph is None or values is None:  # pragma: no cover (every path runs a stage)
+        raise ConvergenceError("no optimisation stage ran")
     solve_s = time.perf_counter() - t0
     rot, cen, pts, cams = _unpack(block, fgraph, values)
     obs_res, gps_res, gcp_res = evaluate_block(block, rot, cen, pts, cams)
     used = np.zeros(block.obs_image.size, bool)
     used[fgraph.obs_rows] = True
-    thr = options.outlier_threshold
+    thr2, thr3 = options.flag_threshold(2), options.flag_threshold(3)
     obs_norm = np.linalg.norm(obs_res, axis=1) / block.obs_sigma_px
-    obs_outlier = used & ~(obs_norm <= thr)
+    obs_outlier = used & ~(obs_norm <= thr2)
     gps_norm = _whitened_enu(gps_res, block.gps_sigma_h_m, block.gps_sigma_v_m)
     gps_outlier = np.zeros(block.n_images, bool)
-    gps_outlier[fgraph.gps_rows] = ~(gps_norm[fgraph.gps_rows] <= thr)
+    gps_outlier[fgraph.gps_rows] = ~(gps_norm[fgraph.gps_rows] <= thr3)
     gcp_norm = _whitened_enu(gcp_res, block.control_sigma_h_m, block.control_sigma_v_m)
     gcp_outlier = np.zeros(block.n_points, bool)
-    gcp_outlier[fgraph.gcp_rows] = ~(gcp_norm[fgraph.gcp_rows] <= thr)
+    gcp_outlier[fgraph.gcp_rows] = ~(gcp_norm[fgraph.gcp_rows] <= thr3)
     weight = np.zeros(block.obs_image.size)
     if gnc_weights is not None:
         weight[fgraph.obs_rows] = gnc_weights[: len(fgraph.obs_rows)]
