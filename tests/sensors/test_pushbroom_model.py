@@ -326,6 +326,10 @@ def test_bad_inputs_raise_named_errors(forward: PushbroomModel) -> None:
         PushbroomCorrection(attitude_coeffs_rad=np.zeros((2, 1)))
     with pytest.raises(InvalidInputError, match="linear term"):
         LookAnglePolynomialDetector([0.0], [0.01])
+    with pytest.raises(InvalidInputError, match="Earth"):
+        replace(forward, ellipsoid=Ellipsoid(3396190.0, 3376200.0, "Mars"), atmospheric_refraction=True)
+    with pytest.raises(InvalidInputError, match="AttitudeJitter"):
+        AttitudeJitter(np.zeros((2, 3)), np.zeros(3), np.zeros((2, 3)))
     # Points that cannot be imaged give NaN, not an exception.
     c, r = forward.image_from_ground([LON + 90.0, np.nan], [LAT, LAT], [0.0, 0.0])
     assert np.isnan(c).all() and np.isnan(r).all()

@@ -167,6 +167,10 @@ class PushbroomModel:
                     f"PushbroomModel.{name} must be a positive integer, got {v}"
                 )
             object.__setattr__(self, name, int(v))
+        if self.atmospheric_refraction and abs(self.ellipsoid.a_m - WGS84.a_m) > 1e5:
+            raise InvalidInputError(
+                f"PushbroomModel.atmospheric_refraction models the Earth's atmosphere; the ellipsoid {self.ellipsoid.name or self.ellipsoid.a_m} is not the Earth"
+            )
         r = np.asarray(self.body_from_camera, dtype=float)
         if (
             r.shape != (3, 3)

@@ -7,8 +7,8 @@ a straight CCD line (:class:`LinearArrayDetector`, focal length from the nadir G
 roll/pitch/yaw in the orbital frame (:class:`OrbitalAttitude`, pitch > 0 looks forward) with
 optional drift polynomials and sinusoidal jitter, Hermite-interpolated ephemeris sampled every
 ``ephemeris_step_s``; the line-time window is centred on the time at which the centre detector
-sees the target, so the target lies at the centre row (and within a few pixels of the centre
-column: the ground track curves under the Earth's rotation).
+sees the target, and the roll is trimmed (by a few hundredths of a degree: the ground track
+curves under the Earth's rotation) so that the target lies exactly at the image centre.
 
 Strips: all views of one pass share the orbit. :func:`synthetic_pushbroom` with many rows makes
 a long strip; :func:`split_strip` cuts it into consecutive overlapping scenes (same orbit, same
@@ -123,7 +123,9 @@ class CircularOrbit:
             u0 = np.pi - u0
         lon = np.arctan2(p[1], p[0])
         raan = lon - np.arctan2(np.cos(inc) * np.sin(u0), np.cos(u0))
-        return cls(r_ground + altitude_m, inclination_deg, raan / DEG, u0 / DEG)
+        return cls(
+            r_ground + altitude_m, float(inclination_deg), float(raan / DEG), float(u0 / DEG)
+        )
 
     @property
     def mean_motion_rad_s(self) -> float:
@@ -179,6 +181,20 @@ class AttitudeJitter:
     amplitude_rad: F64
     frequency_hz: F64
     phase_rad: F64
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.amplitude_rad, dtype=float).reshape(-1, 3)
+        f = np.asarray(self.frequency_hz, dtype=float).reshape(-1)
+        ph = np.asarray(self.phase_rad, dtype=float).reshape(-1, 3)
+        if not (a.shape[0] == f.size == ph.shape[0]) or not (
+            np.isfinite(a).all() and np.isfinite(f).all() and np.isfinite(ph).all()
+        ):
+            raise InvalidInputError(
+                f"AttitudeJitter: need finite arrays of shapes (J,3), (J,), (J,3); got {a.shape}, {f.shape}, {ph.shape}"
+            )
+        object.__setattr__(self, "amplitude_rad", a)
+        object.__setattr__(self, "frequency_hz", f)
+        object.__setattr__(self, "phase_rad", ph)
 
     @classmethod
     def random(
