@@ -327,7 +327,9 @@ def test_bad_inputs_raise_named_errors(forward: PushbroomModel) -> None:
     with pytest.raises(InvalidInputError, match="linear term"):
         LookAnglePolynomialDetector([0.0], [0.01])
     with pytest.raises(InvalidInputError, match="Earth"):
-        replace(forward, ellipsoid=Ellipsoid(3396190.0, 3376200.0, "Mars"), atmospheric_refraction=True)
+        replace(
+            forward, ellipsoid=Ellipsoid(3396190.0, 3376200.0, "Mars"), atmospheric_refraction=True
+        )
     with pytest.raises(InvalidInputError, match="AttitudeJitter"):
         AttitudeJitter(np.zeros((2, 3)), np.zeros(3), np.zeros((2, 3)))
     # Points that cannot be imaged give NaN, not an exception.
