@@ -37,7 +37,12 @@ from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.observations import PointRole
 from blockgraph.sensors.base import ImageExtent
 from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel
-from blockgraph.sensors.pushbroom.synthetic import CircularOrbit, split_strip, synthetic_pushbroom
+from blockgraph.sensors.pushbroom.synthetic import (
+    AttitudeJitter,
+    CircularOrbit,
+    split_strip,
+    synthetic_pushbroom,
+)
 from blockgraph.sensors.rpc.fit import RpcFitResult, fit_rpc
 from blockgraph.sensors.rpc.model import RpcModel
 from blockgraph.simulation.observations import (
@@ -139,6 +144,8 @@ class Zy3BlockSpec:
     east (across track) of the first; all passes start at the same along-track position.
     ``centre_lon_deg, centre_lat_deg``: centre of the first pass's strip. ``strip_products``:
     also fit one RPC per whole strip (see :meth:`SatelliteBlock.as_strip_products`).
+    ``jitter_urad``: amplitude of random sinusoidal attitude jitter (0.1–2 Hz) of each pass's
+    TRUE geometry, which a cubic RPC cannot follow (0 = none; 1 µrad ≈ 0.5 m ≈ 0.24 px).
     """
 
     centre_lon_deg: float = 110.0
@@ -167,6 +174,7 @@ class Zy3BlockSpec:
     fit_n_xy: int = 11
     fit_n_h: int = 5
     strip_products: bool = True
+    jitter_urad: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.scenes_per_pass or min(self.scenes_per_pass) < 1:
@@ -190,13 +198,18 @@ class Zy3BlockSpec:
             or min(self.nadir_gsd_m, self.oblique_gsd_m, self.altitude_m) <= 0
         ):
             raise InvalidInputError("Zy3BlockSpec camera sizes, GSDs and altitude must be positive")
+        if not (np.isfinite(self.jitter_urad) and self.jitter_urad >= 0):
+            raise InvalidInputError(
+                f"Zy3BlockSpec.jitter_urad must be >= 0, got {self.jitter_urad}"
+            )
 
 
 @dataclass(frozen=True)
 class Kompsat3aSpec:
     """A Kompsat-3A-like single scene: 528 km orbit, 0.55 m GSD, ``n_cols × n_rows`` pixels.
 
-    The default perturbation gives biases of ~5–30 px (as the Kompsat-3A GCP study reports).
+    The default perturbation gives biases of ~5–30 px (as the Kompsat-3A GCP study reports);
+    ``jitter_urad`` as in :class:`Zy3BlockSpec`.
     """
 
     centre_lon_deg: float = 127.0
@@ -223,10 +236,15 @@ class Kompsat3aSpec:
     )
     fit_n_xy: int = 11
     fit_n_h: int = 5
+    jitter_urad: float = 0.0
 
     def __post_init__(self) -> None:
         if min(self.n_cols, self.n_rows) < 2:
             raise InvalidInputError("Kompsat3aSpec image size must be >= 2")
+        if not (np.isfinite(self.jitter_urad) and self.jitter_urad >= 0):
+            raise InvalidInputError(
+                f"Kompsat3aSpec.jitter_urad must be >= 0, got {self.jitter_urad}"
+            )
 
 
 @dataclass(frozen=True)
@@ -592,6 +610,11 @@ def simulate_zy3_block(spec: Zy3BlockSpec | None = None, seed: int = 0) -> Satel
         clon, clat, _ = frame.geodetic_from_enu(centre[None, :])
         clon_deg, clat_deg = float(clon[0]), float(clat[0])
         orbit = CircularOrbit.over(clon_deg, clat_deg, spec.altitude_m, 97.4, True)
+        jitter = (
+            AttitudeJitter.random(rng, amplitude_rad=spec.jitter_urad * 1e-6)
+            if spec.jitter_urad > 0
+            else None
+        )
         for view in spec.views:
             oblique = view is not SatelliteView.NADIR
             gsd = spec.oblique_gsd_m if oblique else spec.nadir_gsd_m
@@ -607,7 +630,7 @@ def simulate_zy3_block(spec: Zy3BlockSpec | None = None, seed: int = 0) -> Satel
             )
             n_rows = n_sc * (sc_rows - ov_rows) + ov_rows
             strip = synthetic_pushbroom(orbit, lon_deg=clon_deg, lat_deg=clat_deg, h_m=spec.base_h_m, n_cols=spec.oblique_cols if oblique else spec.nadir_cols,
-                                        n_rows=n_rows, gsd_m=gsd, view_pitch_deg=pitch, name=f"zy3_p{k}_{view.value}")  # fmt: skip
+                                        n_rows=n_rows, gsd_m=gsd, view_pitch_deg=pitch, jitter=jitter, name=f"zy3_p{k}_{view.value}")  # fmt: skip
             strip_models.append((k, view, strip, sc_rows - ov_rows))
     box = _union_box([m for _, _, m, _ in strip_models], spec.base_h_m)
     terrain = _terrain_for(
@@ -678,8 +701,13 @@ def simulate_kompsat3a_block(spec: Kompsat3aSpec | None = None, seed: int = 0) -
     spec = Kompsat3aSpec() if spec is None else spec
     rng = np.random.default_rng(seed)
     orbit = CircularOrbit.over(spec.centre_lon_deg, spec.centre_lat_deg, 528e3, 97.5, True)
+    jitter = (
+        AttitudeJitter.random(rng, amplitude_rad=spec.jitter_urad * 1e-6)
+        if spec.jitter_urad > 0
+        else None
+    )
     model = synthetic_pushbroom(orbit, lon_deg=spec.centre_lon_deg, lat_deg=spec.centre_lat_deg, h_m=spec.base_h_m, n_cols=spec.n_cols, n_rows=spec.n_rows,
-                                gsd_m=0.55, detector_pitch_m=8.75e-6, view_pitch_deg=spec.view_pitch_deg, view_roll_deg=spec.view_roll_deg, name="k3a")  # fmt: skip
+                                gsd_m=0.55, detector_pitch_m=8.75e-6, view_pitch_deg=spec.view_pitch_deg, view_roll_deg=spec.view_roll_deg, jitter=jitter, name="k3a")  # fmt: skip
     terrain = _terrain_for(
         rng,
         _union_box([model], spec.base_h_m),

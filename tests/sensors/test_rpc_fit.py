@@ -77,12 +77,14 @@ def test_fit_to_correspondences_uses_given_extent() -> None:
     lon, lat, h = random_ground_in(src, 2000, rng)
     col, row = src.image_from_ground(lon, lat, h)
     ext = src.extent()
-    rpc, iters = fit_rpc_to_correspondences(lon, lat, h, col, row, image_extent=ext, name="refit")
+    rpc, iters, lam = fit_rpc_to_correspondences(
+        lon, lat, h, col, row, image_extent=ext, name="refit"
+    )
     assert rpc.col_off == pytest.approx(src.col_off) and rpc.row_scale == pytest.approx(
         src.row_scale
     )
     c2, r2 = rpc.image_from_ground(lon, lat, h)
-    assert np.hypot(c2 - col, r2 - row).max() < 1e-6 and iters >= 1
+    assert np.hypot(c2 - col, r2 - row).max() < 1e-6 and iters >= 1 and lam == 1e-14
 
 
 def test_invalid_input() -> None:
@@ -153,3 +155,24 @@ def test_fit_to_real_pleiades_physical_model(shared_data, fname: str) -> None:
         # Measured: 2e-5 .. 3e-4 px RMS, max <= 2e-3 px.
         assert res.fit_rms_px <= 0.01 and res.check_rms_px <= 0.01
         assert res.check_max_px <= 0.01
+
+
+def test_fit_to_jittered_pushbroom_damps_the_denominator() -> None:
+    # Attitude jitter (1 µrad ≈ 0.24 px at 2.1 m from 505 km) is not rational-cubic: a free
+    # denominator would grow poles; the fit raises the regularisation and stays at the jitter level.
+    synthetic = pytest.importorskip("blockgraph.sensors.pushbroom.synthetic")
+    orbit = synthetic.CircularOrbit.over(110.0, 35.0, 505e3, 97.4)
+    jitter = synthetic.AttitudeJitter.random(np.random.default_rng(1), amplitude_rad=1e-6)
+    model = synthetic.synthetic_pushbroom(
+        orbit, lon_deg=110.0, lat_deg=35.0, h_m=800.0, n_cols=24000, n_rows=12000, gsd_m=2.1, jitter=jitter,
+    )  # fmt: skip
+    e = model.extent()
+    res = fit_rpc(
+        model,
+        extent=ImageExtent(e.col_min, e.col_max, e.row_min, e.row_max, 0.0, 2000.0),
+        n_xy=11,
+        n_h=5,
+    )
+    assert res.regularisation > 1e-14
+    assert res.check_rms_px < 0.5 and res.check_max_px < 1.0  # measured 0.23 / 0.33 px
+    assert np.abs(res.rpc.col_den[1:]).max() < 0.1 and np.abs(res.rpc.row_den[1:]).max() < 0.1

@@ -276,3 +276,20 @@ def test_strip_products_share_the_scene_truth(block: SatelliteBlock) -> None:
 def test_single_scene_block_has_no_strip_products(kompsat: SatelliteBlock) -> None:
     with pytest.raises(InvalidInputError):
         kompsat.as_strip_products()
+
+
+def test_attitude_jitter_is_truth_the_rpc_cannot_follow() -> None:
+    spec = Zy3BlockSpec(scenes_per_pass=(2,), views=(SatelliteView.NADIR,), terrain_spacing_m=500.0, jitter_urad=1.0,
+                        observations=ObservationSpec(n_gcp=30, n_check=0, n_tie=50))  # fmt: skip
+    b = simulate_zy3_block(spec, seed=0)
+    obs, pts = b.observations, b.points
+    for i, s in enumerate(b.scenes):
+        assert (
+            0.05 < s.fit.check_rms_px < 0.5
+        )  # the jitter (~0.24 px per µrad) stays in the RPC bias
+        k = np.flatnonzero(obs.image_index == i)
+        j = obs.point_index[k]
+        c, r = s.true_model.image_from_ground(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        np.testing.assert_allclose(obs.col_true_px[k], c, atol=1e-6)
+    with pytest.raises(InvalidInputError):
+        Zy3BlockSpec(jitter_urad=-1.0)

@@ -46,6 +46,17 @@ logger = logging.getLogger(__name__)
 #: Minimum number of correspondences: 39 unknowns per image axis, with some redundancy.
 _MIN_POINTS = 60
 
+#: Monomials on a 7³ grid over the normalised cube ±1.1 (where denominators are checked).
+_CUBE = np.linspace(-1.1, 1.1, 7)
+_CUBE_MONOMIALS = rpc_monomials(
+    *(a.ravel() for a in np.meshgrid(_CUBE, _CUBE, _CUBE, indexing="ij"))
+)
+#: Regularisation escalation when the denominators of a fit are unhealthy: from at least
+#: 1e-10, ×1e2 per step, up to 1e-2 (measured: synthetic attitude jitter of 1–3 µrad needs 1e-8).
+_ESCALATION_START = 1e-10
+_ESCALATION_FACTOR = 1e2
+_ESCALATION_MAX = 1e-2
+
 
 @dataclass(frozen=True)
 class RpcFitGrid:
@@ -87,6 +98,8 @@ class RpcFitResult:
     Errors are radial image distances ``hypot(dcol, drow)`` in pixels between the fitted RPC's
     projection and the source model's image coordinates: on the fit grid (``fit_*``) and on the
     half-step-offset check grid (``check_*``; NaN when no check grid was used).
+    ``regularisation`` is the λ finally used (raised above the requested one when the
+    denominators needed damping).
     """
 
     rpc: RpcModel
@@ -239,14 +252,17 @@ def fit_rpc_to_correspondences(
     max_iterations: int = 20,
     tol_px: float = 1e-6,
     name: str = "",
-) -> tuple[RpcModel, int]:
+) -> tuple[RpcModel, int, float]:
     """Fit an RPC00B to N ground ↔ image correspondences (all arrays ``(N,)``).
 
     Ground normalisation uses the centre and half range of the points; image normalisation uses
     ``image_extent`` when given (so offsets/scales describe the image), else the points' range.
     ``regularisation`` is the Tikhonov weight λ relative to the mean squared normalised
-    residual (normalised coordinates lie in [−1, 1]). Returns the model and the number of
-    reweighting iterations (max over the two axes).
+    residual (normalised coordinates lie in [−1, 1]). If the fitted denominators leave
+    [0.5, 2] anywhere in the normalised cube ±1.1 (poles: the source is not rational-cubic,
+    e.g. attitude jitter), λ is raised (to at least 1e-10, then ×100) until they do not.
+    Returns the model, the number of reweighting iterations (max over the two axes) and the
+    λ finally used.
     """
     lon, lat, h, c, r = as_float_arrays(lon_deg, lat_deg, h_m, col, row)
     good = np.isfinite(lon) & np.isfinite(lat) & np.isfinite(h) & np.isfinite(c) & np.isfinite(r)
@@ -281,19 +297,40 @@ def fit_rpc_to_correspondences(
     m = rpc_monomials(
         (lon - lon_off) / lon_scale, (lat - lat_off) / lat_scale, (h - h_off) / h_scale
     )
-    cn, cd, it_c = _solve_axis(
-        m, (c - col_off) / col_scale, regularisation, max_iterations, tol_px / col_scale
-    )
-    rn, rd, it_r = _solve_axis(
-        m, (r - row_off) / row_scale, regularisation, max_iterations, tol_px / row_scale
-    )
+    tc, tr = (c - col_off) / col_scale, (r - row_off) / row_scale
+    lam = regularisation
+    while True:
+        try:
+            cn, cd, it_c = _solve_axis(m, tc, lam, max_iterations, tol_px / col_scale)
+            rn, rd, it_r = _solve_axis(m, tr, lam, max_iterations, tol_px / row_scale)
+            healthy = _denominators_healthy(cd) and _denominators_healthy(rd)
+        except SensorModelError:
+            healthy = False
+        if healthy:
+            break
+        # The source is not (locally) rational-cubic (e.g. attitude jitter): the free
+        # denominator develops poles. Damp it harder until it stays near 1.
+        lam = max(lam, _ESCALATION_START) * _ESCALATION_FACTOR
+        if lam > _ESCALATION_MAX:
+            raise SensorModelError(
+                f"RPC fit {name!r}: the denominators vanish inside the domain even with regularisation {lam / _ESCALATION_FACTOR:.0e}"
+            )
+        logger.debug(
+            "RPC fit %r: unhealthy denominators, raising regularisation to %.0e", name, lam
+        )
     rpc = RpcModel(
         col_num=cn, col_den=cd, row_num=rn, row_den=rd,
         lon_off=lon_off, lon_scale=lon_scale, lat_off=lat_off, lat_scale=lat_scale,
         h_off=h_off, h_scale=h_scale, col_off=col_off, col_scale=col_scale,
         row_off=row_off, row_scale=row_scale, name=name,
     )  # fmt: skip
-    return rpc, max(it_c, it_r)
+    return rpc, max(it_c, it_r), lam
+
+
+def _denominators_healthy(den: F64) -> bool:
+    """True when ``den`` (constant term 1) stays within [0.5, 2] over the normalised cube ±1.1."""
+    probe = den @ _CUBE_MONOMIALS
+    return bool(np.all(probe > 0.5) and np.all(probe < 2.0))
 
 
 def _errors_px(rpc: RpcModel, grid: RpcFitGrid) -> tuple[float, float]:
@@ -361,7 +398,7 @@ def fit_rpc(
         raise SensorModelError(
             f"model {getattr(model, 'name', '')!r}: only {grid.size} fit grid points could be localised"
         )
-    rpc, iterations = fit_rpc_to_correspondences(
+    rpc, iterations, lam = fit_rpc_to_correspondences(
         grid.lon_deg, grid.lat_deg, grid.h_m, grid.col, grid.row,
         image_extent=ext, regularisation=regularisation, max_iterations=max_iterations,
         name=getattr(model, "name", "") if name is None else name,
@@ -378,5 +415,5 @@ def fit_rpc(
     return RpcFitResult(
         rpc=rpc, fit_rms_px=fit_rms, fit_max_px=fit_max, check_rms_px=check_rms,
         check_max_px=check_max, n_fit_points=grid.size, n_check_points=n_check,
-        iterations=iterations, regularisation=regularisation,
+        iterations=iterations, regularisation=lam,
     )  # fmt: skip
