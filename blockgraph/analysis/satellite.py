@@ -136,7 +136,7 @@ def corrected_models(
             dc = np.array(fn(np.array([1.0]), np.array([0.0])))[:, 0] - d0
             dr = np.array(fn(np.array([0.0]), np.array([1.0])))[:, 0] - d0
             affine = np.column_stack([d0, dc, dr])
-        out[m.name] = CorrectedRpc(m, fn, affine, m.name)
+        out[m.name] = CorrectedRpc(m, fn, affine, m.name, block.extent_of(m.name))
     return out
 
 

@@ -33,6 +33,7 @@ from blockgraph.frames.dem import HeightSurface
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
 from blockgraph.graphs.problem import RpcBlockProblem
+from blockgraph.sensors.base import ImageExtent
 from blockgraph.sensors.intersection import IntersectionResult, intersect
 from blockgraph.sensors.rpc.model import RpcModel
 from blockgraph.sensors.strip import StripShifts, derive_strip_shifts
@@ -91,6 +92,7 @@ class SatelliteBlock:
     observations: ImageObservations
     strips: Mapping[str, str] | None = None
     surface: HeightSurface | None = None
+    image_extents: Mapping[str, ImageExtent] | None = None
     _image_index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -159,6 +161,26 @@ class SatelliteBlock:
             raise InvalidInputError(
                 f"unknown image {name!r}{closest_key_hint(name, self.image_names)}"
             ) from None
+
+    def extent_of(self, name: str) -> ImageExtent:
+        """The image's pixel domain: ``image_extents[name]`` if given, else the RPC's validity box
+        unless most of the image's observations fall outside it (crop RPCs, whose offsets and
+        scales describe the full scene), then the observations' bounding box grown by 5 %."""
+        if self.image_extents is not None and name in self.image_extents:
+            return self.image_extents[name]
+        m = self.model(name)
+        e = m.extent()
+        sel = np.array([i == name for i in self.observations.image], dtype=bool)
+        if not sel.any():
+            return e
+        c, r = self.observations.col[sel], self.observations.row[sel]
+        inside = (c >= e.col_min) & (c <= e.col_max) & (r >= e.row_min) & (r <= e.row_max)
+        if inside.mean() >= 0.9:
+            return e
+        gc, gr = 0.05 * max(np.ptp(c), 1.0), 0.05 * max(np.ptp(r), 1.0)
+        return ImageExtent(
+            c.min() - gc, c.max() + gc, r.min() - gr, r.max() + gr, e.h_min_m, e.h_max_m
+        )
 
     @cached_property
     def frame(self) -> LocalFrame:
@@ -285,7 +307,7 @@ class SatelliteBlock:
         if scope is BiasScope.SCENE:
             groups = []
             for m in self.models:
-                e = m.extent()
+                e = self.extent_of(m.name)
                 groups.append(
                     BiasGroup(
                         m.name,
@@ -301,7 +323,7 @@ class SatelliteBlock:
             ext = []
             for name, sh in zip(s.images, s.shift_px, strict=True):
                 m = self.model(name)
-                e = m.extent()
+                e = self.extent_of(m.name)
                 ext.append(
                     (e.col_min + sh[0], e.col_max + sh[0], e.row_min + sh[1], e.row_max + sh[1])
                 )

@@ -56,18 +56,25 @@ class CorrectedRpc:
     bias: BiasFunction
     affine_px: F64 | None = None
     name: str = ""
+    image_extent: ImageExtent | None = None  #: the image's pixel domain (default: the RPC's box)
 
     def __post_init__(self) -> None:
         if not self.name:
             object.__setattr__(self, "name", self.rpc.name)
 
     @classmethod
-    def from_affine(cls, rpc: RpcModel, affine_px: ArrayLike, name: str = "") -> CorrectedRpc:
+    def from_affine(
+        cls,
+        rpc: RpcModel,
+        affine_px: ArrayLike,
+        name: str = "",
+        image_extent: ImageExtent | None = None,
+    ) -> CorrectedRpc:
         a = np.asarray(affine_px, dtype=float)
-        return cls(rpc=rpc, bias=affine_bias(a), affine_px=a, name=name)
+        return cls(rpc=rpc, bias=affine_bias(a), affine_px=a, name=name, image_extent=image_extent)
 
     def extent(self) -> ImageExtent:
-        return self.rpc.extent()
+        return self.image_extent if self.image_extent is not None else self.rpc.extent()
 
     def image_from_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
