@@ -97,8 +97,10 @@ def _gcp_terms(problem: RpcBlockProblem, pts: np.ndarray):
 
 
 # ---------------------------------------------------------------------------- numpy-Schur reference
-def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: float = 1e-12):
-    """A plain normal-equation Gauss–Newton/LM with Schur complement of the points (np.add.at)."""
+def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: float = 1e-10):
+    """A plain normal-equation Gauss–Newton/LM with Schur complement of the points (np.add.at).
+
+    Same stopping rule as blockgraph's default (relative cost decrease <= 1e-10)."""
     nimg = len(problem.groups)
     nb = 6 * nimg
     jn = problem.n_points
@@ -213,7 +215,9 @@ def _pred(problem, theta, pts):
     ).predicted_px
 
 
-def run(sizes: list[int], scipy_max: int, repeats: int, n_scenes: int = 20) -> dict:
+def run(
+    sizes: list[int], scipy_max: int, repeats: int, n_scenes: int = 20, robust: bool = True
+) -> dict:
     rows = []
     opts = SolverOptions(robust=RobustSchedule.none(), compute_covariance=False)
     for n in sizes:
@@ -250,7 +254,9 @@ def run(sizes: list[int], scipy_max: int, repeats: int, n_scenes: int = 20) -> d
                                 "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
         _reset_peak()
         w0, c0 = time.perf_counter(), time.process_time()
-        res_rob = adjust(prob, SolverOptions())
+        res_rob = adjust(
+            prob, SolverOptions() if robust else SolverOptions(robust=RobustSchedule.none())
+        )
         entry["blockgraph_robust_default"] = {
             "time_s": time.perf_counter() - w0,
             "cpu_s": time.process_time() - c0,
@@ -346,6 +352,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--repeats", type=int, default=2, help="best of N runs for blockgraph and numpy-Schur"
     )
+    ap.add_argument(
+        "--no-robust",
+        action="store_true",
+        help="skip the default-robust run (its column then repeats L2)",
+    )
     ap.add_argument("--scenes", type=int, default=20, help="scenes in the strip (2 images each)")
     ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 4000, 16000, 32000, 64000])
     ap.add_argument(
@@ -354,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     sizes = list(args.sizes) + ([1_000_000] if args.million else [])
-    out = run(sizes, args.scipy_max, args.repeats, args.scenes)
+    out = run(sizes, args.scipy_max, args.repeats, args.scenes, not args.no_robust)
     for line in summarise(out):
         print(line)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -71,7 +71,9 @@ class LMOptions:
     max_iterations: int = 50
     initial_lambda: float = 1e-5
     lambda_max: float = 1e12
-    ftol: float = 1e-12
+    ftol: float = (
+        1e-10  # relative cost; GTSAM's default relativeErrorTol is 1e-5, scipy's ftol 1e-8
+    )
     xtol: float = 1e-10
     gtol: float = 1e-10
     ftol_flat: float = 1e-10

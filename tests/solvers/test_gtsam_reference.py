@@ -158,3 +158,26 @@ def test_mixed_bias_models_and_shared_group_match_dense_references() -> None:
     full = np.linalg.inv(h)
     np.testing.assert_allclose(cov.bias, full[:nb, :nb], rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(cov.points[5], full[nb + 15 : nb + 18, nb + 15 : nb + 18], rtol=1e-6)
+
+
+def test_isam2_takes_the_numpy_linearisation_as_linear_container_factors() -> None:
+    # Issue 6's route: pre-linearised factors in iSAM2 instead of Python callbacks. One update
+    # from the linearisation point must land on the Gauss-Newton step of the Schur solver.
+    from blockgraph.graphs.graph import values_from_state
+
+    blk = _small_block()
+    prob = blk.problem
+    obj = RpcObjective(prob, RobustSchedule.none().final)
+    state = BlockState(np.concatenate(prob.thetas0), prob.points_enu0)
+    neq = obj.linearize(state)
+    step = damped_step(neq, 0.0)
+    values = values_from_state(obj.thetas(state.theta), state.points_enu)
+    gfg = jacobian_factor_graph(obj.families(state))
+    graph = gtsam.NonlinearFactorGraph()
+    for i in range(gfg.size()):
+        graph.add(gtsam.LinearContainerFactor(gfg.at(i), values))
+    isam = gtsam.ISAM2()
+    isam.update(graph, values)
+    thetas, pts = state_from_values(isam.calculateEstimate(), len(prob.groups), prob.n_points)
+    np.testing.assert_allclose(np.concatenate(thetas), state.theta + step.d_b, atol=1e-7)
+    np.testing.assert_allclose(pts, state.points_enu + step.d_p, atol=1e-6)
