@@ -1,7 +1,7 @@
 """Initial orientation of an image set from automatic tie points (a compact incremental SfM).
 
 Steps: EXIF (size, focal length, GPS) → SIFT → pairs (GPS proximity, else all) → ratio-test
-matches verified by the essential matrix (RANSAC) → NCC sub-pixel refinement → union-find
+matches verified by the essential matrix (RANSAC) → least-squares sub-pixel refinement → union-find
 tracks → two-view start (``recoverPose``) → resection of further images (``solvePnPRansac``)
 with triangulation of new tracks and a robust (Huber) GTSAM bundle adjustment after each step
 (built-in factors; gauge fixed by the first pose and the second centre).

@@ -5,8 +5,8 @@
   check;
 * geometric verification: the essential matrix (RANSAC, with known intrinsics) or the
   fundamental matrix (LMedS, as in the seed paper, or RANSAC);
-* optional sub-pixel refinement of the second point by normalised cross-correlation in a small
-  window with a parabolic peak fit (:func:`refine_subpixel`).
+* optional sub-pixel refinement of the second point by least-squares (Lucas–Kanade) matching
+  of a small window (:func:`refine_subpixel`).
 """
 
 from __future__ import annotations
@@ -148,42 +148,31 @@ def refine_subpixel(
     uv1_px: F64,
     uv2_px: F64,
     half_window_px: int = 7,
-    search_px: int = 2,
-    min_ncc: float = 0.7,
+    max_shift_px: float = 1.5,
+    max_error: float = 20.0,
 ) -> tuple[F64, NDArray[np.bool_]]:
-    """Refine ``uv2_px (M, 2)`` to sub-pixel precision by NCC of a ``(2w+1)²`` template around
-    ``uv1_px`` over ±``search_px``, with a parabolic fit of the peak; returns the refined
-    points and a mask of refinements accepted (NCC ≥ ``min_ncc`` and peak inside the search)."""
-    w, s = half_window_px, search_px
-    out = uv2_px.copy()
-    ok = np.zeros(len(uv1_px), bool)
-    h1, w1 = gray1.shape
-    h2, w2 = gray2.shape
-    for q, ((c1, r1), (c2, r2)) in enumerate(zip(uv1_px, uv2_px, strict=True)):
-        ci1, ri1, ci2, ri2 = round(c1), round(r1), round(c2), round(r2)
-        if not (
-            w <= ci1 < w1 - w
-            and w <= ri1 < h1 - w
-            and w + s <= ci2 < w2 - w - s
-            and w + s <= ri2 < h2 - w - s
-        ):
-            continue
-        tpl = gray1[ri1 - w : ri1 + w + 1, ci1 - w : ci1 + w + 1]
-        if tpl.std() < 2.0:
-            continue
-        win = gray2[ri2 - w - s : ri2 + w + s + 1, ci2 - w - s : ci2 + w + s + 1]
-        ncc = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
-        _, peak, _, (px, py) = cv2.minMaxLoc(ncc)
-        if peak < min_ncc or not (0 < px < 2 * s and 0 < py < 2 * s):
-            continue
-
-        def vertex(a: float, b: float, c: float) -> float:
-            den = a - 2 * b + c
-            return 0.0 if abs(den) < 1e-12 else 0.5 * (a - c) / den
-
-        dx = vertex(ncc[py, px - 1], ncc[py, px], ncc[py, px + 1])
-        dy = vertex(ncc[py - 1, px], ncc[py, px], ncc[py + 1, px])
-        # The template centre sits at integer (ci1, ri1); carry the fractional part of uv1.
-        out[q] = [ci2 - s + px + dx + (c1 - ci1), ri2 - s + py + dy + (r1 - ri1)]
-        ok[q] = True
-    return out, ok
+    """Refine ``uv2_px (M, 2)`` to sub-pixel precision by least-squares (Lucas–Kanade) matching of
+    a ``(2w+1)²`` window around ``uv1_px``, started at ``uv2_px`` (OpenCV ``calcOpticalFlowPyrLK``,
+    one pyramid level). Returns the refined points and a mask of refinements accepted (converged,
+    moved ≤ ``max_shift_px``, mean absolute grey residual ≤ ``max_error``)."""
+    if len(uv1_px) == 0:
+        return uv2_px.copy(), np.zeros(0, bool)
+    p1 = np.ascontiguousarray(uv1_px, dtype=np.float32).reshape(-1, 1, 2)
+    p2 = np.ascontiguousarray(uv2_px, dtype=np.float32).reshape(-1, 1, 2)
+    win = (2 * half_window_px + 1, 2 * half_window_px + 1)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-3)
+    out, status, err = cv2.calcOpticalFlowPyrLK(
+        gray1,
+        gray2,
+        p1,
+        p2.copy(),
+        winSize=win,
+        maxLevel=0,
+        criteria=crit,
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )
+    out = out.reshape(-1, 2).astype(float)
+    ok = (status.reshape(-1) == 1) & (err.reshape(-1) <= max_error)
+    ok &= np.linalg.norm(out - uv2_px, axis=1) <= max_shift_px
+    # OpenCV's LK uses pixel-centre coordinates like ours; no offset.
+    return np.where(ok[:, None], out, uv2_px), ok
