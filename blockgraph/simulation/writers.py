@@ -207,7 +207,7 @@ def write_satellite_block(block: SatelliteBlock, out_dir: str | Path, *, dem: bo
             "bias_affine_col_px": to_jsonable(s.bias_affine_col_px), "bias_affine_row_px": to_jsonable(s.bias_affine_row_px),
             "bias_affine_residual_px": s.bias_affine_residual_px, "bias_mean_px": to_jsonable(s.bias_mean_px),
             "rpc_fit": {"fit_rms_px": s.fit.fit_rms_px, "fit_max_px": s.fit.fit_max_px,
-                        "check_rms_px": s.fit.check_rms_px, "check_max_px": s.fit.check_max_px},
+                        "check_rms_px": s.fit.check_rms_px, "check_max_px": s.fit.check_max_px, "regularisation": s.fit.regularisation},
             "perturbation": to_jsonable(corr),
         })  # fmt: skip
     truth = {
