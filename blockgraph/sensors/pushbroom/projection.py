@@ -35,13 +35,14 @@ _ROW_TOL = 1e-9  # convergence of image_from_ecef, in rows
 def camera_tangents(
     model: PushbroomModel, points_ecef: F64, points_h_m: F64, time_s: F64
 ) -> tuple[F64, F64]:
-    """Camera-frame tangents ``(d_x/d_z, d_y/d_z)`` of points ``(N,3)`` seen at times ``(N,)``; NaN behind."""
+    """Camera-frame tangents ``(d_x/d_z, d_y/d_z)`` of points ``(N,3)`` seen at times ``(N,)``
+    (or one time ``(1,)`` for all points); NaN behind the camera."""
     pose = model.pose_at_time(time_s)
     arrival = model._arrival_from_geometric(
         points_ecef - pose.position_ecef, pose.position_ecef, points_h_m
     )
     look = model._apparent_from_true(arrival, pose.velocity_ecef)
-    d = np.einsum("nji,nj->ni", pose.ecef_from_camera, look)
+    d = (look[:, None, :] @ pose.ecef_from_camera)[:, 0, :]  # R^T look, broadcasting R (1 or N)
     with np.errstate(divide="ignore", invalid="ignore"):
         dz = np.where(d[:, 2] > 0, d[:, 2], np.nan)
         return d[:, 0] / dz, d[:, 1] / dz
@@ -75,7 +76,7 @@ def image_from_ecef(model: PushbroomModel, points_ecef: ArrayLike) -> tuple[F64,
     grid = np.linspace(lo, hi, k)
     res = np.empty((k, n))
     for j, tj in enumerate(grid):
-        res[j], _ = along_track_residual(model, p, p_h, np.full(n, tj), None)
+        res[j], _ = along_track_residual(model, p, p_h, np.array([tj]), None)  # one pose for all
     # First sign change per point (r decreases or increases monotonically with t).
     sgn = np.sign(res)
     change = (sgn[:-1] * sgn[1:]) <= 0
