@@ -12,6 +12,7 @@ turn them into the name-based :class:`blockgraph.graphs.observations.GroundPoint
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -266,6 +267,10 @@ class SimulatedObservations:
 
     def views_per_point(self, n_points: int) -> I64:
         return np.bincount(self.point_index, minlength=n_points)
+
+    def with_point_index(self, point_index: I64) -> SimulatedObservations:
+        """The same observations referring to points by new indices ``point_index (K,)``."""
+        return dataclasses.replace(self, point_index=np.asarray(point_index, dtype=np.int64))
 
     def select(self, keep: B) -> SimulatedObservations:
         """The observations where ``keep (K,)`` is True."""

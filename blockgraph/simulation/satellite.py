@@ -474,31 +474,8 @@ def _assemble(spec: Zy3BlockSpec | Kompsat3aSpec, seed: int, rng: np.random.Gene
         remap = np.full(lon.size, -1)
         remap[keep] = np.arange(keep.size)
         obs = obs.select(remap[obs.point_index] >= 0)
-        obs = SimulatedObservations(
-            obs.image_index,
-            remap[obs.point_index],
-            obs.col_px,
-            obs.row_px,
-            obs.col_true_px,
-            obs.row_true_px,
-            obs.sigma_px,
-            obs.blunder_col_px,
-            obs.blunder_row_px,
-        )
+        obs = obs.with_point_index(remap[obs.point_index])
         return lon[keep], lat[keep], h[keep], obs
-
-    def shifted(obs: SimulatedObservations, offset: int) -> SimulatedObservations:
-        return SimulatedObservations(
-            obs.image_index,
-            obs.point_index + offset,
-            obs.col_px,
-            obs.row_px,
-            obs.col_true_px,
-            obs.row_true_px,
-            obs.sigma_px,
-            obs.blunder_col_px,
-            obs.blunder_row_px,
-        )
 
     n_ctrl = o.n_gcp + o.n_check
     parts_pts, parts_obs = [], []
@@ -518,7 +495,7 @@ def _assemble(spec: Zy3BlockSpec | Kompsat3aSpec, seed: int, rng: np.random.Gene
                 [f"tie_{j:05d}" for j in range(o.n_tie)], PointRole.TIE, lon, lat, h
             )
         )
-        parts_obs.append(shifted(obs_t, n_ctrl))
+        parts_obs.append(obs_t.with_point_index(obs_t.point_index + n_ctrl))
     if not parts_pts:
         raise InvalidInputError("satellite block: no points requested")
     points = concatenate_points(*parts_pts)

@@ -367,22 +367,7 @@ def simulate_uav_block(spec: UavSpec | None = None, seed: int = 0) -> UavBlock:
     remap = np.full(tl.size, -1)
     remap[keep_pts] = np.arange(keep_pts.size) + n_ctrl
     obs_tie = obs_tie.select(remap[obs_tie.point_index] >= 0)
-    obs_tie = SimulatedObservations(
-        obs_tie.image_index,
-        remap[obs_tie.point_index],
-        *[
-            getattr(obs_tie, f)
-            for f in (
-                "col_px",
-                "row_px",
-                "col_true_px",
-                "row_true_px",
-                "sigma_px",
-                "blunder_col_px",
-                "blunder_row_px",
-            )
-        ],
-    )
+    obs_tie = obs_tie.with_point_index(remap[obs_tie.point_index])
     ties = SimulatedPoints.create(
         [f"tie_{j:05d}" for j in range(keep_pts.size)],
         PointRole.TIE,
