@@ -420,3 +420,24 @@ def test_attitude_drift_correction_grows_with_time(forward: PushbroomModel) -> N
     dc = c - 2999.5
     # tau = -1, 0, +1 at the first, middle, last rows: shifts antisymmetric, zero in the middle.
     assert abs(dc[1]) < 1e-3 and dc[0] < -0.5 and dc[2] > 0.5 and abs(dc[0] + dc[2]) < 0.05
+
+
+def test_correction_jacobian_matches_finite_differences(forward: PushbroomModel) -> None:
+    corr = forward.identity_correction(attitude_order=2, position_order=1)
+    v0 = np.r_[1e-6, -2e-6, 3e-6, 1e-7, 0, 0, 0, 0, 0, 1.0, 2.0, -1.0, 0.5, 0, 0, 1e-5]
+    corr = corr.with_vector(v0)
+    m = forward.with_correction(corr)
+    rng = np.random.default_rng(12)
+    col, row, h = rng.uniform(0, 6000, 40), rng.uniform(0, 9000, 40), rng.uniform(0, 1000, 40)
+    pts = m.ground_from_image_ecef(col, row, h)
+    jac = m.jacobian_image_from_correction(pts, col, row)
+    names = corr.parameter_names()
+    assert jac.shape == (40, 2, len(names))
+    for k, name in enumerate(names):
+        step = 0.1 if name.split("_")[0] in ("along", "across", "radial") else 1e-6
+        dv = np.zeros_like(v0)
+        dv[k] = step
+        cp, rp = m.with_correction(corr.with_vector(v0 + dv)).image_from_ecef(pts)
+        cm, rm = m.with_correction(corr.with_vector(v0 - dv)).image_from_ecef(pts)
+        num = np.stack([(cp - cm) / (2 * step), (rp - rm) / (2 * step)], axis=1)
+        assert np.abs(jac[:, :, k] - num).max() <= 1e-6 * np.abs(num).max() + 1e-9, name

@@ -22,7 +22,7 @@ from blockgraph.sensors.pushbroom.detector import (
     LookAngleTableDetector,
 )
 from blockgraph.sensors.pushbroom.ephemeris import Ephemeris, EphemerisInterpolation
-from blockgraph.sensors.pushbroom.model import CameraPose, PushbroomModel
+from blockgraph.sensors.pushbroom.model import CameraPose, PushbroomModel, PushbroomProjection
 from blockgraph.sensors.pushbroom.time import LinearLineTime, TabulatedLineTime
 
 __all__ = [
@@ -37,6 +37,7 @@ __all__ = [
     "PolynomialQuaternionAttitude",
     "PushbroomCorrection",
     "PushbroomModel",
+    "PushbroomProjection",
     "QuaternionAttitude",
     "TabulatedLineTime",
     "orbital_frame_ecef",

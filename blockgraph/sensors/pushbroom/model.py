@@ -409,6 +409,13 @@ class PushbroomModel:
         """d(col, row)/d(points_ecef) ``(N,2,3)`` (px/m) at projected points (see :mod:`.projection`)."""
         return projection.jacobian_image_from_ecef(self, points_ecef, col, row)
 
+    def jacobian_image_from_correction(
+        self, points_ecef: ArrayLike, col: ArrayLike, row: ArrayLike
+    ) -> F64:
+        """d(col, row)/d(correction parameters) ``(N,2,P)`` in :meth:`PushbroomCorrection.parameter_names`
+        order, at projected points (see :mod:`.projection`); for issue 4's collinearity factor."""
+        return projection.jacobian_image_from_correction(self, points_ecef, col, row)
+
     def project(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike, jacobian: bool = False
     ) -> PushbroomProjection:

@@ -27,7 +27,13 @@ if TYPE_CHECKING:
 
 F64 = NDArray[np.float64]
 
-__all__ = ["camera_tangents", "along_track_residual", "image_from_ecef", "jacobian_image_from_ecef"]
+__all__ = [
+    "camera_tangents",
+    "along_track_residual",
+    "image_from_ecef",
+    "jacobian_image_from_ecef",
+    "jacobian_image_from_correction",
+]
 
 _ROW_TOL = 1e-9  # convergence of image_from_ecef, in rows
 
@@ -162,3 +168,67 @@ def jacobian_image_from_ecef(
     dt_dp = (-dtx_dp * e[:, None] + b[:, None] * dty_dp) / det[:, None]
     dcol_dp = (-a[:, None] * dty_dp + cc[:, None] * dtx_dp) / det[:, None]
     return np.stack([dcol_dp, dt_dp / period[:, None]], axis=1)
+
+
+def _correction_steps(names: list[str]) -> F64:
+    """Finite-difference steps per correction parameter: rad, m, unitless."""
+    steps = []
+    for name in names:
+        if name == "look_scale":
+            steps.append(1e-7)
+        elif name.split("_")[0] in ("along", "across", "radial"):
+            steps.append(1e-2)
+        else:
+            steps.append(1e-7)
+    return np.array(steps)
+
+
+def jacobian_image_from_correction(
+    model: PushbroomModel, points_ecef: ArrayLike, col: ArrayLike, row: ArrayLike
+) -> F64:
+    """d(col, row)/d(correction parameters) ``(N, 2, P)`` at projected points ``(col, row)``.
+
+    Parameters in :meth:`PushbroomCorrection.parameter_names` order (rad, m, unitless). The two
+    imaging conditions ``tan_x = s tan_along(col)``, ``tan_y = s tan_across(col)`` are differentiated
+    implicitly: their change with each parameter at fixed ``(P, t, col)`` comes from central
+    differences of the corrected pose (cheap: one pose per parameter and sign), then the same
+    2x2 solve as :func:`jacobian_image_from_ecef`.
+    """
+    p = np.atleast_2d(np.asarray(points_ecef, dtype=float))
+    c, r = as_float_arrays(col, row)
+    t = model.time_from_row(r)
+    p_h = (
+        geodetic_from_ecef(p, model.ellipsoid)[2]
+        if model.atmospheric_refraction
+        else np.zeros(len(p))
+    )
+    corr = model.correction
+    base = corr.to_vector()
+    names = corr.parameter_names()
+    steps = _correction_steps(names)
+    scale = 1.0 + corr.look_angle_scale
+    ta, tc, dta, dtc = model.detector.tangents(c)
+    # Time derivative of the tangents (as in jacobian_image_from_ecef).
+    period = np.atleast_1d(model.line_time.line_period_at(r))
+    dt = 4.0 * period
+    txp, typ = camera_tangents(model, p, p_h, t + dt)
+    txm, tym = camera_tangents(model, p, p_h, t - dt)
+    a, cc = (txp - txm) / (2 * dt), (typ - tym) / (2 * dt)
+    b, e = -scale * dta, -scale * dtc
+    det = a * e - b * cc
+    out = np.empty((len(p), 2, base.size))
+    for k, step in enumerate(steps):
+        dv = np.zeros_like(base)
+        dv[k] = step
+        plus = model.with_correction(corr.with_vector(base + dv))
+        minus = model.with_correction(corr.with_vector(base - dv))
+        txp, typ = camera_tangents(plus, p, p_h, t)
+        txm, tym = camera_tangents(minus, p, p_h, t)
+        ds = (plus.correction.look_angle_scale - minus.correction.look_angle_scale) / (2 * step)
+        f1 = (txp - txm) / (2 * step) - ds * ta
+        f2 = (typ - tym) / (2 * step) - ds * tc
+        dt_k = (-f1 * e + b * f2) / det
+        dcol_k = (-a * f2 + cc * f1) / det
+        out[:, 0, k] = dcol_k
+        out[:, 1, k] = dt_k / period
+    return out
