@@ -215,3 +215,38 @@ def test_usgscsm_conventions_reproduce_usgscsm_unit_tests(tmp_path: Path) -> Non
     d = m.look_vectors_ecef([3.5], [-0.5])[0]
     closest = s - np.dot(s, d) * d
     assert np.allclose(closest, [0.04799688020, -7.99961602495, 16.00004799688], atol=1e-8), closest
+
+
+@pytest.mark.parametrize("name", [PLEIADES[0], WORLDVIEW[0]])
+def test_attitude_perturbation_is_recovered_on_real_models(shared_data: Path, name: str) -> None:
+    # Issue 4's real-data scenario in miniature: GCPs imaged by a perturbed model, recovered by
+    # Gauss-Newton on the correction parameters with the model's own correction Jacobian.
+    path = (
+        _pleiades(shared_data, name)
+        if name in PLEIADES
+        else shared_data / "rpc_samples_rpcm" / name
+    )
+    model = read_physical_model(path)
+    truth = model.identity_correction(attitude_order=1).with_vector(
+        np.r_[3e-6, -5e-6, 2e-5, 1e-6, 2e-6, -4e-6, 0, 0, 0, 0]
+    )
+    rng = np.random.default_rng(13)
+    col = rng.uniform(0, model.n_cols, 30)
+    row = rng.uniform(0, model.n_rows, 30)
+    h = rng.uniform(0.0, 500.0, 30)
+    gcp = model.with_correction(truth).ground_from_image_ecef(col, row, h)
+    est = model.identity_correction(attitude_order=1)
+    free = slice(0, 6)  # attitude offsets and drifts; no position terms (along-track ~ pitch)
+    for _ in range(4):
+        m = model.with_correction(est)
+        c, r = m.image_from_ecef(gcp)
+        res = np.concatenate([col - c, row - r])
+        jac = m.jacobian_image_from_correction(gcp, c, r)[:, :, free]
+        a = np.concatenate([jac[:, 0, :], jac[:, 1, :]])
+        step = np.linalg.lstsq(a, res, rcond=None)[0]
+        v = est.to_vector()
+        v[free] += step
+        est = est.with_vector(v)
+    assert np.abs(est.to_vector()[free] - truth.to_vector()[free]).max() < 1e-9
+    c, r = model.with_correction(est).image_from_ecef(gcp)
+    assert np.hypot(c - col, r - row).max() < 1e-4
