@@ -4,19 +4,17 @@ Geometry of image point ``(col, row)`` (internal convention: 0-based, pixel cent
 
     t           = line_time.time_from_row(row)                          (s from the model epoch)
     S(t)        = ephemeris position (+ correction position offset)     (body-fixed m, e.g. ECEF)
-    look_camera = normalise([tan_along(col), tan_across(col), 1]) * (1 + look_angle_scale) on the tangents
+    look_camera = normalise([s tan_along(col), s tan_across(col), 1]), s = 1 + look_angle_scale
     look_ecef   = ecef_from_body(t) @ body_from_camera @ look_camera    (attitude corrected in the orbital frame)
     ground      = S(t) + s * look_ecef, s > 0 such that the geodetic height of ground is h
 
 ``ground_from_image`` intersects the ray with the ellipsoid raised by ``h`` (axes ``a+h, b+h``,
 closed form), then refines the range by Newton steps on the exact geodetic height, so the result
-lies at height ``h`` to well below a millimetre. ``image_from_ground`` solves for the line time:
-for a ground point ``P`` the camera-frame direction ``d = ecef_from_camera(t)^T (P - S(t))`` gives
-``col`` from ``d_y/d_z = tan_across(col)`` and the along-track residual
-``r(t) = d_x/d_z - tan_along(col)``; a coarse scan brackets the root of ``r`` and safeguarded
-secant steps converge to 1e-9 line. Vectorised over N points. Light-time, aberration and
-atmospheric refraction are not modelled (vendors' RPCs include them implicitly; see
-docs/pushbroom.md for their size).
+lies at height ``h`` to well below a millimetre. ``image_from_ground`` solves for the line time
+(see :mod:`blockgraph.sensors.pushbroom.projection`); both are vectorised over N points.
+Optional light-path corrections (velocity aberration, Earth atmospheric refraction) sit between
+the detector direction and the geometric ray (:mod:`blockgraph.sensors.pushbroom.lightpath`);
+light time is not modelled separately. Conventions and validation: docs/pushbroom.md.
 
 Example::
 
