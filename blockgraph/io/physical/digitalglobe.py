@@ -39,6 +39,7 @@ import numpy as np
 from blockgraph.errors import FileFormatError, UnsupportedFormatError
 from blockgraph.frames.geodesy import WGS84
 from blockgraph.io.physical._common import (
+    UtcTime,
     XmlFile,
     build_or_raise,
     check_covers,
@@ -88,14 +89,15 @@ def _table(xml: XmlFile, field: str, width: int) -> np.ndarray:
     return np.array(vals)
 
 
-def _sample_times(xml: XmlFile, block: str, index: np.ndarray, t0_field_base) -> np.ndarray:
+def _sample_times(xml: XmlFile, block: str, index: np.ndarray, epoch: UtcTime) -> np.ndarray:
+    """Times (s after ``epoch``) of 1-based sample indices of an EPH or ATT block."""
     start = xml.utc(f"{block}/STARTTIME")
     dt = xml.float(f"{block}/TIMEINTERVAL")
     if not dt > 0:
         raise FileFormatError(
             f"TIMEINTERVAL must be positive, got {dt}", path=xml.path, field=f"{block}/TIMEINTERVAL"
         )
-    return start.seconds_since(t0_field_base) + (index - 1.0) * dt
+    return start.seconds_since(epoch) + (index - 1.0) * dt
 
 
 def read_dg_physical(
