@@ -110,8 +110,12 @@ def category(zones: Sequence[int]) -> str:
     return "spread" if area >= 2 else "other"
 
 
-def zone_block(sim: SimulatedBlock, per_zone: int, seed: int, robust: RobustLoss = RobustLoss.L2) -> ZoneBlock:  # fmt: skip
-    """Assign GCPs to zones (``per_zone`` random ones per zone) and collect the check truth."""
+def zone_blocks(sim: SimulatedBlock, per_zone: int, seed: int, draws: int = 1, robust: RobustLoss = RobustLoss.L2) -> list[ZoneBlock]:  # fmt: skip
+    """``draws`` random GCP selections (``per_zone`` per zone each) sharing ONE SatelliteBlock.
+
+    The block holds the GCPs of all draws and the check points only (pool GCPs that no draw uses
+    would be scored as extra check points in every run, for nothing).
+    """
     if len(sim.scenes) != 1:
         raise InvalidInputError("the GCP-distribution experiment needs a single-scene block")
     o, pts = sim.observations, sim.points
@@ -119,18 +123,20 @@ def zone_block(sim: SimulatedBlock, per_zone: int, seed: int, robust: RobustLoss
     zk = zone_of(o.col_px, o.row_px, e.width_px, e.height_px)
     gcp_obs = np.flatnonzero(pts.roles[o.point_index] == PointRole.GCP.value)
     rng = np.random.default_rng(seed)
-    zones: list[tuple[str, ...]] = []
-    for z in range(9):
-        cand = np.unique(o.point_index[gcp_obs[zk[gcp_obs] == z]])
-        if cand.size < per_zone:
-            raise InvalidInputError(
-                f"zone {z} holds {cand.size} GCPs, fewer than --per-zone {per_zone}: raise n_gcp"
-            )
-        pick = np.sort(rng.choice(cand, per_zone, replace=False))
-        zones.append(tuple(pts.ids[pick].tolist()))
-    # The block holds the zone GCPs and the check points only: GCPs of the pool that no zone uses
-    # would otherwise be scored as extra check points in every run (and cost time).
-    used = {p for z in zones for p in z} | set(pts.ids[pts.roles == PointRole.CHECK.value].tolist())
+    selections: list[tuple[tuple[str, ...], ...]] = []
+    for _ in range(draws):
+        zones: list[tuple[str, ...]] = []
+        for z in range(9):
+            cand = np.unique(o.point_index[gcp_obs[zk[gcp_obs] == z]])
+            if cand.size < per_zone:
+                raise InvalidInputError(
+                    f"zone {z} holds {cand.size} GCPs, fewer than --per-zone {per_zone}: raise n_gcp"
+                )
+            pick = np.sort(rng.choice(cand, per_zone, replace=False))
+            zones.append(tuple(pts.ids[pick].tolist()))
+        selections.append(tuple(zones))
+    used = {p for sel in selections for z in sel for p in z}
+    used |= set(pts.ids[pts.roles == PointRole.CHECK.value].tolist())
     keep_pt = np.array([p in used for p in pts.ids], dtype=bool)
     sub_o = o.select(keep_pt[o.point_index])
     remap = np.cumsum(keep_pt) - 1
@@ -139,15 +145,16 @@ def zone_block(sim: SimulatedBlock, per_zone: int, seed: int, robust: RobustLoss
     block = SatelliteBlock(sim.rpcs, sub_p.delivered(), sub_o.delivered(sim.image_names, sub_p.ids))
     chk = np.flatnonzero(pts.roles[o.point_index] == PointRole.CHECK.value)
     j = o.point_index[chk]
-    return ZoneBlock(
+    first = ZoneBlock(
         block=block,
-        zone_gcps=tuple(zones),
+        zone_gcps=selections[0],
         check_ids=frozenset(pts.ids[pts.roles == PointRole.CHECK.value].tolist()),
         check_obs_image=tuple(np.asarray(sim.image_names, dtype=object)[o.image_index[chk]]),
         check_true_lonlath=np.column_stack([pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j]]),
         check_true_uv_px=np.column_stack([o.col_true_px[chk], o.row_true_px[chk]]),
         options=SatelliteOptions(bias=BiasModel.AFFINE, robust=robust),
     )
+    return [replace(first, zone_gcps=sel) for sel in selections]
 
 
 def _rms(a: F64) -> float:
@@ -205,19 +212,20 @@ class Config:
     spec: Kompsat3aSpec
     seed: int
     per_zone: int = 3
+    draws: int = 3
     sizes: tuple[int, ...] = tuple(range(1, 10))
 
     @classmethod
-    def full(cls, seed: int = 3, per_zone: int = 3) -> Config:
-        obs = ObservationSpec(n_gcp=270, n_check=150, n_tie=0, sigma_px=0.3)
-        return cls(Kompsat3aSpec(observations=obs), seed, per_zone)
+    def full(cls, seed: int = 3, per_zone: int = 3, draws: int = 3) -> Config:
+        obs = ObservationSpec(n_gcp=270, n_check=100, n_tie=0, sigma_px=0.3)
+        return cls(Kompsat3aSpec(observations=obs), seed, per_zone, draws)
 
     @classmethod
-    def quick(cls, seed: int = 3, per_zone: int = 3) -> Config:
-        """Fewer points, coarse terrain, subsets of 1, 3 and 9 zones (94 runs)."""
+    def quick(cls, seed: int = 3, per_zone: int = 3, draws: int = 1) -> Config:
+        """Fewer points, coarse terrain, subsets of 1, 3 and 9 zones (94 runs per draw)."""
         obs = ObservationSpec(n_gcp=90, n_check=40, n_tie=0, sigma_px=0.3)
         spec = Kompsat3aSpec(terrain_spacing_m=120.0, observations=obs)
-        return cls(spec, seed, per_zone, (1, 3, 9))
+        return cls(spec, seed, per_zone, draws, (1, 3, 9))
 
 
 def summarise(runs: list[dict[str, Any]], key: str, group: str) -> dict[str, dict[str, float]]:
@@ -243,11 +251,12 @@ def run_experiment(cfg: Config) -> dict[str, Any]:
     t0 = time.perf_counter()
     sim = simulate_kompsat3a_block(cfg.spec, seed=cfg.seed)
     t_sim = time.perf_counter() - t0
-    zb = zone_block(sim, cfg.per_zone, cfg.seed)
+    zbs = zone_blocks(sim, cfg.per_zone, cfg.seed, cfg.draws)
     subsets = all_subsets(cfg.sizes)
     t0 = time.perf_counter()
-    runs = [run_subset(zb, z) for z in subsets]
+    runs = [run_subset(zb, z) | {"draw": d} for d, zb in enumerate(zbs) for z in subsets]
     t_sweep = time.perf_counter() - t0
+    three = [r for r in runs if r["n_zones"] == 3]
     bias = np.hypot(sim.rpc_bias_col_px, sim.rpc_bias_row_px)
     s = sim.scenes[0]
     res = {
@@ -257,8 +266,9 @@ def run_experiment(cfg: Config) -> dict[str, Any]:
             "image_px": [cfg.spec.n_cols, cfg.spec.n_rows],
             "gsd_m": 0.55,
             "n_gcp_pool": cfg.spec.observations.n_gcp,
-            "n_check": len(zb.check_ids),
+            "n_check": len(zbs[0].check_ids),
             "per_zone": cfg.per_zone,
+            "draws": cfg.draws,
             "sigma_px": cfg.spec.observations.sigma_px,
             "gcp_sigma_xy_m": cfg.spec.observations.gcp_sigma_xy_m,
             "gcp_sigma_h_m": cfg.spec.observations.gcp_sigma_h_m,
@@ -273,14 +283,17 @@ def run_experiment(cfg: Config) -> dict[str, Any]:
             "affine_row_px": s.bias_affine_row_px.tolist(),
             "affine_residual_px": s.bias_affine_residual_px,
         },
-        "zone_gcps": [list(z) for z in zb.zone_gcps],
+        "zone_gcps": [[list(z) for z in zb.zone_gcps] for zb in zbs],
         "by_zone_count": {
             k: summarise(runs, k, "n_zones") for k in ("rmse_px", "max_px", "truth_rmse_px")
         },
         "three_zone": {
-            k: summarise([r for r in runs if r["n_zones"] == 3], k, "category")
-            for k in ("rmse_px", "max_px", "truth_rmse_px")
+            k: summarise(three, k, "category") for k in ("rmse_px", "max_px", "truth_rmse_px")
         },
+        "three_zone_by_draw": [
+            summarise([r for r in three if r["draw"] == d], "truth_rmse_px", "category")
+            for d in range(cfg.draws)
+        ],
         "runs": runs,
         "timing_s": {
             "simulate": t_sim,
@@ -310,14 +323,14 @@ def markdown(res: dict[str, Any]) -> str:
     s, b = res["spec"], res["simulated_rpc_bias_px"]
     lines = [
         f"Simulated Kompsat-3A-like scene, seed {res['seed']}: {s['image_px'][0]} × {s['image_px'][1]} px, "
-        f"{s['per_zone']} GCPs per zone (3 × 3 zones), {s['n_check']} independent check points, image "
+        f"{s['per_zone']} GCPs per zone (3 × 3 zones; {s['draws']} random GCP draws × {len(res['runs']) // s['draws']} zone subsets), {s['n_check']} independent check points, image "
         f"noise {s['sigma_px']} px, survey noise {s['gcp_sigma_xy_m']} m / {s['gcp_sigma_h_m']} m "
         f"(≈ {s['gcp_sigma_xy_m'] / s['gsd_m']:.1f} px per axis at 0.55 m GSD); simulated RPC bias "
         f"RMS {b['rms']:.1f} px (max {b['max']:.1f}), affine to {b['affine_residual_px']:.3f} px. "
         "Affine bias, least squares. Check RMSE = measured − adjusted projection of the surveyed "
         "point (radial, px); truth = adjusted model vs true geometry (px).",
         "",
-        "| zones | subsets | check RMSE median (px) | p10–p90 | worst | max error median (px) | worst max | truth RMSE median (px) | worst truth | under-determined |",
+        "| zones | runs (subsets × draws) | check RMSE median (px) | p10–p90 | worst | max error median (px) | worst max | truth RMSE median (px) | worst truth | under-determined |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     bz = res["by_zone_count"]
@@ -331,7 +344,7 @@ def markdown(res: dict[str, Any]) -> str:
         "",
         "3-zone subsets by pattern:",
         "",
-        "| pattern | subsets | check RMSE mean (px) | min–max | max error mean (px) | truth RMSE mean (px) | truth min–max |",
+        "| pattern | runs | check RMSE mean (px) | min–max | max error mean (px) | truth RMSE mean (px) | truth min–max |",
         "|---|---|---|---|---|---|---|",
     ]
     tz = res["three_zone"]
@@ -343,6 +356,20 @@ def markdown(res: dict[str, Any]) -> str:
             f"| {cat} | {a['subsets']} | {_f(a['mean'])} | {_f(a['min'])}–{_f(a['max'])} | {_f(m['mean'])} | "
             f"{_f(t['mean'], 3)} | {_f(t['min'], 3)}–{_f(t['max'], 3)} |"
         )
+    if len(res["three_zone_by_draw"]) > 1:
+        draws = res["three_zone_by_draw"]
+        lines += [
+            "",
+            "3-zone truth RMSE mean (px) per GCP draw (the same zones, other GCPs in them):",
+            "",
+            "| pattern | " + " | ".join(f"draw {d}" for d in range(len(draws))) + " |",
+            "|---|" + "---|" * len(draws),
+        ]
+        for cat in CATEGORIES:
+            if cat in draws[0]:
+                lines.append(
+                    f"| {cat} | " + " | ".join(_f(d[cat]["mean"], 2) for d in draws) + " |"
+                )
     t = res["timing_s"]
     lines += [
         "",
@@ -408,9 +435,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--per-zone", type=int, default=3, help="GCPs per zone (default 3)")
+    ap.add_argument(
+        "--draws", type=int, default=None, help="random GCP draws (default 3; 1 with --quick)"
+    )
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
-    cfg = (Config.quick if args.quick else Config.full)(args.seed, args.per_zone)
+    make = Config.quick if args.quick else Config.full
+    cfg = make(args.seed, args.per_zone, args.draws or (1 if args.quick else 3))
     res = run_experiment(cfg)
     res["quick"] = bool(args.quick)
     stem = "gcp_distribution_quick" if args.quick else "gcp_distribution"
