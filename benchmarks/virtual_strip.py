@@ -80,7 +80,15 @@ PATTERNS: dict[str, tuple[tuple[float, float], ...] | None] = {
     "8": CORNERS + EDGES,
     "all": None,
 }
-CASES = ("strip scene", "virtual strip", "standard scenes", "standard scenes + prior")
+CASES = (
+    "strip scene",
+    "virtual strip",
+    "standard scenes",
+    "standard scenes + prior",
+    "strip scene, no ties",
+    "virtual strip, no ties",
+    "standard scenes, no ties",
+)
 
 
 @dataclass(frozen=True)
@@ -131,6 +139,15 @@ def _raw_errors(block: SatelliteBlock) -> PointErrors:
     return point_errors(
         raw, block.points, block.observations, block.frame, roles=(PointRole.CHECK,)
     )
+
+
+def without_ties(prep: Prepared) -> Prepared:
+    """The same block without its tie-point observations (GCPs and check points only)."""
+    b = prep.block
+    roles = dict(zip(b.points.ids, b.points.roles, strict=True))
+    keep = np.array([roles[p] is not PointRole.TIE for p in b.observations.point], dtype=bool)
+    block = SatelliteBlock(b.models, b.points, b.observations.select(keep), b.strips)
+    return Prepared(block, prep.true_col_px[keep], prep.true_row_px[keep], prep.raw, prep.info)
 
 
 def scene_block(sim: SimulatedBlock) -> Prepared:
@@ -336,7 +353,7 @@ def run_case(prep: Prepared, sim: SimulatedBlock, scope: BiasScope, gcp_ids: tup
 
 
 # ------------------------------------------------------------------------------ experiment
-def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all")) -> dict[str, Any]:
+def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all"), cases: tuple[str, ...] = CASES) -> dict[str, Any]:  # fmt: skip
     """Simulate, build the two blocks, run every case × GCP pattern; JSON-ready results."""
     t_all = time.perf_counter()
     t0 = time.perf_counter()
@@ -347,6 +364,7 @@ def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all")) -
     _ = scenes.block.intersection
     strips = strip_block(sim, cfg.strip_fit_n_xy)
     _ = strips.block.intersection
+    scenes_nt, strips_nt = without_ties(scenes), without_ties(strips)
     t_blocks = time.perf_counter() - t0
     check_ids = set(sim.points.ids[sim.points.roles == PointRole.CHECK.value].tolist())
     bias = np.hypot(sim.rpc_bias_col_px, sim.rpc_bias_row_px)
@@ -357,12 +375,15 @@ def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all")) -
     }
     for pattern in patterns:
         ids, where = pick_gcps(sim, pattern)
-        for case in CASES:
+        for case in cases:
             prep, scope, prior = {
                 "strip scene": (strips, BiasScope.SCENE, None),
                 "virtual strip": (scenes, BiasScope.VIRTUAL_STRIP, None),
                 "standard scenes": (scenes, BiasScope.SCENE, None),
                 "standard scenes + prior": (scenes, BiasScope.SCENE, cfg.prior_sigma_px),
+                "strip scene, no ties": (strips_nt, BiasScope.SCENE, None),
+                "virtual strip, no ties": (scenes_nt, BiasScope.VIRTUAL_STRIP, None),
+                "standard scenes, no ties": (scenes_nt, BiasScope.SCENE, None),
             }[case]
             res = run_case(prep, sim, scope, ids, check_ids, prior)
             res.update({"case": case, "gcps": pattern, "n_gcp_ids": len(ids)})
@@ -471,6 +492,26 @@ def markdown(res: dict[str, Any]) -> str:
             f"{_fmt(r['rmse_plane_m'])} | {_fmt(r['rmse_h_m'])} | {_fmt(r['rmse_px'], 3)} | {_fmt(r['max_px'])} | "
             f"{_fmt(r['truth_rmse_px'], 3)} | {_fmt(r['max_bias_sigma_px'], 3)} | {r['termination']} ({r['iterations']}) |"
         )
+    if res.get("replicates"):
+        seeds = [res["seed"]] + [r["seed"] for r in res["replicates"]]
+        lines += [
+            "",
+            "Replication (other seeds: other terrain, perturbation, points): check RMSE (px) / height RMSE (m)",
+            "",
+            "| case | GCPs/pass | " + " | ".join(f"seed {k}" for k in seeds) + " |",
+            "|---|---|" + "---|" * len(seeds),
+        ]
+        all_runs = [res["runs"]] + [r["runs"] for r in res["replicates"]]
+        for i, r0 in enumerate(res["runs"]):
+            cells = []
+            for runs in all_runs:
+                r = runs[i]
+                cells.append(
+                    f"{_fmt(r['rmse_px'])} / {_fmt(r['rmse_h_m'], 1)}"
+                    if r["status"] == "ok"
+                    else "under-determined"
+                )
+            lines.append(f"| {r0['case']} | {r0['gcps']} | " + " | ".join(cells) + " |")
     t = res["timing_s"]
     lines += [
         "",
@@ -538,13 +579,34 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--quick", action="store_true", help="small block (2 and 3 scenes, 2 cameras)")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1, help="seed of the main table (default 1)")
+    ap.add_argument(
+        "--replicate",
+        type=int,
+        nargs="*",
+        default=None,
+        help="further seeds for the replication table (default 2 3; none with --quick)",
+    )
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
-    cfg = Config.quick(args.seed) if args.quick else Config.full(args.seed)
+    make = Config.quick if args.quick else Config.full
+    replicate = args.replicate if args.replicate is not None else ([] if args.quick else [2, 3])
     print(HEADER)
-    res = run_experiment(cfg)
+    res = run_experiment(make(args.seed))
     res["quick"] = bool(args.quick)
+    res["replicates"] = []
+    for seed in replicate:
+        print(f"-- replicate, seed {seed}")
+        rr = run_experiment(make(seed))
+        keys = ("case", "gcps", "status", "rmse_px", "max_px", "rmse_plane_m", "rmse_h_m", "truth_rmse_px", "max_bias_sigma_px", "n_free")  # fmt: skip
+        res["replicates"].append(
+            {
+                "seed": seed,
+                "simulated_rpc_bias_px": rr["simulated_rpc_bias_px"],
+                "runs": [{k: r[k] for k in keys if k in r} for r in rr["runs"]],
+                "timing_s": rr["timing_s"],
+            }
+        )
     stem = "virtual_strip_quick" if args.quick else "virtual_strip"
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
