@@ -145,8 +145,10 @@ PLEIADES = ("PHRDIMAP_P1BP--2017030824934340CP.XML", "PHRDIMAP_P1BP--20181226389
 
 @pytest.mark.parametrize("fname", PLEIADES)
 def test_fit_to_real_pleiades_physical_model(shared_data, fname: str) -> None:
-    dimap = pytest.importorskip("blockgraph.io.physical.dimap")
-    model = dimap.read_dimap_physical(shared_data / "pleiades_shareloc" / "physical_model" / fname)
+    io = pytest.importorskip("blockgraph.io")
+    if not hasattr(io, "read_physical_model"):
+        pytest.skip("blockgraph.io.read_physical_model not available")
+    model = io.read_physical_model(shared_data / "pleiades_shareloc" / "physical_model" / fname)
     e = model.extent()
     for h_min, h_max in ((-500.0, 9000.0), (0.0, 2000.0)):
         res = fit_rpc(
