@@ -55,9 +55,10 @@ def posterior_covariance(
             sl = slice(a, min(st.n_pairs, a + chunk_pairs))
             pu, pv = st.pair_u[sl], st.pair_v[sl]
             cblk = st.pair_blocks_slice(cbb, sl)
-            g = np.matmul(
-                np.matmul(red.t_blocks[pu].transpose(0, 2, 1), cblk), red.t_blocks[pv]
-            ).reshape(-1, 9)
+            x = np.matmul(np.matmul(red.t_blocks[pu].transpose(0, 2, 1), cblk), red.t_blocks[pv])
+            # only u <= v is stored: the (v, u) term of an off-diagonal pair is xᵀ
+            x = np.where((pu != pv)[:, None, None], x + x.transpose(0, 2, 1), x)
+            g = x.reshape(-1, 9)
             j = st.u_point[pu]
             for q in range(9):
                 add[:, q] += np.bincount(j, weights=g[:, q], minlength=jn)

@@ -220,6 +220,10 @@ class SchurStructure:
         pu = np.repeat(np.arange(n_u), cu)
         within = np.arange(pu.size) - np.repeat(np.cumsum(cu) - cu, cu)
         pv = first[self.u_point[pu]] + within
+        # S is symmetric and T_v E_uᵀ = (T_u E_vᵀ)ᵀ: keep u <= v only (u < v on one point implies
+        # block_u < block_v, since the pairs are sorted by point then block) and mirror.
+        keep = pu <= pv
+        pu, pv = pu[keep], pv[keep]
         pair_key = self.u_block[pu] * max(nblk, 1) + self.u_block[pv]
         order = np.argsort(pair_key, kind="stable")
         self.pair_u, self.pair_v = pu[order], pv[order]
@@ -315,7 +319,7 @@ class SchurStructure:
         )
 
     def reduced_matrix(self, t_blocks: F64, e_blocks: F64) -> F64:
-        """``Σ_pairs T_u E_vᵀ`` scattered into the ``(nb, nb)`` parameter layout."""
+        """``Σ_(u,v) T_u E_vᵀ`` over all pairs on a point, in the ``(nb, nb)`` parameter layout."""
         pmax, nblk = self.pmax, len(self.layout.block_dims)
         prod = np.matmul(
             t_blocks[self.pair_u], e_blocks[self.pair_v].transpose(0, 2, 1)
@@ -324,6 +328,8 @@ class SchurStructure:
         if prod.shape[0]:
             red = np.add.reduceat(prod, self._pair_starts, axis=0)
             s4[self._pair_bu, :, self._pair_bv, :] = red
+            off = self._pair_bu != self._pair_bv
+            s4[self._pair_bv[off], :, self._pair_bu[off], :] = red[off].transpose(0, 2, 1)
         s = s4.reshape(nblk * pmax, nblk * pmax)
         return s[np.ix_(self.pad_index, self.pad_index)]
 

@@ -7,7 +7,7 @@ import pytest
 
 from blockgraph.errors import UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel
-from blockgraph.factors.robust import RobustLoss, RobustSchedule
+from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.adjust import SolverOptions, adjust
@@ -93,6 +93,29 @@ def test_robust_schedule_flags_blunders_from_poor_start() -> None:
         [b.sigmas for b in ref.bias]
     )
     assert np.all(np.abs(zc) < 0.5), zc
+
+
+def test_plain_tukey_from_poor_start_fails_where_the_schedule_succeeds() -> None:
+    # Why the schedule exists: from a 25 px start every residual exceeds Tukey's 4.685 sigma
+    # (sigma 0.5 px), so plain Tukey has nothing to fit and stalls far from the truth.
+    blk = make_block(
+        np.random.default_rng(7),
+        n_scenes=2,
+        views=3,
+        n_points=400,
+        n_gcp=12,
+        shift_px=25.0,
+        blunder_fraction=0.10,
+    )
+    plain = adjust(
+        blk.problem, SolverOptions(robust=RobustSchedule((RobustStage(RobustLoss.TUKEY),)))
+    )
+    sched = adjust(blk.problem, SolverOptions())
+    truth = np.concatenate(blk.theta_true)
+    assert np.max(np.abs(np.concatenate(plain.thetas) - truth)) > 5.0
+    assert np.max(np.abs(np.concatenate(sched.thetas) - truth)) < 3.0 * np.max(
+        np.concatenate([b.sigmas for b in sched.bias])
+    )
 
 
 def test_tie_only_shift_block_has_free_common_shift() -> None:
