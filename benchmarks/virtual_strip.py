@@ -547,15 +547,8 @@ def plot(res: dict[str, Any], path: Path) -> None:
             ax.bar(x, vals, width, label=case)
             for xi, v in zip(x, vals, strict=True):
                 if not np.isfinite(v):
-                    ax.text(
-                        xi,
-                        0.05,
-                        "under-\ndetermined",
-                        rotation=90,
-                        ha="center",
-                        va="bottom",
-                        fontsize=7,
-                    )
+                    ax.text(xi, 0.03, "under-determined", transform=ax.get_xaxis_transform(),
+                            rotation=90, ha="center", va="bottom", fontsize=7)  # fmt: skip
         if key == "rmse_px":
             ax.axhline(1.0, color="k", lw=0.8, ls="--")
         ax.set_yscale("log")
@@ -565,11 +558,12 @@ def plot(res: dict[str, Any], path: Path) -> None:
         )
         ax.set_ylabel(label)
         ax.grid(True, axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(cases), fontsize=8)
     fig.suptitle(
         f"Virtual strip vs strip scene vs standard scenes (simulated ZY-3, passes of {res['spec']['scenes_per_pass']} scenes)"
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
