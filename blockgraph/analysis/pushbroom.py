@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
-from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.errors import InvalidInputError, SensorModelError, UnderconstrainedError
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.observations import GroundPoints, PointRole
@@ -45,6 +45,7 @@ from blockgraph.graphs.pushbroom_block import (
     PushbroomBlockProblem,
     PushbroomProblemInfo,
 )
+from blockgraph.sensors.base import ImageExtent
 from blockgraph.sensors.pushbroom import PushbroomModel
 from blockgraph.sensors.rpc.fit import RpcFitResult, fit_rpc
 from blockgraph.solvers.adjust import BlockState, RpcObjective, SolverOptions
@@ -63,6 +64,7 @@ __all__ = [
     "CorrectionEstimate",
     "PushbroomSolution",
     "solve_pushbroom",
+    "check_sigmas",
     "PushbroomOptions",
     "PushbroomAdjustment",
     "adjust_pushbroom",
@@ -159,17 +161,51 @@ def _check_structure(problem: PushbroomBlockProblem) -> None:
         )  # fmt: skip
 
 
+def check_sigmas(s: F64, names: tuple[str, ...], max_sigma: float, loading: float = 0.3) -> None:
+    """Raise :class:`UnderconstrainedError` for directions of the reduced matrix ``S`` (theta
+    units, whitened observations) whose a-priori sigma ``1/sqrt(eigenvalue)`` exceeds ``max_sigma``.
+
+    The unit-diagonal rank test (:func:`~blockgraph.solvers.rank.check_determined`) catches exact
+    singularities; this one catches the pushbroom's practical ones, e.g. drift terms with all
+    GCPs on one image line, where the only information left is the few-pixel spread of their
+    line times (measured: sigmas 1e5–1e7 µrad, relative eigenvalues ~1e-9, while weak but
+    genuine directions such as the yaw of an image without GCPs stay below ~1e3 µrad).
+    """
+    if s.size == 0:
+        return
+    ev, vec = np.linalg.eigh(0.5 * (s + s.T))
+    sig = 1.0 / np.sqrt(np.maximum(ev, 1e-300))
+    bad = np.flatnonzero(sig > max_sigma)
+    if bad.size == 0:
+        return
+    free: list[str] = []
+    parts = []
+    for q in bad[np.argsort(-sig[bad])]:
+        a = np.abs(vec[:, q])
+        ns = [names[i] for i in np.flatnonzero(a >= loading * a.max())]
+        free += [n for n in ns if n not in free]
+        parts.append(f"[{', '.join(ns[:8])}{', ...' if len(ns) > 8 else ''}] (sigma {sig[q]:.1e})")
+    raise UnderconstrainedError(
+        f"{bad.size} direction(s) of the correction parameters are not determined by the observations "
+        f"(a-priori sigma above {max_sigma:g} µrad / m / ppm): " + "; ".join(parts[:6])
+        + ". Use a lower attitude order, spread the GCPs in time (rows) and across the image, or add priors.",
+        free=free,
+    )  # fmt: skip
+
+
 def solve_pushbroom(
     problem: PushbroomBlockProblem,
     options: SolverOptions | None = None,
     *,
+    max_sigma: float = 1e4,
     images: tuple[tuple[str, ...], ...] | None = None,
     time_frames_s: tuple[tuple[float, float], ...] | None = None,
     callback: ProgressCallback | None = None,
 ) -> PushbroomSolution:
     """Adjust correction parameters and ground points (see the module docstring).
 
-    ``images``/``time_frames_s`` (per group) only label the estimates. Raises
+    ``max_sigma``: see :func:`check_sigmas`. ``images``/``time_frames_s`` (per group) only
+    label the estimates. Raises
     :class:`UnderconstrainedError` naming the free parameters when the observations and priors
     do not determine them (e.g. GCPs on one line with a drift term, an attitude order above what
     the GCPs support), before any iteration.
@@ -193,6 +229,7 @@ def solve_pushbroom(
             neq0 = obj.linearize(state)
             s0 = reduce(neq0, 0.0, problem.point_names).s
             check_determined(s0, problem.param_names, has_control=problem.has_control, rtol=opts.rank_rtol)  # fmt: skip
+            check_sigmas(s0, problem.param_names, max_sigma)
         tight = q == len(opts.robust.stages) - 1 and stage.loss is RobustLoss.L2
         lm = opts.lm if tight else dataclasses.replace(
             opts.lm, ftol=max(opts.lm.ftol, opts.stage_ftol), xtol=max(opts.lm.xtol, opts.stage_ftol)
@@ -272,6 +309,8 @@ class PushbroomOptions:
     look-angle scale (ppm), each with a zero-mean prior of ``position_prior_sigma_m`` /
     ``look_scale_prior_sigma_ppm`` when given (physically: the ephemeris and calibration accuracy);
     ``attitude_prior_sigma_urad``: optional weak prior on every attitude coefficient;
+    ``max_sigma``: directions with a larger a-priori sigma (µrad / m / ppm) are reported as
+    under-constrained (:func:`check_sigmas`); ``scale_covariance``: scale sigmas by σ0²;
     ``rpc_fit``: regenerate RPC00B (grid ``rpc_n_xy`` × ``rpc_n_h`` over each image and its
     height range).
     """
@@ -293,6 +332,8 @@ class PushbroomOptions:
     rpc_n_xy: int = 15
     rpc_n_h: int = 7
     rank_rtol: float = 1e-10
+    max_sigma: float = 1e4
+    scale_covariance: bool = True
 
     def __post_init__(self) -> None:
         for name in ("image_sigma_px", "gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
@@ -339,7 +380,8 @@ class PushbroomOptions:
             if self.robust is RobustLoss.TUKEY
             else RobustSchedule.from_loss(self.robust)
         )
-        return SolverOptions(robust=schedule, lm=LMOptions(max_iterations=self.max_iterations), rank_rtol=self.rank_rtol)  # fmt: skip
+        return SolverOptions(robust=schedule, lm=LMOptions(max_iterations=self.max_iterations),
+                             rank_rtol=self.rank_rtol, scale_covariance=self.scale_covariance)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -358,6 +400,7 @@ class PushbroomAdjustment:
     gcps: AccuracySummary
     initial_checkpoints: AccuracySummary
     rpc_fits: dict[str, RpcFitResult]
+    rpc_fit_errors: dict[str, str] = field(default_factory=dict)  # image -> why the fit failed
     timing: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -376,6 +419,17 @@ def _run_points(block: PushbroomBlock, gcp_ids: tuple[str, ...] | None) -> Groun
         {pid: (PointRole.GCP if pid in wanted else PointRole.CHECK)
          for pid, r in zip(pts.ids, pts.roles, strict=True) if r is not PointRole.TIE}
     )  # fmt: skip
+
+
+def _fit_extent(model: PushbroomModel, pts: GroundPoints) -> ImageExtent:
+    """The image and the height range of the block's surveyed points ± 500 m (within the model's)."""
+    e = model.extent()
+    has = pts.has_coordinates
+    if not has.any():
+        return e
+    lo = max(e.h_min_m, float(pts.h_m[has].min()) - 500.0)
+    hi = min(e.h_max_m, float(pts.h_m[has].max()) + 500.0)
+    return dataclasses.replace(e, h_min_m=lo, h_max_m=hi) if hi > lo else e
 
 
 def adjust_pushbroom(
@@ -397,7 +451,7 @@ def adjust_pushbroom(
         tuple(n for n, g in zip(block.image_names, info.image_group, strict=True) if g == q)
         for q in range(len(info.group_names))
     )
-    sol = solve_pushbroom(problem, opts.solver_options(), images=images,
+    sol = solve_pushbroom(problem, opts.solver_options(), max_sigma=opts.max_sigma, images=images,
                           time_frames_s=info.group_time_frame_s, callback=callback)  # fmt: skip
     t_solve = time.perf_counter() - t1
     obs = problem.observations
@@ -413,17 +467,21 @@ def adjust_pushbroom(
     )
     t2 = time.perf_counter()
     fits: dict[str, RpcFitResult] = {}
+    fit_errors: dict[str, str] = {}
     if opts.rpc_fit:
-        fits = {
-            n: fit_rpc(m, n_xy=opts.rpc_n_xy, n_h=opts.rpc_n_h, name=n) for n, m in models.items()
-        }
+        for n, m in models.items():
+            try:
+                fits[n] = fit_rpc(m, extent=_fit_extent(m, pts), n_xy=opts.rpc_n_xy, n_h=opts.rpc_n_h, name=n)  # fmt: skip
+            except SensorModelError as exc:  # reported, not fatal: the rigorous result stands
+                logger.warning("RPC regeneration of %s failed: %s", n, exc)
+                fit_errors[n] = str(exc)
     t_fit = time.perf_counter() - t2
     timing = {"build_s": t_build, "solve_s": t_solve, "rpc_fit_s": t_fit, "total_s": time.perf_counter() - t0}  # fmt: skip
     return PushbroomAdjustment(
         block=block, options=opts, problem=problem, info=info, solution=sol, models=models,
         points=pts, errors=errors, checkpoints=summarise(errors, PointRole.CHECK),
         gcps=summarise(errors, PointRole.GCP), initial_checkpoints=initial, rpc_fits=fits,
-        timing=timing,
+        rpc_fit_errors=fit_errors, timing=timing,
     )  # fmt: skip
 
 
@@ -512,6 +570,8 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
             if fit is not None:
                 entry["rpc_fit"] = {"fit_rms_px": fit.fit_rms_px, "fit_max_px": fit.fit_max_px,
                                     "check_rms_px": fit.check_rms_px, "check_max_px": fit.check_max_px}  # fmt: skip
+            if name in adj.rpc_fit_errors:
+                entry["rpc_fit_error"] = adj.rpc_fit_errors[name]
             images[name] = entry
     o = adj.block.observations
     oi = adj.info.obs_index

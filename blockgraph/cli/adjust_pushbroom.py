@@ -1,0 +1,140 @@
+"""``blockgraph adjust pushbroom``: rigorous pushbroom (attitude/ephemeris) adjustment."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+DESCRIPTION = """\
+Adjust the exterior orientation of rigorous pushbroom models (attitude roll/pitch/yaw offsets and
+time polynomials in the orbital frame; optionally an orbital position bias and a look-angle scale)
+with GCPs and tie points, and regenerate RPC00B from the adjusted models.
+
+inputs
+  --model FILE...      physical models: Pleiades DIMAP v1 (PHRDIMAP_*.XML), DigitalGlobe XML with
+                       IMD/EPH/ATT/GEO, usgscsm line-scan ISD JSON; each image is named by the file
+                       stem (PHRDIMAP_P1BP--2018122638935449CP.XML -> PHRDIMAP_P1BP--2018122638935449CP)
+  --points FILE        points.csv: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m]; role is
+                       gcp, check or tie; degrees on the models' body ellipsoid (WGS84 for Earth),
+                       ellipsoidal heights; tie rows may leave coordinates empty
+  --observations FILE  obs.csv: image,point,col,row[,sigma_px]; col/row 0-based, pixel centre
+                       (the internal convention; vendor conventions are converted by the readers)
+  --groups FILE        image,strip table: the scenes of one strip share one correction whose time
+                       polynomials span the strip
+
+outputs in --out DIR (written only when the run succeeds)
+  report.json          options, check point and GCP RMSEs (px and m: X, Y, plane, H, 3-D), the
+                       correction parameters and sigmas per group (attitude in urad, position in m,
+                       look scale in ppm), termination, costs, outliers, timing, rpc_fit_max_px
+  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted)
+  points.csv           adjusted tie/GCP points and intersected check points with sigmas
+  rpc/<image>_RPC.TXT  RPC00B fitted to each adjusted rigorous model (GDAL format)
+  residuals.png        check point and GCP residual vectors over the image footprints
+"""
+
+EPILOG = """\
+defaults: --attitude-order 0 (constant roll/pitch/yaw offsets; N adds tau^1..tau^N drifts, tau the
+image time normalised to [-1, 1]), no position bias, no look-angle scale, --robust tukey
+(L2 -> Huber -> Tukey 4.685), image sigma 1 px, GCP sigmas 0.5 m horizontal / 1.0 m vertical where
+points.csv gives none. Check points are never used in the solve. A set-up the observations cannot
+determine (GCPs on one line with a drift term, an order above what the GCPs support, a position
+bias without a prior on a single image...) stops with an error naming the free parameters.
+
+example:
+  blockgraph adjust pushbroom --model PHRDIMAP_A.XML PHRDIMAP_B.XML --points points.csv \\
+      --observations obs.csv --attitude-order 1 --out result/
+"""
+
+
+def register_adjust(adjust_sub: Any) -> None:
+    p = adjust_sub.add_parser(
+        "pushbroom",
+        help="rigorous pushbroom adjustment (attitude offsets/drifts, position bias) with GCPs and tie points",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--model", type=Path, nargs="+", required=True, metavar="FILE", help="physical model files, one per image")  # fmt: skip
+    p.add_argument("--points", type=Path, required=True, metavar="FILE", help="points.csv")
+    p.add_argument("--observations", type=Path, required=True, metavar="FILE", help="obs.csv")
+    p.add_argument("--attitude-order", type=int, default=0, metavar="N", help="attitude polynomial degree (default 0: constant offsets)")  # fmt: skip
+    p.add_argument("--position", action="store_true", help="also estimate an orbital along/across/radial position bias (m)")  # fmt: skip
+    p.add_argument("--position-prior-sigma", type=float, metavar="M", help="zero-mean prior sigma of the position bias (e.g. the ephemeris accuracy)")  # fmt: skip
+    p.add_argument("--look-scale", action="store_true", help="also estimate a look-angle (focal length) scale (ppm)")  # fmt: skip
+    p.add_argument("--look-scale-prior-sigma", type=float, metavar="PPM", help="zero-mean prior sigma of the look-angle scale")  # fmt: skip
+    p.add_argument("--attitude-prior-sigma", type=float, metavar="URAD", help="weak zero-mean prior on every attitude coefficient")  # fmt: skip
+    p.add_argument("--groups", type=Path, metavar="FILE", help="image,strip table: scenes sharing one correction")  # fmt: skip
+    p.add_argument("--robust", default="tukey", choices=["none", "huber", "tukey"], help="robust loss (default: tukey)")  # fmt: skip
+    p.add_argument("--tukey-threshold", type=float, default=4.685, help="Tukey threshold on whitened residuals (default 4.685)")  # fmt: skip
+    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX", help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
+    p.add_argument("--gcp-sigma-xy", type=float, default=0.5, metavar="M", help="GCP horizontal sigma default (0.5 m)")  # fmt: skip
+    p.add_argument("--gcp-sigma-h", type=float, default=1.0, metavar="M", help="GCP vertical sigma default (1.0 m)")  # fmt: skip
+    p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these GCPs as control (the others become check points)")  # fmt: skip
+    p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
+    p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis and height layers (default 15 7)")  # fmt: skip
+    p.add_argument("--no-rpc", action="store_true", help="skip the RPC regeneration")
+    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from blockgraph.analysis.pushbroom import (
+        PushbroomOptions,
+        adjust_pushbroom,
+        write_pushbroom_outputs,
+    )
+    from blockgraph.factors.robust import RobustLoss
+    from blockgraph.graphs.pushbroom_block import PushbroomBlock
+    from blockgraph.io.physical import read_physical_model
+    from blockgraph.io.tables import read_observations_csv, read_points_csv, read_strips_csv
+
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)
+    say(f"read {len(models)} physical models: {', '.join(m.name for m in models)}")
+    points = read_points_csv(args.points)
+    obs = read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+    groups = read_strips_csv(args.groups) if args.groups else None
+    block = PushbroomBlock(models, points, obs, groups)
+    options = PushbroomOptions(
+        attitude_order=args.attitude_order, position=args.position, look_scale=args.look_scale,
+        position_prior_sigma_m=args.position_prior_sigma, look_scale_prior_sigma_ppm=args.look_scale_prior_sigma,
+        attitude_prior_sigma_urad=args.attitude_prior_sigma, robust=RobustLoss.parse(args.robust),
+        tukey_threshold=args.tukey_threshold, image_sigma_px=args.image_sigma,
+        gcp_sigma_xy_m=args.gcp_sigma_xy, gcp_sigma_h_m=args.gcp_sigma_h,
+        max_iterations=args.max_iterations, gcp_ids=tuple(args.gcps) if args.gcps else None,
+        rpc_fit=not args.no_rpc, rpc_n_xy=args.rpc_grid[0], rpc_n_h=args.rpc_grid[1],
+    )  # fmt: skip
+    say(f"block: {len(points)} points, {len(obs)} observations, parameters {', '.join(options.corrections.param_names)}")  # fmt: skip
+
+    def progress(iteration: int, cost: float, lam: float) -> None:
+        say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
+
+    adj = adjust_pushbroom(block, options, callback=None if args.quiet else progress)
+    out = write_pushbroom_outputs(adj, args.out, plots=not args.no_plots)
+    s, c, g = adj.solution, adj.checkpoints, adj.gcps
+    print(f"termination {s.termination.value} after {s.iterations} iterations; cost {s.initial_cost:.6g} -> {s.final_cost:.6g}")  # fmt: skip
+    for e in s.estimates:
+        vals = ", ".join(f"{n} {v:.3f}±{sg:.3f}" for n, v, sg in zip(e.names, e.values, e.sigmas, strict=True))  # fmt: skip
+        print(f"{e.group}: {vals}")
+    if c.count:
+        b = adj.initial_checkpoints
+        print(f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after; "
+              f"plane {c.rmse_plane_m:.3f} m, height {c.rmse_h_m:.3f} m")  # fmt: skip
+    if g.count:
+        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px, plane {g.rmse_plane_m:.3f} m")
+    n_out = int(s.outliers.sum() + s.gcp_outliers.sum())
+    fit = f"; RPC fit max error {adj.rpc_fit_max_px:.2e} px" if adj.rpc_fits else ""
+    print(f"outliers: {n_out}{fit}")
+    print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {adj.timing['solve_s']:.2f} s)")
+    return 0
