@@ -410,14 +410,16 @@ def plot(res: dict[str, Any], path: Path) -> None:
     ax = axes[2]
     data = [[r["rmse_px"] for r in three if r["category"] == c] for c in cats]
     ax.boxplot(data, widths=0.6, showfliers=False)
-    for i, d in enumerate(data, start=1):
-        ax.plot(
-            np.full(len(d), i) + np.linspace(-0.15, 0.15, len(d)), d, ".", color="tab:red", ms=4
-        )
+    for i, (c, d) in enumerate(zip(cats, data, strict=True), start=1):
+        jit = np.full(len(d), i) + np.linspace(-0.15, 0.15, len(d))
+        ax.plot(jit, d, ".", color="tab:red", ms=4, label="check RMSE" if i == 1 else None)
+        t = [r["truth_rmse_px"] for r in three if r["category"] == c]
+        ax.plot(jit, t, "x", color="tab:green", ms=4, label="truth RMSE" if i == 1 else None)
+    ax.legend(fontsize=8)
     ax.set_xticks(range(1, len(cats) + 1))
     ax.set_xticklabels([f"{c}\n(n={len(d)})" for c, d in zip(cats, data, strict=True)])
     ax.set_yscale("log")
-    ax.set_ylabel("check RMSE (px)")
+    ax.set_ylabel("RMSE (px); boxes: check RMSE")
     ax.set_title("3-zone subsets by pattern")
     ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(
