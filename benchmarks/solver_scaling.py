@@ -106,7 +106,7 @@ def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: fl
     jn = problem.n_points
     theta = np.concatenate(problem.thetas0)
     pts = problem.points_enu0.copy()
-    lam = 1e-5
+    lam = 1e-8  # same start as blockgraph's LMOptions
 
     def cost_of(theta, pts):
         r, *_ = _linearise_plain(problem, theta, pts)

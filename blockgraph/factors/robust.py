@@ -108,7 +108,8 @@ class RobustSchedule:
     """Stages run in order, each to convergence; the last stage's weights define the outliers.
 
     A factor is flagged an outlier when its final whitened norm exceeds ``outlier_threshold``
-    (default: the last stage's threshold — exactly where Tukey's weight reaches zero).
+    (default: the last stage's threshold for Tukey — exactly where its weight reaches zero —,
+    4.685 for a final Huber stage, never for L2).
     """
 
     stages: tuple[RobustStage, ...]
@@ -157,4 +158,8 @@ class RobustSchedule:
             return s > self.outlier_threshold
         if self.final.loss is RobustLoss.L2:
             return np.zeros(s.shape, dtype=bool)
+        if self.final.loss is RobustLoss.HUBER:
+            # Huber's threshold marks where down-weighting starts (about 40 % of 2-D residuals
+            # exceed 1.345), not where an observation is a blunder.
+            return s > TUKEY_C
         return s > self.final.threshold

@@ -69,7 +69,10 @@ class Termination(Enum):
 @dataclass(frozen=True)
 class LMOptions:
     max_iterations: int = 50
-    initial_lambda: float = 1e-5
+    # Marquardt damping λ·diag(H) competes with the small eigenvalues of weakly controlled
+    # directions (the datum of a block with few GCPs): 1e-5 needed 6 iterations on a 20-scene
+    # block where 1e-8 needs 3. A poor start raises λ by rejection within the first iteration.
+    initial_lambda: float = 1e-8
     lambda_max: float = 1e12
     ftol: float = (
         1e-10  # relative cost; GTSAM's default relativeErrorTol is 1e-5, scipy's ftol 1e-8

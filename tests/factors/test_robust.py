@@ -25,6 +25,9 @@ def test_tukey_rejects_beyond_threshold_and_default_schedule() -> None:
     assert robust_weight(RobustLoss.TUKEY, np.array([4.7]), TUKEY_C)[0] == 0.0
     np.testing.assert_array_equal(sched.outliers(np.array([1.0, 4.6, 4.7])), [False, False, True])
     assert not RobustSchedule.none().outliers(np.array([100.0])).any()
+    np.testing.assert_array_equal(
+        RobustSchedule.huber().outliers(np.array([2.0, 5.0])), [False, True]
+    )
     assert (
         RobustLoss.parse("tukey") is RobustLoss.TUKEY and RobustLoss.parse("none") is RobustLoss.L2
     )
