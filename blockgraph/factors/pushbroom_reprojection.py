@@ -160,6 +160,56 @@ def _tangents_of_pose(points_ecef: F64, position: F64, rot: F64) -> tuple[F64, F
         return d, d[:, 0] / d[:, 2], d[:, 1] / d[:, 2]
 
 
+def _a_matrix(model: PushbroomModel, pe: F64, t: F64, col: F64) -> F64:
+    """``A = dF/d(c, t) (K, 2, 2)`` of the collinearity condition (see the module docstring)."""
+    s = 1.0 + model.correction.look_angle_scale
+    _, _, dta, dtc = model.detector.tangents(col)
+    pp, pm = model.pose_at_time(t + _H_TIME_S), model.pose_at_time(t - _H_TIME_S)
+    _, txp, typ = _tangents_of_pose(pe, pp.position_ecef, pp.ecef_from_camera)
+    _, txm, tym = _tangents_of_pose(pe, pm.position_ecef, pm.ecef_from_camera)
+    a = np.empty((t.size, 2, 2))
+    a[:, 0, 0], a[:, 1, 0] = -s * dta, -s * dtc
+    a[:, 0, 1] = (txp - txm) / (2 * _H_TIME_S)
+    a[:, 1, 1] = (typ - tym) / (2 * _H_TIME_S)
+    return a
+
+
+def project_from_guess(
+    model: PushbroomModel, points_ecef: F64, guess_uv_px: F64, max_iterations: int = 12
+) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """Ground→image by Newton (chord) iterations on ``F(c, t) = 0`` from image guesses ``(K, 2)``.
+
+    Exact for models without velocity aberration and refraction (callers use
+    ``image_from_ecef`` for the others). Returns ``(col, row, converged)``; converged points
+    agree with ``model.image_from_ecef`` to ~1e-8 px (the float noise of the condition).
+    Costs ~3 + iterations pose evaluations instead of the bracketing scan's ~20.
+    """
+    col = np.array(guess_uv_px[:, 0], dtype=float)
+    t = model.time_from_row(guess_uv_px[:, 1]).astype(float)
+    ok = np.isfinite(col) & np.isfinite(t)
+    col, t = np.where(ok, col, 0.0), np.where(ok, t, model.time_from_row(np.zeros(1))[0])
+    s = 1.0 + model.correction.look_angle_scale
+    period = model.line_time.line_period_at(np.zeros(1))[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = _a_matrix(model, points_ecef, t, col)
+        det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
+        conv = np.zeros(col.shape, dtype=bool)
+        for _ in range(max_iterations):
+            pose = model.pose_at_time(t)
+            _, tx, ty = _tangents_of_pose(points_ecef, pose.position_ecef, pose.ecef_from_camera)
+            ta, tc, _, _ = model.detector.tangents(col)
+            f0, f1 = tx - s * ta, ty - s * tc
+            dc = -(a[:, 1, 1] * f0 - a[:, 0, 1] * f1) / det
+            dt = -(-a[:, 1, 0] * f0 + a[:, 0, 0] * f1) / det
+            col, t = col + dc, t + dt
+            conv = (np.abs(dc) < 1e-7) & (np.abs(dt) < 1e-8 * period)  # float noise ~1e-8 px
+            if np.all(conv | ~np.isfinite(dc) | ~np.isfinite(dt)):
+                break
+    row = np.atleast_1d(model.line_time.row_from_time(t))
+    ok &= conv & np.isfinite(col) & np.isfinite(row)
+    return col, row, ok
+
+
 @dataclass(frozen=True)
 class PushbroomReprojection:
     """K pushbroom observations of a block (see the module docstring for the residual).
@@ -180,6 +230,8 @@ class PushbroomReprojection:
     sigma_px: F64
     _by_image: tuple[I64, ...] = field(init=False, repr=False, compare=False)
     _embed: tuple[F64, ...] = field(init=False, repr=False, compare=False)
+    # Last solution per image (K_i, 2): the warm start of the next projection (not data).
+    _warm: dict[int, F64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ii = np.asarray(self.image_index, dtype=np.int64).reshape(-1)
@@ -219,6 +271,7 @@ class PushbroomReprojection:
         object.__setattr__(
             self, "_embed", tuple(self.corrections.embedding(im.base) for im in self.images)
         )
+        object.__setattr__(self, "_warm", {})
 
     @property
     def size(self) -> int:
@@ -257,7 +310,7 @@ class PushbroomReprojection:
                 continue
             model = self.corrected_model(i, thetas[self.images[i].group])
             pe = pts_ecef[self.point_index[idx]]
-            col, row = model.image_from_ecef(pe)
+            col, row = self._project(i, model, pe, idx)
             pred[idx, 0], pred[idx, 1] = col, row
             if jacobians and jac_x is not None and jac_t is not None:
                 jx, jt = self._jacobians(i, model, pe, col, row)
@@ -266,6 +319,21 @@ class PushbroomReprojection:
         if jac_x is not None and jac_t is not None:
             valid &= np.isfinite(jac_x).all(axis=(1, 2)) & np.isfinite(jac_t).all(axis=(1, 2))
         return PushbroomPrediction(pred, valid, jac_x, jac_t)
+
+    def _project(self, i: int, model: PushbroomModel, pe: F64, idx: I64) -> tuple[F64, F64]:
+        """Exact ground→image: warm-started Newton where valid, the model's solver elsewhere."""
+        if model.velocity_aberration or model.atmospheric_refraction:
+            return model.image_from_ecef(pe)
+        guess = self._warm.get(i)
+        if guess is None or guess.shape != (idx.size, 2):
+            guess = self.uv_px[idx]
+        col, row, ok = project_from_guess(model, pe, guess)
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            col[bad], row[bad] = model.image_from_ecef(pe[bad])
+        good = np.isfinite(col) & np.isfinite(row)
+        self._warm[i] = np.where(good[:, None], np.column_stack([col, row]), guess)
+        return col, row
 
     def _jacobians(
         self, i: int, model: PushbroomModel, pe: F64, col: F64, row: F64

@@ -28,7 +28,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import InvalidInputError, closest_key_hint
+from blockgraph.errors import BlockgraphError, InvalidInputError, closest_key_hint
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.pushbroom_reprojection import (
@@ -37,10 +37,12 @@ from blockgraph.factors.pushbroom_reprojection import (
     PushbroomImage,
     PushbroomReprojection,
 )
-from blockgraph.frames.geodesy import LocalFrame, geodetic_from_ecef
+from blockgraph.frames.geodesy import WGS84, LocalFrame, geodetic_from_ecef
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.sensors.base import SensorModel
 from blockgraph.sensors.intersection import IntersectionResult, intersect
 from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel
+from blockgraph.sensors.rpc.fit import fit_rpc
 
 F64 = NDArray[np.float64]
 
@@ -242,12 +244,20 @@ class PushbroomBlock:
 
     @cached_property
     def intersection(self) -> IntersectionResult:
-        """Forward intersection of every observed point through the unadjusted models."""
+        """Forward intersection of every observed point through the unadjusted models.
+
+        On Earth the rays are intersected through RPC00B fitted to each model (analytic
+        Jacobians; fit error ~1e-3 px, irrelevant for a starting point, and much faster than the
+        finite-difference intersection through the rigorous models); elsewhere through the models.
+        """
         o = self.observations
-        models = {m.name: m for m in self.models}
-        return intersect(
-            models, o.image, o.point, o.col, o.row, sigma_px=o.sigma_px, frame=self.frame
-        )
+        models: dict[str, SensorModel] = {m.name: m for m in self.models}
+        if self.models[0].ellipsoid == WGS84:
+            try:
+                models = {m.name: fit_rpc(m, n_xy=11, n_h=5, check=False).rpc for m in self.models}
+            except BlockgraphError:  # a model an RPC cannot follow: intersect rigorously
+                models = {m.name: m for m in self.models}
+        return intersect(models, o.image, o.point, o.col, o.row, sigma_px=o.sigma_px, frame=self.frame)  # fmt: skip
 
     def group_layout(
         self,

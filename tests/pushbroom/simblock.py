@@ -35,6 +35,7 @@ class SimBlock:
     truth: dict[str, PushbroomModel]
     survey_sigma_xy_m: float
     survey_sigma_h_m: float
+    true_lonlath: F64  # (N, 3) true coordinates of block.points (before survey noise)
 
 
 def localise(
@@ -142,7 +143,13 @@ def simulate(
         np.where(surveyed, survey_sigma_h_m, nan),
     )
     block = PushbroomBlock(tuple(nominal), pts, obs, groups)
-    return SimBlock(block, {m.name: m for m in truth}, survey_sigma_xy_m, survey_sigma_h_m)
+    return SimBlock(
+        block,
+        {m.name: m for m in truth},
+        survey_sigma_xy_m,
+        survey_sigma_h_m,
+        np.column_stack([lon, lat, h]),
+    )
 
 
 def small_triplet(

@@ -49,18 +49,19 @@ def test_jacobians_match_central_differences(model: PushbroomModel) -> None:
     assert pred.valid.all() and pred.jac_point_px is not None and pred.jac_theta is not None
     for a in range(3):
         d = np.zeros(3)
-        d[a] = 0.5
+        d[a] = 5.0
         fd = (obs.predict(x + d, [theta], jacobians=False).predicted_px
-              - obs.predict(x - d, [theta], jacobians=False).predicted_px) / 1.0  # fmt: skip
+              - obs.predict(x - d, [theta], jacobians=False).predicted_px) / 10.0  # fmt: skip
         scale = np.abs(fd).max()
         assert np.abs(fd - pred.jac_point_px[:, :, a]).max() <= 1e-6 * scale
     for q in range(cs.n_params):
         e = np.zeros(cs.n_params)
-        e[q] = 0.5
+        e[q] = 5.0
         fd = (obs.predict(x, [theta + e], jacobians=False).predicted_px
-              - obs.predict(x, [theta - e], jacobians=False).predicted_px) / 1.0  # fmt: skip
+              - obs.predict(x, [theta - e], jacobians=False).predicted_px) / 10.0  # fmt: skip
         scale = np.abs(fd).max()
-        assert np.abs(fd - pred.jac_theta[:, :, q]).max() <= 1e-6 * scale, cs.param_names[q]
+        # projections are exact to ~1e-8 px (float noise): relative 1e-5 of a 10-unit difference
+        assert np.abs(fd - pred.jac_theta[:, :, q]).max() <= 1e-5 * scale, cs.param_names[q]
 
 
 def test_linearized_family_is_whitened_measured_minus_predicted(model: PushbroomModel) -> None:
@@ -69,8 +70,8 @@ def test_linearized_family_is_whitened_measured_minus_predicted(model: Pushbroom
     theta = rng.normal(0.0, 5.0, cs.n_params)
     (fam,) = obs.linearize(x, [theta])
     pred = obs.predict(x, [theta])
-    np.testing.assert_allclose(fam.residual, (obs.uv_px - pred.predicted_px) / 0.5)
-    np.testing.assert_allclose(fam.jac_block, -pred.jac_theta / 0.5)
+    np.testing.assert_allclose(fam.residual, (obs.uv_px - pred.predicted_px) / 0.5, atol=1e-7)
+    np.testing.assert_allclose(fam.jac_block, -pred.jac_theta / 0.5, rtol=1e-5, atol=1e-9)
     assert fam.jac_point is not None and fam.jac_point.shape == (20, 2, 3)
 
 

@@ -1,0 +1,211 @@
+"""Attitude polynomial order experiment: rigorous pushbroom adjustment vs RPC bias compensation.
+
+A simulated 63 km nadir strip (5000 x 30000 px, 2.1 m GSD, 505 km orbit, 4.4 s) whose TRUE attitude
+departs from the nominal one (what both adjustments are given) by constant offsets, a smooth drift
+up to the 3rd degree in time and sinusoidal jitter (0.1–2 Hz, ~1 µrad ≈ 0.25 px). For GCP sets of
+4 (corners), 6 (corners + mid-edges), 9, 16 and 25 (grids), every adjustment is scored on the same
+300 check points:
+
+* **rigorous**: ``blockgraph.analysis.pushbroom`` with attitude order 0–3;
+* **RPC**: an RPC00B fitted to the nominal rigorous model (``fit_rpc``, the vendor's RPC in
+  practice), then the satellite pipeline's image-space bias compensation (shift, affine, poly2).
+
+Figures: check RMSE (px; measured − projection of the surveyed point) and the truth error (px; the
+adjusted model at the TRUE point vs the TRUE image position: no image or survey noise), mean over
+seeds. Image noise 0.3 px, survey 0.2 m / 0.3 m.
+
+Run: ``python benchmarks/pushbroom_attitude_order.py [--seeds N] [--quick]``; writes
+``benchmarks/results/pushbroom_attitude_order{,_quick}.{json,md,png}``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(
+    0, str(Path(__file__).resolve().parents[1])
+)  # the simulation helper lives in tests/
+
+from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
+from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
+from blockgraph.errors import UnderconstrainedError  # noqa: E402
+from blockgraph.factors.bias import BiasModel  # noqa: E402
+from blockgraph.graphs.observations import PointRole  # noqa: E402
+from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
+from blockgraph.sensors.pushbroom.synthetic import (
+    AttitudeJitter,
+    CircularOrbit,
+    synthetic_pushbroom,
+)  # noqa: E402
+from blockgraph.sensors.rpc.fit import fit_rpc  # noqa: E402
+from tests.pushbroom.simblock import grid_uv, simulate, with_true_attitude  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+ORDERS = (0, 1, 2, 3)
+RPC_BIASES = (BiasModel.SHIFT, BiasModel.AFFINE, BiasModel.POLY2)
+
+
+def gcp_sets(model):
+    c = grid_uv(model, 2, 2, 0.03)
+    mid = (np.array([0.03, 0.97]) * (model.n_cols - 1), np.full(2, 0.5 * (model.n_rows - 1)))
+    return {
+        "4 corners": c,
+        "6 corners+mid": (np.r_[c[0], mid[0]], np.r_[c[1], mid[1]]),
+        "9 (3x3)": grid_uv(model, 3, 3, 0.03),
+        "16 (4x4)": grid_uv(model, 4, 4, 0.03),
+        "25 (5x5)": grid_uv(model, 5, 5, 0.03),
+    }
+
+
+def truth_error_px(models, sim, ids) -> float:
+    """RMS over check observations of |adjusted(true point) - truth(true point)| (px)."""
+    pts = sim.block.points
+    o = sim.block.observations
+    sq = []
+    for name, m in models.items():
+        ks = [k for k in range(len(o)) if o.image[k] == name and o.point[k] in ids]
+        j = pts.index_of([o.point[k] for k in ks])
+        ll = sim.true_lonlath[j]
+        c, r = m.image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
+        ct, rt = sim.truth[name].image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
+        sq.append((c - ct) ** 2 + (r - rt) ** 2)
+    return float(np.sqrt(np.mean(np.concatenate(sq))))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="one seed, smaller strip")
+    args = ap.parse_args()
+    n_rows = 12000 if args.quick else 30000
+    seeds = 1 if args.quick else args.seeds
+    orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
+    nominal = synthetic_pushbroom(orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=n_rows, gsd_m=2.1, name="strip")  # fmt: skip
+    rpc = fit_rpc(nominal, n_xy=(15, 41), n_h=7).rpc
+    # Realistic navigation error over the strip (µrad, coefficients of tau^k, tau in [-1, 1]).
+    drift_urad = np.array(
+        [[25.0, 12.0, -6.0, 4.0], [-18.0, 9.0, 5.0, -3.0], [40.0, -10.0, 0.0, 0.0]]
+    )
+    rows = []
+    t_start = time.perf_counter()
+    for seed in range(seeds):
+        rng = np.random.default_rng(100 + seed)
+        jitter = AttitudeJitter.random(
+            rng, n_harmonics=3, amplitude_rad=1e-6, f_min_hz=0.1, f_max_hz=2.0
+        )
+        truth = with_true_attitude(
+            nominal, drift_urad * 1e-6 * rng.uniform(0.7, 1.3, (3, 1)), jitter
+        )
+        checks = grid_uv(nominal, 10, 30, 0.05)
+        for set_name, uv in gcp_sets(nominal).items():
+            sim = simulate([nominal], [truth], rng, gcp_uv=uv, check_uv=checks, image_sigma_px=0.3,
+                           survey_sigma_xy_m=0.2, survey_sigma_h_m=0.3, relief_m=800.0)  # fmt: skip
+            ids = {
+                p
+                for p, r in zip(sim.block.points.ids, sim.block.points.roles, strict=True)
+                if r is PointRole.CHECK
+            }
+            for order in ORDERS:
+                row = {"seed": seed, "gcps": set_name, "method": f"rigorous order {order}"}
+                t0 = time.perf_counter()
+                try:
+                    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=order, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                                                                       gcp_sigma_h_m=0.3, rpc_fit=False))  # fmt: skip
+                    row |= {"check_rmse_px": adj.checkpoints.rmse_px, "check_max_px": adj.checkpoints.max_px,
+                            "truth_error_px": truth_error_px(adj.models, sim, ids),
+                            "iterations": adj.solution.iterations}  # fmt: skip
+                except UnderconstrainedError as exc:
+                    row |= {"underconstrained": str(exc)[:200]}
+                row["time_s"] = time.perf_counter() - t0
+                rows.append(row)
+            sat = SatelliteBlock((rpc,), sim.block.points, sim.block.observations)
+            for bias in RPC_BIASES:
+                row = {"seed": seed, "gcps": set_name, "method": f"RPC {bias.value}"}
+                t0 = time.perf_counter()
+                try:
+                    adj_s = adjust_satellite(sat, SatelliteOptions(bias=bias, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                                                                   gcp_sigma_h_m=0.3), write_back_rpcs=False)  # fmt: skip
+                    row |= {"check_rmse_px": adj_s.checkpoints.rmse_px, "check_max_px": adj_s.checkpoints.max_px,
+                            "truth_error_px": truth_error_px(adj_s.models, sim, ids),
+                            "iterations": adj_s.result.iterations}  # fmt: skip
+                except UnderconstrainedError as exc:
+                    row |= {"underconstrained": str(exc)[:200]}
+                row["time_s"] = time.perf_counter() - t0
+                rows.append(row)
+            print(f"seed {seed} {set_name}: done", file=sys.stderr, flush=True)
+    methods = [f"rigorous order {o}" for o in ORDERS] + [f"RPC {b.value}" for b in RPC_BIASES]
+    sets = list(gcp_sets(nominal))
+    table: dict[str, dict[str, dict[str, float | None]]] = {}
+    for m in methods:
+        table[m] = {}
+        for s in sets:
+            rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
+            ok = [r for r in rs if "check_rmse_px" in r]
+            table[m][s] = {
+                "check_rmse_px": float(np.mean([r["check_rmse_px"] for r in ok]))
+                if len(ok) == len(rs)
+                else None,
+                "truth_error_px": float(np.mean([r["truth_error_px"] for r in ok]))
+                if len(ok) == len(rs)
+                else None,
+            }
+    suffix = "_quick" if args.quick else ""
+    RESULTS.mkdir(exist_ok=True)
+    meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": seeds,
+            "strip_px": [nominal.n_cols, nominal.n_rows], "rpc_fit_max_px": None,
+            "drift_urad_tau_coeffs": drift_urad.tolist(), "jitter_urad": 1.0, "image_sigma_px": 0.3,
+            "total_s": time.perf_counter() - t_start}  # fmt: skip
+    (RESULTS / f"pushbroom_attitude_order{suffix}.json").write_text(
+        json.dumps({"meta": meta, "table": table, "runs": rows}, indent=1)
+    )
+    lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
+    for m in methods:
+        cells = []
+        for s in sets:
+            v = table[m][s]
+            cells.append(
+                "under-constrained"
+                if v["check_rmse_px"] is None
+                else f"{v['check_rmse_px']:.2f} ({v['truth_error_px']:.2f})"
+            )
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    md = f"check RMSE px (truth error px), mean of {seeds} seed(s)\n\n" + "\n".join(lines) + "\n"
+    (RESULTS / f"pushbroom_attitude_order{suffix}.md").write_text(md)
+    print(md)
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    x = np.arange(len(sets))
+    for m in methods:
+        y = [
+            np.nan if table[m][s]["truth_error_px"] is None else table[m][s]["truth_error_px"]
+            for s in sets
+        ]
+        ax.plot(x, y, "o-" if m.startswith("rigorous") else "s--", label=m)
+    ax.set_xticks(x, sets)
+    ax.set_yscale("log")
+    ax.set_ylabel("truth error at check points (px)")
+    ax.set_title("attitude order vs GCPs: rigorous pushbroom vs RPC bias compensation")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"pushbroom_attitude_order{suffix}.png")
+
+
+if __name__ == "__main__":
+    main()
