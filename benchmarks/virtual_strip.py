@@ -516,8 +516,11 @@ def markdown(res: dict[str, Any]) -> str:
     lines += [
         "",
         f"Timing: simulate {t['simulate']:.1f} s, blocks (strip RPC fits, intersections) {t['blocks']:.1f} s, "
-        f"{len(res['runs'])} adjustments {t['runs']:.1f} s, total {t['total']:.1f} s "
-        f"({res['machine']['cpus']} cores, {res['machine']['platform']}).",
+        f"{len(res['runs'])} adjustments {t['runs']:.1f} s, total {t['total']:.1f} s for seed {res['seed']}"
+        + "".join(
+            f"; seed {r['seed']} {r['timing_s']['total']:.1f} s" for r in res.get("replicates", [])
+        )
+        + f" ({res['machine']['cpus']} cores, {res['machine']['platform']}).",
     ]
     return "\n".join(lines) + "\n"
 
