@@ -387,9 +387,11 @@ def write_frame_outputs(
     extra: dict[str, Any] | None = None,
     geoid_undulation_m: float | None = None,
     plots: bool = True,
+    dod: tuple[Any, tuple[float, float, float, float]] | None = None,
 ) -> dict[str, Any]:
     """Write report.json, residuals.csv, cameras.csv, colmap/ and residuals.png into ``out_dir``
-    atomically; return the report dict."""
+    atomically; return the report dict. ``dod``: a :class:`~blockgraph.analysis.dem_difference.DodResult`
+    and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``."""
     from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
     from blockgraph.io.outputs import staged_output, write_json
 
@@ -446,5 +448,11 @@ def write_frame_outputs(
         write_colmap_text(colmap_from_parts(parts), stage / "colmap")
         if plots:
             _plot(result, acc, stage / "residuals.png")
+        if dod is not None:
+            from blockgraph.analysis.dem_difference import plot_dod
+
+            report["dem_of_difference"] = dod[0].as_dict()
+            if plots:
+                plot_dod(dod[0], stage / "dod.png", extent=dod[1], title="DEM of difference")
         write_json(stage / "report.json", report)
     return report

@@ -407,6 +407,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
         "crs": crs, "geoid_undulation_m": args.geoid_undulation, "max_iterations": opts.max_iterations,
     }  # fmt: skip
     timing["total_s"] = time.perf_counter() - t0
+    dod = _dem_of_difference(args, result) if args.pre_dtm else None
     extra: dict[str, Any] = {"georeferencing": info}
     if info_feat is not None:
         extra["matching"] = info_feat
@@ -419,7 +420,30 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
         extra,
         args.geoid_undulation,
         plots=not args.no_plots,
+        dod=dod,
     )
+
+
+def _dem_of_difference(
+    args: argparse.Namespace, result: Any
+) -> tuple[Any, tuple[float, float, float, float]]:
+    """DoD of the post surface (``--post-dsm`` raster, else the adjusted tie points gridded onto
+    the DTM) against ``--pre-dtm``; the points go to the DTM's CRS (vertical datum included)."""
+    from blockgraph.analysis.dem_difference import dem_of_difference, grid_points
+    from blockgraph.frames.map_crs import map_from_enu
+    from blockgraph.io.dod_rasters import read_dem_grid, read_dem_pair
+
+    if args.post_dsm:
+        pair = read_dem_pair(args.pre_dtm, args.post_dsm)
+        post = pair.post_z
+    else:
+        pair = read_dem_grid(args.pre_dtm)
+        b = result.block
+        keep = b.tie_mask & np.isfinite(result.points_enu).all(axis=1)
+        pts = map_from_enu(result.points_enu[keep], pair.crs_wkt, b.frame, args.geoid_undulation)
+        x0, dx, _, y0, _, dy = pair.transform
+        post = grid_points(pts, x0, y0, dx, dy, pair.pre_z.shape)
+    return dem_of_difference(pair.pre_z, post, pair.cell_area_m2, args.dod_min_change), pair.extent
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -573,7 +597,24 @@ def register_adjust(adjust_sub: Any) -> None:
         default=100,
         help="LM iterations per stage (default %(default)s)",
     )
-    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
+    p.add_argument(
+        "--pre-dtm",
+        metavar="TIF",
+        help="pre-event DTM (GeoTIFF, projected CRS): report a DEM of difference",
+    )
+    p.add_argument(
+        "--post-dsm",
+        metavar="TIF",
+        help="post-event DSM raster for the DoD (default: the adjusted tie points, gridded)",
+    )
+    p.add_argument(
+        "--dod-min-change",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="level of detection for the DoD (default %(default)s m)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip residuals.png (and dod.png)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (written atomically)")
     p.set_defaults(func=_cmd)
 

@@ -324,6 +324,7 @@ def reconstruct(
         if not ok or inl is None or len(inl) < min_inliers:
             failed.add(i)
             continue
+        failed.clear()  # the model grew: images that failed may now see enough points
         r_cw, _ = cv2.Rodrigues(rvec)
         rot[i] = r_cw.T
         cen[i] = (-r_cw.T @ tvec).ravel()
@@ -333,6 +334,9 @@ def reconstruct(
         new = _triangulate(tracks, reg, rot, cen, cameras)
         xyz = np.where(np.isfinite(xyz), xyz, new)
         rot, cen, xyz = _bundle(tracks, np.array(registered), rot, cen, xyz, cameras, (i0, i1))
+        # Re-triangulate tracks dropped earlier (more rays now) and keep the bundle's points.
+        again = _triangulate(tracks, reg, rot, cen, cameras)
+        xyz = np.where(np.isfinite(xyz), xyz, again)
     if failed or len(registered) < n:
         log.warning("%d of %d images could not be registered", n - len(registered), n)
     return IncrementalModel(np.array(sorted(registered), np.int64), rot, cen, xyz)

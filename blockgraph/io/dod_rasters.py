@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import FileFormatError, UnsupportedFormatError
 
-__all__ = ["DemPair", "read_dem_pair"]
+__all__ = ["DemPair", "read_dem_pair", "read_dem_grid"]
 
 F64 = NDArray[np.float64]
 
@@ -81,3 +81,25 @@ def read_dem_pair(pre_path: str | Path, post_path: str | Path) -> DemPair:
     area = abs(transform.a * transform.e) * unit * unit
     gt = (transform.c, transform.a, transform.b, transform.f, transform.d, transform.e)
     return DemPair(pre_z, dst, gt, crs.to_wkt(), float(area))
+
+
+def read_dem_grid(pre_path: str | Path) -> DemPair:
+    """Read only the pre-event DTM (``post_z`` all NaN, to be filled e.g. by gridded points)."""
+    p = Path(pre_path)
+    with _read(p) as pre:
+        if pre.crs is None or not pre.crs.is_projected:
+            raise UnsupportedFormatError(
+                f"the pre-event DTM needs a projected (metric) CRS, got {pre.crs}", path=p
+            )
+        if abs(pre.transform.b) > 0 or abs(pre.transform.d) > 0:
+            raise UnsupportedFormatError("rotated geotransforms are not supported", path=p)
+        z = pre.read(1, masked=True).astype(float).filled(np.nan)
+        t, crs = pre.transform, pre.crs
+    unit = crs.linear_units_factor[1] if hasattr(crs, "linear_units_factor") else 1.0
+    return DemPair(
+        z,
+        np.full(z.shape, np.nan),
+        (t.c, t.a, t.b, t.f, t.d, t.e),
+        crs.to_wkt(),
+        float(abs(t.a * t.e) * unit * unit),
+    )

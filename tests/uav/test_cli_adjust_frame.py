@@ -115,3 +115,51 @@ def test_cli_colmap_gps_gcps(tmp_path, blunders):
     res = list(csv.DictReader((out / "residuals.csv").read_text().splitlines()))
     assert {r["role"] for r in res} == {"tie", "gcp", "check"}
     assert (out / "residuals.png").stat().st_size > 10_000
+
+
+def test_cli_dem_of_difference_from_adjusted_points(tmp_path):
+    """Pre-event DTM = true terrain lowered by 1 m (UTM GeoTIFF): the adjusted tie points gridded
+    on it show +1 m of accumulation in every cell they fill."""
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import Affine
+
+    from blockgraph.frames.map_crs import enu_from_map
+
+    truth = make_block(seed=7)
+    block = truth.block
+    sim = Similarity3(1.0, np.eye(3), np.zeros(3))
+    _write_inputs(tmp_path, truth, block, sim)
+    # DTM grid covering the block in UTM.
+    utm_pts = map_from_enu(truth.points, UTM, block.frame)
+    x0, y0 = np.floor(utm_pts[:, 0].min()) - 5, np.ceil(utm_pts[:, 1].max()) + 5
+    cell = 5.0
+    cols = int((utm_pts[:, 0].max() + 5 - x0) / cell) + 1
+    rows = int((y0 - utm_pts[:, 1].min() + 5) / cell) + 1
+    cx = x0 + (np.arange(cols) + 0.5) * cell
+    cy = y0 - (np.arange(rows) + 0.5) * cell
+    gx, gy = np.meshgrid(cx, cy)
+    enu = enu_from_map(
+        np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]), UTM, block.frame
+    )
+    z = (
+        5.0 * np.sin(enu[:, 0] / 40.0) * np.cos(enu[:, 1] / 55.0)
+    )  # the terrain of tests/uav/blocks.py
+    h = map_from_enu(np.column_stack([enu[:, :2], z]), UTM, block.frame)[:, 2]
+    with rasterio.open(
+        tmp_path / "pre.tif", "w", driver="GTiff", dtype="float64", count=1, width=cols, height=rows,
+        crs=UTM, transform=Affine(cell, 0.0, x0, 0.0, -cell, y0), nodata=np.nan,
+    ) as ds:  # fmt: skip
+        ds.write((h - 1.0).reshape(rows, cols), 1)
+    out = tmp_path / "out"
+    args = _parser().parse_args(
+        ["adjust", "frame", "--colmap", str(tmp_path / "model"), "--gps", str(tmp_path / "gps.csv"),
+         "--gcps", str(tmp_path / "gcp_list.txt"), "--pre-dtm", str(tmp_path / "pre.tif"), "--out", str(out)]
+    )  # fmt: skip
+    assert args.func(args) == 0
+    dod = json.loads((out / "report.json").read_text())["dem_of_difference"]
+    filled = dod["valid_area_m2"] / cell**2
+    assert filled > 100
+    # The mean change over the filled cells is +1 m (terrain curvature inside a 5 m cell ~ cm).
+    assert dod["net_volume_m3"] / dod["valid_area_m2"] == pytest.approx(1.0, abs=0.05)
+    assert dod["loss_volume_m3"] < 0.02 * dod["gain_volume_m3"]
+    assert (out / "dod.png").stat().st_size > 5000
