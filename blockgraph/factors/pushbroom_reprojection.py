@@ -22,10 +22,10 @@ geometry at the solved line time ``t`` and column ``c``: with the camera-frame d
 ``d = R(t)ᵀ (P − S(t))`` and tangents ``tx = d_x/d_z, ty = d_y/d_z`` the image point satisfies
 ``F = [tx − s·ta(c), ty − s·tc(c)] = 0`` (``s`` = 1 + look-angle scale), so by the implicit
 function theorem ``d(c, t)/dz = −A⁻¹ ∂F/∂z`` with ``A = ∂F/∂(c, t)`` and ``d row = dt / line
-period``. ``∂F/∂P`` is analytic (``∂(tx, ty)/∂d · Rᵀ``); ``∂F/∂t`` and the attitude/position
-derivatives are central differences of the vectorised pose (six pose evaluations: one per angle
-and per position axis, since coefficient k's derivative is ``tau**k`` times the constant's);
-``∂F/∂s = −[ta, tc]``. Velocity aberration and refraction (when the model applies them) are
+period``. ``∂F/∂P`` (``∂(tx, ty)/∂d · Rᵀ``), the attitude derivatives (rotation about the orbital
+axes: ``∂d/∂a = −Rᵀ (Ω_a × (P − S))``; coefficient k's derivative is ``tau**k`` times the
+constant's), the position derivatives (``∂d/∂S = −Rᵀ``) and ``∂F/∂s = −[ta, tc]`` are analytic;
+``∂F/∂t`` is a central difference of the vectorised pose (two pose evaluations). Velocity aberration and refraction (when the model applies them) are
 ignored in the Jacobians only — a relative error ~1e-5 that changes the LM path, not the optimum.
 """
 
@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel
+from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel, orbital_frame_ecef
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -60,9 +60,7 @@ PPM = 1e-6  #: look-angle scale per ppm
 
 _ATT = ("roll", "pitch", "yaw")
 _POS = ("along", "across", "radial")
-_H_ANGLE_RAD = 1e-5  # central-difference steps of the pose derivatives
-_H_POS_M = 1.0
-_H_TIME_S = 1e-3
+_H_TIME_S = 1e-3  # central-difference step of the time derivative of the pose
 
 
 @dataclass(frozen=True)
@@ -344,20 +342,8 @@ class PushbroomReprojection:
         pose = model.pose_at_time(t)
         d, tx, ty = _tangents_of_pose(pe, pose.position_ecef, pose.ecef_from_camera)
         c_ok = np.where(np.isfinite(col), col, 0.0)
-        ta, tc, dta, dtc = model.detector.tangents(c_ok)
-        s = 1.0 + model.correction.look_angle_scale
-
-        def tangents_at(m: PushbroomModel, time: F64) -> F64:
-            ps = m.pose_at_time(time)
-            _, a, b = _tangents_of_pose(pe, ps.position_ecef, ps.ecef_from_camera)
-            return np.stack([a, b], axis=1)
-
-        dfdt = (tangents_at(model, t + _H_TIME_S) - tangents_at(model, t - _H_TIME_S)) / (
-            2 * _H_TIME_S
-        )
-        a = np.empty((t.size, 2, 2))  # dF/d(c, t)
-        a[:, 0, 0], a[:, 1, 0] = -s * dta, -s * dtc
-        a[:, :, 1] = dfdt
+        ta, tc, _, _ = model.detector.tangents(c_ok)
+        a = _a_matrix(model, pe, t, c_ok)  # dF/d(c, t)
         with np.errstate(divide="ignore", invalid="ignore"):
             det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
             a_inv = (
@@ -380,29 +366,41 @@ class PushbroomReprojection:
             dtan[:, 1, 2] = -d[:, 1] / dz**2
         dfdp = np.einsum("kab,kcb->kac", dtan, pose.ecef_from_camera)  # d/dP_ecef
         dfdx = dfdp @ self.frame.enu_from_ecef_rotation.T
-        # dF/dtheta (K,2,p): pose differences per angle / position axis, tau**k per order.
+        # dF/dtheta (K,2,p), analytic. The corrected rotation is O R(rpy) Oᵀ R0 (O the orbital
+        # frame of the uncorrected ephemeris), so d rot / d angle_a = [O w_a]x rot with
+        # w_roll = Rz Ry e_x, w_pitch = Rz e_y, w_yaw = e_z (orbital frame), hence
+        # d d / d angle_a = -rotᵀ ((O w_a) x v), v = P - S; position: d d / d offset = -rotᵀ dS.
+        # Coefficient k of a polynomial is tau**k times its constant term.
         base = model.correction
         tau = (t - base.time_ref_s) / base.time_scale_s
         dfdth = np.zeros((t.size, 2, cs.n_params))
-        vec0 = base.to_vector()
-        n_att_base = 3 * (base.attitude_order + 1)
-
-        def central(index: int, step: float) -> F64:
-            vp, vm = vec0.copy(), vec0.copy()
-            vp[index] += step
-            vm[index] -= step
-            fp = tangents_at(model.with_correction(base.with_vector(vp)), t)
-            fm = tangents_at(model.with_correction(base.with_vector(vm)), t)
-            return (fp - fm) / (2 * step)
-
+        pos0, vel0 = model.ephemeris.state_at(t)
+        orb = orbital_frame_ecef(pos0, vel0)
+        rpy = base.attitude_rpy_at(t)
+        cp, sp, cy, sy = np.cos(rpy[1]), np.sin(rpy[1]), np.cos(rpy[2]), np.sin(rpy[2])
+        zero, one = np.zeros_like(cp), np.ones_like(cp)
+        w = (
+            np.stack([cy * cp, sy * cp, -sp], 1),
+            np.stack([-sy, cy, zero], 1),
+            np.stack([zero, zero, one], 1),
+        )
+        v = pe - pose.position_ecef
+        rot = pose.ecef_from_camera
         for ax in range(3):
-            g = central(ax, _H_ANGLE_RAD) * URAD  # per µrad of the constant term
+            omega = np.einsum("kij,kj->ki", orb, w[ax])
+            dd = -np.einsum("kji,kj->ki", rot, np.cross(omega, v)) * URAD  # per µrad
+            g = np.einsum("kab,kb->ka", dtan, dd)
             for order in range(cs.attitude_order + 1):
                 dfdth[:, :, 3 * order + ax] = g * (tau**order)[:, None]
         q = cs.n_attitude
         if cs.position:
-            for ax in range(3):
-                dfdth[:, :, q + ax] = central(n_att_base + ax, _H_POS_M)
+            for ax, sign in (
+                (0, 1.0),
+                (1, 1.0),
+                (2, -1.0),
+            ):  # along x_orb, across y_orb, radial -z_orb
+                dd = -sign * np.einsum("kji,kj->ki", rot, orb[:, :, ax])
+                dfdth[:, :, q + ax] = np.einsum("kab,kb->ka", dtan, dd)
             q += 3
         if cs.look_scale:
             dfdth[:, 0, q] = -ta * PPM
