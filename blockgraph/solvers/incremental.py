@@ -1,0 +1,727 @@
+"""Incremental re-adjustment of an RPC block with ``gtsam.ISAM2`` (issue 6): an adjustment session.
+
+Solve once (:func:`blockgraph.solvers.adjust.adjust`, the batch L2 → Huber → Tukey schedule), then
+:meth:`AdjustmentSession.add_gcps` / :meth:`~AdjustmentSession.add_observations` /
+:meth:`~AdjustmentSession.remove_gcps` move the solution to the optimum of the changed problem
+without re-solving; :meth:`~AdjustmentSession.result` gives a full
+:class:`~blockgraph.solvers.result.AdjustmentResult` after every update;
+:meth:`~AdjustmentSession.save` / :meth:`AdjustmentSession.open` keep everything on disk.
+
+Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the ``Values`` copy):
+
+* Ground points are eliminated in numpy (Schur, as the batch solver). iSAM2 holds only the
+  **reduced camera system** over the bias keys ``b<g>`` as ``LinearContainerFactor``-wrapped
+  ``HessianFactor``\\ s: one per bias block and one per coupled block pair, built from every
+  track's Schur complement at the batch optimum.
+* The Hessian is the robust cost's Gauss–Newton Hessian, not the IRLS one: per factor
+  ``Jᵀ M J`` with ``M = w (I - r̂r̂ᵀ) + max(ρ''(s), ε) r̂r̂ᵀ`` (``w = ρ'(s)/s``), so the change of
+  the robust weights with the residual is part of the model (with IRLS weights one step from the
+  old optimum under-shoots by ~20 % for Tukey).
+* An update recomputes the tracks it touches — the points of the new/removed GCPs and
+  observations — in numpy and adds the change of their Schur complements to iSAM2 (only those
+  bias blocks are touched). Then it iterates a frozen-Hessian Newton (chord) method to the exact
+  stationary point of the robust cost: the exact gradient of every factor at the current estimate
+  (one vectorised numpy linearisation, which also recomputes every robust weight), its reduced
+  form as one linear-term factor in iSAM2 (replaced each iteration with ``removeFactorIndices``),
+  ``calculateBestEstimate`` for the biases and numpy back-substitution for all points. Touched
+  tracks are re-linearised at every iteration; the others keep the Hessian of their last
+  linearisation (exact to the geometry's curvature over millimetres), their gradient is always
+  fresh, so the fixed point is the optimum, not an approximation of it.
+* iSAM2 itself never relinearises (all its factors are linear); its linearisation point is fixed
+  at the session's start and deltas are read off ``calculateBestEstimate``.
+"""
+
+from __future__ import annotations
+
+import logging
+import pickle
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from blockgraph.errors import InvalidInputError
+from blockgraph.factors.ground_prior import GroundPrior
+from blockgraph.factors.linearized import LinearizedFamily
+from blockgraph.factors.robust import RobustLoss, RobustStage
+from blockgraph.factors.rpc_reprojection import RpcReprojection
+from blockgraph.graphs.keys import bias_key
+from blockgraph.graphs.problem import RpcBlockProblem
+from blockgraph.solvers.adjust import (
+    BlockState,
+    RpcObjective,
+    SolverOptions,
+    _result,
+    _with_weak_prior,
+    adjust,
+)
+from blockgraph.solvers.lm import Termination
+from blockgraph.solvers.result import AdjustmentResult, StageReport
+from blockgraph.solvers.schur import BlockLayout, SchurStructure, reduce
+
+logger = logging.getLogger(__name__)
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+__all__ = ["AdjustmentSession", "UpdateReport", "SESSION_FILE", "save_session", "open_session"]
+
+#: File name of a saved session inside an output folder.
+SESSION_FILE = "session.pkl"
+_FORMAT = "blockgraph-session/1"
+CURV_FLOOR = 0.5
+RELIN_STEP = 1.0  # whitened point step above which a track's frozen Hessian is refreshed
+_FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
+
+
+@dataclass(frozen=True)
+class UpdateReport:
+    """What one update did: iterations, touched points and bias blocks, timing (s), convergence."""
+
+    kind: str
+    iterations: int
+    touched_points: int
+    touched_blocks: int
+    converged: bool
+    max_step_px: float
+    max_step_m: float
+    update_s: float
+    isam2_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _curvature(stage: RobustStage, s: F64) -> F64:
+    """``ρ''(s)`` of the stage's loss (``ρ'(s) = s·w(s)``)."""
+    c = stage.threshold
+    if stage.loss is RobustLoss.L2:
+        return np.ones_like(s)
+    if stage.loss is RobustLoss.HUBER:
+        return (s <= c).astype(float)
+    u = (s / c) ** 2
+    return np.where(s < c, (1.0 - u) * (1.0 - 5.0 * u), 0.0)
+
+
+def _sqrt_newton_weight(f: LinearizedFamily, w: F64, stage: RobustStage | None) -> F64:
+    """``M^{1/2} (K, m, m)`` with ``M = w (I - r̂r̂ᵀ) + max(ρ'', ε) r̂r̂ᵀ`` (``w I`` for L2/priors)."""
+    k, m = f.residual.shape
+    eye = np.broadcast_to(np.eye(m), (k, m, m))
+    wf = np.maximum(w, _FLOOR)
+    if stage is None or not f.robust:
+        return np.sqrt(wf)[:, None, None] * eye
+    s = f.norms()
+    curv = np.maximum(_curvature(stage, s), CURV_FLOOR * wf)
+    rhat = f.residual / np.maximum(s, 1e-300)[:, None]
+    rr = np.einsum("ka,kb->kab", rhat, rhat)
+    small = s < 1e-12
+    curv = np.where(small, wf, curv)
+    return np.sqrt(wf)[:, None, None] * (eye - rr) + np.sqrt(curv)[:, None, None] * rr
+
+
+class AdjustmentSession:
+    """A solved RPC block that can take new GCPs and observations (see the module docstring).
+
+    Build with :meth:`start` (runs the batch adjustment) or :meth:`from_result` (an existing
+    batch result of the same problem and options).
+    """
+
+    def __init__(
+        self,
+        problem: RpcBlockProblem,
+        options: SolverOptions,
+        theta: F64,
+        points_enu: F64,
+        stages: Sequence[StageReport],
+        *,
+        tol_px: float = 1e-3,
+        tol_m: float = 1e-4,
+        max_iterations: int = 10,
+    ) -> None:
+        self.options = options
+        self.problem = _with_weak_prior(problem, options.bias_prior_sigma_px)
+        self.stage = options.robust.final
+        self.theta = np.asarray(theta, dtype=float).copy()
+        self.points = np.asarray(points_enu, dtype=float).copy()
+        self.stages = list(stages)
+        self.history: list[UpdateReport] = []
+        self.tol_px, self.tol_m, self.max_iterations = tol_px, tol_m, max_iterations
+        self._rebuild()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def start(
+        cls, problem: RpcBlockProblem, options: SolverOptions | None = None
+    ) -> AdjustmentSession:
+        """Batch-adjust ``problem`` and open a session on its solution."""
+        opts = options or SolverOptions()
+        res = adjust(problem, replace(opts, compute_covariance=False))
+        return cls.from_result(problem, opts, res)
+
+    @classmethod
+    def from_result(
+        cls, problem: RpcBlockProblem, options: SolverOptions, result: AdjustmentResult
+    ) -> AdjustmentSession:
+        """A session on an existing batch result (no re-solve)."""
+        theta = np.concatenate(result.thetas) if result.thetas else np.zeros(0)
+        return cls(problem, options, theta, result.points_enu, result.stages)
+
+    # ------------------------------------------------------------------ layout helpers
+    @property
+    def layout(self) -> BlockLayout:
+        return BlockLayout(self.problem.block_dims, self.problem.n_points)
+
+    def _thetas(self, theta: F64) -> list[F64]:
+        off = self.layout.offsets
+        return [theta[off[g] : off[g + 1]] for g in range(len(off) - 1)]
+
+    def _families(self, jacobians: bool = True) -> list[LinearizedFamily]:
+        fams = self.problem.families(self.points, self._thetas(self.theta), jacobians=jacobians)
+        if jacobians:
+            rows = self.problem.observations.family_rows()
+            if len(rows) != 1 or not np.array_equal(
+                next(iter(rows.values())), np.arange(self.problem.observations.size)
+            ):
+                raise InvalidInputError("AdjustmentSession needs one bias model for all groups")
+        return fams
+
+    def _weights(self, fams: Sequence[LinearizedFamily]) -> list[F64]:
+        ws = []
+        for f in fams:
+            s = f.norms()
+            w = self.stage.weight(s) if f.robust else np.ones_like(s)
+            if f.valid is not None:
+                w = np.where(f.valid, w, 0.0)
+            ws.append(w)
+        return ws
+
+    def _split(self, fams: Sequence[LinearizedFamily]) -> tuple[LinearizedFamily, LinearizedFamily | None, list[LinearizedFamily]]:  # fmt: skip
+        rpc = fams[0]
+        gcp = fams[1] if self.problem.gcp is not None and self.problem.gcp.size else None
+        rest = list(fams[2:] if gcp is not None else fams[1:])
+        return rpc, gcp, rest
+
+    # ------------------------------------------------------------------ frozen model
+    def _rebuild(self) -> None:
+        """Frozen Hessian at the current estimate, a fresh iSAM2 holding its reduced system."""
+        prob = self.problem
+        fams = self._families()
+        ws = self._weights(fams)
+        mfams = []
+        for f, w in zip(fams, ws, strict=True):
+            lm = _sqrt_newton_weight(f, w, self.stage if f.robust else None)
+            mfams.append(
+                LinearizedFamily(
+                    f.name, np.zeros_like(f.residual), f.point_index,
+                    None if f.jac_point is None else np.matmul(lm, f.jac_point),
+                    f.block_index, None if f.jac_block is None else np.matmul(lm, f.jac_block),
+                    f.robust,
+                )
+            )  # fmt: skip
+        st = SchurStructure(self.layout, mfams)
+        neq = st.assemble(mfams, [np.ones(f.size) for f in mfams], 0.0)
+        red = reduce(neq, 0.0, prob.point_names)
+        self._g = red.s.copy()
+        self._hinv = red.h_pp_inv.copy()
+        rpc, gcp, _ = self._split(mfams)
+        self._pmax = int(max(prob.block_dims)) if prob.block_dims else 0
+        self._jb = rpc.jac_block.copy()  # (K, 2, p) M-weighted
+        self._jp = rpc.jac_point.copy()  # (K, 2, 3)
+        self._gp = gcp.jac_point.copy() if gcp is not None else np.zeros((0, 3, 3))
+        self._bk = self._row_b(np.arange(prob.observations.size))
+        self._theta0 = self.theta.copy()
+        params = gtsam.ISAM2Params()
+        params.enableRelinearization = False
+        self._isam = gtsam.ISAM2(params)
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        th = self._thetas(self._theta0)
+        for g, t in enumerate(th):
+            values.insert(bias_key(g), np.asarray(t, dtype=float))
+        self._lin_values = values
+        for fac in self._quadratic_pieces(self._g, range(len(th))):
+            graph.add(fac)
+        self._isam.update(graph, values)
+        self._corr_idx: list[int] = []
+        self._n_factors = graph.size()
+
+    def _row_b(self, ks: I64) -> F64:
+        """``B_k = -H_j⁻¹ J_pᵀ J_b (3, p)`` for RPC rows ``ks`` (point back-substitution)."""
+        j = self.problem.observations.point_index[ks]
+        return -np.matmul(self._hinv[j], np.matmul(self._jp[ks].transpose(0, 2, 1), self._jb[ks]))
+
+    def _quadratic_pieces(self, g: F64, blocks: Sequence[int], linear: F64 | None = None) -> list:
+        """LinearContainerFactors for ``½ eᵀ G e - eᵀ l`` restricted to ``blocks`` (dense ``G``)."""
+        off = self.layout.offsets
+        out = []
+        blocks = list(blocks)
+        for q, a in enumerate(blocks):
+            sa = slice(off[a], off[a + 1])
+            la = np.zeros(off[a + 1] - off[a]) if linear is None else linear[sa]
+            out.append(gtsam.HessianFactor(bias_key(a), g[sa, sa], la, 0.0))
+            for c in blocks[q + 1 :]:
+                sc = slice(off[c], off[c + 1])
+                blk = g[sa, sc]
+                if not np.any(blk != 0.0):
+                    continue
+                pa, pc = blk.shape
+                out.append(
+                    gtsam.HessianFactor(bias_key(a), bias_key(c), np.zeros((pa, pa)), blk,
+                                        np.zeros(pa), np.zeros((pc, pc)), np.zeros(pc), 0.0)
+                )  # fmt: skip
+        return [gtsam.LinearContainerFactor(f, self._lin_values) for f in out]
+
+    def _track_schur(self, pts: Sequence[int]) -> tuple[F64, set[int]]:
+        """Σ over points ``pts`` of their tracks' Schur complements (dense ``(nb, nb)``), their blocks."""
+        prob = self.problem
+        off = self.layout.offsets
+        nb = self.layout.n_params
+        s = np.zeros((nb, nb))
+        obs_pj = prob.observations.point_index
+        gi = prob.observations.group_index
+        gcp_rows = (
+            {int(j): q for q, j in enumerate(prob.gcp.point_index)} if prob.gcp is not None else {}
+        )
+        touched: set[int] = set()
+        for j in pts:
+            ks = np.flatnonzero(obs_pj == j)
+            h = np.einsum("kma,kmb->ab", self._jp[ks], self._jp[ks])
+            if j in gcp_rows:
+                gj = self._gp[gcp_rows[j]]
+                h += gj.T @ gj
+            hinv = np.linalg.inv(h + 1e-12 * np.eye(3)) if ks.size or j in gcp_rows else None
+            blocks = np.unique(gi[ks])
+            e = {}
+            for b in blocks:
+                kb = ks[gi[ks] == b]
+                sb = slice(off[b], off[b + 1])
+                s[sb, sb] += np.einsum("kma,kmb->ab", self._jb[kb], self._jb[kb])
+                e[int(b)] = np.einsum("kma,kmb->ab", self._jb[kb], self._jp[kb])  # (p, 3)
+                touched.add(int(b))
+            if hinv is None:
+                continue
+            for b, eb in e.items():
+                for c, ec in e.items():
+                    s[off[b] : off[b + 1], off[c] : off[c + 1]] -= eb @ hinv @ ec.T
+        return s, touched
+
+    def _relinearize_tracks(self, pts: Sequence[int], fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> set[int]:  # fmt: skip
+        """Replace the frozen Hessian of tracks ``pts`` by their linearisation in ``fams``."""
+        if not len(pts):
+            return set()
+        prob = self.problem
+        old, t_old = self._track_schur(pts)
+        rpc, gcp, _ = self._split(fams)
+        w_rpc, w_gcp = ws[0], (ws[1] if gcp is not None else None)
+        ks = np.flatnonzero(np.isin(prob.observations.point_index, np.asarray(pts)))
+        sub = LinearizedFamily(rpc.name, rpc.residual[ks], rpc.point_index[ks], rpc.jac_point[ks],
+                               rpc.block_index[ks], rpc.jac_block[ks], True)  # fmt: skip
+        lm = _sqrt_newton_weight(sub, w_rpc[ks], self.stage)
+        self._jb[ks] = np.matmul(lm, sub.jac_block)
+        self._jp[ks] = np.matmul(lm, sub.jac_point)
+        if gcp is not None and w_gcp is not None:
+            qs = np.flatnonzero(np.isin(prob.gcp.point_index, np.asarray(pts)))
+            gsub = LinearizedFamily(gcp.name, gcp.residual[qs], gcp.point_index[qs], gcp.jac_point[qs], robust=True)  # fmt: skip
+            self._gp[qs] = np.matmul(
+                _sqrt_newton_weight(gsub, w_gcp[qs], self.stage), gsub.jac_point
+            )
+        new, t_new = self._track_schur(pts)
+        for j in pts:
+            kj = ks[prob.observations.point_index[ks] == j]
+            h = np.einsum("kma,kmb->ab", self._jp[kj], self._jp[kj])
+            if prob.gcp is not None:
+                q = np.flatnonzero(prob.gcp.point_index == j)
+                if q.size:
+                    h += self._gp[q[0]].T @ self._gp[q[0]]
+            self._hinv[j] = np.linalg.inv(h + 1e-12 * np.eye(3))
+        self._bk[ks] = self._row_b(ks)
+        delta = new - old
+        blocks = sorted(t_old | t_new)
+        self._g += delta
+        graph = gtsam.NonlinearFactorGraph()
+        for fac in self._quadratic_pieces(delta, blocks):
+            graph.add(fac)
+        self._isam.update(graph, gtsam.Values())
+        self._n_factors += graph.size()
+        return set(blocks)
+
+    # ------------------------------------------------------------------ the chord iteration
+    def _gradient(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[F64, F64]:
+        nb, jn = self.layout.n_params, self.problem.n_points
+        off = self.layout.offsets
+        g_b = np.zeros(nb)
+        g_p = np.zeros((jn, 3))
+        for f, w in zip(fams, ws, strict=True):
+            r = f.residual * w[:, None]
+            if f.jac_block is not None and f.block_index is not None:
+                rows = off[f.block_index][:, None] + np.arange(f.block_dim)[None, :]
+                g_b += np.bincount(
+                    rows.ravel(), np.einsum("kma,km->ka", f.jac_block, r).ravel(), nb
+                )
+            if f.jac_point is not None and f.point_index is not None:
+                gp = np.einsum("kma,km->ka", f.jac_point, r)
+                for c in range(3):
+                    g_p[:, c] += np.bincount(f.point_index, gp[:, c], jn)
+        return g_b, g_p
+
+    def _iterate(self, touched: Sequence[int], kind: str, t_start: float) -> UpdateReport:
+        prob = self.problem
+        off = self.layout.offsets
+        nb = self.layout.n_params
+        obs = prob.observations
+        rows_b = off[obs.group_index][:, None] + np.arange(self._pmax)[None, :]
+        blocks: set[int] = set()
+        t_isam = 0.0
+        converged = False
+        step_px = step_m = float("nan")
+        it = 0
+        pts = sorted(set(int(j) for j in touched))
+        for it in range(1, self.max_iterations + 1):
+            fams = self._families()
+            ws = self._weights(fams)
+            if pts:
+                t0 = time.perf_counter()
+                blocks |= self._relinearize_tracks(pts, fams, ws)
+                t_isam += time.perf_counter() - t0
+            g_b, g_p = self._gradient(fams, ws)
+            # reduced gradient: rhs = -g_b + E H⁻¹ g_p = -g_b - Σ_k B_kᵀ g_p[j_k]
+            tg = np.einsum("kap,ka->kp", self._bk, g_p[obs.point_index])
+            rhs = -g_b - np.bincount(rows_b.ravel(), tg.ravel(), nb)
+            e_cur = self.theta - self._theta0
+            lin = self._g @ e_cur + rhs
+            t0 = time.perf_counter()
+            graph = gtsam.NonlinearFactorGraph()
+            for fac in self._linear_pieces(lin):
+                graph.add(fac)
+            res = self._isam.update(graph, gtsam.Values(), self._corr_idx)
+            self._corr_idx = list(res.getNewFactorsIndices())
+            est = self._isam.calculateBestEstimate()
+            theta_new = np.concatenate(
+                [np.asarray(est.atVector(bias_key(g))) for g in range(len(prob.groups))]
+            ) if prob.groups else np.zeros(0)  # fmt: skip
+            t_isam += time.perf_counter() - t0
+            d_b = theta_new - self.theta
+            db_rows = d_b[rows_b]  # (K, p)
+            dp = -np.einsum("jab,jb->ja", self._hinv, g_p)
+            bk_db = np.einsum("kap,kp->ka", self._bk, db_rows)
+            for c in range(3):
+                dp[:, c] += np.bincount(obs.point_index, bk_db[:, c], prob.n_points)
+            self.theta = theta_new
+            self.points = self.points + dp
+            step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
+            # whitened point step sqrt(δpᵀ H δp): a point whose ray was rejected (weight floor)
+            # may slide metres along its remaining ray without changing any residual
+            wstep = (
+                np.sqrt(np.einsum("ja,ja->j", dp, np.linalg.solve(self._hinv, dp[..., None])[..., 0]))
+                if dp.size else np.zeros(0)
+            )  # fmt: skip
+            step_m = float(np.max(wstep)) if wstep.size else 0.0
+            logger.debug("%s iteration %d: max step %.3g px, %.3g m", kind, it, step_px, step_m)
+            # relinearise the touched tracks again, and every track that moved (whitened step)
+            pts = sorted(set(touched) | set(np.flatnonzero(wstep > RELIN_STEP).tolist()))
+            # The bias step decides: a few tracks with a ray at the Tukey threshold can keep
+            # flipping (the batch solver has the same metres-wide freedom on them).
+            if step_px <= self.tol_px:
+                converged = True
+                break
+        rep = UpdateReport(kind, it, len(touched), len(blocks), converged, step_px, step_m,
+                           time.perf_counter() - t_start, t_isam)  # fmt: skip
+        self.history.append(rep)
+        self.stages.append(
+            StageReport(self.stage.loss, self.stage.threshold,
+                        Termination.STEP_CONVERGED if converged else Termination.MAX_ITERATIONS,
+                        it, float("nan"), float("nan"))
+        )  # fmt: skip
+        return rep
+
+    def _linear_pieces(self, lin: F64) -> list:
+        off = self.layout.offsets
+        out = []
+        for a in range(len(off) - 1):
+            p = off[a + 1] - off[a]
+            f = gtsam.HessianFactor(bias_key(a), np.zeros((p, p)), lin[off[a] : off[a + 1]], 0.0)
+            out.append(gtsam.LinearContainerFactor(f, self._lin_values))
+        return out
+
+    # ------------------------------------------------------------------ structural changes
+    def _with_problem(self, problem: RpcBlockProblem, points: F64, new_obs: int, new_points: int) -> None:  # fmt: skip
+        """Swap in a grown problem; new rows/points get zero frozen blocks until relinearised."""
+        self.problem = problem
+        self.points = points
+        self._jb = np.concatenate([self._jb, np.zeros((new_obs,) + self._jb.shape[1:])])
+        self._jp = np.concatenate([self._jp, np.zeros((new_obs, 2, 3))])
+        self._bk = np.concatenate([self._bk, np.zeros((new_obs,) + self._bk.shape[1:])])
+        self._hinv = np.concatenate([self._hinv, np.zeros((new_points, 3, 3))])
+
+    def _grow(
+        self,
+        point_names: Sequence[str],
+        points_enu0: F64 | None,
+        image_index: ArrayLike | None,
+        obs_point_names: Sequence[str] | None,
+        uv_px: ArrayLike | None,
+        sigma_px: ArrayLike | None,
+    ) -> tuple[list[int], dict[str, int]]:
+        prob = self.problem
+        index = {n: j for j, n in enumerate(prob.point_names)}
+        names = list(prob.point_names)
+        pts = self.points
+        added = []
+        for q, n in enumerate(point_names):
+            if n not in index:
+                if points_enu0 is None or not np.isfinite(points_enu0[q]).all():
+                    raise InvalidInputError(f"new point {n!r} needs initial coordinates")
+                index[n] = len(names)
+                names.append(n)
+                added.append(points_enu0[q])
+        if added:
+            pts = np.concatenate([pts, np.asarray(added)])
+        o = prob.observations
+        n_new = 0
+        if obs_point_names is not None and len(obs_point_names):
+            ii = np.asarray(image_index, dtype=np.int64)
+            for n in obs_point_names:
+                if n not in index:
+                    raise InvalidInputError(f"observation of unknown point {n!r}")
+            pj = np.array([index[n] for n in obs_point_names], dtype=np.int64)
+            uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
+            sg = np.broadcast_to(np.asarray(sigma_px, dtype=float), (pj.size,))
+            o = RpcReprojection(o.frame, o.images, o.groups, np.concatenate([o.image_index, ii]),
+                                np.concatenate([o.point_index, pj]), np.concatenate([o.uv_px, uv]),
+                                np.concatenate([o.sigma_px, sg]))  # fmt: skip
+            n_new = pj.size
+        touched = [index[n] for n in point_names]
+        if obs_point_names is not None:
+            touched += [index[n] for n in obs_point_names]
+        return sorted(set(touched)), {
+            "names": names,
+            "points": pts,
+            "obs": o,
+            "n_obs": n_new,
+            "n_pts": len(added),
+        }  # type: ignore[dict-item]
+
+    def add_gcps(
+        self,
+        names: Sequence[str],
+        points_enu: ArrayLike,
+        sigma_xy_m: ArrayLike,
+        sigma_h_m: ArrayLike,
+        *,
+        image_index: ArrayLike | None = None,
+        obs_point_names: Sequence[str] | None = None,
+        uv_px: ArrayLike | None = None,
+        sigma_px: ArrayLike | float = 1.0,
+    ) -> UpdateReport:
+        """Add ground priors (surveyed ENU, sigmas) on new or existing points, with their image observations.
+
+        A new point starts at its surveyed coordinates (as in the batch problem).
+        """
+        t0 = time.perf_counter()
+        xyz = np.asarray(points_enu, dtype=float).reshape(-1, 3)
+        if len(names) != xyz.shape[0]:
+            raise InvalidInputError("add_gcps: one surveyed point per name")
+        prob = self.problem
+        if prob.gcp is not None:
+            have = {prob.point_names[j] for j in prob.gcp.point_index}
+            dup = [n for n in names if n in have]
+            if dup:
+                raise InvalidInputError(f"add_gcps: {dup} already have a ground prior")
+        touched, g = self._grow(names, xyz, image_index, obs_point_names, uv_px, sigma_px)
+        index = {n: j for j, n in enumerate(g["names"])}
+        new = GroundPrior(np.array([index[n] for n in names]), xyz, sigma_xy_m, sigma_h_m)
+        gcp = new if prob.gcp is None or not prob.gcp.size else GroundPrior(
+            np.concatenate([prob.gcp.point_index, new.point_index]),
+            np.concatenate([prob.gcp.points_enu, new.points_enu]),
+            np.concatenate([prob.gcp.sigma_xy_m, new.sigma_xy_m]),
+            np.concatenate([prob.gcp.sigma_h_m, new.sigma_h_m]),
+        )  # fmt: skip
+        n_old_gcp = 0 if prob.gcp is None else prob.gcp.size
+        newprob = prob.replace(observations=g["obs"], point_names=tuple(g["names"]),
+                               points_enu0=g["points"], gcp=gcp)  # fmt: skip
+        self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
+        self._gp = np.concatenate([self._gp, np.zeros((gcp.size - n_old_gcp, 3, 3))])
+        return self._iterate(touched, "add_gcps", t0)
+
+    def add_observations(
+        self,
+        image_index: ArrayLike,
+        point_names: Sequence[str],
+        uv_px: ArrayLike,
+        sigma_px: ArrayLike | float = 1.0,
+        *,
+        new_points_enu0: dict[str, ArrayLike] | None = None,
+    ) -> UpdateReport:
+        """Add image observations of existing points, or of new tie points (give their start)."""
+        t0 = time.perf_counter()
+        known = set(self.problem.point_names)
+        new_names = list(dict.fromkeys(n for n in point_names if n not in known))
+        start = (
+            np.array([np.asarray(new_points_enu0[n], dtype=float) for n in new_names]).reshape(
+                -1, 3
+            )
+            if new_names and new_points_enu0 is not None
+            else None
+        )
+        if new_names and start is None:
+            raise InvalidInputError(f"new tie points {new_names[:5]} need new_points_enu0")
+        touched, g = self._grow(new_names, start, image_index, point_names, uv_px, sigma_px)
+        newprob = self.problem.replace(observations=g["obs"], point_names=tuple(g["names"]),
+                                       points_enu0=g["points"])  # fmt: skip
+        self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
+        return self._iterate(touched, "add_observations", t0)
+
+    def remove_gcps(self, names: Sequence[str], *, keep_observations: bool = False) -> UpdateReport:
+        """Remove the ground priors of ``names``; their points and observations leave the solve too
+        (they become check points, as in a batch run without them) unless ``keep_observations``
+        (then they stay as tie points).
+        """
+        t0 = time.perf_counter()
+        prob = self.problem
+        index = {n: j for j, n in enumerate(prob.point_names)}
+        missing = [n for n in names if n not in index]
+        if missing or prob.gcp is None:
+            raise InvalidInputError(f"remove_gcps: unknown GCPs {missing or list(names)}")
+        pj = np.array([index[n] for n in names])
+        keep_q = ~np.isin(prob.gcp.point_index, pj)
+        if int((~keep_q).sum()) != pj.size:
+            raise InvalidInputError("remove_gcps: some points have no ground prior")
+        # take the tracks' old contributions out of the frozen model
+        old, t_old = self._track_schur(pj.tolist())
+        self._g -= old
+        graph = gtsam.NonlinearFactorGraph()
+        for fac in self._quadratic_pieces(-old, sorted(t_old)):
+            graph.add(fac)
+        self._isam.update(graph, gtsam.Values())
+        gcp = prob.gcp.subset(keep_q)
+        self._gp = self._gp[keep_q]
+        o = prob.observations
+        if keep_observations:
+            newprob = prob.replace(gcp=gcp if gcp.size else None)
+            self.problem = newprob
+            # re-add the tracks without their priors
+            s_new, _ = self._track_schur(pj.tolist())
+            self._g += s_new
+            graph = gtsam.NonlinearFactorGraph()
+            for fac in self._quadratic_pieces(s_new, sorted(t_old)):
+                graph.add(fac)
+            self._isam.update(graph, gtsam.Values())
+            return self._iterate(pj.tolist(), "remove_gcps", t0)
+        keep_p = np.ones(prob.n_points, dtype=bool)
+        keep_p[pj] = False
+        remap = np.cumsum(keep_p) - 1
+        keep_k = keep_p[o.point_index]
+        obs = RpcReprojection(o.frame, o.images, o.groups, o.image_index[keep_k],
+                              remap[o.point_index[keep_k]], o.uv_px[keep_k], o.sigma_px[keep_k])  # fmt: skip
+        if gcp.size:
+            gcp = GroundPrior(remap[gcp.point_index], gcp.points_enu, gcp.sigma_xy_m, gcp.sigma_h_m)
+        self.problem = prob.replace(
+            observations=obs,
+            point_names=tuple(n for n, k in zip(prob.point_names, keep_p, strict=True) if k),
+            points_enu0=prob.points_enu0[keep_p],
+            gcp=gcp if gcp.size else None,
+        )
+        self.points = self.points[keep_p]
+        self._jb, self._jp, self._bk = self._jb[keep_k], self._jp[keep_k], self._bk[keep_k]
+        self._hinv = self._hinv[keep_p]
+        return self._iterate([], "remove_gcps", t0)
+
+    # ------------------------------------------------------------------ results and persistence
+    def result(self, *, covariance: bool = True) -> AdjustmentResult:
+        """The full typed result at the current solution (residuals, weights, outliers, sigmas)."""
+        t0 = time.perf_counter()
+        opts = replace(self.options, compute_covariance=covariance, bias_prior_sigma_px=None)
+        obj = RpcObjective(self.problem, self.stage, opts.backend)
+        state = BlockState(self.theta.copy(), self.points.copy())
+        neq = obj.linearize(state) if covariance else None
+        if not covariance:
+            obj.last = None
+        return _result(self.problem, opts, obj, state, neq, list(self.stages), t0, 0.0, 0.0)  # type: ignore[arg-type]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "format": _FORMAT,
+            "problem": self.problem,
+            "options": self.options,
+            "theta": self.theta,
+            "points_enu": self.points,
+            "stages": self.stages,
+            "history": self.history,
+            "tolerances": (self.tol_px, self.tol_m, self.max_iterations),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Pickle the session (problem, options, solution, history); iSAM2 is rebuilt on open."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp")
+        with tmp.open("wb") as fh:
+            pickle.dump(self.state_dict(), fh, protocol=pickle.HIGHEST_PROTOCOL)
+        tmp.replace(p)
+        return p
+
+    @classmethod
+    def open(cls, path: str | Path) -> AdjustmentSession:
+        """Reopen a saved session (only open files you wrote: this unpickles)."""
+        with Path(path).open("rb") as fh:
+            d = pickle.load(fh)
+        if not isinstance(d, dict) or d.get("format") != _FORMAT:
+            raise InvalidInputError(f"{path}: not a blockgraph session file ({_FORMAT})")
+        tol_px, tol_m, max_it = d["tolerances"]
+        s = cls(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"],
+                tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip
+        s.history = list(d["history"])
+        return s
+
+
+def save_session(adjustment_or_session: Any, out_dir: str | Path, **extra: Any) -> Path:
+    """Write ``out_dir/session.pkl`` so ``blockgraph update out_dir ...`` can continue from it.
+
+    Accepts an :class:`AdjustmentSession` or a satellite adjustment (anything with ``block``,
+    ``options``, ``info`` and ``result``, i.e. :class:`blockgraph.analysis.satellite.SatelliteAdjustment`);
+    for the latter the block, its options and the batch timing are stored beside the session.
+    """
+    obj = adjustment_or_session
+    out = Path(out_dir)
+    if isinstance(obj, AdjustmentSession):
+        session, context = obj, dict(extra)
+    else:
+        opts = obj.options
+        problem, _info = obj.block.problem(
+            opts.bias, opts.scope, gcp_ids=opts.gcp_ids,
+            default_sigma_xy_m=opts.gcp_sigma_xy_m, default_sigma_h_m=opts.gcp_sigma_h_m,
+        )  # fmt: skip
+        session = AdjustmentSession.from_result(problem, opts.solver_options(), obj.result)
+        context = {"block": obj.block, "satellite_options": opts, "info": obj.info,
+                   "batch_timing": dict(obj.timing)} | extra  # fmt: skip
+    d = session.state_dict() | {"context": context}
+    out.mkdir(parents=True, exist_ok=True)
+    p = out / SESSION_FILE
+    tmp = p.with_name(p.name + ".tmp")
+    with tmp.open("wb") as fh:
+        pickle.dump(d, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    tmp.replace(p)
+    return p
+
+
+def open_session(out_dir: str | Path) -> tuple[AdjustmentSession, dict[str, Any]]:
+    """The session saved by :func:`save_session` in ``out_dir`` and its context."""
+    p = Path(out_dir) / SESSION_FILE
+    if not p.is_file():
+        raise InvalidInputError(
+            f"{out_dir}: no {SESSION_FILE} (run `blockgraph adjust satellite --out` first)"
+        )
+    with p.open("rb") as fh:
+        d = pickle.load(fh)
+    if not isinstance(d, dict) or d.get("format") != _FORMAT:
+        raise InvalidInputError(f"{p}: not a blockgraph session file ({_FORMAT})")
+    tol_px, tol_m, max_it = d["tolerances"]
+    s = AdjustmentSession(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"],
+                          tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip
+    s.history = list(d["history"])
+    return s, dict(d.get("context", {}))
