@@ -11,6 +11,7 @@ observations never enter the graph.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field, replace
 
 import gtsam
@@ -46,6 +47,7 @@ __all__ = [
     "triangulate_points",
 ]
 
+log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
@@ -284,6 +286,22 @@ def used_observations(block: FrameBlock) -> NDArray[np.bool_]:
     return k_ok & determined[block.obs_point]
 
 
+def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
+    """Log a warning when the absolute control (GPS centres and GCPs) is nearly collinear: the
+    rotation about that line is then fixed only by the noise (e.g. three street-level photos)."""
+    pts = np.vstack([block.gps_enu[gps_rows], block.control_enu[gcp_rows]])
+    sig = np.concatenate([block.gps_sigma_h_m[gps_rows], block.control_sigma_h_m[gcp_rows]])
+    if len(pts) < 3:
+        return
+    s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+    if s[1] / np.sqrt(len(pts)) < 2.0 * float(np.median(sig)):
+        log.warning(
+            "weak datum: GPS/GCP positions are nearly collinear (spread across the line %.3g m vs sigma %.3g m); "
+            "the roll about that line is poorly determined — add GCPs off the line",
+            s[1] / np.sqrt(len(pts)), float(np.median(sig)),
+        )  # fmt: skip
+
+
 def build_frame_graph(
     block: FrameBlock,
     losses: GraphLosses = GraphLosses(),
@@ -312,6 +330,7 @@ def build_frame_graph(
             "(need 3 of either)",
             ["datum.translation", "datum.rotation", "datum.scale"],
         )
+    _warn_weak_datum(block, gps_rows, gcp_rows)
     models = tuple(calibration_model_for(cam, self_calibrate) for cam in block.cameras)
     cals = [
         calibration_from_intrinsics(cam, m) for cam, m in zip(block.cameras, models, strict=True)
