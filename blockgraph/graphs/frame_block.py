@@ -12,6 +12,7 @@ observations never enter the graph.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import gtsam
@@ -274,7 +275,11 @@ class FrameGraph:
     gcp_rows: I64
     point_used: NDArray[np.bool_]
     calibration_models: tuple[CalibrationModel, ...]
-    self_calibrate: bool
+    self_calibrate: tuple[bool, ...]  # per camera
+
+    @property
+    def any_calibrated(self) -> bool:
+        return any(self.self_calibrate)
 
 
 def used_observations(block: FrameBlock) -> NDArray[np.bool_]:
@@ -305,7 +310,7 @@ def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
 def build_frame_graph(
     block: FrameBlock,
     losses: GraphLosses = GraphLosses(),
-    self_calibrate: bool = False,
+    self_calibrate: bool | Sequence[bool] = False,
     calibration_sigma_focal_px: float | None = None,
 ) -> FrameGraph:
     """The GTSAM graph of ``block``: one built-in factor per observation, GPS prior and GCP prior.
@@ -331,7 +336,17 @@ def build_frame_graph(
             ["datum.translation", "datum.rotation", "datum.scale"],
         )
     _warn_weak_datum(block, gps_rows, gcp_rows)
-    models = tuple(calibration_model_for(cam, self_calibrate) for cam in block.cameras)
+    if isinstance(self_calibrate, (bool, np.bool_)):
+        calib = (bool(self_calibrate),) * len(block.cameras)
+    else:
+        calib = tuple(bool(v) for v in self_calibrate)
+        if len(calib) != len(block.cameras):
+            raise InvalidInputError(
+                f"self_calibrate: {len(calib)} flags for {len(block.cameras)} cameras"
+            )
+    models = tuple(
+        calibration_model_for(cam, f) for cam, f in zip(block.cameras, calib, strict=True)
+    )
     cals = [
         calibration_from_intrinsics(cam, m) for cam, m in zip(block.cameras, models, strict=True)
     ]
@@ -356,7 +371,7 @@ def build_frame_graph(
                 pose_key(i),
                 point_key(j),
                 cals[c],
-                calibration_key(c) if self_calibrate else None,
+                calibration_key(c) if calib[c] else None,
             )
         )
     for i in gps_rows.tolist():
@@ -382,8 +397,8 @@ def build_frame_graph(
                 losses.threshold,
             )
         )
-    if self_calibrate:
-        for c, cal in enumerate(cals):
+    for c, cal in enumerate(cals):
+        if calib[c]:
             focal = block.cameras[c].fx_px
             sf = (
                 calibration_sigma_focal_px
@@ -391,7 +406,7 @@ def build_frame_graph(
                 else 0.2 * focal
             )
             graph.add(calibration_prior_factor(calibration_key(c), cal, sf, 0.05 * focal))
-    return FrameGraph(graph, obs_rows, gps_rows, gcp_rows, point_used, models, self_calibrate)
+    return FrameGraph(graph, obs_rows, gps_rows, gcp_rows, point_used, models, calib)
 
 
 def initial_values(
@@ -406,9 +421,9 @@ def initial_values(
         )
     for j in np.flatnonzero(fgraph.point_used).tolist():
         values.insert(point_key(j), block.points_enu[j])
-    if fgraph.self_calibrate:
-        cams = intrinsics if intrinsics is not None else block.cameras
-        for c, (cam, m) in enumerate(zip(cams, fgraph.calibration_models, strict=True)):
+    cams = intrinsics if intrinsics is not None else block.cameras
+    for c, (cam, m) in enumerate(zip(cams, fgraph.calibration_models, strict=True)):
+        if fgraph.self_calibrate[c]:
             values.insert(calibration_key(c), calibration_from_intrinsics(cam, m))
     return values
 

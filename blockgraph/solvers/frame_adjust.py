@@ -104,7 +104,7 @@ class FrameAdjustOptions:
     outlier_threshold: float | None = None
     robust_gps: bool = True
     robust_gcp: bool = True
-    self_calibrate: bool = False
+    self_calibrate: bool | tuple[bool, ...] = False  # all cameras, or one flag per camera
     max_iterations: int = 100
     relative_error_tol: float = 1e-7
     absolute_error_tol: float = 1e-9
@@ -260,9 +260,12 @@ def _unpack(
     for j in np.flatnonzero(fgraph.point_used).tolist():
         pts[j] = values.atPoint3(point_key(j))
     cams = block.cameras
-    if fgraph.self_calibrate:
+    if fgraph.any_calibrated:
         new = []
         for c, cam in enumerate(block.cameras):
+            if not fgraph.self_calibrate[c]:
+                new.append(cam)
+                continue
             key = calibration_key(c)
             cal = (
                 values.atCal3DS2(key)

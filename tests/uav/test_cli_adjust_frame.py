@@ -163,3 +163,27 @@ def test_cli_dem_of_difference_from_adjusted_points(tmp_path):
     assert dod["net_volume_m3"] / dod["valid_area_m2"] == pytest.approx(1.0, abs=0.05)
     assert dod["loss_volume_m3"] < 0.02 * dod["gain_volume_m3"]
     assert (out / "dod.png").stat().st_size > 5000
+
+
+@pytest.mark.parametrize("crs", ["EPSG:4978", "EPSG:4979"])
+def test_cli_output_crs_ecef_and_geodetic(tmp_path, crs):
+    from blockgraph.frames.geodesy import ecef_from_geodetic
+
+    truth = make_block(seed=9)
+    block = truth.block
+    _write_inputs(tmp_path, truth, block, Similarity3(2.0, np.eye(3), np.array([1.0, 2.0, 3.0])))
+    out = tmp_path / "out"
+    args = _parser().parse_args(
+        ["adjust", "frame", "--colmap", str(tmp_path / "model"), "--gps", str(tmp_path / "gps.csv"),
+         "--gcps", str(tmp_path / "gcp_list.txt"), "--crs", crs, "--no-plots", "--out", str(out)]
+    )  # fmt: skip
+    assert args.func(args) == 0
+    rows = list(csv.DictReader((out / "cameras.csv").read_text().splitlines()))
+    xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+    lon, lat, h = block.frame.geodetic_from_enu(truth.centres)
+    if crs == "EPSG:4978":
+        np.testing.assert_allclose(xyz, ecef_from_geodetic(lon, lat, h), atol=0.15)
+    else:
+        np.testing.assert_allclose(xyz[:, :2], np.column_stack([lon, lat]), atol=2e-6)
+        np.testing.assert_allclose(xyz[:, 2], h, atol=0.15)
+    assert json.loads((out / "report.json").read_text())["output_crs"] == crs

@@ -177,3 +177,24 @@ def test_block_validation_errors():
         FrameBlock(**{**b.__dict__, "point_roles": tuple(roles)})
     with pytest.raises(InvalidInputError, match="unknown robust loss"):
         RobustLoss.parse("tukee")
+
+
+def test_self_calibration_per_camera():
+    """Two cameras: only the second (wrong focal, true distortion unknown) is self-calibrated."""
+    from dataclasses import replace
+
+    true_dist = BrownDistortion(k1=-0.06)
+    truth = make_block(seed=6, distortion=true_dist, n_points=900)
+    b = truth.block
+    cam_true = b.cameras[0]
+    cam_wrong = FrameIntrinsics(1200, 900, 1025.0, 1025.0, 600.0, 450.0)
+    idx = (np.arange(b.n_images) % 2).astype(np.int64)
+    block = replace(b, cameras=(cam_true, cam_wrong), camera_index=idx)
+    res = adjust_frame_block(
+        block, FrameAdjustOptions(robust=RobustLoss.NONE, self_calibrate=(False, True))
+    )
+    assert res.cameras[0] == cam_true
+    assert abs(res.cameras[1].fx_px - 1000.0) < 3.0
+    assert abs(res.cameras[1].distortion.k1 - true_dist.k1) < 0.01
+    with pytest.raises(InvalidInputError, match="2 cameras"):
+        adjust_frame_block(block, FrameAdjustOptions(self_calibrate=(True,)))
