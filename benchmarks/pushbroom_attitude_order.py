@@ -50,7 +50,7 @@ from blockgraph.sensors.pushbroom.synthetic import (
     synthetic_pushbroom,
 )  # noqa: E402
 from blockgraph.sensors.rpc.fit import fit_rpc  # noqa: E402
-from tests.pushbroom.simblock import grid_uv, simulate, with_true_attitude  # noqa: E402
+from tests.pushbroom.simblock import grid_uv, simulate, truth_error_px, with_true_attitude  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ORDERS = (0, 1, 2, 3)
@@ -67,21 +67,6 @@ def gcp_sets(model):
         "16 (4x4)": grid_uv(model, 4, 4, 0.03),
         "25 (5x5)": grid_uv(model, 5, 5, 0.03),
     }
-
-
-def truth_error_px(models, sim, ids) -> float:
-    """RMS over check observations of |adjusted(true point) - truth(true point)| (px)."""
-    pts = sim.block.points
-    o = sim.block.observations
-    sq = []
-    for name, m in models.items():
-        ks = [k for k in range(len(o)) if o.image[k] == name and o.point[k] in ids]
-        j = pts.index_of([o.point[k] for k in ks])
-        ll = sim.true_lonlath[j]
-        c, r = m.image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
-        ct, rt = sim.truth[name].image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
-        sq.append((c - ct) ** 2 + (r - rt) ** 2)
-    return float(np.sqrt(np.mean(np.concatenate(sq))))
 
 
 def main() -> None:

@@ -73,10 +73,13 @@ def simulate(
     survey_sigma_h_m: float = 0.3,
     relief_m: float = 800.0,
     groups: dict[str, str] | None = None,
+    reference_model: PushbroomModel | None = None,
+    tie_uv: tuple[F64, F64] | None = None,
 ) -> SimBlock:
-    """A block: GCPs and check points at image points ``(col, row)`` of ``truth[reference]``,
-    ``n_ties`` random tie points; every point projected into every image that sees it."""
-    ref = truth[reference]
+    """A block: GCPs and check points at image points ``(col, row)`` of ``truth[reference]`` (or
+    of ``reference_model``, e.g. the whole strip of the scenes), ``n_ties`` random tie points and
+    ties at ``tie_uv``; every point projected into every image that sees it."""
+    ref = truth[reference] if reference_model is None else reference_model
     cen = ref.ground_from_image_ecef([0.5 * (ref.n_cols - 1)], [0.5 * (ref.n_rows - 1)], [0.0])
     lon0, lat0, _ = geodetic_from_ecef(cen, ref.ellipsoid)
     ids, roles, lon_l, lat_l, h_l = [], [], [], [], []
@@ -105,6 +108,7 @@ def simulate(
             PointRole.TIE,
             "t",
         )
+    add(tie_uv, PointRole.TIE, "u")
     lon, lat, h = np.concatenate(lon_l), np.concatenate(lat_l), np.concatenate(h_l)
     img, pt, cols, rows = [], [], [], []
     for m in truth:
@@ -199,3 +203,18 @@ def with_true_attitude(
             jitter.phase_rad + 2 * np.pi * jitter.frequency_hz[:, None] * (tref - att.time_ref_s),
         ),
     )
+
+
+def truth_error_px(models: dict, sim: SimBlock, ids: set[str]) -> float:
+    """RMS over check observations of |adjusted(true point) - truth(true point)| (px)."""
+    pts = sim.block.points
+    o = sim.block.observations
+    sq = []
+    for name, m in models.items():
+        ks = [k for k in range(len(o)) if o.image[k] == name and o.point[k] in ids]
+        j = pts.index_of([o.point[k] for k in ks])
+        ll = sim.true_lonlath[j]
+        c, r = m.image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
+        ct, rt = sim.truth[name].image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
+        sq.append((c - ct) ** 2 + (r - rt) ** 2)
+    return float(np.sqrt(np.mean(np.concatenate(sq))))
