@@ -31,7 +31,9 @@ def _stats(err: np.ndarray) -> dict:
     return {"rms_px": float(np.sqrt(np.mean(err**2))), "median_px": float(np.median(err))}
 
 
-def bal(path: Path, loss: RobustLoss) -> dict:
+def bal(
+    path: Path, loss: RobustLoss, start: gtsam.Values | None = None
+) -> tuple[dict, gtsam.Values]:
     sfm = gtsam.SfmData.FromBalFile(str(path))
     graph = gtsam.NonlinearFactorGraph()
     base = gtsam.noiseModel.Isotropic.Sigma(2, 1.0)
@@ -47,6 +49,10 @@ def bal(path: Path, loss: RobustLoss) -> dict:
         values.insert(c(i), sfm.camera(i))
     for j in range(sfm.numberTracks()):
         values.insert(p(j), sfm.track(j).point3())
+    e_file = None
+    if start is not None:  # schedule: continue from an earlier stage's optimum
+        e_file = values
+        values = start
     graph.push_back(
         gtsam.PriorFactorPinholeCameraCal3Bundler(
             c(0), sfm.camera(0), gtsam.noiseModel.Isotropic.Sigma(9, 0.1)
@@ -71,7 +77,7 @@ def bal(path: Path, loss: RobustLoss) -> dict:
                     out.append(np.inf)
         return np.array(out)
 
-    e0 = errors(values)
+    e0 = errors(e_file if e_file is not None else values)
     n_behind0 = int((~np.isfinite(e0)).sum())
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
@@ -81,10 +87,10 @@ def bal(path: Path, loss: RobustLoss) -> dict:
     result = opt.optimize()
     dt = time.perf_counter() - t0
     e1 = errors(result)
-    return {"problem": path.name, "loss": loss.value, "cameras": sfm.numberCameras(), "points": sfm.numberTracks(),
+    return {"problem": path.name, "loss": loss.value + ("" if start is None else " (from L2)"), "cameras": sfm.numberCameras(), "points": sfm.numberTracks(),
             "observations": int(e0.size), "behind_camera_initial": n_behind0, "behind_camera_final": int((~np.isfinite(e1)).sum()),
             "initial": _stats(e0[np.isfinite(e0)]), "final": _stats(e1[np.isfinite(e1)]), "iterations": opt.iterations(),
-            "time_s": dt}  # fmt: skip
+            "time_s": dt}, result  # fmt: skip
 
 
 def read_libmv(path: Path) -> dict:
@@ -201,16 +207,16 @@ def main() -> None:
     )
     ap.add_argument("--out", type=Path, default=Path("benchmarks/uav_bal.json"))
     args = ap.parse_args()
-    rows = [
-        bal(args.data / "bal_ladybug" / "problem-49-7776-pre.txt", RobustLoss.NONE),
-        bal(args.data / "bal_ladybug" / "problem-49-7776-pre.txt", RobustLoss.HUBER),
-        libmv(args.data / "libmv_ba_tears_of_steel" / "problem_01.txt"),
-    ]
+    path = args.data / "bal_ladybug" / "problem-49-7776-pre.txt"
+    l2, l2_values = bal(path, RobustLoss.NONE)
+    huber, _ = bal(path, RobustLoss.HUBER)
+    sched, _ = bal(path, RobustLoss.HUBER, start=l2_values)
+    rows = [l2, huber, sched, libmv(args.data / "libmv_ba_tears_of_steel" / "problem_01.txt")]
     print(
         f"{'problem':28s} {'loss':6s} {'obs':>7s} {'rms0':>8s} {'med0':>7s} {'rms':>8s} {'med':>7s} {'it':>4s} {'time':>7s}"
     )
     for r in rows:
-        print(f"{r['problem']:28s} {r.get('loss', 'none'):6s} {r['observations']:7d} {r['initial']['rms_px']:8.3f} {r['initial']['median_px']:7.3f} "
+        print(f"{r['problem']:28s} {r.get('loss', 'none'):16s} {r['observations']:7d} {r['initial']['rms_px']:8.3f} {r['initial']['median_px']:7.3f} "
               f"{r['final']['rms_px']:8.3f} {r['final']['median_px']:7.3f} {r['iterations']:4d} {r['time_s']:7.2f}")  # fmt: skip
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     args.out.parent.mkdir(parents=True, exist_ok=True)

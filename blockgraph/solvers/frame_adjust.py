@@ -62,10 +62,12 @@ B = NDArray[np.bool_]
 
 
 class RobustStrategy(Enum):
-    """How the robust loss is reached: a loss schedule (L2 → Huber → Tukey) or GTSAM's GNC."""
+    """How the robust loss is reached: a loss schedule (L2 → Huber → Tukey), GTSAM's GNC, or
+    directly (the final loss from the start: the failure mode measured in issue 5)."""
 
     SCHEDULE = "schedule"
     GNC = "gnc"
+    DIRECT = "direct"  #: the final loss alone from the start (for comparison; not robust to a poor start)
 
     @classmethod
     def parse(cls, text: str) -> RobustStrategy:
@@ -213,6 +215,8 @@ def _stage_losses(opts: FrameAdjustOptions) -> list[GraphLosses]:
         RobustLoss.HUBER: [RobustLoss.NONE, RobustLoss.HUBER],
     }
     seq = chain.get(opts.robust, [RobustLoss.NONE, RobustLoss.HUBER, RobustLoss.TUKEY])
+    if opts.strategy is RobustStrategy.DIRECT:
+        seq = [opts.robust]
     out = []
     for loss in seq:
         thr = opts.huber_k if loss is RobustLoss.HUBER else opts.tukey_c
