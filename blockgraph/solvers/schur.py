@@ -160,7 +160,8 @@ class SchurStructure:
         self.pad_index = (
             np.repeat(np.arange(nblk) * pmax, dims) + np.arange(nb) - np.repeat(off[:-1], dims)
         ).astype(np.int64)
-        self._bb_ids: list[I64 | None] = []
+        # per family: (observation order by block or None if already sorted, block bounds)
+        self._bb_ids: list[tuple[I64 | None, I64] | None] = []
         self._gb_ids: list[I64 | None] = []
         self._pp_ids: list[I64 | None] = []
         self._gp_ids: list[I64 | None] = []
@@ -175,7 +176,10 @@ class SchurStructure:
                         f"family {f.name!r}: jac_block width {p} does not match its blocks' dimensions"
                     )
                 rows = off[b][:, None] + np.arange(p)[None, :]  # (K, p)
-                self._bb_ids.append((rows[:, :, None] * nb + rows[:, None, :]).ravel())
+                order = np.argsort(b, kind="stable")
+                bounds = np.searchsorted(b[order], np.arange(nblk + 1))
+                contiguous = bool(np.all(order == np.arange(order.size)))
+                self._bb_ids.append((None if contiguous else order, bounds))
                 self._gb_ids.append(rows.ravel())
             else:
                 self._bb_ids.append(None)
@@ -267,17 +271,22 @@ class SchurStructure:
         h_pp = np.zeros(9 * jn)
         g_p = np.zeros(3 * jn)
         e_blocks = np.zeros((self.n_u, pmax, 3))
+        lay_off = lay.offsets
         for t, (f, w) in enumerate(zip(families, weights, strict=True)):
             r = f.residual * w[:, None]  # weighted residual (K, m)
             wjb = None
             if f.jac_block is not None:
                 jb = f.jac_block
                 wjb = jb * w[:, None, None]
-                h_bb += np.bincount(
-                    self._bb_ids[t],
-                    weights=np.matmul(wjb.transpose(0, 2, 1), jb).ravel(),
-                    minlength=nb * nb,
-                )
+                # one BLAS product per block over its observations (sequential memory access)
+                order, bounds = self._bb_ids[t]
+                jbs, wjbs = (jb, wjb) if order is None else (jb[order], wjb[order])
+                p = jb.shape[2]
+                h2 = h_bb.reshape(nb, nb)
+                for q in np.flatnonzero(np.diff(bounds)):
+                    a, c = bounds[q], bounds[q + 1]
+                    o = lay_off[q]
+                    h2[o : o + p, o : o + p] += wjbs[a:c].reshape(-1, p).T @ jbs[a:c].reshape(-1, p)
                 g_b += np.bincount(
                     self._gb_ids[t], weights=np.einsum("kma,km->ka", jb, r).ravel(), minlength=nb
                 )
@@ -319,17 +328,24 @@ class SchurStructure:
         )
 
     def reduced_matrix(self, t_blocks: F64, e_blocks: F64) -> F64:
-        """``Σ_(u,v) T_u E_vᵀ`` over all pairs on a point, in the ``(nb, nb)`` parameter layout."""
+        """``Σ_(u,v) T_u E_vᵀ`` over all pairs on a point, in the ``(nb, nb)`` parameter layout.
+
+        One BLAS contraction per coupled block pair over its (monotonically indexed) pairs:
+        linear in the pairs and cache friendly (a gathered ``(P, p, p)`` product array followed
+        by ``np.add.reduceat`` was 5× slower at 256k observations).
+        """
         pmax, nblk = self.pmax, len(self.layout.block_dims)
-        prod = np.matmul(
-            t_blocks[self.pair_u], e_blocks[self.pair_v].transpose(0, 2, 1)
-        )  # (P, pmax, pmax)
         s4 = np.zeros((nblk, pmax, nblk, pmax))
-        if prod.shape[0]:
-            red = np.add.reduceat(prod, self._pair_starts, axis=0)
-            s4[self._pair_bu, :, self._pair_bv, :] = red
-            off = self._pair_bu != self._pair_bv
-            s4[self._pair_bv[off], :, self._pair_bu[off], :] = red[off].transpose(0, 2, 1)
+        ends = np.concatenate([self._pair_starts[1:], [self.pair_u.size]]).astype(np.int64)
+        for q in range(self._pair_starts.size):
+            a, c = int(self._pair_starts[q]), int(ends[q])
+            blk = np.tensordot(
+                t_blocks[self.pair_u[a:c]], e_blocks[self.pair_v[a:c]], axes=([0, 2], [0, 2])
+            )
+            bu, bv = int(self._pair_bu[q]), int(self._pair_bv[q])
+            s4[bu, :, bv, :] = blk
+            if bu != bv:
+                s4[bv, :, bu, :] = blk.T
         s = s4.reshape(nblk * pmax, nblk * pmax)
         return s[np.ix_(self.pad_index, self.pad_index)]
 
