@@ -62,7 +62,7 @@ from blockgraph.solvers.adjust import (
 )
 from blockgraph.solvers.lm import Termination
 from blockgraph.solvers.result import AdjustmentResult, StageReport
-from blockgraph.solvers.schur import BlockLayout, SchurStructure, reduce
+from blockgraph.solvers.schur import BlockLayout
 
 logger = logging.getLogger(__name__)
 
@@ -74,8 +74,8 @@ __all__ = ["AdjustmentSession", "UpdateReport", "SESSION_FILE", "save_session", 
 #: File name of a saved session inside an output folder.
 SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
-CURV_FLOOR = 0.5
-RELIN_STEP = 1.0  # whitened point step above which a track's frozen Hessian is refreshed
+CURV_FLOOR = 0.1
+RELIN_STEP = np.inf  # whitened point step above which a track's frozen Hessian is refreshed
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
 
@@ -108,20 +108,82 @@ def _curvature(stage: RobustStage, s: F64) -> F64:
     return np.where(s < c, (1.0 - u) * (1.0 - 5.0 * u), 0.0)
 
 
-def _sqrt_newton_weight(f: LinearizedFamily, w: F64, stage: RobustStage | None) -> F64:
-    """``M^{1/2} (K, m, m)`` with ``M = w (I - r̂r̂ᵀ) + max(ρ'', ε) r̂r̂ᵀ`` (``w I`` for L2/priors)."""
+def _newton_weight(f: LinearizedFamily, w: F64, stage: RobustStage | None, clamp: bool) -> F64:
+    """``M (K, m, m) = w (I - r̂r̂ᵀ) + ρ''(s) r̂r̂ᵀ``: the robust cost's Hessian in residual space.
+
+    ``clamp`` floors ``ρ''`` at ``CURV_FLOOR·w`` (positive definite per factor); L2 factors and
+    priors get ``w I``.
+    """
     k, m = f.residual.shape
     eye = np.broadcast_to(np.eye(m), (k, m, m))
     wf = np.maximum(w, _FLOOR)
     if stage is None or not f.robust:
-        return np.sqrt(wf)[:, None, None] * eye
+        return wf[:, None, None] * eye
     s = f.norms()
-    curv = np.maximum(_curvature(stage, s), CURV_FLOOR * wf)
+    curv = _curvature(stage, s)
+    curv = np.maximum(curv, CURV_FLOOR * wf) if clamp else np.maximum(curv, -wf * 1e6)
+    small = s < 1e-12
+    curv = np.where(small | (w <= _FLOOR), wf, curv)
     rhat = f.residual / np.maximum(s, 1e-300)[:, None]
     rr = np.einsum("ka,kb->kab", rhat, rhat)
-    small = s < 1e-12
-    curv = np.where(small, wf, curv)
-    return np.sqrt(wf)[:, None, None] * (eye - rr) + np.sqrt(curv)[:, None, None] * rr
+    return wf[:, None, None] * (eye - rr) + curv[:, None, None] * rr
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Per-factor Hessian pieces: RPC ``hbb (K, p, p)``, ``e (K, p, 3)``, ``hpp (K, 3, 3)``; GCP ``ghpp (Q, 3, 3)``."""
+
+    hbb: F64
+    e: F64
+    hpp: F64
+    ghpp: F64
+
+
+def _rows(
+    rpc: LinearizedFamily, w: F64, gcp: LinearizedFamily | None, wg: F64 | None,
+    stage: RobustStage, n_points: int, exact: bool = False,
+) -> tuple[_Rows, F64]:  # fmt: skip
+    """Newton Hessian pieces per factor, and ``H_j (J, 3, 3)``; a point whose block is not positive
+    definite with the exact curvature (a concave Tukey factor on a weak point) falls back to the
+    clamped curvature for all its factors."""
+    h, rows = None, None
+    bad = np.zeros(n_points, dtype=bool)
+    for clamp in (False, True) if exact else (True,):
+        m = _newton_weight(rpc, w, stage, clamp)
+        jp, jb = rpc.jac_point, rpc.jac_block
+        mjp = np.matmul(m, jp)
+        hpp = np.matmul(jp.transpose(0, 2, 1), mjp)
+        e = np.matmul(jb.transpose(0, 2, 1), mjp)
+        hbb = np.matmul(jb.transpose(0, 2, 1), np.matmul(m, jb))
+        if gcp is not None and wg is not None:
+            mg = _newton_weight(gcp, wg, stage, clamp)
+            ghpp = np.matmul(gcp.jac_point.transpose(0, 2, 1), np.matmul(mg, gcp.jac_point))
+        else:
+            ghpp = np.zeros((0, 3, 3))
+        if rows is not None:
+            sel = bad[rpc.point_index]
+            hpp = np.where(sel[:, None, None], hpp, rows.hpp)
+            e = np.where(sel[:, None, None], e, rows.e)
+            hbb = np.where(sel[:, None, None], hbb, rows.hbb)
+            if gcp is not None:
+                gsel = bad[gcp.point_index]
+                ghpp = np.where(gsel[:, None, None], ghpp, rows.ghpp)
+        rows = _Rows(hbb, e, hpp, ghpp)
+        h = np.zeros((n_points, 9))
+        hk = hpp.reshape(-1, 9)
+        for c in range(9):
+            h[:, c] = np.bincount(rpc.point_index, hk[:, c], n_points)
+        h = h.reshape(n_points, 3, 3)
+        if gcp is not None:
+            np.add.at(h, gcp.point_index, ghpp)
+        if clamp:
+            break
+        ev = np.linalg.eigvalsh(h)
+        bad = ~(ev[:, 0] > 1e-8 * np.maximum(ev[:, 2], 1e-300))
+        if not bad.any():
+            break
+    assert rows is not None and h is not None
+    return rows, h
 
 
 class AdjustmentSession:
@@ -142,6 +204,7 @@ class AdjustmentSession:
         tol_px: float = 1e-3,
         tol_m: float = 1e-4,
         max_iterations: int = 10,
+        polish: bool = True,
     ) -> None:
         self.options = options
         self.problem = _with_weak_prior(problem, options.bias_prior_sigma_px)
@@ -152,6 +215,11 @@ class AdjustmentSession:
         self.history: list[UpdateReport] = []
         self.tol_px, self.tol_m, self.max_iterations = tol_px, tol_m, max_iterations
         self._rebuild()
+        if polish:
+            # converge the start to the session's tolerance (the batch stops at stage_ftol), so
+            # that an update's first step carries only the new factors' gradient
+            self._iterate([], "polish", time.perf_counter())
+            self._rebuild()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -212,28 +280,39 @@ class AdjustmentSession:
         prob = self.problem
         fams = self._families()
         ws = self._weights(fams)
-        mfams = []
-        for f, w in zip(fams, ws, strict=True):
-            lm = _sqrt_newton_weight(f, w, self.stage if f.robust else None)
-            mfams.append(
-                LinearizedFamily(
-                    f.name, np.zeros_like(f.residual), f.point_index,
-                    None if f.jac_point is None else np.matmul(lm, f.jac_point),
-                    f.block_index, None if f.jac_block is None else np.matmul(lm, f.jac_block),
-                    f.robust,
+        rpc, gcp, rest = self._split(fams)
+        self._pmax = p = int(max(prob.block_dims)) if prob.block_dims else 0
+        nblk = len(prob.block_dims)
+        rows, h = _rows(
+            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, prob.n_points
+        )
+        self._r = rows
+        self._hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
+        bi, pj = rpc.block_index, rpc.point_index
+        g4 = np.zeros((nblk, nblk, p, p))
+        diag = np.zeros((nblk, p, p))
+        np.add.at(diag, bi, rows.hbb)
+        g4[np.arange(nblk), np.arange(nblk)] += diag
+        for f in rest:  # bias priors (L2, no points)
+            if f.jac_block is not None and f.block_index is not None:
+                np.add.at(
+                    g4,
+                    (f.block_index, f.block_index),
+                    np.matmul(f.jac_block.transpose(0, 2, 1), f.jac_block),
                 )
-            )  # fmt: skip
-        st = SchurStructure(self.layout, mfams)
-        neq = st.assemble(mfams, [np.ones(f.size) for f in mfams], 0.0)
-        red = reduce(neq, 0.0, prob.point_names)
-        self._g = red.s.copy()
-        self._hinv = red.h_pp_inv.copy()
-        rpc, gcp, _ = self._split(mfams)
-        self._pmax = int(max(prob.block_dims)) if prob.block_dims else 0
-        self._jb = rpc.jac_block.copy()  # (K, 2, p) M-weighted
-        self._jp = rpc.jac_point.copy()  # (K, 2, 3)
-        self._gp = gcp.jac_point.copy() if gcp is not None else np.zeros((0, 3, 3))
-        self._bk = self._row_b(np.arange(prob.observations.size))
+        # - Σ_j Σ_(k,l on j) E_k H_j⁻¹ E_lᵀ, all pairs of factors on one point at once
+        t = np.matmul(rows.e, self._hinv[pj])  # (K, p, 3)
+        order = np.argsort(pj, kind="stable")
+        counts = np.bincount(pj, minlength=prob.n_points)
+        start = np.concatenate([[0], np.cumsum(counts)])[:-1]
+        ck = counts[pj[order]]
+        pk = np.repeat(order, ck)
+        within = np.arange(pk.size) - np.repeat(np.cumsum(ck) - ck, ck)
+        pl = order[start[pj[pk]] + within]
+        np.add.at(g4, (bi[pk], bi[pl]), -np.matmul(t[pk], rows.e[pl].transpose(0, 2, 1)))
+        g = g4.transpose(0, 2, 1, 3).reshape(nblk * p, nblk * p)
+        self._g = 0.5 * (g + g.T)
+        self._bk = -np.matmul(self._hinv[pj], rows.e.transpose(0, 2, 1))
         self._theta0 = self.theta.copy()
         params = gtsam.ISAM2Params()
         params.enableRelinearization = False
@@ -249,11 +328,6 @@ class AdjustmentSession:
         self._isam.update(graph, values)
         self._corr_idx: list[int] = []
         self._n_factors = graph.size()
-
-    def _row_b(self, ks: I64) -> F64:
-        """``B_k = -H_j⁻¹ J_pᵀ J_b (3, p)`` for RPC rows ``ks`` (point back-substitution)."""
-        j = self.problem.observations.point_index[ks]
-        return -np.matmul(self._hinv[j], np.matmul(self._jp[ks].transpose(0, 2, 1), self._jb[ks]))
 
     def _quadratic_pieces(self, g: F64, blocks: Sequence[int], linear: F64 | None = None) -> list:
         """LinearContainerFactors for ``½ eᵀ G e - eᵀ l`` restricted to ``blocks`` (dense ``G``)."""
@@ -284,27 +358,23 @@ class AdjustmentSession:
         s = np.zeros((nb, nb))
         obs_pj = prob.observations.point_index
         gi = prob.observations.group_index
-        gcp_rows = (
-            {int(j): q for q, j in enumerate(prob.gcp.point_index)} if prob.gcp is not None else {}
-        )
+        r = self._r
+        gq = prob.gcp.point_index if prob.gcp is not None else np.zeros(0, np.int64)
         touched: set[int] = set()
         for j in pts:
             ks = np.flatnonzero(obs_pj == j)
-            h = np.einsum("kma,kmb->ab", self._jp[ks], self._jp[ks])
-            if j in gcp_rows:
-                gj = self._gp[gcp_rows[j]]
-                h += gj.T @ gj
-            hinv = np.linalg.inv(h + 1e-12 * np.eye(3)) if ks.size or j in gcp_rows else None
-            blocks = np.unique(gi[ks])
+            qs = np.flatnonzero(gq == j)
+            if not ks.size and not qs.size:
+                continue
+            h = r.hpp[ks].sum(axis=0) + r.ghpp[qs].sum(axis=0)
+            hinv = np.linalg.inv(h + 1e-12 * np.eye(3))
             e = {}
-            for b in blocks:
+            for b in np.unique(gi[ks]):
                 kb = ks[gi[ks] == b]
                 sb = slice(off[b], off[b + 1])
-                s[sb, sb] += np.einsum("kma,kmb->ab", self._jb[kb], self._jb[kb])
-                e[int(b)] = np.einsum("kma,kmb->ab", self._jb[kb], self._jp[kb])  # (p, 3)
+                s[sb, sb] += r.hbb[kb].sum(axis=0)
+                e[int(b)] = r.e[kb].sum(axis=0)  # (p, 3)
                 touched.add(int(b))
-            if hinv is None:
-                continue
             for b, eb in e.items():
                 for c, ec in e.items():
                     s[off[b] : off[b + 1], off[c] : off[c + 1]] -= eb @ hinv @ ec.T
@@ -317,29 +387,20 @@ class AdjustmentSession:
         prob = self.problem
         old, t_old = self._track_schur(pts)
         rpc, gcp, _ = self._split(fams)
-        w_rpc, w_gcp = ws[0], (ws[1] if gcp is not None else None)
-        ks = np.flatnonzero(np.isin(prob.observations.point_index, np.asarray(pts)))
+        pa = np.asarray(pts)
+        ks = np.flatnonzero(np.isin(prob.observations.point_index, pa))
         sub = LinearizedFamily(rpc.name, rpc.residual[ks], rpc.point_index[ks], rpc.jac_point[ks],
                                rpc.block_index[ks], rpc.jac_block[ks], True)  # fmt: skip
-        lm = _sqrt_newton_weight(sub, w_rpc[ks], self.stage)
-        self._jb[ks] = np.matmul(lm, sub.jac_block)
-        self._jp[ks] = np.matmul(lm, sub.jac_point)
-        if gcp is not None and w_gcp is not None:
-            qs = np.flatnonzero(np.isin(prob.gcp.point_index, np.asarray(pts)))
+        gsub, wg, qs = None, None, np.zeros(0, np.int64)
+        if gcp is not None:
+            qs = np.flatnonzero(np.isin(prob.gcp.point_index, pa))
             gsub = LinearizedFamily(gcp.name, gcp.residual[qs], gcp.point_index[qs], gcp.jac_point[qs], robust=True)  # fmt: skip
-            self._gp[qs] = np.matmul(
-                _sqrt_newton_weight(gsub, w_gcp[qs], self.stage), gsub.jac_point
-            )
+            wg = ws[1][qs]
+        rows, _ = _rows(sub, ws[0][ks], gsub, wg, self.stage, prob.n_points, exact=False)
+        self._r.hbb[ks], self._r.e[ks], self._r.hpp[ks] = rows.hbb, rows.e, rows.hpp
+        if qs.size:
+            self._r.ghpp[qs] = rows.ghpp
         new, t_new = self._track_schur(pts)
-        for j in pts:
-            kj = ks[prob.observations.point_index[ks] == j]
-            h = np.einsum("kma,kmb->ab", self._jp[kj], self._jp[kj])
-            if prob.gcp is not None:
-                q = np.flatnonzero(prob.gcp.point_index == j)
-                if q.size:
-                    h += self._gp[q[0]].T @ self._gp[q[0]]
-            self._hinv[j] = np.linalg.inv(h + 1e-12 * np.eye(3))
-        self._bk[ks] = self._row_b(ks)
         delta = new - old
         blocks = sorted(t_old | t_new)
         self._g += delta
@@ -369,6 +430,20 @@ class AdjustmentSession:
                     g_p[:, c] += np.bincount(f.point_index, gp[:, c], jn)
         return g_b, g_p
 
+    def _point_blocks(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[F64, F64]:
+        """Fresh point blocks at the current estimate: ``H_j⁻¹ (J, 3, 3)`` and ``B_k (K, 3, p)``.
+
+        Cheap (vectorised 3×3 work) and refreshed every iteration; only the reduced camera system
+        in iSAM2 is frozen between relinearisations of its tracks.
+        """
+        rpc, gcp, _ = self._split(fams)
+        rows, h = _rows(
+            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, self.problem.n_points
+        )
+        hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
+        bk = -np.matmul(hinv[rpc.point_index], rows.e.transpose(0, 2, 1))
+        return hinv, bk
+
     def _iterate(self, touched: Sequence[int], kind: str, t_start: float) -> UpdateReport:
         prob = self.problem
         off = self.layout.offsets
@@ -381,16 +456,26 @@ class AdjustmentSession:
         step_px = step_m = float("nan")
         it = 0
         pts = sorted(set(int(j) for j in touched))
+        jac: list[LinearizedFamily] | None = None
         for it in range(1, self.max_iterations + 1):
-            fams = self._families()
+            if jac is None:
+                fams = jac = self._families()
+            else:
+                # residuals only: the Jacobians of the update's first linearisation are exact to
+                # the RPC's curvature over the millimetres the estimate moves in an update
+                fams = [
+                    replace(fj, residual=fr.residual, valid=fr.valid)
+                    for fj, fr in zip(jac, self._families(jacobians=False), strict=True)
+                ]
             ws = self._weights(fams)
             if pts:
                 t0 = time.perf_counter()
                 blocks |= self._relinearize_tracks(pts, fams, ws)
                 t_isam += time.perf_counter() - t0
             g_b, g_p = self._gradient(fams, ws)
+            hinv, bk = self._point_blocks(fams, ws)
             # reduced gradient: rhs = -g_b + E H⁻¹ g_p = -g_b - Σ_k B_kᵀ g_p[j_k]
-            tg = np.einsum("kap,ka->kp", self._bk, g_p[obs.point_index])
+            tg = np.einsum("kap,ka->kp", bk, g_p[obs.point_index])
             rhs = -g_b - np.bincount(rows_b.ravel(), tg.ravel(), nb)
             e_cur = self.theta - self._theta0
             lin = self._g @ e_cur + rhs
@@ -407,8 +492,8 @@ class AdjustmentSession:
             t_isam += time.perf_counter() - t0
             d_b = theta_new - self.theta
             db_rows = d_b[rows_b]  # (K, p)
-            dp = -np.einsum("jab,jb->ja", self._hinv, g_p)
-            bk_db = np.einsum("kap,kp->ka", self._bk, db_rows)
+            dp = -np.einsum("jab,jb->ja", hinv, g_p)
+            bk_db = np.einsum("kap,kp->ka", bk, db_rows)
             for c in range(3):
                 dp[:, c] += np.bincount(obs.point_index, bk_db[:, c], prob.n_points)
             self.theta = theta_new
@@ -417,7 +502,7 @@ class AdjustmentSession:
             # whitened point step sqrt(δpᵀ H δp): a point whose ray was rejected (weight floor)
             # may slide metres along its remaining ray without changing any residual
             wstep = (
-                np.sqrt(np.einsum("ja,ja->j", dp, np.linalg.solve(self._hinv, dp[..., None])[..., 0]))
+                np.sqrt(np.einsum("ja,ja->j", dp, np.linalg.solve(hinv, dp[..., None])[..., 0]))
                 if dp.size else np.zeros(0)
             )  # fmt: skip
             step_m = float(np.max(wstep)) if wstep.size else 0.0
@@ -453,8 +538,11 @@ class AdjustmentSession:
         """Swap in a grown problem; new rows/points get zero frozen blocks until relinearised."""
         self.problem = problem
         self.points = points
-        self._jb = np.concatenate([self._jb, np.zeros((new_obs,) + self._jb.shape[1:])])
-        self._jp = np.concatenate([self._jp, np.zeros((new_obs, 2, 3))])
+        r = self._r
+        z = np.zeros
+        self._r = _Rows(np.concatenate([r.hbb, z((new_obs,) + r.hbb.shape[1:])]),
+                        np.concatenate([r.e, z((new_obs,) + r.e.shape[1:])]),
+                        np.concatenate([r.hpp, z((new_obs, 3, 3))]), r.ghpp)  # fmt: skip
         self._bk = np.concatenate([self._bk, np.zeros((new_obs,) + self._bk.shape[1:])])
         self._hinv = np.concatenate([self._hinv, np.zeros((new_points, 3, 3))])
 
@@ -545,7 +633,9 @@ class AdjustmentSession:
         newprob = prob.replace(observations=g["obs"], point_names=tuple(g["names"]),
                                points_enu0=g["points"], gcp=gcp)  # fmt: skip
         self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
-        self._gp = np.concatenate([self._gp, np.zeros((gcp.size - n_old_gcp, 3, 3))])
+        self._r = replace(
+            self._r, ghpp=np.concatenate([self._r.ghpp, np.zeros((gcp.size - n_old_gcp, 3, 3))])
+        )
         return self._iterate(touched, "add_gcps", t0)
 
     def add_observations(
@@ -599,7 +689,7 @@ class AdjustmentSession:
             graph.add(fac)
         self._isam.update(graph, gtsam.Values())
         gcp = prob.gcp.subset(keep_q)
-        self._gp = self._gp[keep_q]
+        self._r = replace(self._r, ghpp=self._r.ghpp[keep_q])
         o = prob.observations
         if keep_observations:
             newprob = prob.replace(gcp=gcp if gcp.size else None)
@@ -627,7 +717,9 @@ class AdjustmentSession:
             gcp=gcp if gcp.size else None,
         )
         self.points = self.points[keep_p]
-        self._jb, self._jp, self._bk = self._jb[keep_k], self._jp[keep_k], self._bk[keep_k]
+        r = self._r
+        self._r = _Rows(r.hbb[keep_k], r.e[keep_k], r.hpp[keep_k], r.ghpp)
+        self._bk = self._bk[keep_k]
         self._hinv = self._hinv[keep_p]
         return self._iterate([], "remove_gcps", t0)
 
