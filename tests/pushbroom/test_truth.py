@@ -145,3 +145,28 @@ def test_blunders_are_flagged_and_do_not_bias(strip: PushbroomModel) -> None:
     assert flagged == {o.point[2], o.point[7]}
     est = adj.solution.estimates[0]
     assert np.all(np.abs(est.values - theta["strip"]) < 3 * est.sigmas)
+
+
+def test_look_angle_scale_and_position_bias_recovered(strip: PushbroomModel) -> None:
+    rng = np.random.default_rng(9)
+    base = strip.identity_correction(0, 0)
+    v = base.to_vector()
+    v[:3] = [20e-6, -10e-6, 30e-6]
+    v[-1] = 150e-6  # look-angle scale 150 ppm
+    sim = simulate([strip], [strip.with_correction(base.with_vector(v))], rng,
+                   gcp_uv=grid_uv(strip, 4, 6), check_uv=grid_uv(strip, 5, 10, 0.1))  # fmt: skip
+    opts = PushbroomOptions(attitude_order=0, look_scale=True, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                            gcp_sigma_h_m=0.3, rpc_fit=False)  # fmt: skip
+    est = adjust_pushbroom(sim.block, opts).solution.estimates[0]
+    truth = np.array([20.0, -10.0, 30.0, 150.0])
+    assert est.names[-1] == "look_scale_ppm"
+    assert np.all(np.abs(est.values - truth) < 3 * est.sigmas), (est.values, est.sigmas)
+    # A position bias is nearly confounded with the attitude on one image: with the ephemeris
+    # accuracy as a prior the adjustment stays determined and the attitude still recovers.
+    opts = PushbroomOptions(attitude_order=0, position=True, position_prior_sigma_m=5.0, look_scale=True,
+                            image_sigma_px=0.3, gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3, rpc_fit=False)  # fmt: skip
+    adj = adjust_pushbroom(sim.block, opts)
+    est = adj.solution.estimates[0]
+    assert adj.solution.converged and np.all(est.sigmas[3:6] < 5.0)
+    assert np.all(np.abs(est.values[:3] - truth[:3]) < 3 * est.sigmas[:3])
+    assert adj.checkpoints.rmse_px < 0.7
