@@ -170,3 +170,34 @@ def test_look_angle_scale_and_position_bias_recovered(strip: PushbroomModel) -> 
     assert adj.solution.converged and np.all(est.sigmas[3:6] < 5.0)
     assert np.all(np.abs(est.values[:3] - truth[:3]) < 3 * est.sigmas[:3])
     assert adj.checkpoints.rmse_px < 0.7
+
+
+def test_scenes_of_one_strip_share_one_attitude_law() -> None:
+    """Three scenes of one strip in one correction group (tau over the strip), GCPs only at the
+    strip's corners and mid-edges: the middle scene's 2 GCPs alone could not fix an order-2 law."""
+    from blockgraph.factors.pushbroom_reprojection import CorrectionSet
+    from blockgraph.sensors.pushbroom.synthetic import split_strip
+
+    orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
+    strip = synthetic_pushbroom(orbit, lon_deg=20.0, lat_deg=45.0, n_cols=4000, n_rows=24500, gsd_m=2.1, name="s")  # fmt: skip
+    scenes = split_strip(strip, 8500, 500)
+    spans = np.array([m.image_time_span_s for m in scenes])
+    t0, t1 = spans.min(), spans.max()
+    rng = np.random.default_rng(12)
+    theta = rng.normal(0.0, 15.0, 9)  # order 2 over the strip, µrad
+    cs = CorrectionSet(2)
+    base = cs.base_correction(0.5 * (t0 + t1), 0.5 * (t1 - t0))
+    corr = base.with_vector(base.to_vector() + cs.embedding(base) @ theta)
+    truth = [m.with_correction(corr) for m in scenes]
+    c = np.array([0.02, 0.98]) * (strip.n_cols - 1)
+    r = np.array([0.02, 0.5, 0.98]) * (strip.n_rows - 1)
+    groups = {m.name: "pass" for m in scenes}
+    sim = simulate(scenes, truth, rng, gcp_uv=(np.tile(c, 3), np.repeat(r, 2)), check_uv=grid_uv(strip, 4, 12, 0.05),
+                   reference_model=strip.with_correction(corr), groups=groups)  # fmt: skip
+    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=2, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                                                       gcp_sigma_h_m=0.3, rpc_fit=False, scale_covariance=False))  # fmt: skip
+    (est,) = adj.solution.estimates
+    assert est.images == tuple(m.name for m in scenes)
+    assert est.time_ref_s == pytest.approx(0.5 * (t0 + t1))
+    assert np.all(np.abs(est.values - theta) < 3 * est.sigmas), (est.values - theta) / est.sigmas
+    assert adj.checkpoints.rmse_px < 1.0
