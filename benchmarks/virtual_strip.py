@@ -102,7 +102,7 @@ class Config:
 
     @classmethod
     def full(cls, seed: int = 1) -> Config:
-        obs = ObservationSpec(n_gcp=1500, n_check=300, n_tie=4000, sigma_px=0.3)
+        obs = ObservationSpec(n_gcp=4000, n_check=300, n_tie=4000, sigma_px=0.3)
         return cls(Zy3BlockSpec(scenes_per_pass=(7, 12), observations=obs), seed)
 
     @classmethod
@@ -267,6 +267,22 @@ def pick_gcps(sim: SimulatedBlock, pattern: str) -> tuple[tuple[str, ...], list[
     return tuple(chosen), where
 
 
+def strip_shift_check(sim: SimulatedBlock, block: SatelliteBlock) -> dict[str, Any]:
+    """Shifts derived from the RPCs (virtual strip) vs the true ones (``(0, first_strip_row)``)."""
+    true = {s.name: (0.0, float(s.first_strip_row)) for s in sim.scenes}
+    err, dev = [], []
+    for st in block.strip_shifts():
+        for name, sh in zip(st.images, st.shift_px, strict=True):
+            err.append(float(np.hypot(sh[0] - true[name][0], sh[1] - true[name][1])))
+        dev += [p.max_dev_px for p in st.pairs]
+    return {
+        "strips": len(block.strip_shifts()),
+        "max_error_vs_truth_px": max(err),
+        "rms_error_vs_truth_px": float(np.sqrt(np.mean(np.square(err)))),
+        "max_pair_grid_deviation_px": max(dev) if dev else 0.0,
+    }
+
+
 # ------------------------------------------------------------------------------ scoring
 def _rms(a: F64) -> float:
     a = a[np.isfinite(a)]
@@ -413,7 +429,7 @@ def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all"), c
             "rms": float(np.sqrt(np.mean(bias**2))),
             "max": float(bias.max()),
         },
-        "scene_block": scenes.info,
+        "scene_block": scenes.info | {"strip_shifts": strip_shift_check(sim, scenes.block)},
         "strip_block": strips.info,
         "unadjusted_checks": raw,
         "runs": runs,
@@ -512,6 +528,24 @@ def markdown(res: dict[str, Any]) -> str:
                     else "under-determined"
                 )
             lines.append(f"| {r0['case']} | {r0['gcps']} | " + " | ".join(cells) + " |")
+    d = [g["distance_m"] for r in res["runs"] if r["case"] == "virtual strip" for g in r.get("gcp_placement", [])]  # fmt: skip
+    if d:
+        lines += [
+            "",
+            f"GCP placement: the chosen pool GCPs (seen by every camera of the pass) lie {np.mean(d) / 1e3:.1f} km "
+            f"on average (max {max(d) / 1e3:.1f} km) from their targets (3 % inset corners / edge midpoints of a "
+            "~50 km wide, 170–290 km long pass).",
+        ]
+    sh = res["scene_block"]["strip_shifts"]
+    fits = res["strip_block"]["strips"].values()
+    lines += [
+        "",
+        f"Virtual-strip shifts derived from the scene RPCs ({sh['strips']} strips): max error vs the true "
+        f"shift {sh['max_error_vs_truth_px']:.1e} px (RMS {sh['rms_error_vs_truth_px']:.1e}), max "
+        f"deviation over a pair's overlap grid {sh['max_pair_grid_deviation_px']:.1e} px. Strip-scene "
+        f"RPC fits: max error {max(f['check_max_px'] for f in fits):.1e} px on the check grid "
+        f"(strips of up to {max(f['rows'] for f in fits)} rows).",
+    ]
     t = res["timing_s"]
     lines += [
         "",
