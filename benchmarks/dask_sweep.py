@@ -1,0 +1,134 @@
+"""Dask sweeps (issue 6): the GCP-distribution experiment and Monte-Carlo runs, serial vs 2 workers.
+
+* GCP distribution: :func:`gcp_distribution.run_subset` (a pure function of one shared
+  :class:`gcp_distribution.ZoneBlock` and a zone subset) over all 511 zone subsets (``--quick``:
+  the 94 subsets of 1, 3 and 9 zones), serially and on a 2-worker ``LocalCluster`` (or
+  ``--address``), results compared for identity (everything except the timing fields).
+* Monte Carlo: :func:`monte_carlo_run` simulates a small ZY-3-like block with one seed and adjusts
+  it (check RMSE); a list of seeds, serially and on Dask.
+
+Run: ``python benchmarks/dask_sweep.py [--quick] [--workers 2] [--address tcp://...]``; writes
+``benchmarks/results/dask_sweep{,_quick}.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import gcp_distribution as gd  # noqa: E402
+
+from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
+from blockgraph.analysis.sweeps import run_sweep, same_results  # noqa: E402
+from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
+from blockgraph.simulation.satellite import (  # noqa: E402
+    ObservationSpec,
+    Zy3BlockSpec,
+    simulate_kompsat3a_block,
+    simulate_zy3_block,
+)
+
+RESULTS = Path(__file__).resolve().parent / "results"
+TIMING_KEYS = ("solve_s", "time_s", "wall_s")
+
+
+def monte_carlo_run(spec: Zy3BlockSpec, seed: int) -> dict[str, Any]:
+    """Simulate ``spec`` with ``seed`` and adjust it (affine, Tukey): check RMSE. Pure."""
+    t0 = time.perf_counter()
+    sim = simulate_zy3_block(spec, seed=seed)
+    block = SatelliteBlock(sim.rpcs, sim.points.delivered(),
+                           sim.observations.delivered(sim.image_names, list(sim.points.ids)), sim.strips)  # fmt: skip
+    adj = adjust_satellite(block, SatelliteOptions(), write_back_rpcs=False)
+    c = adj.checkpoints
+    return {"seed": seed, "check_rmse_px": c.rmse_px, "check_rmse_plane_m": c.rmse_plane_m,
+            "check_rmse_h_m": c.rmse_h_m, "iterations": adj.result.iterations,
+            "time_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def _timed_pair(fn: Any, shared: Any, items: list[Any], workers: int, address: str | None) -> dict[str, Any]:  # fmt: skip
+    serial = run_sweep(fn, shared, items, workers=0)
+    par = run_sweep(fn, shared, items, workers=workers, address=address)
+    return {
+        "n_tasks": len(items),
+        "serial_s": serial.wall_s,
+        "dask_s": par.wall_s,
+        "dask_scatter_s": par.scatter_s,
+        "dask_workers": par.workers,
+        "speedup": serial.wall_s / par.wall_s,
+        "identical": same_results(serial.results, par.results, ignore=TIMING_KEYS),
+        "serial": serial.results,
+        "dask": par.results,
+    }
+
+
+def run(quick: bool, workers: int, address: str | None, seed: int) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    cfg = gd.Config.quick(seed=seed) if quick else gd.Config.full(seed=seed, draws=1)
+    sim = simulate_kompsat3a_block(cfg.spec, seed=cfg.seed)
+    zb = gd.zone_blocks(sim, cfg.per_zone, cfg.seed, draws=1)[0]
+    subsets = gd.all_subsets(cfg.sizes)
+    t_sim = time.perf_counter() - t0
+    gcp = _timed_pair(gd.run_subset, zb, subsets, workers, address)
+    mc_spec = Zy3BlockSpec(scenes_per_pass=(2,),
+                           observations=ObservationSpec(n_gcp=12, n_check=30, n_tie=300))  # fmt: skip
+    seeds = list(range(4 if quick else 8))
+    mc = _timed_pair(monte_carlo_run, mc_spec, seeds, workers, address)
+    return {
+        "benchmark": "dask_sweep",
+        "quick": quick,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "simulate_s": t_sim,
+        "gcp_distribution": {k: v for k, v in gcp.items() if k not in ("serial", "dask")}
+        | {"results": gcp["dask"]},
+        "monte_carlo": {k: v for k, v in mc.items() if k not in ("serial", "dask")}
+        | {"results": mc["dask"]},
+    }
+
+
+def markdown(res: dict[str, Any]) -> str:
+    lines = [
+        f"Dask sweeps ({'quick' if res['quick'] else 'full'}; {res['machine']['cpus']} cores)",
+        "",
+        "| sweep | tasks | serial (s) | Dask 2 workers (s) | speed-up | identical |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for name in ("gcp_distribution", "monte_carlo"):
+        r = res[name]
+        lines.append(f"| {name} | {r['n_tasks']} | {r['serial_s']:.1f} | {r['dask_s']:.1f} | "
+                     f"{r['speedup']:.2f}x | {r['identical']} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--quick", action="store_true", help="94 zone subsets, 4 Monte-Carlo seeds")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--address", help="dask scheduler address (default: an in-process LocalCluster)"
+    )
+    ap.add_argument("--seed", type=int, default=3)
+    a = ap.parse_args(argv)
+    res = run(a.quick, a.workers, a.address, a.seed)
+    RESULTS.mkdir(exist_ok=True)
+    stem = "dask_sweep_quick" if a.quick else "dask_sweep"
+    (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    md = markdown(res)
+    (RESULTS / f"{stem}.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
