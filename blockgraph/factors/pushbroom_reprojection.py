@@ -173,14 +173,19 @@ def _a_matrix(model: PushbroomModel, pe: F64, t: F64, col: F64) -> F64:
 
 
 def project_from_guess(
-    model: PushbroomModel, points_ecef: F64, guess_uv_px: F64, max_iterations: int = 12
+    model: PushbroomModel,
+    points_ecef: F64,
+    guess_uv_px: F64,
+    max_iterations: int = 12,
+    a_matrix: F64 | None = None,
 ) -> tuple[F64, F64, NDArray[np.bool_]]:
     """Ground→image by Newton (chord) iterations on ``F(c, t) = 0`` from image guesses ``(K, 2)``.
 
     Exact for models without velocity aberration and refraction (callers use
     ``image_from_ecef`` for the others). Returns ``(col, row, converged)``; converged points
     agree with ``model.image_from_ecef`` to ~1e-8 px (the float noise of the condition).
-    Costs ~3 + iterations pose evaluations instead of the bracketing scan's ~20.
+    Costs ~3 + iterations pose evaluations instead of the bracketing scan's ~20; ``a_matrix``
+    (``dF/d(c, t)`` near the solution, e.g. from the previous linearisation) saves two.
     """
     col = np.array(guess_uv_px[:, 0], dtype=float)
     t = model.time_from_row(guess_uv_px[:, 1]).astype(float)
@@ -189,7 +194,7 @@ def project_from_guess(
     s = 1.0 + model.correction.look_angle_scale
     period = model.line_time.line_period_at(np.zeros(1))[0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        a = _a_matrix(model, points_ecef, t, col)
+        a = _a_matrix(model, points_ecef, t, col) if a_matrix is None else a_matrix
         det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
         conv = np.zeros(col.shape, dtype=bool)
         for _ in range(max_iterations):
@@ -230,6 +235,7 @@ class PushbroomReprojection:
     _embed: tuple[F64, ...] = field(init=False, repr=False, compare=False)
     # Last solution per image (K_i, 2): the warm start of the next projection (not data).
     _warm: dict[int, F64] = field(init=False, repr=False, compare=False)
+    _warm_a: dict[int, F64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ii = np.asarray(self.image_index, dtype=np.int64).reshape(-1)
@@ -270,6 +276,7 @@ class PushbroomReprojection:
             self, "_embed", tuple(self.corrections.embedding(im.base) for im in self.images)
         )
         object.__setattr__(self, "_warm", {})
+        object.__setattr__(self, "_warm_a", {})
 
     @property
     def size(self) -> int:
@@ -325,7 +332,10 @@ class PushbroomReprojection:
         guess = self._warm.get(i)
         if guess is None or guess.shape != (idx.size, 2):
             guess = self.uv_px[idx]
-        col, row, ok = project_from_guess(model, pe, guess)
+        a = self._warm_a.get(i)
+        if a is not None and (a.shape != (idx.size, 2, 2) or not np.isfinite(a).all()):
+            a = None
+        col, row, ok = project_from_guess(model, pe, guess, a_matrix=a)
         if not ok.all():
             bad = np.flatnonzero(~ok)
             col[bad], row[bad] = model.image_from_ecef(pe[bad])
@@ -344,6 +354,7 @@ class PushbroomReprojection:
         c_ok = np.where(np.isfinite(col), col, 0.0)
         ta, tc, _, _ = model.detector.tangents(c_ok)
         a = _a_matrix(model, pe, t, c_ok)  # dF/d(c, t)
+        self._warm_a[i] = a  # the next projection's chord matrix
         with np.errstate(divide="ignore", invalid="ignore"):
             det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
             a_inv = (
