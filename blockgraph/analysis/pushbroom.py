@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,8 +72,6 @@ __all__ = [
     "write_pushbroom_outputs",
     "predicted_check_rmse",
 ]
-
-_WEIGHT_FLOOR = 1e-6  # as solvers.adjust: keeps a tie with one rejected ray invertible
 
 
 # ---------------------------------------------------------------------- solve
@@ -687,8 +685,3 @@ def write_pushbroom_outputs(
             report["plots"] = ["residuals.png", "residuals_hist.png"]
         write_json(stage / "report.json", report)
     return out
-
-
-def corrected_models(adj: PushbroomAdjustment) -> Mapping[str, PushbroomModel]:
-    """The adjusted rigorous models by image name."""
-    return adj.models
