@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from blockgraph.factors.frame import RobustLoss
+from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.graphs.frame_block import FrameBlock, PointRole
-from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
+from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
 from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
 from blockgraph.solvers.frame_adjust import FrameAdjustOptions, adjust_frame_block
 

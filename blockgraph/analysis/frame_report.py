@@ -392,7 +392,8 @@ def write_frame_outputs(
     """Write report.json, residuals.csv, cameras.csv, colmap/ and residuals.png into ``out_dir``
     atomically; return the report dict. ``dod``: a :class:`~blockgraph.analysis.dem_difference.DodResult`
     and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``."""
-    from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
+    from blockgraph.graphs.frame_assembly import FrameModelParts
+    from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
     from blockgraph.io.outputs import staged_output, write_json
 
     b = result.block

@@ -6,7 +6,7 @@ tracks → two-view start (``recoverPose``) → resection of further images (``s
 with triangulation of new tracks and a robust (Huber) GTSAM bundle adjustment after each step
 (built-in factors; gauge fixed by the first pose and the second centre).
 
-The result is a model in an arbitrary frame (:class:`~blockgraph.io.colmap.FrameModelParts`),
+The result is a model in an arbitrary frame (:class:`~blockgraph.graphs.frame_assembly.FrameModelParts`),
 which the adjustment pipeline brings into the map frame with a Helmert from GPS or GCPs.
 """
 
@@ -42,7 +42,7 @@ from blockgraph.features.matching import (
 from blockgraph.features.sift import detect_sift, read_gray
 from blockgraph.features.tracks import Tracks, build_tracks
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.io.colmap import FrameModelParts
+from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.sensors.frame import FrameIntrinsics
 
 __all__ = [

@@ -1,7 +1,7 @@
 """Pairwise matching: ratio test, mutual check, geometric verification, sub-pixel refinement.
 
 * candidate pairs from GPS proximity (:func:`pairs_from_positions`) or all pairs;
-* nearest neighbours with OpenCV's FLANN (KD-trees), Lowe's ratio test and a mutual-consistency
+* exact nearest neighbours (OpenCV brute force, L2), Lowe's ratio test and a mutual-consistency
   check;
 * geometric verification: the essential matrix (RANSAC, with known intrinsics) or the
   fundamental matrix (LMedS, as in the seed paper, or RANSAC);
@@ -81,8 +81,10 @@ def match_descriptors(a: Features, b: Features, ratio: float = 0.8, mutual: bool
         raise InvalidInputError(f"ratio must be in (0, 1), got {ratio}")
     if len(a) < 2 or len(b) < 2:
         return np.zeros((0, 2), np.int64)
-    flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
-    ab = flann.knnMatch(a.descriptors, b.descriptors, k=2)
+    # Exact brute-force L2 matching: deterministic (FLANN's randomised trees depend on OpenCV's
+    # global RNG state) and, for a few thousand features per image, as fast.
+    bf = cv2.BFMatcher(cv2.NORM_L2)
+    ab = bf.knnMatch(a.descriptors, b.descriptors, k=2)
     fwd = np.array(
         [
             [m[0].queryIdx, m[0].trainIdx]
@@ -93,7 +95,7 @@ def match_descriptors(a: Features, b: Features, ratio: float = 0.8, mutual: bool
     ).reshape(-1, 2)
     if not mutual or not len(fwd):
         return fwd
-    ba = flann.knnMatch(b.descriptors, a.descriptors, k=1)
+    ba = bf.knnMatch(b.descriptors, a.descriptors, k=1)
     back = np.full(len(b), -1, np.int64)
     for m in ba:
         if m:

@@ -28,6 +28,7 @@ from blockgraph.errors import (
     UnsupportedFormatError,
     closest_key_hint,
 )
+from blockgraph.graphs.frame_assembly import FrameModelParts  # re-exported for io users
 from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
 
 __all__ = [
@@ -39,6 +40,9 @@ __all__ = [
     "quaternion_from_rotation",
     "rotation_from_quaternion",
     "COLMAP_PIXEL_OFFSET",
+    "FrameModelParts",
+    "parts_from_colmap",
+    "colmap_from_parts",
 ]
 
 F64 = NDArray[np.float64]
@@ -456,27 +460,6 @@ def write_colmap_text(model: ColmapModel, directory: str | Path) -> None:
             + (" " + tr if tr else "")
         )
     (d / "points3D.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-
-
-@dataclass(frozen=True)
-class FrameModelParts:
-    """A reconstruction as blockgraph arrays (model frame, internal pixel convention).
-
-    Images ``(I,)``: ``image_names``, ``camera_index`` into ``cameras``, ``world_from_cam_rotation
-    (I, 3, 3)``, ``centre (I, 3)``. Points ``(J,)``: ``point_names``, ``points_xyz (J, 3)``.
-    Observations ``(K,)``: ``obs_image``, ``obs_point``, ``obs_uv_px (K, 2)``.
-    """
-
-    image_names: tuple[str, ...]
-    cameras: tuple[FrameIntrinsics, ...]
-    camera_index: NDArray[np.int64]
-    world_from_cam_rotation: F64
-    centre: F64
-    point_names: tuple[str, ...]
-    points_xyz: F64
-    obs_image: NDArray[np.int64]
-    obs_point: NDArray[np.int64]
-    obs_uv_px: F64
 
 
 def parts_from_colmap(model: ColmapModel) -> FrameModelParts:

@@ -32,6 +32,8 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import BlockgraphError, FileFormatError, closest_key_hint
 from blockgraph.frames.crs import parse_crs
+from blockgraph.frames.map_crs import geodetic_from_map
+from blockgraph.graphs.frame_assembly import ControlPoints
 from blockgraph.graphs.observations import PointRole
 
 __all__ = ["GcpList", "read_odm_gcp_list", "write_odm_gcp_list", "odm_projection_to_crs"]
@@ -91,6 +93,25 @@ class GcpList:
             self.obs_image,
             self.obs_uv_px,
             self.path,
+        )
+
+    def to_control(self, geoid_undulation_m: float | None = None) -> ControlPoints:
+        """Geodetic control (EPSG:4979, ellipsoidal heights) for the block assembly; geoid heights
+        of a compound CRS need PROJ's grid or an explicit ``geoid_undulation_m``."""
+        llh = (
+            geodetic_from_map(self.xyz_map, self.crs, geoid_undulation_m)
+            if len(self.names)
+            else np.zeros((0, 3))
+        )
+        return ControlPoints(
+            self.names,
+            self.roles,
+            llh,
+            self.sigma_h_m,
+            self.sigma_v_m,
+            self.obs_point,
+            self.obs_image,
+            self.obs_uv_px,
         )
 
     def as_checks(self) -> GcpList:

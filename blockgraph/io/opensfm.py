@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import FileFormatError, UnsupportedFormatError
 from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.graphs.observations import PointRole
-from blockgraph.io.colmap import FrameModelParts
 from blockgraph.io.odm_gcp import GcpList
 from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
 

@@ -13,12 +13,8 @@ from blockgraph.cli.adjust_frame import register
 from blockgraph.frames.helmert import Similarity3
 from blockgraph.frames.map_crs import map_from_enu
 from blockgraph.frames.opk import world_from_cam_from_opk
-from blockgraph.io.colmap import (
-    FrameModelParts,
-    colmap_from_parts,
-    read_colmap_text,
-    write_colmap_text,
-)
+from blockgraph.graphs.frame_assembly import FrameModelParts
+from blockgraph.io.colmap import colmap_from_parts, read_colmap_text, write_colmap_text
 from tests.uav.blocks import add_blunders, make_block
 
 UTM = "EPSG:32633"

@@ -87,7 +87,7 @@ def test_block_round_trip(tmp_path):
     from tests.uav.blocks import make_block
 
     b = make_block(seed=2, n_points=100).block
-    from blockgraph.io.colmap import FrameModelParts
+    from blockgraph.graphs.frame_assembly import FrameModelParts
 
     parts = FrameModelParts(
         b.image_names,

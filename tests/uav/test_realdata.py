@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from blockgraph.analysis.frame_report import frame_accuracy
-from blockgraph.cli.adjust_frame import FrameInputs, assemble_frame_block, register
+from blockgraph.cli.adjust_frame import register
 from blockgraph.factors.frame import intrinsics_vector, project_points
 from blockgraph.frames.crs import transform_points
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.frames.map_crs import enu_from_map, map_axes_from_enu_rotation, map_from_enu
 from blockgraph.frames.opk import opk_from_world_from_cam, world_from_cam_from_opk
+from blockgraph.graphs.frame_assembly import FrameInputs, assemble_frame_block
 from blockgraph.graphs.frame_block import FrameBlock, PointRole, triangulate_points
 from blockgraph.io.opensfm import (
     read_opensfm_gcps,
@@ -49,8 +50,7 @@ def test_opensfm_berlin_against_reference(shared_data):
         np.column_stack([lon, lat, h]),
         rec.gps_dop_m,
         2 * rec.gps_dop_m,
-        None,
-        gcps.as_checks(),
+        gcps.as_checks().to_control(),
     )
     block, info = assemble_frame_block(inputs)
     assert "helmert" not in info  # an OpenSfM model is already georeferenced
