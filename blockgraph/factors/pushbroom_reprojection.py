@@ -51,6 +51,8 @@ __all__ = [
     "PushbroomReprojection",
     "PushbroomPrediction",
     "CorrectionPrior",
+    "pushbroom_custom_factor",
+    "project_from_guess",
     "URAD",
     "PPM",
 ]
@@ -521,3 +523,40 @@ class CorrectionPrior:
             jac_block=jb,
             robust=False,
         )
+
+
+def pushbroom_custom_factor(
+    observations: PushbroomReprojection,
+    k: int,
+    theta_key: int,
+    point_key: int,
+):  # -> gtsam.CustomFactor (gtsam imported lazily: factors must import without it)
+    """Observation ``k`` of ``observations`` as a ``gtsam.CustomFactor`` on
+    ``(theta_key: Vector p, point_key: Point3 in the block's ENU frame)``.
+
+    Error ``predicted - measured`` (px, GTSAM's ``h(x) - z``) with an isotropic noise model of the
+    observation's sigma; Jacobians ``[d/dtheta (2, p), d/dX (2, 3)]`` from the vectorised factor.
+    Slow inside GTSAM's C++ optimizers (a Python callback per factor, see DEVELOPERS.md): for
+    references and small graphs only.
+    """
+    import gtsam
+
+    image = observations.images[int(observations.image_index[k])]
+    one = PushbroomReprojection(
+        observations.frame, (PushbroomImage(image.model, 0, image.base),), 1,
+        observations.corrections, np.zeros(1, np.int64), np.zeros(1, np.int64),
+        observations.uv_px[k : k + 1], observations.sigma_px[k : k + 1],
+    )  # fmt: skip
+    z = observations.uv_px[k]
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None) -> F64:
+        theta = values.atVector(theta_key)
+        x = np.asarray(values.atPoint3(point_key), dtype=float).reshape(1, 3)
+        pred = one.predict(x, [theta], jacobians=jacobians is not None)
+        if jacobians is not None and pred.jac_theta is not None and pred.jac_point_px is not None:
+            jacobians[0] = pred.jac_theta[0]
+            jacobians[1] = pred.jac_point_px[0]
+        return pred.predicted_px[0] - z
+
+    noise = gtsam.noiseModel.Isotropic.Sigma(2, float(observations.sigma_px[k]))
+    return gtsam.CustomFactor(noise, [theta_key, point_key], error)

@@ -113,3 +113,26 @@ def test_correction_prior_family() -> None:
     k = int(np.flatnonzero((prior.block_index == 0) & (prior.param_index == 3))[0])
     assert fam.residual[k, 0] == pytest.approx(-3.0 / 10.0)
     assert fam.jac_block is not None and fam.jac_block[k, 0, 3] == pytest.approx(-0.1)
+
+
+def test_gtsam_custom_factor_matches_the_vectorised_factor(model: PushbroomModel) -> None:
+    gtsam = pytest.importorskip("gtsam")
+    from blockgraph.factors.pushbroom_reprojection import pushbroom_custom_factor
+
+    cs = CorrectionSet(1)
+    obs, x, rng = _setup(model, cs, n=3)
+    theta = rng.normal(0.0, 5.0, cs.n_params)
+    pred = obs.predict(x, [theta])
+    values = gtsam.Values()
+    values.insert(0, theta)
+    values.insert(1, gtsam.Point3(*x[2]))
+    f = pushbroom_custom_factor(obs, 2, 0, 1)
+    lin = f.linearize(values)
+    a, b = lin.jacobian()
+    # GTSAM whitens by 1/sigma (0.5 px): A = J / sigma, b = -(predicted - measured) / sigma
+    np.testing.assert_allclose(
+        b * 0.5, obs.uv_px[2] - pred.predicted_px[2], atol=1e-7
+    )  # b = -error
+    np.testing.assert_allclose(
+        a * 0.5, np.hstack([pred.jac_theta[2], pred.jac_point_px[2]]), rtol=1e-5, atol=1e-9
+    )
