@@ -75,6 +75,9 @@ __all__ = ["AdjustmentSession", "UpdateReport", "SESSION_FILE", "save_session", 
 SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
 CURV_FLOOR = 0.1
+EXACT_MIN_RATIO = 0.5
+EXACT_AFTER = 2  # iterations with the clamped curvature before the exact one (far from the optimum it may lead into another Tukey basin)
+EXACT_POINTS = True  # exact curvature in the per-point Newton blocks (clamped where not PD)
 RELIN_STEP = np.inf  # whitened point step above which a track's frozen Hessian is refreshed
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
@@ -141,49 +144,63 @@ class _Rows:
 
 def _rows(
     rpc: LinearizedFamily, w: F64, gcp: LinearizedFamily | None, wg: F64 | None,
-    stage: RobustStage, n_points: int, exact: bool = False,
+    stage: RobustStage, n_points: int, exact: bool = False, bias_blocks: bool = True,
 ) -> tuple[_Rows, F64]:  # fmt: skip
-    """Newton Hessian pieces per factor, and ``H_j (J, 3, 3)``; a point whose block is not positive
-    definite with the exact curvature (a concave Tukey factor on a weak point) falls back to the
-    clamped curvature for all its factors."""
-    h, rows = None, None
-    bad = np.zeros(n_points, dtype=bool)
-    for clamp in (False, True) if exact else (True,):
-        m = _newton_weight(rpc, w, stage, clamp)
-        jp, jb = rpc.jac_point, rpc.jac_block
-        mjp = np.matmul(m, jp)
-        hpp = np.matmul(jp.transpose(0, 2, 1), mjp)
-        e = np.matmul(jb.transpose(0, 2, 1), mjp)
-        hbb = np.matmul(jb.transpose(0, 2, 1), np.matmul(m, jb))
-        if gcp is not None and wg is not None:
-            mg = _newton_weight(gcp, wg, stage, clamp)
-            ghpp = np.matmul(gcp.jac_point.transpose(0, 2, 1), np.matmul(mg, gcp.jac_point))
-        else:
-            ghpp = np.zeros((0, 3, 3))
-        if rows is not None:
-            sel = bad[rpc.point_index]
-            hpp = np.where(sel[:, None, None], hpp, rows.hpp)
-            e = np.where(sel[:, None, None], e, rows.e)
-            hbb = np.where(sel[:, None, None], hbb, rows.hbb)
-            if gcp is not None:
-                gsel = bad[gcp.point_index]
-                ghpp = np.where(gsel[:, None, None], ghpp, rows.ghpp)
-        rows = _Rows(hbb, e, hpp, ghpp)
+    """Newton Hessian pieces per factor, and ``H_j (J, 3, 3)``.
+
+    ``exact``: the exact curvature ``ρ''``, except for the factors of points whose block is then
+    not positive definite (a concave Tukey factor on a weak point), which get the clamped one;
+    otherwise the clamped curvature everywhere. ``bias_blocks=False`` skips ``hbb`` (zeros).
+    """
+    jp, jb = rpc.jac_point, rpc.jac_block
+    pj = rpc.point_index
+
+    def pieces(m: F64, sel: slice | I64) -> tuple[F64, F64, F64 | None]:
+        mjp = np.matmul(m, jp[sel])
+        hpp = np.matmul(jp[sel].transpose(0, 2, 1), mjp)
+        e = np.matmul(jb[sel].transpose(0, 2, 1), mjp)
+        hbb = np.matmul(jb[sel].transpose(0, 2, 1), np.matmul(m, jb[sel])) if bias_blocks else None
+        return hpp, e, hbb
+
+    def point_sum(hpp: F64, ghpp: F64) -> F64:
         h = np.zeros((n_points, 9))
         hk = hpp.reshape(-1, 9)
         for c in range(9):
-            h[:, c] = np.bincount(rpc.point_index, hk[:, c], n_points)
+            h[:, c] = np.bincount(pj, hk[:, c], n_points)
         h = h.reshape(n_points, 3, 3)
         if gcp is not None:
             np.add.at(h, gcp.point_index, ghpp)
-        if clamp:
-            break
-        ev = np.linalg.eigvalsh(h)
-        bad = ~(ev[:, 0] > 1e-8 * np.maximum(ev[:, 2], 1e-300))
-        if not bad.any():
-            break
-    assert rows is not None and h is not None
-    return rows, h
+        return h
+
+    def gcp_pieces(clamp: bool, sel: slice | I64) -> F64:
+        if gcp is None or wg is None:
+            return np.zeros((0, 3, 3))
+        sub = LinearizedFamily(gcp.name, gcp.residual[sel], robust=gcp.robust)
+        mg = _newton_weight(sub, wg[sel], stage, clamp)
+        return np.matmul(gcp.jac_point[sel].transpose(0, 2, 1), np.matmul(mg, gcp.jac_point[sel]))
+
+    all_rows = slice(None)
+    hpp, e, hbb = pieces(_newton_weight(rpc, w, stage, True), all_rows)
+    ghpp = gcp_pieces(True, all_rows)
+    h = point_sum(hpp, ghpp)
+    if exact:
+        # exact curvature where it keeps the point's block well conditioned: its smallest
+        # eigenvalue at least EXACT_MIN_RATIO of the clamped block's (else a Huber/Tukey point
+        # whose rays all sit in the flat/concave zone would take huge Newton steps)
+        hpp_x, e_x, hbb_x = pieces(_newton_weight(rpc, w, stage, False), all_rows)
+        ghpp_x = gcp_pieces(False, all_rows)
+        h_x = point_sum(hpp_x, ghpp_x)
+        ok = np.linalg.eigvalsh(h_x)[:, 0] >= EXACT_MIN_RATIO * np.linalg.eigvalsh(h)[:, 0]
+        sel = ok[pj][:, None, None]
+        hpp, e = np.where(sel, hpp_x, hpp), np.where(sel, e_x, e)
+        if hbb is not None and hbb_x is not None:
+            hbb = np.where(sel, hbb_x, hbb)
+        if gcp is not None:
+            ghpp = np.where(ok[gcp.point_index][:, None, None], ghpp_x, ghpp)
+        h = np.where(ok[:, None, None], h_x, h)
+    if hbb is None:
+        hbb = np.zeros((0, 0, 0))
+    return _Rows(hbb, e, hpp, ghpp), h
 
 
 class AdjustmentSession:
@@ -430,7 +447,9 @@ class AdjustmentSession:
                     g_p[:, c] += np.bincount(f.point_index, gp[:, c], jn)
         return g_b, g_p
 
-    def _point_blocks(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[F64, F64]:
+    def _point_blocks(
+        self, fams: Sequence[LinearizedFamily], ws: Sequence[F64], exact: bool
+    ) -> tuple[F64, F64]:
         """Fresh point blocks at the current estimate: ``H_j⁻¹ (J, 3, 3)`` and ``B_k (K, 3, p)``.
 
         Cheap (vectorised 3×3 work) and refreshed every iteration; only the reduced camera system
@@ -438,8 +457,9 @@ class AdjustmentSession:
         """
         rpc, gcp, _ = self._split(fams)
         rows, h = _rows(
-            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, self.problem.n_points
-        )
+            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, self.problem.n_points,
+            exact=exact, bias_blocks=False,
+        )  # fmt: skip
         hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
         bk = -np.matmul(hinv[rpc.point_index], rows.e.transpose(0, 2, 1))
         return hinv, bk
@@ -473,7 +493,7 @@ class AdjustmentSession:
                 blocks |= self._relinearize_tracks(pts, fams, ws)
                 t_isam += time.perf_counter() - t0
             g_b, g_p = self._gradient(fams, ws)
-            hinv, bk = self._point_blocks(fams, ws)
+            hinv, bk = self._point_blocks(fams, ws, exact=EXACT_POINTS and it > EXACT_AFTER)
             # reduced gradient: rhs = -g_b + E H⁻¹ g_p = -g_b - Σ_k B_kᵀ g_p[j_k]
             tg = np.einsum("kap,ka->kp", bk, g_p[obs.point_index])
             rhs = -g_b - np.bincount(rows_b.ravel(), tg.ravel(), nb)
@@ -506,7 +526,13 @@ class AdjustmentSession:
                 if dp.size else np.zeros(0)
             )  # fmt: skip
             step_m = float(np.max(wstep)) if wstep.size else 0.0
-            logger.debug("%s iteration %d: max step %.3g px, %.3g m", kind, it, step_px, step_m)
+            logger.debug(
+                "%s iteration %d: max step %.3g px, whitened point step %.3g",
+                kind,
+                it,
+                step_px,
+                step_m,
+            )
             # relinearise the touched tracks again, and every track that moved (whitened step)
             pts = sorted(set(touched) | set(np.flatnonzero(wstep > RELIN_STEP).tolist()))
             # The bias step decides: a few tracks with a ray at the Tukey threshold can keep
