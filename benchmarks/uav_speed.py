@@ -128,8 +128,8 @@ def run_pycolmap(block: FrameBlock, folder: Path, loss: str, threads: int, prior
                 and isinstance(prior_opts.alignment_ransac, bool)
                 else prior_opts.alignment_ransac
             )
+            t0 = time.perf_counter()  # problem construction counts, as GTSAM's graph building does
             ba = pycolmap.create_pose_prior_bundle_adjuster(opts, prior_opts, config, pps, rec)
-            t0 = time.perf_counter()
             ba.solve()
             used_priors = True
         except (AttributeError, TypeError, RuntimeError, ValueError) as exc:
@@ -140,8 +140,8 @@ def run_pycolmap(block: FrameBlock, folder: Path, loss: str, threads: int, prior
                 config.add_image(image_id)
     if not used_priors:
         config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
-        ba = pycolmap.create_default_bundle_adjuster(opts, config, rec)
         t0 = time.perf_counter()
+        ba = pycolmap.create_default_bundle_adjuster(opts, config, rec)
         ba.solve()
     dt = time.perf_counter() - t0
     err = []

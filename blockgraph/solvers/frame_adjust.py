@@ -362,9 +362,9 @@ def adjust_frame_block(
                 values = initial_values(block, fgraph)
             final = n_stage == len(schedule) - 1
             lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options, final))
-            e0 = fgraph.graph.error(values)
+            e0 = lm.error()  # the optimiser's own evaluation: no extra pass over the graph
             values = lm.optimize()
-            e1 = fgraph.graph.error(values)
+            e1 = lm.error()
             if not np.isfinite(e1):
                 raise ConvergenceError(f"stage {losses.image.value}: cost became non-finite")
             termination = (
