@@ -16,7 +16,7 @@ Definitions (the report contract of the satellite, pushbroom and UAV adjustments
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,7 +28,7 @@ from blockgraph.sensors.intersection import intersect
 
 F64 = NDArray[np.float64]
 
-__all__ = ["PointErrors", "AccuracySummary", "point_errors", "summarise"]
+__all__ = ["PointErrors", "AccuracySummary", "point_errors", "summarise", "relabel"]
 
 
 @dataclass(frozen=True)
@@ -114,18 +114,32 @@ def point_errors(
         ok = res.ok[ri]
         err = res.points_enu[ri] - truth
         dx[ok], dy[ok], dh[ok] = err[ok, 0], err[ok, 1], err[ok, 2]
-        # Single-ray points: mono-plot at the surveyed height.
-        for k in np.flatnonzero(~ok):
-            kk = obs.point.index(ids[k])
-            j = jp[k]
-            lon, lat = models[obs.image[kk]].ground_from_image(
-                obs.col[kk : kk + 1], obs.row[kk : kk + 1], points.h_m[j : j + 1]
-            )
-            if np.isfinite(lon[0]):
-                e = frame.enu_from_geodetic(lon, lat, points.h_m[j : j + 1])[0] - truth[k]
-                dx[k], dy[k] = e[0], e[1]
-    roles_out = tuple(points.roles[int(points.index_of([p])[0])] for p in ids)
+        # Single-ray points: mono-plot at the surveyed height, one localisation call per image.
+        single = np.flatnonzero(~ok)
+        if single.size:
+            first_obs = {}
+            for kk, p in enumerate(obs.point):
+                first_obs.setdefault(p, kk)
+            kks = np.array([first_obs[ids[k]] for k in single])
+            imgs = np.array(obs.image, dtype=object)[kks]
+            for name in dict.fromkeys(imgs.tolist()):
+                sel = imgs == name
+                k_sel, kk_sel = single[sel], kks[sel]
+                h_s = points.h_m[jp[k_sel]]
+                lon, lat = models[name].ground_from_image(obs.col[kk_sel], obs.row[kk_sel], h_s)
+                e = frame.enu_from_geodetic(lon, lat, h_s) - truth[k_sel]
+                good = np.isfinite(e).all(axis=1)
+                dx[k_sel[good]], dy[k_sel[good]] = e[good, 0], e[good, 1]
+    roles_out = tuple(points.roles[j] for j in jp) if n else ()
     return PointErrors(obs.image, obs.point, dcol, drow, ids, roles_out, dx, dy, dh, n_rays)
+
+
+def relabel(errors: PointErrors, roles: dict[str, PointRole]) -> PointErrors:
+    """The same errors with the points' roles replaced (e.g. another GCP subset of one block)."""
+    return replace(
+        errors,
+        roles=tuple(roles.get(p, r) for p, r in zip(errors.point_ids, errors.roles, strict=True)),
+    )
 
 
 def _rms(a: F64) -> float:

@@ -17,7 +17,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
+from blockgraph.analysis.accuracy import (
+    AccuracySummary,
+    PointErrors,
+    point_errors,
+    relabel,
+    summarise,
+)
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -55,7 +61,6 @@ class SatelliteOptions:
     scope: BiasScope = BiasScope.SCENE
     robust: RobustLoss = RobustLoss.TUKEY
     tukey_threshold: float = 4.685
-    image_sigma_px: float = 1.0
     gcp_sigma_xy_m: float = DEFAULT_GCP_SIGMA_XY_M
     gcp_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M
     bias_prior_sigma_px: float | None = None
@@ -63,7 +68,7 @@ class SatelliteOptions:
     gcp_ids: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        for name in ("image_sigma_px", "gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
+        for name in ("gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InvalidInputError(f"option {name} must be positive, got {v}")
@@ -76,7 +81,6 @@ class SatelliteOptions:
             "scope": self.scope.value,
             "robust": self.robust.value,
             "tukey_threshold": self.tukey_threshold,
-            "image_sigma_px": self.image_sigma_px,
             "gcp_sigma_xy_m": self.gcp_sigma_xy_m,
             "gcp_sigma_h_m": self.gcp_sigma_h_m,
             "bias_prior_sigma_px": self.bias_prior_sigma_px,
@@ -194,10 +198,15 @@ def adjust_satellite(
             }
         )
     errors = point_errors(models, pts, block.observations, block.frame)
-    raw = {m.name: m for m in block.models}
+    if "raw_point_errors" not in block.memo:  # the unadjusted RPCs' errors do not depend on the run
+        raw = {m.name: m for m in block.models}
+        block.memo["raw_point_errors"] = point_errors(
+            raw, block.points, block.observations, block.frame
+        )
+    raw_errors = block.memo["raw_point_errors"]
+    assert isinstance(raw_errors, PointErrors)
     initial = summarise(
-        point_errors(raw, pts, block.observations, block.frame, roles=(PointRole.CHECK,)),
-        PointRole.CHECK,
+        relabel(raw_errors, dict(zip(pts.ids, pts.roles, strict=True))), PointRole.CHECK
     )
     wb: dict[str, WriteBack] = {}
     if write_back_rpcs:
@@ -285,9 +294,17 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
 
 
 def write_satellite_outputs(
-    adj: SatelliteAdjustment, out_dir: str | Path, *, plots: bool = True
+    adj: SatelliteAdjustment,
+    out_dir: str | Path,
+    *,
+    plots: bool = True,
+    input_options: dict[str, Any] | None = None,
 ) -> Path:
-    """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically."""
+    """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically.
+
+    ``input_options`` (e.g. the image sigma the reader gave observations without one) are
+    recorded in ``report.json`` under ``options`` beside the adjustment's own options.
+    """
     from blockgraph.io import write_rpc_txt
     from blockgraph.io.outputs import staged_output, write_json
     from blockgraph.io.tables import atomic_write_text
@@ -295,6 +312,7 @@ def write_satellite_outputs(
     out = Path(out_dir)
     with staged_output(out) as stage:
         report = report_dict(adj)
+        report["options"].update(input_options or {})
         # residuals.csv: every observation of the block (solve and check), measured - predicted.
         block = adj.block
         o = block.observations

@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
     )
     options = SatelliteOptions(
         bias=BiasModel.parse(args.bias), scope=scope, robust=RobustLoss.parse(args.robust),
-        tukey_threshold=args.tukey_threshold, image_sigma_px=args.image_sigma,
+        tukey_threshold=args.tukey_threshold,
         gcp_sigma_xy_m=args.gcp_sigma_xy, gcp_sigma_h_m=args.gcp_sigma_h,
         bias_prior_sigma_px=args.bias_prior_sigma, max_iterations=args.max_iterations,
         gcp_ids=tuple(args.gcps) if args.gcps else None,
@@ -222,7 +222,9 @@ def run(args: argparse.Namespace) -> int:
         say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
 
     adj = adjust_satellite(block, options, callback=None if args.quiet else progress)
-    out = write_satellite_outputs(adj, args.out, plots=not args.no_plots)
+    out = write_satellite_outputs(
+        adj, args.out, plots=not args.no_plots, input_options={"image_sigma_px": args.image_sigma}
+    )
     c, g = adj.checkpoints, adj.gcps
     r = adj.result
     print(

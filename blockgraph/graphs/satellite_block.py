@@ -94,6 +94,8 @@ class SatelliteBlock:
     surface: HeightSurface | None = None
     image_extents: Mapping[str, ImageExtent] | None = None
     _image_index: dict[str, int] = field(init=False, repr=False, compare=False)
+    #: memo of results derived from the (immutable) block, shared by every run on it
+    memo: dict[object, object] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = [m.name for m in self.models]
@@ -206,8 +208,8 @@ class SatelliteBlock:
         return self._strip_shifts(mean_height_m)
 
     def _strip_shifts(self, mean_height_m: float | None) -> tuple[StripShifts, ...]:
-        key = ("_strip_cache", mean_height_m)
-        cache = self.__dict__.setdefault("_strip_cache_store", {})
+        key = ("strip_shifts", mean_height_m)
+        cache = self.memo
         if key not in cache:
             assert self.strips is not None
             by_strip: dict[str, list[str]] = {}

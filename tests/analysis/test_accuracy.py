@@ -29,8 +29,18 @@ def _block(n=50, seed=0):
         col.append(c)
         row.append(r)
     # One extra single-ray check point, seen only in image a.
+    s_lon, s_lat, s_h = lon[0] + 0.01, lat[0], h[0]
+    pts = GroundPoints(
+        ids + ("single",), roles + (PointRole.CHECK,), np.append(lon, s_lon), np.append(lat, s_lat),
+        np.append(h, s_h), np.full(n + 1, np.nan), np.full(n + 1, np.nan),
+    )  # fmt: skip
+    c1, r1 = a.image_from_ground(s_lon, s_lat, s_h)
+    image.append("a")
+    point.append("single")
+    col.append(c1)
+    row.append(r1)
     obs = ImageObservations(
-        tuple(image), tuple(point), np.concatenate(col), np.concatenate(row), np.ones(2 * n)
+        tuple(image), tuple(point), np.concatenate(col), np.concatenate(row), np.ones(2 * n + 1)
     )
     return models, pts, obs, LocalFrame(a.lon_off, a.lat_off, a.h_off)
 
@@ -39,7 +49,7 @@ def test_exact_models_give_zero_errors() -> None:
     models, pts, obs, frame = _block()
     err = point_errors(models, pts, obs, frame)
     s = summarise(err, PointRole.CHECK)
-    assert s.count == 25 and s.n_observations == 50
+    assert s.count == 26 and s.n_observations == 51
     assert s.rmse_px < 1e-6 and s.rmse_3d_m < 1e-4
 
 
@@ -49,13 +59,19 @@ def test_known_shift_in_one_image_shows_in_pixels_and_metres() -> None:
     shifted["a"] = CorrectedRpc.from_affine(models["a"], np.array([[2.0, 0, 0], [0.0, 0, 0]]))
     err = point_errors(shifted, pts, obs, frame)
     s = summarise(err, PointRole.CHECK)
-    # Image a's residuals are -2 px in col, image b's are 0: rmse_col = sqrt(4/2).
-    assert np.isclose(s.rmse_col_px, np.sqrt(2.0), atol=1e-6)
+    # Image a's residuals are -2 px in col (26 observations), image b's are 0 (25).
+    assert np.isclose(s.rmse_col_px, np.sqrt(4.0 * 26 / 51), atol=1e-6)
+    gsd_x_m = 0.2 * 111_320.0 * np.cos(np.radians(52.5)) / 20000.0
+    # The single-ray point is mono-plotted at its surveyed height: 2 px west, no height error.
+    k = err.point_ids.index("single")
+    assert err.n_rays[k] == 1 and np.isnan(err.dh_m[k])
+    assert abs(err.dx_m[k] + 2 * gsd_x_m) < 0.1 * gsd_x_m
     assert s.rmse_row_px < 1e-6
     # Ground error: the two rays disagree by 2 px across track; least squares splits it, so the
     # point moves east by about one ground pixel (0.2 deg of longitude over 20000 columns).
-    gsd_x_m = 0.2 * 111_320.0 * np.cos(np.radians(52.5)) / 20000.0
-    assert abs(s.rmse_x_m - gsd_x_m) < 0.1 * gsd_x_m
+    two_ray_checks = (err.n_rays == 2) & np.array([r is PointRole.CHECK for r in err.roles])
+    rmse_x_two = np.sqrt(np.mean(err.dx_m[two_ray_checks] ** 2))
+    assert abs(rmse_x_two - gsd_x_m) < 0.1 * gsd_x_m
     assert s.rmse_y_m < 0.1 * s.rmse_x_m
     g = summarise(err, PointRole.GCP)
     assert g.count == 25
