@@ -59,7 +59,9 @@ class SolverOptions:
     * ``backend``: who factorises the reduced system;
     * ``bias_prior_sigma_px``: if set, a zero-mean weak prior of this sigma on every bias parameter
       (added unless the problem already has bias priors);
-    * ``rank_rtol``: relative eigenvalue threshold of :func:`~blockgraph.solvers.rank.check_determined`;
+    * ``rank_rtol``: relative eigenvalue below which a direction is free (raises
+      :class:`UnderconstrainedError`); ``weak_rtol``: below which it is reported as weakly
+      determined (``AdjustmentResult.weak_parameters``, and a logged warning);
     * ``scale_covariance``: multiply covariances by σ0²;
     * ``stage_ftol``: relative cost (and step) tolerance of every stage except a final L2 one
       (which uses ``lm``): intermediate stages only provide the start of the next, and IRLS
@@ -74,6 +76,7 @@ class SolverOptions:
     backend: ReducedBackend = ReducedBackend.NUMPY
     bias_prior_sigma_px: float | None = None
     rank_rtol: float = 1e-10
+    weak_rtol: float = 1e-6
     scale_covariance: bool = True
     stage_ftol: float = 1e-5
     compute_covariance: bool = True
@@ -218,6 +221,7 @@ def adjust(
     t_lin = t_sol = 0.0
     neq: NormalEquations | None = None
     obj: RpcObjective | None = None
+    weak: list[str] = []
     for q, stage in enumerate(opts.robust.stages):
         prev = obj
         obj = RpcObjective(prob, stage, opts.backend, structure)
@@ -229,7 +233,20 @@ def adjust(
             has_control = (
                 prob.gcp is not None and prob.gcp.size > 0
             ) or prob.bias_prior is not None
-            check_determined(s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol)
+            weak = check_determined(
+                s0,
+                prob.param_names,
+                has_control=has_control,
+                rtol=opts.rank_rtol,
+                weak_rtol=opts.weak_rtol,
+            )
+            if weak:
+                logger.warning(
+                    "weakly determined bias parameters (relative eigenvalue < %.0e): %s",
+                    opts.weak_rtol,
+                    ", ".join(weak[:20]),
+                )
+
         tight = q == len(opts.robust.stages) - 1 and stage.loss is RobustLoss.L2
         lm = (
             opts.lm
@@ -257,11 +274,11 @@ def adjust(
         logger.info("stage %s(%.3g): %s after %d iterations, cost %.6g -> %.6g", stage.loss.value, stage.threshold,
                     rep.termination.value, rep.iterations, rep.initial_cost, rep.final_cost)  # fmt: skip
     assert neq is not None and obj is not None
-    return _result(prob, opts, obj, state, neq, stages, t_start, t_lin, t_sol)
+    return _result(prob, opts, obj, state, neq, stages, t_start, t_lin, t_sol, tuple(weak))
 
 
 def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
-            stages: list[StageReport], t_start: float, t_lin: float, t_sol: float) -> AdjustmentResult:  # fmt: skip
+            stages: list[StageReport], t_start: float, t_lin: float, t_sol: float, weak: tuple[str, ...] = ()) -> AdjustmentResult:  # fmt: skip
     t0 = time.perf_counter()
     fams = (
         obj.last[1]
@@ -345,4 +362,5 @@ def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state
         redundancy=int(redundancy),
         covariance_scale=scale,
         timing=Timing(time.perf_counter() - t_start, t_lin, t_sol, t_cov),
+        weak_parameters=weak,
     )

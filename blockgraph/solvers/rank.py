@@ -49,8 +49,12 @@ def free_directions(
         return out
     sc = 1.0 / np.sqrt(d[idx])
     sh = s[np.ix_(idx, idx)] * sc[:, None] * sc[None, :]
-    ev, vec = np.linalg.eigh(0.5 * (sh + sh.T))
+    sh = 0.5 * (sh + sh.T)
+    ev = np.linalg.eigvalsh(sh)
     top = max(float(ev[-1]), 1e-300)
+    if force == 0 and float(ev[0]) >= rtol * top:
+        return out  # nothing to name: skip the eigenvectors
+    ev, vec = np.linalg.eigh(sh)
     for q in range(ev.size):
         rel = float(ev[q]) / top
         if rel < rtol or q < force:
@@ -61,12 +65,29 @@ def free_directions(
 
 
 def check_determined(
-    s: F64, names: Sequence[str], *, has_control: bool, rtol: float = 1e-10
-) -> None:
-    """Raise :class:`UnderconstrainedError` naming free parameters of the reduced matrix ``S``."""
-    dirs = free_directions(s, names, rtol=rtol, force=0 if has_control else 3)
+    s: F64,
+    names: Sequence[str],
+    *,
+    has_control: bool,
+    rtol: float = 1e-10,
+    weak_rtol: float | None = None,
+) -> list[str]:
+    """Raise :class:`UnderconstrainedError` naming free parameters of the reduced matrix ``S``.
+
+    With ``weak_rtol`` (> ``rtol``) returns the parameters of *weakly determined* directions
+    (relative eigenvalue between ``rtol`` and ``weak_rtol``) instead of raising for them: e.g. an
+    affine block with a single GCP, whose scale/rotation only the RPCs' slight non-linearity fixes
+    (relative eigenvalue ~1e-7; bias sigmas of ~80 px in our simulation), is solved but reported.
+    """
+    tol = rtol if weak_rtol is None else max(rtol, weak_rtol)
+    dirs = free_directions(s, names, rtol=tol, force=0 if has_control else 3)
+    weak = [(rel, ns) for rel, ns in dirs if has_control and rel >= rtol]
+    dirs = [(rel, ns) for rel, ns in dirs if not (has_control and rel >= rtol)]
     if not dirs:
-        return
+        out: list[str] = []
+        for _, ns in weak:
+            out.extend(n for n in ns if n not in out)
+        return out
     free: list[str] = []
     for _, ns in dirs:
         for n in ns:

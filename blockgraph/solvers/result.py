@@ -75,7 +75,9 @@ class AdjustmentResult:
       h_m) via the block's LocalFrame; ``points_sigma_lonlath_m`` is not given: use ENU sigmas
       (east ≈ lon, north ≈ lat, up = h);
     * ``sigma0_squared`` and ``redundancy``; covariances are scaled by ``covariance_scale``
-      (σ0² or 1).
+      (σ0² or 1);
+    * ``weak_parameters``: bias parameters of weakly determined directions (see
+      :func:`~blockgraph.solvers.rank.check_determined`), empty for a well-conditioned block.
     """
 
     termination: Termination
@@ -103,6 +105,7 @@ class AdjustmentResult:
     redundancy: int
     covariance_scale: float
     timing: Timing
+    weak_parameters: tuple[str, ...] = ()
 
     @property
     def converged(self) -> bool:

@@ -254,3 +254,12 @@ def test_virtual_strip_shared_group_with_offsets() -> None:
     )
     assert np.all(np.abs(z) < 3.0), z
     assert res.image_bias(2).group == "strip_v0" and res.image_bias("s1v1").group == "strip_v1"
+
+
+def test_single_gcp_affine_block_reports_weak_parameters() -> None:
+    # One GCP fixes the translation; scale/rotation of an affine block are fixed only by the RPCs'
+    # slight non-linearity: solved, but reported (and the sigmas say so).
+    weak = adjust(make_block(np.random.default_rng(2), n_points=300, n_gcp=1).problem, L2)
+    assert weak.weak_parameters and max(b.sigmas.max() for b in weak.bias) > 10.0
+    good = adjust(make_block(np.random.default_rng(2), n_points=300, n_gcp=8).problem, L2)
+    assert good.weak_parameters == ()
