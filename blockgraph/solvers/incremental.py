@@ -447,6 +447,16 @@ class AdjustmentSession:
                     g_p[:, c] += np.bincount(f.point_index, gp[:, c], jn)
         return g_b, g_p
 
+    def _cost(self, fams: Sequence[LinearizedFamily]) -> float:
+        """Robust cost ``Σ ρ`` (inf when a factor left the model's domain)."""
+        c = 0.0
+        for f in fams:
+            if f.valid is not None and not f.valid.all():
+                return float("inf")
+            s = f.norms()
+            c += float(np.sum(self.stage.rho(s) if f.robust else 0.5 * s * s))
+        return c
+
     def _point_blocks(
         self, fams: Sequence[LinearizedFamily], ws: Sequence[F64], exact: bool
     ) -> tuple[F64, F64]:
@@ -477,6 +487,8 @@ class AdjustmentSession:
         it = 0
         pts = sorted(set(int(j) for j in touched))
         jac: list[LinearizedFamily] | None = None
+        prev: tuple[F64, F64, float] | None = None
+        halvings = 0
         for it in range(1, self.max_iterations + 1):
             if jac is None:
                 fams = jac = self._families()
@@ -488,6 +500,16 @@ class AdjustmentSession:
                     for fj, fr in zip(jac, self._families(jacobians=False), strict=True)
                 ]
             ws = self._weights(fams)
+            cost = self._cost(fams)
+            if prev is not None and not cost <= prev[2] * (1.0 + 1e-12) + 1e-12 and halvings < 8:
+                # safeguard: the step raised the robust cost (or left the RPC domain) — go back
+                # half-way (a frozen Hessian can under-estimate a weak point's curvature)
+                halvings += 1
+                self.theta = 0.5 * (self.theta + prev[0])
+                self.points = 0.5 * (self.points + prev[1])
+                continue
+            halvings = 0
+            prev = (self.theta.copy(), self.points.copy(), cost)
             if pts:
                 t0 = time.perf_counter()
                 blocks |= self._relinearize_tracks(pts, fams, ws)
@@ -662,7 +684,36 @@ class AdjustmentSession:
         self._r = replace(
             self._r, ghpp=np.concatenate([self._r.ghpp, np.zeros((gcp.size - n_old_gcp, 3, 3))])
         )
+        # a new point starts at the intersection of its rays (through the current biases), as a
+        # batch run's schedule effectively does: Tukey then judges the survey against the images
+        # (a blundered GCP's prior is rejected, not its rays)
+        fresh = [index[n] for n in names if index[n] >= prob.n_points]
+        self._intersect(fresh)
         return self._iterate(touched, "add_gcps", t0)
+
+    def _intersect(self, pts: Sequence[int], iterations: int = 8) -> None:
+        """Least-squares forward intersection (Gauss-Newton, biases fixed) of points ``pts`` with >= 2 rays."""
+        o = self.problem.observations
+        for j in pts:
+            ks = np.flatnonzero(o.point_index == j)
+            if ks.size < 2:
+                continue
+            sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks],
+                                  np.zeros(ks.size, np.int64), o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+            x = self.points[j].copy()
+            for _ in range(iterations):
+                f = sub.linearize(x[None], self._thetas(self.theta))[0]
+                if f.valid is not None and not f.valid.all():
+                    break
+                jp = f.jac_point
+                h = np.einsum("kma,kmb->ab", jp, jp)
+                g = np.einsum("kma,km->a", jp, f.residual)
+                dx = -np.linalg.solve(h, g)
+                x = x + dx
+                if np.max(np.abs(dx)) < 1e-6:
+                    break
+            if np.isfinite(x).all():
+                self.points[j] = x
 
     def add_observations(
         self,
@@ -791,7 +842,7 @@ class AdjustmentSession:
         if not isinstance(d, dict) or d.get("format") != _FORMAT:
             raise InvalidInputError(f"{path}: not a blockgraph session file ({_FORMAT})")
         tol_px, tol_m, max_it = d["tolerances"]
-        s = cls(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"],
+        s = cls(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"], polish=False,
                 tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip
         s.history = list(d["history"])
         return s
@@ -839,7 +890,7 @@ def open_session(out_dir: str | Path) -> tuple[AdjustmentSession, dict[str, Any]
     if not isinstance(d, dict) or d.get("format") != _FORMAT:
         raise InvalidInputError(f"{p}: not a blockgraph session file ({_FORMAT})")
     tol_px, tol_m, max_it = d["tolerances"]
-    s = AdjustmentSession(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"],
+    s = AdjustmentSession(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"], polish=False,
                           tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip
     s.history = list(d["history"])
     return s, dict(d.get("context", {}))

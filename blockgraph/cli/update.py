@@ -1,0 +1,254 @@
+"""``blockgraph update DIR --points new_points.csv --observations new_obs.csv``: continue an adjustment.
+
+``DIR`` is the output folder of ``blockgraph adjust satellite ... --out DIR``; its ``session.pkl``
+(written by :func:`blockgraph.solvers.incremental.save_session`) holds the block, the options and
+the solution. New GCPs (rows with role ``gcp``: new ids, or existing tie/check ids that become
+control), new tie points and new observations update the solution with iSAM2
+(:class:`~blockgraph.solvers.incremental.AdjustmentSession`) instead of re-solving. The previous
+``report.json`` moves to ``DIR/history/report_NNN.json``; the new one carries
+``timing.update_s`` (the update itself) beside the batch run's ``timing.solve_s``; residuals.csv,
+points.csv, rpc/ and the plots are rewritten; ``session.pkl`` is saved again (update again later).
+
+:func:`update_satellite` is the library entry point (the CLI only parses arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["register", "update_satellite"]
+
+DESCRIPTION = """\
+Update a satellite adjustment with new GCPs, tie points and observations (incremental iSAM2
+update of the saved session; no re-solve).
+
+  DIR                  output folder of `blockgraph adjust satellite --out DIR` (holds session.pkl)
+  --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m];
+                       role gcp on an existing tie/check id turns it into control
+  --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
+
+The previous report.json moves to DIR/history/; the new report.json has timing.update_s (the
+update) beside timing.solve_s (the batch solve it continues).
+"""
+
+
+def register(subparsers: Any) -> None:
+    """Add ``blockgraph update`` to the top-level sub-parsers."""
+    p = subparsers.add_parser(
+        "update",
+        help="add GCPs/observations to a saved satellite adjustment (iSAM2, no re-solve)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="output folder of `adjust satellite`")
+    p.add_argument("--points", type=Path, metavar="FILE", help="points.csv with the new points")
+    p.add_argument("--observations", type=Path, metavar="FILE", help="obs.csv with the new observations")  # fmt: skip
+    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX",
+                   help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
+    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.io.tables import read_observations_csv, read_points_csv
+
+    if args.points is None and args.observations is None:
+        raise InvalidInputError("blockgraph update: give --points and/or --observations")
+    pts = read_points_csv(args.points) if args.points else None
+    obs = (
+        read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+        if args.observations
+        else None
+    )
+    report = update_satellite(args.dir, pts, obs, plots=not args.no_plots)
+    t = report["timing"]
+    c = report["checkpoints"]
+    print(f"update: {report['update']['summary']}")
+    if c.get("count"):
+        print(f"check points ({c['count']}): {c['rmse_px']:.3f} px")
+    print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {args.dir}")
+    return 0
+
+
+def _merge_points(old: Any, new: Any) -> tuple[Any, list[str]]:
+    """Points of ``old`` with ``new`` applied (new ids appended, role gcp rows overriding); new GCP ids."""
+    from blockgraph.graphs.observations import GroundPoints, PointRole
+
+    ids = list(old.ids)
+    roles = list(old.roles)
+    cols = {f: list(getattr(old, f)) for f in ("lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m")}  # fmt: skip
+    index = {p: j for j, p in enumerate(ids)}
+    new_gcps = []
+    for q, pid in enumerate(new.ids):
+        role = new.roles[q]
+        j = index.get(pid)
+        was_gcp = j is not None and old.roles[j] is PointRole.GCP
+        if j is None:
+            index[pid] = j = len(ids)
+            ids.append(pid)
+            roles.append(role)
+            for f in cols:
+                cols[f].append(float(getattr(new, f)[q]))
+        elif role is PointRole.GCP:
+            roles[j] = role
+            for f in cols:
+                cols[f][j] = float(getattr(new, f)[q])
+        if role is PointRole.GCP and not was_gcp:
+            new_gcps.append(pid)
+    return GroundPoints(tuple(ids), tuple(roles), *(np.array(cols[f]) for f in cols)), new_gcps
+
+
+def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Apply new points/observations to the session in ``out_dir``, rewrite its outputs; the new report."""
+    from blockgraph.analysis.accuracy import point_errors, summarise
+    from blockgraph.analysis.satellite import (
+        SatelliteAdjustment,
+        corrected_models,
+        write_satellite_outputs,
+    )
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.graphs.observations import ImageObservations, PointRole
+    from blockgraph.graphs.satellite_block import ProblemInfo, SatelliteBlock
+    from blockgraph.io.outputs import to_jsonable
+    from blockgraph.io.tables import atomic_write_text
+    from blockgraph.sensors.intersection import intersect
+    from blockgraph.sensors.rpc.correction import write_back
+    from blockgraph.solvers.incremental import open_session, save_session
+
+    out = Path(out_dir)
+    t_start = time.perf_counter()
+    session, ctx = open_session(out)
+    block: SatelliteBlock = ctx["block"]
+    sopts = ctx["satellite_options"]
+    info0: ProblemInfo = ctx["info"]
+    batch_timing = dict(ctx.get("batch_timing", {}))
+    t_open = time.perf_counter() - t_start
+    # ---------------------------------------------------------------- the updated block
+    pts, new_gcps = (block.points, []) if new_points is None else _merge_points(block.points, new_points)  # fmt: skip
+    obs = block.observations
+    if new_obs is not None and len(new_obs):
+        have = set(zip(obs.image, obs.point, strict=True))
+        dup = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if (i, p) in have]
+        if dup:
+            raise InvalidInputError(f"observations already in the block: {dup[:5]}")
+        obs = ImageObservations.concatenate([obs, new_obs])
+    nb = SatelliteBlock(block.models, pts, obs, block.strips, block.surface, block.image_extents)
+    if sopts.gcp_ids is not None and new_gcps:
+        from dataclasses import replace
+
+        sopts = replace(sopts, gcp_ids=tuple(sopts.gcp_ids) + tuple(new_gcps))
+    # ---------------------------------------------------------------- the incremental update
+    prob = session.problem
+    in_solve = set(prob.point_names)
+    pairs = {(prob.observations.images[i].name, prob.point_names[j])
+             for i, j in zip(prob.observations.image_index, prob.observations.point_index, strict=True)}  # fmt: skip
+    img_index = {m.name: i for i, m in enumerate(block.models)}
+    frame = block.frame
+    t0 = time.perf_counter()
+    reports = []
+    if new_gcps:
+        j = pts.index_of(new_gcps)
+        xyz = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        sxy = np.where(np.isfinite(pts.sigma_xy_m[j]), pts.sigma_xy_m[j], sopts.gcp_sigma_xy_m)
+        sh = np.where(np.isfinite(pts.sigma_h_m[j]), pts.sigma_h_m[j], sopts.gcp_sigma_h_m)
+        want = set(new_gcps)
+        ks = [
+            k
+            for k in range(len(obs))
+            if obs.point[k] in want and (obs.image[k], obs.point[k]) not in pairs
+        ]
+        reports.append(session.add_gcps(
+            new_gcps, xyz, sxy, sh,
+            image_index=[img_index[obs.image[k]] for k in ks], obs_point_names=[obs.point[k] for k in ks],
+            uv_px=np.column_stack([obs.col[ks], obs.row[ks]]), sigma_px=obs.sigma_px[ks],
+        ))  # fmt: skip
+        in_solve |= want
+        pairs |= {(obs.image[k], obs.point[k]) for k in ks}
+    roles = dict(zip(pts.ids, pts.roles, strict=True))
+    if new_obs is not None and len(new_obs):
+        ks = [k for k in range(len(obs)) if (obs.image[k], obs.point[k]) not in pairs
+              and roles[obs.point[k]] is not PointRole.CHECK]  # fmt: skip
+        new_ties = sorted({obs.point[k] for k in ks if obs.point[k] not in in_solve})
+        start: dict[str, Any] = {}
+        if new_ties:
+            res0 = session.result(covariance=False)
+            models = corrected_models(block, info0, res0)
+            kt = [k for k in ks if obs.point[k] in set(new_ties)]
+            inter = intersect(models, [obs.image[k] for k in kt], [obs.point[k] for k in kt],
+                              obs.col[kt], obs.row[kt], sigma_px=obs.sigma_px[kt], frame=frame)  # fmt: skip
+            start = {p: inter.points_enu[q] for q, p in enumerate(inter.point_ids) if inter.ok[q]}
+            ks = [k for k in ks if obs.point[k] in in_solve or obs.point[k] in start]
+        if ks:
+            reports.append(session.add_observations(
+                [img_index[obs.image[k]] for k in ks], [obs.point[k] for k in ks],
+                np.column_stack([obs.col[ks], obs.row[ks]]), obs.sigma_px[ks], new_points_enu0=start,
+            ))  # fmt: skip
+    update_s = time.perf_counter() - t0
+    # ---------------------------------------------------------------- results and outputs
+    t1 = time.perf_counter()
+    result = session.result(covariance=True)
+    prob = session.problem
+    pos = {(i, p): k for k, (i, p) in enumerate(zip(obs.image, obs.point, strict=True))}
+    obs_index = np.array([pos[(prob.observations.images[i].name, prob.point_names[j])]
+                          for i, j in zip(prob.observations.image_index, prob.observations.point_index, strict=True)],
+                         dtype=np.int64)  # fmt: skip
+    gcp_ids = (
+        tuple(prob.point_names[j] for j in prob.gcp.point_index) if prob.gcp is not None else ()
+    )
+    info = ProblemInfo(groups=prob.groups, image_group=tuple(im.group for im in prob.observations.images),
+                       strip_shifts=info0.strip_shifts, dropped_points=info0.dropped_points,
+                       gcp_ids=gcp_ids, obs_index=obs_index)  # fmt: skip
+    models = corrected_models(nb, info, result)
+    epts = pts
+    if sopts.gcp_ids is not None:
+        wanted = set(sopts.gcp_ids)
+        epts = pts.with_roles({pid: (PointRole.GCP if pid in wanted else PointRole.CHECK)
+                               for pid, r in zip(pts.ids, pts.roles, strict=True) if r is not PointRole.TIE})  # fmt: skip
+    errors = point_errors(models, epts, obs, frame)
+    raw = {m.name: m for m in nb.models}
+    initial = summarise(
+        point_errors(raw, epts, obs, frame, roles=(PointRole.CHECK,)), PointRole.CHECK
+    )
+    wb = {name: write_back(m, name=name) for name, m in models.items()}
+    result_s = time.perf_counter() - t1
+    timing = {"update_s": update_s, "solve_s": batch_timing.get("solve_s"), "build_s": batch_timing.get("build_s"),
+              "total_s": time.perf_counter() - t_start}  # fmt: skip
+    adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
+                              checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
+                              initial_checkpoints=initial, writeback=wb, timing=timing)  # fmt: skip
+    hist = out / "history"
+    old_report = out / "report.json"
+    if old_report.is_file():
+        hist.mkdir(exist_ok=True)
+        n = len(list(hist.glob("report_*.json"))) + 1
+        os.replace(old_report, hist / f"report_{n:03d}.json")
+    write_satellite_outputs(adj, out, plots=plots)
+    report = json.loads(old_report.read_text())
+    summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.touched_blocks} bias blocks, "
+                        f"{r.iterations} iterations, {'converged' if r.converged else 'NOT converged'}"
+                        for r in reports) or "nothing to update"  # fmt: skip
+    report["timing"] = {**report.get("timing", {}), "update_s": update_s, "solve_s": batch_timing.get("solve_s"),
+                        "open_s": t_open, "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
+    report["update"] = {"summary": summary, "new_gcps": new_gcps, "steps": [r.as_dict() for r in reports],
+                        "n_updates": len(session.history)}  # fmt: skip
+    atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
+    save_session(
+        session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing
+    )
+    return report
+
+
+if __name__ == "__main__":  # pragma: no cover
+    ap = argparse.ArgumentParser(prog="blockgraph")
+    register(ap.add_subparsers())
+    a = ap.parse_args()
+    sys.exit(a.func(a))

@@ -1,0 +1,123 @@
+"""Incremental session == batch re-solve (truth: an independent batch solve of the grown problem)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blockgraph.factors.robust import RobustSchedule
+from blockgraph.graphs.observations import PointRole
+from blockgraph.solvers.adjust import SolverOptions, adjust
+from blockgraph.solvers.incremental import AdjustmentSession
+
+TIGHT = dict(compute_covariance=False, stage_ftol=1e-12)
+
+
+def _gcp_ids(block) -> list[str]:
+    return [
+        p for p, r in zip(block.points.ids, block.points.roles, strict=True) if r is PointRole.GCP
+    ]
+
+
+def _new_gcp_args(block, names, blunder_m=0.0):
+    o, pts = block.observations, block.points
+    want = set(names)
+    sel = np.array([p in want for p in o.point])
+    j = pts.index_of(list(names))
+    xyz = block.frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+    xyz[:, 0] += blunder_m
+    return dict(
+        names=list(names), points_enu=xyz, sigma_xy_m=0.5, sigma_h_m=1.0,
+        image_index=[block.image_names.index(i) for i in np.array(o.image)[sel]],
+        obs_point_names=list(np.array(o.point)[sel]),
+        uv_px=np.column_stack([o.col[sel], o.row[sel]]), sigma_px=o.sigma_px[sel],
+    )  # fmt: skip
+
+
+def _compare(session, ref, ref_problem):
+    idx = {n: j for j, n in enumerate(session.problem.point_names)}
+    order = np.array([idx[n] for n in ref.point_names])
+    r_inc = session.result(covariance=False)
+    so = session.problem.observations
+    pos = {
+        (int(i), int(j)): k
+        for k, (i, j) in enumerate(zip(so.image_index, so.point_index, strict=True))
+    }
+    ro = ref_problem.observations
+    ks = np.array([pos[(int(i), idx[ref_problem.point_names[int(j)]])]
+                   for i, j in zip(ro.image_index, ro.point_index, strict=True)])  # fmt: skip
+    d_px = np.nanmax(np.abs(r_inc.residuals_px[ks] - ref.residuals_px))
+    d_m = np.max(np.abs(session.points[order] - ref.points_enu))
+    return d_px, d_m, r_inc, ks
+
+
+@pytest.mark.parametrize(
+    "schedule", [RobustSchedule.none(), RobustSchedule.huber()], ids=["l2", "huber"]
+)
+def test_adding_gcps_matches_batch_resolve(small_block, schedule) -> None:
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:12])
+    opts = SolverOptions(robust=schedule, **TIGHT)
+    session = AdjustmentSession.start(prob, opts)
+    rep = session.add_gcps(**_new_gcp_args(small_block, gcps[12:17]))
+    assert rep.converged and rep.touched_points == 5
+    prob2, _ = small_block.problem(gcp_ids=gcps[:17])
+    ref = adjust(prob2, opts)
+    d_px, d_m, _, _ = _compare(session, ref, prob2)
+    assert d_px <= 0.01
+    assert d_m <= (1e-3 if schedule.final.loss.value == "none" else 5e-3)
+
+
+def test_blunder_gcp_is_flagged_like_batch(small_block) -> None:
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:12])
+    opts = SolverOptions(**TIGHT)  # default L2 -> Huber -> Tukey
+    session = AdjustmentSession.start(prob, opts)
+    session.add_gcps(**_new_gcp_args(small_block, [gcps[12]], blunder_m=40.0))
+    r = session.result(covariance=False)
+    q = list(session.problem.gcp.point_index).index(session.problem.point_names.index(gcps[12]))
+    assert r.gcp_outliers[q] and r.gcp_outliers.sum() == 1
+    # batch on the same data (the prior moved by the same blunder) flags the same prior
+    prob2, info2 = small_block.problem(gcp_ids=gcps[:13])
+    g = prob2.gcp
+    qq = list(info2.gcp_ids).index(gcps[12])
+    moved = g.points_enu.copy()
+    moved[qq, 0] += 40.0
+    prob2 = prob2.replace(gcp=type(g)(g.point_index, moved, g.sigma_xy_m, g.sigma_h_m))
+    ref = adjust(prob2, opts)
+    assert ref.gcp_outliers[qq] and ref.gcp_outliers.sum() == 1
+    assert not r.outliers.any() or r.outliers.sum() == ref.outliers.sum()
+
+
+def test_save_open_round_trip_then_update_again(small_block, tmp_path) -> None:
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:12])
+    opts = SolverOptions(robust=RobustSchedule.none(), **TIGHT)
+    session = AdjustmentSession.start(prob, opts)
+    session.add_gcps(**_new_gcp_args(small_block, gcps[12:14]))
+    path = session.save(tmp_path / "s.pkl")
+    again = AdjustmentSession.open(path)
+    assert again.problem.point_names == session.problem.point_names
+    np.testing.assert_array_equal(again.points, session.points)
+    np.testing.assert_array_equal(again.theta, session.theta)
+    assert [h.kind for h in again.history] == [h.kind for h in session.history]
+    assert again.history[-1].kind == "add_gcps"
+    a, b = session.result(covariance=True), again.result(covariance=True)
+    np.testing.assert_allclose(a.bias_covariance, b.bias_covariance, rtol=1e-6, atol=1e-12)
+    for s in (session, again):
+        s.add_gcps(**_new_gcp_args(small_block, gcps[14:16]))
+    np.testing.assert_allclose(again.theta, session.theta, atol=1e-6)
+    prob2, _ = small_block.problem(gcp_ids=gcps[:16])
+    d_px, d_m, _, _ = _compare(again, adjust(prob2, opts), prob2)
+    assert d_px <= 0.01 and d_m <= 1e-3
+
+
+def test_remove_gcps_matches_batch(small_block) -> None:
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:14])
+    opts = SolverOptions(robust=RobustSchedule.none(), **TIGHT)
+    session = AdjustmentSession.start(prob, opts)
+    session.remove_gcps(gcps[11:14])
+    prob2, _ = small_block.problem(gcp_ids=gcps[:11])
+    d_px, d_m, _, _ = _compare(session, adjust(prob2, opts), prob2)
+    assert d_px <= 0.01 and d_m <= 1e-3
