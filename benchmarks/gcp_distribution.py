@@ -152,7 +152,8 @@ def zone_blocks(sim: SimulatedBlock, per_zone: int, seed: int, draws: int = 1, r
         check_obs_image=tuple(np.asarray(sim.image_names, dtype=object)[o.image_index[chk]]),
         check_true_lonlath=np.column_stack([pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j]]),
         check_true_uv_px=np.column_stack([o.col_true_px[chk], o.row_true_px[chk]]),
-        options=SatelliteOptions(bias=BiasModel.AFFINE, robust=robust),
+        # An experiment measures every subset, however ill-conditioned: no sigma cut-off.
+        options=SatelliteOptions(bias=BiasModel.AFFINE, robust=robust, max_bias_sigma_px=None),
     )
     return [replace(first, zone_gcps=sel) for sel in selections]
 

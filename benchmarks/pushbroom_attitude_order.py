@@ -106,7 +106,7 @@ def main() -> None:
                 row = {"seed": seed, "gcps": set_name, "method": f"rigorous order {order}"}
                 t0 = time.perf_counter()
                 try:
-                    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=order, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=order, gcp_sigma_xy_m=0.2,
                                                                        gcp_sigma_h_m=0.3, rpc_fit=False))  # fmt: skip
                     row |= {"check_rmse_px": adj.checkpoints.rmse_px, "check_max_px": adj.checkpoints.max_px,
                             "truth_error_px": truth_error_px(adj.models, sim, ids),
@@ -120,7 +120,7 @@ def main() -> None:
                 row = {"seed": seed, "gcps": set_name, "method": f"RPC {bias.value}"}
                 t0 = time.perf_counter()
                 try:
-                    adj_s = adjust_satellite(sat, SatelliteOptions(bias=bias, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                    adj_s = adjust_satellite(sat, SatelliteOptions(bias=bias, gcp_sigma_xy_m=0.2,
                                                                    gcp_sigma_h_m=0.3), write_back_rpcs=False)  # fmt: skip
                     row |= {"check_rmse_px": adj_s.checkpoints.rmse_px, "check_max_px": adj_s.checkpoints.max_px,
                             "truth_error_px": truth_error_px(adj_s.models, sim, ids),

@@ -66,7 +66,7 @@ def main() -> None:
                           "ties": args.ties, "observations": n_obs}}  # fmt: skip
     # Rigorous
     t0 = time.perf_counter()
-    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=1, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=1, gcp_sigma_xy_m=0.2,
                                                        gcp_sigma_h_m=0.3, rpc_fit=False))  # fmt: skip
     total = time.perf_counter() - t0
     s = adj.solution
@@ -83,7 +83,7 @@ def main() -> None:
     t_fit = time.perf_counter() - t0
     sat = SatelliteBlock(rpcs, sim.block.points, o)
     t0 = time.perf_counter()
-    adj_s = adjust_satellite(sat, SatelliteOptions(image_sigma_px=0.3, gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3),
+    adj_s = adjust_satellite(sat, SatelliteOptions(gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3),
                              write_back_rpcs=False)  # fmt: skip
     total_s = time.perf_counter() - t0
     r = adj_s.result

@@ -112,7 +112,7 @@ def main() -> None:
                 row = {"seed": seed, "gcps": set_name, "method": label}
                 t0 = time.perf_counter()
                 try:
-                    adj = adjust_pushbroom(block, PushbroomOptions(attitude_order=order, image_sigma_px=0.3,
+                    adj = adjust_pushbroom(block, PushbroomOptions(attitude_order=order,
                                                                    gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3, rpc_fit=False))  # fmt: skip
                     row |= {
                         "check_rmse_px": adj.checkpoints.rmse_px,
@@ -134,7 +134,7 @@ def main() -> None:
                     }
                     t0 = time.perf_counter()
                     try:
-                        adj_s = adjust_satellite(sat, SatelliteOptions(bias=bias, scope=scope, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+                        adj_s = adjust_satellite(sat, SatelliteOptions(bias=bias, scope=scope, gcp_sigma_xy_m=0.2,
                                                                        gcp_sigma_h_m=0.3), write_back_rpcs=False)  # fmt: skip
                         row |= {
                             "check_rmse_px": adj_s.checkpoints.rmse_px,

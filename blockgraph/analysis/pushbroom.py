@@ -321,7 +321,6 @@ class PushbroomOptions:
     attitude_prior_sigma_urad: float | None = None
     robust: RobustLoss = RobustLoss.TUKEY
     tukey_threshold: float = 4.685
-    image_sigma_px: float = 1.0
     gcp_sigma_xy_m: float = DEFAULT_GCP_SIGMA_XY_M
     gcp_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M
     max_iterations: int = 50
@@ -334,7 +333,7 @@ class PushbroomOptions:
     scale_covariance: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("image_sigma_px", "gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
+        for name in ("gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InvalidInputError(f"option {name} must be positive, got {v}")
@@ -612,9 +611,16 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
 
 
 def write_pushbroom_outputs(
-    adj: PushbroomAdjustment, out_dir: str | Path, *, plots: bool = True
+    adj: PushbroomAdjustment,
+    out_dir: str | Path,
+    *,
+    plots: bool = True,
+    input_options: dict[str, Any] | None = None,
 ) -> Path:
-    """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically."""
+    """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically.
+
+    ``input_options`` (e.g. the reader's default image sigma) are recorded under ``options``.
+    """
     from blockgraph.io import write_rpc_txt
     from blockgraph.io.outputs import staged_output, write_json
     from blockgraph.io.tables import atomic_write_text
@@ -626,6 +632,7 @@ def write_pushbroom_outputs(
     roles = dict(zip(pts.ids, pts.roles, strict=True))
     with staged_output(out) as stage:
         report = report_dict(adj)
+        report["options"].update(input_options or {})
         # residuals.csv: every observation (solve and check), surveyed or adjusted coordinates.
         pid = {p: q for q, p in enumerate(sol.point_names)}
         lonlath = np.empty((len(o), 3))

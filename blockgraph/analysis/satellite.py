@@ -24,7 +24,7 @@ from blockgraph.analysis.accuracy import (
     relabel,
     summarise,
 )
-from blockgraph.errors import InvalidInputError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.observations import PointRole
@@ -66,6 +66,10 @@ class SatelliteOptions:
     bias_prior_sigma_px: float | None = None
     max_iterations: int = 50
     gcp_ids: tuple[str, ...] | None = None
+    #: a bias parameter whose posterior sigma exceeds this is practically undetermined (the
+    #: block is ill-conditioned, e.g. a poly2 from as many GCPs as parameters): the adjustment
+    #: stops with UnderconstrainedError naming it. None disables the check.
+    max_bias_sigma_px: float | None = 50.0
 
     def __post_init__(self) -> None:
         for name in ("gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
@@ -85,6 +89,7 @@ class SatelliteOptions:
             "gcp_sigma_h_m": self.gcp_sigma_h_m,
             "bias_prior_sigma_px": self.bias_prior_sigma_px,
             "max_iterations": self.max_iterations,
+            "max_bias_sigma_px": self.max_bias_sigma_px,
         }
 
     def solver_options(self) -> SolverOptions:
@@ -97,6 +102,31 @@ class SatelliteOptions:
             robust=schedule,
             lm=LMOptions(max_iterations=self.max_iterations),
             bias_prior_sigma_px=self.bias_prior_sigma_px,
+        )
+
+
+def _check_practically_determined(result: AdjustmentResult, opts: SatelliteOptions) -> None:
+    if result.redundancy < 0:
+        raise UnderconstrainedError(
+            f"fewer observations than unknowns (redundancy {result.redundancy}): add GCPs or tie points, "
+            "use a simpler bias model or a bias prior (--bias-prior-sigma)"
+        )
+    if opts.max_bias_sigma_px is None:
+        return
+    loose = [
+        (f"{b.group}.{n}", float(sg))
+        for b in result.bias
+        for n, sg in zip(b.names, b.sigmas, strict=True)
+        if not sg <= opts.max_bias_sigma_px
+    ]
+    if loose:
+        listed = ", ".join(f"{n} (sigma {sg:.3g} px)" for n, sg in loose[:12])
+        raise UnderconstrainedError(
+            f"{len(loose)} bias parameter(s) are practically undetermined, posterior sigma above "
+            f"{opts.max_bias_sigma_px:g} px: {listed}. The block is ill-conditioned for the "
+            f"{opts.bias.value} model: add GCPs (spread over the images), use a simpler bias model, "
+            "or add a weak bias prior (--bias-prior-sigma).",
+            free=[n for n, _ in loose],
         )
 
 
@@ -185,6 +215,7 @@ def adjust_satellite(
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
     result = adjust(problem, opts.solver_options(), callback=callback)
+    _check_practically_determined(result, opts)
     t_solve = time.perf_counter() - t1
     models = corrected_models(block, info, result)
     pts = block.points

@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         attitude_order=args.attitude_order, position=args.position, look_scale=args.look_scale,
         position_prior_sigma_m=args.position_prior_sigma, look_scale_prior_sigma_ppm=args.look_scale_prior_sigma,
         attitude_prior_sigma_urad=args.attitude_prior_sigma, robust=RobustLoss.parse(args.robust),
-        tukey_threshold=args.tukey_threshold, image_sigma_px=args.image_sigma,
+        tukey_threshold=args.tukey_threshold,
         gcp_sigma_xy_m=args.gcp_sigma_xy, gcp_sigma_h_m=args.gcp_sigma_h,
         max_iterations=args.max_iterations, gcp_ids=tuple(args.gcps) if args.gcps else None,
         rpc_fit=not args.no_rpc, rpc_n_xy=args.rpc_grid[0], rpc_n_h=args.rpc_grid[1],
@@ -121,7 +121,9 @@ def run(args: argparse.Namespace) -> int:
         say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
 
     adj = adjust_pushbroom(block, options, callback=None if args.quiet else progress)
-    out = write_pushbroom_outputs(adj, args.out, plots=not args.no_plots)
+    out = write_pushbroom_outputs(
+        adj, args.out, plots=not args.no_plots, input_options={"image_sigma_px": args.image_sigma}
+    )
     s, c, g = adj.solution, adj.checkpoints, adj.gcps
     print(f"termination {s.termination.value} after {s.iterations} iterations; cost {s.initial_cost:.6g} -> {s.final_cost:.6g}")  # fmt: skip
     for e in s.estimates:

@@ -69,3 +69,38 @@ def test_virtual_strip_matches_scene_scope_with_fewer_parameters(sim) -> None:
     for s in strip.info.strip_shifts:
         for p in s.pairs:
             assert p.max_dev_px < 0.05  # adjacent scenes' RPCs agree on their overlap
+
+
+def test_ill_conditioned_poly2_is_diagnosed_not_returned() -> None:
+    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.simulation.satellite import Kompsat3aSpec, simulate_kompsat3a_block
+
+    sim = simulate_kompsat3a_block(
+        Kompsat3aSpec(observations=ObservationSpec(n_gcp=30, n_check=50, n_tie=0)), seed=0
+    )
+    block = SatelliteBlock(
+        sim.rpcs,
+        sim.points.delivered(),
+        sim.observations.delivered(sim.image_names, list(sim.points.ids)),
+    )
+    gcps = tuple(
+        p for p, r in zip(block.points.ids, block.points.roles, strict=True) if r.value == "gcp"
+    )
+    # 6 GCPs for the 12 poly2 parameters: exactly determined, sigmas of hundreds of px.
+    with pytest.raises(UnderconstrainedError, match="practically undetermined") as info:
+        adjust_satellite(
+            block, SatelliteOptions(bias=BiasModel.POLY2, gcp_ids=gcps[:6]), write_back_rpcs=False
+        )
+    assert info.value.free and all(n.startswith("k3a.") for n in info.value.free)
+    # Enough GCPs: determined, and the same model is accurate.
+    ok = adjust_satellite(
+        block, SatelliteOptions(bias=BiasModel.POLY2, gcp_ids=gcps), write_back_rpcs=False
+    )
+    assert ok.checkpoints.rmse_px < 2.0
+    # The affine from 6 GCPs is fine.
+    assert (
+        adjust_satellite(
+            block, SatelliteOptions(bias=BiasModel.AFFINE, gcp_ids=gcps[:6]), write_back_rpcs=False
+        ).checkpoints.rmse_px
+        < 2.5
+    )

@@ -83,7 +83,7 @@ def run_real(
     vec[: 3 * (order + 1)] = pert.ravel() * 1e-6
     perturbed = model.with_correction(base.with_vector(vec))
     block = PushbroomBlock((perturbed,), pts, obs)
-    adj = adjust_pushbroom(block, PushbroomOptions(attitude_order=order, image_sigma_px=image_sigma_px,
+    adj = adjust_pushbroom(block, PushbroomOptions(attitude_order=order,
                                                    gcp_sigma_xy_m=0.01, gcp_sigma_h_m=0.01))  # fmt: skip
     est = adj.solution.estimates[0]
     return RealRun(

@@ -38,9 +38,7 @@ def triplet_run():
     truth, theta = _truth(nominal, rng, order=1)
     sim = simulate(nominal, truth, rng, gcp_uv=grid_uv(nominal[1], 3, 3, 0.15),
                    check_uv=grid_uv(nominal[1], 10, 10, 0.2), n_ties=400, reference=1)  # fmt: skip
-    opts = PushbroomOptions(
-        attitude_order=1, image_sigma_px=0.3, gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3
-    )
+    opts = PushbroomOptions(attitude_order=1, gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3)
     return sim, theta, adjust_pushbroom(sim.block, opts)
 
 
@@ -83,7 +81,7 @@ def test_four_corner_gcps_give_subpixel_checks(strip: PushbroomModel) -> None:
     )
     # 8 GCP observations for 6 parameters: sigma0 from 2 degrees of freedom is too noisy to
     # scale the covariance, so the test uses the a-priori sigmas.
-    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=1, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=1, gcp_sigma_xy_m=0.2,
                                                        gcp_sigma_h_m=0.3, scale_covariance=False))  # fmt: skip
     assert adj.solution.converged and adj.gcps.count == 4
     assert adj.initial_checkpoints.rmse_px > 5.0
@@ -138,9 +136,7 @@ def test_blunders_are_flagged_and_do_not_bias(strip: PushbroomModel) -> None:
     from dataclasses import replace
 
     block = replace(sim.block, observations=replace(o, col=col))
-    adj = adjust_pushbroom(
-        block, PushbroomOptions(attitude_order=0, image_sigma_px=0.3, rpc_fit=False)
-    )
+    adj = adjust_pushbroom(block, PushbroomOptions(attitude_order=0, rpc_fit=False))
     flagged = {o.point[adj.info.obs_index[k]] for k in np.flatnonzero(adj.solution.outliers)}
     assert flagged == {o.point[2], o.point[7]}
     est = adj.solution.estimates[0]
@@ -155,7 +151,7 @@ def test_look_angle_scale_and_position_bias_recovered(strip: PushbroomModel) -> 
     v[-1] = 150e-6  # look-angle scale 150 ppm
     sim = simulate([strip], [strip.with_correction(base.with_vector(v))], rng,
                    gcp_uv=grid_uv(strip, 4, 6), check_uv=grid_uv(strip, 5, 10, 0.1))  # fmt: skip
-    opts = PushbroomOptions(attitude_order=0, look_scale=True, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+    opts = PushbroomOptions(attitude_order=0, look_scale=True, gcp_sigma_xy_m=0.2,
                             gcp_sigma_h_m=0.3, rpc_fit=False)  # fmt: skip
     est = adjust_pushbroom(sim.block, opts).solution.estimates[0]
     truth = np.array([20.0, -10.0, 30.0, 150.0])
@@ -164,7 +160,7 @@ def test_look_angle_scale_and_position_bias_recovered(strip: PushbroomModel) -> 
     # A position bias is nearly confounded with the attitude on one image: with the ephemeris
     # accuracy as a prior the adjustment stays determined and the attitude still recovers.
     opts = PushbroomOptions(attitude_order=0, position=True, position_prior_sigma_m=5.0, look_scale=True,
-                            image_sigma_px=0.3, gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3, rpc_fit=False)  # fmt: skip
+                            gcp_sigma_xy_m=0.2, gcp_sigma_h_m=0.3, rpc_fit=False)  # fmt: skip
     adj = adjust_pushbroom(sim.block, opts)
     est = adj.solution.estimates[0]
     assert adj.solution.converged and np.all(est.sigmas[3:6] < 5.0)
@@ -194,7 +190,7 @@ def test_scenes_of_one_strip_share_one_attitude_law() -> None:
     groups = {m.name: "pass" for m in scenes}
     sim = simulate(scenes, truth, rng, gcp_uv=(np.tile(c, 3), np.repeat(r, 2)), check_uv=grid_uv(strip, 4, 12, 0.05),
                    reference_model=strip.with_correction(corr), groups=groups)  # fmt: skip
-    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=2, image_sigma_px=0.3, gcp_sigma_xy_m=0.2,
+    adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=2, gcp_sigma_xy_m=0.2,
                                                        gcp_sigma_h_m=0.3, rpc_fit=False, scale_covariance=False))  # fmt: skip
     (est,) = adj.solution.estimates
     assert est.images == tuple(m.name for m in scenes)
