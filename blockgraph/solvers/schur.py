@@ -12,14 +12,15 @@ once), leaving the reduced camera system over the bias parameters only::
 
     S = H_bb - E H_pp⁻¹ Eᵀ,   S δb = -g_b + E H_pp⁻¹ g_p,   δp_j = -H_pp_j⁻¹ (g_p_j + E_jᵀ δb)
 
-Everything is linear in the number of observations: accumulations are ``np.bincount`` over index
-arrays computed once (:class:`SchurStructure`). ``E`` is kept as one dense ``(p, 3)`` block per
-distinct (parameter block, point) pair ``u``; the elimination forms ``T_u = E_u H_pp_j⁻¹`` and, for
-every pair ``(u, v)`` of such blocks on the same point, ``T_u E_vᵀ`` — Σ_j m_j² small products
-(m_j = blocks seeing point j, 2–5 for satellite tie points) — summed into ``S`` by one
-``np.add.reduceat`` over pairs pre-sorted by block pair. ``S`` is dense (nb × nb: a few hundred to
-a few thousand) and is solved by Cholesky in numpy, or handed to GTSAM as ``HessianFactor``\\ s
-(``ReducedBackend.GTSAM``). Blocks of different dimensions are zero-padded to the largest.
+Everything is linear in the number of observations: point accumulations are ``np.bincount`` over
+index arrays computed once (:class:`SchurStructure`), ``H_bb`` one BLAS product per block. ``E`` is
+kept as one dense ``(p, 3)`` block per distinct (parameter block, point) pair ``u``; the
+elimination forms ``T_u = E_u H_pp_j⁻¹`` and, for every pair ``u <= v`` of such blocks on the same
+point, ``T_u E_vᵀ`` — about Σ_j m_j²/2 small products (m_j = blocks seeing point j, 2–5 for
+satellite tie points) — as one ``tensordot`` per coupled block pair over its pre-sorted pairs
+(mirrored for ``v < u``). ``S`` is dense (nb × nb: a few hundred to a few thousand) and is solved
+by Cholesky in numpy, or handed to GTSAM as ``HessianFactor``\\ s (``ReducedBackend.GTSAM``).
+Blocks of different dimensions are zero-padded to the largest.
 
 Levenberg–Marquardt damping is Marquardt's ``H + λ·diag(H)`` applied to every variable before the
 elimination.
