@@ -220,10 +220,11 @@ def test_ventoux_relative_compensation_removes_the_real_bias(ventoux) -> None:
     assert 4.3 <= abs(across) <= 5.3  # measured 4.80 px
     assert abs(rel[0]) > 3 * abs(rel[1])
     assert abs(float(rel @ d)) < 0.2  # the along-epipolar part is the prior's choice: ~0
-    # The datum choice does not leak into the relative bias.
-    assert _relative_shift(_adjust(block, BiasModel.SHIFT, prior_px=100.0), 1) == pytest.approx(
-        rel, abs=0.05
-    )
+    # The datum choice does not leak into the measurable (across-epipolar) relative bias. The
+    # along-epipolar part is a datum direction: a 100 px prior leaves it to the RPCs' weak
+    # height information, so it may move (measured 0.21 px), the across part may not (0.001 px).
+    rel100 = _relative_shift(_adjust(block, BiasModel.SHIFT, prior_px=100.0), 1)
+    assert float((rel100 - rel) @ np.array([-d[1], d[0]])) == pytest.approx(0.0, abs=0.05)
     affine = _adjust(block, BiasModel.AFFINE)
     assert _rms_after(affine) <= 0.3  # measured 0.164 px: the crop is 1 % of the scene's width
 
