@@ -1,0 +1,285 @@
+"""Joint satellite + UAV graph (issue 6): UAV-derived control for the satellite bias.
+
+Scenario (simulated, known truth): a ZY-3-like block (2 triplet scenes per pass: 6 RPC images,
+affine bias, a few GCPs far apart: ``--sat-gcps``) and a UAV survey over a 1 km patch of it: a
+grid of nadir frame cameras at 300 m (4000 × 3000 px, f = 3000 px, ~10 cm GSD) with RTK-grade
+GPS (5 cm / 10 cm) and three UAV GCPs (2 cm / 5 cm), observing ``--patch-points`` ground points
+that the satellite images see too (true projections through the TRUE sensor models + 0.3 px
+noise, like the simulator's other observations). Satellite check points: the simulator's.
+
+Cases, satellite check RMSE (px, measured − projection of the surveyed check point through the
+adjusted model) and the mean sigma of the shift parameters (px):
+
+* no UAV: the satellite block with its own GCPs only;
+* UAV points exported as fixed GCPs: UAV-only solve, its points as satellite priors of 1 mm;
+* marginal priors: the same with the UAV's marginal sigmas (the two-step shortcut);
+* joint: ONE linear system per Gauss–Newton iteration (:func:`blockgraph.graphs.joint_block.solve_joint`).
+
+All satellite solves are L2 with a weak 5 px prior on every bias parameter (the block without the
+UAV is otherwise not determined for an affine bias with few GCPs).
+
+Run: ``python benchmarks/joint_block.py``; writes ``benchmarks/results/joint_block.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blockgraph.factors.bias_prior import BiasPrior
+from blockgraph.factors.frame import intrinsics_vector, project_points
+from blockgraph.factors.ground_prior import GroundPrior
+from blockgraph.factors.robust import RobustSchedule
+from blockgraph.factors.rpc_reprojection import RpcReprojection
+from blockgraph.graphs.frame_block import FrameBlock
+from blockgraph.graphs.joint_block import JointBlock, marginal_point_priors, solve_joint
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.graphs.satellite_block import SatelliteBlock
+from blockgraph.sensors.frame import FrameIntrinsics
+from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+from blockgraph.solvers.adjust import SolverOptions, adjust
+
+RESULTS = Path(__file__).resolve().parent / "results"
+BIAS_PRIOR_PX = 5.0
+#: UAV grades: GPS sigma (horizontal, vertical) and whether the UAV has its own 3 GCPs
+GRADES = {"rtk": ((0.05, 0.1), True), "consumer": ((3.0, 5.0), False)}
+
+
+def build(seed: int, n_patch: int, n_sat_gcps: int, gps_sigma_m: tuple[float, float] = (0.05, 0.1), with_gcps: bool = True) -> dict[str, Any]:  # fmt: skip
+    rng = np.random.default_rng(seed)
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=40, n_check=60, n_tie=500)
+    )
+    sim = simulate_zy3_block(spec, seed=seed)
+    pts0 = sim.points.delivered()
+    obs0 = sim.observations.delivered(sim.image_names, list(sim.points.ids))
+    frame = SatelliteBlock(sim.rpcs, pts0, obs0).frame
+    # the patch: n_patch true ground points in 1 km around a point seen by all six images
+    counts = np.bincount(sim.observations.point_index, minlength=sim.points.size)
+    j0 = int(np.flatnonzero(counts == counts.max())[0])
+    c0 = frame.enu_from_geodetic(sim.points.lon_deg[j0], sim.points.lat_deg[j0], sim.points.h_m[j0])
+    en = c0[:2] + rng.uniform(-500, 500, size=(n_patch, 2))
+    lon, lat, _ = frame.geodetic_from_enu(np.column_stack([en, np.zeros(n_patch)]))
+    for _ in range(3):  # put the points on the terrain (ENU up differs from h slightly)
+        h = sim.terrain.height_at(lon, lat)
+        xyz = frame.enu_from_geodetic(lon, lat, h)
+        xyz[:, :2] = en
+        lon, lat, _ = frame.geodetic_from_enu(xyz)
+    h = sim.terrain.height_at(lon, lat)
+    true_enu = frame.enu_from_geodetic(lon, lat, h)
+    names = [f"uav_{q:03d}" for q in range(n_patch)]
+    # satellite observations of the patch points: true sensor model + 0.3 px
+    img, pid, col, row = [], [], [], []
+    for s in sim.scenes:
+        c, r = s.true_model.image_from_ground(lon, lat, h)
+        e = s.rpc.extent()
+        ok = (
+            np.isfinite(c)
+            & (c > e.col_min + 5)
+            & (c < e.col_max - 5)
+            & (r > e.row_min + 5)
+            & (r < e.row_max - 5)
+        )
+        for q in np.flatnonzero(ok):
+            img.append(s.name)
+            pid.append(names[q])
+            col.append(c[q] + rng.normal(0, 0.3))
+            row.append(r[q] + rng.normal(0, 0.3))
+    obs = ImageObservations.concatenate([obs0, ImageObservations(tuple(img), tuple(pid), np.array(col), np.array(row), np.ones(len(img)))])  # fmt: skip
+    # keep n_sat_gcps satellite GCPs (spread: farthest-point order), the others are dropped
+    gj = np.flatnonzero(pts0.role_mask(PointRole.GCP))
+    gxyz = frame.enu_from_geodetic(pts0.lon_deg[gj], pts0.lat_deg[gj], pts0.h_m[gj])
+    pick = [int(np.argmax(np.linalg.norm(gxyz[:, :2] - c0[:2], axis=1)))]
+    while len(pick) < n_sat_gcps:
+        d = np.min(np.linalg.norm(gxyz[:, None, :2] - gxyz[None, pick, :2], axis=2), axis=1)
+        pick.append(int(np.argmax(d)))
+    keep_gcp = {pts0.ids[gj[q]] for q in pick}
+    nan = np.full(n_patch, np.nan)
+    pts = GroundPoints(pts0.ids + tuple(names), pts0.roles + (PointRole.TIE,) * n_patch,
+                       np.concatenate([pts0.lon_deg, nan]), np.concatenate([pts0.lat_deg, nan]),
+                       np.concatenate([pts0.h_m, nan]), np.concatenate([pts0.sigma_xy_m, nan]),
+                       np.concatenate([pts0.sigma_h_m, nan]))  # fmt: skip
+    block = SatelliteBlock(sim.rpcs, pts, obs)
+    prob, info = block.problem(gcp_ids=sorted(keep_gcp))
+    prob = prob.replace(bias_prior=BiasPrior.weak(prob.block_dims, BIAS_PRIOR_PX))
+    # the UAV block over the patch, in the satellite frame; its points = the problem's points
+    cam = FrameIntrinsics(4000, 3000, 3000.0, 3000.0, 1999.5, 1499.5)
+    gx, gy = np.meshgrid(np.arange(-375, 376, 150.0), np.arange(-375, 376, 150.0))
+    centres = np.column_stack(
+        [
+            c0[0] + gx.ravel(),
+            c0[1] + gy.ravel(),
+            np.full(gx.size, np.median(true_enu[:, 2]) + 300.0),
+        ]
+    )
+    n_i = centres.shape[0]
+    rot = np.repeat(np.diag([1.0, -1.0, -1.0])[None], n_i, axis=0)
+    jmap = {n: j for j, n in enumerate(prob.point_names)}
+    jp = np.array([jmap[n] for n in names])
+    k_img, k_pt, k_uv = [], [], []
+    qv = intrinsics_vector(cam)
+    for i in range(n_i):
+        uv, z = project_points(np.repeat(rot[i][None], n_patch, 0), np.repeat(centres[i][None], n_patch, 0),
+                               true_enu, np.repeat(qv[None], n_patch, 0))  # fmt: skip
+        ok = (z > 0) & (uv[:, 0] > 0) & (uv[:, 0] < 3999) & (uv[:, 1] > 0) & (uv[:, 1] < 2999)
+        for q in np.flatnonzero(ok):
+            k_img.append(i)
+            k_pt.append(jp[q])
+            k_uv.append(uv[q] + rng.normal(0, 0.5, 2))
+    n_j = prob.n_points
+    roles = [PointRole.TIE] * n_j
+    control = np.full((n_j, 3), np.nan)
+    uav_gcps = jp[np.argsort(np.linalg.norm(true_enu[:, :2] - c0[:2] - [300, 300], axis=1))[:1].tolist()
+                  + np.argsort(np.linalg.norm(true_enu[:, :2] - c0[:2] - [-300, 200], axis=1))[:1].tolist()
+                  + np.argsort(np.linalg.norm(true_enu[:, :2] - c0[:2] - [100, -350], axis=1))[:1].tolist()]  # fmt: skip
+    for j in uav_gcps if with_gcps else []:
+        roles[j] = PointRole.GCP
+        control[j] = true_enu[list(jp).index(j)] + rng.normal(0, [0.02, 0.02, 0.05])
+    p_init = prob.points_enu0.copy()
+    p_init[jp] = true_enu + rng.normal(0, 0.5, true_enu.shape)
+    uav = FrameBlock(
+        frame=prob.frame, image_names=tuple(f"uav_img_{i:02d}" for i in range(n_i)), cameras=(cam,),
+        camera_index=np.zeros(n_i, np.int64), world_from_cam_rotation=rot,
+        centre_enu=centres + rng.normal(0, 0.5, centres.shape), point_names=prob.point_names,
+        point_roles=tuple(roles), points_enu=p_init, control_enu=control,
+        control_sigma_h_m=np.full(n_j, 0.02), control_sigma_v_m=np.full(n_j, 0.05),
+        obs_image=np.array(k_img), obs_point=np.array(k_pt), obs_uv_px=np.array(k_uv),
+        obs_sigma_px=np.full(len(k_img), 0.5), gps_enu=centres + rng.normal(0, [gps_sigma_m[0], gps_sigma_m[0], gps_sigma_m[1]], centres.shape),
+        gps_sigma_h_m=np.full(n_i, gps_sigma_m[0]), gps_sigma_v_m=np.full(n_i, gps_sigma_m[1]),
+    )  # fmt: skip
+    return {"sim": sim, "block": block, "info": info, "problem": prob, "uav": uav, "patch": jp,
+            "true_patch_enu": true_enu, "n_uav_obs": len(k_img)}  # fmt: skip
+
+
+def check_rmse(d: dict[str, Any], theta: np.ndarray) -> float:
+    """Radial RMSE (px) of the check observations: measured − (RPC(surveyed) + bias(theta))."""
+    block, prob = d["block"], d["problem"]
+    o, pts = block.observations, block.points
+    chk = np.array([pts.roles[int(pts.index_of([p])[0])] is PointRole.CHECK for p in o.point])
+    ks = np.flatnonzero(chk)
+    names = sorted({o.point[k] for k in ks})
+    loc = {n: q for q, n in enumerate(names)}
+    j = pts.index_of(names)
+    xyz = block.frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+    ro = prob.observations
+    img = {im.name: q for q, im in enumerate(ro.images)}
+    chk_obs = RpcReprojection(ro.frame, ro.images, ro.groups, np.array([img[o.image[k]] for k in ks]),
+                              np.array([loc[o.point[k]] for k in ks]), np.column_stack([o.col[ks], o.row[ks]]),
+                              o.sigma_px[ks])  # fmt: skip
+    off = np.concatenate([[0], np.cumsum(prob.block_dims)]).astype(int)
+    r = chk_obs.residual_px(xyz, [theta[off[g] : off[g + 1]] for g in range(len(prob.block_dims))])
+    return float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+
+
+def _with_priors(prob: Any, extra: GroundPrior) -> Any:
+    g = prob.gcp
+    if g is None or not g.size:
+        return prob.replace(gcp=extra)
+    return prob.replace(gcp=GroundPrior(np.concatenate([g.point_index, extra.point_index]),
+                                        np.concatenate([g.points_enu, extra.points_enu]),
+                                        np.concatenate([g.sigma_xy_m, extra.sigma_xy_m]),
+                                        np.concatenate([g.sigma_h_m, extra.sigma_h_m])))  # fmt: skip
+
+
+def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk") -> dict[str, Any]:
+    t0 = time.perf_counter()
+    d = build(seed, n_patch, n_sat_gcps, *GRADES[grade])
+    prob, uav, jp = d["problem"], d["uav"], d["patch"]
+    # a-priori covariances (sigma0 = 1) everywhere, as the joint graph's marginals
+    opts = SolverOptions(robust=RobustSchedule.none(), scale_covariance=False)
+    shift = [q for q, n in enumerate(prob.param_names) if n.endswith(("a0", "b0"))]
+    rows: list[dict[str, Any]] = []
+
+    def add(case: str, theta: np.ndarray, cov: np.ndarray, t: float) -> None:
+        sig = np.sqrt(np.diag(cov))[shift] if cov.size else np.full(len(shift), np.nan)
+        rows.append({"case": case, "check_rmse_px": check_rmse(d, theta), "mean_shift_sigma_px": float(np.mean(sig)), "time_s": t})  # fmt: skip
+        print(f"{case:40s} check RMSE {rows[-1]['check_rmse_px']:.3f} px, shift sigma {rows[-1]['mean_shift_sigma_px']:.3f} px", flush=True)  # fmt: skip
+
+    t = time.perf_counter()
+    r = adjust(prob, opts)
+    add(
+        "no UAV (satellite GCPs only)",
+        np.concatenate(r.thetas),
+        r.bias_covariance,
+        time.perf_counter() - t,
+    )
+    for case, fixed in (
+        ("UAV points exported as fixed GCPs (1 mm)", 1e-3),
+        ("UAV marginal priors (two-step)", None),
+    ):
+        t = time.perf_counter()
+        pri = marginal_point_priors(uav, jp, fixed_sigma_m=fixed)
+        r = adjust(_with_priors(prob, pri), opts)
+        add(case, np.concatenate(r.thetas), r.bias_covariance, time.perf_counter() - t)
+    t = time.perf_counter()
+    jb = JointBlock(prob, uav)
+    jr = solve_joint(jb)
+    add("joint graph (one linear system)", jr.theta, jr.bias_covariance, time.perf_counter() - t)
+    seen = jb.shared_points
+    true = {int(j): d["true_patch_enu"][q] for q, j in enumerate(jp)}
+    err = np.linalg.norm(jr.points_enu[seen] - np.array([true[int(j)] for j in seen]), axis=1)
+    return {
+        "benchmark": "joint_block",
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "scenario": {
+            "satellite_images": len(d["sim"].scenes),
+            "satellite_gcps": n_sat_gcps,
+            "patch_points": n_patch,
+            "uav_images": uav.n_images,
+            "uav_observations": d["n_uav_obs"],
+            "bias_prior_px": BIAS_PRIOR_PX,
+            "uav_grade": grade,
+            "uav_gps_sigma_m": GRADES[grade][0],
+            "uav_gcps": GRADES[grade][1],
+            "seed": seed,
+        },  # fmt: skip
+        "cases": rows,
+        "joint": {
+            "iterations": jr.iterations,
+            "converged": jr.converged,
+            "shared_points": int(seen.size),
+            "patch_point_rmse_vs_truth_m": float(np.sqrt(np.mean(err**2))),
+        },  # fmt: skip
+        "total_s": time.perf_counter() - t0,
+    }
+
+
+def markdown(res: dict[str, Any]) -> str:
+    s = res["scenario"]
+    lines = [f"Joint satellite + UAV ({s['uav_grade']} UAV: GPS {s['uav_gps_sigma_m'][0]} / {s['uav_gps_sigma_m'][1]} m, UAV GCPs {s['uav_gcps']}): {s['satellite_images']} RPC images ({s['satellite_gcps']} satellite GCPs, "
+             f"weak {s['bias_prior_px']:.0f} px bias prior), UAV {s['uav_images']} images over {s['patch_points']} shared points",
+             "", "| case | satellite check RMSE (px) | mean shift sigma (px) |", "|---|---:|---:|"]  # fmt: skip
+    for r in res["cases"]:
+        lines.append(f"| {r['case']} | {r['check_rmse_px']:.3f} | {r['mean_shift_sigma_px']:.3f} |")
+    j = res["joint"]
+    lines.append("")
+    lines.append(f"joint: {j['iterations']} Gauss-Newton iterations, converged {j['converged']}; "
+                 f"{j['shared_points']} UAV-observed shared points vs truth {j['patch_point_rmse_vs_truth_m']:.3f} m RMS")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--patch-points", type=int, default=120)
+    ap.add_argument("--sat-gcps", type=int, default=2)
+    a = ap.parse_args(argv)
+    res = {grade: run(a.seed, a.patch_points, a.sat_gcps, grade) for grade in GRADES}
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "joint_block.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    md = "\n".join(markdown(r) for r in res.values())
+    (RESULTS / "joint_block.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
