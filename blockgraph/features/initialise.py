@@ -257,8 +257,14 @@ def reconstruct(
     cameras: list[FrameIntrinsics],
     pair_stats: list[tuple[int, int, int]],
     min_inliers: int = 20,
+    min_pnp_inliers: int = 10,
 ) -> IncrementalModel:
-    """Incremental reconstruction from ``tracks``; raises if no initial pair works."""
+    """Incremental reconstruction from ``tracks``; raises if no initial pair works.
+
+    ``min_inliers``: triangulated points needed for the two-view start; ``min_pnp_inliers``:
+    RANSAC inliers needed to resect a further image (low, because the bundle adjustment after each
+    step and the final robust adjustment check it; on the Lund walk-around 20 left 14 of 29
+    images unregistered, 8 left 5)."""
     n = len(cameras)
     if not pair_stats:
         raise UnderconstrainedError("no image pair has enough verified matches", ["tie points"])
@@ -307,7 +313,7 @@ def reconstruct(
             if i not in registered and i not in failed
         ]
         cnt, i = max(cand)
-        if cnt < min_inliers:
+        if cnt < min_pnp_inliers:
             break
         k = np.flatnonzero((tracks.image == i) & has3d)
         obj = xyz[tracks.track[k]]
@@ -321,7 +327,7 @@ def reconstruct(
             confidence=0.999,
             iterationsCount=2000,
         )
-        if not ok or inl is None or len(inl) < min_inliers:
+        if not ok or inl is None or len(inl) < min_pnp_inliers:
             failed.add(i)
             continue
         failed.clear()  # the model grew: images that failed may now see enough points
