@@ -78,6 +78,10 @@ CURV_FLOOR = 0.1
 EXACT_MIN_RATIO = 0.5
 EXACT_AFTER = 2  # iterations with the clamped curvature before the exact one (far from the optimum it may lead into another Tukey basin)
 EXACT_POINTS = True  # exact curvature in the per-point Newton blocks (clamped where not PD)
+RELIN_M = 0.5  # a row is re-evaluated exactly when its point moved more than this (m) ...
+RELIN_PX = 0.5  # ... or its bias parameters more than this (px) since its linearisation
+PHASE_TOL_PX = 1e-2  # bias step ending an intermediate phase of the new factors' schedule
+PHASE_ITERATIONS = 4  # at most this many iterations per intermediate phase
 RELIN_STEP = np.inf  # whitened point step above which a track's frozen Hessian is refreshed
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
@@ -275,11 +279,102 @@ class AdjustmentSession:
                 raise InvalidInputError("AdjustmentSession needs one bias model for all groups")
         return fams
 
+    # ------------------------------------------------------------------ cached RPC linearisation
+    def _set_cache(self, rpc: LinearizedFamily, ks: I64) -> None:
+        """Store the exact RPC linearisation of rows ``ks`` (residual, Jacobians, linearisation point)."""
+        o = self.problem.observations
+        k_all = o.size
+        off = self.layout.offsets
+        p = int(max(self.problem.block_dims)) if self.problem.block_dims else 0
+        if not hasattr(self, "_c_r") or self._c_r.shape[0] != k_all:
+            grow = k_all - (self._c_r.shape[0] if hasattr(self, "_c_r") else 0)
+            z = np.zeros
+            if hasattr(self, "_c_r") and grow > 0:
+                self._c_r = np.concatenate([self._c_r, z((grow, 2))])
+                self._c_jb = np.concatenate([self._c_jb, z((grow, 2, p))])
+                self._c_jp = np.concatenate([self._c_jp, z((grow, 2, 3))])
+                self._c_ok = np.concatenate([self._c_ok, np.ones(grow, dtype=bool)])
+                self._c_th = np.concatenate([self._c_th, z((grow, p))])
+                self._c_p = np.concatenate([self._c_p, z((grow, 3))])
+            else:
+                self._c_r, self._c_jb, self._c_jp = (
+                    z((k_all, 2)),
+                    z((k_all, 2, p)),
+                    z((k_all, 2, 3)),
+                )
+                self._c_ok = np.ones(k_all, dtype=bool)
+                self._c_th, self._c_p = z((k_all, p)), z((k_all, 3))
+        rows_b = off[o.group_index[ks]][:, None] + np.arange(p)[None, :]
+        self._c_r[ks] = rpc.residual
+        self._c_jb[ks] = rpc.jac_block
+        self._c_jp[ks] = rpc.jac_point
+        self._c_ok[ks] = True if rpc.valid is None else rpc.valid
+        self._c_th[ks] = self.theta[rows_b]
+        self._c_p[ks] = self.points[o.point_index[ks]]
+
+    def _exact_rows(self, ks: I64) -> LinearizedFamily:
+        """Exact RPC linearisation of observation rows ``ks`` at the current estimate."""
+        o = self.problem.observations
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], o.point_index[ks],
+                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+        return sub.linearize(self.points, self._thetas(self.theta))[0]
+
+    def _cached_families(self) -> tuple[list[LinearizedFamily], int]:
+        """All families at the current estimate: RPC rows predicted linearly from their cached
+        linearisation (exact to the RPC's curvature), re-evaluated exactly where the estimate moved
+        more than ``RELIN_M`` / ``RELIN_PX`` from it; GCP and bias priors (linear) exactly.
+        Returns the families and the number of RPC rows re-evaluated."""
+        o = self.problem.observations
+        off = self.layout.offsets
+        p = self._c_jb.shape[2]
+        rows_b = off[o.group_index][:, None] + np.arange(p)[None, :]
+        dth = self.theta[rows_b] - self._c_th
+        dp = self.points[o.point_index] - self._c_p
+        moved = np.flatnonzero(
+            (np.abs(dp).max(axis=1) > RELIN_M) | (np.abs(dth).max(axis=1) > RELIN_PX)
+        )
+        if moved.size:
+            self._set_cache(self._exact_rows(moved), moved)
+            dth[moved] = 0.0
+            dp[moved] = 0.0
+        r = (
+            self._c_r
+            + np.einsum("kmp,kp->km", self._c_jb, dth)
+            + np.einsum("kma,ka->km", self._c_jp, dp)
+        )
+        r = np.where(self._c_ok[:, None], r, 0.0)
+        rpc = LinearizedFamily(
+            "rpc", r, o.point_index, self._c_jp, o.group_index, self._c_jb, True, self._c_ok
+        )
+        fams = [rpc]
+        prob = self.problem
+        if prob.gcp is not None and prob.gcp.size:
+            fams.append(prob.gcp.linearize(self.points))
+        if prob.bias_prior is not None:
+            fams.extend(prob.bias_prior.linearize(self._thetas(self.theta)))
+        return fams, int(moved.size)
+
+    def _row_masks(self, t: int) -> NDArray[np.bool_] | None:
+        """Rows of family ``t`` (0: RPC, 1: GCP) that follow the graduated phase stage."""
+        mix = getattr(self, "_mix", None)
+        if mix is None or t > 1:
+            return None
+        return mix[1] if t == 0 else mix[2]
+
+    def _per_row(self, t: int, s: F64, fn: str) -> F64:
+        """``weight``/``rho`` of family ``t``'s rows: the phase stage on the touched tracks'
+        factors while an update runs its graduated schedule, the final stage elsewhere."""
+        out = getattr(self.stage, fn)(s)
+        mask = self._row_masks(t)
+        if mask is not None and mask.any():
+            out = np.where(mask, getattr(self._mix[0], fn)(s), out)
+        return out
+
     def _weights(self, fams: Sequence[LinearizedFamily]) -> list[F64]:
         ws = []
-        for f in fams:
+        for t, f in enumerate(fams):
             s = f.norms()
-            w = self.stage.weight(s) if f.robust else np.ones_like(s)
+            w = self._per_row(t, s, "weight") if f.robust else np.ones_like(s)
             if f.valid is not None:
                 w = np.where(f.valid, w, 0.0)
             ws.append(w)
@@ -296,6 +391,7 @@ class AdjustmentSession:
         """Frozen Hessian at the current estimate, a fresh iSAM2 holding its reduced system."""
         prob = self.problem
         fams = self._families()
+        self._set_cache(fams[0], np.arange(prob.observations.size))
         ws = self._weights(fams)
         rpc, gcp, rest = self._split(fams)
         self._pmax = p = int(max(prob.block_dims)) if prob.block_dims else 0
@@ -413,7 +509,8 @@ class AdjustmentSession:
             qs = np.flatnonzero(np.isin(prob.gcp.point_index, pa))
             gsub = LinearizedFamily(gcp.name, gcp.residual[qs], gcp.point_index[qs], gcp.jac_point[qs], robust=True)  # fmt: skip
             wg = ws[1][qs]
-        rows, _ = _rows(sub, ws[0][ks], gsub, wg, self.stage, prob.n_points, exact=False)
+        stage = self._mix[0] if getattr(self, "_mix", None) is not None else self.stage
+        rows, _ = _rows(sub, ws[0][ks], gsub, wg, stage, prob.n_points, exact=False)
         self._r.hbb[ks], self._r.e[ks], self._r.hpp[ks] = rows.hbb, rows.e, rows.hpp
         if qs.size:
             self._r.ghpp[qs] = rows.ghpp
@@ -450,11 +547,11 @@ class AdjustmentSession:
     def _cost(self, fams: Sequence[LinearizedFamily]) -> float:
         """Robust cost ``Σ ρ`` (inf when a factor left the model's domain)."""
         c = 0.0
-        for f in fams:
+        for t, f in enumerate(fams):
             if f.valid is not None and not f.valid.all():
                 return float("inf")
             s = f.norms()
-            c += float(np.sum(self.stage.rho(s) if f.robust else 0.5 * s * s))
+            c += float(np.sum(self._per_row(t, s, "rho") if f.robust else 0.5 * s * s))
         return c
 
     def _point_blocks(
@@ -466,12 +563,69 @@ class AdjustmentSession:
         in iSAM2 is frozen between relinearisations of its tracks.
         """
         rpc, gcp, _ = self._split(fams)
-        rows, h = _rows(
-            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, self.problem.n_points,
-            exact=exact, bias_blocks=False,
-        )  # fmt: skip
+        jn = self.problem.n_points
+        pj = rpc.point_index
+
+        def curvatures(f: LinearizedFamily, w: F64, t: int) -> tuple[F64, F64, F64, F64]:
+            """``w``, clamped and exact curvature along r̂, and r̂ — ``M = w I + (c - w) r̂r̂ᵀ``."""
+            sn = f.norms()
+            wf = np.maximum(w, _FLOOR)
+            cu = _curvature(self.stage, sn)
+            mask = self._row_masks(t)
+            if mask is not None and mask.any():
+                cu = np.where(mask, _curvature(self._mix[0], sn), cu)
+            cx = np.maximum(cu, -1e6 * wf)
+            plain = (sn < 1e-12) | (w <= _FLOOR)
+            cx = np.where(plain, wf, cx)
+            cc = np.where(plain, wf, np.maximum(cx, CURV_FLOOR * wf))
+            return wf, cc, cx, f.residual / np.maximum(sn, 1e-300)[:, None]
+
+        def psum(x: F64, index: I64) -> F64:
+            out = np.zeros((jn, 9))
+            xk = x.reshape(-1, 9)
+            for c in range(9):
+                out[:, c] = np.bincount(index, xk[:, c], jn)
+            return out.reshape(jn, 3, 3)
+
+        wf, cc, cx, rh = curvatures(rpc, ws[0], 0)
+        up = np.einsum("kma,km->ka", rpc.jac_point, rh)
+        ub = np.einsum("kmp,km->kp", rpc.jac_block, rh)
+        uu = np.einsum("ka,kb->kab", up, up)
+        app = np.matmul(rpc.jac_point.transpose(0, 2, 1), rpc.jac_point)
+        h = psum(wf[:, None, None] * app + (cc - wf)[:, None, None] * uu, pj)
+        gq = np.zeros(0, np.int64)
+        if gcp is not None:
+            gw, gc, gx, grh = curvatures(gcp, ws[1], 1)
+            gu = np.einsum("kma,km->ka", gcp.jac_point, grh)
+            guu = np.einsum("ka,kb->kab", gu, gu)
+            ga = np.matmul(gcp.jac_point.transpose(0, 2, 1), gcp.jac_point)
+            gq = gcp.point_index
+            np.add.at(h, gq, gw[:, None, None] * ga + (gc - gw)[:, None, None] * guu)
+        c = cc
+        if exact:
+            # exact curvature for points whose block stays well conditioned with it
+            diff = cx < cc
+            cand = np.zeros(jn, dtype=bool)
+            cand[pj[diff]] = True
+            if gcp is not None:
+                cand[gq[gx < gc]] = True
+            idx = np.flatnonzero(cand)
+            if idx.size:
+                dh = psum(((cx - cc) * diff)[:, None, None] * uu, pj)
+                if gcp is not None:
+                    np.add.at(dh, gq, ((gx - gc) * (gx < gc))[:, None, None] * guu)
+                hx = h[idx] + dh[idx]
+                ok = np.zeros(jn, dtype=bool)
+                ok[idx] = (
+                    np.linalg.eigvalsh(hx)[:, 0]
+                    >= EXACT_MIN_RATIO * np.linalg.eigvalsh(h[idx])[:, 0]
+                )
+                h[ok] += dh[ok]
+                c = np.where(ok[pj], cx, cc)
         hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
-        bk = -np.matmul(hinv[rpc.point_index], rows.e.transpose(0, 2, 1))
+        abp = np.matmul(rpc.jac_block.transpose(0, 2, 1), rpc.jac_point)
+        e = wf[:, None, None] * abp + (c - wf)[:, None, None] * np.einsum("kp,ka->kpa", ub, up)
+        bk = -np.matmul(hinv[pj], e.transpose(0, 2, 1))
         return hinv, bk
 
     def _iterate(self, touched: Sequence[int], kind: str, t_start: float) -> UpdateReport:
@@ -486,19 +640,22 @@ class AdjustmentSession:
         step_px = step_m = float("nan")
         it = 0
         pts = sorted(set(int(j) for j in touched))
-        jac: list[LinearizedFamily] | None = None
+        relinearized = 0
         prev: tuple[F64, F64, float] | None = None
         halvings = 0
-        for it in range(1, self.max_iterations + 1):
-            if jac is None:
-                fams = jac = self._families()
-            else:
-                # residuals only: the Jacobians of the update's first linearisation are exact to
-                # the RPC's curvature over the millimetres the estimate moves in an update
-                fams = [
-                    replace(fj, residual=fr.residual, valid=fr.valid)
-                    for fj, fr in zip(jac, self._families(jacobians=False), strict=True)
-                ]
+        # graduated robustness for the touched tracks' factors, as the batch schedule reaches
+        # them: its intermediate robust stages (Huber) first, then the final loss; the rest of
+        # the block stays final. Not L2: an unbounded blunder would drag the biases while the
+        # old factors already run the redescending loss (they would reject good observations)
+        phases = [st for st in self.options.robust.stages[:-1] if st.loss is not RobustLoss.L2]
+        phases = phases + [self.stage] if pts else [self.stage]
+        phase = 0
+        in_phase = 0
+        self._set_phase(phases[0], pts)
+        for it in range(1, self.max_iterations + 4 * (len(phases) - 1) + 1):
+            in_phase += 1
+            fams, n_exact = self._cached_families()
+            relinearized += n_exact
             ws = self._weights(fams)
             cost = self._cost(fams)
             if prev is not None and not cost <= prev[2] * (1.0 + 1e-12) + 1e-12 and halvings < 8:
@@ -559,9 +716,17 @@ class AdjustmentSession:
             pts = sorted(set(touched) | set(np.flatnonzero(wstep > RELIN_STEP).tolist()))
             # The bias step decides: a few tracks with a ray at the Tukey threshold can keep
             # flipping (the batch solver has the same metres-wide freedom on them).
-            if step_px <= self.tol_px:
+            last = phase == len(phases) - 1
+            if not last and (step_px <= PHASE_TOL_PX or in_phase >= PHASE_ITERATIONS):
+                phase, in_phase, prev = phase + 1, 0, None
+                self._set_phase(phases[phase], touched)
+                continue
+            if last and step_px <= self.tol_px:
                 converged = True
                 break
+            if last and in_phase >= self.max_iterations:
+                break
+        self._mix = None
         rep = UpdateReport(kind, it, len(touched), len(blocks), converged, step_px, step_m,
                            time.perf_counter() - t_start, t_isam)  # fmt: skip
         self.history.append(rep)
@@ -571,6 +736,17 @@ class AdjustmentSession:
                         it, float("nan"), float("nan"))
         )  # fmt: skip
         return rep
+
+    def _set_phase(self, stage: RobustStage, touched: Sequence[int]) -> None:
+        """Use ``stage`` on the factors of points ``touched`` (None when it is the final one)."""
+        if stage == self.stage or not len(touched):
+            self._mix = None
+            return
+        prob = self.problem
+        t = np.asarray(sorted(set(int(j) for j in touched)), dtype=np.int64)
+        rpc_mask = np.isin(prob.observations.point_index, t)
+        gcp_mask = np.isin(prob.gcp.point_index, t) if prob.gcp is not None else np.zeros(0, bool)
+        self._mix = (stage, rpc_mask, gcp_mask)
 
     def _linear_pieces(self, lin: F64) -> list:
         off = self.layout.offsets
@@ -593,6 +769,10 @@ class AdjustmentSession:
                         np.concatenate([r.hpp, z((new_obs, 3, 3))]), r.ghpp)  # fmt: skip
         self._bk = np.concatenate([self._bk, np.zeros((new_obs,) + self._bk.shape[1:])])
         self._hinv = np.concatenate([self._hinv, np.zeros((new_points, 3, 3))])
+        k_all = problem.observations.size
+        ks = np.arange(k_all - new_obs, k_all)
+        if ks.size:
+            self._set_cache(self._exact_rows(ks), ks)
 
     def _grow(
         self,
@@ -797,6 +977,8 @@ class AdjustmentSession:
         r = self._r
         self._r = _Rows(r.hbb[keep_k], r.e[keep_k], r.hpp[keep_k], r.ghpp)
         self._bk = self._bk[keep_k]
+        for name in ("_c_r", "_c_jb", "_c_jp", "_c_ok", "_c_th", "_c_p"):
+            setattr(self, name, getattr(self, name)[keep_k])
         self._hinv = self._hinv[keep_p]
         return self._iterate([], "remove_gcps", t0)
 

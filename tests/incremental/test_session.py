@@ -106,7 +106,8 @@ def test_save_open_round_trip_then_update_again(small_block, tmp_path) -> None:
     np.testing.assert_allclose(a.bias_covariance, b.bias_covariance, rtol=1e-6, atol=1e-12)
     for s in (session, again):
         s.add_gcps(**_new_gcp_args(small_block, gcps[14:16]))
-    np.testing.assert_allclose(again.theta, session.theta, atol=1e-6)
+    # the reopened session linearises afresh (the other predicts from cached Jacobians)
+    np.testing.assert_allclose(again.theta, session.theta, atol=1e-4)
     prob2, _ = small_block.problem(gcp_ids=gcps[:16])
     d_px, d_m, _, _ = _compare(again, adjust(prob2, opts), prob2)
     assert d_px <= 0.01 and d_m <= 1e-3

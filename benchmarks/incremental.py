@@ -1,0 +1,240 @@
+"""Incremental GCPs (issue 6): iSAM2 session update vs batch re-solve on a 20-scene ZY-3-like block.
+
+Block: ``Zy3BlockSpec(scenes_per_pass=(7, 13))`` — 20 scenes × 3 views = 60 RPC images, 10k tie
+points, ~32k observations, affine bias per image. The session starts from the batch solution with
+``--base`` GCPs; then 1, 5 and 20 further GCPs (with their image observations) are added by
+:meth:`AdjustmentSession.add_gcps` and compared with a batch re-solve of the grown problem:
+
+* ``update_s``: the update (iSAM2 + numpy), not the session's construction nor the report;
+* ``batch_s``: :func:`blockgraph.solvers.adjust.adjust` with the default options (the run the
+  update replaces), ``ratio = batch_s / update_s``;
+* accuracy against the batch re-solve converged tightly: the default schedule, then its final
+  stage continued to ``stage_ftol=1e-12`` (the default batch stops at a relative cost change of
+  1e-5 and is itself far from the optimum on weak points, reported as ``batch_default_vs_tight``;
+  tight tolerances on *every* stage take another path, into another Tukey minimum):
+  max |Δ| of every bias-corrected projection
+  (residual) over the observations of *determined* points, max |Δ| of those points, max |Δθ|,
+  and whether the outlier flags agree. A point is *undetermined* when fewer than two of its rays
+  keep a robust weight > 1e-3 in either solution and it has no prior (a rejected ray leaves it
+  free along the other: batch solutions differ by metres there too) — their count is reported;
+* blunder: one added GCP surveyed 30 m off: is its prior flagged after the update, and in batch?
+
+Run: ``python benchmarks/incremental.py [--quick]``; writes
+``benchmarks/results/incremental{,_quick}.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from blockgraph.factors.robust import RobustSchedule  # noqa: E402
+from blockgraph.graphs.observations import PointRole  # noqa: E402
+from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
+from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block  # noqa: E402
+from blockgraph.solvers.adjust import SolverOptions, adjust  # noqa: E402
+from blockgraph.solvers.incremental import AdjustmentSession  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def new_gcp_args(block: SatelliteBlock, names: list[str], blunder_m: float = 0.0) -> dict[str, Any]:
+    o, pts = block.observations, block.points
+    want = set(names)
+    sel = np.array([p in want for p in o.point])
+    j = pts.index_of(names)
+    xyz = block.frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+    xyz[:, 0] += blunder_m
+    return dict(
+        names=names, points_enu=xyz, sigma_xy_m=0.5, sigma_h_m=1.0,
+        image_index=[block.image_names.index(i) for i in np.array(o.image)[sel]],
+        obs_point_names=list(np.array(o.point)[sel]),
+        uv_px=np.column_stack([o.col[sel], o.row[sel]]), sigma_px=o.sigma_px[sel],
+    )  # fmt: skip
+
+
+def compare(points_a: Any, names_a: Any, res_a: Any, prob_a: Any, ref: Any, prob_ref: Any) -> dict[str, Any]:  # fmt: skip
+    """Differences of solution A (session arrays or a batch result) to the reference batch result."""
+    idx = {n: j for j, n in enumerate(names_a)}
+    so, ro = prob_a.observations, prob_ref.observations
+    pos = {
+        (int(i), int(j)): k
+        for k, (i, j) in enumerate(zip(so.image_index, so.point_index, strict=True))
+    }
+    ks = np.array([pos[(int(i), idx[prob_ref.point_names[int(j)]])]
+                   for i, j in zip(ro.image_index, ro.point_index, strict=True)])  # fmt: skip
+    order = np.array([idx[n] for n in ref.point_names])
+    inl = (ref.weights > 1e-3) & (res_a.weights[ks] > 1e-3)
+    det = np.bincount(ro.point_index, inl, prob_ref.n_points) >= 2
+    if prob_ref.gcp is not None:
+        det[prob_ref.gcp.point_index] = True
+    dpx = np.abs(res_a.residuals_px[ks] - ref.residuals_px)
+    dm = np.linalg.norm(points_a[order] - ref.points_enu, axis=1)
+    okk = det[ro.point_index]
+    return {
+        "max_proj_px": float(np.nanmax(dpx[okk])),
+        "max_point_m": float(np.max(dm[det])),
+        "max_theta_px": float(
+            np.max(np.abs(np.concatenate(res_a.thetas) - np.concatenate(ref.thetas)))
+        ),
+        "points_over_1mm": int(np.sum(dm[det] > 1e-3)),
+        "obs_over_001px": int(np.sum(np.nanmax(dpx[okk], axis=1) > 0.01)),
+        "undetermined_points": int((~det).sum()),
+        "max_proj_px_all": float(np.nanmax(dpx)),
+        "max_point_m_all": float(np.max(dm)),
+        "outlier_flags_equal": bool(np.array_equal(res_a.outliers[ks], ref.outliers)),
+        "outlier_flags_differ": int(np.sum(res_a.outliers[ks] != ref.outliers)),
+        "gcp_outliers": int(res_a.gcp_outliers.sum()),
+        "ref_gcp_outliers": int(ref.gcp_outliers.sum()),
+    }
+
+
+def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,) if quick else (7, 13),
+        observations=ObservationSpec(n_gcp=60, n_check=50, n_tie=600 if quick else 10000),
+    )
+    sim = simulate_zy3_block(spec, seed=seed)
+    block = SatelliteBlock(sim.rpcs, sim.points.delivered(),
+                           sim.observations.delivered(sim.image_names, list(sim.points.ids)))  # fmt: skip
+    t_sim = time.perf_counter() - t0
+    gcps = [
+        p for p, r in zip(block.points.ids, block.points.roles, strict=True) if r is PointRole.GCP
+    ]
+    out: dict[str, Any] = {
+        "benchmark": "incremental",
+        "quick": quick,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "block": {
+            "images": len(sim.scenes),
+            "observations": int(sim.observations.size),
+            "base_gcps": base,
+            "simulate_s": t_sim,
+        },  # fmt: skip
+        "runs": [],
+    }
+    for label, schedule in (("tukey", RobustSchedule.tukey()), ("huber", RobustSchedule.huber())):
+        opts = SolverOptions(robust=schedule, compute_covariance=False)
+        prob, _ = block.problem(gcp_ids=gcps[:base])
+        t1 = time.perf_counter()
+        base_res = adjust(prob, opts)
+        t_base = time.perf_counter() - t1
+        cases: list[tuple[int, float]] = [(1, 0.0), (5, 0.0), (20, 0.0), (1, 30.0)]
+        for n, blunder in cases:
+            t1 = time.perf_counter()
+            ses = AdjustmentSession.from_result(prob, opts, base_res)
+            t_session = time.perf_counter() - t1
+            names = gcps[base : base + n]
+            rep = ses.add_gcps(**new_gcp_args(block, names, blunder))
+            t1 = time.perf_counter()
+            r_inc = ses.result(covariance=True)
+            t_result = time.perf_counter() - t1
+            prob2, info2 = block.problem(gcp_ids=gcps[: base + n])
+            if blunder:
+                g = prob2.gcp
+                q = [info2.gcp_ids.index(nm) for nm in names]
+                moved = g.points_enu.copy()
+                moved[q, 0] += blunder
+                p0 = prob2.points_enu0.copy()
+                p0[g.point_index[q], 0] += blunder
+                prob2 = prob2.replace(
+                    gcp=type(g)(g.point_index, moved, g.sigma_xy_m, g.sigma_h_m), points_enu0=p0
+                )
+            t1 = time.perf_counter()
+            ref_default = adjust(prob2, opts)
+            t_batch = time.perf_counter() - t1
+            # the reference: the batch re-solve's own path (default schedule), its final stage
+            # then converged tightly (tight tolerances on every stage can take another path
+            # into another Tukey minimum, and the default stops at a 1e-5 relative cost change)
+            t1 = time.perf_counter()
+            polish = SolverOptions(robust=RobustSchedule((schedule.final,)), compute_covariance=False,
+                                   stage_ftol=1e-12)  # fmt: skip
+            ref = adjust(
+                prob2.replace(points_enu0=ref_default.points_enu, thetas0=ref_default.thetas),
+                polish,
+            )
+            t_tight = time.perf_counter() - t1 + t_batch
+            t1 = time.perf_counter()
+            adjust(prob2, replace(opts, compute_covariance=True))
+            t_batch_cov = time.perf_counter() - t1
+            row = {
+                "robust": label, "added_gcps": n, "blunder_m": blunder,
+                "update_s": rep.update_s, "isam2_s": rep.isam2_s, "iterations": rep.iterations,
+                "converged": rep.converged, "touched_points": rep.touched_points,
+                "touched_bias_blocks": rep.touched_blocks,
+                "session_build_s": t_session, "result_with_covariance_s": t_result,
+                "batch_s": t_batch, "batch_tight_s": t_tight, "batch_with_covariance_s": t_batch_cov,
+                "base_batch_s": t_base,
+                "ratio": t_batch / rep.update_s,
+                "ratio_with_covariance": t_batch_cov / (rep.update_s + t_result),
+                "incremental_vs_tight": compare(ses.points, ses.problem.point_names, r_inc, ses.problem, ref, prob2),
+                "batch_default_vs_tight": compare(ref_default.points_enu, prob2.point_names, ref_default, prob2, ref, prob2),
+            }  # fmt: skip
+            if blunder:
+                j = ses.problem.point_names.index(names[0])
+                q_inc = list(ses.problem.gcp.point_index).index(j)
+                q_ref = list(info2.gcp_ids).index(names[0])
+                row["blunder_flagged_incremental"] = bool(r_inc.gcp_outliers[q_inc])
+                row["blunder_flagged_batch"] = bool(ref_default.gcp_outliers[q_ref])
+            out["runs"].append(row)
+            c = row["incremental_vs_tight"]
+            print(f"{label:5s} +{n:2d} GCPs{' (30 m blunder)' if blunder else '':15s} update {rep.update_s:.3f} s "
+                  f"({rep.iterations} it), batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x; "
+                  f"max dproj {c['max_proj_px']:.4f} px, max dpoint {c['max_point_m'] * 1e3:.2f} mm "
+                  f"({c['points_over_1mm']} pts > 1 mm, {c['undetermined_points']} undetermined), "
+                  f"dtheta {c['max_theta_px']:.2e} px, flags equal {c['outlier_flags_equal']}", flush=True)  # fmt: skip
+    return out
+
+
+def markdown(res: dict[str, Any]) -> str:
+    b = res["block"]
+    lines = [
+        f"Incremental GCPs: {b['images']} images, {b['observations']} observations, "
+        f"{b['base_gcps']} GCPs in the base solve ({res['machine']['cpus']} cores)",
+        "",
+        "| loss | added | update (s) | it | batch (s) | ratio | ratio incl. covariance | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | undetermined | max Δθ (px) | flags equal | batch default vs tight: Δproj / Δpoint |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for r in res["runs"]:
+        c, d = r["incremental_vs_tight"], r["batch_default_vs_tight"]
+        added = f"{r['added_gcps']}" + (f" (blunder {r['blunder_m']:.0f} m: flagged inc {r['blunder_flagged_incremental']}, batch {r['blunder_flagged_batch']})" if r["blunder_m"] else "")  # fmt: skip
+        lines.append(
+            f"| {r['robust']} | {added} | {r['update_s']:.3f} | {r['iterations']} | {r['batch_s']:.2f} | "
+            f"{r['ratio']:.1f}x | {r['ratio_with_covariance']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
+            f"{c['points_over_1mm']} | {c['undetermined_points']} | {c['max_theta_px']:.1e} | {c['outlier_flags_equal']} | "
+            f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} mm |"
+        )  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--quick", action="store_true", help="6-image block with 600 tie points")
+    ap.add_argument("--base", type=int, default=30, help="GCPs in the base solve (default 30)")
+    ap.add_argument("--seed", type=int, default=5)
+    a = ap.parse_args(argv)
+    res = run(a.quick, a.base, a.seed)
+    RESULTS.mkdir(exist_ok=True)
+    stem = "incremental_quick" if a.quick else "incremental"
+    (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    md = markdown(res)
+    (RESULTS / f"{stem}.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
