@@ -158,3 +158,23 @@ def test_odm_copr_kap_gcp_only_block(shared_data, tmp_path):
     assert rep["checkpoints"]["count"] == 1 and rep["checkpoints"]["rmse_plane_m"] < 3.0
     # gcp04 and gcp00 share one pixel in IMG_0031 upstream: the robust intersection drops it.
     assert {"image": "IMG_0031.jpg", "point": "gcp04", "kind": "intersection"} in rep["outliers"]
+
+
+@pytest.mark.slow
+def test_opensfm_lund_tie_points_weak_gps(shared_data, tmp_path):
+    """29 hand-held photos with ~10 m EXIF GPS: SIFT tie points, GPS Helmert, Tukey adjustment.
+    Measured: 24 of 29 images registered, tie RMSE 0.68 px, GPS plane RMSE 4.3 m, no GPS flagged."""
+    d = shared_data / "opensfm_lund"
+    ap = argparse.ArgumentParser()
+    register(ap.add_subparsers(dest="command"))
+    args = ap.parse_args(
+        ["adjust", "frame", "--images", str(d / "images"), "--gps", "exif", "--gps-sigma-h", "10",
+         "--gps-sigma-v", "15", "--no-plots", "--out", str(tmp_path)]
+    )  # fmt: skip
+    assert args.func(args) == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["matching"]["n_registered"] >= 20
+    assert rep["georeferencing"]["helmert"]["from"] == "gps"
+    assert rep["tie_points"]["rmse_px"] < 1.0
+    assert rep["gps"]["rmse_plane_m"] < 10.0
+    assert sum(o["kind"] == "image" for o in rep["outliers"]) < 0.1 * rep["n_observations"]
