@@ -20,6 +20,7 @@ convention (0-based, pixel centre). Tangent order of a ``Pose3`` is (rotation, t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import Enum
 
 import gtsam
@@ -39,6 +40,7 @@ __all__ = [
     "robust_noise",
     "project_points",
     "projection_factor",
+    "projection_factor_maker",
     "gps_factor",
     "gcp_prior_factor",
     "calibration_prior_factor",
@@ -200,6 +202,36 @@ def projection_factor(
         return cls(uv, noise, pose_key, point_key, calibration)
     cls2 = gtsam.GeneralSFMFactor2Cal3_S2 if pinhole else gtsam.GeneralSFMFactor2Cal3DS2
     return cls2(uv, noise, pose_key, point_key, calibration_key)
+
+
+def projection_factor_maker(
+    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2, calibration_key: int | None = None
+) -> Callable[[F64, gtsam.noiseModel.Base, int, int], gtsam.NonlinearFactor]:
+    """``make(uv_px (2,), noise, pose_key, point_key)`` for many observations of one camera: the
+    same factors as :func:`projection_factor`, with the class chosen once (graph building for
+    10⁵ observations is Python-bound)."""
+    pinhole = isinstance(calibration, gtsam.Cal3_S2)
+    if calibration_key is None:
+        cls = (
+            gtsam.GenericProjectionFactorCal3_S2
+            if pinhole
+            else gtsam.GenericProjectionFactorCal3DS2
+        )
+
+        def make(
+            uv: F64, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int
+        ) -> gtsam.NonlinearFactor:
+            return cls(uv, noise, pose_key, point_key, calibration)
+
+        return make
+    cls2 = gtsam.GeneralSFMFactor2Cal3_S2 if pinhole else gtsam.GeneralSFMFactor2Cal3DS2
+
+    def make2(
+        uv: F64, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int
+    ) -> gtsam.NonlinearFactor:
+        return cls2(uv, noise, pose_key, point_key, calibration_key)
+
+    return make2
 
 
 def enu_diagonal_noise(sigma_h_m: float, sigma_v_m: float) -> gtsam.noiseModel.Base:

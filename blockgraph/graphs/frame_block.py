@@ -29,7 +29,7 @@ from blockgraph.factors.frame import (
     calibration_prior_factor,
     gcp_prior_factor,
     gps_factor,
-    projection_factor,
+    projection_factor_maker,
     robust_noise,
 )
 from blockgraph.frames.geodesy import LocalFrame
@@ -51,6 +51,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
+
+
+def _keys(char: str, index: NDArray[np.int64]) -> list[int]:
+    """Vectorised ``gtsam.symbol(char, i)`` (8-bit character, 56-bit index)."""
+    return ((np.uint64(ord(char)) << np.uint64(56)) | np.asarray(index).astype(np.uint64)).tolist()
 
 
 def pose_key(i: int) -> int:
@@ -354,26 +359,20 @@ def build_frame_graph(
     unit_noise: dict[float, gtsam.noiseModel.Base] = {}
     img = block.obs_image[obs_rows]
     cam_of = block.camera_index[img]
-    for k, i, j, c in zip(
-        obs_rows.tolist(), img.tolist(), obs_points.tolist(), cam_of.tolist(), strict=True
-    ):
-        s = float(block.obs_sigma_px[k])
-        noise = unit_noise.get(s)
-        if noise is None:
-            noise = robust_noise(
-                gtsam.noiseModel.Isotropic.Sigma(2, s), losses.image, losses.threshold
-            )
-            unit_noise[s] = noise
-        graph.add(
-            projection_factor(
-                block.obs_uv_px[k],
-                noise,
-                pose_key(i),
-                point_key(j),
-                cals[c],
-                calibration_key(c) if calib[c] else None,
-            )
+    makers = [
+        projection_factor_maker(cal, calibration_key(c) if calib[c] else None)
+        for c, cal in enumerate(cals)
+    ]
+    sig = block.obs_sigma_px[obs_rows]
+    for s in np.unique(sig).tolist():
+        unit_noise[s] = robust_noise(
+            gtsam.noiseModel.Isotropic.Sigma(2, s), losses.image, losses.threshold
         )
+    uv = block.obs_uv_px[obs_rows]
+    for q, (pk, jk, c, s) in enumerate(
+        zip(_keys("x", img), _keys("p", obs_points), cam_of.tolist(), sig.tolist(), strict=True)
+    ):
+        graph.add(makers[c](uv[q], unit_noise[s], pk, jk))
     for i in gps_rows.tolist():
         graph.add(
             gps_factor(
