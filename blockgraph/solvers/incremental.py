@@ -83,6 +83,9 @@ SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
 CURV_FLOOR = 0.1
 EXACT_MIN_RATIO = 0.5
+EXACT_BASE = (
+    False  # exact curvature (where it keeps points conditioned) in the frozen reduced system
+)
 EXACT_AFTER = 2  # iterations with the clamped curvature before the exact one (far from the optimum it may lead into another Tukey basin)
 EXACT_POINTS = True  # exact curvature in the per-point Newton blocks (clamped where not PD)
 RELIN_M = 0.5  # a row is re-evaluated exactly when its point moved more than this (m) ...
@@ -404,8 +407,9 @@ class AdjustmentSession:
         self._pmax = p = int(max(prob.block_dims)) if prob.block_dims else 0
         nblk = len(prob.block_dims)
         rows, h = _rows(
-            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, prob.n_points
-        )
+            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, prob.n_points,
+            exact=EXACT_BASE,
+        )  # fmt: skip
         self._r = rows
         self._hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
         bi, pj = rpc.block_index, rpc.point_index
