@@ -17,18 +17,27 @@ Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the `
   ``Jᵀ M J`` with ``M = w (I - r̂r̂ᵀ) + max(ρ''(s), ε) r̂r̂ᵀ`` (``w = ρ'(s)/s``), so the change of
   the robust weights with the residual is part of the model (with IRLS weights one step from the
   old optimum under-shoots by ~20 % for Tukey).
-* An update recomputes the tracks it touches — the points of the new/removed GCPs and
+* An update re-linearises the tracks it touches — the points of the new/removed GCPs and
   observations — in numpy and adds the change of their Schur complements to iSAM2 (only those
-  bias blocks are touched). Then it iterates a frozen-Hessian Newton (chord) method to the exact
-  stationary point of the robust cost: the exact gradient of every factor at the current estimate
-  (one vectorised numpy linearisation, which also recomputes every robust weight), its reduced
-  form as one linear-term factor in iSAM2 (replaced each iteration with ``removeFactorIndices``),
-  ``calculateBestEstimate`` for the biases and numpy back-substitution for all points. Touched
-  tracks are re-linearised at every iteration; the others keep the Hessian of their last
-  linearisation (exact to the geometry's curvature over millimetres), their gradient is always
-  fresh, so the fixed point is the optimum, not an approximation of it.
+  bias blocks are touched). Then it iterates a frozen-Hessian Newton (chord) method towards the
+  stationary point of the robust cost: every iteration takes the exact robust gradient of every
+  factor (RPC rows predicted from their cached Jacobians, re-evaluated exactly where the estimate
+  moved more than ``RELIN_M`` / ``RELIN_PX``; every robust weight recomputed), hands its reduced
+  form to iSAM2 as one linear-term factor (replaced with ``removeFactorIndices``), reads the
+  biases with ``calculateBestEstimate`` and back-substitutes all points with fresh per-point
+  Newton blocks. The new factors follow the batch schedule's intermediate robust stages (Huber)
+  before the final loss, so a new GCP lands in the basin a batch run finds (a blundered survey is
+  rejected, not its rays); a step that raises the robust cost is halved.
 * iSAM2 itself never relinearises (all its factors are linear); its linearisation point is fixed
   at the session's start and deltas are read off ``calculateBestEstimate``.
+* :class:`FrameSession` does the same job for UAV frame blocks, where every factor is a GTSAM
+  built-in: iSAM2 runs on the nonlinear graph itself.
+
+Measured limits (``benchmarks/README.md``): exact for L2 updates; on a 60-image, 32k-observation
+block with robust losses the chord iteration converges slowly when new GCPs move the biases by
+several image sigmas (the frozen reduced Hessian then no longer matches the re-weighted one), so
+the update is 1-8x faster than a batch re-solve there, not 20x, and with Tukey part of the tie
+points can end in another local minimum than the batch path.
 """
 
 from __future__ import annotations
