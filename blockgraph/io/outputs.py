@@ -14,6 +14,7 @@ left as it was. Existing files of the same name are replaced; other files are ke
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -54,7 +55,14 @@ def staged_output(out_dir: str | Path) -> Iterator[Path]:
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Plain JSON types: numpy scalars/arrays → Python, non-finite floats → None, enums → value."""
+    """Plain JSON types: dataclasses → dicts (fields not starting with ``_``), numpy scalars and
+    arrays → Python, non-finite floats → None, enums → their value; floats stay exact."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {
+            f.name: to_jsonable(getattr(obj, f.name))
+            for f in dataclasses.fields(obj)
+            if not f.name.startswith("_")
+        }
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

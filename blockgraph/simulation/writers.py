@@ -29,10 +29,8 @@ written atomically.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +44,7 @@ from blockgraph.io import write_rpc_txt
 from blockgraph.io.colmap import FrameModelParts, colmap_from_parts, write_colmap_text
 from blockgraph.io.gps_csv import GpsTable, write_gps_csv
 from blockgraph.io.odm_gcp import GcpList, write_odm_gcp_list
+from blockgraph.io.outputs import to_jsonable
 from blockgraph.io.tables import atomic_write_text, write_observations_csv, write_points_csv
 from blockgraph.simulation.observations import SimulatedObservations, SimulatedPoints
 from blockgraph.simulation.satellite import SatelliteBlock
@@ -64,41 +63,6 @@ logger = logging.getLogger(__name__)
 
 def _r(v: float) -> str:
     return repr(float(v))
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Dataclasses, enums, numpy arrays and scalars → JSON-compatible values (floats exact)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {
-            f.name: to_jsonable(getattr(obj, f.name))
-            for f in dataclasses.fields(obj)
-            if not f.name.startswith("_")
-        }
-    if isinstance(obj, Enum):
-        return obj.value
-    if isinstance(obj, np.ndarray):
-        return (
-            [to_jsonable(v) for v in obj.tolist()]
-            if obj.dtype.kind not in "fiub"
-            else _nan_to_none(obj.tolist())
-        )
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    return obj
-
-
-def _nan_to_none(v: Any) -> Any:
-    if isinstance(v, list):
-        return [_nan_to_none(x) for x in v]
-    if isinstance(v, float) and not np.isfinite(v):
-        return None
-    return v
 
 
 def _points_truth(points: SimulatedPoints) -> dict[str, Any]:
