@@ -92,13 +92,14 @@ SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
 CURV_FLOOR = 0.1
 EXACT_MIN_RATIO = 0.5
-EXACT_BASE = (
-    False  # exact curvature (where it keeps points conditioned) in the frozen reduced system
-)
+#: exact curvature (where it keeps points conditioned) in the frozen reduced system
+EXACT_BASE = False  # measured: no gain on the 60-image block
 EXACT_AFTER = 2  # iterations with the clamped curvature before the exact one (far from the optimum it may lead into another Tukey basin)
 EXACT_POINTS = True  # exact curvature in the per-point Newton blocks (clamped where not PD)
 RELIN_M = 0.5  # a row is re-evaluated exactly when its point moved more than this (m) ...
 RELIN_PX = 0.5  # ... or its bias parameters more than this (px) since its linearisation
+REFRESH_AFTER = 0  # final-phase iteration after which a still-moving solution is fully relinearised (0: never; measured: no faster convergence)
+REFRESH_STEP_PX = 1e-2
 PHASE_TOL_PX = 1e-2  # bias step ending an intermediate phase of the new factors' schedule
 PHASE_ITERATIONS = 4  # at most this many iterations per intermediate phase
 RELIN_STEP = np.inf  # whitened point step above which a track's frozen Hessian is refreshed
@@ -661,6 +662,7 @@ class AdjustmentSession:
         it = 0
         pts = sorted(set(int(j) for j in touched))
         relinearized = 0
+        refreshes = 0
         prev: tuple[F64, F64, float] | None = None
         halvings = 0
         # graduated robustness for the touched tracks' factors, as the batch schedule reaches
@@ -744,6 +746,14 @@ class AdjustmentSession:
             if last and step_px <= self.tol_px:
                 converged = True
                 break
+            if last and REFRESH_AFTER and in_phase == REFRESH_AFTER and step_px > REFRESH_STEP_PX:
+                # the biases still move: the frozen reduced system no longer matches the
+                # re-weighted one — relinearise all of it once (one batch iteration's work)
+                t0 = time.perf_counter()
+                self._rebuild()
+                refreshes += 1
+                t_isam += time.perf_counter() - t0
+                prev = None
             if last and in_phase >= self.max_iterations:
                 break
         self._mix = None
