@@ -61,11 +61,22 @@ def horizontal_crs(crs: str) -> str:
 @lru_cache(maxsize=32)
 def _missing_grids(src: str, dst: str) -> tuple[str, ...]:
     """Grid names the best transformation src → dst needs but PROJ cannot find (empty if fine)."""
+    from pyproj import network
     from pyproj.transformer import TransformerGroup
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pyproj warns about the missing grid; we raise instead
-        group = TransformerGroup(parse_crs(src), parse_crs(dst), always_xy=True)
+    # Judge availability from PROJ's local data only: with network access enabled (srtm4, which
+    # rpcm imports, switches it on globally) a remote grid counts as "available" and an offline
+    # transform then silently returns inf.
+    was_enabled = network.is_network_enabled()
+    try:
+        if was_enabled:
+            network.set_network_enabled(active=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # pyproj warns about the missing grid; we raise instead
+            group = TransformerGroup(parse_crs(src), parse_crs(dst), always_xy=True)
+    finally:
+        if was_enabled:
+            network.set_network_enabled(active=True)
     if group.best_available:
         return ()
     names = []

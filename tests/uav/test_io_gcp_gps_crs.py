@@ -124,3 +124,21 @@ def test_geoid_heights_need_grid_or_explicit_undulation():
     out = geodetic_from_map(pts, crs, geoid_undulation_m=39.5)
     assert out[0, 2] == pytest.approx(79.5)
     np.testing.assert_allclose(out[0, :2], geodetic_from_map(pts, "EPSG:32633")[0, :2])
+
+
+def test_geoid_grid_check_ignores_a_globally_enabled_proj_network():
+    # srtm4 (imported by rpcm) enables PROJ's network globally; offline, a "remote" grid must
+    # still count as missing rather than letting the transform return inf.
+    from pyproj import network
+
+    from blockgraph.frames import map_crs
+
+    was = network.is_network_enabled()
+    network.set_network_enabled(active=True)
+    try:
+        map_crs._missing_grids.cache_clear()
+        test_geoid_heights_need_grid_or_explicit_undulation()
+        assert network.is_network_enabled()  # the check leaves the global setting as it was
+    finally:
+        network.set_network_enabled(active=was)
+        map_crs._missing_grids.cache_clear()
