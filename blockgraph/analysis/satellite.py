@@ -330,11 +330,14 @@ def write_satellite_outputs(
     *,
     plots: bool = True,
     input_options: dict[str, Any] | None = None,
+    session: bool = False,
 ) -> Path:
     """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically.
 
     ``input_options`` (e.g. the image sigma the reader gave observations without one) are
-    recorded in ``report.json`` under ``options`` beside the adjustment's own options.
+    recorded in ``report.json`` under ``options`` beside the adjustment's own options. With
+    ``session`` the folder also holds ``session.pkl``, everything ``blockgraph update`` needs to
+    continue the adjustment incrementally (iSAM2) when new GCPs or observations arrive.
     """
     from blockgraph.io import write_rpc_txt
     from blockgraph.io.outputs import staged_output, write_json
@@ -441,6 +444,11 @@ def write_satellite_outputs(
                 title="image residuals of check points and GCPs (px)",
             )
             report["plots"] = ["residuals.png", "residuals_hist.png"]
+        if session:
+            from blockgraph.solvers.incremental import save_session
+
+            save_session(adj, stage)
+            report["session"] = "session.pkl"
         write_json(stage / "report.json", report)
     return out
 

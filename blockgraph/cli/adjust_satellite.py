@@ -223,7 +223,11 @@ def run(args: argparse.Namespace) -> int:
 
     adj = adjust_satellite(block, options, callback=None if args.quiet else progress)
     out = write_satellite_outputs(
-        adj, args.out, plots=not args.no_plots, input_options={"image_sigma_px": args.image_sigma}
+        adj,
+        args.out,
+        plots=not args.no_plots,
+        input_options={"image_sigma_px": args.image_sigma},
+        session=True,  # the output folder is the session that `blockgraph update DIR` continues
     )
     c, g = adj.checkpoints, adj.gcps
     r = adj.result

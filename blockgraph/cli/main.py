@@ -18,6 +18,8 @@ EPILOG = """\
 examples:
   blockgraph demo                         simulate a small satellite block and adjust it
   blockgraph adjust satellite --rpc a_RPC.TXT b_RPC.TXT --points points.csv --observations obs.csv --out result/
+  blockgraph update result/ --points new_points.csv --observations new_obs.csv
+                                          add GCPs to a finished adjustment (iSAM2, no re-solve)
   blockgraph rpc info scene_RPC.TXT       show an RPC model's domain and consistency
   blockgraph rpc project scene.RPB --lon 13.4 --lat 52.5 --h 40
 
@@ -27,7 +29,7 @@ ground coordinates are lon, lat in degrees and heights above the WGS84 ellipsoid
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from blockgraph.cli import adjust, demo, rpc_tools
+    from blockgraph.cli import adjust, demo, rpc_tools, update
 
     parser = argparse.ArgumentParser(
         prog="blockgraph",
@@ -44,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.register(sub)
     adjust.register(sub)
     rpc_tools.register(sub)
+    update.register(sub)
     return parser
 
 

@@ -1,0 +1,58 @@
+"""``adjust satellite --out DIR`` leaves a session that ``blockgraph update DIR`` continues."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from blockgraph.cli.main import main
+from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+from blockgraph.simulation.writers import write_satellite_block
+
+
+def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=6, n_check=30, n_tie=300)
+    )
+    d = write_satellite_block(simulate_zy3_block(spec, seed=5), tmp_path / "in")
+    out = tmp_path / "out"
+    rpcs = [str(p) for p in sorted(d.glob("*_RPC.TXT"))]
+    args = ["adjust", "satellite", "--rpc", *rpcs, "--points", str(d / "points.csv"), "--observations", str(d / "obs.csv"),
+            "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(args) == 0
+    assert (out / "session.pkl").is_file()
+    first = json.loads((out / "report.json").read_text())
+    assert first["session"] == "session.pkl" and first["checkpoints"]["count"] == 30
+    # Five check points become GCPs.
+    with open(d / "points.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["role"] == "check"][:5]
+    new = tmp_path / "new_points.csv"
+    with open(new, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow(r | {"role": "gcp"})
+    capsys.readouterr()
+    assert main(["update", str(out), "--points", str(new)]) == 0
+    second = json.loads((out / "report.json").read_text())
+    history = sorted((out / "history").glob("*.json"))
+    assert len(history) == 1 and json.loads(history[0].read_text()) == first
+    assert second["gcps"]["count"] == first["gcps"]["count"] + 5
+    assert second["checkpoints"]["count"] == 25
+    assert (
+        second["timing"]["update_s"] > 0
+        and second["timing"]["solve_s"] == first["timing"]["solve_s"]
+    )
+    # A second update continues from the updated session.
+    more = tmp_path / "more.csv"
+    with open(d / "points.csv", newline="") as fh:
+        rows2 = [r for r in csv.DictReader(fh) if r["role"] == "check"][5:7]
+    with open(more, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows2[0]))
+        w.writeheader()
+        for r in rows2:
+            w.writerow(r | {"role": "gcp"})
+    assert main(["update", str(out), "--points", str(more)]) == 0
+    assert len(list((out / "history").glob("*.json"))) == 2
+    assert json.loads((out / "report.json").read_text())["checkpoints"]["count"] == 23
