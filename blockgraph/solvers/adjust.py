@@ -47,7 +47,14 @@ F64 = NDArray[np.float64]
 #: Smallest IRLS weight used in the normal equations (reported weights are not floored).
 _WEIGHT_FLOOR = 1e-6
 
-__all__ = ["SolverOptions", "BlockState", "RpcObjective", "adjust"]
+__all__ = [
+    "SolverOptions",
+    "BlockState",
+    "RpcObjective",
+    "adjust",
+    "assemble_result",
+    "with_weak_prior",
+]
 
 
 @dataclass(frozen=True)
@@ -175,7 +182,7 @@ class RpcObjective:
         return BlockState(state.theta + step.d_b, state.points_enu + step.d_p)
 
 
-def _with_weak_prior(problem: RpcBlockProblem, sigma_px: float | None) -> RpcBlockProblem:
+def with_weak_prior(problem: RpcBlockProblem, sigma_px: float | None) -> RpcBlockProblem:
     if sigma_px is None or problem.bias_prior is not None:
         return problem
     return problem.replace(bias_prior=BiasPrior.weak(problem.block_dims, sigma_px))
@@ -211,7 +218,7 @@ def adjust(
     """
     opts = options or SolverOptions()
     t_start = time.perf_counter()
-    prob = _with_weak_prior(problem, opts.bias_prior_sigma_px)
+    prob = with_weak_prior(problem, opts.bias_prior_sigma_px)
     _check_structure(prob)
     state = BlockState(
         np.concatenate(prob.thetas0) if prob.thetas0 else np.zeros(0), prob.points_enu0.copy()
@@ -274,10 +281,10 @@ def adjust(
         logger.info("stage %s(%.3g): %s after %d iterations, cost %.6g -> %.6g", stage.loss.value, stage.threshold,
                     rep.termination.value, rep.iterations, rep.initial_cost, rep.final_cost)  # fmt: skip
     assert neq is not None and obj is not None
-    return _result(prob, opts, obj, state, neq, stages, t_start, t_lin, t_sol, tuple(weak))
+    return assemble_result(prob, opts, obj, state, neq, stages, t_start, t_lin, t_sol, tuple(weak))
 
 
-def _result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
+def assemble_result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
             stages: list[StageReport], t_start: float, t_lin: float, t_sol: float, weak: tuple[str, ...] = ()) -> AdjustmentResult:  # fmt: skip
     t0 = time.perf_counter()
     fams = (

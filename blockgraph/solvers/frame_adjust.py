@@ -209,7 +209,7 @@ def _weights(norm: F64, loss: RobustLoss, threshold: float) -> F64:
     return np.where(norm <= threshold, (1.0 - (norm / threshold) ** 2) ** 2, 0.0)
 
 
-def _stage_losses(opts: FrameAdjustOptions) -> list[GraphLosses]:
+def stage_losses(opts: FrameAdjustOptions) -> list[GraphLosses]:
     chain = {
         RobustLoss.NONE: [RobustLoss.NONE],
         RobustLoss.HUBER: [RobustLoss.NONE, RobustLoss.HUBER],
@@ -355,7 +355,7 @@ def adjust_frame_block(
         gnc_weights = np.asarray(gnc.getWeights(), dtype=float)[:n_fac]
         stages.append(StageReport("gnc-tls", -1, e1, fgraph.graph.error(values)))
     else:
-        schedule = _stage_losses(options)
+        schedule = stage_losses(options)
         for n_stage, losses in enumerate(schedule):
             fgraph = build_frame_graph(block, losses, options.self_calibrate)
             if values is None:
@@ -403,7 +403,7 @@ def adjust_frame_block(
         gps_outlier[fgraph.gps_rows] |= gnc_gps < 0.5
         obs_outlier |= used & (weight < 0.5)
     else:
-        last = _stage_losses(options)[-1]
+        last = stage_losses(options)[-1]
         weight[fgraph.obs_rows] = _weights(obs_norm[fgraph.obs_rows], last.image, last.threshold)
     gps_res[~block.has_gps] = np.nan
     return FrameAdjustmentResult(

@@ -65,9 +65,9 @@ from blockgraph.solvers.adjust import (
     BlockState,
     RpcObjective,
     SolverOptions,
-    _result,
-    _with_weak_prior,
     adjust,
+    assemble_result,
+    with_weak_prior,
 )
 from blockgraph.solvers.lm import Termination
 from blockgraph.solvers.result import AdjustmentResult, StageReport
@@ -248,7 +248,7 @@ class AdjustmentSession:
         polish: bool = True,
     ) -> None:
         self.options = options
-        self.problem = _with_weak_prior(problem, options.bias_prior_sigma_px)
+        self.problem = with_weak_prior(problem, options.bias_prior_sigma_px)
         self.stage = options.robust.final
         self.theta = np.asarray(theta, dtype=float).copy()
         self.points = np.asarray(points_enu, dtype=float).copy()
@@ -1022,7 +1022,7 @@ class AdjustmentSession:
         neq = obj.linearize(state) if covariance else None
         if not covariance:
             obj.last = None
-        return _result(self.problem, opts, obj, state, neq, list(self.stages), t0, 0.0, 0.0)  # type: ignore[arg-type]
+        return assemble_result(self.problem, opts, obj, state, neq, list(self.stages), t0, 0.0, 0.0)  # type: ignore[arg-type]
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -1132,8 +1132,8 @@ class FrameSession:
         from blockgraph.graphs.frame_block import build_frame_graph, initial_values
         from blockgraph.solvers.frame_adjust import (
             FrameAdjustOptions,
-            _stage_losses,
             adjust_frame_block,
+            stage_losses,
         )
 
         self.options = options or FrameAdjustOptions()
@@ -1141,7 +1141,7 @@ class FrameSession:
         self.batch = adjust_frame_block(block, self.options)
         self.batch_s = time.perf_counter() - t0
         self.block = block
-        self.losses = _stage_losses(self.options)[-1]
+        self.losses = stage_losses(self.options)[-1]
         fg = build_frame_graph(block, self.losses)
         self._used = fg.point_used.copy()
         adjusted = self.batch.adjusted_block()
