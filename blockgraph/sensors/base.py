@@ -55,7 +55,10 @@ class ImageExtent:
 class SensorModel(Protocol):
     """Ground ↔ image mapping of one image."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The image's name (read-only: models are frozen dataclasses)."""
+        ...
 
     def image_from_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
