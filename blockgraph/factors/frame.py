@@ -3,10 +3,12 @@
 Three layers, as for every factor family:
 
 * a vectorised numpy residual, :func:`project_points` (the Cal3DS2 / Cal3_S2 projection of K
-  observations at once), used for residual tables, outlier flags and tests;
-* its Jacobian: the built-in C++ factors (``GenericProjectionFactorCal3DS2``,
-  ``GeneralSFMFactor2Cal3DS2``, ``GPSFactorArm``, ``PriorFactorPoint3``) carry GTSAM's analytic
-  Jacobians; tests check the numpy residual against their ``unwhitenedError``;
+  observations at once) and :func:`project_with_intrinsics` (any lens model of one camera,
+  Brown or fisheye), used for residual tables, outlier flags and tests;
+* its Jacobian: the built-in C++ factors (``GenericProjectionFactorCal3DS2`` /
+  ``…Cal3_S2`` / ``…Cal3Fisheye``, ``GeneralSFMFactor2Cal3DS2`` / ``…Cal3Fisheye``,
+  ``GPSFactorArm``, ``PriorFactorPoint3``) carry GTSAM's analytic Jacobians; tests check the
+  numpy residual against their ``unwhitenedError``;
 * thin adapters (:func:`projection_factor`, :func:`gps_factor`, :func:`gcp_prior_factor`) that
   choose the factor class and the (robust) noise model.
 
@@ -15,7 +17,7 @@ local ENU frame (metres); camera axes are x right, y down, z forward (OpenCV / C
 are measured − predicted; image residuals are ``(dcol_px, drow_px)`` in the internal pixel
 convention (0-based, pixel centre). Tangent order of a ``Pose3`` is (rotation, translation), of a
 ``Point3`` (x, y, z), of ``Cal3DS2`` (fx, fy, s, u0, v0, k1, k2, p1, p2), of ``Cal3_S2``
-(fx, fy, s, u0, v0).
+(fx, fy, s, u0, v0), of ``Cal3Fisheye`` (fx, fy, s, u0, v0, k1, k2, k3, k4).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import InvalidInputError, closest_key_hint
-from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
+from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
 __all__ = [
     "RobustLoss",
@@ -39,6 +41,7 @@ __all__ = [
     "intrinsics_vector",
     "robust_noise",
     "project_points",
+    "project_with_intrinsics",
     "projection_factor",
     "projection_factor_maker",
     "gps_factor",
@@ -74,23 +77,59 @@ class RobustLoss(Enum):
 
 
 class CalibrationModel(Enum):
-    """GTSAM calibration class used for a camera: ``Cal3_S2`` (pinhole) or ``Cal3DS2`` (Brown)."""
+    """GTSAM calibration class used for a camera: ``Cal3_S2`` (pinhole), ``Cal3DS2`` (Brown) or
+    ``Cal3Fisheye`` (equidistant fisheye)."""
 
     PINHOLE = "pinhole"
     BROWN = "brown"
+    FISHEYE = "fisheye"
+
+
+Calibration = gtsam.Cal3_S2 | gtsam.Cal3DS2 | gtsam.Cal3Fisheye
+
+#: calibration class -> (fixed-calibration factor, estimated-calibration factor, prior factor)
+_FACTOR_CLASSES = {
+    gtsam.Cal3_S2: (
+        gtsam.GenericProjectionFactorCal3_S2,
+        gtsam.GeneralSFMFactor2Cal3_S2,
+        gtsam.PriorFactorCal3_S2,
+    ),
+    gtsam.Cal3DS2: (
+        gtsam.GenericProjectionFactorCal3DS2,
+        gtsam.GeneralSFMFactor2Cal3DS2,
+        gtsam.PriorFactorCal3DS2,
+    ),
+    gtsam.Cal3Fisheye: (
+        gtsam.GenericProjectionFactorCal3Fisheye,
+        gtsam.GeneralSFMFactor2Cal3Fisheye,
+        gtsam.PriorFactorCal3Fisheye,
+    ),
+}
+
+
+def _factor_classes(calibration: Calibration) -> tuple[type, type, type]:
+    try:
+        return _FACTOR_CLASSES[type(calibration)]
+    except KeyError:
+        raise InvalidInputError(
+            f"unsupported calibration type {type(calibration).__name__}; expected Cal3_S2, Cal3DS2 or Cal3Fisheye"
+        ) from None
 
 
 def calibration_model_for(
     intrinsics: FrameIntrinsics, self_calibrate: bool = False
 ) -> CalibrationModel:
-    """Brown when the camera has distortion or its distortion is to be estimated, else pinhole."""
+    """Fisheye for a fisheye lens; Brown when the camera has distortion or its distortion is to
+    be estimated; else pinhole."""
+    if isinstance(intrinsics.distortion, FisheyeDistortion):
+        return CalibrationModel.FISHEYE
     if self_calibrate or not intrinsics.distortion.is_zero:
         return CalibrationModel.BROWN
     return CalibrationModel.PINHOLE
 
 
 def _check_no_k3(intrinsics: FrameIntrinsics) -> None:
-    if intrinsics.distortion.k3 != 0.0:
+    if isinstance(intrinsics.distortion, BrownDistortion) and intrinsics.distortion.k3 != 0.0:
         raise InvalidInputError(
             f"GTSAM Cal3DS2 has no k3 term; got k3={intrinsics.distortion.k3} "
             "(refit the distortion with k3 = 0 or use a 4-parameter Brown model)"
@@ -99,9 +138,18 @@ def _check_no_k3(intrinsics: FrameIntrinsics) -> None:
 
 def calibration_from_intrinsics(
     intrinsics: FrameIntrinsics, model: CalibrationModel
-) -> gtsam.Cal3_S2 | gtsam.Cal3DS2:
+) -> Calibration:
     """The GTSAM calibration object of ``intrinsics`` (pixels in the internal convention)."""
     k = intrinsics
+    d = k.distortion
+    fisheye = isinstance(d, FisheyeDistortion)
+    if fisheye != (model is CalibrationModel.FISHEYE):
+        raise InvalidInputError(
+            f"calibration model {model.value} does not fit a {type(d).__name__} lens "
+            "(fisheye lenses need CalibrationModel.FISHEYE, and only they)"
+        )
+    if isinstance(d, FisheyeDistortion):
+        return gtsam.Cal3Fisheye(k.fx_px, k.fy_px, 0.0, k.cx_px, k.cy_px, d.k1, d.k2, d.k3, d.k4)
     if model is CalibrationModel.PINHOLE:
         if not k.distortion.is_zero:
             raise InvalidInputError(
@@ -109,14 +157,20 @@ def calibration_from_intrinsics(
             )
         return gtsam.Cal3_S2(k.fx_px, k.fy_px, 0.0, k.cx_px, k.cy_px)
     _check_no_k3(k)
-    d = k.distortion
     return gtsam.Cal3DS2(k.fx_px, k.fy_px, 0.0, k.cx_px, k.cy_px, d.k1, d.k2, d.p1, d.p2)
 
 
 def intrinsics_from_calibration(
-    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2, template: FrameIntrinsics
+    calibration: Calibration, template: FrameIntrinsics
 ) -> FrameIntrinsics:
     """Intrinsics with the image size of ``template`` and the parameters of ``calibration``."""
+    if isinstance(calibration, gtsam.Cal3Fisheye):
+        # The wrapper's Cal3Fisheye.vector() returns only the 5 pinhole terms: use accessors.
+        c = calibration
+        fish = FisheyeDistortion(c.k1(), c.k2(), c.k3(), c.k4())
+        return FrameIntrinsics(
+            template.width_px, template.height_px, c.fx(), c.fy(), c.px(), c.py(), fish
+        )
     v = np.asarray(calibration.vector(), dtype=float)
     dist = BrownDistortion()
     if v.size == 9:
@@ -125,8 +179,13 @@ def intrinsics_from_calibration(
 
 
 def intrinsics_vector(intrinsics: FrameIntrinsics) -> F64:
-    """``(8,)``: fx_px, fy_px, cx_px, cy_px, k1, k2, p1, p2 (the :func:`project_points` layout)."""
+    """``(8,)``: fx_px, fy_px, cx_px, cy_px, k1, k2, p1, p2 (the :func:`project_points` layout;
+    Brown and pinhole cameras only — fisheye cameras go through :func:`project_with_intrinsics`)."""
     k, d = intrinsics, intrinsics.distortion
+    if not isinstance(d, BrownDistortion):
+        raise InvalidInputError(
+            "intrinsics_vector holds Brown coefficients only; use project_with_intrinsics for a fisheye camera"
+        )
     return np.array([k.fx_px, k.fy_px, k.cx_px, k.cy_px, d.k1, d.k2, d.p1, d.p2])
 
 
@@ -165,6 +224,30 @@ def project_points(
     return uv, z
 
 
+def project_with_intrinsics(
+    world_from_cam_rotation: ArrayLike,
+    centre_world: ArrayLike,
+    points_world: ArrayLike,
+    intrinsics: FrameIntrinsics,
+) -> tuple[F64, F64]:
+    """Project K points through K poses of one camera model (any lens: pinhole, Brown with k3,
+    fisheye), vectorised; shapes as :func:`project_points`. Returns ``uv_px (K, 2)`` (NaN
+    behind the camera) and ``depth_m (K,)``."""
+    r = np.asarray(world_from_cam_rotation, dtype=float).reshape(-1, 3, 3)
+    c = np.asarray(centre_world, dtype=float).reshape(-1, 3)
+    p = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    pc = np.einsum("kji,kj->ki", r, p - c)  # R^T (P - C)
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = pc[:, 0] / z
+        y = pc[:, 1] / z
+    xd, yd, _ = intrinsics.distortion.distort(x, y)
+    col, row = intrinsics.image_from_normalised(xd, yd)
+    uv = np.column_stack([col, row])
+    uv[~(z > 0)] = np.nan
+    return uv, z
+
+
 def robust_noise(
     base: gtsam.noiseModel.Base, loss: RobustLoss, threshold: float
 ) -> gtsam.noiseModel.Base:
@@ -185,51 +268,38 @@ def projection_factor(
     noise: gtsam.noiseModel.Base,
     pose_key: int,
     point_key: int,
-    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2,
+    calibration: Calibration,
     calibration_key: int | None = None,
 ) -> gtsam.NonlinearFactor:
     """A reprojection factor: fixed calibration (``GenericProjectionFactor``) or, with
-    ``calibration_key``, a shared estimated one (``GeneralSFMFactor2``). Residual order
-    ``(dcol, drow)`` px; variables ``Pose3 world_from_cam``, ``Point3`` (and the calibration)."""
-    uv = np.asarray(uv_px, dtype=float).reshape(2)
-    pinhole = isinstance(calibration, gtsam.Cal3_S2)
-    if calibration_key is None:
-        cls = (
-            gtsam.GenericProjectionFactorCal3_S2
-            if pinhole
-            else gtsam.GenericProjectionFactorCal3DS2
-        )
-        return cls(uv, noise, pose_key, point_key, calibration)
-    cls2 = gtsam.GeneralSFMFactor2Cal3_S2 if pinhole else gtsam.GeneralSFMFactor2Cal3DS2
-    return cls2(uv, noise, pose_key, point_key, calibration_key)
+    ``calibration_key``, a shared estimated one (``GeneralSFMFactor2``), for ``Cal3_S2``,
+    ``Cal3DS2`` or ``Cal3Fisheye``. Residual order ``(dcol, drow)`` px; variables ``Pose3
+    world_from_cam``, ``Point3`` (and the calibration)."""
+    return projection_factor_maker(calibration, calibration_key)(
+        np.asarray(uv_px, dtype=float).reshape(2), noise, pose_key, point_key
+    )
 
 
 def projection_factor_maker(
-    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2, calibration_key: int | None = None
+    calibration: Calibration, calibration_key: int | None = None
 ) -> Callable[[F64, gtsam.noiseModel.Base, int, int], gtsam.NonlinearFactor]:
     """``make(uv_px (2,), noise, pose_key, point_key)`` for many observations of one camera: the
     same factors as :func:`projection_factor`, with the class chosen once (graph building for
     10⁵ observations is Python-bound)."""
-    pinhole = isinstance(calibration, gtsam.Cal3_S2)
+    fixed_cls, estimated_cls, _ = _factor_classes(calibration)
     if calibration_key is None:
-        cls = (
-            gtsam.GenericProjectionFactorCal3_S2
-            if pinhole
-            else gtsam.GenericProjectionFactorCal3DS2
-        )
 
         def make(
             uv: F64, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int
         ) -> gtsam.NonlinearFactor:
-            return cls(uv, noise, pose_key, point_key, calibration)
+            return fixed_cls(uv, noise, pose_key, point_key, calibration)
 
         return make
-    cls2 = gtsam.GeneralSFMFactor2Cal3_S2 if pinhole else gtsam.GeneralSFMFactor2Cal3DS2
 
     def make2(
         uv: F64, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int
     ) -> gtsam.NonlinearFactor:
-        return cls2(uv, noise, pose_key, point_key, calibration_key)
+        return estimated_cls(uv, noise, pose_key, point_key, calibration_key)
 
     return make2
 
@@ -283,23 +353,15 @@ def gcp_prior_factor(
 
 def calibration_prior_factor(
     calibration_key: int,
-    calibration: gtsam.Cal3_S2 | gtsam.Cal3DS2,
+    calibration: Calibration,
     sigma_focal_px: float,
     sigma_principal_px: float,
     sigma_distortion: float = 0.5,
 ) -> gtsam.NonlinearFactor:
-    """Weak prior on a self-calibrated camera (keeps the skew at 0 with a tight sigma)."""
-    if isinstance(calibration, gtsam.Cal3_S2):
-        sig = np.array(
-            [sigma_focal_px, sigma_focal_px, 1e-6, sigma_principal_px, sigma_principal_px]
-        )
-        return gtsam.PriorFactorCal3_S2(
-            calibration_key, calibration, gtsam.noiseModel.Diagonal.Sigmas(sig)
-        )
-    sig = np.array(
-        [sigma_focal_px, sigma_focal_px, 1e-6, sigma_principal_px, sigma_principal_px]
-        + [sigma_distortion] * 4
-    )
-    return gtsam.PriorFactorCal3DS2(
-        calibration_key, calibration, gtsam.noiseModel.Diagonal.Sigmas(sig)
-    )
+    """Weak prior on a self-calibrated camera (keeps the skew at 0 with a tight sigma); the
+    distortion coefficients (4 for Cal3DS2 and Cal3Fisheye) get ``sigma_distortion``."""
+    _, _, prior_cls = _factor_classes(calibration)
+    sig = [sigma_focal_px, sigma_focal_px, 1e-6, sigma_principal_px, sigma_principal_px]
+    if not isinstance(calibration, gtsam.Cal3_S2):
+        sig += [sigma_distortion] * 4
+    return prior_cls(calibration_key, calibration, gtsam.noiseModel.Diagonal.Sigmas(np.array(sig)))

@@ -85,7 +85,8 @@ def _array(name: str, value: ArrayLike, shape: tuple[int, ...], dtype: type = fl
 class FrameBlock:
     """Images, cameras, ground points, observations and GPS of a frame-camera block.
 
-    Images (I): ``image_names``, ``camera_index (I,)`` into ``cameras`` (C intrinsics),
+    Images (I): ``image_names``, ``camera_index (I,)`` into ``cameras`` (C intrinsics: pinhole,
+    Brown or fisheye lenses, each mapped to GTSAM ``Cal3_S2`` / ``Cal3DS2`` / ``Cal3Fisheye``),
     ``world_from_cam_rotation (I, 3, 3)`` and ``centre_enu (I, 3)`` — the initial poses.
     GPS (per image, NaN rows for images without GPS): ``gps_enu (I, 3)`` antenna positions,
     ``gps_sigma_h_m, gps_sigma_v_m (I,)``; ``lever_arm_cam (3,)`` antenna offset in camera axes.

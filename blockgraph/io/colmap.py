@@ -10,7 +10,10 @@ translation; :class:`ColmapImage` keeps them and offers ``world_from_cam_rotatio
 ``centre`` (``−Rᵀ t``).
 
 Supported camera models (COLMAP names): SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV,
-and FULL_OPENCV when k3…k6 are zero (GTSAM's Cal3DS2 has k1, k2, p1, p2). Others raise
+and FULL_OPENCV when k3…k6 are zero (GTSAM's Cal3DS2 has k1, k2, p1, p2); the equidistant
+fisheye models OPENCV_FISHEYE (fx fy cx cy k1 k2 k3 k4), RADIAL_FISHEYE (f cx cy k1 k2) and
+SIMPLE_RADIAL_FISHEYE (f cx cy k1), all GTSAM ``Cal3Fisheye``. Fisheye cameras are written as
+OPENCV_FISHEYE, Brown ones as OPENCV, distortion-free ones as PINHOLE. Others raise
 :class:`~blockgraph.errors.UnsupportedFormatError`.
 """
 
@@ -29,7 +32,7 @@ from blockgraph.errors import (
     closest_key_hint,
 )
 from blockgraph.graphs.frame_assembly import FrameModelParts  # re-exported for io users
-from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
+from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
 __all__ = [
     "ColmapCamera",
@@ -55,7 +58,18 @@ _NPARAMS = {
     "RADIAL": 5,
     "OPENCV": 8,
     "FULL_OPENCV": 12,
+    "SIMPLE_RADIAL_FISHEYE": 4,
+    "RADIAL_FISHEYE": 5,
+    "OPENCV_FISHEYE": 8,
 }
+#: models with one focal length: params start ``f, cx, cy``
+_SINGLE_FOCAL = (
+    "SIMPLE_PINHOLE",
+    "SIMPLE_RADIAL",
+    "RADIAL",
+    "SIMPLE_RADIAL_FISHEYE",
+    "RADIAL_FISHEYE",
+)
 
 
 def rotation_from_quaternion(q: ArrayLike) -> F64:
@@ -132,6 +146,14 @@ class ColmapCamera:
             return FrameIntrinsics(w, h, p[0], p[0], p[1], p[2], BrownDistortion(k1=p[3]))
         if m == "RADIAL":
             return FrameIntrinsics(w, h, p[0], p[0], p[1], p[2], BrownDistortion(k1=p[3], k2=p[4]))
+        if m == "SIMPLE_RADIAL_FISHEYE":
+            return FrameIntrinsics(w, h, p[0], p[0], p[1], p[2], FisheyeDistortion(k1=p[3]))
+        if m == "RADIAL_FISHEYE":
+            return FrameIntrinsics(
+                w, h, p[0], p[0], p[1], p[2], FisheyeDistortion(k1=p[3], k2=p[4])
+            )
+        if m == "OPENCV_FISHEYE":
+            return FrameIntrinsics(w, h, p[0], p[1], p[2], p[3], FisheyeDistortion(*p[4:8]))
         if m == "FULL_OPENCV" and any(p[8:]):
             # FULL_OPENCV: fx fy cx cy k1 k2 p1 p2 k3 k4 k5 k6 (rational model).
             raise UnsupportedFormatError(
@@ -145,6 +167,14 @@ class ColmapCamera:
     def from_intrinsics(cls, camera_id: int, k: FrameIntrinsics) -> ColmapCamera:
         """The smallest COLMAP model that holds ``k`` exactly."""
         d = k.distortion
+        if isinstance(d, FisheyeDistortion):
+            return cls(
+                camera_id,
+                "OPENCV_FISHEYE",
+                k.width_px,
+                k.height_px,
+                (k.fx_px, k.fy_px, k.cx_px, k.cy_px, d.k1, d.k2, d.k3, d.k4),
+            )
         if d.k3 != 0.0:
             raise InvalidInputError(
                 "COLMAP export: k3 needs FULL_OPENCV; not supported by Cal3DS2 either"
@@ -267,7 +297,7 @@ def _read_cameras(path: Path) -> dict[int, ColmapCamera]:
                 field="PARAMS",
             )
         # Principal point: COLMAP (0.5, 0.5)-centre → internal.
-        pp = (1, 2) if model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL") else (2, 3)
+        pp = (1, 2) if model in _SINGLE_FOCAL else (2, 3)
         for q in pp:
             params[q] -= COLMAP_PIXEL_OFFSET
         if cid in cams:
@@ -407,7 +437,7 @@ def write_colmap_text(model: ColmapModel, directory: str | Path) -> None:
     for cid in sorted(model.cameras):
         c = model.cameras[cid]
         p = list(c.params)
-        pp = (1, 2) if c.model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL") else (2, 3)
+        pp = (1, 2) if c.model in _SINGLE_FOCAL else (2, 3)
         for q in pp:
             p[q] += COLMAP_PIXEL_OFFSET
         lines.append(

@@ -14,6 +14,15 @@ Conventions
       y_d = y (1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2 y²) + 2 p2 x y
       col = fx_px x_d + cx_px,   row = fy_px y_d + cy_px
 
+* Fisheye (:class:`FisheyeDistortion`): the equidistant Kannala–Brandt model of OpenCV's
+  ``cv2.fisheye``, COLMAP's ``OPENCV_FISHEYE`` and GTSAM's ``Cal3Fisheye``, with
+  ``r = √(x² + y²)``, ``θ = atan r``::
+
+      θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸),   x_d = (θ_d / r) x,   y_d = (θ_d / r) y
+
+  then the same ``col, row`` as above. With all ``k = 0`` it is still not a pinhole
+  (``θ_d = θ ≠ tan θ``), so ``FisheyeDistortion().is_zero`` is False.
+
 * Pixels are in the internal convention (0-based, pixel centre, ``(col, row)``): the image
   covers ``col ∈ [−0.5, width_px − 0.5]``. ``cx_px, cy_px`` are in that convention too
   (COLMAP's principal point is corner based: subtract 0.5 in ``io/``).
@@ -34,6 +43,8 @@ F64 = NDArray[np.float64]
 
 __all__ = [
     "BrownDistortion",
+    "FisheyeDistortion",
+    "Distortion",
     "FrameIntrinsics",
     "FrameCamera",
     "FrameProjection",
@@ -109,8 +120,84 @@ class BrownDistortion:
 
 
 @dataclass(frozen=True)
+class FisheyeDistortion:
+    """Equidistant (Kannala–Brandt) fisheye coefficients ``k1..k4`` (OpenCV ``cv2.fisheye``,
+    COLMAP ``OPENCV_FISHEYE``, GTSAM ``Cal3Fisheye``): ``θ_d = θ (1 + k1 θ² + … + k4 θ⁸)``."""
+
+    k1: float = 0.0
+    k2: float = 0.0
+    k3: float = 0.0
+    k4: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite("FisheyeDistortion", k1=self.k1, k2=self.k2, k3=self.k3, k4=self.k4)
+
+    @property
+    def is_zero(self) -> bool:
+        """Never: the equidistant mapping ``θ_d = θ`` differs from the pinhole ``tan θ``."""
+        return False
+
+    def distorted_angle(self, theta: F64) -> tuple[F64, F64]:
+        """Distorted angle ``θ_d (N,)`` of off-axis angles ``theta (N,)`` (radians) and its
+        derivative ``dθ_d/dθ (N,)``."""
+        t2 = theta * theta
+        k1, k2, k3, k4 = self.k1, self.k2, self.k3, self.k4
+        poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+        dpoly = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+        return theta * poly, dpoly
+
+    def distort(self, x: F64, y: F64, jacobian: bool = False) -> tuple[F64, F64, F64 | None]:
+        """Distorted normalised coordinates of ``x, y (N,)`` (pinhole ``X/Z, Y/Z``); Jacobian
+        ``(N, 2, 2)`` = d(x_d, y_d)/d(x, y) if asked."""
+        r2 = x * x + y * y
+        r = np.sqrt(r2)
+        theta = np.arctan(r)
+        theta_d, dtheta_d = self.distorted_angle(theta)
+        small = r < 1e-12
+        r_safe = np.where(small, 1.0, r)
+        scale = np.where(small, 1.0, theta_d / r_safe)  # θ_d / r → 1 at the axis
+        xd, yd = scale * x, scale * y
+        if not jacobian:
+            return xd, yd, None
+        # d(scale)/dr / r, with dθ/dr = 1 / (1 + r²); zero weight at the axis (x x^T → 0).
+        dscale_dr = (dtheta_d / (1.0 + r2) - scale) / r_safe
+        c = np.where(small, 0.0, dscale_dr / r_safe)
+        jac = np.empty(np.shape(x) + (2, 2))
+        jac[..., 0, 0] = scale + c * x * x
+        jac[..., 0, 1] = c * x * y
+        jac[..., 1, 0] = c * x * y
+        jac[..., 1, 1] = scale + c * y * y
+        return xd, yd, jac
+
+    def undistort(
+        self, xd: F64, yd: F64, *, tol: float = 1e-14, max_iterations: int = 20
+    ) -> tuple[F64, F64]:
+        """Invert :meth:`distort`: scalar Newton on ``θ_d(θ) = |x_d|`` (vectorised), then
+        ``r = tan θ``. NaN where it fails or ``θ`` leaves ``[0, π/2)`` (behind the camera)."""
+        rd = np.sqrt(xd * xd + yd * yd)
+        theta = np.minimum(rd, 1.5)
+        for _ in range(max_iterations):
+            f, df = self.distorted_angle(theta)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = (f - rd) / df
+            theta = theta - step
+            if np.all(~np.isfinite(step) | (np.abs(step) < tol)):
+                break
+        f, df = self.distorted_angle(theta)
+        ok = (np.abs(f - rd) < 1e-10) & (theta >= 0.0) & (theta < 0.5 * np.pi) & (df > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(rd < 1e-12, 1.0, np.tan(theta) / np.where(rd < 1e-12, 1.0, rd))
+        x = np.where(ok, xd * ratio, np.nan)
+        y = np.where(ok, yd * ratio, np.nan)
+        return x, y
+
+
+Distortion = BrownDistortion | FisheyeDistortion  #: the lens models a FrameIntrinsics can hold
+
+
+@dataclass(frozen=True)
 class FrameIntrinsics:
-    """Pinhole intrinsics in pixels (internal convention) plus Brown distortion."""
+    """Pinhole intrinsics in pixels (internal convention) plus Brown or fisheye distortion."""
 
     width_px: int
     height_px: int
@@ -118,7 +205,7 @@ class FrameIntrinsics:
     fy_px: float
     cx_px: float
     cy_px: float
-    distortion: BrownDistortion = field(default_factory=BrownDistortion)
+    distortion: Distortion = field(default_factory=BrownDistortion)
 
     def __post_init__(self) -> None:
         if (
@@ -141,9 +228,10 @@ class FrameIntrinsics:
             raise InvalidInputError(
                 f"FrameIntrinsics: focal lengths must be positive, got fx={self.fx_px}, fy={self.fy_px}"
             )
-        if not isinstance(self.distortion, BrownDistortion):
+        if not isinstance(self.distortion, (BrownDistortion, FisheyeDistortion)):
             raise InvalidInputError(
-                f"FrameIntrinsics.distortion must be a BrownDistortion, got {type(self.distortion).__name__}"
+                "FrameIntrinsics.distortion must be a BrownDistortion or FisheyeDistortion, "
+                f"got {type(self.distortion).__name__}"
             )
         object.__setattr__(self, "width_px", int(self.width_px))
         object.__setattr__(self, "height_px", int(self.height_px))
@@ -154,7 +242,7 @@ class FrameIntrinsics:
         width_px: int,
         height_px: int,
         focal_px: float,
-        distortion: BrownDistortion | None = None,
+        distortion: Distortion | None = None,
     ) -> FrameIntrinsics:
         """Square pixels, principal point at the image centre."""
         return cls(

@@ -29,10 +29,10 @@ from blockgraph.errors import ConvergenceError, InvalidInputError, closest_key_h
 from blockgraph.factors.frame import (
     DEFAULT_HUBER_K,
     DEFAULT_TUKEY_C,
+    CalibrationModel,
     RobustLoss,
     intrinsics_from_calibration,
-    intrinsics_vector,
-    project_points,
+    project_with_intrinsics,
 )
 from blockgraph.graphs.frame_block import (
     FrameBlock,
@@ -271,11 +271,13 @@ def _unpack(
                 new.append(cam)
                 continue
             key = calibration_key(c)
-            cal = (
-                values.atCal3DS2(key)
-                if fgraph.calibration_models[c].value == "brown"
-                else values.atCal3_S2(key)
-            )
+            model = fgraph.calibration_models[c]
+            if model is CalibrationModel.FISHEYE:
+                cal = values.atCal3Fisheye(key)
+            elif model is CalibrationModel.BROWN:
+                cal = values.atCal3DS2(key)
+            else:
+                cal = values.atCal3_S2(key)
             new.append(intrinsics_from_calibration(cal, cam))
         cams = tuple(new)
     return rot, cen, pts, cams
@@ -295,8 +297,14 @@ def evaluate_block(
     ``gcp_residual_enu (J, 3)`` (surveyed − ``points_enu``; NaN for ties).
     """
     i, j = block.obs_image, block.obs_point
-    q = np.array([intrinsics_vector(c) for c in cameras])[block.camera_index[i]]
-    uv, _ = project_points(world_from_cam_rotation[i], centre_enu[i], points_enu[j], q)
+    cam_of = block.camera_index[i]
+    uv = np.full((i.size, 2), np.nan)
+    for c, cam in enumerate(cameras):  # one vectorised projection per camera model
+        sel = np.flatnonzero(cam_of == c)
+        if sel.size:
+            uv[sel], _ = project_with_intrinsics(
+                world_from_cam_rotation[i[sel]], centre_enu[i[sel]], points_enu[j[sel]], cam
+            )
     obs_res = block.obs_uv_px - uv
     antenna = centre_enu + np.einsum("iab,b->ia", world_from_cam_rotation, block.lever_arm_cam)
     gps_res = block.gps_enu - antenna
