@@ -192,16 +192,17 @@ class RpcReprojection:
         jac_point = jac_img
         jac_theta: dict[BiasModel, tuple[I64, F64]] | None = {} if jacobians else None
         for model, sel in self._by_model.items():
-            g = self._group_index[sel]
+            ix = _rows(sel, k)
+            g = self._group_index[ix]
             th = _gather_theta(thetas, g, model.n_params)
             fr = np.array(
                 [(q.frame.col0_px, q.frame.row0_px, q.frame.scale_px) for q in self.groups]
             )[g]
             f0, f1, fs = fr[:, 0], fr[:, 1], fr[:, 2]
             delta, d_th, d_cr = evaluate_bias(
-                model, f0, f1, fs, cr[sel] + self._offset[sel], th, jacobians=jacobians
+                model, f0, f1, fs, cr[ix] + self._offset[ix], th, jacobians=jacobians
             )
-            predicted[sel] += delta
+            predicted[ix] += delta
             if (
                 jacobians
                 and jac_point is not None
@@ -209,7 +210,7 @@ class RpcReprojection:
                 and d_th is not None
                 and jac_theta is not None
             ):
-                jac_point[sel] = jac_point[sel] + np.matmul(d_cr, jac_point[sel])
+                jac_point[ix] += np.matmul(d_cr, jac_point[ix])
                 jac_theta[model] = (sel, d_th)
         return RpcPrediction(
             predicted_px=predicted, valid=valid, jac_point_px=jac_point, jac_theta=jac_theta
@@ -231,25 +232,34 @@ class RpcReprojection:
         inv_s = 1.0 / self.sigma_px
         res = (self.uv_px - pred.predicted_px) * inv_s[:, None]
         ok = pred.valid & np.isfinite(res).all(axis=1)
+        k = self.size
         fams = []
+        # One pass per array (a slice when one bias model covers every observation, and no
+        # masking when every row is valid): at 1M observations each extra gather or ``where``
+        # over the (K, 2, 3) / (K, 2, p) Jacobians costs ~0.1 s per linearisation.
         for model, sel in self._by_model.items():
-            r = np.where(ok[sel, None], res[sel], 0.0)
+            ix = _rows(sel, k)
+            oks = ok[ix]
+            all_ok = bool(oks.all())
+            r = res[ix] if all_ok else np.where(oks[:, None], res[ix], 0.0)
             jp = jt = None
             if jacobians and pred.jac_point_px is not None and pred.jac_theta is not None:
-                jp = -pred.jac_point_px[sel] * inv_s[sel, None, None]
-                jt = -pred.jac_theta[model][1] * inv_s[sel, None, None]
-                jp = np.where(ok[sel, None, None], jp, 0.0)
-                jt = np.where(ok[sel, None, None], jt, 0.0)
+                neg_s = -inv_s[ix, None, None]
+                jp = pred.jac_point_px[ix] * neg_s
+                jt = pred.jac_theta[model][1] * neg_s
+                if not all_ok:
+                    jp = np.where(oks[:, None, None], jp, 0.0)
+                    jt = np.where(oks[:, None, None], jt, 0.0)
             fams.append(
                 LinearizedFamily(
                     name=f"rpc:{model.value}",
                     residual=r,
-                    point_index=self.point_index[sel] if jp is not None else None,
+                    point_index=self.point_index[ix] if jp is not None else None,
                     jac_point=jp,
-                    block_index=self._group_index[sel] if jt is not None else None,
+                    block_index=self._group_index[ix] if jt is not None else None,
                     jac_block=jt,
                     robust=True,
-                    valid=ok[sel],
+                    valid=oks,
                 )
             )
         return fams
@@ -257,6 +267,11 @@ class RpcReprojection:
     def family_rows(self) -> dict[BiasModel, I64]:
         """Observation indices (into this set) of each family returned by :meth:`linearize`, in order."""
         return dict(self._by_model)
+
+
+def _rows(sel: I64, k: int) -> I64 | slice:
+    """``sel`` (sorted, distinct observation indices) as a slice when it is every observation."""
+    return slice(None) if sel.size == k else sel
 
 
 def _gather_theta(thetas: Sequence[ArrayLike], g: I64, p: int) -> F64:

@@ -38,6 +38,7 @@ from blockgraph.solvers.schur import (
     SchurStructure,
     damped_step,
     reduce,
+    reuse_heap_pages,
 )
 
 logger = logging.getLogger(__name__)
@@ -216,6 +217,13 @@ def adjust(
     Raises :class:`UnderconstrainedError` (naming the free parameters or points) when the
     observations and priors do not determine the unknowns.
     """
+    with reuse_heap_pages():
+        return _adjust(problem, options, callback)
+
+
+def _adjust(
+    problem: RpcBlockProblem, options: SolverOptions | None, callback: ProgressCallback | None
+) -> AdjustmentResult:
     opts = options or SolverOptions()
     t_start = time.perf_counter()
     prob = with_weak_prior(problem, opts.bias_prior_sigma_px)

@@ -28,7 +28,12 @@ elimination.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import ctypes
+import os
+import sys
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from enum import Enum
 
@@ -42,9 +47,73 @@ from blockgraph.factors.linearized import LinearizedFamily
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
-__all__ = ["BlockLayout", "ReducedBackend", "SchurStructure", "NormalEquations", "SchurStep"]
+__all__ = [
+    "BlockLayout",
+    "ReducedBackend",
+    "SchurStructure",
+    "NormalEquations",
+    "SchurStep",
+    "reuse_heap_pages",
+]
 
 _DIAG_FLOOR = 1e-12
+
+# glibc mallopt parameters and defaults (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
+_DEFAULT_TRIM_THRESHOLD, _DEFAULT_MMAP_MAX = 128 * 1024, 65536
+_heap_lock = threading.Lock()
+_heap_depth = 0
+
+
+def _libc() -> ctypes.CDLL | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    if any(k.startswith("MALLOC_") for k in os.environ) or "malloc" in os.environ.get(
+        "GLIBC_TUNABLES", ""
+    ):
+        return None  # the user tunes the allocator: leave it alone
+    try:
+        libc = ctypes.CDLL(None)
+        libc.mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+        libc.malloc_trim.argtypes = [ctypes.c_size_t]
+        return libc
+    except (OSError, AttributeError):  # not glibc (musl, ...)
+        return None
+
+
+@contextlib.contextmanager
+def reuse_heap_pages() -> Iterator[None]:
+    """Serve large numpy temporaries from the recycled heap instead of fresh mmaps.
+
+    glibc maps every allocation above its mmap threshold (at most 32 MiB) freshly and unmaps it on
+    free, so each such temporary is page-faulted in again. From ~300k observations on, every
+    per-observation Jacobian or product array of an iteration is above it: at 1.1M observations
+    the solve spent a third of its time (18.7 s → 12.0 s measured, 2 cores in a VM whose page faults
+    are expensive) faulting in the same few GiB of pages per iteration, which made the time grow
+    faster than the observations. Inside this context (glibc only; skipped when the user set
+    ``MALLOC_*`` / ``GLIBC_TUNABLES``) no allocation is mmapped and the heap is not trimmed; on
+    exit the defaults are restored and the free heap is returned to the OS (``malloc_trim``).
+    Peak memory is unchanged up to fragmentation. Nested and concurrent use is reference-counted.
+    """
+    global _heap_depth
+    libc = _libc()
+    if libc is None:
+        yield
+        return
+    with _heap_lock:
+        if _heap_depth == 0:
+            libc.mallopt(_M_MMAP_MAX, 0)
+            libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+        _heap_depth += 1
+    try:
+        yield
+    finally:
+        with _heap_lock:
+            _heap_depth -= 1
+            if _heap_depth == 0:
+                libc.mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
+                libc.mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
+                libc.malloc_trim(0)
 
 
 class ReducedBackend(Enum):
@@ -206,16 +275,30 @@ class SchurStructure:
         n_u = uniq.size
         self._u_of: list[I64 | None] = []
         self._u_identity: list[bool] = []
+        # per family whose factors each own a distinct (block, point) pair (one bias group per
+        # image: every observation is its own pair): (factor order sorting u_of, the sorted u's
+        # or None when they are exactly 0..U-1). The coupling blocks are then one gather into
+        # pair order instead of a 18-weights-per-factor bincount (4× faster at 1M observations).
+        self._u_perm: list[tuple[I64, I64 | None] | None] = []
         start = 0
         for k in keys:
             if k is None:
                 self._u_of.append(None)
                 self._u_identity.append(False)
+                self._u_perm.append(None)
             else:
                 inv = inverse[start : start + k.size]
                 start += k.size
                 self._u_of.append(inv)
-                self._u_identity.append(k.size == n_u and bool(np.all(inv == np.arange(n_u))))
+                ident = k.size == n_u and bool(np.all(inv == np.arange(n_u)))
+                self._u_identity.append(ident)
+                perm = None
+                if not ident and inv.size and np.bincount(inv, minlength=n_u).max() <= 1:
+                    order_u = np.argsort(inv, kind="stable")
+                    u_sorted = inv[order_u]
+                    full = u_sorted.size == n_u  # injective and as many as pairs: 0..U-1
+                    perm = (order_u, None if full else u_sorted)
+                self._u_perm.append(perm)
         self.n_u = n_u
         self.u_pad_ids = self.u_block[:, None] * pmax + np.arange(pmax)[None, :]  # (U, pmax)
         # all (u, v) pairs on the same point, sorted by (block_u, block_v)
@@ -308,8 +391,16 @@ class SchurStructure:
             if u_of is not None and wjb is not None and f.jac_point is not None:
                 blk = np.matmul(wjb.transpose(0, 2, 1), f.jac_point)  # (K, p, 3)
                 p = blk.shape[1]
+                perm = self._u_perm[t]
                 if self._u_identity[t] and p == pmax:
                     e_blocks += blk
+                elif perm is not None:
+                    order_u, u_sorted = perm
+                    blk_u = np.take(blk, order_u, axis=0)
+                    if u_sorted is None:
+                        e_blocks[:, :p, :] += blk_u
+                    else:
+                        e_blocks[u_sorted, :p, :] += blk_u
                 else:
                     ids = (
                         u_of[:, None] * (pmax * 3)
