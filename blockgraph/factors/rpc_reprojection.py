@@ -178,9 +178,12 @@ class RpcReprojection:
         cr = np.full((k, 2), np.nan)
         valid = np.zeros(k, dtype=bool)
         jac_img = np.full((k, 2, 3), np.nan) if jacobians else None
-        for i, idx in enumerate(self._by_image):
-            if idx.size == 0:
+        for i, idx_i in enumerate(self._by_image):
+            if idx_i.size == 0:
                 continue
+            # observations stored image by image: write a slice, not a scattered index
+            contiguous = int(idx_i[-1]) - int(idx_i[0]) + 1 == idx_i.size
+            idx = slice(int(idx_i[0]), int(idx_i[-1]) + 1) if contiguous else idx_i
             pj = self.point_index[idx]
             proj = self.images[i].model.project(lon[pj], lat[pj], h[pj], jacobian=jacobians)
             cr[idx, 0] = proj.col

@@ -354,7 +354,7 @@ class SchurStructure:
         g_b = np.zeros(nb)
         h_pp = np.zeros(9 * jn)
         g_p = np.zeros(3 * jn)
-        e_blocks = np.zeros((self.n_u, pmax, 3))
+        e_blocks: F64 | None = None  # allocated by the first family that couples
         lay_off = lay.offsets
         for t, (f, w) in enumerate(zip(families, weights, strict=True)):
             r = f.residual * w[:, None]  # weighted residual (K, m)
@@ -392,6 +392,19 @@ class SchurStructure:
                 blk = np.matmul(wjb.transpose(0, 2, 1), f.jac_point)  # (K, p, 3)
                 p = blk.shape[1]
                 perm = self._u_perm[t]
+                whole = p == pmax and (
+                    self._u_identity[t] or (perm is not None and perm[1] is None)
+                )
+                if e_blocks is None and whole:
+                    # first coupling family covering every pair once: its blocks are E
+                    if self._u_identity[t]:
+                        e_blocks = blk
+                    else:
+                        assert perm is not None
+                        e_blocks = np.take(blk, perm[0], axis=0)
+                    continue
+                if e_blocks is None:
+                    e_blocks = np.zeros((self.n_u, pmax, 3))
                 if self._u_identity[t] and p == pmax:
                     e_blocks += blk
                 elif perm is not None:
@@ -409,6 +422,8 @@ class SchurStructure:
                     e_blocks += np.bincount(
                         ids, weights=blk.ravel(), minlength=self.n_u * pmax * 3
                     ).reshape(self.n_u, pmax, 3)
+        if e_blocks is None:
+            e_blocks = np.zeros((self.n_u, pmax, 3))
         return NormalEquations(
             self,
             h_bb.reshape(nb, nb),
