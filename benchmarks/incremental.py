@@ -34,7 +34,6 @@ import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -46,6 +45,7 @@ from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
 from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block  # noqa: E402
 from blockgraph.solvers.adjust import SolverOptions, adjust  # noqa: E402
 from blockgraph.solvers.incremental import AdjustmentSession  # noqa: E402
+from blockgraph.solvers.lm import LMOptions  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -80,6 +80,12 @@ def compare(points_a: Any, names_a: Any, res_a: Any, prob_a: Any, ref: Any, prob
     det = np.bincount(ro.point_index, inl, prob_ref.n_points) >= 2
     if prob_ref.gcp is not None:
         det[prob_ref.gcp.point_index] = True
+    # ambiguous: a ray whose robust weight differs by > 0.1 between the two solutions (another
+    # local minimum of that point, or one still creeping towards rejecting a ray)
+    amb_k = np.abs(ref.weights - res_a.weights[ks]) > 0.1
+    amb = np.bincount(ro.point_index, amb_k, prob_ref.n_points) > 0
+    undet = ~det
+    det = det & ~amb
     dpx = np.abs(res_a.residuals_px[ks] - ref.residuals_px)
     dm = np.linalg.norm(points_a[order] - ref.points_enu, axis=1)
     okk = det[ro.point_index]
@@ -91,7 +97,8 @@ def compare(points_a: Any, names_a: Any, res_a: Any, prob_a: Any, ref: Any, prob
         ),
         "points_over_1mm": int(np.sum(dm[det] > 1e-3)),
         "obs_over_001px": int(np.sum(np.nanmax(dpx[okk], axis=1) > 0.01)),
-        "undetermined_points": int((~det).sum()),
+        "undetermined_points": int(undet.sum()),
+        "ambiguous_points": int((amb & ~undet).sum()),
         "max_proj_px_all": float(np.nanmax(dpx)),
         "max_point_m_all": float(np.max(dm)),
         "outlier_flags_equal": bool(np.array_equal(res_a.outliers[ks], ref.outliers)),
@@ -99,6 +106,22 @@ def compare(points_a: Any, names_a: Any, res_a: Any, prob_a: Any, ref: Any, prob
         "gcp_outliers": int(res_a.gcp_outliers.sum()),
         "ref_gcp_outliers": int(ref.gcp_outliers.sum()),
     }
+
+
+def reference(prob2: Any, opts: SolverOptions, prev_theta: Any, prev_points: dict[str, Any], batch: Any) -> Any:  # fmt: skip
+    """The well-defined problem both must solve: the grown block's final robust loss minimised by
+    the batch engine (:func:`adjust`, Schur LM) from the previous optimum (the session's start;
+    a new point from the batch re-solve's value), to tight convergence (``stage_ftol=1e-12``,
+    up to 200 LM iterations). The batch re-solve from scratch runs the whole L2 → Huber → Tukey
+    schedule from the delivered coordinates and may end in another local minimum for points
+    whose robust weights are ambiguous (a ray near the Tukey threshold); it is compared with
+    this reference too (``batch_vs_reference``)."""
+    bidx = {n: j for j, n in enumerate(prob2.point_names)}
+    p0 = np.array([prev_points.get(n, batch.points_enu[bidx[n]]) for n in prob2.point_names])
+    th0 = np.split(np.asarray(prev_theta), np.cumsum(prob2.block_dims)[:-1])
+    tight = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
+                          stage_ftol=1e-12, lm=LMOptions(max_iterations=200, ftol=1e-12, xtol=1e-12))  # fmt: skip
+    return adjust(prob2.replace(points_enu0=p0, thetas0=th0), tight)
 
 
 def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
@@ -137,6 +160,10 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
             t1 = time.perf_counter()
             ses = AdjustmentSession.from_result(prob, opts, base_res)
             t_session = time.perf_counter() - t1
+            prev_theta, prev_points = (
+                ses.theta.copy(),
+                dict(zip(ses.problem.point_names, ses.points, strict=True)),
+            )
             names = gcps[base : base + n]
             rep = ses.add_gcps(**new_gcp_args(block, names, blunder))
             t1 = time.perf_counter()
@@ -153,48 +180,37 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                 prob2 = prob2.replace(
                     gcp=type(g)(g.point_index, moved, g.sigma_xy_m, g.sigma_h_m), points_enu0=p0
                 )
+            # the batch re-solve the update replaces: default schedule and options, same block,
+            # timed here in the same process
             t1 = time.perf_counter()
-            ref_default = adjust(prob2, opts)
+            batch = adjust(prob2, opts)
             t_batch = time.perf_counter() - t1
-            # the reference: the batch re-solve's own path (default schedule), its final stage
-            # then converged tightly (tight tolerances on every stage can take another path
-            # into another Tukey minimum, and the default stops at a 1e-5 relative cost change)
-            t1 = time.perf_counter()
-            polish = SolverOptions(robust=RobustSchedule((schedule.final,)), compute_covariance=False,
-                                   stage_ftol=1e-12)  # fmt: skip
-            ref = adjust(
-                prob2.replace(points_enu0=ref_default.points_enu, thetas0=ref_default.thetas),
-                polish,
-            )
-            t_tight = time.perf_counter() - t1 + t_batch
-            t1 = time.perf_counter()
-            adjust(prob2, replace(opts, compute_covariance=True))
-            t_batch_cov = time.perf_counter() - t1
+            ref = reference(prob2, opts, prev_theta, prev_points, batch)
             row = {
                 "robust": label, "added_gcps": n, "blunder_m": blunder,
                 "update_s": rep.update_s, "isam2_s": rep.isam2_s, "iterations": rep.iterations,
                 "converged": rep.converged, "touched_points": rep.touched_points,
                 "touched_bias_blocks": rep.touched_blocks,
                 "session_build_s": t_session, "result_with_covariance_s": t_result,
-                "batch_s": t_batch, "batch_tight_s": t_tight, "batch_with_covariance_s": t_batch_cov,
+                "batch_s": t_batch, "batch_iterations": batch.iterations,
+                "reference_iterations": ref.iterations, "reference_termination": ref.termination.value,
                 "base_batch_s": t_base,
                 "ratio": t_batch / rep.update_s,
-                "ratio_with_covariance": t_batch_cov / (rep.update_s + t_result),
-                "incremental_vs_tight": compare(ses.points, ses.problem.point_names, r_inc, ses.problem, ref, prob2),
-                "batch_default_vs_tight": compare(ref_default.points_enu, prob2.point_names, ref_default, prob2, ref, prob2),
+                "incremental_vs_reference": compare(ses.points, ses.problem.point_names, r_inc, ses.problem, ref, prob2),
+                "batch_vs_reference": compare(batch.points_enu, prob2.point_names, batch, prob2, ref, prob2),
             }  # fmt: skip
             if blunder:
                 j = ses.problem.point_names.index(names[0])
                 q_inc = list(ses.problem.gcp.point_index).index(j)
                 q_ref = list(info2.gcp_ids).index(names[0])
                 row["blunder_flagged_incremental"] = bool(r_inc.gcp_outliers[q_inc])
-                row["blunder_flagged_batch"] = bool(ref_default.gcp_outliers[q_ref])
+                row["blunder_flagged_batch"] = bool(batch.gcp_outliers[q_ref])
             out["runs"].append(row)
-            c = row["incremental_vs_tight"]
+            c = row["incremental_vs_reference"]
             print(f"{label:5s} +{n:2d} GCPs{' (30 m blunder)' if blunder else '':15s} update {rep.update_s:.3f} s "
                   f"({rep.iterations} it), batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x; "
                   f"max dproj {c['max_proj_px']:.4f} px, max dpoint {c['max_point_m'] * 1e3:.2f} mm "
-                  f"({c['points_over_1mm']} pts > 1 mm, {c['undetermined_points']} undetermined), "
+                  f"({c['points_over_1mm']} pts > 1 mm, {c['ambiguous_points']} ambiguous, {c['undetermined_points']} undetermined; all points {c['max_proj_px_all']:.4f} px / {c['max_point_m_all'] * 1e3:.2f} mm), "
                   f"dtheta {c['max_theta_px']:.2e} px, flags equal {c['outlier_flags_equal']}", flush=True)  # fmt: skip
     return out
 
@@ -261,17 +277,22 @@ def markdown(res: dict[str, Any]) -> str:
         f"Incremental GCPs: {b['images']} images, {b['observations']} observations, "
         f"{b['base_gcps']} GCPs in the base solve ({res['machine']['cpus']} cores)",
         "",
-        "| loss | added | update (s) | it | batch (s) | ratio | ratio incl. covariance | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | undetermined | max Δθ (px) | flags equal | batch default vs tight: Δproj / Δpoint |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
+        "Reference: the grown block's final robust loss minimised by the batch engine from the previous",
+        "optimum to tight convergence (see `reference()`); Δ over determined, unambiguous points",
+        "(ambiguous: a ray whose weight differs by > 0.1; undetermined: < 2 weighted rays), then over all.",
+        "",
+        "| loss | added | update (s) | it | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for r in res["runs"]:
-        c, d = r["incremental_vs_tight"], r["batch_default_vs_tight"]
+        c, d = r["incremental_vs_reference"], r["batch_vs_reference"]
         added = f"{r['added_gcps']}" + (f" (blunder {r['blunder_m']:.0f} m: flagged inc {r['blunder_flagged_incremental']}, batch {r['blunder_flagged_batch']})" if r["blunder_m"] else "")  # fmt: skip
         lines.append(
             f"| {r['robust']} | {added} | {r['update_s']:.3f} | {r['iterations']} | {r['batch_s']:.2f} | "
-            f"{r['ratio']:.1f}x | {r['ratio_with_covariance']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
-            f"{c['points_over_1mm']} | {c['undetermined_points']} | {c['max_theta_px']:.1e} | {c['outlier_flags_equal']} | "
-            f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} mm |"
+            f"{r['ratio']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
+            f"{c['points_over_1mm']} | {c['ambiguous_points']} | {c['undetermined_points']} | "
+            f"{c['max_proj_px_all']:.4f} / {c['max_point_m_all'] * 1e3:.1f} | {c['max_theta_px']:.1e} | {c['outlier_flags_equal']} | "
+            f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} / {d['ambiguous_points']} |"
         )  # fmt: skip
     if "uav" in res:
         u = res["uav"]

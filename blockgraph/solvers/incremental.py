@@ -90,19 +90,18 @@ __all__ = [
 #: File name of a saved session inside an output folder.
 SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
-CURV_FLOOR = 0.1
-EXACT_MIN_RATIO = 0.5
-#: exact curvature (where it keeps points conditioned) in the frozen reduced system
-EXACT_BASE = False  # measured: no gain on the 60-image block
-EXACT_AFTER = 2  # iterations with the clamped curvature before the exact one (far from the optimum it may lead into another Tukey basin)
-EXACT_POINTS = True  # exact curvature in the per-point Newton blocks (clamped where not PD)
+CURV_FLOOR = 0.1  # smallest curvature along a residual in the frozen Hessian, times its weight
 RELIN_M = 0.5  # a row is re-evaluated exactly when its point moved more than this (m) ...
-RELIN_PX = 0.5  # ... or its bias parameters more than this (px) since its linearisation
-REFRESH_AFTER = 0  # final-phase iteration after which a still-moving solution is fully relinearised (0: never; measured: no faster convergence)
-REFRESH_STEP_PX = 1e-2
+RELIN_PX = 5.0  # ... or its bias parameters more than this (px): the bias enters linearly (at the
+# RPC projection), only its cross term with the point is predicted
+RELIN_WEIGHT = (
+    0.02  # a track's frozen Hessian is refreshed when a factor's Newton weight moved more
+)
 PHASE_TOL_PX = 1e-2  # bias step ending an intermediate phase of the new factors' schedule
 PHASE_ITERATIONS = 4  # at most this many iterations per intermediate phase
-RELIN_STEP = np.inf  # whitened point step above which a track's frozen Hessian is refreshed
+EXACT_CURVATURE = True  # Newton's exact ρ'' in the frozen Hessian where a point stays conditioned
+EXACT_MIN_RATIO = 0.5
+POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
 
@@ -135,96 +134,88 @@ def _curvature(stage: RobustStage, s: F64) -> F64:
     return np.where(s < c, (1.0 - u) * (1.0 - 5.0 * u), 0.0)
 
 
-def _newton_weight(f: LinearizedFamily, w: F64, stage: RobustStage | None, clamp: bool) -> F64:
-    """``M (K, m, m) = w (I - r̂r̂ᵀ) + ρ''(s) r̂r̂ᵀ``: the robust cost's Hessian in residual space.
+def _descriptors(
+    f: LinearizedFamily,
+    w: F64,
+    stage: RobustStage,
+    mix: tuple[RobustStage, NDArray[np.bool_]] | None,
+) -> tuple[F64, F64, F64, F64]:
+    """The robust cost's Hessian in residual space per factor, ``M = wf I + (c - wf) r̂r̂ᵀ``.
 
-    ``clamp`` floors ``ρ''`` at ``CURV_FLOOR·w`` (positive definite per factor); L2 factors and
-    priors get ``w I``.
+    Returns ``wf (K,)`` (the IRLS weight ``ρ'(s)/s``, floored), the curvature ``ρ''(s)`` along
+    the residual clamped at ``CURV_FLOOR·wf`` (every factor positive definite) and exact
+    (negative on a Tukey factor beyond ``0.447 c``), each ``(K,)``, and ``r̂ (K, m)``. ``mix``:
+    another stage on the masked rows (the new factors' graduated schedule). L2 factors (and
+    non-robust families) get ``wf I``.
     """
-    k, m = f.residual.shape
-    eye = np.broadcast_to(np.eye(m), (k, m, m))
-    wf = np.maximum(w, _FLOOR)
-    if stage is None or not f.robust:
-        return wf[:, None, None] * eye
     s = f.norms()
-    curv = _curvature(stage, s)
-    curv = np.maximum(curv, CURV_FLOOR * wf) if clamp else np.maximum(curv, -wf * 1e6)
-    small = s < 1e-12
-    curv = np.where(small | (w <= _FLOOR), wf, curv)
-    rhat = f.residual / np.maximum(s, 1e-300)[:, None]
-    rr = np.einsum("ka,kb->kab", rhat, rhat)
-    return wf[:, None, None] * (eye - rr) + curv[:, None, None] * rr
+    wf = np.maximum(w, _FLOOR)
+    rh = f.residual / np.maximum(s, 1e-300)[:, None]
+    if not f.robust:
+        return wf, wf.copy(), wf.copy(), rh
+    cu = _curvature(stage, s)
+    if mix is not None and mix[1].any():
+        cu = np.where(mix[1], _curvature(mix[0], s), cu)
+    plain = (s < 1e-12) | (w <= _FLOOR)
+    cc = np.where(plain, wf, np.maximum(cu, CURV_FLOOR * wf))
+    cx = np.where(plain, wf, np.maximum(cu, -1e6 * wf)) if EXACT_CURVATURE else cc
+    return wf, cc, cx, rh
+
+
+def _pieces(
+    jp: F64, jb: F64 | None, wf: F64, cc: F64, rh: F64
+) -> tuple[F64, F64 | None, F64 | None]:
+    """``Jpᵀ M Jp (K, 3, 3)``, ``Jbᵀ M Jp (K, p, 3)``, ``Jbᵀ M Jb (K, p, p)`` for ``M`` as above."""
+    d = (cc - wf)[:, None, None]
+    w3 = wf[:, None, None]
+    up = np.einsum("kma,km->ka", jp, rh)
+    hpp = w3 * np.matmul(jp.transpose(0, 2, 1), jp) + d * (up[:, :, None] * up[:, None, :])
+    if jb is None:
+        return hpp, None, None
+    ub = np.einsum("kmp,km->kp", jb, rh)
+    e = w3 * np.matmul(jb.transpose(0, 2, 1), jp) + d * (ub[:, :, None] * up[:, None, :])
+    hbb = w3 * np.matmul(jb.transpose(0, 2, 1), jb) + d * (ub[:, :, None] * ub[:, None, :])
+    return hpp, e, hbb
+
+
+def _point_sum(x: F64, index: I64, n: int) -> F64:
+    """``Σ_k x_k`` per point: ``x (K, 3, 3)``, ``index (K,)`` → ``(n, 3, 3)``."""
+    xk = x.reshape(-1, 9)
+    out = np.empty((n, 9))
+    for c in range(9):
+        out[:, c] = np.bincount(index, xk[:, c], n)
+    return out.reshape(n, 3, 3)
 
 
 @dataclass(frozen=True)
 class _Rows:
-    """Per-factor Hessian pieces: RPC ``hbb (K, p, p)``, ``e (K, p, 3)``, ``hpp (K, 3, 3)``; GCP ``ghpp (Q, 3, 3)``."""
+    """Frozen per-factor Hessian pieces: RPC ``hbb (K, p, p)``, ``e (K, p, 3)``, ``hpp (K, 3, 3)``;
+    GCP ``ghpp (Q, 3, 3)``; and the descriptors they were built from (``wf``, ``cc``, ``r̂`` per
+    RPC row and per GCP row, see :func:`_descriptors`)."""
 
     hbb: F64
     e: F64
     hpp: F64
     ghpp: F64
+    wf: F64
+    cc: F64
+    rh: F64
+    gwf: F64
+    gcc: F64
+    grh: F64
 
+    def take(self, keep_k: NDArray[np.bool_] | slice, keep_q: NDArray[np.bool_] | slice) -> _Rows:
+        return _Rows(self.hbb[keep_k], self.e[keep_k], self.hpp[keep_k], self.ghpp[keep_q],
+                     self.wf[keep_k], self.cc[keep_k], self.rh[keep_k],
+                     self.gwf[keep_q], self.gcc[keep_q], self.grh[keep_q])  # fmt: skip
 
-def _rows(
-    rpc: LinearizedFamily, w: F64, gcp: LinearizedFamily | None, wg: F64 | None,
-    stage: RobustStage, n_points: int, exact: bool = False, bias_blocks: bool = True,
-) -> tuple[_Rows, F64]:  # fmt: skip
-    """Newton Hessian pieces per factor, and ``H_j (J, 3, 3)``.
+    def grow(self, new_k: int, new_q: int) -> _Rows:
+        def z(a: F64, n: int) -> F64:
+            return np.concatenate([a, np.zeros((n,) + a.shape[1:])])
 
-    ``exact``: the exact curvature ``ρ''``, except for the factors of points whose block is then
-    not positive definite (a concave Tukey factor on a weak point), which get the clamped one;
-    otherwise the clamped curvature everywhere. ``bias_blocks=False`` skips ``hbb`` (zeros).
-    """
-    jp, jb = rpc.jac_point, rpc.jac_block
-    pj = rpc.point_index
-
-    def pieces(m: F64, sel: slice | I64) -> tuple[F64, F64, F64 | None]:
-        mjp = np.matmul(m, jp[sel])
-        hpp = np.matmul(jp[sel].transpose(0, 2, 1), mjp)
-        e = np.matmul(jb[sel].transpose(0, 2, 1), mjp)
-        hbb = np.matmul(jb[sel].transpose(0, 2, 1), np.matmul(m, jb[sel])) if bias_blocks else None
-        return hpp, e, hbb
-
-    def point_sum(hpp: F64, ghpp: F64) -> F64:
-        h = np.zeros((n_points, 9))
-        hk = hpp.reshape(-1, 9)
-        for c in range(9):
-            h[:, c] = np.bincount(pj, hk[:, c], n_points)
-        h = h.reshape(n_points, 3, 3)
-        if gcp is not None:
-            np.add.at(h, gcp.point_index, ghpp)
-        return h
-
-    def gcp_pieces(clamp: bool, sel: slice | I64) -> F64:
-        if gcp is None or wg is None:
-            return np.zeros((0, 3, 3))
-        sub = LinearizedFamily(gcp.name, gcp.residual[sel], robust=gcp.robust)
-        mg = _newton_weight(sub, wg[sel], stage, clamp)
-        return np.matmul(gcp.jac_point[sel].transpose(0, 2, 1), np.matmul(mg, gcp.jac_point[sel]))
-
-    all_rows = slice(None)
-    hpp, e, hbb = pieces(_newton_weight(rpc, w, stage, True), all_rows)
-    ghpp = gcp_pieces(True, all_rows)
-    h = point_sum(hpp, ghpp)
-    if exact:
-        # exact curvature where it keeps the point's block well conditioned: its smallest
-        # eigenvalue at least EXACT_MIN_RATIO of the clamped block's (else a Huber/Tukey point
-        # whose rays all sit in the flat/concave zone would take huge Newton steps)
-        hpp_x, e_x, hbb_x = pieces(_newton_weight(rpc, w, stage, False), all_rows)
-        ghpp_x = gcp_pieces(False, all_rows)
-        h_x = point_sum(hpp_x, ghpp_x)
-        ok = np.linalg.eigvalsh(h_x)[:, 0] >= EXACT_MIN_RATIO * np.linalg.eigvalsh(h)[:, 0]
-        sel = ok[pj][:, None, None]
-        hpp, e = np.where(sel, hpp_x, hpp), np.where(sel, e_x, e)
-        if hbb is not None and hbb_x is not None:
-            hbb = np.where(sel, hbb_x, hbb)
-        if gcp is not None:
-            ghpp = np.where(ok[gcp.point_index][:, None, None], ghpp_x, ghpp)
-        h = np.where(ok[:, None, None], h_x, h)
-    if hbb is None:
-        hbb = np.zeros((0, 0, 0))
-    return _Rows(hbb, e, hpp, ghpp), h
+        return _Rows(z(self.hbb, new_k), z(self.e, new_k), z(self.hpp, new_k), z(self.ghpp, new_q),
+                     z(self.wf, new_k), z(self.cc, new_k), z(self.rh, new_k),
+                     z(self.gwf, new_q), z(self.gcc, new_q), z(self.grh, new_q))  # fmt: skip
 
 
 class AdjustmentSession:
@@ -255,11 +246,12 @@ class AdjustmentSession:
         self.stages = list(stages)
         self.history: list[UpdateReport] = []
         self.tol_px, self.tol_m, self.max_iterations = tol_px, tol_m, max_iterations
+        self._mix: tuple[RobustStage, NDArray[np.bool_], NDArray[np.bool_]] | None = None
         self._rebuild()
         if polish:
             # converge the start to the session's tolerance (the batch stops at stage_ftol), so
             # that an update's first step carries only the new factors' gradient
-            self._iterate([], "polish", time.perf_counter())
+            self._iterate([], "polish", time.perf_counter(), POLISH_ITERATIONS)
             self._rebuild()
 
     # ------------------------------------------------------------------ construction
@@ -376,7 +368,7 @@ class AdjustmentSession:
 
     def _row_masks(self, t: int) -> NDArray[np.bool_] | None:
         """Rows of family ``t`` (0: RPC, 1: GCP) that follow the graduated phase stage."""
-        mix = getattr(self, "_mix", None)
+        mix = self._mix
         if mix is None or t > 1:
             return None
         return mix[1] if t == 0 else mix[2]
@@ -407,26 +399,130 @@ class AdjustmentSession:
         return rpc, gcp, rest
 
     # ------------------------------------------------------------------ frozen model
+    def _descs(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[tuple[F64, F64, F64, F64], tuple[F64, F64, F64, F64] | None]:  # fmt: skip
+        """:func:`_descriptors` of the RPC and GCP families at the current estimate."""
+        rpc, gcp, _ = self._split(fams)
+        mix = self._mix
+        d = _descriptors(rpc, ws[0], self.stage, None if mix is None else (mix[0], mix[1]))
+        gd = None
+        if gcp is not None:
+            gd = _descriptors(gcp, ws[1], self.stage, None if mix is None else (mix[0], mix[2]))
+        return d, gd
+
+    def _set_rows(self, ks: I64, qs: I64, fams: Sequence[LinearizedFamily],
+                  d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None) -> None:  # fmt: skip
+        """Freeze the Hessian pieces of RPC rows ``ks`` and GCP rows ``qs`` (whole tracks) at ``fams``.
+
+        Newton's exact curvature on a point's factors where its 3×3 block stays well conditioned
+        with it (smallest eigenvalue at least ``EXACT_MIN_RATIO`` of the clamped block's), the
+        clamped one elsewhere (a point whose rays all sit in Tukey's concave zone).
+        """
+        rpc, gcp, _ = self._split(fams)
+        prob = self.problem
+        r = self._r
+        wf, cc, cx, rh = (x[ks] for x in d)
+        jp, jb = rpc.jac_point[ks], rpc.jac_block[ks]
+        hpp, e, hbb = _pieces(jp, jb, wf, cc, rh)
+        use = cc
+        gq = prob.gcp.point_index[qs] if (gcp is not None and qs.size) else np.zeros(0, np.int64)
+        if qs.size and gcp is not None and gd is not None:
+            gwf, gcc, gcx, grh = (x[qs] for x in gd)
+            ghpp = _pieces(gcp.jac_point[qs], None, gwf, gcc, grh)[0]
+            guse = gcc
+        if EXACT_CURVATURE and (np.any(cx != cc) or (qs.size and np.any(gcx != gcc))):
+            pts, inv = np.unique(np.concatenate([rpc.point_index[ks], gq]), return_inverse=True)
+            lp, lq = inv[: ks.size], inv[ks.size :]
+            hpp_x, e_x, hbb_x = _pieces(jp, jb, wf, cx, rh)
+            h_c = _point_sum(hpp, lp, pts.size)
+            h_x = _point_sum(hpp_x, lp, pts.size)
+            if qs.size:
+                ghpp_x = _pieces(gcp.jac_point[qs], None, gwf, gcx, grh)[0]
+                np.add.at(h_c, lq, ghpp)
+                np.add.at(h_x, lq, ghpp_x)
+            ok = np.linalg.eigvalsh(h_x)[:, 0] >= EXACT_MIN_RATIO * np.linalg.eigvalsh(h_c)[:, 0]
+            self._exact_pt[pts] = ok
+            sel = ok[lp]
+            s3 = sel[:, None, None]
+            hpp, e, hbb = np.where(s3, hpp_x, hpp), np.where(s3, e_x, e), np.where(s3, hbb_x, hbb)
+            use = np.where(sel, cx, cc)
+            if qs.size:
+                ghpp = np.where(ok[lq][:, None, None], ghpp_x, ghpp)
+                guse = np.where(ok[lq], gcx, gcc)
+        r.hpp[ks], r.e[ks], r.hbb[ks] = hpp, e, hbb
+        r.wf[ks], r.cc[ks], r.rh[ks] = wf, use, rh
+        if qs.size and gcp is not None and gd is not None:
+            r.ghpp[qs] = ghpp
+            r.gwf[qs], r.gcc[qs], r.grh[qs] = gwf, guse, grh
+
+    def _schur_rows(self, ks: I64, qs: I64) -> tuple[F64, I64, I64, F64, F64]:
+        """Reduced-system contribution of whole tracks (RPC rows ``ks``, GCP rows ``qs``) from
+        their frozen pieces: ``Σ_k Jbᵀ M Jb - Σ_j Σ_(k,l on j) E_k H_j⁻¹ E_lᵀ`` as ``(nblk, nblk,
+        p, p)``; their points ``P``, each row's index into ``P``, ``H_P`` and ``H_P⁻¹``."""
+        prob = self.problem
+        o = prob.observations
+        r = self._r
+        nblk, p = len(prob.block_dims), self._pmax
+        gq = (
+            prob.gcp.point_index[qs]
+            if (prob.gcp is not None and qs.size)
+            else np.zeros(0, np.int64)
+        )
+        pts, inv = np.unique(np.concatenate([o.point_index[ks], gq]), return_inverse=True)
+        lp, lq = inv[: ks.size], inv[ks.size :]
+        h = _point_sum(r.hpp[ks], lp, pts.size)
+        if qs.size:
+            np.add.at(h, lq, r.ghpp[qs])
+        hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
+        bi = o.group_index[ks]
+        pp = np.arange(p * p)
+        size = nblk * nblk * p * p
+        out = np.bincount(
+            (((bi * nblk + bi) * p * p)[:, None] + pp).ravel(), r.hbb[ks].reshape(-1), size
+        )
+        # all ordered pairs (k, l) of rows on one point, at once
+        e = r.e[ks]
+        t = np.matmul(e, hinv[lp])  # (K, p, 3)
+        order = np.argsort(lp, kind="stable")
+        counts = np.bincount(lp, minlength=pts.size)
+        start = np.concatenate([[0], np.cumsum(counts)])[:-1]
+        ck = counts[lp[order]]
+        pk = np.repeat(order, ck)
+        within = np.arange(pk.size) - np.repeat(np.cumsum(ck) - ck, ck)
+        pl = order[start[lp[pk]] + within]
+        blk = np.matmul(t[pk], e[pl].transpose(0, 2, 1))
+        out -= np.bincount(
+            (((bi[pk] * nblk + bi[pl]) * p * p)[:, None] + pp).ravel(), blk.reshape(-1), size
+        )
+        return out.reshape(nblk, nblk, p, p), pts, lp, h, hinv
+
+    def _dense(self, g4: F64) -> F64:
+        nblk, p = g4.shape[0], g4.shape[2]
+        return g4.transpose(0, 2, 1, 3).reshape(nblk * p, nblk * p)
+
     def _rebuild(self) -> None:
         """Frozen Hessian at the current estimate, a fresh iSAM2 holding its reduced system."""
         prob = self.problem
         fams = self._families()
-        self._set_cache(fams[0], np.arange(prob.observations.size))
+        k_all = prob.observations.size
+        self._set_cache(fams[0], np.arange(k_all))
+        self._mix = None
         ws = self._weights(fams)
         rpc, gcp, rest = self._split(fams)
         self._pmax = p = int(max(prob.block_dims)) if prob.block_dims else 0
         nblk = len(prob.block_dims)
-        rows, h = _rows(
-            rpc, ws[0], gcp, ws[1] if gcp is not None else None, self.stage, prob.n_points,
-            exact=EXACT_BASE,
-        )  # fmt: skip
-        self._r = rows
-        self._hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
-        bi, pj = rpc.block_index, rpc.point_index
-        g4 = np.zeros((nblk, nblk, p, p))
-        diag = np.zeros((nblk, p, p))
-        np.add.at(diag, bi, rows.hbb)
-        g4[np.arange(nblk), np.arange(nblk)] += diag
+        n_q = gcp.size if gcp is not None else 0
+        z = np.zeros
+        self._r = _Rows(z((k_all, p, p)), z((k_all, p, 3)), z((k_all, 3, 3)), z((n_q, 3, 3)),
+                        z(k_all), z(k_all), z((k_all, 2)), z(n_q), z(n_q), z((n_q, 3)))  # fmt: skip
+        d, gd = self._descs(fams, ws)
+        ks, qs = np.arange(k_all), np.arange(n_q)
+        self._exact_pt = np.zeros(prob.n_points, dtype=bool)
+        self._set_rows(ks, qs, fams, d, gd)
+        g4, pts, lp, h, hinv = self._schur_rows(ks, qs)
+        self._h = np.zeros((prob.n_points, 3, 3))
+        self._hinv = np.zeros((prob.n_points, 3, 3))
+        self._h[pts], self._hinv[pts] = h, hinv
+        self._bk = -np.matmul(hinv[lp], self._r.e.transpose(0, 2, 1))
         for f in rest:  # bias priors (L2, no points)
             if f.jac_block is not None and f.block_index is not None:
                 np.add.at(
@@ -434,117 +530,124 @@ class AdjustmentSession:
                     (f.block_index, f.block_index),
                     np.matmul(f.jac_block.transpose(0, 2, 1), f.jac_block),
                 )
-        # - Σ_j Σ_(k,l on j) E_k H_j⁻¹ E_lᵀ, all pairs of factors on one point at once
-        t = np.matmul(rows.e, self._hinv[pj])  # (K, p, 3)
-        order = np.argsort(pj, kind="stable")
-        counts = np.bincount(pj, minlength=prob.n_points)
-        start = np.concatenate([[0], np.cumsum(counts)])[:-1]
-        ck = counts[pj[order]]
-        pk = np.repeat(order, ck)
-        within = np.arange(pk.size) - np.repeat(np.cumsum(ck) - ck, ck)
-        pl = order[start[pj[pk]] + within]
-        np.add.at(g4, (bi[pk], bi[pl]), -np.matmul(t[pk], rows.e[pl].transpose(0, 2, 1)))
-        g = g4.transpose(0, 2, 1, 3).reshape(nblk * p, nblk * p)
-        self._g = 0.5 * (g + g.T)
-        self._bk = -np.matmul(self._hinv[pj], rows.e.transpose(0, 2, 1))
+        g = self._dense(g4)
+        self._g = 0.5 * (g + g.T)  # the frozen model: Σ of the frozen tracks (+ bias priors)
+        self._gi = np.zeros_like(self._g)  # what iSAM2 holds (pushed block pairs of _g)
         self._theta0 = self.theta.copy()
         params = gtsam.ISAM2Params()
         params.enableRelinearization = False
         self._isam = gtsam.ISAM2(params)
-        graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        th = self._thetas(self._theta0)
-        for g, t in enumerate(th):
-            values.insert(bias_key(g), np.asarray(t, dtype=float))
+        for q, t in enumerate(self._thetas(self._theta0)):
+            values.insert(bias_key(q), np.asarray(t, dtype=float))
         self._lin_values = values
-        for fac in self._quadratic_pieces(self._g, range(len(th))):
-            graph.add(fac)
-        self._isam.update(graph, values)
+        self._fidx: dict[tuple[int, int], int] = {}
         self._corr_idx: list[int] = []
-        self._n_factors = graph.size()
+        nz = np.abs(g4).reshape(nblk, nblk, -1).max(axis=2) > 0.0
+        nz[np.arange(nblk), np.arange(nblk)] = True
+        self._pending = {(int(a), int(c)) for a, c in zip(*np.nonzero(np.triu(nz)), strict=True)}
+        self._isam_update(None, values)
 
-    def _quadratic_pieces(self, g: F64, blocks: Sequence[int], linear: F64 | None = None) -> list:
-        """LinearContainerFactors for ``½ eᵀ G e - eᵀ l`` restricted to ``blocks`` (dense ``G``)."""
-        off = self.layout.offsets
-        out = []
-        blocks = list(blocks)
-        for q, a in enumerate(blocks):
-            sa = slice(off[a], off[a + 1])
-            la = np.zeros(off[a + 1] - off[a]) if linear is None else linear[sa]
-            out.append(gtsam.HessianFactor(bias_key(a), g[sa, sa], la, 0.0))
-            for c in blocks[q + 1 :]:
-                sc = slice(off[c], off[c + 1])
-                blk = g[sa, sc]
-                if not np.any(blk != 0.0):
-                    continue
-                pa, pc = blk.shape
-                out.append(
-                    gtsam.HessianFactor(bias_key(a), bias_key(c), np.zeros((pa, pa)), blk,
-                                        np.zeros(pa), np.zeros((pc, pc)), np.zeros(pc), 0.0)
-                )  # fmt: skip
-        return [gtsam.LinearContainerFactor(f, self._lin_values) for f in out]
-
-    def _track_schur(self, pts: Sequence[int]) -> tuple[F64, set[int]]:
-        """Σ over points ``pts`` of their tracks' Schur complements (dense ``(nb, nb)``), their blocks."""
+    def _refresh(self, pts: I64, fams: Sequence[LinearizedFamily],
+                 d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None) -> int:  # fmt: skip
+        """Relinearise the frozen Hessian of tracks ``pts`` at ``fams`` (their rows' pieces, point
+        blocks and Schur complements); the changed block pairs are pushed to iSAM2 with the next
+        update. Returns the number of RPC rows refreshed."""
+        if not pts.size:
+            return 0
         prob = self.problem
-        off = self.layout.offsets
-        nb = self.layout.n_params
-        s = np.zeros((nb, nb))
-        obs_pj = prob.observations.point_index
-        gi = prob.observations.group_index
+        ks = np.flatnonzero(np.isin(prob.observations.point_index, pts))
+        qs = (
+            np.flatnonzero(np.isin(prob.gcp.point_index, pts))
+            if prob.gcp is not None
+            else np.zeros(0, np.int64)
+        )
+        old = self._schur_rows(ks, qs)[0]
+        self._set_rows(ks, qs, fams, d, gd)
+        new, pp, lp, h, hinv = self._schur_rows(ks, qs)
+        self._h[pp], self._hinv[pp] = h, hinv
+        self._bk[ks] = -np.matmul(hinv[lp], self._r.e[ks].transpose(0, 2, 1))
+        self._add_model(new - old)
+        return int(ks.size)
+
+    def _add_model(self, delta4: F64) -> None:
+        """``_g += delta`` (``(nblk, nblk, p, p)``); its non-zero block pairs become pending."""
+        nblk = delta4.shape[0]
+        dd = self._dense(delta4)
+        self._g += 0.5 * (dd + dd.T)
+        nz = np.abs(delta4).reshape(nblk, nblk, -1).max(axis=2) > 0.0
+        nz = np.triu(nz | nz.T)
+        self._pending |= {(int(a), int(c)) for a, c in zip(*np.nonzero(nz), strict=True)}
+
+    def _stale_points(self, d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None) -> I64:  # fmt: skip
+        """Points with a factor whose Newton weight ``M`` moved more than ``RELIN_WEIGHT`` (in
+        units of a fully weighted factor) from its frozen one."""
         r = self._r
-        gq = prob.gcp.point_index if prob.gcp is not None else np.zeros(0, np.int64)
-        touched: set[int] = set()
-        for j in pts:
-            ks = np.flatnonzero(obs_pj == j)
-            qs = np.flatnonzero(gq == j)
-            if not ks.size and not qs.size:
-                continue
-            h = r.hpp[ks].sum(axis=0) + r.ghpp[qs].sum(axis=0)
-            hinv = np.linalg.inv(h + 1e-12 * np.eye(3))
-            e = {}
-            for b in np.unique(gi[ks]):
-                kb = ks[gi[ks] == b]
-                sb = slice(off[b], off[b + 1])
-                s[sb, sb] += r.hbb[kb].sum(axis=0)
-                e[int(b)] = r.e[kb].sum(axis=0)  # (p, 3)
-                touched.add(int(b))
-            for b, eb in e.items():
-                for c, ec in e.items():
-                    s[off[b] : off[b + 1], off[c] : off[c + 1]] -= eb @ hinv @ ec.T
-        return s, touched
-
-    def _relinearize_tracks(self, pts: Sequence[int], fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> set[int]:  # fmt: skip
-        """Replace the frozen Hessian of tracks ``pts`` by their linearisation in ``fams``."""
-        if not len(pts):
-            return set()
         prob = self.problem
-        old, t_old = self._track_schur(pts)
-        rpc, gcp, _ = self._split(fams)
-        pa = np.asarray(pts)
-        ks = np.flatnonzero(np.isin(prob.observations.point_index, pa))
-        sub = LinearizedFamily(rpc.name, rpc.residual[ks], rpc.point_index[ks], rpc.jac_point[ks],
-                               rpc.block_index[ks], rpc.jac_block[ks], True)  # fmt: skip
-        gsub, wg, qs = None, None, np.zeros(0, np.int64)
-        if gcp is not None:
-            qs = np.flatnonzero(np.isin(prob.gcp.point_index, pa))
-            gsub = LinearizedFamily(gcp.name, gcp.residual[qs], gcp.point_index[qs], gcp.jac_point[qs], robust=True)  # fmt: skip
-            wg = ws[1][qs]
-        stage = self._mix[0] if getattr(self, "_mix", None) is not None else self.stage
-        rows, _ = _rows(sub, ws[0][ks], gsub, wg, stage, prob.n_points, exact=False)
-        self._r.hbb[ks], self._r.e[ks], self._r.hpp[ks] = rows.hbb, rows.e, rows.hpp
-        if qs.size:
-            self._r.ghpp[qs] = rows.ghpp
-        new, t_new = self._track_schur(pts)
-        delta = new - old
-        blocks = sorted(t_old | t_new)
-        self._g += delta
+
+        def stale(desc: tuple[F64, F64, F64, F64], exact: NDArray[np.bool_], wf0: F64, c0: F64, rh0: F64) -> NDArray[np.bool_]:  # fmt: skip
+            wf, cc, cx, rh = desc
+            c = np.where(exact, cx, cc)
+            cos = np.einsum("km,km->k", rh, rh0)
+            rot = np.abs(c - wf) * np.sqrt(np.maximum(2.0 * (1.0 - cos * cos), 0.0))
+            return (np.abs(wf - wf0) > RELIN_WEIGHT) | (np.abs(c - c0) > RELIN_WEIGHT) | (rot > RELIN_WEIGHT)  # fmt: skip
+
+        pj = prob.observations.point_index
+        bad = pj[stale(d, self._exact_pt[pj], r.wf, r.cc, r.rh)]
+        if gd is not None and prob.gcp is not None:
+            gq = prob.gcp.point_index
+            bad = np.concatenate([bad, gq[stale(gd, self._exact_pt[gq], r.gwf, r.gcc, r.grh)]])
+        return np.unique(bad)
+
+    def _isam_update(
+        self, rhs: F64 | None, values: gtsam.Values | None = None
+    ) -> gtsam.Values | None:
+        """One ``ISAM2.update``: the pending block pairs of the frozen model replace their old
+        factors, and (``rhs`` given) the linear term ``G_isam (θ - θ0) + rhs`` replaces the last
+        one (so the update's minimiser is the chord step ``θ + G_isam⁻¹ rhs``). Returns the
+        estimate when ``rhs`` was given."""
+        off = self.layout.offsets
         graph = gtsam.NonlinearFactorGraph()
-        for fac in self._quadratic_pieces(delta, blocks):
-            graph.add(fac)
-        self._isam.update(graph, gtsam.Values())
-        self._n_factors += graph.size()
-        return set(blocks)
+        remove: list[int] = []
+        keys: list[tuple[int, int]] = []
+        for a, c in sorted(self._pending):
+            sa, sc = slice(off[a], off[a + 1]), slice(off[c], off[c + 1])
+            blk = self._g[sa, sc]
+            self._gi[sa, sc] = blk
+            self._gi[sc, sa] = blk.T
+            old = self._fidx.pop((a, c), None)
+            if old is not None:
+                remove.append(old)
+            pa, pc = blk.shape
+            if a == c:
+                fac = gtsam.HessianFactor(bias_key(a), blk.copy(), np.zeros(pa), 0.0)
+            elif np.any(blk != 0.0):
+                fac = gtsam.HessianFactor(bias_key(a), bias_key(c), np.zeros((pa, pa)), blk.copy(),
+                                          np.zeros(pa), np.zeros((pc, pc)), np.zeros(pc), 0.0)  # fmt: skip
+            else:
+                continue
+            graph.add(gtsam.LinearContainerFactor(fac, self._lin_values))
+            keys.append((a, c))
+        self._pending = set()
+        n_lin = 0
+        if rhs is not None:
+            lin = self._gi @ (self.theta - self._theta0) + rhs
+            for a in range(len(off) - 1):
+                p = off[a + 1] - off[a]
+                f = gtsam.HessianFactor(
+                    bias_key(a), np.zeros((p, p)), lin[off[a] : off[a + 1]], 0.0
+                )
+                graph.add(gtsam.LinearContainerFactor(f, self._lin_values))
+                n_lin += 1
+            remove += self._corr_idx
+        res = self._isam.update(graph, values if values is not None else gtsam.Values(), remove)
+        idx = list(res.getNewFactorsIndices())
+        for q, key in enumerate(keys):
+            self._fidx[key] = idx[q]
+        if rhs is None:
+            return None
+        self._corr_idx = idx[len(keys) :]
+        return self._isam.calculateBestEstimate()
 
     # ------------------------------------------------------------------ the chord iteration
     def _gradient(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[F64, F64]:
@@ -575,94 +678,20 @@ class AdjustmentSession:
             c += float(np.sum(self._per_row(t, s, "rho") if f.robust else 0.5 * s * s))
         return c
 
-    def _point_blocks(
-        self, fams: Sequence[LinearizedFamily], ws: Sequence[F64], exact: bool
-    ) -> tuple[F64, F64]:
-        """Fresh point blocks at the current estimate: ``H_j⁻¹ (J, 3, 3)`` and ``B_k (K, 3, p)``.
-
-        Cheap (vectorised 3×3 work) and refreshed every iteration; only the reduced camera system
-        in iSAM2 is frozen between relinearisations of its tracks.
-        """
-        rpc, gcp, _ = self._split(fams)
-        jn = self.problem.n_points
-        pj = rpc.point_index
-
-        def curvatures(f: LinearizedFamily, w: F64, t: int) -> tuple[F64, F64, F64, F64]:
-            """``w``, clamped and exact curvature along r̂, and r̂ — ``M = w I + (c - w) r̂r̂ᵀ``."""
-            sn = f.norms()
-            wf = np.maximum(w, _FLOOR)
-            cu = _curvature(self.stage, sn)
-            mask = self._row_masks(t)
-            if mask is not None and mask.any():
-                cu = np.where(mask, _curvature(self._mix[0], sn), cu)
-            cx = np.maximum(cu, -1e6 * wf)
-            plain = (sn < 1e-12) | (w <= _FLOOR)
-            cx = np.where(plain, wf, cx)
-            cc = np.where(plain, wf, np.maximum(cx, CURV_FLOOR * wf))
-            return wf, cc, cx, f.residual / np.maximum(sn, 1e-300)[:, None]
-
-        def psum(x: F64, index: I64) -> F64:
-            out = np.zeros((jn, 9))
-            xk = x.reshape(-1, 9)
-            for c in range(9):
-                out[:, c] = np.bincount(index, xk[:, c], jn)
-            return out.reshape(jn, 3, 3)
-
-        wf, cc, cx, rh = curvatures(rpc, ws[0], 0)
-        up = np.einsum("kma,km->ka", rpc.jac_point, rh)
-        ub = np.einsum("kmp,km->kp", rpc.jac_block, rh)
-        uu = np.einsum("ka,kb->kab", up, up)
-        app = np.matmul(rpc.jac_point.transpose(0, 2, 1), rpc.jac_point)
-        h = psum(wf[:, None, None] * app + (cc - wf)[:, None, None] * uu, pj)
-        gq = np.zeros(0, np.int64)
-        if gcp is not None:
-            gw, gc, gx, grh = curvatures(gcp, ws[1], 1)
-            gu = np.einsum("kma,km->ka", gcp.jac_point, grh)
-            guu = np.einsum("ka,kb->kab", gu, gu)
-            ga = np.matmul(gcp.jac_point.transpose(0, 2, 1), gcp.jac_point)
-            gq = gcp.point_index
-            np.add.at(h, gq, gw[:, None, None] * ga + (gc - gw)[:, None, None] * guu)
-        c = cc
-        if exact:
-            # exact curvature for points whose block stays well conditioned with it
-            diff = cx < cc
-            cand = np.zeros(jn, dtype=bool)
-            cand[pj[diff]] = True
-            if gcp is not None:
-                cand[gq[gx < gc]] = True
-            idx = np.flatnonzero(cand)
-            if idx.size:
-                dh = psum(((cx - cc) * diff)[:, None, None] * uu, pj)
-                if gcp is not None:
-                    np.add.at(dh, gq, ((gx - gc) * (gx < gc))[:, None, None] * guu)
-                hx = h[idx] + dh[idx]
-                ok = np.zeros(jn, dtype=bool)
-                ok[idx] = (
-                    np.linalg.eigvalsh(hx)[:, 0]
-                    >= EXACT_MIN_RATIO * np.linalg.eigvalsh(h[idx])[:, 0]
-                )
-                h[ok] += dh[ok]
-                c = np.where(ok[pj], cx, cc)
-        hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
-        abp = np.matmul(rpc.jac_block.transpose(0, 2, 1), rpc.jac_point)
-        e = wf[:, None, None] * abp + (c - wf)[:, None, None] * np.einsum("kp,ka->kpa", ub, up)
-        bk = -np.matmul(hinv[pj], e.transpose(0, 2, 1))
-        return hinv, bk
-
-    def _iterate(self, touched: Sequence[int], kind: str, t_start: float) -> UpdateReport:
+    def _iterate(self, touched: Sequence[int], kind: str, t_start: float, max_iterations: int | None = None) -> UpdateReport:  # fmt: skip
         prob = self.problem
         off = self.layout.offsets
         nb = self.layout.n_params
         obs = prob.observations
         rows_b = off[obs.group_index][:, None] + np.arange(self._pmax)[None, :]
+        max_it = self.max_iterations if max_iterations is None else max_iterations
         blocks: set[int] = set()
         t_isam = 0.0
         converged = False
         step_px = step_m = float("nan")
         it = 0
-        pts = sorted(set(int(j) for j in touched))
-        relinearized = 0
-        refreshes = 0
+        touched_a = np.asarray(sorted(set(int(j) for j in touched)), dtype=np.int64)
+        relinearized = refreshed = 0
         prev: tuple[F64, F64, float] | None = None
         halvings = 0
         # graduated robustness for the touched tracks' factors, as the batch schedule reaches
@@ -670,11 +699,11 @@ class AdjustmentSession:
         # the block stays final. Not L2: an unbounded blunder would drag the biases while the
         # old factors already run the redescending loss (they would reject good observations)
         phases = [st for st in self.options.robust.stages[:-1] if st.loss is not RobustLoss.L2]
-        phases = phases + [self.stage] if pts else [self.stage]
+        phases = phases + [self.stage] if touched_a.size else [self.stage]
         phase = 0
         in_phase = 0
-        self._set_phase(phases[0], pts)
-        for it in range(1, self.max_iterations + 4 * (len(phases) - 1) + 1):
+        self._set_phase(phases[0], touched_a.tolist())
+        for it in range(1, max_it + PHASE_ITERATIONS * (len(phases) - 1) + 1):
             in_phase += 1
             fams, n_exact = self._cached_families()
             relinearized += n_exact
@@ -689,75 +718,47 @@ class AdjustmentSession:
                 continue
             halvings = 0
             prev = (self.theta.copy(), self.points.copy(), cost)
-            if pts:
-                t0 = time.perf_counter()
-                blocks |= self._relinearize_tracks(pts, fams, ws)
-                t_isam += time.perf_counter() - t0
-            g_b, g_p = self._gradient(fams, ws)
-            hinv, bk = self._point_blocks(fams, ws, exact=EXACT_POINTS and it > EXACT_AFTER)
-            # reduced gradient: rhs = -g_b + E H⁻¹ g_p = -g_b - Σ_k B_kᵀ g_p[j_k]
-            tg = np.einsum("kap,ka->kp", bk, g_p[obs.point_index])
-            rhs = -g_b - np.bincount(rows_b.ravel(), tg.ravel(), nb)
-            e_cur = self.theta - self._theta0
-            lin = self._g @ e_cur + rhs
+            # relinearise the touched tracks, and every track whose robust weights moved
             t0 = time.perf_counter()
-            graph = gtsam.NonlinearFactorGraph()
-            for fac in self._linear_pieces(lin):
-                graph.add(fac)
-            res = self._isam.update(graph, gtsam.Values(), self._corr_idx)
-            self._corr_idx = list(res.getNewFactorsIndices())
-            est = self._isam.calculateBestEstimate()
+            d, gd = self._descs(fams, ws)
+            stale = np.union1d(touched_a, self._stale_points(d, gd))
+            refreshed += self._refresh(stale, fams, d, gd)
+            blocks |= {int(a) for pair in self._pending for a in pair}
+            t_isam += time.perf_counter() - t0
+            g_b, g_p = self._gradient(fams, ws)
+            # reduced gradient: rhs = -g_b + E H⁻¹ g_p = -g_b - Σ_k B_kᵀ g_p[j_k]
+            tg = np.einsum("kap,ka->kp", self._bk, g_p[obs.point_index])
+            rhs = -g_b - np.bincount(rows_b.ravel(), tg.ravel(), nb)
+            t0 = time.perf_counter()
+            est = self._isam_update(rhs)
+            assert est is not None
             theta_new = np.concatenate(
                 [np.asarray(est.atVector(bias_key(g))) for g in range(len(prob.groups))]
             ) if prob.groups else np.zeros(0)  # fmt: skip
             t_isam += time.perf_counter() - t0
             d_b = theta_new - self.theta
-            db_rows = d_b[rows_b]  # (K, p)
-            dp = -np.einsum("jab,jb->ja", hinv, g_p)
-            bk_db = np.einsum("kap,kp->ka", bk, db_rows)
+            dp = -np.einsum("jab,jb->ja", self._hinv, g_p)
+            bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_b])
             for c in range(3):
                 dp[:, c] += np.bincount(obs.point_index, bk_db[:, c], prob.n_points)
             self.theta = theta_new
             self.points = self.points + dp
             step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
-            # whitened point step sqrt(δpᵀ H δp): a point whose ray was rejected (weight floor)
-            # may slide metres along its remaining ray without changing any residual
-            wstep = (
-                np.sqrt(np.einsum("ja,ja->j", dp, np.linalg.solve(hinv, dp[..., None])[..., 0]))
-                if dp.size else np.zeros(0)
-            )  # fmt: skip
-            step_m = float(np.max(wstep)) if wstep.size else 0.0
-            logger.debug(
-                "%s iteration %d: max step %.3g px, whitened point step %.3g",
-                kind,
-                it,
-                step_px,
-                step_m,
-            )
-            # relinearise the touched tracks again, and every track that moved (whitened step)
-            pts = sorted(set(touched) | set(np.flatnonzero(wstep > RELIN_STEP).tolist()))
-            # The bias step decides: a few tracks with a ray at the Tukey threshold can keep
-            # flipping (the batch solver has the same metres-wide freedom on them).
+            step_m = float(np.max(np.abs(dp))) if dp.size else 0.0
+            logger.debug("%s iteration %d: max step %.3g px, %.3g m, %d rows refreshed",
+                         kind, it, step_px, step_m, refreshed)  # fmt: skip
             last = phase == len(phases) - 1
             if not last and (step_px <= PHASE_TOL_PX or in_phase >= PHASE_ITERATIONS):
                 phase, in_phase, prev = phase + 1, 0, None
-                self._set_phase(phases[phase], touched)
+                self._set_phase(phases[phase], touched_a.tolist())
                 continue
             if last and step_px <= self.tol_px:
                 converged = True
                 break
-            if last and REFRESH_AFTER and in_phase == REFRESH_AFTER and step_px > REFRESH_STEP_PX:
-                # the biases still move: the frozen reduced system no longer matches the
-                # re-weighted one — relinearise all of it once (one batch iteration's work)
-                t0 = time.perf_counter()
-                self._rebuild()
-                refreshes += 1
-                t_isam += time.perf_counter() - t0
-                prev = None
-            if last and in_phase >= self.max_iterations:
+            if last and in_phase >= max_it:
                 break
         self._mix = None
-        rep = UpdateReport(kind, it, len(touched), len(blocks), converged, step_px, step_m,
+        rep = UpdateReport(kind, it, len(touched_a), len(blocks), converged, step_px, step_m,
                            time.perf_counter() - t_start, t_isam)  # fmt: skip
         self.history.append(rep)
         self.stages.append(
@@ -778,27 +779,16 @@ class AdjustmentSession:
         gcp_mask = np.isin(prob.gcp.point_index, t) if prob.gcp is not None else np.zeros(0, bool)
         self._mix = (stage, rpc_mask, gcp_mask)
 
-    def _linear_pieces(self, lin: F64) -> list:
-        off = self.layout.offsets
-        out = []
-        for a in range(len(off) - 1):
-            p = off[a + 1] - off[a]
-            f = gtsam.HessianFactor(bias_key(a), np.zeros((p, p)), lin[off[a] : off[a + 1]], 0.0)
-            out.append(gtsam.LinearContainerFactor(f, self._lin_values))
-        return out
-
     # ------------------------------------------------------------------ structural changes
     def _with_problem(self, problem: RpcBlockProblem, points: F64, new_obs: int, new_points: int) -> None:  # fmt: skip
         """Swap in a grown problem; new rows/points get zero frozen blocks until relinearised."""
         self.problem = problem
         self.points = points
-        r = self._r
-        z = np.zeros
-        self._r = _Rows(np.concatenate([r.hbb, z((new_obs,) + r.hbb.shape[1:])]),
-                        np.concatenate([r.e, z((new_obs,) + r.e.shape[1:])]),
-                        np.concatenate([r.hpp, z((new_obs, 3, 3))]), r.ghpp)  # fmt: skip
+        self._r = self._r.grow(new_obs, 0)
         self._bk = np.concatenate([self._bk, np.zeros((new_obs,) + self._bk.shape[1:])])
         self._hinv = np.concatenate([self._hinv, np.zeros((new_points, 3, 3))])
+        self._h = np.concatenate([self._h, np.zeros((new_points, 3, 3))])
+        self._exact_pt = np.concatenate([self._exact_pt, np.zeros(new_points, dtype=bool)])
         k_all = problem.observations.size
         ks = np.arange(k_all - new_obs, k_all)
         if ks.size:
@@ -891,9 +881,7 @@ class AdjustmentSession:
         newprob = prob.replace(observations=g["obs"], point_names=tuple(g["names"]),
                                points_enu0=g["points"], gcp=gcp)  # fmt: skip
         self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
-        self._r = replace(
-            self._r, ghpp=np.concatenate([self._r.ghpp, np.zeros((gcp.size - n_old_gcp, 3, 3))])
-        )
+        self._r = self._r.grow(0, gcp.size - n_old_gcp)
         # a new point starts at the intersection of its rays (through the current biases), as a
         # batch run's schedule effectively does: Tukey then judges the survey against the images
         # (a blundered GCP's prior is rejected, not its rays)
@@ -969,25 +957,18 @@ class AdjustmentSession:
         if int((~keep_q).sum()) != pj.size:
             raise InvalidInputError("remove_gcps: some points have no ground prior")
         # take the tracks' old contributions out of the frozen model
-        old, t_old = self._track_schur(pj.tolist())
-        self._g -= old
-        graph = gtsam.NonlinearFactorGraph()
-        for fac in self._quadratic_pieces(-old, sorted(t_old)):
-            graph.add(fac)
-        self._isam.update(graph, gtsam.Values())
-        gcp = prob.gcp.subset(keep_q)
-        self._r = replace(self._r, ghpp=self._r.ghpp[keep_q])
         o = prob.observations
+        ks = np.flatnonzero(np.isin(o.point_index, pj))
+        self._add_model(-self._schur_rows(ks, np.flatnonzero(~keep_q))[0])
+        gcp = prob.gcp.subset(keep_q)
+        self._r = self._r.take(slice(None), keep_q)
         if keep_observations:
-            newprob = prob.replace(gcp=gcp if gcp.size else None)
-            self.problem = newprob
-            # re-add the tracks without their priors
-            s_new, _ = self._track_schur(pj.tolist())
-            self._g += s_new
-            graph = gtsam.NonlinearFactorGraph()
-            for fac in self._quadratic_pieces(s_new, sorted(t_old)):
-                graph.add(fac)
-            self._isam.update(graph, gtsam.Values())
+            self.problem = prob.replace(gcp=gcp if gcp.size else None)
+            # re-add the tracks without their priors (relinearised by the update)
+            new, pp, lp, h, hinv = self._schur_rows(ks, np.zeros(0, np.int64))
+            self._h[pp], self._hinv[pp] = h, hinv
+            self._bk[ks] = -np.matmul(hinv[lp], self._r.e[ks].transpose(0, 2, 1))
+            self._add_model(new)
             return self._iterate(pj.tolist(), "remove_gcps", t0)
         keep_p = np.ones(prob.n_points, dtype=bool)
         keep_p[pj] = False
@@ -1004,12 +985,15 @@ class AdjustmentSession:
             gcp=gcp if gcp.size else None,
         )
         self.points = self.points[keep_p]
-        r = self._r
-        self._r = _Rows(r.hbb[keep_k], r.e[keep_k], r.hpp[keep_k], r.ghpp)
+        self._r = self._r.take(keep_k, slice(None))
         self._bk = self._bk[keep_k]
         for name in ("_c_r", "_c_jb", "_c_jp", "_c_ok", "_c_th", "_c_p"):
             setattr(self, name, getattr(self, name)[keep_k])
-        self._hinv = self._hinv[keep_p]
+        self._hinv, self._h, self._exact_pt = (
+            self._hinv[keep_p],
+            self._h[keep_p],
+            self._exact_pt[keep_p],
+        )
         return self._iterate([], "remove_gcps", t0)
 
     # ------------------------------------------------------------------ results and persistence
