@@ -6,12 +6,19 @@ priors on the camera centres (sigma 1 m / 2 m), OPENCV/Cal3DS2 camera fixed, per
 (written by blockgraph.io.colmap and read by pycolmap, which doubles as an export check) and
 are compared on time and on the final reprojection RMSE.
 
-Runs: GTSAM LM with METIS and COLAMD orderings (L2), the blockgraph robust schedule
+Runs: GTSAM LM with the default elimination (points first, sequential Cholesky) and with METIS /
+COLAMD orderings (multifrontal Cholesky, the earlier default), the blockgraph robust schedule
 (L2 -> Huber -> Tukey), and pycolmap with the trivial and the Cauchy loss (pose priors via
 COLMAP's pose-prior bundle adjuster when available). pycolmap is optional
 (``pip install pycolmap``); without it only the GTSAM rows are printed.
 
-Usage: ``python benchmarks/uav_speed.py [--out results.json] [--threads 1]``
+Timing: the L2 runs of both libraries are interleaved, ``--repeats`` times, and each row keeps
+its best wall time and best process CPU time (both single-threaded: GTSAM's CPU time equals its
+wall time, pycolmap runs Ceres with ``--threads 1``); on a shared machine the CPU-time ratio is the
+steadier one. Both times include problem construction (GTSAM graph and values; pycolmap's
+bundle-adjuster set-up) and exclude reading the model.
+
+Usage: ``python benchmarks/uav_speed.py [--out results.json] [--threads 1] [--repeats 3]``
 """
 
 from __future__ import annotations
@@ -70,15 +77,22 @@ def rms_px(res: np.ndarray) -> float:
     return float(np.sqrt(np.nanmean(np.sum(res**2, axis=1))))
 
 
-def run_gtsam(block: FrameBlock, opts: FrameAdjustOptions, repeats: int = 2) -> dict:
-    """Best of ``repeats`` (the machine is shared); time includes graph building and residuals."""
-    dt = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        r = adjust_frame_block(block, opts)
-        dt = min(dt, time.perf_counter() - t0)
-    return {"time_s": dt, "solve_s": r.solve_s, "rmse_px": rms_px(r.obs_residual_px[r.obs_used]), "iterations": r.iterations,
-            "stages": [s.loss for s in r.stages], "centres": r.centre_enu}  # fmt: skip
+def run_gtsam(block: FrameBlock, opts: FrameAdjustOptions) -> dict:
+    """One run; time includes graph building, the solve and the residuals."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = adjust_frame_block(block, opts)
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    return {"time_s": dt, "cpu_s": dc, "solve_s": r.solve_s, "rmse_px": rms_px(r.obs_residual_px[r.obs_used]),
+            "final_cost": r.final_cost, "iterations": r.iterations, "stages": [s.loss for s in r.stages],
+            "ordering": opts.ordering, "linear_solver": opts.linear_solver, "centres": r.centre_enu}  # fmt: skip
+
+
+def best_of(runs: list[dict]) -> dict:
+    """The run with the best wall time, with the best CPU time of all runs beside it."""
+    out = dict(min(runs, key=lambda r: r["time_s"]))
+    out["cpu_s"] = min(r["cpu_s"] for r in runs)
+    out["repeats"] = len(runs)
+    return out
 
 
 def write_model(block: FrameBlock, folder: Path) -> None:
@@ -104,7 +118,8 @@ def run_pycolmap(block: FrameBlock, folder: Path, loss: str, threads: int, prior
     for image_id in rec.reg_image_ids():
         config.add_image(image_id)
     used_priors = False
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
+    summary = None
     if priors:
         try:
             pps = []
@@ -128,9 +143,10 @@ def run_pycolmap(block: FrameBlock, folder: Path, loss: str, threads: int, prior
                 and isinstance(prior_opts.alignment_ransac, bool)
                 else prior_opts.alignment_ransac
             )
-            t0 = time.perf_counter()  # problem construction counts, as GTSAM's graph building does
+            # problem construction counts, as GTSAM's graph building does
+            t0, c0 = time.perf_counter(), time.process_time()
             ba = pycolmap.create_pose_prior_bundle_adjuster(opts, prior_opts, config, pps, rec)
-            ba.solve()
+            summary = ba.solve()
             used_priors = True
         except (AttributeError, TypeError, RuntimeError, ValueError) as exc:
             print(f"pycolmap pose priors unavailable ({exc}); plain BA with a fixed gauge")
@@ -140,10 +156,11 @@ def run_pycolmap(block: FrameBlock, folder: Path, loss: str, threads: int, prior
                 config.add_image(image_id)
     if not used_priors:
         config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ba = pycolmap.create_default_bundle_adjuster(opts, config, rec)
-        ba.solve()
-    dt = time.perf_counter() - t0
+        summary = ba.solve()
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    cs = getattr(summary, "ceres_summary", None)
     err = []
     for im in rec.images.values():
         cam = rec.cameras[im.camera_id]
@@ -154,7 +171,10 @@ def run_pycolmap(block: FrameBlock, folder: Path, loss: str, threads: int, prior
     cen = np.array([rec.find_image_with_name(n).projection_center() for n in block.image_names])
     return {
         "time_s": dt,
+        "cpu_s": dc,
         "rmse_px": rms_px(np.array(err)),
+        "final_cost": None if cs is None else cs.final_cost,  # ½‖r‖², as GTSAM's error
+        "iterations": None if cs is None else cs.num_successful_steps + cs.num_unsuccessful_steps,
         "pose_priors": used_priors,
         "centres": cen,
     }
@@ -166,6 +186,7 @@ def main() -> None:
     )
     ap.add_argument("--out", type=Path, default=Path("benchmarks/uav_speed.json"))
     ap.add_argument("--threads", type=int, default=1, help="Ceres threads for pycolmap (default 1)")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved L2 repeats (best kept)")
     args = ap.parse_args()
     block, true_centres, _ = make_problem()
     info = {"images": block.n_images, "points": block.n_points, "observations": int(block.obs_image.size),
@@ -173,39 +194,58 @@ def main() -> None:
     print(
         f"problem: {info['images']} images, {info['points']} points, {info['observations']} observations, GPS priors"
     )
-    rows = {}
+    rows: dict[str, dict] = {}
     l2 = FrameAdjustOptions(robust=RobustLoss.NONE)
-    adjust_frame_block(block, l2)  # warm-up (TBB pools, allocator)
-    rows["gtsam_l2_metis"] = run_gtsam(block, replace(l2, ordering="METIS"))
-    rows["gtsam_l2_colamd"] = run_gtsam(block, replace(l2, ordering="COLAMD"))
-    rows["gtsam_huber_schedule"] = run_gtsam(block, FrameAdjustOptions(robust=RobustLoss.HUBER))
-    rows["gtsam_tukey_schedule"] = run_gtsam(block, FrameAdjustOptions(robust=RobustLoss.TUKEY))
+    l2_runs = {
+        "gtsam_l2": l2,  # defaults: POINTS_FIRST ordering, SEQUENTIAL_CHOLESKY
+        "gtsam_l2_metis": replace(l2, ordering="METIS", linear_solver="MULTIFRONTAL_CHOLESKY"),
+        "gtsam_l2_colamd": replace(l2, ordering="COLAMD", linear_solver="MULTIFRONTAL_CHOLESKY"),
+    }
+    adjust_frame_block(block, l2)  # warm-up (allocator, imports)
     try:
         import pycolmap  # noqa: F401
     except ImportError:
+        pycolmap = None
         print("pycolmap not installed: GTSAM rows only")
-    else:
-        with tempfile.TemporaryDirectory() as tmp:
+    runs: dict[str, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        if pycolmap is not None:
             write_model(block, Path(tmp))
-            for name, loss in (("pycolmap_trivial", "TRIVIAL"), ("pycolmap_cauchy", "CAUCHY")):
-                runs = [
-                    run_pycolmap(block, Path(tmp), loss, args.threads, priors=True)
-                    for _ in range(2)
-                ]
-                rows[name] = min(runs, key=lambda r: r["time_s"])
+        for _ in range(args.repeats):  # interleaved: machine load hits both libraries alike
+            if pycolmap is not None:
+                runs.setdefault("pycolmap_trivial", []).append(
+                    run_pycolmap(block, Path(tmp), "TRIVIAL", args.threads, priors=True)
+                )
+            for name, opts in l2_runs.items():
+                runs.setdefault(name, []).append(run_gtsam(block, opts))
+        for _ in range(2):
+            for name, opts in (
+                ("gtsam_huber_schedule", FrameAdjustOptions(robust=RobustLoss.HUBER)),
+                ("gtsam_tukey_schedule", FrameAdjustOptions(robust=RobustLoss.TUKEY)),
+            ):
+                runs.setdefault(name, []).append(run_gtsam(block, opts))
+            if pycolmap is not None:
+                runs.setdefault("pycolmap_cauchy", []).append(
+                    run_pycolmap(block, Path(tmp), "CAUCHY", args.threads, priors=True)
+                )
+    rows = {name: best_of(r) for name, r in runs.items()}
     for r in rows.values():
         c = r.pop("centres")
         r["centre_rmse_m"] = float(np.sqrt(np.mean(np.sum((c - true_centres) ** 2, axis=1))))
-    print(f"{'run':24s} {'time [s]':>9s} {'rmse [px]':>10s} {'centre rmse [m]':>16s}")
+    print(
+        f"{'run':24s} {'wall [s]':>9s} {'cpu [s]':>8s} {'iter':>5s} {'rmse [px]':>13s} {'centre rmse [m]':>16s}"
+    )
     for k, r in rows.items():
-        print(f"{k:24s} {r['time_s']:9.3f} {r['rmse_px']:10.4f} {r['centre_rmse_m']:16.4f}")
+        print(f"{k:24s} {r['time_s']:9.3f} {r['cpu_s']:8.3f} {r['iterations'] or 0:5d} {r['rmse_px']:13.10f} {r['centre_rmse_m']:16.4f}")  # fmt: skip
     ratios = {}
     if "pycolmap_trivial" in rows:
-        ratios["l2_metis_vs_pycolmap"] = (
-            rows["gtsam_l2_metis"]["time_s"] / rows["pycolmap_trivial"]["time_s"]
-        )
+        py, pyc = rows["pycolmap_trivial"], rows["pycolmap_cauchy"]
+        ratios["l2_vs_pycolmap"] = rows["gtsam_l2"]["time_s"] / py["time_s"]
+        ratios["l2_vs_pycolmap_cpu"] = rows["gtsam_l2"]["cpu_s"] / py["cpu_s"]
+        ratios["l2_metis_vs_pycolmap"] = rows["gtsam_l2_metis"]["time_s"] / py["time_s"]
+        ratios["l2_metis_vs_pycolmap_cpu"] = rows["gtsam_l2_metis"]["cpu_s"] / py["cpu_s"]
         ratios["huber_schedule_vs_pycolmap_cauchy"] = (
-            rows["gtsam_huber_schedule"]["time_s"] / rows["pycolmap_cauchy"]["time_s"]
+            rows["gtsam_huber_schedule"]["time_s"] / pyc["time_s"]
         )
         for k, v in ratios.items():
             print(f"ratio {k}: {v:.2f}x")

@@ -45,6 +45,7 @@ __all__ = [
     "point_key",
     "calibration_key",
     "build_frame_graph",
+    "points_first_ordering",
     "triangulate_points",
 ]
 
@@ -370,10 +371,12 @@ def build_frame_graph(
             gtsam.noiseModel.Isotropic.Sigma(2, s), losses.image, losses.threshold
         )
     uv = block.obs_uv_px[obs_rows]
-    for q, (pk, jk, c, s) in enumerate(
-        zip(_keys("x", img), _keys("p", obs_points), cam_of.tolist(), sig.tolist(), strict=True)
+    add = graph.add
+    # Iterating the rows of uv (not uv[q]) and binding add halve this loop's cost (10⁵ factors).
+    for uv_q, pk, jk, c, s in zip(
+        uv, _keys("x", img), _keys("p", obs_points), cam_of.tolist(), sig.tolist(), strict=True
     ):
-        graph.add(makers[c](uv[q], unit_noise[s], pk, jk))
+        add(makers[c](uv_q, unit_noise[s], pk, jk))
     for i in gps_rows.tolist():
         graph.add(
             gps_factor(
@@ -407,6 +410,21 @@ def build_frame_graph(
             )
             graph.add(calibration_prior_factor(calibration_key(c), cal, sf, 0.05 * focal))
     return FrameGraph(graph, obs_rows, gps_rows, gcp_rows, point_used, models, calib)
+
+
+def points_first_ordering(block: FrameBlock, fgraph: FrameGraph) -> gtsam.Ordering:
+    """Elimination order: every used ground point, then every pose, then the calibrations.
+
+    Eliminating the points first is the Schur complement of bundle adjustment: each point's
+    clique holds only the poses that see it, and what remains is the reduced camera system. It
+    needs no graph partitioner (METIS / COLAMD on 10⁴ points cost 0.2–0.3 s per solve here).
+    """
+    keys = _keys("p", np.flatnonzero(fgraph.point_used)) + _keys("x", np.arange(block.n_images))
+    keys += [calibration_key(c) for c, f in enumerate(fgraph.self_calibrate) if f]
+    ordering = gtsam.Ordering()
+    for k in keys:
+        ordering.push_back(k)
+    return ordering
 
 
 def initial_values(

@@ -41,8 +41,7 @@ from blockgraph.graphs.frame_block import (
     build_frame_graph,
     calibration_key,
     initial_values,
-    point_key,
-    pose_key,
+    points_first_ordering,
 )
 from blockgraph.sensors.frame import FrameIntrinsics
 
@@ -59,6 +58,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
+
+
+ORDERINGS = ("POINTS_FIRST", "METIS", "COLAMD")
+LINEAR_SOLVERS = ("SEQUENTIAL_CHOLESKY", "MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR")
 
 
 class RobustStrategy(Enum):
@@ -95,7 +98,12 @@ class FrameAdjustOptions:
     ``robust``: the final loss (NONE: L2 only; HUBER: L2 → Huber; TUKEY: L2 → Huber → Tukey).
     ``robust_gps`` / ``robust_gcp``: apply the loss to GPS and GCP priors too. ``huber_k`` and
     ``tukey_c`` are thresholds on whitened residual norms. ``max_iterations`` is per stage.
-    ``ordering``: GTSAM elimination ordering, ``"METIS"`` or ``"COLAMD"``.
+    ``ordering``: GTSAM elimination ordering: ``"POINTS_FIRST"`` (every ground point, then the
+    poses, then the calibrations: the Schur-complement order of bundle adjustment, computed
+    without a graph partitioner), ``"METIS"`` or ``"COLAMD"``. ``linear_solver``: GTSAM's
+    ``linearSolverType`` (``"SEQUENTIAL_CHOLESKY"``, ``"MULTIFRONTAL_CHOLESKY"``,
+    ``"MULTIFRONTAL_QR"``). The defaults were the fastest on the issue-5 benchmark
+    (benchmarks/README.md, UAV section) and give the same optimum as the others.
     """
 
     robust: RobustLoss = RobustLoss.TUKEY
@@ -110,7 +118,8 @@ class FrameAdjustOptions:
     max_iterations: int = 100
     relative_error_tol: float = 1e-7
     absolute_error_tol: float = 1e-9
-    ordering: str = "METIS"
+    ordering: str = "POINTS_FIRST"
+    linear_solver: str = "SEQUENTIAL_CHOLESKY"
     intermediate_relative_error_tol: float = 1e-4
 
     def flag_threshold(self, dof: int) -> float:
@@ -138,9 +147,15 @@ class FrameAdjustOptions:
             raise InvalidInputError(
                 f"FrameAdjustOptions.max_iterations must be >= 1, got {self.max_iterations}"
             )
-        if self.ordering not in ("METIS", "COLAMD"):
+        if self.ordering not in ORDERINGS:
             raise InvalidInputError(
-                f"FrameAdjustOptions.ordering must be METIS or COLAMD, got {self.ordering!r}"
+                f"FrameAdjustOptions.ordering must be one of {ORDERINGS}, got {self.ordering!r}"
+                f"{closest_key_hint(str(self.ordering), ORDERINGS)}"
+            )
+        if self.linear_solver not in LINEAR_SOLVERS:
+            raise InvalidInputError(
+                f"FrameAdjustOptions.linear_solver must be one of {LINEAR_SOLVERS}, got {self.linear_solver!r}"
+                f"{closest_key_hint(str(self.linear_solver), LINEAR_SOLVERS)}"
             )
 
 
@@ -240,29 +255,39 @@ def chi2_norm_quantile(p: float, dof: int) -> float:
     return float(np.sqrt(dof * (1.0 - a + z * np.sqrt(a)) ** 3))
 
 
-def _lm_params(opts: FrameAdjustOptions, final: bool = True) -> gtsam.LevenbergMarquardtParams:
+def _lm_params(
+    opts: FrameAdjustOptions,
+    final: bool = True,
+    ordering: gtsam.Ordering | None = None,
+) -> gtsam.LevenbergMarquardtParams:
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(opts.max_iterations)
     params.setRelativeErrorTol(
         opts.relative_error_tol if final else opts.intermediate_relative_error_tol
     )
     params.setAbsoluteErrorTol(opts.absolute_error_tol)
-    params.setOrderingType(opts.ordering)
+    if opts.ordering == "POINTS_FIRST":
+        if ordering is None:
+            raise InvalidInputError("POINTS_FIRST needs the graph's ordering")
+        params.setOrdering(ordering)
+    else:
+        params.setOrderingType(opts.ordering)
+    params.setLinearSolverType(opts.linear_solver)
     return params
 
 
 def _unpack(
     block: FrameBlock, fgraph: FrameGraph, values: gtsam.Values
 ) -> tuple[F64, F64, F64, tuple[FrameIntrinsics, ...]]:
-    rot = np.empty((block.n_images, 3, 3))
-    cen = np.empty((block.n_images, 3))
-    for i in range(block.n_images):
-        pose = values.atPose3(pose_key(i))
-        rot[i] = pose.rotation().matrix()
-        cen[i] = pose.translation()
+    # extractPose3 / extractPoint3 return every Pose3 / Point3 in key order: images i and used
+    # points j ascending (the only variables of those types), each row R (row-major) then t.
+    poses = np.asarray(gtsam.utilities.extractPose3(values), dtype=float)
+    rot = poses[:, :9].reshape(-1, 3, 3)
+    cen = poses[:, 9:].copy()
     pts = np.full((block.n_points, 3), np.nan)
-    for j in np.flatnonzero(fgraph.point_used).tolist():
-        pts[j] = values.atPoint3(point_key(j))
+    pts[fgraph.point_used] = np.asarray(gtsam.utilities.extractPoint3(values), dtype=float)
+    if rot.shape[0] != block.n_images:  # pragma: no cover (guards the key-order assumption)
+        raise ConvergenceError(f"{rot.shape[0]} poses in the solution for {block.n_images} images")
     cams = block.cameras
     if fgraph.any_calibrated:
         new = []
@@ -334,12 +359,15 @@ def adjust_frame_block(
     if options.strategy is RobustStrategy.GNC and options.robust is not RobustLoss.NONE:
         fgraph = build_frame_graph(block, GraphLosses(), options.self_calibrate)
         values = initial_values(block, fgraph)
+        order = points_first_ordering(block, fgraph)
         # Start GNC from the L2 optimum (GNC's convex surrogate needs a reasonable linearisation point).
-        lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options))
+        lm = gtsam.LevenbergMarquardtOptimizer(
+            fgraph.graph, values, _lm_params(options, ordering=order)
+        )
         e0 = fgraph.graph.error(values)
         values = lm.optimize()
         stages.append(StageReport("none", lm.iterations(), e0, fgraph.graph.error(values)))
-        gparams = gtsam.GncLMParams(_lm_params(options))
+        gparams = gtsam.GncLMParams(_lm_params(options, ordering=order))
         gparams.setLossType(gtsam.GncLossType.TLS)
         n_obs = len(fgraph.obs_rows)
         n_fac = fgraph.graph.size()
@@ -364,12 +392,17 @@ def adjust_frame_block(
         stages.append(StageReport("gnc-tls", -1, e1, fgraph.graph.error(values)))
     else:
         schedule = stage_losses(options)
+        order = None
         for n_stage, losses in enumerate(schedule):
             fgraph = build_frame_graph(block, losses, options.self_calibrate)
             if values is None:
                 values = initial_values(block, fgraph)
+            if order is None:  # the same variables in every stage
+                order = points_first_ordering(block, fgraph)
             final = n_stage == len(schedule) - 1
-            lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, _lm_params(options, final))
+            lm = gtsam.LevenbergMarquardtOptimizer(
+                fgraph.graph, values, _lm_params(options, final, order)
+            )
             e0 = lm.error()  # the optimiser's own evaluation: no extra pass over the graph
             values = lm.optimize()
             e1 = lm.error()
