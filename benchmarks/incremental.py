@@ -8,15 +8,18 @@ points, ~32k observations, affine bias per image. The session starts from the ba
 * ``update_s``: the update (iSAM2 + numpy), not the session's construction nor the report;
 * ``batch_s``: :func:`blockgraph.solvers.adjust.adjust` with the default options (the run the
   update replaces), ``ratio = batch_s / update_s``;
-* accuracy against the batch re-solve converged tightly: the default schedule, then its final
-  stage continued to ``stage_ftol=1e-12`` (the default batch stops at a relative cost change of
-  1e-5 and is itself far from the optimum on weak points, reported as ``batch_default_vs_tight``;
-  tight tolerances on *every* stage take another path, into another Tukey minimum):
-  max |Δ| of every bias-corrected projection
-  (residual) over the observations of *determined* points, max |Δ| of those points, max |Δθ|,
-  and whether the outlier flags agree. A point is *undetermined* when fewer than two of its rays
-  keep a robust weight > 1e-3 in either solution and it has no prior (a rejected ray leaves it
-  free along the other: batch solutions differ by metres there too) — their count is reported;
+* accuracy against one well-defined reference (:func:`reference`): the grown block's final robust
+  loss minimised by the batch engine (Schur LM) warm-started from the previous optimum (the
+  session's start), to ``stage_ftol=1e-12`` — the local minimum the update is meant to reach.
+  The batch re-solve from scratch (L2 → Huber → Tukey from the delivered coordinates; it stops
+  at a relative cost change of 1e-5) is compared with it too (``batch_vs_reference``): with a
+  redescending loss it can end in another local minimum.
+  Reported: max |Δ| of every bias-corrected projection (residual) and of every point, over the
+  *determined, unambiguous* points and over all; max |Δθ|; whether the outlier flags agree. A
+  point is *undetermined* when fewer than two of its rays keep a robust weight > 1e-3 in either
+  solution and it has no prior, *ambiguous* when one of its rays' weights differs by > 0.1
+  between the two solutions (another local minimum of that point); both counts are reported;
+* ``long_*``: the same update with a 100-iteration budget and ``tol_px=1e-5`` (convergence);
 * blunder: one added GCP surveyed 30 m off: is its prior flagged after the update, and in batch?
 
 Run: ``python benchmarks/incremental.py [--quick]``; writes
@@ -48,6 +51,7 @@ from blockgraph.solvers.incremental import AdjustmentSession  # noqa: E402
 from blockgraph.solvers.lm import LMOptions  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
+LONG_ITERATIONS = 100  # budget of the second, long update (tol 1e-5 px)
 
 
 def new_gcp_args(block: SatelliteBlock, names: list[str], blunder_m: float = 0.0) -> dict[str, Any]:
@@ -149,7 +153,8 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
         },  # fmt: skip
         "runs": [],
     }
-    for label, schedule in (("tukey", RobustSchedule.tukey()), ("huber", RobustSchedule.huber())):
+    losses = (("l2", RobustSchedule.none()), ("huber", RobustSchedule.huber()), ("tukey", RobustSchedule.tukey()))  # fmt: skip
+    for label, schedule in losses:
         opts = SolverOptions(robust=schedule, compute_covariance=False)
         prob, _ = block.problem(gcp_ids=gcps[:base])
         t1 = time.perf_counter()
@@ -186,6 +191,11 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
             batch = adjust(prob2, opts)
             t_batch = time.perf_counter() - t1
             ref = reference(prob2, opts, prev_theta, prev_points, batch)
+            # the same update with a long budget: how far the default one is from convergence
+            long = AdjustmentSession.from_result(prob, opts, base_res)
+            long.max_iterations, long.tol_px = LONG_ITERATIONS, 1e-5
+            rep_long = long.add_gcps(**new_gcp_args(block, names, blunder))
+            r_long = long.result(covariance=False)
             row = {
                 "robust": label, "added_gcps": n, "blunder_m": blunder,
                 "update_s": rep.update_s, "isam2_s": rep.isam2_s, "iterations": rep.iterations,
@@ -198,6 +208,9 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                 "ratio": t_batch / rep.update_s,
                 "incremental_vs_reference": compare(ses.points, ses.problem.point_names, r_inc, ses.problem, ref, prob2),
                 "batch_vs_reference": compare(batch.points_enu, prob2.point_names, batch, prob2, ref, prob2),
+                "long_update_s": rep_long.update_s, "long_iterations": rep_long.iterations,
+                "long_converged": rep_long.converged, "long_ratio": t_batch / rep_long.update_s,
+                "incremental_long_vs_reference": compare(long.points, long.problem.point_names, r_long, long.problem, ref, prob2),
             }  # fmt: skip
             if blunder:
                 j = ses.problem.point_names.index(names[0])
@@ -281,8 +294,8 @@ def markdown(res: dict[str, Any]) -> str:
         "optimum to tight convergence (see `reference()`); Δ over determined, unambiguous points",
         "(ambiguous: a ray whose weight differs by > 0.1; undetermined: < 2 weighted rays), then over all.",
         "",
-        "| loss | added | update (s) | it | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
+        "| loss | added | update (s) | it | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous | long update: s / it / ratio / Δproj (px) / Δpoint (mm), all points |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for r in res["runs"]:
         c, d = r["incremental_vs_reference"], r["batch_vs_reference"]
@@ -292,7 +305,9 @@ def markdown(res: dict[str, Any]) -> str:
             f"{r['ratio']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
             f"{c['points_over_1mm']} | {c['ambiguous_points']} | {c['undetermined_points']} | "
             f"{c['max_proj_px_all']:.4f} / {c['max_point_m_all'] * 1e3:.1f} | {c['max_theta_px']:.1e} | {c['outlier_flags_equal']} | "
-            f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} / {d['ambiguous_points']} |"
+            f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} / {d['ambiguous_points']} | "
+            f"{r['long_update_s']:.2f} / {r['long_iterations']} / {r['long_ratio']:.1f}x / "
+            f"{r['incremental_long_vs_reference']['max_proj_px_all']:.4f} / {r['incremental_long_vs_reference']['max_point_m_all'] * 1e3:.1f} |"
         )  # fmt: skip
     if "uav" in res:
         u = res["uav"]

@@ -10,34 +10,37 @@ without re-solving; :meth:`~AdjustmentSession.result` gives a full
 Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the ``Values`` copy):
 
 * Ground points are eliminated in numpy (Schur, as the batch solver). iSAM2 holds only the
-  **reduced camera system** over the bias keys ``b<g>`` as ``LinearContainerFactor``-wrapped
-  ``HessianFactor``\\ s: one per bias block and one per coupled block pair, built from every
-  track's Schur complement at the batch optimum.
-* The Hessian is the robust cost's Gauss–Newton Hessian, not the IRLS one: per factor
-  ``Jᵀ M J`` with ``M = w (I - r̂r̂ᵀ) + max(ρ''(s), ε) r̂r̂ᵀ`` (``w = ρ'(s)/s``), so the change of
-  the robust weights with the residual is part of the model (with IRLS weights one step from the
-  old optimum under-shoots by ~20 % for Tukey).
-* An update re-linearises the tracks it touches — the points of the new/removed GCPs and
-  observations — in numpy and adds the change of their Schur complements to iSAM2 (only those
-  bias blocks are touched). Then it iterates a frozen-Hessian Newton (chord) method towards the
-  stationary point of the robust cost: every iteration takes the exact robust gradient of every
-  factor (RPC rows predicted from their cached Jacobians, re-evaluated exactly where the estimate
-  moved more than ``RELIN_M`` / ``RELIN_PX``; every robust weight recomputed), hands its reduced
-  form to iSAM2 as one linear-term factor (replaced with ``removeFactorIndices``), reads the
-  biases with ``calculateBestEstimate`` and back-substitutes all points with fresh per-point
-  Newton blocks. The new factors follow the batch schedule's intermediate robust stages (Huber)
-  before the final loss, so a new GCP lands in the basin a batch run finds (a blundered survey is
-  rejected, not its rays); a step that raises the robust cost is halved.
+  **reduced camera system** over the bias keys ``b<g>``: one ``LinearContainerFactor``-wrapped
+  ``HessianFactor`` per bias block and per coupled block pair, each replaced (``removeFactorIndices``)
+  when its block of the frozen model changes, plus one linear-term factor per block.
+* The Hessian is the robust cost's Newton Hessian, not the IRLS one: per factor ``Jᵀ M J`` with
+  ``M = w (I - r̂r̂ᵀ) + ρ''(s) r̂r̂ᵀ`` (``w = ρ'(s)/s``): the exact curvature where a point's 3×3
+  block stays well conditioned with it, floored at ``CURV_FLOOR·w`` elsewhere.
+* The model is frozen per track and refreshed where it moved: every iteration computes every
+  factor's ``(w, ρ'', r̂)`` at the current estimate (vectorised, from the RPC rows predicted by
+  their cached Jacobians — the bias enters linearly — and re-evaluated exactly where a point
+  moved more than ``RELIN_M``), and relinearises exactly the tracks with a factor whose Newton
+  weight moved more than ``RELIN_WEIGHT`` (plus the tracks the update touched): their pieces,
+  point blocks and Schur complements (one vectorised pass over the track set), the changed
+  block pairs go to iSAM2. Tracks whose weights did not move keep their first-order response
+  ``Δx_j = -H_jj⁻¹ (g_j + H_jb Δb)``, which is already in the reduced system.
+* The iteration is a Newton (chord) method towards the stationary point of the robust cost: the
+  exact robust gradient of every factor, reduced with the frozen point blocks, is handed to
+  iSAM2 as the linear term; ``calculateBestEstimate`` gives the biases; all points are
+  back-substituted. The new factors follow the batch schedule's intermediate robust stages
+  (Huber) before the final loss, so a new GCP lands in the basin a batch run finds (a blundered
+  survey is rejected, not its rays); a step that raises the robust cost is halved.
 * iSAM2 itself never relinearises (all its factors are linear); its linearisation point is fixed
   at the session's start and deltas are read off ``calculateBestEstimate``.
 * :class:`FrameSession` does the same job for UAV frame blocks, where every factor is a GTSAM
   built-in: iSAM2 runs on the nonlinear graph itself.
 
-Measured limits (``benchmarks/README.md``): exact for L2 updates; on a 60-image, 32k-observation
-block with robust losses the chord iteration converges slowly when new GCPs move the biases by
-several image sigmas (the frozen reduced Hessian then no longer matches the re-weighted one), so
-the update is 1-8x faster than a batch re-solve there, not 20x, and with Tukey part of the tie
-points can end in another local minimum than the batch path.
+Measured limits (``benchmarks/README.md``, 60-image, 32k-observation block): L2 updates are
+exact in 2 iterations. With Tukey the grown problem's cost has a slow, locally non-convex mode
+(biases and thousands of points together): after new GCPs both this iteration and the batch
+engine's LM, warm-started from the previous optimum, need tens to ~100 iterations to reach the
+local minimum (the default budget of 10 stops 0.1–0.3 px short in the biases), and the batch
+re-solve from scratch ends in another local minimum (lower cost, 0.27 px away in the biases).
 """
 
 from __future__ import annotations
@@ -91,7 +94,9 @@ __all__ = [
 SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
 CURV_FLOOR = 0.1  # smallest curvature along a residual in the frozen Hessian, times its weight
-RELIN_M = 0.5  # a row is re-evaluated exactly when its point moved more than this (m) ...
+RELIN_M = 2.0  # a row is re-evaluated exactly when its point moved more than this (m) ...
+RELIN_FINAL_M = 0.02  # ... and, for the converging iteration, more than this (m)
+FINAL_EXACT = True
 RELIN_PX = 5.0  # ... or its bias parameters more than this (px): the bias enters linearly (at the
 # RPC projection), only its cross term with the point is predicted
 RELIN_WEIGHT = (
@@ -99,8 +104,13 @@ RELIN_WEIGHT = (
 )
 PHASE_TOL_PX = 1e-2  # bias step ending an intermediate phase of the new factors' schedule
 PHASE_ITERATIONS = 4  # at most this many iterations per intermediate phase
-EXACT_CURVATURE = True  # Newton's exact ρ'' in the frozen Hessian where a point stays conditioned
+EXACT_CURVATURE = False  # Newton's exact ρ'' where a point stays conditioned (measured: no faster
+# convergence on the 60-image block, and the reduced system can turn indefinite: iSAM2 then raises)
 EXACT_MIN_RATIO = 0.5
+COST_RTOL = (
+    1e-9  # a step raising the robust cost by more than this (relative) is halved (below: noise
+)
+# of the predicted residuals)
 POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
@@ -233,7 +243,7 @@ class AdjustmentSession:
         points_enu: F64,
         stages: Sequence[StageReport],
         *,
-        tol_px: float = 1e-3,
+        tol_px: float = 2e-4,
         tol_m: float = 1e-4,
         max_iterations: int = 10,
         polish: bool = True,
@@ -331,7 +341,7 @@ class AdjustmentSession:
                               o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
         return sub.linearize(self.points, self._thetas(self.theta))[0]
 
-    def _cached_families(self) -> tuple[list[LinearizedFamily], int]:
+    def _cached_families(self, relin_m: float = RELIN_M) -> tuple[list[LinearizedFamily], int]:
         """All families at the current estimate: RPC rows predicted linearly from their cached
         linearisation (exact to the RPC's curvature), re-evaluated exactly where the estimate moved
         more than ``RELIN_M`` / ``RELIN_PX`` from it; GCP and bias priors (linear) exactly.
@@ -343,7 +353,7 @@ class AdjustmentSession:
         dth = self.theta[rows_b] - self._c_th
         dp = self.points[o.point_index] - self._c_p
         moved = np.flatnonzero(
-            (np.abs(dp).max(axis=1) > RELIN_M) | (np.abs(dth).max(axis=1) > RELIN_PX)
+            (np.abs(dp).max(axis=1) > relin_m) | (np.abs(dth).max(axis=1) > RELIN_PX)
         )
         if moved.size:
             self._set_cache(self._exact_rows(moved), moved)
@@ -694,6 +704,7 @@ class AdjustmentSession:
         relinearized = refreshed = 0
         prev: tuple[F64, F64, float] | None = None
         halvings = 0
+        final = False
         # graduated robustness for the touched tracks' factors, as the batch schedule reaches
         # them: its intermediate robust stages (Huber) first, then the final loss; the rest of
         # the block stays final. Not L2: an unbounded blunder would drag the biases while the
@@ -703,13 +714,13 @@ class AdjustmentSession:
         phase = 0
         in_phase = 0
         self._set_phase(phases[0], touched_a.tolist())
-        for it in range(1, max_it + PHASE_ITERATIONS * (len(phases) - 1) + 1):
+        for it in range(1, max_it + PHASE_ITERATIONS * (len(phases) - 1) + 2):
             in_phase += 1
-            fams, n_exact = self._cached_families()
+            fams, n_exact = self._cached_families(RELIN_FINAL_M if final else RELIN_M)
             relinearized += n_exact
             ws = self._weights(fams)
             cost = self._cost(fams)
-            if prev is not None and not cost <= prev[2] * (1.0 + 1e-12) + 1e-12 and halvings < 8:
+            if prev is not None and not cost <= prev[2] * (1.0 + COST_RTOL) and halvings < 8:
                 # safeguard: the step raised the robust cost (or left the RPC domain) — go back
                 # half-way (a frozen Hessian can under-estimate a weak point's curvature)
                 halvings += 1
@@ -753,9 +764,14 @@ class AdjustmentSession:
                 self._set_phase(phases[phase], touched_a.tolist())
                 continue
             if last and step_px <= self.tol_px:
-                converged = True
-                break
-            if last and in_phase >= max_it:
+                if final or not FINAL_EXACT:
+                    converged = True
+                    break
+                # converged on predicted rows: once more with every row whose point moved more
+                # than RELIN_FINAL_M re-evaluated exactly (the cached Jacobians' error would
+                # otherwise bias the fixed point by ~1e-3 px / mm after a metre-wide datum shift)
+                final, prev = True, None
+            if last and in_phase >= max_it + int(final):  # the exact iteration is extra
                 break
         self._mix = None
         rep = UpdateReport(kind, it, len(touched_a), len(blocks), converged, step_px, step_m,
