@@ -20,6 +20,7 @@ text in ``colmap/`` (same frame) and ``residuals.png``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ from blockgraph.frames.helmert import CheckTable, check_table
 from blockgraph.frames.map_crs import is_geographic, map_axes_from_enu_rotation, map_from_enu
 from blockgraph.frames.opk import opk_from_world_from_cam
 from blockgraph.graphs.frame_block import PointRole, triangulate_points
+from blockgraph.sensors.frame import FisheyeDistortion
 from blockgraph.solvers.frame_adjust import FrameAdjustmentResult, evaluate_block
 
 __all__ = [
@@ -280,10 +282,11 @@ def frame_report_dict(
                 "fy_px": c.fy_px,
                 "cx_px": c.cx_px,
                 "cy_px": c.cy_px,
-                "k1": c.distortion.k1,
-                "k2": c.distortion.k2,
-                "p1": c.distortion.p1,
-                "p2": c.distortion.p2,
+                # every coefficient of the lens model (Brown k1, k2, k3, p1, p2 or fisheye k1..k4)
+                "distortion_model": "fisheye"
+                if isinstance(c.distortion, FisheyeDistortion)
+                else "brown",
+                **dataclasses.asdict(c.distortion),
             }
             for c in result.cameras
         ],

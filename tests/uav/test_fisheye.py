@@ -338,3 +338,21 @@ def test_fisheye_frame_camera_passes_the_sensor_contract():
     rot = world_from_cam_nadir(10.0, 1.0, -2.0)
     cam = FrameCamera("f", CAM, FRAME, rot, np.array([0.0, 0.0, 120.0]), h_min_m=0.0, h_max_m=80.0)
     check_sensor_contract(cam, np.random.default_rng(0), tol_px=1e-6)
+
+
+def test_fisheye_block_writes_its_report_and_colmap_model(tmp_path: Path):
+    import json
+
+    from blockgraph.analysis.frame_report import write_frame_outputs
+
+    block, *_ = fisheye_block()
+    res = adjust_frame_block(block, FrameAdjustOptions(robust=RobustLoss.NONE))
+    report = write_frame_outputs(
+        res, tmp_path / "out", "EPSG:4978", {"robust": "none"}, {"solve_s": 0.0}, plots=False
+    )
+    cam = report["cameras"][0]
+    assert cam["distortion_model"] == "fisheye" and {"k1", "k2", "k3", "k4"} <= set(cam)
+    assert (
+        json.loads((tmp_path / "out" / "report.json").read_text())["cameras"][0]["k4"] == cam["k4"]
+    )
+    assert "OPENCV_FISHEYE" in (tmp_path / "out" / "colmap" / "cameras.txt").read_text()
