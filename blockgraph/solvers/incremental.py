@@ -149,11 +149,12 @@ def _descriptors(
     w: F64,
     stage: RobustStage,
     mix: tuple[RobustStage, NDArray[np.bool_]] | None,
+    floor: float = 0.1,
 ) -> tuple[F64, F64, F64, F64]:
     """The robust cost's Hessian in residual space per factor, ``M = wf I + (c - wf) r̂r̂ᵀ``.
 
     Returns ``wf (K,)`` (the IRLS weight ``ρ'(s)/s``, floored), the curvature ``ρ''(s)`` along
-    the residual clamped at ``CURV_FLOOR·wf`` (every factor positive definite) and exact
+    the residual clamped at ``floor·wf`` (every factor positive definite) and exact
     (negative on a Tukey factor beyond ``0.447 c``), each ``(K,)``, and ``r̂ (K, m)``. ``mix``:
     another stage on the masked rows (the new factors' graduated schedule). L2 factors (and
     non-robust families) get ``wf I``.
@@ -167,7 +168,7 @@ def _descriptors(
     if mix is not None and mix[1].any():
         cu = np.where(mix[1], _curvature(mix[0], s), cu)
     plain = (s < 1e-12) | (w <= _FLOOR)
-    cc = np.where(plain, wf, np.maximum(cu, CURV_FLOOR * wf))
+    cc = np.where(plain, wf, np.maximum(cu, floor * wf))
     cx = np.where(plain, wf, np.maximum(cu, -1e6 * wf)) if EXACT_CURVATURE else cc
     return wf, cc, cx, rh
 
@@ -257,6 +258,7 @@ class AdjustmentSession:
         self.history: list[UpdateReport] = []
         self.tol_px, self.tol_m, self.max_iterations = tol_px, tol_m, max_iterations
         self._mix: tuple[RobustStage, NDArray[np.bool_], NDArray[np.bool_]] | None = None
+        self._curv_floor = CURV_FLOOR
         self._rebuild()
         if polish:
             # converge the start to the session's tolerance (the batch stops at stage_ftol), so
@@ -413,10 +415,11 @@ class AdjustmentSession:
         """:func:`_descriptors` of the RPC and GCP families at the current estimate."""
         rpc, gcp, _ = self._split(fams)
         mix = self._mix
-        d = _descriptors(rpc, ws[0], self.stage, None if mix is None else (mix[0], mix[1]))
+        fl = self._curv_floor
+        d = _descriptors(rpc, ws[0], self.stage, None if mix is None else (mix[0], mix[1]), fl)
         gd = None
         if gcp is not None:
-            gd = _descriptors(gcp, ws[1], self.stage, None if mix is None else (mix[0], mix[2]))
+            gd = _descriptors(gcp, ws[1], self.stage, None if mix is None else (mix[0], mix[2]), fl)
         return d, gd
 
     def _set_rows(self, ks: I64, qs: I64, fams: Sequence[LinearizedFamily],
@@ -724,6 +727,9 @@ class AdjustmentSession:
                 # safeguard: the step raised the robust cost (or left the RPC domain) — go back
                 # half-way (a frozen Hessian can under-estimate a weak point's curvature)
                 halvings += 1
+                # and damp: a larger curvature floor (towards the IRLS majoriser, which never
+                # overshoots) on the factors in Huber's linear / Tukey's concave zone
+                self._curv_floor = min(1.0, 3.0 * self._curv_floor)
                 self.theta = 0.5 * (self.theta + prev[0])
                 self.points = 0.5 * (self.points + prev[1])
                 continue
