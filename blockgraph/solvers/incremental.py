@@ -733,6 +733,8 @@ class AdjustmentSession:
                 self.theta = 0.5 * (self.theta + prev[0])
                 self.points = 0.5 * (self.points + prev[1])
                 continue
+            if prev is not None and halvings == 0:
+                self._curv_floor = max(CURV_FLOOR, 0.5 * self._curv_floor)  # relax after success
             halvings = 0
             prev = (self.theta.copy(), self.points.copy(), cost)
             # relinearise the touched tracks, and every track whose robust weights moved
