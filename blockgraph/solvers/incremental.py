@@ -39,8 +39,8 @@ Measured limits (``benchmarks/README.md``, 60-image, 32k-observation block): L2 
 exact in 2 iterations. With Tukey the grown problem's cost has a slow, locally non-convex mode
 (biases and thousands of points together): after new GCPs both this iteration and the batch
 engine's LM, warm-started from the previous optimum, need tens to ~100 iterations to reach the
-local minimum (the default budget of 10 stops 0.1–0.3 px short in the biases), and the batch
-re-solve from scratch ends in another local minimum (lower cost, 0.27 px away in the biases).
+local minimum (the default budget of 10 stops up to 0.2 px short in the biases), and the batch
+re-solve from scratch can end in another local minimum (up to 0.24 px away in the biases).
 """
 
 from __future__ import annotations

@@ -122,3 +122,32 @@ def test_remove_gcps_matches_batch(small_block) -> None:
     prob2, _ = small_block.problem(gcp_ids=gcps[:11])
     d_px, d_m, _, _ = _compare(session, adjust(prob2, opts), prob2)
     assert d_px <= 0.01 and d_m <= 1e-3
+
+
+def test_tukey_update_reaches_the_warm_started_batch_optimum(small_block) -> None:
+    """Reference: the batch engine on the grown problem's final (Tukey) loss, warm-started from
+    the session's previous optimum and converged tightly — the local minimum the update targets
+    (a batch run from scratch may end in another one)."""
+    from blockgraph.solvers.lm import LMOptions
+
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:12])
+    opts = SolverOptions(**TIGHT)  # default L2 -> Huber -> Tukey
+    session = AdjustmentSession.start(prob, opts)
+    session.max_iterations = 50
+    prev = dict(zip(session.problem.point_names, session.points, strict=True))
+    theta0 = session.theta.copy()
+    rep = session.add_gcps(**_new_gcp_args(small_block, gcps[12:17]))
+    assert rep.converged
+    prob2, _ = small_block.problem(gcp_ids=gcps[:17])
+    # new points start at their surveyed coordinates (as in the batch problem)
+    p0 = np.array(
+        [prev.get(n, x) for n, x in zip(prob2.point_names, prob2.points_enu0, strict=True)]
+    )
+    th0 = np.split(theta0, np.cumsum(prob2.block_dims)[:-1])
+    final = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
+                          stage_ftol=1e-12, lm=LMOptions(max_iterations=200, ftol=1e-12, xtol=1e-12))  # fmt: skip
+    ref = adjust(prob2.replace(points_enu0=p0, thetas0=th0), final)
+    d_px, d_m, r_inc, ks = _compare(session, ref, prob2)
+    assert d_px <= 0.01 and d_m <= 1e-3
+    np.testing.assert_array_equal(r_inc.outliers[ks], ref.outliers)
