@@ -29,7 +29,8 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import InvalidInputError, closest_key_hint
+from blockgraph.errors import InvalidInputError
+from blockgraph.factors.robust import RobustLoss
 from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
 __all__ = [
@@ -55,25 +56,6 @@ F64 = NDArray[np.float64]
 
 DEFAULT_HUBER_K = 1.345  #: Huber threshold on whitened residuals (95 % efficiency)
 DEFAULT_TUKEY_C = 4.685  #: Tukey biweight threshold on whitened residuals (95 % efficiency)
-
-
-class RobustLoss(Enum):
-    """The loss applied to whitened residuals."""
-
-    NONE = "none"
-    HUBER = "huber"
-    TUKEY = "tukey"
-
-    @classmethod
-    def parse(cls, text: str) -> RobustLoss:
-        key = text.strip().lower()
-        try:
-            return cls(key)
-        except ValueError:
-            valid = [m.value for m in cls]
-            raise InvalidInputError(
-                f"unknown robust loss {text!r}; expected one of {valid}{closest_key_hint(key, valid)}"
-            ) from None
 
 
 class CalibrationModel(Enum):

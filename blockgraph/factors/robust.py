@@ -42,7 +42,10 @@ HUBER_C = 1.345
 
 
 class RobustLoss(Enum):
+    """The loss applied to whitened residual norms (the satellite, pushbroom and frame engines)."""
+
     L2 = "none"
+    NONE = "none"  #: alias of L2 (plain least squares)
     HUBER = "huber"
     TUKEY = "tukey"
 
