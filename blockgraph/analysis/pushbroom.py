@@ -408,14 +408,7 @@ class PushbroomAdjustment:
 
 
 def _run_points(block: PushbroomBlock, gcp_ids: tuple[str, ...] | None) -> GroundPoints:
-    pts = block.points
-    if gcp_ids is None:
-        return pts
-    wanted = set(gcp_ids)
-    return pts.with_roles(
-        {pid: (PointRole.GCP if pid in wanted else PointRole.CHECK)
-         for pid, r in zip(pts.ids, pts.roles, strict=True) if r is not PointRole.TIE}
-    )  # fmt: skip
+    return block.points.with_gcp_subset(gcp_ids)
 
 
 def _fit_extent(model: PushbroomModel, pts: GroundPoints) -> ImageExtent:

@@ -219,15 +219,7 @@ def adjust_satellite(
     t_solve = time.perf_counter() - t1
     models = corrected_models(block, info, result)
     pts = block.points
-    if opts.gcp_ids is not None:
-        wanted = set(opts.gcp_ids)
-        pts = pts.with_roles(
-            {
-                pid: (PointRole.GCP if pid in wanted else PointRole.CHECK)
-                for pid, r in zip(pts.ids, pts.roles, strict=True)
-                if r is not PointRole.TIE
-            }
-        )
+    pts = pts.with_gcp_subset(opts.gcp_ids)
     errors = point_errors(models, pts, block.observations, block.frame)
     if "raw_point_errors" not in block.memo:  # the unadjusted RPCs' errors do not depend on the run
         raw = {m.name: m for m in block.models}
@@ -350,15 +342,7 @@ def write_satellite_outputs(
         # residuals.csv: every observation of the block (solve and check), measured - predicted.
         block = adj.block
         o = block.observations
-        roles = {pid: r for pid, r in zip(block.points.ids, block.points.roles, strict=True)}
-        if adj.options.gcp_ids is not None:
-            wanted = set(adj.options.gcp_ids)
-            roles = {
-                p: (
-                    PointRole.GCP if p in wanted else (PointRole.CHECK if r is PointRole.GCP else r)
-                )
-                for p, r in roles.items()
-            }
+        roles = block.points.with_gcp_subset(adj.options.gcp_ids).role_of()
         r = adj.result
         solve_pos = {int(k): q for q, k in enumerate(adj.info.obs_index)}
         pid_index = {p: q for q, p in enumerate(r.point_names)}
@@ -468,13 +452,7 @@ def predicted_check_rmse(
 
     block, r = adj.block, adj.result
     pts = block.points
-    roles = {pid: role for pid, role in zip(pts.ids, pts.roles, strict=True)}
-    if adj.options.gcp_ids is not None:
-        wanted = set(adj.options.gcp_ids)
-        roles = {
-            p: (PointRole.GCP if p in wanted else (PointRole.CHECK if q is PointRole.GCP else q))
-            for p, q in roles.items()
-        }
+    roles = pts.with_gcp_subset(adj.options.gcp_ids).role_of()
     o = block.observations
     chk = np.array([roles[p] is PointRole.CHECK for p in o.point], dtype=bool)
     if not chk.any():

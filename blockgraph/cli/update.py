@@ -208,11 +208,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
                        strip_shifts=info0.strip_shifts, dropped_points=info0.dropped_points,
                        gcp_ids=gcp_ids, obs_index=obs_index)  # fmt: skip
     models = corrected_models(nb, info, result)
-    epts = pts
-    if sopts.gcp_ids is not None:
-        wanted = set(sopts.gcp_ids)
-        epts = pts.with_roles({pid: (PointRole.GCP if pid in wanted else PointRole.CHECK)
-                               for pid, r in zip(pts.ids, pts.roles, strict=True) if r is not PointRole.TIE})  # fmt: skip
+    epts = pts.with_gcp_subset(sopts.gcp_ids)
     errors = point_errors(models, epts, obs, frame)
     raw = {m.name: m for m in nb.models}
     initial = summarise(

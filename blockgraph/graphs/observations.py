@@ -8,6 +8,7 @@ identified by its ``(image, point)`` pair; image coordinates are in the internal
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -122,6 +123,30 @@ class GroundPoints:
                 )
             out[k] = j
         return out
+
+    def with_gcp_subset(self, gcp_ids: Sequence[str] | None) -> GroundPoints:
+        """The points of a run that uses only ``gcp_ids`` as control: those become GCPs (they need
+        coordinates), every other GCP becomes a check point, tie and check points stay. ``None``:
+        unchanged."""
+        if gcp_ids is None:
+            return self
+        wanted = set(gcp_ids)
+        for pid in wanted:
+            j = int(self.index_of([pid])[0])
+            if not self.has_coordinates[j]:
+                raise InvalidInputError(f"point {pid!r} has no coordinates and cannot be a GCP")
+        return GroundPoints(
+            self.ids,
+            tuple(
+                PointRole.GCP if pid in wanted else (PointRole.CHECK if r is PointRole.GCP else r)
+                for pid, r in zip(self.ids, self.roles, strict=True)
+            ),
+            self.lon_deg, self.lat_deg, self.h_m, self.sigma_xy_m, self.sigma_h_m,
+        )  # fmt: skip
+
+    def role_of(self) -> dict[str, PointRole]:
+        """``{point id: role}``."""
+        return dict(zip(self.ids, self.roles, strict=True))
 
     def with_roles(self, roles: dict[str, PointRole]) -> GroundPoints:
         """A copy with some points' roles changed (e.g. a GCP subset turned into check points)."""

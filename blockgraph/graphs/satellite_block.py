@@ -238,17 +238,7 @@ class SatelliteBlock:
     ) -> tuple[RpcBlockProblem, ProblemInfo]:
         """The adjustment problem; ``gcp_ids`` restricts control to a subset (others become checks)."""
         pts = self.points
-        roles = list(pts.roles)
-        if gcp_ids is not None:
-            wanted = set(gcp_ids)
-            for pid in wanted:
-                j = int(pts.index_of([pid])[0])
-                if not pts.has_coordinates[j]:
-                    raise InvalidInputError(f"point {pid!r} has no coordinates and cannot be a GCP")
-            roles = [
-                PointRole.GCP if pid in wanted else (PointRole.CHECK if r is PointRole.GCP else r)
-                for pid, r in zip(pts.ids, roles, strict=True)
-            ]
+        roles = list(pts.with_gcp_subset(gcp_ids).roles)
         obs = self.observations
         pj_all = pts.index_of(list(obs.point))
         in_solve = np.array([roles[j] is not PointRole.CHECK for j in pj_all], dtype=bool)

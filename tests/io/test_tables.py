@@ -181,3 +181,21 @@ def test_ground_points_validation() -> None:
     assert pts.with_roles({"b": PointRole.CHECK}).roles == (PointRole.GCP, PointRole.CHECK)
     with pytest.raises(InvalidInputError, match="did you mean 'b'"):
         pts.index_of(["bb"])
+
+
+def test_gcp_subset_roles() -> None:
+    from blockgraph.graphs.observations import GroundPoints
+
+    nan = [np.nan] * 4
+    pts = GroundPoints(("g1", "g2", "c1", "t1"), (PointRole.GCP, PointRole.GCP, PointRole.CHECK, PointRole.TIE),
+                       [1, 2, 3, np.nan], [1, 2, 3, np.nan], [1, 2, 3, np.nan], nan, nan)  # fmt: skip
+    assert pts.with_gcp_subset(None) is pts
+    sub = pts.with_gcp_subset(["g2", "c1"])
+    assert sub.role_of() == {
+        "g1": PointRole.CHECK,
+        "g2": PointRole.GCP,
+        "c1": PointRole.GCP,
+        "t1": PointRole.TIE,
+    }
+    with pytest.raises(InvalidInputError, match="'t1' has no coordinates"):
+        pts.with_gcp_subset(["t1"])
