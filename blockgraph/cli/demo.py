@@ -4,7 +4,9 @@ The demo is a real job: it simulates a ZiYuan-3-like strip (rigorous pushbroom t
 RPCs fitted to a perturbed model, so they carry a realistic bias), writes it in the formats a
 user would have (``*_RPC.TXT``, ``points.csv``, ``obs.csv``, ``strips.csv``), reads it back,
 adjusts it (affine bias per virtual strip, Tukey-robust), compares the recovered bias with the
-truth and writes the usual output folder.
+truth and writes the usual output folder. Then it simulates a UAV block (208 frames, GPS with 10 %
+jumps, tie blunders), writes it as COLMAP text + GPS CSV + ODM gcp_list.txt and adjusts it with
+``blockgraph adjust frame`` (``--no-uav`` skips this part).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
     p.add_argument("--scenes", type=int, default=3, help="scenes per strip (default 3)")
     p.add_argument("--ties", type=int, default=1500, help="tie points (default 1500)")
+    p.add_argument("--no-uav", action="store_true", help="skip the UAV frame-camera part")
     p.set_defaults(func=run)
 
 
@@ -104,5 +107,35 @@ def run(args: argparse.Namespace) -> int:
                 f"recovered bias vs truth at {e.size} observations: RMS {np.sqrt(np.mean(e**2)):.3f} px, max {e.max():.3f} px"
             )
         print(f"results in {outputs} (report.json, residuals.csv, points.csv, rpc/, residuals.png)")
+        if not args.no_uav:
+            _uav_part(root, args.seed)
         print(f"demo finished in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _uav_part(root: Path, seed: int) -> None:
+    """Simulate a UAV block with blunders and GPS jumps, write it, adjust it through the CLI."""
+    import json
+
+    from blockgraph.cli.main import main
+    from blockgraph.simulation.uav import UavSpec, simulate_uav_block
+    from blockgraph.simulation.writers import write_uav_block
+
+    print(
+        "simulating a UAV block: 208 frames, GPS (1 m / 2 m) with 10 % jumps of 10 m, 20 % of the tie points with a blunder ..."
+    )
+    sim = simulate_uav_block(
+        UavSpec(n_tie=600, tie_blunder_fraction=0.2, gps_jump_fraction=0.1), seed=seed
+    )
+    d = write_uav_block(sim, root / "uav_inputs")
+    out = root / "uav_results"
+    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"), "--gcps", str(d / "gcp_list.txt"),
+            "--checks", str(d / "check_list.txt"), "--out", str(out)]  # fmt: skip
+    rc = main(argv)
+    if rc != 0:
+        raise SystemExit(rc)
+    rep = json.loads((out / "report.json").read_text())
+    c = rep["checkpoints"]
+    jumps = int(sim.gps_outlier.sum())
+    print(f"UAV check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m; "
+          f"{jumps} simulated GPS jumps; results in {out}")  # fmt: skip
