@@ -51,7 +51,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, cast, overload
 
 import gtsam
 import numpy as np
@@ -173,6 +173,10 @@ def _descriptors(
     return wf, cc, cx, rh
 
 
+@overload
+def _pieces(jp: F64, jb: F64, wf: F64, cc: F64, rh: F64) -> tuple[F64, F64, F64]: ...
+@overload
+def _pieces(jp: F64, jb: None, wf: F64, cc: F64, rh: F64) -> tuple[F64, None, None]: ...
 def _pieces(
     jp: F64, jb: F64 | None, wf: F64, cc: F64, rh: F64
 ) -> tuple[F64, F64 | None, F64 | None]:
@@ -229,12 +233,30 @@ class _Rows:
                      z(self.gwf, new_q), z(self.gcc, new_q), z(self.grh, new_q))  # fmt: skip
 
 
+class _Grown(TypedDict):
+    """What :meth:`AdjustmentSession._grow` returns besides the touched points."""
+
+    names: list[str]
+    points: F64
+    obs: RpcReprojection
+    n_obs: int
+    n_pts: int
+
+
 class AdjustmentSession:
     """A solved RPC block that can take new GCPs and observations (see the module docstring).
 
     Build with :meth:`start` (runs the batch adjustment) or :meth:`from_result` (an existing
     batch result of the same problem and options).
     """
+
+    # cached exact RPC linearisation per observation row (set by :meth:`_set_cache`)
+    _c_r: F64
+    _c_jb: F64
+    _c_jp: F64
+    _c_ok: NDArray[np.bool_]
+    _c_th: F64
+    _c_p: F64
 
     def __init__(
         self,
@@ -391,6 +413,7 @@ class AdjustmentSession:
         out = getattr(self.stage, fn)(s)
         mask = self._row_masks(t)
         if mask is not None and mask.any():
+            assert self._mix is not None  # a row mask exists only while a phase mix is set
             out = np.where(mask, getattr(self._mix[0], fn)(s), out)
         return out
 
@@ -434,12 +457,21 @@ class AdjustmentSession:
         prob = self.problem
         r = self._r
         wf, cc, cx, rh = (x[ks] for x in d)
+        # the RPC family always carries both Jacobians and its point index
+        assert rpc.jac_point is not None and rpc.jac_block is not None
+        assert rpc.point_index is not None
         jp, jb = rpc.jac_point[ks], rpc.jac_block[ks]
         hpp, e, hbb = _pieces(jp, jb, wf, cc, rh)
         use = cc
-        gq = prob.gcp.point_index[qs] if (gcp is not None and qs.size) else np.zeros(0, np.int64)
+        # (gcp is not None only when prob.gcp is, see _split)
+        gq = (
+            prob.gcp.point_index[qs]
+            if (gcp is not None and prob.gcp is not None and qs.size)
+            else np.zeros(0, np.int64)
+        )
         if qs.size and gcp is not None and gd is not None:
             gwf, gcc, gcx, grh = (x[qs] for x in gd)
+            assert gcp.jac_point is not None  # a GCP family always has its point Jacobian
             ghpp = _pieces(gcp.jac_point[qs], None, gwf, gcc, grh)[0]
             guse = gcc
         if EXACT_CURVATURE and (np.any(cx != cc) or (qs.size and np.any(gcx != gcc))):
@@ -449,6 +481,8 @@ class AdjustmentSession:
             h_c = _point_sum(hpp, lp, pts.size)
             h_x = _point_sum(hpp_x, lp, pts.size)
             if qs.size:
+                # qs is non-empty only when the problem has GCPs, i.e. gcp is set (see _split)
+                assert gcp is not None and gcp.jac_point is not None
                 ghpp_x = _pieces(gcp.jac_point[qs], None, gwf, gcx, grh)[0]
                 np.add.at(h_c, lq, ghpp)
                 np.add.at(h_x, lq, ghpp_x)
@@ -467,7 +501,7 @@ class AdjustmentSession:
             r.ghpp[qs] = ghpp
             r.gwf[qs], r.gcc[qs], r.grh[qs] = gwf, guse, grh
 
-    def _schur_rows(self, ks: I64, qs: I64) -> tuple[F64, I64, I64, F64, F64]:
+    def _schur_rows(self, ks: I64, qs: I64) -> tuple[F64, I64, NDArray[np.intp], F64, F64]:
         """Reduced-system contribution of whole tracks (RPC rows ``ks``, GCP rows ``qs``) from
         their frozen pieces: ``Σ_k Jbᵀ M Jb - Σ_j Σ_(k,l on j) E_k H_j⁻¹ E_lᵀ`` as ``(nblk, nblk,
         p, p)``; their points ``P``, each row's index into ``P``, ``H_P`` and ``H_P⁻¹``."""
@@ -485,12 +519,16 @@ class AdjustmentSession:
         h = _point_sum(r.hpp[ks], lp, pts.size)
         if qs.size:
             np.add.at(h, lq, r.ghpp[qs])
-        hinv = np.linalg.inv(h + 1e-12 * np.eye(3)[None])
+        hinv = cast(F64, np.linalg.inv(h + 1e-12 * np.eye(3)[None]))  # float64 in, float64 out
         bi = o.group_index[ks]
         pp = np.arange(p * p)
         size = nblk * nblk * p * p
-        out = np.bincount(
-            (((bi * nblk + bi) * p * p)[:, None] + pp).ravel(), r.hbb[ks].reshape(-1), size
+        # float64 weights: bincount returns float64 (its stub says intp whatever the weights)
+        out = cast(
+            F64,
+            np.bincount(
+                (((bi * nblk + bi) * p * p)[:, None] + pp).ravel(), r.hbb[ks].reshape(-1), size
+            ),
         )
         # all ordered pairs (k, l) of rows on one point, at once
         e = r.e[ks]
@@ -826,7 +864,7 @@ class AdjustmentSession:
         obs_point_names: Sequence[str] | None,
         uv_px: ArrayLike | None,
         sigma_px: ArrayLike | None,
-    ) -> tuple[list[int], dict[str, int]]:
+    ) -> tuple[list[int], _Grown]:
         prob = self.problem
         index = {n: j for j, n in enumerate(prob.point_names)}
         names = list(prob.point_names)
@@ -864,7 +902,7 @@ class AdjustmentSession:
             "obs": o,
             "n_obs": n_new,
             "n_pts": len(added),
-        }  # type: ignore[dict-item]
+        }
 
     def add_gcps(
         self,
@@ -894,7 +932,9 @@ class AdjustmentSession:
                 raise InvalidInputError(f"add_gcps: {dup} already have a ground prior")
         touched, g = self._grow(names, xyz, image_index, obs_point_names, uv_px, sigma_px)
         index = {n: j for j, n in enumerate(g["names"])}
-        new = GroundPrior(np.array([index[n] for n in names]), xyz, sigma_xy_m, sigma_h_m)
+        # (GroundPrior converts its sigmas with the same np.asarray(..., dtype=float))
+        new = GroundPrior(np.array([index[n] for n in names]), xyz,
+                          np.asarray(sigma_xy_m, dtype=float), np.asarray(sigma_h_m, dtype=float))  # fmt: skip
         gcp = new if prob.gcp is None or not prob.gcp.size else GroundPrior(
             np.concatenate([prob.gcp.point_index, new.point_index]),
             np.concatenate([prob.gcp.points_enu, new.points_enu]),
@@ -928,6 +968,7 @@ class AdjustmentSession:
                 if f.valid is not None and not f.valid.all():
                     break
                 jp = f.jac_point
+                assert jp is not None  # an RPC family always has its point Jacobian
                 h = np.einsum("kma,kmb->ab", jp, jp)
                 g = np.einsum("kma,km->a", jp, f.residual)
                 dx = -np.linalg.solve(h, g)
