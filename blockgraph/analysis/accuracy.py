@@ -117,7 +117,7 @@ def point_errors(
         # Single-ray points: mono-plot at the surveyed height, one localisation call per image.
         single = np.flatnonzero(~ok)
         if single.size:
-            first_obs = {}
+            first_obs: dict[str, int] = {}
             for kk, p in enumerate(obs.point):
                 first_obs.setdefault(p, kk)
             kks = np.array([first_obs[ids[k]] for k in single])

@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -428,7 +428,8 @@ def write_frame_outputs(
         for i, name in enumerate(b.image_names):
             lines.append(",".join([name] + [_fmt(v) for v in xyz[i]] + [_fmt(v) for v in opk[i]]))
         (stage / "cameras.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
-        keep = np.isfinite(result.points_enu).all(axis=1)
+        # points_enu is (J, 3), so this is a (J,) mask, not a scalar
+        keep = cast(NDArray[np.bool_], np.isfinite(result.points_enu).all(axis=1))
         new_index = np.cumsum(keep) - 1
         k_keep = keep[b.obs_point] & result.obs_used & ~result.obs_outlier
         if geographic:

@@ -188,7 +188,8 @@ class SatelliteAdjustment:
     gcps: AccuracySummary
     initial_checkpoints: AccuracySummary
     writeback: dict[str, WriteBack]
-    timing: dict[str, float] = field(default_factory=dict)
+    #: seconds per stage; None where unknown (an update of a session saved without batch timing)
+    timing: dict[str, float | None] = field(default_factory=dict)
 
     @property
     def rpc_writeback_max_px(self) -> float:
@@ -234,7 +235,11 @@ def adjust_satellite(
     wb: dict[str, WriteBack] = {}
     if write_back_rpcs:
         wb = {name: write_back(m, name=name) for name, m in models.items()}
-    timing = {"build_s": t_build, "solve_s": t_solve, "total_s": time.perf_counter() - t0}
+    timing: dict[str, float | None] = {
+        "build_s": t_build,
+        "solve_s": t_solve,
+        "total_s": time.perf_counter() - t0,
+    }
     return SatelliteAdjustment(
         block=block, options=opts, info=info, result=result, models=models, errors=errors,
         checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
@@ -405,8 +410,8 @@ def write_satellite_outputs(
         atomic_write_text(stage / "points.csv", "\n".join(pl) + "\n")
         if adj.writeback:
             (stage / "rpc").mkdir()
-        for name, w in adj.writeback.items():
-            write_rpc_txt(w.rpc, stage / "rpc" / f"{name}_RPC.TXT")
+        for name, back in adj.writeback.items():
+            write_rpc_txt(back.rpc, stage / "rpc" / f"{name}_RPC.TXT")
         if plots:
             from blockgraph.analysis.plots import residual_histogram, residual_vector_map
 

@@ -17,7 +17,7 @@ import argparse
 import logging
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -119,7 +119,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
     timing: dict[str, float] = {}
     info_feat: dict[str, Any] | None = None
-    gcps = None
+    gcps: GcpList | Literal["opensfm"] | None = None
     if args.gcps and Path(args.gcps).suffix.lower() == ".json":
         gcps = "opensfm"  # read once the image sizes are known
     elif args.gcps:

@@ -239,7 +239,7 @@ def robust_noise(
     if not threshold > 0:
         raise InvalidInputError(f"robust threshold must be positive, got {threshold}")
     if loss is RobustLoss.HUBER:
-        est = gtsam.noiseModel.mEstimator.Huber.Create(threshold)
+        est: gtsam.noiseModel.mEstimator.Base = gtsam.noiseModel.mEstimator.Huber.Create(threshold)
     else:
         est = gtsam.noiseModel.mEstimator.Tukey.Create(threshold)
     return gtsam.noiseModel.Robust.Create(est, base)

@@ -104,7 +104,7 @@ class GroundPrior:
 
         out = []
         for q in range(self.size):
-            noise = gtsam.noiseModel.Diagonal.Sigmas(self.sigmas_enu[q])
+            noise: gtsam.noiseModel.Base = gtsam.noiseModel.Diagonal.Sigmas(self.sigmas_enu[q])
             if robust_threshold is not None:
                 noise = gtsam.noiseModel.Robust.Create(
                     gtsam.noiseModel.mEstimator.Tukey.Create(robust_threshold), noise

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import gtsam
@@ -401,7 +401,8 @@ def parts_from_images(
     tracks, stats = match_images(grays, names, cameras, pos, options)
     model = reconstruct(tracks, cameras, stats)
     reg = model.registered
-    tri = np.isfinite(model.track_xyz).all(axis=1)
+    # track_xyz is (T, 3), so this is a (T,) mask, not a scalar
+    tri = cast(NDArray[np.bool_], np.isfinite(model.track_xyz).all(axis=1))
     k = np.flatnonzero(np.isin(tracks.image, reg) & tri[tracks.track])
     tids = np.unique(tracks.track[k])
     t_new = np.full(tracks.n_tracks, -1, np.int64)

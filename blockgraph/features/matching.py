@@ -126,7 +126,7 @@ def verify_pair(
         e, mask = cv2.findEssentialMat(n1, n2, np.eye(3), cv2.RANSAC, confidence, threshold_px / f)
         if e is None or e.shape != (3, 3):
             return np.zeros(m, bool), np.full((3, 3), np.nan)
-        return mask.reshape(-1).astype(bool), e
+        return mask.reshape(-1).astype(bool), np.asarray(e, dtype=float)
     flag = cv2.FM_LMEDS if method is Verification.FUNDAMENTAL_LMEDS else cv2.FM_RANSAC
     f_mat, mask = cv2.findFundamentalMat(uv1_px, uv2_px, flag, threshold_px, confidence)
     if f_mat is None or f_mat.shape != (3, 3) or mask is None:
@@ -141,7 +141,7 @@ def verify_pair(
         num = np.einsum("ij,ij->i", x2, fx1) ** 2
         den = fx1[:, 0] ** 2 + fx1[:, 1] ** 2 + ftx2[:, 0] ** 2 + ftx2[:, 1] ** 2
         inl = num / np.maximum(den, 1e-300) < threshold_px**2
-    return inl, f_mat
+    return inl, np.asarray(f_mat, dtype=float)
 
 
 def refine_subpixel(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
@@ -42,7 +43,8 @@ def read_gray(path: str | Path) -> NDArray[np.uint8]:
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise FileFormatError("OpenCV cannot read this image", path=path)
-    return img
+    # IMREAD_GRAYSCALE (without IMREAD_ANYDEPTH) always decodes to 8-bit
+    return cast(NDArray[np.uint8], img)
 
 
 def detect_sift(
@@ -62,7 +64,8 @@ def detect_sift(
         if s > 1
         else gray
     )
-    sift = cv2.SIFT_create(nfeatures=max_features)
+    # opencv-python's stub omits the SIFT_create alias that cv2 exports at runtime
+    sift = cv2.SIFT_create(nfeatures=max_features)  # type: ignore[attr-defined]
     kps, desc = sift.detectAndCompute(small, None)
     if desc is None or not kps:
         return Features(name, w, h, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 128), np.float32))

@@ -267,6 +267,7 @@ def assemble_frame_block(
             sig = np.column_stack([sig_h[ok], sig_h[ok], sig_v[ok]])
             how = "gcp"
     if how is not None:
+        assert src is not None and tgt is not None and sig is not None  # set together with how
         try:
             h, keep, rms = robust_helmert(src, tgt, sig)
         except UnderconstrainedError as exc:
@@ -274,7 +275,12 @@ def assemble_frame_block(
                 raise UnderconstrainedError(
                     f"cannot georeference the model: {exc}", exc.free
                 ) from None
-            h, keep, rms, how = Similarity3.identity(), np.ones(len(src), bool), float("nan"), None
+            h, keep, rms, how = (
+                Similarity3.identity(),
+                np.ones(len(src), np.bool_),
+                float("nan"),
+                None,
+            )
         if how is not None:
             block = make(
                 h.apply_rotation(rot),

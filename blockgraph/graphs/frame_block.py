@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -75,7 +76,7 @@ def calibration_key(c: int) -> int:
 
 
 def _array(name: str, value: ArrayLike, shape: tuple[int, ...], dtype: type = float) -> NDArray:
-    arr = np.array(value, dtype=dtype)
+    arr: NDArray[Any] = np.array(value, dtype=dtype)
     if arr.shape != shape:
         raise InvalidInputError(f"FrameBlock.{name}: expected shape {shape}, got {arr.shape}")
     arr.setflags(write=False)
@@ -240,11 +241,12 @@ class FrameBlock:
         points_enu: ArrayLike | None = None,
     ) -> FrameBlock:
         """A copy with other initial poses (and points)."""
-        pts = self.points_enu if points_enu is None else points_enu
+        # float64 as __post_init__ makes them (it still copies and checks the shapes)
+        pts = self.points_enu if points_enu is None else np.asarray(points_enu, dtype=float)
         return replace(
             self,
-            world_from_cam_rotation=world_from_cam_rotation,
-            centre_enu=centre_enu,
+            world_from_cam_rotation=np.asarray(world_from_cam_rotation, dtype=float),
+            centre_enu=np.asarray(centre_enu, dtype=float),
             points_enu=pts,
         )
 

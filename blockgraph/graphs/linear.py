@@ -88,7 +88,7 @@ def jacobian_factor_graph(
     meant for incremental updates and small graphs, not the batch hot path.
     """
     gfg = gtsam.GaussianFactorGraph()
-    unit = {}
+    unit: dict[int, gtsam.noiseModel.Unit] = {}
     for t, f in enumerate(families):
         w = np.ones(f.size) if weights is None else np.asarray(weights[t], dtype=float)
         sw = np.sqrt(w)

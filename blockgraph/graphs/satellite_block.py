@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cached_property
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -224,7 +225,8 @@ class SatelliteBlock:
                 )
                 for s, imgs in by_strip.items()
             )
-        return cache[key]
+        # memo holds under this key exactly the tuple stored above
+        return cast(tuple[StripShifts, ...], cache[key])
 
     # ------------------------------------------------------------------ problem
     def problem(

@@ -194,9 +194,11 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
             extra[k] = val
         sh = _float(p, n, "sigma_h_m", extra["sigma_h_m"]) if "sigma_h_m" in extra else np.nan
         sv = _float(p, n, "sigma_v_m", extra["sigma_v_m"]) if "sigma_v_m" in extra else np.nan
-        for f, val in (("sigma_h_m", sh), ("sigma_v_m", sv)):
-            if not (np.isnan(val) or val > 0):
-                raise FileFormatError(f"sigma must be positive, got {val}", path=p, line=n, field=f)
+        for f, sigma in (("sigma_h_m", sh), ("sigma_v_m", sv)):
+            if not (np.isnan(sigma) or sigma > 0):
+                raise FileFormatError(
+                    f"sigma must be positive, got {sigma}", path=p, line=n, field=f
+                )
         role = PointRole.GCP
         if "role" in extra:
             try:

@@ -65,7 +65,7 @@ def _camera(path: Path, cid: str, c: dict) -> FrameIntrinsics:
         if t in ("perspective", "simple_radial", "radial"):
             fx = float(c["focal"] if "focal" in c else c["focal_x"]) * s
             fy = (
-                float(c.get("focal_y", c.get("focal"))) * s
+                float(c["focal_y"]) * s  # present: checked just below
                 if t == "radial" and "focal_y" in c
                 else fx
             )

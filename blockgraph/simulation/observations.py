@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,7 +45,7 @@ __all__ = [
 
 
 def _vec(name: str, a: object, n: int | None, dtype: type = float) -> NDArray:
-    arr = np.asarray(a, dtype=dtype)
+    arr: NDArray[Any] = np.asarray(a, dtype=dtype)
     if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
         raise InvalidInputError(
             f"{name}: expected shape ({n if n is not None else 'N'},), got {arr.shape}"
@@ -272,8 +273,8 @@ class SimulatedObservations:
         """The same observations referring to points by new indices ``point_index (K,)``."""
         return dataclasses.replace(self, point_index=np.asarray(point_index, dtype=np.int64))
 
-    def select(self, keep: B) -> SimulatedObservations:
-        """The observations where ``keep (K,)`` is True."""
+    def select(self, keep: B | NDArray[np.integer[Any]]) -> SimulatedObservations:
+        """The observations where ``keep (K,)`` is True, or at the indices ``keep`` (in that order)."""
         fields = (
             "image_index",
             "point_index",

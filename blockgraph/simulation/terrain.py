@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import InvalidInputError
 from blockgraph.frames.dem import GridDem
@@ -86,7 +86,7 @@ class SyntheticTerrain:
     def height_range_m(self) -> tuple[float, float]:
         return float(np.nanmin(self.dem.heights_m)), float(np.nanmax(self.dem.heights_m))
 
-    def height_at(self, lon_deg: F64, lat_deg: F64) -> F64:
+    def height_at(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> F64:
         return self.dem.height_at(lon_deg, lat_deg)
 
 

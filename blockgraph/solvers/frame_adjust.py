@@ -29,6 +29,7 @@ from blockgraph.errors import ConvergenceError, InvalidInputError, closest_key_h
 from blockgraph.factors.frame import (
     DEFAULT_HUBER_K,
     DEFAULT_TUKEY_C,
+    Calibration,
     CalibrationModel,
     RobustLoss,
     intrinsics_from_calibration,
@@ -298,7 +299,7 @@ def _unpack(
             key = calibration_key(c)
             model = fgraph.calibration_models[c]
             if model is CalibrationModel.FISHEYE:
-                cal = values.atCal3Fisheye(key)
+                cal: Calibration = values.atCal3Fisheye(key)
             elif model is CalibrationModel.BROWN:
                 cal = values.atCal3DS2(key)
             else:

@@ -43,7 +43,7 @@ def free_directions(
     out: list[tuple[float, list[str]]] = []
     zero = ~(d > 0)
     for i in np.flatnonzero(zero):
-        out.append((0.0, [names[i]]))
+        out.append((0.0, [names[int(i)]]))
     idx = np.flatnonzero(~zero)
     if idx.size == 0:
         return out

@@ -36,6 +36,7 @@ import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -176,7 +177,10 @@ class NormalEquations:
         st = self.structure
         v = np.einsum("uac,uc->ua", self.e_blocks, d_p[st.u_point])
         return st.to_params(
-            np.bincount(st.u_pad_ids.ravel(), weights=v.ravel(), minlength=st.n_pad)
+            np.asarray(
+                np.bincount(st.u_pad_ids.ravel(), weights=v.ravel(), minlength=st.n_pad),
+                dtype=float,
+            )
         )
 
     def et_matvec(self, d_b: F64) -> F64:
@@ -235,7 +239,7 @@ class SchurStructure:
         self._gb_ids: list[I64 | None] = []
         self._pp_ids: list[I64 | None] = []
         self._gp_ids: list[I64 | None] = []
-        keys = []
+        keys: list[NDArray[np.signedinteger[Any]] | None] = []
         for f in families:
             if f.block_index is not None:
                 p, b = f.block_dim, f.block_index
@@ -363,7 +367,10 @@ class SchurStructure:
                 jb = f.jac_block
                 wjb = jb * w[:, None, None]
                 # one BLAS product per block over its observations (sequential memory access)
-                order, bounds = self._bb_ids[t]
+                bb, gb_ids = self._bb_ids[t], self._gb_ids[t]
+                # set in __init__ from block_index, which always comes with jac_block
+                assert bb is not None and gb_ids is not None
+                order, bounds = bb
                 jbs, wjbs = (jb, wjb) if order is None else (jb[order], wjb[order])
                 p = jb.shape[2]
                 h2 = h_bb.reshape(nb, nb)
@@ -372,18 +379,21 @@ class SchurStructure:
                     o = lay_off[q]
                     h2[o : o + p, o : o + p] += wjbs[a:c].reshape(-1, p).T @ jbs[a:c].reshape(-1, p)
                 g_b += np.bincount(
-                    self._gb_ids[t], weights=np.einsum("kma,km->ka", jb, r).ravel(), minlength=nb
+                    gb_ids, weights=np.einsum("kma,km->ka", jb, r).ravel(), minlength=nb
                 )
             if f.jac_point is not None:
                 jp = f.jac_point
                 wjp = jp * w[:, None, None]
+                pp_ids, gp_ids = self._pp_ids[t], self._gp_ids[t]
+                # set in __init__ from point_index, which always comes with jac_point
+                assert pp_ids is not None and gp_ids is not None
                 h_pp += np.bincount(
-                    self._pp_ids[t],
+                    pp_ids,
                     weights=np.matmul(wjp.transpose(0, 2, 1), jp).ravel(),
                     minlength=9 * jn,
                 )
                 g_p += np.bincount(
-                    self._gp_ids[t],
+                    gp_ids,
                     weights=np.einsum("kma,km->ka", jp, r).ravel(),
                     minlength=3 * jn,
                 )
@@ -481,7 +491,7 @@ def invert_point_blocks(
         bad = ~(ev[:, 0] > rtol * np.maximum(ev[:, 2], 1e-300))
         if bad.any():
             idx = np.flatnonzero(bad)
-            names = [point_names[j] if point_names is not None else f"point {j}" for j in idx]
+            names = [point_names[int(j)] if point_names is not None else f"point {j}" for j in idx]
             shown = ", ".join(names[:10]) + (
                 f" and {len(names) - 10} more" if len(names) > 10 else ""
             )
@@ -490,7 +500,7 @@ def invert_point_blocks(
                 f"(need two or more rays with different views, or a ground prior): {shown}",
                 free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
             )
-    return np.linalg.inv(h_pp)
+    return np.asarray(np.linalg.inv(h_pp), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -517,7 +527,9 @@ def reduce(neq: NormalEquations, lam: float, point_names: Sequence[str] | None =
         s[np.diag_indices_from(s)] += lam * db
     tg = np.einsum("uac,uc->ua", t_blocks, neq.g_p[st.u_point])
     rhs = -neq.g_b + st.to_params(
-        np.bincount(st.u_pad_ids.ravel(), weights=tg.ravel(), minlength=st.n_pad)
+        np.asarray(
+            np.bincount(st.u_pad_ids.ravel(), weights=tg.ravel(), minlength=st.n_pad), dtype=float
+        )
     )
     return Reduced(s, rhs, hinv, t_blocks)
 

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from blockgraph.errors import FileFormatError
 from blockgraph.frames.geodesy import Ellipsoid
@@ -134,7 +135,7 @@ def _rotation_table(isd: _Isd, key: str, t_center: float) -> tuple[np.ndarray, n
         )
     check_increasing(t, isd.path, f"{key}.ephemeris_times")
     check_unit_quaternions(q, isd.path, f"{key}.quaternions")
-    c = np.eye(3)
+    c: NDArray[np.float64] = np.eye(3)
     if isd.has(f"{key}.constant_rotation"):
         c = isd.array(f"{key}.constant_rotation").reshape(-1)
         if c.size != 9:

@@ -302,9 +302,9 @@ class RpcFields:
             )
         errs: dict[str, float | None] = {}
         for k in _OPTIONAL_SCALARS:
-            v = self._values.get(k)
+            opt = self._values.get(k)
             # GDAL writes -1 for "unknown"; RPC00B errors are non-negative metres.
-            errs[k] = float(v.value) if v is not None and float(v.value) >= 0 else None
+            errs[k] = float(opt.value) if opt is not None and float(opt.value) >= 0 else None
         try:
             return RpcModel(
                 col_num=c["SAMP_NUM_COEFF"],

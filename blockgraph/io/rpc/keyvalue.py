@@ -147,7 +147,7 @@ def read_ossim_geom(path: Path, text: str | None = None) -> RpcModel:
     fields = RpcFields(path, "OSSIM geom")
     indexed: dict[str, dict[int, tuple[str, int, str]]] = {}
     seen: dict[str, int] = {}
-    poly_format = ("B", None)
+    poly_format: tuple[str, int | None] = ("B", None)
     for key, value, lineno in split_key_value_lines(text, path):
         if key in seen:
             raise FileFormatError(

@@ -32,7 +32,8 @@ class XmlNode:
     @property
     def xpath(self) -> str:
         """``Root/…/tag`` path of this element, for messages."""
-        parts, node = [], self
+        parts: list[str] = []
+        node: XmlNode | None = self
         while node is not None:
             parts.append(node.tag)
             node = node.parent

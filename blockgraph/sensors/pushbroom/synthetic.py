@@ -169,7 +169,7 @@ class CircularOrbit:
     def ephemeris(self, t_start_s: float, t_end_s: float, step_s: float = 1.0) -> Ephemeris:
         """Hermite ephemeris sampled every ``step_s`` over ``[t_start_s, t_end_s]`` (end included)."""
         k = int(np.ceil((t_end_s - t_start_s) / step_s)) + 1
-        t = t_start_s + step_s * np.arange(max(k, 2))
+        t = np.asarray(t_start_s + step_s * np.arange(max(k, 2)), dtype=float)
         p, v = self.state_ecef(t)
         return Ephemeris(t, p, v, EphemerisInterpolation.HERMITE)
 

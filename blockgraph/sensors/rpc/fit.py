@@ -183,7 +183,7 @@ def _least_squares(a: F64, b: F64) -> F64:
     try:
         chol = np.linalg.cholesky(n)
     except np.linalg.LinAlgError:
-        return np.linalg.lstsq(a, b, rcond=None)[0]
+        return np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=float)
 
     def solve(rhs: F64) -> F64:
         y = np.linalg.solve(chol, rhs)
