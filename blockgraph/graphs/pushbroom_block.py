@@ -38,7 +38,8 @@ from blockgraph.factors.pushbroom_reprojection import (
     PushbroomReprojection,
 )
 from blockgraph.frames.geodesy import WGS84, LocalFrame, geodetic_from_ecef
-from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.graphs.observations import GroundPoints, ImageObservations
+from blockgraph.graphs.solve_points import select_solve_points
 from blockgraph.sensors.base import SensorModel
 from blockgraph.sensors.intersection import IntersectionResult, intersect
 from blockgraph.sensors.pushbroom import PushbroomCorrection, PushbroomModel
@@ -298,73 +299,36 @@ class PushbroomBlock:
         attitude coefficient (µrad).
         """
         cs = corrections or CorrectionSet()
-        pts = self.points
-        roles = list(pts.with_gcp_subset(gcp_ids).roles)
-        obs = self.observations
-        pj_all = pts.index_of(list(obs.point))
-        in_solve = np.array([roles[j] is not PointRole.CHECK for j in pj_all], dtype=bool)
-        n_img = np.bincount(pj_all[in_solve], minlength=len(pts))
-        need_ties = any(
-            roles[j] is PointRole.TIE and n_img[j] >= 2 for j in set(pj_all[in_solve].tolist())
-        )
-        inter = self.intersection if need_ties else None
-        inter_index = {pid: k for k, pid in enumerate(inter.point_ids)} if inter is not None else {}
-        solve_points: list[int] = []
-        dropped: list[str] = []
-        for j in dict.fromkeys(pj_all[in_solve].tolist()):
-            pid = pts.ids[j]
-            if roles[j] is PointRole.GCP or (
-                inter is not None and n_img[j] >= 2 and inter.ok[inter_index[pid]]
-            ):
-                solve_points.append(j)
-            else:
-                dropped.append(pid)
-        local = {j: q for q, j in enumerate(solve_points)}
-        keep = in_solve & np.array([j in local for j in pj_all], dtype=bool)
-        obs_index = np.flatnonzero(keep)
-        point_names = tuple(pts.ids[j] for j in solve_points)
-        frame = self.frame
-        p0 = np.empty((len(solve_points), 3))
-        for q, j in enumerate(solve_points):
-            if roles[j] is PointRole.GCP:
-                p0[q] = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
-            else:
-                assert inter is not None  # ties are kept only when intersected
-                p0[q] = inter.points_enu[inter_index[pts.ids[j]]]
-        gcp_rows = [q for q, j in enumerate(solve_points) if roles[j] is PointRole.GCP]
-        gcp = None
-        if gcp_rows:
-            gj = np.array([solve_points[q] for q in gcp_rows])
-            sxy = np.where(np.isfinite(pts.sigma_xy_m[gj]), pts.sigma_xy_m[gj], default_sigma_xy_m)
-            sh = np.where(np.isfinite(pts.sigma_h_m[gj]), pts.sigma_h_m[gj], default_sigma_h_m)
-            gcp = GroundPrior(np.array(gcp_rows), p0[gcp_rows], sxy, sh)
+        sp = select_solve_points(
+            self.points, self.observations, self._image_index, self.frame, lambda: self.intersection,
+            gcp_ids=gcp_ids, default_sigma_xy_m=default_sigma_xy_m, default_sigma_h_m=default_sigma_h_m,
+        )  # fmt: skip
         gnames, image_group, tframes = self.group_layout()
         images = tuple(
             PushbroomImage(m, g, _base_correction(m, cs, *tframes[g]))
             for m, g in zip(self.models, image_group, strict=True)
         )
-        ii = np.array([self._image_index[obs.image[k]] for k in obs_index], dtype=np.int64)
-        pjl = np.array([local[int(pj_all[k])] for k in obs_index], dtype=np.int64)
+        obs = self.observations
         reproj = PushbroomReprojection(
-            frame, images, len(gnames), cs, ii, pjl,
-            np.column_stack([obs.col[obs_index], obs.row[obs_index]]), obs.sigma_px[obs_index],
+            self.frame, images, len(gnames), cs, sp.image_index, sp.point_index,
+            np.column_stack([obs.col[sp.obs_index], obs.row[sp.obs_index]]), obs.sigma_px[sp.obs_index],
         )  # fmt: skip
         prior = CorrectionPrior.on(len(gnames), cs, dict(prior_sigmas)) if prior_sigmas else None
         prob = PushbroomBlockProblem(
             reproj,
             gnames,
-            point_names,
-            p0,
+            sp.point_names,
+            sp.points_enu0,
             tuple(np.zeros(cs.n_params) for _ in gnames),
-            gcp,
+            sp.gcp,
             prior,
         )
         info = PushbroomProblemInfo(
             group_names=gnames,
             image_group=image_group,
             group_time_frame_s=tframes,
-            dropped_points=tuple(dropped),
-            gcp_ids=tuple(point_names[q] for q in gcp_rows),
-            obs_index=obs_index,
+            dropped_points=sp.dropped,
+            gcp_ids=sp.gcp_ids,
+            obs_index=sp.obs_index,
         )
         return prob, info

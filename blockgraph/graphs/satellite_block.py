@@ -28,12 +28,12 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import InvalidInputError, closest_key_hint
 from blockgraph.factors.bias import BiasFrame, BiasGroup, BiasModel
-from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
 from blockgraph.frames.dem import HeightSurface
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.graphs.observations import GroundPoints, ImageObservations
 from blockgraph.graphs.problem import RpcBlockProblem
+from blockgraph.graphs.solve_points import select_solve_points
 from blockgraph.sensors.base import ImageExtent
 from blockgraph.sensors.intersection import IntersectionResult, intersect
 from blockgraph.sensors.rpc.model import RpcModel
@@ -239,59 +239,31 @@ class SatelliteBlock:
         default_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M,
     ) -> tuple[RpcBlockProblem, ProblemInfo]:
         """The adjustment problem; ``gcp_ids`` restricts control to a subset (others become checks)."""
-        pts = self.points
-        roles = list(pts.with_gcp_subset(gcp_ids).roles)
-        obs = self.observations
-        pj_all = pts.index_of(list(obs.point))
-        in_solve = np.array([roles[j] is not PointRole.CHECK for j in pj_all], dtype=bool)
-        inter = self.intersection
-        inter_index = {pid: k for k, pid in enumerate(inter.point_ids)}
-        # Points in the solve: GCPs observed at least once; ties intersected from >= 2 rays.
-        solve_points: list[int] = []
-        dropped: list[str] = []
-        for j in dict.fromkeys(pj_all[in_solve].tolist()):
-            pid = pts.ids[j]
-            if roles[j] is PointRole.GCP:
-                solve_points.append(j)
-            elif inter.ok[inter_index[pid]]:
-                solve_points.append(j)
-            else:
-                dropped.append(pid)
-        local = {j: q for q, j in enumerate(solve_points)}
-        keep = in_solve & np.array([j in local for j in pj_all], dtype=bool)
-        obs_index = np.flatnonzero(keep)
-        point_names = tuple(pts.ids[j] for j in solve_points)
-        frame = self.frame
-        p0 = np.empty((len(solve_points), 3))
-        for q, j in enumerate(solve_points):
-            if roles[j] is PointRole.GCP:
-                p0[q] = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
-            else:
-                p0[q] = inter.points_enu[inter_index[pts.ids[j]]]
-        gcp_rows = [q for q, j in enumerate(solve_points) if roles[j] is PointRole.GCP]
-        gcp = None
-        if gcp_rows:
-            gj = np.array([solve_points[q] for q in gcp_rows])
-            sxy = np.where(np.isfinite(pts.sigma_xy_m[gj]), pts.sigma_xy_m[gj], default_sigma_xy_m)
-            sh = np.where(np.isfinite(pts.sigma_h_m[gj]), pts.sigma_h_m[gj], default_sigma_h_m)
-            gcp = GroundPrior(np.array(gcp_rows), p0[gcp_rows], sxy, sh)
+        sp = select_solve_points(
+            self.points, self.observations, self._image_index, self.frame, lambda: self.intersection,
+            gcp_ids=gcp_ids, default_sigma_xy_m=default_sigma_xy_m, default_sigma_h_m=default_sigma_h_m,
+        )  # fmt: skip
         groups, images, shifts = self._groups(bias, scope)
-        ii = np.array([self._image_index[obs.image[k]] for k in obs_index], dtype=np.int64)
-        pjl = np.array([local[int(pj_all[k])] for k in obs_index], dtype=np.int64)
+        obs = self.observations
         reproj = RpcReprojection(
-            frame, images, groups, ii, pjl,
-            np.column_stack([obs.col[obs_index], obs.row[obs_index]]), obs.sigma_px[obs_index],
+            self.frame, images, groups, sp.image_index, sp.point_index,
+            np.column_stack([obs.col[sp.obs_index], obs.row[sp.obs_index]]), obs.sigma_px[sp.obs_index],
         )  # fmt: skip
         prob = RpcBlockProblem(
-            reproj, point_names, p0, tuple(np.zeros(g.n_params) for g in groups), gcp, None
+            reproj,
+            sp.point_names,
+            sp.points_enu0,
+            tuple(np.zeros(g.n_params) for g in groups),
+            sp.gcp,
+            None,
         )
         info = ProblemInfo(
             groups=groups,
             image_group=tuple(im.group for im in images),
             strip_shifts=shifts,
-            dropped_points=tuple(dropped),
-            gcp_ids=tuple(point_names[q] for q in gcp_rows),
-            obs_index=obs_index,
+            dropped_points=sp.dropped,
+            gcp_ids=sp.gcp_ids,
+            obs_index=sp.obs_index,
         )
         return prob, info
 
