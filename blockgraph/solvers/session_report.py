@@ -1,0 +1,26 @@
+"""The record of one incremental update (shared by the satellite and UAV sessions)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["UpdateReport"]
+
+
+@dataclass(frozen=True)
+class UpdateReport:
+    """What one update did: iterations, touched points and bias blocks, timing (s), convergence."""
+
+    kind: str
+    iterations: int
+    touched_points: int
+    touched_blocks: int
+    converged: bool
+    max_step_px: float
+    max_step_m: float
+    update_s: float
+    isam2_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
