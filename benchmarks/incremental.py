@@ -228,62 +228,6 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
     return out
 
 
-def run_uav(seed: int, quick: bool) -> dict[str, Any]:
-    """UAV block (the shared simulator): check points turned into GCPs by :class:`FrameSession`
-    (iSAM2 on the GTSAM built-ins) vs a batch re-solve (:func:`adjust_frame_block`, L2 → Huber →
-    Tukey) of the block with the same roles."""
-    import importlib.util
-
-    from blockgraph.graphs.observations import PointRole as Role
-    from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-    from blockgraph.solvers.frame_adjust import adjust_frame_block
-    from blockgraph.solvers.incremental import FrameSession
-
-    spec_ = importlib.util.spec_from_file_location(
-        "_sim_adapter", Path(__file__).resolve().parents[1] / "tests" / "uav" / "sim_adapter.py"
-    )
-    assert spec_ is not None and spec_.loader is not None
-    mod = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(mod)
-    plan = FlightPlan(width_m=150.0, length_m=200.0) if quick else FlightPlan()
-    sim = simulate_uav_block(
-        UavSpec(plan=plan, n_gcp=6, n_check=24, n_tie=1500 if quick else 8000), seed=seed
-    )
-    block, _truth = mod.frame_block_from_simulation(sim, seed=seed)
-    checks = [j for j, r in enumerate(block.point_roles) if r is Role.CHECK]
-    out: dict[str, Any] = {"images": block.n_images, "points": block.n_points,
-                           "observations": int(block.obs_image.size), "runs": []}  # fmt: skip
-    for n in (1, 5, 20):
-        ses = FrameSession(block)
-        pj = checks[:n]
-        rep = ses.add_gcps(pj, block.control_enu[pj], 0.02, 0.05)
-        rot, cen, pts = ses.poses_points()
-        t1 = time.perf_counter()
-        ref = adjust_frame_block(ses.block)
-        t_batch = time.perf_counter() - t1
-        used = np.isfinite(ref.points_enu).all(axis=1) & np.isfinite(pts).all(axis=1)
-        dp = np.linalg.norm(pts[used] - ref.points_enu[used], axis=1)
-        dc = np.linalg.norm(cen - ref.centre_enu, axis=1)
-        # image-space difference: project the used points through both solutions
-        from blockgraph.factors.frame import intrinsics_vector, project_points
-
-        k = np.flatnonzero(used[block.obs_point])
-        q = np.repeat(intrinsics_vector(block.cameras[0])[None], k.size, 0)
-        ui, _ = project_points(
-            rot[block.obs_image[k]], cen[block.obs_image[k]], pts[block.obs_point[k]], q
-        )
-        ub, _ = project_points(ref.world_from_cam_rotation[block.obs_image[k]], ref.centre_enu[block.obs_image[k]],
-                               ref.points_enu[block.obs_point[k]], q)  # fmt: skip
-        dpx = np.nanmax(np.abs(ui - ub))
-        row = {"added_gcps": n, "update_s": rep.update_s, "batch_s": t_batch, "ratio": t_batch / rep.update_s,
-               "max_point_m": float(dp.max()), "max_centre_m": float(dc.max()), "max_proj_px": float(dpx),
-               "session_batch_s": ses.batch_s}  # fmt: skip
-        out["runs"].append(row)
-        print(f"uav +{n:2d} GCPs: update {rep.update_s:.3f} s, batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x; "
-              f"max dproj {dpx:.4f} px, max dpoint {row['max_point_m'] * 1e3:.2f} mm, max dcentre {row['max_centre_m'] * 1e3:.2f} mm", flush=True)  # fmt: skip
-    return out
-
-
 def markdown(res: dict[str, Any]) -> str:
     b = res["block"]
     lines = [
@@ -309,14 +253,6 @@ def markdown(res: dict[str, Any]) -> str:
             f"{r['long_update_s']:.2f} / {r['long_iterations']} / {r['long_ratio']:.1f}x / "
             f"{r['incremental_long_vs_reference']['max_proj_px_all']:.4f} / {r['incremental_long_vs_reference']['max_point_m_all'] * 1e3:.1f} |"
         )  # fmt: skip
-    if "uav" in res:
-        u = res["uav"]
-        lines += ["", f"UAV block: {u['images']} images, {u['points']} points, {u['observations']} observations (FrameSession: iSAM2 on GTSAM built-ins)",
-                  "", "| added | update (s) | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | max Δcentre (mm) |",
-                  "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
-        for r in u["runs"]:
-            lines.append(f"| {r['added_gcps']} | {r['update_s']:.3f} | {r['batch_s']:.2f} | {r['ratio']:.1f}x | "
-                         f"{r['max_proj_px']:.4f} | {r['max_point_m'] * 1e3:.2f} | {r['max_centre_m'] * 1e3:.2f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -325,19 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="6-image block with 600 tie points")
     ap.add_argument("--base", type=int, default=30, help="GCPs in the base solve (default 30)")
     ap.add_argument("--seed", type=int, default=5)
-    ap.add_argument(
-        "--uav-only", action="store_true", help="only the UAV part (added to the existing JSON)"
-    )
     a = ap.parse_args(argv)
-    res = {} if a.uav_only else run(a.quick, a.base, a.seed)
-    if (
-        a.uav_only
-        and (RESULTS / f"{'incremental_quick' if a.quick else 'incremental'}.json").is_file()
-    ):
-        res = json.loads(
-            (RESULTS / f"{'incremental_quick' if a.quick else 'incremental'}.json").read_text()
-        )
-    res["uav"] = run_uav(a.seed, a.quick)
+    res = run(a.quick, a.base, a.seed)
     RESULTS.mkdir(exist_ok=True)
     stem = "incremental_quick" if a.quick else "incremental"
     (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
