@@ -146,17 +146,38 @@ class RpcReprojection:
         object.__setattr__(self, "_group_index", gi)
         offs = np.array([im.offset_px for im in self.images], dtype=float).reshape(-1, 2)
         object.__setattr__(self, "_offset", offs[ii] if k else np.zeros((0, 2)))
-        gm = [g.model for g in self.groups]
+        models = list(BiasModel)
+        code = np.array([models.index(g.model) for g in self.groups], dtype=np.int64)
         by_model = {}
-        for m in BiasModel:
-            sel = (
-                np.flatnonzero(np.array([gm[g] is m for g in gi], dtype=bool))
-                if k
-                else np.zeros(0, np.int64)
-            )
+        for c, m in enumerate(models):
+            sel = np.flatnonzero(code[gi] == c) if k else np.zeros(0, np.int64)
             if sel.size:
                 by_model[m] = sel
         object.__setattr__(self, "_by_model", by_model)
+
+    def appended(
+        self, image_index: ArrayLike, point_index: ArrayLike, uv_px: ArrayLike, sigma_px: ArrayLike
+    ) -> RpcReprojection:
+        """These observations followed by new rows (validated like a new instance), in time
+        proportional to the new rows plus a copy of the arrays: no re-sorting of the old rows
+        (an incremental session grows its block a few observations at a time)."""
+        new = RpcReprojection(self.frame, self.images, self.groups, np.asarray(image_index),
+                              np.asarray(point_index), np.asarray(uv_px),
+                              np.broadcast_to(np.asarray(sigma_px, dtype=float),
+                                              np.shape(np.asarray(image_index))))  # fmt: skip
+        k = self.size
+        out = object.__new__(RpcReprojection)
+        put = object.__setattr__
+        for name in ("frame", "images", "groups"):
+            put(out, name, getattr(self, name))
+        for name in ("image_index", "point_index", "uv_px", "sigma_px", "_group_index", "_offset"):
+            put(out, name, np.concatenate([getattr(self, name), getattr(new, name)]))
+        put(out, "_by_image", tuple(np.concatenate([a, b + k]) for a, b in zip(self._by_image, new._by_image, strict=True)))  # fmt: skip
+        by_model = {m: v.copy() for m, v in self._by_model.items()}
+        for m, v in new._by_model.items():
+            by_model[m] = np.concatenate([by_model[m], v + k]) if m in by_model else v + k
+        put(out, "_by_model", by_model)
+        return out
 
     @property
     def size(self) -> int:

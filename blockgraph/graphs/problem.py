@@ -137,6 +137,76 @@ class RpcBlockProblem:
         )
         return cls(obs, names, pts, tuple(np.zeros(g.n_params) for g in groups), gcp, bias_prior)
 
+    def extended(
+        self,
+        observations: RpcReprojection,
+        new_point_names: Sequence[str],
+        new_points_enu0: ArrayLike,
+        gcp: GroundPrior | None,
+    ) -> RpcBlockProblem:
+        """This problem grown by points appended after its own and observations appended after
+        its own (``observations`` = ``self.observations.appended(...)``), and a new ``gcp``.
+
+        Validates what is new (finite starts, unique names, in-range indices, no duplicate
+        (image, point) pair among the new rows or with an old row) in time proportional to the
+        new rows; the old part is not re-checked (it was when this problem was built).
+        """
+        k0, j0 = self.observations.size, self.n_points
+        if (
+            observations.size < k0
+            or observations.groups is not self.observations.groups
+            or observations.images is not self.observations.images
+        ):
+            raise InvalidInputError(
+                "extended: observations must be the problem's own with rows appended"
+            )
+        names = tuple(self.point_names) + tuple(new_point_names)
+        new_pts = np.asarray(new_points_enu0, dtype=float).reshape(-1, 3)
+        if new_pts.shape[0] != len(new_point_names):
+            raise InvalidInputError(
+                f"extended: {len(new_point_names)} new point names but {new_pts.shape[0]} starts"
+            )
+        if not np.isfinite(new_pts).all():
+            bad = int(np.flatnonzero(~np.isfinite(new_pts).all(axis=1))[0])
+            raise InvalidInputError(
+                f"initial coordinates of point {new_point_names[bad]!r} are not finite"
+            )
+        old_names = set(self.point_names)
+        clash = [n for n in new_point_names if n in old_names]
+        if clash or len(set(new_point_names)) != len(new_point_names):
+            raise InvalidInputError(f"point names must be unique: {clash or list(new_point_names)}")
+        j = len(names)
+        ii, pj = observations.image_index[k0:], observations.point_index[k0:]
+        if pj.size and pj.max() >= j:
+            raise InvalidInputError(
+                f"observation point_index {int(pj.max())} out of range for {j} points"
+            )
+        pairs = ii * max(j, 1) + pj
+        dup = pairs.size != np.unique(pairs).size
+        old_pts = np.unique(pj[pj < j0])
+        if not dup and old_pts.size:
+            rows = np.flatnonzero(np.isin(self.observations.point_index, old_pts))
+            old_pairs = (
+                self.observations.image_index[rows] * max(j, 1)
+                + self.observations.point_index[rows]
+            )
+            dup = bool(np.isin(pairs, old_pairs).any())
+        if dup:
+            raise InvalidInputError(
+                "duplicate observation (image, point) pair among the new observations"
+            )
+        if gcp is not None and gcp.size and gcp.point_index.max() >= j:
+            raise InvalidInputError("GCP point_index out of range")
+        out = object.__new__(RpcBlockProblem)
+        put = object.__setattr__
+        put(out, "observations", observations)
+        put(out, "point_names", names)
+        put(out, "points_enu0", np.concatenate([self.points_enu0, new_pts]))
+        put(out, "thetas0", self.thetas0)
+        put(out, "gcp", gcp)
+        put(out, "bias_prior", self.bias_prior)
+        return out
+
     def replace(self, **changes: object) -> RpcBlockProblem:
         """A copy with fields changed (e.g. another ``gcp`` subset or ``bias_prior``)."""
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]

@@ -49,7 +49,7 @@ import logging
 import pickle
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, TypedDict, cast, overload
 
@@ -113,6 +113,7 @@ COST_RTOL = (
 )
 # of the predicted residuals)
 POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
+LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
 
@@ -185,6 +186,31 @@ def _point_sum(x: F64, index: I64, n: int) -> F64:
     return out.reshape(n, 3, 3)
 
 
+def _extend(a: Any, extra: int, fill: Any = 0) -> Any:
+    """``a`` with ``extra`` rows of ``fill`` appended, amortised O(extra): the rows live in a buffer
+    with spare capacity (``a`` is a prefix view of it), so a session growing by a few observations
+    per update does not copy its K-row arrays every time."""
+    n = a.shape[0]
+    b = a.base
+    if (
+        extra >= 0
+        and isinstance(b, np.ndarray)
+        and b.dtype == a.dtype
+        and b.shape[1:] == a.shape[1:]
+        and b.shape[0] >= n + extra
+        and a.flags.c_contiguous
+        and b.flags.c_contiguous
+        and b.ctypes.data == a.ctypes.data
+    ):
+        out = b[: n + extra]
+        out[n:] = fill
+        return out
+    buf = np.empty((max(n + extra, int(1.25 * n) + 64),) + a.shape[1:], dtype=a.dtype)
+    buf[:n] = a
+    buf[n : n + extra] = fill
+    return buf[: n + extra]
+
+
 @dataclass(frozen=True)
 class _Rows:
     """Frozen per-factor Hessian pieces: RPC ``hbb (K, p, p)``, ``e (K, p, 3)``, ``hpp (K, 3, 3)``;
@@ -208,9 +234,7 @@ class _Rows:
                      self.gwf[keep_q], self.gcc[keep_q], self.grh[keep_q])  # fmt: skip
 
     def grow(self, new_k: int, new_q: int) -> _Rows:
-        def z(a: F64, n: int) -> F64:
-            return np.concatenate([a, np.zeros((n,) + a.shape[1:])])
-
+        z = _extend
         return _Rows(z(self.hbb, new_k), z(self.e, new_k), z(self.hpp, new_k), z(self.ghpp, new_q),
                      z(self.wf, new_k), z(self.cc, new_k), z(self.rh, new_k),
                      z(self.gwf, new_q), z(self.gcc, new_q), z(self.grh, new_q))  # fmt: skip
@@ -219,8 +243,9 @@ class _Rows:
 class _Grown(TypedDict):
     """What :meth:`AdjustmentSession._grow` returns besides the touched points."""
 
-    names: list[str]
-    points: F64
+    names: list[str]  # the new points' names
+    points: F64  # all points (current estimate, then the new starts)
+    new_points: F64
     obs: RpcReprojection
     n_obs: int
     n_pts: int
@@ -294,6 +319,18 @@ class AdjustmentSession:
     def layout(self) -> BlockLayout:
         return BlockLayout(self.problem.block_dims, self.problem.n_points)
 
+    def _rows_b(self) -> I64:
+        """``(K, p)`` index of each observation row's bias parameters in the stacked ``theta``
+        (cached; rebuilt when the observations change)."""
+        o = self.problem.observations
+        key = (id(o), o.size)
+        if getattr(self, "_rows_b_key", None) != key:
+            off = self.layout.offsets
+            p = int(max(self.problem.block_dims)) if self.problem.block_dims else 0
+            self._rows_b_cache = off[o.group_index][:, None] + np.arange(p)[None, :]
+            self._rows_b_key = key
+        return self._rows_b_cache
+
     def _thetas(self, theta: F64) -> list[F64]:
         off = self.layout.offsets
         return [theta[off[g] : off[g + 1]] for g in range(len(off) - 1)]
@@ -319,12 +356,12 @@ class AdjustmentSession:
             grow = k_all - (self._c_r.shape[0] if hasattr(self, "_c_r") else 0)
             z = np.zeros
             if hasattr(self, "_c_r") and grow > 0:
-                self._c_r = np.concatenate([self._c_r, z((grow, 2))])
-                self._c_jb = np.concatenate([self._c_jb, z((grow, 2, p))])
-                self._c_jp = np.concatenate([self._c_jp, z((grow, 2, 3))])
-                self._c_ok = np.concatenate([self._c_ok, np.ones(grow, dtype=bool)])
-                self._c_th = np.concatenate([self._c_th, z((grow, p))])
-                self._c_p = np.concatenate([self._c_p, z((grow, 3))])
+                self._c_r = _extend(self._c_r, grow)
+                self._c_jb = _extend(self._c_jb, grow)
+                self._c_jp = _extend(self._c_jp, grow)
+                self._c_ok = _extend(self._c_ok, grow, True)
+                self._c_th = _extend(self._c_th, grow)
+                self._c_p = _extend(self._c_p, grow)
             else:
                 self._c_r, self._c_jb, self._c_jp = (
                     z((k_all, 2)),
@@ -344,9 +381,11 @@ class AdjustmentSession:
     def _exact_rows(self, ks: I64) -> LinearizedFamily:
         """Exact RPC linearisation of observation rows ``ks`` at the current estimate."""
         o = self.problem.observations
-        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], o.point_index[ks],
+        # only the rows' own points go through the geodetic conversion
+        pts, local = np.unique(o.point_index[ks], return_inverse=True)
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], local.ravel(),
                               o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
-        return sub.linearize(self.points, self._thetas(self.theta))[0]
+        return sub.linearize(self.points[pts], self._thetas(self.theta))[0]
 
     def _cached_families(self, relin_m: float = RELIN_M) -> tuple[list[LinearizedFamily], int]:
         """All families at the current estimate: RPC rows predicted linearly from their cached
@@ -354,18 +393,24 @@ class AdjustmentSession:
         more than ``RELIN_M`` / ``RELIN_PX`` from it; GCP and bias priors (linear) exactly.
         Returns the families and the number of RPC rows re-evaluated."""
         o = self.problem.observations
-        off = self.layout.offsets
-        p = self._c_jb.shape[2]
-        rows_b = off[o.group_index][:, None] + np.arange(p)[None, :]
+        rows_b = self._rows_b()
         dth = self.theta[rows_b] - self._c_th
         dp = self.points[o.point_index] - self._c_p
-        moved = np.flatnonzero(
-            (np.abs(dp).max(axis=1) > relin_m) | (np.abs(dth).max(axis=1) > RELIN_PX)
-        )
+        dp2 = np.einsum("ka,ka->k", dp, dp)
+        dth2 = np.einsum("kp,kp->k", dth, dth)
+        moved = np.flatnonzero((dp2 > relin_m * relin_m) | (dth2 > RELIN_PX * RELIN_PX))
         if moved.size:
             self._set_cache(self._exact_rows(moved), moved)
             dth[moved] = 0.0
             dp[moved] = 0.0
+            dp2[moved] = 0.0
+            dth2[moved] = 0.0
+        # how far the estimate is from the cached linearisation (lets a step prove that the next
+        # iteration would re-evaluate no row)
+        self._lin_dev = (
+            float(np.sqrt(dp2.max())) if dp2.size else 0.0,
+            float(np.sqrt(dth2.max())) if dth2.size else 0.0,
+        )
         r = (
             self._c_r
             + np.einsum("kmp,kp->km", self._c_jb, dth)
@@ -576,11 +621,21 @@ class AdjustmentSession:
             values.insert(bias_key(q), np.asarray(t, dtype=float))
         self._lin_values = values
         self._fidx: dict[tuple[int, int], int] = {}
-        self._corr_idx: list[int] = []
+        self._corr_idx: dict[int, int] = {}  # bias block -> iSAM2 index of its linear term
+        self._lin_last = None
         nz = np.abs(g4).reshape(nblk, nblk, -1).max(axis=2) > 0.0
         nz[np.arange(nblk), np.arange(nblk)] = True
         self._pending = {(int(a), int(c)) for a, c in zip(*np.nonzero(np.triu(nz)), strict=True)}
         self._isam_update(None, values)
+        self._reserve()
+
+    def _reserve(self) -> None:
+        """Give the per-row and per-point arrays spare capacity (see :func:`_extend`), so that
+        the first updates of a session append rows without copying the block."""
+        r = self._r
+        self._r = _Rows(*(_extend(getattr(r, f.name), 0) for f in fields(_Rows)))
+        for name in ("_bk", "_h", "_hinv", "_exact_pt", "_c_r", "_c_jb", "_c_jp", "_c_ok", "_c_th", "_c_p"):  # fmt: skip
+            setattr(self, name, _extend(getattr(self, name), 0))
 
     def _refresh(self, pts: I64, fams: Sequence[LinearizedFamily],
                  d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None) -> int:  # fmt: skip
@@ -663,24 +718,35 @@ class AdjustmentSession:
             graph.add(gtsam.LinearContainerFactor(fac, self._lin_values))
             keys.append((a, c))
         self._pending = set()
-        n_lin = 0
+        lin_blocks: list[int] = []
         if rhs is not None:
+            # the linear term, per bias block; only the blocks whose term changed are replaced
+            # (after a local change, e.g. one new GCP, that is a few blocks, not the whole block)
             lin = self._gi @ (self.theta - self._theta0) + rhs
+            last = getattr(self, "_lin_last", None)
+            if last is None or last.shape != lin.shape:
+                last = np.full_like(lin, np.nan)
             for a in range(len(off) - 1):
+                sl = slice(off[a], off[a + 1])
+                if a in self._corr_idx and np.all(np.abs(lin[sl] - last[sl]) <= LIN_TOL):
+                    continue
                 p = off[a + 1] - off[a]
-                f = gtsam.HessianFactor(
-                    bias_key(a), np.zeros((p, p)), lin[off[a] : off[a + 1]], 0.0
-                )
+                f = gtsam.HessianFactor(bias_key(a), np.zeros((p, p)), lin[sl].copy(), 0.0)
                 graph.add(gtsam.LinearContainerFactor(f, self._lin_values))
-                n_lin += 1
-            remove += self._corr_idx
+                lin_blocks.append(a)
+                old_lin = self._corr_idx.pop(a, None)
+                if old_lin is not None:
+                    remove.append(old_lin)
+                last[sl] = lin[sl]
+            self._lin_last = last
         res = self._isam.update(graph, values if values is not None else gtsam.Values(), remove)
         idx = list(res.getNewFactorsIndices())
         for q, key in enumerate(keys):
             self._fidx[key] = idx[q]
+        for q, a in enumerate(lin_blocks):
+            self._corr_idx[a] = idx[len(keys) + q]
         if rhs is None:
             return None
-        self._corr_idx = idx[len(keys) :]
         return self._isam.calculateBestEstimate()
 
     # ------------------------------------------------------------------ the chord iteration
@@ -714,11 +780,13 @@ class AdjustmentSession:
 
     def _iterate(self, touched: Sequence[int], kind: str, t_start: float, max_iterations: int | None = None) -> UpdateReport:  # fmt: skip
         prob = self.problem
-        off = self.layout.offsets
         nb = self.layout.n_params
         obs = prob.observations
-        rows_b = off[obs.group_index][:, None] + np.arange(self._pmax)[None, :]
+        rows_b = self._rows_b()
         max_it = self.max_iterations if max_iterations is None else max_iterations
+        quadratic = self.stage.loss is RobustLoss.L2 and all(
+            st.loss is RobustLoss.L2 for st in self.options.robust.stages
+        )
         blocks: set[int] = set()
         t_isam = 0.0
         converged = False
@@ -740,8 +808,10 @@ class AdjustmentSession:
         self._set_phase(phases[0], touched_a.tolist())
         for it in range(1, max_it + PHASE_ITERATIONS * (len(phases) - 1) + 2):
             in_phase += 1
-            fams, n_exact = self._cached_families(RELIN_FINAL_M if final else RELIN_M)
+            relin_m = RELIN_FINAL_M if final else RELIN_M
+            fams, n_exact = self._cached_families(relin_m)
             relinearized += n_exact
+            stale_before = n_exact > 0
             ws = self._weights(fams)
             cost = self._cost(fams)
             if prev is not None and not cost <= prev[2] * (1.0 + COST_RTOL) and halvings < 8:
@@ -785,6 +855,21 @@ class AdjustmentSession:
             self.points = self.points + dp
             step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
             step_m = float(np.max(np.abs(dp))) if dp.size else 0.0
+            if quadratic and not stale_before:
+                # L2: the cost is quadratic in the cached linearisation and every touched track's
+                # frozen block was refreshed before this step, so the step reached the model's
+                # minimiser exactly. Done unless it moved a row far enough from its cached
+                # linearisation that the next iteration would re-evaluate it.
+                dev_m, dev_px = self._lin_dev
+                step_m_2 = float(np.sqrt(np.einsum("ja,ja->j", dp, dp).max())) if dp.size else 0.0
+                near = dev_m + step_m_2 <= relin_m
+                if not near:  # the bound is loose: the rows' actual distance
+                    dq = self.points[obs.point_index] - self._c_p
+                    near = bool(np.einsum("ka,ka->k", dq, dq).max() <= relin_m * relin_m)
+                if near and dev_px + float(np.linalg.norm(d_b)) <= RELIN_PX:
+                    converged = True
+                    logger.debug("%s: L2 step exact in the cached linearisation", kind)
+                    break
             logger.debug("%s iteration %d: max step %.3g px, %.3g m, %d rows refreshed",
                          kind, it, step_px, step_m, refreshed)  # fmt: skip
             last = phase == len(phases) - 1
@@ -825,19 +910,28 @@ class AdjustmentSession:
         self._mix = (stage, rpc_mask, gcp_mask)
 
     # ------------------------------------------------------------------ structural changes
-    def _with_problem(self, problem: RpcBlockProblem, points: F64, new_obs: int, new_points: int) -> None:  # fmt: skip
-        """Swap in a grown problem; new rows/points get zero frozen blocks until relinearised."""
+    def _with_problem(self, problem: RpcBlockProblem, points: F64, new_obs: int, new_points: int, *, cache: bool = True) -> None:  # fmt: skip
+        """Swap in a grown problem; new rows/points get zero frozen blocks until relinearised
+        (and, unless ``cache`` is False, their exact linearisation at the current estimate)."""
         self.problem = problem
         self.points = points
         self._r = self._r.grow(new_obs, 0)
-        self._bk = np.concatenate([self._bk, np.zeros((new_obs,) + self._bk.shape[1:])])
-        self._hinv = np.concatenate([self._hinv, np.zeros((new_points, 3, 3))])
-        self._h = np.concatenate([self._h, np.zeros((new_points, 3, 3))])
-        self._exact_pt = np.concatenate([self._exact_pt, np.zeros(new_points, dtype=bool)])
+        self._bk = _extend(self._bk, new_obs)
+        self._hinv = _extend(self._hinv, new_points)
+        self._h = _extend(self._h, new_points)
+        self._exact_pt = _extend(self._exact_pt, new_points, False)
         k_all = problem.observations.size
         ks = np.arange(k_all - new_obs, k_all)
-        if ks.size:
+        if ks.size and cache:
             self._set_cache(self._exact_rows(ks), ks)
+
+    def _point_index(self) -> dict[str, int]:
+        """Point name → index (cached; rebuilt when the point list changes)."""
+        names = self.problem.point_names
+        if getattr(self, "_index_key", None) != (id(names), len(names)):
+            self._index = {n: j for j, n in enumerate(names)}
+            self._index_key = (id(names), len(names))
+        return self._index
 
     def _grow(
         self,
@@ -849,39 +943,41 @@ class AdjustmentSession:
         sigma_px: ArrayLike | None,
     ) -> tuple[list[int], _Grown]:
         prob = self.problem
-        index = {n: j for j, n in enumerate(prob.point_names)}
-        names = list(prob.point_names)
-        pts = self.points
+        index = dict(self._point_index()) if point_names else self._point_index()
+        n0 = prob.n_points
+        new_names: list[str] = []
         added = []
         for q, n in enumerate(point_names):
             if n not in index:
                 if points_enu0 is None or not np.isfinite(points_enu0[q]).all():
                     raise InvalidInputError(f"new point {n!r} needs initial coordinates")
-                index[n] = len(names)
-                names.append(n)
+                index[n] = n0 + len(new_names)
+                new_names.append(n)
                 added.append(points_enu0[q])
-        if added:
-            pts = np.concatenate([pts, np.asarray(added)])
+        pts = (
+            np.concatenate([self.points, np.asarray(added).reshape(-1, 3)])
+            if added
+            else self.points
+        )
         o = prob.observations
         n_new = 0
         if obs_point_names is not None and len(obs_point_names):
             ii = np.asarray(image_index, dtype=np.int64)
-            for n in obs_point_names:
-                if n not in index:
-                    raise InvalidInputError(f"observation of unknown point {n!r}")
+            unknown = [n for n in obs_point_names if n not in index]
+            if unknown:
+                raise InvalidInputError(f"observation of unknown point {unknown[0]!r}")
             pj = np.array([index[n] for n in obs_point_names], dtype=np.int64)
             uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
             sg = np.broadcast_to(np.asarray(sigma_px, dtype=float), (pj.size,))
-            o = RpcReprojection(o.frame, o.images, o.groups, np.concatenate([o.image_index, ii]),
-                                np.concatenate([o.point_index, pj]), np.concatenate([o.uv_px, uv]),
-                                np.concatenate([o.sigma_px, sg]))  # fmt: skip
+            o = o.appended(ii, pj, uv, sg)
             n_new = pj.size
         touched = [index[n] for n in point_names]
         if obs_point_names is not None:
             touched += [index[n] for n in obs_point_names]
         return sorted(set(touched)), {
-            "names": names,
+            "names": new_names,
             "points": pts,
+            "new_points": np.asarray(added).reshape(-1, 3),
             "obs": o,
             "n_obs": n_new,
             "n_pts": len(added),
@@ -914,7 +1010,10 @@ class AdjustmentSession:
             if dup:
                 raise InvalidInputError(f"add_gcps: {dup} already have a ground prior")
         touched, g = self._grow(names, xyz, image_index, obs_point_names, uv_px, sigma_px)
-        index = {n: j for j, n in enumerate(g["names"])}
+        index = self._point_index()
+        n0 = prob.n_points
+        index = {**{n: index[n] for n in names if n in index},
+                 **{n: n0 + q for q, n in enumerate(g["names"])}}  # fmt: skip
         # (GroundPrior converts its sigmas with the same np.asarray(..., dtype=float))
         new = GroundPrior(np.array([index[n] for n in names]), xyz,
                           np.asarray(sigma_xy_m, dtype=float), np.asarray(sigma_h_m, dtype=float))  # fmt: skip
@@ -925,41 +1024,61 @@ class AdjustmentSession:
             np.concatenate([prob.gcp.sigma_h_m, new.sigma_h_m]),
         )  # fmt: skip
         n_old_gcp = 0 if prob.gcp is None else prob.gcp.size
-        newprob = prob.replace(observations=g["obs"], point_names=tuple(g["names"]),
-                               points_enu0=g["points"], gcp=gcp)  # fmt: skip
-        self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
+        newprob = prob.extended(g["obs"], g["names"], g["new_points"], gcp)
+        self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"], cache=False)
         self._r = self._r.grow(0, gcp.size - n_old_gcp)
         # a new point starts at the intersection of its rays (through the current biases), as a
         # batch run's schedule effectively does: Tukey then judges the survey against the images
         # (a blundered GCP's prior is rejected, not its rays)
-        fresh = [index[n] for n in names if index[n] >= prob.n_points]
+        fresh = [index[n] for n in names if index[n] >= n0]
         self._intersect(fresh)
+        k_all = newprob.observations.size
+        ks = np.arange(k_all - g["n_obs"], k_all)
+        if ks.size:  # the new rows' cached linearisation, at the intersected start
+            self._set_cache(self._exact_rows(ks), ks)
         return self._iterate(touched, "add_gcps", t0)
 
     def _intersect(self, pts: Sequence[int], iterations: int = 8) -> None:
-        """Least-squares forward intersection (Gauss-Newton, biases fixed) of points ``pts`` with >= 2 rays."""
+        """Least-squares forward intersection (Gauss-Newton, biases fixed) of points ``pts`` with
+        >= 2 rays, all at once (a point whose rays leave an RPC's domain keeps its last estimate)."""
         o = self.problem.observations
-        for j in pts:
-            ks = np.flatnonzero(o.point_index == j)
-            if ks.size < 2:
-                continue
-            sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks],
-                                  np.zeros(ks.size, np.int64), o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
-            x = self.points[j].copy()
-            for _ in range(iterations):
-                f = sub.linearize(x[None], self._thetas(self.theta))[0]
-                if f.valid is not None and not f.valid.all():
-                    break
-                jp = f.jac_point
-                assert jp is not None  # an RPC family always has its point Jacobian
-                h = np.einsum("kma,kmb->ab", jp, jp)
-                g = np.einsum("kma,km->a", jp, f.residual)
-                dx = -np.linalg.solve(h, g)
-                x = x + dx
-                if np.max(np.abs(dx)) < 1e-6:
-                    break
-            if np.isfinite(x).all():
-                self.points[j] = x
+        want = np.asarray(sorted(set(int(j) for j in pts)), dtype=np.int64)
+        if not want.size:
+            return
+        n_rays = np.bincount(o.point_index, minlength=self.problem.n_points)[want]
+        want = want[n_rays >= 2]
+        if not want.size:
+            return
+        ks = np.flatnonzero(np.isin(o.point_index, want))
+        local = np.searchsorted(want, o.point_index[ks])
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], local,
+                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+        x = self.points[want].copy()
+        active = np.ones(want.size, dtype=bool)
+        thetas = self._thetas(self.theta)
+        n = want.size
+        for _ in range(iterations):
+            f = sub.linearize(x, thetas)[0]
+            jp = f.jac_point
+            assert jp is not None  # an RPC family always has its point Jacobian
+            if f.valid is not None and not f.valid.all():
+                bad = np.zeros(n, dtype=bool)
+                bad[local[~f.valid]] = True
+                active &= ~bad
+            h = np.einsum("kma,kmb->kab", jp, jp).reshape(-1, 9)
+            g = np.einsum("kma,km->ka", jp, f.residual)
+            hs = np.stack([np.bincount(local, h[:, c], n) for c in range(9)], 1).reshape(n, 3, 3)
+            gs = np.stack([np.bincount(local, g[:, c], n) for c in range(3)], 1)
+            ok = active & (np.abs(np.linalg.det(hs)) > 0.0)
+            if not ok.any():
+                break
+            dx = np.zeros((n, 3))
+            dx[ok] = -np.linalg.solve(hs[ok], gs[ok][..., None])[..., 0]
+            x = x + dx
+            if np.max(np.abs(dx)) < 1e-6:
+                break
+        done = np.isfinite(x).all(axis=1)
+        self.points[want[done]] = x[done]
 
     def add_observations(
         self,
@@ -984,8 +1103,7 @@ class AdjustmentSession:
         if new_names and start is None:
             raise InvalidInputError(f"new tie points {new_names[:5]} need new_points_enu0")
         touched, g = self._grow(new_names, start, image_index, point_names, uv_px, sigma_px)
-        newprob = self.problem.replace(observations=g["obs"], point_names=tuple(g["names"]),
-                                       points_enu0=g["points"])  # fmt: skip
+        newprob = self.problem.extended(g["obs"], g["names"], g["new_points"], self.problem.gcp)
         self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
         return self._iterate(touched, "add_observations", t0)
 
