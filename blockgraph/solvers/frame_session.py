@@ -1,9 +1,36 @@
-"""Incremental GCPs on a UAV frame block (issue 6): :class:`FrameSession`, iSAM2 on GTSAM built-ins."""
+"""Incremental GCPs on a UAV frame block (issue 6): :class:`FrameSession`, iSAM2 on GTSAM built-ins.
+
+Why not iSAM2 on the robust factors themselves: a robust (Huber / Tukey) noise model re-weights
+only when its factor is relinearised, at the factor's *linearisation point*. A new GCP moves the
+whole block (GPS at σ 1 m: up to 14 cm and 6e-4 rad for 20 GCPs on the benchmark block), so
+either every variable is relinearised (a batch-sized update) or the variables relinearised are
+few and their robust weights are evaluated at an inconsistent configuration (a relinearised point
+against its cameras' stale linearisation points: residuals of several px, Tukey weights wrong);
+measured 8–30 mm errors. Freezing the weights (IRLS at the old optimum) is also wrong by 10–20 mm:
+the GPS priors carry the datum and IRLS's curvature ``w = ρ'/s`` is not Tukey's ``ρ''``.
+
+So the session holds each robust factor's exact second-order model at the batch optimum (in
+residual space, so the geometry stays nonlinear and relinearisation needs no re-weighting):
+
+* image observations: the built-in projection factor with a full 2×2 Gaussian information
+  ``(w (I - r̂r̂ᵀ) + ρ'' r̂r̂ᵀ) / σ²`` and the measurement shifted so that the gradient is the robust
+  one (``ρ''`` clamped at a small positive floor where Tukey's curvature is negative or past the
+  threshold: such a factor must stay positive semi-definite);
+* GPS and GCP priors (unary): a ``LinearContainerFactor`` holding the exact (possibly indefinite)
+  ``HessianFactor``: the datum is set by these, so their curvature is not clamped.
+
+:meth:`add_gcps` adds the new factors as models expanded at the current (consistent) estimate and
+re-expands the models that move most — every GCP prior and the new points' image observations —
+at the new estimate, replacing them in iSAM2 (``removeFactorIndices``), until the GCP points move
+less than ``tol_m``: only those factors' variables and their paths to the root are re-eliminated.
+Nothing is relinearised by default. The new GCP points start at their rays' intersection, so that a
+blundered survey gets Tukey weight 0 and is flagged, as in batch.
+"""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -14,20 +41,87 @@ from numpy.typing import ArrayLike, NDArray
 from blockgraph.solvers.session_report import UpdateReport
 
 F64 = NDArray[np.float64]
+B = NDArray[np.bool_]
 
 __all__ = ["FrameSession"]
 
+#: floor of the clamped curvature of the image-observation models (whitened units)
+CURVATURE_FLOOR = 1e-6
+
+
+def _threshold_map(thr: float | Mapping[str, Sequence[float]]) -> Any:
+    if isinstance(thr, (int, float)):
+        return float(thr)
+    m = gtsam.ISAM2ThresholdMap()
+    for ch, v in thr.items():
+        m.insert((ch, np.asarray(v, dtype=float)))
+    return m
+
+
+def _robust_derivatives(s: F64, loss: Any, c: float) -> tuple[F64, F64, F64]:
+    """``(ρ(s), w = ρ'(s)/s, ρ''(s))`` of GTSAM's M-estimator on whitened norms ``s``."""
+    from blockgraph.factors.frame import RobustLoss
+
+    s = np.asarray(s, dtype=float)
+    if loss is RobustLoss.NONE:
+        return 0.5 * s**2, np.ones_like(s), np.ones_like(s)
+    if loss is RobustLoss.HUBER:
+        inl = s <= c
+        with np.errstate(divide="ignore"):
+            w = np.where(inl, 1.0, c / s)
+        return np.where(inl, 0.5 * s**2, c * s - 0.5 * c**2), w, np.where(inl, 1.0, 0.0)
+    u = (s / c) ** 2
+    inl = u <= 1.0
+    rho = np.where(inl, c**2 / 6.0 * (1.0 - (1.0 - u) ** 3), c**2 / 6.0)
+    w = np.where(inl, (1.0 - u) ** 2, 0.0)
+    d2 = np.where(inl, (1.0 - u) * (1.0 - 5.0 * u), 0.0)
+    return rho, w, d2
+
+
+def _newton_unary(plain: Any, values: Any, loss: Any, c: float, clamp: bool = False) -> Any:
+    """Second-order model of the robust version of the unary Gaussian factor ``plain`` at
+    ``values``: a ``LinearContainerFactor`` holding the ``HessianFactor``, exact (possibly
+    indefinite) or, with ``clamp``, with Tukey's negative curvature clamped to 0."""
+    jf = plain.linearize(values)
+    a, b = jf.jacobian()
+    r = -np.asarray(b, dtype=float)
+    s = float(np.linalg.norm(r))
+    rho, w, d2 = (float(v) for v in _robust_derivatives(np.array(s), loss, c))
+    rh = r / s if s > 0 else np.zeros_like(r)
+    if clamp:
+        d2 = max(d2, 0.0)
+    m = w * (np.eye(r.size) - np.outer(rh, rh)) + d2 * np.outer(rh, rh)
+    hf = gtsam.HessianFactor(plain.keys()[0], a.T @ m @ a, -a.T @ (w * r), 2.0 * rho)
+    return gtsam.LinearContainerFactor(hf, values)  # keeps the factor's key's value only
+
+
+def _newton_projection(r: F64, sigma: F64, loss: Any, c: float) -> tuple[F64, F64]:
+    """Second-order models of K robust image observations with whitened residuals
+    ``r (K, 2)`` (predicted − measured, over ``sigma (K,)``): information ``(K, 2, 2)`` (px⁻²)
+    and the shift ``(K, 2)`` (px) to add to the measurements."""
+    s = np.linalg.norm(r, axis=1)
+    _, w, d2 = _robust_derivatives(s, loss, c)
+    a_par = np.maximum(d2, CURVATURE_FLOOR)
+    a_perp = np.maximum(w, CURVATURE_FLOOR)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rh = np.where(s[:, None] > 0, r / s[:, None], 0.0)
+    outer = rh[:, :, None] * rh[:, None, :]
+    info = a_perp[:, None, None] * (np.eye(2) - outer) + a_par[:, None, None] * outer
+    m = r * (1.0 - w / a_par)[:, None]  # minimiser of the model in whitened residual space
+    return info / (sigma**2)[:, None, None], m * sigma[:, None]
+
 
 class FrameSession:
-    """Incremental GCPs on a UAV frame block: iSAM2 directly on its GTSAM built-in factors.
+    """Incremental GCPs on a UAV frame block: iSAM2 on GTSAM built-in factors (see the module
+    docstring for the model).
 
-    The frame engine's factors are C++ built-ins (no Python callback, so none of the ``Values``
-    copies that make ``CustomFactor``\\ s slow in iSAM2): the batch solution of
-    :func:`~blockgraph.solvers.frame_adjust.adjust_frame_block` seeds an ``ISAM2`` with the
-    final robust stage's graph (one full elimination at the start), and :meth:`add_gcps` adds
-    the new ``PriorFactorPoint3``\\ s (and the projections of points that were check points) as
-    new factors; iSAM2 relinearises the variables that moved (``relinearize_threshold``) — their
-    robust noise models re-weight at each relinearisation — for ``extra_updates`` more updates.
+    ``block``, ``options`` (:class:`~blockgraph.solvers.frame_adjust.FrameAdjustOptions`): the
+    batch solve that seeds the session (``batch``, ``batch_s``). ``tol_m``: stop re-expanding
+    when no GCP point moves more than this between two updates; ``extra_updates``: at most this
+    many re-expansions per :meth:`add_gcps`. ``relinearize_threshold`` (float, or per GTSAM
+    symbol character a tangent-sized sequence, e.g. ``{"x": (...6), "p": (...3)}``): enable
+    iSAM2 relinearisation (off by default: the models are in residual space and the moves are
+    cm on 100 m rays). ``wildfire_threshold``: iSAM2 back-substitution threshold.
     """
 
     def __init__(
@@ -35,10 +129,23 @@ class FrameSession:
         block: Any,
         options: Any = None,
         *,
-        relinearize_threshold: float = 1e-3,
-        extra_updates: int = 3,
+        relinearize_threshold: float | Mapping[str, Sequence[float]] | None = None,
+        extra_updates: int = 10,
+        tol_sigma: float = 0.02,
+        relinearize_skip: int = 1,
+        wildfire_threshold: float = 0.0,
     ) -> None:
-        from blockgraph.graphs.frame_block import build_frame_graph, initial_values
+        from blockgraph.factors.frame import (
+            calibration_from_intrinsics,
+            gcp_prior_factor,
+            gps_factor,
+        )
+        from blockgraph.graphs.frame_block import (
+            build_frame_graph,
+            initial_values,
+            point_key,
+            pose_key,
+        )
         from blockgraph.solvers.frame_adjust import (
             FrameAdjustOptions,
             adjust_frame_block,
@@ -50,28 +157,129 @@ class FrameSession:
         self.batch = adjust_frame_block(block, self.options)
         self.batch_s = time.perf_counter() - t0
         self.block = block
-        self.losses = stage_losses(self.options)[-1]
-        fg = build_frame_graph(block, self.losses)
+        self.losses = lo = stage_losses(self.options)[-1]
+        fg = build_frame_graph(block, lo)
+        if fg.any_calibrated:
+            raise NotImplementedError("FrameSession: self-calibration is not supported")
         self._used = fg.point_used.copy()
-        adjusted = self.batch.adjusted_block()
-        values = initial_values(adjusted, fg)
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(relinearize_threshold)
-        params.relinearizeSkip = 1
-        self._isam = gtsam.ISAM2(params)
-        self._isam.update(fg.graph, values)
-        self.extra_updates = extra_updates
-        self._cal = None
-        from blockgraph.factors.frame import calibration_from_intrinsics
-
         self._cals = [calibration_from_intrinsics(c, m) for c, m in zip(block.cameras, fg.calibration_models, strict=True)]  # fmt: skip
+        self._rot = self.batch.world_from_cam_rotation.copy()
+        self._cen = self.batch.centre_enu.copy()
+        self._pts = np.where(self._used[:, None], self.batch.points_enu, np.nan)
+        values = initial_values(self.batch.adjusted_block(), fg)
+        graph = gtsam.NonlinearFactorGraph()
+        self._add_projections(graph, fg.obs_rows)
+        for i in fg.gps_rows.tolist():
+            plain = gps_factor(pose_key(i), block.gps_enu[i], float(block.gps_sigma_h_m[i]),
+                               float(block.gps_sigma_v_m[i]), block.lever_arm_cam)  # fmt: skip
+            graph.add(_newton_unary(plain, values, lo.gps, lo.threshold))
+        n0 = graph.size()
+        for j in fg.gcp_rows.tolist():
+            plain = gcp_prior_factor(point_key(j), block.control_enu[j],
+                                     float(block.control_sigma_h_m[j]), float(block.control_sigma_v_m[j]))  # fmt: skip
+            graph.add(_newton_unary(plain, values, lo.gcp, lo.threshold))
+        #: factor slots that add_gcps re-expands: GCP priors (point j -> slot) and the image
+        #: observations of points that entered with add_gcps (j -> slots)
+        self._prior_slot: dict[int, int] = {j: n0 + q for q, j in enumerate(fg.gcp_rows.tolist())}
+        self._obs_slots: dict[int, list[int]] = {}
+        params = gtsam.ISAM2Params()
+        params.enableRelinearization = relinearize_threshold is not None
+        if relinearize_threshold is not None:
+            params.setRelinearizeThreshold(_threshold_map(relinearize_threshold))
+        params.relinearizeSkip = relinearize_skip
+        opt = gtsam.ISAM2GaussNewtonParams()
+        opt.setWildfireThreshold(wildfire_threshold)
+        params.setOptimizationParams(opt)
+        params.findUnusedFactorSlots = True
+        self._isam = gtsam.ISAM2(params)
+        groups = gtsam.KeyGroupMap()  # every point before every pose: points stay leaves
+        for j in np.flatnonzero(self._used).tolist():
+            groups.insert2(point_key(j), 0)
+        self._isam.update(graph, values, [], groups)
+        self.extra_updates = extra_updates
+        self.tol_sigma = tol_sigma
+        self._prior_at: dict[int, F64] = {j: self._pts[j].copy() for j in self._prior_slot}
+        self._obs_at: dict[int, F64] = {}
+        self._obs_of: dict[int, NDArray[np.int64]] = {}
         self.history: list[UpdateReport] = []
 
+    # ------------------------------------------------------------------ models
+    def _whitened_obs(self, ks: NDArray[np.int64]) -> F64:
+        """Whitened residuals (predicted − measured) ``(K, 2)`` of observations ``ks`` at the
+        current estimate."""
+        from blockgraph.factors.frame import project_with_intrinsics
+
+        b = self.block
+        i, j = b.obs_image[ks], b.obs_point[ks]
+        uv = np.empty((len(ks), 2))
+        cam_of = b.camera_index[i]
+        for c, cam in enumerate(b.cameras):
+            sel = np.flatnonzero(cam_of == c)
+            if sel.size:
+                uv[sel], _ = project_with_intrinsics(
+                    self._rot[i[sel]], self._cen[i[sel]], self._pts[j[sel]], cam
+                )
+        return (uv - b.obs_uv_px[ks]) / b.obs_sigma_px[ks][:, None]
+
+    def _add_projections(self, graph: Any, ks: NDArray[np.int64]) -> F64:
+        """Append the second-order models of observations ``ks`` at the current estimate;
+        returns their whitened residuals there."""
+        from blockgraph.factors.frame import projection_factor_maker
+        from blockgraph.graphs.frame_block import point_key, pose_key
+
+        b = self.block
+        r = self._whitened_obs(ks)
+        if not len(ks):
+            return r
+        sig = b.obs_sigma_px[ks]
+        info, shift = _newton_projection(r, sig, self.losses.image, self.losses.threshold)
+        uv = b.obs_uv_px[ks] + shift
+        makers = [projection_factor_maker(cal) for cal in self._cals]
+        cam_of = b.camera_index[b.obs_image[ks]].tolist()
+        gauss = gtsam.noiseModel.Gaussian.Information
+        for q, (i, j) in enumerate(
+            zip(b.obs_image[ks].tolist(), b.obs_point[ks].tolist(), strict=True)
+        ):
+            graph.add(makers[cam_of[q]](uv[q], gauss(info[q]), pose_key(i), point_key(j)))
+        return r
+
+    def _prior(self, j: int) -> Any:
+        from blockgraph.factors.frame import gcp_prior_factor
+        from blockgraph.graphs.frame_block import point_key
+
+        b = self.block
+        plain = gcp_prior_factor(point_key(j), b.control_enu[j], float(b.control_sigma_h_m[j]), float(b.control_sigma_v_m[j]))  # fmt: skip
+        v = gtsam.Values()
+        v.insert(point_key(j), self._pts[j])
+        return _newton_unary(plain, v, self.losses.gcp, self.losses.threshold, clamp=True)
+
+    def _refresh_state(self, images: Sequence[int], points: Sequence[int]) -> None:
+        """Current estimate of ``images`` and ``points`` (iSAM2's delta at its linearisation point)."""
+        from blockgraph.graphs.frame_block import point_key, pose_key
+
+        lin, delta = self._isam.getLinearizationPoint(), self._isam.getDelta()
+        for i in images:
+            k = pose_key(i)
+            p = lin.atPose3(k).retract(delta.at(k))
+            self._rot[i] = p.rotation().matrix()
+            self._cen[i] = p.translation()
+        for j in points:
+            k = point_key(j)
+            self._pts[j] = lin.atPoint3(k) + delta.at(k)
+
+    def _prior_change(self, j: int) -> float:
+        """Whitened move of GCP ``j`` since its prior's model was expanded."""
+        b = self.block
+        d = self._pts[j] - self._prior_at[j]
+        h2 = (d[0] ** 2 + d[1] ** 2) / b.control_sigma_h_m[j] ** 2
+        return float(np.sqrt(h2 + d[2] ** 2 / b.control_sigma_v_m[j] ** 2))
+
+    # ------------------------------------------------------------------ update
     def add_gcps(self, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike, sigma_v_m: ArrayLike) -> UpdateReport:  # fmt: skip
         """Make block points ``point_index`` GCPs (surveyed ENU, sigmas); a check point's image
-        observations join the graph with it."""
-        from blockgraph.factors.frame import gcp_prior_factor, projection_factor, robust_noise
-        from blockgraph.graphs.frame_block import PointRole, point_key, pose_key
+        observations join the graph with it (its variable starts at its rays' intersection, so
+        that a blundered survey is rejected by the robust loss as in batch)."""
+        from blockgraph.graphs.frame_block import PointRole, point_key, triangulate_points
 
         t0 = time.perf_counter()
         b = self.block
@@ -79,59 +287,97 @@ class FrameSession:
         xyz = np.asarray(control_enu, dtype=float).reshape(-1, 3)
         sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(pj),))
         sv = np.broadcast_to(np.asarray(sigma_v_m, dtype=float), (len(pj),))
-        graph = gtsam.NonlinearFactorGraph()
-        values = gtsam.Values()
-        lo = self.losses
-        for q, j in enumerate(pj):
-            graph.add(
-                gcp_prior_factor(
-                    point_key(j), xyz[q], float(sh[q]), float(sv[q]), lo.gcp, lo.threshold
-                )
-            )
-            if not self._used[j]:
-                values.insert(point_key(j), xyz[q])
-                self._used[j] = True
-                for k in np.flatnonzero(b.obs_point == j).tolist():
-                    i = int(b.obs_image[k])
-                    noise = robust_noise(
-                        gtsam.noiseModel.Isotropic.Sigma(2, float(b.obs_sigma_px[k])),
-                        lo.image,
-                        lo.threshold,
-                    )
-                    graph.add(projection_factor(b.obs_uv_px[k], noise, pose_key(i), point_key(j), self._cals[int(b.camera_index[i])]))  # fmt: skip
         roles = list(b.point_roles)
         ctrl = b.control_enu.copy()
         csh, csv = b.control_sigma_h_m.copy(), b.control_sigma_v_m.copy()
         for q, j in enumerate(pj):
             roles[j] = PointRole.GCP
             ctrl[j], csh[j], csv[j] = xyz[q], sh[q], sv[q]
-        self.block = replace(
-            b,
-            point_roles=tuple(roles),
-            control_enu=ctrl,
-            control_sigma_h_m=csh,
-            control_sigma_v_m=csv,
-        )
+        self.block = b = replace(b, point_roles=tuple(roles), control_enu=ctrl,
+                                 control_sigma_h_m=csh, control_sigma_v_m=csv)  # fmt: skip
+        new = [j for j in pj if not self._used[j]]
+        values = gtsam.Values()
+        if new:
+            mask = np.isin(b.obs_point, new)
+            start, _ = triangulate_points(b, self._rot, self._cen, None, mask)
+            for j in new:
+                x0 = start[j] if np.isfinite(start[j]).all() else ctrl[j]
+                self._pts[j] = x0
+                values.insert(point_key(j), x0)
+                self._used[j] = True
+                self._obs_of[j] = np.flatnonzero(b.obs_point == j)
+        priors, obs = list(pj), list(new)
+        # a GCP again (a new survey): its prior is replaced
+        remove = [self._prior_slot.pop(j) for j in pj if j in self._prior_slot]
+        n_up, converged, step = 0, False, 0.0
         t1 = time.perf_counter()
-        self._isam.update(graph, values)
-        for _ in range(self.extra_updates):
-            self._isam.update()
+        images = sorted({int(i) for ks in self._obs_of.values() for i in b.obs_image[ks]})
+        while True:
+            graph = gtsam.NonlinearFactorGraph()
+            order: list[tuple[str, int]] = []
+            for j in priors:
+                graph.add(self._prior(j))
+                self._prior_at[j] = self._pts[j].copy()
+                order.append(("prior", j))
+            for j in obs:
+                remove += self._obs_slots.pop(j, [])
+                self._obs_at[j] = self._add_projections(graph, self._obs_of[j])
+                order += [("obs", j)] * len(self._obs_of[j])
+            res = self._isam.update(graph, values, remove)
+            self._record(res, order)
+            n_up += 1
+            values = gtsam.Values()
+            gcps = list(self._prior_slot)
+            before = self._pts[gcps].copy()
+            self._refresh_state(images, gcps)
+            step = float(np.max(np.linalg.norm(self._pts[gcps] - before, axis=1)))
+            # re-expand the models whose residual moved enough for the model error to matter
+            priors = [j for j in gcps if self._prior_change(j) > self.tol_sigma]
+            obs = [j for j, ks in self._obs_of.items()
+                   if np.max(np.abs(self._whitened_obs(ks) - self._obs_at[j])) > self.tol_sigma]  # fmt: skip
+            if not priors and not obs:
+                converged = True
+                break
+            if n_up > self.extra_updates:
+                break
+            remove = [self._prior_slot.pop(j) for j in priors]
         self.estimate = self._isam.calculateBestEstimate()
         t_isam = time.perf_counter() - t1
-        rep = UpdateReport("add_gcps", 1 + self.extra_updates, len(pj), 0, True, float("nan"), float("nan"),
+        self._set_state(self.estimate)
+        rep = UpdateReport("add_gcps", n_up, len(pj), 0, converged, float("nan"), step,
                            time.perf_counter() - t0, t_isam)  # fmt: skip
         self.history.append(rep)
         return rep
 
+    def _record(self, res: Any, order: Sequence[tuple[str, int]]) -> None:
+        idx = list(res.getNewFactorsIndices())
+        for (kind, j), f in zip(order, idx, strict=True):
+            if kind == "prior":
+                self._prior_slot[j] = int(f)
+            else:
+                self._obs_slots.setdefault(j, []).append(int(f))
+
+    def _set_state(self, est: Any) -> None:
+        poses = np.asarray(gtsam.utilities.extractPose3(est), dtype=float)
+        self._rot = poses[:, :9].reshape(-1, 3, 3)
+        self._cen = poses[:, 9:].copy()
+        self._pts = np.full((self.block.n_points, 3), np.nan)
+        self._pts[self._used] = np.asarray(gtsam.utilities.extractPoint3(est), dtype=float)
+
     def poses_points(self) -> tuple[F64, F64, F64]:
         """Current ``world_from_cam_rotation (I, 3, 3)``, ``centre_enu (I, 3)``, ``points_enu (J, 3)`` (NaN unused)."""
-        from blockgraph.graphs.frame_block import point_key, pose_key
-
         est = getattr(self, "estimate", None) or self._isam.calculateBestEstimate()
-        n_i, n_j = self.block.n_images, self.block.n_points
-        rot = np.array([est.atPose3(pose_key(i)).rotation().matrix() for i in range(n_i)])
-        cen = np.array([est.atPose3(pose_key(i)).translation() for i in range(n_i)])
-        pts = np.full((n_j, 3), np.nan)
-        for j in np.flatnonzero(self._used).tolist():
-            pts[j] = est.atPoint3(point_key(j))
-        return rot, cen, pts
+        self._set_state(est)
+        return self._rot.copy(), self._cen.copy(), self._pts.copy()
+
+    def gcp_outliers(self) -> B:
+        """``(J,)`` GCP priors flagged at the current estimate, as
+        :func:`~blockgraph.solvers.frame_adjust.adjust_frame_block` flags them (whitened norm
+        of surveyed − adjusted over ``options.flag_threshold(3)``); False for non-GCPs."""
+        _, _, pts = self.poses_points()
+        b = self.block
+        d = b.control_enu - pts
+        with np.errstate(invalid="ignore"):
+            h2 = (d[:, 0] ** 2 + d[:, 1] ** 2) / b.control_sigma_h_m**2
+            norm = np.sqrt(h2 + d[:, 2] ** 2 / b.control_sigma_v_m**2)
+        return np.asarray(b.gcp_mask & self._used & ~(norm <= self.options.flag_threshold(3)))

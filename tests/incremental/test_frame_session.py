@@ -1,16 +1,27 @@
-"""FrameSession (iSAM2 on the UAV built-ins) == batch re-solve after new GCPs (small UAV block)."""
+"""FrameSession (iSAM2 on the UAV built-ins) == batch re-solve after new GCPs (small UAV block).
+
+The reference is the grown block's final robust loss minimised to tight convergence, warm-started
+from the batch re-solve (the batch LM itself stops at a relative cost change of 1e-7, i.e. at
+0.1-0.8 mm from that optimum here), so the comparison measures the update's error."""
 
 from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
 
+import gtsam
 import numpy as np
 import pytest
 
+from blockgraph.graphs.frame_block import build_frame_graph, initial_values, points_first_ordering
 from blockgraph.graphs.observations import PointRole
 from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-from blockgraph.solvers.frame_adjust import adjust_frame_block
+from blockgraph.solvers.frame_adjust import (
+    FrameAdjustOptions,
+    _unpack,
+    adjust_frame_block,
+    stage_losses,
+)
 from blockgraph.solvers.incremental import FrameSession
 
 ADAPTER = Path(__file__).resolve().parents[1] / "uav" / "sim_adapter.py"
@@ -27,15 +38,48 @@ def uav_block():
     return mod.frame_block_from_simulation(sim, seed=3)[0]
 
 
-def test_frame_session_gcps_match_batch(uav_block) -> None:
+def _tight(block):
+    """Batch re-solve, then its final loss minimised from there to relative cost change 1e-14."""
+    res = adjust_frame_block(block)
+    fg = build_frame_graph(block, stage_losses(FrameAdjustOptions())[-1])
+    p = gtsam.LevenbergMarquardtParams()
+    p.setMaxIterations(100)
+    p.setRelativeErrorTol(1e-14)
+    p.setAbsoluteErrorTol(0.0)
+    p.setOrdering(points_first_ordering(block, fg))
+    v = gtsam.LevenbergMarquardtOptimizer(
+        fg.graph, initial_values(res.adjusted_block(), fg), p
+    ).optimize()
+    rot, cen, pts, _ = _unpack(block, fg, v)
+    return res, cen, pts
+
+
+def test_frame_session_gcps_match_tight_batch(uav_block) -> None:
     checks = [j for j, r in enumerate(uav_block.point_roles) if r is PointRole.CHECK][:3]
     ses = FrameSession(uav_block)
-    ses.add_gcps(checks, uav_block.control_enu[checks], 0.02, 0.05)
+    rep = ses.add_gcps(checks, uav_block.control_enu[checks], 0.02, 0.05)
+    assert rep.converged
     rot, cen, pts = ses.poses_points()
-    ref = adjust_frame_block(ses.block)
-    used = np.isfinite(ref.points_enu).all(axis=1)
+    res, cen_ref, pts_ref = _tight(ses.block)
+    used = np.isfinite(pts_ref).all(axis=1)
     assert np.isfinite(pts[used]).all()
-    # measured 5.6 mm here (0.4-1.1 mm on the 208-image benchmark block); the batch LM stops at
-    # a relative cost change of 1e-7 itself
-    assert np.max(np.linalg.norm(pts[used] - ref.points_enu[used], axis=1)) < 1e-2
-    assert np.max(np.linalg.norm(cen - ref.centre_enu, axis=1)) < 1e-2
+    # the block moves by cm (GPS at 1 m / 2 m sigma): measured 0.0x mm from the tight optimum
+    assert np.max(np.linalg.norm(pts[used] - pts_ref[used], axis=1)) < 1e-3
+    assert np.max(np.linalg.norm(cen - cen_ref, axis=1)) < 1e-3
+    assert np.max(np.linalg.norm(cen - res.centre_enu, axis=1)) < 2e-3  # the batch re-solve itself
+    moved = np.max(np.linalg.norm(cen - ses.batch.centre_enu, axis=1))
+    assert moved > 5e-3  # the test is not trivial: the new GCPs move the block
+
+
+def test_frame_session_blunder_gcp_flagged_like_batch(uav_block) -> None:
+    j = [k for k, r in enumerate(uav_block.point_roles) if r is PointRole.CHECK][0]
+    xyz = uav_block.control_enu[[j]].copy()
+    xyz[0, 0] += 30.0
+    ses = FrameSession(uav_block)
+    ses.add_gcps([j], xyz, 0.02, 0.05)
+    flags = ses.gcp_outliers()
+    res, _, pts_ref = _tight(ses.block)
+    assert res.gcp_outlier[j] and flags[j]
+    assert np.array_equal(flags, res.gcp_outlier)
+    _, _, pts = ses.poses_points()
+    assert np.linalg.norm(pts[j] - pts_ref[j]) < 1e-3  # the point stays on its rays
