@@ -13,10 +13,19 @@ adjusted model) and the mean sigma of the shift parameters (px):
 * no UAV: the satellite block with its own GCPs only;
 * UAV points exported as fixed GCPs: UAV-only solve, its points as satellite priors of 1 mm;
 * marginal priors: the same with the UAV's marginal sigmas (the two-step shortcut);
-* joint: ONE linear system per Gauss–Newton iteration (:func:`blockgraph.graphs.joint_block.solve_joint`).
+* joint: ONE linear system per Gauss–Newton iteration (:func:`blockgraph.graphs.joint_block.solve_joint`),
+  L2 (as the other cases) and robust (its default: L2 → Huber → Tukey on both parts).
 
-All satellite solves are L2 with a weak 5 px prior on every bias parameter (the block without the
-UAV is otherwise not determined for an affine bias with few GCPs).
+All satellite solves of that table are L2 with a weak 5 px prior on every bias parameter (the
+block without the UAV is otherwise not determined for an affine bias with few GCPs).
+
+Blunders (second table per grade, ``--blunder-sat-gcps`` satellite GCPs, default 4: with 2 a bad
+satellite GCP is not identifiable, the affine bias absorbs it): :func:`inject_blunders` puts
+20–50 px (random direction) on 3 % of the satellite observations of points without a satellite
+GCP prior, a 10 m GPS jump (6 m east, 8 m up) on one UAV image, 1 m (horizontal) on one UAV GCP
+(RTK grade; the consumer grade has none) and 30 m (horizontal) on the best-observed satellite
+GCP. Joint L2 vs robust, clean vs blundered: satellite check RMSE and outlier flags (found /
+injected, and other flags). L2 flags use the same rule as Tukey's (whitened norm > 4.685).
 
 Run: ``python benchmarks/joint_block.py``; writes ``benchmarks/results/joint_block.{json,md}``.
 """
@@ -24,6 +33,7 @@ Run: ``python benchmarks/joint_block.py``; writes ``benchmarks/results/joint_blo
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -37,10 +47,15 @@ import numpy as np
 from blockgraph.factors.bias_prior import BiasPrior
 from blockgraph.factors.frame import intrinsics_vector, project_points
 from blockgraph.factors.ground_prior import GroundPrior
-from blockgraph.factors.robust import RobustSchedule
+from blockgraph.factors.robust import TUKEY_C, RobustLoss, RobustSchedule, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcReprojection
 from blockgraph.graphs.frame_block import FrameBlock
-from blockgraph.graphs.joint_block import JointBlock, marginal_point_priors, solve_joint
+from blockgraph.graphs.joint_block import (
+    JointBlock,
+    JointResult,
+    marginal_point_priors,
+    solve_joint,
+)
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
 from blockgraph.graphs.satellite_block import SatelliteBlock
 from blockgraph.sensors.frame import FrameIntrinsics
@@ -179,6 +194,102 @@ def check_rmse(d: dict[str, Any], theta: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
 
 
+def inject_blunders(d: dict[str, Any], seed: int = 11, tie_fraction: float = 0.03, tie_px: tuple[float, float] = (20.0, 50.0),
+                    gps_jump_m: tuple[float, float, float] = (6.0, 0.0, 8.0), uav_gcp_m: float = 1.0,
+                    sat_gcp_m: float = 30.0) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
+    """A copy of scenario ``d`` with blunders, and where they are (see the module docstring).
+
+    Returns ``(d', truth)``; ``truth``: ``rpc_rows`` (satellite observation rows), ``gps`` (UAV
+    image), ``uav_gcp`` (UAV point; empty without UAV GCPs), ``sat_gcp`` (satellite GCP prior
+    row: the one whose point has the most satellite rays).
+    """
+    rng = np.random.default_rng(seed)
+    prob, uav = d["problem"], d["uav"]
+    o = prob.observations
+    ctrl = np.zeros(prob.n_points, dtype=bool)
+    if prob.gcp is not None:
+        ctrl[prob.gcp.point_index] = True
+    cand = np.flatnonzero(~ctrl[o.point_index])
+    rows = np.sort(rng.choice(cand, size=max(1, round(tie_fraction * o.size)), replace=False))
+    ang = rng.uniform(0.0, 2.0 * np.pi, rows.size)
+    uv = o.uv_px.copy()
+    uv[rows] += rng.uniform(*tie_px, rows.size)[:, None] * np.column_stack(
+        [np.cos(ang), np.sin(ang)]
+    )
+    prob = prob.replace(observations=dataclasses.replace(o, uv_px=uv))
+    truth: dict[str, np.ndarray] = {"rpc_rows": rows, "sat_gcp": np.zeros(0, np.int64)}
+    g = prob.gcp
+    if sat_gcp_m and g is not None and g.size:
+        rays = np.bincount(o.point_index, minlength=prob.n_points)[g.point_index]
+        q = int(np.argmax(rays))
+        xyz = g.points_enu.copy()
+        xyz[q, :2] += sat_gcp_m / np.sqrt(2.0)
+        prob = prob.replace(gcp=GroundPrior(g.point_index, xyz, g.sigma_xy_m, g.sigma_h_m))
+        truth["sat_gcp"] = np.array([q])
+    i = uav.n_images // 2
+    gps = uav.gps_enu.copy()
+    gps[i] += np.asarray(gps_jump_m, dtype=float)
+    truth["gps"] = np.array([i])
+    control = uav.control_enu.copy()
+    truth["uav_gcp"] = np.zeros(0, np.int64)
+    if uav_gcp_m and uav.gcp_mask.any():
+        j = int(np.flatnonzero(uav.gcp_mask)[0])
+        control[j, :2] += uav_gcp_m / np.sqrt(2.0)
+        truth["uav_gcp"] = np.array([j])
+    uav = dataclasses.replace(uav, gps_enu=gps, control_enu=control)
+    return dict(d, problem=prob, uav=uav), truth
+
+
+def flag_summary(jr: JointResult, truth: dict[str, np.ndarray], point_index: np.ndarray | None = None) -> dict[str, Any]:  # fmt: skip
+    """Per family: injected blunders found, injected, and other (false) flags; with the satellite
+    observations' ``point_index``, also how many of the other RPC flags are on a point that has
+    a blundered observation (its other rays: with 2–3 rays the blunder is not attributable)."""
+    out: dict[str, Any] = {}
+    for name, flags, key in (("rpc", jr.rpc_outliers, "rpc_rows"), ("gps", jr.gps_outliers, "gps"),
+                             ("uav_gcp", jr.uav_gcp_outliers, "uav_gcp"), ("sat_gcp", jr.sat_gcp_outliers, "sat_gcp"),
+                             ("uav_obs", jr.uav_obs_outliers, None)):  # fmt: skip
+        bad = truth.get(key, np.zeros(0, np.int64)) if key else np.zeros(0, np.int64)
+        hit = int(np.count_nonzero(flags[bad])) if bad.size else 0
+        out[name] = {
+            "found": hit,
+            "injected": int(bad.size),
+            "other": int(np.count_nonzero(flags)) - hit,
+        }
+    if point_index is not None:
+        bad = truth.get("rpc_rows", np.zeros(0, np.int64))
+        other = np.flatnonzero(jr.rpc_outliers)
+        other = other[~np.isin(other, bad)]
+        out["rpc"]["other_on_blundered_points"] = int(
+            np.count_nonzero(np.isin(point_index[other], point_index[bad]))
+        )
+    return out
+
+
+def run_blunders(seed: int, n_patch: int, n_sat_gcps: int, grade: str) -> dict[str, Any]:
+    """Joint L2 vs robust on the clean and the blundered scenario (see the module docstring)."""
+    d = build(seed, n_patch, n_sat_gcps, *GRADES[grade])
+    db, truth = inject_blunders(d)
+    l2 = RobustSchedule((RobustStage(RobustLoss.L2),), outlier_threshold=TUKEY_C)
+    rows = []
+    for data, label in ((d, "clean"), (db, "blundered")):
+        for rob, rname in ((l2, "L2"), (None, "robust")):
+            t = time.perf_counter()
+            jr = solve_joint(JointBlock(data["problem"], data["uav"]), robust=rob)
+            t = time.perf_counter() - t
+            fl = flag_summary(
+                jr, truth if label == "blundered" else {}, data["problem"].observations.point_index
+            )
+            rows.append({"data": label, "solve": rname, "check_rmse_px": check_rmse(data, jr.theta), "flags": fl,
+                         "iterations": jr.iterations, "converged": jr.converged, "time_s": t,
+                         "mean_shift_sigma_px": float(np.mean(np.sqrt(np.diag(jr.bias_covariance))))})  # fmt: skip
+            print(f"{grade:8s} {label:9s} {rname:6s} check RMSE {rows[-1]['check_rmse_px']:.3f} px, {jr.iterations} it, {t:.2f} s, flags {fl}", flush=True)  # fmt: skip
+    return {
+        "satellite_gcps": n_sat_gcps,
+        "injected": {k: int(v.size) for k, v in truth.items()},
+        "rows": rows,
+    }
+
+
 def _with_priors(prob: Any, extra: GroundPrior) -> Any:
     g = prob.gcp
     if g is None or not g.size:
@@ -189,7 +300,7 @@ def _with_priors(prob: Any, extra: GroundPrior) -> Any:
                                         np.concatenate([g.sigma_h_m, extra.sigma_h_m])))  # fmt: skip
 
 
-def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk") -> dict[str, Any]:
+def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk", blunder_sat_gcps: int | None = 4) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
     d = build(seed, n_patch, n_sat_gcps, *GRADES[grade])
     prob, uav, jp = d["problem"], d["uav"], d["patch"]
@@ -221,14 +332,21 @@ def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk") -> dict[st
         add(case, np.concatenate(r.thetas), r.bias_covariance, time.perf_counter() - t)
     t = time.perf_counter()
     jb = JointBlock(prob, uav)
-    jr = solve_joint(jb)
+    jr = solve_joint(jb, robust=RobustSchedule.none())
     add("joint graph (one linear system)", jr.theta, jr.bias_covariance, time.perf_counter() - t)
+    t = time.perf_counter()
+    jrr = solve_joint(jb)
+    add("joint graph, robust (L2 → Huber → Tukey)", jrr.theta, jrr.bias_covariance, time.perf_counter() - t)  # fmt: skip
     seen = jb.shared_points
     true = {int(j): d["true_patch_enu"][q] for q, j in enumerate(jp)}
     err = np.linalg.norm(jr.points_enu[seen] - np.array([true[int(j)] for j in seen]), axis=1)
     return {
         "benchmark": "joint_block",
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "note": "2 cores shared with other jobs",
+        },
         "scenario": {
             "satellite_images": len(d["sim"].scenes),
             "satellite_gcps": n_sat_gcps,
@@ -247,7 +365,12 @@ def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk") -> dict[st
             "converged": jr.converged,
             "shared_points": int(seen.size),
             "patch_point_rmse_vs_truth_m": float(np.sqrt(np.mean(err**2))),
+            "robust_iterations": jrr.iterations,
+            "robust_flags": jrr.n_outliers,
         },  # fmt: skip
+        "blunders": None
+        if blunder_sat_gcps is None
+        else run_blunders(seed, n_patch, blunder_sat_gcps, grade),
         "total_s": time.perf_counter() - t0,
     }
 
@@ -262,7 +385,29 @@ def markdown(res: dict[str, Any]) -> str:
     j = res["joint"]
     lines.append("")
     lines.append(f"joint: {j['iterations']} Gauss-Newton iterations, converged {j['converged']}; "
-                 f"{j['shared_points']} UAV-observed shared points vs truth {j['patch_point_rmse_vs_truth_m']:.3f} m RMS")  # fmt: skip
+                 f"{j['shared_points']} UAV-observed shared points vs truth {j['patch_point_rmse_vs_truth_m']:.3f} m RMS; "
+                 f"robust: {j['robust_iterations']} iterations over 3 stages, flags {j['robust_flags']}")  # fmt: skip
+    b = res.get("blunders")
+    if b:
+        inj = b["injected"]
+        lines += ["", f"Blunders ({b['satellite_gcps']} satellite GCPs; injected: {inj['rpc_rows']} satellite observations at 20–50 px, "
+                  f"{inj['gps']} GPS jump of 10 m, {inj['uav_gcp']} UAV GCP off by 1 m, {inj['sat_gcp']} satellite GCP off by 30 m). "
+                  "Flags: found / injected (+ other flags); L2 flagged by the same norm rule (> 4.685)",
+                  "", "| data | joint solve | satellite check RMSE (px) | satellite obs | GPS | UAV GCP | satellite GCP | UAV obs flagged | iterations | time (s) |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for r in b["rows"]:
+            f = r["flags"]
+
+            def c(name: str, f: dict[str, Any] = f) -> str:
+                extra = (
+                    f"; {f[name]['other_on_blundered_points']} on blundered points"
+                    if f[name].get("other_on_blundered_points")
+                    else ""
+                )
+                return f"{f[name]['found']} / {f[name]['injected']} (+{f[name]['other']}{extra})"
+
+            lines.append(f"| {r['data']} | {r['solve']} | {r['check_rmse_px']:.3f} | {c('rpc')} | {c('gps')} | {c('uav_gcp')} | {c('sat_gcp')} | "
+                         f"{f['uav_obs']['other']} | {r['iterations']} | {r['time_s']:.2f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -271,8 +416,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--patch-points", type=int, default=120)
     ap.add_argument("--sat-gcps", type=int, default=2)
+    ap.add_argument("--blunder-sat-gcps", type=int, default=4, help="satellite GCPs of the blunder table (0: skip it)")  # fmt: skip
     a = ap.parse_args(argv)
-    res = {grade: run(a.seed, a.patch_points, a.sat_gcps, grade) for grade in GRADES}
+    res = {grade: run(a.seed, a.patch_points, a.sat_gcps, grade, a.blunder_sat_gcps or None) for grade in GRADES}  # fmt: skip
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "joint_block.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     md = "\n".join(markdown(r) for r in res.values())

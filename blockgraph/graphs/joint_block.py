@@ -7,13 +7,34 @@ the satellite problem's point ``j`` (UAV-only points may follow, ``j >= J``). Bo
 ground point as ``gtsam.symbol('p', j)`` (:func:`blockgraph.graphs.keys.point_key` and
 :func:`blockgraph.graphs.frame_block.point_key` agree), so a point seen by both is ONE variable.
 
-:func:`solve_joint` is Gauss–Newton on the joint graph: at every iteration the UAV factors (GTSAM
-C++ built-ins: projection, GPS and GCP priors) are linearised by GTSAM
-(``NonlinearFactorGraph.linearize``), the RPC factors in vectorised numpy (no Python callback
-inside GTSAM), both go into ONE ``gtsam.GaussianFactorGraph`` over poses, points and bias keys,
-which GTSAM eliminates. Posterior covariances come from ``gtsam.Marginals`` on the final
-linearisation (``LinearContainerFactor``\\ s), so the UAV's point uncertainties propagate into
-the satellite biases exactly.
+:func:`solve_joint` is damped Gauss–Newton (Levenberg–Marquardt) on the joint graph: at every
+iteration the UAV factors (GTSAM C++ built-ins: projection, GPS and GCP priors) are linearised by
+GTSAM (``NonlinearFactorGraph.linearize``), the RPC factors in vectorised numpy (no Python
+callback inside GTSAM), both go into ONE ``gtsam.GaussianFactorGraph`` over poses, points and
+bias keys, which GTSAM eliminates. Posterior covariances come from ``gtsam.Marginals`` on the
+final linearisation (``LinearContainerFactor``\\ s), so the UAV's point uncertainties propagate
+into the satellite biases exactly.
+
+Robust estimation: the same graduated :class:`~blockgraph.factors.robust.RobustSchedule` as the
+separate engines (default L2 → Huber 1.345 → Tukey 4.685, each stage starting from the previous
+optimum) applies to both parts at once, as each engine does it alone:
+
+* RPC observations (and the satellite GCP priors): IRLS weights ``rho'(s)/s`` of the whitened
+  norm recomputed at every linearisation (:meth:`blockgraph.solvers.adjust.RpcObjective.weights_and_cost`,
+  floored at 1e-6 in the linear system as :mod:`blockgraph.solvers.adjust` does), rows scaled by
+  ``sqrt(w)`` in the Jacobian factors;
+* UAV projections, GPS and GCP priors: GTSAM robust noise models of the stage's loss
+  (:func:`blockgraph.graphs.frame_block.build_frame_graph` with that stage's
+  :class:`~blockgraph.graphs.frame_block.GraphLosses`), which GTSAM reweights when it linearises.
+
+The cost ``Σ rho`` of both parts (GTSAM's robust ``error`` and the numpy ``Σ rho`` are the same
+function) drives the step control: Marquardt damping ``λ·diag(JᵀJ)`` added to the Gaussian graph
+as prior factors on every variable, a step accepted only when that cost decreases (gain ratio
+``> 0``, Nielsen's λ update, as :mod:`blockgraph.solvers.lm`), so no stage can diverge. Outliers
+are flagged after the final stage, with the schedule's rule
+(:meth:`~blockgraph.factors.robust.RobustSchedule.outliers`) on the whitened norm of every
+residual: RPC observations and satellite GCP priors (2-D / 3-D), UAV observations, GPS and GCP
+priors alike.
 
 :func:`marginal_point_priors` is the two-step shortcut the joint solve is compared with: solve
 the UAV block alone and hand its points to the satellite problem as ground priors with the UAV's
@@ -22,26 +43,56 @@ marginal sigmas (diagonal: horizontal = the larger of E/N, vertical = U).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import InvalidInputError
+from blockgraph.errors import ConvergenceError, InvalidInputError
 from blockgraph.factors.ground_prior import GroundPrior
-from blockgraph.graphs.frame_block import FrameBlock, build_frame_graph, initial_values, pose_key
+from blockgraph.factors.linearized import LinearizedFamily
+from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
+from blockgraph.graphs.frame_block import (
+    FrameBlock,
+    FrameGraph,
+    GraphLosses,
+    build_frame_graph,
+    initial_values,
+    pose_key,
+)
 from blockgraph.graphs.keys import bias_key, point_key
 from blockgraph.graphs.linear import jacobian_factor_graph
 from blockgraph.graphs.problem import RpcBlockProblem
+from blockgraph.solvers.adjust import BlockState, RpcObjective
+from blockgraph.solvers.lm import Termination
+from blockgraph.solvers.result import StageReport
 
 logger = logging.getLogger(__name__)
 
 F64 = NDArray[np.float64]
+B = NDArray[np.bool_]
 
-__all__ = ["JointBlock", "JointResult", "solve_joint", "solve_uav", "marginal_point_priors"]
+__all__ = [
+    "JointBlock",
+    "JointResult",
+    "solve_joint",
+    "solve_uav",
+    "marginal_point_priors",
+    "robust_schedule",
+]
+
+#: Smallest IRLS weight of an RPC row in the linear system (as blockgraph.solvers.adjust).
+_WEIGHT_FLOOR = 1e-6
+#: Marquardt damping: initial λ, largest λ, clamp of diag(JᵀJ) (as blockgraph.solvers.lm / GTSAM).
+_LAMBDA0 = 1e-8
+_LAMBDA_MAX = 1e12
+_MIN_DIAG, _MAX_DIAG = 1e-6, 1e32
+_ROUNDOFF = 1e-12
 
 
 @dataclass(frozen=True)
@@ -74,9 +125,31 @@ class JointBlock:
         return np.flatnonzero(seen[: self.satellite.n_points])
 
 
+def _empty_f() -> F64:
+    return np.zeros(0)
+
+
+def _empty_b() -> B:
+    return np.zeros(0, dtype=bool)
+
+
 @dataclass(frozen=True)
 class JointResult:
-    """Biases ``theta (nb,)``, points ``(J_all, 3)``, UAV poses, bias covariance, iterations."""
+    """Biases ``theta (nb,)``, points ``(J_all, 3)``, UAV poses, bias covariance, iterations.
+
+    ``iterations`` counts linearisations over all stages; ``converged`` is the final stage's.
+    Diagnostics after the final stage (whitened norms ``s``, final IRLS weights, outlier flags by
+    the schedule's rule), each in its input's order:
+
+    * ``rpc_norms / rpc_weights / rpc_outliers (K,)``: the satellite problem's observations;
+    * ``sat_gcp_norms / sat_gcp_outliers (Q,)``: its GCP priors (``satellite.gcp`` rows);
+    * ``uav_obs_norms / uav_obs_weights / uav_obs_outliers (K_uav,)``: UAV observations (NaN /
+      0 / False for those not in the graph: check points, undetermined points);
+    * ``gps_norms / gps_outliers (I,)``: GPS priors (NaN / False without GPS);
+    * ``uav_gcp_norms / uav_gcp_outliers (J_all,)``: UAV GCP priors (NaN / False for non-GCPs).
+
+    ``stages``: one report per robust stage; ``schedule``: the schedule that was run.
+    """
 
     theta: F64
     points_enu: F64
@@ -85,100 +158,480 @@ class JointResult:
     bias_covariance: F64
     iterations: int
     converged: bool
+    stages: tuple[StageReport, ...] = ()
+    schedule: RobustSchedule = field(default_factory=RobustSchedule.none)
+    initial_cost: float = float("nan")
+    final_cost: float = float("nan")
+    rpc_norms: F64 = field(default_factory=_empty_f)
+    rpc_weights: F64 = field(default_factory=_empty_f)
+    rpc_outliers: B = field(default_factory=_empty_b)
+    sat_gcp_norms: F64 = field(default_factory=_empty_f)
+    sat_gcp_outliers: B = field(default_factory=_empty_b)
+    uav_obs_norms: F64 = field(default_factory=_empty_f)
+    uav_obs_weights: F64 = field(default_factory=_empty_f)
+    uav_obs_outliers: B = field(default_factory=_empty_b)
+    gps_norms: F64 = field(default_factory=_empty_f)
+    gps_outliers: B = field(default_factory=_empty_b)
+    uav_gcp_norms: F64 = field(default_factory=_empty_f)
+    uav_gcp_outliers: B = field(default_factory=_empty_b)
+
+    @property
+    def n_outliers(self) -> dict[str, int]:
+        """Number of flagged residuals per family."""
+        return {
+            "rpc": int(np.count_nonzero(self.rpc_outliers)),
+            "sat_gcp": int(np.count_nonzero(self.sat_gcp_outliers)),
+            "uav_obs": int(np.count_nonzero(self.uav_obs_outliers)),
+            "gps": int(np.count_nonzero(self.gps_outliers)),
+            "uav_gcp": int(np.count_nonzero(self.uav_gcp_outliers)),
+        }
 
 
-def _satellite_linear(prob: RpcBlockProblem, theta: F64, points: F64) -> gtsam.GaussianFactorGraph:
-    off = np.concatenate([[0], np.cumsum(prob.block_dims)]).astype(int)
-    thetas = [theta[off[g] : off[g + 1]] for g in range(len(prob.block_dims))]
-    return jacobian_factor_graph(prob.families(points[: prob.n_points], thetas))
+def robust_schedule(robust: RobustSchedule | RobustLoss | str | None) -> RobustSchedule:
+    """The schedule for ``robust``: a schedule as is; a loss or its name (``"l2"``, ``"none"``,
+    ``"huber"``, ``"tukey"``) as :meth:`RobustSchedule.from_loss`; None: the default
+    L2 → Huber → Tukey."""
+    if robust is None:
+        return RobustSchedule.tukey()
+    if isinstance(robust, RobustSchedule):
+        return robust
+    if isinstance(robust, RobustLoss):
+        return RobustSchedule.from_loss(robust)
+    if isinstance(robust, str):
+        return RobustSchedule.from_loss(RobustLoss.parse(robust))
+    raise InvalidInputError(
+        f"robust must be a RobustSchedule, a RobustLoss, a loss name or None, got {robust!r}"
+    )
 
 
-def _values(jb: JointBlock, fg, points: F64, theta: F64, rot: F64, centre: F64) -> gtsam.Values:
-    uav = jb.uav
-    v = gtsam.Values()
-    for i in range(uav.n_images):
-        v.insert(pose_key(i), gtsam.Pose3(gtsam.Rot3(rot[i]), centre[i]))
-    used = fg.point_used.copy()
-    used[: jb.satellite.n_points] = True
-    for j in np.flatnonzero(used).tolist():
-        v.insert(point_key(j), points[j])
-    off = np.concatenate([[0], np.cumsum(jb.satellite.block_dims)]).astype(int)
-    for g in range(len(jb.satellite.block_dims)):
-        v.insert(bias_key(g), theta[off[g] : off[g + 1]].copy())
-    return v
+def _graph_losses(stage: RobustStage, robust_gps: bool, robust_gcp: bool) -> GraphLosses:
+    return GraphLosses(
+        image=stage.loss,
+        gps=stage.loss if robust_gps else RobustLoss.L2,
+        gcp=stage.loss if robust_gcp else RobustLoss.L2,
+        threshold=stage.threshold,
+    )
 
 
-def solve_joint(jb: JointBlock, *, max_iterations: int = 20, tol: float = 1e-6) -> JointResult:
-    """Gauss–Newton on the joint graph (L2: the demonstration blocks carry no blunders)."""
-    sat, uav = jb.satellite, jb.uav
-    fg = build_frame_graph(uav)
-    v0 = initial_values(uav, fg)
-    points = uav.points_enu.copy()
-    points[: sat.n_points] = sat.points_enu0
-    for j in np.flatnonzero(fg.point_used).tolist():
-        if j >= sat.n_points:
-            points[j] = v0.atPoint3(point_key(j))
-    theta = np.concatenate(sat.thetas0) if sat.thetas0 else np.zeros(0)
-    rot, centre = uav.world_from_cam_rotation.copy(), uav.centre_enu.copy()
-    converged = False
-    it = 0
-    for it in range(1, max_iterations + 1):
-        values = _values(jb, fg, points, theta, rot, centre)
-        gfg = fg.graph.linearize(values)
-        gfg.push_back(_satellite_linear(sat, theta, points))
-        delta = gfg.optimize()
-        values = values.retract(delta)
-        off = np.concatenate([[0], np.cumsum(sat.block_dims)]).astype(int)
-        new_theta = np.concatenate(
-            [values.atVector(bias_key(g)) for g in range(len(sat.block_dims))]
+class _JointStage:
+    """One robust stage of the joint graph: the UAV graph with the stage's robust noise models and
+    the satellite objective with the stage's IRLS weights; cost, linearisation, damping."""
+
+    def __init__(self, jb: JointBlock, stage: RobustStage, robust_gps: bool, robust_gcp: bool) -> None:  # fmt: skip
+        self.jb = jb
+        self.stage = stage
+        self.robust_gps, self.robust_gcp = robust_gps, robust_gcp
+        self.fg: FrameGraph = build_frame_graph(
+            jb.uav, _graph_losses(stage, robust_gps, robust_gcp)
         )
-        step = float(np.max(np.abs(new_theta - theta))) if theta.size else 0.0
-        theta = new_theta
-        for j in range(points.shape[0]):
-            if values.exists(point_key(j)):
-                p = values.atPoint3(point_key(j))
-                step = max(step, float(np.max(np.abs(p - points[j]))))
-                points[j] = p
-        for i in range(uav.n_images):
-            pose = values.atPose3(pose_key(i))
-            rot[i], centre[i] = pose.rotation().matrix(), pose.translation()
-        logger.debug("joint GN iteration %d: max step %.3g", it, step)
-        if step < tol:
-            converged = True
+        self.obj = RpcObjective(jb.satellite, stage)
+        #: the last two evaluations ``(values, satellite state, families)``: current and trial
+        self._cache: list[tuple[gtsam.Values, BlockState, list[LinearizedFamily]]] = []
+
+    def _evaluate(self, values: gtsam.Values) -> tuple[BlockState, list[LinearizedFamily]]:
+        for v, state, fams in self._cache:
+            if v is values:
+                return state, fams
+        theta, pts = _satellite_state(self.jb.satellite, values)
+        state = BlockState(theta, pts)
+        fams = self.obj.families(state)
+        if not self.robust_gcp:  # satellite GCP priors plain L2 too (robust=False: weight 1)
+            fams = [dataclasses.replace(f, robust=False) if f.name == "gcp" else f for f in fams]
+        self._cache = [*self._cache[-1:], (values, state, fams)]
+        return state, fams
+
+    def families(self, values: gtsam.Values) -> list[LinearizedFamily]:
+        return self._evaluate(values)[1]
+
+    def max_step(self, values: gtsam.Values, trial: gtsam.Values, delta: gtsam.VectorValues, uav_only: Sequence[int]) -> float:  # fmt: skip
+        """Largest change of a bias parameter (the model's px units) or point coordinate (m)."""
+        a, b = self._evaluate(values)[0], self._evaluate(trial)[0]
+        step = float(np.max(np.abs(b.theta - a.theta), initial=0.0))
+        step = max(step, float(np.max(np.abs(b.points_enu - a.points_enu), initial=0.0)))
+        for j in uav_only:
+            step = max(step, float(np.max(np.abs(delta.at(point_key(j))))))
+        return step
+
+    def cost(self, values: gtsam.Values, strict: bool) -> float | None:
+        """``Σ rho`` of both parts; None (``strict``) if an RPC row cannot be evaluated."""
+        fams = self.families(values)
+        if strict and any(f.valid is not None and not f.valid.all() for f in fams):
+            return None
+        _, c_sat = self.obj.weights_and_cost(fams)
+        c = c_sat + float(self.fg.graph.error(values))
+        return c if np.isfinite(c) else None
+
+    def linearize(self, values: gtsam.Values) -> tuple[gtsam.GaussianFactorGraph, dict[int, F64]]:
+        """The joint Gaussian graph at ``values`` and its ``diag(JᵀJ)`` per variable."""
+        fams = self.families(values)
+        ws, _ = self.obj.weights_and_cost(fams)
+        ws = [
+            np.maximum(w, _WEIGHT_FLOOR) if f.robust else w for f, w in zip(fams, ws, strict=True)
+        ]
+        gfg = self.fg.graph.linearize(values)
+        diag = _hessian_diagonal(gfg, values.dims())  # the UAV factors (GTSAM's rows)
+        _add_family_diagonal(diag, fams, ws)  # the RPC factors, vectorised
+        gfg.push_back(jacobian_factor_graph(fams, ws))
+        return gfg, diag
+
+
+def _satellite_state(sat: RpcBlockProblem, values: gtsam.Values) -> tuple[F64, F64]:
+    nbk = len(sat.block_dims)
+    theta = (
+        np.concatenate([np.asarray(values.atVector(bias_key(g)), float) for g in range(nbk)])
+        if nbk
+        else np.zeros(0)
+    )
+    pts = np.array([values.atPoint3(point_key(j)) for j in range(sat.n_points)], float)
+    return theta, pts.reshape(-1, 3)
+
+
+def _hessian_diagonal(gfg: gtsam.GaussianFactorGraph, dims: dict[int, int]) -> dict[int, F64]:
+    """``diag(JᵀJ)`` per variable of a graph of JacobianFactors."""
+    diag = {k: np.zeros(d) for k, d in dims.items()}
+    for q in range(gfg.size()):
+        f = gfg.at(q)
+        if f is None:
+            continue
+        a, _ = f.jacobian()
+        col = 0
+        for k in f.keys():
+            d = dims[k]
+            diag[k] += np.einsum("ij,ij->j", a[:, col : col + d], a[:, col : col + d])
+            col += d
+    return diag
+
+
+def _add_family_diagonal(diag: dict[int, F64], fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> None:  # fmt: skip
+    """Add ``diag(JᵀWJ)`` of numpy families to ``diag`` (keys ``bias_key`` / ``point_key``)."""
+    for f, w in zip(fams, ws, strict=True):
+        if f.jac_block is not None and f.block_index is not None:
+            c = np.einsum("k,kmp,kmp->kp", w, f.jac_block, f.jac_block)
+            blocks, inv = np.unique(f.block_index, return_inverse=True)
+            acc = np.zeros((blocks.size, c.shape[1]))
+            np.add.at(acc, inv, c)
+            for b, a in zip(blocks.tolist(), acc, strict=True):
+                diag[bias_key(b)] += a
+        if f.jac_point is not None and f.point_index is not None:
+            c = np.einsum("k,kmi,kmi->ki", w, f.jac_point, f.jac_point)
+            pts, inv = np.unique(f.point_index, return_inverse=True)
+            acc = np.zeros((pts.size, 3))
+            np.add.at(acc, inv, c)
+            for j, a in zip(pts.tolist(), acc, strict=True):
+                diag[point_key(j)] += a
+
+
+def _damped(gfg: gtsam.GaussianFactorGraph, sqrt_diag: dict[int, F64], lam: float) -> gtsam.GaussianFactorGraph:  # fmt: skip
+    """``gfg`` plus Marquardt damping ``λ·diag`` as a zero-mean prior on every variable."""
+    out = gtsam.GaussianFactorGraph()
+    out.push_back(gfg)
+    sl = np.sqrt(lam)
+    unit: dict[int, gtsam.noiseModel.Unit] = {}
+    for k, sd in sqrt_diag.items():
+        n = sd.size
+        noise = unit.setdefault(n, gtsam.noiseModel.Unit.Create(n))
+        out.push_back(gtsam.JacobianFactor(k, np.diag(sl * sd), np.zeros(n), noise))
+    return out
+
+
+def _run_stage(st: _JointStage, values: gtsam.Values, uav_only: Sequence[int], max_iterations: int,
+               tol: float, ftol: float) -> tuple[gtsam.Values, StageReport]:  # fmt: skip
+    """Levenberg–Marquardt on one stage (see the module docstring); returns the optimum."""
+    c0 = st.cost(values, strict=False)
+    if c0 is None:
+        raise ConvergenceError(f"stage {st.stage.loss.value}: the cost at the start is not finite")
+    cost = initial = c0
+    lam, nu = _LAMBDA0, 2.0
+    it = 0
+    term = Termination.MAX_ITERATIONS
+    while it < max_iterations:
+        gfg, diag = st.linearize(values)
+        sqrt_diag = {k: np.sqrt(np.clip(d, _MIN_DIAG, _MAX_DIAG)) for k, d in diag.items()}
+        it += 1
+        zero_err: float | None = None
+        accepted = False
+        while lam <= _LAMBDA_MAX:
+            try:
+                delta = _damped(gfg, sqrt_diag, lam).optimize()
+            except RuntimeError:  # indeterminant system: more damping
+                lam, nu = lam * nu, nu * 2.0
+                continue
+            if zero_err is None:
+                zero_err = float(gfg.error(gtsam.VectorValues.Zero(delta)))
+            pred = zero_err - float(gfg.error(delta))
+            trial = values.retract(delta)
+            new_cost = st.cost(trial, strict=True)
+            step = st.max_step(values, trial, delta, uav_only)
+            rho = (cost - new_cost) / pred if new_cost is not None and pred > 0 else -1.0
+            if new_cost is not None and (rho > 0 or (pred <= 0 and new_cost <= cost)):
+                decrease = cost - new_cost
+                values, cost, accepted = trial, new_cost, True
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * min(rho, 1.0) - 1.0) ** 3) if rho > 0 else 1.0
+                lam, nu = max(lam, 1e-15), 2.0
+                logger.debug("joint %s iteration %d: cost %.6g, max step %.3g, lambda %.3g",
+                             st.stage.loss.value, it, cost, step, lam)  # fmt: skip
+                if step < tol:
+                    term = Termination.STEP_CONVERGED
+                elif decrease <= ftol * max(cost + decrease, 1e-300):
+                    term = Termination.COST_CONVERGED
+                break
+            if step < tol or (
+                new_cost is not None
+                and abs(cost - new_cost) <= _ROUNDOFF * cost
+                and 0 <= pred <= 1e-10 * cost
+            ):
+                term = Termination.STEP_CONVERGED  # at the optimum to round-off
+                break
+            lam, nu = lam * nu, nu * 2.0
+        else:
+            term = Termination.DAMPING_LIMIT
+        if term is not Termination.MAX_ITERATIONS or not accepted:
             break
-    del off
-    values = _values(jb, fg, points, theta, rot, centre)
-    gfg = fg.graph.linearize(values)
-    gfg.push_back(_satellite_linear(sat, theta, points))
+    rep = StageReport(st.stage.loss, st.stage.threshold, term, it, initial, cost)
+    logger.info("joint stage %s(%.3g): %s after %d iterations, cost %.6g -> %.6g",
+                st.stage.loss.value, st.stage.threshold, term.value, it, initial, cost)  # fmt: skip
+    return values, rep
+
+
+def _start_values(jb: JointBlock, fg: FrameGraph) -> tuple[gtsam.Values, list[int]]:
+    sat, uav = jb.satellite, jb.uav
+    # Poses and UAV-used points from the UAV block: a point the UAV sees starts where the UAV
+    # block puts it (cm–dm from its poses at the UAV's GSD; the satellite intersection can be
+    # metres off, which costs GN an overshoot of the poses); the others from the satellite problem.
+    v = initial_values(uav, fg)
+    for j in range(sat.n_points):
+        if not v.exists(point_key(j)):
+            v.insert(point_key(j), sat.points_enu0[j])
+    off = np.concatenate([[0], np.cumsum(sat.block_dims)]).astype(int)
+    theta = np.concatenate(sat.thetas0) if sat.thetas0 else np.zeros(0)
+    for g in range(len(sat.block_dims)):
+        v.insert(bias_key(g), theta[off[g] : off[g + 1]].copy())
+    used = fg.point_used.copy()
+    used[: sat.n_points] = True
+    return v, np.flatnonzero(used).tolist()
+
+
+def _check_options(max_iterations: int, tol: float, stage_ftol: float, ftol: float) -> None:
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:  # fmt: skip
+        raise InvalidInputError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    for name, v in (("tol", tol), ("stage_ftol", stage_ftol), ("ftol", ftol)):
+        if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v >= 0):
+            raise InvalidInputError(f"{name} must be a finite number >= 0, got {v!r}")
+
+
+def solve_joint(
+    jb: JointBlock,
+    *,
+    max_iterations: int = 50,
+    tol: float = 1e-6,
+    robust: RobustSchedule | RobustLoss | str | None = None,
+    robust_gps: bool = True,
+    robust_gcp: bool = True,
+    stage_ftol: float = 1e-5,
+    ftol: float = 1e-10,
+) -> JointResult:
+    """Robust damped Gauss–Newton on the joint graph (see the module docstring).
+
+    * ``robust``: the IRLS schedule for both parts (default None: L2 → Huber 1.345 → Tukey 4.685,
+      like the satellite and UAV engines; ``RobustSchedule.none()`` or ``"l2"``: plain least
+      squares, the behaviour before robust stages existed; a loss or its name: that schedule);
+      the schedule's ``outlier_threshold`` sets the flagging norm;
+    * ``robust_gps`` / ``robust_gcp``: apply the loss to the UAV GPS priors / to the GCP priors
+      of both parts too (otherwise those stay L2 and are flagged only by their norm);
+    * ``max_iterations``: linearisations per stage; ``tol``: a stage converges when no bias
+      parameter or point coordinate moves by more than this; ``ftol``: or when an accepted step
+      decreases the cost by at most this fraction (robust stages: ``stage_ftol``, as
+      :class:`~blockgraph.solvers.adjust.SolverOptions`).
+    """
+    if not isinstance(jb, JointBlock):
+        raise InvalidInputError(f"solve_joint needs a JointBlock, got {type(jb).__name__}")
+    _check_options(max_iterations, tol, stage_ftol, ftol)
+    schedule = robust_schedule(robust)
+    sat, uav = jb.satellite, jb.uav
+    fg0 = build_frame_graph(uav)  # L2: start values, and the whitened norms at the end
+    values, used = _start_values(jb, fg0)
+    uav_only = [j for j in used if j >= sat.n_points]
+    reports: list[StageReport] = []
+    st: _JointStage | None = None
+    for q, stage in enumerate(schedule.stages):
+        st = _JointStage(jb, stage, robust_gps, robust_gcp)
+        # as the satellite engine: only a final L2 stage runs to ``ftol``; a robust stage's IRLS
+        # converges linearly (a two-ray tie point can creep towards rejecting one ray)
+        tight = q == len(schedule.stages) - 1 and stage.loss is RobustLoss.L2
+        values, rep = _run_stage(st, values, uav_only, max_iterations, tol, ftol if tight else max(ftol, stage_ftol))  # fmt: skip
+        reports.append(rep)
+    assert st is not None  # RobustSchedule has at least one stage
+    theta, _ = _satellite_state(sat, values)
+    points = uav.points_enu.copy()
+    for j in used:
+        points[j] = values.atPoint3(point_key(j))
+    rot = np.empty((uav.n_images, 3, 3))
+    centre = np.empty((uav.n_images, 3))
+    for i in range(uav.n_images):
+        pose = values.atPose3(pose_key(i))
+        rot[i], centre[i] = pose.rotation().matrix(), pose.translation()
+    s = _uav_norms(fg0, values)
+    uav_w = _uav_weights(st, fg0, s)
+    cov = _bias_covariance(st, fg0, values, uav_w)
+    diag = _diagnostics(st, fg0, values, schedule, s, uav_w)
+    return JointResult(
+        theta,
+        points,
+        rot,
+        centre,
+        cov,
+        int(sum(r.iterations for r in reports)),
+        reports[-1].termination.converged,
+        stages=tuple(reports),
+        schedule=schedule,
+        initial_cost=reports[0].initial_cost,
+        final_cost=reports[-1].final_cost,
+        **diag,
+    )
+
+
+def _uav_norms(fg0: FrameGraph, values: gtsam.Values) -> F64:
+    """Whitened norm of every UAV factor (``sqrt(2·error)`` of the L2 graph), in factor order."""
+    err = np.array([fg0.graph.at(q).error(values) for q in range(fg0.graph.size())], float)
+    return np.sqrt(2.0 * np.maximum(err, 0.0))
+
+
+def _uav_weights(st: _JointStage, fg0: FrameGraph, s: F64) -> F64:
+    """The final stage's IRLS weight of every UAV factor (1 where the loss does not apply)."""
+    w = np.ones(s.size)
+    n_o, n_g, n_c = len(fg0.obs_rows), len(fg0.gps_rows), len(fg0.gcp_rows)
+    w[:n_o] = st.stage.weight(s[:n_o])
+    if st.robust_gps:
+        w[n_o : n_o + n_g] = st.stage.weight(s[n_o : n_o + n_g])
+    if st.robust_gcp:
+        w[n_o + n_g : n_o + n_g + n_c] = st.stage.weight(s[n_o + n_g : n_o + n_g + n_c])
+    return w
+
+
+def _scaled(f: gtsam.GaussianFactor, dims: dict[int, int], scale: float) -> gtsam.JacobianFactor:
+    a, b = f.jacobian()
+    keys = list(f.keys())
+    cols = np.cumsum([0] + [dims[k] for k in keys])
+    blocks = [a[:, cols[t] : cols[t + 1]] * scale for t in range(len(keys))]
+    unit = gtsam.noiseModel.Unit.Create(b.size)
+    if len(keys) == 1:
+        return gtsam.JacobianFactor(keys[0], blocks[0], b * scale, unit)
+    if len(keys) == 2:
+        return gtsam.JacobianFactor(keys[0], blocks[0], keys[1], blocks[1], b * scale, unit)
+    return gtsam.JacobianFactor(keys[0], blocks[0], keys[1], blocks[1], keys[2], blocks[2], b * scale, unit)  # fmt: skip
+
+
+def _bias_covariance(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, uav_w: F64) -> F64:
+    """Bias covariance from ``gtsam.Marginals`` on the final stage's (weighted) linearisation.
+
+    As the RPC rows' IRLS weights, the UAV factors' are floored at 1e-6 here: a factor the final
+    loss rejected (Tukey weight 0) enters with ``sqrt(1e-6)`` of its L2 rows (GTSAM's robust
+    model gives it none), so a pose or point whose every factor was rejected stays determined.
+    """
+    nbk = len(st.jb.satellite.block_dims)
+    if not nbk:
+        return np.zeros((0, 0))
+    gfg, _ = st.linearize(values)
+    low = np.flatnonzero(uav_w < _WEIGHT_FLOOR)
+    if low.size:
+        lin0 = fg0.graph.linearize(values)
+        dims = values.dims()
+        for q in low.tolist():
+            gfg.push_back(_scaled(lin0.at(q), dims, np.sqrt(_WEIGHT_FLOOR - uav_w[q])))
+    keys = gtsam.KeyVector([bias_key(g) for g in range(nbk)])
     lin = gtsam.NonlinearFactorGraph()
     for k in range(gfg.size()):
         lin.add(gtsam.LinearContainerFactor(gfg.at(k), values))
-    marg = gtsam.Marginals(lin, values)
-    keys = gtsam.KeyVector([bias_key(g) for g in range(len(sat.block_dims))])
-    cov = marg.jointMarginalCovariance(keys).fullMatrix() if len(keys) else np.zeros((0, 0))
-    return JointResult(theta, points, rot, centre, cov, it, converged)
+    try:
+        return np.asarray(gtsam.Marginals(lin, values).jointMarginalCovariance(keys).fullMatrix())
+    except RuntimeError as e:
+        raise ConvergenceError(f"joint covariance: the final system is singular ({e})") from None
 
 
-def solve_uav(uav: FrameBlock) -> tuple[gtsam.Values, gtsam.Marginals]:
-    """The UAV block alone (GTSAM LM on its built-in factors) and its marginals."""
-    fg = build_frame_graph(uav)
+def _diagnostics(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, schedule: RobustSchedule,
+                 s: F64, uav_w: F64) -> dict[str, Any]:  # fmt: skip
+    sat, uav = st.jb.satellite, st.jb.uav
+    fams = st.families(values)
+    ws, _ = st.obj.weights_and_cost(fams)
+    k = sat.observations.size
+    rpc_n, rpc_w = np.full(k, np.nan), np.zeros(k)
+    rows = sat.observations.family_rows()
+    for sel, f, w in zip(rows.values(), fams, ws, strict=False):
+        n = f.norms()
+        rpc_n[sel] = np.where(f.valid, n, np.nan) if f.valid is not None else n
+        rpc_w[sel] = w
+    nq = sat.gcp.size if sat.gcp is not None else 0
+    gcp_n = fams[len(rows)].norms() if nq else np.zeros(0)
+    n_o, n_g = len(fg0.obs_rows), len(fg0.gps_rows)
+    obs_n = np.full(uav.obs_image.size, np.nan)
+    obs_n[fg0.obs_rows] = s[:n_o]
+    gps_n = np.full(uav.n_images, np.nan)
+    gps_n[fg0.gps_rows] = s[n_o : n_o + n_g]
+    ugcp_n = np.full(uav.n_points, np.nan)
+    ugcp_n[fg0.gcp_rows] = s[n_o + n_g : n_o + n_g + len(fg0.gcp_rows)]
+    obs_w = np.zeros(uav.obs_image.size)
+    obs_w[fg0.obs_rows] = uav_w[:n_o]
+
+    def flag(n: F64) -> B:
+        return np.asarray(np.isfinite(n) & schedule.outliers(np.nan_to_num(n, nan=0.0)), bool)
+
+    return {
+        "rpc_norms": rpc_n,
+        "rpc_weights": rpc_w,
+        "rpc_outliers": flag(rpc_n),
+        "sat_gcp_norms": gcp_n,
+        "sat_gcp_outliers": flag(gcp_n),
+        "uav_obs_norms": obs_n,
+        "uav_obs_weights": obs_w,
+        "uav_obs_outliers": flag(obs_n),
+        "gps_norms": gps_n,
+        "gps_outliers": flag(gps_n),
+        "uav_gcp_norms": ugcp_n,
+        "uav_gcp_outliers": flag(ugcp_n),
+    }
+
+
+def solve_uav(
+    uav: FrameBlock,
+    *,
+    robust: RobustSchedule | RobustLoss | str | None = RobustLoss.L2,
+    robust_gps: bool = True,
+    robust_gcp: bool = True,
+) -> tuple[gtsam.Values, gtsam.Marginals]:
+    """The UAV block alone (GTSAM LM on its built-in factors) and its marginals.
+
+    ``robust``: default L2 (the two-step baseline as it was); a schedule / loss runs its stages,
+    each LM from the previous optimum, with GTSAM robust noise models; marginals on the last.
+    """
+    schedule = robust_schedule(robust)
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(1e-10)
     params.setAbsoluteErrorTol(1e-12)
     params.setMaxIterations(100)
-    result = gtsam.LevenbergMarquardtOptimizer(fg.graph, initial_values(uav, fg), params).optimize()
+    result: gtsam.Values | None = None
+    fg: FrameGraph | None = None
+    for stage in schedule.stages:
+        fg = build_frame_graph(uav, _graph_losses(stage, robust_gps, robust_gcp))
+        start = initial_values(uav, fg) if result is None else result
+        result = gtsam.LevenbergMarquardtOptimizer(fg.graph, start, params).optimize()
+    assert fg is not None and result is not None
     return result, gtsam.Marginals(fg.graph, result)
 
 
 def marginal_point_priors(
-    uav: FrameBlock, points: Sequence[int], *, fixed_sigma_m: float | None = None
+    uav: FrameBlock,
+    points: Sequence[int],
+    *,
+    fixed_sigma_m: float | None = None,
+    robust: RobustSchedule | RobustLoss | str | None = RobustLoss.L2,
 ) -> GroundPrior:
     """Ground priors on ``points`` (satellite indices = UAV indices) from the UAV-only solution.
 
     With ``fixed_sigma_m`` every prior gets that sigma (the "UAV points exported as fixed GCPs"
     baseline); otherwise the UAV's marginal sigmas (horizontal: the larger of E and N).
+    ``robust``: the UAV-only solve's schedule (:func:`solve_uav`; default L2).
     """
-    values, marg = solve_uav(uav)
+    values, marg = solve_uav(uav, robust=robust)
     pj = np.array([int(j) for j in points if values.exists(point_key(int(j)))], dtype=np.int64)
     xyz = np.array([values.atPoint3(point_key(int(j))) for j in pj]).reshape(-1, 3)
     if fixed_sigma_m is not None:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from blockgraph.errors import InvalidInputError
-from blockgraph.factors.robust import RobustSchedule
+from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.joint_block import JointBlock, marginal_point_priors, solve_joint
 from blockgraph.solvers.adjust import SolverOptions, adjust
 
@@ -58,3 +58,103 @@ def test_joint_block_rejects_mismatched_points(scenario) -> None:
     prob = d["problem"]
     with pytest.raises(InvalidInputError):
         JointBlock(prob.replace(point_names=tuple(reversed(prob.point_names))), d["uav"])
+
+
+# ---------------------------------------------------------------- robust joint solve (blunders)
+@pytest.fixture(scope="module")
+def blunders():
+    """RTK UAV (3 UAV GCPs), 4 satellite GCPs; clean and blundered, each solved L2 and robust."""
+    jbm = _load("joint_block")
+    d = jbm.build(seed=7, n_patch=120, n_sat_gcps=4)
+    db, truth = jbm.inject_blunders(d)
+    out = {"jbm": jbm, "clean": d, "blundered": db, "truth": truth}
+    for label, data in (("clean", d), ("blundered", db)):
+        jb = JointBlock(data["problem"], data["uav"])
+        out[label, "l2"] = solve_joint(jb, robust="l2")
+        out[label, "robust"] = solve_joint(jb)
+    return out
+
+
+def test_robust_joint_flags_the_blunders_of_both_parts(blunders) -> None:
+    b, truth = blunders, blunders["truth"]
+    jr = b["blundered", "robust"]
+    assert jr.converged
+    assert [s.loss for s in jr.stages] == [RobustLoss.L2, RobustLoss.HUBER, RobustLoss.TUKEY]
+    n_rpc = jr.rpc_outliers.size
+    rows = truth["rpc_rows"]
+    assert 0.02 * n_rpc <= rows.size <= 0.04 * n_rpc  # a few % of the satellite rows, 20-50 px
+    assert np.count_nonzero(jr.rpc_outliers[rows]) >= 0.9 * rows.size
+    false = np.count_nonzero(jr.rpc_outliers) - np.count_nonzero(jr.rpc_outliers[rows])
+    assert false <= 0.02 * n_rpc  # (clean: the same solve flags ~0.5 % of the rows)
+    # the GPS jump, the bad UAV GCP and the bad satellite GCP: flagged, and nothing else of theirs
+    assert np.flatnonzero(jr.gps_outliers).tolist() == truth["gps"].tolist()
+    assert np.flatnonzero(jr.uav_gcp_outliers).tolist() == truth["uav_gcp"].tolist()
+    assert np.flatnonzero(jr.sat_gcp_outliers).tolist() == truth["sat_gcp"].tolist()
+    assert jr.gps_norms[truth["gps"][0]] > 50  # the 10 m jump at 5 / 10 cm sigma is rejected ...
+    assert np.nanmax(np.delete(jr.gps_norms, truth["gps"])) < 4.685  # ... the other GPS kept
+    assert np.count_nonzero(jr.uav_obs_outliers) <= 0.01 * np.count_nonzero(np.isfinite(jr.uav_obs_norms))  # fmt: skip
+    # weights: the flagged rows are rejected (Tukey weight 0), the clean ones kept
+    assert np.all(jr.rpc_weights[jr.rpc_outliers] == 0.0)
+    assert np.median(jr.rpc_weights[~jr.rpc_outliers]) > 0.9
+    # the clean block: robust flags only a few rows, L2 (the schedule's rule) none
+    clean = b["clean", "robust"].n_outliers
+    assert (
+        clean["rpc"] <= 0.01 * n_rpc and clean["gps"] == clean["uav_gcp"] == clean["sat_gcp"] == 0
+    )
+    assert sum(b["blundered", "l2"].n_outliers.values()) == 0
+
+
+def test_robust_joint_check_rmse_stays_near_clean_while_l2_is_corrupted(blunders) -> None:
+    b = blunders
+    jbm = b["jbm"]
+    rmse = {k: jbm.check_rmse(b[k[0]], b[k].theta) for k in b if isinstance(k, tuple)}
+    assert rmse["clean", "robust"] < 1.15 * rmse["clean", "l2"]
+    assert rmse["blundered", "robust"] < 1.25 * rmse["clean", "robust"]
+    assert rmse["blundered", "l2"] > 3.0 * rmse["clean", "l2"]
+    assert rmse["blundered", "l2"] > 3.0 * rmse["blundered", "robust"]
+    # the posterior covariance at the final (Tukey) stage: finite, symmetric, positive definite;
+    # larger than the clean block's (one of the 4 satellite GCPs is rejected) but of its order
+    cov, cov0 = b["blundered", "robust"].bias_covariance, b["clean", "robust"].bias_covariance
+    assert np.isfinite(cov).all() and np.allclose(cov, cov.T)
+    assert np.linalg.eigvalsh(cov).min() > 0
+    assert 1.0 < np.trace(cov) / np.trace(cov0) < 3.0
+
+
+def test_every_stage_decreases_its_cost(blunders) -> None:
+    for key in (("clean", "robust"), ("blundered", "robust"), ("blundered", "l2")):
+        for s in blunders[key].stages:
+            assert s.final_cost <= s.initial_cost and s.termination.converged
+
+
+def test_l2_option_spellings_agree_and_flag_nothing(scenario) -> None:
+    _, d = scenario
+    jb = JointBlock(d["problem"], d["uav"])
+    ref = solve_joint(jb, robust=RobustSchedule.none())
+    assert len(ref.stages) == 1 and ref.converged
+    for spelling in ("l2", "none", RobustLoss.L2):
+        jr = solve_joint(jb, robust=spelling)
+        np.testing.assert_allclose(jr.theta, ref.theta, atol=1e-9)
+    assert sum(ref.n_outliers.values()) == 0
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"robust": "cauchy"},
+        {"robust": 3},
+        {"max_iterations": 0},
+        {"max_iterations": 2.5},
+        {"tol": -1.0},
+        {"stage_ftol": float("nan")},
+    ],
+)
+def test_solve_joint_rejects_bad_options(scenario, kwargs) -> None:
+    _, d = scenario
+    with pytest.raises(InvalidInputError):
+        solve_joint(JointBlock(d["problem"], d["uav"]), **kwargs)
+
+
+def test_solve_joint_needs_a_joint_block(scenario) -> None:
+    _, d = scenario
+    with pytest.raises(InvalidInputError, match="JointBlock"):
+        solve_joint(d["problem"])  # type: ignore[arg-type]
