@@ -24,8 +24,9 @@ satellite GCP is not identifiable, the affine bias absorbs it): :func:`inject_bl
 20–50 px (random direction) on 3 % of the satellite observations of points without a satellite
 GCP prior, a 10 m GPS jump (6 m east, 8 m up) on one UAV image, 1 m (horizontal) on one UAV GCP
 (RTK grade; the consumer grade has none) and 30 m (horizontal) on the best-observed satellite
-GCP. Joint L2 vs robust, clean vs blundered: satellite check RMSE and outlier flags (found /
-injected, and other flags). L2 flags use the same rule as Tukey's (whitened norm > 4.685).
+GCP. Joint L2 vs robust (and the satellite engine alone, robust), clean vs blundered: satellite
+check RMSE and outlier flags (found / injected, and other flags). L2 flags use the same rule as
+Tukey's (whitened norm > 4.685).
 
 Run: ``python benchmarks/joint_block.py``; writes ``benchmarks/results/joint_block.{json,md}``.
 """
@@ -283,9 +284,29 @@ def run_blunders(seed: int, n_patch: int, n_sat_gcps: int, grade: str) -> dict[s
                          "iterations": jr.iterations, "converged": jr.converged, "time_s": t,
                          "mean_shift_sigma_px": float(np.mean(np.sqrt(np.diag(jr.bias_covariance))))})  # fmt: skip
             print(f"{grade:8s} {label:9s} {rname:6s} check RMSE {rows[-1]['check_rmse_px']:.3f} px, {jr.iterations} it, {t:.2f} s, flags {fl}", flush=True)  # fmt: skip
+            if label == "blundered" and rob is None:
+                gps_norm = float(jr.gps_norms[truth["gps"][0]])
+        # the satellite engine alone on the same satellite problem (its default robust schedule)
+        t = time.perf_counter()
+        a = adjust(data["problem"], SolverOptions(scale_covariance=False))
+        t = time.perf_counter() - t
+        bad, g = truth.get("rpc_rows") if label == "blundered" else None, a.gcp_outliers
+        sg = truth["sat_gcp"] if label == "blundered" else np.zeros(0, np.int64)
+        pi = data["problem"].observations.point_index
+        other = np.flatnonzero(a.outliers)
+        other = other[~np.isin(other, bad)] if bad is not None else other
+        fl = {"rpc": {"found": int(a.outliers[bad].sum()) if bad is not None else 0, "injected": 0 if bad is None else int(bad.size),
+                      "other": int(other.size),
+                      "other_on_blundered_points": int(np.isin(pi[other], pi[bad]).sum()) if bad is not None else 0},
+              "sat_gcp": {"found": int(g[sg].sum()), "injected": int(sg.size), "other": int(g.sum() - g[sg].sum())}}  # fmt: skip
+        rows.append({"data": label, "solve": "satellite engine alone (adjust, robust)", "check_rmse_px": check_rmse(data, np.concatenate(a.thetas)),
+                     "flags": fl, "iterations": a.iterations, "converged": a.termination.converged, "time_s": t})  # fmt: skip
+        print(f"{grade:8s} {label:9s} sat-only check RMSE {rows[-1]['check_rmse_px']:.3f} px, flags {fl}", flush=True)  # fmt: skip
     return {
         "satellite_gcps": n_sat_gcps,
         "injected": {k: int(v.size) for k, v in truth.items()},
+        "gps_jump_whitened_norm": gps_norm,
+        "gps_sigma_m": GRADES[grade][0],
         "rows": rows,
     }
 
@@ -393,7 +414,7 @@ def markdown(res: dict[str, Any]) -> str:
         lines += ["", f"Blunders ({b['satellite_gcps']} satellite GCPs; injected: {inj['rpc_rows']} satellite observations at 20–50 px, "
                   f"{inj['gps']} GPS jump of 10 m, {inj['uav_gcp']} UAV GCP off by 1 m, {inj['sat_gcp']} satellite GCP off by 30 m). "
                   "Flags: found / injected (+ other flags); L2 flagged by the same norm rule (> 4.685)",
-                  "", "| data | joint solve | satellite check RMSE (px) | satellite obs | GPS | UAV GCP | satellite GCP | UAV obs flagged | iterations | time (s) |",
+                  "", "| data | solve | satellite check RMSE (px) | satellite obs | GPS | UAV GCP | satellite GCP | UAV obs flagged | iterations | time (s) |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
         for r in b["rows"]:
             f = r["flags"]
@@ -406,8 +427,17 @@ def markdown(res: dict[str, Any]) -> str:
                 )
                 return f"{f[name]['found']} / {f[name]['injected']} (+{f[name]['other']}{extra})"
 
-            lines.append(f"| {r['data']} | {r['solve']} | {r['check_rmse_px']:.3f} | {c('rpc')} | {c('gps')} | {c('uav_gcp')} | {c('sat_gcp')} | "
-                         f"{f['uav_obs']['other']} | {r['iterations']} | {r['time_s']:.2f} |")  # fmt: skip
+            def u(name: str, f: dict[str, Any] = f) -> str:
+                return c(name) if name in f else "—"
+
+            lines.append(f"| {r['data']} | {r['solve']} | {r['check_rmse_px']:.3f} | {c('rpc')} | {u('gps')} | {u('uav_gcp')} | {c('sat_gcp')} | "
+                         f"{f['uav_obs']['other'] if 'uav_obs' in f else '—'} | {r['iterations']} | {r['time_s']:.2f} |")  # fmt: skip
+        lines.append("")
+        lines.append(f"The GPS jump's whitened norm after the robust joint solve: {b['gps_jump_whitened_norm']:.1f} "
+                     f"(GPS sigma {b['gps_sigma_m'][0]} / {b['gps_sigma_m'][1]} m; an outlier above 4.685). "
+                     "Other satellite flags on a clean block: rays of 3-ray tie points that Tukey prefers to reject "
+                     "(the satellite engine alone flags them too); 'on blundered points': the other rays of a point "
+                     "with a blunder (with 2–3 rays not attributable).")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
