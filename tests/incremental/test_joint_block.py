@@ -158,3 +158,41 @@ def test_solve_joint_needs_a_joint_block(scenario) -> None:
     _, d = scenario
     with pytest.raises(InvalidInputError, match="JointBlock"):
         solve_joint(d["problem"])  # type: ignore[arg-type]
+
+
+def test_step_control_reaches_the_optimum_from_a_poor_uav_start(scenario) -> None:
+    """UAV poses 10° / 30 m and points 5 m off: plain Gauss-Newton (the solver before step
+    control) does not converge from here (measured: 20 iterations, biases 7 px off); the damped
+    solve reaches the same optimum as from the good start, every accepted step lowering the cost."""
+    import gtsam
+
+    _, d = scenario
+    u = d["uav"]
+    ref = solve_joint(JointBlock(d["problem"], u), robust="l2")
+    rng = np.random.default_rng(1)
+    rot = np.array([gtsam.Rot3.Expmap(rng.normal(0, np.radians(10), 3)).matrix() @ r for r in u.world_from_cam_rotation])  # fmt: skip
+    cen = u.centre_enu + rng.normal(0, 30, u.centre_enu.shape)
+    pts = u.points_enu + rng.normal(0, 5, u.points_enu.shape)
+    jr = solve_joint(JointBlock(d["problem"], u.with_poses(rot, cen, pts)), robust="l2")
+    assert jr.converged and jr.stages[0].final_cost < jr.stages[0].initial_cost
+    assert jr.final_cost == pytest.approx(ref.final_cost, rel=1e-8)
+    np.testing.assert_allclose(jr.theta, ref.theta, atol=1e-5)
+    np.testing.assert_allclose(jr.bias_covariance, ref.bias_covariance, rtol=1e-4, atol=1e-10)
+
+
+def test_robust_uav_only_solve_for_the_two_step_baseline(blunders) -> None:
+    """marginal_point_priors(robust=...) runs the UAV schedule with GTSAM robust noise models:
+    with the GPS jump and the bad UAV GCP its points are closer to the truth than L2's."""
+    b = blunders
+    d = b["blundered"]
+    jp, true = d["patch"], d["true_patch_enu"]
+    err = {}
+    for rob in ("l2", None):
+        pri = marginal_point_priors(d["uav"], jp, robust=rob)
+        where = {int(j): q for q, j in enumerate(jp)}
+        q = np.array([where[int(j)] for j in pri.point_index])  # the patch points the UAV fixes
+        assert pri.point_index.size > 0.9 * jp.size
+        err[rob] = float(np.sqrt(np.mean(np.sum((pri.points_enu - true[q]) ** 2, axis=1))))
+    assert err[None] < 0.5 * err["l2"]
+    with pytest.raises(InvalidInputError):
+        marginal_point_priors(d["uav"], jp, robust="cauchy")
