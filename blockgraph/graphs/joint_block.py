@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -545,7 +546,25 @@ def _bias_covariance(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, uav
     try:
         return np.asarray(gtsam.Marginals(lin, values).jointMarginalCovariance(keys).fullMatrix())
     except RuntimeError as e:
-        raise ConvergenceError(f"joint covariance: the final system is singular ({e})") from None
+        raise ConvergenceError(
+            f"joint covariance: the final system is singular{_near_variable(e, st.jb)}; the "
+            "solution is not determined there (e.g. an image or point left without usable factors)"
+        ) from None
+
+
+def _near_variable(e: Exception, jb: JointBlock) -> str:
+    """``" near image 'x' (pose x18)"`` from GTSAM's indeterminant-system message, or ``""``."""
+    m = re.search(r"Symbol: ([a-z])(\d+)", str(e))
+    if m is None:
+        return ""
+    c, i = m.group(1), int(m.group(2))
+    if c == "x" and i < jb.uav.n_images:
+        return f" near UAV image {jb.uav.image_names[i]!r} (pose x{i})"
+    if c == "p" and i < jb.uav.n_points:
+        return f" near point {jb.uav.point_names[i]!r} (p{i})"
+    if c == "b" and i < len(jb.satellite.groups):
+        return f" near bias group {jb.satellite.groups[i].name!r} (b{i})"
+    return f" near variable {c}{i}"
 
 
 def _diagnostics(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, schedule: RobustSchedule,

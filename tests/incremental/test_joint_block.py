@@ -196,3 +196,21 @@ def test_robust_uav_only_solve_for_the_two_step_baseline(blunders) -> None:
     assert err[None] < 0.5 * err["l2"]
     with pytest.raises(InvalidInputError):
         marginal_point_priors(d["uav"], jp, robust="cauchy")
+
+
+@pytest.mark.parametrize("loss", [RobustLoss.L2, RobustLoss.HUBER, RobustLoss.TUKEY])
+def test_gtsam_robust_error_is_the_numpy_rho(loss) -> None:
+    """The joint cost adds GTSAM's robust ``error`` (UAV) and numpy's ``Σ rho`` (RPC): one
+    objective only if both are the same function of the whitened norm."""
+    import gtsam
+
+    from blockgraph.factors.frame import robust_noise
+    from blockgraph.factors.robust import HUBER_C, TUKEY_C, robust_rho
+
+    c = HUBER_C if loss is RobustLoss.HUBER else TUKEY_C
+    noise = robust_noise(gtsam.noiseModel.Isotropic.Sigma(3, 0.5), loss, c)
+    f = gtsam.PriorFactorPoint3(1, np.zeros(3), noise)
+    for s in (0.3, 1.0, 2.5, 4.0, 7.0):
+        v = gtsam.Values()
+        v.insert(1, np.array([0.5 * s, 0.0, 0.0]))
+        assert f.error(v) == pytest.approx(float(robust_rho(loss, s, c)), rel=1e-12)
