@@ -214,3 +214,18 @@ def test_gtsam_robust_error_is_the_numpy_rho(loss) -> None:
         v = gtsam.Values()
         v.insert(1, np.array([0.5 * s, 0.0, 0.0]))
         assert f.error(v) == pytest.approx(float(robust_rho(loss, s, c)), rel=1e-12)
+
+
+def test_priors_kept_l2_absorb_their_blunders(blunders) -> None:
+    """robust_gps=False, robust_gcp=False: the GPS and GCP priors stay L2, so the GPS jump and the
+    bad GCPs are fitted (their rays rejected instead) and the satellite bias is corrupted."""
+    b, truth = blunders, blunders["truth"]
+    db = b["blundered"]
+    jr = solve_joint(JointBlock(db["problem"], db["uav"]), robust_gps=False, robust_gcp=False)
+    assert not jr.gps_outliers.any() and not jr.sat_gcp_outliers.any()
+    assert not jr.uav_gcp_outliers.any()
+    jumped = db["uav"].obs_image == truth["gps"][0]
+    assert np.count_nonzero(jr.uav_obs_outliers[jumped]) >= 3  # the image's rays go instead
+    jbm = b["jbm"]
+    rmse = jbm.check_rmse(db, jr.theta)
+    assert rmse > 3.0 * jbm.check_rmse(db, b["blundered", "robust"].theta)
