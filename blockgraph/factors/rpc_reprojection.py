@@ -192,6 +192,14 @@ class RpcReprojection:
         self, points_enu: ArrayLike, thetas: Sequence[ArrayLike], *, jacobians: bool = True
     ) -> RpcPrediction:
         """Predicted (col, row) of every observation for ground points ``(J, 3)`` and group params."""
+        cr, valid, jac_img = self.project_rpc(points_enu, jacobians=jacobians)
+        return self.apply_bias(cr, valid, jac_img, thetas, jacobians=jacobians, reuse=True)
+
+    def project_rpc(
+        self, points_enu: ArrayLike, *, jacobians: bool = True
+    ) -> tuple[F64, NDArray[np.bool_], F64 | None]:
+        """The RPC stage alone: each observation's (col, row) ``(K, 2)`` through its image's RPC
+        (no bias), ``valid (K,)`` and d(col, row)/dX_enu ``(K, 2, 3)`` (None without Jacobians)."""
         pts = np.asarray(points_enu, dtype=float)
         k = self.size
         lon, lat, h = self.frame.geodetic_from_enu(pts)
@@ -212,13 +220,39 @@ class RpcReprojection:
             valid[idx] = proj.valid
             if jac_img is not None and proj.jac_geodetic is not None and jac_geo_enu is not None:
                 jac_img[idx] = np.matmul(proj.jac_geodetic, jac_geo_enu[pj])
+        return cr, valid, jac_img
+
+    def apply_bias(
+        self,
+        cr_px: F64,
+        valid: NDArray[np.bool_],
+        jac_img: F64 | None,
+        thetas: Sequence[ArrayLike],
+        *,
+        jacobians: bool = True,
+        reuse: bool = False,
+    ) -> RpcPrediction:
+        """The bias stage: the prediction from the RPC stage's :meth:`project_rpc` outputs (or a
+        first-order prediction of them, as an incremental session keeps) and the group params.
+
+        ``reuse``: the returned point Jacobian may be ``jac_img`` itself, updated in place.
+        """
+        k = self.size
+        cr = cr_px
         predicted = cr.copy()
-        jac_point = jac_img
+        jac_point = None
+        if jacobians and jac_img is not None:
+            jac_point = jac_img if reuse else jac_img.copy()
         jac_theta: dict[BiasModel, tuple[I64, F64]] | None = {} if jacobians else None
         for model, sel in self._by_model.items():
             ix = _rows(sel, k)
             g = self._group_index[ix]
-            th = _gather_theta(thetas, g, model.n_params)
+            th = _gather_theta(
+                thetas,
+                g,
+                model.n_params,
+                [q for q, grp in enumerate(self.groups) if grp.model is model],
+            )
             fr = np.array(
                 [(q.frame.col0_px, q.frame.row0_px, q.frame.scale_px) for q in self.groups]
             )[g]
@@ -252,7 +286,11 @@ class RpcReprojection:
         Each family's ``block_index`` is the bias group index; invalid rows are zeroed and
         flagged in ``valid``.
         """
-        pred = self.predict(points_enu, thetas, jacobians=jacobians)
+        return self.families_from(self.predict(points_enu, thetas, jacobians=jacobians))
+
+    def families_from(self, pred: RpcPrediction) -> list[LinearizedFamily]:
+        """:meth:`linearize`'s whitened families from a prediction of every observation."""
+        jacobians = pred.jac_point_px is not None
         inv_s = 1.0 / self.sigma_px
         res = (self.uv_px - pred.predicted_px) * inv_s[:, None]
         ok = pred.valid & np.isfinite(res).all(axis=1)
@@ -298,10 +336,11 @@ def _rows(sel: I64, k: int) -> I64 | slice:
     return slice(None) if sel.size == k else sel
 
 
-def _gather_theta(thetas: Sequence[ArrayLike], g: I64, p: int) -> F64:
-    """Per-observation theta ``(K, p)`` for observations of groups ``g`` (all of one model)."""
+def _gather_theta(thetas: Sequence[ArrayLike], g: I64, p: int, groups: Sequence[int]) -> F64:
+    """Per-observation theta ``(K, p)`` for observations of groups ``g``, all of one model whose
+    groups are ``groups`` (each of those must carry ``p`` parameters)."""
     table = np.zeros((len(thetas), p))
-    for q in np.unique(g):
+    for q in groups:
         a = np.asarray(thetas[q], dtype=float)
         if a.shape != (p,):
             raise InvalidInputError(f"bias group {q}: theta must have shape ({p},), got {a.shape}")

@@ -95,11 +95,10 @@ __all__ = [
 SESSION_FILE = "session.pkl"
 _FORMAT = "blockgraph-session/1"
 CURV_FLOOR = 0.1  # smallest curvature along a residual in the frozen Hessian, times its weight
-RELIN_M = 2.0  # a row is re-evaluated exactly when its point moved more than this (m) ...
-RELIN_FINAL_M = 0.02  # ... and, for the converging iteration, more than this (m)
-FINAL_EXACT = True
-RELIN_PX = 5.0  # ... or its bias parameters more than this (px): the bias enters linearly (at the
-# RPC projection), only its cross term with the point is predicted
+RELIN_M = 50.0  # a row is re-evaluated exactly when its point moved more than this (m) ...
+EXACT_M = 2.0  # an L2 step is exact when no point moved more than this from its frozen block ...
+EXACT_PX = 5.0  # ... nor a bias parameter more than this (px) (measured: 0.2 mm at 1.6 m / 0.5 px)
+HESS_STEP_M = 5.0  # central-difference step (m) of the RPC stage's second derivatives
 RELIN_WEIGHT = (
     0.02  # a track's frozen Hessian is refreshed when a factor's Newton weight moved more
 )
@@ -113,6 +112,7 @@ COST_RTOL = (
 )
 # of the predicted residuals)
 POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
+L2_EXACT_EXIT = True  # an L2 update ends after its exact step (see _iterate)
 LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
@@ -258,12 +258,11 @@ class AdjustmentSession:
     batch result of the same problem and options).
     """
 
-    # cached exact RPC linearisation per observation row (set by :meth:`_set_cache`)
-    _c_r: F64
-    _c_jb: F64
-    _c_jp: F64
+    # cached exact RPC stage per observation row (set by :meth:`_set_cache`)
+    _c_cr: F64
+    _c_jr: F64
+    _c_hr: F64
     _c_ok: NDArray[np.bool_]
-    _c_th: F64
     _c_p: F64
 
     def __init__(
@@ -346,80 +345,83 @@ class AdjustmentSession:
         return fams
 
     # ------------------------------------------------------------------ cached RPC linearisation
-    def _set_cache(self, rpc: LinearizedFamily, ks: I64) -> None:
-        """Store the exact RPC linearisation of rows ``ks`` (residual, Jacobians, linearisation point)."""
+    def _set_cache(self, ks: I64) -> None:
+        """Evaluate the RPC stage of rows ``ks`` exactly at the current points and cache it: image
+        coordinates through the RPC (no bias), d(col, row)/dX_enu, the point and validity."""
         o = self.problem.observations
         k_all = o.size
-        off = self.layout.offsets
-        p = int(max(self.problem.block_dims)) if self.problem.block_dims else 0
-        if not hasattr(self, "_c_r") or self._c_r.shape[0] != k_all:
-            grow = k_all - (self._c_r.shape[0] if hasattr(self, "_c_r") else 0)
-            z = np.zeros
-            if hasattr(self, "_c_r") and grow > 0:
-                self._c_r = _extend(self._c_r, grow)
-                self._c_jb = _extend(self._c_jb, grow)
-                self._c_jp = _extend(self._c_jp, grow)
+        if not hasattr(self, "_c_cr") or self._c_cr.shape[0] != k_all:
+            grow = k_all - (self._c_cr.shape[0] if hasattr(self, "_c_cr") else 0)
+            if hasattr(self, "_c_cr") and grow > 0:
+                self._c_cr = _extend(self._c_cr, grow)
+                self._c_jr = _extend(self._c_jr, grow)
+                self._c_hr = _extend(self._c_hr, grow)
                 self._c_ok = _extend(self._c_ok, grow, True)
-                self._c_th = _extend(self._c_th, grow)
                 self._c_p = _extend(self._c_p, grow)
             else:
-                self._c_r, self._c_jb, self._c_jp = (
-                    z((k_all, 2)),
-                    z((k_all, 2, p)),
-                    z((k_all, 2, 3)),
-                )
+                self._c_cr, self._c_jr = np.zeros((k_all, 2)), np.zeros((k_all, 2, 3))
+                self._c_hr = np.zeros((k_all, 2, 3, 3))
                 self._c_ok = np.ones(k_all, dtype=bool)
-                self._c_th, self._c_p = z((k_all, p)), z((k_all, 3))
-        rows_b = off[o.group_index[ks]][:, None] + np.arange(p)[None, :]
-        self._c_r[ks] = rpc.residual
-        self._c_jb[ks] = rpc.jac_block
-        self._c_jp[ks] = rpc.jac_point
-        self._c_ok[ks] = True if rpc.valid is None else rpc.valid
-        self._c_th[ks] = self.theta[rows_b]
+                self._c_p = np.zeros((k_all, 3))
+        if not len(ks):
+            return
+        # only the rows' own points go through the geodetic conversion; the point and its six
+        # central-difference neighbours in one call (one RPC evaluation per image)
+        pts, local = np.unique(o.point_index[ks], return_inverse=True)
+        local = local.ravel()
+        n, m = pts.size, len(ks)
+        x = self.points[pts]
+        steps = np.zeros((7, 3))
+        steps[1:4] = HESS_STEP_M * np.eye(3)
+        steps[4:7] = -HESS_STEP_M * np.eye(3)
+        xs = (x[None, :, :] + steps[:, None, :]).reshape(-1, 3)
+        sub = RpcReprojection(o.frame, o.images, o.groups, np.tile(o.image_index[ks], 7),
+                              (local[None, :] + n * np.arange(7)[:, None]).ravel(),
+                              np.tile(o.uv_px[ks], (7, 1)), np.tile(o.sigma_px[ks], 7))  # fmt: skip
+        cr_all, ok_all, jr_all = sub.project_rpc(xs)
+        assert jr_all is not None  # asked for Jacobians
+        cr, jr = cr_all[:m], jr_all[:m]
+        ok = ok_all.reshape(7, m).all(axis=0)
+        # second derivatives of the RPC stage by central differences of its analytic Jacobian
+        # (the RPC's curvature is ~1e-5 px/m^2 on ZY-3-like scenes: a first-order prediction is
+        # 4e-4 px off after a 9 m move, a second-order one ~1e-8 px)
+        jr7 = jr_all.reshape(7, m, 2, 3)
+        hr = np.stack([(jr7[1 + a] - jr7[4 + a]) / (2.0 * HESS_STEP_M) for a in range(3)], axis=-1)
+        hr = 0.5 * (hr + hr.transpose(0, 1, 3, 2))
+        ok = ok & np.isfinite(cr).all(axis=1) & np.isfinite(jr).all(axis=(1, 2))
+        ok = ok & np.isfinite(hr).all(axis=(1, 2, 3))
+        self._c_cr[ks] = np.where(ok[:, None], cr, 0.0)
+        self._c_jr[ks] = np.where(ok[:, None, None], jr, 0.0)
+        self._c_hr[ks] = np.where(ok[:, None, None, None], hr, 0.0)
+        self._c_ok[ks] = ok
         self._c_p[ks] = self.points[o.point_index[ks]]
 
-    def _exact_rows(self, ks: I64) -> LinearizedFamily:
-        """Exact RPC linearisation of observation rows ``ks`` at the current estimate."""
-        o = self.problem.observations
-        # only the rows' own points go through the geodetic conversion
-        pts, local = np.unique(o.point_index[ks], return_inverse=True)
-        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], local.ravel(),
-                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
-        return sub.linearize(self.points[pts], self._thetas(self.theta))[0]
-
     def _cached_families(self, relin_m: float = RELIN_M) -> tuple[list[LinearizedFamily], int]:
-        """All families at the current estimate: RPC rows predicted linearly from their cached
-        linearisation (exact to the RPC's curvature), re-evaluated exactly where the estimate moved
-        more than ``RELIN_M`` / ``RELIN_PX`` from it; GCP and bias priors (linear) exactly.
-        Returns the families and the number of RPC rows re-evaluated."""
+        """All families at the current estimate. The RPC rows: the RPC stage (image coordinates
+        without bias) predicted to second order from its cached evaluation — re-evaluated exactly
+        where a row's point moved more than ``relin_m`` from it — then the bias model applied
+        exactly, so the prediction's only error is the RPC's third-order term over the move (the
+        bias's cross terms with the point, e.g. an affine's scale times the image motion, are
+        exact). GCP and bias priors (linear) exactly. Returns the families and the number of RPC
+        rows re-evaluated."""
         o = self.problem.observations
-        rows_b = self._rows_b()
-        dth = self.theta[rows_b] - self._c_th
         dp = self.points[o.point_index] - self._c_p
         dp2 = np.einsum("ka,ka->k", dp, dp)
-        dth2 = np.einsum("kp,kp->k", dth, dth)
-        moved = np.flatnonzero((dp2 > relin_m * relin_m) | (dth2 > RELIN_PX * RELIN_PX))
+        moved = np.flatnonzero(dp2 > relin_m * relin_m)
+        self._moved_rows = moved
         if moved.size:
-            self._set_cache(self._exact_rows(moved), moved)
-            dth[moved] = 0.0
+            self._set_cache(moved)
             dp[moved] = 0.0
             dp2[moved] = 0.0
-            dth2[moved] = 0.0
         # how far the estimate is from the cached linearisation (lets a step prove that the next
         # iteration would re-evaluate no row)
-        self._lin_dev = (
-            float(np.sqrt(dp2.max())) if dp2.size else 0.0,
-            float(np.sqrt(dth2.max())) if dth2.size else 0.0,
-        )
-        r = (
-            self._c_r
-            + np.einsum("kmp,kp->km", self._c_jb, dth)
-            + np.einsum("kma,ka->km", self._c_jp, dp)
-        )
-        r = np.where(self._c_ok[:, None], r, 0.0)
-        rpc = LinearizedFamily(
-            "rpc", r, o.point_index, self._c_jp, o.group_index, self._c_jb, True, self._c_ok
-        )
+        self._lin_dev = float(np.sqrt(dp2.max())) if dp2.size else 0.0
+        # second-order prediction of the RPC stage: J = J0 + H dp, c = c0 + (J0 + H dp / 2) dp
+        hd = np.einsum("kmab,kb->kma", self._c_hr, dp)
+        jr = self._c_jr + hd
+        cr = self._c_cr + np.einsum("kma,ka->km", self._c_jr + 0.5 * hd, dp)
+        pred = o.apply_bias(cr, self._c_ok, jr, self._thetas(self.theta), reuse=True)
+        rpc = o.families_from(pred)[0]
         fams = [rpc]
         prob = self.problem
         if prob.gcp is not None and prob.gcp.size:
@@ -581,9 +583,12 @@ class AdjustmentSession:
     def _rebuild(self) -> None:
         """Frozen Hessian at the current estimate, a fresh iSAM2 holding its reduced system."""
         prob = self.problem
-        fams = self._families()
+        rows = prob.observations.family_rows()
         k_all = prob.observations.size
-        self._set_cache(fams[0], np.arange(k_all))
+        if len(rows) != 1 or not np.array_equal(next(iter(rows.values())), np.arange(k_all)):
+            raise InvalidInputError("AdjustmentSession needs one bias model for all groups")
+        self._set_cache(np.arange(k_all))
+        fams = self._cached_families(np.inf)[0]  # exact: every row cached at the estimate
         self._mix = None
         ws = self._weights(fams)
         rpc, gcp, rest = self._split(fams)
@@ -613,6 +618,9 @@ class AdjustmentSession:
         self._g = 0.5 * (g + g.T)  # the frozen model: Σ of the frozen tracks (+ bias priors)
         self._gi = np.zeros_like(self._g)  # what iSAM2 holds (pushed block pairs of _g)
         self._theta0 = self.theta.copy()
+        # where the frozen blocks were built: per point, and the envelope of the biases
+        self._frozen_p = self.points.copy()
+        self._frozen_th = (self.theta.copy(), self.theta.copy())
         params = gtsam.ISAM2Params()
         params.enableRelinearization = False
         self._isam = gtsam.ISAM2(params)
@@ -634,7 +642,7 @@ class AdjustmentSession:
         the first updates of a session append rows without copying the block."""
         r = self._r
         self._r = _Rows(*(_extend(getattr(r, f.name), 0) for f in fields(_Rows)))
-        for name in ("_bk", "_h", "_hinv", "_exact_pt", "_c_r", "_c_jb", "_c_jp", "_c_ok", "_c_th", "_c_p"):  # fmt: skip
+        for name in ("_bk", "_h", "_hinv", "_exact_pt", "_frozen_p", "_c_cr", "_c_jr", "_c_hr", "_c_ok", "_c_p"):  # fmt: skip
             setattr(self, name, _extend(getattr(self, name), 0))
 
     def _refresh(self, pts: I64, fams: Sequence[LinearizedFamily],
@@ -657,6 +665,9 @@ class AdjustmentSession:
         self._h[pp], self._hinv[pp] = h, hinv
         self._bk[ks] = -np.matmul(hinv[lp], self._r.e[ks].transpose(0, 2, 1))
         self._add_model(new - old)
+        self._frozen_p[pts] = self.points[pts]
+        lo, hi = self._frozen_th
+        self._frozen_th = (np.minimum(lo, self.theta), np.maximum(hi, self.theta))
         return int(ks.size)
 
     def _add_model(self, delta4: F64) -> None:
@@ -778,14 +789,32 @@ class AdjustmentSession:
             c += float(np.sum(self._per_row(t, s, "rho") if f.robust else 0.5 * s * s))
         return c
 
+    def _frozen_near(self, prev_points: F64, prev_theta: F64) -> bool:
+        """Whether the frozen Hessian is the exact one to the tolerances over the last step: every
+        point within ``EXACT_M`` of where its track was frozen, at the step's start and end, and
+        every bias parameter within ``EXACT_PX`` of every value it was frozen at."""
+        fp = self._frozen_p
+        for x in (self.points, prev_points):
+            d = x - fp
+            if d.size and np.einsum("ja,ja->j", d, d).max() > EXACT_M * EXACT_M:
+                return False
+        lo, hi = self._frozen_th
+        for t in (self.theta, prev_theta):
+            if t.size and max(np.abs(t - lo).max(), np.abs(t - hi).max()) > EXACT_PX:
+                return False
+        return True
+
     def _iterate(self, touched: Sequence[int], kind: str, t_start: float, max_iterations: int | None = None) -> UpdateReport:  # fmt: skip
         prob = self.problem
         nb = self.layout.n_params
         obs = prob.observations
         rows_b = self._rows_b()
         max_it = self.max_iterations if max_iterations is None else max_iterations
-        quadratic = self.stage.loss is RobustLoss.L2 and all(
-            st.loss is RobustLoss.L2 for st in self.options.robust.stages
+        last_step: float | None = None
+        quadratic = (
+            L2_EXACT_EXIT
+            and self.stage.loss is RobustLoss.L2
+            and all(st.loss is RobustLoss.L2 for st in self.options.robust.stages)
         )
         blocks: set[int] = set()
         t_isam = 0.0
@@ -796,7 +825,6 @@ class AdjustmentSession:
         relinearized = refreshed = 0
         prev: tuple[F64, F64, float] | None = None
         halvings = 0
-        final = False
         # graduated robustness for the touched tracks' factors, as the batch schedule reaches
         # them: its intermediate robust stages (Huber) first, then the final loss; the rest of
         # the block stays final. Not L2: an unbounded blunder would drag the biases while the
@@ -808,10 +836,12 @@ class AdjustmentSession:
         self._set_phase(phases[0], touched_a.tolist())
         for it in range(1, max_it + PHASE_ITERATIONS * (len(phases) - 1) + 2):
             in_phase += 1
-            relin_m = RELIN_FINAL_M if final else RELIN_M
+            relin_m = RELIN_M
             fams, n_exact = self._cached_families(relin_m)
             relinearized += n_exact
-            stale_before = n_exact > 0
+            # rows re-evaluated exactly get their tracks' frozen blocks refreshed with them (so
+            # the frozen model is the exact Gauss-Newton one again)
+            moved_pts = np.unique(obs.point_index[self._moved_rows]) if n_exact else None
             ws = self._weights(fams)
             cost = self._cost(fams)
             if prev is not None and not cost <= prev[2] * (1.0 + COST_RTOL) and halvings < 8:
@@ -832,6 +862,16 @@ class AdjustmentSession:
             t0 = time.perf_counter()
             d, gd = self._descs(fams, ws)
             stale = np.union1d(touched_a, self._stale_points(d, gd))
+            if moved_pts is not None:
+                stale = np.union1d(stale, moved_pts)
+            if it > 1 and quadratic:
+                # tracks whose point moved far from where its block was frozen: refreshed (the
+                # frozen Hessian's error there would make the chord iteration crawl along the
+                # block's weak, datum-like mode)
+                d_fp = self.points - self._frozen_p
+                far = np.flatnonzero(np.einsum("ja,ja->j", d_fp, d_fp) > EXACT_M * EXACT_M)
+                if far.size:
+                    stale = np.union1d(stale, far)
             refreshed += self._refresh(stale, fams, d, gd)
             blocks |= {int(a) for pair in self._pending for a in pair}
             t_isam += time.perf_counter() - t0
@@ -851,25 +891,28 @@ class AdjustmentSession:
             bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_b])
             for c in range(3):
                 dp[:, c] += np.bincount(obs.point_index, bk_db[:, c], prob.n_points)
-            self.theta = theta_new
-            self.points = self.points + dp
             step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
             step_m = float(np.max(np.abs(dp))) if dp.size else 0.0
-            if quadratic and not stale_before:
-                # L2: the cost is quadratic in the cached linearisation and every touched track's
-                # frozen block was refreshed before this step, so the step reached the model's
-                # minimiser exactly. Done unless it moved a row far enough from its cached
-                # linearisation that the next iteration would re-evaluate it.
-                dev_m, dev_px = self._lin_dev
-                step_m_2 = float(np.sqrt(np.einsum("ja,ja->j", dp, dp).max())) if dp.size else 0.0
-                near = dev_m + step_m_2 <= relin_m
-                if not near:  # the bound is loose: the rows' actual distance
-                    dq = self.points[obs.point_index] - self._c_p
-                    near = bool(np.einsum("ka,ka->k", dq, dq).max() <= relin_m * relin_m)
-                if near and dev_px + float(np.linalg.norm(d_b)) <= RELIN_PX:
+            self.theta = theta_new
+            self.points = self.points + dp
+            assert prev is not None  # set before every step
+            if quadratic and self._frozen_near(prev_points=prev[1], prev_theta=prev[0]):
+                # L2: the step is Newton's on the cost expanded at its start (the prediction is
+                # second order, every touched track's frozen block was refreshed before it), with
+                # a Hessian frozen where every point and bias stayed within EXACT_M / EXACT_PX of
+                # the step's start and end: the minimiser to well below the tolerances
+                converged = True
+                logger.debug("%s: L2 step exact (frozen model within its validity)", kind)
+                break
+            if last_step is not None and step_px > 0.0 and quadratic:
+                # a chord iteration contracts linearly: its remaining error is about
+                # rho / (1 - rho) times its last step (rho: ratio of successive steps)
+                rho = step_px / last_step
+                if rho < 0.5 and rho / (1.0 - rho) * step_px <= self.tol_px:
                     converged = True
-                    logger.debug("%s: L2 step exact in the cached linearisation", kind)
+                    logger.debug("%s: chord converged (rate %.2g)", kind, rho)
                     break
+            last_step = step_px
             logger.debug("%s iteration %d: max step %.3g px, %.3g m, %d rows refreshed",
                          kind, it, step_px, step_m, refreshed)  # fmt: skip
             last = phase == len(phases) - 1
@@ -878,14 +921,9 @@ class AdjustmentSession:
                 self._set_phase(phases[phase], touched_a.tolist())
                 continue
             if last and step_px <= self.tol_px:
-                if final or not FINAL_EXACT:
-                    converged = True
-                    break
-                # converged on predicted rows: once more with every row whose point moved more
-                # than RELIN_FINAL_M re-evaluated exactly (the cached Jacobians' error would
-                # otherwise bias the fixed point by ~1e-3 px / mm after a metre-wide datum shift)
-                final, prev = True, None
-            if last and in_phase >= max_it + int(final):  # the exact iteration is extra
+                converged = True
+                break
+            if last and in_phase >= max_it:
                 break
         self._mix = None
         rep = UpdateReport(kind, it, len(touched_a), len(blocks), converged, step_px, step_m,
@@ -920,10 +958,13 @@ class AdjustmentSession:
         self._hinv = _extend(self._hinv, new_points)
         self._h = _extend(self._h, new_points)
         self._exact_pt = _extend(self._exact_pt, new_points, False)
+        self._frozen_p = _extend(self._frozen_p, new_points)
+        if new_points:
+            self._frozen_p[-new_points:] = points[-new_points:]
         k_all = problem.observations.size
         ks = np.arange(k_all - new_obs, k_all)
         if ks.size and cache:
-            self._set_cache(self._exact_rows(ks), ks)
+            self._set_cache(ks)
 
     def _point_index(self) -> dict[str, int]:
         """Point name → index (cached; rebuilt when the point list changes)."""
@@ -1035,7 +1076,7 @@ class AdjustmentSession:
         k_all = newprob.observations.size
         ks = np.arange(k_all - g["n_obs"], k_all)
         if ks.size:  # the new rows' cached linearisation, at the intersected start
-            self._set_cache(self._exact_rows(ks), ks)
+            self._set_cache(ks)
         return self._iterate(touched, "add_gcps", t0)
 
     def _intersect(self, pts: Sequence[int], iterations: int = 8) -> None:
@@ -1133,6 +1174,7 @@ class AdjustmentSession:
             # re-add the tracks without their priors (relinearised by the update)
             new, pp, lp, h, hinv = self._schur_rows(ks, np.zeros(0, np.int64))
             self._h[pp], self._hinv[pp] = h, hinv
+            self._frozen_p[pp] = np.inf  # pieces of an earlier linearisation: never "exact"
             self._bk[ks] = -np.matmul(hinv[lp], self._r.e[ks].transpose(0, 2, 1))
             self._add_model(new)
             return self._iterate(pj.tolist(), "remove_gcps", t0)
@@ -1153,12 +1195,13 @@ class AdjustmentSession:
         self.points = self.points[keep_p]
         self._r = self._r.take(keep_k, slice(None))
         self._bk = self._bk[keep_k]
-        for name in ("_c_r", "_c_jb", "_c_jp", "_c_ok", "_c_th", "_c_p"):
+        for name in ("_c_cr", "_c_jr", "_c_hr", "_c_ok", "_c_p"):
             setattr(self, name, getattr(self, name)[keep_k])
-        self._hinv, self._h, self._exact_pt = (
+        self._hinv, self._h, self._exact_pt, self._frozen_p = (
             self._hinv[keep_p],
             self._h[keep_p],
             self._exact_pt[keep_p],
+            self._frozen_p[keep_p],
         )
         return self._iterate([], "remove_gcps", t0)
 
