@@ -288,6 +288,7 @@ class AdjustmentSession:
         self.tol_px, self.tol_m, self.max_iterations = tol_px, tol_m, max_iterations
         self._mix: tuple[RobustStage, NDArray[np.bool_], NDArray[np.bool_]] | None = None
         self._curv_floor = CURV_FLOOR
+        self._stationary = False  # the estimate is a stationary point of the cost (L2, converged)
         self._rebuild()
         if polish:
             # converge the start to the session's tolerance (the batch stops at stage_ftol), so
@@ -476,8 +477,10 @@ class AdjustmentSession:
         return d, gd
 
     def _set_rows(self, ks: I64, qs: I64, fams: Sequence[LinearizedFamily],
-                  d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None) -> None:  # fmt: skip
-        """Freeze the Hessian pieces of RPC rows ``ks`` and GCP rows ``qs`` (whole tracks) at ``fams``.
+                  d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None,
+                  local: bool = False) -> None:  # fmt: skip
+        """Freeze the Hessian pieces of RPC rows ``ks`` and GCP rows ``qs`` (whole tracks) at ``fams``
+        (``local``: ``fams``, ``d`` and ``gd`` hold exactly those rows, in that order).
 
         Newton's exact curvature on a point's factors where its 3×3 block stays well conditioned
         with it (smallest eigenvalue at least ``EXACT_MIN_RATIO`` of the clamped block's), the
@@ -486,11 +489,13 @@ class AdjustmentSession:
         rpc, gcp, _ = self._split(fams)
         prob = self.problem
         r = self._r
-        wf, cc, cx, rh = (x[ks] for x in d)
+        fk = np.arange(ks.size) if local else ks
+        fq = np.arange(qs.size) if local else qs
+        wf, cc, cx, rh = (x[fk] for x in d)
         # the RPC family always carries both Jacobians and its point index
         assert rpc.jac_point is not None and rpc.jac_block is not None
         assert rpc.point_index is not None
-        jp, jb = rpc.jac_point[ks], rpc.jac_block[ks]
+        jp, jb = rpc.jac_point[fk], rpc.jac_block[fk]
         hpp, e, hbb = _pieces(jp, jb, wf, cc, rh)
         use = cc
         # (gcp is not None only when prob.gcp is, see _split)
@@ -500,12 +505,14 @@ class AdjustmentSession:
             else np.zeros(0, np.int64)
         )
         if qs.size and gcp is not None and gd is not None:
-            gwf, gcc, gcx, grh = (x[qs] for x in gd)
+            gwf, gcc, gcx, grh = (x[fq] for x in gd)
             assert gcp.jac_point is not None  # a GCP family always has its point Jacobian
-            ghpp = _pieces(gcp.jac_point[qs], None, gwf, gcc, grh)[0]
+            ghpp = _pieces(gcp.jac_point[fq], None, gwf, gcc, grh)[0]
             guse = gcc
         if EXACT_CURVATURE and (np.any(cx != cc) or (qs.size and np.any(gcx != gcc))):
-            pts, inv = np.unique(np.concatenate([rpc.point_index[ks], gq]), return_inverse=True)
+            pts, inv = np.unique(
+                np.concatenate([prob.observations.point_index[ks], gq]), return_inverse=True
+            )
             lp, lq = inv[: ks.size], inv[ks.size :]
             hpp_x, e_x, hbb_x = _pieces(jp, jb, wf, cx, rh)
             h_c = _point_sum(hpp, lp, pts.size)
@@ -513,7 +520,7 @@ class AdjustmentSession:
             if qs.size:
                 # qs is non-empty only when the problem has GCPs, i.e. gcp is set (see _split)
                 assert gcp is not None and gcp.jac_point is not None
-                ghpp_x = _pieces(gcp.jac_point[qs], None, gwf, gcx, grh)[0]
+                ghpp_x = _pieces(gcp.jac_point[fq], None, gwf, gcx, grh)[0]
                 np.add.at(h_c, lq, ghpp)
                 np.add.at(h_x, lq, ghpp_x)
             ok = np.linalg.eigvalsh(h_x)[:, 0] >= EXACT_MIN_RATIO * np.linalg.eigvalsh(h_c)[:, 0]
@@ -652,6 +659,11 @@ class AdjustmentSession:
         update. Returns the number of RPC rows refreshed."""
         if not pts.size:
             return 0
+        ks, qs = self._track_rows(pts)
+        return self._refresh_rows(pts, ks, qs, fams, d, gd)
+
+    def _track_rows(self, pts: I64) -> tuple[I64, I64]:
+        """The RPC rows and GCP rows of points ``pts``."""
         prob = self.problem
         ks = np.flatnonzero(np.isin(prob.observations.point_index, pts))
         qs = (
@@ -659,8 +671,15 @@ class AdjustmentSession:
             if prob.gcp is not None
             else np.zeros(0, np.int64)
         )
+        return ks, qs
+
+    def _refresh_rows(self, pts: I64, ks: I64, qs: I64, fams: Sequence[LinearizedFamily],
+                      d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None,
+                      local: bool = False) -> int:  # fmt: skip
+        """:meth:`_refresh` of the tracks of ``pts`` given their rows ``ks`` / ``qs`` (``local``:
+        the families hold exactly those rows, see :meth:`_set_rows`)."""
         old = self._schur_rows(ks, qs)[0]
-        self._set_rows(ks, qs, fams, d, gd)
+        self._set_rows(ks, qs, fams, d, gd, local)
         new, pp, lp, h, hinv = self._schur_rows(ks, qs)
         self._h[pp], self._hinv[pp] = h, hinv
         self._bk[ks] = -np.matmul(hinv[lp], self._r.e[ks].transpose(0, 2, 1))
@@ -804,7 +823,70 @@ class AdjustmentSession:
                 return False
         return True
 
-    def _iterate(self, touched: Sequence[int], kind: str, t_start: float, max_iterations: int | None = None) -> UpdateReport:  # fmt: skip
+    def _l2_fast_step(self, touched: I64, new_rows: I64, new_q: I64) -> tuple[F64, F64] | None:
+        """The first step of an L2 update from a stationary estimate, in work proportional to the
+        touched tracks plus one back-substitution: before the new factors the gradient was zero
+        (every point optimal, the biases' sum balanced), the new factors leave every other
+        factor where it was, so the gradient is theirs alone. Refreshes the touched tracks'
+        frozen blocks, hands the reduced step to iSAM2; returns ``(d_theta, d_points)``, or None
+        when a touched row needs re-evaluating first (then the general iteration runs)."""
+        prob = self.problem
+        o = prob.observations
+        ks, qs = self._track_rows(touched)
+        dp = self.points[o.point_index[ks]] - self._c_p[ks]
+        if ks.size and np.einsum("ka,ka->k", dp, dp).max() > RELIN_M * RELIN_M:
+            return None
+        pts, local = np.unique(o.point_index[ks], return_inverse=True)
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], local.ravel(),
+                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+        hd = np.einsum("kmab,kb->kma", self._c_hr[ks], dp)
+        cr = self._c_cr[ks] + np.einsum("kma,ka->km", self._c_jr[ks] + 0.5 * hd, dp)
+        pred = sub.apply_bias(cr, self._c_ok[ks], self._c_jr[ks] + hd, self._thetas(self.theta), reuse=True)  # fmt: skip
+        fams = [sub.families_from(pred)[0]]
+        if prob.gcp is not None and prob.gcp.size:
+            fams.append(prob.gcp.subset(qs).linearize(self.points))
+        ws = self._weights(fams)
+        d, gd = self._descs(fams, ws)
+        self._refresh_rows(touched, ks, qs, fams, d, gd, local=True)
+        nb, jn = self.layout.n_params, prob.n_points
+        rows_b = self._rows_b()
+        new_k = np.isin(ks, new_rows)
+        rpc = fams[0]
+        assert rpc.jac_block is not None and rpc.jac_point is not None
+        r = rpc.residual[new_k] * ws[0][new_k, None]
+        g_b = np.bincount(rows_b[ks[new_k]].ravel(),
+                          np.einsum("kma,km->ka", rpc.jac_block[new_k], r).ravel(), nb)  # fmt: skip
+        g_p = np.zeros((jn, 3))
+        gp = np.einsum("kma,km->ka", rpc.jac_point[new_k], r)
+        pj = o.point_index[ks[new_k]]
+        for c in range(3):
+            g_p[:, c] += np.bincount(pj, gp[:, c], jn)
+        if len(fams) > 1 and prob.gcp is not None:
+            gf = fams[1]
+            assert gf.jac_point is not None
+            new_g = np.isin(qs, new_q)
+            rq = gf.residual[new_g] * ws[1][new_g, None]
+            gq = np.einsum("kma,km->ka", gf.jac_point[new_g], rq)
+            for c in range(3):
+                g_p[:, c] += np.bincount(prob.gcp.point_index[qs[new_g]], gq[:, c], jn)
+        # reduced gradient: only the touched tracks' rows carry a point gradient
+        tg = np.einsum("kap,ka->kp", self._bk[ks], g_p[o.point_index[ks]])
+        rhs = -g_b - np.bincount(rows_b[ks].ravel(), tg.ravel(), nb)
+        est = self._isam_update(cast(F64, rhs))
+        assert est is not None
+        theta_new = np.concatenate(
+            [np.asarray(est.atVector(bias_key(g))) for g in range(len(prob.groups))]
+        ) if prob.groups else np.zeros(0)  # fmt: skip
+        d_b = theta_new - self.theta
+        d_p = np.zeros((jn, 3))
+        d_p[touched] = -np.einsum("jab,jb->ja", self._hinv[touched], g_p[touched])
+        bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_b])
+        for c in range(3):
+            d_p[:, c] += np.bincount(o.point_index, bk_db[:, c], jn)
+        return d_b, d_p
+
+    def _iterate(self, touched: Sequence[int], kind: str, t_start: float, max_iterations: int | None = None,
+                 new_rows: I64 | None = None, new_q: I64 | None = None) -> UpdateReport:  # fmt: skip
         prob = self.problem
         nb = self.layout.n_params
         obs = prob.observations
@@ -834,7 +916,32 @@ class AdjustmentSession:
         phase = 0
         in_phase = 0
         self._set_phase(phases[0], touched_a.tolist())
-        for it in range(1, max_it + PHASE_ITERATIONS * (len(phases) - 1) + 2):
+        first = 1
+        if (
+            quadratic
+            and self._stationary
+            and new_rows is not None
+            and new_q is not None
+            and touched_a.size
+        ):
+            t0 = time.perf_counter()
+            prev_state = (self.theta.copy(), self.points.copy())
+            fast = self._l2_fast_step(touched_a, new_rows, new_q)
+            t_isam += time.perf_counter() - t0
+            if fast is not None:
+                d_b, dp = fast
+                blocks |= {int(g) for g in np.unique(prob.observations.group_index[np.isin(obs.point_index, touched_a)])}  # fmt: skip
+                self.theta = self.theta + d_b
+                self.points = self.points + dp
+                step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
+                step_m = float(np.max(np.abs(dp))) if dp.size else 0.0
+                it = first
+                first = 2
+                if self._frozen_near(prev_points=prev_state[1], prev_theta=prev_state[0]):
+                    converged = True
+                    logger.debug("%s: L2 step from the stationary estimate, exact", kind)
+        last_it = max_it + PHASE_ITERATIONS * (len(phases) - 1) + 1
+        for it in range(first, first if converged else last_it + 1):
             in_phase += 1
             relin_m = RELIN_M
             fams, n_exact = self._cached_families(relin_m)
@@ -926,6 +1033,7 @@ class AdjustmentSession:
             if last and in_phase >= max_it:
                 break
         self._mix = None
+        self._stationary = bool(quadratic and converged)
         rep = UpdateReport(kind, it, len(touched_a), len(blocks), converged, step_px, step_m,
                            time.perf_counter() - t_start, t_isam)  # fmt: skip
         self.history.append(rep)
@@ -1077,7 +1185,8 @@ class AdjustmentSession:
         ks = np.arange(k_all - g["n_obs"], k_all)
         if ks.size:  # the new rows' cached linearisation, at the intersected start
             self._set_cache(ks)
-        return self._iterate(touched, "add_gcps", t0)
+        return self._iterate(touched, "add_gcps", t0, new_rows=ks,
+                             new_q=np.arange(n_old_gcp, gcp.size))  # fmt: skip
 
     def _intersect(self, pts: Sequence[int], iterations: int = 8) -> None:
         """Least-squares forward intersection (Gauss-Newton, biases fixed) of points ``pts`` with
@@ -1146,7 +1255,10 @@ class AdjustmentSession:
         touched, g = self._grow(new_names, start, image_index, point_names, uv_px, sigma_px)
         newprob = self.problem.extended(g["obs"], g["names"], g["new_points"], self.problem.gcp)
         self._with_problem(newprob, g["points"], g["n_obs"], g["n_pts"])
-        return self._iterate(touched, "add_observations", t0)
+        k_all = newprob.observations.size
+        return self._iterate(touched, "add_observations", t0,
+                             new_rows=np.arange(k_all - g["n_obs"], k_all),
+                             new_q=np.zeros(0, np.int64))  # fmt: skip
 
     def remove_gcps(self, names: Sequence[str], *, keep_observations: bool = False) -> UpdateReport:
         """Remove the ground priors of ``names``; their points and observations leave the solve too
