@@ -1,7 +1,15 @@
 """Incremental GCPs on a UAV block (issue 6): :class:`FrameSession` update vs batch re-solve.
 
-Run: ``python benchmarks/incremental_uav.py [--quick]``; writes
+Run: ``python benchmarks/incremental_uav.py [--quick] [--repeats N]``; writes
 ``benchmarks/results/incremental_uav{,_quick}.{json,md}``.
+
+For +1, +5 and +20 check points turned into GCPs (and +1 blundered by 30 m east): the update
+time (:meth:`FrameSession.add_gcps`, best of ``--repeats`` fresh sessions) against the batch
+re-solve a user would run instead (:func:`adjust_frame_block` with default options on the block
+with the new roles, best of ``--repeats``, in the same process); the differences in every
+projection (px), point and camera centre (mm) against that batch re-solve and against a tightly
+converged reference (the batch answer polished by LM on the final loss to a relative cost change
+of 1e-14: the batch stops at 1e-7, so this measures the update's own error).
 """
 
 from __future__ import annotations
@@ -22,10 +30,53 @@ import numpy as np  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def run_uav(seed: int, quick: bool) -> dict[str, Any]:
+def _tight(block: Any, res: Any) -> tuple[Any, Any, Any]:
+    """The final loss of ``block`` minimised from the batch answer ``res`` to tight convergence."""
+    import gtsam
+
+    from blockgraph.graphs.frame_block import (
+        build_frame_graph,
+        initial_values,
+        points_first_ordering,
+    )
+    from blockgraph.solvers.frame_adjust import FrameAdjustOptions, _unpack, stage_losses
+
+    fg = build_frame_graph(block, stage_losses(FrameAdjustOptions())[-1])
+    p = gtsam.LevenbergMarquardtParams()
+    p.setMaxIterations(200)
+    p.setRelativeErrorTol(1e-14)
+    p.setAbsoluteErrorTol(0.0)
+    p.setOrdering(points_first_ordering(block, fg))
+    v = gtsam.LevenbergMarquardtOptimizer(
+        fg.graph, initial_values(res.adjusted_block(), fg), p
+    ).optimize()
+    rot, cen, pts, _ = _unpack(block, fg, v)
+    return rot, cen, pts
+
+
+def _diff(
+    block: Any, a: tuple[Any, Any, Any], b: tuple[Any, Any, Any]
+) -> tuple[float, float, float]:
+    """Max |Δ| over every observation's projection (px), every point and centre (m)."""
+    from blockgraph.factors.frame import project_with_intrinsics
+
+    used = np.isfinite(a[2]).all(axis=1) & np.isfinite(b[2]).all(axis=1)
+    k = np.flatnonzero(used[block.obs_point])
+    dpx = 0.0
+    for c, cam in enumerate(block.cameras):
+        s = k[block.camera_index[block.obs_image[k]] == c]
+        i, j = block.obs_image[s], block.obs_point[s]
+        ua, _ = project_with_intrinsics(a[0][i], a[1][i], a[2][j], cam)
+        ub, _ = project_with_intrinsics(b[0][i], b[1][i], b[2][j], cam)
+        dpx = max(dpx, float(np.nanmax(np.abs(ua - ub))))
+    dp = float(np.max(np.linalg.norm(a[2][used] - b[2][used], axis=1)))
+    dc = float(np.max(np.linalg.norm(a[1] - b[1], axis=1)))
+    return dpx, dp, dc
+
+
+def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
     """UAV block (the shared simulator): check points turned into GCPs by :class:`FrameSession`
-    (iSAM2 on the GTSAM built-ins) vs a batch re-solve (:func:`adjust_frame_block`, L2 → Huber →
-    Tukey) of the block with the same roles."""
+    vs a batch re-solve (:func:`adjust_frame_block`, L2 → Huber → Tukey) with the same roles."""
     import importlib.util
 
     from blockgraph.graphs.observations import PointRole as Role
@@ -46,47 +97,68 @@ def run_uav(seed: int, quick: bool) -> dict[str, Any]:
     block, _truth = mod.frame_block_from_simulation(sim, seed=seed)
     checks = [j for j, r in enumerate(block.point_roles) if r is Role.CHECK]
     out: dict[str, Any] = {"images": block.n_images, "points": block.n_points,
-                           "observations": int(block.obs_image.size), "runs": []}  # fmt: skip
-    for n in (1, 5, 20):
-        ses = FrameSession(block)
+                           "observations": int(block.obs_image.size), "cores": os.cpu_count(),
+                           "repeats": repeats, "runs": []}  # fmt: skip
+    for n, blunder in ((1, 0.0), (5, 0.0), (20, 0.0), (1, 30.0)):
         pj = checks[:n]
-        rep = ses.add_gcps(pj, block.control_enu[pj], 0.02, 0.05)
-        rot, cen, pts = ses.poses_points()
-        t1 = time.perf_counter()
-        ref = adjust_frame_block(ses.block)
-        t_batch = time.perf_counter() - t1
-        used = np.isfinite(ref.points_enu).all(axis=1) & np.isfinite(pts).all(axis=1)
-        dp = np.linalg.norm(pts[used] - ref.points_enu[used], axis=1)
-        dc = np.linalg.norm(cen - ref.centre_enu, axis=1)
-        # image-space difference: project the used points through both solutions
-        from blockgraph.factors.frame import intrinsics_vector, project_points
-
-        k = np.flatnonzero(used[block.obs_point])
-        q = np.repeat(intrinsics_vector(block.cameras[0])[None], k.size, 0)
-        ui, _ = project_points(
-            rot[block.obs_image[k]], cen[block.obs_image[k]], pts[block.obs_point[k]], q
-        )
-        ub, _ = project_points(ref.world_from_cam_rotation[block.obs_image[k]], ref.centre_enu[block.obs_image[k]],
-                               ref.points_enu[block.obs_point[k]], q)  # fmt: skip
-        dpx = np.nanmax(np.abs(ui - ub))
-        row = {"added_gcps": n, "update_s": rep.update_s, "batch_s": t_batch, "ratio": t_batch / rep.update_s,
-               "max_point_m": float(dp.max()), "max_centre_m": float(dc.max()), "max_proj_px": float(dpx),
+        xyz = block.control_enu[pj].copy()
+        xyz[:, 0] += blunder
+        reps = []
+        for _ in range(repeats):
+            ses = FrameSession(block)
+            reps.append(ses.add_gcps(pj, xyz, 0.02, 0.05))
+        rep = min(reps, key=lambda r: r.update_s)
+        sol = ses.poses_points()
+        flagged_inc = bool(ses.gcp_outliers()[pj].any())
+        t_batch = []
+        for _ in range(repeats):
+            t1 = time.perf_counter()
+            res = adjust_frame_block(ses.block)
+            t_batch.append(time.perf_counter() - t1)
+        batch = (res.world_from_cam_rotation, res.centre_enu, res.points_enu)
+        ref = _tight(ses.block, res)
+        db, dt, dbt = _diff(block, sol, batch), _diff(block, sol, ref), _diff(block, batch, ref)
+        moved = float(np.max(np.linalg.norm(ref[1] - ses.batch.centre_enu, axis=1)))
+        tb = min(t_batch)
+        row = {"added_gcps": n, "blunder_m": blunder, "update_s": rep.update_s, "batch_s": tb,
+               "ratio": tb / rep.update_s, "updates": rep.iterations, "converged": rep.converged,
+               "max_proj_px": db[0], "max_point_m": db[1], "max_centre_m": db[2],
+               "tight_proj_px": dt[0], "tight_point_m": dt[1], "tight_centre_m": dt[2],
+               "batch_vs_tight_point_m": dbt[1], "max_centre_move_m": moved,
+               "flagged_incremental": flagged_inc, "flagged_batch": bool(res.gcp_outlier[pj].any()),
                "session_batch_s": ses.batch_s}  # fmt: skip
         out["runs"].append(row)
-        print(f"uav +{n:2d} GCPs: update {rep.update_s:.3f} s, batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x; "
-              f"max dproj {dpx:.4f} px, max dpoint {row['max_point_m'] * 1e3:.2f} mm, max dcentre {row['max_centre_m'] * 1e3:.2f} mm", flush=True)  # fmt: skip
+        tag = f"+{n:2d} GCPs" + (f" (blunder {blunder:.0f} m)" if blunder else "")
+        print(f"uav {tag}: update {rep.update_s:.3f} s, batch {tb:.2f} s -> {row['ratio']:.1f}x; vs batch "
+              f"{db[0]:.4f} px {db[1] * 1e3:.3f} mm {db[2] * 1e3:.3f} mm; vs tight {dt[0]:.4f} px "
+              f"{dt[1] * 1e3:.3f} mm {dt[2] * 1e3:.3f} mm; flagged {flagged_inc}/{row['flagged_batch']}", flush=True)  # fmt: skip
     return out
 
 
 def markdown(res: dict[str, Any]) -> str:
-    lines: list[str] = []
     u = res["uav"]
-    lines += [f"UAV block: {u['images']} images, {u['points']} points, {u['observations']} observations (FrameSession: iSAM2 on GTSAM built-ins)",
-              "", "| added | update (s) | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | max Δcentre (mm) |",
-              "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines = [
+        f"UAV block: {u['images']} images, {u['points']} points, {u['observations']} observations; "
+        f"{u['cores']} cores (shared), best of {u['repeats']} (FrameSession: iSAM2 on GTSAM built-ins, "
+        "frozen second-order robust models, tie points eliminated once)",
+        "",
+        "Δ vs batch: against the batch re-solve (`adjust_frame_block`, default options); Δ vs tight: "
+        "against the final loss minimised from there to a relative cost change of 1e-14.",
+        "",
+        "| added | update (s) | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | max Δcentre (mm) "
+        "| vs tight: Δproj (px) / Δpoint (mm) / Δcentre (mm) | batch vs tight Δpoint (mm) "
+        "| block moved (mm) | blunder flagged (inc / batch) |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---|",
+    ]
     for r in u["runs"]:
-        lines.append(f"| {r['added_gcps']} | {r['update_s']:.3f} | {r['batch_s']:.2f} | {r['ratio']:.1f}x | "
-                     f"{r['max_proj_px']:.4f} | {r['max_point_m'] * 1e3:.2f} | {r['max_centre_m'] * 1e3:.2f} |")  # fmt: skip
+        name = f"{r['added_gcps']}" + (" (30 m blunder)" if r["blunder_m"] else "")
+        flag = f"{r['flagged_incremental']} / {r['flagged_batch']}"
+        lines.append(
+            f"| {name} | {r['update_s']:.3f} | {r['batch_s']:.2f} | {r['ratio']:.1f}x | "
+            f"{r['max_proj_px']:.4f} | {r['max_point_m'] * 1e3:.2f} | {r['max_centre_m'] * 1e3:.2f} | "
+            f"{r['tight_proj_px']:.4f} / {r['tight_point_m'] * 1e3:.3f} / {r['tight_centre_m'] * 1e3:.3f} | "
+            f"{r['batch_vs_tight_point_m'] * 1e3:.2f} | {r['max_centre_move_m'] * 1e3:.1f} | {flag} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -94,8 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--quick", action="store_true", help="small UAV block")
     ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3, help="best of N (update and batch)")
     a = ap.parse_args(argv)
-    res = {"uav": run_uav(a.seed, a.quick)}
+    res = {"uav": run_uav(a.seed, a.quick, a.repeats)}
     RESULTS.mkdir(exist_ok=True)
     stem = "incremental_uav_quick" if a.quick else "incremental_uav"
     (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")

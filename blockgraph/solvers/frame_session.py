@@ -17,14 +17,26 @@ residual space, so the geometry stays nonlinear and relinearisation needs no re-
   one (``ρ''`` clamped at a small positive floor where Tukey's curvature is negative or past the
   threshold: such a factor must stay positive semi-definite);
 * GPS and GCP priors (unary): a ``LinearContainerFactor`` holding the exact (possibly indefinite)
-  ``HessianFactor``: the datum is set by these, so their curvature is not clamped.
+  ``HessianFactor``: the datum is set by the GPS priors, so their curvature is not clamped (the
+  GCP priors, which are re-expanded, clamp Tukey's negative curvature at 0: an indefinite prior
+  on a weakly intersected point made iSAM2's system indeterminate).
 
-:meth:`add_gcps` adds the new factors as models expanded at the current (consistent) estimate and
-re-expands the models that move most — every GCP prior and the new points' image observations —
-at the new estimate, replacing them in iSAM2 (``removeFactorIndices``), until the GCP points move
-less than ``tol_m``: only those factors' variables and their paths to the root are re-eliminated.
-Nothing is relinearised by default. The new GCP points start at their rays' intersection, so that a
-blundered survey gets Tukey weight 0 and is flagged, as in batch.
+The tie points' observations are linearised once and eliminated at the start: what they leave on
+the poses is summed into one ``HessianFactor`` per pose and per co-observing pose pair (4·10³
+on the benchmark block; iSAM2 would otherwise re-sum one 90×90 marginal per tie point whenever
+the poses are re-eliminated, and back-substitute through 8·10³ point cliques per delta), and the
+points are recovered by their per-point back-substitution. Elimination order: poses, then the
+GCP points (in the root clique, so that re-expanding a GCP prior re-eliminates the root only).
+
+:meth:`add_gcps` adds the new factors as models expanded at the current (consistent) estimate,
+then re-expands — at the new estimate, replacing them in iSAM2 (``removeFactorIndices``) — every
+GCP prior whose whitened residual moved more than ``tol_sigma`` since its expansion, and the new
+points' image observations past ``tol_obs_sigma``, until none does. Nothing is relinearised by
+default. The new GCP points start at their rays' intersection, so that a blundered survey gets
+Tukey weight 0 and is flagged (:meth:`FrameSession.gcp_outliers`), as in batch.
+
+Measured (benchmarks/results/incremental_uav.md): see the table there; a tie point cannot become a
+GCP in a session with ``marginalize_ties=True`` (it has no variable).
 """
 
 from __future__ import annotations
@@ -38,6 +50,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from blockgraph.errors import InvalidInputError
 from blockgraph.solvers.session_report import UpdateReport
 
 F64 = NDArray[np.float64]
@@ -78,10 +91,11 @@ def _robust_derivatives(s: F64, loss: Any, c: float) -> tuple[F64, F64, F64]:
     return rho, w, d2
 
 
-def _newton_unary(plain: Any, values: Any, loss: Any, c: float, clamp: bool = False) -> Any:
+def _newton_unary(plain: Any, values: Any, loss: Any, c: float, clamp: bool = False, irls: bool = False) -> Any:  # fmt: skip
     """Second-order model of the robust version of the unary Gaussian factor ``plain`` at
     ``values``: a ``LinearContainerFactor`` holding the ``HessianFactor``, exact (possibly
-    indefinite) or, with ``clamp``, with Tukey's negative curvature clamped to 0."""
+    indefinite) or, with ``clamp``, with Tukey's negative curvature clamped to 0, or, with
+    ``irls``, the IRLS curvature ``w`` (a majoriser of Huber and Tukey: a safe, slower step)."""
     jf = plain.linearize(values)
     a, b = jf.jacobian()
     r = -np.asarray(b, dtype=float)
@@ -90,6 +104,8 @@ def _newton_unary(plain: Any, values: Any, loss: Any, c: float, clamp: bool = Fa
     rh = r / s if s > 0 else np.zeros_like(r)
     if clamp:
         d2 = max(d2, 0.0)
+    if irls:
+        d2 = w
     m = w * (np.eye(r.size) - np.outer(rh, rh)) + d2 * np.outer(rh, rh)
     hf = gtsam.HessianFactor(plain.keys()[0], a.T @ m @ a, -a.T @ (w * r), 2.0 * rho)
     return gtsam.LinearContainerFactor(hf, values)  # keeps the factor's key's value only
@@ -111,17 +127,92 @@ def _newton_projection(r: F64, sigma: F64, loss: Any, c: float) -> tuple[F64, F6
     return info / (sigma**2)[:, None, None], m * sigma[:, None]
 
 
+class _TieSchur:
+    """The tie points' image observations (frozen models) linearised once and eliminated:
+    the reduced camera system they leave on the poses, as ``LinearContainerFactor``\\ s (one
+    ``HessianFactor`` per pose and one per co-observing pose pair: 10² fewer entries than a
+    marginal per point, which iSAM2 would re-sum at every re-elimination of the poses), and the
+    per-point back-substitution ``δp = G_pp⁻¹ (g_p − G_px δx)``."""
+
+    def __init__(self, graph: Any, values: Any, image: NDArray[np.int64], point: NDArray[np.int64], n_images: int) -> None:  # fmt: skip
+        from scipy import sparse
+
+        gfg = graph.linearize(values)
+        k = gfg.size()
+        a = np.empty((k, 2, 9))
+        bv = np.empty((k, 2))
+        for q in range(k):
+            a[q], bv[q] = gfg.at(q).jacobian()
+        ax, ap = a[:, :, :6], a[:, :, 6:]
+        self.points, u = np.unique(point, return_inverse=True)
+        n_p = self.points.size
+        hpp = np.zeros((n_p, 3, 3))
+        gp = np.zeros((n_p, 3))
+        np.add.at(hpp, u, np.einsum("kri,krj->kij", ap, ap))
+        np.add.at(gp, u, np.einsum("kri,kr->ki", ap, bv))
+        gpx = np.einsum("kri,krj->kij", ap, ax)
+        linv = np.linalg.inv(np.linalg.cholesky(hpp))  # G_pp⁻¹ = Lᵀ L
+        w = np.einsum("kij,kjl->kil", linv[u], gpx)
+        rows3 = (3 * u[:, None, None] + np.arange(3)[None, :, None]) * np.ones((1, 1, 6), int)
+        cols6 = (6 * image[:, None, None] + np.arange(6)[None, None, :]) * np.ones((1, 3, 1), int)
+        m = sparse.csr_matrix(
+            (w.ravel(), (rows3.ravel(), cols6.ravel())), shape=(3 * n_p, 6 * n_images)
+        )
+        rows2 = (2 * np.arange(k)[:, None, None] + np.arange(2)[None, :, None]) * np.ones(
+            (1, 1, 6), int
+        )
+        cols6b = (6 * image[:, None, None] + np.arange(6)[None, None, :]) * np.ones((1, 2, 1), int)
+        n = sparse.csr_matrix(
+            (ax.ravel(), (rows2.ravel(), cols6b.ravel())), shape=(2 * k, 6 * n_images)
+        )
+        h = (n.T @ n - m.T @ m).toarray()
+        g = n.T @ bv.ravel() - m.T @ np.einsum("pij,pj->pi", linv, gp).ravel()
+        self.h, self.g = h, g
+        self.hpp, self.gp, self.gpx, self.image, self.u = hpp, gp, gpx, image, u
+        self.theta = np.array(
+            [values.atPoint3(gtsam.symbol("p", int(j))) for j in self.points.tolist()]
+        )
+
+    def factors(self, values: Any, pose_key: Any) -> list[Any]:
+        h, g = self.h, self.g
+        n_i = h.shape[0] // 6
+        out = []
+        z6, zv = np.zeros((6, 6)), np.zeros(6)
+        for i in range(n_i):
+            s = slice(6 * i, 6 * i + 6)
+            hf = gtsam.HessianFactor(pose_key(i), h[s, s], g[s], 0.0)
+            out.append(gtsam.LinearContainerFactor(hf, values))
+        blocks = np.abs(h.reshape(n_i, 6, n_i, 6)).max(axis=(1, 3))
+        for i, k in zip(*np.nonzero(np.triu(blocks, 1)), strict=True):
+            hik = h[6 * i : 6 * i + 6, 6 * k : 6 * k + 6]
+            hf = gtsam.HessianFactor(pose_key(int(i)), pose_key(int(k)), z6, hik, zv, z6, zv, 0.0)
+            out.append(gtsam.LinearContainerFactor(hf, values))
+        return out
+
+    def points_at(self, dx: F64) -> F64:
+        """Tie points ``(P, 3)`` for pose deltas ``dx (I, 6)``."""
+        rhs = self.gp.copy()
+        np.add.at(rhs, self.u, -np.einsum("kij,kj->ki", self.gpx, dx[self.image]))
+        return self.theta + np.linalg.solve(self.hpp, rhs[:, :, None])[:, :, 0]
+
+
 class FrameSession:
     """Incremental GCPs on a UAV frame block: iSAM2 on GTSAM built-in factors (see the module
     docstring for the model).
 
     ``block``, ``options`` (:class:`~blockgraph.solvers.frame_adjust.FrameAdjustOptions`): the
-    batch solve that seeds the session (``batch``, ``batch_s``). ``tol_m``: stop re-expanding
-    when no GCP point moves more than this between two updates; ``extra_updates``: at most this
-    many re-expansions per :meth:`add_gcps`. ``relinearize_threshold`` (float, or per GTSAM
-    symbol character a tangent-sized sequence, e.g. ``{"x": (...6), "p": (...3)}``): enable
-    iSAM2 relinearisation (off by default: the models are in residual space and the moves are
-    cm on 100 m rays). ``wildfire_threshold``: iSAM2 back-substitution threshold.
+    batch solve that seeds the session (``batch``, ``batch_s``). ``tol_sigma`` /
+    ``tol_obs_sigma``: a GCP prior's / a new point's observations' model is re-expanded when its
+    whitened residual moved more than this since its expansion (the model's gradient error is
+    about ρ''' δ²/2); ``extra_updates``: at most this many re-expansions per :meth:`add_gcps`.
+    ``relinearize_threshold`` (float, or per GTSAM symbol character a tangent-sized sequence,
+    e.g. ``{"x": (6 values), "p": (3 values)}``): enable iSAM2 relinearisation (off by default:
+    the models are in residual space and the moves are cm on 100 m rays; eliminated tie points
+    stay linearised at the start either way). ``wildfire_threshold``: iSAM2's back-substitution
+    threshold (0: the delta is exact after every update). ``gcp_root``: GCP points last in the
+    elimination order. ``marginalize_ties``: eliminate the tie points once at the start.
+    ``trace``: per iSAM2 update of the last :meth:`add_gcps`, (factors added, variables
+    re-eliminated, seconds).
     """
 
     def __init__(
@@ -130,10 +221,13 @@ class FrameSession:
         options: Any = None,
         *,
         relinearize_threshold: float | Mapping[str, Sequence[float]] | None = None,
-        extra_updates: int = 10,
-        tol_sigma: float = 0.02,
+        extra_updates: int = 30,
+        tol_sigma: float = 0.01,
+        tol_obs_sigma: float = 0.25,
         relinearize_skip: int = 1,
         wildfire_threshold: float = 0.0,
+        gcp_root: bool = True,
+        marginalize_ties: bool = True,
     ) -> None:
         from blockgraph.factors.frame import (
             calibration_from_intrinsics,
@@ -168,7 +262,25 @@ class FrameSession:
         self._pts = np.where(self._used[:, None], self.batch.points_enu, np.nan)
         values = initial_values(self.batch.adjusted_block(), fg)
         graph = gtsam.NonlinearFactorGraph()
-        self._add_projections(graph, fg.obs_rows)
+        is_tie = ~np.isin(block.obs_point[fg.obs_rows], fg.gcp_rows)
+        self._var = self._used.copy()  # points with an iSAM2 variable
+        self._ties: _TieSchur | None = None
+        if marginalize_ties and is_tie.any():
+            k_tie = fg.obs_rows[is_tie]
+            tie_graph = gtsam.NonlinearFactorGraph()
+            self._add_projections(tie_graph, k_tie)
+            self._ties = _TieSchur(
+                tie_graph, values, block.obs_image[k_tie], block.obs_point[k_tie], block.n_images
+            )
+            for f in self._ties.factors(values, pose_key):
+                graph.add(f)
+            self._var[self._ties.points] = False
+            values = initial_values(self.batch.adjusted_block(), fg)
+            for j in self._ties.points.tolist():
+                values.erase(point_key(j))
+            self._add_projections(graph, fg.obs_rows[~is_tie])
+        else:
+            self._add_projections(graph, fg.obs_rows)
         for i in fg.gps_rows.tolist():
             plain = gps_factor(pose_key(i), block.gps_enu[i], float(block.gps_sigma_h_m[i]),
                                float(block.gps_sigma_v_m[i]), block.lever_arm_cam)  # fmt: skip
@@ -192,12 +304,23 @@ class FrameSession:
         params.setOptimizationParams(opt)
         params.findUnusedFactorSlots = True
         self._isam = gtsam.ISAM2(params)
-        groups = gtsam.KeyGroupMap()  # every point before every pose: points stay leaves
-        for j in np.flatnonzero(self._used).tolist():
+        # elimination groups: tie points (leaves), then poses, then the GCP points (in the root
+        # clique, so that re-expanding a GCP prior re-eliminates the root only)
+        self.gcp_root = gcp_root
+        self.wildfire_threshold = wildfire_threshold
+        groups = gtsam.KeyGroupMap()
+        for j in np.flatnonzero(
+            self._var & ~np.isin(np.arange(block.n_points), fg.gcp_rows)
+        ).tolist():
             groups.insert2(point_key(j), 0)
+        for i in range(block.n_images):
+            groups.insert2(pose_key(i), 1)
+        for j in fg.gcp_rows.tolist() if gcp_root else []:
+            groups.insert2(point_key(j), 2)
         self._isam.update(graph, values, [], groups)
         self.extra_updates = extra_updates
         self.tol_sigma = tol_sigma
+        self.tol_obs_sigma = tol_obs_sigma
         self._prior_at: dict[int, F64] = {j: self._pts[j].copy() for j in self._prior_slot}
         self._obs_at: dict[int, F64] = {}
         self._obs_of: dict[int, NDArray[np.int64]] = {}
@@ -243,7 +366,7 @@ class FrameSession:
             graph.add(makers[cam_of[q]](uv[q], gauss(info[q]), pose_key(i), point_key(j)))
         return r
 
-    def _prior(self, j: int) -> Any:
+    def _prior(self, j: int, irls: bool = False) -> Any:
         from blockgraph.factors.frame import gcp_prior_factor
         from blockgraph.graphs.frame_block import point_key
 
@@ -251,7 +374,9 @@ class FrameSession:
         plain = gcp_prior_factor(point_key(j), b.control_enu[j], float(b.control_sigma_h_m[j]), float(b.control_sigma_v_m[j]))  # fmt: skip
         v = gtsam.Values()
         v.insert(point_key(j), self._pts[j])
-        return _newton_unary(plain, v, self.losses.gcp, self.losses.threshold, clamp=True)
+        return _newton_unary(
+            plain, v, self.losses.gcp, self.losses.threshold, clamp=True, irls=irls
+        )
 
     def _refresh_state(self, images: Sequence[int], points: Sequence[int]) -> None:
         """Current estimate of ``images`` and ``points`` (iSAM2's delta at its linearisation point)."""
@@ -296,6 +421,12 @@ class FrameSession:
         self.block = b = replace(b, point_roles=tuple(roles), control_enu=ctrl,
                                  control_sigma_h_m=csh, control_sigma_v_m=csv)  # fmt: skip
         new = [j for j in pj if not self._used[j]]
+        tied = [j for j in pj if self._used[j] and not self._var[j]]
+        if tied:
+            raise InvalidInputError(
+                f"FrameSession: points {tied} are tie points eliminated at the start "
+                "(marginalize_ties=True); open the session with marginalize_ties=False to make them GCPs"
+            )
         values = gtsam.Values()
         if new:
             mask = np.isin(b.obs_point, new)
@@ -305,25 +436,39 @@ class FrameSession:
                 self._pts[j] = x0
                 values.insert(point_key(j), x0)
                 self._used[j] = True
+                self._var[j] = True
                 self._obs_of[j] = np.flatnonzero(b.obs_point == j)
         priors, obs = list(pj), list(new)
         # a GCP again (a new survey): its prior is replaced
         remove = [self._prior_slot.pop(j) for j in pj if j in self._prior_slot]
         n_up, converged, step = 0, False, 0.0
+        irls: set[int] = set()
+        last: dict[int, float] = {}
+        self.trace: list[tuple[int, int, float]] = []
         t1 = time.perf_counter()
         images = sorted({int(i) for ks in self._obs_of.values() for i in b.obs_image[ks]})
         while True:
             graph = gtsam.NonlinearFactorGraph()
             order: list[tuple[str, int]] = []
             for j in priors:
-                graph.add(self._prior(j))
+                graph.add(self._prior(j, j in irls))
                 self._prior_at[j] = self._pts[j].copy()
                 order.append(("prior", j))
             for j in obs:
                 remove += self._obs_slots.pop(j, [])
                 self._obs_at[j] = self._add_projections(graph, self._obs_of[j])
                 order += [("obs", j)] * len(self._obs_of[j])
-            res = self._isam.update(graph, values, remove)
+            tu = time.perf_counter()
+            if self.gcp_root:
+                cg = gtsam.KeyGroupMap()
+                for j in self._prior_slot.keys() | set(priors):
+                    cg.insert2(point_key(j), 1)
+                res = self._isam.update(graph, values, remove, cg)
+            else:
+                res = self._isam.update(graph, values, remove)
+            self.trace.append(
+                (graph.size(), res.getVariablesReeliminated(), time.perf_counter() - tu)
+            )
             self._record(res, order)
             n_up += 1
             values = gtsam.Values()
@@ -332,16 +477,25 @@ class FrameSession:
             self._refresh_state(images, gcps)
             step = float(np.max(np.linalg.norm(self._pts[gcps] - before, axis=1)))
             # re-expand the models whose residual moved enough for the model error to matter
-            priors = [j for j in gcps if self._prior_change(j) > self.tol_sigma]
+            change = {j: self._prior_change(j) for j in gcps}
+            priors = [j for j in gcps if change[j] > self.tol_sigma]
+            # a Newton model that does not contract its move (Tukey's flat or negative curvature
+            # past ~2σ) falls back to the IRLS majoriser for the rest of this update
+            irls |= {j for j in priors if j in last and change[j] > 0.5 * last[j]}
+            last = {j: change[j] for j in priors}
             obs = [j for j, ks in self._obs_of.items()
-                   if np.max(np.abs(self._whitened_obs(ks) - self._obs_at[j])) > self.tol_sigma]  # fmt: skip
+                   if np.max(np.abs(self._whitened_obs(ks) - self._obs_at[j])) > self.tol_obs_sigma]  # fmt: skip
             if not priors and not obs:
                 converged = True
                 break
             if n_up > self.extra_updates:
                 break
             remove = [self._prior_slot.pop(j) for j in priors]
-        self.estimate = self._isam.calculateBestEstimate()
+        # with a zero wildfire threshold the last refresh's delta is the exact solution already
+        wf0 = self.wildfire_threshold == 0.0
+        self.estimate = (
+            self._isam.calculateEstimate() if wf0 else self._isam.calculateBestEstimate()
+        )
         t_isam = time.perf_counter() - t1
         self._set_state(self.estimate)
         rep = UpdateReport("add_gcps", n_up, len(pj), 0, converged, float("nan"), step,
@@ -358,11 +512,17 @@ class FrameSession:
                 self._obs_slots.setdefault(j, []).append(int(f))
 
     def _set_state(self, est: Any) -> None:
+        from blockgraph.graphs.frame_block import pose_key
+
         poses = np.asarray(gtsam.utilities.extractPose3(est), dtype=float)
         self._rot = poses[:, :9].reshape(-1, 3, 3)
         self._cen = poses[:, 9:].copy()
         self._pts = np.full((self.block.n_points, 3), np.nan)
-        self._pts[self._used] = np.asarray(gtsam.utilities.extractPoint3(est), dtype=float)
+        self._pts[self._var] = np.asarray(gtsam.utilities.extractPoint3(est), dtype=float)
+        if self._ties is not None:
+            delta = self._isam.getDelta()
+            dx = np.array([delta.at(pose_key(i)) for i in range(self.block.n_images)])
+            self._pts[self._ties.points] = self._ties.points_at(dx)
 
     def poses_points(self) -> tuple[F64, F64, F64]:
         """Current ``world_from_cam_rotation (I, 3, 3)``, ``centre_enu (I, 3)``, ``points_enu (J, 3)`` (NaN unused)."""

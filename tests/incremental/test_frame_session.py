@@ -63,7 +63,8 @@ def test_frame_session_gcps_match_tight_batch(uav_block) -> None:
     res, cen_ref, pts_ref = _tight(ses.block)
     used = np.isfinite(pts_ref).all(axis=1)
     assert np.isfinite(pts[used]).all()
-    # the block moves by cm (GPS at 1 m / 2 m sigma): measured 0.0x mm from the tight optimum
+    # the block moves by 15 cm (GPS at 1 m / 2 m sigma); measured 0.35 mm from the tight optimum
+    # (0.01-0.11 mm on the 208-image benchmark block), 0.56 mm from the batch re-solve
     assert np.max(np.linalg.norm(pts[used] - pts_ref[used], axis=1)) < 1e-3
     assert np.max(np.linalg.norm(cen - cen_ref, axis=1)) < 1e-3
     assert np.max(np.linalg.norm(cen - res.centre_enu, axis=1)) < 2e-3  # the batch re-solve itself
@@ -83,3 +84,22 @@ def test_frame_session_blunder_gcp_flagged_like_batch(uav_block) -> None:
     assert np.array_equal(flags, res.gcp_outlier)
     _, _, pts = ses.poses_points()
     assert np.linalg.norm(pts[j] - pts_ref[j]) < 1e-3  # the point stays on its rays
+
+
+def test_frame_session_tie_point_to_gcp(uav_block) -> None:
+    """A tie point (already in the solve) made a GCP: needs the ties as variables."""
+    from blockgraph.errors import InvalidInputError
+
+    res0 = adjust_frame_block(uav_block)
+    tie = [j for j, r in enumerate(uav_block.point_roles) if r is PointRole.TIE]
+    j = tie[len(tie) // 2]
+    xyz = res0.points_enu[[j]] + np.array([[0.03, -0.02, 0.05]])  # a survey off the intersection
+    with pytest.raises(InvalidInputError, match="marginalize_ties"):
+        FrameSession(uav_block).add_gcps([j], xyz, 0.02, 0.05)
+    ses = FrameSession(uav_block, marginalize_ties=False)
+    ses.add_gcps([j], xyz, 0.02, 0.05)
+    _, cen, pts = ses.poses_points()
+    _, cen_ref, pts_ref = _tight(ses.block)
+    used = np.isfinite(pts_ref).all(axis=1)
+    assert np.max(np.linalg.norm(pts[used] - pts_ref[used], axis=1)) < 1e-3
+    assert np.max(np.linalg.norm(cen - cen_ref, axis=1)) < 1e-3
