@@ -174,7 +174,15 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
             t1 = time.perf_counter()
             r_inc = ses.result(covariance=True)
             t_result = time.perf_counter() - t1
+            # the exactness of the session's cached (second-order) RPC prediction, outside the
+            # timing: predicted vs exactly evaluated residual of every row at the update's end
+            fams_pred, _ = ses._cached_families(np.inf)
+            exact = ses.problem.observations.linearize(ses.points, ses._thetas(ses.theta))[0]
+            sig = ses.problem.observations.sigma_px[:, None]
+            pred_err_px = float(np.nanmax(np.abs(fams_pred[0].residual - exact.residual) * sig))
+            t1 = time.perf_counter()
             prob2, info2 = block.problem(gcp_ids=gcps[: base + n])
+            t_assembly = time.perf_counter() - t1
             if blunder:
                 g = prob2.gcp
                 q = [info2.gcp_ids.index(nm) for nm in names]
@@ -203,6 +211,8 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                 "touched_bias_blocks": rep.touched_blocks,
                 "session_build_s": t_session, "result_with_covariance_s": t_result,
                 "batch_s": t_batch, "batch_iterations": batch.iterations,
+                "assembly_s": t_assembly, "ratio_with_assembly": (t_assembly + t_batch) / rep.update_s,
+                "prediction_error_px": pred_err_px,
                 "reference_iterations": ref.iterations, "reference_termination": ref.termination.value,
                 "base_batch_s": t_base,
                 "ratio": t_batch / rep.update_s,
@@ -221,7 +231,8 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
             out["runs"].append(row)
             c = row["incremental_vs_reference"]
             print(f"{label:5s} +{n:2d} GCPs{' (30 m blunder)' if blunder else '':15s} update {rep.update_s:.3f} s "
-                  f"({rep.iterations} it), batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x; "
+                  f"({rep.iterations} it), batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x "
+                  f"({row['ratio_with_assembly']:.1f}x with the batch's problem assembly {t_assembly:.2f} s); "
                   f"max dproj {c['max_proj_px']:.4f} px, max dpoint {c['max_point_m'] * 1e3:.2f} mm "
                   f"({c['points_over_1mm']} pts > 1 mm, {c['ambiguous_points']} ambiguous, {c['undetermined_points']} undetermined; all points {c['max_proj_px_all']:.4f} px / {c['max_point_m_all'] * 1e3:.2f} mm), "
                   f"dtheta {c['max_theta_px']:.2e} px, flags equal {c['outlier_flags_equal']}", flush=True)  # fmt: skip
@@ -237,22 +248,29 @@ def markdown(res: dict[str, Any]) -> str:
         "Reference: the grown block's final robust loss minimised by the batch engine from the previous",
         "optimum to tight convergence (see `reference()`); Δ over determined, unambiguous points",
         "(ambiguous: a ray whose weight differs by > 0.1; undetermined: < 2 weighted rays), then over all.",
+        "Ratio = batch solve / update; incl. assembly adds the batch's problem assembly (selection and",
+        "forward intersection of the grown block), which a re-solve also needs.",
         "",
-        "| loss | added | update (s) | it | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous | long update: s / it / ratio / Δproj (px) / Δpoint (mm), all points |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
+        "| loss | added | update (s) | it | batch (s) | ratio | ratio incl. assembly | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous | long update: s / it / ratio / Δproj (px) / Δpoint (mm), all points |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for r in res["runs"]:
         c, d = r["incremental_vs_reference"], r["batch_vs_reference"]
         added = f"{r['added_gcps']}" + (f" (blunder {r['blunder_m']:.0f} m: flagged inc {r['blunder_flagged_incremental']}, batch {r['blunder_flagged_batch']})" if r["blunder_m"] else "")  # fmt: skip
         lines.append(
             f"| {r['robust']} | {added} | {r['update_s']:.3f} | {r['iterations']} | {r['batch_s']:.2f} | "
-            f"{r['ratio']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
+            f"{r['ratio']:.1f}x | {r['ratio_with_assembly']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
             f"{c['points_over_1mm']} | {c['ambiguous_points']} | {c['undetermined_points']} | "
             f"{c['max_proj_px_all']:.4f} / {c['max_point_m_all'] * 1e3:.1f} | {c['max_theta_px']:.1e} | {c['outlier_flags_equal']} | "
             f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} / {d['ambiguous_points']} | "
             f"{r['long_update_s']:.2f} / {r['long_iterations']} / {r['long_ratio']:.1f}x / "
             f"{r['incremental_long_vs_reference']['max_proj_px_all']:.4f} / {r['incremental_long_vs_reference']['max_point_m_all'] * 1e3:.1f} |"
         )  # fmt: skip
+    pe = max((r["prediction_error_px"] for r in res["runs"]), default=float("nan"))
+    lines += [
+        "",
+        f"Session's cached RPC prediction vs exact evaluation at the end of every update: max {pe:.1e} px.",
+    ]
     return "\n".join(lines) + "\n"
 
 

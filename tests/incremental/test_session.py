@@ -151,3 +151,42 @@ def test_tukey_update_reaches_the_warm_started_batch_optimum(small_block) -> Non
     d_px, d_m, r_inc, ks = _compare(session, ref, prob2)
     assert d_px <= 0.01 and d_m <= 1e-3
     np.testing.assert_array_equal(r_inc.outliers[ks], ref.outliers)
+
+
+def test_l2_update_is_one_exact_step_from_a_polished_session(small_block) -> None:
+    """L2: from the polished (stationary) start, one new GCP is a single step that lands on the
+    batch optimum (the step is Newton's with a frozen Hessian still valid where it ends)."""
+    opts = SolverOptions(robust=RobustSchedule.none(), **TIGHT)
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:8])
+    session = AdjustmentSession.start(prob, opts)
+    rep = session.add_gcps(**_new_gcp_args(small_block, gcps[8:9]))
+    assert rep.converged and rep.iterations == 1
+    prob2, _ = small_block.problem(gcp_ids=gcps[:9])
+    ref = adjust(prob2, opts)
+    d_px, d_m, _, _ = _compare(session, ref, prob2)
+    assert d_px <= 1e-3 and d_m <= 1e-3
+
+
+def test_cached_rpc_prediction_is_second_order(small_block) -> None:
+    """The session predicts every row from its cached RPC stage; after moving every point 20 m
+    and every bias 3 px the prediction matches an exact evaluation to ~1e-7 px (a first-order
+    cache of the RPC stage is off by 6e-4 px here)."""
+    opts = SolverOptions(robust=RobustSchedule.none(), **TIGHT)
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:8])
+    session = AdjustmentSession.start(prob, opts)
+    rng = np.random.default_rng(1)
+    session.points = session.points + rng.normal(0.0, 20.0 / np.sqrt(3), session.points.shape)
+    session.theta = session.theta + rng.normal(0.0, 3.0, session.theta.shape)
+    fams, n_exact = session._cached_families()
+    assert n_exact == 0  # nothing moved past RELIN_M: all rows predicted
+    exact = session.problem.observations.linearize(session.points, session._thetas(session.theta))[
+        0
+    ]
+    sig = session.problem.observations.sigma_px[:, None]
+    err = np.abs(fams[0].residual - exact.residual) * sig
+    assert np.nanmax(err) < 1e-6
+    assert exact.jac_point is not None and fams[0].jac_point is not None
+    jerr = np.abs(fams[0].jac_point - exact.jac_point) * sig[:, :, None]
+    assert np.nanmax(jerr) < 1e-6 * np.nanmax(np.abs(exact.jac_point) * sig[:, :, None])
