@@ -35,8 +35,15 @@ points' image observations past ``tol_obs_sigma``, until none does. Nothing is r
 default. The new GCP points start at their rays' intersection, so that a blundered survey gets
 Tukey weight 0 and is flagged (:meth:`FrameSession.gcp_outliers`), as in batch.
 
-Measured (benchmarks/results/incremental_uav.md): see the table there; a tie point cannot become a
-GCP in a session with ``marginalize_ties=True`` (it has no variable).
+GPS priors are re-expanded too past ``tol_gps_sigma`` (off by default) and, with Huber, where
+their residual crossed the kink (ρ'' jumps there: 2.6 mm error on the small test block without).
+
+Measured (benchmarks/results/incremental_uav.md, 208 images): +1/+5/+20 GCPs in 0.04–0.07 s,
+40–90× faster than the batch re-solve, ≤ 0.0035 px and ≤ 0.11 mm from the tightly converged
+optimum. The error floor is the tie observations' models (linearised once at the batch optimum;
+no relinearisation): 0.26 mm for L2 and 0.3–0.8 mm for Tukey / Huber on the 48-image test block
+after a 15 cm move. A tie point cannot become a GCP with ``marginalize_ties=True`` (it has no
+variable): open the session with ``marginalize_ties=False``.
 """
 
 from __future__ import annotations
@@ -209,7 +216,9 @@ class FrameSession:
     e.g. ``{"x": (6 values), "p": (3 values)}``): enable iSAM2 relinearisation (off by default:
     the models are in residual space and the moves are cm on 100 m rays; eliminated tie points
     stay linearised at the start either way). ``wildfire_threshold``: iSAM2's back-substitution
-    threshold (0: the delta is exact after every update). ``gcp_root``: GCP points last in the
+    threshold (0: the delta is exact after every update). ``tol_gps_sigma``: re-expand a GPS
+    prior whose whitened residual moved more than this (re-eliminates its pose's path; Huber's
+    kink crossings are always re-expanded). ``gcp_root``: GCP points last in the
     elimination order. ``marginalize_ties``: eliminate the tie points once at the start.
     ``trace``: per iSAM2 update of the last :meth:`add_gcps`, (factors added, variables
     re-eliminated, seconds).
@@ -224,6 +233,7 @@ class FrameSession:
         extra_updates: int = 30,
         tol_sigma: float = 0.01,
         tol_obs_sigma: float = 0.25,
+        tol_gps_sigma: float = np.inf,
         relinearize_skip: int = 1,
         wildfire_threshold: float = 0.0,
         gcp_root: bool = True,
@@ -281,10 +291,14 @@ class FrameSession:
             self._add_projections(graph, fg.obs_rows[~is_tie])
         else:
             self._add_projections(graph, fg.obs_rows)
+        n_g = graph.size()
         for i in fg.gps_rows.tolist():
             plain = gps_factor(pose_key(i), block.gps_enu[i], float(block.gps_sigma_h_m[i]),
                                float(block.gps_sigma_v_m[i]), block.lever_arm_cam)  # fmt: skip
             graph.add(_newton_unary(plain, values, lo.gps, lo.threshold))
+        self._gps_rows = fg.gps_rows
+        self._gps_slot: dict[int, int] = {i: n_g + q for q, i in enumerate(fg.gps_rows.tolist())}
+        self._gps_at = self._gps_whitened(fg.gps_rows)
         n0 = graph.size()
         for j in fg.gcp_rows.tolist():
             plain = gcp_prior_factor(point_key(j), block.control_enu[j],
@@ -321,6 +335,7 @@ class FrameSession:
         self.extra_updates = extra_updates
         self.tol_sigma = tol_sigma
         self.tol_obs_sigma = tol_obs_sigma
+        self.tol_gps_sigma = tol_gps_sigma
         self._prior_at: dict[int, F64] = {j: self._pts[j].copy() for j in self._prior_slot}
         self._obs_at: dict[int, F64] = {}
         self._obs_of: dict[int, NDArray[np.int64]] = {}
@@ -365,6 +380,42 @@ class FrameSession:
         ):
             graph.add(makers[cam_of[q]](uv[q], gauss(info[q]), pose_key(i), point_key(j)))
         return r
+
+    def _gps_whitened(self, rows: NDArray[np.int64]) -> F64:
+        """Whitened GPS residuals (antenna − measured) ``(len(rows), 3)`` at the current estimate."""
+        b = self.block
+        ant = self._cen[rows] + np.einsum("iab,b->ia", self._rot[rows], b.lever_arm_cam)
+        sig = np.column_stack([b.gps_sigma_h_m[rows], b.gps_sigma_h_m[rows], b.gps_sigma_v_m[rows]])
+        return np.asarray((ant - b.gps_enu[rows]) / sig, dtype=float)
+
+    def _gps(self, i: int) -> Any:
+        from blockgraph.factors.frame import gps_factor
+        from blockgraph.graphs.frame_block import pose_key
+
+        b = self.block
+        plain = gps_factor(pose_key(i), b.gps_enu[i], float(b.gps_sigma_h_m[i]), float(b.gps_sigma_v_m[i]), b.lever_arm_cam)  # fmt: skip
+        v = gtsam.Values()
+        v.insert(pose_key(i), gtsam.Pose3(gtsam.Rot3(self._rot[i]), self._cen[i]))
+        return _newton_unary(plain, v, self.losses.gps, self.losses.threshold)
+
+    def _gps_to_refresh(self) -> list[int]:
+        """GPS priors whose model is stale: moved past ``tol_gps_sigma``, or across Huber's kink
+        (where ρ'' jumps from 1 to 0, so the second-order model is wrong on the other side)."""
+        from blockgraph.factors.frame import RobustLoss
+
+        huber = self.losses.gps is RobustLoss.HUBER
+        if not (huber or np.isfinite(self.tol_gps_sigma)):
+            return []
+        rows = self._gps_rows
+        self._refresh_state(rows.tolist(), [])
+        now = self._gps_whitened(rows)
+        stale = np.linalg.norm(now - self._gps_at, axis=1) > self.tol_gps_sigma
+        if huber:
+            k = self.losses.threshold
+            stale |= (np.linalg.norm(now, axis=1) <= k) != (
+                np.linalg.norm(self._gps_at, axis=1) <= k
+            )
+        return rows[stale].tolist()
 
     def _prior(self, j: int, irls: bool = False) -> Any:
         from blockgraph.factors.frame import gcp_prior_factor
@@ -444,6 +495,7 @@ class FrameSession:
         n_up, converged, step = 0, False, 0.0
         irls: set[int] = set()
         last: dict[int, float] = {}
+        gps: list[int] = []
         self.trace: list[tuple[int, int, float]] = []
         t1 = time.perf_counter()
         images = sorted({int(i) for ks in self._obs_of.values() for i in b.obs_image[ks]})
@@ -454,6 +506,10 @@ class FrameSession:
                 graph.add(self._prior(j, j in irls))
                 self._prior_at[j] = self._pts[j].copy()
                 order.append(("prior", j))
+            for i in gps:
+                graph.add(self._gps(i))
+                self._gps_at[self._gps_rows == i] = self._gps_whitened(np.array([i]))
+                order.append(("gps", i))
             for j in obs:
                 remove += self._obs_slots.pop(j, [])
                 self._obs_at[j] = self._add_projections(graph, self._obs_of[j])
@@ -478,19 +534,26 @@ class FrameSession:
             step = float(np.max(np.linalg.norm(self._pts[gcps] - before, axis=1)))
             # re-expand the models whose residual moved enough for the model error to matter
             change = {j: self._prior_change(j) for j in gcps}
-            priors = [j for j in gcps if change[j] > self.tol_sigma]
             # a Newton model that does not contract its move (Tukey's flat or negative curvature
-            # past ~2σ) falls back to the IRLS majoriser for the rest of this update
-            irls |= {j for j in priors if j in last and change[j] > 0.5 * last[j]}
-            last = {j: change[j] for j in priors}
+            # past ~2σ) falls back to the IRLS majoriser for the rest of this update; IRLS
+            # converges linearly, so its remaining error is the move times rate / (1 - rate)
+            irls |= {j for j in gcps if j in last and change[j] > 0.5 * last[j]}
+            for j in irls & last.keys():
+                rate = min(change[j] / max(last[j], 1e-300), 0.95)
+                change[j] = max(change[j], change[j] * rate / (1.0 - rate))
+            priors = [j for j in gcps if change[j] > self.tol_sigma]
+            last = {j: self._prior_change(j) for j in priors}
             obs = [j for j, ks in self._obs_of.items()
                    if np.max(np.abs(self._whitened_obs(ks) - self._obs_at[j])) > self.tol_obs_sigma]  # fmt: skip
-            if not priors and not obs:
+            gps = self._gps_to_refresh()
+            if not priors and not obs and not gps:
                 converged = True
                 break
             if n_up > self.extra_updates:
                 break
-            remove = [self._prior_slot.pop(j) for j in priors]
+            remove = [self._prior_slot.pop(j) for j in priors] + [
+                self._gps_slot.pop(i) for i in gps
+            ]
         # with a zero wildfire threshold the last refresh's delta is the exact solution already
         wf0 = self.wildfire_threshold == 0.0
         self.estimate = (
@@ -508,6 +571,8 @@ class FrameSession:
         for (kind, j), f in zip(order, idx, strict=True):
             if kind == "prior":
                 self._prior_slot[j] = int(f)
+            elif kind == "gps":
+                self._gps_slot[j] = int(f)
             else:
                 self._obs_slots.setdefault(j, []).append(int(f))
 

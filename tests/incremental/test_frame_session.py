@@ -13,6 +13,7 @@ import gtsam
 import numpy as np
 import pytest
 
+from blockgraph.factors.robust import RobustLoss
 from blockgraph.graphs.frame_block import build_frame_graph, initial_values, points_first_ordering
 from blockgraph.graphs.observations import PointRole
 from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
@@ -38,10 +39,11 @@ def uav_block():
     return mod.frame_block_from_simulation(sim, seed=3)[0]
 
 
-def _tight(block):
+def _tight(block, opts=None):
     """Batch re-solve, then its final loss minimised from there to relative cost change 1e-14."""
-    res = adjust_frame_block(block)
-    fg = build_frame_graph(block, stage_losses(FrameAdjustOptions())[-1])
+    opts = opts or FrameAdjustOptions()
+    res = adjust_frame_block(block, opts)
+    fg = build_frame_graph(block, stage_losses(opts)[-1])
     p = gtsam.LevenbergMarquardtParams()
     p.setMaxIterations(100)
     p.setRelativeErrorTol(1e-14)
@@ -101,5 +103,24 @@ def test_frame_session_tie_point_to_gcp(uav_block) -> None:
     _, cen, pts = ses.poses_points()
     _, cen_ref, pts_ref = _tight(ses.block)
     used = np.isfinite(pts_ref).all(axis=1)
+    assert np.max(np.linalg.norm(pts[used] - pts_ref[used], axis=1)) < 1e-3
+    assert np.max(np.linalg.norm(cen - cen_ref, axis=1)) < 1e-3
+
+
+@pytest.mark.parametrize("loss", [RobustLoss.TUKEY, RobustLoss.HUBER, RobustLoss.NONE])
+def test_frame_session_sequential_updates_per_loss(uav_block, loss) -> None:
+    """Two add_gcps in a row (1, then 4 GCPs) reach the tight optimum of the final loss; Huber
+    needs its GPS priors re-expanded where they cross the kink (measured 2.6 mm without)."""
+    opts = FrameAdjustOptions(robust=loss)
+    checks = [j for j, r in enumerate(uav_block.point_roles) if r is PointRole.CHECK]
+    ses = FrameSession(uav_block, opts)
+    ses.add_gcps(checks[:1], uav_block.control_enu[checks[:1]], 0.02, 0.05)
+    rep = ses.add_gcps(checks[1:5], uav_block.control_enu[checks[1:5]], 0.02, 0.05)
+    assert rep.converged and len(ses.history) == 2
+    _, cen, pts = ses.poses_points()
+    _, cen_ref, pts_ref = _tight(ses.block, opts)
+    used = np.isfinite(pts_ref).all(axis=1)
+    # measured 0.66 / 0.78 / 0.26 mm (Tukey / Huber / L2): the floor of the tie observations'
+    # models, linearised once at the batch optimum, after a 15 cm move of this small block
     assert np.max(np.linalg.norm(pts[used] - pts_ref[used], axis=1)) < 1e-3
     assert np.max(np.linalg.norm(cen - cen_ref, axis=1)) < 1e-3
