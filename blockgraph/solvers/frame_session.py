@@ -172,7 +172,9 @@ class _TieSchur:
         n = sparse.csr_matrix(
             (ax.ravel(), (rows2.ravel(), cols6b.ravel())), shape=(2 * k, 6 * n_images)
         )
-        h = (n.T @ n - m.T @ m).toarray()
+        # block-sparse (6×6 per pose pair): never dense, it scales with the co-observing pairs
+        h = sparse.bsr_matrix(n.T @ n - m.T @ m, blocksize=(6, 6))
+        h.sort_indices()
         g = n.T @ bv.ravel() - m.T @ np.einsum("pij,pj->pi", linv, gp).ravel()
         self.h, self.g = h, g
         self.hpp, self.gp, self.gpx, self.image, self.u = hpp, gp, gpx, image, u
@@ -181,19 +183,21 @@ class _TieSchur:
         )
 
     def factors(self, values: Any, pose_key: Any) -> list[Any]:
+        """One ``HessianFactor`` per pose (its diagonal block and gradient) and one per
+        co-observing pair ``i < k`` (the off-diagonal block only), each in a ``LinearContainerFactor``."""
         h, g = self.h, self.g
-        n_i = h.shape[0] // 6
         out = []
         z6, zv = np.zeros((6, 6)), np.zeros(6)
-        for i in range(n_i):
-            s = slice(6 * i, 6 * i + 6)
-            hf = gtsam.HessianFactor(pose_key(i), h[s, s], g[s], 0.0)
-            out.append(gtsam.LinearContainerFactor(hf, values))
-        blocks = np.abs(h.reshape(n_i, 6, n_i, 6)).max(axis=(1, 3))
-        for i, k in zip(*np.nonzero(np.triu(blocks, 1)), strict=True):
-            hik = h[6 * i : 6 * i + 6, 6 * k : 6 * k + 6]
-            hf = gtsam.HessianFactor(pose_key(int(i)), pose_key(int(k)), z6, hik, zv, z6, zv, 0.0)
-            out.append(gtsam.LinearContainerFactor(hf, values))
+        for i in range(h.shape[0] // 6):
+            for q in range(h.indptr[i], h.indptr[i + 1]):
+                k = int(h.indices[q])
+                if k == i:
+                    hf = gtsam.HessianFactor(pose_key(i), h.data[q], g[6 * i : 6 * i + 6], 0.0)
+                elif k > i:
+                    hf = gtsam.HessianFactor(pose_key(i), pose_key(k), z6, h.data[q], zv, z6, zv, 0.0)  # fmt: skip
+                else:
+                    continue
+                out.append(gtsam.LinearContainerFactor(hf, values))
         return out
 
     def points_at(self, dx: F64) -> F64:
