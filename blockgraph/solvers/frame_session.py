@@ -181,6 +181,7 @@ class _TieSchur:
         self.theta = np.array(
             [values.atPoint3(gtsam.symbol("p", int(j))) for j in self.points.tolist()]
         )
+        self.poses = [values.atPose3(gtsam.symbol("x", i)) for i in range(n_images)]
 
     def factors(self, values: Any, pose_key: Any) -> list[Any]:
         """One ``HessianFactor`` per pose (its diagonal block and gradient) and one per
@@ -588,9 +589,11 @@ class FrameSession:
         self._cen = poses[:, 9:].copy()
         self._pts = np.full((self.block.n_points, 3), np.nan)
         self._pts[self._var] = np.asarray(gtsam.utilities.extractPoint3(est), dtype=float)
-        if self._ties is not None:
-            delta = self._isam.getDelta()
-            dx = np.array([delta.at(pose_key(i)) for i in range(self.block.n_images)])
+        if self._ties is not None:  # pose deltas from the ties' linearisation point
+            lin = self._ties.poses
+            dx = np.array(
+                [lin[i].localCoordinates(est.atPose3(pose_key(i))) for i in range(len(lin))]
+            )
             self._pts[self._ties.points] = self._ties.points_at(dx)
 
     def poses_points(self) -> tuple[F64, F64, F64]:

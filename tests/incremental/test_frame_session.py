@@ -56,9 +56,14 @@ def _tight(block, opts=None):
     return res, cen, pts
 
 
-def test_frame_session_gcps_match_tight_batch(uav_block) -> None:
+RELIN = {"x": (1e-3, 1e-3, 1e-3, 0.01, 0.01, 0.01), "p": (0.01, 0.01, 0.01)}
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"relinearize_threshold": RELIN}], ids=["frozen", "relin"])
+def test_frame_session_gcps_match_tight_batch(uav_block, kwargs) -> None:
+    """(with iSAM2 relinearisation the eliminated tie points follow the relinearised poses)"""
     checks = [j for j, r in enumerate(uav_block.point_roles) if r is PointRole.CHECK][:3]
-    ses = FrameSession(uav_block)
+    ses = FrameSession(uav_block, **kwargs)
     rep = ses.add_gcps(checks, uav_block.control_enu[checks], 0.02, 0.05)
     assert rep.converged
     rot, cen, pts = ses.poses_points()
