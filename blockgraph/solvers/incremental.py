@@ -12,35 +12,40 @@ Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the `
 * Ground points are eliminated in numpy (Schur, as the batch solver). iSAM2 holds only the
   **reduced camera system** over the bias keys ``b<g>``: one ``LinearContainerFactor``-wrapped
   ``HessianFactor`` per bias block and per coupled block pair, each replaced (``removeFactorIndices``)
-  when its block of the frozen model changes, plus one linear-term factor per block.
-* The Hessian is the robust cost's Newton Hessian, not the IRLS one: per factor ``Jᵀ M J`` with
-  ``M = w (I - r̂r̂ᵀ) + ρ''(s) r̂r̂ᵀ`` (``w = ρ'(s)/s``): the exact curvature where a point's 3×3
-  block stays well conditioned with it, floored at ``CURV_FLOOR·w`` elsewhere.
-* The model is frozen per track and refreshed where it moved: every iteration computes every
-  factor's ``(w, ρ'', r̂)`` at the current estimate (vectorised, from the RPC rows predicted by
-  their cached Jacobians — the bias enters linearly — and re-evaluated exactly where a point
-  moved more than ``RELIN_M``), and relinearises exactly the tracks with a factor whose Newton
-  weight moved more than ``RELIN_WEIGHT`` (plus the tracks the update touched): their pieces,
-  point blocks and Schur complements (one vectorised pass over the track set), the changed
-  block pairs go to iSAM2. Tracks whose weights did not move keep their first-order response
-  ``Δx_j = -H_jj⁻¹ (g_j + H_jb Δb)``, which is already in the reduced system.
-* The iteration is a Newton (chord) method towards the stationary point of the robust cost: the
-  exact robust gradient of every factor, reduced with the frozen point blocks, is handed to
-  iSAM2 as the linear term; ``calculateBestEstimate`` gives the biases; all points are
-  back-substituted. The new factors follow the batch schedule's intermediate robust stages
-  (Huber) before the final loss, so a new GCP lands in the basin a batch run finds (a blundered
-  survey is rejected, not its rays); a step that raises the robust cost is halved.
-* iSAM2 itself never relinearises (all its factors are linear); its linearisation point is fixed
-  at the session's start and deltas are read off ``calculateBestEstimate``.
-* :class:`FrameSession` does the same job for UAV frame blocks, where every factor is a GTSAM
-  built-in: iSAM2 runs on the nonlinear graph itself.
+  when its block of the frozen model changes, plus one linear-term factor per block (re-sent only
+  when that block's term changed). iSAM2 itself never relinearises (all its factors are linear).
+* **Every observation is predicted, not re-evaluated** (:meth:`AdjustmentSession._set_cache`): per
+  row the RPC stage (image coordinates without bias), its Jacobian and its Hessian w.r.t. the ENU
+  point (central differences of the analytic Jacobian) are cached, and the bias model is applied
+  exactly on the second-order prediction, so a row is exact to ~1e-8 px after metre-scale moves
+  (the bias's cross terms with the point included); rows are re-evaluated only past ``RELIN_M``.
+* The frozen Hessian is the robust cost's Newton Hessian: per factor ``Jᵀ M J`` with
+  ``M = w (I - r̂r̂ᵀ) + ρ''(s) r̂r̂ᵀ`` (``w = ρ'(s)/s``), the curvature floored at
+  ``CURV_FLOOR·w``; frozen per track, refreshed for the tracks an update touches.
+* **L2 from a stationary estimate** (:meth:`AdjustmentSession._l2_fast_step`): the gradient is the
+  new factors' alone, so the first step costs the touched tracks plus one back-substitution of all
+  points. It is the exact minimiser when every point stayed within ``EXACT_M`` and every bias
+  within ``EXACT_PX`` of where its frozen block was built; otherwise the tracks that moved
+  further are refreshed and the general iteration takes one more step.
+* **The general iteration** (robust losses, or after a large move) is a Newton (chord) method
+  towards the stationary point of the robust cost: the exact robust gradient of every factor,
+  reduced with the frozen point blocks, is handed to iSAM2 as the linear term;
+  ``calculateBestEstimate`` gives the biases; all points are back-substituted; the tracks with a
+  factor whose Newton weight moved more than ``RELIN_WEIGHT`` are refreshed. New factors follow
+  the batch schedule's intermediate robust stages (Huber) before the final loss, so a new GCP lands
+  in the basin a batch run finds (a blundered survey is rejected, not its rays); a step that
+  raises the robust cost is halved.
+* :class:`FrameSession` (``blockgraph/solvers/frame_session.py``) does the job for UAV frame
+  blocks: tie points eliminated once into pose-pair ``HessianFactor`` blocks, frozen second-order
+  models of the robust factors, only the new priors and observations re-expanded.
 
-Measured limits (``benchmarks/README.md``, 60-image, 32k-observation block): L2 updates are
-exact in 2 iterations. With Tukey the grown problem's cost has a slow, locally non-convex mode
-(biases and thousands of points together): after new GCPs both this iteration and the batch
-engine's LM, warm-started from the previous optimum, need tens to ~100 iterations to reach the
-local minimum (the default budget of 10 stops up to 0.2 px short in the biases), and the batch
-re-solve from scratch can end in another local minimum (up to 0.24 px away in the biases).
+Measured (``benchmarks/README.md``, 60-image, 32k-observation ZY-3-like block): L2 +1 GCP one
+exact step (19× the batch solve, 0.21 mm); +5/+20 exact in two (0.05 mm, 3–4×); Huber ≤ 1 mm
+in 7–10 chord iterations (1.1–1.6×): ~40 % of the rows sit in Huber's linear zone and their
+weights follow every residual change. With Tukey the grown problem's cost has a soft, block-wide
+mode: the batch engine's LM warm-started from the previous optimum needs 70–160 iterations to its
+minimum and the batch from scratch stops up to 0.28 px / 1.6 m from it, so Tukey updates are
+compared with a reference that is itself defined only to that level.
 """
 
 from __future__ import annotations
