@@ -32,6 +32,13 @@ F64 = NDArray[np.float64]
 __all__ = ["RpcBlockProblem"]
 
 
+def _check_finite_starts(names: Sequence[str], points_enu0: F64) -> None:
+    """Every start ``(J, 3)`` finite, else an error naming the first point that is not."""
+    if not np.isfinite(points_enu0).all():
+        bad = int(np.flatnonzero(~np.isfinite(points_enu0).all(axis=1))[0])
+        raise InvalidInputError(f"initial coordinates of point {names[bad]!r} are not finite")
+
+
 @dataclass(frozen=True)
 class RpcBlockProblem:
     """Everything one RPC bias adjustment needs (see the module docstring)."""
@@ -50,11 +57,7 @@ class RpcBlockProblem:
             raise InvalidInputError(
                 f"points_enu0 must be ({j}, 3) for {j} point names, got {pts.shape}"
             )
-        if not np.isfinite(pts).all():
-            bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-            raise InvalidInputError(
-                f"initial coordinates of point {self.point_names[bad]!r} are not finite"
-            )
+        _check_finite_starts(self.point_names, pts)
         if len(set(self.point_names)) != j:
             raise InvalidInputError("point names must be unique")
         obs = self.observations
@@ -166,11 +169,7 @@ class RpcBlockProblem:
             raise InvalidInputError(
                 f"extended: {len(new_point_names)} new point names but {new_pts.shape[0]} starts"
             )
-        if not np.isfinite(new_pts).all():
-            bad = int(np.flatnonzero(~np.isfinite(new_pts).all(axis=1))[0])
-            raise InvalidInputError(
-                f"initial coordinates of point {new_point_names[bad]!r} are not finite"
-            )
+        _check_finite_starts(new_point_names, new_pts)
         old_names = set(self.point_names)
         clash = [n for n in new_point_names if n in old_names]
         if clash or len(set(new_point_names)) != len(new_point_names):
