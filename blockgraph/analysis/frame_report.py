@@ -21,6 +21,7 @@ text in ``colmap/`` (same frame) and ``residuals.png``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -391,10 +392,12 @@ def write_frame_outputs(
     geoid_undulation_m: float | None = None,
     plots: bool = True,
     dod: tuple[Any, tuple[float, float, float, float]] | None = None,
+    extra_files: Callable[[Path], Any] | None = None,
 ) -> dict[str, Any]:
     """Write report.json, residuals.csv, cameras.csv, colmap/ and residuals.png into ``out_dir``
     atomically; return the report dict. ``dod``: a :class:`~blockgraph.analysis.dem_difference.DodResult`
-    and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``."""
+    and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``.
+    ``extra_files(stage_dir)`` writes further files into the same atomic output (the session)."""
     from blockgraph.graphs.frame_assembly import FrameModelParts
     from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
     from blockgraph.io.outputs import staged_output, write_json
@@ -459,5 +462,7 @@ def write_frame_outputs(
             report["dem_of_difference"] = dod[0].as_dict()
             if plots:
                 plot_dod(dod[0], stage / "dod.png", extent=dod[1], title="DEM of difference")
+        if extra_files is not None:
+            extra_files(stage)
         write_json(stage / "report.json", report)
     return report

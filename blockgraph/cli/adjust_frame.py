@@ -204,9 +204,16 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     }  # fmt: skip
     timing["total_s"] = time.perf_counter() - t0
     dod = _dem_of_difference(args, result) if args.pre_dtm else None
-    extra: dict[str, Any] = {"georeferencing": info}
+    from blockgraph.solvers.frame_session import FRAME_SESSION_FILE, save_frame_session
+
+    extra: dict[str, Any] = {"georeferencing": info, "session": FRAME_SESSION_FILE}
     if info_feat is not None:
         extra["matching"] = info_feat
+
+    def session(stage: Path) -> None:  # the output folder is the session: `blockgraph update`
+        save_frame_session(stage, result, crs=crs, options=options, batch_timing=dict(timing),
+                           geoid_undulation_m=args.geoid_undulation, georeferencing=info)  # fmt: skip
+
     return write_frame_outputs(
         result,
         args.out,
@@ -217,6 +224,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
         args.geoid_undulation,
         plots=not args.no_plots,
         dod=dod,
+        extra_files=session,
     )
 
 

@@ -1,6 +1,7 @@
 """``blockgraph update DIR --points new_points.csv --observations new_obs.csv``: continue an adjustment.
 
-``DIR`` is the output folder of ``blockgraph adjust satellite ... --out DIR``; its ``session.pkl``
+``DIR`` is the output folder of ``blockgraph adjust satellite ... --out DIR`` (or of
+``blockgraph adjust frame ... --out DIR``: :func:`update_frame`, below); its ``session.pkl``
 (written by :func:`blockgraph.solvers.incremental.save_session`) holds the block, the options and
 the solution. New GCPs (rows with role ``gcp``: new ids, or existing tie/check ids that become
 control), new tie points and new observations update the solution with iSAM2
@@ -10,6 +11,11 @@ control), new tie points and new observations update the solution with iSAM2
 points.csv, rpc/ and the plots are rewritten; ``session.pkl`` is saved again (update again later).
 
 :func:`update_satellite` is the library entry point (the CLI only parses arguments).
+
+A UAV frame block's folder holds ``frame_session.pkl`` (:func:`blockgraph.solvers.frame_session.save_frame_session`);
+:func:`update_frame` turns existing check (or tie) points into GCPs with surveyed coordinates from
+``--points`` (WGS84, ellipsoidal heights) through a :class:`~blockgraph.solvers.frame_session.FrameSession`
+and rewrites that folder's outputs the same way.
 """
 
 from __future__ import annotations
@@ -24,13 +30,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["register", "update_satellite"]
+__all__ = ["register", "update_satellite", "update_frame"]
 
 DESCRIPTION = """\
-Update a satellite adjustment with new GCPs, tie points and observations (incremental iSAM2
-update of the saved session; no re-solve).
+Update a satellite adjustment with new GCPs, tie points and observations, or a UAV frame
+adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-solve).
 
   DIR                  output folder of `blockgraph adjust satellite --out DIR` (holds session.pkl)
+                       or of `blockgraph adjust frame --out DIR` (holds frame_session.pkl; there
+                       --points turns existing check/tie points into GCPs: rows with role gcp,
+                       WGS84 ellipsoidal heights; their image observations are already in the block)
   --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m];
                        role gcp on an existing tie/check id turns it into control
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
@@ -44,11 +53,16 @@ def register(subparsers: Any) -> None:
     """Add ``blockgraph update`` to the top-level sub-parsers."""
     p = subparsers.add_parser(
         "update",
-        help="add GCPs/observations to a saved satellite adjustment (iSAM2, no re-solve)",
+        help="add GCPs/observations to a saved satellite or UAV adjustment (iSAM2, no re-solve)",
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("dir", type=Path, metavar="DIR", help="output folder of `adjust satellite`")
+    p.add_argument(
+        "dir",
+        type=Path,
+        metavar="DIR",
+        help="output folder of `adjust satellite` or `adjust frame`",
+    )
     p.add_argument("--points", type=Path, metavar="FILE", help="points.csv with the new points")
     p.add_argument("--observations", type=Path, metavar="FILE", help="obs.csv with the new observations")  # fmt: skip
     p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX",
@@ -69,6 +83,20 @@ def run(args: argparse.Namespace) -> int:
         if args.observations
         else None
     )
+    from blockgraph.solvers.frame_session import FRAME_SESSION_FILE
+
+    if (Path(args.dir) / FRAME_SESSION_FILE).is_file():
+        report = update_frame(args.dir, pts, obs, plots=not args.no_plots)
+        t, c = report["timing"], report["checkpoints"]
+        print(f"update: {report['update']['summary']}")
+        if c.get("count"):
+            print(
+                f"check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m"
+            )
+        print(
+            f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {args.dir}"
+        )
+        return 0
     report = update_satellite(args.dir, pts, obs, plots=not args.no_plots)
     t = report["timing"]
     c = report["checkpoints"]
@@ -248,3 +276,89 @@ if __name__ == "__main__":  # pragma: no cover
     register(ap.add_subparsers())
     a = ap.parse_args()
     sys.exit(a.func(a))
+
+
+def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Turn existing check/tie points of the UAV session in ``out_dir`` into GCPs (``new_points``
+    rows with role ``gcp``: surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas), update it
+    with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's outputs
+    (previous report.json to ``history/``) and save the session again; the new report.
+
+    Not supported (a clear error): points that are not in the block, and image observations that
+    are not already in it — both change the block's tie structure; re-run ``adjust frame``.
+    """
+    from blockgraph.analysis.frame_report import write_frame_outputs
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.graphs.observations import PointRole
+    from blockgraph.solvers.frame_session import open_frame_session, save_frame_session
+
+    out = Path(out_dir)
+    t_start = time.perf_counter()
+    if new_points is None or not len(new_points.ids):
+        raise InvalidInputError(
+            "blockgraph update (frame session): give --points with role gcp rows"
+        )
+    import pickle
+
+    with (out / "frame_session.pkl").open("rb") as fh:
+        peek = pickle.load(fh)
+    block = peek["result"].block
+    index = {n: j for j, n in enumerate(block.point_names)}
+    rows = [q for q, r in enumerate(new_points.roles) if r is PointRole.GCP]
+    unknown = [new_points.ids[q] for q in rows if new_points.ids[q] not in index]
+    if unknown:
+        raise InvalidInputError(
+            f"frame session: points {unknown[:5]} are not in the UAV block; a frame session turns "
+            "existing check or tie points into GCPs (re-run `blockgraph adjust frame` with new ones)"
+        )
+    already = [new_points.ids[q] for q in rows if block.point_roles[index[new_points.ids[q]]] is PointRole.GCP]  # fmt: skip
+    rows = [q for q in rows if new_points.ids[q] not in set(already)]
+    if new_obs is not None and len(new_obs):
+        have = {(block.image_names[i], block.point_names[j]) for i, j in zip(block.obs_image, block.obs_point, strict=True)}  # fmt: skip
+        extra_obs = [
+            (i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if (i, p) not in have
+        ]
+        if extra_obs:
+            raise InvalidInputError(
+                f"frame session: observations {extra_obs[:5]} are not in the block; new image "
+                "observations change its tie structure (re-run `blockgraph adjust frame`)"
+            )
+    pj = [index[new_points.ids[q]] for q in rows]
+    ties = [new_points.ids[q] for q in rows if block.point_roles[index[new_points.ids[q]]] is PointRole.TIE]  # fmt: skip
+    ctx_opts = peek.get("options", {})
+    session, ctx = open_frame_session(out, marginalize_ties=not ties)
+    t_open = time.perf_counter() - t_start
+    reports = []
+    if pj:
+        q = np.array(rows)
+        enu = block.frame.enu_from_geodetic(new_points.lon_deg[q], new_points.lat_deg[q], new_points.h_m[q])  # fmt: skip
+        sh = np.where(np.isfinite(new_points.sigma_xy_m[q]), new_points.sigma_xy_m[q], float(ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
+        sv = np.where(np.isfinite(new_points.sigma_h_m[q]), new_points.sigma_h_m[q], float(ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
+        reports.append(session.add_gcps(pj, enu, sh, sv))
+    update_s = sum(r.update_s for r in reports)
+    t1 = time.perf_counter()
+    result = session.result()
+    result_s = time.perf_counter() - t1
+    batch_timing = dict(ctx.get("batch_timing", {}))
+    solve_s = float(session.batch.solve_s)
+    hist = out / "history"
+    old_report = out / "report.json"
+    if old_report.is_file():
+        hist.mkdir(exist_ok=True)
+        n = len(list(hist.glob("report_*.json"))) + 1
+        os.replace(old_report, hist / f"report_{n:03d}.json")
+    summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
+                        f"{'converged' if r.converged else 'NOT converged'}" for r in reports) or "nothing to update"  # fmt: skip
+    timing = {**batch_timing, "update_s": update_s, "solve_s": solve_s, "open_s": t_open,
+              "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
+    extra = {"georeferencing": ctx.get("georeferencing"), "session": "frame_session.pkl",
+             "update": {"summary": summary, "new_gcps": [new_points.ids[q] for q in rows], "already_gcps": already,
+                        "steps": [r.as_dict() for r in reports], "n_updates": len(session.history)}}  # fmt: skip
+
+    def keep_session(stage: Path) -> None:
+        save_frame_session(stage, result, **ctx)
+
+    return write_frame_outputs(
+        result, out, ctx.get("crs", "EPSG:4979"), ctx.get("options", {}), timing, extra,
+        ctx.get("geoid_undulation_m"), plots=plots, extra_files=keep_session,
+    )  # fmt: skip

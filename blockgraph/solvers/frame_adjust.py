@@ -53,6 +53,7 @@ __all__ = [
     "StageReport",
     "FrameAdjustmentResult",
     "adjust_frame_block",
+    "assemble_frame_result",
     "evaluate_block",
 ]
 
@@ -426,27 +427,52 @@ def adjust_frame_block(
         raise ConvergenceError("no optimisation stage ran")
     solve_s = time.perf_counter() - t0
     rot, cen, pts, cams = _unpack(block, fgraph, values)
+    return assemble_frame_result(
+        block, options, fgraph.obs_rows, fgraph.gps_rows, fgraph.gcp_rows, rot, cen, pts, cams,
+        tuple(stages), termination, solve_s, gnc_weights,
+    )  # fmt: skip
+
+
+def assemble_frame_result(
+    block: FrameBlock,
+    options: FrameAdjustOptions,
+    obs_rows: NDArray[np.int64],
+    gps_rows: NDArray[np.int64],
+    gcp_rows: NDArray[np.int64],
+    rot: F64,
+    cen: F64,
+    pts: F64,
+    cams: tuple[FrameIntrinsics, ...],
+    stages: tuple[StageReport, ...],
+    termination: Termination,
+    solve_s: float,
+    gnc_weights: F64 | None = None,
+) -> FrameAdjustmentResult:
+    """A :class:`FrameAdjustmentResult` for poses ``rot``/``cen`` and points ``pts`` of ``block``:
+    residuals of every observation and prior, the final robust stage's weights and the outlier
+    flags (``obs_rows`` / ``gps_rows`` / ``gcp_rows``: the factors in the solve). Shared by the
+    batch solve and :class:`~blockgraph.solvers.frame_session.FrameSession`."""
     obs_res, gps_res, gcp_res = evaluate_block(block, rot, cen, pts, cams)
     used = np.zeros(block.obs_image.size, bool)
-    used[fgraph.obs_rows] = True
+    used[obs_rows] = True
     thr2, thr3 = options.flag_threshold(2), options.flag_threshold(3)
     obs_norm = np.linalg.norm(obs_res, axis=1) / block.obs_sigma_px
     obs_outlier = used & ~(obs_norm <= thr2)
     gps_norm = _whitened_enu(gps_res, block.gps_sigma_h_m, block.gps_sigma_v_m)
     gps_outlier = np.zeros(block.n_images, bool)
-    gps_outlier[fgraph.gps_rows] = ~(gps_norm[fgraph.gps_rows] <= thr3)
+    gps_outlier[gps_rows] = ~(gps_norm[gps_rows] <= thr3)
     gcp_norm = _whitened_enu(gcp_res, block.control_sigma_h_m, block.control_sigma_v_m)
     gcp_outlier = np.zeros(block.n_points, bool)
-    gcp_outlier[fgraph.gcp_rows] = ~(gcp_norm[fgraph.gcp_rows] <= thr3)
+    gcp_outlier[gcp_rows] = ~(gcp_norm[gcp_rows] <= thr3)
     weight = np.zeros(block.obs_image.size)
     if gnc_weights is not None:
-        weight[fgraph.obs_rows] = gnc_weights[: len(fgraph.obs_rows)]
-        gnc_gps = gnc_weights[len(fgraph.obs_rows) : len(fgraph.obs_rows) + len(fgraph.gps_rows)]
-        gps_outlier[fgraph.gps_rows] |= gnc_gps < 0.5
+        weight[obs_rows] = gnc_weights[: len(obs_rows)]
+        gnc_gps = gnc_weights[len(obs_rows) : len(obs_rows) + len(gps_rows)]
+        gps_outlier[gps_rows] |= gnc_gps < 0.5
         obs_outlier |= used & (weight < 0.5)
     else:
         last = stage_losses(options)[-1]
-        weight[fgraph.obs_rows] = _weights(obs_norm[fgraph.obs_rows], last.image, last.threshold)
+        weight[obs_rows] = _weights(obs_norm[obs_rows], last.image, last.threshold)
     gps_res[~block.has_gps] = np.nan
     return FrameAdjustmentResult(
         block=block,

@@ -63,7 +63,11 @@ from blockgraph.solvers.session_report import UpdateReport
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 
-__all__ = ["FrameSession"]
+__all__ = ["FrameSession", "FRAME_SESSION_FILE", "save_frame_session", "open_frame_session"]
+
+#: File name of a saved UAV frame session inside an output folder.
+FRAME_SESSION_FILE = "frame_session.pkl"
+_FORMAT = "blockgraph-frame-session/1"
 
 #: floor of the clamped curvature of the image-observation models (whitened units)
 CURVATURE_FLOOR = 1e-6
@@ -243,6 +247,7 @@ class FrameSession:
         wildfire_threshold: float = 0.0,
         gcp_root: bool = True,
         marginalize_ties: bool = True,
+        result: Any = None,
     ) -> None:
         from blockgraph.factors.frame import (
             calibration_from_intrinsics,
@@ -262,9 +267,13 @@ class FrameSession:
         )
 
         self.options = options or FrameAdjustOptions()
-        t0 = time.perf_counter()
-        self.batch = adjust_frame_block(block, self.options)
-        self.batch_s = time.perf_counter() - t0
+        if result is not None:  # a solved block (a reopened session): no batch solve
+            self.batch = result
+            self.batch_s = float(result.solve_s)
+        else:
+            t0 = time.perf_counter()
+            self.batch = adjust_frame_block(block, self.options)
+            self.batch_s = time.perf_counter() - t0
         self.block = block
         self.losses = lo = stage_losses(self.options)[-1]
         fg = build_frame_graph(block, lo)
@@ -613,3 +622,58 @@ class FrameSession:
             h2 = (d[:, 0] ** 2 + d[:, 1] ** 2) / b.control_sigma_h_m**2
             norm = np.sqrt(h2 + d[:, 2] ** 2 / b.control_sigma_v_m**2)
         return np.asarray(b.gcp_mask & self._used & ~(norm <= self.options.flag_threshold(3)))
+
+    def result(self) -> Any:
+        """The current solution as a :class:`~blockgraph.solvers.frame_adjust.FrameAdjustmentResult`
+        of the current block (new GCPs included): residuals, final-stage weights and outlier flags
+        as the batch reports them; ``stages`` gain one entry per update."""
+        from blockgraph.graphs.frame_block import build_frame_graph
+        from blockgraph.solvers.frame_adjust import StageReport, Termination, assemble_frame_result
+
+        rot, cen, pts = self.poses_points()
+        fg = build_frame_graph(self.block, self.losses)
+        stages = tuple(self.batch.stages) + tuple(
+            StageReport(f"update:{r.kind}", r.iterations, float("nan"), float("nan"))
+            for r in self.history
+        )
+        conv = all(r.converged for r in self.history)
+        return assemble_frame_result(
+            self.block, self.options, fg.obs_rows, fg.gps_rows, fg.gcp_rows, rot, cen, pts,
+            self.batch.cameras, stages, self.batch.termination if conv else Termination.MAX_ITERATIONS,
+            self.batch.solve_s,
+        )  # fmt: skip
+
+
+def save_frame_session(out_dir: Any, result: Any, **extra: Any) -> Any:
+    """Write ``out_dir/frame_session.pkl`` (atomically): the solved block (``result``, a
+    :class:`~blockgraph.solvers.frame_adjust.FrameAdjustmentResult` — its block, options and
+    solution) and ``extra`` (e.g. the output CRS and report options), so that
+    ``blockgraph update out_dir ...`` can continue it with a :class:`FrameSession`. Only open
+    files you wrote: this is a pickle."""
+    import pickle
+    from pathlib import Path
+
+    p = Path(out_dir) / FRAME_SESSION_FILE
+    tmp = p.with_name(p.name + ".tmp")
+    with tmp.open("wb") as fh:
+        pickle.dump({"format": _FORMAT, "result": result, **extra}, fh, protocol=pickle.HIGHEST_PROTOCOL)  # fmt: skip
+    tmp.replace(p)
+    return p
+
+
+def open_frame_session(out_dir: Any, **session_options: Any) -> tuple[FrameSession, dict[str, Any]]:  # fmt: skip
+    """Reopen ``out_dir/frame_session.pkl`` as a :class:`FrameSession` on its saved solution (no
+    batch re-solve); returns the session and the saved extras."""
+    import pickle
+    from pathlib import Path
+
+    p = Path(out_dir) / FRAME_SESSION_FILE
+    if not p.is_file():
+        raise InvalidInputError(f"{out_dir}: no {FRAME_SESSION_FILE} (not the output of `blockgraph adjust frame --out`)")  # fmt: skip
+    with p.open("rb") as fh:
+        d = pickle.load(fh)
+    if not isinstance(d, dict) or d.get("format") != _FORMAT:
+        raise InvalidInputError(f"{p}: not a blockgraph frame session file ({_FORMAT})")
+    res = d.pop("result")
+    d.pop("format")
+    return FrameSession(res.block, res.options, result=res, **session_options), d

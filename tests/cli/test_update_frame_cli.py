@@ -1,0 +1,116 @@
+"""``adjust frame --out DIR`` leaves a UAV session that ``blockgraph update DIR`` continues:
+check points become GCPs through a FrameSession (iSAM2), the outputs are rewritten, the old
+report goes to history/, and the answer is the batch re-solve's."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blockgraph.cli.main import main
+from blockgraph.errors import InvalidInputError
+from blockgraph.graphs.observations import PointRole
+from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
+from blockgraph.simulation.writers import write_uav_block
+
+
+def _points_csv(path: Path, sim, ids) -> Path:
+    pts = sim.points
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "role", "lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m"])
+        for pid in ids:
+            j = list(pts.ids).index(pid)
+            w.writerow([pid, "gcp", repr(float(pts.surveyed_lon_deg[j])), repr(float(pts.surveyed_lat_deg[j])),
+                        repr(float(pts.surveyed_h_m[j])), 0.02, 0.05])  # fmt: skip
+    return path
+
+
+@pytest.fixture(scope="module")
+def adjusted(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("uav_update")
+    sim = simulate_uav_block(
+        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=4, n_check=8, n_tie=400),
+        seed=11,
+    )
+    d = write_uav_block(sim, tmp / "in")
+    out = tmp / "out"
+    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
+            "--gcps", str(d / "gcp_list.txt"), "--checks", str(d / "check_list.txt"), "--out", str(out), "--no-plots"]  # fmt: skip
+    assert main(argv) == 0
+    return sim, d, out, tmp
+
+
+def test_adjust_frame_then_update_with_new_gcps(adjusted, capsys) -> None:
+    sim, d, out, tmp = adjusted
+    assert (out / "frame_session.pkl").is_file()
+    first = json.loads((out / "report.json").read_text())
+    assert first["session"] == "frame_session.pkl"
+    checks = [
+        str(p)
+        for p, r in zip(sim.points.ids, sim.points.roles, strict=True)
+        if str(r) == PointRole.CHECK.value
+    ]
+    new = _points_csv(tmp / "new.csv", sim, checks[:3])
+    capsys.readouterr()
+    assert main(["update", str(out), "--points", str(new), "--no-plots"]) == 0
+    assert "update:" in capsys.readouterr().out
+    second = json.loads((out / "report.json").read_text())
+    history = sorted((out / "history").glob("*.json"))
+    assert len(history) == 1 and json.loads(history[0].read_text()) == first
+    assert second["update"]["new_gcps"] == checks[:3]
+    assert second["timing"]["update_s"] > 0 and second["timing"]["solve_s"] > 0
+    assert second["gcps"]["count"] == first["gcps"]["count"] + 3
+    assert second["checkpoints"]["count"] == first["checkpoints"]["count"] - 3
+    # the batch re-solve of the block with the same control: the same cameras and points (to the
+    # batch LM's own tolerance)
+    import pickle
+
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
+
+    with (out / "frame_session.pkl").open("rb") as fh:
+        saved = pickle.load(fh)["result"]
+    assert sum(r is PointRole.GCP for r in saved.block.point_roles) == second["gcps"]["count"]
+    ref = adjust_frame_block(saved.block, saved.options)
+    assert np.max(np.abs(saved.centre_enu - ref.centre_enu)) < 2e-3
+    used = np.isfinite(ref.points_enu).all(axis=1)
+    assert np.max(np.linalg.norm(saved.points_enu[used] - ref.points_enu[used], axis=1)) < 2e-3
+    # and again: the saved session continues
+    assert main(["update", str(out), "--points", str(_points_csv(tmp / "new2.csv", sim, checks[3:5])), "--no-plots"]) == 0  # fmt: skip
+    third = json.loads((out / "report.json").read_text())
+    assert third["gcps"]["count"] == second["gcps"]["count"] + 2
+    assert len(sorted((out / "history").glob("*.json"))) == 2
+
+
+def test_frame_update_names_what_it_cannot_do(adjusted, tmp_path, capsys) -> None:
+    sim, _d, out, _tmp = adjusted
+    bad = tmp_path / "bad.csv"
+    bad.write_text("id,role,lon_deg,lat_deg,h_m\nnot_a_point,gcp,10.0,50.0,100.0\n")
+    before = (out / "report.json").read_text()
+    capsys.readouterr()
+    assert main(["update", str(out), "--points", str(bad), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "not_a_point" in err and "not in the UAV block" in err and "Traceback" not in err
+    assert (out / "report.json").read_text() == before  # nothing touched
+    obs = tmp_path / "obs.csv"
+    obs.write_text("image,point,col,row\nIMG_0000.JPG,tie_000001,10.0,20.0\n")
+    pts = tmp_path / "ok.csv"
+    chk = [
+        str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == "check"
+    ]
+    j = list(sim.points.ids).index(chk[-1])
+    pts.write_text(f"id,role,lon_deg,lat_deg,h_m\n{chk[-1]},gcp,{float(sim.points.surveyed_lon_deg[j])!r},"
+                   f"{float(sim.points.surveyed_lat_deg[j])!r},{float(sim.points.surveyed_h_m[j])!r}\n")  # fmt: skip
+    assert (
+        main(["update", str(out), "--points", str(pts), "--observations", str(obs), "--no-plots"])
+        == 2
+    )
+    assert "not in the block" in capsys.readouterr().err
+    with pytest.raises(InvalidInputError, match="frame_session.pkl"):
+        from blockgraph.solvers.frame_session import open_frame_session
+
+        open_frame_session(tmp_path)
