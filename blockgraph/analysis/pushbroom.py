@@ -1,12 +1,9 @@
 """Rigorous pushbroom adjustment end to end: solve, adjusted models, accuracy, RPC regeneration, outputs.
 
-* :func:`solve_pushbroom` runs the shared engine (IRLS stages of
-  :func:`~blockgraph.solvers.lm.levenberg_marquardt` with Schur elimination of the ground points,
-  rank diagnosis by :func:`~blockgraph.solvers.rank.check_determined`, posterior covariances) on a
-  :class:`~blockgraph.graphs.pushbroom_block.PushbroomBlockProblem` and returns a typed
-  :class:`PushbroomSolution`; it mirrors :func:`blockgraph.solvers.adjust.adjust` (whose result
-  assembly is RPC-specific) and reuses its :class:`~blockgraph.solvers.adjust.RpcObjective`,
-  which only needs the problem interface;
+* :func:`solve_pushbroom` (:mod:`blockgraph.solvers.pushbroom`, re-exported here with
+  :class:`PushbroomSolution`, :class:`CorrectionEstimate` and :func:`check_sigmas`) runs the
+  engine of :func:`blockgraph.solvers.adjust.adjust` on a
+  :class:`~blockgraph.graphs.pushbroom_block.PushbroomBlockProblem`;
 * :func:`adjust_pushbroom` is the one library call behind ``blockgraph adjust pushbroom``:
   problem → solve → adjusted :class:`~blockgraph.sensors.pushbroom.PushbroomModel`\\ s → check
   point and GCP accuracy (:mod:`blockgraph.analysis.accuracy`) → RPC00B fitted to every adjusted
@@ -34,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
-from blockgraph.errors import InvalidInputError, SensorModelError, UnderconstrainedError
+from blockgraph.errors import InvalidInputError, SensorModelError
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.observations import GroundPoints, PointRole
@@ -48,17 +45,18 @@ from blockgraph.graphs.pushbroom_block import (
 from blockgraph.sensors.base import ImageExtent
 from blockgraph.sensors.pushbroom import PushbroomModel
 from blockgraph.sensors.rpc.fit import RpcFitResult, fit_rpc
-from blockgraph.solvers.adjust import BlockState, RpcObjective, SolverOptions
-from blockgraph.solvers.covariance import Covariance, posterior_covariance
-from blockgraph.solvers.lm import LMOptions, ProgressCallback, Termination, levenberg_marquardt
-from blockgraph.solvers.rank import check_determined
-from blockgraph.solvers.result import StageReport, Timing
-from blockgraph.solvers.schur import NormalEquations, SchurStructure, reduce
+from blockgraph.solvers.adjust import SolverOptions
+from blockgraph.solvers.lm import LMOptions
+from blockgraph.solvers.pushbroom import (
+    CorrectionEstimate,
+    PushbroomSolution,
+    check_sigmas,
+    solve_pushbroom,
+)
 
 logger = logging.getLogger(__name__)
 
 F64 = NDArray[np.float64]
-B = NDArray[np.bool_]
 
 __all__ = [
     "CorrectionEstimate",
@@ -72,229 +70,6 @@ __all__ = [
     "write_pushbroom_outputs",
     "predicted_check_rmse",
 ]
-
-
-# ---------------------------------------------------------------------- solve
-@dataclass(frozen=True)
-class CorrectionEstimate:
-    """One correction group's parameters (theta units: µrad, m, ppm) and posterior sigmas."""
-
-    group: str
-    images: tuple[str, ...]
-    names: tuple[str, ...]
-    values: F64
-    sigmas: F64
-    time_ref_s: float
-    time_scale_s: float
-
-    def as_dict(self) -> dict[str, tuple[float, float]]:
-        """``{param: (value, sigma)}``."""
-        return {n: (float(v), float(s)) for n, v, s in zip(self.names, self.values, self.sigmas, strict=True)}  # fmt: skip
-
-
-@dataclass(frozen=True)
-class PushbroomSolution:
-    """Outcome of :func:`solve_pushbroom` (arrays in the problem's orders, as
-    :class:`~blockgraph.solvers.result.AdjustmentResult`).
-
-    ``residuals_px (K, 2)`` measured − predicted (col, row) through the adjusted models,
-    ``residuals_whitened``, ``weights (K,)`` final IRLS weights, ``outliers (K,)``;
-    ``gcp_residuals_m (Q, 3)`` surveyed − adjusted (E, N, U); ``estimates`` one per group;
-    ``theta_covariance (nb, nb)`` in theta units; ``points_enu (J, 3)``, ``points_cov_enu``,
-    ``points_sigma_enu`` (E, N, U m), ``points_lonlath (J, 3)``; covariances are scaled by
-    ``covariance_scale`` (σ0² or 1).
-    """
-
-    termination: Termination
-    iterations: int
-    initial_cost: float
-    final_cost: float
-    stages: tuple[StageReport, ...]
-    residuals_px: F64
-    residuals_whitened: F64
-    weights: F64
-    outliers: B
-    gcp_residuals_m: F64
-    gcp_weights: F64
-    gcp_outliers: B
-    estimates: tuple[CorrectionEstimate, ...]
-    theta_covariance: F64
-    point_names: tuple[str, ...]
-    points_enu: F64
-    points_cov_enu: F64
-    points_sigma_enu: F64
-    points_lonlath: F64
-    sigma0_squared: float
-    redundancy: int
-    covariance_scale: float
-    timing: Timing
-
-    @property
-    def converged(self) -> bool:
-        return self.termination.converged
-
-    @property
-    def thetas(self) -> tuple[F64, ...]:
-        return tuple(e.values for e in self.estimates)
-
-    @property
-    def rms_px(self) -> float:
-        r = self.residuals_px[~self.outliers]
-        return float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) if r.size else float("nan")
-
-
-def _check_structure(problem: PushbroomBlockProblem) -> None:
-    obs = problem.observations
-    n_obs = np.bincount(obs.point_index, minlength=problem.n_points)
-    has_prior = np.zeros(problem.n_points, dtype=bool)
-    if problem.gcp is not None:
-        has_prior[problem.gcp.point_index] = True
-    lonely = np.flatnonzero((n_obs < 2) & ~has_prior)
-    if lonely.size:
-        names = [problem.point_names[j] for j in lonely]
-        raise UnderconstrainedError(
-            f"{len(names)} point(s) without a ground prior are observed in fewer than two images: "
-            + ", ".join(names[:10]) + (" ..." if len(names) > 10 else ""),
-            free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
-        )  # fmt: skip
-
-
-def check_sigmas(s: F64, names: tuple[str, ...], max_sigma: float, loading: float = 0.3) -> None:
-    """Raise :class:`UnderconstrainedError` for directions of the reduced matrix ``S`` (theta
-    units, whitened observations) whose a-priori sigma ``1/sqrt(eigenvalue)`` exceeds ``max_sigma``.
-
-    The unit-diagonal rank test (:func:`~blockgraph.solvers.rank.check_determined`) catches exact
-    singularities; this one catches the pushbroom's practical ones, e.g. drift terms with all
-    GCPs on one image line, where the only information left is the few-pixel spread of their
-    line times (measured: sigmas 1e5–1e7 µrad, relative eigenvalues ~1e-9, while weak but
-    genuine directions such as the yaw of an image without GCPs stay below ~1e3 µrad).
-    """
-    if s.size == 0:
-        return
-    ev, vec = np.linalg.eigh(0.5 * (s + s.T))
-    sig = 1.0 / np.sqrt(np.maximum(ev, 1e-300))
-    bad = np.flatnonzero(sig > max_sigma)
-    if bad.size == 0:
-        return
-    free: list[str] = []
-    parts = []
-    for q in bad[np.argsort(-sig[bad])]:
-        a = np.abs(vec[:, q])
-        ns = [names[i] for i in np.flatnonzero(a >= loading * a.max())]
-        free += [n for n in ns if n not in free]
-        parts.append(f"[{', '.join(ns[:8])}{', ...' if len(ns) > 8 else ''}] (sigma {sig[q]:.1e})")
-    raise UnderconstrainedError(
-        f"{bad.size} direction(s) of the correction parameters are not determined by the observations "
-        f"(a-priori sigma above {max_sigma:g} µrad / m / ppm): " + "; ".join(parts[:6])
-        + ". Use a lower attitude order, spread the GCPs in time (rows) and across the image, or add priors.",
-        free=free,
-    )  # fmt: skip
-
-
-def solve_pushbroom(
-    problem: PushbroomBlockProblem,
-    options: SolverOptions | None = None,
-    *,
-    max_sigma: float = 1e4,
-    images: tuple[tuple[str, ...], ...] | None = None,
-    time_frames_s: tuple[tuple[float, float], ...] | None = None,
-    callback: ProgressCallback | None = None,
-) -> PushbroomSolution:
-    """Adjust correction parameters and ground points (see the module docstring).
-
-    ``max_sigma``: see :func:`check_sigmas`. ``images``/``time_frames_s`` (per group) only
-    label the estimates. Raises
-    :class:`UnderconstrainedError` naming the free parameters when the observations and priors
-    do not determine them (e.g. GCPs on one line with a drift term, an attitude order above what
-    the GCPs support), before any iteration.
-    """
-    opts = options or SolverOptions()
-    t_start = time.perf_counter()
-    _check_structure(problem)
-    state = BlockState(
-        np.concatenate(problem.thetas0) if problem.thetas0 else np.zeros(0),
-        problem.points_enu0.copy(),
-    )
-    structure: SchurStructure | None = None
-    stages: list[StageReport] = []
-    t_lin = t_sol = 0.0
-    neq: NormalEquations | None = None
-    obj: RpcObjective | None = None
-    for q, stage in enumerate(opts.robust.stages):
-        # RpcObjective only uses families/block_dims/n_points/point_names: duck-typed here.
-        obj = RpcObjective(problem, stage, opts.backend, structure)  # type: ignore[arg-type]
-        if q == 0:
-            neq0 = obj.linearize(state)
-            s0 = reduce(neq0, 0.0, problem.point_names).s
-            check_determined(s0, problem.param_names, has_control=problem.has_control, rtol=opts.rank_rtol)  # fmt: skip
-            check_sigmas(s0, problem.param_names, max_sigma)
-        tight = q == len(opts.robust.stages) - 1 and stage.loss is RobustLoss.L2
-        lm = opts.lm if tight else dataclasses.replace(
-            opts.lm, ftol=max(opts.lm.ftol, opts.stage_ftol), xtol=max(opts.lm.xtol, opts.stage_ftol)
-        )  # fmt: skip
-        state, neq, rep = levenberg_marquardt(obj, state, lm, callback)
-        structure = obj.structure
-        t_lin += rep.linearize_s
-        t_sol += rep.solve_s
-        stages.append(StageReport(stage.loss, stage.threshold, rep.termination, rep.iterations, rep.initial_cost, rep.final_cost))  # fmt: skip
-        logger.info("stage %s: %s after %d iterations, cost %.6g -> %.6g", stage.loss.value,
-                    rep.termination.value, rep.iterations, rep.initial_cost, rep.final_cost)  # fmt: skip
-    if neq is None or obj is None:  # pragma: no cover - a schedule has at least one stage
-        raise InvalidInputError("empty robust schedule")
-    return _solution(problem, opts, obj, state, neq, stages, t_start, t_lin, t_sol, images, time_frames_s)  # fmt: skip
-
-
-def _solution(prob: PushbroomBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState,
-              neq: NormalEquations, stages: list[StageReport], t_start: float, t_lin: float, t_sol: float,
-              images: tuple[tuple[str, ...], ...] | None,
-              time_frames_s: tuple[tuple[float, float], ...] | None) -> PushbroomSolution:  # fmt: skip
-    t0 = time.perf_counter()
-    fams = obj.families(state, jacobians=False)
-    ws, _ = obj.weights_and_cost(fams)
-    pb, w_obs = fams[0], ws[0]
-    used = sum(int(np.count_nonzero(w > 1e-12)) * f.dim for f, w in zip(fams, ws, strict=True))
-    wsum = sum(float(np.sum(w * np.einsum("km,km->k", f.residual, f.residual))) for f, w in zip(fams, ws, strict=True))  # fmt: skip
-    thetas = obj.thetas(state.theta)
-    res_px = prob.observations.residual_px(state.points_enu, thetas)
-    if prob.gcp is not None and prob.gcp.size:
-        gcp_w = ws[1]
-        gcp_res = prob.gcp.residual_m(state.points_enu)
-        gcp_out = opts.robust.outliers(fams[1].norms())
-    else:
-        gcp_w, gcp_res, gcp_out = np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    n_unknown = obj.layout.n_params + 3 * prob.n_points
-    redundancy = used - n_unknown
-    sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
-    scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
-    if opts.compute_covariance:
-        cov = posterior_covariance(neq, scale)
-    else:
-        nb = obj.layout.n_params
-        cov = Covariance(np.full((nb, nb), np.nan), np.full((prob.n_points, 3, 3), np.nan), scale)
-    sig = np.sqrt(np.maximum(np.diag(cov.bias), 0.0))
-    off = obj.layout.offsets
-    names = prob.corrections.param_names
-    groups_images = images or tuple((g,) for g in prob.group_names)
-    frames = time_frames_s or tuple((float("nan"), float("nan")) for _ in prob.group_names)
-    estimates = tuple(
-        CorrectionEstimate(g, groups_images[q], names, state.theta[off[q] : off[q + 1]].copy(),
-                           sig[off[q] : off[q + 1]].copy(), frames[q][0], frames[q][1])
-        for q, g in enumerate(prob.group_names)
-    )  # fmt: skip
-    lon, lat, h = prob.frame.geodetic_from_enu(state.points_enu)
-    t_cov = time.perf_counter() - t0
-    return PushbroomSolution(
-        termination=stages[-1].termination, iterations=sum(s.iterations for s in stages),
-        initial_cost=stages[0].initial_cost, final_cost=stages[-1].final_cost, stages=tuple(stages),
-        residuals_px=res_px, residuals_whitened=pb.residual, weights=w_obs,
-        outliers=opts.robust.outliers(pb.norms()), gcp_residuals_m=gcp_res, gcp_weights=gcp_w,
-        gcp_outliers=gcp_out, estimates=estimates, theta_covariance=cov.bias,
-        point_names=prob.point_names, points_enu=state.points_enu, points_cov_enu=cov.points,
-        points_sigma_enu=np.sqrt(np.maximum(np.einsum("jaa->ja", cov.points), 0.0)),
-        points_lonlath=np.stack([lon, lat, h], axis=1), sigma0_squared=sigma0_sq,
-        redundancy=int(redundancy), covariance_scale=scale,
-        timing=Timing(time.perf_counter() - t_start, t_lin, t_sol, t_cov),
-    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------- end to end

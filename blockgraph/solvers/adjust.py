@@ -15,8 +15,9 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -189,7 +190,8 @@ def with_weak_prior(problem: RpcBlockProblem, sigma_px: float | None) -> RpcBloc
     return problem.replace(bias_prior=BiasPrior.weak(problem.block_dims, sigma_px))
 
 
-def _check_structure(problem: RpcBlockProblem) -> None:
+def check_structure(problem: RpcBlockProblem) -> None:
+    """Raise :class:`UnderconstrainedError` for points without a ground prior seen in < 2 images."""
     obs = problem.observations
     n_obs = np.bincount(obs.point_index, minlength=problem.n_points)
     has_prior = np.zeros(problem.n_points, dtype=bool)
@@ -227,7 +229,48 @@ def _adjust(
     opts = options or SolverOptions()
     t_start = time.perf_counter()
     prob = with_weak_prior(problem, opts.bias_prior_sigma_px)
-    _check_structure(prob)
+    has_control = (prob.gcp is not None and prob.gcp.size > 0) or prob.bias_prior is not None
+    run = run_stages(prob, opts, callback, has_control=has_control, weak_rtol=opts.weak_rtol)
+    return assemble_result(prob, opts, run.objective, run.state, run.neq, run.stages, t_start,
+                           run.linearize_s, run.solve_s, run.weak)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class StageRun:
+    """What :func:`run_stages` ends with: the last stage's objective, state and normal equations."""
+
+    objective: RpcObjective
+    state: BlockState
+    neq: NormalEquations
+    stages: list[StageReport]
+    linearize_s: float
+    solve_s: float
+    weak: tuple[str, ...]
+
+
+def run_stages(
+    prob: RpcBlockProblem,
+    opts: SolverOptions,
+    callback: ProgressCallback | None,
+    *,
+    has_control: bool,
+    weak_rtol: float | None,
+    check: Callable[[F64], None] | None = None,
+    reuse_families: bool = True,
+) -> StageRun:
+    """The IRLS stages of ``opts.robust``, each LM to convergence, from the problem's start.
+
+    Before the first iteration: :func:`check_structure`, then the rank test
+    (:func:`~blockgraph.solvers.rank.check_determined` with ``has_control``/``weak_rtol``) and
+    ``check`` (if given) on the reduced matrix at the start. ``reuse_families``: a stage starts
+    from the previous stage's families at the same point instead of relinearising there (the
+    same values, unless the factors' evaluation depends on its history, e.g. the warm-started
+    projection of :class:`~blockgraph.factors.pushbroom_reprojection.PushbroomReprojection`:
+    differences of ~1e-8 m). Every problem with the solver
+    interface (``families``, ``block_dims``, ``n_points``, ``point_names``, ``param_names``,
+    ``gcp``, ``observations.point_index``) works, e.g. a pushbroom problem.
+    """
+    check_structure(prob)
     state = BlockState(
         np.concatenate(prob.thetas0) if prob.thetas0 else np.zeros(0), prob.points_enu0.copy()
     )
@@ -240,28 +283,22 @@ def _adjust(
     for q, stage in enumerate(opts.robust.stages):
         prev = obj
         obj = RpcObjective(prob, stage, opts.backend, structure)
-        if prev is not None and prev.last is not None and prev.last[0] is state:
+        if reuse_families and prev is not None and prev.last is not None and prev.last[0] is state:
             obj._trial = (state, prev.last[1])  # same point, new weights: reuse the families
         if q == 0:
             neq0 = obj.linearize(state)
             s0 = reduce(neq0, 0.0, prob.point_names).s
-            has_control = (
-                prob.gcp is not None and prob.gcp.size > 0
-            ) or prob.bias_prior is not None
             weak = check_determined(
-                s0,
-                prob.param_names,
-                has_control=has_control,
-                rtol=opts.rank_rtol,
-                weak_rtol=opts.weak_rtol,
-            )
+                s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol, weak_rtol=weak_rtol
+            )  # fmt: skip
             if weak:
                 logger.warning(
                     "weakly determined bias parameters (relative eigenvalue < %.0e): %s",
-                    opts.weak_rtol,
+                    weak_rtol,
                     ", ".join(weak[:20]),
                 )
-
+            if check is not None:
+                check(s0)
         tight = q == len(opts.robust.stages) - 1 and stage.loss is RobustLoss.L2
         lm = (
             opts.lm
@@ -288,8 +325,83 @@ def _adjust(
         )
         logger.info("stage %s(%.3g): %s after %d iterations, cost %.6g -> %.6g", stage.loss.value, stage.threshold,
                     rep.termination.value, rep.iterations, rep.initial_cost, rep.final_cost)  # fmt: skip
-    assert neq is not None and obj is not None
-    return assemble_result(prob, opts, obj, state, neq, stages, t_start, t_lin, t_sol, tuple(weak))
+    if neq is None or obj is None:  # pragma: no cover - a schedule has at least one stage
+        raise InvalidInputError("empty robust schedule")
+    return StageRun(obj, state, neq, stages, t_lin, t_sol, tuple(weak))
+
+
+@dataclass(frozen=True)
+class Posterior:
+    """The :class:`~blockgraph.solvers.result.BlockSolution` fields every solve computes alike
+    (all but the observation residuals: ``fields``), the posterior covariance and the sigmas of
+    all parameters in solver order."""
+
+    fields: dict[str, Any]
+    covariance: Covariance
+    sigmas: F64
+
+
+def posterior(
+    prob: RpcBlockProblem,
+    opts: SolverOptions,
+    obj: RpcObjective,
+    state: BlockState,
+    neq: NormalEquations,
+    stages: Sequence[StageReport],
+    fams: Sequence[LinearizedFamily],
+    ws: Sequence[F64],
+    gcp_family: int,
+    timer: tuple[float, float, float, float],
+) -> Posterior:
+    """Redundancy, σ0², covariances, GCP residuals and adjusted points at the solution.
+
+    ``fams``/``ws``: the families at ``state`` and their final weights (the GCP family at index
+    ``gcp_family`` when the problem has GCPs); ``timer``: ``(t_start, linearize_s, solve_s, t0)``
+    with ``t0`` the start of the result assembly.
+    """
+    t_start, t_lin, t_sol, t0 = timer
+    used = 0
+    wsum = 0.0
+    for f, w in zip(fams, ws, strict=False):
+        used += int(np.count_nonzero(w > 1e-12)) * f.dim
+        wsum += float(np.sum(w * np.einsum("km,km->k", f.residual, f.residual)))
+    if prob.gcp is not None and prob.gcp.size:
+        gcp_w = ws[gcp_family]
+        gcp_res = prob.gcp.residual_m(state.points_enu)
+        gcp_out = opts.robust.outliers(fams[gcp_family].norms())
+    else:
+        gcp_w, gcp_res, gcp_out = np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    n_unknown = obj.layout.n_params + 3 * prob.n_points
+    redundancy = used - n_unknown
+    sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
+    scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
+    if opts.compute_covariance:
+        cov = posterior_covariance(neq, scale)
+    else:
+        nb = obj.layout.n_params
+        cov = Covariance(np.full((nb, nb), np.nan), np.full((prob.n_points, 3, 3), np.nan), scale)
+    lon, lat, h = prob.frame.geodetic_from_enu(state.points_enu)
+    t_cov = time.perf_counter() - t0
+    fields = dict(
+        termination=stages[-1].termination,
+        iterations=sum(s.iterations for s in stages),
+        initial_cost=stages[0].initial_cost,
+        final_cost=stages[-1].final_cost,
+        stages=tuple(stages),
+        gcp_residuals_m=gcp_res,
+        gcp_weights=gcp_w,
+        gcp_outliers=gcp_out,
+        point_names=prob.point_names,
+        points_enu=state.points_enu,
+        points_cov_enu=cov.points,
+        points_sigma_enu=np.sqrt(np.maximum(np.einsum("jaa->ja", cov.points), 0.0)),
+        points_lonlath=np.stack([lon, lat, h], axis=1),
+        sigma0_squared=sigma0_sq,
+        redundancy=int(redundancy),
+        covariance_scale=scale,
+        timing=Timing(time.perf_counter() - t_start, t_lin, t_sol, t_cov),
+    )
+    return Posterior(fields, cov, np.sqrt(np.maximum(np.diag(cov.bias), 0.0)))
 
 
 def assemble_result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
@@ -306,76 +418,35 @@ def assemble_result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjectiv
     rows = obs.family_rows()
     res_w = np.zeros((k, 2))
     w_obs = np.zeros(k)
-    used = 0
-    wsum = 0.0
+    valid = np.ones(k, dtype=bool)
     for (_model, sel), f, w in zip(rows.items(), fams, ws, strict=False):
         res_w[sel] = f.residual
         w_obs[sel] = w
-    for f, w in zip(fams, ws, strict=False):
-        used += int(np.count_nonzero(w > 1e-12)) * f.dim
-        wsum += float(np.sum(w * np.einsum("km,km->k", f.residual, f.residual)))
-    valid = np.ones(k, dtype=bool)
-    for (_model, sel), f in zip(rows.items(), fams, strict=False):
         if f.valid is not None:
             valid[sel] = f.valid
     res_px = np.where(valid[:, None], res_w * obs.sigma_px[:, None], np.nan)
-    nq = prob.gcp.size if prob.gcp is not None else 0
-    if nq and prob.gcp is not None:
-        gf = fams[len(rows)]
-        gcp_w = ws[len(rows)]
-        gcp_res = prob.gcp.residual_m(state.points_enu)
-        gcp_out = opts.robust.outliers(gf.norms())
-    else:
-        gcp_w, gcp_res, gcp_out = np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=bool)
     outliers = opts.robust.outliers(np.sqrt(np.sum(res_w * res_w, axis=1)))
-    n_unknown = obj.layout.n_params + 3 * prob.n_points
-    redundancy = used - n_unknown
-    sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
-    scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
-    if opts.compute_covariance:
-        cov = posterior_covariance(neq, scale)
-    else:
-        nb = obj.layout.n_params
-        cov = Covariance(np.full((nb, nb), np.nan), np.full((prob.n_points, 3, 3), np.nan), scale)
+    post = posterior(prob, opts, obj, state, neq, stages, fams, ws, len(rows), (t_start, t_lin, t_sol, t0))  # fmt: skip
     off = obj.layout.offsets
-    sig_b = np.sqrt(np.maximum(np.diag(cov.bias), 0.0))
     bias = tuple(
         BiasEstimate(
             g.name,
             g.model,
             g.model.param_names,
             state.theta[off[q] : off[q + 1]].copy(),
-            sig_b[off[q] : off[q + 1]].copy(),
+            post.sigmas[off[q] : off[q + 1]].copy(),
         )
         for q, g in enumerate(prob.groups)
     )
-    lon, lat, h = prob.frame.geodetic_from_enu(state.points_enu)
-    t_cov = time.perf_counter() - t0
     return AdjustmentResult(
-        termination=stages[-1].termination,
-        iterations=sum(s.iterations for s in stages),
-        initial_cost=stages[0].initial_cost,
-        final_cost=stages[-1].final_cost,
-        stages=tuple(stages),
+        **post.fields,
         residuals_px=res_px,
         residuals_whitened=res_w,
         weights=w_obs,
         outliers=outliers,
-        gcp_residuals_m=gcp_res,
-        gcp_weights=gcp_w,
-        gcp_outliers=gcp_out,
         bias=bias,
         image_names=tuple(im.name for im in obs.images),
         image_group=np.array([im.group for im in obs.images], dtype=np.int64),
-        bias_covariance=cov.bias,
-        point_names=prob.point_names,
-        points_enu=state.points_enu,
-        points_cov_enu=cov.points,
-        points_sigma_enu=np.sqrt(np.maximum(np.einsum("jaa->ja", cov.points), 0.0)),
-        points_lonlath=np.stack([lon, lat, h], axis=1),
-        sigma0_squared=sigma0_sq,
-        redundancy=int(redundancy),
-        covariance_scale=scale,
-        timing=Timing(time.perf_counter() - t_start, t_lin, t_sol, t_cov),
+        bias_covariance=post.covariance.bias,
         weak_parameters=weak,
     )

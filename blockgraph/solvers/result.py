@@ -14,7 +14,7 @@ from blockgraph.solvers.lm import Termination
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 
-__all__ = ["AdjustmentResult", "BiasEstimate", "StageReport", "Timing"]
+__all__ = ["AdjustmentResult", "BiasEstimate", "BlockSolution", "StageReport", "Timing"]
 
 
 @dataclass(frozen=True)
@@ -57,9 +57,11 @@ class Timing:
     covariance_s: float
 
 
-@dataclass(frozen=True)
-class AdjustmentResult:
-    """Outcome of :func:`blockgraph.solvers.adjust.adjust`.
+@dataclass(frozen=True, kw_only=True)
+class BlockSolution:
+    """What every batch solve of a block reports, whatever its sensor parameters (the base of
+    :class:`AdjustmentResult` and of
+    :class:`~blockgraph.solvers.pushbroom.PushbroomSolution`).
 
     Costs are the robust cost ``Σ rho`` of the stage they belong to (``initial_cost``: first stage
     at the start; ``final_cost``: last stage at the end). Observation arrays follow the problem's
@@ -69,15 +71,13 @@ class AdjustmentResult:
       ``residuals_whitened (K, 2)`` divided by sigma; ``weights (K,)`` final IRLS weights;
       ``outliers (K,)``;
     * ``gcp_residuals_m (Q, 3)`` surveyed - adjusted (E, N, U), ``gcp_weights``, ``gcp_outliers``;
-    * ``bias``: one :class:`BiasEstimate` per group; ``image_group (I,)`` maps images to groups;
-    * ``bias_covariance (nb, nb)``; ``points_enu (J, 3)``, ``points_cov_enu (J, 3, 3)``,
-      ``points_sigma_enu (J, 3)`` (E, N, U metres); ``points_lonlath (J, 3)`` (lon_deg, lat_deg,
-      h_m) via the block's LocalFrame; ``points_sigma_lonlath_m`` is not given: use ENU sigmas
-      (east ≈ lon, north ≈ lat, up = h);
+    * ``points_enu (J, 3)``, ``points_cov_enu (J, 3, 3)``, ``points_sigma_enu (J, 3)`` (E, N, U
+      metres); ``points_lonlath (J, 3)`` (lon_deg, lat_deg, h_m) via the block's LocalFrame;
+      ``points_sigma_lonlath_m`` is not given: use ENU sigmas (east ≈ lon, north ≈ lat, up = h);
     * ``sigma0_squared`` and ``redundancy``; covariances are scaled by ``covariance_scale``
-      (σ0² or 1);
-    * ``weak_parameters``: bias parameters of weakly determined directions (see
-      :func:`~blockgraph.solvers.rank.check_determined`), empty for a well-conditioned block.
+      (σ0² or 1).
+
+    Fields are keyword-only (the subclasses add their parameter estimates).
     """
 
     termination: Termination
@@ -92,10 +92,6 @@ class AdjustmentResult:
     gcp_residuals_m: F64
     gcp_weights: F64
     gcp_outliers: B
-    bias: tuple[BiasEstimate, ...]
-    image_names: tuple[str, ...]
-    image_group: NDArray[np.int64]
-    bias_covariance: F64
     point_names: tuple[str, ...]
     points_enu: F64
     points_cov_enu: F64
@@ -105,11 +101,34 @@ class AdjustmentResult:
     redundancy: int
     covariance_scale: float
     timing: Timing
-    weak_parameters: tuple[str, ...] = ()
 
     @property
     def converged(self) -> bool:
         return self.termination.converged
+
+    @property
+    def rms_px(self) -> float:
+        """Radial RMS of image residuals over inlier observations."""
+        r = self.residuals_px[~self.outliers]
+        return float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) if r.size else float("nan")
+
+
+@dataclass(frozen=True, kw_only=True)
+class AdjustmentResult(BlockSolution):
+    """Outcome of :func:`blockgraph.solvers.adjust.adjust` (the fields of :class:`BlockSolution`
+    plus the RPC bias estimates).
+
+    * ``bias``: one :class:`BiasEstimate` per group; ``image_group (I,)`` maps images to groups;
+    * ``bias_covariance (nb, nb)``;
+    * ``weak_parameters``: bias parameters of weakly determined directions (see
+      :func:`~blockgraph.solvers.rank.check_determined`), empty for a well-conditioned block.
+    """
+
+    bias: tuple[BiasEstimate, ...]
+    image_names: tuple[str, ...]
+    image_group: NDArray[np.int64]
+    bias_covariance: F64
+    weak_parameters: tuple[str, ...] = ()
 
     @property
     def thetas(self) -> tuple[F64, ...]:
@@ -119,9 +138,3 @@ class AdjustmentResult:
         """The bias estimate of an image (by index or name); shared by every image of its group."""
         i = self.image_names.index(image) if isinstance(image, str) else int(image)
         return self.bias[int(self.image_group[i])]
-
-    @property
-    def rms_px(self) -> float:
-        """Radial RMS of image residuals over inlier observations."""
-        r = self.residuals_px[~self.outliers]
-        return float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) if r.size else float("nan")
