@@ -38,8 +38,9 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
 
   DIR                  output folder of `blockgraph adjust satellite --out DIR` (holds session.pkl)
                        or of `blockgraph adjust frame --out DIR` (holds frame_session.pkl; there
-                       --points turns existing check/tie points into GCPs: rows with role gcp,
-                       WGS84 ellipsoidal heights; their image observations are already in the block)
+                       --points rows with role gcp (WGS84, ellipsoidal heights) make existing
+                       check/tie points GCPs, or add new GCPs whose image observations (2+ images)
+                       come in --observations)
   --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m];
                        role gcp on an existing tie/check id turns it into control
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
@@ -279,18 +280,24 @@ if __name__ == "__main__":  # pragma: no cover
 
 
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True) -> dict[str, Any]:  # fmt: skip
-    """Turn existing check/tie points of the UAV session in ``out_dir`` into GCPs (``new_points``
-    rows with role ``gcp``: surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas), update it
-    with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's outputs
-    (previous report.json to ``history/``) and save the session again; the new report.
+    """Make points of the UAV session in ``out_dir`` GCPs (``new_points`` rows with role ``gcp``:
+    surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas): existing check or tie points, or new
+    points whose image observations come in ``new_obs`` (two or more images each); update the
+    session with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's
+    outputs (previous report.json to ``history/``) and save the session again; the new report.
 
-    Not supported (a clear error): points that are not in the block, and image observations that
-    are not already in it — both change the block's tie structure; re-run ``adjust frame``.
+    Not supported (a named error): new observations of points that are already in the block (they
+    change its tie structure: re-run ``adjust frame``).
     """
     from blockgraph.analysis.frame_report import write_frame_outputs
     from blockgraph.errors import InvalidInputError
     from blockgraph.graphs.observations import PointRole
-    from blockgraph.solvers.frame_session import open_frame_session, save_frame_session
+    from blockgraph.solvers.frame_session import (
+        FrameSession,
+        load_frame_session_state,
+        save_frame_session,
+        with_new_points,
+    )
 
     out = Path(out_dir)
     t_start = time.perf_counter()
@@ -298,49 +305,56 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         raise InvalidInputError(
             "blockgraph update (frame session): give --points with role gcp rows"
         )
-    import pickle
-
-    with (out / "frame_session.pkl").open("rb") as fh:
-        peek = pickle.load(fh)
-    block = peek["result"].block
+    saved, ctx = load_frame_session_state(out)
+    block = saved.block
     index = {n: j for j, n in enumerate(block.point_names)}
     rows = [q for q, r in enumerate(new_points.roles) if r is PointRole.GCP]
-    unknown = [new_points.ids[q] for q in rows if new_points.ids[q] not in index]
-    if unknown:
-        raise InvalidInputError(
-            f"frame session: points {unknown[:5]} are not in the UAV block; a frame session turns "
-            "existing check or tie points into GCPs (re-run `blockgraph adjust frame` with new ones)"
-        )
-    already = [new_points.ids[q] for q in rows if block.point_roles[index[new_points.ids[q]]] is PointRole.GCP]  # fmt: skip
+    already = [new_points.ids[q] for q in rows if new_points.ids[q] in index
+               and block.point_roles[index[new_points.ids[q]]] is PointRole.GCP]  # fmt: skip
     rows = [q for q in rows if new_points.ids[q] not in set(already)]
+    fresh = [q for q in rows if new_points.ids[q] not in index]
+    ctx_opts = ctx.get("options", {})
+    q_all = np.array(rows, dtype=np.int64)
+    enu = block.frame.enu_from_geodetic(new_points.lon_deg[q_all], new_points.lat_deg[q_all], new_points.h_m[q_all])  # fmt: skip
+    sh = np.where(np.isfinite(new_points.sigma_xy_m[q_all]), new_points.sigma_xy_m[q_all], float(ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
+    sv = np.where(np.isfinite(new_points.sigma_h_m[q_all]), new_points.sigma_h_m[q_all], float(ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
     if new_obs is not None and len(new_obs):
-        have = {(block.image_names[i], block.point_names[j]) for i, j in zip(block.obs_image, block.obs_point, strict=True)}  # fmt: skip
-        extra_obs = [
-            (i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if (i, p) not in have
-        ]
-        if extra_obs:
+        img = {n: i for i, n in enumerate(block.image_names)}
+        bad_img = sorted({i for i in new_obs.image if i not in img})
+        if bad_img:
+            raise InvalidInputError(f"frame session: images {bad_img[:5]} are not in the UAV block")
+        old = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if p in index]
+        if old:
             raise InvalidInputError(
-                f"frame session: observations {extra_obs[:5]} are not in the block; new image "
-                "observations change its tie structure (re-run `blockgraph adjust frame`)"
+                f"frame session: observations {old[:5]} are of points already in the block; new "
+                "image observations of existing points change its tie structure (re-run `blockgraph adjust frame`)"
             )
+    if fresh:
+        names = [new_points.ids[q] for q in fresh]
+        pos = [rows.index(q) for q in fresh]
+        if new_obs is None or not len(new_obs):
+            raise InvalidInputError(f"frame session: new points {names[:5]} need their image observations (--observations)")  # fmt: skip
+        wanted = set(names)
+        ks = [k for k, p in enumerate(new_obs.point) if p in wanted]
+        saved = with_new_points(
+            saved, names, enu[pos], sh[pos], sv[pos], [img[new_obs.image[k]] for k in ks],
+            [new_obs.point[k] for k in ks], np.column_stack([new_obs.col[ks], new_obs.row[ks]]),
+            new_obs.sigma_px[ks],
+        )  # fmt: skip
+        block = saved.block
+        index = {n: j for j, n in enumerate(block.point_names)}
+    elif new_obs is not None and len(new_obs):
+        raise InvalidInputError("frame session: --observations are only for new GCP points")
     pj = [index[new_points.ids[q]] for q in rows]
-    ties = [new_points.ids[q] for q in rows if block.point_roles[index[new_points.ids[q]]] is PointRole.TIE]  # fmt: skip
-    ctx_opts = peek.get("options", {})
-    session, ctx = open_frame_session(out, marginalize_ties=not ties)
+    ties = [j for j in pj if block.point_roles[j] is PointRole.TIE]
+    session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
     t_open = time.perf_counter() - t_start
-    reports = []
-    if pj:
-        q = np.array(rows)
-        enu = block.frame.enu_from_geodetic(new_points.lon_deg[q], new_points.lat_deg[q], new_points.h_m[q])  # fmt: skip
-        sh = np.where(np.isfinite(new_points.sigma_xy_m[q]), new_points.sigma_xy_m[q], float(ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
-        sv = np.where(np.isfinite(new_points.sigma_h_m[q]), new_points.sigma_h_m[q], float(ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
-        reports.append(session.add_gcps(pj, enu, sh, sv))
+    reports = [session.add_gcps(pj, enu, sh, sv)] if pj else []
     update_s = sum(r.update_s for r in reports)
     t1 = time.perf_counter()
     result = session.result()
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
-    solve_s = float(session.batch.solve_s)
     hist = out / "history"
     old_report = out / "report.json"
     if old_report.is_file():
@@ -349,10 +363,11 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         os.replace(old_report, hist / f"report_{n:03d}.json")
     summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
                         f"{'converged' if r.converged else 'NOT converged'}" for r in reports) or "nothing to update"  # fmt: skip
-    timing = {**batch_timing, "update_s": update_s, "solve_s": solve_s, "open_s": t_open,
+    timing = {**batch_timing, "update_s": update_s, "solve_s": float(session.batch.solve_s), "open_s": t_open,
               "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     extra = {"georeferencing": ctx.get("georeferencing"), "session": "frame_session.pkl",
              "update": {"summary": summary, "new_gcps": [new_points.ids[q] for q in rows], "already_gcps": already,
+                        "new_points": [new_points.ids[q] for q in fresh],
                         "steps": [r.as_dict() for r in reports], "n_updates": len(session.history)}}  # fmt: skip
 
     def keep_session(stage: Path) -> None:

@@ -63,7 +63,14 @@ from blockgraph.solvers.session_report import UpdateReport
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 
-__all__ = ["FrameSession", "FRAME_SESSION_FILE", "save_frame_session", "open_frame_session"]
+__all__ = [
+    "FrameSession",
+    "FRAME_SESSION_FILE",
+    "save_frame_session",
+    "open_frame_session",
+    "load_frame_session_state",
+    "with_new_points",
+]
 
 #: File name of a saved UAV frame session inside an output folder.
 FRAME_SESSION_FILE = "frame_session.pkl"
@@ -661,9 +668,9 @@ def save_frame_session(out_dir: Any, result: Any, **extra: Any) -> Any:
     return p
 
 
-def open_frame_session(out_dir: Any, **session_options: Any) -> tuple[FrameSession, dict[str, Any]]:  # fmt: skip
-    """Reopen ``out_dir/frame_session.pkl`` as a :class:`FrameSession` on its saved solution (no
-    batch re-solve); returns the session and the saved extras."""
+def load_frame_session_state(out_dir: Any) -> tuple[Any, dict[str, Any]]:
+    """The saved solution (a :class:`~blockgraph.solvers.frame_adjust.FrameAdjustmentResult`) and
+    extras of ``out_dir/frame_session.pkl`` (see :func:`save_frame_session`)."""
     import pickle
     from pathlib import Path
 
@@ -676,4 +683,53 @@ def open_frame_session(out_dir: Any, **session_options: Any) -> tuple[FrameSessi
         raise InvalidInputError(f"{p}: not a blockgraph frame session file ({_FORMAT})")
     res = d.pop("result")
     d.pop("format")
+    return res, d
+
+
+def open_frame_session(out_dir: Any, **session_options: Any) -> tuple[FrameSession, dict[str, Any]]:  # fmt: skip
+    """Reopen ``out_dir/frame_session.pkl`` as a :class:`FrameSession` on its saved solution (no
+    batch re-solve); returns the session and the saved extras."""
+    res, d = load_frame_session_state(out_dir)
     return FrameSession(res.block, res.options, result=res, **session_options), d
+
+
+def with_new_points(result: Any, names: Sequence[str], control_enu: ArrayLike, sigma_h_m: ArrayLike,
+                    sigma_v_m: ArrayLike, obs_image: ArrayLike, obs_point_name: Sequence[str],
+                    obs_uv_px: ArrayLike, obs_sigma_px: ArrayLike) -> Any:  # fmt: skip
+    """A solved frame block's result with new points (role check, surveyed ``control_enu``) and
+    their image observations appended to its block, unsolved (NaN) — ready for
+    :meth:`FrameSession.add_gcps` to make them GCPs. Each new point needs two or more rays."""
+    from blockgraph.graphs.frame_block import PointRole
+
+    b = result.block
+    names = list(names)
+    if len(set(names)) != len(names) or set(names) & set(b.point_names):
+        raise InvalidInputError(f"new frame points must be new and unique: {names[:5]}")
+    xyz = np.asarray(control_enu, dtype=float).reshape(-1, 3)
+    j0 = b.n_points
+    jn = {n: j0 + q for q, n in enumerate(names)}
+    unknown = [p for p in obs_point_name if p not in jn]
+    if unknown:
+        raise InvalidInputError(f"observations of points that are neither new nor given: {unknown[:5]}")  # fmt: skip
+    op = np.array([jn[p] for p in obs_point_name], dtype=np.int64)
+    rays = np.bincount(op - j0, minlength=len(names)) if op.size else np.zeros(len(names), int)
+    few = [n for n, c in zip(names, rays, strict=True) if c < 2]
+    if few:
+        raise InvalidInputError(f"new GCPs need image observations in two or more images: {few[:5]}")  # fmt: skip
+    sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(names),))
+    sv = np.broadcast_to(np.asarray(sigma_v_m, dtype=float), (len(names),))
+    nb = replace(
+        b,
+        point_names=tuple(b.point_names) + tuple(names),
+        point_roles=tuple(b.point_roles) + tuple(PointRole.CHECK for _ in names),
+        points_enu=np.concatenate([b.points_enu, xyz]),
+        control_enu=np.concatenate([b.control_enu, xyz]),
+        control_sigma_h_m=np.concatenate([b.control_sigma_h_m, sh]),
+        control_sigma_v_m=np.concatenate([b.control_sigma_v_m, sv]),
+        obs_image=np.concatenate([b.obs_image, np.asarray(obs_image, dtype=np.int64)]),
+        obs_point=np.concatenate([b.obs_point, op]),
+        obs_uv_px=np.concatenate([b.obs_uv_px, np.asarray(obs_uv_px, dtype=float).reshape(-1, 2)]),
+        obs_sigma_px=np.concatenate([b.obs_sigma_px, np.broadcast_to(np.asarray(obs_sigma_px, dtype=float), op.shape)]),
+    )  # fmt: skip
+    return replace(result, block=nb,
+                   points_enu=np.concatenate([result.points_enu, np.full((len(names), 3), np.nan)]))  # fmt: skip

@@ -94,14 +94,16 @@ def test_frame_update_names_what_it_cannot_do(adjusted, tmp_path, capsys) -> Non
     capsys.readouterr()
     assert main(["update", str(out), "--points", str(bad), "--no-plots"]) == 2
     err = capsys.readouterr().err
-    assert "not_a_point" in err and "not in the UAV block" in err and "Traceback" not in err
+    assert (
+        "not_a_point" in err and "need their image observations" in err and "Traceback" not in err
+    )
     assert (out / "report.json").read_text() == before  # nothing touched
-    obs = tmp_path / "obs.csv"
-    obs.write_text("image,point,col,row\nIMG_0000.JPG,tie_000001,10.0,20.0\n")
     pts = tmp_path / "ok.csv"
     chk = [
         str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == "check"
     ]
+    obs = tmp_path / "obs.csv"
+    obs.write_text(f"image,point,col,row\nIMG_0000.JPG,{chk[-1]},10.0,20.0\n")
     j = list(sim.points.ids).index(chk[-1])
     pts.write_text(f"id,role,lon_deg,lat_deg,h_m\n{chk[-1]},gcp,{float(sim.points.surveyed_lon_deg[j])!r},"
                    f"{float(sim.points.surveyed_lat_deg[j])!r},{float(sim.points.surveyed_h_m[j])!r}\n")  # fmt: skip
@@ -109,8 +111,47 @@ def test_frame_update_names_what_it_cannot_do(adjusted, tmp_path, capsys) -> Non
         main(["update", str(out), "--points", str(pts), "--observations", str(obs), "--no-plots"])
         == 2
     )
-    assert "not in the block" in capsys.readouterr().err
+    assert "already in the block" in capsys.readouterr().err
     with pytest.raises(InvalidInputError, match="frame_session.pkl"):
         from blockgraph.solvers.frame_session import open_frame_session
 
         open_frame_session(tmp_path)
+
+
+def test_new_gcp_with_its_observations_equals_turning_the_check_into_a_gcp(
+    adjusted, tmp_path
+) -> None:
+    """A GCP that is not in the block, given with its image observations, is the same update as
+    making the check point with those observations a GCP."""
+    import shutil
+
+    sim, d, out, _tmp = adjusted
+    a, b = tmp_path / "a", tmp_path / "b"
+    for dst in (a, b):
+        shutil.copytree(out, dst)
+    chk = [str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == "check"][-1]  # fmt: skip
+    j = list(sim.points.ids).index(chk)
+    lon, lat, h = (float(v[j]) for v in (sim.points.surveyed_lon_deg, sim.points.surveyed_lat_deg, sim.points.surveyed_h_m))  # fmt: skip
+    (tmp_path / "as_check.csv").write_text(
+        f"id,role,lon_deg,lat_deg,h_m\n{chk},gcp,{lon!r},{lat!r},{h!r}\n"
+    )
+    (tmp_path / "as_new.csv").write_text(
+        f"id,role,lon_deg,lat_deg,h_m\nbrand_new,gcp,{lon!r},{lat!r},{h!r}\n"
+    )
+    lines = ["image,point,col,row"]
+    for ln in (d / "check_list.txt").read_text().splitlines()[1:]:
+        t = ln.split()
+        if t[6] == chk:
+            lines.append(f"{t[5]},brand_new,{t[3]},{t[4]}")
+    assert len(lines) >= 3
+    (tmp_path / "obs_new.csv").write_text("\n".join(lines) + "\n")
+    assert main(["update", str(a), "--points", str(tmp_path / "as_check.csv"), "--no-plots"]) == 0
+    assert main(["update", str(b), "--points", str(tmp_path / "as_new.csv"),
+                 "--observations", str(tmp_path / "obs_new.csv"), "--no-plots"]) == 0  # fmt: skip
+    ra, rb = (json.loads((x / "report.json").read_text()) for x in (a, b))
+    assert (
+        rb["update"]["new_points"] == ["brand_new"] and rb["gcps"]["count"] == ra["gcps"]["count"]
+    )
+    ca = np.loadtxt(a / "cameras.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    cb = np.loadtxt(b / "cameras.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    np.testing.assert_allclose(cb, ca, atol=1e-6)
