@@ -29,7 +29,7 @@ from blockgraph.sensors.rpc.model import RpcModel
 
 F64 = NDArray[np.float64]
 
-__all__ = ["RpcBlockProblem"]
+__all__ = ["RpcBlockProblem", "check_problem_layout"]
 
 
 def _check_finite_starts(names: Sequence[str], points_enu0: F64) -> None:
@@ -37,6 +37,40 @@ def _check_finite_starts(names: Sequence[str], points_enu0: F64) -> None:
     if not np.isfinite(points_enu0).all():
         bad = int(np.flatnonzero(~np.isfinite(points_enu0).all(axis=1))[0])
         raise InvalidInputError(f"initial coordinates of point {names[bad]!r} are not finite")
+
+
+def check_problem_layout(
+    point_names: Sequence[str],
+    points_enu0: ArrayLike,
+    image_index: NDArray[np.int64],
+    point_index: NDArray[np.int64],
+    gcp: GroundPrior | None,
+) -> F64:
+    """The starts ``(J, 3)`` as floats, after checking the layout every adjustment problem shares:
+    ``J`` finite starts with unique names, observation and GCP point indices in range, no
+    (image, point) pair observed twice."""
+    pts = np.asarray(points_enu0, dtype=float)
+    j = len(point_names)
+    if pts.shape != (j, 3):
+        raise InvalidInputError(
+            f"points_enu0 must be ({j}, 3) for {j} point names, got {pts.shape}"
+        )
+    _check_finite_starts(point_names, pts)
+    if len(set(point_names)) != j:
+        raise InvalidInputError("point names must be unique")
+    if point_index.size and point_index.max() >= j:
+        raise InvalidInputError(
+            f"observation point_index {int(point_index.max())} out of range for {j} points"
+        )
+    pairs = image_index * max(j, 1) + point_index
+    if np.unique(pairs).size != pairs.size:
+        k = int(np.flatnonzero(np.bincount(np.unique(pairs, return_inverse=True)[1]) > 1)[0])
+        raise InvalidInputError(
+            f"duplicate observation (image, point) pair {divmod(int(np.unique(pairs)[k]), max(j, 1))}"
+        )
+    if gcp is not None and gcp.size and gcp.point_index.max() >= j:
+        raise InvalidInputError("GCP point_index out of range")
+    return pts
 
 
 @dataclass(frozen=True)
@@ -51,26 +85,8 @@ class RpcBlockProblem:
     bias_prior: BiasPrior | None = None
 
     def __post_init__(self) -> None:
-        pts = np.asarray(self.points_enu0, dtype=float)
-        j = len(self.point_names)
-        if pts.shape != (j, 3):
-            raise InvalidInputError(
-                f"points_enu0 must be ({j}, 3) for {j} point names, got {pts.shape}"
-            )
-        _check_finite_starts(self.point_names, pts)
-        if len(set(self.point_names)) != j:
-            raise InvalidInputError("point names must be unique")
         obs = self.observations
-        if obs.size and obs.point_index.max() >= j:
-            raise InvalidInputError(
-                f"observation point_index {int(obs.point_index.max())} out of range for {j} points"
-            )
-        pairs = obs.image_index * max(j, 1) + obs.point_index
-        if np.unique(pairs).size != pairs.size:
-            k = int(np.flatnonzero(np.bincount(np.unique(pairs, return_inverse=True)[1]) > 1)[0])
-            raise InvalidInputError(
-                f"duplicate observation (image, point) pair {divmod(int(np.unique(pairs)[k]), max(j, 1))}"
-            )
+        pts = check_problem_layout(self.point_names, self.points_enu0, obs.image_index, obs.point_index, self.gcp)  # fmt: skip
         if len(self.thetas0) != len(obs.groups):
             raise InvalidInputError(
                 f"thetas0: expected {len(obs.groups)} groups, got {len(self.thetas0)}"
@@ -83,8 +99,6 @@ class RpcBlockProblem:
                     f"thetas0[{g}] ({grp.name!r}): expected {grp.n_params} params, got {a.shape}"
                 )
             th.append(a)
-        if self.gcp is not None and self.gcp.size and self.gcp.point_index.max() >= j:
-            raise InvalidInputError("GCP point_index out of range")
         if self.bias_prior is not None:
             for g, m in zip(self.bias_prior.groups, self.bias_prior.means, strict=False):
                 if not 0 <= g < len(obs.groups) or m.shape != (obs.groups[g].n_params,):

@@ -28,7 +28,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import BlockgraphError, InvalidInputError, closest_key_hint
+from blockgraph.errors import BlockgraphError, InvalidInputError
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.pushbroom_reprojection import (
@@ -38,7 +38,9 @@ from blockgraph.factors.pushbroom_reprojection import (
     PushbroomReprojection,
 )
 from blockgraph.frames.geodesy import WGS84, LocalFrame, geodetic_from_ecef
+from blockgraph.graphs.block_images import NamedImages, index_block_images
 from blockgraph.graphs.observations import GroundPoints, ImageObservations
+from blockgraph.graphs.problem import check_problem_layout
 from blockgraph.graphs.solve_points import select_solve_points
 from blockgraph.sensors.base import SensorModel
 from blockgraph.sensors.intersection import IntersectionResult, intersect
@@ -73,28 +75,14 @@ class PushbroomBlockProblem:
     prior: CorrectionPrior | None = None
 
     def __post_init__(self) -> None:
-        pts = np.asarray(self.points_enu0, dtype=float)
-        j = len(self.point_names)
-        if pts.shape != (j, 3) or not np.isfinite(pts).all():
-            raise InvalidInputError(
-                f"points_enu0 must be finite with shape ({j}, 3), got {pts.shape}"
-            )
-        if len(set(self.point_names)) != j:
-            raise InvalidInputError("point names must be unique")
         obs = self.observations
+        pts = check_problem_layout(self.point_names, self.points_enu0, obs.image_index, obs.point_index, self.gcp)  # fmt: skip
         if len(self.group_names) != obs.n_groups or len(self.thetas0) != obs.n_groups:
             raise InvalidInputError(
                 f"{obs.n_groups} correction groups but {len(self.group_names)} names and {len(self.thetas0)} thetas"
             )
-        if obs.size and obs.point_index.max() >= j:
-            raise InvalidInputError("observation point_index out of range")
-        pairs = obs.image_index * max(j, 1) + obs.point_index
-        if np.unique(pairs).size != pairs.size:
-            raise InvalidInputError("duplicate observation (image, point) pair")
         p = obs.corrections.n_params
         th = tuple(np.asarray(t, dtype=float).reshape(p) for t in self.thetas0)
-        if self.gcp is not None and self.gcp.size and self.gcp.point_index.max() >= j:
-            raise InvalidInputError("GCP point_index out of range")
         object.__setattr__(self, "points_enu0", pts)
         object.__setattr__(self, "thetas0", th)
         object.__setattr__(self, "point_names", tuple(self.point_names))
@@ -172,7 +160,7 @@ def _base_correction(
 
 
 @dataclass(frozen=True)
-class PushbroomBlock:
+class PushbroomBlock(NamedImages[PushbroomModel]):
     """Pushbroom images, ground points and their observations (see the module docstring)."""
 
     models: tuple[PushbroomModel, ...]
@@ -182,48 +170,14 @@ class PushbroomBlock:
     _image_index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        names = [m.name for m in self.models]
-        if not names:
-            raise InvalidInputError("a block needs at least one image")
-        if len(set(names)) != len(names):
-            dup = sorted({n for n in names if names.count(n) > 1})
-            raise InvalidInputError(
-                f"duplicate image names {dup} (image names are the model file stems)"
-            )
+        index = index_block_images(self.models, self.points, self.observations, self.groups,
+                                   table_name="groups", stems="model")  # fmt: skip
         ell = {m.ellipsoid for m in self.models}
         if len(ell) != 1:
             raise InvalidInputError(
                 f"all images of a block must share one body ellipsoid, got {sorted(e.name for e in ell)}"
             )
-        index = {n: i for i, n in enumerate(names)}
-        for name in self.observations.image_names:
-            if name not in index:
-                raise InvalidInputError(
-                    f"observations refer to unknown image {name!r}{closest_key_hint(name, names)}; images are {names}"
-                )
-        self.points.index_of(list(dict.fromkeys(self.observations.point)))
-        if self.groups is not None:
-            for img in self.groups:
-                if img not in index:
-                    raise InvalidInputError(
-                        f"groups: unknown image {img!r}{closest_key_hint(img, names)}"
-                    )
-            missing = [n for n in names if n not in self.groups]
-            if missing:
-                raise InvalidInputError(f"groups: images {missing} are in no group")
         object.__setattr__(self, "_image_index", index)
-
-    @property
-    def image_names(self) -> tuple[str, ...]:
-        return tuple(m.name for m in self.models)
-
-    def model(self, name: str) -> PushbroomModel:
-        try:
-            return self.models[self._image_index[name]]
-        except KeyError:
-            raise InvalidInputError(
-                f"unknown image {name!r}{closest_key_hint(name, self.image_names)}"
-            ) from None
 
     @cached_property
     def frame(self) -> LocalFrame:

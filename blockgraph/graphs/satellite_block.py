@@ -31,6 +31,7 @@ from blockgraph.factors.bias import BiasFrame, BiasGroup, BiasModel
 from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
 from blockgraph.frames.dem import HeightSurface
 from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.block_images import NamedImages, index_block_images
 from blockgraph.graphs.observations import GroundPoints, ImageObservations
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.graphs.solve_points import select_solve_points
@@ -85,7 +86,7 @@ class ProblemInfo:
 
 
 @dataclass(frozen=True)
-class SatelliteBlock:
+class SatelliteBlock(NamedImages[RpcModel]):
     """RPC images, ground points and their image observations (see the module docstring)."""
 
     models: tuple[RpcModel, ...]
@@ -99,30 +100,8 @@ class SatelliteBlock:
     memo: dict[object, object] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        names = [m.name for m in self.models]
-        if not names:
-            raise InvalidInputError("a block needs at least one image")
-        if len(set(names)) != len(names):
-            dup = sorted({n for n in names if names.count(n) > 1})
-            raise InvalidInputError(
-                f"duplicate image names {dup} (image names are the RPC file stems)"
-            )
-        index = {n: i for i, n in enumerate(names)}
-        for name in self.observations.image_names:
-            if name not in index:
-                raise InvalidInputError(
-                    f"observations refer to unknown image {name!r}{closest_key_hint(name, names)}; images are {names}"
-                )
-        self.points.index_of(list(dict.fromkeys(self.observations.point)))  # raises on unknown ids
-        if self.strips is not None:
-            for img in self.strips:
-                if img not in index:
-                    raise InvalidInputError(
-                        f"strips: unknown image {img!r}{closest_key_hint(img, names)}"
-                    )
-            missing = [n for n in names if n not in self.strips]
-            if missing:
-                raise InvalidInputError(f"strips: images {missing} are in no strip")
+        index = index_block_images(self.models, self.points, self.observations, self.strips,
+                                   table_name="strips", stems="RPC")  # fmt: skip
         self._check_domain()
         object.__setattr__(self, "_image_index", index)
 
@@ -153,18 +132,6 @@ class SatelliteBlock:
                 )
 
     # ------------------------------------------------------------------ derived data
-    @property
-    def image_names(self) -> tuple[str, ...]:
-        return tuple(m.name for m in self.models)
-
-    def model(self, name: str) -> RpcModel:
-        try:
-            return self.models[self._image_index[name]]
-        except KeyError:
-            raise InvalidInputError(
-                f"unknown image {name!r}{closest_key_hint(name, self.image_names)}"
-            ) from None
-
     def extent_of(self, name: str) -> ImageExtent:
         """The image's pixel domain: ``image_extents[name]`` if given, else the RPC's validity box
         unless most of the image's observations fall outside it (crop RPCs, whose offsets and
