@@ -68,6 +68,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--observations", type=Path, metavar="FILE", help="obs.csv with the new observations")  # fmt: skip
     p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX",
                    help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
+    p.add_argument("--gcps", type=Path, metavar="FILE",
+                   help="UAV sessions: new GCPs as an ODM gcp_list.txt (any CRS, with their image marks), "
+                        "instead of --points/--observations")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
     p.set_defaults(func=run)
 
@@ -75,18 +78,27 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from blockgraph.errors import InvalidInputError
     from blockgraph.io.tables import read_observations_csv, read_points_csv
-
-    if args.points is None and args.observations is None:
-        raise InvalidInputError("blockgraph update: give --points and/or --observations")
-    pts = read_points_csv(args.points) if args.points else None
-    obs = (
-        read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
-        if args.observations
-        else None
-    )
     from blockgraph.solvers.frame_session import FRAME_SESSION_FILE
 
-    if (Path(args.dir) / FRAME_SESSION_FILE).is_file():
+    frame = (Path(args.dir) / FRAME_SESSION_FILE).is_file()
+    if getattr(args, "gcps", None) is not None:
+        if not frame:
+            raise InvalidInputError("blockgraph update: --gcps (ODM gcp_list.txt) is for UAV sessions (`adjust frame --out DIR`); satellite blocks take --points/--observations")  # fmt: skip
+        if args.points is not None or args.observations is not None:
+            raise InvalidInputError(
+                "blockgraph update: give either --gcps or --points/--observations"
+            )
+        pts, obs = _odm_update_tables(args.dir, args.gcps, args.image_sigma)
+    else:
+        if args.points is None and args.observations is None:
+            raise InvalidInputError("blockgraph update: give --points and/or --observations")
+        pts = read_points_csv(args.points) if args.points else None
+        obs = (
+            read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+            if args.observations
+            else None
+        )
+    if frame:
         report = update_frame(args.dir, pts, obs, plots=not args.no_plots)
         t, c = report["timing"], report["checkpoints"]
         print(f"update: {report['update']['summary']}")
@@ -106,6 +118,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"check points ({c['count']}): {c['rmse_px']:.3f} px")
     print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {args.dir}")
     return 0
+
+
+def _odm_update_tables(out_dir: Path, gcp_file: Path, image_sigma_px: float) -> tuple[Any, Any]:
+    """The GCP rows of an ODM gcp_list.txt as points (WGS84, ellipsoidal: converted through the
+    file's CRS and the session's geoid setting) and image observations tables."""
+    from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+    from blockgraph.io.odm_gcp import read_odm_gcp_list
+    from blockgraph.solvers.frame_session import load_frame_session_state
+
+    _res, ctx = load_frame_session_state(out_dir)
+    ctrl = read_odm_gcp_list(gcp_file).to_control(ctx.get("geoid_undulation_m"))
+    keep = [q for q, r in enumerate(ctrl.roles) if r is PointRole.GCP]
+    ll = ctrl.lonlath[keep] if keep else np.zeros((0, 3))
+    pts = GroundPoints(tuple(ctrl.names[q] for q in keep), tuple(PointRole.GCP for _ in keep),
+                       ll[:, 0], ll[:, 1], ll[:, 2], ctrl.sigma_h_m[keep], ctrl.sigma_v_m[keep])  # fmt: skip
+    ks = [k for k, q in enumerate(ctrl.obs_point.tolist()) if q in set(keep)]
+    obs = ImageObservations(tuple(ctrl.obs_image[k] for k in ks), tuple(ctrl.names[int(ctrl.obs_point[k])] for k in ks),
+                            ctrl.obs_uv_px[ks, 0], ctrl.obs_uv_px[ks, 1], np.full(len(ks), float(image_sigma_px)))  # fmt: skip
+    return pts, obs
 
 
 def _merge_points(old: Any, new: Any) -> tuple[Any, list[str]]:
@@ -323,12 +354,16 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         bad_img = sorted({i for i in new_obs.image if i not in img})
         if bad_img:
             raise InvalidInputError(f"frame session: images {bad_img[:5]} are not in the UAV block")
-        old = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if p in index]
+        have = {(block.image_names[i], block.point_names[j]) for i, j in zip(block.obs_image, block.obs_point, strict=True)}  # fmt: skip
+        old = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True)
+               if p in index and (i, p) not in have]  # fmt: skip
         if old:
             raise InvalidInputError(
-                f"frame session: observations {old[:5]} are of points already in the block; new "
-                "image observations of existing points change its tie structure (re-run `blockgraph adjust frame`)"
+                f"frame session: observations {old[:5]} are new observations of points already in the "
+                "block; they change its tie structure (re-run `blockgraph adjust frame`)"
             )
+        # (observations the block already holds, e.g. a check point's marks repeated in a
+        # gcp_list, are known: nothing to add)
     if fresh:
         names = [new_points.ids[q] for q in fresh]
         pos = [rows.index(q) for q in fresh]
@@ -343,8 +378,6 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         )  # fmt: skip
         block = saved.block
         index = {n: j for j, n in enumerate(block.point_names)}
-    elif new_obs is not None and len(new_obs):
-        raise InvalidInputError("frame session: --observations are only for new GCP points")
     pj = [index[new_points.ids[q]] for q in rows]
     ties = [j for j in pj if block.point_roles[j] is PointRole.TIE]
     session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)

@@ -111,7 +111,7 @@ def test_frame_update_names_what_it_cannot_do(adjusted, tmp_path, capsys) -> Non
         main(["update", str(out), "--points", str(pts), "--observations", str(obs), "--no-plots"])
         == 2
     )
-    assert "already in the block" in capsys.readouterr().err
+    assert "new observations of points already in the" in capsys.readouterr().err
     with pytest.raises(InvalidInputError, match="frame_session.pkl"):
         from blockgraph.solvers.frame_session import open_frame_session
 
@@ -155,3 +155,40 @@ def test_new_gcp_with_its_observations_equals_turning_the_check_into_a_gcp(
     ca = np.loadtxt(a / "cameras.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
     cb = np.loadtxt(b / "cameras.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
     np.testing.assert_allclose(cb, ca, atol=1e-6)
+
+
+def test_update_with_an_odm_gcp_list(adjusted, tmp_path) -> None:
+    """``--gcps gcp_list.txt`` (ODM, map CRS): a check point listed as a GCP becomes one (its marks
+    are already in the block), a new name with marks is added; GCPs already in the block and
+    rows with role=check are left alone."""
+    import shutil
+
+    sim, d, out, _tmp = adjusted
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    first = json.loads((work / "report.json").read_text())
+    chk_lines = (d / "check_list.txt").read_text().splitlines()
+    gcp_lines = (d / "gcp_list.txt").read_text().splitlines()
+    from blockgraph.solvers.frame_session import load_frame_session_state
+
+    blk = load_frame_session_state(work)[0].block
+    still = {
+        n for n, r in zip(blk.point_names, blk.point_roles, strict=True) if r is PointRole.CHECK
+    }
+    names = sorted({ln.split()[6] for ln in chk_lines[1:]} & still)
+    a, b = names[0], names[1]
+    rows = [chk_lines[0]] + gcp_lines[1:]  # the block's own GCPs again: nothing to do
+    rows += [ln.replace("role=check", "").rstrip() for ln in chk_lines[1:] if ln.split()[6] == a]
+    rows += [
+        ln.replace("role=check", "").replace(f"\t{b}\t", "\todm_new\t").rstrip()
+        for ln in chk_lines[1:]
+        if ln.split()[6] == b
+    ]
+    (tmp_path / "gcp_list.txt").write_text("\n".join(rows) + "\n")
+    assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"), "--no-plots"]) == 0
+    rep = json.loads((work / "report.json").read_text())
+    assert sorted(rep["update"]["new_gcps"]) == sorted([a, "odm_new"])
+    assert rep["update"]["new_points"] == ["odm_new"]
+    assert rep["gcps"]["count"] == first["gcps"]["count"] + 2
+    assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"),
+                 "--points", str(tmp_path / "x.csv")]) == 2  # fmt: skip
