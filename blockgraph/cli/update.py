@@ -44,6 +44,13 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
   --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m];
                        role gcp on an existing tie/check id turns it into control
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
+  --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
+                       one line per image mark), e.g. the file ODM users edit; replaces
+                       --points/--observations
+
+Examples:
+  blockgraph update sat_out --points new_gcps.csv --observations new_obs.csv
+  blockgraph update uav_out --gcps gcp_list_v2.txt
 
 The previous report.json moves to DIR/history/; the new report.json has timing.update_s (the
 update) beside timing.solve_s (the batch solve it continues).
