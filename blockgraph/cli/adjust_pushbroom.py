@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -89,21 +88,21 @@ def run(args: argparse.Namespace) -> int:
         adjust_pushbroom,
         write_pushbroom_outputs,
     )
+    from blockgraph.cli.block_run import (
+        print_summary,
+        progress_output,
+        read_points_and_observations,
+    )
     from blockgraph.factors.robust import RobustLoss
     from blockgraph.graphs.pushbroom_block import PushbroomBlock
     from blockgraph.io.physical import read_physical_model
-    from blockgraph.io.tables import read_observations_csv, read_points_csv, read_strips_csv
+    from blockgraph.io.tables import read_strips_csv
 
     t0 = time.perf_counter()
-
-    def say(msg: str) -> None:
-        if not args.quiet:
-            print(msg, file=sys.stderr, flush=True)
-
+    say, progress = progress_output(args.quiet)
     models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)
     say(f"read {len(models)} physical models: {', '.join(m.name for m in models)}")
-    points = read_points_csv(args.points)
-    obs = read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+    points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     groups = read_strips_csv(args.groups) if args.groups else None
     block = PushbroomBlock(models, points, obs, groups)
     options = PushbroomOptions(
@@ -117,26 +116,16 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     say(f"block: {len(points)} points, {len(obs)} observations, parameters {', '.join(options.corrections.param_names)}")  # fmt: skip
 
-    def progress(iteration: int, cost: float, lam: float) -> None:
-        say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
-
-    adj = adjust_pushbroom(block, options, callback=None if args.quiet else progress)
+    adj = adjust_pushbroom(block, options, callback=progress)
     out = write_pushbroom_outputs(
         adj, args.out, plots=not args.no_plots, input_options={"image_sigma_px": args.image_sigma}
     )
-    s, c, g = adj.solution, adj.checkpoints, adj.gcps
-    print(f"termination {s.termination.value} after {s.iterations} iterations; cost {s.initial_cost:.6g} -> {s.final_cost:.6g}")  # fmt: skip
-    for e in s.estimates:
-        vals = ", ".join(f"{n} {v:.3f}±{sg:.3f}" for n, v, sg in zip(e.names, e.values, e.sigmas, strict=True))  # fmt: skip
-        print(f"{e.group}: {vals}")
-    if c.count:
-        b = adj.initial_checkpoints
-        print(f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after; "
-              f"plane {c.rmse_plane_m:.3f} m, height {c.rmse_h_m:.3f} m")  # fmt: skip
-    if g.count:
-        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px, plane {g.rmse_plane_m:.3f} m")
-    n_out = int(s.outliers.sum() + s.gcp_outliers.sum())
+    s = adj.solution
+    estimates = [
+        f"{e.group}: " + ", ".join(f"{n} {v:.3f}±{sg:.3f}" for n, v, sg in zip(e.names, e.values, e.sigmas, strict=True))
+        for e in s.estimates
+    ]  # fmt: skip
     fit = f"; RPC fit max error {adj.rpc_fit_max_px:.2e} px" if adj.rpc_fits else ""
-    print(f"outliers: {n_out}{fit}")
-    print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {adj.timing['solve_s']:.2f} s)")
+    print_summary(s, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=estimates,
+                  outliers_note=fit, out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
     return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -157,24 +156,21 @@ def run(args: argparse.Namespace) -> int:
         adjust_satellite,
         write_satellite_outputs,
     )
+    from blockgraph.cli.block_run import (
+        print_summary,
+        progress_output,
+        read_points_and_observations,
+    )
     from blockgraph.errors import InvalidInputError
     from blockgraph.factors.bias import BiasModel
     from blockgraph.factors.robust import RobustLoss
     from blockgraph.graphs.observations import ImageObservations
     from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
     from blockgraph.io import read_dem, read_rpc
-    from blockgraph.io.tables import (
-        read_asp_gcp,
-        read_observations_csv,
-        read_points_csv,
-        read_strips_csv,
-    )
+    from blockgraph.io.tables import read_asp_gcp, read_observations_csv, read_strips_csv
 
     t0 = time.perf_counter()
-
-    def say(msg: str) -> None:
-        if not args.quiet:
-            print(msg, file=sys.stderr, flush=True)
+    say, progress = progress_output(args.quiet)
 
     models = tuple(read_rpc(p) for p in args.rpc)
     say(f"read {len(models)} RPC models: {', '.join(m.name for m in models)}")
@@ -189,8 +185,7 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidInputError(
                 "--observations is required unless --points is an ASP .gcp file"
             )
-        points = read_points_csv(args.points)
-        obs = read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+        points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     strips = read_strips_csv(args.strips) if args.strips else None
     surface = None
     if args.dem:
@@ -218,10 +213,7 @@ def run(args: argparse.Namespace) -> int:
         gcp_ids=tuple(args.gcps) if args.gcps else None,
     )  # fmt: skip
 
-    def progress(iteration: int, cost: float, lam: float) -> None:
-        say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
-
-    adj = adjust_satellite(block, options, callback=None if args.quiet else progress)
+    adj = adjust_satellite(block, options, callback=progress)
     out = write_satellite_outputs(
         adj,
         args.out,
@@ -229,18 +221,7 @@ def run(args: argparse.Namespace) -> int:
         input_options={"image_sigma_px": args.image_sigma},
         session=True,  # the output folder is the session that `blockgraph update DIR` continues
     )
-    c, g = adj.checkpoints, adj.gcps
-    r = adj.result
-    print(
-        f"termination {r.termination.value} after {r.iterations} iterations; cost {r.initial_cost:.6g} -> {r.final_cost:.6g}"
-    )
-    if c.count:
-        b = adj.initial_checkpoints
-        print(f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after; "
-              f"plane {c.rmse_plane_m:.3f} m, height {c.rmse_h_m:.3f} m")  # fmt: skip
-    if g.count:
-        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px, plane {g.rmse_plane_m:.3f} m")
-    n_out = int(r.outliers.sum() + r.gcp_outliers.sum())
-    print(f"outliers: {n_out}; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px")
-    print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {adj.timing['solve_s']:.2f} s)")
+    print_summary(adj.result, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=(),
+                  outliers_note=f"; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px",
+                  out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
     return 0

@@ -1,0 +1,71 @@
+"""What the ``blockgraph adjust satellite`` and ``adjust pushbroom`` commands share: progress
+output, reading points.csv/obs.csv and the closing summary of a block adjustment."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from blockgraph.analysis.accuracy import AccuracySummary
+    from blockgraph.graphs.observations import GroundPoints, ImageObservations
+    from blockgraph.solvers.result import BlockSolution
+
+__all__ = ["progress_output", "read_points_and_observations", "print_summary"]
+
+
+def progress_output(
+    quiet: bool,
+) -> tuple[Callable[[str], None], Callable[[int, float, float], None] | None]:
+    """``say`` (a line on stderr unless ``quiet``) and the LM progress callback (None if quiet)."""
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    def progress(iteration: int, cost: float, lam: float) -> None:
+        say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
+
+    return say, None if quiet else progress
+
+
+def read_points_and_observations(
+    points: Path, observations: Path, image_sigma_px: float
+) -> tuple[GroundPoints, ImageObservations]:
+    """points.csv and obs.csv (``image_sigma_px`` where obs.csv gives no sigma)."""
+    from blockgraph.io.tables import read_observations_csv, read_points_csv
+
+    pts = read_points_csv(points)
+    return pts, read_observations_csv(observations, default_sigma_px=image_sigma_px)
+
+
+def print_summary(
+    sol: BlockSolution,
+    checkpoints: AccuracySummary,
+    initial_checkpoints: AccuracySummary,
+    gcps: AccuracySummary,
+    *,
+    details: Sequence[str],
+    outliers_note: str,
+    out: Path,
+    t0: float,
+    solve_s: float | None,
+) -> None:
+    """Termination, ``details`` (e.g. the estimates), check point and GCP accuracy, outliers
+    (followed by ``outliers_note``) and where the outputs went, on stdout."""
+    print(f"termination {sol.termination.value} after {sol.iterations} iterations; cost {sol.initial_cost:.6g} -> {sol.final_cost:.6g}")  # fmt: skip
+    for line in details:
+        print(line)
+    c, g = checkpoints, gcps
+    if c.count:
+        b = initial_checkpoints
+        print(f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after; "
+              f"plane {c.rmse_plane_m:.3f} m, height {c.rmse_h_m:.3f} m")  # fmt: skip
+    if g.count:
+        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px, plane {g.rmse_plane_m:.3f} m")
+    n_out = int(sol.outliers.sum() + sol.gcp_outliers.sum())
+    print(f"outliers: {n_out}{outliers_note}")
+    print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {solve_s:.2f} s)")
