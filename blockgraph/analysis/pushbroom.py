@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
+from blockgraph.analysis.block_outputs import solution_report, write_block_files
 from blockgraph.errors import InvalidInputError, SensorModelError
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -312,11 +313,6 @@ def predicted_check_rmse(
 
 
 # ---------------------------------------------------------------------- outputs
-def _f(v: float) -> str:
-    v = float(v)
-    return repr(v) if np.isfinite(v) else ""
-
-
 def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
     """The report.json content: the satellite adjustment's keys plus the correction parameters."""
     sol = adj.solution
@@ -338,10 +334,6 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
             if name in adj.rpc_fit_errors:
                 entry["rpc_fit_error"] = adj.rpc_fit_errors[name]
             images[name] = entry
-    o = adj.block.observations
-    oi = adj.info.obs_index
-    outliers: list[dict[str, Any]] = [{"image": o.image[oi[k]], "point": o.point[oi[k]]} for k in np.flatnonzero(sol.outliers)]  # fmt: skip
-    outliers += [{"image": None, "point": adj.info.gcp_ids[q]} for q in np.flatnonzero(sol.gcp_outliers)]  # fmt: skip
     fit_max = adj.rpc_fit_max_px if adj.rpc_fits else None
     return {
         "blockgraph_report": "pushbroom",
@@ -351,27 +343,13 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
         "gcps": adj.gcps.as_dict(),
         "images": images,
         "groups": groups,
-        "termination": sol.termination.value,
-        "iterations": sol.iterations,
-        "initial_cost": sol.initial_cost,
-        "final_cost": sol.final_cost,
-        "stages": [
-            {
-                "loss": s.loss.value,
-                "threshold": s.threshold,
-                "termination": s.termination.value,
-                "iterations": s.iterations,
-                "initial_cost": s.initial_cost,
-                "final_cost": s.final_cost,
-            }
-            for s in sol.stages
-        ],  # fmt: skip
-        "sigma0": float(np.sqrt(sol.sigma0_squared)),
-        "redundancy": sol.redundancy,
-        "n_observations": int(oi.size),
-        "n_points": len(sol.point_names),
-        "dropped_points": list(adj.info.dropped_points),
-        "outliers": outliers,
+        **solution_report(
+            sol,
+            adj.block.observations,
+            adj.info.obs_index,
+            adj.info.gcp_ids,
+            adj.info.dropped_points,
+        ),  # fmt: skip
         "timing": {k: adj.timing.get(k) for k in ("total_s", "solve_s", "build_s", "rpc_fit_s")},
         "rpc_fit_max_px": fit_max,
         "rpc_writeback_max_px": fit_max,
@@ -389,74 +367,18 @@ def write_pushbroom_outputs(
 
     ``input_options`` (e.g. the reader's default image sigma) are recorded under ``options``.
     """
-    from blockgraph.io import write_rpc_txt
     from blockgraph.io.outputs import staged_output, write_json
-    from blockgraph.io.tables import atomic_write_text
-    from blockgraph.sensors.intersection import intersect
 
     out = Path(out_dir)
-    block, sol, pts = adj.block, adj.solution, adj.points
-    o = block.observations
-    roles = dict(zip(pts.ids, pts.roles, strict=True))
     with staged_output(out) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
-        # residuals.csv: every observation (solve and check), surveyed or adjusted coordinates.
-        pid = {p: q for q, p in enumerate(sol.point_names)}
-        lonlath = np.empty((len(o), 3))
-        for k in range(len(o)):
-            p = o.point[k]
-            if p in pid and roles[p] is not PointRole.CHECK:
-                lonlath[k] = sol.points_lonlath[pid[p]]
-            else:
-                j = int(pts.index_of([p])[0])
-                lonlath[k] = (pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
-        pred = np.full((len(o), 2), np.nan)
-        for name in o.image_names:
-            ks = np.flatnonzero(np.array(o.image) == name)
-            c, r = adj.models[name].image_from_ground(
-                lonlath[ks, 0], lonlath[ks, 1], lonlath[ks, 2]
-            )
-            pred[ks, 0], pred[ks, 1] = c, r
-        solve_pos = {int(k): q for q, k in enumerate(adj.info.obs_index)}
-        lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
-        for k in range(len(o)):
-            q = solve_pos.get(k)
-            w = float(sol.weights[q]) if q is not None else 0.0
-            flag = bool(sol.outliers[q]) if q is not None else False
-            lines.append(f"{o.image[k]},{o.point[k]},{roles[o.point[k]].value},{_f(o.col[k] - pred[k, 0])},"
-                         f"{_f(o.row[k] - pred[k, 1])},{_f(w)},{str(flag).lower()}")  # fmt: skip
-        atomic_write_text(stage / "residuals.csv", "\n".join(lines) + "\n")
-        pl = ["id,role,lon_deg,lat_deg,h_m,sigma_x_m,sigma_y_m,sigma_h_m"]
-        for q, p in enumerate(sol.point_names):
-            vals = (*sol.points_lonlath[q], *sol.points_sigma_enu[q])
-            pl.append(",".join([p, roles[p].value] + [_f(v) for v in vals]))
-        chk = [k for k in range(len(o)) if roles[o.point[k]] is PointRole.CHECK]
-        if chk:
-            res = intersect(adj.models, [o.image[k] for k in chk], [o.point[k] for k in chk], o.col[chk],
-                            o.row[chk], sigma_px=o.sigma_px[chk], frame=block.frame)  # fmt: skip
-            for q, p in enumerate(res.point_ids):
-                if res.ok[q]:
-                    vals = (res.lon_deg[q], res.lat_deg[q], res.h_m[q], *res.sigma_enu_m[q])
-                    pl.append(",".join([p, "check"] + [_f(v) for v in vals]))
-        atomic_write_text(stage / "points.csv", "\n".join(pl) + "\n")
-        if adj.rpc_fits:
-            (stage / "rpc").mkdir()
-            for name, fit in adj.rpc_fits.items():
-                write_rpc_txt(fit.rpc, stage / "rpc" / f"{name}_RPC.TXT")
-        if plots:
-            from blockgraph.analysis.plots import residual_histogram, residual_vector_map
-
-            e = adj.errors
-            jp = pts.index_of(list(e.point_ids))
-            en = block.frame.enu_from_geodetic(pts.lon_deg[jp], pts.lat_deg[jp], pts.h_m[jp])[:, :2]
-            residual_vector_map(stage / "residuals.png", adj.models, block.frame, en, np.column_stack([e.dx_m, e.dy_m]),
-                                [r.value for r in e.roles], title="check points and GCPs: intersected − surveyed")  # fmt: skip
-            radial = np.hypot(e.dcol_px, e.drow_px)
-            residual_histogram(stage / "residuals_hist.png",
-                               {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
-                                for rl in (PointRole.CHECK, PointRole.GCP)},
-                               title="image residuals of check points and GCPs (px)")  # fmt: skip
-            report["plots"] = ["residuals.png", "residuals_hist.png"]
+        written = write_block_files(
+            stage, adj.solution, adj.block.observations, adj.info.obs_index, adj.points,
+            adj.block.frame, adj.models, {name: fit.rpc for name, fit in adj.rpc_fits.items()},
+            adj.errors, plots=plots,
+        )  # fmt: skip
+        if written:
+            report["plots"] = written
         write_json(stage / "report.json", report)
     return out

@@ -24,6 +24,7 @@ from blockgraph.analysis.accuracy import (
     relabel,
     summarise,
 )
+from blockgraph.analysis.block_outputs import solution_report, write_block_files
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -247,12 +248,6 @@ def adjust_satellite(
     )  # fmt: skip
 
 
-def _f(v: float) -> str:
-    """Full double precision text of a number (empty for NaN)."""
-    v = float(v)
-    return repr(v) if np.isfinite(v) else ""
-
-
 def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
     """The report.json content (see issue 3's contract)."""
     r = adj.result
@@ -273,16 +268,6 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
                 "rms_px": w.rms_error_px,
             }
         images[name] = entry
-    obs_idx = adj.info.obs_index
-    outliers = [
-        {
-            "image": adj.block.observations.image[obs_idx[k]],
-            "point": adj.block.observations.point[obs_idx[k]],
-        }
-        for k in np.flatnonzero(r.outliers)
-    ]
-    gcp_names = adj.info.gcp_ids
-    outliers += [{"image": None, "point": gcp_names[q]} for q in np.flatnonzero(r.gcp_outliers)]
     return {
         "blockgraph_report": "satellite",
         "options": adj.options.as_dict(),
@@ -291,27 +276,9 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
         "gcps": adj.gcps.as_dict(),
         "images": images,
         "strips": [s.as_dict() for s in adj.info.strip_shifts],
-        "termination": r.termination.value,
-        "iterations": r.iterations,
-        "initial_cost": r.initial_cost,
-        "final_cost": r.final_cost,
-        "stages": [
-            {
-                "loss": s.loss.value,
-                "threshold": s.threshold,
-                "termination": s.termination.value,
-                "iterations": s.iterations,
-                "initial_cost": s.initial_cost,
-                "final_cost": s.final_cost,
-            }
-            for s in r.stages
-        ],  # fmt: skip
-        "sigma0": float(np.sqrt(r.sigma0_squared)),
-        "redundancy": r.redundancy,
-        "n_observations": int(obs_idx.size),
-        "n_points": len(r.point_names),
-        "dropped_points": list(adj.info.dropped_points),
-        "outliers": outliers,
+        **solution_report(
+            r, adj.block.observations, adj.info.obs_index, adj.info.gcp_ids, adj.info.dropped_points
+        ),  # fmt: skip
         "timing": {
             "total_s": adj.timing.get("total_s"),
             "solve_s": adj.timing.get("solve_s"),
@@ -336,103 +303,20 @@ def write_satellite_outputs(
     ``session`` the folder also holds ``session.pkl``, everything ``blockgraph update`` needs to
     continue the adjustment incrementally (iSAM2) when new GCPs or observations arrive.
     """
-    from blockgraph.io import write_rpc_txt
     from blockgraph.io.outputs import staged_output, write_json
-    from blockgraph.io.tables import atomic_write_text
 
     out = Path(out_dir)
     with staged_output(out) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
-        # residuals.csv: every observation of the block (solve and check), measured - predicted.
         block = adj.block
-        o = block.observations
-        roles = block.points.with_gcp_subset(adj.options.gcp_ids).role_of()
-        r = adj.result
-        solve_pos = {int(k): q for q, k in enumerate(adj.info.obs_index)}
-        pid_index = {p: q for q, p in enumerate(r.point_names)}
-        lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
-        pred: dict[int, tuple[float, float]] = {}
-        for name in o.image_names:
-            ks = np.array([k for k in range(len(o)) if o.image[k] == name])
-            lon = np.full(ks.size, np.nan)
-            lat = np.full(ks.size, np.nan)
-            h = np.full(ks.size, np.nan)
-            for t, k in enumerate(ks):
-                p = o.point[k]
-                if p in pid_index and roles[p] is not PointRole.CHECK:
-                    lon[t], lat[t], h[t] = r.points_lonlath[pid_index[p]]
-                else:
-                    j = int(block.points.index_of([p])[0])
-                    lon[t], lat[t], h[t] = (
-                        block.points.lon_deg[j],
-                        block.points.lat_deg[j],
-                        block.points.h_m[j],
-                    )
-            c, rw = adj.models[name].image_from_ground(lon, lat, h)
-            for t, k in enumerate(ks):
-                pred[int(k)] = (float(c[t]), float(rw[t]))
-        for k in range(len(o)):
-            q = solve_pos.get(k)
-            w = float(r.weights[q]) if q is not None else 0.0
-            out_flag = bool(r.outliers[q]) if q is not None else False
-            pc, pr = pred[k]
-            lines.append(
-                f"{o.image[k]},{o.point[k]},{roles[o.point[k]].value},{_f(o.col[k] - pc)},{_f(o.row[k] - pr)},{_f(w)},{str(out_flag).lower()}"
-            )
-        atomic_write_text(stage / "residuals.csv", "\n".join(lines) + "\n")
-        # points.csv: adjusted tie and GCP points, and check points by forward intersection.
-        pl = ["id,role,lon_deg,lat_deg,h_m,sigma_x_m,sigma_y_m,sigma_h_m"]
-        for q, pid in enumerate(r.point_names):
-            lon, lat, h = r.points_lonlath[q]
-            sx, sy, sh = r.points_sigma_enu[q]
-            pl.append(
-                ",".join([pid, roles[pid].value] + [_f(v) for v in (lon, lat, h, sx, sy, sh)])
-            )
-        from blockgraph.sensors.intersection import intersect
-
-        chk = [k for k in range(len(o)) if roles[o.point[k]] is PointRole.CHECK]
-        if chk:
-            res = intersect(adj.models, [o.image[k] for k in chk], [o.point[k] for k in chk], o.col[chk], o.row[chk],
-                            sigma_px=o.sigma_px[chk], frame=block.frame)  # fmt: skip
-            for q, pid in enumerate(res.point_ids):
-                if res.ok[q]:
-                    sx, sy, sh = res.sigma_enu_m[q]
-                    pl.append(
-                        ",".join(
-                            [pid, "check"]
-                            + [
-                                _f(v)
-                                for v in (res.lon_deg[q], res.lat_deg[q], res.h_m[q], sx, sy, sh)
-                            ]
-                        )
-                    )
-        atomic_write_text(stage / "points.csv", "\n".join(pl) + "\n")
-        if adj.writeback:
-            (stage / "rpc").mkdir()
-        for name, back in adj.writeback.items():
-            write_rpc_txt(back.rpc, stage / "rpc" / f"{name}_RPC.TXT")
-        if plots:
-            from blockgraph.analysis.plots import residual_histogram, residual_vector_map
-
-            e = adj.errors
-            jp = block.points.index_of(list(e.point_ids))
-            pts_en = block.frame.enu_from_geodetic(
-                block.points.lon_deg[jp], block.points.lat_deg[jp], block.points.h_m[jp]
-            )[:, :2]
-            residual_vector_map(stage / "residuals.png", adj.models, block.frame, pts_en, np.column_stack([e.dx_m, e.dy_m]),
-                                [rl.value for rl in e.roles], title="check points and GCPs: intersected − surveyed")  # fmt: skip
-            radial = np.hypot(e.dcol_px, e.drow_px)
-            by_role = {
-                rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
-                for rl in (PointRole.CHECK, PointRole.GCP)
-            }
-            residual_histogram(
-                stage / "residuals_hist.png",
-                by_role,
-                title="image residuals of check points and GCPs (px)",
-            )
-            report["plots"] = ["residuals.png", "residuals_hist.png"]
+        written = write_block_files(
+            stage, adj.result, block.observations, adj.info.obs_index,
+            block.points.with_gcp_subset(adj.options.gcp_ids), block.frame, adj.models,
+            {name: back.rpc for name, back in adj.writeback.items()}, adj.errors, plots=plots,
+        )  # fmt: skip
+        if written:
+            report["plots"] = written
         if session:
             from blockgraph.solvers.incremental import save_session
 

@@ -1,0 +1,159 @@
+"""The output folder parts every image-block adjustment writes alike (satellite RPC, rigorous
+pushbroom): the solve's part of report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and
+the residual plots.
+
+* residuals.csv: every observation of the block (solve and check), measured − predicted through
+  the adjusted models, at the adjusted coordinates of solved tie points and GCPs and the surveyed
+  ones of check points;
+* points.csv: adjusted tie and GCP points with their sigmas, and check points by forward
+  intersection through the adjusted models.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blockgraph.analysis.accuracy import PointErrors
+from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.sensors.base import SensorModel
+from blockgraph.sensors.rpc.model import RpcModel
+from blockgraph.solvers.result import BlockSolution
+
+__all__ = ["fmt_number", "solution_report", "write_block_files"]
+
+
+def fmt_number(v: float) -> str:
+    """Full double precision text of a number (empty for NaN)."""
+    v = float(v)
+    return repr(v) if np.isfinite(v) else ""
+
+
+def solution_report(
+    sol: BlockSolution,
+    observations: ImageObservations,
+    obs_index: NDArray[np.int64],
+    gcp_ids: Sequence[str],
+    dropped_points: Sequence[str],
+) -> dict[str, Any]:
+    """The report.json keys of the solve, ``termination`` to ``outliers`` (in this order);
+    ``obs_index`` the block's observation of every solve observation, ``gcp_ids`` the GCPs in
+    solve order."""
+    o = observations
+    outliers: list[dict[str, Any]] = [
+        {"image": o.image[obs_index[k]], "point": o.point[obs_index[k]]}
+        for k in np.flatnonzero(sol.outliers)
+    ]
+    outliers += [
+        {"image": None, "point": gcp_ids[int(q)]} for q in np.flatnonzero(sol.gcp_outliers)
+    ]
+    return {
+        "termination": sol.termination.value,
+        "iterations": sol.iterations,
+        "initial_cost": sol.initial_cost,
+        "final_cost": sol.final_cost,
+        "stages": [
+            {
+                "loss": s.loss.value,
+                "threshold": s.threshold,
+                "termination": s.termination.value,
+                "iterations": s.iterations,
+                "initial_cost": s.initial_cost,
+                "final_cost": s.final_cost,
+            }
+            for s in sol.stages
+        ],
+        "sigma0": float(np.sqrt(sol.sigma0_squared)),
+        "redundancy": sol.redundancy,
+        "n_observations": int(obs_index.size),
+        "n_points": len(sol.point_names),
+        "dropped_points": list(dropped_points),
+        "outliers": outliers,
+    }
+
+
+def write_block_files(
+    stage: Path,
+    sol: BlockSolution,
+    observations: ImageObservations,
+    obs_index: NDArray[np.int64],
+    points: GroundPoints,
+    frame: LocalFrame,
+    models: Mapping[str, SensorModel],
+    rpcs: Mapping[str, RpcModel],
+    errors: PointErrors,
+    *,
+    plots: bool,
+) -> list[str]:
+    """Write residuals.csv, points.csv, rpc/<image>_RPC.TXT (``rpcs``) and, with ``plots``,
+    residuals.png and residuals_hist.png into ``stage``; returns the plot files written.
+
+    ``points``: the block's points with the roles of the run; ``models``: the adjusted models.
+    """
+    from blockgraph.io import write_rpc_txt
+    from blockgraph.io.tables import atomic_write_text
+    from blockgraph.sensors.intersection import intersect
+
+    f = fmt_number
+    o = observations
+    roles = points.role_of()
+    pid = {p: q for q, p in enumerate(sol.point_names)}
+    lonlath = np.empty((len(o), 3))
+    for k in range(len(o)):
+        p = o.point[k]
+        if p in pid and roles[p] is not PointRole.CHECK:
+            lonlath[k] = sol.points_lonlath[pid[p]]
+        else:
+            j = int(points.index_of([p])[0])
+            lonlath[k] = (points.lon_deg[j], points.lat_deg[j], points.h_m[j])
+    pred = np.full((len(o), 2), np.nan)
+    for name in o.image_names:
+        ks = np.flatnonzero(np.array(o.image) == name)
+        c, r = models[name].image_from_ground(lonlath[ks, 0], lonlath[ks, 1], lonlath[ks, 2])
+        pred[ks, 0], pred[ks, 1] = c, r
+    solve_pos = {int(k): q for q, k in enumerate(obs_index)}
+    lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
+    for k in range(len(o)):
+        q = solve_pos.get(k)
+        w = float(sol.weights[q]) if q is not None else 0.0
+        flag = bool(sol.outliers[q]) if q is not None else False
+        lines.append(f"{o.image[k]},{o.point[k]},{roles[o.point[k]].value},{f(o.col[k] - pred[k, 0])},"
+                     f"{f(o.row[k] - pred[k, 1])},{f(w)},{str(flag).lower()}")  # fmt: skip
+    atomic_write_text(stage / "residuals.csv", "\n".join(lines) + "\n")
+    pl = ["id,role,lon_deg,lat_deg,h_m,sigma_x_m,sigma_y_m,sigma_h_m"]
+    for q, p in enumerate(sol.point_names):
+        vals = (*sol.points_lonlath[q], *sol.points_sigma_enu[q])
+        pl.append(",".join([p, roles[p].value] + [f(v) for v in vals]))
+    chk = [k for k in range(len(o)) if roles[o.point[k]] is PointRole.CHECK]
+    if chk:
+        res = intersect(models, [o.image[k] for k in chk], [o.point[k] for k in chk], o.col[chk],
+                        o.row[chk], sigma_px=o.sigma_px[chk], frame=frame)  # fmt: skip
+        for q, p in enumerate(res.point_ids):
+            if res.ok[q]:
+                vals = (res.lon_deg[q], res.lat_deg[q], res.h_m[q], *res.sigma_enu_m[q])
+                pl.append(",".join([p, "check"] + [f(v) for v in vals]))
+    atomic_write_text(stage / "points.csv", "\n".join(pl) + "\n")
+    if rpcs:
+        (stage / "rpc").mkdir()
+        for name, rpc in rpcs.items():
+            write_rpc_txt(rpc, stage / "rpc" / f"{name}_RPC.TXT")
+    if not plots:
+        return []
+    from blockgraph.analysis.plots import residual_histogram, residual_vector_map
+
+    e = errors
+    jp = points.index_of(list(e.point_ids))
+    en = frame.enu_from_geodetic(points.lon_deg[jp], points.lat_deg[jp], points.h_m[jp])[:, :2]
+    residual_vector_map(stage / "residuals.png", models, frame, en, np.column_stack([e.dx_m, e.dy_m]),
+                        [r.value for r in e.roles], title="check points and GCPs: intersected − surveyed")  # fmt: skip
+    radial = np.hypot(e.dcol_px, e.drow_px)
+    residual_histogram(stage / "residuals_hist.png",
+                       {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
+                        for rl in (PointRole.CHECK, PointRole.GCP)},
+                       title="image residuals of check points and GCPs (px)")  # fmt: skip
+    return ["residuals.png", "residuals_hist.png"]
