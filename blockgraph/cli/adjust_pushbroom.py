@@ -50,6 +50,13 @@ example:
 
 
 def register_adjust(adjust_sub: Any) -> None:
+    from blockgraph.cli.block_run import (
+        add_output_arguments,
+        add_robust_arguments,
+        add_run_arguments,
+        add_sigma_arguments,
+    )
+
     p = adjust_sub.add_parser(
         "pushbroom",
         help="rigorous pushbroom adjustment (attitude offsets/drifts, position bias) with GCPs and tie points",
@@ -67,18 +74,12 @@ def register_adjust(adjust_sub: Any) -> None:
     p.add_argument("--look-scale-prior-sigma", type=float, metavar="PPM", help="zero-mean prior sigma of the look-angle scale")  # fmt: skip
     p.add_argument("--attitude-prior-sigma", type=float, metavar="URAD", help="weak zero-mean prior on every attitude coefficient")  # fmt: skip
     p.add_argument("--groups", type=Path, metavar="FILE", help="image,strip table: scenes sharing one correction")  # fmt: skip
-    p.add_argument("--robust", default="tukey", choices=["none", "huber", "tukey"], help="robust loss (default: tukey)")  # fmt: skip
-    p.add_argument("--tukey-threshold", type=float, default=4.685, help="Tukey threshold on whitened residuals (default 4.685)")  # fmt: skip
-    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX", help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
-    p.add_argument("--gcp-sigma-xy", type=float, default=0.5, metavar="M", help="GCP horizontal sigma default (0.5 m)")  # fmt: skip
-    p.add_argument("--gcp-sigma-h", type=float, default=1.0, metavar="M", help="GCP vertical sigma default (1.0 m)")  # fmt: skip
-    p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these GCPs as control (the others become check points)")  # fmt: skip
-    p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
+    add_robust_arguments(p)
+    add_sigma_arguments(p)
+    add_run_arguments(p)
     p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis and height layers (default 15 7)")  # fmt: skip
     p.add_argument("--no-rpc", action="store_true", help="skip the RPC regeneration")
-    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 

@@ -46,6 +46,13 @@ example:
 
 
 def register_adjust(adjust_sub: Any) -> None:
+    from blockgraph.cli.block_run import (
+        add_output_arguments,
+        add_robust_arguments,
+        add_run_arguments,
+        add_sigma_arguments,
+    )
+
     p = adjust_sub.add_parser(
         "satellite",
         help="RPC bias compensation (shift, shift-drift, affine, poly2) with GCPs and tie points",
@@ -88,18 +95,7 @@ def register_adjust(adjust_sub: Any) -> None:
     )
     p.add_argument("--scope", default="auto", choices=["auto", "scene", "virtual-strip"],
                    help="which images share a bias: auto = virtual-strip when --strips is given, else scene")  # fmt: skip
-    p.add_argument(
-        "--robust",
-        default="tukey",
-        choices=["none", "huber", "tukey"],
-        help="robust loss (default: tukey)",
-    )
-    p.add_argument(
-        "--tukey-threshold",
-        type=float,
-        default=4.685,
-        help="Tukey threshold on whitened residuals (default 4.685)",
-    )
+    add_robust_arguments(p)
     p.add_argument(
         "--dem",
         type=Path,
@@ -108,45 +104,15 @@ def register_adjust(adjust_sub: Any) -> None:
     )
     p.add_argument("--dem-geoid-offset", type=float, metavar="N_M",
                    help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N)")  # fmt: skip
-    p.add_argument(
-        "--image-sigma",
-        type=float,
-        default=1.0,
-        metavar="PX",
-        help="image sigma where obs.csv gives none (default 1)",
-    )
-    p.add_argument(
-        "--gcp-sigma-xy",
-        type=float,
-        default=0.5,
-        metavar="M",
-        help="GCP horizontal sigma default (0.5 m)",
-    )
-    p.add_argument(
-        "--gcp-sigma-h",
-        type=float,
-        default=1.0,
-        metavar="M",
-        help="GCP vertical sigma default (1.0 m)",
-    )
+    add_sigma_arguments(p)
     p.add_argument(
         "--bias-prior-sigma",
         type=float,
         metavar="PX",
         help="weak zero-mean prior on every bias parameter",
     )
-    p.add_argument(
-        "--gcps",
-        nargs="+",
-        metavar="ID",
-        help="use only these GCPs as control (the others become check points)",
-    )
-    p.add_argument(
-        "--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)"
-    )
-    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    add_run_arguments(p)
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 

@@ -1,5 +1,5 @@
-"""What the ``blockgraph adjust satellite`` and ``adjust pushbroom`` commands share: progress
-output, reading points.csv/obs.csv and the closing summary of a block adjustment."""
+"""What the ``blockgraph adjust satellite`` and ``adjust pushbroom`` commands share: their common
+options, progress output, reading points.csv/obs.csv and the closing summary of a block adjustment."""
 
 from __future__ import annotations
 
@@ -7,14 +7,48 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from blockgraph.analysis.accuracy import AccuracySummary
     from blockgraph.graphs.observations import GroundPoints, ImageObservations
     from blockgraph.solvers.result import BlockSolution
 
-__all__ = ["progress_output", "read_points_and_observations", "print_summary"]
+__all__ = [
+    "add_robust_arguments",
+    "add_sigma_arguments",
+    "add_run_arguments",
+    "add_output_arguments",
+    "progress_output",
+    "read_points_and_observations",
+    "print_summary",
+]
+
+
+def add_robust_arguments(p: Any) -> None:
+    """``--robust`` and ``--tukey-threshold``."""
+    p.add_argument("--robust", default="tukey", choices=["none", "huber", "tukey"], help="robust loss (default: tukey)")  # fmt: skip
+    p.add_argument("--tukey-threshold", type=float, default=4.685, help="Tukey threshold on whitened residuals (default 4.685)")  # fmt: skip
+
+
+def add_sigma_arguments(p: Any) -> None:
+    """``--image-sigma``, ``--gcp-sigma-xy`` and ``--gcp-sigma-h`` (the defaults of missing sigmas)."""
+    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX", help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
+    p.add_argument("--gcp-sigma-xy", type=float, default=0.5, metavar="M", help="GCP horizontal sigma default (0.5 m)")  # fmt: skip
+    p.add_argument("--gcp-sigma-h", type=float, default=1.0, metavar="M", help="GCP vertical sigma default (1.0 m)")  # fmt: skip
+
+
+def add_run_arguments(p: Any) -> None:
+    """``--gcps`` and ``--max-iterations``."""
+    p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these GCPs as control (the others become check points)")  # fmt: skip
+    p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
+
+
+def add_output_arguments(p: Any) -> None:
+    """``--no-plots``, ``--quiet`` and ``--out``."""
+    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
 
 
 def progress_output(
