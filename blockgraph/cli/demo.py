@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         adj = adjust_satellite(
             block, SatelliteOptions(bias=BiasModel.AFFINE, scope=BiasScope.VIRTUAL_STRIP)
         )
-        write_satellite_outputs(adj, outputs)
+        write_satellite_outputs(adj, outputs, session=True)
 
         c0, c = adj.initial_checkpoints, adj.checkpoints
         r = adj.result
@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
                 f"recovered bias vs truth at {e.size} observations: RMS {np.sqrt(np.mean(e**2)):.3f} px, max {e.max():.3f} px"
             )
         print(f"results in {outputs} (report.json, residuals.csv, points.csv, rpc/, residuals.png)")
+        _update_part(outputs, block, float(adj.timing.get("solve_s") or float("nan")), frame=False)
         if not args.no_uav:
             _uav_part(root, args.seed)
         print(f"demo finished in {time.perf_counter() - t0:.1f} s")
@@ -139,3 +140,34 @@ def _uav_part(root: Path, seed: int) -> None:
     jumps = int(sim.gps_outlier.sum())
     print(f"UAV check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m; "
           f"{jumps} simulated GPS jumps; results in {out}")  # fmt: skip
+    from blockgraph.io.tables import read_points_csv
+
+    pts = sim.points
+    chk = [q for q, r in enumerate(pts.roles) if str(r) == "check"][:3]
+    lines = ["id,role,lon_deg,lat_deg,h_m,sigma_xy_m,sigma_h_m"] + [
+        f"{pts.ids[q]},gcp,{float(pts.surveyed_lon_deg[q])!r},{float(pts.surveyed_lat_deg[q])!r},"
+        f"{float(pts.surveyed_h_m[q])!r},{float(pts.sigma_xy_m[q])!r},{float(pts.sigma_h_m[q])!r}"
+        for q in chk
+    ]
+    (root / "uav_new_gcps.csv").write_text("\n".join(lines) + "\n")
+    _update_part(out, read_points_csv(root / "uav_new_gcps.csv"), float(rep["timing"].get("solve_s") or float("nan")), frame=True)  # fmt: skip
+
+
+def _update_part(out: Path, source: Any, batch_solve_s: float, *, frame: bool) -> None:
+    """Three (UAV) or five (satellite) check points become GCPs: ``blockgraph update`` on the
+    output folder (an iSAM2 update of the saved session instead of a re-solve)."""
+    from blockgraph.cli.update import update_frame, update_satellite
+    from blockgraph.graphs.observations import GroundPoints, PointRole
+
+    if frame:
+        new = source
+    else:
+        p = source.points
+        q = [j for j, r in enumerate(p.roles) if r is PointRole.CHECK][:5]
+        new = GroundPoints(tuple(p.ids[j] for j in q), tuple(PointRole.GCP for _ in q), p.lon_deg[q],
+                           p.lat_deg[q], p.h_m[q], p.sigma_xy_m[q], p.sigma_h_m[q])  # fmt: skip
+    rep = (update_frame if frame else update_satellite)(out, new, None)
+    t = rep["timing"]
+    what = "UAV" if frame else "satellite"
+    print(f"blockgraph update {out.name}: {len(new.ids)} check points became GCPs in {t['update_s'] * 1e3:.0f} ms "
+          f"(the batch solve took {batch_solve_s:.2f} s); previous report in {out.name}/history/ ({what} session)")  # fmt: skip
