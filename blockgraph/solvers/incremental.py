@@ -34,15 +34,27 @@ Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the `
   factor whose Newton weight moved more than ``RELIN_WEIGHT`` are refreshed. New factors follow
   the batch schedule's intermediate robust stages (Huber) before the final loss, so a new GCP lands
   in the basin a batch run finds (a blundered survey is rejected, not its rays); a step that
-  raises the robust cost is halved.
+  raises the robust cost is halved (Huber: cut back to the minimiser of the quadratic through the
+  cost and its slope at the step's start and the cost at its end).
+* **Huber** (``ρ'' >= 0``: the Newton model stays positive semi-definite): the frozen blocks take
+  Newton's exact curvature on the old factors (zero along a residual in the linear zone) where a
+  point's block stays conditioned; only the touched tracks keep the clamped one, and a damped
+  step raises the floor on them alone (raising it everywhere made every linear-zone track stale:
+  ~13k rows refreshed per iteration). An update that adds tracks starts with
+  :meth:`AdjustmentSession._robust_first_step`: the new tracks' small robust problem against the
+  old block's frozen model marginalised onto the biases they see, solved by Newton with a line
+  search, then the old block's response to their pull (a single frozen-model step overshoots: a
+  new survey starts in Huber's linear zone). The iteration stops when the steps of both the
+  biases and the points contract to below the tolerances.
 * :class:`FrameSession` (``blockgraph/solvers/frame_session.py``) does the job for UAV frame
   blocks: tie points eliminated once into pose-pair ``HessianFactor`` blocks, frozen second-order
   models of the robust factors, only the new priors and observations re-expanded.
 
-Measured (``benchmarks/README.md``, 60-image, 32k-observation ZY-3-like block): L2 +1 GCP one
-exact step (19× the batch solve, 0.21 mm); +5/+20 exact in two (0.05 mm, 3–4×); Huber ≤ 1 mm
-in 7–10 chord iterations (1.1–1.6×): ~40 % of the rows sit in Huber's linear zone and their
-weights follow every residual change. With Tukey the grown problem's cost has a soft, block-wide
+Measured (``benchmarks/README.md``, 60-image, 32k-observation ZY-3-like block, 2 shared cores):
+L2 +1 GCP one exact step (19–23× the batch solve, 0.21 mm); +5/+20 exact in two (0.05 mm,
+2–4×); Huber +1/+5/+20 in 4 iterations (the first robust step + 3), 6–10× the batch solve,
+≤ 0.5 mm / 1e-4 px from the reference (the chord with the clamped curvature everywhere took
+7–10 iterations, 1.1–1.6×). With Tukey the grown problem's cost has a soft, block-wide
 mode: the batch engine's LM warm-started from the previous optimum needs 70–160 iterations to its
 minimum and the batch from scratch stops up to 0.28 px / 1.6 m from it, so Tukey updates are
 compared with a reference that is itself defined only to that level.
@@ -60,6 +72,7 @@ from typing import Any, TypedDict, cast, overload
 
 import gtsam
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import InvalidInputError
@@ -112,6 +125,15 @@ PHASE_ITERATIONS = 4  # at most this many iterations per intermediate phase
 EXACT_CURVATURE = False  # Newton's exact ρ'' where a point stays conditioned (measured: no faster
 # convergence on the 60-image block, and the reduced system can turn indefinite: iSAM2 then raises)
 EXACT_MIN_RATIO = 0.5
+EXACT_HUBER = True  # Huber: exact curvature on the old factors (the touched tracks' clamped)
+FRESH_FLOOR = 0.1  # curvature floor on the touched tracks' factors (Huber, exact mode)
+RATE_EXIT = True  # Huber: stop when the steps' contraction bounds the remaining error
+RATE_TOL_M = 1e-3  # ... of the points to this (m), the biases' to tol_px
+SUBSOLVE = True  # Huber: an update adding tracks starts with _robust_first_step
+SUB_EXACT_AFTER = True  # ... and the touched tracks take the exact curvature after it
+SUB_ITERATIONS = 30  # Newton iterations of the first step's small problem, at most
+SUB_TOL_PX = 1e-6  # ... ended by a step below these (px, m)
+SUB_TOL_M = 1e-6
 COST_RTOL = (
     1e-9  # a step raising the robust cost by more than this (relative) is halved (below: noise
 )
@@ -138,7 +160,9 @@ def _descriptors(
     w: F64,
     stage: RobustStage,
     mix: tuple[RobustStage, NDArray[np.bool_]] | None,
-    floor: float = 0.1,
+    floor: float | F64 = 0.1,
+    exact: bool = EXACT_CURVATURE,
+    keep: NDArray[np.bool_] | None = None,
 ) -> tuple[F64, F64, F64, F64]:
     """The robust cost's Hessian in residual space per factor, ``M = wf I + (c - wf) r̂r̂ᵀ``.
 
@@ -158,7 +182,11 @@ def _descriptors(
         cu = np.where(mix[1], _curvature(mix[0], s), cu)
     plain = (s < 1e-12) | (w <= _FLOOR)
     cc = np.where(plain, wf, np.maximum(cu, floor * wf))
-    cx = np.where(plain, wf, np.maximum(cu, -1e6 * wf)) if EXACT_CURVATURE else cc
+    if not exact:
+        return wf, cc, cc, rh
+    cx = np.where(plain, wf, np.maximum(cu, -1e6 * wf))
+    if keep is not None:
+        cx = np.where(keep, cc, cx)
     return wf, cc, cx, rh
 
 
@@ -293,6 +321,7 @@ class AdjustmentSession:
         self.tol_px, self.tol_m, self.max_iterations = tol_px, tol_m, max_iterations
         self._mix: tuple[RobustStage, NDArray[np.bool_], NDArray[np.bool_]] | None = None
         self._curv_floor = CURV_FLOOR
+        self._fresh: tuple[NDArray[np.bool_], NDArray[np.bool_]] | None = None
         self._stationary = False  # the estimate is a stationary point of the cost (L2, converged)
         self._rebuild()
         if polish:
@@ -470,16 +499,37 @@ class AdjustmentSession:
         return rpc, gcp, rest
 
     # ------------------------------------------------------------------ frozen model
-    def _descs(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[tuple[F64, F64, F64, F64], tuple[F64, F64, F64, F64] | None]:  # fmt: skip
+    def _descs(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64], fresh: bool = True) -> tuple[tuple[F64, F64, F64, F64], tuple[F64, F64, F64, F64] | None]:  # fmt: skip
         """:func:`_descriptors` of the RPC and GCP families at the current estimate."""
         rpc, gcp, _ = self._split(fams)
         mix = self._mix
-        fl = self._curv_floor
-        d = _descriptors(rpc, ws[0], self.stage, None if mix is None else (mix[0], mix[1]), fl)
+        fl: Any = self._curv_floor
+        gfl: Any = fl
+        ex = self._exact_on()
+        fr = self._fresh if fresh else None
+        keep: NDArray[np.bool_] | None = None
+        gkeep: NDArray[np.bool_] | None = None
+        if ex and fr is not None:
+            # the touched tracks' factors start far from their optimum: a curvature floor there
+            # (Huber's exact ρ'' = 0 past the kink would overshoot), the exact one elsewhere
+            fl = np.where(fr[0], max(fl, FRESH_FLOOR), fl)
+            gfl = np.where(fr[1], max(gfl, FRESH_FLOOR), gfl)
+            keep, gkeep = fr
+        d = _descriptors(rpc, ws[0], self.stage, None if mix is None else (mix[0], mix[1]), fl,
+                         ex, keep)  # fmt: skip
         gd = None
         if gcp is not None:
-            gd = _descriptors(gcp, ws[1], self.stage, None if mix is None else (mix[0], mix[2]), fl)
+            gd = _descriptors(gcp, ws[1], self.stage, None if mix is None else (mix[0], mix[2]),
+                              gfl, ex, gkeep)  # fmt: skip
         return d, gd
+
+    def _exact_on(self) -> bool:
+        """Whether the frozen model takes Newton's exact curvature where a point stays
+        conditioned: Huber (``ρ'' >= 0``, the model stays positive semi-definite) while no step was
+        damped (:data:`EXACT_HUBER`), or always with :data:`EXACT_CURVATURE`."""
+        if EXACT_CURVATURE:
+            return True
+        return EXACT_HUBER and self.stage.loss is RobustLoss.HUBER
 
     def _set_rows(self, ks: I64, qs: I64, fams: Sequence[LinearizedFamily],
                   d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None,
@@ -514,7 +564,7 @@ class AdjustmentSession:
             assert gcp.jac_point is not None  # a GCP family always has its point Jacobian
             ghpp = _pieces(gcp.jac_point[fq], None, gwf, gcc, grh)[0]
             guse = gcc
-        if EXACT_CURVATURE and (np.any(cx != cc) or (qs.size and np.any(gcx != gcc))):
+        if np.any(cx != cc) or (qs.size and np.any(gcx != gcc)):
             pts, inv = np.unique(
                 np.concatenate([prob.observations.point_index[ks], gq]), return_inverse=True
             )
@@ -666,6 +716,12 @@ class AdjustmentSession:
             return 0
         ks, qs = self._track_rows(pts)
         return self._refresh_rows(pts, ks, qs, fams, d, gd)
+
+    def _track_masks(self, pts: I64) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Masks of the RPC rows and GCP rows of points ``pts``."""
+        prob = self.problem
+        gq = prob.gcp.point_index if prob.gcp is not None else np.zeros(0, np.int64)
+        return np.isin(prob.observations.point_index, pts), np.isin(gq, pts)
 
     def _track_rows(self, pts: I64) -> tuple[I64, I64]:
         """The RPC rows and GCP rows of points ``pts``."""
@@ -851,7 +907,7 @@ class AdjustmentSession:
         if prob.gcp is not None and prob.gcp.size:
             fams.append(prob.gcp.subset(qs).linearize(self.points))
         ws = self._weights(fams)
-        d, gd = self._descs(fams, ws)
+        d, gd = self._descs(fams, ws, fresh=False)
         self._refresh_rows(touched, ks, qs, fams, d, gd, local=True)
         nb, jn = self.layout.n_params, prob.n_points
         rows_b = self._rows_b()
@@ -890,6 +946,150 @@ class AdjustmentSession:
             d_p[:, c] += np.bincount(o.point_index, bk_db[:, c], jn)
         return d_b, d_p
 
+    def _robust_first_step(self, touched: I64, new_rows: I64, new_q: I64) -> bool:
+        """The first step of a robust update that only adds tracks (new points with their rays and
+        priors), from a stationary estimate: the old block enters as its frozen quadratic model
+        (zero gradient), marginalised onto the biases the new rays see (``Λ_S = ((G⁻¹)_SS)⁻¹``),
+        and the small problem "``½ uᵀ Λ_S u`` + the new factors' robust cost" over those biases
+        ``u`` and the new points is solved by Newton with a backtracking line search on its exact
+        cost. Its optimum moves all biases by ``G⁻¹`` times the new factors' pull there and every
+        old point by its back-substitution. (One frozen-model step instead overshoots: a new
+        survey starts in Huber's linear zone, whose curvature along the residual is zero.)
+        Returns False, changing nothing, when the touched tracks have old rows or the model fails.
+        """
+        prob = self.problem
+        o = prob.observations
+        ks, qs = self._track_rows(touched)
+        if not ks.size or not np.isin(ks, new_rows).all() or not np.isin(qs, new_q).all():
+            return False
+        dp0 = self.points[o.point_index[ks]] - self._c_p[ks]
+        if np.einsum("ka,ka->k", dp0, dp0).max() > RELIN_M * RELIN_M:
+            return False
+        rows_b = self._rows_b()[ks]
+        sel, inv_b = np.unique(rows_b, return_inverse=True)
+        inv_b = inv_b.reshape(rows_b.shape)
+        n_s, n_t = sel.size, touched.size
+        lp = np.searchsorted(touched, o.point_index[ks])
+        try:
+            fac = scipy.linalg.cho_factor(self._g, lower=True, check_finite=False)
+            eye = np.zeros((self._g.shape[0], n_s))
+            eye[sel, np.arange(n_s)] = 1.0
+            c_all = scipy.linalg.cho_solve(fac, eye, check_finite=False)
+            lam = np.linalg.inv(c_all[sel])
+        except (np.linalg.LinAlgError, ValueError):
+            return False
+        lam = 0.5 * (lam + lam.T)
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], lp,
+                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+        gsub = None
+        if qs.size and prob.gcp is not None:
+            g = prob.gcp
+            gsub = GroundPrior(np.searchsorted(touched, g.point_index[qs]), g.points_enu[qs],
+                               g.sigma_xy_m[qs], g.sigma_h_m[qs])  # fmt: skip
+        theta0 = self.theta
+        c_p, c_cr, c_jr, c_hr, c_ok = (self._c_p[ks], self._c_cr[ks], self._c_jr[ks],
+                                       self._c_hr[ks], self._c_ok[ks])  # fmt: skip
+        stage = self.stage
+
+        def families(u: F64, x: F64, jac: bool) -> list[LinearizedFamily]:
+            th = theta0.copy()
+            th[sel] += u
+            dp = x[lp] - c_p
+            hd = np.einsum("kmab,kb->kma", c_hr, dp)
+            cr = c_cr + np.einsum("kma,ka->km", c_jr + 0.5 * hd, dp)
+            pred = sub.apply_bias(cr, c_ok, c_jr + hd, self._thetas(th), jacobians=jac, reuse=True)
+            fams = [sub.families_from(pred)[0]]
+            if gsub is not None:
+                fams.append(gsub.linearize(x, jacobians=jac))
+            return fams
+
+        def cost(u: F64, fams: list[LinearizedFamily]) -> float:
+            c = 0.5 * float(u @ lam @ u)
+            for f in fams:
+                if f.valid is not None and not f.valid.all():
+                    return float("inf")
+                c += float(np.sum(stage.rho(f.norms())))
+            return c
+
+        n = n_s + 3 * n_t
+        u = np.zeros(n_s)
+        x = self.points[touched].copy()
+        # the small system: the new points' coordinates first, then the biases ``u``
+        xi = 3 * lp[:, None] + np.arange(3)[None, :]  # (k, 3) local index of a row's point
+        ui = 3 * n_t + inv_b  # (k, p) local index of a row's bias parameters
+        fams = families(u, x, True)
+        c0 = cost(u, fams)
+        n_it = 0
+        for n_it in range(1, SUB_ITERATIONS + 1):  # noqa: B007 (logged)
+            f = fams[0]
+            assert f.jac_point is not None and f.jac_block is not None
+            w = stage.weight(f.norms())
+            if f.valid is not None:
+                w = np.where(f.valid, w, 0.0)
+            wf, cc, _, rh = _descriptors(f, w, stage, None, CURV_FLOOR)
+            hpp, e, hbb = _pieces(f.jac_point, f.jac_block, wf, cc, rh)
+            r = f.residual * w[:, None]
+            h = np.zeros((n, n))
+            grad = np.zeros(n)
+            h[3 * n_t :, 3 * n_t :] = lam
+            grad[3 * n_t :] = lam @ u
+            np.add.at(grad, ui, np.einsum("kmp,km->kp", f.jac_block, r))
+            np.add.at(grad, xi, np.einsum("kma,km->ka", f.jac_point, r))
+            np.add.at(h, (ui[:, :, None], ui[:, None, :]), hbb)
+            np.add.at(h, (ui[:, :, None], xi[:, None, :]), e)
+            np.add.at(h, (xi[:, :, None], ui[:, None, :]), e.transpose(0, 2, 1))
+            np.add.at(h, (xi[:, :, None], xi[:, None, :]), hpp)
+            if len(fams) > 1:
+                fg = fams[1]
+                assert fg.jac_point is not None and fg.point_index is not None
+                wg = stage.weight(fg.norms())
+                gwf, gcc, _, grh = _descriptors(fg, wg, stage, None, CURV_FLOOR)
+                gh = _pieces(fg.jac_point, None, gwf, gcc, grh)[0]
+                gxi = 3 * fg.point_index[:, None] + np.arange(3)[None, :]
+                np.add.at(
+                    grad, gxi, np.einsum("kma,km->ka", fg.jac_point, fg.residual * wg[:, None])
+                )
+                np.add.at(h, (gxi[:, :, None], gxi[:, None, :]), gh)
+            try:
+                step = -np.linalg.solve(h + 1e-12 * np.eye(n), grad)
+            except np.linalg.LinAlgError:
+                return False
+            slope = float(grad @ step)
+            if not slope < 0.0:
+                break
+            a = 1.0
+            for _ls in range(12):
+                xn = x + a * step[: 3 * n_t].reshape(-1, 3)
+                un = u + a * step[3 * n_t :]
+                fn = families(un, xn, True)
+                cn = cost(un, fn)
+                if cn <= c0 + 1e-4 * a * slope:
+                    break
+                a *= 0.5
+            else:
+                break
+            x, u, fams, c0 = xn, un, fn, cn
+            if a * np.max(np.abs(step[3 * n_t :]), initial=0.0) <= SUB_TOL_PX and (
+                a * np.max(np.abs(step[: 3 * n_t])) <= SUB_TOL_M
+            ):
+                break
+        if not np.isfinite(c0):
+            return False
+        logger.debug(
+            "first robust step: %d Newton iterations on %d biases, %d points", n_it, n_s, n_t
+        )
+        d_b = c_all @ (lam @ u)  # the old block's response to the new factors' pull G⁻¹ P g
+        rows_all = self._rows_b()
+        bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_all])
+        jn = prob.n_points
+        dp = np.zeros((jn, 3))
+        for c in range(3):
+            dp[:, c] = np.bincount(o.point_index, bk_db[:, c], jn)
+        self.theta = self.theta + d_b
+        self.points = self.points + dp
+        self.points[touched] = x
+        return True
+
     def _iterate(self, touched: Sequence[int], kind: str, t_start: float, max_iterations: int | None = None,
                  new_rows: I64 | None = None, new_q: I64 | None = None) -> UpdateReport:  # fmt: skip
         prob = self.problem
@@ -898,6 +1098,7 @@ class AdjustmentSession:
         rows_b = self._rows_b()
         max_it = self.max_iterations if max_iterations is None else max_iterations
         last_step: float | None = None
+        last_step_m = float("inf")
         quadratic = (
             L2_EXACT_EXIT
             and self.stage.loss is RobustLoss.L2
@@ -911,6 +1112,7 @@ class AdjustmentSession:
         touched_a = np.asarray(sorted(set(int(j) for j in touched)), dtype=np.int64)
         relinearized = refreshed = 0
         prev: tuple[F64, F64, float] | None = None
+        slope: float | None = None
         halvings = 0
         # graduated robustness for the touched tracks' factors, as the batch schedule reaches
         # them: its intermediate robust stages (Huber) first, then the final loss; the rest of
@@ -921,6 +1123,7 @@ class AdjustmentSession:
         phase = 0
         in_phase = 0
         self._set_phase(phases[0], touched_a.tolist())
+        self._fresh = self._track_masks(touched_a) if touched_a.size else None
         first = 1
         if (
             quadratic
@@ -945,6 +1148,21 @@ class AdjustmentSession:
                 if self._frozen_near(prev_points=prev_state[1], prev_theta=prev_state[0]):
                     converged = True
                     logger.debug("%s: L2 step from the stationary estimate, exact", kind)
+        if (
+            SUBSOLVE
+            and not converged
+            and first == 1
+            and self._exact_on()
+            and touched_a.size
+            and new_rows is not None
+            and new_q is not None
+        ):
+            t0 = time.perf_counter()
+            if self._robust_first_step(touched_a, new_rows, new_q):
+                it, first = 1, 2
+                if SUB_EXACT_AFTER:
+                    self._fresh = None
+            t_isam += time.perf_counter() - t0
         last_it = max_it + PHASE_ITERATIONS * (len(phases) - 1) + 1
         for it in range(first, first if converged else last_it + 1):
             in_phase += 1
@@ -963,8 +1181,15 @@ class AdjustmentSession:
                 # and damp: a larger curvature floor (towards the IRLS majoriser, which never
                 # overshoots) on the factors in Huber's linear / Tukey's concave zone
                 self._curv_floor = min(1.0, 3.0 * self._curv_floor)
-                self.theta = 0.5 * (self.theta + prev[0])
-                self.points = 0.5 * (self.points + prev[1])
+                a = 0.5
+                if slope is not None and slope < 0.0 and np.isfinite(cost) and self._exact_on():
+                    # the minimiser of the quadratic through the cost and its slope at the step's
+                    # start and the cost at its end (the step is the unit one), kept in [0.1, 0.5]
+                    curv = cost - prev[2] - slope
+                    a = float(np.clip(-slope / (2.0 * curv), 0.1, 0.5)) if curv > 0.0 else 0.5
+                    slope *= a  # the next trial's unit step is this one's a
+                self.theta = prev[0] + a * (self.theta - prev[0])
+                self.points = prev[1] + a * (self.points - prev[1])
                 continue
             if prev is not None and halvings == 0:
                 self._curv_floor = max(CURV_FLOOR, 0.5 * self._curv_floor)  # relax after success
@@ -1005,6 +1230,7 @@ class AdjustmentSession:
                 dp[:, c] += np.bincount(obs.point_index, bk_db[:, c], prob.n_points)
             step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
             step_m = float(np.max(np.abs(dp))) if dp.size else 0.0
+            slope = float(g_b @ d_b + np.einsum("ja,ja->", g_p, dp))  # the cost's along the step
             self.theta = theta_new
             self.points = self.points + dp
             assert prev is not None  # set before every step
@@ -1016,15 +1242,24 @@ class AdjustmentSession:
                 converged = True
                 logger.debug("%s: L2 step exact (frozen model within its validity)", kind)
                 break
-            if last_step is not None and step_px > 0.0 and quadratic:
+            if (
+                last_step is not None
+                and step_px > 0.0
+                and (quadratic or (RATE_EXIT and self._exact_on()))
+            ):
                 # a chord iteration contracts linearly: its remaining error is about
                 # rho / (1 - rho) times its last step (rho: ratio of successive steps)
                 rho = step_px / last_step
-                if rho < 0.5 and rho / (1.0 - rho) * step_px <= self.tol_px:
+                ok = rho < 0.5 and rho / (1.0 - rho) * step_px <= self.tol_px
+                if ok and not quadratic:
+                    # robust: the points too (a ray at Huber's kink converges more slowly)
+                    rho_m = step_m / max(last_step_m, 1e-300)
+                    ok = rho_m < 0.5 and rho_m / (1.0 - rho_m) * step_m <= RATE_TOL_M
+                if ok:
                     converged = True
                     logger.debug("%s: chord converged (rate %.2g)", kind, rho)
                     break
-            last_step = step_px
+            last_step, last_step_m = step_px, step_m
             logger.debug("%s iteration %d: max step %.3g px, %.3g m, %d rows refreshed",
                          kind, it, step_px, step_m, refreshed)  # fmt: skip
             last = phase == len(phases) - 1
@@ -1038,6 +1273,7 @@ class AdjustmentSession:
             if last and in_phase >= max_it:
                 break
         self._mix = None
+        self._fresh = None
         self._stationary = bool(quadratic and converged)
         rep = UpdateReport(kind, it, len(touched_a), len(blocks), converged, step_px, step_m,
                            time.perf_counter() - t_start, t_isam)  # fmt: skip

@@ -190,3 +190,34 @@ def test_cached_rpc_prediction_is_second_order(small_block) -> None:
     assert exact.jac_point is not None and fams[0].jac_point is not None
     jerr = np.abs(fams[0].jac_point - exact.jac_point) * sig[:, :, None]
     assert np.nanmax(jerr) < 1e-6 * np.nanmax(np.abs(exact.jac_point) * sig[:, :, None])
+
+
+@pytest.mark.parametrize("n_new", [1, 5])
+def test_huber_update_first_robust_step_reaches_the_warm_started_optimum(
+    small_block, n_new
+) -> None:
+    """Huber: the new tracks' small robust problem against the old block's marginal model (the
+    first step), then Newton iterations with the exact curvature on the old factors, reach the
+    grown problem's Huber optimum (batch engine warm-started from the previous optimum, tight) to
+    ≤ 1 mm within a few iterations; the first step alone is within a few cm of it."""
+    from blockgraph.solvers.lm import LMOptions
+
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:10])
+    opts = SolverOptions(robust=RobustSchedule.huber(), compute_covariance=False)
+    session = AdjustmentSession.start(prob, opts)
+    prev = dict(zip(session.problem.point_names, session.points, strict=True))
+    theta0 = session.theta.copy()
+    names = gcps[10 : 10 + n_new]
+    rep = session.add_gcps(**_new_gcp_args(small_block, names))
+    assert rep.converged and rep.iterations <= 5
+    prob2, _ = small_block.problem(gcp_ids=gcps[: 10 + n_new])
+    batch = adjust(prob2, opts)
+    bidx = {n: j for j, n in enumerate(prob2.point_names)}
+    p0 = np.array([prev.get(n, batch.points_enu[bidx[n]]) for n in prob2.point_names])
+    th0 = np.split(theta0, np.cumsum(prob2.block_dims)[:-1])
+    final = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
+                          stage_ftol=1e-12, lm=LMOptions(max_iterations=200, ftol=1e-12, xtol=1e-12))  # fmt: skip
+    ref = adjust(prob2.replace(points_enu0=p0, thetas0=th0), final)
+    d_px, d_m, _, _ = _compare(session, ref, prob2)
+    assert d_px <= 0.01 and d_m <= 1e-3
