@@ -45,16 +45,20 @@ Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the `
   old block's frozen model marginalised onto the biases they see, solved by Newton with a line
   search, then the old block's response to their pull (a single frozen-model step overshoots: a
   new survey starts in Huber's linear zone). The iteration stops when the steps of both the
-  biases and the points contract to below the tolerances.
+  biases and the points contract to below the tolerances. The session's polish ends by solving
+  each point the chord still moves by more than ``POLISH_POINT_M`` with a ray at Huber's kink on
+  its own (:meth:`AdjustmentSession._point_newton`: biases fixed, Newton with a line search),
+  then polishes again: the start is stationary (the chord left such a point creeping ~60 mm per
+  iteration), so an update's steps contract fast enough to stop after its third iteration.
 * :class:`FrameSession` (``blockgraph/solvers/frame_session.py``) does the job for UAV frame
   blocks: tie points eliminated once into pose-pair ``HessianFactor`` blocks, frozen second-order
   models of the robust factors, only the new priors and observations re-expanded.
 
 Measured (``benchmarks/README.md``, 60-image, 32k-observation ZY-3-like block, 2 shared cores):
 L2 +1 GCP one exact step (19–23× the batch solve, 0.21 mm); +5/+20 exact in two (0.05 mm,
-2–4×); Huber +1/+5/+20 in 4 iterations (the first robust step + 3), 6–10× the batch solve,
-≤ 0.5 mm / 1e-4 px from the reference (the chord with the clamped curvature everywhere took
-7–10 iterations, 1.1–1.6×). With Tukey the grown problem's cost has a soft, block-wide
+2–4×); Huber +1/+5/+20 (and a 30 m blunder) in 3 iterations (the first robust step + 2),
+0.08–0.18 s, 5–16× the batch solve, ≤ 0.6 mm / 1e-4 px from the reference (the chord with the
+clamped curvature everywhere took 7–10 iterations, 1.1–1.6×). With Tukey the grown problem's cost has a soft, block-wide
 mode: the batch engine's LM warm-started from the previous optimum needs 70–160 iterations to its
 minimum and the batch from scratch stops up to 0.28 px / 1.6 m from it, so Tukey updates are
 compared with a reference that is itself defined only to that level.
@@ -134,10 +138,19 @@ SUB_EXACT_AFTER = True  # ... and the touched tracks take the exact curvature af
 SUB_ITERATIONS = 30  # Newton iterations of the first step's small problem, at most
 SUB_TOL_PX = 1e-6  # ... ended by a step below these (px, m)
 SUB_TOL_M = 1e-6
+SUB_FLOOR = CURV_FLOOR  # curvature floor (times the weight) in the small problem
 COST_RTOL = (
     1e-9  # a step raising the robust cost by more than this (relative) is halved (below: noise
 )
 # of the predicted residuals)
+POLISH_POINTS = True  # Huber: the polish ends by solving the points the chord still moves:
+POLISH_POINT_M = 1e-2  # ... more than this (m) per iteration (flat-valley points creep less)
+POLISH_KINK_ONLY = True  # ... with a ray near Huber's kink (the chord's model fails there)
+POINT_KINK = 0.1  # ... within this fraction of the threshold
+POLISH_POINT_ROUNDS = 3  # ... at most this many rounds (each followed by a polish)
+POINT_ITERATIONS = 20  # Newton iterations of a point's own problem (biases fixed), at most
+POINT_FLOOR = CURV_FLOOR  # ... its curvature floor (times the weight)
+POINT_TOL_M = 1e-6  # ... ended by a step below this (m)
 POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
 L2_EXACT_EXIT = True  # an L2 update ends after its exact step (see _iterate)
 LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
@@ -328,6 +341,23 @@ class AdjustmentSession:
             # converge the start to the session's tolerance (the batch stops at stage_ftol), so
             # that an update's first step carries only the new factors' gradient
             self._iterate([], "polish", time.perf_counter(), POLISH_ITERATIONS)
+            if POLISH_POINTS and self._exact_on():
+                # points the chord still moves (a ray at Huber's kink creeps): their own
+                # problems solved, then the biases rebalanced, so the start is stationary
+                for _ in range(POLISH_POINT_ROUNDS):
+                    moved = getattr(self, "_last_moved", np.zeros(0, np.int64))
+                    if POLISH_KINK_ONLY and moved.size:
+                        fams0 = self._cached_families(np.inf)[0]
+                        c = self.stage.threshold
+                        near = np.abs(fams0[0].norms() - c) < POINT_KINK * c
+                        kink = np.zeros(self.problem.n_points, dtype=bool)
+                        kink[self.problem.observations.point_index[near]] = True
+                        moved = moved[kink[moved]]
+                    if not moved.size:
+                        break
+                    logger.debug("polish: point Newton on %d points", moved.size)
+                    self._point_newton(moved)
+                    self._iterate([], "polish", time.perf_counter(), POLISH_ITERATIONS)
             self._rebuild()
 
     # ------------------------------------------------------------------ construction
@@ -351,7 +381,19 @@ class AdjustmentSession:
     # ------------------------------------------------------------------ layout helpers
     @property
     def layout(self) -> BlockLayout:
-        return BlockLayout(self.problem.block_dims, self.problem.n_points)
+        """The problem's block layout (cached per problem object: ``block_dims`` walks every
+        group)."""
+        prob = self.problem
+        if getattr(self, "_layout_of", None) is not prob:
+            self._layout = BlockLayout(prob.block_dims, prob.n_points)
+            self._layout_off = self._layout.offsets
+            self._layout_of = prob
+        return self._layout
+
+    def _offsets(self) -> I64:
+        """``layout.offsets``, cached with it."""
+        self.layout  # noqa: B018 (refreshes the cache)
+        return self._layout_off
 
     def _rows_b(self) -> I64:
         """``(K, p)`` index of each observation row's bias parameters in the stacked ``theta``
@@ -359,14 +401,14 @@ class AdjustmentSession:
         o = self.problem.observations
         key = (id(o), o.size)
         if getattr(self, "_rows_b_key", None) != key:
-            off = self.layout.offsets
+            off = self._offsets()
             p = int(max(self.problem.block_dims)) if self.problem.block_dims else 0
             self._rows_b_cache = off[o.group_index][:, None] + np.arange(p)[None, :]
             self._rows_b_key = key
         return self._rows_b_cache
 
     def _thetas(self, theta: F64) -> list[F64]:
-        off = self.layout.offsets
+        off = self._offsets().tolist()
         return [theta[off[g] : off[g + 1]] for g in range(len(off) - 1)]
 
     def _families(self, jacobians: bool = True) -> list[LinearizedFamily]:
@@ -600,7 +642,7 @@ class AdjustmentSession:
         prob = self.problem
         o = prob.observations
         r = self._r
-        nblk, p = len(prob.block_dims), self._pmax
+        nblk, p = len(self._offsets()) - 1, self._pmax
         gq = (
             prob.gcp.point_index[qs]
             if (prob.gcp is not None and qs.size)
@@ -786,7 +828,7 @@ class AdjustmentSession:
         factors, and (``rhs`` given) the linear term ``G_isam (θ - θ0) + rhs`` replaces the last
         one (so the update's minimiser is the chord step ``θ + G_isam⁻¹ rhs``). Returns the
         estimate when ``rhs`` was given."""
-        off = self.layout.offsets
+        off = self._offsets()
         graph = gtsam.NonlinearFactorGraph()
         remove: list[int] = []
         keys: list[tuple[int, int]] = []
@@ -843,7 +885,7 @@ class AdjustmentSession:
     # ------------------------------------------------------------------ the chord iteration
     def _gradient(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[F64, F64]:
         nb, jn = self.layout.n_params, self.problem.n_points
-        off = self.layout.offsets
+        off = self._offsets()
         g_b = np.zeros(nb)
         g_p = np.zeros((jn, 3))
         for f, w in zip(fams, ws, strict=True):
@@ -946,6 +988,98 @@ class AdjustmentSession:
             d_p[:, c] += np.bincount(o.point_index, bk_db[:, c], jn)
         return d_b, d_p
 
+    def _point_newton(self, pts: I64, iterations: int = POINT_ITERATIONS) -> None:
+        """Minimise the robust cost over points ``pts`` with the biases fixed (each point's own
+        small problem): Newton with Huber's exact curvature (floored at ``POINT_FLOOR``·w) and a
+        per-point backtracking line search on its exact (predicted) cost. For the points the
+        frozen model describes badly — a ray at Huber's kink, or a block that needs the clamped
+        curvature — where the chord would creep or cycle."""
+        prob = self.problem
+        o = prob.observations
+        ks = np.flatnonzero(np.isin(o.point_index, pts))
+        if not ks.size:
+            return
+        n = pts.size
+        lp = np.searchsorted(pts, o.point_index[ks])
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], lp,
+                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+        gsub, lq = None, np.zeros(0, np.int64)
+        if prob.gcp is not None:
+            g = prob.gcp
+            qs = np.flatnonzero(np.isin(g.point_index, pts))
+            if qs.size:
+                lq = np.searchsorted(pts, g.point_index[qs])
+                gsub = GroundPrior(lq, g.points_enu[qs], g.sigma_xy_m[qs], g.sigma_h_m[qs])
+        c_p, c_cr, c_jr, c_hr, c_ok = (self._c_p[ks], self._c_cr[ks], self._c_jr[ks],
+                                       self._c_hr[ks], self._c_ok[ks])  # fmt: skip
+        thetas = self._thetas(self.theta)
+        stage = self.stage
+
+        def families(x: F64) -> list[LinearizedFamily]:
+            dp = x[lp] - c_p
+            hd = np.einsum("kmab,kb->kma", c_hr, dp)
+            cr = c_cr + np.einsum("kma,ka->km", c_jr + 0.5 * hd, dp)
+            pred = sub.apply_bias(cr, c_ok, c_jr + hd, thetas, reuse=True)
+            fams = [sub.families_from(pred)[0]]
+            if gsub is not None:
+                fams.append(gsub.linearize(x))
+            return fams
+
+        def costs(fams: list[LinearizedFamily]) -> F64:
+            c = np.zeros(n)
+            for f, idx in zip(fams, (lp, lq), strict=False):
+                rho = stage.rho(f.norms())
+                if f.valid is not None:
+                    rho = np.where(f.valid, rho, np.inf)
+                c += np.bincount(idx, rho, n)
+            return c
+
+        x = self.points[pts].copy()
+        fams = families(x)
+        c0 = costs(fams)
+        active = np.isfinite(c0)
+        for _ in range(iterations):
+            h = np.zeros((n, 3, 3))
+            grad = np.zeros((n, 3))
+            for f, idx in zip(fams, (lp, lq), strict=False):
+                assert f.jac_point is not None
+                w = stage.weight(f.norms())
+                if f.valid is not None:
+                    w = np.where(f.valid, w, 0.0)
+                wf, cc, _, rh = _descriptors(f, w, stage, None, POINT_FLOOR)
+                h += _point_sum(_pieces(f.jac_point, None, wf, cc, rh)[0], idx, n)
+                gk = np.einsum("kma,km->ka", f.jac_point, f.residual * w[:, None])
+                for c in range(3):
+                    grad[:, c] += np.bincount(idx, gk[:, c], n)
+            ok = active & (np.linalg.eigvalsh(h)[:, 0] > 1e-12)
+            if not ok.any():
+                break
+            dx = np.zeros((n, 3))
+            dx[ok] = -np.linalg.solve(h[ok], grad[ok][..., None])[..., 0]
+            slope = np.einsum("ja,ja->j", grad, dx)
+            a = np.ones(n)
+            todo = ok & (slope < 0.0)
+            x_new = x.copy()
+            for _ls in range(12):
+                x_try = np.where(todo[:, None], x + a[:, None] * dx, x_new)
+                f_try = families(x_try)
+                c_try = costs(f_try)
+                good = todo & (c_try <= c0 + 1e-4 * a * slope)
+                x_new[good] = x_try[good]
+                c0 = np.where(good, c_try, c0)
+                todo = todo & ~good
+                if not todo.any():
+                    break
+                a = np.where(todo, 0.5 * a, a)
+            moved = np.max(np.abs(x_new - x), axis=1)
+            x = x_new
+            fams = families(x)
+            c0 = costs(fams)
+            active = active & (moved > POINT_TOL_M)
+            if not active.any():
+                break
+        self.points[pts] = x
+
     def _robust_first_step(self, touched: I64, new_rows: I64, new_q: I64) -> bool:
         """The first step of a robust update that only adds tracks (new points with their rays and
         priors), from a stationary estimate: the old block enters as its frozen quadratic model
@@ -1026,7 +1160,7 @@ class AdjustmentSession:
             w = stage.weight(f.norms())
             if f.valid is not None:
                 w = np.where(f.valid, w, 0.0)
-            wf, cc, _, rh = _descriptors(f, w, stage, None, CURV_FLOOR)
+            wf, cc, _, rh = _descriptors(f, w, stage, None, SUB_FLOOR)
             hpp, e, hbb = _pieces(f.jac_point, f.jac_block, wf, cc, rh)
             r = f.residual * w[:, None]
             h = np.zeros((n, n))
@@ -1043,7 +1177,7 @@ class AdjustmentSession:
                 fg = fams[1]
                 assert fg.jac_point is not None and fg.point_index is not None
                 wg = stage.weight(fg.norms())
-                gwf, gcc, _, grh = _descriptors(fg, wg, stage, None, CURV_FLOOR)
+                gwf, gcc, _, grh = _descriptors(fg, wg, stage, None, SUB_FLOOR)
                 gh = _pieces(fg.jac_point, None, gwf, gcc, grh)[0]
                 gxi = 3 * fg.point_index[:, None] + np.arange(3)[None, :]
                 np.add.at(
@@ -1233,6 +1367,7 @@ class AdjustmentSession:
             slope = float(g_b @ d_b + np.einsum("ja,ja->", g_p, dp))  # the cost's along the step
             self.theta = theta_new
             self.points = self.points + dp
+            self._last_moved = np.flatnonzero(np.max(np.abs(dp), axis=1) > POLISH_POINT_M)
             assert prev is not None  # set before every step
             if quadratic and self._frozen_near(prev_points=prev[1], prev_theta=prev[0]):
                 # L2: the step is Newton's on the cost expanded at its start (the prediction is
