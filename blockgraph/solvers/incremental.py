@@ -49,16 +49,17 @@ Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the `
   each point the chord still moves by more than ``POLISH_POINT_M`` with a ray at Huber's kink on
   its own (:meth:`AdjustmentSession._point_newton`: biases fixed, Newton with a line search),
   then polishes again: the start is stationary (the chord left such a point creeping ~60 mm per
-  iteration), so an update's steps contract fast enough to stop after its third iteration.
+  iteration), so an update's steps contract fast enough to stop after its second or third
+  iteration (the first robust step counts as the previous step of the contraction test).
 * :class:`FrameSession` (``blockgraph/solvers/frame_session.py``) does the job for UAV frame
   blocks: tie points eliminated once into pose-pair ``HessianFactor`` blocks, frozen second-order
   models of the robust factors, only the new priors and observations re-expanded.
 
 Measured (``benchmarks/README.md``, 60-image, 32k-observation ZY-3-like block, 2 shared cores):
 L2 +1 GCP one exact step (19–23× the batch solve, 0.21 mm); +5/+20 exact in two (0.05 mm,
-2–4×); Huber +1/+5/+20 (and a 30 m blunder) in 3 iterations (the first robust step + 2),
-0.08–0.18 s, 5–16× the batch solve, ≤ 0.6 mm / 1e-4 px from the reference (the chord with the
-clamped curvature everywhere took 7–10 iterations, 1.1–1.6×). With Tukey the grown problem's cost has a soft, block-wide
+2–4×); Huber +1 GCP in 2 iterations (the first robust step + 1; 0.05 s, 18× the batch solve),
++5/+20 (and a 30 m blunder) in 3 (0.09–0.13 s, 6–10×), ≤ 0.6 mm / 1e-4 px from the reference
+(the chord with the clamped curvature everywhere took 7–10 iterations, 1.1–1.6×). With Tukey the grown problem's cost has a soft, block-wide
 mode: the batch engine's LM warm-started from the previous optimum needs 70–160 iterations to its
 minimum and the batch from scratch stops up to 0.28 px / 1.6 m from it, so Tukey updates are
 compared with a reference that is itself defined only to that level.
@@ -138,6 +139,7 @@ SUB_EXACT_AFTER = True  # ... and the touched tracks take the exact curvature af
 SUB_ITERATIONS = 30  # Newton iterations of the first step's small problem, at most
 SUB_TOL_PX = 1e-6  # ... ended by a step below these (px, m)
 SUB_TOL_M = 1e-6
+SUB_RATE = True  # ... and counts as the previous step of the rate exit
 SUB_FLOOR = CURV_FLOOR  # curvature floor (times the weight) in the small problem
 COST_RTOL = (
     1e-9  # a step raising the robust cost by more than this (relative) is halved (below: noise
@@ -1292,10 +1294,15 @@ class AdjustmentSession:
             and new_q is not None
         ):
             t0 = time.perf_counter()
+            th0, p0 = self.theta.copy(), self.points.copy()
             if self._robust_first_step(touched_a, new_rows, new_q):
                 it, first = 1, 2
                 if SUB_EXACT_AFTER:
                     self._fresh = None
+                if SUB_RATE:
+                    # the first step counts for the contraction test of the next one
+                    last_step = float(np.max(np.abs(self.theta - th0), initial=0.0))
+                    last_step_m = float(np.max(np.abs(self.points - p0), initial=0.0))
             t_isam += time.perf_counter() - t0
         last_it = max_it + PHASE_ITERATIONS * (len(phases) - 1) + 1
         for it in range(first, first if converged else last_it + 1):
