@@ -57,8 +57,8 @@ Design (no Python callback ever runs inside GTSAM — see DEVELOPERS.md on the `
 
 Measured (``benchmarks/README.md``, 60-image, 32k-observation ZY-3-like block, 2 shared cores):
 L2 +1 GCP one exact step (19–23× the batch solve, 0.21 mm); +5/+20 exact in two (0.05 mm,
-2–4×); Huber +1 GCP in 2 iterations (the first robust step + 1; 0.05 s, 18× the batch solve),
-+5/+20 (and a 30 m blunder) in 3 (0.09–0.13 s, 6–10×), ≤ 0.6 mm / 1e-4 px from the reference
+2–4×); Huber +1 GCP in 2 iterations (the first robust step + 1; 0.04–0.06 s, 18–21× the batch
+solve), +5/+20 (and a 30 m blunder) in 3 (0.09–0.17 s, 6–10×), ≤ 0.6 mm / 1e-4 px from the reference
 (the chord with the clamped curvature everywhere took 7–10 iterations, 1.1–1.6×). With Tukey the grown problem's cost has a soft, block-wide
 mode: the batch engine's LM warm-started from the previous optimum needs 70–160 iterations to its
 minimum and the batch from scratch stops up to 0.28 px / 1.6 m from it, so Tukey updates are
@@ -137,8 +137,8 @@ RATE_TOL_M = 1e-3  # ... of the points to this (m), the biases' to tol_px
 SUBSOLVE = True  # Huber: an update adding tracks starts with _robust_first_step
 SUB_EXACT_AFTER = True  # ... and the touched tracks take the exact curvature after it
 SUB_ITERATIONS = 30  # Newton iterations of the first step's small problem, at most
-SUB_TOL_PX = 1e-6  # ... ended by a step below these (px, m)
-SUB_TOL_M = 1e-6
+SUB_TOL_PX = 1e-4  # ... ended by a step below these (px, m): far below what the next step corrects
+SUB_TOL_M = 1e-4
 SUB_RATE = True  # ... and counts as the previous step of the rate exit
 SUB_FLOOR = CURV_FLOOR  # curvature floor (times the weight) in the small problem
 COST_RTOL = (
@@ -312,6 +312,8 @@ class AdjustmentSession:
     _c_hr: F64
     _c_ok: NDArray[np.bool_]
     _c_p: F64
+    # the grown problem's name index, its base names and the added ones (see _grow)
+    _grown_index: tuple[dict[str, int], Sequence[str], list[str]] | None = None
 
     def __init__(
         self,
@@ -338,6 +340,7 @@ class AdjustmentSession:
         self._curv_floor = CURV_FLOOR
         self._fresh: tuple[NDArray[np.bool_], NDArray[np.bool_]] | None = None
         self._stationary = False  # the estimate is a stationary point of the cost (L2, converged)
+        self._point_index()  # built once here, then extended by every update that adds points
         self._rebuild()
         if polish:
             # converge the start to the session's tolerance (the batch stops at stage_ftol), so
@@ -1442,8 +1445,22 @@ class AdjustmentSession:
     def _with_problem(self, problem: RpcBlockProblem, points: F64, new_obs: int, new_points: int, *, cache: bool = True) -> None:  # fmt: skip
         """Swap in a grown problem; new rows/points get zero frozen blocks until relinearised
         (and, unless ``cache`` is False, their exact linearisation at the current estimate)."""
+        grown = getattr(self, "_grown_index", None)
+        old_names = self.problem.point_names
         self.problem = problem
         self.points = points
+        if grown is not None:
+            index, base, added = grown
+            names = problem.point_names
+            n0 = len(base)
+            if (
+                base is old_names
+                and len(index) == len(names) == n0 + len(added)
+                and list(names[n0:]) == list(added)
+            ):
+                # the name index of the grown problem, as _grow extended it (not rebuilt)
+                self._index, self._index_key = index, (id(names), len(names))
+        self._grown_index = None
         self._r = self._r.grow(new_obs, 0)
         self._bk = _extend(self._bk, new_obs)
         self._hinv = _extend(self._hinv, new_points)
@@ -1506,6 +1523,8 @@ class AdjustmentSession:
         touched = [index[n] for n in point_names]
         if obs_point_names is not None:
             touched += [index[n] for n in obs_point_names]
+        # the grown problem's name index (installed by _with_problem)
+        self._grown_index = (index, prob.point_names, new_names)
         return sorted(set(touched)), {
             "names": new_names,
             "points": pts,
