@@ -146,6 +146,17 @@ def _odm_update_tables(out_dir: Path, gcp_file: Path, image_sigma_px: float) -> 
     return pts, obs
 
 
+def _archive_report(out: Path) -> Path:
+    """Move ``out/report.json`` to ``out/history/report_NNN.json`` (the next number); its path."""
+    hist = out / "history"
+    old_report = out / "report.json"
+    if old_report.is_file():
+        hist.mkdir(exist_ok=True)
+        n = len(list(hist.glob("report_*.json"))) + 1
+        os.replace(old_report, hist / f"report_{n:03d}.json")
+    return old_report
+
+
 def _merge_points(old: Any, new: Any) -> tuple[Any, list[str]]:
     """Points of ``old`` with ``new`` applied (new ids appended, role gcp rows overriding); new GCP ids."""
     from blockgraph.graphs.observations import GroundPoints, PointRole
@@ -288,12 +299,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing)  # fmt: skip
-    hist = out / "history"
-    old_report = out / "report.json"
-    if old_report.is_file():
-        hist.mkdir(exist_ok=True)
-        n = len(list(hist.glob("report_*.json"))) + 1
-        os.replace(old_report, hist / f"report_{n:03d}.json")
+    old_report = _archive_report(out)
     write_satellite_outputs(adj, out, plots=plots)
     report = json.loads(old_report.read_text())
     summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.touched_blocks} bias blocks, "
@@ -395,12 +401,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     result = session.result()
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
-    hist = out / "history"
-    old_report = out / "report.json"
-    if old_report.is_file():
-        hist.mkdir(exist_ok=True)
-        n = len(list(hist.glob("report_*.json"))) + 1
-        os.replace(old_report, hist / f"report_{n:03d}.json")
+    _archive_report(out)
     summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
                         f"{'converged' if r.converged else 'NOT converged'}" for r in reports) or "nothing to update"  # fmt: skip
     timing = {**batch_timing, "update_s": update_s, "solve_s": float(session.batch.solve_s), "open_s": t_open,
