@@ -130,31 +130,28 @@ PHASE_ITERATIONS = 4  # at most this many iterations per intermediate phase
 EXACT_CURVATURE = False  # Newton's exact ρ'' where a point stays conditioned (measured: no faster
 # convergence on the 60-image block, and the reduced system can turn indefinite: iSAM2 then raises)
 EXACT_MIN_RATIO = 0.5
-EXACT_HUBER = True  # Huber: exact curvature on the old factors (the touched tracks' clamped)
-FRESH_FLOOR = 0.1  # curvature floor on the touched tracks' factors (Huber, exact mode)
-RATE_EXIT = True  # Huber: stop when the steps' contraction bounds the remaining error
-RATE_TOL_M = 1e-3  # ... of the points to this (m), the biases' to tol_px
-SUBSOLVE = True  # Huber: an update adding tracks starts with _robust_first_step
-SUB_EXACT_AFTER = True  # ... and the touched tracks take the exact curvature after it
-SUB_ITERATIONS = 30  # Newton iterations of the first step's small problem, at most
+FRESH_FLOOR = (
+    0.1  # Huber: curvature floor on the touched tracks' factors (the old ones take the exact one)
+)
+RATE_TOL_M = (
+    1e-3  # rate exit (Huber, L2): the points' remaining error bound (m); the biases' is tol_px
+)
+SUB_ITERATIONS = 30  # Huber: Newton iterations of the added tracks' first robust step, at most
 SUB_TOL_PX = 1e-4  # ... ended by a step below these (px, m): far below what the next step corrects
 SUB_TOL_M = 1e-4
-SUB_RATE = True  # ... and counts as the previous step of the rate exit
 SUB_FLOOR = CURV_FLOOR  # curvature floor (times the weight) in the small problem
 COST_RTOL = (
     1e-9  # a step raising the robust cost by more than this (relative) is halved (below: noise
 )
 # of the predicted residuals)
-POLISH_POINTS = True  # Huber: the polish ends by solving the points the chord still moves:
-POLISH_POINT_M = 1e-2  # ... more than this (m) per iteration (flat-valley points creep less)
-POLISH_KINK_ONLY = True  # ... with a ray near Huber's kink (the chord's model fails there)
-POINT_KINK = 0.1  # ... within this fraction of the threshold
+POLISH_POINT_M = 1e-2  # Huber: the polish ends by solving the points the chord still moves more
+# than this (m) per iteration (flat-valley points creep less) ...
+POINT_KINK = 0.1  # ... with a ray within this fraction of the threshold of Huber's kink
 POLISH_POINT_ROUNDS = 3  # ... at most this many rounds (each followed by a polish)
 POINT_ITERATIONS = 20  # Newton iterations of a point's own problem (biases fixed), at most
 POINT_FLOOR = CURV_FLOOR  # ... its curvature floor (times the weight)
 POINT_TOL_M = 1e-6  # ... ended by a step below this (m)
 POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
-L2_EXACT_EXIT = True  # an L2 update ends after its exact step (see _iterate)
 LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
@@ -346,12 +343,12 @@ class AdjustmentSession:
             # converge the start to the session's tolerance (the batch stops at stage_ftol), so
             # that an update's first step carries only the new factors' gradient
             self._iterate([], "polish", time.perf_counter(), POLISH_ITERATIONS)
-            if POLISH_POINTS and self._exact_on():
+            if self._exact_on():
                 # points the chord still moves (a ray at Huber's kink creeps): their own
                 # problems solved, then the biases rebalanced, so the start is stationary
                 for _ in range(POLISH_POINT_ROUNDS):
                     moved = getattr(self, "_last_moved", np.zeros(0, np.int64))
-                    if POLISH_KINK_ONLY and moved.size:
+                    if moved.size:
                         fams0 = self._cached_families(np.inf)[0]
                         c = self.stage.threshold
                         near = np.abs(fams0[0].norms() - c) < POINT_KINK * c
@@ -573,10 +570,10 @@ class AdjustmentSession:
     def _exact_on(self) -> bool:
         """Whether the frozen model takes Newton's exact curvature where a point stays
         conditioned: Huber (``ρ'' >= 0``, the model stays positive semi-definite) while no step was
-        damped (:data:`EXACT_HUBER`), or always with :data:`EXACT_CURVATURE`."""
+        damped, or always with :data:`EXACT_CURVATURE`."""
         if EXACT_CURVATURE:
             return True
-        return EXACT_HUBER and self.stage.loss is RobustLoss.HUBER
+        return self.stage.loss is RobustLoss.HUBER
 
     def _set_rows(self, ks: I64, qs: I64, fams: Sequence[LinearizedFamily],
                   d: tuple[F64, F64, F64, F64], gd: tuple[F64, F64, F64, F64] | None,
@@ -1238,10 +1235,8 @@ class AdjustmentSession:
         max_it = self.max_iterations if max_iterations is None else max_iterations
         last_step: float | None = None
         last_step_m = float("inf")
-        quadratic = (
-            L2_EXACT_EXIT
-            and self.stage.loss is RobustLoss.L2
-            and all(st.loss is RobustLoss.L2 for st in self.options.robust.stages)
+        quadratic = self.stage.loss is RobustLoss.L2 and all(
+            st.loss is RobustLoss.L2 for st in self.options.robust.stages
         )
         blocks: set[int] = set()
         t_isam = 0.0
@@ -1288,8 +1283,7 @@ class AdjustmentSession:
                     converged = True
                     logger.debug("%s: L2 step from the stationary estimate, exact", kind)
         if (
-            SUBSOLVE
-            and not converged
+            not converged
             and first == 1
             and self._exact_on()
             and touched_a.size
@@ -1300,12 +1294,10 @@ class AdjustmentSession:
             th0, p0 = self.theta.copy(), self.points.copy()
             if self._robust_first_step(touched_a, new_rows, new_q):
                 it, first = 1, 2
-                if SUB_EXACT_AFTER:
-                    self._fresh = None
-                if SUB_RATE:
-                    # the first step counts for the contraction test of the next one
-                    last_step = float(np.max(np.abs(self.theta - th0), initial=0.0))
-                    last_step_m = float(np.max(np.abs(self.points - p0), initial=0.0))
+                self._fresh = None
+                # the first step counts for the contraction test of the next one
+                last_step = float(np.max(np.abs(self.theta - th0), initial=0.0))
+                last_step_m = float(np.max(np.abs(self.points - p0), initial=0.0))
             t_isam += time.perf_counter() - t0
         last_it = max_it + PHASE_ITERATIONS * (len(phases) - 1) + 1
         for it in range(first, first if converged else last_it + 1):
@@ -1387,11 +1379,7 @@ class AdjustmentSession:
                 converged = True
                 logger.debug("%s: L2 step exact (frozen model within its validity)", kind)
                 break
-            if (
-                last_step is not None
-                and step_px > 0.0
-                and (quadratic or (RATE_EXIT and self._exact_on()))
-            ):
+            if last_step is not None and step_px > 0.0 and (quadratic or self._exact_on()):
                 # a chord iteration contracts linearly: its remaining error is about
                 # rho / (1 - rho) times its last step (rho: ratio of successive steps)
                 rho = step_px / last_step
