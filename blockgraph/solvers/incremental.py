@@ -296,6 +296,37 @@ class _Grown(TypedDict):
     n_pts: int
 
 
+@dataclass(frozen=True)
+class _RowPredictor:
+    """The session's second-order prediction of some RPC rows (and GCP priors) from its cache.
+
+    ``obs``: those rows (points in a local index ``lp``), ``c_*``: their cached RPC stage (image
+    coordinates, Jacobian, Hessian w.r.t. the ENU point, the point it was evaluated at, validity);
+    ``gcp``: the GCP priors on the same local points (or None). :meth:`families` gives the
+    whitened families at local points ``x``: ``J = J0 + H dp``, ``c = c0 + (J0 + H dp / 2) dp``,
+    then the bias model applied exactly.
+    """
+
+    obs: RpcReprojection
+    lp: I64
+    c_p: F64
+    c_cr: F64
+    c_jr: F64
+    c_hr: F64
+    c_ok: NDArray[np.bool_]
+    gcp: GroundPrior | None
+
+    def families(self, x: F64, thetas: Sequence[F64], *, jacobians: bool = True) -> list[LinearizedFamily]:  # fmt: skip
+        dp = x[self.lp] - self.c_p
+        hd = np.einsum("kmab,kb->kma", self.c_hr, dp)
+        cr = self.c_cr + np.einsum("kma,ka->km", self.c_jr + 0.5 * hd, dp)
+        pred = self.obs.apply_bias(cr, self.c_ok, self.c_jr + hd, thetas, jacobians=jacobians, reuse=True)  # fmt: skip
+        fams = [self.obs.families_from(pred)[0]]
+        if self.gcp is not None:
+            fams.append(self.gcp.linearize(x, jacobians=jacobians))
+        return fams
+
+
 class AdjustmentSession:
     """A solved RPC block that can take new GCPs and observations (see the module docstring).
 
@@ -475,6 +506,21 @@ class AdjustmentSession:
         self._c_ok[ks] = ok
         self._c_p[ks] = self.points[o.point_index[ks]]
 
+    def _row_predictor(self, pts: I64, ks: I64, qs: I64) -> _RowPredictor:
+        """:class:`_RowPredictor` of RPC rows ``ks`` and GCP rows ``qs`` of the sorted points
+        ``pts`` (local index = position in ``pts``)."""
+        o = self.problem.observations
+        lp = np.searchsorted(pts, o.point_index[ks])
+        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], lp,
+                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
+        gsub = None
+        g = self.problem.gcp
+        if qs.size and g is not None:
+            gsub = GroundPrior(np.searchsorted(pts, g.point_index[qs]), g.points_enu[qs],
+                               g.sigma_xy_m[qs], g.sigma_h_m[qs])  # fmt: skip
+        return _RowPredictor(sub, lp, self._c_p[ks], self._c_cr[ks], self._c_jr[ks],
+                             self._c_hr[ks], self._c_ok[ks], gsub)  # fmt: skip
+
     def _cached_families(self, relin_m: float = RELIN_M) -> tuple[list[LinearizedFamily], int]:
         """All families at the current estimate. The RPC rows: the RPC stage (image coordinates
         without bias) predicted to second order from its cached evaluation — re-evaluated exactly
@@ -495,16 +541,11 @@ class AdjustmentSession:
         # how far the estimate is from the cached linearisation (lets a step prove that the next
         # iteration would re-evaluate no row)
         self._lin_dev = float(np.sqrt(dp2.max())) if dp2.size else 0.0
-        # second-order prediction of the RPC stage: J = J0 + H dp, c = c0 + (J0 + H dp / 2) dp
-        hd = np.einsum("kmab,kb->kma", self._c_hr, dp)
-        jr = self._c_jr + hd
-        cr = self._c_cr + np.einsum("kma,ka->km", self._c_jr + 0.5 * hd, dp)
-        pred = o.apply_bias(cr, self._c_ok, jr, self._thetas(self.theta), reuse=True)
-        rpc = o.families_from(pred)[0]
-        fams = [rpc]
         prob = self.problem
-        if prob.gcp is not None and prob.gcp.size:
-            fams.append(prob.gcp.linearize(self.points))
+        gcp = prob.gcp if prob.gcp is not None and prob.gcp.size else None
+        every = _RowPredictor(o, o.point_index, self._c_p, self._c_cr, self._c_jr, self._c_hr,
+                              self._c_ok, gcp)  # fmt: skip
+        fams = every.families(self.points, self._thetas(self.theta))
         if prob.bias_prior is not None:
             fams.extend(prob.bias_prior.linearize(self._thetas(self.theta)))
         return fams, int(moved.size)
@@ -941,14 +982,11 @@ class AdjustmentSession:
         dp = self.points[o.point_index[ks]] - self._c_p[ks]
         if ks.size and np.einsum("ka,ka->k", dp, dp).max() > RELIN_M * RELIN_M:
             return None
-        pts, local = np.unique(o.point_index[ks], return_inverse=True)
-        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], local.ravel(),
-                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
-        hd = np.einsum("kmab,kb->kma", self._c_hr[ks], dp)
-        cr = self._c_cr[ks] + np.einsum("kma,ka->km", self._c_jr[ks] + 0.5 * hd, dp)
-        pred = sub.apply_bias(cr, self._c_ok[ks], self._c_jr[ks] + hd, self._thetas(self.theta), reuse=True)  # fmt: skip
-        fams = [sub.families_from(pred)[0]]
-        if prob.gcp is not None and prob.gcp.size:
+        # the touched tracks' families (local points; with a GCP family, empty or not, when the
+        # problem has priors, as _split expects)
+        pred_t = self._row_predictor(touched, ks, qs)
+        fams = pred_t.families(self.points[touched], self._thetas(self.theta))
+        if len(fams) == 1 and prob.gcp is not None and prob.gcp.size:
             fams.append(prob.gcp.subset(qs).linearize(self.points))
         ws = self._weights(fams)
         d, gd = self._descs(fams, ws, fresh=False)
@@ -1002,30 +1040,19 @@ class AdjustmentSession:
         if not ks.size:
             return
         n = pts.size
-        lp = np.searchsorted(pts, o.point_index[ks])
-        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], lp,
-                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
-        gsub, lq = None, np.zeros(0, np.int64)
-        if prob.gcp is not None:
-            g = prob.gcp
-            qs = np.flatnonzero(np.isin(g.point_index, pts))
-            if qs.size:
-                lq = np.searchsorted(pts, g.point_index[qs])
-                gsub = GroundPrior(lq, g.points_enu[qs], g.sigma_xy_m[qs], g.sigma_h_m[qs])
-        c_p, c_cr, c_jr, c_hr, c_ok = (self._c_p[ks], self._c_cr[ks], self._c_jr[ks],
-                                       self._c_hr[ks], self._c_ok[ks])  # fmt: skip
+        qs = (
+            np.flatnonzero(np.isin(prob.gcp.point_index, pts))
+            if prob.gcp is not None
+            else np.zeros(0, np.int64)
+        )
+        rows = self._row_predictor(pts, ks, qs)
+        lp = rows.lp
+        lq = rows.gcp.point_index if rows.gcp is not None else np.zeros(0, np.int64)
         thetas = self._thetas(self.theta)
         stage = self.stage
 
         def families(x: F64) -> list[LinearizedFamily]:
-            dp = x[lp] - c_p
-            hd = np.einsum("kmab,kb->kma", c_hr, dp)
-            cr = c_cr + np.einsum("kma,ka->km", c_jr + 0.5 * hd, dp)
-            pred = sub.apply_bias(cr, c_ok, c_jr + hd, thetas, reuse=True)
-            fams = [sub.families_from(pred)[0]]
-            if gsub is not None:
-                fams.append(gsub.linearize(x))
-            return fams
+            return rows.families(x, thetas)
 
         def costs(fams: list[LinearizedFamily]) -> F64:
             c = np.zeros(n)
@@ -1105,7 +1132,8 @@ class AdjustmentSession:
         sel, inv_b = np.unique(rows_b, return_inverse=True)
         inv_b = inv_b.reshape(rows_b.shape)
         n_s, n_t = sel.size, touched.size
-        lp = np.searchsorted(touched, o.point_index[ks])
+        rows = self._row_predictor(touched, ks, qs)
+        lp = rows.lp
         try:
             fac = scipy.linalg.cho_factor(self._g, lower=True, check_finite=False)
             eye = np.zeros((self._g.shape[0], n_s))
@@ -1115,29 +1143,13 @@ class AdjustmentSession:
         except (np.linalg.LinAlgError, ValueError):
             return False
         lam = 0.5 * (lam + lam.T)
-        sub = RpcReprojection(o.frame, o.images, o.groups, o.image_index[ks], lp,
-                              o.uv_px[ks], o.sigma_px[ks])  # fmt: skip
-        gsub = None
-        if qs.size and prob.gcp is not None:
-            g = prob.gcp
-            gsub = GroundPrior(np.searchsorted(touched, g.point_index[qs]), g.points_enu[qs],
-                               g.sigma_xy_m[qs], g.sigma_h_m[qs])  # fmt: skip
         theta0 = self.theta
-        c_p, c_cr, c_jr, c_hr, c_ok = (self._c_p[ks], self._c_cr[ks], self._c_jr[ks],
-                                       self._c_hr[ks], self._c_ok[ks])  # fmt: skip
         stage = self.stage
 
         def families(u: F64, x: F64, jac: bool) -> list[LinearizedFamily]:
             th = theta0.copy()
             th[sel] += u
-            dp = x[lp] - c_p
-            hd = np.einsum("kmab,kb->kma", c_hr, dp)
-            cr = c_cr + np.einsum("kma,ka->km", c_jr + 0.5 * hd, dp)
-            pred = sub.apply_bias(cr, c_ok, c_jr + hd, self._thetas(th), jacobians=jac, reuse=True)
-            fams = [sub.families_from(pred)[0]]
-            if gsub is not None:
-                fams.append(gsub.linearize(x, jacobians=jac))
-            return fams
+            return rows.families(x, self._thetas(th), jacobians=jac)
 
         def cost(u: F64, fams: list[LinearizedFamily]) -> float:
             c = 0.5 * float(u @ lam @ u)
