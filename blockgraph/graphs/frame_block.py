@@ -316,6 +316,17 @@ def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
         )  # fmt: skip
 
 
+def factor_rows(block: FrameBlock) -> tuple[I64, I64, I64, NDArray[np.bool_]]:
+    """What :func:`build_frame_graph` puts in the graph: observation rows, images with a GPS
+    prior, GCP rows (observed GCPs), and ``point_used (J,)``, the points with a variable."""
+    obs_rows = np.flatnonzero(used_observations(block))
+    gps_rows = np.flatnonzero(block.has_gps)
+    point_used = np.zeros(block.n_points, dtype=bool)
+    point_used[block.obs_point[obs_rows]] = True
+    gcp_rows = np.flatnonzero(block.gcp_mask & point_used)
+    return obs_rows, gps_rows, gcp_rows, point_used
+
+
 def build_frame_graph(
     block: FrameBlock,
     losses: GraphLosses = GraphLosses(),
@@ -327,13 +338,8 @@ def build_frame_graph(
     Raises :class:`UnderconstrainedError` when the datum is not fixed (fewer than 3 images with
     GPS and fewer than 3 GCPs with observations) or when an image has no usable observation.
     """
-    k_used = used_observations(block)
-    obs_rows = np.flatnonzero(k_used)
-    gps_rows = np.flatnonzero(block.has_gps)
+    obs_rows, gps_rows, gcp_rows, point_used = factor_rows(block)
     obs_points = block.obs_point[obs_rows]
-    point_used = np.zeros(block.n_points, dtype=bool)
-    point_used[obs_points] = True
-    gcp_rows = np.flatnonzero(block.gcp_mask & point_used)
     seen = np.bincount(block.obs_image[obs_rows], minlength=block.n_images)
     if (seen == 0).any():
         free = [f"{block.image_names[i]}.pose" for i in np.flatnonzero(seen == 0)]

@@ -634,18 +634,18 @@ class FrameSession:
         """The current solution as a :class:`~blockgraph.solvers.frame_adjust.FrameAdjustmentResult`
         of the current block (new GCPs included): residuals, final-stage weights and outlier flags
         as the batch reports them; ``stages`` gain one entry per update."""
-        from blockgraph.graphs.frame_block import build_frame_graph
+        from blockgraph.graphs.frame_block import factor_rows
         from blockgraph.solvers.frame_adjust import StageReport, Termination, assemble_frame_result
 
         rot, cen, pts = self.poses_points()
-        fg = build_frame_graph(self.block, self.losses)
+        obs_rows, gps_rows, gcp_rows, _ = factor_rows(self.block)
         stages = tuple(self.batch.stages) + tuple(
             StageReport(f"update:{r.kind}", r.iterations, float("nan"), float("nan"))
             for r in self.history
         )
         conv = all(r.converged for r in self.history)
         return assemble_frame_result(
-            self.block, self.options, fg.obs_rows, fg.gps_rows, fg.gcp_rows, rot, cen, pts,
+            self.block, self.options, obs_rows, gps_rows, gcp_rows, rot, cen, pts,
             self.batch.cameras, stages, self.batch.termination if conv else Termination.MAX_ITERATIONS,
             self.batch.solve_s,
         )  # fmt: skip
