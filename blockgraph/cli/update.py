@@ -95,28 +95,23 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidInputError(
                 "blockgraph update: give either --gcps or --points/--observations"
             )
-        pts, obs = _odm_update_tables(args.dir, args.gcps, args.image_sigma)
-    else:
-        if args.points is None and args.observations is None:
-            raise InvalidInputError("blockgraph update: give --points and/or --observations")
-        pts = read_points_csv(args.points) if args.points else None
-        obs = (
-            read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
-            if args.observations
-            else None
-        )
+        from blockgraph.io.odm_gcp import read_odm_gcp_list
+
+        report = update_frame(args.dir, None, None, gcp_list=read_odm_gcp_list(args.gcps),
+                              image_sigma_px=args.image_sigma, plots=not args.no_plots)  # fmt: skip
+        return _print_frame_report(report, args.dir)
+    if args.points is None and args.observations is None:
+        raise InvalidInputError("blockgraph update: give --points and/or --observations")
+    pts = read_points_csv(args.points) if args.points else None
+    obs = (
+        read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
+        if args.observations
+        else None
+    )
     if frame:
-        report = update_frame(args.dir, pts, obs, plots=not args.no_plots)
-        t, c = report["timing"], report["checkpoints"]
-        print(f"update: {report['update']['summary']}")
-        if c.get("count"):
-            print(
-                f"check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m"
-            )
-        print(
-            f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {args.dir}"
+        return _print_frame_report(
+            update_frame(args.dir, pts, obs, plots=not args.no_plots), args.dir
         )
-        return 0
     report = update_satellite(args.dir, pts, obs, plots=not args.no_plots)
     t = report["timing"]
     c = report["checkpoints"]
@@ -127,15 +122,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _odm_update_tables(out_dir: Path, gcp_file: Path, image_sigma_px: float) -> tuple[Any, Any]:
-    """The GCP rows of an ODM gcp_list.txt as points (WGS84, ellipsoidal: converted through the
-    file's CRS and the session's geoid setting) and image observations tables."""
-    from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
-    from blockgraph.io.odm_gcp import read_odm_gcp_list
-    from blockgraph.solvers.frame_session import load_frame_session_state
+def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
+    t, c = report["timing"], report["checkpoints"]
+    print(f"update: {report['update']['summary']}")
+    if c.get("count"):
+        print(f"check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m")  # fmt: skip
+    print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {out_dir}")
+    return 0
 
-    _res, ctx = load_frame_session_state(out_dir)
-    ctrl = read_odm_gcp_list(gcp_file).to_control(ctx.get("geoid_undulation_m"))
+
+def _odm_update_tables(gcp_list: Any, geoid_undulation_m: float | None, image_sigma_px: float) -> tuple[Any, Any]:  # fmt: skip
+    """The GCP rows of a read ODM gcp_list as points (WGS84, ellipsoidal: converted through the
+    list's CRS and the session's geoid setting) and image observations tables."""
+    from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+
+    ctrl = gcp_list.to_control(geoid_undulation_m)
     keep = [q for q, r in enumerate(ctrl.roles) if r is PointRole.GCP]
     ll = ctrl.lonlath[keep] if keep else np.zeros((0, 3))
     pts = GroundPoints(tuple(ctrl.names[q] for q in keep), tuple(PointRole.GCP for _ in keep),
@@ -323,10 +324,12 @@ if __name__ == "__main__":  # pragma: no cover
     sys.exit(a.func(a))
 
 
-def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True) -> dict[str, Any]:  # fmt: skip
+def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
+                 gcp_list: Any = None, image_sigma_px: float = 1.0) -> dict[str, Any]:  # fmt: skip
     """Make points of the UAV session in ``out_dir`` GCPs (``new_points`` rows with role ``gcp``:
     surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas): existing check or tie points, or new
-    points whose image observations come in ``new_obs`` (two or more images each); update the
+    points whose image observations come in ``new_obs`` (two or more images each) — or all of it
+    from ``gcp_list``, a read ODM GCP list (its GCP rows; image sigma ``image_sigma_px``); update the
     session with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's
     outputs (previous report.json to ``history/``) and save the session again; the new report.
 
@@ -345,11 +348,13 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
 
     out = Path(out_dir)
     t_start = time.perf_counter()
+    saved, ctx = load_frame_session_state(out)
+    if gcp_list is not None:  # a read ODM gcp_list: through its CRS and the session's geoid setting
+        new_points, new_obs = _odm_update_tables(gcp_list, ctx.get("geoid_undulation_m"), image_sigma_px)  # fmt: skip
     if new_points is None or not len(new_points.ids):
         raise InvalidInputError(
             "blockgraph update (frame session): give --points with role gcp rows"
         )
-    saved, ctx = load_frame_session_state(out)
     block = saved.block
     index = {n: j for j, n in enumerate(block.point_names)}
     rows = [q for q, r in enumerate(new_points.roles) if r is PointRole.GCP]
