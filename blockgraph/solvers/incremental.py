@@ -444,16 +444,6 @@ class AdjustmentSession:
         off = self._offsets().tolist()
         return [theta[off[g] : off[g + 1]] for g in range(len(off) - 1)]
 
-    def _families(self, jacobians: bool = True) -> list[LinearizedFamily]:
-        fams = self.problem.families(self.points, self._thetas(self.theta), jacobians=jacobians)
-        if jacobians:
-            rows = self.problem.observations.family_rows()
-            if len(rows) != 1 or not np.array_equal(
-                next(iter(rows.values())), np.arange(self.problem.observations.size)
-            ):
-                raise InvalidInputError("AdjustmentSession needs one bias model for all groups")
-        return fams
-
     # ------------------------------------------------------------------ cached RPC linearisation
     def _set_cache(self, ks: I64) -> None:
         """Evaluate the RPC stage of rows ``ks`` exactly at the current points and cache it: image
@@ -536,11 +526,6 @@ class AdjustmentSession:
         self._moved_rows = moved
         if moved.size:
             self._set_cache(moved)
-            dp[moved] = 0.0
-            dp2[moved] = 0.0
-        # how far the estimate is from the cached linearisation (lets a step prove that the next
-        # iteration would re-evaluate no row)
-        self._lin_dev = float(np.sqrt(dp2.max())) if dp2.size else 0.0
         prob = self.problem
         gcp = prob.gcp if prob.gcp is not None and prob.gcp.size else None
         every = _RowPredictor(o, o.point_index, self._c_p, self._c_cr, self._c_jr, self._c_hr,
