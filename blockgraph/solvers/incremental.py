@@ -231,6 +231,39 @@ def _point_sum(x: F64, index: I64, n: int) -> F64:
     return out.reshape(n, 3, 3)
 
 
+def _schur_sum(bi: I64, lp: NDArray[np.intp], n: int, t: F64, e: F64, hbb: F64, nblk: int, p: int) -> F64:  # fmt: skip
+    """``Σ_k hbb_k - Σ_(k,l on one point) t_k e_lᵀ`` into bias block pairs ``(bi_k, bi_l)``,
+    ``(nblk, nblk, p, p)``, for rows on local points ``lp`` (``n`` of them). With ``t_k = E_k
+    H⁻¹`` this is the tracks' Schur complement; ``t``, ``e`` may stack several terms along
+    their last axis (e.g. ``[t_new, -t_old]``, ``[e_new, e_old]``: the change of it).
+
+    One-sided: each unordered pair ``k < l`` is summed once, twice over, into ``(bi_k, bi_l)``
+    only, so the result is the symmetric sum once symmetrised (``(S + Sᵀ) / 2`` in dense form,
+    as :meth:`AdjustmentSession._add_model` does) — half the products of all ordered pairs."""
+    pp = np.arange(p * p)
+    size = nblk * nblk * p * p
+    # the diagonal pairs with the rows' own terms: hbb_k - t_k e_kᵀ into (bi_k, bi_k)
+    own = hbb - np.matmul(t, e.transpose(0, 2, 1))
+    # float64 weights: bincount returns float64 (its stub says intp whatever the weights)
+    out = cast(F64, np.bincount((((bi * nblk + bi) * p * p)[:, None] + pp).ravel(), own.reshape(-1), size))  # fmt: skip
+    # the pairs k < l of rows on one point, at once
+    order = np.argsort(lp, kind="stable")
+    counts = np.bincount(lp, minlength=n)
+    start = np.concatenate([[0], np.cumsum(counts)])[:-1]
+    ck = counts[lp[order]]
+    rank = np.arange(order.size) - start[lp[order]]  # a sorted row's place on its point
+    reps = ck - rank - 1  # the later rows on its point
+    pk = np.repeat(order, reps)
+    first = np.repeat(np.cumsum(reps) - reps, reps)
+    pl = order[np.repeat(np.arange(order.size) + 1, reps) + (np.arange(pk.size) - first)]
+    if pk.size:
+        blk = np.matmul(t[pk], e[pl].transpose(0, 2, 1))
+        out -= 2.0 * np.bincount(
+            (((bi[pk] * nblk + bi[pl]) * p * p)[:, None] + pp).ravel(), blk.reshape(-1), size
+        )
+    return out.reshape(nblk, nblk, p, p)
+
+
 def _extend(a: Any, extra: int, fill: Any = 0) -> Any:
     """``a`` with ``extra`` rows of ``fill`` appended, amortised O(extra): the rows live in a buffer
     with spare capacity (``a`` is a prefix view of it), so a session growing by a few observations
@@ -663,14 +696,12 @@ class AdjustmentSession:
             r.ghpp[qs] = ghpp
             r.gwf[qs], r.gcc[qs], r.grh[qs] = gwf, guse, grh
 
-    def _schur_rows(self, ks: I64, qs: I64) -> tuple[F64, I64, NDArray[np.intp], F64, F64]:
-        """Reduced-system contribution of whole tracks (RPC rows ``ks``, GCP rows ``qs``) from
-        their frozen pieces: ``Σ_k Jbᵀ M Jb - Σ_j Σ_(k,l on j) E_k H_j⁻¹ E_lᵀ`` as ``(nblk, nblk,
-        p, p)``; their points ``P``, each row's index into ``P``, ``H_P`` and ``H_P⁻¹``."""
+    def _track_blocks(self, ks: I64, qs: I64) -> tuple[I64, NDArray[np.intp], F64, F64]:
+        """The points ``P`` of whole tracks (RPC rows ``ks``, GCP rows ``qs``), each RPC row's
+        index into ``P``, and ``H_P`` / ``H_P⁻¹`` from the frozen pieces."""
         prob = self.problem
         o = prob.observations
         r = self._r
-        nblk, p = len(self._offsets()) - 1, self._pmax
         gq = (
             prob.gcp.point_index[qs]
             if (prob.gcp is not None and qs.size)
@@ -682,31 +713,18 @@ class AdjustmentSession:
         if qs.size:
             np.add.at(h, lq, r.ghpp[qs])
         hinv = cast(F64, np.linalg.inv(h + 1e-12 * np.eye(3)[None]))  # float64 in, float64 out
-        bi = o.group_index[ks]
-        pp = np.arange(p * p)
-        size = nblk * nblk * p * p
-        # float64 weights: bincount returns float64 (its stub says intp whatever the weights)
-        out = cast(
-            F64,
-            np.bincount(
-                (((bi * nblk + bi) * p * p)[:, None] + pp).ravel(), r.hbb[ks].reshape(-1), size
-            ),
-        )
-        # all ordered pairs (k, l) of rows on one point, at once
-        e = r.e[ks]
-        t = np.matmul(e, hinv[lp])  # (K, p, 3)
-        order = np.argsort(lp, kind="stable")
-        counts = np.bincount(lp, minlength=pts.size)
-        start = np.concatenate([[0], np.cumsum(counts)])[:-1]
-        ck = counts[lp[order]]
-        pk = np.repeat(order, ck)
-        within = np.arange(pk.size) - np.repeat(np.cumsum(ck) - ck, ck)
-        pl = order[start[lp[pk]] + within]
-        blk = np.matmul(t[pk], e[pl].transpose(0, 2, 1))
-        out -= np.bincount(
-            (((bi[pk] * nblk + bi[pl]) * p * p)[:, None] + pp).ravel(), blk.reshape(-1), size
-        )
-        return out.reshape(nblk, nblk, p, p), pts, lp, h, hinv
+        return pts, lp, h, hinv
+
+    def _schur_rows(self, ks: I64, qs: I64) -> tuple[F64, I64, NDArray[np.intp], F64, F64]:
+        """Reduced-system contribution of whole tracks (RPC rows ``ks``, GCP rows ``qs``) from
+        their frozen pieces: ``Σ_k Jbᵀ M Jb - Σ_j Σ_(k,l on j) E_k H_j⁻¹ E_lᵀ`` as ``(nblk, nblk,
+        p, p)`` in :func:`_schur_sum`'s one-sided form; their points ``P``, each row's index into
+        ``P``, ``H_P`` and ``H_P⁻¹``."""
+        pts, lp, h, hinv = self._track_blocks(ks, qs)
+        e = self._r.e[ks]
+        out = _schur_sum(self.problem.observations.group_index[ks], lp, pts.size,
+                         np.matmul(e, hinv[lp]), e, self._r.hbb[ks], len(self._offsets()) - 1, self._pmax)  # fmt: skip
+        return out, pts, lp, h, hinv
 
     def _dense(self, g4: F64) -> F64:
         nblk, p = g4.shape[0], g4.shape[2]
@@ -764,6 +782,7 @@ class AdjustmentSession:
         self._corr_idx: dict[int, int] = {}  # bias block -> iSAM2 index of its linear term
         self._lin_last = None
         nz = np.abs(g4).reshape(nblk, nblk, -1).max(axis=2) > 0.0
+        nz = nz | nz.T  # g4 is one-sided (see _schur_sum)
         nz[np.arange(nblk), np.arange(nblk)] = True
         self._pending = {(int(a), int(c)) for a, c in zip(*np.nonzero(np.triu(nz)), strict=True)}
         self._isam_update(None, values)
@@ -809,12 +828,20 @@ class AdjustmentSession:
                       local: bool = False) -> int:  # fmt: skip
         """:meth:`_refresh` of the tracks of ``pts`` given their rows ``ks`` / ``qs`` (``local``:
         the families hold exactly those rows, see :meth:`_set_rows`)."""
-        old = self._schur_rows(ks, qs)[0]
+        r = self._r
+        # the tracks' frozen terms before: t_k = E_k H⁻¹ is -B_kᵀ (kept in _bk)
+        t_old, e_old, hbb_old = -self._bk[ks].transpose(0, 2, 1), r.e[ks], r.hbb[ks]
         self._set_rows(ks, qs, fams, d, gd, local)
-        new, pp, lp, h, hinv = self._schur_rows(ks, qs)
+        pp, lp, h, hinv = self._track_blocks(ks, qs)
+        e_new = r.e[ks]
+        t_new = np.matmul(e_new, hinv[lp])
         self._h[pp], self._hinv[pp] = h, hinv
-        self._bk[ks] = -np.matmul(hinv[lp], self._r.e[ks].transpose(0, 2, 1))
-        self._add_model(new - old)
+        self._bk[ks] = -t_new.transpose(0, 2, 1)
+        # their change in one pass over the pairs: new minus old Schur complement
+        delta = _schur_sum(self.problem.observations.group_index[ks], lp, pp.size,
+                           np.concatenate([t_new, -t_old], axis=2), np.concatenate([e_new, e_old], axis=2),
+                           r.hbb[ks] - hbb_old, len(self._offsets()) - 1, self._pmax)  # fmt: skip
+        self._add_model(delta)
         self._frozen_p[pts] = self.points[pts]
         lo, hi = self._frozen_th
         self._frozen_th = (np.minimum(lo, self.theta), np.maximum(hi, self.theta))

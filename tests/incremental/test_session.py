@@ -221,3 +221,40 @@ def test_huber_update_first_robust_step_reaches_the_warm_started_optimum(
     ref = adjust(prob2.replace(points_enu0=p0, thetas0=th0), final)
     d_px, d_m, _, _ = _compare(session, ref, prob2)
     assert d_px <= 0.01 and d_m <= 1e-3
+
+
+@pytest.mark.parametrize("with_old", [False, True])
+def test_schur_sum_equals_the_pairwise_schur_complement(with_old):
+    """The one-sided pair sum, symmetrised, is Σ hbb_k - Σ_(k,l on a point) E_k H⁻¹ E_lᵀ over
+    every ordered pair (brute force); stacked [t_new, -t_old] / [e_new, e_old] gives the change."""
+    from blockgraph.solvers.incremental import _schur_sum
+
+    rng = np.random.default_rng(0)
+    k, n, nblk, p = 60, 11, 4, 3
+    lp = rng.integers(0, n, k)
+    bi = rng.integers(0, nblk, k)
+
+    def terms():
+        a = rng.normal(size=(n, 3, 3))
+        hinv = a @ a.transpose(0, 2, 1) + np.eye(3)
+        e = rng.normal(size=(k, p, 3))
+        hbb = rng.normal(size=(k, p, p))
+        return e @ hinv[lp], e, hbb + hbb.transpose(0, 2, 1)
+
+    def brute(t, e, hbb):
+        d = np.zeros((nblk * p, nblk * p))
+        for i in range(k):
+            a = slice(bi[i] * p, (bi[i] + 1) * p)
+            d[a, a] += hbb[i]
+            for j in np.flatnonzero(lp == lp[i]):
+                d[a, bi[j] * p : (bi[j] + 1) * p] -= t[i] @ e[j].T
+        return d
+
+    t, e, hbb = terms()
+    want = brute(t, e, hbb)
+    if with_old:
+        t0, e0, hbb0 = terms()
+        want = want - brute(t0, e0, hbb0)
+        t, e, hbb = np.concatenate([t, -t0], axis=2), np.concatenate([e, e0], axis=2), hbb - hbb0
+    g = _schur_sum(bi, lp, n, t, e, hbb, nblk, p).transpose(0, 2, 1, 3).reshape(nblk * p, -1)
+    np.testing.assert_allclose(0.5 * (g + g.T), want, atol=1e-10)
