@@ -34,7 +34,12 @@ from blockgraph.errors import InvalidInputError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.sensors.rpc.model import RpcModel
+from blockgraph.sensors.rpc.model import RpcModel, project_many
+
+# rows per image (on average over the images with rows) up to which the RPC stage is one
+# vectorised pass over all images (project_many) rather than a call per image: measured here
+# on 60 images, 11x faster at 100 rows, 2x at 2 000, equal at ~5 000 (~80 per image)
+SMALL_ROWS_PER_IMAGE = 64
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -204,6 +209,17 @@ class RpcReprojection:
         k = self.size
         lon, lat, h = self.frame.geodetic_from_enu(pts)
         jac_geo_enu = self.frame.jacobian_geodetic_from_enu(lon, lat, h) if jacobians else None
+        if k <= SMALL_ROWS_PER_IMAGE * sum(1 for ix in self._by_image if ix.size):
+            # few rows (a session's new tracks, their central-difference neighbours): one
+            # vectorised pass over all images instead of one RPC call per image
+            pj = self.point_index
+            proj = project_many(tuple(im.model for im in self.images), self.image_index,
+                                lon[pj], lat[pj], h[pj], jacobian=jacobians)  # fmt: skip
+            cr = np.stack([proj.col, proj.row], axis=1)
+            jac_many = None
+            if jacobians and proj.jac_geodetic is not None and jac_geo_enu is not None:
+                jac_many = np.matmul(proj.jac_geodetic, jac_geo_enu[pj])
+            return cr, proj.valid, jac_many
         cr = np.full((k, 2), np.nan)
         valid = np.zeros(k, dtype=bool)
         jac_img = np.full((k, 2, 3), np.nan) if jacobians else None

@@ -210,15 +210,22 @@ def _pieces(
     jp: F64, jb: F64 | None, wf: F64, cc: F64, rh: F64
 ) -> tuple[F64, F64 | None, F64 | None]:
     """``Jpᵀ M Jp (K, 3, 3)``, ``Jbᵀ M Jp (K, p, 3)``, ``Jbᵀ M Jb (K, p, p)`` for ``M`` as above."""
-    d = (cc - wf)[:, None, None]
     w3 = wf[:, None, None]
-    up = np.einsum("kma,km->ka", jp, rh)
-    hpp = w3 * np.matmul(jp.transpose(0, 2, 1), jp) + d * (up[:, :, None] * up[:, None, :])
-    if jb is None:
-        return hpp, None, None
-    ub = np.einsum("kmp,km->kp", jb, rh)
-    e = w3 * np.matmul(jb.transpose(0, 2, 1), jp) + d * (ub[:, :, None] * up[:, None, :])
-    hbb = w3 * np.matmul(jb.transpose(0, 2, 1), jb) + d * (ub[:, :, None] * ub[:, None, :])
+    jpt = jp.transpose(0, 2, 1)
+    hpp = w3 * np.matmul(jpt, jp)
+    e = hbb = None
+    if jb is not None:
+        jbt = jb.transpose(0, 2, 1)
+        e, hbb = w3 * np.matmul(jbt, jp), w3 * np.matmul(jbt, jb)
+    if np.any(cc != wf):  # the rank-one robust term (none in L2, nor inside Huber's kink)
+        d = (cc - wf)[:, None, None]
+        up = np.einsum("kma,km->ka", jp, rh)
+        hpp += d * (up[:, :, None] * up[:, None, :])
+        if jb is not None:
+            assert e is not None and hbb is not None
+            ub = np.einsum("kmp,km->kp", jb, rh)
+            e += d * (ub[:, :, None] * up[:, None, :])
+            hbb += d * (ub[:, :, None] * ub[:, None, :])
     return hpp, e, hbb
 
 

@@ -57,6 +57,27 @@ def test_vectorised_jacobians_match_finite_differences(model: BiasModel) -> None
     np.testing.assert_allclose(fam.jac_point, -pred.jac_point_px / obs.sigma_px[:, None, None])
 
 
+def test_rpc_stage_one_pass_equals_image_by_image(monkeypatch) -> None:
+    """Few rows per image go through one vectorised RPC pass (project_many), many image by image:
+    both give the same image coordinates, Jacobians and validity."""
+    import blockgraph.factors.rpc_reprojection as rr
+
+    rng = np.random.default_rng(3)
+    blk = make_block(rng, n_points=120, n_gcp=0, init="truth")
+    obs = blk.problem.observations
+    pts = blk.points_true.copy()
+    pts[0, 2] = 1e7  # out of every RPC's domain
+    out = []
+    for per_image in (0, 10**9):
+        monkeypatch.setattr(rr, "SMALL_ROWS_PER_IMAGE", per_image)
+        out.append(obs.project_rpc(pts))
+    (c0, v0, j0), (c1, v1, j1) = out
+    np.testing.assert_array_equal(v0, v1)
+    assert not v0[obs.point_index == 0].any() and v0.sum() > 0.9 * obs.size
+    np.testing.assert_allclose(c1[v1], c0[v0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(j1[v1], j0[v0], rtol=1e-12, atol=1e-9)
+
+
 def test_custom_factor_jacobians_match_gtsam_numerical_derivative() -> None:
     rng = np.random.default_rng(5)
     blk = make_block(rng, n_points=20, n_gcp=0, bias_model=BiasModel.POLY2, init="truth")

@@ -11,6 +11,7 @@ from blockgraph.frames.geodesy import LocalFrame, ecef_from_geodetic
 from blockgraph.sensors.rpc.model import (
     MONOMIAL_EXPONENTS,
     RpcInverse,
+    project_many,
     rpc_monomial_derivatives,
     rpc_monomials,
 )
@@ -111,6 +112,29 @@ def test_validity_mask_outside_domain_and_vanishing_denominator(rng) -> None:
     singular = model.replace(col_den=den)
     q = singular.project(model.lon_off + 0.5 * model.lon_scale, model.lat_off, model.h_off)
     assert not q.valid[0] and np.isnan(q.col[0])
+
+
+def test_project_many_equals_projecting_model_by_model(rng) -> None:
+    """One vectorised pass over several models == each model's own projection (values,
+    Jacobians, validity, NaN outside the domain, at a vanishing denominator and for NaN input)."""
+    models = [synthetic_rpc(rng, lon0=13.4 + 0.01 * i, curvature=2e-3) for i in range(4)]
+    den = np.zeros(20)
+    den[0], den[1] = 1.0, -2.0
+    models.append(models[0].replace(col_den=den))  # vanishes at L = 0.5
+    idx = rng.integers(0, len(models), 200)
+    lon, lat, h = _ground(models[0], rng, 200)
+    lon[:3] = [models[0].lon_off + 10 * models[0].lon_scale, np.nan, np.inf]
+    idx[3], lon[3], lat[3] = 4, models[4].lon_off + 0.5 * models[4].lon_scale, models[4].lat_off
+    many = project_many(tuple(models), idx, lon, lat, h, jacobian=True)
+    for i, m in enumerate(models):
+        s = idx == i
+        one = m.project(lon[s], lat[s], h[s], jacobian=True)
+        np.testing.assert_array_equal(many.valid[s], one.valid)
+        np.testing.assert_allclose(many.col[s], one.col, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(many.row[s], one.row, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(many.jac_geodetic[s], one.jac_geodetic, rtol=1e-12, atol=1e-9)
+    assert not many.valid[:4].any() and np.isnan(many.col[:4]).all()
+    assert many.valid[4:].sum() > 150
 
 
 def test_localisation_on_a_dem_converges_to_the_surface(rng) -> None:

@@ -35,6 +35,7 @@ __all__ = [
     "rpc_monomials",
     "rpc_monomial_derivatives",
     "MONOMIAL_EXPONENTS",
+    "project_many",
 ]
 
 #: Exponents (of L=lon, P=lat, H=height) of the 20 RPC00B monomials, in order.
@@ -478,3 +479,86 @@ class RpcModel:
             )
         c2, r2 = self.image_from_ground(lon[ok], lat[ok], self.h_off)
         return float(np.nanmax(np.hypot(c2 - cc.ravel()[ok], r2 - rr.ravel()[ok])))
+
+
+@dataclass(frozen=True)
+class _Stack:
+    """The models of :func:`project_many` side by side (one row per model)."""
+
+    models: tuple[RpcModel, ...]  # kept so the ids keying the cache stay theirs
+    off: F64  # (n, 3) lon, lat, h offsets
+    inv_scale: F64  # (n, 3)
+    out: F64  # (n, 4) col_off, col_scale, row_off, row_scale
+    c: F64  # (n, 4, 20)
+    dc: F64  # (n, 3, 4, 10)
+    jac_scale: F64  # (n, 2, 3)
+    limit: F64  # (n,)
+
+
+_STACKS: dict[tuple[int, ...], _Stack] = {}
+
+
+def _stack(models: tuple[RpcModel, ...]) -> _Stack:
+    key = tuple(id(m) for m in models)
+    st = _STACKS.get(key)
+    if st is None:
+        if len(_STACKS) >= 8:
+            _STACKS.pop(next(iter(_STACKS)))
+        st = _Stack(
+            models,
+            np.array([(m.lon_off, m.lat_off, m.h_off) for m in models]),
+            1.0 / np.array([(m.lon_scale, m.lat_scale, m.h_scale) for m in models]),
+            np.array([(m.col_off, m.col_scale, m.row_off, m.row_scale) for m in models]),
+            np.stack([m._c for m in models]),
+            np.stack([m._dc for m in models]),
+            np.stack([m._jac_scale for m in models]),
+            np.array([m.domain_limit for m in models]),
+        )
+        _STACKS[key] = st
+    return st
+
+
+def project_many(
+    models: tuple[RpcModel, ...],
+    model_index: ArrayLike,
+    lon_deg: ArrayLike,
+    lat_deg: ArrayLike,
+    h_m: ArrayLike,
+    jacobian: bool = False,
+) -> RpcProjection:
+    """Project N ground points, point ``i`` through ``models[model_index[i]]``, in one vectorised
+    pass: what :meth:`RpcModel.project` gives model by model (to rounding), without its per-call
+    cost — for a few points in each of many images (a session's new tracks, their
+    central-difference neighbours). Every point's coefficients are gathered, so prefer
+    :meth:`RpcModel.project` per model for many points per image."""
+    st = _stack(models)
+    ii = np.asarray(model_index, dtype=np.int64)
+    lon, lat, h = as_float_arrays(lon_deg, lat_deg, h_m)
+    g = np.stack([lon, lat, h], axis=1)
+    xyz = (g - st.off[ii]) * st.inv_scale[ii]
+    lim = st.limit[ii]
+    inside: NDArray[np.bool_] = np.all(np.abs(xyz) <= lim[:, None], axis=1)  # False for NaN
+    xyz = np.where(inside[:, None], xyz, 0.0)
+    m = rpc_monomials(xyz[:, 0], xyz[:, 1], xyz[:, 2])  # (20, N)
+    c = st.c[ii]
+    v = np.einsum("npi,in->pn", c, m)  # (4, N)
+    cden, rden = v[1], v[3]
+    ok = inside & (np.abs(cden) > 1e-12) & (np.abs(rden) > 1e-12)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cn, rn = v[0] / cden, v[2] / rden
+        o = st.out[ii]
+        col = cn * o[:, 1] + o[:, 0]
+        row = rn * o[:, 3] + o[:, 2]
+        jac = None
+        if jacobian:
+            dv = np.einsum("napj,jn->anp", st.dc[ii], m[:10])  # (3, N, 4)
+            jac = np.empty((ii.size, 2, 3))
+            jac[:, 0, :] = ((dv[:, :, 0] - cn * dv[:, :, 1]) / cden).T
+            jac[:, 1, :] = ((dv[:, :, 2] - rn * dv[:, :, 3]) / rden).T
+            jac *= st.jac_scale[ii]
+    ok &= np.isfinite(col) & np.isfinite(row)
+    col[~ok] = np.nan
+    row[~ok] = np.nan
+    if jac is not None:
+        jac[~ok] = np.nan
+    return RpcProjection(col=col, row=row, valid=ok, jac_geodetic=jac)
