@@ -890,27 +890,28 @@ class AdjustmentSession:
         factors, and (``rhs`` given) the linear term ``G_isam (θ - θ0) + rhs`` replaces the last
         one (so the update's minimiser is the chord step ``θ + G_isam⁻¹ rhs``). Returns the
         estimate when ``rhs`` was given."""
-        off = self._offsets()
+        off = self._offsets().tolist()
         graph = gtsam.NonlinearFactorGraph()
         remove: list[int] = []
         keys: list[tuple[int, int]] = []
+        zeros = {p: (np.zeros((p, p)), np.zeros(p)) for p in set(np.diff(off).tolist())}
+        lin_values = self._lin_values
         for a, c in sorted(self._pending):
             sa, sc = slice(off[a], off[a + 1]), slice(off[c], off[c + 1])
-            blk = self._g[sa, sc]
+            blk = self._g[sa, sc]  # gtsam copies what it is given
             self._gi[sa, sc] = blk
             self._gi[sc, sa] = blk.T
             old = self._fidx.pop((a, c), None)
             if old is not None:
                 remove.append(old)
-            pa, pc = blk.shape
+            za, zc = zeros[off[a + 1] - off[a]], zeros[off[c + 1] - off[c]]
             if a == c:
-                fac = gtsam.HessianFactor(bias_key(a), blk.copy(), np.zeros(pa), 0.0)
-            elif np.any(blk != 0.0):
-                fac = gtsam.HessianFactor(bias_key(a), bias_key(c), np.zeros((pa, pa)), blk.copy(),
-                                          np.zeros(pa), np.zeros((pc, pc)), np.zeros(pc), 0.0)  # fmt: skip
+                fac = gtsam.HessianFactor(bias_key(a), blk, za[1], 0.0)
+            elif blk.any():
+                fac = gtsam.HessianFactor(bias_key(a), bias_key(c), za[0], blk, za[1], zc[0], zc[1], 0.0)  # fmt: skip
             else:
                 continue
-            graph.add(gtsam.LinearContainerFactor(fac, self._lin_values))
+            graph.add(gtsam.LinearContainerFactor(fac, lin_values))
             keys.append((a, c))
         self._pending = set()
         lin_blocks: list[int] = []
@@ -921,13 +922,15 @@ class AdjustmentSession:
             last = getattr(self, "_lin_last", None)
             if last is None or last.shape != lin.shape:
                 last = np.full_like(lin, np.nan)
+            # per block: did any of its terms move more than LIN_TOL (NaN: never sent)?
+            moved = ~(np.abs(lin - last) <= LIN_TOL)
+            changed = np.maximum.reduceat(moved, off[:-1]) if lin.size else moved
             for a in range(len(off) - 1):
-                sl = slice(off[a], off[a + 1])
-                if a in self._corr_idx and np.all(np.abs(lin[sl] - last[sl]) <= LIN_TOL):
+                if a in self._corr_idx and not changed[a]:
                     continue
-                p = off[a + 1] - off[a]
-                f = gtsam.HessianFactor(bias_key(a), np.zeros((p, p)), lin[sl].copy(), 0.0)
-                graph.add(gtsam.LinearContainerFactor(f, self._lin_values))
+                sl = slice(off[a], off[a + 1])
+                f = gtsam.HessianFactor(bias_key(a), zeros[off[a + 1] - off[a]][0], lin[sl], 0.0)
+                graph.add(gtsam.LinearContainerFactor(f, lin_values))
                 lin_blocks.append(a)
                 old_lin = self._corr_idx.pop(a, None)
                 if old_lin is not None:
