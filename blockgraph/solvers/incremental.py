@@ -1161,7 +1161,9 @@ class AdjustmentSession:
             eye = np.zeros((self._g.shape[0], n_s))
             eye[sel, np.arange(n_s)] = 1.0
             c_all = scipy.linalg.cho_solve(fac, eye, check_finite=False)
-            lam = np.linalg.inv(c_all[sel])
+            c_sel = c_all[sel]
+            lam = scipy.linalg.cho_solve(scipy.linalg.cho_factor(c_sel, lower=True, check_finite=False),
+                                         np.eye(n_s), check_finite=False)  # fmt: skip
         except (np.linalg.LinAlgError, ValueError):
             return False
         lam = 0.5 * (lam + lam.T)
@@ -1220,9 +1222,10 @@ class AdjustmentSession:
                     grad, gxi, np.einsum("kma,km->ka", fg.jac_point, fg.residual * wg[:, None])
                 )
                 np.add.at(h, (gxi[:, :, None], gxi[:, None, :]), gh)
-            try:
-                step = -np.linalg.solve(h + 1e-12 * np.eye(n), grad)
-            except np.linalg.LinAlgError:
+            try:  # h is positive definite (curvature floor SUB_FLOOR): Cholesky
+                hf = scipy.linalg.cho_factor(h + 1e-12 * np.eye(n), lower=True, check_finite=False)
+                step = -scipy.linalg.cho_solve(hf, grad, check_finite=False)
+            except (np.linalg.LinAlgError, ValueError):
                 return False
             slope = float(grad @ step)
             if not slope < 0.0:
