@@ -7,7 +7,8 @@ points, ~32k observations, affine bias per image. The session starts from the ba
 
 * ``update_s``: the update (iSAM2 + numpy), not the session's construction nor the report;
 * ``batch_s``: :func:`blockgraph.solvers.adjust.adjust` with the default options (the run the
-  update replaces), ``ratio = batch_s / update_s``;
+  update replaces), ``ratio = batch_s / update_s``; both the best of ``REPEATS`` runs (the
+  machine's load varies by 1.5x between minutes);
 * accuracy against one well-defined reference (:func:`reference`): the grown block's final robust
   loss minimised by the batch engine (Schur LM) warm-started from the previous optimum (the
   session's start), to ``stage_ftol=1e-12`` — the local minimum the update is meant to reach.
@@ -33,6 +34,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -52,6 +54,7 @@ from blockgraph.solvers.lm import LMOptions  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LONG_ITERATIONS = 100  # budget of the second, long update (tol 1e-5 px)
+REPEATS = 3  # update and batch each timed this many times (fresh session / same problem): the best
 
 
 def new_gcp_args(block: SatelliteBlock, names: list[str], blunder_m: float = 0.0) -> dict[str, Any]:
@@ -162,15 +165,19 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
         t_base = time.perf_counter() - t1
         cases: list[tuple[int, float]] = [(1, 0.0), (5, 0.0), (20, 0.0), (1, 30.0)]
         for n, blunder in cases:
-            t1 = time.perf_counter()
-            ses = AdjustmentSession.from_result(prob, opts, base_res)
-            t_session = time.perf_counter() - t1
-            prev_theta, prev_points = (
-                ses.theta.copy(),
-                dict(zip(ses.problem.point_names, ses.points, strict=True)),
-            )
             names = gcps[base : base + n]
-            rep = ses.add_gcps(**new_gcp_args(block, names, blunder))
+            update_times = []
+            for _ in range(REPEATS):  # the same update on fresh sessions: the best time
+                t1 = time.perf_counter()
+                ses = AdjustmentSession.from_result(prob, opts, base_res)
+                t_session = time.perf_counter() - t1
+                prev_theta, prev_points = (
+                    ses.theta.copy(),
+                    dict(zip(ses.problem.point_names, ses.points, strict=True)),
+                )
+                rep = ses.add_gcps(**new_gcp_args(block, names, blunder))
+                update_times.append(rep.update_s)
+            rep = dataclasses.replace(rep, update_s=min(update_times))
             t1 = time.perf_counter()
             r_inc = ses.result(covariance=True)
             t_result = time.perf_counter() - t1
@@ -195,9 +202,12 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                 )
             # the batch re-solve the update replaces: default schedule and options, same block,
             # timed here in the same process
-            t1 = time.perf_counter()
-            batch = adjust(prob2, opts)
-            t_batch = time.perf_counter() - t1
+            batch_times = []
+            for _ in range(REPEATS):
+                t1 = time.perf_counter()
+                batch = adjust(prob2, opts)
+                batch_times.append(time.perf_counter() - t1)
+            t_batch = min(batch_times)
             ref = reference(prob2, opts, prev_theta, prev_points, batch)
             # the same update with a long budget: how far the default one is from convergence
             long = AdjustmentSession.from_result(prob, opts, base_res)
