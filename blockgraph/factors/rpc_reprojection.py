@@ -38,8 +38,10 @@ from blockgraph.sensors.rpc.model import RpcModel, project_many
 
 # rows per image (on average over the images with rows) up to which the RPC stage is one
 # vectorised pass over all images (project_many) rather than a call per image: measured here
-# on 60 images, 11x faster at 100 rows, 2x at 2 000, equal at ~5 000 (~80 per image)
+# on 60 images, 11x faster at 100 rows, 2x at 2 000, equal at ~5 000 (~80 per image); at most
+# SMALL_ROWS_MAX rows (its gathered coefficients, ~1.6 kB a row, stay small)
 SMALL_ROWS_PER_IMAGE = 64
+SMALL_ROWS_MAX = 8192
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -209,7 +211,9 @@ class RpcReprojection:
         k = self.size
         lon, lat, h = self.frame.geodetic_from_enu(pts)
         jac_geo_enu = self.frame.jacobian_geodetic_from_enu(lon, lat, h) if jacobians else None
-        if k <= SMALL_ROWS_PER_IMAGE * sum(1 for ix in self._by_image if ix.size):
+        if k <= min(
+            SMALL_ROWS_MAX, SMALL_ROWS_PER_IMAGE * sum(1 for ix in self._by_image if ix.size)
+        ):
             # few rows (a session's new tracks, their central-difference neighbours): one
             # vectorised pass over all images instead of one RPC call per image
             pj = self.point_index

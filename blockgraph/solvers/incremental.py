@@ -924,7 +924,10 @@ class AdjustmentSession:
                 last = np.full_like(lin, np.nan)
             # per block: did any of its terms move more than LIN_TOL (NaN: never sent)?
             moved = ~(np.abs(lin - last) <= LIN_TOL)
-            changed = np.maximum.reduceat(moved, off[:-1]) if lin.size else moved
+            sized = np.diff(off) > 0  # (reduceat needs each block's start inside and distinct)
+            changed = np.zeros(len(off) - 1, dtype=bool)
+            if sized.any():
+                changed[sized] = np.maximum.reduceat(moved, np.asarray(off[:-1])[sized])
             for a in range(len(off) - 1):
                 if a in self._corr_idx and not changed[a]:
                     continue
