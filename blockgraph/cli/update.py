@@ -47,6 +47,10 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
   --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
                        one line per image mark), e.g. the file ODM users edit; replaces
                        --points/--observations
+  --max-iterations N   satellite sessions: this update's iterations in its final robust stage
+                       (default: the session's, 10; new factors' intermediate stages add at most
+                       4 each). An update that ends at its budget says so (report.json
+                       update.steps[].converged, and a warning); its estimate is still saved
 
 Examples:
   blockgraph update sat_out --points new_gcps.csv --observations new_obs.csv
@@ -78,6 +82,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--gcps", type=Path, metavar="FILE",
                    help="UAV sessions: new GCPs as an ODM gcp_list.txt (any CRS, with their image marks), "
                         "instead of --points/--observations")  # fmt: skip
+    p.add_argument("--max-iterations", type=int, metavar="N",
+                   help="satellite sessions: this update's iterations in its final robust stage (default: the session's, 10)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
     p.set_defaults(func=run)
 
@@ -88,6 +94,12 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.solvers.frame_session import FRAME_SESSION_FILE
 
     frame = (Path(args.dir) / FRAME_SESSION_FILE).is_file()
+    max_it = getattr(args, "max_iterations", None)
+    if max_it is not None:
+        if frame:
+            raise InvalidInputError("blockgraph update: --max-iterations is for satellite sessions (a UAV update re-expands only what it changes and has no iteration budget)")  # fmt: skip
+        if max_it < 1:
+            raise InvalidInputError(f"blockgraph update: --max-iterations must be at least 1, got {max_it}")  # fmt: skip
     if getattr(args, "gcps", None) is not None:
         if not frame:
             raise InvalidInputError("blockgraph update: --gcps (ODM gcp_list.txt) is for UAV sessions (`adjust frame --out DIR`); satellite blocks take --points/--observations")  # fmt: skip
@@ -112,19 +124,31 @@ def run(args: argparse.Namespace) -> int:
         return _print_frame_report(
             update_frame(args.dir, pts, obs, plots=not args.no_plots), args.dir
         )
-    report = update_satellite(args.dir, pts, obs, plots=not args.no_plots)
+    report = update_satellite(args.dir, pts, obs, plots=not args.no_plots, max_iterations=max_it)
     t = report["timing"]
     c = report["checkpoints"]
     print(f"update: {report['update']['summary']}")
+    _warn_unconverged(report, args.dir)
     if c.get("count"):
         print(f"check points ({c['count']}): {c['rmse_px']:.3f} px")
     print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {args.dir}")
     return 0
 
 
+def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
+    """A warning on stderr for every step of the update that ended at its budget."""
+    for st in report["update"]["steps"]:
+        if not st["converged"]:
+            print(f"warning: {st['kind']} ended after {st['iterations']} iterations without converging "
+                  f"(last step {st['max_step_px']:.2g} px, {st['max_step_m']:.2g} m); the saved estimate is "
+                  f"that of its last iteration. A larger budget: `blockgraph update {out_dir} --max-iterations N "
+                  "...` next time; the batch optimum: `blockgraph adjust` on the grown block", file=sys.stderr)  # fmt: skip
+
+
 def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
     t, c = report["timing"], report["checkpoints"]
     print(f"update: {report['update']['summary']}")
+    _warn_unconverged(report, out_dir)
     if c.get("count"):
         print(f"check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m")  # fmt: skip
     print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {out_dir}")
@@ -186,8 +210,10 @@ def _merge_points(old: Any, new: Any) -> tuple[Any, list[str]]:
     return GroundPoints(tuple(ids), tuple(roles), *(np.array(cols[f]) for f in cols)), new_gcps
 
 
-def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True) -> dict[str, Any]:  # fmt: skip
-    """Apply new points/observations to the session in ``out_dir``, rewrite its outputs; the new report."""
+def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
+                     max_iterations: int | None = None) -> dict[str, Any]:  # fmt: skip
+    """Apply new points/observations to the session in ``out_dir``, rewrite its outputs; the new
+    report. ``max_iterations``: this update's budget (the saved session keeps its own)."""
     from blockgraph.analysis.accuracy import point_errors, summarise
     from blockgraph.analysis.satellite import (
         SatelliteAdjustment,
@@ -232,6 +258,9 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
              for i, j in zip(prob.observations.image_index, prob.observations.point_index, strict=True)}  # fmt: skip
     img_index = {m.name: i for i, m in enumerate(block.models)}
     frame = block.frame
+    session_budget = session.max_iterations
+    if max_iterations is not None:
+        session.max_iterations = max_iterations
     t0 = time.perf_counter()
     reports = []
     if new_gcps:
@@ -272,6 +301,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
                 np.column_stack([obs.col[ks], obs.row[ks]]), obs.sigma_px[ks], new_points_enu0=start,
             ))  # fmt: skip
     update_s = time.perf_counter() - t0
+    session.max_iterations = session_budget
     # ---------------------------------------------------------------- results and outputs
     t1 = time.perf_counter()
     result = session.result(covariance=True)

@@ -56,3 +56,42 @@ def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
     assert main(["update", str(out), "--points", str(more)]) == 0
     assert len(list((out / "history").glob("*.json"))) == 2
     assert json.loads((out / "report.json").read_text())["checkpoints"]["count"] == 23
+
+
+def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path, capsys) -> None:
+    """``--max-iterations`` bounds this update only (the saved session keeps its budget); an
+    update that ends at its budget says so on stderr and in report.json; bad values are named."""
+    from blockgraph.solvers.incremental import open_session
+
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=6, n_check=30, n_tie=300)
+    )
+    d = write_satellite_block(simulate_zy3_block(spec, seed=5), tmp_path / "in")
+    out = tmp_path / "out"
+    rpcs = [str(p) for p in sorted(d.glob("*_RPC.TXT"))]
+    assert main(["adjust", "satellite", "--rpc", *rpcs, "--points", str(d / "points.csv"),
+                 "--observations", str(d / "obs.csv"), "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    with open(d / "points.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["role"] == "check"][:8]
+    new = tmp_path / "new_points.csv"
+    with open(new, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow(r | {"role": "gcp"})
+    capsys.readouterr()
+    for bad in ("0", "-3"):
+        assert main(["update", str(out), "--points", str(new), "--max-iterations", bad]) == 2
+        assert "--max-iterations must be at least 1" in capsys.readouterr().err
+    assert (
+        main(["update", str(out), "--points", str(new), "--max-iterations", "1", "--no-plots"]) == 0
+    )
+    err = capsys.readouterr().err
+    steps = json.loads((out / "report.json").read_text())["update"]["steps"]
+    # Tukey (the default): the new factors' Huber phase (at most 4) + 1 final iteration + 1
+    assert len(steps) == 1 and steps[0]["iterations"] <= 6
+    # one final iteration is too few for 8 new GCPs on this block: the update says so
+    assert not steps[0]["converged"]
+    assert "add_gcps ended after" in err and "--max-iterations N" in err
+    session, _ = open_session(out)
+    assert session.max_iterations == 10  # the saved session keeps its own budget

@@ -112,6 +112,9 @@ def test_frame_update_names_what_it_cannot_do(adjusted, tmp_path, capsys) -> Non
         == 2
     )
     assert "new observations of points already in the" in capsys.readouterr().err
+    assert main(["update", str(out), "--points", str(pts), "--max-iterations", "5", "--no-plots"]) == 2  # fmt: skip
+    assert "--max-iterations is for satellite sessions" in capsys.readouterr().err
+    assert (out / "report.json").read_text() == before  # nothing touched
     with pytest.raises(InvalidInputError, match="frame_session.pkl"):
         from blockgraph.solvers.frame_session import open_frame_session
 
