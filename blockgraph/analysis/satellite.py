@@ -106,7 +106,9 @@ class SatelliteOptions:
         )
 
 
-def _check_practically_determined(result: AdjustmentResult, opts: SatelliteOptions) -> None:
+def check_practically_determined(result: AdjustmentResult, opts: SatelliteOptions) -> None:
+    """Raise :class:`UnderconstrainedError` for a negative redundancy or bias parameters whose
+    posterior sigma exceeds ``opts.max_bias_sigma_px`` (named), as :func:`adjust_satellite` does."""
     if result.redundancy < 0:
         raise UnderconstrainedError(
             f"fewer observations than unknowns (redundancy {result.redundancy}): add GCPs or tie points, "
@@ -217,7 +219,7 @@ def adjust_satellite(
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
     result = adjust(problem, opts.solver_options(), callback=callback)
-    _check_practically_determined(result, opts)
+    check_practically_determined(result, opts)
     t_solve = time.perf_counter() - t1
     models = corrected_models(block, info, result)
     pts = block.points

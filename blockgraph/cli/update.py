@@ -217,10 +217,11 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     from blockgraph.analysis.accuracy import point_errors, summarise
     from blockgraph.analysis.satellite import (
         SatelliteAdjustment,
+        check_practically_determined,
         corrected_models,
         write_satellite_outputs,
     )
-    from blockgraph.errors import InvalidInputError
+    from blockgraph.errors import InvalidInputError, UnderconstrainedError
     from blockgraph.graphs.observations import ImageObservations, PointRole
     from blockgraph.graphs.satellite_block import ProblemInfo, SatelliteBlock
     from blockgraph.io.outputs import to_jsonable
@@ -305,6 +306,14 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     # ---------------------------------------------------------------- results and outputs
     t1 = time.perf_counter()
     result = session.result(covariance=True)
+    try:
+        check_practically_determined(result, sopts)
+    except UnderconstrainedError as exc:
+        # The update ended where the block is practically undetermined (measured: a Tukey
+        # session on a table far noisier than its declared sigma slid to a lower minimum of the
+        # redescending cost that rejects every ray of the image). The batch re-solve of the grown
+        # block, as `blockgraph adjust` runs it, replaces it (and raises if it is undetermined too).
+        return _satellite_fallback(out, nb, sopts, reports, new_gcps, update_s, t_open, t_start, str(exc), plots)  # fmt: skip
     prob = session.problem
     pos = {(i, p): k for k, (i, p) in enumerate(zip(obs.image, obs.point, strict=True))}
     obs_index = np.array([pos[(prob.observations.images[i].name, prob.point_names[j])]
@@ -344,6 +353,36 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     save_session(
         session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing
     )
+    return report
+
+
+def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_gcps: list[str], update_s: float,
+                        t_open: float, t_start: float, reason: str, plots: bool) -> dict[str, Any]:  # fmt: skip
+    """Re-solve the grown block in batch after an update that left it practically undetermined:
+    its outputs, a fresh session from the batch solution, and the report saying why."""
+    from blockgraph.analysis.satellite import adjust_satellite, write_satellite_outputs
+    from blockgraph.io.outputs import to_jsonable
+    from blockgraph.io.tables import atomic_write_text
+
+    print(f"warning: the update left the block practically undetermined ({reason}); re-solving the "
+          "grown block in batch", file=sys.stderr)  # fmt: skip
+    t_b = time.perf_counter()
+    adj = adjust_satellite(nb, sopts)
+    batch_s = time.perf_counter() - t_b
+    before = (
+        json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
+    )
+    old_report = _archive_report(out)
+    write_satellite_outputs(adj, out, plots=plots, session=True)  # a fresh session.pkl with it
+    report = json.loads(old_report.read_text())
+    report["options"] = {**before.get("options", {}), **report.get("options", {})}
+    summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
+                        f"{'converged' if r.converged else 'NOT converged'}" for r in reports)  # fmt: skip
+    report["timing"] = {**report.get("timing", {}), "update_s": update_s, "open_s": t_open,
+                        "fallback_batch_s": batch_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
+    report["update"] = {"summary": f"{summary}; replaced by a batch re-solve", "new_gcps": new_gcps,
+                        "steps": [r.as_dict() for r in reports], "fallback": {"to": "batch", "reason": reason}}  # fmt: skip
+    atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
     return report
 
 

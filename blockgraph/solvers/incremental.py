@@ -372,6 +372,13 @@ class AdjustmentSession:
 
     Build with :meth:`start` (runs the batch adjustment) or :meth:`from_result` (an existing
     batch result of the same problem and options).
+
+    Like the batch engine, an update minimises the schedule's final loss from where it starts; a
+    redescending loss (Tukey) on data far noisier than its declared sigma can slide to a lower
+    minimum that rejects every ray of an image (measured on the real SPOT-6 GCP2 table at 1 px).
+    Check ``result().redundancy`` and the bias sigmas as
+    :func:`blockgraph.analysis.satellite.check_practically_determined` does;
+    ``blockgraph update`` does, and then re-solves the grown block in batch.
     """
 
     # cached exact RPC stage per observation row (set by :meth:`_set_cache`)
