@@ -406,10 +406,12 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     change its tie structure: re-run ``adjust frame``).
     """
     from blockgraph.analysis.frame_report import write_frame_outputs
-    from blockgraph.errors import InvalidInputError
+    from blockgraph.errors import InvalidInputError, UnderconstrainedError
     from blockgraph.graphs.observations import PointRole
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
     from blockgraph.solvers.frame_session import (
         FrameSession,
+        block_with_gcps,
         load_frame_session_state,
         save_frame_session,
         with_new_points,
@@ -436,11 +438,15 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     enu = block.frame.enu_from_geodetic(new_points.lon_deg[q_all], new_points.lat_deg[q_all], new_points.h_m[q_all])  # fmt: skip
     sh = np.where(np.isfinite(new_points.sigma_xy_m[q_all]), new_points.sigma_xy_m[q_all], float(ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
     sv = np.where(np.isfinite(new_points.sigma_h_m[q_all]), new_points.sigma_h_m[q_all], float(ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
+    dropped: list[str] = []
     if new_obs is not None and len(new_obs):
         img = {n: i for i, n in enumerate(block.image_names)}
-        bad_img = sorted({i for i in new_obs.image if i not in img})
-        if bad_img:
-            raise InvalidInputError(f"frame session: images {bad_img[:5]} are not in the UAV block")
+        # marks in images the block does not hold (an ODM gcp_list lists every photo of the
+        # survey) are left out, as `adjust frame` leaves them out
+        in_block = np.array([i in img for i in new_obs.image], dtype=bool)
+        if not in_block.all():
+            dropped = sorted({i for i, ok in zip(new_obs.image, in_block, strict=True) if not ok})
+            new_obs = new_obs.select(in_block)
         have = {(block.image_names[i], block.point_names[j]) for i, j in zip(block.obs_image, block.obs_point, strict=True)}  # fmt: skip
         old = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True)
                if p in index and (i, p) not in have]  # fmt: skip
@@ -467,23 +473,47 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         index = {n: j for j, n in enumerate(block.point_names)}
     pj = [index[new_points.ids[q]] for q in rows]
     ties = [j for j in pj if block.point_roles[j] is PointRole.TIE]
-    session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
-    t_open = time.perf_counter() - t_start
-    reports = [session.add_gcps(pj, enu, sh, sv)] if pj else []
+    reports: list[Any] = []
+    fallback: dict[str, Any] | None = None
+    n_updates = 0
+    t1 = t_open = time.perf_counter() - t_start
+    try:
+        session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
+        t_open = time.perf_counter() - t_start
+        reports = [session.add_gcps(pj, enu, sh, sv)] if pj else []
+        t1 = time.perf_counter()
+        result = session.result()
+        n_updates = len(session.history)
+    except UnderconstrainedError as exc:
+        # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
+        # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m): the batch
+        # re-solve of the grown block replaces the update
+        print(f"warning: {exc}; re-solving the grown block in batch", file=sys.stderr)
+        t_b = time.perf_counter()
+        result = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)
+        fallback = {"to": "batch", "reason": str(exc), "batch_s": time.perf_counter() - t_b}
+        t1 = time.perf_counter()
     update_s = sum(r.update_s for r in reports)
-    t1 = time.perf_counter()
-    result = session.result()
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
     _archive_report(out)
     summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
                         f"{'converged' if r.converged else 'NOT converged'}" for r in reports) or "nothing to update"  # fmt: skip
-    timing = {**batch_timing, "update_s": update_s, "solve_s": float(session.batch.solve_s), "open_s": t_open,
+    if fallback is not None:
+        summary = "the incremental update could not run; replaced by a batch re-solve"
+    timing = {**batch_timing, "update_s": update_s, "solve_s": float(saved.solve_s), "open_s": t_open,
               "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
+    update_info: dict[str, Any] = {
+        "summary": summary, "new_gcps": [new_points.ids[q] for q in rows], "already_gcps": already,
+        "new_points": [new_points.ids[q] for q in fresh], "steps": [r.as_dict() for r in reports],
+        "n_updates": n_updates,
+    }  # fmt: skip
+    if fallback is not None:
+        update_info["fallback"] = fallback
+    if dropped:
+        update_info["marks_in_other_images"] = dropped  # not in the block: left out
     extra = {"georeferencing": ctx.get("georeferencing"), "session": "frame_session.pkl",
-             "update": {"summary": summary, "new_gcps": [new_points.ids[q] for q in rows], "already_gcps": already,
-                        "new_points": [new_points.ids[q] for q in fresh],
-                        "steps": [r.as_dict() for r in reports], "n_updates": len(session.history)}}  # fmt: skip
+             "update": update_info}  # fmt: skip
 
     def keep_session(stage: Path) -> None:
         save_frame_session(stage, result, **ctx)

@@ -57,7 +57,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import InvalidInputError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.solvers.session_report import UpdateReport
 
 F64 = NDArray[np.float64]
@@ -219,6 +219,52 @@ class _TieSchur:
         return self.theta + np.linalg.solve(self.hpp, rhs[:, :, None])[:, :, 0]
 
 
+def block_with_gcps(block: Any, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike,
+                    sigma_v_m: ArrayLike) -> Any:  # fmt: skip
+    """``block`` with points ``point_index`` made GCPs at ``control_enu`` (ENU, m) with the given
+    horizontal / vertical sigmas (m): what :meth:`FrameSession.add_gcps` adds, for a batch too."""
+    from blockgraph.graphs.frame_block import PointRole
+
+    pj = [int(j) for j in point_index]
+    xyz = np.asarray(control_enu, dtype=float).reshape(-1, 3)
+    sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(pj),))
+    sv = np.broadcast_to(np.asarray(sigma_v_m, dtype=float), (len(pj),))
+    roles = list(block.point_roles)
+    ctrl = block.control_enu.copy()
+    csh, csv = block.control_sigma_h_m.copy(), block.control_sigma_v_m.copy()
+    for q, j in enumerate(pj):
+        roles[j] = PointRole.GCP
+        ctrl[j], csh[j], csv[j] = xyz[q], sh[q], sv[q]
+    return replace(block, point_roles=tuple(roles), control_enu=ctrl, control_sigma_h_m=csh,
+                   control_sigma_v_m=csv)  # fmt: skip
+
+
+def _isam_update(block: Any, isam: gtsam.ISAM2, *args: Any) -> Any:
+    """``isam.update(*args)``; GTSAM's indeterminate-system exception becomes an
+    :class:`UnderconstrainedError` naming the image or point it was eliminating."""
+    try:
+        return isam.update(*args)
+    except RuntimeError as exc:
+        text = str(exc)
+        if "ndeterminant" not in text and "ndeterminate" not in text:
+            raise
+        import re
+
+        m = re.search(r"Symbol: ([a-z])(\d+)", text)
+        near = "a variable"
+        if m and m.group(1) == "x" and int(m.group(2)) < len(block.image_names):
+            near = f"image {block.image_names[int(m.group(2))]!r}"
+        elif m and m.group(1) == "p" and int(m.group(2)) < len(block.point_names):
+            near = f"point {block.point_names[int(m.group(2))]!r}"
+        raise UnderconstrainedError(
+            f"FrameSession: iSAM2 finds the linear system indeterminate near {near}: the block's "
+            "datum (GPS / GCPs) or that variable is too weakly determined for an undamped "
+            "incremental update (the batch's Levenberg-Marquardt damping copes); re-solve in batch "
+            "(`blockgraph adjust frame`), or add GCPs / GPS",
+            free=[near],
+        ) from None
+
+
 class FrameSession:
     """Incremental GCPs on a UAV frame block: iSAM2 on GTSAM built-in factors (see the module
     docstring for the model).
@@ -352,7 +398,7 @@ class FrameSession:
             groups.insert2(pose_key(i), 1)
         for j in fg.gcp_rows.tolist() if gcp_root else []:
             groups.insert2(point_key(j), 2)
-        self._isam.update(graph, values, [], groups)
+        _isam_update(block, self._isam, graph, values, [], groups)
         self.extra_updates = extra_updates
         self.tol_sigma = tol_sigma
         self.tol_obs_sigma = tol_obs_sigma
@@ -476,22 +522,12 @@ class FrameSession:
         """Make block points ``point_index`` GCPs (surveyed ENU, sigmas); a check point's image
         observations join the graph with it (its variable starts at its rays' intersection, so
         that a blundered survey is rejected by the robust loss as in batch)."""
-        from blockgraph.graphs.frame_block import PointRole, point_key, triangulate_points
+        from blockgraph.graphs.frame_block import point_key, triangulate_points
 
         t0 = time.perf_counter()
-        b = self.block
         pj = [int(j) for j in point_index]
-        xyz = np.asarray(control_enu, dtype=float).reshape(-1, 3)
-        sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(pj),))
-        sv = np.broadcast_to(np.asarray(sigma_v_m, dtype=float), (len(pj),))
-        roles = list(b.point_roles)
-        ctrl = b.control_enu.copy()
-        csh, csv = b.control_sigma_h_m.copy(), b.control_sigma_v_m.copy()
-        for q, j in enumerate(pj):
-            roles[j] = PointRole.GCP
-            ctrl[j], csh[j], csv[j] = xyz[q], sh[q], sv[q]
-        self.block = b = replace(b, point_roles=tuple(roles), control_enu=ctrl,
-                                 control_sigma_h_m=csh, control_sigma_v_m=csv)  # fmt: skip
+        self.block = b = block_with_gcps(self.block, pj, control_enu, sigma_h_m, sigma_v_m)
+        ctrl = b.control_enu
         new = [j for j in pj if not self._used[j]]
         tied = [j for j in pj if self._used[j] and not self._var[j]]
         if tied:
@@ -540,9 +576,9 @@ class FrameSession:
                 cg = gtsam.KeyGroupMap()
                 for j in self._prior_slot.keys() | set(priors):
                     cg.insert2(point_key(j), 1)
-                res = self._isam.update(graph, values, remove, cg)
+                res = _isam_update(b, self._isam, graph, values, remove, cg)
             else:
-                res = self._isam.update(graph, values, remove)
+                res = _isam_update(b, self._isam, graph, values, remove)
             self.trace.append(
                 (graph.size(), res.getVariablesReeliminated(), time.perf_counter() - tu)
             )

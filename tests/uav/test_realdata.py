@@ -158,6 +158,22 @@ def test_odm_copr_kap_gcp_only_block(shared_data, tmp_path):
     assert rep["checkpoints"]["count"] == 1 and rep["checkpoints"]["rmse_plane_m"] < 3.0
     # gcp04 and gcp00 share one pixel in IMG_0031 upstream: the robust intersection drops it.
     assert {"image": "IMG_0031.jpg", "point": "gcp04", "kind": "intersection"} in rep["outliers"]
+    # The folder is a session, but its datum (4 nearly collinear hand-held GCPs, sigma 50 m
+    # vertical, no GPS) is too weak for iSAM2's undamped factorisation (measured: indeterminate
+    # near image 0): the session names it, and `blockgraph update` re-solves in batch instead
+    from blockgraph.cli.main import main
+    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.solvers.frame_session import open_frame_session
+
+    with pytest.raises(UnderconstrainedError, match=r"indeterminate near (image|point) '.+'.*re-solve in batch"):  # fmt: skip
+        open_frame_session(tmp_path)
+    assert main(["update", str(tmp_path), "--gcps", str(d / "gcp_list.txt"), "--no-plots"]) == 0
+    up = json.loads((tmp_path / "report.json").read_text())
+    assert up["update"]["fallback"]["to"] == "batch" and up["update"]["new_gcps"] == ["gcp04"]
+    assert up["gcps"]["count"] == rep["gcps"]["count"] + 1 and up["checkpoints"]["count"] == 0
+    assert len(list((tmp_path / "history").glob("*.json"))) == 1
+    # the list marks the GCPs in photos the 6-frame block does not hold: left out, and listed
+    assert "IMG_0049.jpg" in up["update"]["marks_in_other_images"]
 
 
 @pytest.mark.slow
