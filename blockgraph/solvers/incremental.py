@@ -238,6 +238,14 @@ def _point_sum(x: F64, index: I64, n: int) -> F64:
     return out.reshape(n, 3, 3)
 
 
+def _point_sum3(x: F64, index: I64, n: int) -> F64:
+    """``Σ_k x_k`` per point: ``x (K, 3)``, ``index (K,)`` → ``(n, 3)``."""
+    out = np.empty((n, 3))
+    for c in range(3):
+        out[:, c] = np.bincount(index, x[:, c], n)
+    return out
+
+
 def _schur_sum(bi: I64, lp: NDArray[np.intp], n: int, t: F64, e: F64, hbb: F64, nblk: int, p: int) -> F64:  # fmt: skip
     """``Σ_k hbb_k - Σ_(k,l on one point) t_k e_lᵀ`` into bias block pairs ``(bi_k, bi_l)``,
     ``(nblk, nblk, p, p)``, for rows on local points ``lp`` (``n`` of them). With ``t_k = E_k
@@ -1193,12 +1201,15 @@ class AdjustmentSession:
                 c += float(np.sum(stage.rho(f.norms())))
             return c
 
-        n = n_s + 3 * n_t
         u = np.zeros(n_s)
         x = self.points[touched].copy()
-        # the small system: the new points' coordinates first, then the biases ``u``
-        xi = 3 * lp[:, None] + np.arange(3)[None, :]  # (k, 3) local index of a row's point
-        ui = 3 * n_t + inv_b  # (k, p) local index of a row's bias parameters
+        # the small system (the new points, then the biases u) solved with the points eliminated
+        # per point (3×3 blocks; each couples only to its rays' biases): O(points + biases³)
+        p = self._pmax
+        lg = inv_b[:, 0] // max(p, 1)  # a row's touched bias block, locally (n_s = blocks · p)
+        if p == 0 or not np.array_equal(inv_b, lg[:, None] * p + np.arange(p)[None, :]):
+            return False  # (one bias model, whole blocks: always, see _rebuild)
+        n_lg = n_s // p
         fams = families(u, x, True)
         c0 = cost(u, fams)
         n_it = 0
@@ -1211,32 +1222,31 @@ class AdjustmentSession:
             wf, cc, _, rh = _descriptors(f, w, stage, None, SUB_FLOOR)
             hpp, e, hbb = _pieces(f.jac_point, f.jac_block, wf, cc, rh)
             r = f.residual * w[:, None]
-            h = np.zeros((n, n))
-            grad = np.zeros(n)
-            h[3 * n_t :, 3 * n_t :] = lam
-            grad[3 * n_t :] = lam @ u
-            np.add.at(grad, ui, np.einsum("kmp,km->kp", f.jac_block, r))
-            np.add.at(grad, xi, np.einsum("kma,km->ka", f.jac_point, r))
-            np.add.at(h, (ui[:, :, None], ui[:, None, :]), hbb)
-            np.add.at(h, (ui[:, :, None], xi[:, None, :]), e)
-            np.add.at(h, (xi[:, :, None], ui[:, None, :]), e.transpose(0, 2, 1))
-            np.add.at(h, (xi[:, :, None], xi[:, None, :]), hpp)
+            g_u = lam @ u + np.bincount(inv_b.ravel(), np.einsum("kmp,km->kp", f.jac_block, r).ravel(), n_s)  # fmt: skip
+            g_x = _point_sum3(np.einsum("kma,km->ka", f.jac_point, r), lp, n_t)
+            h_x = _point_sum(hpp, lp, n_t)
             if len(fams) > 1:
                 fg = fams[1]
                 assert fg.jac_point is not None and fg.point_index is not None
                 wg = stage.weight(fg.norms())
                 gwf, gcc, _, grh = _descriptors(fg, wg, stage, None, SUB_FLOOR)
                 gh = _pieces(fg.jac_point, None, gwf, gcc, grh)[0]
-                gxi = 3 * fg.point_index[:, None] + np.arange(3)[None, :]
-                np.add.at(
-                    grad, gxi, np.einsum("kma,km->ka", fg.jac_point, fg.residual * wg[:, None])
-                )
-                np.add.at(h, (gxi[:, :, None], gxi[:, None, :]), gh)
-            try:  # h is positive definite (curvature floor SUB_FLOOR): Cholesky
-                hf = scipy.linalg.cho_factor(h + 1e-12 * np.eye(n), lower=True, check_finite=False)
-                step = -scipy.linalg.cho_solve(hf, grad, check_finite=False)
+                g_x += _point_sum3(np.einsum("kma,km->ka", fg.jac_point, fg.residual * wg[:, None]), fg.point_index, n_t)  # fmt: skip
+                h_x += _point_sum(gh, fg.point_index, n_t)
+            try:  # positive definite (curvature floor SUB_FLOOR): Cholesky
+                hinv = np.linalg.inv(h_x + 1e-12 * np.eye(3)[None])
+                t = np.matmul(e, hinv[lp])  # (k, p, 3): E_k H_x⁻¹
+                s4 = self._dense(_schur_sum(lg, lp, n_t, t, e, hbb, n_lg, p))
+                s_u = lam + 0.5 * (s4 + s4.T)
+                rhs = g_u - np.bincount(inv_b.ravel(), np.einsum("kpa,ka->kp", t, g_x[lp]).ravel(), n_s)  # fmt: skip
+                hf = scipy.linalg.cho_factor(s_u + 1e-12 * np.eye(n_s), lower=True, check_finite=False)  # fmt: skip
+                step_u = -scipy.linalg.cho_solve(hf, rhs, check_finite=False)
             except (np.linalg.LinAlgError, ValueError):
                 return False
+            coupling = _point_sum3(np.einsum("kpa,kp->ka", e, step_u[inv_b]), lp, n_t)
+            step_x = -np.einsum("jab,jb->ja", hinv, g_x + coupling)
+            grad = np.concatenate([g_x.ravel(), g_u])
+            step = np.concatenate([step_x.ravel(), step_u])
             slope = float(grad @ step)
             if not slope < 0.0:
                 break

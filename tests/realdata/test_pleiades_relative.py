@@ -336,3 +336,40 @@ def test_gizeh_pair_downsampled_crops(shared_data) -> None:
     assert np.linalg.norm(_relative_shift(shift, 1)) == pytest.approx(
         0.5, abs=0.25
     )  # (0.51, -0.01)
+
+
+@pytest.mark.parametrize("loss", [RobustLoss.L2, RobustLoss.HUBER, RobustLoss.TUKEY])
+def test_ventoux_session_adds_half_the_ties_like_the_batch(ventoux, loss) -> None:
+    """Incremental tie points on the real pair: the session solved on half the verified matches
+    takes the other half with ``add_observations`` (new points started at their raw-RPC
+    intersection) and lands on the batch solution of all of them. Measured: ≤ 1.8e-5 px in the
+    biases, ≤ 0.016 mm in the points (affine, 10 px prior); 234 new tracks in 7–23 ms."""
+    from blockgraph.solvers.incremental import AdjustmentSession
+
+    v, crops, uv_a, uv_b = ventoux
+    models = [read_rpc(v / "left_image.geom"), read_rpc(v / "right_image.geom")]
+    full = _pair_block(models, crops, uv_a, uv_b)
+    n = len(uv_a)
+    half = n // 2
+    part = _pair_block(models, crops, uv_a[:half], uv_b[:half])
+    opts = SatelliteOptions(bias=BiasModel.AFFINE, robust=loss, bias_prior_sigma_px=10.0)
+    prob, _ = part.problem(opts.bias, opts.scope)
+    session = AdjustmentSession.from_result(
+        prob, opts.solver_options(), adjust_satellite(part, opts, write_back_rpcs=False).result
+    )
+    o = full.observations
+    new = {f"t{j}" for j in range(half, n)}
+    ks = [k for k in range(len(o)) if o.point[k] in new]
+    it = full.intersection
+    start = {p: it.points_enu[q] for q, p in enumerate(it.point_ids) if p in new}
+    rep = session.add_observations(
+        [0 if o.image[k] == models[0].name else 1 for k in ks], [o.point[k] for k in ks],
+        np.column_stack([o.col[ks], o.row[ks]]), o.sigma_px[ks], new_points_enu0=start,
+    )  # fmt: skip
+    assert rep.converged and rep.touched_points == n - half
+    batch = adjust_satellite(full, opts, write_back_rpcs=False).result
+    got = session.result(covariance=False)
+    np.testing.assert_allclose(np.concatenate(got.thetas), np.concatenate(batch.thetas), atol=1e-4)
+    index = {p: j for j, p in enumerate(session.problem.point_names)}
+    order = [index[p] for p in batch.point_names]
+    assert np.abs(session.points[order] - batch.points_enu).max() < 1e-4  # m
