@@ -478,12 +478,15 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     n_updates = 0
     t1 = t_open = time.perf_counter() - t_start
     try:
-        session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
-        t_open = time.perf_counter() - t_start
-        reports = [session.add_gcps(pj, enu, sh, sv)] if pj else []
-        t1 = time.perf_counter()
-        result = session.result()
-        n_updates = len(session.history)
+        if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
+            result = saved
+        else:
+            session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
+            t_open = time.perf_counter() - t_start
+            reports = [session.add_gcps(pj, enu, sh, sv)]
+            t1 = time.perf_counter()
+            result = session.result()
+            n_updates = len(session.history)
     except UnderconstrainedError as exc:
         # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
         # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m): the batch

@@ -195,3 +195,8 @@ def test_update_with_an_odm_gcp_list(adjusted, tmp_path) -> None:
     assert rep["gcps"]["count"] == first["gcps"]["count"] + 2
     assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"),
                  "--points", str(tmp_path / "x.csv")]) == 2  # fmt: skip
+    # the same list again: every listed point is a GCP already, the saved solution stands
+    assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"), "--no-plots"]) == 0
+    again = json.loads((work / "report.json").read_text())
+    assert again["update"]["new_gcps"] == [] and again["update"]["steps"] == []
+    assert again["gcps"]["count"] == rep["gcps"]["count"]
