@@ -17,6 +17,7 @@ because vendor direct and inverse RFMs can disagree (by ~70 px on a 2025 Pleiade
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -495,15 +496,15 @@ class _Stack:
     limit: F64  # (n,)
 
 
-_STACKS: dict[tuple[int, ...], _Stack] = {}
+_STACKS: dict[tuple[int, ...], _Stack] = {}  # a few recent model tuples (their ids: see _Stack)
+_STACKS_LOCK = threading.Lock()  # (Dask sweeps may run threads)
 
 
 def _stack(models: tuple[RpcModel, ...]) -> _Stack:
     key = tuple(id(m) for m in models)
-    st = _STACKS.get(key)
+    with _STACKS_LOCK:
+        st = _STACKS.get(key)
     if st is None:
-        if len(_STACKS) >= 8:
-            _STACKS.pop(next(iter(_STACKS)))
         st = _Stack(
             models,
             np.array([(m.lon_off, m.lat_off, m.h_off) for m in models]),
@@ -514,7 +515,10 @@ def _stack(models: tuple[RpcModel, ...]) -> _Stack:
             np.stack([m._jac_scale for m in models]),
             np.array([m.domain_limit for m in models]),
         )
-        _STACKS[key] = st
+        with _STACKS_LOCK:
+            if len(_STACKS) >= 8:
+                _STACKS.pop(next(iter(_STACKS)))
+            _STACKS[key] = st
     return st
 
 
