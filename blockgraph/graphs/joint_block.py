@@ -295,10 +295,11 @@ def _hessian_diagonal(gfg: gtsam.GaussianFactorGraph, dims: dict[int, int]) -> d
         if f is None:
             continue
         a, _ = f.jacobian()
+        colsq = np.einsum("ij,ij->j", a, a)  # every column at once, then split by variable
         col = 0
         for k in f.keys():
             d = dims[k]
-            diag[k] += np.einsum("ij,ij->j", a[:, col : col + d], a[:, col : col + d])
+            diag[k] += colsq[col : col + d]
             col += d
     return diag
 

@@ -15,7 +15,7 @@ GTSAM's JacobianFactor minimises ``||A x - b||²``; with the whitened ``r + J δ
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import gtsam
 import numpy as np
@@ -84,32 +84,41 @@ def jacobian_factor_graph(
 ) -> gtsam.GaussianFactorGraph:
     """Every factor of the families as a JacobianFactor (rows scaled by ``sqrt(weight)``).
 
-    Keys: ``bias_key(block_index)`` and ``point_key(point_index)``. One Python call per factor:
-    meant for incremental updates and small graphs, not the batch hot path.
+    Keys: ``bias_key(block_index)`` and ``point_key(point_index)``. One Python call per factor
+    (the scaling and the keys are vectorised beforehand): meant for incremental updates and
+    small graphs, not the batch hot path.
     """
     gfg = gtsam.GaussianFactorGraph()
+    push, jacobian = gfg.push_back, gtsam.JacobianFactor
     unit: dict[int, gtsam.noiseModel.Unit] = {}
     for t, f in enumerate(families):
+        if not f.size:
+            continue
         w = np.ones(f.size) if weights is None else np.asarray(weights[t], dtype=float)
         sw = np.sqrt(w)
-        m = f.dim
-        noise = unit.setdefault(m, gtsam.noiseModel.Unit.Create(m))
-        for k in range(f.size):
-            b = -f.residual[k] * sw[k]
-            terms = []
-            if f.jac_block is not None and f.block_index is not None:
-                terms.append((bias_key(int(f.block_index[k])), f.jac_block[k] * sw[k]))
-            if f.jac_point is not None and f.point_index is not None:
-                terms.append((point_key(int(f.point_index[k])), f.jac_point[k] * sw[k]))
-            if len(terms) == 1:
-                gfg.push_back(gtsam.JacobianFactor(terms[0][0], terms[0][1], b, noise))
-            else:
-                gfg.push_back(
-                    gtsam.JacobianFactor(
-                        terms[0][0], terms[0][1], terms[1][0], terms[1][1], b, noise
-                    )
-                )
+        noise = unit.setdefault(f.dim, gtsam.noiseModel.Unit.Create(f.dim))
+        b_all = -f.residual * sw[:, None]
+        terms = []
+        if f.jac_block is not None and f.block_index is not None:
+            terms.append((_keys(bias_key, f.block_index), f.jac_block * sw[:, None, None]))
+        if f.jac_point is not None and f.point_index is not None:
+            terms.append((_keys(point_key, f.point_index), f.jac_point * sw[:, None, None]))
+        if len(terms) == 2:
+            (k1, a1), (k2, a2) = terms
+            for k in range(f.size):
+                push(jacobian(k1[k], a1[k], k2[k], a2[k], b_all[k], noise))
+        elif len(terms) == 1:
+            ((k1, a1),) = terms
+            for k in range(f.size):
+                push(jacobian(k1[k], a1[k], b_all[k], noise))
     return gfg
+
+
+def _keys(key: Callable[[int], int], index: NDArray[np.int64]) -> list[int]:
+    """``[key(i) for i in index]``, one ``key`` call per distinct index."""
+    uniq, inv = np.unique(index, return_inverse=True)
+    table = [key(int(u)) for u in uniq]
+    return [table[i] for i in inv.ravel().tolist()]
 
 
 def vector_values_to_arrays(
