@@ -477,6 +477,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     fallback: dict[str, Any] | None = None
     n_updates = 0
     t1 = t_open = time.perf_counter() - t_start
+    reason: str | None = None
     try:
         if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
             result = saved
@@ -484,17 +485,23 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
             session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
             t_open = time.perf_counter() - t_start
             reports = [session.add_gcps(pj, enu, sh, sv)]
+            if not all(r.converged for r in reports):
+                reason = (f"the update did not converge, or moved the block beyond the "
+                          f"{session.max_move_m:g} m within which its tie models are exact")  # fmt: skip
             t1 = time.perf_counter()
             result = session.result()
             n_updates = len(session.history)
     except UnderconstrainedError as exc:
         # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
-        # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m): the batch
-        # re-solve of the grown block replaces the update
-        print(f"warning: {exc}; re-solving the grown block in batch", file=sys.stderr)
+        # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
+        reason = str(exc)
+    if reason is not None:
+        # the batch re-solve of the grown block replaces the update (also measured: RTK GCPs
+        # arriving on a GPS-only block move it by metres, beyond the session's frozen models)
+        print(f"warning: {reason}; re-solving the grown block in batch", file=sys.stderr)
         t_b = time.perf_counter()
         result = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)
-        fallback = {"to": "batch", "reason": str(exc), "batch_s": time.perf_counter() - t_b}
+        fallback = {"to": "batch", "reason": reason, "batch_s": time.perf_counter() - t_b}
         t1 = time.perf_counter()
     update_s = sum(r.update_s for r in reports)
     result_s = time.perf_counter() - t1

@@ -48,6 +48,7 @@ variable): open the session with ``marginalize_ties=False``.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
@@ -61,6 +62,7 @@ from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.solvers.session_report import UpdateReport
 
 F64 = NDArray[np.float64]
+logger = logging.getLogger(__name__)
 B = NDArray[np.bool_]
 
 __all__ = [
@@ -161,13 +163,25 @@ class _TieSchur:
         bv = np.empty((k, 2))
         for q in range(k):
             a[q], bv[q] = gfg.at(q).jacobian()
-        ax, ap = a[:, :, :6], a[:, :, 6:]
-        self.points, u = np.unique(point, return_inverse=True)
-        n_p = self.points.size
-        hpp = np.zeros((n_p, 3, 3))
-        gp = np.zeros((n_p, 3))
-        np.add.at(hpp, u, np.einsum("kri,krj->kij", ap, ap))
-        np.add.at(gp, u, np.einsum("kri,kr->ki", ap, bv))
+        for _ in range(2):
+            ax, ap = a[:, :, :6], a[:, :, 6:]
+            self.points, u = np.unique(point, return_inverse=True)
+            n_p = self.points.size
+            hpp = np.zeros((n_p, 3, 3))
+            gp = np.zeros((n_p, 3))
+            np.add.at(hpp, u, np.einsum("kri,krj->kij", ap, ap))
+            np.add.at(gp, u, np.einsum("kri,kr->ki", ap, bv))
+            # a point its rays do not determine (one ray left with weight, the others rejected:
+            # measured on the real NGI aerial block) tells the poses nothing once eliminated:
+            # it is left out (its position stays the batch's)
+            ev = np.linalg.eigvalsh(hpp) if n_p else np.zeros((0, 3))
+            ok = ev[:, 0] > 1e-10 * np.maximum(ev[:, -1], 1e-300)
+            self.dropped = self.points[~ok]
+            if ok.all():
+                break
+            keep = ok[u]
+            a, bv, image, point = a[keep], bv[keep], image[keep], point[keep]
+            k = int(keep.sum())
         gpx = np.einsum("kri,krj->kij", ap, ax)
         linv = np.linalg.inv(np.linalg.cholesky(hpp))  # G_pp⁻¹ = Lᵀ L
         w = np.einsum("kij,kjl->kil", linv[u], gpx)
@@ -240,10 +254,15 @@ def block_with_gcps(block: Any, point_index: Sequence[int], control_enu: ArrayLi
 
 
 def _isam_update(block: Any, isam: gtsam.ISAM2, *args: Any) -> Any:
-    """``isam.update(*args)``; GTSAM's indeterminate-system exception becomes an
-    :class:`UnderconstrainedError` naming the image or point it was eliminating."""
+    """``isam.update(*args)``, see :func:`_isam_call`."""
+    return _isam_call(block, isam.update, *args)
+
+
+def _isam_call(block: Any, fn: Any, *args: Any) -> Any:
+    """``fn(*args)`` (an iSAM2 update, delta or estimate); GTSAM's indeterminate-system exception
+    becomes an :class:`UnderconstrainedError` naming the image or point it was eliminating."""
     try:
-        return isam.update(*args)
+        return fn(*args)
     except RuntimeError as exc:
         text = str(exc)
         if "ndeterminant" not in text and "ndeterminate" not in text:
@@ -282,6 +301,9 @@ class FrameSession:
     prior whose whitened residual moved more than this (re-eliminates its pose's path; Huber's
     kink crossings are always re-expanded). ``gcp_root``: GCP points last in the
     elimination order. ``marginalize_ties``: eliminate the tie points once at the start.
+    ``max_move_m``: an update that leaves a camera centre farther than this from the batch
+    solution the tie models were expanded at reports ``converged=False`` (their error grows with
+    the square of the move; ``blockgraph update`` then re-solves in batch).
     ``trace``: per iSAM2 update of the last :meth:`add_gcps`, (factors added, variables
     re-eliminated, seconds).
     """
@@ -301,6 +323,7 @@ class FrameSession:
         gcp_root: bool = True,
         marginalize_ties: bool = True,
         result: Any = None,
+        max_move_m: float = 0.4,
     ) -> None:
         from blockgraph.factors.frame import (
             calibration_from_intrinsics,
@@ -320,6 +343,9 @@ class FrameSession:
         )
 
         self.options = options or FrameAdjustOptions()
+        self.max_move_m = max_move_m
+        #: while an update runs: (the loss of its current phase, its new GCPs, its new points)
+        self._phase: tuple[Any, set[int], set[int]] | None = None
         if result is not None:  # a solved block (a reopened session): no batch solve
             self.batch = result
             self.batch_s = float(result.solve_s)
@@ -352,8 +378,9 @@ class FrameSession:
             for f in self._ties.factors(values, pose_key):
                 graph.add(f)
             self._var[self._ties.points] = False
+            self._var[self._ties.dropped] = False
             values = initial_values(self.batch.adjusted_block(), fg)
-            for j in self._ties.points.tolist():
+            for j in np.concatenate([self._ties.points, self._ties.dropped]).tolist():
                 values.erase(point_key(j))
             self._add_projections(graph, fg.obs_rows[~is_tie])
         else:
@@ -437,7 +464,10 @@ class FrameSession:
         if not len(ks):
             return r
         sig = b.obs_sigma_px[ks]
-        info, shift = _newton_projection(r, sig, self.losses.image, self.losses.threshold)
+        lo = self.losses
+        if self._phase is not None and set(b.obs_point[ks].tolist()) <= self._phase[2]:
+            lo = self._phase[0]  # a new point's rays follow the update's phase
+        info, shift = _newton_projection(r, sig, lo.image, lo.threshold)
         uv = b.obs_uv_px[ks] + shift
         makers = [projection_factor_maker(cal) for cal in self._cals]
         cam_of = b.camera_index[b.obs_image[ks]].tolist()
@@ -492,15 +522,19 @@ class FrameSession:
         plain = gcp_prior_factor(point_key(j), b.control_enu[j], float(b.control_sigma_h_m[j]), float(b.control_sigma_v_m[j]))  # fmt: skip
         v = gtsam.Values()
         v.insert(point_key(j), self._pts[j])
-        return _newton_unary(
-            plain, v, self.losses.gcp, self.losses.threshold, clamp=True, irls=irls
-        )
+        lo, majorise = self.losses, irls
+        if self._phase is not None and j in self._phase[1] and self._phase[0] is not self.losses:
+            # a new prior in an intermediate phase: the IRLS majoriser (w·I), which never
+            # overshoots — Newton's curvature is 0 along a residual in Huber's linear zone, where
+            # a new survey far from the block's datum starts (measured: the points ran off by km)
+            lo, majorise = self._phase[0], True
+        return _newton_unary(plain, v, lo.gcp, lo.threshold, clamp=True, irls=majorise)
 
     def _refresh_state(self, images: Sequence[int], points: Sequence[int]) -> None:
         """Current estimate of ``images`` and ``points`` (iSAM2's delta at its linearisation point)."""
         from blockgraph.graphs.frame_block import point_key, pose_key
 
-        lin, delta = self._isam.getLinearizationPoint(), self._isam.getDelta()
+        lin, delta = self._isam.getLinearizationPoint(), _isam_call(self.block, self._isam.getDelta)
         for i in images:
             k = pose_key(i)
             p = lin.atPose3(k).retract(delta.at(k))
@@ -546,6 +580,19 @@ class FrameSession:
                 self._used[j] = True
                 self._var[j] = True
                 self._obs_of[j] = np.flatnonzero(b.obs_point == j)
+        # graduated robustness for the new factors, as the batch schedule reaches them: its
+        # intermediate robust stages (Huber) first, then the final loss; the rest of the block
+        # stays final. Without it, control far more precise than the block's datum (RTK GCPs on a
+        # GPS-only block: residuals of 100 sigma and more) would be rejected outright by the
+        # redescending loss where the batch accepts it (measured: 3 GCPs at 2 cm on a block with
+        # 1 m / 2 m GPS, all flagged, the block moved 6 mm instead of the batch's 1.6 m). Not L2:
+        # an unbounded blunder would drag the block while the old factors already run Tukey.
+        from blockgraph.factors.robust import RobustLoss
+        from blockgraph.solvers.frame_adjust import stage_losses
+
+        phases = [lo for lo in stage_losses(self.options)[:-1] if lo.gcp is not RobustLoss.L2]
+        phases.append(self.losses)
+        self._phase = (phases[0], set(pj), set(new))
         priors, obs = list(pj), list(new)
         # a GCP again (a new survey): its prior is replaced
         remove = [self._prior_slot.pop(j) for j in pj if j in self._prior_slot]
@@ -556,6 +603,7 @@ class FrameSession:
         self.trace: list[tuple[int, int, float]] = []
         t1 = time.perf_counter()
         images = sorted({int(i) for ks in self._obs_of.values() for i in b.obs_image[ks]})
+        phase, n_phase = 0, 0
         while True:
             graph = gtsam.NonlinearFactorGraph()
             order: list[tuple[str, int]] = []
@@ -603,21 +651,43 @@ class FrameSession:
             obs = [j for j, ks in self._obs_of.items()
                    if np.max(np.abs(self._whitened_obs(ks) - self._obs_at[j])) > self.tol_obs_sigma]  # fmt: skip
             gps = self._gps_to_refresh()
-            if not priors and not obs and not gps:
+            n_phase += 1
+            settled = not priors and not obs and not gps
+            if phase < len(phases) - 1 and (settled or n_phase > self.extra_updates):
+                # the next phase: every new factor re-expanded with its loss
+                phase, n_phase = phase + 1, 0
+                self._phase = (phases[phase], set(pj), set(new))
+                priors = sorted(set(priors) | set(pj))
+                obs = sorted(set(obs) | set(new))
+                irls, last = set(), {}
+            elif settled:
                 converged = True
                 break
-            if n_up > self.extra_updates:
+            elif n_up > self.extra_updates * len(phases):
                 break
             remove = [self._prior_slot.pop(j) for j in priors] + [
                 self._gps_slot.pop(i) for i in gps
             ]
+        self._phase = None
         # with a zero wildfire threshold the last refresh's delta is the exact solution already
         wf0 = self.wildfire_threshold == 0.0
-        self.estimate = (
-            self._isam.calculateEstimate() if wf0 else self._isam.calculateBestEstimate()
+        self.estimate = _isam_call(
+            b, self._isam.calculateEstimate if wf0 else self._isam.calculateBestEstimate
         )
         t_isam = time.perf_counter() - t1
         self._set_state(self.estimate)
+        moved = float(
+            np.max(np.linalg.norm(self._cen - self.batch.centre_enu, axis=1), initial=0.0)
+        )
+        if converged and moved > self.max_move_m:
+            # the tie points' models were expanded once, at the batch optimum: their error grows
+            # with the square of the block's move (measured on the 48-image test block: 0.26-0.78
+            # mm after 0.25 m; 14 mm after 1.6 m when RTK GCPs arrive on a 1 m GPS block;
+            # divergence after ~5 m on a 3 m GPS block)
+            converged = False
+            logger.warning("FrameSession: the block moved %.3g m from where the session's tie models "
+                           "were expanded (> max_move_m = %.3g m): not an exact update; re-solve in "
+                           "batch", moved, self.max_move_m)  # fmt: skip
         rep = UpdateReport("add_gcps", n_up, len(pj), 0, converged, float("nan"), step,
                            time.perf_counter() - t0, t_isam)  # fmt: skip
         self.history.append(rep)
@@ -650,7 +720,9 @@ class FrameSession:
 
     def poses_points(self) -> tuple[F64, F64, F64]:
         """Current ``world_from_cam_rotation (I, 3, 3)``, ``centre_enu (I, 3)``, ``points_enu (J, 3)`` (NaN unused)."""
-        est = getattr(self, "estimate", None) or self._isam.calculateBestEstimate()
+        est = getattr(self, "estimate", None) or _isam_call(
+            self.block, self._isam.calculateBestEstimate
+        )
         self._set_state(est)
         return self._rot.copy(), self._cen.copy(), self._pts.copy()
 

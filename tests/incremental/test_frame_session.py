@@ -129,3 +129,38 @@ def test_frame_session_sequential_updates_per_loss(uav_block, loss) -> None:
     # models, linearised once at the batch optimum, after a 15 cm move of this small block
     assert np.max(np.linalg.norm(pts[used] - pts_ref[used], axis=1)) < 1e-3
     assert np.max(np.linalg.norm(cen - cen_ref, axis=1)) < 1e-3
+
+
+@pytest.fixture(scope="module")
+def gps_only_block():
+    """GPS-only block (1 m / 2 m), no GCPs yet: the case the first RTK GCPs arrive in."""
+    spec = importlib.util.spec_from_file_location("_uav_sim_adapter", ADAPTER)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sim = simulate_uav_block(
+        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=0, n_check=6, n_tie=600,
+                gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05),
+        seed=3,
+    )  # fmt: skip
+    return mod.frame_block_from_simulation(sim, seed=3)[0]
+
+
+def test_first_rtk_gcps_on_a_gps_only_block_are_accepted_not_rejected(gps_only_block) -> None:
+    """Three GCPs at 2 cm / 5 cm on a block whose datum is 1 m / 2 m GPS sit at 30-100 sigma from
+    it: the batch (L2 -> Huber -> Tukey) accepts them and moves the block 1.6 m. The session's
+    new factors go through the schedule's Huber stage first (IRLS), as the batch reaches them:
+    measured, none flagged, the block moved 1.566 m, 14 mm from the batch (without the phases:
+    all three flagged, moved 6 mm). 1.6 m is beyond the ``max_move_m`` within which the frozen tie
+    models are exact, so the update says it is not converged (the CLI then re-solves in batch)."""
+    blk = gps_only_block
+    checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK][:3]
+    ses = FrameSession(blk)
+    rep = ses.add_gcps(checks, blk.control_enu[checks], 0.02, 0.05)
+    assert not ses.gcp_outliers().any()
+    batch = adjust_frame_block(ses.block, ses.options)
+    cen = ses.poses_points()[1]
+    moved = np.max(np.linalg.norm(batch.centre_enu - ses.batch.centre_enu, axis=1))
+    assert moved > 1.0  # the batch moves the block by metres
+    assert np.max(np.linalg.norm(cen - batch.centre_enu, axis=1)) < 0.05 * moved
+    assert not rep.converged  # beyond max_move_m: said, not hidden
