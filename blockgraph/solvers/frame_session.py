@@ -38,8 +38,15 @@ Tukey weight 0 and is flagged (:meth:`FrameSession.gcp_outliers`), as in batch.
 GPS priors are re-expanded too past ``tol_gps_sigma`` (off by default) and, with Huber, where
 their residual crossed the kink (ρ'' jumps there: 2.6 mm error on the small test block without).
 
-Measured (benchmarks/results/incremental_uav.md, 208 images): +1/+5/+20 GCPs in 0.04–0.07 s,
-40–90× faster than the batch re-solve, ≤ 0.0035 px and ≤ 0.11 mm from the tightly converged
+The new factors go through the schedule's intermediate robust stage first (Huber, with the IRLS
+majoriser on the new GCP priors), then the final loss, as the batch reaches them: control far
+more precise than the block's datum (the first RTK GCPs on a GPS-only block, 30–100 σ off it) is
+then accepted as in batch instead of rejected outright. An update that moves a camera centre more
+than ``max_move_m`` from the batch solution the tie models were expanded at reports
+``converged=False``.
+
+Measured (benchmarks/results/incremental_uav.md, 208 images): +1/+5/+20 GCPs in 0.06–0.13 s,
+23–52× faster than the batch re-solve, ≤ 0.0009 px and ≤ 0.04 mm from the tightly converged
 optimum. The error floor is the tie observations' models (linearised once at the batch optimum;
 no relinearisation): 0.26 mm for L2 and 0.3–0.8 mm for Tukey / Huber on the 48-image test block
 after a 15 cm move. A tie point cannot become a GCP with ``marginalize_ties=True`` (it has no
