@@ -42,8 +42,9 @@ The new factors go through the schedule's intermediate robust stage first (Huber
 majoriser on the new GCP priors), then the final loss, as the batch reaches them: control far
 more precise than the block's datum (the first RTK GCPs on a GPS-only block, 30–100 σ off it) is
 then accepted as in batch instead of rejected outright. An update that moves a camera centre more
-than ``max_move_m`` from the batch solution the tie models were expanded at reports
-``converged=False``.
+than ``max_move_m`` from where the models were expanded expands them again there (measured: the
+first RTK GCPs on a 1 m GPS block, a 1.6 m move, 14 mm from the batch with the models frozen,
+1.0 mm re-expanded once).
 
 Measured (benchmarks/results/incremental_uav.md, 208 images): +1/+5/+20 GCPs in 0.06–0.13 s,
 23–52× faster than the batch re-solve, ≤ 0.0009 px and ≤ 0.04 mm from the tightly converged
@@ -70,6 +71,9 @@ from blockgraph.solvers.session_report import UpdateReport
 
 F64 = NDArray[np.float64]
 logger = logging.getLogger(__name__)
+
+#: outer re-expansions of an update's models at most (see FrameSession.add_gcps)
+MAX_REEXPANSIONS = 3
 B = NDArray[np.bool_]
 
 __all__ = [
@@ -308,9 +312,11 @@ class FrameSession:
     prior whose whitened residual moved more than this (re-eliminates its pose's path; Huber's
     kink crossings are always re-expanded). ``gcp_root``: GCP points last in the
     elimination order. ``marginalize_ties``: eliminate the tie points once at the start.
-    ``max_move_m``: an update that leaves a camera centre farther than this from the batch
-    solution the tie models were expanded at reports ``converged=False`` (their error grows with
-    the square of the move; ``blockgraph update`` then re-solves in batch).
+    ``max_move_m``: an update that moves a camera centre farther than this from where the models
+    (the tie elimination above all) were expanded expands them all again at the moved estimate and
+    settles from there, at most ``MAX_REEXPANSIONS`` times (their error grows with the square of
+    the move); still moving after that, it reports ``converged=False`` (``blockgraph update`` then
+    re-solves in batch).
     ``trace``: per iSAM2 update of the last :meth:`add_gcps`, (factors added, variables
     re-eliminated, seconds).
     """
@@ -351,6 +357,12 @@ class FrameSession:
 
         self.options = options or FrameAdjustOptions()
         self.max_move_m = max_move_m
+        self._init_kwargs = dict(
+            relinearize_threshold=relinearize_threshold, extra_updates=extra_updates,
+            tol_sigma=tol_sigma, tol_obs_sigma=tol_obs_sigma, tol_gps_sigma=tol_gps_sigma,
+            relinearize_skip=relinearize_skip, wildfire_threshold=wildfire_threshold,
+            gcp_root=gcp_root, marginalize_ties=marginalize_ties, max_move_m=max_move_m,
+        )  # fmt: skip
         #: while an update runs: (the loss of its current phase, its new GCPs, its new points)
         self._phase: tuple[Any, set[int], set[int]] | None = None
         if result is not None:  # a solved block (a reopened session): no batch solve
@@ -441,6 +453,9 @@ class FrameSession:
         self._obs_at: dict[int, F64] = {}
         self._obs_of: dict[int, NDArray[np.int64]] = {}
         self.history: list[UpdateReport] = []
+        #: camera centres where the models (tie elimination, priors) were last expanded
+        self._expanded_at = self._cen.copy()
+        self._settling = False
 
     # ------------------------------------------------------------------ models
     def _whitened_obs(self, ks: NDArray[np.int64]) -> F64:
@@ -683,22 +698,51 @@ class FrameSession:
         )
         t_isam = time.perf_counter() - t1
         self._set_state(self.estimate)
-        moved = float(
-            np.max(np.linalg.norm(self._cen - self.batch.centre_enu, axis=1), initial=0.0)
-        )
-        if converged and moved > self.max_move_m:
-            # the tie points' models were expanded once, at the batch optimum: their error grows
-            # with the square of the block's move (measured on the 48-image test block: 0.26-0.78
-            # mm after 0.25 m; 14 mm after 1.6 m when RTK GCPs arrive on a 1 m GPS block;
-            # divergence after ~5 m on a 3 m GPS block)
-            converged = False
-            logger.warning("FrameSession: the block moved %.3g m from where the session's tie models "
-                           "were expanded (> max_move_m = %.3g m): not an exact update; re-solve in "
-                           "batch", moved, self.max_move_m)  # fmt: skip
+        # the tie points' models are expanded once: their error grows with the square of the
+        # block's move from there (measured on the 48-image test block: 0.26-0.78 mm after
+        # 0.25 m; 14 mm after 1.6 m when RTK GCPs arrive on a 1 m GPS block; divergence after
+        # ~5 m on a 3 m GPS block). Past max_move_m every model is expanded again at the moved
+        # estimate (an outer relinearisation: the session rebuilt there) and the update settles
+        # from it, until a round moves the block less than max_move_m
+        rounds = 0
+        while converged and self._moved() > self.max_move_m and not self._settling:
+            if rounds == MAX_REEXPANSIONS:
+                converged = False
+                logger.warning("FrameSession: the block still moved %.3g m after %d re-expansions of "
+                               "its models (> max_move_m = %.3g m): not an exact update; re-solve in "
+                               "batch", self._moved(), rounds, self.max_move_m)  # fmt: skip
+                break
+            rounds += 1
+            t_r = time.perf_counter()
+            sub = self._reexpand_and_settle()
+            n_up += sub.iterations
+            converged = sub.converged
+            t_isam += time.perf_counter() - t_r
         rep = UpdateReport("add_gcps", n_up, len(pj), 0, converged, float("nan"), step,
                            time.perf_counter() - t0, t_isam)  # fmt: skip
         self.history.append(rep)
         return rep
+
+    def _moved(self) -> float:
+        """How far (m) a camera centre moved from where the models were last expanded."""
+        return float(np.max(np.linalg.norm(self._cen - self._expanded_at, axis=1), initial=0.0))
+
+    def _reexpand_and_settle(self) -> UpdateReport:
+        """Rebuild the session (tie elimination, prior and observation models, iSAM2) at the
+        current estimate of the current block, then converge from it (an update with nothing new:
+        the rebuilt models' gradients carry the rest of the move). The batch solution, the
+        history and the options stay the session's."""
+        batch, batch_s, history = self.batch, self.batch_s, self.history
+        current = self.result()
+        self.__init__(self.block, self.options, result=current, **self._init_kwargs)  # type: ignore[misc]
+        self.batch, self.batch_s = batch, batch_s
+        self._settling = True
+        try:
+            sub = self.add_gcps([], np.zeros((0, 3)), 0.0, 0.0)
+        finally:
+            self._settling = False
+        self.history = history  # (add_gcps appended sub to the rebuilt session's own history)
+        return sub
 
     def _record(self, res: Any, order: Sequence[tuple[str, int]]) -> None:
         idx = list(res.getNewFactorsIndices())

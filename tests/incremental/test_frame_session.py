@@ -146,21 +146,23 @@ def gps_only_block():
     return mod.frame_block_from_simulation(sim, seed=3)[0]
 
 
-def test_first_rtk_gcps_on_a_gps_only_block_are_accepted_not_rejected(gps_only_block) -> None:
+@pytest.mark.parametrize("max_move_m", [0.4, np.inf], ids=["reexpanded", "frozen"])
+def test_first_rtk_gcps_on_a_gps_only_block_are_accepted_not_rejected(gps_only_block, max_move_m) -> None:  # fmt: skip
     """Three GCPs at 2 cm / 5 cm on a block whose datum is 1 m / 2 m GPS sit at 30-100 sigma from
     it: the batch (L2 -> Huber -> Tukey) accepts them and moves the block 1.6 m. The session's
     new factors go through the schedule's Huber stage first (IRLS), as the batch reaches them:
-    measured, none flagged, the block moved 1.566 m, 14 mm from the batch (without the phases:
-    all three flagged, moved 6 mm). 1.6 m is beyond the ``max_move_m`` within which the frozen tie
-    models are exact, so the update says it is not converged (the CLI then re-solves in batch)."""
+    measured, none flagged (without the phases: all three flagged, moved 6 mm). With the models
+    frozen at the batch optimum the 1.6 m move leaves 14 mm; re-expanded at the moved estimate
+    once it passes ``max_move_m`` (an outer relinearisation), 1.0 mm."""
     blk = gps_only_block
     checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK][:3]
-    ses = FrameSession(blk)
+    ses = FrameSession(blk, max_move_m=max_move_m)
     rep = ses.add_gcps(checks, blk.control_enu[checks], 0.02, 0.05)
-    assert not ses.gcp_outliers().any()
+    assert rep.converged and not ses.gcp_outliers().any()
     batch = adjust_frame_block(ses.block, ses.options)
     cen = ses.poses_points()[1]
     moved = np.max(np.linalg.norm(batch.centre_enu - ses.batch.centre_enu, axis=1))
     assert moved > 1.0  # the batch moves the block by metres
-    assert np.max(np.linalg.norm(cen - batch.centre_enu, axis=1)) < 0.05 * moved
-    assert not rep.converged  # beyond max_move_m: said, not hidden
+    err = np.max(np.linalg.norm(cen - batch.centre_enu, axis=1))
+    assert err < (3e-3 if np.isfinite(max_move_m) else 0.05 * moved)
+    assert len(ses.history) == 1 and ses.result().centre_enu.shape == cen.shape
