@@ -171,6 +171,16 @@ def _odm_update_tables(gcp_list: Any, geoid_undulation_m: float | None, image_si
     return pts, obs
 
 
+def _steps_summary(reports: list[Any], *, bias_blocks: bool = False) -> str:
+    """One line per update step for report.json's ``update.summary`` ("" for none)."""
+    return "; ".join(
+        f"{r.kind}: {r.touched_points} points, "
+        + (f"{r.touched_blocks} bias blocks, " if bias_blocks else "")
+        + f"{r.iterations} iterations, {'converged' if r.converged else 'NOT converged'}"
+        for r in reports
+    )
+
+
 def _archive_report(out: Path) -> Path:
     """Move ``out/report.json`` to ``out/history/report_NNN.json`` (the next number); its path."""
     hist = out / "history"
@@ -342,9 +352,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     old_report = _archive_report(out)
     write_satellite_outputs(adj, out, plots=plots)
     report = json.loads(old_report.read_text())
-    summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.touched_blocks} bias blocks, "
-                        f"{r.iterations} iterations, {'converged' if r.converged else 'NOT converged'}"
-                        for r in reports) or "nothing to update"  # fmt: skip
+    summary = _steps_summary(reports, bias_blocks=True) or "nothing to update"
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "solve_s": batch_timing.get("solve_s"),
                         "open_s": t_open, "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     report["update"] = {"summary": summary, "new_gcps": new_gcps, "steps": [r.as_dict() for r in reports],
@@ -376,8 +384,7 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
     write_satellite_outputs(adj, out, plots=plots, session=True)  # a fresh session.pkl with it
     report = json.loads(old_report.read_text())
     report["options"] = {**before.get("options", {}), **report.get("options", {})}
-    summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
-                        f"{'converged' if r.converged else 'NOT converged'}" for r in reports)  # fmt: skip
+    summary = _steps_summary(reports)
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "open_s": t_open,
                         "fallback_batch_s": batch_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     report["update"] = {"summary": f"{summary}; replaced by a batch re-solve", "new_gcps": new_gcps,
@@ -507,8 +514,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
     _archive_report(out)
-    summary = "; ".join(f"{r.kind}: {r.touched_points} points, {r.iterations} iterations, "
-                        f"{'converged' if r.converged else 'NOT converged'}" for r in reports) or "nothing to update"  # fmt: skip
+    summary = _steps_summary(reports) or "nothing to update"
     if fallback is not None:
         summary = "the incremental update could not run; replaced by a batch re-solve"
     timing = {**batch_timing, "update_s": update_s, "solve_s": float(saved.solve_s), "open_s": t_open,

@@ -264,11 +264,6 @@ def block_with_gcps(block: Any, point_index: Sequence[int], control_enu: ArrayLi
                    control_sigma_v_m=csv)  # fmt: skip
 
 
-def _isam_update(block: Any, isam: gtsam.ISAM2, *args: Any) -> Any:
-    """``isam.update(*args)``, see :func:`_isam_call`."""
-    return _isam_call(block, isam.update, *args)
-
-
 def _isam_call(block: Any, fn: Any, *args: Any) -> Any:
     """``fn(*args)`` (an iSAM2 update, delta or estimate); GTSAM's indeterminate-system exception
     becomes an :class:`UnderconstrainedError` naming the image or point it was eliminating."""
@@ -444,7 +439,7 @@ class FrameSession:
             groups.insert2(pose_key(i), 1)
         for j in fg.gcp_rows.tolist() if gcp_root else []:
             groups.insert2(point_key(j), 2)
-        _isam_update(block, self._isam, graph, values, [], groups)
+        _isam_call(block, self._isam.update, graph, values, [], groups)
         self.extra_updates = extra_updates
         self.tol_sigma = tol_sigma
         self.tol_obs_sigma = tol_obs_sigma
@@ -646,9 +641,9 @@ class FrameSession:
                 cg = gtsam.KeyGroupMap()
                 for j in self._prior_slot.keys() | set(priors):
                     cg.insert2(point_key(j), 1)
-                res = _isam_update(b, self._isam, graph, values, remove, cg)
+                res = _isam_call(b, self._isam.update, graph, values, remove, cg)
             else:
-                res = _isam_update(b, self._isam, graph, values, remove)
+                res = _isam_call(b, self._isam.update, graph, values, remove)
             self.trace.append(
                 (graph.size(), res.getVariablesReeliminated(), time.perf_counter() - tu)
             )

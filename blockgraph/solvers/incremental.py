@@ -230,20 +230,12 @@ def _pieces(
 
 
 def _point_sum(x: F64, index: I64, n: int) -> F64:
-    """``Σ_k x_k`` per point: ``x (K, 3, 3)``, ``index (K,)`` → ``(n, 3, 3)``."""
-    xk = x.reshape(-1, 9)
-    out = np.empty((n, 9))
-    for c in range(9):
+    """``Σ_k x_k`` per point: ``x (K, ...)``, ``index (K,)`` → ``(n, ...)``."""
+    xk = x.reshape(x.shape[0], int(np.prod(x.shape[1:])))
+    out = np.empty((n, xk.shape[1]))
+    for c in range(xk.shape[1]):
         out[:, c] = np.bincount(index, xk[:, c], n)
-    return out.reshape(n, 3, 3)
-
-
-def _point_sum3(x: F64, index: I64, n: int) -> F64:
-    """``Σ_k x_k`` per point: ``x (K, 3)``, ``index (K,)`` → ``(n, 3)``."""
-    out = np.empty((n, 3))
-    for c in range(3):
-        out[:, c] = np.bincount(index, x[:, c], n)
-    return out
+    return out.reshape((n,) + x.shape[1:])
 
 
 def _schur_sum(bi: I64, lp: NDArray[np.intp], n: int, t: F64, e: F64, hbb: F64, nblk: int, p: int) -> F64:  # fmt: skip
@@ -1223,7 +1215,7 @@ class AdjustmentSession:
             hpp, e, hbb = _pieces(f.jac_point, f.jac_block, wf, cc, rh)
             r = f.residual * w[:, None]
             g_u = lam @ u + np.bincount(inv_b.ravel(), np.einsum("kmp,km->kp", f.jac_block, r).ravel(), n_s)  # fmt: skip
-            g_x = _point_sum3(np.einsum("kma,km->ka", f.jac_point, r), lp, n_t)
+            g_x = _point_sum(np.einsum("kma,km->ka", f.jac_point, r), lp, n_t)
             h_x = _point_sum(hpp, lp, n_t)
             if len(fams) > 1:
                 fg = fams[1]
@@ -1231,7 +1223,7 @@ class AdjustmentSession:
                 wg = stage.weight(fg.norms())
                 gwf, gcc, _, grh = _descriptors(fg, wg, stage, None, SUB_FLOOR)
                 gh = _pieces(fg.jac_point, None, gwf, gcc, grh)[0]
-                g_x += _point_sum3(np.einsum("kma,km->ka", fg.jac_point, fg.residual * wg[:, None]), fg.point_index, n_t)  # fmt: skip
+                g_x += _point_sum(np.einsum("kma,km->ka", fg.jac_point, fg.residual * wg[:, None]), fg.point_index, n_t)  # fmt: skip
                 h_x += _point_sum(gh, fg.point_index, n_t)
             try:  # positive definite (curvature floor SUB_FLOOR): Cholesky
                 hinv = np.linalg.inv(h_x + 1e-12 * np.eye(3)[None])
@@ -1243,7 +1235,7 @@ class AdjustmentSession:
                 step_u = -scipy.linalg.cho_solve(hf, rhs, check_finite=False)
             except (np.linalg.LinAlgError, ValueError):
                 return False
-            coupling = _point_sum3(np.einsum("kpa,kp->ka", e, step_u[inv_b]), lp, n_t)
+            coupling = _point_sum(np.einsum("kpa,kp->ka", e, step_u[inv_b]), lp, n_t)
             step_x = -np.einsum("jab,jb->ja", hinv, g_x + coupling)
             grad = np.concatenate([g_x.ravel(), g_u])
             step = np.concatenate([step_x.ravel(), step_u])
