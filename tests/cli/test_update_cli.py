@@ -11,7 +11,8 @@ from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simul
 from blockgraph.simulation.writers import write_satellite_block
 
 
-def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
+def _adjusted(tmp_path: Path) -> tuple[Path, Path]:
+    """A 6-image simulated block written to ``tmp_path/in`` and adjusted into ``tmp_path/out``."""
     spec = Zy3BlockSpec(
         scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=6, n_check=30, n_tie=300)
     )
@@ -21,18 +22,28 @@ def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
     args = ["adjust", "satellite", "--rpc", *rpcs, "--points", str(d / "points.csv"), "--observations", str(d / "obs.csv"),
             "--out", str(out), "--quiet"]  # fmt: skip
     assert main(args) == 0
-    assert (out / "session.pkl").is_file()
-    first = json.loads((out / "report.json").read_text())
-    assert first["session"] == "session.pkl" and first["checkpoints"]["count"] == 30
-    # Five check points become GCPs.
+    return d, out
+
+
+def _checks_as_gcps(d: Path, which: slice, path: Path) -> Path:
+    """The check points ``which`` of ``d/points.csv`` written to ``path`` with role gcp."""
     with open(d / "points.csv", newline="") as fh:
-        rows = [r for r in csv.DictReader(fh) if r["role"] == "check"][:5]
-    new = tmp_path / "new_points.csv"
-    with open(new, "w", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["role"] == "check"][which]
+    with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         for r in rows:
             w.writerow(r | {"role": "gcp"})
+    return path
+
+
+def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
+    d, out = _adjusted(tmp_path)
+    assert (out / "session.pkl").is_file()
+    first = json.loads((out / "report.json").read_text())
+    assert first["session"] == "session.pkl" and first["checkpoints"]["count"] == 30
+    # Five check points become GCPs.
+    new = _checks_as_gcps(d, slice(0, 5), tmp_path / "new_points.csv")
     capsys.readouterr()
     assert main(["update", str(out), "--points", str(new)]) == 0
     second = json.loads((out / "report.json").read_text())
@@ -45,14 +56,7 @@ def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
         and second["timing"]["solve_s"] == first["timing"]["solve_s"]
     )
     # A second update continues from the updated session.
-    more = tmp_path / "more.csv"
-    with open(d / "points.csv", newline="") as fh:
-        rows2 = [r for r in csv.DictReader(fh) if r["role"] == "check"][5:7]
-    with open(more, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows2[0]))
-        w.writeheader()
-        for r in rows2:
-            w.writerow(r | {"role": "gcp"})
+    more = _checks_as_gcps(d, slice(5, 7), tmp_path / "more.csv")
     assert main(["update", str(out), "--points", str(more)]) == 0
     assert len(list((out / "history").glob("*.json"))) == 2
     assert json.loads((out / "report.json").read_text())["checkpoints"]["count"] == 23
@@ -63,22 +67,8 @@ def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path
     update that ends at its budget says so on stderr and in report.json; bad values are named."""
     from blockgraph.solvers.incremental import open_session
 
-    spec = Zy3BlockSpec(
-        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=6, n_check=30, n_tie=300)
-    )
-    d = write_satellite_block(simulate_zy3_block(spec, seed=5), tmp_path / "in")
-    out = tmp_path / "out"
-    rpcs = [str(p) for p in sorted(d.glob("*_RPC.TXT"))]
-    assert main(["adjust", "satellite", "--rpc", *rpcs, "--points", str(d / "points.csv"),
-                 "--observations", str(d / "obs.csv"), "--out", str(out), "--quiet"]) == 0  # fmt: skip
-    with open(d / "points.csv", newline="") as fh:
-        rows = [r for r in csv.DictReader(fh) if r["role"] == "check"][:8]
-    new = tmp_path / "new_points.csv"
-    with open(new, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        for r in rows:
-            w.writerow(r | {"role": "gcp"})
+    d, out = _adjusted(tmp_path)
+    new = _checks_as_gcps(d, slice(0, 8), tmp_path / "new_points.csv")
     capsys.readouterr()
     for bad in ("0", "-3"):
         assert main(["update", str(out), "--points", str(new), "--max-iterations", bad]) == 2

@@ -28,15 +28,20 @@ from blockgraph.solvers.incremental import FrameSession
 ADAPTER = Path(__file__).resolve().parents[1] / "uav" / "sim_adapter.py"
 
 
+def _sim_block(**spec):
+    """The 48-image simulated block (``UavSpec`` fields ``spec``) as a FrameBlock, seed 3."""
+    loader = importlib.util.spec_from_file_location("_uav_sim_adapter", ADAPTER)
+    assert loader is not None and loader.loader is not None
+    mod = importlib.util.module_from_spec(loader)
+    loader.loader.exec_module(mod)
+    plan = FlightPlan(width_m=120.0, length_m=150.0)
+    sim = simulate_uav_block(UavSpec(plan=plan, n_check=6, n_tie=600, **spec), seed=3)
+    return mod.frame_block_from_simulation(sim, seed=3)[0]
+
+
 @pytest.fixture(scope="module")
 def uav_block():
-    spec = importlib.util.spec_from_file_location("_uav_sim_adapter", ADAPTER)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    plan = FlightPlan(width_m=120.0, length_m=150.0)
-    sim = simulate_uav_block(UavSpec(plan=plan, n_gcp=4, n_check=6, n_tie=600), seed=3)
-    return mod.frame_block_from_simulation(sim, seed=3)[0]
+    return _sim_block(n_gcp=4)
 
 
 def _tight(block, opts=None):
@@ -134,16 +139,7 @@ def test_frame_session_sequential_updates_per_loss(uav_block, loss) -> None:
 @pytest.fixture(scope="module")
 def gps_only_block():
     """GPS-only block (1 m / 2 m), no GCPs yet: the case the first RTK GCPs arrive in."""
-    spec = importlib.util.spec_from_file_location("_uav_sim_adapter", ADAPTER)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=0, n_check=6, n_tie=600,
-                gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05),
-        seed=3,
-    )  # fmt: skip
-    return mod.frame_block_from_simulation(sim, seed=3)[0]
+    return _sim_block(n_gcp=0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05)
 
 
 @pytest.mark.parametrize("max_move_m", [0.4, np.inf], ids=["reexpanded", "frozen"])

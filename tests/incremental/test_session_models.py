@@ -12,22 +12,9 @@ from blockgraph.graphs.observations import PointRole
 from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
 from blockgraph.solvers.adjust import SolverOptions, adjust
 from blockgraph.solvers.incremental import AdjustmentSession
+from tests.incremental.test_session import _new_gcp_args
 
 OPTS = SolverOptions(robust=RobustSchedule.none(), compute_covariance=False, stage_ftol=1e-12)
-
-
-def _new_gcp_args(block, names):
-    o, pts = block.observations, block.points
-    want = set(names)
-    sel = np.array([p in want for p in o.point])
-    j = pts.index_of(list(names))
-    xyz = block.frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
-    return dict(
-        names=list(names), points_enu=xyz, sigma_xy_m=0.5, sigma_h_m=1.0,
-        image_index=[block.image_names.index(i) for i in np.array(o.image)[sel]],
-        obs_point_names=list(np.array(o.point)[sel]),
-        uv_px=np.column_stack([o.col[sel], o.row[sel]]), sigma_px=o.sigma_px[sel],
-    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")
