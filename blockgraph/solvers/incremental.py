@@ -972,8 +972,7 @@ class AdjustmentSession:
                 )
             if f.jac_point is not None and f.point_index is not None:
                 gp = np.einsum("kma,km->ka", f.jac_point, r)
-                for c in range(3):
-                    g_p[:, c] += np.bincount(f.point_index, gp[:, c], jn)
+                g_p += _point_sum(gp, f.point_index, jn)
         return g_b, g_p
 
     def _cost(self, fams: Sequence[LinearizedFamily]) -> float:
@@ -1034,16 +1033,14 @@ class AdjustmentSession:
         g_p = np.zeros((jn, 3))
         gp = np.einsum("kma,km->ka", rpc.jac_point[new_k], r)
         pj = o.point_index[ks[new_k]]
-        for c in range(3):
-            g_p[:, c] += np.bincount(pj, gp[:, c], jn)
+        g_p += _point_sum(gp, pj, jn)
         if len(fams) > 1 and prob.gcp is not None:
             gf = fams[1]
             assert gf.jac_point is not None
             new_g = np.isin(qs, new_q)
             rq = gf.residual[new_g] * ws[1][new_g, None]
             gq = np.einsum("kma,km->ka", gf.jac_point[new_g], rq)
-            for c in range(3):
-                g_p[:, c] += np.bincount(prob.gcp.point_index[qs[new_g]], gq[:, c], jn)
+            g_p += _point_sum(gq, prob.gcp.point_index[qs[new_g]], jn)
         # reduced gradient: only the touched tracks' rows carry a point gradient
         tg = np.einsum("kap,ka->kp", self._bk[ks], g_p[o.point_index[ks]])
         rhs = -g_b - np.bincount(rows_b[ks].ravel(), tg.ravel(), nb)
@@ -1056,8 +1053,7 @@ class AdjustmentSession:
         d_p = np.zeros((jn, 3))
         d_p[touched] = -np.einsum("jab,jb->ja", self._hinv[touched], g_p[touched])
         bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_b])
-        for c in range(3):
-            d_p[:, c] += np.bincount(o.point_index, bk_db[:, c], jn)
+        d_p += _point_sum(bk_db, o.point_index, jn)
         return d_b, d_p
 
     def _point_newton(self, pts: I64, iterations: int = POINT_ITERATIONS) -> None:
@@ -1110,8 +1106,7 @@ class AdjustmentSession:
                 wf, cc, _, rh = _descriptors(f, w, stage, None, POINT_FLOOR)
                 h += _point_sum(_pieces(f.jac_point, None, wf, cc, rh)[0], idx, n)
                 gk = np.einsum("kma,km->ka", f.jac_point, f.residual * w[:, None])
-                for c in range(3):
-                    grad[:, c] += np.bincount(idx, gk[:, c], n)
+                grad += _point_sum(gk, idx, n)
             ok = active & (np.linalg.eigvalsh(h)[:, 0] > 1e-12)
             if not ok.any():
                 break
@@ -1266,10 +1261,7 @@ class AdjustmentSession:
         d_b = c_all @ (lam @ u)  # the old block's response to the new factors' pull G⁻¹ P g
         rows_all = self._rows_b()
         bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_all])
-        jn = prob.n_points
-        dp = np.zeros((jn, 3))
-        for c in range(3):
-            dp[:, c] = np.bincount(o.point_index, bk_db[:, c], jn)
+        dp = _point_sum(bk_db, o.point_index, prob.n_points)
         self.theta = self.theta + d_b
         self.points = self.points + dp
         self.points[touched] = x
@@ -1411,8 +1403,7 @@ class AdjustmentSession:
             d_b = theta_new - self.theta
             dp = -np.einsum("jab,jb->ja", self._hinv, g_p)
             bk_db = np.einsum("kap,kp->ka", self._bk, d_b[rows_b])
-            for c in range(3):
-                dp[:, c] += np.bincount(obs.point_index, bk_db[:, c], prob.n_points)
+            dp += _point_sum(bk_db, obs.point_index, prob.n_points)
             step_px = float(np.max(np.abs(d_b))) if d_b.size else 0.0
             step_m = float(np.max(np.abs(dp))) if dp.size else 0.0
             slope = float(g_b @ d_b + np.einsum("ja,ja->", g_p, dp))  # the cost's along the step
