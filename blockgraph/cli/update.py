@@ -491,10 +491,17 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         else:
             session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
             t_open = time.perf_counter() - t_start
+            # an update the session cannot follow (RTK GCPs arriving on a GPS-only block move it
+            # by metres, beyond its once-expanded models) is replaced by the session's own
+            # batch re-solve of the grown block (FrameSession.add_gcps, on_failure="batch")
             reports = [session.add_gcps(pj, enu, sh, sv)]
-            if not all(r.converged for r in reports):
-                reason = (f"the update did not converge, or moved the block beyond the "
-                          f"{session.max_move_m:g} m within which its tie models are exact")  # fmt: skip
+            if reports[-1].fallback is not None:
+                print(f"warning: {reports[-1].fallback}", file=sys.stderr)
+                fallback = {
+                    "to": "batch",
+                    "reason": reports[-1].fallback,
+                    "batch_s": session.fallback_batch_s,
+                }
             t1 = time.perf_counter()
             result = session.result()
             n_updates = len(session.history)
@@ -503,8 +510,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
         reason = str(exc)
     if reason is not None:
-        # the batch re-solve of the grown block replaces the update (also measured: RTK GCPs
-        # arriving on a GPS-only block move it by metres, beyond the session's frozen models)
+        # the batch re-solve of the grown block replaces the session
         print(f"warning: {reason}; re-solving the grown block in batch", file=sys.stderr)
         t_b = time.perf_counter()
         result = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)

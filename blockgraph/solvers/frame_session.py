@@ -66,7 +66,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.errors import ConvergenceError, InvalidInputError, UnderconstrainedError
 from blockgraph.solvers.session_report import UpdateReport
 
 F64 = NDArray[np.float64]
@@ -74,6 +74,9 @@ logger = logging.getLogger(__name__)
 
 #: outer re-expansions of an update's models at most (see FrameSession.add_gcps)
 MAX_REEXPANSIONS = 3
+#: an update whose move grows past this many times its first iSAM2 update's (and past
+#: max_move_m) is diverging
+DIVERGE_FACTOR = 3.0
 B = NDArray[np.bool_]
 
 __all__ = [
@@ -451,6 +454,8 @@ class FrameSession:
         #: camera centres where the models (tie elimination, priors) were last expanded
         self._expanded_at = self._cen.copy()
         self._settling = False
+        #: seconds of the batch re-solve that replaced the last update (see add_gcps), or None
+        self.fallback_batch_s: float | None = None
 
     # ------------------------------------------------------------------ models
     def _whitened_obs(self, ks: NDArray[np.int64]) -> F64:
@@ -569,10 +574,55 @@ class FrameSession:
         return float(np.sqrt(h2 + d[2] ** 2 / b.control_sigma_v_m[j] ** 2))
 
     # ------------------------------------------------------------------ update
-    def add_gcps(self, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike, sigma_v_m: ArrayLike) -> UpdateReport:  # fmt: skip
+    def add_gcps(self, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike,
+                 sigma_v_m: ArrayLike, *, on_failure: str = "batch") -> UpdateReport:  # fmt: skip
         """Make block points ``point_index`` GCPs (surveyed ENU, sigmas); a check point's image
         observations join the graph with it (its variable starts at its rays' intersection, so
-        that a blundered survey is rejected by the robust loss as in batch)."""
+        that a blundered survey is rejected by the robust loss as in batch).
+
+        When the incremental update cannot follow — iSAM2 finds the system indeterminate, or the
+        update ends unconverged (still moving after ``MAX_REEXPANSIONS`` re-expansions) — then with
+        ``on_failure="batch"`` the grown block is re-solved in batch and the session rebuilt on
+        that solution; the report says why (``fallback``) and ``update_s`` includes the batch.
+        Measured: the first RTK GCPs on a 3 m / 5 m GPS-only block move it by 4 m and more; the
+        undamped updates on the once-expanded tie models then diverge (detected when the move
+        grows past ``DIVERGE_FACTOR`` times the first iSAM2 update's). ``on_failure="raise"``
+        raises :class:`~blockgraph.errors.UnderconstrainedError` or
+        :class:`~blockgraph.errors.ConvergenceError` instead (and returns an unconverged update
+        as it ended)."""
+        if on_failure not in ("batch", "raise"):
+            raise InvalidInputError(f"FrameSession.add_gcps: on_failure must be 'batch' or 'raise', not {on_failure!r}")  # fmt: skip
+        t0 = time.perf_counter()
+        self.fallback_batch_s = None
+        history, batch, batch_s, block0 = list(self.history), self.batch, self.batch_s, self.block
+        try:
+            rep = self._add_gcps(point_index, control_enu, sigma_h_m, sigma_v_m)
+        except (UnderconstrainedError, ConvergenceError) as exc:
+            if on_failure == "raise":
+                raise
+            reason = str(exc).removeprefix("FrameSession: ")
+        else:
+            if rep.converged or on_failure == "raise":
+                return rep
+            reason = (f"the update did not converge: the block still moved after {MAX_REEXPANSIONS} "
+                      f"re-expansions of its models (max_move_m = {self.max_move_m:g} m)")  # fmt: skip
+        from blockgraph.solvers.frame_adjust import Termination, adjust_frame_block
+
+        logger.warning("FrameSession: %s; re-solving the grown block in batch", reason)
+        grown = block_with_gcps(block0, point_index, control_enu, sigma_h_m, sigma_v_m)
+        t_b = time.perf_counter()
+        solved = adjust_frame_block(grown, self.options)
+        t_batch = time.perf_counter() - t_b
+        self.__init__(grown, self.options, result=solved, **self._init_kwargs)  # type: ignore[misc]
+        self.batch, self.batch_s = batch, batch_s
+        self.fallback_batch_s = t_batch
+        rep = UpdateReport("add_gcps", solved.iterations, len(list(point_index)), 0,
+                           solved.termination is Termination.CONVERGED, float("nan"), float("nan"),
+                           time.perf_counter() - t0, 0.0, fallback=f"{reason}; batch re-solve {t_batch:.3g} s")  # fmt: skip
+        self.history = history + [rep]
+        return rep
+
+    def _add_gcps(self, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike, sigma_v_m: ArrayLike) -> UpdateReport:  # fmt: skip
         from blockgraph.graphs.frame_block import point_key, triangulate_points
 
         t0 = time.perf_counter()
@@ -613,7 +663,7 @@ class FrameSession:
         priors, obs = list(pj), list(new)
         # a GCP again (a new survey): its prior is replaced
         remove = [self._prior_slot.pop(j) for j in pj if j in self._prior_slot]
-        n_up, converged, step = 0, False, 0.0
+        n_up, converged, step, first_move = 0, False, 0.0, 0.0
         irls: set[int] = set()
         last: dict[int, float] = {}
         gps: list[int] = []
@@ -654,6 +704,17 @@ class FrameSession:
             before = self._pts[gcps].copy()
             self._refresh_state(images, gcps)
             step = float(np.max(np.linalg.norm(self._pts[gcps] - before, axis=1)))
+            moved = self._moved()
+            first_move = moved if n_up == 1 else first_move
+            if n_up > 1 and moved > max(DIVERGE_FACTOR * first_move, self.max_move_m):
+                # the models re-expanded at a moved estimate against tie models expanded once
+                # at the start: past their validity the undamped steps run away (measured: the
+                # first RTK GCPs on a 3 m / 5 m GPS block, 4 m, then 7, 76, 326 m)
+                raise ConvergenceError(
+                    f"FrameSession: the update is diverging: the block moved {moved:.3g} m from where "
+                    f"its models were expanded after {n_up} iSAM2 updates (the first moved it "
+                    f"{first_move:.3g} m), beyond max_move_m = {self.max_move_m:g} m"
+                )
             # re-expand the models whose residual moved enough for the model error to matter
             change = {j: self._prior_change(j) for j in gcps}
             # a Newton model that does not contract its move (Tukey's flat or negative curvature
@@ -733,7 +794,7 @@ class FrameSession:
         self.batch, self.batch_s = batch, batch_s
         self._settling = True
         try:
-            sub = self.add_gcps([], np.zeros((0, 3)), 0.0, 0.0)
+            sub = self._add_gcps([], np.zeros((0, 3)), 0.0, 0.0)
         finally:
             self._settling = False
         self.history = history  # (add_gcps appended sub to the rebuilt session's own history)

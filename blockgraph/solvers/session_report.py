@@ -10,7 +10,8 @@ __all__ = ["UpdateReport"]
 
 @dataclass(frozen=True)
 class UpdateReport:
-    """What one update did: iterations, touched points and bias blocks, timing (s), convergence."""
+    """What one update did: iterations, touched points and bias blocks, timing (s), convergence;
+    ``fallback``: why the incremental update was replaced by a batch re-solve (None: it was not)."""
 
     kind: str
     iterations: int
@@ -21,6 +22,7 @@ class UpdateReport:
     max_step_m: float
     update_s: float
     isam2_s: float
+    fallback: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)

@@ -200,3 +200,41 @@ def test_update_with_an_odm_gcp_list(adjusted, tmp_path) -> None:
     again = json.loads((work / "report.json").read_text())
     assert again["update"]["new_gcps"] == [] and again["update"]["steps"] == []
     assert again["gcps"]["count"] == rep["gcps"]["count"]
+
+
+def test_first_rtk_gcps_on_a_3m_gps_block_are_re_solved_in_batch(tmp_path, capsys) -> None:
+    """A GPS-only block (3 m / 5 m) adjusted, then three RTK GCPs: they move it by metres, the
+    incremental update diverges, and ``blockgraph update`` reports the session's batch re-solve
+    (``update.fallback``) — the saved solution is the batch's, and the session continues."""
+    sim = simulate_uav_block(
+        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=0, n_check=6, n_tie=600,
+                gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05),
+        seed=3,
+    )  # fmt: skip
+    d = write_uav_block(sim, tmp_path / "in")
+    out = tmp_path / "out"
+    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
+            "--checks", str(d / "check_list.txt"), "--out", str(out), "--no-plots"]  # fmt: skip
+    assert main(argv) == 0
+    checks = [str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == PointRole.CHECK.value]  # fmt: skip
+    capsys.readouterr()
+    assert main(["update", str(out), "--points", str(_points_csv(tmp_path / "rtk.csv", sim, checks[:3])), "--no-plots"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "diverging" in err
+    rep = json.loads((out / "report.json").read_text())
+    fb = rep["update"]["fallback"]
+    assert fb["to"] == "batch" and "diverging" in fb["reason"] and fb["batch_s"] > 0
+    assert rep["update"]["steps"][0]["fallback"] == fb["reason"]
+    assert rep["gcps"]["count"] == 3
+    import pickle
+
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
+
+    with (out / "frame_session.pkl").open("rb") as fh:
+        saved = pickle.load(fh)["result"]
+    ref = adjust_frame_block(saved.block, saved.options)
+    assert np.max(np.abs(saved.centre_enu - ref.centre_enu)) < 1e-3
+    # the next GCP goes incrementally from the batch's solution
+    assert main(["update", str(out), "--points", str(_points_csv(tmp_path / "one.csv", sim, checks[3:4])), "--no-plots"]) == 0  # fmt: skip
+    rep2 = json.loads((out / "report.json").read_text())
+    assert "fallback" not in rep2["update"] and rep2["gcps"]["count"] == 4

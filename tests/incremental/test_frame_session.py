@@ -162,3 +162,36 @@ def test_first_rtk_gcps_on_a_gps_only_block_are_accepted_not_rejected(gps_only_b
     err = np.max(np.linalg.norm(cen - batch.centre_enu, axis=1))
     assert err < (3e-3 if np.isfinite(max_move_m) else 0.05 * moved)
     assert len(ses.history) == 1 and ses.result().centre_enu.shape == cen.shape
+
+
+def test_first_rtk_gcps_on_a_3m_gps_block_fall_back_to_the_batch() -> None:
+    """On a 3 m / 5 m GPS-only block the first RTK GCPs move it by 4 m: the undamped updates on
+    the once-expanded tie models diverge (measured: 4, 7, 76 m). The session detects it, re-solves
+    the grown block in batch and goes on from that solution (exactly the batch's); the report
+    says why. ``on_failure="raise"`` raises the named error instead."""
+    from blockgraph.errors import ConvergenceError, InvalidInputError, UnderconstrainedError
+
+    blk = _sim_block(n_gcp=0, gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05)  # fmt: skip
+    checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK]
+    ses = FrameSession(blk)
+    with pytest.raises(InvalidInputError, match="on_failure"):
+        ses.add_gcps(checks[:3], blk.control_enu[checks[:3]], 0.02, 0.05, on_failure="retry")
+    with pytest.raises((ConvergenceError, UnderconstrainedError), match="diverging|indeterminate"):
+        FrameSession(blk).add_gcps(checks[:3], blk.control_enu[checks[:3]], 0.02, 0.05, on_failure="raise")  # fmt: skip
+    rep = ses.add_gcps(checks[:3], blk.control_enu[checks[:3]], 0.02, 0.05)
+    assert rep.fallback is not None and "diverging" in rep.fallback and rep.converged
+    assert ses.fallback_batch_s is not None and 0.0 < ses.fallback_batch_s < rep.update_s
+    batch = adjust_frame_block(ses.block, ses.options)
+    moved = np.max(np.linalg.norm(batch.centre_enu - ses.batch.centre_enu, axis=1))
+    assert moved > 3.0
+    _, cen, pts = ses.poses_points()
+    # the batch's answer (the rebuilt session's iSAM2 estimate is one Newton step from it: the
+    # batch stops at its relative cost tolerance; measured 0.02 mm)
+    assert np.max(np.linalg.norm(cen - batch.centre_enu, axis=1)) < 1e-4
+    assert not ses.gcp_outliers().any() and len(ses.history) == 1
+    # the rebuilt session takes the next GCP incrementally (a cm-sized move now)
+    rep2 = ses.add_gcps(checks[3:4], blk.control_enu[checks[3:4]], 0.02, 0.05)
+    assert rep2.fallback is None and rep2.converged and len(ses.history) == 2
+    _, cen_ref, _ = _tight(ses.block)
+    assert np.max(np.linalg.norm(ses.poses_points()[1] - cen_ref, axis=1)) < 1e-3
+    assert ses.result().stages[-1].loss == "update:add_gcps"
