@@ -152,6 +152,7 @@ POINT_ITERATIONS = 20  # Newton iterations of a point's own problem (biases fixe
 POINT_FLOOR = CURV_FLOOR  # ... its curvature floor (times the weight)
 POINT_TOL_M = 1e-6  # ... ended by a step below this (m)
 POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch stops at stage_ftol)
+LOCAL_PAIRS = 64  # a frozen-model change on at most this many block pairs is added block by block
 LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
 
@@ -863,10 +864,19 @@ class AdjustmentSession:
 
     def _add_model(self, delta4: F64) -> None:
         """``_g += delta`` (``(nblk, nblk, p, p)``); its non-zero block pairs become pending."""
-        nblk = delta4.shape[0]
-        dd = self._dense(delta4)
-        self._g += 0.5 * (dd + dd.T)
+        nblk, p = delta4.shape[0], delta4.shape[2]
         nz = np.abs(delta4).reshape(nblk, nblk, -1).max(axis=2) > 0.0
+        a, c = np.nonzero(nz)
+        if a.size <= LOCAL_PAIRS:
+            # a local change (a few tracks' images): its blocks only, symmetrised into _g
+            g = self._g.reshape(nblk, p, nblk, p)
+            for aq, cq in zip(a.tolist(), c.tolist(), strict=True):
+                blk = 0.5 * delta4[aq, cq]
+                g[aq, :, cq, :] += blk
+                g[cq, :, aq, :] += blk.T
+        else:
+            dd = self._dense(delta4)
+            self._g += 0.5 * (dd + dd.T)
         nz = np.triu(nz | nz.T)
         self._pending |= {(int(a), int(c)) for a, c in zip(*np.nonzero(nz), strict=True)}
 
@@ -935,10 +945,20 @@ class AdjustmentSession:
             changed = np.zeros(len(off) - 1, dtype=bool)
             if sized.any():
                 changed[sized] = np.maximum.reduceat(moved, np.asarray(off[:-1])[sized])
+            needed = np.zeros(len(off) - 1, dtype=bool)
+            if sized.any():
+                needed[sized] = np.maximum.reduceat(
+                    np.abs(lin) > LIN_TOL, np.asarray(off[:-1])[sized]
+                )
             for a in range(len(off) - 1):
                 if a in self._corr_idx and not changed[a]:
                     continue
                 sl = slice(off[a], off[a + 1])
+                if a not in self._corr_idx and not needed[a]:
+                    # no term in iSAM2 yet and none needed (a session's first update: only the
+                    # touched blocks' terms are non-zero)
+                    last[sl] = lin[sl]
+                    continue
                 f = gtsam.HessianFactor(bias_key(a), zeros[off[a + 1] - off[a]][0], lin[sl], 0.0)
                 graph.add(gtsam.LinearContainerFactor(f, lin_values))
                 lin_blocks.append(a)
@@ -1475,6 +1495,7 @@ class AdjustmentSession:
         (and, unless ``cache`` is False, their exact linearisation at the current estimate)."""
         grown = getattr(self, "_grown_index", None)
         old_names = self.problem.point_names
+        old_dims, old_obs = self.problem.block_dims, self.problem.observations
         self.problem = problem
         self.points = points
         if grown is not None:
@@ -1489,6 +1510,20 @@ class AdjustmentSession:
                 # the name index of the grown problem, as _grow extended it (not rebuilt)
                 self._index, self._index_key = index, (id(names), len(names))
         self._grown_index = None
+        rb = getattr(self, "_rows_b_cache", None)
+        o = problem.observations
+        if (
+            rb is not None
+            and new_obs
+            and getattr(self, "_rows_b_key", None) == (id(old_obs), old_obs.size)
+            and old_obs.size == o.size - new_obs
+            and problem.block_dims == old_dims
+        ):
+            # the appended rows' bias indices only (the groups are unchanged)
+            off = self._offsets()
+            tail = off[o.group_index[-new_obs:]][:, None] + np.arange(rb.shape[1])[None, :]
+            self._rows_b_cache = np.concatenate([rb, tail])
+            self._rows_b_key = (id(o), o.size)
         self._r = self._r.grow(new_obs, 0)
         self._bk = _extend(self._bk, new_obs)
         self._hinv = _extend(self._hinv, new_points)

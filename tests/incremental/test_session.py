@@ -258,3 +258,29 @@ def test_schur_sum_equals_the_pairwise_schur_complement(with_old):
         t, e, hbb = np.concatenate([t, -t0], axis=2), np.concatenate([e, e0], axis=2), hbb - hbb0
     g = _schur_sum(bi, lp, n, t, e, hbb, nblk, p).transpose(0, 2, 1, 3).reshape(nblk * p, -1)
     np.testing.assert_allclose(0.5 * (g + g.T), want, atol=1e-10)
+
+
+@pytest.mark.parametrize("pairs", [3, 70], ids=["local", "dense"])
+def test_add_model_symmetrises_a_one_sided_change(pairs):
+    """_add_model adds (S + Sᵀ)/2 of a one-sided block change S (as _schur_sum returns it) to the
+    frozen model and marks its pairs pending, block by block for a local change (few pairs) and
+    densely otherwise: the same matrix either way."""
+    from types import SimpleNamespace
+
+    from blockgraph.solvers.incremental import LOCAL_PAIRS, AdjustmentSession
+
+    rng = np.random.default_rng(1)
+    nblk, p = 10, 6
+    delta4 = np.zeros((nblk, nblk, p, p))
+    flat = rng.choice(nblk * nblk, size=pairs, replace=False)
+    delta4[flat // nblk, flat % nblk] = rng.normal(size=(pairs, p, p))
+    assert (pairs <= LOCAL_PAIRS) == (pairs == 3)
+    g0 = rng.normal(size=(nblk * p, nblk * p))
+    ses = SimpleNamespace(_g=0.5 * (g0 + g0.T), _pending=set())
+    ses._dense = lambda g4: AdjustmentSession._dense(ses, g4)
+    dd = delta4.transpose(0, 2, 1, 3).reshape(nblk * p, nblk * p)
+    want = ses._g + 0.5 * (dd + dd.T)
+    AdjustmentSession._add_model(ses, delta4)
+    np.testing.assert_allclose(ses._g, want, atol=1e-12)
+    a, c = flat // nblk, flat % nblk
+    assert ses._pending == {(int(min(x, y)), int(max(x, y))) for x, y in zip(a, c, strict=True)}
