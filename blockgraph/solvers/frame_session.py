@@ -44,7 +44,9 @@ more precise than the block's datum (the first RTK GCPs on a GPS-only block, 30�
 then accepted as in batch instead of rejected outright. An update that moves a camera centre more
 than ``max_move_m`` from where the models were expanded expands them again there (measured: the
 first RTK GCPs on a 1 m GPS block, a 1.6 m move, 14 mm from the batch with the models frozen,
-1.0 mm re-expanded once).
+1.0 mm re-expanded once). On a 3 m GPS block those GCPs move it 4 m and the undamped updates
+diverge before a re-expansion (4, 7, 76 m): detected, the update is replaced by the batch
+re-solve of the grown block and the session rebuilt on it (``add_gcps(on_failure="batch")``).
 
 Measured (benchmarks/results/incremental_uav.md, 208 images): +1/+5/+20 GCPs in 0.06–0.13 s,
 23–52× faster than the batch re-solve, ≤ 0.0009 px and ≤ 0.04 mm from the tightly converged
@@ -313,8 +315,8 @@ class FrameSession:
     ``max_move_m``: an update that moves a camera centre farther than this from where the models
     (the tie elimination above all) were expanded expands them all again at the moved estimate and
     settles from there, at most ``MAX_REEXPANSIONS`` times (their error grows with the square of
-    the move); still moving after that, it reports ``converged=False`` (``blockgraph update`` then
-    re-solves in batch).
+    the move); still moving after that, or diverging, the update is replaced by a batch re-solve
+    of the grown block (see :meth:`add_gcps`, ``on_failure``).
     ``trace``: per iSAM2 update of the last :meth:`add_gcps`, (factors added, variables
     re-eliminated, seconds).
     """
