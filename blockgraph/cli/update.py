@@ -57,7 +57,11 @@ Examples:
   blockgraph update uav_out --gcps gcp_list_v2.txt
 
 The previous report.json moves to DIR/history/; the new report.json has timing.update_s (the
-update) beside timing.solve_s (the batch solve it continues).
+update) beside timing.solve_s (the batch solve it continues). An update the session cannot
+follow is replaced by a batch re-solve of the grown block, with a warning and the reason in
+report.json update.fallback: a UAV block the new GCPs move by metres (the first RTK GCPs on a
+GPS-only block: the update diverges) or whose datum iSAM2 cannot factor, a satellite solution
+that is no longer practically determined. The folder stays a session either way.
 """
 
 
