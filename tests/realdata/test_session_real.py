@@ -105,3 +105,36 @@ def test_cli_update_that_ends_undetermined_is_replaced_by_the_batch(shared_data,
     np.testing.assert_allclose([got[n] for n in est.names], est.values, atol=1e-6)
     # and the folder is a session again
     assert main(["update", str(out), "--points", str(later / "points.csv"), "--no-plots"]) == 0
+
+
+def test_tukey_session_on_a_real_table_reaches_the_warm_started_optimum(shared_data) -> None:
+    """The default schedule (L2 -> Huber -> Tukey) on the SPOT-6 GCP3 table (8 GCPs, none
+    flagged): its Tukey minimum is reached slowly by both engines — residuals of 2-3 sigma sit in
+    Tukey's flat zone, so IRLS / the session's chord converge linearly (measured: the batch LM
+    needs 70 iterations to a 1e-12 cost tolerance, the session 21). With a larger budget the
+    update is the warm-started tight optimum of the grown table (from the previous solution; a
+    new point from the batch re-solve's value, as benchmarks/incremental.py does), and at its
+    default budget of 10 it is already within 0.01 px of it but says it stopped at its budget."""
+    from blockgraph.solvers.lm import LMOptions
+
+    block = _table_block(shared_data, "GCP3.csv", "RPC2.XML")
+    gcps = _gcp_ids(block)
+    opts = SolverOptions(robust=RobustSchedule.tukey(), compute_covariance=False)
+    prob, _ = block.problem(gcp_ids=gcps[:5])
+    base = adjust(prob, opts)
+    prob2, _ = block.problem(gcp_ids=gcps)
+    batch = adjust(prob2, opts)
+    prev = dict(zip(prob.point_names, base.points_enu, strict=True))
+    p0 = np.array([prev.get(n, x) for n, x in zip(prob2.point_names, batch.points_enu, strict=True)])  # fmt: skip
+    tight = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
+                          stage_ftol=1e-12, lm=LMOptions(max_iterations=300, ftol=1e-12, xtol=1e-12))  # fmt: skip
+    ref = adjust(prob2.replace(points_enu0=p0, thetas0=list(base.thetas)), tight)
+    assert ref.termination.name.endswith("CONVERGED")
+    for budget, tol_px in ((10, 1e-2), (60, 1e-3)):
+        session = AdjustmentSession.from_result(prob, opts, base)
+        session.max_iterations = budget
+        rep = session.add_gcps(**_new_gcp_args(block, gcps[5:]))
+        assert rep.converged == (budget == 60)
+        d_px, d_m, r_inc, ks = _compare(session, ref, prob2)
+        assert d_px <= tol_px and d_m <= 1e-3
+        np.testing.assert_array_equal(r_inc.outliers[ks], ref.outliers)
