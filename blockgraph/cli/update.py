@@ -526,7 +526,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     _archive_report(out)
     summary = _steps_summary(reports) or "nothing to update"
     if fallback is not None:
-        summary = "the incremental update could not run; replaced by a batch re-solve"
+        summary = "the incremental update could not run or follow; replaced by a batch re-solve"
     timing = {**batch_timing, "update_s": update_s, "solve_s": float(saved.solve_s), "open_s": t_open,
               "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     update_info: dict[str, Any] = {
