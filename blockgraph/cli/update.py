@@ -489,6 +489,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     n_updates = 0
     t1 = t_open = time.perf_counter() - t_start
     reason: str | None = None
+    solved: Any = None
     try:
         if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
             result = saved
@@ -513,14 +514,24 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
         # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
         reason = str(exc)
+        solved = getattr(exc, "batch_result", None)  # the session's fallback solved it already
+        solved_s = float(getattr(exc, "batch_s", float("nan")))
+    update_s = sum(r.update_s for r in reports)
     if reason is not None:
         # the batch re-solve of the grown block replaces the session
-        print(f"warning: {reason}; re-solving the grown block in batch", file=sys.stderr)
         t_b = time.perf_counter()
-        result = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)
-        fallback = {"to": "batch", "reason": reason, "batch_s": time.perf_counter() - t_b}
+        if solved is None:
+            print(f"warning: {reason}; re-solving the grown block in batch", file=sys.stderr)
+            solved = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)
+            batch_s = time.perf_counter() - t_b
+        else:
+            print(f"warning: {reason}", file=sys.stderr)
+            batch_s = solved_s
+        result = solved
+        fallback = {"to": "batch", "reason": reason, "batch_s": batch_s}
+        # the update's time is what replaced it (from the session's open)
+        update_s = time.perf_counter() - t_start - t_open
         t1 = time.perf_counter()
-    update_s = sum(r.update_s for r in reports)
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
     _archive_report(out)

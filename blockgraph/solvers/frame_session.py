@@ -77,7 +77,7 @@ logger = logging.getLogger(__name__)
 #: outer re-expansions of an update's models at most (see FrameSession.add_gcps)
 MAX_REEXPANSIONS = 3
 #: an update whose move grows past this many times its first iSAM2 update's (and past
-#: max_move_m) is diverging
+#: max_move_m) with growing increments is diverging
 DIVERGE_FACTOR = 3.0
 B = NDArray[np.bool_]
 
@@ -357,7 +357,7 @@ class FrameSession:
 
         self.options = options or FrameAdjustOptions()
         self.max_move_m = max_move_m
-        self._init_kwargs = dict(
+        self._init_kwargs: dict[str, Any] = dict(
             relinearize_threshold=relinearize_threshold, extra_updates=extra_updates,
             tol_sigma=tol_sigma, tol_obs_sigma=tol_obs_sigma, tol_gps_sigma=tol_gps_sigma,
             relinearize_skip=relinearize_skip, wildfire_threshold=wildfire_threshold,
@@ -456,8 +456,12 @@ class FrameSession:
         #: camera centres where the models (tie elimination, priors) were last expanded
         self._expanded_at = self._cen.copy()
         self._settling = False
+        self._settle_ref = 0.0
         #: seconds of the batch re-solve that replaced the last update (see add_gcps), or None
         self.fallback_batch_s: float | None = None
+        #: iSAM2's estimate after the last update (None: none yet on these models)
+        self.estimate: Any = None
+        self.trace: list[tuple[int, int, float]] = []
 
     # ------------------------------------------------------------------ models
     def _whitened_obs(self, ks: NDArray[np.int64]) -> F64:
@@ -585,16 +589,22 @@ class FrameSession:
         When the incremental update cannot follow — iSAM2 finds the system indeterminate, or the
         update ends unconverged (still moving after ``MAX_REEXPANSIONS`` re-expansions) — then with
         ``on_failure="batch"`` the grown block is re-solved in batch and the session rebuilt on
-        that solution; the report says why (``fallback``) and ``update_s`` includes the batch.
+        that solution; the report says why (``fallback``), ``update_s`` includes the batch
+        (``fallback_batch_s``: the batch alone) and ``iterations`` are the batch's LM iterations.
+        Should iSAM2 not factor the re-solved block either, an
+        :class:`~blockgraph.errors.UnderconstrainedError` carries the batch solution
+        (``batch_result``, ``batch_s``); the session is then left mid-update (reopen or rebuild it).
         Measured: the first RTK GCPs on a 3 m / 5 m GPS-only block move it by 4 m and more; the
         undamped updates on the once-expanded tie models then diverge (detected when the move
         grows past ``DIVERGE_FACTOR`` times the first iSAM2 update's). ``on_failure="raise"``
         raises :class:`~blockgraph.errors.UnderconstrainedError` or
-        :class:`~blockgraph.errors.ConvergenceError` instead (and returns an unconverged update
-        as it ended)."""
+        :class:`~blockgraph.errors.ConvergenceError` instead, leaving the session mid-update
+        (reopen it from its saved folder or rebuild it), and returns an unconverged update as it
+        ended."""
         if on_failure not in ("batch", "raise"):
             raise InvalidInputError(f"FrameSession.add_gcps: on_failure must be 'batch' or 'raise', not {on_failure!r}")  # fmt: skip
         t0 = time.perf_counter()
+        point_index = [int(j) for j in point_index]
         self.fallback_batch_s = None
         history, batch, batch_s, block0 = list(self.history), self.batch, self.batch_s, self.block
         try:
@@ -615,12 +625,26 @@ class FrameSession:
         t_b = time.perf_counter()
         solved = adjust_frame_block(grown, self.options)
         t_batch = time.perf_counter() - t_b
-        self.__init__(grown, self.options, result=solved, **self._init_kwargs)  # type: ignore[misc]
+        try:
+            fresh = FrameSession(grown, self.options, result=solved, **self._init_kwargs)
+        except UnderconstrainedError as exc:
+            # the batch solved the grown block but iSAM2 cannot factor it: no session to go on
+            # with (this one is left mid-update); the solution travels with the error
+            err = UnderconstrainedError(
+                f"FrameSession: {reason}; the batch re-solve of the grown block converged, but "
+                f"a session cannot be rebuilt on it: {str(exc).removeprefix('FrameSession: ')}",
+                free=exc.free,
+            )
+            err.batch_result = solved  # type: ignore[attr-defined]
+            err.batch_s = t_batch  # type: ignore[attr-defined]
+            raise err from None
+        self.__dict__.update(fresh.__dict__)  # the rebuilt session, in place
+        self.trace = []
         self.batch, self.batch_s = batch, batch_s
         self.fallback_batch_s = t_batch
-        rep = UpdateReport("add_gcps", solved.iterations, len(list(point_index)), 0,
+        rep = UpdateReport("add_gcps", solved.iterations, len(point_index), 0,
                            solved.termination is Termination.CONVERGED, float("nan"), float("nan"),
-                           time.perf_counter() - t0, 0.0, fallback=f"{reason}; batch re-solve {t_batch:.3g} s")  # fmt: skip
+                           time.perf_counter() - t0, 0.0, fallback=reason)  # fmt: skip
         self.history = history + [rep]
         return rep
 
@@ -665,13 +689,16 @@ class FrameSession:
         priors, obs = list(pj), list(new)
         # a GCP again (a new survey): its prior is replaced
         remove = [self._prior_slot.pop(j) for j in pj if j in self._prior_slot]
-        n_up, converged, step, first_move = 0, False, 0.0, 0.0
+        n_up, converged, step, first_move, last_inc = 0, False, 0.0, 0.0, 0.0
         irls: set[int] = set()
         last: dict[int, float] = {}
         gps: list[int] = []
-        self.trace: list[tuple[int, int, float]] = []
+        self.trace = []
         t1 = time.perf_counter()
-        images = sorted({int(i) for ks in self._obs_of.values() for i in b.obs_image[ks]})
+        # the images the loop follows (and measures the move on): those seeing the update's points
+        # (new ones or promoted tie points); every image in a pass that adds nothing (a settle)
+        seen = np.isin(b.obs_point, list(set(pj) | set(self._obs_of)))
+        images = sorted(set(b.obs_image[seen].tolist())) if pj else list(range(b.n_images))
         phase, n_phase = 0, 0
         while True:
             graph = gtsam.NonlinearFactorGraph()
@@ -704,18 +731,28 @@ class FrameSession:
             values = gtsam.Values()
             gcps = list(self._prior_slot)
             before = self._pts[gcps].copy()
+            cen_before = self._cen[images].copy()
             self._refresh_state(images, gcps)
             step = float(np.max(np.linalg.norm(self._pts[gcps] - before, axis=1)))
             moved = self._moved()
+            inc = float(np.max(np.linalg.norm(self._cen[images] - cen_before, axis=1), initial=0.0))
             first_move = moved if n_up == 1 else first_move
-            if n_up > 1 and moved > max(DIVERGE_FACTOR * first_move, self.max_move_m):
+            growing, last_inc = inc > last_inc, inc
+            # (a settle pass carries the rest of a move: already its first update may run away)
+            ref, n_ref = (self._settle_ref, 0) if self._settling else (first_move, 1)
+            if n_up > n_ref and growing and moved > max(DIVERGE_FACTOR * ref, self.max_move_m):
                 # the models re-expanded at a moved estimate against tie models expanded once
                 # at the start: past their validity the undamped steps run away (measured: the
                 # first RTK GCPs on a 3 m / 5 m GPS block, 4 m, then 7, 76, 326 m)
                 raise ConvergenceError(
                     f"FrameSession: the update is diverging: the block moved {moved:.3g} m from where "
-                    f"its models were expanded after {n_up} iSAM2 updates (the first moved it "
-                    f"{first_move:.3g} m), beyond max_move_m = {self.max_move_m:g} m"
+                    f"its models were expanded after {n_up} iSAM2 updates ("
+                    + (
+                        f"expanded again after a {ref:.3g} m move"
+                        if self._settling
+                        else f"the first moved it {ref:.3g} m"
+                    )
+                    + f"), beyond max_move_m = {self.max_move_m:g} m"
                 )
             # re-expand the models whose residual moved enough for the model error to matter
             change = {j: self._prior_change(j) for j in gcps}
@@ -792,8 +829,10 @@ class FrameSession:
         history and the options stay the session's."""
         batch, batch_s, history = self.batch, self.batch_s, self.history
         current = self.result()
+        ref = self._moved()
         self.__init__(self.block, self.options, result=current, **self._init_kwargs)  # type: ignore[misc]
         self.batch, self.batch_s = batch, batch_s
+        self._settle_ref = ref  # the move that called for this re-expansion
         self._settling = True
         try:
             sub = self._add_gcps([], np.zeros((0, 3)), 0.0, 0.0)

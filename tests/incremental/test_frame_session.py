@@ -28,15 +28,17 @@ from blockgraph.solvers.incremental import FrameSession
 ADAPTER = Path(__file__).resolve().parents[1] / "uav" / "sim_adapter.py"
 
 
-def _sim_block(**spec):
-    """The 48-image simulated block (``UavSpec`` fields ``spec``) as a FrameBlock, seed 3."""
+def _sim_block(with_truth=False, **spec):
+    """The 48-image simulated block (``UavSpec`` fields ``spec``) as a FrameBlock, seed 3 (and,
+    ``with_truth``, the true point positions, ENU)."""
     loader = importlib.util.spec_from_file_location("_uav_sim_adapter", ADAPTER)
     assert loader is not None and loader.loader is not None
     mod = importlib.util.module_from_spec(loader)
     loader.loader.exec_module(mod)
     plan = FlightPlan(width_m=120.0, length_m=150.0)
     sim = simulate_uav_block(UavSpec(plan=plan, n_check=6, n_tie=600, **spec), seed=3)
-    return mod.frame_block_from_simulation(sim, seed=3)[0]
+    block, truth = mod.frame_block_from_simulation(sim, seed=3)
+    return (block, truth) if with_truth else block
 
 
 @pytest.fixture(scope="module")
@@ -164,14 +166,20 @@ def test_first_rtk_gcps_on_a_gps_only_block_are_accepted_not_rejected(gps_only_b
     assert len(ses.history) == 1 and ses.result().centre_enu.shape == cen.shape
 
 
-def test_first_rtk_gcps_on_a_3m_gps_block_fall_back_to_the_batch() -> None:
+@pytest.fixture(scope="module")
+def gps3_block():
+    """GPS-only block at 3 m / 5 m: the first RTK GCPs move it by 4 m."""
+    return _sim_block(n_gcp=0, gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05)  # fmt: skip
+
+
+def test_first_rtk_gcps_on_a_3m_gps_block_fall_back_to_the_batch(gps3_block) -> None:
     """On a 3 m / 5 m GPS-only block the first RTK GCPs move it by 4 m: the undamped updates on
     the once-expanded tie models diverge (measured: 4, 7, 76 m). The session detects it, re-solves
     the grown block in batch and goes on from that solution (exactly the batch's); the report
     says why. ``on_failure="raise"`` raises the named error instead."""
     from blockgraph.errors import ConvergenceError, InvalidInputError, UnderconstrainedError
 
-    blk = _sim_block(n_gcp=0, gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05)  # fmt: skip
+    blk = gps3_block
     checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK]
     ses = FrameSession(blk)
     with pytest.raises(InvalidInputError, match="on_failure"):
@@ -195,3 +203,86 @@ def test_first_rtk_gcps_on_a_3m_gps_block_fall_back_to_the_batch() -> None:
     _, cen_ref, _ = _tight(ses.block)
     assert np.max(np.linalg.norm(ses.poses_points()[1] - cen_ref, axis=1)) < 1e-3
     assert ses.result().stages[-1].loss == "update:add_gcps"
+
+
+def _batch_of(ses):
+    return adjust_frame_block(ses.block, ses.options)
+
+
+def test_fallback_after_an_earlier_update_reports_the_batch_not_a_stale_estimate(
+    gps3_block,
+) -> None:
+    """A loose GCP first (an ordinary update), then the three RTK GCPs (the update diverges):
+    after the fallback the session's solution is the batch's — not the first update's estimate
+    (found in review: 3.95 m off, all three new GCPs flagged)."""
+    blk = gps3_block
+    checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK]
+    ses = FrameSession(blk)
+    assert ses.add_gcps(checks[5:6], blk.control_enu[checks[5:6]], 5.0, 5.0).fallback is None
+    rep = ses.add_gcps(checks[:3], blk.control_enu[checks[:3]], 0.02, 0.05)
+    assert rep.fallback is not None and "diverging" in rep.fallback
+    batch = _batch_of(ses)
+    assert np.max(np.linalg.norm(ses.result().centre_enu - batch.centre_enu, axis=1)) < 1e-4
+    assert not ses.gcp_outliers().any() and len(ses.history) == 2
+
+
+def test_an_unconverged_update_is_replaced_by_the_batch(gps_only_block, monkeypatch) -> None:
+    """No re-expansion allowed: the 1.6 m move of the first RTK GCPs on the 1 m GPS block ends
+    unconverged; the fallback's solution is the batch's (found in review: the frozen-model
+    answer, 18.7 mm off, was kept)."""
+    import blockgraph.solvers.frame_session as fs
+
+    monkeypatch.setattr(fs, "MAX_REEXPANSIONS", 0)
+    blk = gps_only_block
+    checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK][:3]
+    ses = FrameSession(blk)
+    rep = ses.add_gcps(checks, blk.control_enu[checks], 0.02, 0.05)
+    assert rep.fallback is not None and "did not converge" in rep.fallback
+    batch = _batch_of(ses)
+    assert np.max(np.linalg.norm(ses.result().centre_enu - batch.centre_enu, axis=1)) < 1e-4
+
+
+def test_promoted_tie_points_diverging_are_detected() -> None:
+    """Tie points (variables: marginalize_ties=False) made RTK GCPs: no new point enters, the
+    move is still followed (found in review: it read 0 m, the block ran to 145 m before iSAM2
+    gave up); the re-expanded settle pass that runs away is caught at its first update."""
+    blk, truth = _sim_block(True, n_gcp=0, gps_sigma_h_m=3.0, gps_sigma_v_m=5.0)
+    ses = FrameSession(blk, marginalize_ties=False)
+    ties = [j for j, r in enumerate(blk.point_roles) if r is PointRole.TIE and ses._var[j]]
+    sel = [ties[0], ties[len(ties) // 2], ties[-1]]  # surveyed at their true positions
+    rep = ses.add_gcps(sel, truth[sel], 0.02, 0.05)
+    assert rep.fallback is not None and "diverging" in rep.fallback
+    batch = _batch_of(ses)
+    assert np.max(np.linalg.norm(ses.result().centre_enu - batch.centre_enu, axis=1)) < 1e-4
+
+
+def test_a_batch_that_cannot_be_rebuilt_on_travels_with_the_error(gps3_block, monkeypatch) -> None:
+    """Should iSAM2 not factor the re-solved block either (simulated), the error names both
+    reasons and carries the batch solution, so that a caller need not solve it again."""
+    import blockgraph.solvers.frame_adjust as fa
+    import blockgraph.solvers.frame_session as fs
+    from blockgraph.errors import UnderconstrainedError
+
+    blk = gps3_block
+    checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK][:3]
+    ses = FrameSession(blk)
+    solved = {"on": False}
+    real_adjust, real_call = fa.adjust_frame_block, fs._isam_call
+
+    def adjust(*a, **k):
+        solved["on"] = True
+        return real_adjust(*a, **k)
+
+    def call(block, fn, *a):
+        if solved["on"] and getattr(fn, "__name__", "") == "update":
+            raise UnderconstrainedError("FrameSession: iSAM2 indeterminate (simulated)")
+        return real_call(block, fn, *a)
+
+    monkeypatch.setattr(fa, "adjust_frame_block", adjust)
+    monkeypatch.setattr(fs, "_isam_call", call)
+    with pytest.raises(
+        UnderconstrainedError, match="diverging.*cannot be rebuilt.*simulated"
+    ) as ei:
+        ses.add_gcps(checks, blk.control_enu[checks], 0.02, 0.05)
+    res = ei.value.batch_result  # type: ignore[attr-defined]
+    assert ei.value.batch_s > 0 and sum(res.block.gcp_mask) == 3  # type: ignore[attr-defined]
