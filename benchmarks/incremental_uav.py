@@ -9,7 +9,8 @@ re-solve a user would run instead (:func:`adjust_frame_block` with default optio
 with the new roles, best of ``--repeats``, in the same process); the differences in every
 projection (px), point and camera centre (mm) against that batch re-solve and against a tightly
 converged reference (the batch answer polished by LM on the final loss to a relative cost change
-of 1e-14: the batch stops at 1e-7, so this measures the update's own error).
+of 1e-14: the batch stops at 1e-7, so this measures the update's own error). Then the first
+RTK GCPs on GPS-only blocks (1 / 2, 2 / 4, 3 / 5 m GPS), which move the block by metres.
 """
 
 from __future__ import annotations
@@ -74,15 +75,9 @@ def _diff(
     return dpx, dp, dc
 
 
-def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
-    """UAV block (the shared simulator): check points turned into GCPs by :class:`FrameSession`
-    vs a batch re-solve (:func:`adjust_frame_block`, L2 → Huber → Tukey) with the same roles."""
+def _adapter() -> Any:
+    """The tests' UAV simulation adapter (simulated block -> FrameBlock and true points)."""
     import importlib.util
-
-    from blockgraph.graphs.observations import PointRole as Role
-    from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-    from blockgraph.solvers.frame_adjust import adjust_frame_block
-    from blockgraph.solvers.incremental import FrameSession
 
     spec_ = importlib.util.spec_from_file_location(
         "_sim_adapter", Path(__file__).resolve().parents[1] / "tests" / "uav" / "sim_adapter.py"
@@ -90,6 +85,18 @@ def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
     assert spec_ is not None and spec_.loader is not None
     mod = importlib.util.module_from_spec(spec_)
     spec_.loader.exec_module(mod)
+    return mod
+
+
+def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
+    """UAV block (the shared simulator): check points turned into GCPs by :class:`FrameSession`
+    vs a batch re-solve (:func:`adjust_frame_block`, L2 → Huber → Tukey) with the same roles."""
+    from blockgraph.graphs.observations import PointRole as Role
+    from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
+    from blockgraph.solvers.incremental import FrameSession
+
+    mod = _adapter()
     plan = FlightPlan(width_m=150.0, length_m=200.0) if quick else FlightPlan()
     sim = simulate_uav_block(
         UavSpec(plan=plan, n_gcp=6, n_check=24, n_tie=1500 if quick else 8000), seed=seed
@@ -135,6 +142,45 @@ def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
     return out
 
 
+def run_first_rtk(seed: int, quick: bool) -> list[dict[str, Any]]:
+    """The first RTK GCPs (3 check points at 2 cm / 5 cm) on GPS-only blocks of growing GPS
+    sigma: they move the block by metres. The session follows a move it can (re-expanding its
+    models past ``max_move_m``) and replaces one it cannot by the batch re-solve
+    (``add_gcps(on_failure="batch")``); one run each (the moves are not a timing contest)."""
+    from blockgraph.graphs.observations import PointRole as Role
+    from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
+    from blockgraph.solvers.incremental import FrameSession
+
+    mod = _adapter()
+    plan = FlightPlan(width_m=150.0, length_m=200.0) if quick else FlightPlan()
+    rows = []
+    for gps_h, gps_v in ((1.0, 2.0), (2.0, 4.0), (3.0, 5.0)):
+        sim = simulate_uav_block(
+            UavSpec(plan=plan, n_gcp=0, n_check=6, n_tie=1500 if quick else 8000, gps_sigma_h_m=gps_h,
+                    gps_sigma_v_m=gps_v, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05), seed=seed,
+        )  # fmt: skip
+        block, _truth = mod.frame_block_from_simulation(sim, seed=seed)
+        pj = [j for j, r in enumerate(block.point_roles) if r is Role.CHECK][:3]
+        ses = FrameSession(block)
+        rep = ses.add_gcps(pj, block.control_enu[pj], 0.02, 0.05)
+        cen = ses.poses_points()[1]
+        t1 = time.perf_counter()
+        res = adjust_frame_block(ses.block)
+        tb = time.perf_counter() - t1
+        row = {"gps_sigma_h_m": gps_h, "gps_sigma_v_m": gps_v, "update_s": rep.update_s, "batch_s": tb,
+               "ratio": tb / rep.update_s, "converged": rep.converged, "fallback": rep.fallback,
+               "fallback_batch_s": ses.fallback_batch_s,
+               "max_centre_vs_batch_m": float(np.max(np.linalg.norm(cen - res.centre_enu, axis=1))),
+               "block_moved_m": float(np.max(np.linalg.norm(res.centre_enu - ses.batch.centre_enu, axis=1))),
+               "flagged": int(ses.gcp_outliers()[pj].sum())}  # fmt: skip
+        rows.append(row)
+        print(f"first RTK GCPs, GPS {gps_h:g} / {gps_v:g} m: moved {row['block_moved_m']:.2f} m; update "
+              f"{rep.update_s:.3f} s vs batch {tb:.3f} s ({row['ratio']:.2f}x), "
+              f"{row['max_centre_vs_batch_m'] * 1e3:.2f} mm from it; fallback: {rep.fallback}", flush=True)  # fmt: skip
+    return rows
+
+
 def markdown(res: dict[str, Any]) -> str:
     u = res["uav"]
     lines = [
@@ -159,6 +205,24 @@ def markdown(res: dict[str, Any]) -> str:
             f"{r['tight_proj_px']:.4f} / {r['tight_point_m'] * 1e3:.3f} / {r['tight_centre_m'] * 1e3:.3f} | "
             f"{r['batch_vs_tight_point_m'] * 1e3:.2f} | {r['max_centre_move_m'] * 1e3:.1f} | {flag} |"
         )
+    if res.get("first_rtk"):
+        lines += [
+            "",
+            "First RTK GCPs (3 at 2 cm / 5 cm) on GPS-only blocks: the session follows a metres-wide "
+            "move by re-expanding its models, or replaces an update it cannot follow by the batch "
+            "re-solve (one run each).",
+            "",
+            "| GPS sigma h / v (m) | block moved (m) | update (s) | batch (s) | ratio | Δcentre vs batch (mm) "
+            "| GCPs flagged | replaced by the batch |",
+            "|---|---:|---:|---:|---:|---:|---:|---|",
+        ]
+        for r in res["first_rtk"]:
+            fb = "no" if r["fallback"] is None else f"yes ({r['fallback'].split(':')[0]})"
+            lines.append(
+                f"| {r['gps_sigma_h_m']:g} / {r['gps_sigma_v_m']:g} | {r['block_moved_m']:.2f} | "
+                f"{r['update_s']:.3f} | {r['batch_s']:.3f} | {r['ratio']:.2f}x | "
+                f"{r['max_centre_vs_batch_m'] * 1e3:.2f} | {r['flagged']} | {fb} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -168,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3, help="best of N (update and batch)")
     a = ap.parse_args(argv)
-    res = {"uav": run_uav(a.seed, a.quick, a.repeats)}
+    res = {"uav": run_uav(a.seed, a.quick, a.repeats), "first_rtk": run_first_rtk(a.seed, a.quick)}
     RESULTS.mkdir(exist_ok=True)
     stem = "incremental_uav_quick" if a.quick else "incremental_uav"
     (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
