@@ -9,6 +9,7 @@ from blockgraph.factors.robust import RobustSchedule
 from blockgraph.graphs.observations import PointRole
 from blockgraph.solvers.adjust import SolverOptions, adjust
 from blockgraph.solvers.incremental import AdjustmentSession
+from blockgraph.solvers.lm import LMOptions
 
 TIGHT = dict(compute_covariance=False, stage_ftol=1e-12)
 
@@ -32,6 +33,14 @@ def _new_gcp_args(block, names, blunder_m=0.0):
         obs_point_names=list(np.array(o.point)[sel]),
         uv_px=np.column_stack([o.col[sel], o.row[sel]]), sigma_px=o.sigma_px[sel],
     )  # fmt: skip
+
+
+def _warm_reference(prob2, opts, points_enu0, thetas0, max_iterations=200):
+    """The grown problem's final robust loss minimised by the batch engine from ``points_enu0``,
+    ``thetas0`` (the previous optimum) to tight convergence: what an update must reach."""
+    final = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False, stage_ftol=1e-12,
+                          lm=LMOptions(max_iterations=max_iterations, ftol=1e-12, xtol=1e-12))  # fmt: skip
+    return adjust(prob2.replace(points_enu0=points_enu0, thetas0=thetas0), final)
 
 
 def _compare(session, ref, ref_problem):
@@ -128,8 +137,6 @@ def test_tukey_update_reaches_the_warm_started_batch_optimum(small_block) -> Non
     """Reference: the batch engine on the grown problem's final (Tukey) loss, warm-started from
     the session's previous optimum and converged tightly — the local minimum the update targets
     (a batch run from scratch may end in another one)."""
-    from blockgraph.solvers.lm import LMOptions
-
     gcps = _gcp_ids(small_block)
     prob, _ = small_block.problem(gcp_ids=gcps[:12])
     opts = SolverOptions(**TIGHT)  # default L2 -> Huber -> Tukey
@@ -145,9 +152,7 @@ def test_tukey_update_reaches_the_warm_started_batch_optimum(small_block) -> Non
         [prev.get(n, x) for n, x in zip(prob2.point_names, prob2.points_enu0, strict=True)]
     )
     th0 = np.split(theta0, np.cumsum(prob2.block_dims)[:-1])
-    final = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
-                          stage_ftol=1e-12, lm=LMOptions(max_iterations=200, ftol=1e-12, xtol=1e-12))  # fmt: skip
-    ref = adjust(prob2.replace(points_enu0=p0, thetas0=th0), final)
+    ref = _warm_reference(prob2, opts, p0, th0)
     d_px, d_m, r_inc, ks = _compare(session, ref, prob2)
     assert d_px <= 0.01 and d_m <= 1e-3
     np.testing.assert_array_equal(r_inc.outliers[ks], ref.outliers)
@@ -200,8 +205,6 @@ def test_huber_update_first_robust_step_reaches_the_warm_started_optimum(
     first step), then Newton iterations with the exact curvature on the old factors, reach the
     grown problem's Huber optimum (batch engine warm-started from the previous optimum, tight) to
     ≤ 1 mm within a few iterations; the first step alone is within a few cm of it."""
-    from blockgraph.solvers.lm import LMOptions
-
     gcps = _gcp_ids(small_block)
     prob, _ = small_block.problem(gcp_ids=gcps[:10])
     opts = SolverOptions(robust=RobustSchedule.huber(), compute_covariance=False)
@@ -216,9 +219,7 @@ def test_huber_update_first_robust_step_reaches_the_warm_started_optimum(
     bidx = {n: j for j, n in enumerate(prob2.point_names)}
     p0 = np.array([prev.get(n, batch.points_enu[bidx[n]]) for n in prob2.point_names])
     th0 = np.split(theta0, np.cumsum(prob2.block_dims)[:-1])
-    final = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
-                          stage_ftol=1e-12, lm=LMOptions(max_iterations=200, ftol=1e-12, xtol=1e-12))  # fmt: skip
-    ref = adjust(prob2.replace(points_enu0=p0, thetas0=th0), final)
+    ref = _warm_reference(prob2, opts, p0, th0)
     d_px, d_m, _, _ = _compare(session, ref, prob2)
     assert d_px <= 0.01 and d_m <= 1e-3
 

@@ -12,7 +12,7 @@ import pytest
 from blockgraph.factors.robust import RobustSchedule
 from blockgraph.solvers.adjust import SolverOptions, adjust
 from blockgraph.solvers.incremental import AdjustmentSession
-from tests.incremental.test_session import _compare, _gcp_ids, _new_gcp_args
+from tests.incremental.test_session import _compare, _gcp_ids, _new_gcp_args, _warm_reference
 from tests.realdata.test_satellite_real import _table_block
 
 TIGHT = dict(compute_covariance=False, stage_ftol=1e-12)
@@ -115,8 +115,6 @@ def test_tukey_session_on_a_real_table_reaches_the_warm_started_optimum(shared_d
     update is the warm-started tight optimum of the grown table (from the previous solution; a
     new point from the batch re-solve's value, as benchmarks/incremental.py does), and at its
     default budget of 10 it is already within 0.01 px of it but says it stopped at its budget."""
-    from blockgraph.solvers.lm import LMOptions
-
     block = _table_block(shared_data, "GCP3.csv", "RPC2.XML")
     gcps = _gcp_ids(block)
     opts = SolverOptions(robust=RobustSchedule.tukey(), compute_covariance=False)
@@ -126,9 +124,7 @@ def test_tukey_session_on_a_real_table_reaches_the_warm_started_optimum(shared_d
     batch = adjust(prob2, opts)
     prev = dict(zip(prob.point_names, base.points_enu, strict=True))
     p0 = np.array([prev.get(n, x) for n, x in zip(prob2.point_names, batch.points_enu, strict=True)])  # fmt: skip
-    tight = SolverOptions(robust=RobustSchedule((opts.robust.final,)), compute_covariance=False,
-                          stage_ftol=1e-12, lm=LMOptions(max_iterations=300, ftol=1e-12, xtol=1e-12))  # fmt: skip
-    ref = adjust(prob2.replace(points_enu0=p0, thetas0=list(base.thetas)), tight)
+    ref = _warm_reference(prob2, opts, p0, list(base.thetas), max_iterations=300)
     assert ref.termination.name.endswith("CONVERGED")
     for budget, tol_px in ((10, 1e-2), (60, 1e-3)):
         session = AdjustmentSession.from_result(prob, opts, base)
