@@ -106,7 +106,14 @@ def run(args: argparse.Namespace) -> int:
             print(
                 f"recovered bias vs truth at {e.size} observations: RMS {np.sqrt(np.mean(e**2)):.3f} px, max {e.max():.3f} px"
             )
-        print(f"results in {outputs} (report.json, residuals.csv, points.csv, rpc/, residuals.png)")
+        where = (
+            ""
+            if args.out is not None
+            else " (a temporary folder, removed when the demo ends: --out DIR keeps it)"
+        )
+        print(
+            f"results in {outputs}{where} (report.json, residuals.csv, points.csv, rpc/, residuals.png)"
+        )
         _update_part(outputs, block, float(adj.timing.get("solve_s") or float("nan")), frame=False)
         if not args.no_uav:
             _uav_part(root, args.seed)

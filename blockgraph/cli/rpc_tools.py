@@ -90,7 +90,7 @@ def _project(args: argparse.Namespace) -> int:
     p = m.project(lon, lat, h)
     print("lon_deg,lat_deg,h_m,col,row,valid")
     for a, b, c, col, row, ok in zip(lon, lat, h, p.col, p.row, p.valid, strict=True):
-        print(f"{a!r},{b!r},{c!r},{col!r},{row!r},{bool(ok)}")
+        print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(col)!r},{float(row)!r},{bool(ok)}")
     return 0 if p.valid.all() else 3
 
 
@@ -100,5 +100,5 @@ def _localise(args: argparse.Namespace) -> int:
     lon, lat, ok = m.localise(col, row, h)
     print("col,row,h_m,lon_deg,lat_deg,converged")
     for a, b, c, x, y, k in zip(col, row, h, lon, lat, ok, strict=True):
-        print(f"{a!r},{b!r},{c!r},{x!r},{y!r},{bool(k)}")
+        print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(x)!r},{float(y)!r},{bool(k)}")
     return 0 if ok.all() else 3
