@@ -185,3 +185,21 @@ def test_inverse_model_is_only_a_starting_guess(rng) -> None:
 def test_invalid_models_are_rejected_with_the_field_named(rng, change, match) -> None:
     with pytest.raises(InvalidInputError, match=match):
         synthetic_rpc(rng).replace(**change)
+
+
+def test_localise_outside_the_ground_domain_is_not_converged(rng) -> None:
+    """As project: a height or a solution beyond |L|, |P|, |H| <= domain_limit is invalid (the
+    polynomial can be inverted there, but it does not describe the sensor)."""
+    model = synthetic_rpc(rng)
+    lim = model.domain_limit
+    lon, lat, h = _ground(model, rng, 3)
+    col, row = model.image_from_ground(lon, lat, h)
+    h_far = model.h_off + 1.2 * lim * abs(model.h_scale)
+    lo, la, ok = model.localise(col, row, np.array([h[0], h_far, h[2]]))
+    assert ok.tolist() == [True, False, True]
+    assert np.isnan(lo[1]) and np.isnan(la[1]) and np.isfinite(lo[[0, 2]]).all()
+    assert not model.project(lon[:1], lat[:1], [h_far]).valid[0]  # the same verdict
+    # an image point whose ground solution lies far beyond the domain (at a valid height)
+    far_col = model.col_off + 4.0 * lim * model.col_scale
+    _, _, ok2 = model.localise([far_col], [model.row_off], [model.h_off])
+    assert not ok2[0]

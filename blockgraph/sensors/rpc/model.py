@@ -348,7 +348,9 @@ class RpcModel:
 
         Newton iterations on normalised (L, P) with the analytic 2x2 Jacobian, starting from the
         vendor's image→ground RFM if present, else from a linearisation at the domain centre.
-        Points that do not converge to ``tol_px`` are NaN with ``converged`` False.
+        Points that do not converge to ``tol_px``, or whose solution (or height) lies outside the
+        ground domain (``|L|, |P|, |H| > domain_limit``, as :meth:`project`), are NaN with
+        ``converged`` False.
         """
         c, r, h = as_float_arrays(col, row, h_m)
         n = c.shape[0]
@@ -403,6 +405,11 @@ class RpcModel:
             conv_now = good & (((np.abs(fc) < tol_c) & (np.abs(fr) < tol_r)) | step_small)
             done[ai[conv_now]] = True
             active[ai[conv_now | ~good]] = False
+        # a solution outside the ground domain is as invalid as in :meth:`project` (the
+        # polynomial "converges" there too, to a point the RPC does not describe)
+        lim = self.domain_limit
+        with np.errstate(invalid="ignore"):
+            done &= (np.abs(x) <= lim) & (np.abs(y) <= lim) & (np.abs(z) <= lim)
         lon = x * self.lon_scale + self.lon_off
         lat = y * self.lat_scale + self.lat_off
         lon = np.where(done, lon, np.nan)
