@@ -44,10 +44,18 @@ def index_block_images(
     index = {n: i for i, n in enumerate(names)}
     for name in observations.image_names:
         if name not in index:
+            k = observations.image.index(name)
             raise InvalidInputError(
-                f"observations refer to unknown image {name!r}{closest_key_hint(name, names)}; images are {names}"
+                f"{observations.where(k)} refers to unknown image {name!r}{closest_key_hint(name, names)}; "
+                f"images are {names} (the {stems} file stems)"
             )
-    points.index_of(list(dict.fromkeys(observations.point)))  # raises on unknown ids
+    known = set(points.ids)
+    for k, pid in enumerate(observations.point):
+        if pid not in known:
+            raise InvalidInputError(
+                f"{observations.where(k)} refers to unknown point id {pid!r}{closest_key_hint(pid, points.ids)} "
+                "(every observed point needs a row in the points table)"
+            )
     if table is not None:
         for img in table:
             if img not in index:

@@ -173,9 +173,17 @@ class ImageObservations:
     col: F64
     row: F64
     sigma_px: F64
+    #: where the rows came from, for messages: the file and each row's line in it (the readers
+    #: set them; see :meth:`where`)
+    source: str | None = field(default=None, compare=False, repr=False)
+    lines: tuple[int, ...] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.image)
+        if self.lines is not None and len(self.lines) != n:
+            raise InvalidInputError(
+                f"ImageObservations: {len(self.lines)} source lines for {n} rows"
+            )
         if len(self.point) != n:
             raise InvalidInputError(
                 f"ImageObservations: {len(self.point)} point ids for {n} images"
@@ -190,14 +198,12 @@ class ImageObservations:
         bad = ~(np.isfinite(self.col) & np.isfinite(self.row))
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
-            raise InvalidInputError(
-                f"observation ({self.image[k]!r}, {self.point[k]!r}): col/row must be finite"
-            )
+            raise InvalidInputError(f"{self.where(k)}: col/row must be finite")
         bad = ~(np.isfinite(self.sigma_px) & (self.sigma_px > 0))
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             raise InvalidInputError(
-                f"observation ({self.image[k]!r}, {self.point[k]!r}): sigma_px must be positive, got {self.sigma_px[k]}"
+                f"{self.where(k)}: sigma_px must be positive, got {self.sigma_px[k]}"
             )
         dup = [k for k, c in Counter(zip(self.image, self.point, strict=True)).items() if c > 1]
         if dup:
@@ -205,6 +211,13 @@ class ImageObservations:
 
     def __len__(self) -> int:
         return len(self.image)
+
+    def where(self, k: int) -> str:
+        """Row ``k`` for a message: ``observation (image, point)`` and, when known, its file and line."""
+        what = f"observation ({self.image[k]!r}, {self.point[k]!r})"
+        if self.lines is not None:
+            return f"{self.source or 'observations'}, line {self.lines[k]}: {what}"
+        return what
 
     @property
     def image_names(self) -> tuple[str, ...]:
@@ -215,7 +228,8 @@ class ImageObservations:
         idx = np.flatnonzero(mask)
         return ImageObservations(
             tuple(self.image[k] for k in idx), tuple(self.point[k] for k in idx),
-            self.col[idx], self.row[idx], self.sigma_px[idx],
+            self.col[idx], self.row[idx], self.sigma_px[idx], self.source,
+            None if self.lines is None else tuple(self.lines[k] for k in idx),
         )  # fmt: skip
 
     @staticmethod

@@ -103,7 +103,40 @@ class SatelliteBlock(NamedImages[RpcModel]):
         index = index_block_images(self.models, self.points, self.observations, self.strips,
                                    table_name="strips", stems="RPC")  # fmt: skip
         self._check_domain()
+        self._check_image_coordinates()
         object.__setattr__(self, "_image_index", index)
+
+    def _check_image_coordinates(self) -> None:
+        """Observations must lie in their image: inside ``image_extents`` (1 px of slack) when
+        given, else within twice the RPC's image box (``off ± 2 scale``) for an image whose
+        observations mostly lie in that box (a crop RPC, whose offsets describe the full scene,
+        is left alone) — a mistyped coordinate would otherwise become a bias or an image domain."""
+        o = self.observations
+        for model in self.models:
+            k = np.flatnonzero(np.array([i == model.name for i in o.image], dtype=bool))
+            if not k.size:
+                continue
+            c, r = o.col[k], o.row[k]
+            ext = None if self.image_extents is None else self.image_extents.get(model.name)
+            if ext is not None:
+                bad = (c < ext.col_min - 1) | (c > ext.col_max + 1) | (r < ext.row_min - 1) | (r > ext.row_max + 1)  # fmt: skip
+                where = f"its extent: cols {ext.col_min:.1f}..{ext.col_max:.1f}, rows {ext.row_min:.1f}..{ext.row_max:.1f}"  # fmt: skip
+            else:
+                cn = np.abs(c - model.col_off) / abs(model.col_scale)
+                rn = np.abs(r - model.row_off) / abs(model.row_scale)
+                if np.mean((cn <= 1.1) & (rn <= 1.1)) < 0.5:
+                    continue  # a crop RPC (or an image seen mostly outside its box): no box to test
+                bad = (cn > 2.0) | (rn > 2.0)
+                where = (
+                    f"its RPC describes cols {model.col_off - abs(model.col_scale):.0f}..{model.col_off + abs(model.col_scale):.0f}, "
+                    f"rows {model.row_off - abs(model.row_scale):.0f}..{model.row_off + abs(model.row_scale):.0f}"
+                )  # fmt: skip
+            if bad.any():
+                q = int(k[np.flatnonzero(bad)[0]])
+                raise InvalidInputError(
+                    f"{o.where(q)}: col {o.col[q]:.1f}, row {o.row[q]:.1f} lies outside image {model.name!r} "
+                    f"({where}; {int(bad.sum())} such observation(s)): a mistyped coordinate, col/row swapped or the wrong image"
+                )  # fmt: skip
 
     def _check_domain(self) -> None:
         """Surveyed points observed in an image must lie in that RPC's ground domain."""

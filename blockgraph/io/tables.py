@@ -212,6 +212,7 @@ def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) ->
     images: list[str] = []
     points: list[str] = []
     vals: list[tuple[float, float, float]] = []
+    lines: list[int] = []
     seen: dict[tuple[str, str], int] = {}
     for line, row in _rows(path, OBS_COLUMNS, OBS_OPTIONAL):
         for name in ("image", "point"):
@@ -236,10 +237,11 @@ def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) ->
         images.append(row["image"])
         points.append(row["point"])
         vals.append((col, rw, sigma))
+        lines.append(line)
     if not images:
         raise FileFormatError("no observations", path=path)
     a = np.array(vals, dtype=float)
-    return ImageObservations(tuple(images), tuple(points), a[:, 0], a[:, 1], a[:, 2])
+    return ImageObservations(tuple(images), tuple(points), a[:, 0], a[:, 1], a[:, 2], str(path), tuple(lines))  # fmt: skip
 
 
 def read_strips_csv(path: str | Path) -> dict[str, str]:

@@ -86,3 +86,31 @@ def test_point_outside_the_rpc_domain_hints_at_axis_order_and_datum() -> None:
         InvalidInputError, match="outside the ground domain.*lon/lat order.*ellipsoidal"
     ):
         _one_point_block(m, 100.0, 100.0, lon=m.lat_off, lat=m.lon_off)
+
+
+def test_a_mistyped_image_coordinate_is_named_with_its_file_line(tmp_path) -> None:
+    """An observation far outside its image (a typo: 72824 for 7282.4) is refused before it can
+    become a bias, naming the obs.csv line; an unknown point names its line too."""
+    from blockgraph.io.tables import read_observations_csv
+
+    m = synthetic_rpc(np.random.default_rng(3), name="s")
+    lon = m.lon_off + 0.3 * m.lon_scale * np.array([-1.0, 0.0, 1.0, 0.5])
+    lat = m.lat_off + 0.3 * m.lat_scale * np.array([0.5, 0.0, -1.0, 1.0])
+    c, r = m.image_from_ground(lon, lat, np.full(4, m.h_off))
+    ids = ("a", "b", "c", "d")
+    pts = GroundPoints(ids, (PointRole.GCP,) * 4, lon, lat, [m.h_off] * 4, [np.nan] * 4, [np.nan] * 4)  # fmt: skip
+    c_typo = c.copy()
+    c_typo[2] = c[2] * 10.0 + m.col_off * 10.0  # far beyond the image, whatever its sign
+    text = "image,point,col,row\n" + "".join(
+        f"s,{p},{cc:.4f},{rr:.4f}\n" for p, cc, rr in zip(ids, c_typo, r, strict=True)
+    )
+    (tmp_path / "obs.csv").write_text(text)
+    obs = read_observations_csv(tmp_path / "obs.csv")
+    with pytest.raises(InvalidInputError, match=r"obs\.csv, line 4: observation \('s', 'c'\).*outside image 's'"):  # fmt: skip
+        SatelliteBlock((m,), pts, obs)
+    SatelliteBlock(
+        (m,), pts, ImageObservations(("s",) * 4, ids, c, r, [1.0] * 4)
+    )  # the good ones pass
+    (tmp_path / "obs2.csv").write_text(text.replace("s,d,", "s,dd,"))
+    with pytest.raises(InvalidInputError, match=r"obs2\.csv, line 5: .*unknown point id 'dd'.*did you mean 'd'"):  # fmt: skip
+        SatelliteBlock((m,), pts, read_observations_csv(tmp_path / "obs2.csv"))
