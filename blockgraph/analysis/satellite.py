@@ -29,6 +29,7 @@ from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.observations import PointRole
+from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.graphs.satellite_block import (
     DEFAULT_GCP_SIGMA_H_M,
     DEFAULT_GCP_SIGMA_XY_M,
@@ -106,10 +107,35 @@ class SatelliteOptions:
         )
 
 
-def check_practically_determined(result: AdjustmentResult, opts: SatelliteOptions) -> None:
+def check_practically_determined(
+    result: AdjustmentResult, opts: SatelliteOptions, problem: RpcBlockProblem | None = None
+) -> None:
     """Raise :class:`UnderconstrainedError` for a negative redundancy or bias parameters whose
-    posterior sigma exceeds ``opts.max_bias_sigma_px`` (named), as :func:`adjust_satellite` does."""
+    posterior sigma exceeds ``opts.max_bias_sigma_px`` (named), as :func:`adjust_satellite` does.
+
+    When the redundancy is negative only because the robust loss rejected observations, the
+    message says so (how many, the first ones named when ``problem`` is given, the median
+    normalised residual) instead of asking for more data the user already gave."""
     if result.redundancy < 0:
+        rejected = np.flatnonzero(~(result.weights > 1e-12))
+        g_rejected = int(np.count_nonzero(~(result.gcp_weights > 1e-12)))
+        if rejected.size or g_rejected:
+            named = ""
+            if problem is not None and rejected.size:
+                o = problem.observations
+                pairs = [f"({result.image_names[int(o.image_index[k])]}, {result.point_names[int(o.point_index[k])]})"
+                         for k in rejected[:8]]  # fmt: skip
+                named = f" (e.g. {', '.join(pairs)}{', ...' if rejected.size > 8 else ''})"
+            norm = np.linalg.norm(np.atleast_2d(result.residuals_whitened), axis=-1)
+            med = float(np.nanmedian(norm)) if norm.size else float("nan")
+            raise UnderconstrainedError(
+                f"the {opts.robust.value} loss rejected {rejected.size} of {result.weights.size} image observations"
+                f"{named} and {g_rejected} of {result.gcp_weights.size} GCP priors: the rest no longer determine "
+                f"the unknowns (redundancy {result.redundancy}). The data disagree with their sigmas "
+                f"(median normalised image residual {med:.3g}; about 1 is expected): a table noisier than "
+                "--image-sigma / --gcp-sigma-xy say, or blunders. Give realistic sigmas, or use --robust huber, "
+                "which down-weights without rejecting."
+            )
         raise UnderconstrainedError(
             f"fewer observations than unknowns (redundancy {result.redundancy}): add GCPs or tie points, "
             "use a simpler bias model or a bias prior (--bias-prior-sigma)"
@@ -219,7 +245,7 @@ def adjust_satellite(
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
     result = adjust(problem, opts.solver_options(), callback=callback)
-    check_practically_determined(result, opts)
+    check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
     models = corrected_models(block, info, result)
     pts = block.points

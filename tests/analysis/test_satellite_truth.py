@@ -104,3 +104,32 @@ def test_ill_conditioned_poly2_is_diagnosed_not_returned() -> None:
         ).checkpoints.rmse_px
         < 2.5
     )
+
+
+def test_tukey_rejecting_noisy_control_says_so_instead_of_asking_for_more_gcps() -> None:
+    """A GCP table 25x noisier than its declared sigma: Tukey rejects nearly every ray and the
+    redundancy goes negative. The error must say the loss rejected them (with names and the
+    median normalised residual), not "add GCPs" to a user who gave 10 of them."""
+    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+    from tests.sensors.rpc_factory import synthetic_rpc
+
+    rng = np.random.default_rng(11)
+    m = synthetic_rpc(rng, name="img")
+    n = 10
+    lon = m.lon_off + 0.5 * m.lon_scale * rng.uniform(-1, 1, n)
+    lat = m.lat_off + 0.5 * m.lat_scale * rng.uniform(-1, 1, n)
+    h = np.full(n, m.h_off)
+    c, r = m.image_from_ground(lon, lat, h)
+    ids = tuple(f"g{j}" for j in range(n))
+    pts = GroundPoints(ids, (PointRole.GCP,) * n, lon, lat, h, [np.nan] * n, [np.nan] * n)
+    noise = 25.0 * rng.standard_normal((2, n))
+    obs = ImageObservations(("img",) * n, ids, c + 3.0 + noise[0], r - 2.0 + noise[1], [1.0] * n)
+    block = SatelliteBlock((m,), pts, obs)
+    with pytest.raises(UnderconstrainedError, match=r"tukey loss rejected \d+ of 10 image observations \(e\.g\. \(img, g\d\).*median normalised image residual.*--robust huber"):  # fmt: skip
+        adjust_satellite(block, SatelliteOptions(bias=BiasModel.AFFINE))
+    # huber keeps every ray (down-weighted): the same table adjusts
+    from blockgraph.factors.robust import RobustLoss
+
+    adj = adjust_satellite(block, SatelliteOptions(bias=BiasModel.AFFINE, robust=RobustLoss.HUBER))
+    assert adj.result.redundancy > 0
