@@ -9,6 +9,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 if TYPE_CHECKING:
     from blockgraph.analysis.accuracy import AccuracySummary
     from blockgraph.graphs.observations import GroundPoints, ImageObservations
@@ -96,10 +98,16 @@ def print_summary(
     c, g = checkpoints, gcps
     if c.count:
         b = initial_checkpoints
-        print(f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after; "
-              f"plane {c.rmse_plane_m:.3f} m, height {c.rmse_h_m:.3f} m")  # fmt: skip
+        # one image cannot intersect: plane at the surveyed height, no height (null in report.json)
+        ground = f"; plane {c.rmse_plane_m:.3f} m" if np.isfinite(c.rmse_plane_m) else ""
+        ground += (f", height {c.rmse_h_m:.3f} m" if np.isfinite(c.rmse_h_m)
+                   else " (no height: the check points are seen by one image)")  # fmt: skip
+        print(
+            f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after{ground}"
+        )
     if g.count:
-        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px, plane {g.rmse_plane_m:.3f} m")
+        plane = f", plane {g.rmse_plane_m:.3f} m" if np.isfinite(g.rmse_plane_m) else ""
+        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px{plane}")
     n_out = int(sol.outliers.sum() + sol.gcp_outliers.sum())
     print(f"outliers: {n_out}{outliers_note}")
     print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {solve_s:.2f} s)")

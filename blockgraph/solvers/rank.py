@@ -105,6 +105,7 @@ def check_determined(
     raise UnderconstrainedError(
         f"{why}{len(dirs)} free direction(s) in the bias parameters: "
         + "; ".join(parts)
-        + ". Add GCPs, observations or weak bias priors (SolverOptions.bias_prior_sigma_px).",
+        + ". Add GCPs, observations or weak bias priors (--bias-prior-sigma on the command line, "
+        "SolverOptions.bias_prior_sigma_px in the API).",
         free=free,
     )

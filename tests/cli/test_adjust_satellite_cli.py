@@ -156,3 +156,30 @@ def test_bad_inputs_exit_2_with_a_named_error(
     err = capsys.readouterr().err
     assert message in err
     assert not (out / "report.json").exists()
+
+
+def test_single_image_summary_has_no_nan_height(sim_dir: Path, tmp_path: Path, capsys) -> None:
+    """One image cannot intersect its check points: the summary gives the plane error at the
+    surveyed height and says why there is no height (report.json: null), never "height nan m"."""
+    rpc = sorted(sim_dir.glob("*_RPC.TXT"))[0]
+    name = rpc.stem.removesuffix("_RPC")
+    obs = tmp_path / "obs.csv"
+    lines = (sim_dir / "obs.csv").read_text().splitlines()
+    obs.write_text(
+        "\n".join([lines[0]] + [ln for ln in lines[1:] if ln.split(",")[0] == name]) + "\n"
+    )
+    seen = {ln.split(",")[1] for ln in obs.read_text().splitlines()[1:]}
+    pts = tmp_path / "points.csv"
+    plines = (sim_dir / "points.csv").read_text().splitlines()
+    pts.write_text(
+        "\n".join([plines[0]] + [ln for ln in plines[1:] if ln.split(",")[0] in seen]) + "\n"
+    )
+    out = tmp_path / "out"
+    args = ["adjust", "satellite", "--rpc", str(rpc), "--points", str(pts), "--observations", str(obs),
+            "--bias", "shift", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "nan" not in printed
+    assert "no height: the check points are seen by one image" in printed
+    report = json.loads((out / "report.json").read_text())
+    assert report["checkpoints"]["rmse_h_m"] is None and report["checkpoints"]["rmse_plane_m"] > 0
