@@ -30,7 +30,17 @@ from blockgraph.sensors.base import SensorModel
 
 F64 = NDArray[np.float64]
 
-__all__ = ["StripShifts", "PairShift", "derive_strip_shifts", "order_along_track"]
+__all__ = [
+    "StripShifts",
+    "PairShift",
+    "derive_strip_shifts",
+    "order_along_track",
+    "STRIP_MAX_DEV_PX",
+]
+
+#: largest deviation (px) of a scene pair's shift over its overlap from its mean: beyond it the two
+#: scenes are not windows of one strip (adjacent scenes of one orbit agree to well below 1 px)
+STRIP_MAX_DEV_PX = 5.0
 
 
 @dataclass(frozen=True)
@@ -142,10 +152,18 @@ def _pair_shift(
         )
     d = np.column_stack([ce[inside] - col[inside], re[inside] - row[inside]])
     mean = d.mean(axis=0)
+    dev = float(np.max(np.hypot(*(d - mean).T)))
+    if dev > STRIP_MAX_DEV_PX:
+        raise InvalidInputError(
+            f"scenes {names[0]!r} and {names[1]!r} are not adjacent scenes of one strip: the shift between "
+            f"them varies by up to {dev:.1f} px over their overlap (std {d[:, 0].std():.1f} / {d[:, 1].std():.1f} px; "
+            f"adjacent scenes of one orbit agree to well below 1 px, the limit is {STRIP_MAX_DEV_PX:g} px) — e.g. a "
+            "stereo pair or scenes of different orbits. Put them in separate strips (strips.csv) or adjust per scene."
+        )
     return PairShift(
         earlier=names[0], later=names[1],
         shift_px=(float(mean[0]), float(mean[1])), std_px=(float(d[:, 0].std()), float(d[:, 1].std())),
-        max_dev_px=float(np.max(np.hypot(*(d - mean).T))), n_grid=int(inside.sum()),
+        max_dev_px=dev, n_grid=int(inside.sum()),
     )  # fmt: skip
 
 

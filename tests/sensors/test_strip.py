@@ -56,3 +56,15 @@ def test_non_adjacent_scenes_are_rejected() -> None:
     models, _ = _scenes()
     with pytest.raises(InvalidInputError, match="do not overlap"):
         derive_strip_shifts("strip1", models, ["s0", "s2"], ordered=True)
+
+
+def test_scenes_whose_shift_is_not_constant_are_not_one_strip() -> None:
+    """Two overlapping views whose relative shift varies over the overlap (here by ~300 px: another
+    view's scale, e.g. a stereo pair put in one strip by mistake) cannot share a strip's bias."""
+    models, _ = _scenes(n_scenes=2)
+    strip = synthetic_rpc(np.random.default_rng(11), size_px=30000.0)
+    other = CorrectedRpc(strip, lambda c, r: (-0.01 * c, -5500.0 - 0.002 * r + np.zeros_like(c)))
+    ext = models["s1"].extent()
+    models["s1"] = fit_rpc(other, extent=ext, n_xy=15, n_h=5, name="s1").rpc
+    with pytest.raises(InvalidInputError, match=r"not adjacent scenes of one strip: the shift between them varies by up to \d+"):  # fmt: skip
+        derive_strip_shifts("strip1", models, ["s0", "s1"], ordered=True)
