@@ -13,6 +13,14 @@
   forward intersection through the unadjusted models; ties seen in fewer than two images are
   dropped (listed in :attr:`PushbroomProblemInfo.dropped_points`).
 
+Construction validates the inputs against the images (before any solve, where one bad row
+would otherwise stall every LM step): every observation lies in its image
+(``[-0.5, n - 0.5]`` ± :data:`OBSERVATION_TOLERANCE_PX`), and every surveyed point observed in
+an image projects through the unadjusted model into that image grown by
+``max(DOMAIN_MARGIN_FRACTION · size, DOMAIN_MARGIN_MIN_PX)`` (unadjusted attitude errors are
+tens to hundreds of pixels); otherwise :class:`~blockgraph.errors.InvalidInputError` names
+the point, the image and what to check.
+
 :class:`PushbroomBlockProblem` has the interface the solvers consume (``families``,
 ``block_dims``, ``n_points``, ``point_names``, ``param_names``, ``gcp``), like
 :class:`~blockgraph.graphs.problem.RpcBlockProblem`.
@@ -55,10 +63,18 @@ __all__ = [
     "PushbroomProblemInfo",
     "DEFAULT_GCP_SIGMA_XY_M",
     "DEFAULT_GCP_SIGMA_H_M",
+    "OBSERVATION_TOLERANCE_PX",
+    "DOMAIN_MARGIN_FRACTION",
+    "DOMAIN_MARGIN_MIN_PX",
 ]
 
 DEFAULT_GCP_SIGMA_XY_M = 0.5
 DEFAULT_GCP_SIGMA_H_M = 1.0
+#: How far (px) an observation may lie outside the image ``[-0.5, n - 0.5]``.
+OBSERVATION_TOLERANCE_PX = 1.0
+#: A surveyed point must project within the image grown by ``max(fraction · size, min px)``.
+DOMAIN_MARGIN_FRACTION = 0.10
+DOMAIN_MARGIN_MIN_PX = 500.0
 
 
 @dataclass(frozen=True)
@@ -178,6 +194,65 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
                 f"all images of a block must share one body ellipsoid, got {sorted(e.name for e in ell)}"
             )
         object.__setattr__(self, "_image_index", index)
+        self._check_observations_in_image()
+        self._check_domain()
+
+    def _observed_in(self, name: str) -> NDArray[np.int64]:
+        """Indices of the observations in image ``name``."""
+        return np.flatnonzero(np.array([i == name for i in self.observations.image], dtype=bool))
+
+    def _check_observations_in_image(self) -> None:
+        """Observations must lie in their image (± :data:`OBSERVATION_TOLERANCE_PX`)."""
+        o, tol = self.observations, OBSERVATION_TOLERANCE_PX
+        for m in self.models:
+            ks = self._observed_in(m.name)
+            c, r = o.col[ks], o.row[ks]
+            out = ~((c >= -0.5 - tol) & (c <= m.n_cols - 0.5 + tol) & (r >= -0.5 - tol) & (r <= m.n_rows - 0.5 + tol))  # fmt: skip
+            if out.any():
+                k = int(ks[np.flatnonzero(out)[0]])
+                raise InvalidInputError(
+                    f"observation of point {o.point[k]!r} in image {m.name!r} at col {o.col[k]:.3f}, row {o.row[k]:.3f} "
+                    f"lies outside the image ({m.n_cols} x {m.n_rows} px: col and row in [-0.5, n - 0.5], 0-based pixel centres); "
+                    f"{int(out.sum())} of the image's {ks.size} observations are outside: check the column/row order, "
+                    "the pixel convention (DIMAP pixels are 1-based) and that the observation belongs to this image"
+                )
+
+    def _check_domain(self) -> None:
+        """Surveyed points observed in an image must project into it through the unadjusted model.
+
+        A point that does not project (NaN) would make every solver step invalid; one far outside
+        the image is a coordinate blunder (swapped lon/lat, geoid heights, the wrong image).
+        """
+        p, o, has = self.points, self.observations, self.points.has_coordinates
+        for m in self.models:
+            j = p.index_of([o.point[k] for k in self._observed_in(m.name)])
+            j = np.unique(j[has[j]])
+            if j.size == 0:
+                continue
+            col, row = m.image_from_ground(p.lon_deg[j], p.lat_deg[j], p.h_m[j])
+            mc = max(DOMAIN_MARGIN_FRACTION * m.n_cols, DOMAIN_MARGIN_MIN_PX)
+            mr = max(DOMAIN_MARGIN_FRACTION * m.n_rows, DOMAIN_MARGIN_MIN_PX)
+            with np.errstate(invalid="ignore"):
+                ok = (np.abs(col - 0.5 * (m.n_cols - 1)) <= 0.5 * m.n_cols + mc) & (
+                    np.abs(row - 0.5 * (m.n_rows - 1)) <= 0.5 * m.n_rows + mr
+                )
+            if ok.all():
+                continue
+            q = int(np.flatnonzero(~ok)[0])
+            b = int(j[q])
+            where = (
+                f"projects through the unadjusted model to col {col[q]:.1f}, row {row[q]:.1f}, "
+                f"more than {mc:.0f} px (col) / {mr:.0f} px (row) outside the image"
+                if np.isfinite(col[q]) and np.isfinite(row[q])
+                else "does not project into it through the unadjusted model (no image line sees it)"
+            )
+            more = f" ({int((~ok).sum())} such points in this image)" if (~ok).sum() > 1 else ""
+            raise InvalidInputError(
+                f"point {p.ids[b]!r} ({p.roles[b].value}, lon {p.lon_deg[b]:.6f}, lat {p.lat_deg[b]:.6f}, h {p.h_m[b]:.1f} m) "
+                f"is observed in image {m.name!r} ({m.n_cols} x {m.n_rows} px) but {where}{more}: "
+                "check the lon/lat order (lon first), that heights are ellipsoidal, the point's coordinates "
+                "and that the observation belongs to this image"
+            )
 
     @cached_property
     def frame(self) -> LocalFrame:
