@@ -49,6 +49,7 @@ from blockgraph.sensors.rpc.fit import RpcFitResult, fit_rpc
 from blockgraph.solvers.adjust import SolverOptions
 from blockgraph.solvers.lm import LMOptions
 from blockgraph.solvers.pushbroom import (
+    MAX_GROUND_DILUTION,
     CorrectionEstimate,
     PushbroomSolution,
     check_sigmas,
@@ -83,8 +84,11 @@ class PushbroomOptions:
     look-angle scale (ppm), each with a zero-mean prior of ``position_prior_sigma_m`` /
     ``look_scale_prior_sigma_ppm`` when given (physically: the ephemeris and calibration accuracy);
     ``attitude_prior_sigma_urad``: optional weak prior on every attitude coefficient;
-    ``max_sigma``: directions with a larger a-priori sigma (µrad / m / ppm) are reported as
-    under-constrained (:func:`check_sigmas`); ``scale_covariance``: scale sigmas by σ0²;
+    ``max_dilution``: directions of the corrections whose ground-equivalent a-priori sigma
+    exceeds this many median observation sigmas on the ground are reported as under-constrained
+    (:func:`check_sigmas`, :data:`~blockgraph.solvers.pushbroom.MAX_GROUND_DILUTION`);
+    ``max_sigma``: so are directions with a larger a-priori sigma in theta units
+    (µrad / m / ppm, a gross test); ``scale_covariance``: scale sigmas by σ0²;
     ``rpc_fit``: regenerate RPC00B (grid ``rpc_n_xy`` × ``rpc_n_h`` over each image and its
     height range).
     """
@@ -106,6 +110,7 @@ class PushbroomOptions:
     rpc_n_h: int = 7
     rank_rtol: float = 1e-10
     max_sigma: float = 1e4
+    max_dilution: float = MAX_GROUND_DILUTION
     scale_covariance: bool = True
 
     def __post_init__(self) -> None:
@@ -121,6 +126,12 @@ class PushbroomOptions:
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise InvalidInputError(f"option {name} must be positive, got {v}")
+        for name in ("max_sigma", "max_dilution"):  # inf disables the test
+            v = getattr(self, name)
+            if not v > 0:
+                raise InvalidInputError(
+                    f"option {name} must be positive (inf disables it), got {v}"
+                )
         if self.max_iterations < 1:
             raise InvalidInputError(f"max_iterations must be >= 1, got {self.max_iterations}")
         CorrectionSet(self.attitude_order, self.position, self.look_scale)  # validates the order
@@ -217,7 +228,8 @@ def adjust_pushbroom(
         tuple(n for n, g in zip(block.image_names, info.image_group, strict=True) if g == q)
         for q in range(len(info.group_names))
     )
-    sol = solve_pushbroom(problem, opts.solver_options(), max_sigma=opts.max_sigma, images=images,
+    sol = solve_pushbroom(problem, opts.solver_options(), max_sigma=opts.max_sigma,
+                          max_dilution=opts.max_dilution, images=images,
                           time_frames_s=info.group_time_frame_s, callback=callback)  # fmt: skip
     t_solve = time.perf_counter() - t1
     obs = problem.observations

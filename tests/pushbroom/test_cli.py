@@ -102,3 +102,19 @@ def test_cli_unknown_image_is_a_named_error(inputs, tmp_path: Path) -> None:
     bad.write_text(obs.read_text().replace(f"{NAME},p3,", "PHRDIMAP_X,p3,"))
     with pytest.raises(BlockgraphError, match="unknown image 'PHRDIMAP_X'"):
         _run(["--model", str(model), "--points", str(pts), "--observations", str(bad), "--out", str(tmp_path / "o")])  # fmt: skip
+
+
+def test_cli_position_bias_without_prior_stops_with_the_pushbroom_advice(
+    inputs, tmp_path: Path
+) -> None:
+    # Before: rc 0 with roll ~1e4 µrad traded against ~1e4 m across-track (check 3.5 px vs 0.6 px).
+    model, pts, obs = inputs
+    out = tmp_path / "out"
+    with pytest.raises(
+        UnderconstrainedError, match="ground-equivalent sigma.*--position-prior-sigma"
+    ) as exc:
+        _run(["--model", str(model), "--points", str(pts), "--observations", str(obs), "--position",
+              "--no-rpc", "--out", str(out)])  # fmt: skip
+    assert f"{NAME}.across_m" in exc.value.free and not out.exists()
+    assert _run(["--model", str(model), "--points", str(pts), "--observations", str(obs), "--position",
+                 "--position-prior-sigma", "5", "--no-rpc", "--no-plots", "--out", str(out)]) == 0  # fmt: skip
