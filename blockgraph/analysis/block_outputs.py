@@ -77,6 +77,30 @@ def solution_report(
     }
 
 
+def tie_summary(
+    sol: BlockSolution,
+    observations: ImageObservations,
+    obs_index: NDArray[np.int64],
+    roles: Mapping[str, PointRole],
+) -> dict[str, Any]:
+    """report.json's ``ties``: the tie points' image residuals after the solve (the only accuracy
+    figure of a block without check points): ``count`` points, ``n_observations``, ``rmse_px`` and
+    ``max_px`` (radial) over the rays the robust loss kept (weight > 0.5), ``n_outliers``."""
+    o = observations
+    tie = np.array([roles.get(o.point[int(k)]) is PointRole.TIE for k in obs_index], dtype=bool)
+    if not tie.any():
+        return {"count": 0, "n_observations": 0, "rmse_px": None, "max_px": None, "n_outliers": 0}
+    rad = np.hypot(sol.residuals_px[tie, 0], sol.residuals_px[tie, 1])
+    kept = sol.weights[tie] > 0.5
+    return {
+        "count": len({o.point[int(k)] for k in obs_index[tie]}),
+        "n_observations": int(tie.sum()),
+        "rmse_px": float(np.sqrt(np.mean(rad[kept] ** 2))) if kept.any() else None,
+        "max_px": float(rad[kept].max()) if kept.any() else None,
+        "n_outliers": int(np.count_nonzero(sol.outliers[tie])),
+    }
+
+
 def write_block_files(
     stage: Path,
     sol: BlockSolution,
@@ -152,8 +176,15 @@ def write_block_files(
     residual_vector_map(stage / "residuals.png", models, frame, en, np.column_stack([e.dx_m, e.dy_m]),
                         [r.value for r in e.roles], title="check points and GCPs: intersected − surveyed")  # fmt: skip
     radial = np.hypot(e.dcol_px, e.drow_px)
-    residual_histogram(stage / "residuals_hist.png",
-                       {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
-                        for rl in (PointRole.CHECK, PointRole.GCP)},
-                       title="image residuals of check points and GCPs (px)")  # fmt: skip
+    series = {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
+              for rl in (PointRole.CHECK, PointRole.GCP)}  # fmt: skip
+    # the tie points' rays the solve kept (its residuals): a tie-only block's only figure
+    tie = np.array([roles.get(o.point[int(k)]) is PointRole.TIE for k in obs_index], dtype=bool)
+    tie &= sol.weights > 0.5
+    if tie.any():
+        series["tie (solve residuals)"] = np.hypot(
+            sol.residuals_px[tie, 0], sol.residuals_px[tie, 1]
+        )
+    residual_histogram(stage / "residuals_hist.png", series,
+                       title="image residuals: check points and GCPs (surveyed), tie points (px)")  # fmt: skip
     return ["residuals.png", "residuals_hist.png"]

@@ -110,7 +110,11 @@ def residual_vector_map(
     ax.set_ylabel("north (km, local ENU)")
     ax.set_title(title)
     ax.grid(True, linewidth=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.08), fontsize=8, ncol=2, frameon=False)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.08), fontsize=8, ncol=2, frameon=False)
+    else:  # e.g. a tie-only block: say why the map has no vectors
+        ax.text(0.5, 0.02, "no check points or GCPs with ground errors to draw", transform=ax.transAxes,
+                ha="center", va="bottom", fontsize=9, color="0.3")  # fmt: skip
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -137,7 +141,10 @@ def residual_histogram(
     ax.set_xlabel("radial residual (px)")
     ax.set_ylabel("observations")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no residuals to draw", transform=ax.transAxes, ha="center", color="0.3")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -24,7 +24,7 @@ from blockgraph.analysis.accuracy import (
     relabel,
     summarise,
 )
-from blockgraph.analysis.block_outputs import solution_report, write_block_files
+from blockgraph.analysis.block_outputs import solution_report, tie_summary, write_block_files
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -307,6 +307,9 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
         **solution_report(
             r, adj.block.observations, adj.info.obs_index, adj.info.gcp_ids, adj.info.dropped_points
         ),  # fmt: skip
+        "ties": tie_summary(
+            r, adj.block.observations, adj.info.obs_index, adj.block.points.role_of()
+        ),
         "timing": {
             "total_s": adj.timing.get("total_s"),
             "solve_s": adj.timing.get("solve_s"),

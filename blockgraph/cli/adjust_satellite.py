@@ -24,9 +24,12 @@ inputs
 
 outputs in --out DIR (written only when the run succeeds)
   report.json          options, check point and GCP RMSEs (px and m: X, Y, plane, H, 3-D),
-                       per-image bias parameters and sigmas, termination, costs, outliers, timing,
+                       tie point residuals (ties: rmse_px, max_px over the rays kept), per-image
+                       bias parameters and sigmas, termination, costs, outliers, timing,
                        rpc_writeback_max_px
-  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted)
+  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted:
+                       tie points and GCPs through their adjusted coordinates, check points
+                       through their surveyed ones; GCP errors against the survey: report.json)
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
   rpc/<image>_RPC.TXT  adjusted RPCs (GDAL format) reproducing RPC + bias
   residuals.png        check point and GCP residual vectors over the image footprints
@@ -187,7 +190,15 @@ def run(args: argparse.Namespace) -> int:
         input_options={"image_sigma_px": args.image_sigma},
         session=True,  # the output folder is the session that `blockgraph update DIR` continues
     )
-    print_summary(adj.result, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=(),
+    from blockgraph.analysis.block_outputs import tie_summary
+
+    ts = tie_summary(adj.result, block.observations, adj.info.obs_index, block.points.role_of())
+    ties = (
+        (f"tie points ({ts['count']}, {ts['n_observations']} rays): {ts['rmse_px']:.3f} px RMS, max {ts['max_px']:.3f} px "
+         f"over the rays kept; {ts['n_outliers']} rejected",)
+        if ts["count"] and ts["rmse_px"] is not None else ()
+    )  # fmt: skip
+    print_summary(adj.result, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=ties,
                   outliers_note=f"; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px",
                   out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
     return 0

@@ -23,3 +23,22 @@ def test_vector_map_and_histogram_are_pngs(tmp_path) -> None:
     for name in ("r.png", "h.png"):
         data = (tmp_path / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_plots_of_a_block_without_control_warn_nothing_and_say_why(tmp_path) -> None:
+    """A tie-only block has no check points or GCPs: the plots are still written, without
+    matplotlib's "No artists with labels" warnings leaking to the console."""
+    import warnings
+
+    rng = np.random.default_rng(1)
+    models = _stereo(rng)
+    a = models["a"]
+    frame = LocalFrame(a.lon_off, a.lat_off, a.h_off)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        residual_vector_map(
+            tmp_path / "r.png", models, frame, np.zeros((0, 2)), np.zeros((0, 2)), []
+        )
+        residual_histogram(tmp_path / "h.png", {"check": np.zeros(0), "gcp": np.zeros(0)})
+    for name in ("r.png", "h.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

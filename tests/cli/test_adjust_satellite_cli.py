@@ -71,6 +71,10 @@ def test_outputs_and_report_contract(sim_dir: Path, tmp_path: Path, capsys) -> N
     ):
         assert key in report
     assert {"total_s", "solve_s"} <= set(report["timing"])
+    ties = report["ties"]  # the tie points' solve residuals (simulated at 0.3 px per axis)
+    assert ties["count"] == 300 and ties["n_observations"] > 600
+    assert 0.2 < ties["rmse_px"] < 0.8 and ties["max_px"] >= ties["rmse_px"]
+    assert "tie points (300," in printed
     assert report["rpc_writeback_max_px"] <= 0.01
     assert len(report["strips"]) == 3  # fwd, nad, bwd strips of one pass
     images = sorted(p.stem.removesuffix("_RPC") for p in sim_dir.glob("*_RPC.TXT"))
