@@ -251,6 +251,13 @@ def adjust_satellite(
     pts = block.points
     pts = pts.with_gcp_subset(opts.gcp_ids)
     errors = point_errors(models, pts, block.observations, block.frame)
+    seen = set(block.observations.point)
+    unseen = [
+        p for p, r in zip(pts.ids, pts.roles, strict=True) if r is PointRole.CHECK and p not in seen
+    ]
+    if unseen:
+        logger.warning("%d check point(s) have no image observation and are not evaluated: %s",
+                       len(unseen), ", ".join(unseen[:10]) + (", ..." if len(unseen) > 10 else ""))  # fmt: skip
     if "raw_point_errors" not in block.memo:  # the unadjusted RPCs' errors do not depend on the run
         raw = {m.name: m for m in block.models}
         block.memo["raw_point_errors"] = point_errors(

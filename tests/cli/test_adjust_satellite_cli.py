@@ -187,3 +187,20 @@ def test_single_image_summary_has_no_nan_height(sim_dir: Path, tmp_path: Path, c
     assert "no height: the check points are seen by one image" in printed
     report = json.loads((out / "report.json").read_text())
     assert report["checkpoints"]["rmse_h_m"] is None and report["checkpoints"]["rmse_plane_m"] > 0
+
+
+def test_a_check_point_without_observations_is_named_not_silently_dropped(
+    sim_dir: Path, tmp_path: Path, caplog
+) -> None:
+    plines = (sim_dir / "points.csv").read_text().splitlines()
+    first = next(ln for ln in plines[1:] if ",check," in ln).split(",")
+    pts = tmp_path / "points.csv"
+    pts.write_text("\n".join(plines + [",".join(["never_seen", "check", *first[2:]])]) + "\n")
+    args = _args(sim_dir, tmp_path / "out", "--bias", "shift")
+    args[args.index(str(sim_dir / "points.csv"))] = str(pts)
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert (
+        "1 check point(s) have no image observation and are not evaluated: never_seen"
+        in captured.err + captured.out
+    )
