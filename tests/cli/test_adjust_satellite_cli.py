@@ -199,8 +199,7 @@ def test_a_check_point_without_observations_is_named_not_silently_dropped(
     args = _args(sim_dir, tmp_path / "out", "--bias", "shift")
     args[args.index(str(sim_dir / "points.csv"))] = str(pts)
     assert main(args) == 0
-    captured = capsys.readouterr()
     assert (
         "1 check point(s) have no image observation and are not evaluated: never_seen"
-        in captured.err + captured.out
+        in caplog.text
     )
