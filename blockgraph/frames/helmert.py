@@ -8,7 +8,12 @@ the local map (ENU) frame.
   with per-point scalar weights.
 * :func:`similarity_least_squares`: Gauss–Newton weighted least squares with per-coordinate
   target sigmas ``(N, 3)`` (e.g. GCP horizontal / vertical sigmas), giving the a-posteriori
-  variance factor and parameter sigmas; starts from the closed form.
+  variance factor and parameter sigmas; starts from the closed form. The scale is updated
+  multiplicatively (``s · exp(ds)``) and a step that raises the cost is halved, so the scale stays
+  positive (coplanar GCPs with a 50 m vertical sigma once drove ``s (1 + ds)`` to −1.6).
+* :func:`similarity_robust`: least median of squares over 3-point subsets (every subset of a
+  small set), then the least-squares fit of the points consistent with the best subset: one
+  blunder among ≥ 4 points is rejected (a least-squares start is pulled towards it).
 * :func:`check_table`: per point ``dE, dN, dH`` (estimate − reference, the sign of the report
   contract in :mod:`blockgraph.analysis.accuracy`), horizontal and vertical differences and their
   RMSEs, as in the UAV seed papers.
@@ -17,6 +22,7 @@ the local map (ENU) frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,6 +34,7 @@ __all__ = [
     "HelmertFit",
     "similarity_closed_form",
     "similarity_least_squares",
+    "similarity_robust",
     "CheckTable",
     "check_table",
 ]
@@ -148,7 +155,12 @@ def similarity_closed_form(
         sign[2] = -1.0
     rot = u @ np.diag(sign) @ vt
     var_s = float(w @ (sc**2).sum(axis=1))
+    # Umeyama: trace(D S) >= 0 since d is sorted descending and only d[2] may change sign.
     scale = float((d * sign).sum() / var_s)
+    if not scale > 0:
+        raise UnderconstrainedError(
+            "the target points coincide (their spread is zero): no similarity", ["helmert.scale"]
+        )
     return Similarity3(scale, rot, mu_t - scale * rot @ mu_s)
 
 
@@ -178,7 +190,8 @@ def similarity_least_squares(
 ) -> HelmertFit:
     """Gauss–Newton 7-parameter fit with per-coordinate target sigmas ``(N, 3)`` (default 1 m).
 
-    Parametrisation about the current estimate: ``s (1+ds) · exp([dw]) R · source + t + dt``.
+    Parametrisation about the current estimate: ``s exp(ds) · exp([dw]) R · source + t + dt``
+    (the scale stays positive); a step that raises the cost is halved.
     """
     s, t = _check_pairs(source, target)
     n = len(s)
@@ -192,23 +205,37 @@ def similarity_least_squares(
     wsq = 1.0 / sig.reshape(-1)
     w_closed = 1.0 / (sig**2).mean(axis=1)
     est = similarity_closed_form(s, t, w_closed)
+
+    def cost(h: Similarity3) -> float:
+        return float((((t - h.apply(s)).reshape(-1) * wsq) ** 2).sum())
+
     it = 0
     jac = np.zeros((n, 3, 7))
+    c0 = cost(est)
     for it in range(1, max_iterations + 1):  # noqa: B007 (the count is reported)
         q = est.scale * s @ est.rotation.T  # (N,3) rotated and scaled source
         r = t - (q + est.translation)
         jac[:, :, 0:3] = np.eye(3)
         jac[:, :, 3:6] = -np.array([_skew(v) for v in q])  # d(exp(dw) q)/d(dw) = -[q]x
-        jac[:, :, 6] = q
+        jac[:, :, 6] = q  # d(s exp(ds) R source)/d(ds) at ds = 0
         a = jac.reshape(-1, 7) * wsq[:, None]
         b = r.reshape(-1) * wsq
         dx, *_ = np.linalg.lstsq(a, b, rcond=None)
-        est = Similarity3(
-            est.scale * (1.0 + dx[6]),
-            _expm_so3(dx[3:6]) @ est.rotation,
-            est.translation + dx[0:3],
-        )
-        if np.abs(dx).max() < tol:
+        step = 1.0
+        for _ in range(30):  # backtracking: a full Gauss-Newton step can overshoot
+            trial = Similarity3(
+                est.scale * float(np.exp(np.clip(step * dx[6], -20.0, 20.0))),
+                _expm_so3(step * dx[3:6]) @ est.rotation,
+                est.translation + step * dx[0:3],
+            )
+            c1 = cost(trial)
+            if c1 <= c0 * (1.0 + 1e-12):
+                break
+            step *= 0.5
+        else:
+            break  # no step lowers the cost: at the minimum to rounding
+        est, c0 = trial, c1
+        if np.abs(step * dx).max() < tol:
             break
     q = est.scale * s @ est.rotation.T
     res = t - (q + est.translation)
@@ -220,6 +247,70 @@ def similarity_least_squares(
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     cov = np.linalg.pinv(a.T @ a) * (sigma0**2 if dof > 0 else 1.0)
     return HelmertFit(est, res, sigma0, np.sqrt(np.clip(np.diag(cov), 0, None)), it)
+
+
+def similarity_robust(
+    source: ArrayLike,
+    target: ArrayLike,
+    sigma_target: ArrayLike | None = None,
+    *,
+    relative_factor: float = 5.0,
+    whitened_threshold: float = 3.0,
+    max_subsets: int = 300,
+    seed: int = 0,
+) -> tuple[HelmertFit, NDArray[np.bool_]]:
+    """A similarity robust to blunders: returns the fit and ``inlier (N,)``.
+
+    Least median of squares over 3-point subsets (all of them when there are at most
+    ``max_subsets``, else that many drawn with ``seed``; the all-point fit is a candidate too),
+    scored by the median whitened residual of every point. A point is rejected when its residual
+    against the best candidate exceeds ``relative_factor`` × the median residual **and**
+    ``whitened_threshold`` in sigma units (neither alone: the sigmas may be optimistic, and a
+    block may be uniformly worse than the median). The returned fit is the least-squares fit of the
+    inliers. Fewer than 4 points: the plain least-squares fit, all inliers.
+    """
+    s, t = _check_pairs(source, target)
+    n = len(s)
+    sig = (
+        np.ones((n, 3))
+        if sigma_target is None
+        else np.broadcast_to(np.asarray(sigma_target, dtype=float), (n, 3))
+    )
+    if n < 4:
+        return similarity_least_squares(s, t, sig), np.ones(n, np.bool_)
+    w_closed = 1.0 / (sig**2).mean(axis=1)
+    n_sub = n * (n - 1) * (n - 2) // 6
+    if n_sub <= max_subsets:
+        subsets = np.array(list(combinations(range(n), 3)), np.int64)
+    else:
+        rng = np.random.default_rng(seed)
+        subsets = np.array([rng.choice(n, 3, replace=False) for _ in range(max_subsets)])
+    candidates: list[Similarity3] = []
+    try:
+        candidates.append(similarity_closed_form(s, t, w_closed))
+    except UnderconstrainedError:
+        pass
+    for sub in subsets:
+        try:
+            candidates.append(similarity_closed_form(s[sub], t[sub], w_closed[sub]))
+        except UnderconstrainedError:  # a collinear triple
+            continue
+    if not candidates:  # pragma: no cover (_check_pairs rejected collinear sets)
+        raise UnderconstrainedError("no non-collinear 3 points", ["helmert"])
+    scores = [float(np.median(np.linalg.norm((t - h.apply(s)) / sig, axis=1))) for h in candidates]
+    best = candidates[int(np.argmin(scores))]
+    res = t - best.apply(s)
+    metric = np.linalg.norm(res, axis=1)
+    whitened = np.linalg.norm(res / sig, axis=1)
+    inlier = ~((metric > relative_factor * np.median(metric)) & (whitened > whitened_threshold))
+    if inlier.sum() < 3:  # pragma: no cover (the median point is an inlier, with its subset)
+        inlier[:] = True
+    try:
+        fit = similarity_least_squares(s[inlier], t[inlier], sig[inlier])
+    except UnderconstrainedError:  # the inliers are collinear: keep everything
+        inlier[:] = True
+        fit = similarity_least_squares(s, t, sig)
+    return fit, inlier
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ model frame), with one robust refit.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.frames.helmert import Similarity3, similarity_least_squares
+from blockgraph.frames.helmert import Similarity3, similarity_robust
 from blockgraph.graphs.frame_block import FrameBlock, PointRole, triangulate_points
 from blockgraph.sensors.frame import FrameIntrinsics
 
@@ -149,14 +150,25 @@ class FrameInputs:
 
 
 def robust_helmert(
-    source: F64, target: F64, sigma: F64
+    source: F64, target: F64, sigma: F64, names: Sequence[str] | None = None
 ) -> tuple[Similarity3, NDArray[np.bool_], float]:
-    """Helmert fit with one robust refit (drops pairs whose residual exceeds 3× the median and 3σ)."""
-    fit = similarity_least_squares(source, target, sigma)
-    r = np.linalg.norm(fit.residuals, axis=1)
-    keep = ~((r > 3.0 * np.median(r)) & (r > 3.0 * np.linalg.norm(sigma, axis=1)))
-    if (~keep).any() and keep.sum() >= 3:
-        fit = similarity_least_squares(source[keep], target[keep], sigma[keep])
+    """Helmert fit robust to one blunder among >= 4 pairs (:func:`similarity_robust`: least median
+    of squares over 3-point subsets, then least squares on the consistent pairs). Returns the
+    transform, ``keep (N,)`` and the RMS (m) of the kept pairs. ``names`` (N,) name the pairs in the
+    log and in errors."""
+    labels = list(names) if names is not None else [str(q) for q in range(len(source))]
+    try:
+        fit, keep = similarity_robust(source, target, sigma)
+    except UnderconstrainedError as exc:
+        raise UnderconstrainedError(f"{exc} (points: {', '.join(labels)})", exc.free) from None
+    if (~keep).any():
+        res_all = target - fit.transform.apply(source)
+        log.warning(
+            "Helmert georeferencing rejected %s (residual %s m against the other %d)",
+            ", ".join(labels[q] for q in np.flatnonzero(~keep)),
+            ", ".join(f"{np.linalg.norm(res_all[q]):.3g}" for q in np.flatnonzero(~keep)),
+            int(keep.sum()),
+        )
     res = target - fit.transform.apply(source)
     return fit.transform, keep, float(np.sqrt(np.mean(np.sum(res[keep] ** 2, axis=1))))
 
@@ -250,6 +262,7 @@ def assemble_frame_block(
     }
     # Helmert: model -> map, from GPS centres, else from intersected GCPs.
     src = tgt = sig = None
+    src_names: list[str] = []
     how = None
     georeferenced = (
         inputs.model_frame is not None
@@ -257,6 +270,7 @@ def assemble_frame_block(
     if has_gps.sum() >= 3 and not georeferenced:
         src, tgt = cen[has_gps], gps_enu[has_gps]
         sig = np.column_stack([gps_sh, gps_sh, gps_sv])[has_gps]
+        src_names = [p.image_names[i] for i in np.flatnonzero(has_gps)]
         how = "gps"
     gcp_idx = np.flatnonzero(np.array([r is PointRole.GCP for r in block.point_roles]))
     if how is None and gcp_idx.size >= 3 and not georeferenced:
@@ -265,11 +279,12 @@ def assemble_frame_block(
         if ok.size >= 3:
             src, tgt = tri[ok], control[ok]
             sig = np.column_stack([sig_h[ok], sig_h[ok], sig_v[ok]])
+            src_names = [block.point_names[j] for j in ok]
             how = "gcp"
     if how is not None:
         assert src is not None and tgt is not None and sig is not None  # set together with how
         try:
-            h, keep, rms = robust_helmert(src, tgt, sig)
+            h, keep, rms = robust_helmert(src, tgt, sig, src_names)
         except UnderconstrainedError as exc:
             if inputs.model_frame is None:
                 raise UnderconstrainedError(
@@ -290,6 +305,7 @@ def assemble_frame_block(
             info["helmert"] = {
                 "from": how, "scale": h.scale, "rotation": h.rotation.tolist(), "translation_m": h.translation.tolist(),
                 "n_points": int(len(src)), "n_rejected": int((~keep).sum()), "rms_m": rms,
+                "rejected": [src_names[q] for q in np.flatnonzero(~keep)],
             }  # fmt: skip
     elif inputs.model_frame is None:
         raise UnderconstrainedError(

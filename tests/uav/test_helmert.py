@@ -11,6 +11,7 @@ from blockgraph.frames.helmert import (
     check_table,
     similarity_closed_form,
     similarity_least_squares,
+    similarity_robust,
 )
 
 
@@ -74,3 +75,62 @@ def test_check_table():
     assert tab.rmse_plane_m == pytest.approx(np.sqrt(0.05**2 / 2))
     assert tab.rmse_h_m == pytest.approx(np.sqrt((0.01 + 0.04) / 2))
     assert tab.rows()[0]["dE_m"] == pytest.approx(-0.03)  # estimate - reference
+
+
+# COPR kite block (review): 4 GCPs intersected in the SfM model frame and their UTM-derived ENU
+# coordinates (Z = 0), sigmas 3 m / 50 m; the second point holds a blundered mark (IMG_0031).
+COPR_MODEL = np.array(
+    [[0.95471282, -1.07155518, 4.08720613], [2.31624788, -0.3470282, 10.76747702],
+     [-0.0660833, -0.28188458, 3.97566133], [-0.43407254, -2.83118319, 4.02403085]]
+)  # fmt: skip
+COPR_ENU = np.array(
+    [[6.54344838, -10.5103216, 0.0], [-0.943289669, -5.33349274, 0.0],
+     [6.40999243, -5.46441798, 0.0], [17.7481583, -13.1615936, 0.0]]
+)  # fmt: skip
+
+
+def test_least_squares_keeps_a_positive_scale_and_lowers_the_cost():
+    """Gauss-Newton's s (1 + ds) step went to s = -1.6 on these points (InvalidInputError)."""
+    sig = np.array([[3.0, 3.0, 50.0]] * 4)
+    fit = similarity_least_squares(COPR_MODEL, COPR_ENU, sig)
+    assert fit.transform.scale > 0 and np.linalg.det(fit.transform.rotation) == pytest.approx(1.0)
+
+    def cost(h):
+        return float((((COPR_ENU - h.apply(COPR_MODEL)) / sig) ** 2).sum())
+
+    start = similarity_closed_form(COPR_MODEL, COPR_ENU, 1.0 / (sig**2).mean(axis=1))
+    assert cost(fit.transform) < cost(start)
+    # stationary: the gradient of the weighted cost vanishes (no better fit nearby)
+    again = similarity_least_squares(COPR_MODEL, fit.transform.apply(COPR_MODEL), sig)
+    assert again.sigma0 < 1e-6
+
+
+def test_robust_fit_rejects_the_blundered_gcp():
+    fit, keep = similarity_robust(COPR_MODEL, COPR_ENU, np.array([[3.0, 3.0, 50.0]] * 4))
+    assert keep.tolist() == [True, False, True, True]
+    assert np.abs(fit.residuals[:, :2]).max() < 1.5  # the other three agree to ~1 m
+
+
+def test_robust_fit_with_a_blunder_recovers_the_truth():
+    rng = np.random.default_rng(3)
+    truth = Similarity3(2.5, _rot(rng), np.array([10.0, -4.0, 30.0]))
+    for n in (4, 6, 30):  # exhaustive subsets, and drawn ones (C(30, 3) > 300)
+        src = rng.normal(0, 20, (n, 3))
+        tgt = truth.apply(src) + rng.normal(0, 0.05, (n, 3))
+        tgt[1] += [25.0, -10.0, 5.0]
+        fit, keep = similarity_robust(src, tgt, np.full((n, 3), 0.05))
+        assert keep.sum() == n - 1 and not keep[1]
+        np.testing.assert_allclose(fit.transform.rotation, truth.rotation, atol=5e-3)
+        assert fit.transform.scale == pytest.approx(2.5, rel=5e-3)
+        # without a blunder nothing is rejected
+        clean = truth.apply(src) + rng.normal(0, 0.05, (n, 3))
+        assert similarity_robust(src, clean, np.full((n, 3), 0.05))[1].all()
+
+
+def test_closed_form_is_a_proper_rotation_on_coplanar_mirrored_points():
+    """Coplanar targets admit a reflection that fits as well: the sign correction excludes it."""
+    rng = np.random.default_rng(5)
+    src = np.column_stack([rng.normal(0, 10, (5, 2)), np.zeros(5)])
+    tgt = src * np.array([1.0, -1.0, 1.0])  # a mirror image: no proper rotation fits exactly
+    h = similarity_closed_form(src, tgt)
+    assert np.linalg.det(h.rotation) == pytest.approx(1.0) and h.scale > 0
