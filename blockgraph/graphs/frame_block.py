@@ -46,6 +46,7 @@ __all__ = [
     "point_key",
     "calibration_key",
     "build_frame_graph",
+    "check_datum_after_weights",
     "points_first_ordering",
     "triangulate_points",
 ]
@@ -316,6 +317,82 @@ def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
         )  # fmt: skip
 
 
+def check_datum_after_weights(
+    block: FrameBlock,
+    obs_weight: ArrayLike,
+    gps_weight: ArrayLike,
+    gcp_weight: ArrayLike,
+    gps_residual_enu: ArrayLike | None = None,
+    gcp_residual_enu: ArrayLike | None = None,
+    min_weight: float = 0.01,
+) -> None:
+    """Raise :class:`UnderconstrainedError` when the control the robust solve kept cannot fix the
+    7-parameter datum (the pre-solve test in :func:`build_frame_graph` counts every prior).
+
+    ``obs_weight (K,)``, ``gps_weight (I,)``, ``gcp_weight (J,)``: the final robust weights (0 for
+    factors not in the graph); a prior or ray with weight below ``min_weight`` does not count.
+    A surviving GPS centre gives 3 equations, a surviving GCP 3 with ≥ 2 surviving rays and 2
+    with one; the datum needs 7 from ≥ 3 non-collinear positions. The message names the rejected
+    control and its residual (``*_residual_enu``, measured − adjusted, when given).
+    """
+    w_obs = np.asarray(obs_weight, float)
+    w_gps = np.asarray(gps_weight, float)
+    w_gcp = np.asarray(gcp_weight, float)
+    rays = np.bincount(block.obs_point[w_obs >= min_weight], minlength=block.n_points)
+    used = used_observations(block)
+    marked = np.bincount(block.obs_point[used], minlength=block.n_points)
+    gps_in = block.has_gps
+    gps_ok = gps_in & (w_gps >= min_weight)
+    gcp_in = block.gcp_mask & (marked >= 1)
+    gcp_ok = gcp_in & (w_gcp >= min_weight) & (rays >= 1)
+    n_eq = 3 * int(gps_ok.sum()) + int(np.where(rays[gcp_ok] >= 2, 3, 2).sum())
+    pos = np.vstack([block.gps_enu[gps_ok], block.control_enu[gcp_ok]])
+    spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) if len(pos) >= 3 else None
+    if n_eq >= 7 and spread is not None and spread[1] > 1e-6 * max(spread[0], 1e-9):
+        return
+    gps_res = None if gps_residual_enu is None else np.asarray(gps_residual_enu, float)
+    gcp_res = None if gcp_residual_enu is None else np.asarray(gcp_residual_enu, float)
+    rejected: list[str] = []
+    for j in np.flatnonzero(gcp_in & ~gcp_ok).tolist():
+        why = (
+            "its marks were rejected"
+            if rays[j] == 0
+            else f"prior weight {w_gcp[j]:.2g}"
+            + (
+                f", residual {np.linalg.norm(gcp_res[j]):.3g} m"
+                if gcp_res is not None and np.isfinite(gcp_res[j]).all()
+                else ""
+            )
+            + f" vs sigma {block.control_sigma_h_m[j]:.3g}/{block.control_sigma_v_m[j]:.3g} m"
+        )
+        rejected.append(f"GCP {block.point_names[j]} ({why})")
+    for i in np.flatnonzero(gps_in & ~gps_ok).tolist():
+        res = (
+            f"residual {np.linalg.norm(gps_res[i]):.3g} m, "
+            if gps_res is not None and np.isfinite(gps_res[i]).all()
+            else ""
+        )
+        rejected.append(
+            f"GPS of {block.image_names[i]} ({res}sigma {block.gps_sigma_h_m[i]:.3g}/"
+            f"{block.gps_sigma_v_m[i]:.3g} m)"
+        )
+    kept = [f"GCP {block.point_names[j]}" for j in np.flatnonzero(gcp_ok)]
+    kept += [f"GPS of {block.image_names[i]}" for i in np.flatnonzero(gps_ok)]
+    hints = []
+    if (gcp_in & ~gcp_ok).any():
+        hints.append("larger GCP sigmas (--gcp-sigma-h / --gcp-sigma-v)")
+    if (gps_in & ~gps_ok).any():
+        hints.append("larger GPS sigmas (--gps-sigma-h / --gps-sigma-v)")
+    raise UnderconstrainedError(
+        f"the robust adjustment rejected the control that fixes the datum: {'; '.join(rejected) or 'none'}. "
+        f"What it kept ({', '.join(kept) or 'nothing'}; {n_eq} of the 7 equations needed, from "
+        "non-collinear positions) cannot fix the block's position, orientation and scale, so the "
+        f"solution is arbitrary. Give {' or '.join(hints) or 'more control'} if the control is "
+        "less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
+        ["datum.translation", "datum.rotation", "datum.scale"],
+    )
+
+
 def factor_rows(block: FrameBlock) -> tuple[I64, I64, I64, NDArray[np.bool_]]:
     """What :func:`build_frame_graph` puts in the graph: observation rows, images with a GPS
     prior, GCP rows (observed GCPs), and ``point_used (J,)``, the points with a variable."""
@@ -332,11 +409,13 @@ def build_frame_graph(
     losses: GraphLosses = GraphLosses(),
     self_calibrate: bool | Sequence[bool] = False,
     calibration_sigma_focal_px: float | None = None,
+    warn_weak_datum: bool = True,
 ) -> FrameGraph:
     """The GTSAM graph of ``block``: one built-in factor per observation, GPS prior and GCP prior.
 
     Raises :class:`UnderconstrainedError` when the datum is not fixed (fewer than 3 images with
     GPS and fewer than 3 GCPs with observations) or when an image has no usable observation.
+    ``warn_weak_datum``: log the nearly-collinear-control warning (once per solve, not per stage).
     """
     obs_rows, gps_rows, gcp_rows, point_used = factor_rows(block)
     obs_points = block.obs_point[obs_rows]
@@ -350,7 +429,8 @@ def build_frame_graph(
             "(need 3 of either)",
             ["datum.translation", "datum.rotation", "datum.scale"],
         )
-    _warn_weak_datum(block, gps_rows, gcp_rows)
+    if warn_weak_datum:
+        _warn_weak_datum(block, gps_rows, gcp_rows)
     if isinstance(self_calibrate, (bool, np.bool_)):
         calib = (bool(self_calibrate),) * len(block.cameras)
     else:

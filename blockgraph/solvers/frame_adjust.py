@@ -7,6 +7,11 @@ robustness). GTSAM's graduated non-convexity (``GncLMOptimizer`` with a truncate
 loss) is the alternative strategy. All factors are GTSAM C++ built-ins, so the optimiser never
 calls back into Python.
 
+After the solve the datum is tested again with the final robust weights
+(:func:`~blockgraph.graphs.frame_block.check_datum_after_weights`): a schedule that rejected the
+control fixing the datum raises :class:`~blockgraph.errors.UnderconstrainedError` naming it,
+rather than reporting an arbitrary solution as converged.
+
 Outliers are flagged after the final stage from the whitened residual norm: ``‖Σ^{-1/2} r‖² >
 χ²(p, dof)`` with ``p = outlier_probability`` (default 0.999; dof 2 for image observations,
 3 for GPS and GCP priors), for every residual whatever the loss; ``outlier_threshold`` overrides
@@ -41,6 +46,7 @@ from blockgraph.graphs.frame_block import (
     GraphLosses,
     build_frame_graph,
     calibration_key,
+    check_datum_after_weights,
     initial_values,
     points_first_ordering,
 )
@@ -55,6 +61,7 @@ __all__ = [
     "adjust_frame_block",
     "assemble_frame_result",
     "evaluate_block",
+    "prior_weights",
 ]
 
 log = logging.getLogger(__name__)
@@ -396,7 +403,9 @@ def adjust_frame_block(
         schedule = stage_losses(options)
         order = None
         for n_stage, losses in enumerate(schedule):
-            fgraph = build_frame_graph(block, losses, options.self_calibrate)
+            fgraph = build_frame_graph(
+                block, losses, options.self_calibrate, warn_weak_datum=n_stage == 0
+            )
             if values is None:
                 values = initial_values(block, fgraph)
             if order is None:  # the same variables in every stage
@@ -427,10 +436,41 @@ def adjust_frame_block(
         raise ConvergenceError("no optimisation stage ran")
     solve_s = time.perf_counter() - t0
     rot, cen, pts, cams = _unpack(block, fgraph, values)
-    return assemble_frame_result(
+    result = assemble_frame_result(
         block, options, fgraph.obs_rows, fgraph.gps_rows, fgraph.gcp_rows, rot, cen, pts, cams,
         tuple(stages), termination, solve_s, gnc_weights,
     )  # fmt: skip
+    gps_w, gcp_w = prior_weights(result, fgraph.gps_rows, fgraph.gcp_rows, gnc_weights)
+    # The pre-solve datum test counted every prior; the robust loss may have rejected them.
+    check_datum_after_weights(
+        block, result.obs_weight, gps_w, gcp_w, result.gps_residual_enu, result.gcp_residual_enu
+    )
+    return result
+
+
+def prior_weights(
+    result: FrameAdjustmentResult,
+    gps_rows: NDArray[np.int64],
+    gcp_rows: NDArray[np.int64],
+    gnc_weights: F64 | None = None,
+) -> tuple[F64, F64]:
+    """Final robust weights of the GPS priors ``(I,)`` and GCP priors ``(J,)`` (0 where there is
+    no prior): the last stage's loss on the whitened residual norm (1 for a prior the options
+    keep out of the robust loss), or GNC's weights."""
+    b, opts = result.block, result.options
+    gps_w = np.zeros(b.n_images)
+    gcp_w = np.zeros(b.n_points)
+    if gnc_weights is not None:
+        n_obs = int(result.obs_used.sum())
+        gps_w[gps_rows] = gnc_weights[n_obs : n_obs + len(gps_rows)]
+        gcp_w[gcp_rows] = gnc_weights[n_obs + len(gps_rows) : n_obs + len(gps_rows) + len(gcp_rows)]
+        return gps_w, gcp_w
+    last = stage_losses(opts)[-1]
+    gps_norm = _whitened_enu(result.gps_residual_enu, b.gps_sigma_h_m, b.gps_sigma_v_m)
+    gcp_norm = _whitened_enu(result.gcp_residual_enu, b.control_sigma_h_m, b.control_sigma_v_m)
+    gps_w[gps_rows] = _weights(gps_norm[gps_rows], last.gps, last.threshold)
+    gcp_w[gcp_rows] = _weights(gcp_norm[gcp_rows], last.gcp, last.threshold)
+    return gps_w, gcp_w
 
 
 def assemble_frame_result(
