@@ -16,8 +16,13 @@ from pathlib import Path
 
 from blockgraph.errors import FileFormatError, UnsupportedFormatError
 from blockgraph.io.physical._common import XmlFile
-from blockgraph.io.physical.digitalglobe import is_dg_physical, read_dg_physical
-from blockgraph.io.physical.dimap import DimapAttitudeSource, is_dimap_physical, read_dimap_physical
+from blockgraph.io.physical.digitalglobe import check_dg_blocks, is_dg_physical, read_dg_physical
+from blockgraph.io.physical.dimap import (
+    DimapAttitudeSource,
+    check_dimap_blocks,
+    is_dimap_physical,
+    read_dimap_physical,
+)
 from blockgraph.io.physical.usgscsm import read_usgscsm_isd
 from blockgraph.sensors.pushbroom import PushbroomModel
 
@@ -58,6 +63,8 @@ def read_physical_model(path: str | Path) -> PushbroomModel:
             return read_dimap_physical(p)
         if is_dg_physical(xml):
             return read_dg_physical(p)
+        check_dimap_blocks(xml)  # a DIMAP_PHR or DG document lacking part of its model: name it
+        check_dg_blocks(xml)
         raise UnsupportedFormatError(
             f"XML root <{xml.root.tag}> is neither a DIMAP_PHR physical model nor a DigitalGlobe IMD/EPH/ATT/GEO file",
             path=p,

@@ -57,14 +57,44 @@ from blockgraph.sensors.pushbroom import (
     rotation_from_quaternion,
 )
 
-__all__ = ["is_dg_physical", "read_dg_physical"]
+__all__ = ["is_dg_physical", "check_dg_blocks", "read_dg_physical"]
 
 log = logging.getLogger(__name__)
 
 
+_BLOCKS = ("IMD", "EPH", "ATT", "GEO")
+
+
 def is_dg_physical(xml: XmlFile) -> bool:
     """True for a DG ``<isd>`` document with IMD, EPH, ATT and GEO blocks."""
-    return xml.root.tag == "isd" and all(xml.has(b) for b in ("IMD", "EPH", "ATT", "GEO"))
+    return xml.root.tag == "isd" and all(xml.has(b) for b in _BLOCKS)
+
+
+def check_dg_blocks(xml: XmlFile) -> None:
+    """For a DG ``<isd>`` document: raise naming the missing IMD/EPH/ATT/GEO blocks, if any.
+
+    :class:`~blockgraph.errors.FileFormatError` (``field`` the first missing block) when the
+    file has part of a rigorous model; :class:`~blockgraph.errors.UnsupportedFormatError` when it
+    has none of EPH, ATT and GEO (an RPC-only delivery: read it with ``read_rpc``).
+    """
+    missing = [b for b in _BLOCKS if not xml.has(b)]
+    if xml.root.tag != "isd" or not missing:
+        return
+    present = [c.tag for c in xml.root]
+    what = (
+        f"DigitalGlobe XML <isd> has no {', '.join(f'<{b}>' for b in missing)} block{'s' if len(missing) > 1 else ''} "
+        f"(blocks present: {', '.join(present) or 'none'}); a rigorous model needs IMD (image size, line times), "
+        "EPH (ephemeris), ATT (attitude) and GEO (camera)"
+    )
+    if all(b in missing for b in ("EPH", "ATT", "GEO")):
+        raise UnsupportedFormatError(
+            f"{what}: this looks like an RPC-only file (read it with read_rpc)",
+            path=xml.path,
+            field=missing[0],
+        )
+    raise FileFormatError(
+        f"{what}: the file is truncated or incomplete", path=xml.path, field=missing[0]
+    )
 
 
 def _table(xml: XmlFile, field: str, width: int) -> np.ndarray:
@@ -106,6 +136,7 @@ def read_dg_physical(
     """Read the rigorous model of a DigitalGlobe XML (IMD + EPH + ATT + GEO) into a :class:`PushbroomModel`."""
     xml = XmlFile(path)
     p = xml.path
+    check_dg_blocks(xml)
     if not is_dg_physical(xml):
         raise UnsupportedFormatError(
             "not a DigitalGlobe XML with IMD, EPH, ATT and GEO blocks", path=p

@@ -55,8 +55,9 @@ from blockgraph.sensors.pushbroom import (
     PushbroomModel,
     QuaternionAttitude,
 )
+from blockgraph.sensors.pushbroom.detector import non_monotonic_col
 
-__all__ = ["DimapAttitudeSource", "is_dimap_physical", "read_dimap_physical"]
+__all__ = ["DimapAttitudeSource", "is_dimap_physical", "check_dimap_blocks", "read_dimap_physical"]
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +86,42 @@ def is_dimap_physical(xml: XmlFile) -> bool:
     return fmt is not None and (fmt.text or "").strip() == "DIMAP_PHR" and xml.has(_VD)
 
 
+#: The sensor-model parts of a DIMAP_PHR physical model (any one of the ephemeris paths).
+_PARTS = (
+    ("viewing directions", (_VD,)),
+    ("attitude", (_ATT_POLY, _ATT_LIST)),
+    ("ephemeris", (_EPH_SENSOR, _EPH_STRIP)),
+    ("line period", (f"{_SMC}/SENSOR_LINE_PERIOD",)),
+)
+
+
+def check_dimap_blocks(xml: XmlFile) -> None:
+    """For a DIMAP_PHR document: raise naming the missing parts of its sensor model, if any.
+
+    :class:`~blockgraph.errors.UnsupportedFormatError` when it has no
+    ``Geometric_Data/Sensor_Model_Characteristics`` at all (another DIMAP product file),
+    :class:`~blockgraph.errors.FileFormatError` naming the first missing part otherwise.
+    """
+    fmt = xml.root.find("Metadata_Identification/METADATA_FORMAT")
+    if fmt is None or (fmt.text or "").strip() != "DIMAP_PHR":
+        return
+    if not xml.has(_SMC):
+        raise UnsupportedFormatError(
+            f"DIMAP_PHR document without {_SMC}: not a physical sensor model "
+            "(the PHRDIMAP_*.XML file of the product carries it)",
+            path=xml.path,
+            field=_SMC,
+        )
+    missing = [(what, paths) for what, paths in _PARTS if not any(xml.has(f) for f in paths)]
+    if missing:
+        names = "; ".join(f"{what} ({' or '.join(paths)})" for what, paths in missing)
+        raise FileFormatError(
+            f"DIMAP_PHR physical model is incomplete: missing {names}",
+            path=xml.path,
+            field=missing[0][1][0],
+        )
+
+
 def _poly(xml: XmlFile, field: str) -> np.ndarray:
     degree = xml.int(f"{field}/DEGREE")
     coeffs = xml.floats(f"{field}/COEFFICIENTS")
@@ -103,6 +140,7 @@ def read_dimap_physical(
     """Read a Pleiades DIMAP v1 physical model into a :class:`PushbroomModel` (internal pixels)."""
     xml = XmlFile(path)
     p = xml.path
+    check_dimap_blocks(xml)
     if not is_dimap_physical(xml):
         raise UnsupportedFormatError(
             "not a DIMAP_PHR physical model (no Metadata_Identification/METADATA_FORMAT DIMAP_PHR with Viewing_Directions)",
@@ -137,6 +175,19 @@ def read_dimap_physical(
         )
     line_time = LinearLineTime(0.0, period_s)
     need = (0.0, (n_rows - 1.0) * period_s)  # times of the first and last row centres
+    # The sensor model (attitude polynomial, ephemeris selection) is made for START..END; an
+    # image running past END (a wrong NROWS or line period) would evaluate the attitude
+    # polynomial far outside its fit. Measured END - t(last row): 0.0007 s / 0.00008 s (~10 / 1
+    # lines) on the two Pleiades samples; allowed: 1 % of the range + 10 lines.
+    model_range = end.seconds_since(start)
+    if need[1] > 1.01 * model_range + 10 * period_s:
+        raise FileFormatError(
+            f"the image's {n_rows} rows x {period_s * 1e3:g} ms span {need[1]:.3f} s but the sensor model covers "
+            f"START..END = {model_range:.3f} s ({model_range / period_s + 1:.0f} rows): "
+            "check Raster_Dimensions/NROWS and SENSOR_LINE_PERIOD",
+            path=p,
+            field=f"{_SMC}/UTC_Sensor_Model_Range",
+        )
 
     # Ephemeris: positions only (see module docstring about the velocities).
     eph_field = _EPH_SENSOR if xml.has(_EPH_SENSOR) else _EPH_STRIP
@@ -200,6 +251,15 @@ def read_dimap_physical(
             psi_y, -psi_x, col_ref=-(first_col - 1.0), tangent=True
         ),
     )
+    turn = non_monotonic_col(detector, n_cols)
+    if turn is not None:
+        raise FileFormatError(
+            f"the across-track look angle PsiX is not monotonic over the {n_cols} columns: it turns near "
+            f"column {turn + 1:.0f} (DIMAP, 1-based; retina column {turn + first_col - 1:.0f}), so two columns would see one "
+            f"direction (coefficients {' '.join(f'{c:.6g}' for c in psi_x)})",
+            path=p,
+            field=f"{_VD}/PsiX_Model/COEFFICIENTS",
+        )
 
     name = p.stem
     model = build_or_raise(

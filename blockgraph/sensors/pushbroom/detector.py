@@ -36,6 +36,7 @@ __all__ = [
     "LookAngleTableDetector",
     "DetectorModel",
     "col_from_tan_across",
+    "non_monotonic_col",
 ]
 
 
@@ -187,6 +188,24 @@ class LookAngleTableDetector:
 
 
 DetectorModel = LinearArrayDetector | LookAnglePolynomialDetector | LookAngleTableDetector
+
+
+def non_monotonic_col(detector: DetectorModel, n_cols: int) -> float | None:
+    """The first column of ``[-0.5, n_cols - 0.5]`` where ``tan_across`` stops being strictly
+    monotonic (its derivative vanishes or changes sign), or ``None`` if it is monotonic there.
+
+    Sampled at every column edge up to 4097 samples plus the derivative at each sample (a
+    polynomial's turning point between samples flips one of the two signs). The inverse
+    :func:`col_from_tan_across` needs monotonicity: otherwise two columns see one direction and
+    Newton converges to either.
+    """
+    n = min(int(n_cols) + 1, 4097)
+    cols = np.linspace(-0.5, n_cols - 0.5, n)
+    _, tc, _, dtc = detector.tangents(cols)
+    sign = np.sign(dtc[0]) if np.isfinite(dtc[0]) else 0.0  # the direction at the first column
+    bad = (sign * dtc <= 0) | ~np.isfinite(dtc)
+    bad[1:] |= sign * np.diff(tc) <= 0
+    return float(cols[int(np.flatnonzero(bad)[0])]) if bad.any() else None
 
 
 def col_from_tan_across(

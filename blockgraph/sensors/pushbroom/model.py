@@ -58,6 +58,7 @@ from blockgraph.sensors.pushbroom.detector import (
     LinearArrayDetector,
     LookAnglePolynomialDetector,
     LookAngleTableDetector,
+    non_monotonic_col,
 )
 from blockgraph.sensors.pushbroom.ephemeris import Ephemeris
 from blockgraph.sensors.pushbroom.lightpath import (
@@ -191,6 +192,12 @@ class PushbroomModel:
         ):
             raise InvalidInputError(
                 f"PushbroomModel height range must be finite and ordered, got [{self.h_min_m}, {self.h_max_m}]"
+            )
+        bad_col = non_monotonic_col(self.detector, self.n_cols)
+        if bad_col is not None:
+            raise InvalidInputError(
+                f"PushbroomModel {self.name!r}: the detector's across-track look tangent is not strictly monotonic "
+                f"over the {self.n_cols} columns (it turns near column {bad_col:.1f}), so columns cannot be recovered from look directions"
             )
         # The data must cover every row centre (the outer half rows may fall outside by rounding).
         tc = self.line_time.time_from_row(np.array([0.0, self.n_rows - 1.0]))
