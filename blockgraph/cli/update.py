@@ -25,6 +25,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,11 +43,21 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
                        check/tie points GCPs, or add new GCPs whose image observations (2+ images)
                        come in --observations)
   --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m];
-                       role gcp on an existing tie/check id turns it into control
+                       role gcp on an existing tie/check id turns it into control; satellite
+                       sessions: a gcp row of an existing GCP with other coordinates or sigmas
+                       corrects it (its prior is removed and added again), a check row of an
+                       existing check point corrects its coordinates, new check points (and new
+                       observations of check points) are evaluated, not used in the solve; rows
+                       equal to the session's change nothing
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
   --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
                        one line per image mark), e.g. the file ODM users edit; replaces
                        --points/--observations
+  --image-sigma PX     image sigma of new observations without sigma_px (default: the session's,
+                       the `adjust --image-sigma` recorded in report.json options.image_sigma_px)
+  --gcp-sigma-xy M     horizontal / height sigma of new GCPs without sigma_xy_m / sigma_h_m
+  --gcp-sigma-h M      (default: the session's, those `adjust satellite --gcp-sigma-xy/-h` or
+                       `adjust frame --gcp-sigma-h/-v` (horizontal/vertical) was run with)
   --max-iterations N   satellite sessions: this update's iterations in its final robust stage
                        (default: the session's, 10; new factors' intermediate stages add at most
                        4 each). An update that ends at its budget says so (report.json
@@ -61,7 +72,8 @@ update) beside timing.solve_s (the batch solve it continues). An update the sess
 follow is replaced by a batch re-solve of the grown block, with a warning and the reason in
 report.json update.fallback: a UAV block the new GCPs move by metres (the first RTK GCPs on a
 GPS-only block: the update diverges) or whose datum iSAM2 cannot factor, a satellite solution
-that is no longer practically determined. The folder stays a session either way.
+that is no longer practically determined (if the batch is undetermined too: an error, DIR
+unchanged). The folder stays a session either way.
 """
 
 
@@ -81,8 +93,13 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--points", type=Path, metavar="FILE", help="points.csv with the new points")
     p.add_argument("--observations", type=Path, metavar="FILE", help="obs.csv with the new observations")  # fmt: skip
-    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX",
-                   help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
+    p.add_argument("--image-sigma", type=float, metavar="PX",
+                   help="image sigma where obs.csv (or the gcp_list) gives none (default: the session's, "
+                        "report.json options.image_sigma_px, i.e. the `adjust --image-sigma` it was run with)")  # fmt: skip
+    p.add_argument("--gcp-sigma-xy", type=float, metavar="M",
+                   help="horizontal sigma of the new GCPs where points.csv gives none (default: the session's)")  # fmt: skip
+    p.add_argument("--gcp-sigma-h", type=float, metavar="M",
+                   help="height sigma of the new GCPs where points.csv gives none (default: the session's)")  # fmt: skip
     p.add_argument("--gcps", type=Path, metavar="FILE",
                    help="UAV sessions: new GCPs as an ODM gcp_list.txt (any CRS, with their image marks), "
                         "instead of --points/--observations")  # fmt: skip
@@ -104,6 +121,11 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidInputError("blockgraph update: --max-iterations is for satellite sessions (a UAV update re-expands only what it changes and has no iteration budget)")  # fmt: skip
         if max_it < 1:
             raise InvalidInputError(f"blockgraph update: --max-iterations must be at least 1, got {max_it}")  # fmt: skip
+    image_sigma = getattr(args, "image_sigma", None)
+    gsig = {k: getattr(args, k, None) for k in ("gcp_sigma_xy", "gcp_sigma_h")}
+    for flag, v in (("--image-sigma", image_sigma), ("--gcp-sigma-xy", gsig["gcp_sigma_xy"]), ("--gcp-sigma-h", gsig["gcp_sigma_h"])):  # fmt: skip
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise InvalidInputError(f"blockgraph update: {flag} must be positive, got {v}")
     if getattr(args, "gcps", None) is not None:
         if not frame:
             raise InvalidInputError("blockgraph update: --gcps (ODM gcp_list.txt) is for UAV sessions (`adjust frame --out DIR`); satellite blocks take --points/--observations")  # fmt: skip
@@ -114,29 +136,76 @@ def run(args: argparse.Namespace) -> int:
         from blockgraph.io.odm_gcp import read_odm_gcp_list
 
         report = update_frame(args.dir, None, None, gcp_list=read_odm_gcp_list(args.gcps),
-                              image_sigma_px=args.image_sigma, plots=not args.no_plots)  # fmt: skip
+                              image_sigma_px=_image_sigma(args.dir, image_sigma), plots=not args.no_plots,
+                              gcp_sigma_xy_m=gsig["gcp_sigma_xy"], gcp_sigma_h_m=gsig["gcp_sigma_h"])  # fmt: skip
         return _print_frame_report(report, args.dir)
     if args.points is None and args.observations is None:
         raise InvalidInputError("blockgraph update: give --points and/or --observations")
     pts = read_points_csv(args.points) if args.points else None
+    obs_sigma = _image_sigma(args.dir, image_sigma) if args.observations else None
     obs = (
-        read_observations_csv(args.observations, default_sigma_px=args.image_sigma)
-        if args.observations
+        read_observations_csv(args.observations, default_sigma_px=obs_sigma)
+        if args.observations and obs_sigma
         else None
     )
     if frame:
         return _print_frame_report(
-            update_frame(args.dir, pts, obs, plots=not args.no_plots), args.dir
-        )
-    report = update_satellite(args.dir, pts, obs, plots=not args.no_plots, max_iterations=max_it)
+            update_frame(args.dir, pts, obs, plots=not args.no_plots, gcp_sigma_xy_m=gsig["gcp_sigma_xy"],
+                         gcp_sigma_h_m=gsig["gcp_sigma_h"]),
+            args.dir,
+        )  # fmt: skip
+    report = update_satellite(args.dir, pts, obs, plots=not args.no_plots, max_iterations=max_it,
+                              image_sigma_px=obs_sigma, gcp_sigma_xy_m=gsig["gcp_sigma_xy"],
+                              gcp_sigma_h_m=gsig["gcp_sigma_h"])  # fmt: skip
     t = report["timing"]
     c = report["checkpoints"]
     print(f"update: {report['update']['summary']}")
     _warn_unconverged(report, args.dir)
     if c.get("count"):
-        print(f"check points ({c['count']}): {c['rmse_px']:.3f} px")
-    print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {args.dir}")
+        print(f"check points ({c['count']}): {c['rmse_px']:.3f} px; plane {_m(c.get('rmse_plane_m'))}, "
+              f"height {_m(c.get('rmse_h_m'))}")  # fmt: skip
+    print(
+        f"update {t['update_s']:.3f} s (batch solve was {_s(t.get('solve_s'))}); wrote {args.dir}"
+    )
     return 0
+
+
+def _m(v: Any) -> str:
+    """A length in m for the console, ``n/a`` where the report has none (null: e.g. no heights
+    from a single-image block)."""
+    return f"{float(v):.3f} m" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
+
+
+def _s(v: Any) -> str:
+    return f"{float(v):.3f} s" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
+
+
+def session_options(out_dir: str | Path) -> dict[str, Any]:
+    """``options`` of the report.json in ``out_dir`` (what the session was run with: among them
+    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none."""
+    try:
+        rep = json.loads((Path(out_dir) / "report.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    opts = rep.get("options") if isinstance(rep, dict) else None
+    return dict(opts) if isinstance(opts, dict) else {}
+
+
+def _positive(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) and v > 0 else None
+
+
+def _image_sigma(out_dir: str | Path, given: float | None) -> float:
+    """The image sigma of new observations without one: ``given`` (``--image-sigma``), else the
+    session's (its report.json ``options.image_sigma_px``), else 1 px with a warning."""
+    if given is not None:
+        return float(given)
+    v = _positive(session_options(out_dir).get("image_sigma_px"))
+    if v is None:
+        print(f"warning: {out_dir}/report.json records no image sigma (options.image_sigma_px); new "
+              "observations without sigma_px get 1 px (give --image-sigma)", file=sys.stderr)  # fmt: skip
+        return 1.0
+    return v
 
 
 def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
@@ -154,8 +223,8 @@ def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
     print(f"update: {report['update']['summary']}")
     _warn_unconverged(report, out_dir)
     if c.get("count"):
-        print(f"check points ({c['count']}): plane {c['rmse_plane_m']:.3f} m, height {c['rmse_h_m']:.3f} m")  # fmt: skip
-    print(f"update {t['update_s']:.3f} s (batch solve was {t['solve_s']:.3f} s); wrote {out_dir}")
+        print(f"check points ({c['count']}): plane {_m(c.get('rmse_plane_m'))}, height {_m(c.get('rmse_h_m'))}")  # fmt: skip
+    print(f"update {t['update_s']:.3f} s (batch solve was {_s(t.get('solve_s'))}); wrote {out_dir}")
     return 0
 
 
@@ -196,38 +265,132 @@ def _archive_report(out: Path) -> Path:
     return old_report
 
 
-def _merge_points(old: Any, new: Any) -> tuple[Any, list[str]]:
-    """Points of ``old`` with ``new`` applied (new ids appended, role gcp rows overriding); new GCP ids."""
+@dataclass
+class _PointChanges:
+    """What the rows of an update's points.csv change in a satellite session's points."""
+
+    new_gcps: list[str] = field(default_factory=list)
+    """New ids with role gcp, and existing tie/check points that become GCPs."""
+    corrected_gcps: list[str] = field(default_factory=list)
+    """GCPs of the solve whose coordinates or sigmas the rows change."""
+    new_checks: list[str] = field(default_factory=list)
+    corrected_checks: list[str] = field(default_factory=list)
+    new_ties: list[str] = field(default_factory=list)
+
+
+def _fill_gcp_sigmas(pts: Any, sigma_xy_m: float | None, sigma_h_m: float | None) -> Any:
+    """``pts`` with the missing sigmas of its GCP rows set to ``sigma_xy_m`` / ``sigma_h_m``
+    (``None``: left missing, i.e. the session's defaults)."""
+    from dataclasses import replace
+
+    from blockgraph.graphs.observations import PointRole
+
+    gcp = np.array([r is PointRole.GCP for r in pts.roles], dtype=bool)
+    out = pts
+    for f, v in (("sigma_xy_m", sigma_xy_m), ("sigma_h_m", sigma_h_m)):
+        if v is not None:
+            col = np.asarray(getattr(pts, f), dtype=float)
+            out = replace(out, **{f: np.where(gcp & ~np.isfinite(col), float(v), col)})
+    return out
+
+
+def _merge_points(old: Any, new: Any, solve_gcps: set[str] | None = None,
+                  default_sigmas: tuple[float, float] = (np.nan, np.nan)) -> tuple[Any, _PointChanges]:  # fmt: skip
+    """Points of ``old`` with the rows of ``new`` applied, and what changed.
+
+    New ids are appended (any role). Role gcp on an existing point outside ``solve_gcps`` (the
+    GCPs of the solve; default: the points with role gcp) makes it a GCP; on a GCP of the solve
+    it corrects its coordinates and sigmas where they differ (missing sigmas are
+    ``default_sigmas``, the session's). Role check on a check point corrects its coordinates.
+    Rows equal to ``old``'s change nothing; other role changes (a GCP or tie point made a check
+    or tie point) are refused with a named error.
+    """
+    from blockgraph.errors import InvalidInputError
     from blockgraph.graphs.observations import GroundPoints, PointRole
 
+    if solve_gcps is None:
+        solve_gcps = {p for p, r in zip(old.ids, old.roles, strict=True) if r is PointRole.GCP}
     ids = list(old.ids)
     roles = list(old.roles)
-    cols = {f: list(getattr(old, f)) for f in ("lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m")}  # fmt: skip
+    fields = ("lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m")
+    cols = {f: [float(v) for v in getattr(old, f)] for f in fields}
     index = {p: j for j, p in enumerate(ids)}
-    new_gcps = []
+    ch = _PointChanges()
+    refused: list[str] = []
+
+    def differs(j: int, q: int, sigmas: bool) -> bool:
+        a = np.array([cols[f][j] for f in fields[:3]])
+        b = np.array([float(getattr(new, f)[q]) for f in fields[:3]])
+        same = (np.abs(a - b) <= np.array([1e-10, 1e-10, 1e-6])) | (np.isnan(a) & np.isnan(b))
+        if not same.all():  # 1e-10 deg: 0.01 mm
+            return True
+        if not sigmas:
+            return False
+        for f, d in zip(fields[3:], default_sigmas, strict=True):
+            x, y = cols[f][j], float(getattr(new, f)[q])
+            x, y = (x if np.isfinite(x) else d), (y if np.isfinite(y) else d)
+            if not (
+                x == y or (np.isnan(x) and np.isnan(y)) or abs(x - y) <= 1e-12 * max(abs(x), abs(y))
+            ):
+                return True
+        return False
+
+    def take(j: int, q: int) -> None:
+        for f in fields:
+            cols[f][j] = float(getattr(new, f)[q])
+
     for q, pid in enumerate(new.ids):
         role = new.roles[q]
         j = index.get(pid)
-        was_gcp = j is not None and old.roles[j] is PointRole.GCP
         if j is None:
-            index[pid] = j = len(ids)
+            index[pid] = len(ids)
             ids.append(pid)
             roles.append(role)
-            for f in cols:
+            for f in fields:
                 cols[f].append(float(getattr(new, f)[q]))
+            {PointRole.GCP: ch.new_gcps, PointRole.CHECK: ch.new_checks, PointRole.TIE: ch.new_ties}[role].append(pid)  # fmt: skip
         elif role is PointRole.GCP:
-            roles[j] = role
-            for f in cols:
-                cols[f][j] = float(getattr(new, f)[q])
-        if role is PointRole.GCP and not was_gcp:
-            new_gcps.append(pid)
-    return GroundPoints(tuple(ids), tuple(roles), *(np.array(cols[f]) for f in cols)), new_gcps
+            if pid not in solve_gcps:
+                roles[j] = role
+                take(j, q)
+                ch.new_gcps.append(pid)
+            elif differs(j, q, sigmas=True):
+                take(j, q)
+                ch.corrected_gcps.append(pid)
+        elif role is PointRole.CHECK and old.roles[j] is PointRole.CHECK and pid not in solve_gcps:
+            if differs(j, q, sigmas=False):
+                take(j, q)
+                ch.corrected_checks.append(pid)
+        elif role is not old.roles[j] or (role is PointRole.CHECK and pid in solve_gcps):
+            refused.append(f"{pid} ({old.roles[j].value} -> {role.value})")
+    if refused:
+        raise InvalidInputError(
+            f"blockgraph update: points {', '.join(refused[:5])}{' ...' if len(refused) > 5 else ''}: an update "
+            "makes points GCPs (role gcp) and corrects GCP or check point coordinates, it does not take "
+            "control away (run `blockgraph adjust` on the changed table, or leave those rows out)"
+        )  # fmt: skip
+    return GroundPoints(tuple(ids), tuple(roles), *(np.array(cols[f]) for f in fields)), ch
 
 
 def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
-                     max_iterations: int | None = None) -> dict[str, Any]:  # fmt: skip
+                     max_iterations: int | None = None, image_sigma_px: float | None = None,
+                     gcp_sigma_xy_m: float | None = None, gcp_sigma_h_m: float | None = None) -> dict[str, Any]:  # fmt: skip
     """Apply new points/observations to the session in ``out_dir``, rewrite its outputs; the new
-    report. ``max_iterations``: this update's budget (the saved session keeps its own)."""
+    report. ``max_iterations``: this update's budget (the saved session keeps its own).
+
+    ``new_points`` rows (see :func:`_merge_points`): new GCPs and tie/check points that become GCPs
+    are added with their observations (``add_gcps``); GCPs of the solve given other coordinates
+    or sigmas are corrected (``remove_gcps``, then ``add_gcps`` with the new values: what the
+    batch run of the corrected table solves); new check points and new observations of check
+    points are evaluated, not used in the solve. ``new_obs`` of tie points and GCPs are added
+    (``add_observations``). ``image_sigma_px``: the image sigma ``new_obs`` rows without one were
+    given (recorded in report.json ``update.image_sigma_px``; ``options.image_sigma_px`` stays the
+    session's). ``gcp_sigma_xy_m``, ``gcp_sigma_h_m``: the sigmas of new GCP rows without one
+    (default: the session's ``SatelliteOptions``). An update that fails or leaves the block
+    practically undetermined is replaced by the batch re-solve of the grown block (report.json
+    ``update.fallback``); if that is undetermined too, :class:`UnderconstrainedError` and the
+    folder is left as it was.
+    """
     from blockgraph.analysis.accuracy import point_errors, summarise
     from blockgraph.analysis.satellite import (
         SatelliteAdjustment,
@@ -240,20 +403,31 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     from blockgraph.graphs.satellite_block import ProblemInfo, SatelliteBlock
     from blockgraph.io.outputs import to_jsonable
     from blockgraph.io.tables import atomic_write_text
-    from blockgraph.sensors.intersection import intersect
     from blockgraph.sensors.rpc.correction import write_back
     from blockgraph.solvers.incremental import open_session, save_session
 
     out = Path(out_dir)
     t_start = time.perf_counter()
+    prev_options = session_options(out)
     session, ctx = open_session(out)
     block: SatelliteBlock = ctx["block"]
     sopts = ctx["satellite_options"]
     info0: ProblemInfo = ctx["info"]
     batch_timing = dict(ctx.get("batch_timing", {}))
+    # what the session's observations without a sigma were given (`adjust --image-sigma`), kept
+    # in the rewritten report.json and in the session (a later update's default)
+    input_options = {k: v for k, v in {**prev_options, **ctx.get("input_options", {})}.items()
+                     if k == "image_sigma_px"}  # fmt: skip
     t_open = time.perf_counter() - t_start
+    prob = session.problem
+    solve_gcps = {prob.point_names[j] for j in prob.gcp.point_index} if prob.gcp is not None else set()  # fmt: skip
     # ---------------------------------------------------------------- the updated block
-    pts, new_gcps = (block.points, []) if new_points is None else _merge_points(block.points, new_points)  # fmt: skip
+    if new_points is not None:
+        new_points = _fill_gcp_sigmas(new_points, gcp_sigma_xy_m, gcp_sigma_h_m)
+        pts, ch = _merge_points(block.points, new_points, solve_gcps, (sopts.gcp_sigma_xy_m, sopts.gcp_sigma_h_m))  # fmt: skip
+    else:
+        pts, ch = block.points, _PointChanges()
+    new_gcps = ch.new_gcps
     obs = block.observations
     if new_obs is not None and len(new_obs):
         have = set(zip(obs.image, obs.point, strict=True))
@@ -266,68 +440,54 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         from dataclasses import replace
 
         sopts = replace(sopts, gcp_ids=tuple(sopts.gcp_ids) + tuple(new_gcps))
+    roles = dict(zip(pts.ids, pts.roles, strict=True))
+    n_obs = dict.fromkeys(pts.ids, 0)
+    for pid in obs.point:
+        n_obs[pid] += 1
+    unobserved = [pid for pid in new_gcps + ch.new_checks if not n_obs[pid]]
+    for pid in unobserved:
+        what = ("GCP", "a ground prior alone does not move the biases: give its image marks in "
+                "--observations") if roles[pid] is PointRole.GCP else ("check point", "it is not evaluated")  # fmt: skip
+        print(f"warning: new {what[0]} {pid} has no image observations; {what[1]}", file=sys.stderr)
+    check_obs = (
+        [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if roles[p] is PointRole.CHECK]
+        if new_obs is not None
+        else []
+    )  # fmt: skip
     # ---------------------------------------------------------------- the incremental update
-    prob = session.problem
-    in_solve = set(prob.point_names)
-    pairs = {(prob.observations.images[i].name, prob.point_names[j])
-             for i, j in zip(prob.observations.image_index, prob.observations.point_index, strict=True)}  # fmt: skip
     img_index = {m.name: i for i, m in enumerate(block.models)}
     frame = block.frame
     session_budget = session.max_iterations
     if max_iterations is not None:
         session.max_iterations = max_iterations
     t0 = time.perf_counter()
-    reports = []
-    if new_gcps:
-        j = pts.index_of(new_gcps)
-        xyz = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
-        sxy = np.where(np.isfinite(pts.sigma_xy_m[j]), pts.sigma_xy_m[j], sopts.gcp_sigma_xy_m)
-        sh = np.where(np.isfinite(pts.sigma_h_m[j]), pts.sigma_h_m[j], sopts.gcp_sigma_h_m)
-        want = set(new_gcps)
-        ks = [
-            k
-            for k in range(len(obs))
-            if obs.point[k] in want and (obs.image[k], obs.point[k]) not in pairs
-        ]
-        reports.append(session.add_gcps(
-            new_gcps, xyz, sxy, sh,
-            image_index=[img_index[obs.image[k]] for k in ks], obs_point_names=[obs.point[k] for k in ks],
-            uv_px=np.column_stack([obs.col[ks], obs.row[ks]]), sigma_px=obs.sigma_px[ks],
-        ))  # fmt: skip
-        in_solve |= want
-        pairs |= {(obs.image[k], obs.point[k]) for k in ks}
-    roles = dict(zip(pts.ids, pts.roles, strict=True))
-    if new_obs is not None and len(new_obs):
-        ks = [k for k in range(len(obs)) if (obs.image[k], obs.point[k]) not in pairs
-              and roles[obs.point[k]] is not PointRole.CHECK]  # fmt: skip
-        new_ties = sorted({obs.point[k] for k in ks if obs.point[k] not in in_solve})
-        start: dict[str, Any] = {}
-        if new_ties:
-            res0 = session.result(covariance=False)
-            models = corrected_models(block, info0, res0)
-            kt = [k for k in ks if obs.point[k] in set(new_ties)]
-            inter = intersect(models, [obs.image[k] for k in kt], [obs.point[k] for k in kt],
-                              obs.col[kt], obs.row[kt], sigma_px=obs.sigma_px[kt], frame=frame)  # fmt: skip
-            start = {p: inter.points_enu[q] for q, p in enumerate(inter.point_ids) if inter.ok[q]}
-            ks = [k for k in ks if obs.point[k] in in_solve or obs.point[k] in start]
-        if ks:
-            reports.append(session.add_observations(
-                [img_index[obs.image[k]] for k in ks], [obs.point[k] for k in ks],
-                np.column_stack([obs.col[ks], obs.row[ks]]), obs.sigma_px[ks], new_points_enu0=start,
-            ))  # fmt: skip
+    reports: list[Any] = []
+    try:
+        _incremental_steps(session, reports, ch, pts, obs, roles, new_obs is not None and len(new_obs) > 0,
+                           sopts, img_index, frame, block, info0)  # fmt: skip
+    except UnderconstrainedError as exc:
+        # iSAM2 cannot factor a step (e.g. a corrected GCP that was the only control of its
+        # image: removing it leaves the image free until it is added again)
+        session.max_iterations = session_budget
+        return _satellite_fallback(out, nb, sopts, reports, new_gcps, time.perf_counter() - t0, t_open, t_start,
+                                   _point_names_in(exc, session.problem.point_names), plots, ch, input_options)  # fmt: skip
     update_s = time.perf_counter() - t0
     session.max_iterations = session_budget
     # ---------------------------------------------------------------- results and outputs
     t1 = time.perf_counter()
-    result = session.result(covariance=True)
     try:
+        # both raise where the updated solution is undetermined: singular point blocks (a point
+        # whose rays the robust loss rejected) in the covariance, or bias sigmas past the limit
+        result = session.result(covariance=True)
         check_practically_determined(result, sopts)
     except UnderconstrainedError as exc:
         # The update ended where the block is practically undetermined (measured: a Tukey
         # session on a table far noisier than its declared sigma slid to a lower minimum of the
-        # redescending cost that rejects every ray of the image). The batch re-solve of the grown
+        # redescending cost that rejects every ray of the image; a tie point promoted to GCP with
+        # wrong coordinates rejects the rays of other ties). The batch re-solve of the grown
         # block, as `blockgraph adjust` runs it, replaces it (and raises if it is undetermined too).
-        return _satellite_fallback(out, nb, sopts, reports, new_gcps, update_s, t_open, t_start, str(exc), plots)  # fmt: skip
+        return _satellite_fallback(out, nb, sopts, reports, new_gcps, update_s, t_open, t_start,
+                                   _point_names_in(exc, session.problem.point_names), plots, ch, input_options)  # fmt: skip
     prob = session.problem
     pos = {(i, p): k for k, (i, p) in enumerate(zip(obs.image, obs.point, strict=True))}
     obs_index = np.array([pos[(prob.observations.images[i].name, prob.point_names[j])]
@@ -354,44 +514,156 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing)  # fmt: skip
     old_report = _archive_report(out)
-    write_satellite_outputs(adj, out, plots=plots)
+    write_satellite_outputs(adj, out, plots=plots, input_options=input_options)
     report = json.loads(old_report.read_text())
-    summary = _steps_summary(reports, bias_blocks=True) or "nothing to update"
+    summary = _satellite_summary(_steps_summary(reports, bias_blocks=True), ch, check_obs)
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "solve_s": batch_timing.get("solve_s"),
                         "open_s": t_open, "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
-    report["update"] = {"summary": summary, "new_gcps": new_gcps, "steps": [r.as_dict() for r in reports],
-                        "n_updates": len(session.history)}  # fmt: skip
+    report["update"] = {"summary": summary, **_changes_dict(ch, check_obs, unobserved, image_sigma_px),
+                        "steps": [r.as_dict() for r in reports], "n_updates": len(session.history)}  # fmt: skip
     atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
-    save_session(
-        session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing
-    )
+    save_session(session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing,
+                 input_options=input_options)  # fmt: skip
     return report
 
 
+def _incremental_steps(session: Any, reports: list[Any], ch: _PointChanges, pts: Any, obs: Any,
+                       roles: dict[str, Any], with_obs: bool, sopts: Any, img_index: dict[str, int],
+                       frame: Any, block: Any, info0: Any) -> None:  # fmt: skip
+    """The session's update steps for the changes ``ch`` and the grown observations ``obs``
+    (their reports appended to ``reports``)."""
+    from blockgraph.analysis.satellite import corrected_models
+    from blockgraph.graphs.observations import PointRole
+    from blockgraph.sensors.intersection import intersect
+
+    if ch.corrected_gcps:
+        # their priors, points and observations leave the solve; add_gcps below brings them
+        # back with the corrected coordinates and sigmas
+        reports.append(session.remove_gcps(ch.corrected_gcps))
+    prob = session.problem
+    in_solve = set(prob.point_names)
+    pairs = {(prob.observations.images[i].name, prob.point_names[j])
+             for i, j in zip(prob.observations.image_index, prob.observations.point_index, strict=True)}  # fmt: skip
+    add = ch.new_gcps + ch.corrected_gcps
+    if add:
+        j = pts.index_of(add)
+        xyz = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        sxy = np.where(np.isfinite(pts.sigma_xy_m[j]), pts.sigma_xy_m[j], sopts.gcp_sigma_xy_m)
+        sh = np.where(np.isfinite(pts.sigma_h_m[j]), pts.sigma_h_m[j], sopts.gcp_sigma_h_m)
+        want = set(add)
+        ks = [
+            k
+            for k in range(len(obs))
+            if obs.point[k] in want and (obs.image[k], obs.point[k]) not in pairs
+        ]
+        reports.append(session.add_gcps(
+            add, xyz, sxy, sh,
+            image_index=[img_index[obs.image[k]] for k in ks], obs_point_names=[obs.point[k] for k in ks],
+            uv_px=np.column_stack([obs.col[ks], obs.row[ks]]), sigma_px=obs.sigma_px[ks],
+        ))  # fmt: skip
+        in_solve |= want
+        pairs |= {(obs.image[k], obs.point[k]) for k in ks}
+    if with_obs:
+        ks = [k for k in range(len(obs)) if (obs.image[k], obs.point[k]) not in pairs
+              and roles[obs.point[k]] is not PointRole.CHECK]  # fmt: skip
+        new_ties = sorted({obs.point[k] for k in ks if obs.point[k] not in in_solve})
+        start: dict[str, Any] = {}
+        if new_ties:
+            res0 = session.result(covariance=False)
+            models = corrected_models(block, info0, res0)
+            kt = [k for k in ks if obs.point[k] in set(new_ties)]
+            inter = intersect(models, [obs.image[k] for k in kt], [obs.point[k] for k in kt],
+                              obs.col[kt], obs.row[kt], sigma_px=obs.sigma_px[kt], frame=frame)  # fmt: skip
+            start = {p: inter.points_enu[q] for q, p in enumerate(inter.point_ids) if inter.ok[q]}
+            ks = [k for k in ks if obs.point[k] in in_solve or obs.point[k] in start]
+        if ks:
+            reports.append(session.add_observations(
+                [img_index[obs.image[k]] for k in ks], [obs.point[k] for k in ks],
+                np.column_stack([obs.col[ks], obs.row[ks]]), obs.sigma_px[ks], new_points_enu0=start,
+            ))  # fmt: skip
+
+
+def _point_names_in(exc: Exception, point_names: Any) -> str:
+    """The message of ``exc`` with the solver's point indices ("point 5") replaced by their ids."""
+    import re
+
+    names = list(point_names)
+
+    def name(m: re.Match[str]) -> str:
+        j = int(m.group(1))
+        return names[j] if 0 <= j < len(names) else m.group(0)
+
+    return re.sub(r"\bpoint (\d+)\b", name, str(exc))
+
+
+def _satellite_summary(steps: str, ch: _PointChanges, check_obs: list[tuple[str, str]]) -> str:
+    """report.json ``update.summary``: the solve's steps, then what changes only the evaluation."""
+    parts = [steps] if steps else []
+    if ch.new_checks:
+        parts.append(f"{len(ch.new_checks)} new check points ({_ids(ch.new_checks)}): evaluated, not in the solve")  # fmt: skip
+    if ch.corrected_checks:
+        parts.append(f"corrected check point coordinates ({_ids(ch.corrected_checks)}): evaluated, not in the solve")  # fmt: skip
+    if check_obs:
+        parts.append(f"{len(check_obs)} new observations of check points: evaluated, not in the solve")  # fmt: skip
+    return "; ".join(parts) or "nothing to update"
+
+
+def _ids(ids: list[str]) -> str:
+    return ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
+
+
+def _changes_dict(ch: _PointChanges, check_obs: list[tuple[str, str]], unobserved: list[str],
+                  image_sigma_px: float | None) -> dict[str, Any]:  # fmt: skip
+    """report.json ``update`` keys for the changes of the update's tables."""
+    d: dict[str, Any] = {"new_gcps": ch.new_gcps, "corrected_gcps": ch.corrected_gcps,
+                         "new_checks": ch.new_checks, "corrected_checks": ch.corrected_checks,
+                         "new_check_observations": len(check_obs)}  # fmt: skip
+    if unobserved:
+        d["without_observations"] = unobserved
+    if image_sigma_px is not None:
+        d["image_sigma_px"] = image_sigma_px  # of the new observations without one
+    return d
+
+
 def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_gcps: list[str], update_s: float,
-                        t_open: float, t_start: float, reason: str, plots: bool) -> dict[str, Any]:  # fmt: skip
+                        t_open: float, t_start: float, reason: str, plots: bool, ch: _PointChanges | None = None,
+                        input_options: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
     """Re-solve the grown block in batch after an update that left it practically undetermined:
-    its outputs, a fresh session from the batch solution, and the report saying why."""
+    its outputs, a fresh session from the batch solution, and the report saying why. If the
+    batch is undetermined too, :class:`UnderconstrainedError` saying so (the folder unchanged)."""
     from blockgraph.analysis.satellite import adjust_satellite, write_satellite_outputs
+    from blockgraph.errors import UnderconstrainedError
     from blockgraph.io.outputs import to_jsonable
     from blockgraph.io.tables import atomic_write_text
 
     print(f"warning: the update left the block practically undetermined ({reason}); re-solving the "
           "grown block in batch", file=sys.stderr)  # fmt: skip
     t_b = time.perf_counter()
-    adj = adjust_satellite(nb, sopts)
+    try:
+        adj = adjust_satellite(nb, sopts)
+    except UnderconstrainedError as exc:
+        gcps = (ch.new_gcps + ch.corrected_gcps) if ch is not None else list(new_gcps)
+        hint = f" (check the coordinates of the new or corrected GCPs {_ids(gcps)})" if gcps else ""
+        raise UnderconstrainedError(
+            f"the update is not applied ({out} is unchanged): the grown block is practically undetermined "
+            f"in batch too{hint}: {exc}",
+            free=exc.free,
+        ) from exc
     batch_s = time.perf_counter() - t_b
     before = (
         json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
     )
     old_report = _archive_report(out)
-    write_satellite_outputs(adj, out, plots=plots, session=True)  # a fresh session.pkl with it
+    write_satellite_outputs(
+        adj, out, plots=plots, session=True, input_options=input_options
+    )  # a fresh session.pkl with it
     report = json.loads(old_report.read_text())
     report["options"] = {**before.get("options", {}), **report.get("options", {})}
-    summary = _steps_summary(reports)
+    summary = "; ".join([*filter(None, [_steps_summary(reports)]), "replaced by a batch re-solve"])
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "open_s": t_open,
                         "fallback_batch_s": batch_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
-    report["update"] = {"summary": f"{summary}; replaced by a batch re-solve", "new_gcps": new_gcps,
+    changes = _changes_dict(ch, [], [], None) if ch is not None else {"new_gcps": new_gcps}
+    report["update"] = {"summary": summary, **changes,
                         "steps": [r.as_dict() for r in reports], "fallback": {"to": "batch", "reason": reason}}  # fmt: skip
     atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
     return report
@@ -405,13 +677,17 @@ if __name__ == "__main__":  # pragma: no cover
 
 
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
-                 gcp_list: Any = None, image_sigma_px: float = 1.0) -> dict[str, Any]:  # fmt: skip
+                 gcp_list: Any = None, image_sigma_px: float | None = None, gcp_sigma_xy_m: float | None = None,
+                 gcp_sigma_h_m: float | None = None) -> dict[str, Any]:  # fmt: skip
     """Make points of the UAV session in ``out_dir`` GCPs (``new_points`` rows with role ``gcp``:
     surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas): existing check or tie points, or new
     points whose image observations come in ``new_obs`` (two or more images each) — or all of it
-    from ``gcp_list``, a read ODM GCP list (its GCP rows; image sigma ``image_sigma_px``); update the
+    from ``gcp_list``, a read ODM GCP list (its GCP rows; image sigma ``image_sigma_px``, default the
+    session's ``adjust frame --image-sigma``); update the
     session with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's
     outputs (previous report.json to ``history/``) and save the session again; the new report.
+    ``gcp_sigma_xy_m``, ``gcp_sigma_h_m``: horizontal and vertical sigmas of the rows without one
+    (default: the session's ``adjust frame --gcp-sigma-h/--gcp-sigma-v``).
 
     Not supported (a named error): new observations of points that are already in the block (they
     change its tie structure: re-run ``adjust frame``).
@@ -431,7 +707,10 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     out = Path(out_dir)
     t_start = time.perf_counter()
     saved, ctx = load_frame_session_state(out)
+    ctx_opts = ctx.get("options", {})
     if gcp_list is not None:  # a read ODM gcp_list: through its CRS and the session's geoid setting
+        if image_sigma_px is None:
+            image_sigma_px = _positive(ctx_opts.get("image_sigma_px")) or 1.0
         new_points, new_obs = _odm_update_tables(gcp_list, ctx.get("geoid_undulation_m"), image_sigma_px)  # fmt: skip
     if new_points is None or not len(new_points.ids):
         raise InvalidInputError(
@@ -444,11 +723,10 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
                and block.point_roles[index[new_points.ids[q]]] is PointRole.GCP]  # fmt: skip
     rows = [q for q in rows if new_points.ids[q] not in set(already)]
     fresh = [q for q in rows if new_points.ids[q] not in index]
-    ctx_opts = ctx.get("options", {})
     q_all = np.array(rows, dtype=np.int64)
     enu = block.frame.enu_from_geodetic(new_points.lon_deg[q_all], new_points.lat_deg[q_all], new_points.h_m[q_all])  # fmt: skip
-    sh = np.where(np.isfinite(new_points.sigma_xy_m[q_all]), new_points.sigma_xy_m[q_all], float(ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
-    sv = np.where(np.isfinite(new_points.sigma_h_m[q_all]), new_points.sigma_h_m[q_all], float(ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
+    sh = np.where(np.isfinite(new_points.sigma_xy_m[q_all]), new_points.sigma_xy_m[q_all], float(gcp_sigma_xy_m or ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
+    sv = np.where(np.isfinite(new_points.sigma_h_m[q_all]), new_points.sigma_h_m[q_all], float(gcp_sigma_h_m or ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
     dropped: list[str] = []
     if new_obs is not None and len(new_obs):
         img = {n: i for i, n in enumerate(block.image_names)}
