@@ -1,0 +1,69 @@
+"""``blockgraph update`` on a UAV session: new observations without a sigma get the session's
+``adjust frame --image-sigma`` (not 1 px), an explicit ``--image-sigma`` overrides it, and the
+rewritten report keeps ``options.image_sigma_px``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blockgraph.cli.main import main
+from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
+from blockgraph.simulation.writers import write_uav_block
+from blockgraph.solvers.frame_session import load_frame_session_state
+
+
+@pytest.fixture(scope="module")
+def adjusted(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("uav_sigma")
+    sim = simulate_uav_block(
+        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=4, n_check=8, n_tie=400),
+        seed=11,
+    )
+    d = write_uav_block(sim, tmp / "in")
+    out = tmp / "out"
+    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
+            "--gcps", str(d / "gcp_list.txt"), "--checks", str(d / "check_list.txt"),
+            "--image-sigma", "2.5", "--out", str(out), "--no-plots"]  # fmt: skip
+    assert main(argv) == 0
+    # a new GCP (the last check point under a new id) and its marks, without sigma_px
+    chk = [str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == "check"][-1]  # fmt: skip
+    j = list(sim.points.ids).index(chk)
+    lon, lat, h = (float(v[j]) for v in (sim.points.surveyed_lon_deg, sim.points.surveyed_lat_deg, sim.points.surveyed_h_m))  # fmt: skip
+    (tmp / "new.csv").write_text(
+        f"id,role,lon_deg,lat_deg,h_m\nbrand_new,gcp,{lon!r},{lat!r},{h!r}\n"
+    )
+    lines = ["image,point,col,row"] + [
+        f"{t[5]},brand_new,{t[3]},{t[4]}"
+        for t in (ln.split() for ln in (d / "check_list.txt").read_text().splitlines()[1:])
+        if t[6] == chk
+    ]
+    assert len(lines) >= 3
+    (tmp / "new_obs.csv").write_text("\n".join(lines) + "\n")
+    return out, tmp
+
+
+def _new_sigmas(out: Path) -> np.ndarray:
+    saved, _ctx = load_frame_session_state(out)
+    b = saved.block
+    j = list(b.point_names).index("brand_new")
+    return np.asarray(b.obs_sigma_px)[np.asarray(b.obs_point) == j]
+
+
+@pytest.mark.parametrize("given", [None, "0.7"])
+def test_frame_update_uses_the_session_image_sigma(adjusted, tmp_path, given) -> None:
+    out, tmp = adjusted
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    assert json.loads((work / "report.json").read_text())["options"]["image_sigma_px"] == 2.5
+    argv = ["update", str(work), "--points", str(tmp / "new.csv"), "--observations", str(tmp / "new_obs.csv"), "--no-plots"]  # fmt: skip
+    if given is not None:
+        argv += ["--image-sigma", given]
+    assert main(argv) == 0
+    sig = _new_sigmas(work)
+    assert sig.size >= 2 and np.all(sig == (2.5 if given is None else float(given)))
+    assert json.loads((work / "report.json").read_text())["options"]["image_sigma_px"] == 2.5
