@@ -11,9 +11,12 @@ Same report contract as the satellite adjustment (:mod:`blockgraph.analysis.accu
 
 Outputs (:func:`write_frame_outputs`, atomically): ``report.json`` (``options``,
 ``checkpoints``, ``gcps`` with count / rmse_col_px / rmse_row_px / rmse_px / rmse_x_m / rmse_y_m /
-rmse_plane_m / rmse_h_m / rmse_3d_m, the check table, per-image GPS residuals, ``termination``,
+rmse_plane_m / rmse_h_m / rmse_3d_m — the pixel figures over the marks used — and
+n_excluded_observations / excluded_max_px / excluded for the marks left out, the check table, per-image GPS residuals, ``termination``,
 ``iterations``, ``initial_cost``, ``final_cost``, ``outliers``, ``timing``), ``residuals.csv``
-(``image,point,role,dcol_px,drow_px,weight,outlier``), ``cameras.csv``
+(``image,point,role,dcol_px,drow_px,weight,outlier``; ``outlier`` is true for the outliers of
+the solve and the rays the robust intersection rejected, as ``outliers`` in the report),
+``cameras.csv``
 (``image,x,y,z,omega_deg,phi_deg,kappa_deg`` in the output CRS), the adjusted model as COLMAP
 text in ``colmap/`` (same frame) and ``residuals.png``.
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import combinations
 from pathlib import Path
 from typing import Any, cast
 
@@ -30,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary
+from blockgraph.factors.frame import project_with_intrinsics
 from blockgraph.frames.helmert import CheckTable, check_table
 from blockgraph.frames.map_crs import is_geographic, map_axes_from_enu_rotation, map_from_enu
 from blockgraph.frames.opk import opk_from_world_from_cam
@@ -40,6 +45,7 @@ from blockgraph.solvers.frame_adjust import FrameAdjustmentResult, evaluate_bloc
 __all__ = [
     "FrameAccuracy",
     "frame_accuracy",
+    "consensus_rays",
     "frame_report_dict",
     "write_frame_outputs",
     "cameras_in_crs",
@@ -54,8 +60,10 @@ class FrameAccuracy:
 
     ``points (P,)`` point indices j; ``d_enu (P, 3)`` intersected − surveyed (dH NaN for
     single-ray points); ``n_rays (P,)`` rays used after dropping outlying rays of ≥ 3-ray points
-    (``rejected_obs``). ``obs (M,)`` observation indices k of these points and
-    ``obs_residual_px (M, 2)`` measured − projection of the surveyed point.
+    (``rejected_obs``, :func:`consensus_rays`). ``obs (M,)`` observation indices k of these points
+    and ``obs_residual_px (M, 2)`` measured − projection of the surveyed point; the summaries'
+    pixel statistics cover the marks used, not ``excluded_obs (M,)`` (image outliers of the solve
+    and rays the intersection rejected), which the report counts separately.
     """
 
     points: NDArray[np.int64]
@@ -67,6 +75,7 @@ class FrameAccuracy:
     gcps: AccuracySummary
     check_table: CheckTable
     rejected_obs: NDArray[np.bool_]  # (K,) control observations dropped by the robust intersection
+    excluded_obs: NDArray[np.bool_]  # (M,) of ``obs``: outliers of the solve or the intersection
 
 
 def _rms(a: F64) -> float:
@@ -94,6 +103,56 @@ def _summary(d: F64, res_px: F64, n_obs: int) -> AccuracySummary:
     )
 
 
+def consensus_rays(
+    result: FrameAdjustmentResult, ks: NDArray[np.int64], threshold: float
+) -> NDArray[np.bool_]:
+    """Which of one point's rays ``ks (n,)`` (n ≥ 3 observation indices) agree: ``keep (n,)``.
+
+    Every pair of rays is intersected and scored by the median normalised reprojection residual
+    of all n rays at its point (least median of squares); a ray is kept when its residual at the
+    best pair's point is within ``max(threshold, 3 × that median)``. A pair holding the blunder
+    is itself inconsistent (unless the blunder lies along the epipolar line) and predicts the good
+    rays badly, so one blunder among ≥ 3 rays is the ray dropped — dropping the worst ray of the
+    all-ray intersection can drop a good one instead (the blunder pulls the point towards itself).
+    """
+    b = result.block
+    i = b.obs_image[ks]
+    rot, cen = result.world_from_cam_rotation[i], result.centre_enu[i]
+    d = np.empty((ks.size, 3))
+    for q, (k, ii) in enumerate(zip(ks.tolist(), i.tolist(), strict=True)):
+        cam = result.cameras[b.camera_index[ii]]
+        x, y = cam.distortion.undistort(
+            np.array([(b.obs_uv_px[k, 0] - cam.cx_px) / cam.fx_px]),
+            np.array([(b.obs_uv_px[k, 1] - cam.cy_px) / cam.fy_px]),
+        )
+        d[q] = rot[q] @ np.array([x[0], y[0], 1.0])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+
+    def residuals(point: F64) -> F64:
+        uv = np.empty((ks.size, 2))
+        for q, ii in enumerate(i.tolist()):
+            cam = result.cameras[b.camera_index[ii]]
+            uv[q], _ = project_with_intrinsics(rot[q : q + 1], cen[q : q + 1], point[None], cam)
+        r = np.linalg.norm(b.obs_uv_px[ks] - uv, axis=1) / b.obs_sigma_px[ks]
+        return np.where(np.isfinite(r), r, np.inf)
+
+    best: tuple[float, F64] | None = None
+    for a, c in combinations(range(ks.size), 2):
+        proj = np.eye(3)[None] - d[[a, c], :, None] * d[[a, c], None, :]
+        m = proj.sum(axis=0)
+        if np.linalg.cond(m) > 1e8:  # parallel rays
+            continue
+        point = np.linalg.solve(m, np.einsum("kab,kb->a", proj, cen[[a, c]]))
+        r = residuals(point)
+        score = float(np.median(r))
+        if best is None or score < best[0]:
+            best = (score, r)
+    if best is None or not np.isfinite(best[0]):
+        return np.ones(ks.size, np.bool_)
+    keep = best[1] <= max(threshold, 3.0 * best[0])
+    return keep if keep.sum() >= 2 else np.ones(ks.size, np.bool_)
+
+
 def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
     """Check-point and GCP accuracy of an adjustment (see the module docstring)."""
     b = result.block
@@ -107,21 +166,16 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
     use = np.zeros(b.obs_image.size, bool)
     use[k_ctrl] = True
     use &= ~result.obs_outlier
-    # Robust intersection: drop the worst ray of a >= 3-ray point while it is an outlier.
+    # Robust intersection of >= 3-ray points: pairwise consensus (one blunder among >= 3 rays).
     rejected = np.zeros(b.obs_image.size, bool)
     thr = result.options.flag_threshold(2)
-    for _ in range(10):
-        pts, n_rays = triangulate_points(b, rot, cen, cams, use)
-        fit, _, _ = evaluate_block(b, rot, cen, pts, cams)
-        norm = np.linalg.norm(fit, axis=1) / b.obs_sigma_px
-        cand = use & (n_rays[b.obs_point] >= 3) & ~(norm <= thr)
-        if not cand.any():
-            break
-        for j in np.unique(b.obs_point[cand]).tolist():
-            ks = np.flatnonzero(cand & (b.obs_point == j))
-            worst = ks[np.argmax(norm[ks])]
-            use[worst] = False
-            rejected[worst] = True
+    for j in ctrl.tolist():
+        ks = np.flatnonzero(use & (b.obs_point == j))
+        if ks.size >= 3:
+            bad = ks[~consensus_rays(result, ks, thr)]
+            use[bad] = False
+            rejected[bad] = True
+    pts, n_rays = triangulate_points(b, rot, cen, cams, use)
     est = pts[ctrl].copy()
     # Single-ray points: intersect with the plane at the surveyed height.
     single = np.flatnonzero(n_rays[ctrl] == 1)
@@ -151,6 +205,7 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
     for role in (PointRole.CHECK, PointRole.GCP):
         sel = roles == role
         ks = k_ctrl[np.isin(b.obs_point[k_ctrl], ctrl[sel])]
+        ks = ks[use[ks]]  # pixel statistics over the marks used (rejected ones: excluded_obs)
         summaries[role] = _summary(
             d_enu[sel].reshape(-1, 3), res_px[ks].reshape(-1, 2), int(ks.size)
         )
@@ -170,6 +225,7 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
         summaries[PointRole.GCP],
         table,
         rejected,
+        ~use[k_ctrl],
     )
 
 
@@ -187,6 +243,22 @@ def cameras_in_crs(
             @ result.world_from_cam_rotation[i]
         )
     return xyz, rot, opk_from_world_from_cam(rot)
+
+
+def _excluded(accuracy: FrameAccuracy, b: Any, role: PointRole) -> dict[str, Any]:
+    """Marks of ``role`` points left out of the pixel statistics (solve outliers and rays the
+    robust intersection rejected): their count and their residuals at the surveyed point."""
+    sel = np.array([b.point_roles[j] is role for j in b.obs_point[accuracy.obs]], bool)
+    ex = sel & accuracy.excluded_obs
+    r = np.hypot(accuracy.obs_residual_px[ex, 0], accuracy.obs_residual_px[ex, 1])
+    return {
+        "n_excluded_observations": int(ex.sum()),
+        "excluded_max_px": float(np.nanmax(r)) if np.isfinite(r).any() else None,
+        "excluded": [
+            {"image": b.image_names[b.obs_image[k]], "point": b.point_names[b.obs_point[k]]}
+            for k in accuracy.obs[ex].tolist()
+        ],
+    }
 
 
 def frame_report_dict(
@@ -248,8 +320,11 @@ def frame_report_dict(
     return {
         "blockgraph_report": "frame",
         "options": options,
-        "checkpoints": accuracy.checkpoints.as_dict(),
-        "gcps": accuracy.gcps.as_dict(),
+        "checkpoints": {
+            **accuracy.checkpoints.as_dict(),
+            **_excluded(accuracy, b, PointRole.CHECK),
+        },
+        "gcps": {**accuracy.gcps.as_dict(), **_excluded(accuracy, b, PointRole.GCP)},
         "check_table": accuracy.check_table.rows(),
         "control_points": [
             {
@@ -420,11 +495,14 @@ def write_frame_outputs(
             b, result.world_from_cam_rotation, result.centre_enu, pts, result.cameras
         )
         lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
+        outlier = (
+            result.obs_outlier | acc.rejected_obs
+        )  # as report["outliers"]: solve + intersection
         for k in range(b.obs_image.size):
             j = int(b.obs_point[k])
             lines.append(
                 f"{b.image_names[b.obs_image[k]]},{b.point_names[j]},{b.point_roles[j].value},{_fmt(res[k, 0])},{_fmt(res[k, 1])},"
-                f"{_fmt(result.obs_weight[k])},{str(bool(result.obs_outlier[k])).lower()}"
+                f"{_fmt(result.obs_weight[k])},{str(bool(outlier[k])).lower()}"
             )
         (stage / "residuals.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
         lines = ["image,x,y,z,omega_deg,phi_deg,kappa_deg"]
