@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
 from blockgraph.analysis.block_outputs import solution_report, write_block_files
-from blockgraph.errors import InvalidInputError, SensorModelError
+from blockgraph.errors import ConvergenceError, InvalidInputError, SensorModelError
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.observations import GroundPoints, PointRole
@@ -71,7 +71,12 @@ __all__ = [
     "report_dict",
     "write_pushbroom_outputs",
     "predicted_check_rmse",
+    "MAX_OUTLIER_FRACTION",
 ]
+
+#: A solution whose robust loss rejected more than this fraction of the image observations is
+#: refused (:func:`adjust_pushbroom` raises :class:`~blockgraph.errors.ConvergenceError`).
+MAX_OUTLIER_FRACTION = 0.5
 
 
 # ---------------------------------------------------------------------- end to end
@@ -209,13 +214,70 @@ def _fit_extent(model: PushbroomModel, pts: GroundPoints) -> ImageExtent:
     return dataclasses.replace(e, h_min_m=lo, h_max_m=hi) if hi > lo else e
 
 
+def _gcp_deviations(block: PushbroomBlock, pts: GroundPoints) -> list[tuple[str, str, float]]:
+    """``(point, image, px)`` for GCP observations, largest first: the distance of each residual
+    through the unadjusted model from its image's median residual. The unadjusted attitude error
+    is nearly a shift of the image, so a blundered GCP stands out by its deviation."""
+    o = block.observations
+    gcp = {pts.ids[j] for j in np.flatnonzero(pts.role_mask(PointRole.GCP) & pts.has_coordinates)}
+    out: list[tuple[str, str, float]] = []
+    for m in block.models:
+        ks = [k for k in range(len(o)) if o.image[k] == m.name and o.point[k] in gcp]
+        if not ks:
+            continue
+        j = pts.index_of([o.point[k] for k in ks])
+        c, r = m.image_from_ground(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        d = np.column_stack([o.col[ks] - c, o.row[ks] - r])
+        dev = np.hypot(*(d - np.median(d, axis=0)).T)
+        out += [(o.point[k], m.name, float(v)) for k, v in zip(ks, dev, strict=True)]
+    return sorted(out, key=lambda t: -t[2] if np.isfinite(t[2]) else -np.inf)
+
+
+def _check_plausible(
+    block: PushbroomBlock,
+    pts: GroundPoints,
+    sol: PushbroomSolution,
+    checkpoints: AccuracySummary,
+    initial: AccuracySummary,
+) -> None:
+    """Refuse a solution that is evidently wrong rather than write it: the robust loss rejected
+    most observations (more than :data:`MAX_OUTLIER_FRACTION`), or the check points got much worse
+    (RMSE after > 2 × before + 1 px). Both happen when the GCPs are blundered beyond what the
+    robust loss can separate (measured, 12 GCPs on a synthetic strip with 6 of them moved by up
+    to 1.5 km: 9 of 12 observations flagged, checks 5.5 px → 113 px, yaw 4.3e4 µrad)."""
+    n_out, n_obs = int(np.count_nonzero(sol.outliers)), int(sol.outliers.size)
+    too_many = n_obs > 0 and n_out > MAX_OUTLIER_FRACTION * n_obs
+    before, after = initial.rmse_px, checkpoints.rmse_px
+    worse = bool(np.isfinite(before) and np.isfinite(after) and after > 2.0 * before + 1.0)
+    if not (too_many or worse):
+        return
+    why = []
+    if too_many:
+        why.append(f"the robust loss rejected {n_out} of the {n_obs} image observations")
+    if worse:
+        why.append(f"the check points got worse ({before:.2f} px before, {after:.2f} px after)")
+    devs = [d for d in _gcp_deviations(block, pts) if np.isfinite(d[2])][:5]
+    hint = ", ".join(f"{p} in {i} {v:.0f} px" for p, i, v in devs)
+    raise ConvergenceError(
+        f"the adjustment reached an implausible solution: {' and '.join(why)}. "
+        "Most likely several GCPs are wrong (coordinates of another point, a shifted datum, "
+        f"geoid heights){f'; GCP residuals farthest from the median through the unadjusted model: {hint}' if hint else ''}. "
+        "Check or drop them (--gcps), or raise the image/GCP sigmas if the observations are that poor."
+    )
+
+
 def adjust_pushbroom(
     block: PushbroomBlock,
     options: PushbroomOptions | None = None,
     *,
     callback: Callable[[int, float, float], None] | None = None,
 ) -> PushbroomAdjustment:
-    """Adjust the block's attitude (and optionally position/look-angle) corrections; evaluate checks."""
+    """Adjust the block's attitude (and optionally position/look-angle) corrections; evaluate checks.
+
+    Raises :class:`~blockgraph.errors.UnderconstrainedError` before the solve for a set-up the
+    observations do not determine, and :class:`~blockgraph.errors.ConvergenceError` after it for
+    an evidently wrong solution (most observations rejected, or the check points much worse).
+    """
     opts = options or PushbroomOptions()
     t0 = time.perf_counter()
     problem, info = block.problem(
@@ -243,6 +305,8 @@ def adjust_pushbroom(
         point_errors(raw, pts, block.observations, block.frame, roles=(PointRole.CHECK,)),
         PointRole.CHECK,
     )
+    checkpoints = summarise(errors, PointRole.CHECK)
+    _check_plausible(block, pts, sol, checkpoints, initial)
     t2 = time.perf_counter()
     fits: dict[str, RpcFitResult] = {}
     fit_errors: dict[str, str] = {}
@@ -257,7 +321,7 @@ def adjust_pushbroom(
     timing = {"build_s": t_build, "solve_s": t_solve, "rpc_fit_s": t_fit, "total_s": time.perf_counter() - t0}  # fmt: skip
     return PushbroomAdjustment(
         block=block, options=opts, problem=problem, info=info, solution=sol, models=models,
-        points=pts, errors=errors, checkpoints=summarise(errors, PointRole.CHECK),
+        points=pts, errors=errors, checkpoints=checkpoints,
         gcps=summarise(errors, PointRole.GCP), initial_checkpoints=initial, rpc_fits=fits,
         rpc_fit_errors=fit_errors, timing=timing,
     )  # fmt: skip

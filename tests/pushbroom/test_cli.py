@@ -118,3 +118,22 @@ def test_cli_position_bias_without_prior_stops_with_the_pushbroom_advice(
     assert f"{NAME}.across_m" in exc.value.free and not out.exists()
     assert _run(["--model", str(model), "--points", str(pts), "--observations", str(obs), "--position",
                  "--position-prior-sigma", "5", "--no-rpc", "--no-plots", "--out", str(out)]) == 0  # fmt: skip
+
+
+def test_cli_rejects_a_gcp_blundered_by_2_km_inside_the_image(inputs, tmp_path: Path) -> None:
+    model, pts, obs = inputs
+    rows = pts.read_text().splitlines()
+    f = rows[1].split(",")  # p0, a GCP: 2 km east (~4000 px, inside the 40000 columns)
+    f[2] = repr(float(f[2]) + 2000.0 / (111320.0 * float(np.cos(np.radians(float(f[3]))))))
+    bad = tmp_path / "points.csv"
+    bad.write_text("\n".join([rows[0], ",".join(f), *rows[2:]]) + "\n")
+    out = tmp_path / "out"
+    assert _run(["--model", str(model), "--points", str(bad), "--observations", str(obs), "--no-rpc",
+                 "--no-plots", "--out", str(out)]) == 0  # fmt: skip
+    rep = json.loads((out / "report.json").read_text())
+    flagged = [ln.split(",")[1] for ln in (out / "residuals.csv").read_text().splitlines()[1:] if ln.endswith(",true")]  # fmt: skip
+    assert flagged == ["p0"], flagged
+    img = rep["images"][NAME]
+    for q, n in enumerate(("roll_0_urad", "pitch_0_urad", "yaw_0_urad")):
+        assert abs(img["parameters"][n] - TRUTH_URAD[q]) < 3 * img["sigmas"][n] + 1e-3, (n, img)
+    assert rep["checkpoints"]["rmse_px"] < 0.3
