@@ -41,7 +41,12 @@ image time normalised to [-1, 1]), no position bias, no look-angle scale, --robu
 (L2 -> Huber -> Tukey 4.685), image sigma 1 px, GCP sigmas 0.5 m horizontal / 1.0 m vertical where
 points.csv gives none. Check points are never used in the solve. A set-up the observations cannot
 determine (GCPs on one line with a drift term, an order above what the GCPs support, a position
-bias without a prior on a single image...) stops with an error naming the free parameters.
+bias without a prior on a single image...) stops with an error naming the free parameters and
+pointing to --attitude-order / --attitude-prior-sigma / --position-prior-sigma. Before the solve,
+an observation outside its image, or a surveyed point that does not project into an image it is
+observed in (lon/lat swapped, geoid heights, wrong image; beyond max(10 %, 500 px) of the image),
+stops with an error naming it; after it, a solution that rejects most observations or makes the
+check points much worse stops with an error naming the suspect GCPs. Nothing is written then.
 
 example:
   blockgraph adjust pushbroom --model PHRDIMAP_A.XML PHRDIMAP_B.XML --points points.csv \\
