@@ -100,13 +100,104 @@ def _gps_from_args(
     index = {nm: i for i, nm in enumerate(parts.image_names)}
     unknown = [nm for nm in table.images if nm not in index]
     if unknown:
-        log.warning("%d GPS rows name images not in the model (e.g. %r)", len(unknown), unknown[0])
+        log.warning(
+            "%d of %d GPS rows name images not in the model (left out): %s",
+            len(unknown),
+            len(table.images),
+            _hints(unknown, parts.image_names),
+        )
     for q, nm in enumerate(table.images):
         if nm in index:
             llh[index[nm]] = g[q]
             sh[index[nm]] = table.sigma_h_m[q]
             sv[index[nm]] = table.sigma_v_m[q]
     return llh, sh, sv
+
+
+def _hints(unknown: list[str], valid: tuple[str, ...] | list[str]) -> str:
+    """``'a' (did you mean 'a.jpg'?), 'b', ...`` for the first few unknown names."""
+    from blockgraph.errors import closest_key_hint
+    from blockgraph.graphs.frame_assembly import near_miss
+
+    out = []
+    for nm in unknown[:5]:
+        miss = near_miss(nm, valid)
+        out.append(
+            f"{nm!r} (did you mean {miss!r}?)" if miss else f"{nm!r}{closest_key_hint(nm, valid)}"
+        )
+    return ", ".join(out) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
+
+
+def _validate_before_matching(
+    args: argparse.Namespace, gcps: GcpList | Literal["opensfm"] | None, checks: GcpList | None
+) -> None:
+    """Checks of the ``--images`` inputs that need no tie points, run before the (slow) matching:
+    GCP / check names that repeat, GPS rows and control marks that name no photo of the folder
+    (warned, with the closest name), and a datum that cannot be fixed (fewer than 3 GPS
+    positions and fewer than 3 GCPs marked in 2 photos) -> UnderconstrainedError."""
+    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.features.initialise import IMAGE_SUFFIXES
+    from blockgraph.graphs.frame_block import PointRole
+
+    d = Path(args.images)
+    names = (
+        sorted(q.name for q in d.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES)
+        if d.is_dir()
+        else []
+    )
+    if isinstance(gcps, GcpList) and checks is not None:
+        dup = sorted(set(gcps.names) & set(checks.names))
+        if dup:
+            raise InvalidInputError(
+                f"points named in both --gcps {args.gcps} and --checks {args.checks}: {dup[:5]} "
+                "(a point is a GCP or a check point, not both)"
+            )
+    n_gps = 0
+    if args.gps in ("exif", None):  # --images reads the EXIF GPS when no --gps is given
+        from blockgraph.io.exif import read_exif
+
+        n_gps = sum(read_exif(d / nm).has_gps for nm in names)
+    elif args.gps is not None:
+        from blockgraph.io.gps_csv import read_gps_csv
+
+        table = read_gps_csv(Path(args.gps), args.gps_crs)
+        unknown = [nm for nm in table.images if nm not in names]
+        n_gps = len(set(table.images) & set(names))
+        if unknown:
+            log.warning(
+                "%d of %d GPS rows in %s name no image in %s (left out): %s",
+                len(unknown), len(table.images), args.gps, d, _hints(unknown, names),
+            )  # fmt: skip
+    n_gcp = 0
+    for lst in (gcps, checks):
+        if not isinstance(lst, GcpList):
+            continue
+        missing = sorted({im for im in lst.obs_image if im not in names})
+        from blockgraph.graphs.frame_assembly import near_miss
+
+        misnamed = [im for im in missing if near_miss(im, names) is not None]
+        if misnamed:
+            log.warning(
+                "%d image names in %s match no photo in %s but one differs only in case or extension (marks left out): %s",
+                len(misnamed), lst.path, d, _hints(misnamed, names),
+            )  # fmt: skip
+        if lst is gcps:
+            marks = np.bincount(
+                [q for q, im in zip(lst.obs_point.tolist(), lst.obs_image, strict=True) if im in names],
+                minlength=len(lst.names),
+            )  # fmt: skip
+            n_gcp = int(
+                sum(m >= 2 and r is PointRole.GCP for m, r in zip(marks, lst.roles, strict=True))
+            )
+    if gcps == "opensfm":
+        return  # OpenSfM GCPs are read once the image sizes are known
+    if n_gps < 3 and n_gcp < 3:
+        raise UnderconstrainedError(
+            f"the datum cannot be fixed: {n_gps} photos in {d} have a GPS position "
+            f"({'EXIF' if args.gps in ('exif', None) else args.gps}) and {n_gcp} GCPs are marked in 2 of "
+            "its photos; need 3 of either (see the warnings above for names that match no photo)",
+            ["datum"],
+        )
 
 
 def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
@@ -156,6 +247,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
         from blockgraph.features.initialise import parts_from_images
 
         image_dir = Path(args.images)
+        _validate_before_matching(args, gcps, checks)
         t1 = time.perf_counter()
         exif_gps = args.gps == "exif" or args.gps is None
         parts, gps_llh, info_feat = parts_from_images(
@@ -165,6 +257,8 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
         timing["features_s"] = time.perf_counter() - t1
         gps_sh = np.full(len(parts.image_names), np.nan)
         gps_sv = np.full(len(parts.image_names), np.nan)
+        if not exif_gps:  # the CSV's per-image sigmas (parts_from_images used its positions)
+            gps_llh, gps_sh, gps_sv = _gps_from_args(args, parts, image_dir)
     if gcps == "opensfm":
         from blockgraph.io.opensfm import read_opensfm_gcps
 

@@ -22,7 +22,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError, closest_key_hint
 from blockgraph.factors.frame import (
     CalibrationModel,
     RobustLoss,
@@ -82,17 +82,21 @@ def match_images(
     options: TiePointOptions = TiePointOptions(),
 ) -> tuple[Tracks, list[tuple[int, int, int]]]:
     """SIFT + pairwise verified matches + tracks. Returns the tracks and ``(i, i2, n_inliers)``."""
-    feats = [
-        detect_sift(g, n, options.max_features, options.max_size_px)
-        for g, n in zip(grays, names, strict=True)
-    ]
+    feats = []
+    for q, (g, nm) in enumerate(zip(grays, names, strict=True)):
+        feats.append(detect_sift(g, nm, options.max_features, options.max_size_px))
+        log.info("SIFT %d/%d %s: %d features", q + 1, len(grays), nm, len(feats[-1]))
     n = len(feats)
     pos = np.full((n, 3), np.nan) if positions_enu is None else positions_enu
     pairs = pairs_from_positions(pos, k=options.pairs_k)
     matches: list[tuple[int, int, NDArray[np.int64]]] = []
     stats = []
     uv_all = [f.uv_px.copy() for f in feats]
-    for i, i2 in pairs:
+    step = max(1, len(pairs) // 10)
+    log.info("matching %d image pairs (%d images)", len(pairs), n)
+    for q, (i, i2) in enumerate(pairs):
+        if q and q % step == 0:
+            log.info("matched %d of %d pairs (%d verified)", q, len(pairs), len(matches))
         idx = match_descriptors(feats[i], feats[i2], options.ratio)
         if len(idx) < options.min_matches:
             continue
@@ -343,8 +347,8 @@ def reconstruct(
         # Re-triangulate tracks dropped earlier (more rays now) and keep the bundle's points.
         again = _triangulate(tracks, reg, rot, cen, cameras)
         xyz = np.where(np.isfinite(xyz), xyz, again)
-    if failed or len(registered) < n:
-        log.warning("%d of %d images could not be registered", n - len(registered), n)
+    if failed or len(registered) < n:  # parts_from_images names them
+        log.info("%d of %d images could not be registered", n - len(registered), n)
     return IncrementalModel(np.array(sorted(registered), np.int64), rot, cen, xyz)
 
 
@@ -383,6 +387,12 @@ def parts_from_images(
         for q, nm in enumerate(table.images):
             if nm in names:
                 llh[names.index(nm)] = g[q]
+        unknown = [nm for nm in table.images if nm not in names]
+        if unknown:
+            log.warning(
+                "%d of %d GPS rows in %s name no image in %s (left out), e.g. %r%s",
+                len(unknown), len(table.images), gps_csv, d, unknown[0], closest_key_hint(unknown[0], names),
+            )  # fmt: skip
     else:
         for i, e in enumerate(exifs):
             if e.has_gps:
@@ -401,6 +411,12 @@ def parts_from_images(
     tracks, stats = match_images(grays, names, cameras, pos, options)
     model = reconstruct(tracks, cameras, stats)
     reg = model.registered
+    unregistered = [names[i] for i in sorted(set(range(len(paths))) - set(reg.tolist()))]
+    if unregistered:
+        log.warning(
+            "%d of %d images could not be registered (too few tie points with the others), left out: %s",
+            len(unregistered), len(paths), ", ".join(unregistered),
+        )  # fmt: skip
     # track_xyz is (T, 3), so this is a (T,) mask, not a scalar
     tri = cast(NDArray[np.bool_], np.isfinite(model.track_xyz).all(axis=1))
     k = np.flatnonzero(np.isin(tracks.image, reg) & tri[tracks.track])
@@ -426,6 +442,6 @@ def parts_from_images(
     )  # fmt: skip
     info = {
         "n_images": len(paths), "n_registered": int(reg.size), "n_pairs": len(stats), "n_tracks": int(tids.size),
-        "n_observations": int(k.size), "pairs": [{"i": names[a], "j": names[b], "inliers": m} for a, b, m in stats],
+        "n_observations": int(k.size), "unregistered": unregistered, "pairs": [{"i": names[a], "j": names[b], "inliers": m} for a, b, m in stats],
     }  # fmt: skip
     return parts, llh[reg], info

@@ -36,6 +36,7 @@ __all__ = [
     "FrameInputs",
     "assemble_frame_block",
     "robust_helmert",
+    "near_miss",
 ]
 
 log = logging.getLogger(__name__)
@@ -149,6 +150,19 @@ class FrameInputs:
     control: ControlPoints | None = None
 
 
+def near_miss(name: str, valid: Sequence[str]) -> str | None:
+    """The name in ``valid`` that ``name`` most likely meant to be: equal ignoring case, or with
+    or without the file extension (``IMG_0031`` / ``img_0031.JPG`` for ``IMG_0031.jpg``); None
+    when there is none (a mark in a photo the block does not hold is not a near miss)."""
+    key = name.strip().lower()
+    stem = key.rsplit(".", 1)[0] if "." in key else key
+    for v in valid:
+        lv = v.lower()
+        if lv == key or lv.rsplit(".", 1)[0] == stem:
+            return v
+    return None
+
+
 def robust_helmert(
     source: F64, target: F64, sigma: F64, names: Sequence[str] | None = None
 ) -> tuple[Similarity3, NDArray[np.bool_], float]:
@@ -222,6 +236,15 @@ def assemble_frame_block(
     n_tie = len(tie_names)
     c_obs = [(j, img_index[im], uv) for j, im, uv in ctrl_obs if im in img_index]
     dropped = sorted({im for _, im, _ in ctrl_obs if im not in img_index})
+    misses = {im: near_miss(im, p.image_names) for im in dropped}
+    misnamed = {im: v for im, v in misses.items() if v is not None}
+    if misnamed:
+        log.warning(
+            "%d control images match no image of the model but differ from one only in case or "
+            "extension (left out): %s",
+            len(misnamed),
+            ", ".join(f"{im!r} (did you mean {v!r}?)" for im, v in list(misnamed.items())[:10]),
+        )
     if dropped:
         log.info(
             "%d control observations are in images not in the model: %s",
