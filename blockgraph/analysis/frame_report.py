@@ -49,6 +49,7 @@ __all__ = [
     "frame_report_dict",
     "write_frame_outputs",
     "cameras_in_crs",
+    "arrow_scale",
 ]
 
 F64 = NDArray[np.float64]
@@ -389,6 +390,19 @@ def _fmt(v: float) -> str:
     return repr(v) if np.isfinite(v) else ""
 
 
+def arrow_scale(span_m: float, max_error_m: float) -> tuple[float, float]:
+    """Scale factor for error arrows and a round reference length (m) for the legend.
+
+    The largest error is drawn as 10 % of ``span_m`` (the extent of what is plotted; 1 m when
+    zero); the reference is the 1-2-5 value nearest to (not above) that largest error."""
+    span = span_m if np.isfinite(span_m) and span_m > 0 else 1.0
+    err = max_error_m if np.isfinite(max_error_m) and max_error_m > 0 else 0.1 * span
+    scale = 0.1 * span / err
+    exp10 = 10.0 ** np.floor(np.log10(err))
+    ref = max(m * exp10 for m in (1.0, 2.0, 5.0) if m * exp10 <= err * (1 + 1e-9))
+    return float(scale), float(ref)
+
+
 def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) -> None:
     import matplotlib
 
@@ -401,39 +415,41 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
     if b.has_gps.any():
         g = result.gps_residual_enu
         ok = b.has_gps
-        ax.quiver(
-            result.centre_enu[ok, 0],
-            result.centre_enu[ok, 1],
-            g[ok, 0],
-            g[ok, 1],
-            color="0.5",
-            angles="xy",
-            label="GPS residual",
-        )
+        gh = np.hypot(g[ok, 0], g[ok, 1])
+        cspan = float(np.ptp(result.centre_enu[:, :2], axis=0).max(initial=0.0))
+        gscale, gref = arrow_scale(cspan, float(np.nanmax(gh)) if np.isfinite(gh).any() else 0.0)
+        gq = ax.quiver(
+            result.centre_enu[ok, 0], result.centre_enu[ok, 1], g[ok, 0] * gscale, g[ok, 1] * gscale,
+            color="0.5", angles="xy", scale_units="xy", scale=1, label=f"GPS residual (x{gscale:.3g})",
+        )  # fmt: skip
+        ax.quiverkey(
+            gq, 0.80, 0.14, gref * gscale, f"{gref:.3g} m GPS", coordinates="axes", labelpos="E",
+            fontproperties={"size": 7},
+        )  # fmt: skip
         bad = result.gps_outlier
         ax.plot(
             result.centre_enu[bad, 0], result.centre_enu[bad, 1], "rx", ms=9, label="GPS outlier"
         )
     d = accuracy.d_enu
     p = b.control_enu[accuracy.points]
-    span = float(np.ptp(result.centre_enu[:, :2], axis=0).max() or 1.0)
     plane = np.hypot(d[:, 0], d[:, 1])
-    scale = 0.1 * span / max(float(np.nanmax(plane)) if np.isfinite(plane).any() else 1.0, 1e-6)
+    # One stated scale for the control arrows, from the span of everything drawn (the cameras of
+    # a kite block can span less than the GCPs), with a reference arrow in the legend.
+    drawn = np.vstack([result.centre_enu[:, :2], p[:, :2]])
+    span = float(np.ptp(drawn[np.isfinite(drawn).all(axis=1)], axis=0).max(initial=0.0))
+    scale, ref_m = arrow_scale(span, float(np.nanmax(plane)) if np.isfinite(plane).any() else 0.0)
     for role, colour in ((PointRole.GCP, "tab:blue"), (PointRole.CHECK, "tab:red")):
         sel = np.array([b.point_roles[j] is role for j in accuracy.points], bool)
         if sel.any():
-            ax.quiver(
-                p[sel, 0],
-                p[sel, 1],
-                d[sel, 0] * scale,
-                d[sel, 1] * scale,
-                color=colour,
-                angles="xy",
-                scale_units="xy",
-                scale=1,
-                label=f"{role.value} error x{scale:.0f}",
-            )
+            q = ax.quiver(
+                p[sel, 0], p[sel, 1], d[sel, 0] * scale, d[sel, 1] * scale, color=colour,
+                angles="xy", scale_units="xy", scale=1, label=f"{role.value} error (x{scale:.3g})",
+            )  # fmt: skip
             ax.plot(p[sel, 0], p[sel, 1], "^", color=colour, ms=6)
+            ax.quiverkey(
+                q, 0.80, 0.04 if role is PointRole.GCP else 0.09, ref_m * scale,
+                f"{ref_m:.3g} m {role.value}", coordinates="axes", labelpos="E", fontproperties={"size": 7},
+            )  # fmt: skip
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal")

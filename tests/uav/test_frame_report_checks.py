@@ -68,3 +68,34 @@ def test_pixel_statistics_over_the_marks_used_and_csv_flags(adjusted, tmp_path):
         flagged = {(r["image"], r["point"]) for r in csv.DictReader(fh) if r["outlier"] == "true"}
     assert flagged == listed and (b.image_names[b.obs_image[k]], b.point_names[j]) in flagged
     assert json.loads((tmp_path / "report.json").read_text())["checkpoints"] == chk
+
+
+def test_arrow_scale_and_plot_legend(adjusted, tmp_path):
+    """COPR: GCPs over ~40 m, kite cameras over a few metres, errors 1.4-5 m: arrows were scaled
+    by the camera span to nothing (legend 'x0')."""
+    from blockgraph.analysis.frame_report import _plot, arrow_scale
+
+    scale, ref = arrow_scale(40.0, 4.8)
+    assert 4.8 * scale == pytest.approx(4.0) and ref == 2.0
+    assert arrow_scale(0.0, 0.0)[0] > 0 and arrow_scale(100.0, 0.013)[1] == pytest.approx(0.01)
+    import matplotlib.pyplot as plt
+
+    seen = {}
+    real_savefig = plt.Figure.savefig
+
+    def spy(fig, path, **kw):
+        ax = fig.axes[0]
+        seen["legend"] = [t.get_text() for t in ax.get_legend().get_texts()]
+        seen["keys"] = [c.text.get_text() for c in ax.get_children() if hasattr(c, "Q")]
+        return real_savefig(fig, path, **kw)
+
+    plt.Figure.savefig = spy
+    try:
+        _plot(adjusted, frame_accuracy(adjusted), tmp_path / "r.png")
+    finally:
+        plt.Figure.savefig = real_savefig
+    assert any(t.startswith("gcp error (x") and t != "gcp error (x0)" for t in seen["legend"])
+    assert any(t.startswith("GPS residual (x") for t in seen["legend"])
+    assert any(t.endswith(" m gcp") for t in seen["keys"]) and any(
+        t.endswith(" m GPS") for t in seen["keys"]
+    )
