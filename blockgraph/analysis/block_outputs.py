@@ -113,11 +113,14 @@ def write_block_files(
     errors: PointErrors,
     *,
     plots: bool,
+    gcp_ids: Sequence[str] = (),
 ) -> list[str]:
     """Write residuals.csv, points.csv, rpc/<image>_RPC.TXT (``rpcs``) and, with ``plots``,
     residuals.png and residuals_hist.png into ``stage``; returns the plot files written.
 
-    ``points``: the block's points with the roles of the run; ``models``: the adjusted models.
+    ``points``: the block's points with the roles of the run; ``models``: the adjusted models;
+    ``gcp_ids``: the GCPs in solve order (``sol.gcp_outliers``), for residuals.csv's
+    ``prior_outlier`` column.
     """
     from blockgraph.io import write_rpc_txt
     from blockgraph.io.tables import atomic_write_text
@@ -140,14 +143,38 @@ def write_block_files(
         ks = np.flatnonzero(np.array(o.image) == name)
         c, r = models[name].image_from_ground(lonlath[ks, 0], lonlath[ks, 1], lonlath[ks, 2])
         pred[ks, 0], pred[ks, 1] = c, r
+    # GCP rows also against the surveyed coordinates (report.json's gcps figures), and whether
+    # the robust loss rejected the GCP's ground prior (report.json outliers with image null)
+    surv = np.full((len(o), 2), np.nan)
+    gk = np.flatnonzero(np.array([roles[p] is PointRole.GCP for p in o.point], dtype=bool))
+    if gk.size:
+        jg = points.index_of([o.point[int(k)] for k in gk])
+        for name in dict.fromkeys(o.image[int(k)] for k in gk):
+            sel = gk[np.array([o.image[int(k)] == name for k in gk])]
+            js = jg[np.isin(gk, sel)]
+            c, r = models[name].image_from_ground(
+                points.lon_deg[js], points.lat_deg[js], points.h_m[js]
+            )
+            surv[sel, 0], surv[sel, 1] = o.col[sel] - c, o.row[sel] - r
+    prior_out = (
+        {gcp_ids[int(q)] for q in np.flatnonzero(sol.gcp_outliers)} if len(gcp_ids) else set()
+    )
     solve_pos = {int(k): q for q, k in enumerate(obs_index)}
-    lines = ["image,point,role,dcol_px,drow_px,weight,outlier"]
+    lines = [
+        "image,point,role,dcol_px,drow_px,weight,outlier,dcol_surveyed_px,drow_surveyed_px,prior_outlier"
+    ]
     for k in range(len(o)):
         q = solve_pos.get(k)
         w = float(sol.weights[q]) if q is not None else 0.0
         flag = bool(sol.outliers[q]) if q is not None else False
+        is_gcp = roles[o.point[k]] is PointRole.GCP
+        extra = (
+            f"{f(surv[k, 0])},{f(surv[k, 1])},{str(o.point[k] in prior_out).lower()}"
+            if is_gcp
+            else ",,"
+        )
         lines.append(f"{o.image[k]},{o.point[k]},{roles[o.point[k]].value},{f(o.col[k] - pred[k, 0])},"
-                     f"{f(o.row[k] - pred[k, 1])},{f(w)},{str(flag).lower()}")  # fmt: skip
+                     f"{f(o.row[k] - pred[k, 1])},{f(w)},{str(flag).lower()},{extra}")  # fmt: skip
     atomic_write_text(stage / "residuals.csv", "\n".join(lines) + "\n")
     pl = ["id,role,lon_deg,lat_deg,h_m,sigma_x_m,sigma_y_m,sigma_h_m"]
     for q, p in enumerate(sol.point_names):

@@ -452,7 +452,7 @@ def write_pushbroom_outputs(
         written = write_block_files(
             stage, adj.solution, adj.block.observations, adj.info.obs_index, adj.points,
             adj.block.frame, adj.models, {name: fit.rpc for name, fit in adj.rpc_fits.items()},
-            adj.errors, plots=plots,
+            adj.errors, plots=plots, gcp_ids=adj.info.gcp_ids,
         )  # fmt: skip
         if written:
             report["plots"] = written

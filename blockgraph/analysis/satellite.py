@@ -352,6 +352,7 @@ def write_satellite_outputs(
             stage, adj.result, block.observations, adj.info.obs_index,
             block.points.with_gcp_subset(adj.options.gcp_ids), block.frame, adj.models,
             {name: back.rpc for name, back in adj.writeback.items()}, adj.errors, plots=plots,
+            gcp_ids=adj.info.gcp_ids,
         )  # fmt: skip
         if written:
             report["plots"] = written

@@ -29,7 +29,10 @@ outputs in --out DIR (written only when the run succeeds)
   report.json          options, check point and GCP RMSEs (px and m: X, Y, plane, H, 3-D), the
                        correction parameters and sigmas per group (attitude in urad, position in m,
                        look scale in ppm), termination, costs, outliers, timing, rpc_fit_max_px
-  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted)
+  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted:
+                       adjusted coordinates, check points surveyed), dcol_surveyed_px,
+                       drow_surveyed_px, prior_outlier (GCP rows: against the survey, and
+                       whether the GCP's ground prior was rejected)
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
   rpc/<image>_RPC.TXT  RPC00B fitted to each adjusted rigorous model (GDAL format)
   residuals.png        check point and GCP residual vectors over the image footprints

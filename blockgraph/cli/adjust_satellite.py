@@ -27,9 +27,11 @@ outputs in --out DIR (written only when the run succeeds)
                        tie point residuals (ties: rmse_px, max_px over the rays kept), per-image
                        bias parameters and sigmas, termination, costs, outliers, timing,
                        rpc_writeback_max_px
-  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted:
-                       tie points and GCPs through their adjusted coordinates, check points
-                       through their surveyed ones; GCP errors against the survey: report.json)
+  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier,dcol_surveyed_px,
+                       drow_surveyed_px,prior_outlier: measured - predicted, tie points and GCPs
+                       through their adjusted coordinates, check points through their surveyed
+                       ones; GCP rows also through the surveyed coordinates (as report.json's gcps)
+                       and whether the robust loss rejected the GCP's ground prior
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
   rpc/<image>_RPC.TXT  adjusted RPCs (GDAL format) reproducing RPC + bias
   residuals.png        check point and GCP residual vectors over the image footprints

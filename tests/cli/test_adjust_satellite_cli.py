@@ -82,7 +82,8 @@ def test_outputs_and_report_contract(sim_dir: Path, tmp_path: Path, capsys) -> N
     assert sorted(p.name for p in (out / "rpc").iterdir()) == [f"{n}_RPC.TXT" for n in images]
     with open(out / "residuals.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == ["image", "point", "role", "dcol_px", "drow_px", "weight", "outlier"]
+    assert list(rows[0]) == ["image", "point", "role", "dcol_px", "drow_px", "weight", "outlier",
+                            "dcol_surveyed_px", "drow_surveyed_px", "prior_outlier"]  # fmt: skip
     with open(out / "points.csv", newline="") as fh:
         prow = list(csv.DictReader(fh))
     assert list(prow[0]) == [
@@ -203,3 +204,35 @@ def test_a_check_point_without_observations_is_named_not_silently_dropped(
         "1 check point(s) have no image observation and are not evaluated: never_seen"
         in caplog.text
     )
+
+
+def test_residuals_csv_shows_a_rejected_gcp_against_its_survey(
+    sim_dir: Path, tmp_path: Path
+) -> None:
+    """A GCP surveyed 30 m off: Tukey rejects its ground prior, so its rays fit the adjusted point
+    (small dcol/drow); the surveyed columns and prior_outlier show the blunder, as report.json."""
+    plines = (sim_dir / "points.csv").read_text().splitlines()
+    k = next(i for i, ln in enumerate(plines) if ",gcp," in ln)
+    f = plines[k].split(",")
+    f[2] = repr(float(f[2]) + 30.0 / (111_320.0 * float(np.cos(np.radians(float(f[3]))))))
+    plines[k] = ",".join(f)
+    pts = tmp_path / "points.csv"
+    pts.write_text("\n".join(plines) + "\n")
+    out = tmp_path / "out"
+    args = _args(sim_dir, out, "--bias", "affine")
+    args[args.index(str(sim_dir / "points.csv"))] = str(pts)
+    assert main(args) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert {"image": None, "point": f[0]} in report["outliers"]
+    with open(out / "residuals.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    mine = [r for r in rows if r["point"] == f[0]]
+    assert mine and all(r["prior_outlier"] == "true" for r in mine)
+    assert all(abs(float(r["dcol_px"])) < 3.0 for r in mine)  # the rays fit the adjusted point
+    assert (
+        max(np.hypot(float(r["dcol_surveyed_px"]), float(r["drow_surveyed_px"])) for r in mine)
+        > 5.0
+    )
+    others = [r for r in rows if r["role"] == "gcp" and r["point"] != f[0]]
+    assert others and all(r["prior_outlier"] == "false" for r in others)
+    assert all(r["dcol_surveyed_px"] == "" for r in rows if r["role"] != "gcp")

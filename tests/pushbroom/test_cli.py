@@ -80,7 +80,11 @@ def test_cli_recovers_the_attitude_and_writes_the_outputs(inputs, tmp_path: Path
     # The regenerated RPC reproduces the adjusted model at the check points.
     rpc = read_rpc(out / "rpc" / f"{NAME}_RPC.TXT")
     lines = (out / "residuals.csv").read_text().splitlines()
-    assert lines[0] == "image,point,role,dcol_px,drow_px,weight,outlier" and len(lines) == 41
+    assert (
+        lines[0]
+        == "image,point,role,dcol_px,drow_px,weight,outlier,dcol_surveyed_px,drow_surveyed_px,prior_outlier"
+        and len(lines) == 41
+    )
     p = np.genfromtxt(pts, delimiter=",", names=True, dtype=None, encoding="utf-8")
     o = np.genfromtxt(obs, delimiter=",", names=True, dtype=None, encoding="utf-8")
     c, r = rpc.image_from_ground(p["lon_deg"], p["lat_deg"], p["h_m"])
