@@ -77,6 +77,13 @@ def solution_report(
     }
 
 
+def _tie_rows(
+    observations: ImageObservations, obs_index: NDArray[np.int64], roles: Mapping[str, PointRole]
+) -> NDArray[np.bool_]:
+    """Mask of the solve's observations (``obs_index`` into ``observations``) of tie points."""
+    return np.array([roles.get(observations.point[int(k)]) is PointRole.TIE for k in obs_index], dtype=bool)  # fmt: skip
+
+
 def tie_summary(
     sol: BlockSolution,
     observations: ImageObservations,
@@ -87,7 +94,7 @@ def tie_summary(
     figure of a block without check points): ``count`` points, ``n_observations``, ``rmse_px`` and
     ``max_px`` (radial) over the rays the robust loss kept (weight > 0.5), ``n_outliers``."""
     o = observations
-    tie = np.array([roles.get(o.point[int(k)]) is PointRole.TIE for k in obs_index], dtype=bool)
+    tie = _tie_rows(o, obs_index, roles)
     if not tie.any():
         return {"count": 0, "n_observations": 0, "rmse_px": None, "max_px": None, "n_outliers": 0}
     rad = np.hypot(sol.residuals_px[tie, 0], sol.residuals_px[tie, 1])
@@ -206,8 +213,7 @@ def write_block_files(
     series = {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
               for rl in (PointRole.CHECK, PointRole.GCP)}  # fmt: skip
     # the tie points' rays the solve kept (its residuals): a tie-only block's only figure
-    tie = np.array([roles.get(o.point[int(k)]) is PointRole.TIE for k in obs_index], dtype=bool)
-    tie &= sol.weights > 0.5
+    tie = _tie_rows(o, obs_index, roles) & (sol.weights > 0.5)
     if tie.any():
         series["tie (solve residuals)"] = np.hypot(
             sol.residuals_px[tie, 0], sol.residuals_px[tie, 1]

@@ -111,6 +111,18 @@ class Similarity3:
         )
 
 
+def _target_sigmas(sigma_target: ArrayLike | None, n: int) -> F64:
+    """Per-coordinate target sigmas ``(n, 3)`` (default 1 m), positive and finite."""
+    sig = (
+        np.ones((n, 3))
+        if sigma_target is None
+        else np.broadcast_to(np.asarray(sigma_target, dtype=float), (n, 3))
+    )
+    if not (np.isfinite(sig).all() and (sig > 0).all()):
+        raise InvalidInputError("sigma_target must be positive and finite")
+    return sig
+
+
 def _check_pairs(source: ArrayLike, target: ArrayLike) -> tuple[F64, F64]:
     s = np.asarray(source, dtype=float)
     t = np.asarray(target, dtype=float)
@@ -195,13 +207,7 @@ def similarity_least_squares(
     """
     s, t = _check_pairs(source, target)
     n = len(s)
-    sig = (
-        np.ones((n, 3))
-        if sigma_target is None
-        else np.broadcast_to(np.asarray(sigma_target, dtype=float), (n, 3))
-    )
-    if not (np.isfinite(sig).all() and (sig > 0).all()):
-        raise InvalidInputError("sigma_target must be positive and finite")
+    sig = _target_sigmas(sigma_target, n)
     wsq = 1.0 / sig.reshape(-1)
     w_closed = 1.0 / (sig**2).mean(axis=1)
     est = similarity_closed_form(s, t, w_closed)
@@ -271,11 +277,7 @@ def similarity_robust(
     """
     s, t = _check_pairs(source, target)
     n = len(s)
-    sig = (
-        np.ones((n, 3))
-        if sigma_target is None
-        else np.broadcast_to(np.asarray(sigma_target, dtype=float), (n, 3))
-    )
+    sig = _target_sigmas(sigma_target, n)
     if n < 4:
         return similarity_least_squares(s, t, sig), np.ones(n, np.bool_)
     w_closed = 1.0 / (sig**2).mean(axis=1)

@@ -16,6 +16,7 @@ from blockgraph.errors import InvalidInputError
 from blockgraph.graphs.observations import PointRole
 from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
 from blockgraph.simulation.writers import write_uav_block
+from tests.cli.uav_session import adjusted_uav_session
 
 
 def _points_csv(path: Path, sim, ids) -> Path:
@@ -33,15 +34,7 @@ def _points_csv(path: Path, sim, ids) -> Path:
 @pytest.fixture(scope="module")
 def adjusted(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("uav_update")
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=4, n_check=8, n_tie=400),
-        seed=11,
-    )
-    d = write_uav_block(sim, tmp / "in")
-    out = tmp / "out"
-    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
-            "--gcps", str(d / "gcp_list.txt"), "--checks", str(d / "check_list.txt"), "--out", str(out), "--no-plots"]  # fmt: skip
-    assert main(argv) == 0
+    sim, d, out = adjusted_uav_session(tmp)
     return sim, d, out, tmp
 
 

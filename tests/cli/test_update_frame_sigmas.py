@@ -12,24 +12,14 @@ import numpy as np
 import pytest
 
 from blockgraph.cli.main import main
-from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-from blockgraph.simulation.writers import write_uav_block
 from blockgraph.solvers.frame_session import load_frame_session_state
+from tests.cli.uav_session import adjusted_uav_session
 
 
 @pytest.fixture(scope="module")
 def adjusted(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("uav_sigma")
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=4, n_check=8, n_tie=400),
-        seed=11,
-    )
-    d = write_uav_block(sim, tmp / "in")
-    out = tmp / "out"
-    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
-            "--gcps", str(d / "gcp_list.txt"), "--checks", str(d / "check_list.txt"),
-            "--image-sigma", "2.5", "--out", str(out), "--no-plots"]  # fmt: skip
-    assert main(argv) == 0
+    sim, d, out = adjusted_uav_session(tmp, "--image-sigma", "2.5")
     # a new GCP (the last check point under a new id) and its marks, without sigma_px
     chk = [str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == "check"][-1]  # fmt: skip
     j = list(sim.points.ids).index(chk)

@@ -6,6 +6,7 @@ Kept apart from the tests so the measurement code is shared and readable.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -111,3 +112,19 @@ def compare_with_cnes_grid(model: PushbroomModel, grid_path: Path) -> dict[str, 
         "px_max": float(px.max()),
         "nodes": float(m.size),
     }
+
+
+def edited_xml(src: Path, dst: Path, edit: Callable[[ET.Element], None]) -> Path:
+    """``src`` with ``edit`` applied to its root, written to ``dst`` (a malformed-file test input)."""
+    tree = ET.parse(src)
+    edit(tree.getroot())
+    tree.write(dst, encoding="utf-8", xml_declaration=True)
+    return dst
+
+
+def remove_child(root: ET.Element, parent: str, child: str) -> None:
+    """Remove element ``child`` of ``parent`` (paths from the root); both must exist."""
+    p = root.find(parent)
+    c = p.find(child) if p is not None else None
+    assert p is not None and c is not None, (parent, child)
+    p.remove(c)

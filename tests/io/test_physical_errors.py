@@ -22,22 +22,11 @@ from blockgraph.io.physical import (
     read_physical_model,
     read_usgscsm_isd,
 )
+from tests.io.physical_refs import edited_xml, remove_child
 
 SMC = "Geometric_Data/Sensor_Model_Characteristics"
 EPH = f"{SMC}/Sensor_Ephemeris/Point_List"
 ATT_LIST = "Data_Strip/Satellite_Attitudes/Corrected_Attitudes/WGS84_Attitudes_List"
-
-
-def _write_xml(src: Path, dst: Path, edit: Callable[[ET.Element], None]) -> Path:
-    tree = ET.parse(src)
-    edit(tree.getroot())
-    tree.write(dst, encoding="utf-8", xml_declaration=True)
-    return dst
-
-
-def _remove(root: ET.Element, parent: str, child: str) -> None:
-    p = root.find(parent)
-    p.remove(p.find(child))
 
 
 def _set(root: ET.Element, field: str, text: str) -> None:
@@ -108,19 +97,19 @@ DIMAP_CASES = {
         "strictly increasing",
     ),
     "missing look angles": (
-        lambda r: _remove(r, f"{SMC}/Sensor_Viewing_Model/Viewing_Directions", "PsiX_Model"),
+        lambda r: remove_child(r, f"{SMC}/Sensor_Viewing_Model/Viewing_Directions", "PsiX_Model"),
         DimapAttitudeSource.POLYNOMIAL,
         "PsiX_Model/DEGREE",
         "missing",
     ),
     "missing line period": (
-        lambda r: _remove(r, SMC, "SENSOR_LINE_PERIOD"),
+        lambda r: remove_child(r, SMC, "SENSOR_LINE_PERIOD"),
         DimapAttitudeSource.POLYNOMIAL,
         "SENSOR_LINE_PERIOD",
         "missing",
     ),
     "missing image size": (
-        lambda r: _remove(r, "Raster_Dimensions", "NCOLS"),
+        lambda r: remove_child(r, "Raster_Dimensions", "NCOLS"),
         DimapAttitudeSource.POLYNOMIAL,
         "Raster_Dimensions/NCOLS",
         "missing",
@@ -171,7 +160,7 @@ def test_malformed_dimap(shared_data: Path, tmp_path: Path, case: str) -> None:
         / "physical_model"
         / "PHRDIMAP_P1BP--2018122638935449CP.XML"
     )
-    bad = _write_xml(src, tmp_path / "PHRDIMAP_bad.XML", edit)
+    bad = edited_xml(src, tmp_path / "PHRDIMAP_bad.XML", edit)
     with pytest.raises(FileFormatError, match=message) as info:
         read_dimap_physical(bad, source)
     assert info.value.path == bad
@@ -210,12 +199,12 @@ DG_CASES = {
         "entry 3",
     ),
     "missing principal distance": (
-        lambda r: _remove(r, "GEO/PRINCIPAL_DISTANCE", "PD"),
+        lambda r: remove_child(r, "GEO/PRINCIPAL_DISTANCE", "PD"),
         "GEO/PRINCIPAL_DISTANCE/PD",
         "missing",
     ),
     "missing detector origin": (
-        lambda r: _remove(r, "GEO/DETECTOR_MOUNTING/BAND_P/DETECTOR_ARRAY", "DETORIGINY"),
+        lambda r: remove_child(r, "GEO/DETECTOR_MOUNTING/BAND_P/DETECTOR_ARRAY", "DETORIGINY"),
         "DETORIGINY",
         "missing",
     ),
@@ -235,7 +224,7 @@ DG_CASES = {
 @pytest.mark.parametrize("case", sorted(DG_CASES))
 def test_malformed_digitalglobe(shared_data: Path, tmp_path: Path, case: str) -> None:
     edit, field, message = DG_CASES[case]
-    bad = _write_xml(
+    bad = edited_xml(
         shared_data / "rpc_samples_rpcm" / "rpc_WV1.xml", tmp_path / "wv1_bad.xml", edit
     )
     with pytest.raises(FileFormatError, match=message) as info:

@@ -18,7 +18,12 @@ from blockgraph.frames.geodesy import geodetic_from_ecef
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
 from blockgraph.graphs.pushbroom_block import PushbroomBlock
 from blockgraph.sensors.pushbroom import OrbitalAttitude, PushbroomModel
-from blockgraph.sensors.pushbroom.synthetic import AttitudeJitter, zy3_like_triplet
+from blockgraph.sensors.pushbroom.synthetic import (
+    AttitudeJitter,
+    CircularOrbit,
+    synthetic_pushbroom,
+    zy3_like_triplet,
+)
 
 F64 = NDArray[np.float64]
 
@@ -218,3 +223,22 @@ def truth_error_px(models: dict, sim: SimBlock, ids: set[str]) -> float:
         ct, rt = sim.truth[name].image_from_ground(ll[:, 0], ll[:, 1], ll[:, 2])
         sq.append((c - ct) ** 2 + (r - rt) ** 2)
     return float(np.sqrt(np.mean(np.concatenate(sq))))
+
+
+def long_strip() -> PushbroomModel:
+    """A 5000 × 20000 px synthetic strip, 2.1 m GSD, 505 km sun-synchronous orbit, at 20°E 45°N."""
+    orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
+    return synthetic_pushbroom(
+        orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=20000, gsd_m=2.1, name="strip"
+    )
+
+
+def offset_block(strip: PushbroomModel, seed: int = 21) -> SimBlock:
+    """``strip`` with true roll/pitch/yaw offsets 20/-10/30 µrad: 24 GCPs on a 4 × 6 grid, 9 check
+    points on a 3 × 3 grid."""
+    rng = np.random.default_rng(seed)
+    base = strip.identity_correction(0, 0)
+    v = base.to_vector()
+    v[:3] = [20e-6, -10e-6, 30e-6]
+    truth = strip.with_correction(base.with_vector(v))
+    return simulate([strip], [truth], rng, gcp_uv=grid_uv(strip, 4, 6), check_uv=grid_uv(strip, 3, 3, 0.2))  # fmt: skip

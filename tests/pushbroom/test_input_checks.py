@@ -8,32 +8,22 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
 import pytest
 
 from blockgraph.errors import InvalidInputError
 from blockgraph.graphs.pushbroom_block import PushbroomBlock
 from blockgraph.sensors.pushbroom import PushbroomModel
-from blockgraph.sensors.pushbroom.synthetic import CircularOrbit, synthetic_pushbroom
-from tests.pushbroom.simblock import SimBlock, grid_uv, simulate
+from tests.pushbroom.simblock import SimBlock, long_strip, offset_block
 
 
 @pytest.fixture(scope="module")
 def strip() -> PushbroomModel:
-    orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
-    return synthetic_pushbroom(
-        orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=20000, gsd_m=2.1, name="strip"
-    )
+    return long_strip()
 
 
 @pytest.fixture(scope="module")
 def sim(strip: PushbroomModel) -> SimBlock:
-    rng = np.random.default_rng(21)
-    base = strip.identity_correction(0, 0)
-    v = base.to_vector()
-    v[:3] = [20e-6, -10e-6, 30e-6]
-    truth = strip.with_correction(base.with_vector(v))
-    return simulate([strip], [truth], rng, gcp_uv=grid_uv(strip, 4, 6), check_uv=grid_uv(strip, 3, 3, 0.2))  # fmt: skip
+    return offset_block(strip)
 
 
 def _moved(sim: SimBlock, j: int, dlon_deg: float = 0.0, dlat_deg: float = 0.0) -> PushbroomBlock:

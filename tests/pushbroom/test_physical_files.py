@@ -21,23 +21,11 @@ from blockgraph.io.physical import read_dg_physical, read_dimap_physical, read_p
 from blockgraph.sensors.pushbroom import LookAnglePolynomialDetector
 from blockgraph.sensors.pushbroom.detector import non_monotonic_col
 from blockgraph.sensors.pushbroom.synthetic import CircularOrbit, synthetic_pushbroom
+from tests.io.physical_refs import edited_xml, remove_child
 
 SMC = "Geometric_Data/Sensor_Model_Characteristics"
 VD = f"{SMC}/Sensor_Viewing_Model/Viewing_Directions"
 PLEIADES = "PHRDIMAP_P1BP--2018122638935449CP.XML"
-
-
-def _edited(src: Path, dst: Path, edit: Callable[[ET.Element], None]) -> Path:
-    tree = ET.parse(src)
-    edit(tree.getroot())
-    tree.write(dst, encoding="utf-8", xml_declaration=True)
-    return dst
-
-
-def _remove(root: ET.Element, parent: str, child: str) -> None:
-    p = root.find(parent)
-    assert p is not None and p.find(child) is not None, (parent, child)
-    p.remove(p.find(child))
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +55,7 @@ def test_dimap_psix_not_monotonic_names_the_field(dimap: Path, tmp_path: Path) -
         r.find(f"{VD}/PsiX_Model/DEGREE").text = "2"
         r.find(f"{VD}/PsiX_Model/COEFFICIENTS").text = "-0.01422 7.11e-07 -1e-10"
 
-    bad = _edited(dimap, tmp_path / "psix.XML", edit)
+    bad = edited_xml(dimap, tmp_path / "psix.XML", edit)
     with pytest.raises(FileFormatError, match="PsiX is not monotonic over the 40000 columns: it turns near column 35") as exc:  # fmt: skip
         read_physical_model(bad)
     assert exc.value.field == f"{VD}/PsiX_Model/COEFFICIENTS" and exc.value.path == bad
@@ -77,7 +65,7 @@ def test_dimap_rows_beyond_the_sensor_model_range(dimap: Path, tmp_path: Path) -
     def edit(r: ET.Element) -> None:
         r.find("Raster_Dimensions/NROWS").text = "2000000"
 
-    bad = _edited(dimap, tmp_path / "rows.XML", edit)
+    bad = edited_xml(dimap, tmp_path / "rows.XML", edit)
     with pytest.raises(FileFormatError, match=r"2000000 rows x 0.0735 ms span 147.000 s but the sensor model covers START..END = 2.812 s .*NROWS") as exc:  # fmt: skip
         read_dimap_physical(bad)
     assert exc.value.field == f"{SMC}/UTC_Sensor_Model_Range"
@@ -87,11 +75,13 @@ def test_dimap_rows_beyond_the_sensor_model_range(dimap: Path, tmp_path: Path) -
 
 @pytest.mark.parametrize("reader", [read_physical_model, read_dimap_physical])
 def test_dimap_missing_parts_are_named(dimap: Path, tmp_path: Path, reader: Callable) -> None:
-    bad = _edited(dimap, tmp_path / "noview.XML", lambda r: _remove(r, SMC, "Sensor_Viewing_Model"))
+    bad = edited_xml(
+        dimap, tmp_path / "noview.XML", lambda r: remove_child(r, SMC, "Sensor_Viewing_Model")
+    )
     with pytest.raises(FileFormatError, match="incomplete: missing viewing directions") as exc:
         reader(bad)
     assert exc.value.field == VD and not isinstance(exc.value, UnsupportedFormatError)
-    bad = _edited(dimap, tmp_path / "nosmc.XML", lambda r: _remove(r, "Geometric_Data", "Sensor_Model_Characteristics"))  # fmt: skip
+    bad = edited_xml(dimap, tmp_path / "nosmc.XML", lambda r: remove_child(r, "Geometric_Data", "Sensor_Model_Characteristics"))  # fmt: skip
     with pytest.raises(UnsupportedFormatError, match=f"DIMAP_PHR document without {SMC}"):
         reader(bad)
 
@@ -99,7 +89,7 @@ def test_dimap_missing_parts_are_named(dimap: Path, tmp_path: Path, reader: Call
 @pytest.mark.parametrize("block", ["ATT", "EPH", "GEO"])
 @pytest.mark.parametrize("reader", [read_physical_model, read_dg_physical])
 def test_dg_missing_block_is_named(worldview: Path, tmp_path: Path, block: str, reader: Callable) -> None:  # fmt: skip
-    bad = _edited(worldview, tmp_path / f"no{block}.xml", lambda r: _remove(r, ".", block))
+    bad = edited_xml(worldview, tmp_path / f"no{block}.xml", lambda r: remove_child(r, ".", block))
     with pytest.raises(FileFormatError, match=f"has no <{block}> block .*truncated or incomplete") as exc:  # fmt: skip
         reader(bad)
     assert exc.value.field == block and not isinstance(exc.value, UnsupportedFormatError)

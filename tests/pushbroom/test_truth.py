@@ -13,7 +13,7 @@ from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom, pr
 from blockgraph.errors import UnderconstrainedError
 from blockgraph.sensors.pushbroom import PushbroomModel
 from blockgraph.sensors.pushbroom.synthetic import CircularOrbit, synthetic_pushbroom
-from tests.pushbroom.simblock import grid_uv, simulate, small_triplet
+from tests.pushbroom.simblock import grid_uv, long_strip, simulate, small_triplet
 
 
 def _truth(
@@ -66,10 +66,7 @@ def test_triplet_check_rmse_matches_covariance_prediction(triplet_run) -> None:
 
 @pytest.fixture(scope="module")
 def strip() -> PushbroomModel:
-    orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
-    return synthetic_pushbroom(
-        orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=20000, gsd_m=2.1, name="strip"
-    )
+    return long_strip()
 
 
 def test_four_corner_gcps_give_subpixel_checks(strip: PushbroomModel) -> None:

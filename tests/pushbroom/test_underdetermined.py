@@ -9,33 +9,23 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
 import pytest
 
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom
 from blockgraph.errors import UnderconstrainedError
 from blockgraph.sensors.pushbroom import PushbroomModel
-from blockgraph.sensors.pushbroom.synthetic import CircularOrbit, synthetic_pushbroom
 from blockgraph.solvers.pushbroom import UNDERCONSTRAINED_ADVICE
-from tests.pushbroom.simblock import SimBlock, grid_uv, simulate
+from tests.pushbroom.simblock import SimBlock, long_strip, offset_block
 
 
 @pytest.fixture(scope="module")
 def strip() -> PushbroomModel:
-    orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
-    return synthetic_pushbroom(
-        orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=20000, gsd_m=2.1, name="strip"
-    )
+    return long_strip()
 
 
 @pytest.fixture(scope="module")
 def sim(strip: PushbroomModel) -> SimBlock:
-    rng = np.random.default_rng(21)
-    base = strip.identity_correction(0, 0)
-    v = base.to_vector()
-    v[:3] = [20e-6, -10e-6, 30e-6]
-    truth = strip.with_correction(base.with_vector(v))
-    return simulate([strip], [truth], rng, gcp_uv=grid_uv(strip, 4, 6), check_uv=grid_uv(strip, 3, 3, 0.2))  # fmt: skip
+    return offset_block(strip)
 
 
 def test_position_bias_without_prior_on_one_image_is_underconstrained(sim: SimBlock) -> None:
