@@ -29,7 +29,7 @@ from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.covariance import Covariance, posterior_covariance
 from blockgraph.solvers.lm import LMOptions, ProgressCallback, levenberg_marquardt
-from blockgraph.solvers.rank import check_determined
+from blockgraph.solvers.rank import RPC_WORDING, RankWording, check_determined
 from blockgraph.solvers.result import AdjustmentResult, BiasEstimate, StageReport, Timing
 from blockgraph.solvers.schur import (
     BlockLayout,
@@ -257,11 +257,13 @@ def run_stages(
     weak_rtol: float | None,
     check: Callable[[F64], None] | None = None,
     reuse_families: bool = True,
+    wording: RankWording = RPC_WORDING,
 ) -> StageRun:
     """The IRLS stages of ``opts.robust``, each LM to convergence, from the problem's start.
 
     Before the first iteration: :func:`check_structure`, then the rank test
-    (:func:`~blockgraph.solvers.rank.check_determined` with ``has_control``/``weak_rtol``) and
+    (:func:`~blockgraph.solvers.rank.check_determined` with ``has_control``/``weak_rtol``, its
+    message in ``wording``) and
     ``check`` (if given) on the reduced matrix at the start. ``reuse_families``: a stage starts
     from the previous stage's families at the same point instead of relinearising there (the
     same values, unless the factors' evaluation depends on its history, e.g. the warm-started
@@ -289,7 +291,8 @@ def run_stages(
             neq0 = obj.linearize(state)
             s0 = reduce(neq0, 0.0, prob.point_names).s
             weak = check_determined(
-                s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol, weak_rtol=weak_rtol
+                s0, prob.param_names, has_control=has_control, rtol=opts.rank_rtol, weak_rtol=weak_rtol,
+                wording=wording,
             )  # fmt: skip
             if weak:
                 logger.warning(

@@ -33,6 +33,7 @@ from blockgraph.graphs.pushbroom_block import PushbroomBlockProblem
 from blockgraph.sensors.pushbroom import PushbroomModel
 from blockgraph.solvers.adjust import SolverOptions, posterior, run_stages
 from blockgraph.solvers.lm import ProgressCallback
+from blockgraph.solvers.rank import RankWording
 from blockgraph.solvers.result import BlockSolution
 
 F64 = NDArray[np.float64]
@@ -66,6 +67,10 @@ UNDERCONSTRAINED_ADVICE = (
     "(PushbroomOptions.attitude_order), or add zero-mean priors: --attitude-prior-sigma, "
     "--position-prior-sigma (the ephemeris accuracy), --look-scale-prior-sigma "
     "(PushbroomOptions.*_prior_sigma_*)."
+)
+#: the rank test's wording for the pushbroom corrections
+PUSHBROOM_WORDING = RankWording(
+    parameters="correction parameters", priors="correction priors", advice=UNDERCONSTRAINED_ADVICE
 )
 
 
@@ -225,20 +230,6 @@ def check_sigmas(
     )  # fmt: skip
 
 
-def _with_pushbroom_advice(exc: UnderconstrainedError) -> UnderconstrainedError:
-    """``exc`` with the shared rank test's RPC-side advice (bias priors) replaced by the
-    pushbroom's (attitude order, correction priors); errors of :func:`check_sigmas` unchanged."""
-    msg = str(exc)
-    if msg.endswith(UNDERCONSTRAINED_ADVICE):
-        return exc
-    cut = msg.find(" Add GCPs, observations or weak bias priors")
-    msg = (msg[:cut] if cut >= 0 else msg.rstrip()).replace(
-        "no bias priors", "no correction priors"
-    )
-    msg = msg.replace("in the bias parameters", "in the correction parameters")
-    return UnderconstrainedError(f"{msg} {UNDERCONSTRAINED_ADVICE}", free=exc.free)
-
-
 def solve_pushbroom(
     problem: PushbroomBlockProblem,
     options: SolverOptions | None = None,
@@ -260,22 +251,17 @@ def solve_pushbroom(
     opts = options or SolverOptions()
     t_start = time.perf_counter()
     ground = ground_scales(problem)
-    try:
-        run = run_stages(
-            problem,  # type: ignore[arg-type]  # the solver interface of a pushbroom problem
-            opts,
-            callback,
-            has_control=problem.has_control,
-            weak_rtol=None,
-            check=lambda s0: check_sigmas(s0, problem.param_names, max_sigma, ground=ground,
-                                          max_dilution=max_dilution),
-            reuse_families=False,  # relinearised at every stage start, as always (warm-started projection)
-        )  # fmt: skip
-    except UnderconstrainedError as exc:
-        advised = _with_pushbroom_advice(exc)
-        if advised is exc:
-            raise
-        raise advised from exc
+    run = run_stages(
+        problem,  # type: ignore[arg-type]  # the solver interface of a pushbroom problem
+        opts,
+        callback,
+        has_control=problem.has_control,
+        weak_rtol=None,
+        check=lambda s0: check_sigmas(s0, problem.param_names, max_sigma, ground=ground,
+                                      max_dilution=max_dilution),
+        reuse_families=False,  # relinearised at every stage start, as always (warm-started projection)
+        wording=PUSHBROOM_WORDING,
+    )  # fmt: skip
     obj, state = run.objective, run.state
     t0 = time.perf_counter()
     fams = obj.families(state, jacobians=False)

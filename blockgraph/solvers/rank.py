@@ -16,6 +16,7 @@ of trusting a threshold.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +25,26 @@ from blockgraph.errors import UnderconstrainedError
 
 F64 = NDArray[np.float64]
 
-__all__ = ["free_directions", "check_determined"]
+__all__ = ["free_directions", "check_determined", "RankWording", "RPC_WORDING"]
+
+
+@dataclass(frozen=True)
+class RankWording:
+    """How :func:`check_determined` names the parameters, their priors and what to do, per
+    sensor model (the RPC bias or the pushbroom's corrections)."""
+
+    parameters: str
+    priors: str
+    advice: str
+
+
+#: the RPC bias block's wording (the default)
+RPC_WORDING = RankWording(
+    parameters="bias parameters",
+    priors="bias priors",
+    advice="Add GCPs, observations or weak bias priors (--bias-prior-sigma on the command line, "
+    "SolverOptions.bias_prior_sigma_px in the API).",
+)
 
 
 def _loaded(v: F64, names: Sequence[str], idx: NDArray[np.int64], loading: float) -> list[str]:
@@ -71,6 +91,7 @@ def check_determined(
     has_control: bool,
     rtol: float = 1e-10,
     weak_rtol: float | None = None,
+    wording: RankWording = RPC_WORDING,
 ) -> list[str]:
     """Raise :class:`UnderconstrainedError` naming free parameters of the reduced matrix ``S``.
 
@@ -78,6 +99,7 @@ def check_determined(
     (relative eigenvalue between ``rtol`` and ``weak_rtol``) instead of raising for them: e.g. an
     affine block with a single GCP, whose scale/rotation only the RPCs' slight non-linearity fixes
     (relative eigenvalue ~1e-7; bias sigmas of ~80 px in our simulation), is solved but reported.
+    ``wording``: the parameters' names and the advice in the message (see :class:`RankWording`).
     """
     tol = rtol if weak_rtol is None else max(rtol, weak_rtol)
     dirs = free_directions(s, names, rtol=tol, force=0 if has_control else 3)
@@ -100,12 +122,11 @@ def check_determined(
     why = (
         ""
         if has_control
-        else "the block has no ground control and no bias priors, so its datum is free; "
+        else f"the block has no ground control and no {wording.priors}, so its datum is free; "
     )
     raise UnderconstrainedError(
-        f"{why}{len(dirs)} free direction(s) in the bias parameters: "
+        f"{why}{len(dirs)} free direction(s) in the {wording.parameters}: "
         + "; ".join(parts)
-        + ". Add GCPs, observations or weak bias priors (--bias-prior-sigma on the command line, "
-        "SolverOptions.bias_prior_sigma_px in the API).",
+        + f". {wording.advice}",
         free=free,
     )

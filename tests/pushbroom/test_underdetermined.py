@@ -50,13 +50,14 @@ def test_position_bias_without_prior_on_one_image_is_underconstrained(sim: SimBl
 
 
 def test_rank_errors_carry_pushbroom_advice(sim: SimBlock) -> None:
-    # No control at all: the shared rank test raises; its RPC-side hint is replaced.
+    # No control at all: the shared rank test raises, worded for the pushbroom corrections.
     b = sim.block
     gcp_only = PushbroomOptions(gcp_ids=("g0",), attitude_order=2, rpc_fit=False)
     with pytest.raises(UnderconstrainedError) as exc:
         adjust_pushbroom(b, gcp_only)
     msg = str(exc.value)
     assert "free direction" in msg and msg.endswith(UNDERCONSTRAINED_ADVICE), msg
+    assert "in the correction parameters" in msg and "bias" not in msg, msg
     assert (
         "bias_prior_sigma_px" not in msg
         and "--attitude-order" in msg
