@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -192,9 +193,8 @@ def run(args: argparse.Namespace) -> int:
         input_options={"image_sigma_px": args.image_sigma},
         session=True,  # the output folder is the session that `blockgraph update DIR` continues
     )
-    from blockgraph.analysis.block_outputs import tie_summary
-
-    ts = tie_summary(adj.result, block.observations, adj.info.obs_index, block.points.role_of())
+    # the tie figures as report.json holds them (computed once, when the report was written)
+    ts = json.loads((out / "report.json").read_text())["ties"]
     ties = (
         (f"tie points ({ts['count']}, {ts['n_observations']} rays): {ts['rmse_px']:.3f} px RMS, max {ts['max_px']:.3f} px "
          f"over the rays kept; {ts['n_outliers']} rejected",)
