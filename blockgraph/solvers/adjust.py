@@ -124,6 +124,8 @@ class RpcObjective:
         self._trial: tuple[BlockState, list[LinearizedFamily]] | None = None
         #: the last linearisation ``(state, families, normal equations)`` (reused when asked again)
         self.last: tuple[BlockState, list[LinearizedFamily], NormalEquations] | None = None
+        #: per family, the rows evaluable at the last linearisation (None: the family has no mask)
+        self._valid_at: list[NDArray[np.bool_] | None] | None = None
 
     def thetas(self, theta: F64) -> list[F64]:
         return [theta[self._off[g] : self._off[g + 1]] for g in range(len(self._off) - 1)]
@@ -133,17 +135,27 @@ class RpcObjective:
             state.points_enu, self.thetas(state.theta), jacobians=jacobians
         )
 
-    def weights_and_cost(self, fams: Sequence[LinearizedFamily]) -> tuple[list[F64], float]:
+    def weights_and_cost(
+        self,
+        fams: Sequence[LinearizedFamily],
+        valid: Sequence[NDArray[np.bool_] | None] | None = None,
+    ) -> tuple[list[F64], float]:
+        """Robust weights per family and the cost; a row outside its model's domain (or, given
+        ``valid`` per family, outside that mask) has weight 0 and adds nothing."""
         ws, cost = [], 0.0
-        for f in fams:
+        for q, f in enumerate(fams):
             s = f.norms()
             if f.robust:
                 w, rho = self.stage.weight(s), self.stage.rho(s)
             else:
                 w, rho = np.ones_like(s), 0.5 * s * s
-            if f.valid is not None:
-                w = np.where(f.valid, w, 0.0)
-                rho = np.where(f.valid, rho, 0.0)
+            ok = f.valid
+            vq = valid[q] if valid is not None else None
+            if vq is not None:
+                ok = vq if ok is None else ok & vq
+            if ok is not None:
+                w = np.where(ok, w, 0.0)
+                rho = np.where(ok, rho, 0.0)
             ws.append(w)
             cost += float(np.sum(rho))
         return ws, cost
@@ -157,6 +169,9 @@ class RpcObjective:
         if self.structure is None:
             self.structure = SchurStructure(self.layout, fams)
         ws, cost = self.weights_and_cost(fams)
+        self._valid_at = [None if f.valid is None else f.valid.copy() for f in fams]
+        if self.linearize_calls == 0:
+            self._check_start_domain(fams)
         self.linearize_calls += 1
         # A rejected ray (Tukey weight 0) may leave a two-ray tie point with one ray; a weight
         # floor keeps its 3×3 block invertible without moving anything else measurably.
@@ -167,15 +182,57 @@ class RpcObjective:
         self.last = (state, fams, neq)
         return neq
 
+    def _check_start_domain(self, fams: Sequence[LinearizedFamily]) -> None:
+        """Rows that cannot be evaluated where the solve starts (e.g. a point outside the RPC
+        ground domain) are left out while they stay outside, and said so; a point left with
+        fewer than two evaluable rays and no ground prior cannot be solved: named. (Before: every
+        trial step was rejected until the step test reported convergence after 0 iterations.)"""
+        prob = self.problem
+        n_pts = prob.n_points
+        rays = np.zeros(n_pts, np.int64)
+        bad_rays = np.zeros(n_pts, np.int64)
+        for f in fams:
+            if f.valid is not None and f.point_index is not None:
+                rays += np.bincount(f.point_index, minlength=n_pts)
+                bad_rays += np.bincount(f.point_index[~f.valid], minlength=n_pts)
+        n_bad = int(bad_rays.sum())
+        if not n_bad:
+            return
+        has_prior = np.zeros(n_pts, dtype=bool)
+        if prob.gcp is not None:
+            has_prior[prob.gcp.point_index] = True
+        lost = np.flatnonzero((bad_rays > 0) & (rays - bad_rays < 2) & ~has_prior)
+        if lost.size:
+            names = [f"{prob.point_names[j]} ({bad_rays[j]} of {rays[j]})" for j in lost[:10]]
+            raise InvalidInputError(
+                f"{lost.size} point(s) cannot be solved: their start position is outside the "
+                "sensor model's domain for all but fewer than two of their observations "
+                "(point (rays outside of rays)): " + ", ".join(names)
+                + (" ..." if lost.size > 10 else "")
+                + "; check their initial coordinates (a height or a coordinate typo) and the "
+                "images' models"
+            )  # fmt: skip
+        logger.warning(
+            "%d observation row(s) of %d point(s) cannot be evaluated at the start (outside the "
+            "sensor model's domain); left out while they stay outside (their residuals are NaN "
+            "in the outputs)",
+            n_bad,
+            int((bad_rays > 0).sum()),
+        )
+
     def cost(self, state: BlockState) -> float | None:
         # Linearise the trial fully: LM accepts most trials and then linearises there, so the
         # Jacobians are kept for that (one RPC evaluation per iteration instead of two).
         fams = self.families(state, jacobians=True)
         self._trial = (state, fams)
-        for f in fams:
-            if f.valid is not None and not f.valid.all():
-                return None
-        return self.weights_and_cost(fams)[1]
+        ref = self._valid_at
+        if ref is None or len(ref) != len(fams):
+            ref = [None] * len(fams)
+        for f, v in zip(fams, ref, strict=True):
+            if f.valid is not None and not (f.valid.all() if v is None else f.valid[v].all()):
+                return None  # the trial leaves the domain of a row evaluated at the current state
+        # compared over the rows of the current state (a row entering the domain is not a cost)
+        return self.weights_and_cost(fams, ref)[1]
 
     def step(self, neq: NormalEquations, lam: float) -> SchurStep | None:
         return damped_step(neq, lam, self.backend, self.problem.point_names)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blockgraph.errors import UnderconstrainedError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel
 from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
@@ -263,3 +263,68 @@ def test_single_gcp_affine_block_reports_weak_parameters() -> None:
     assert weak.weak_parameters and max(b.sigmas.max() for b in weak.bias) > 10.0
     good = adjust(make_block(np.random.default_rng(2), n_points=300, n_gcp=8).problem, L2)
     assert good.weak_parameters == ()
+
+
+def test_start_outside_the_rpc_domain_is_named_or_left_out(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # Before: a tie point starting 100 km up (outside every image's RPC ground domain) made every
+    # trial step's cost unevaluable; LM damped until its step test reported convergence after
+    # 0 iterations, the biases at their start.
+    blk = make_block(np.random.default_rng(7), n_points=80, n_gcp=6)
+    p = blk.problem
+    gq = p.gcp.point_index
+    tie = int(np.setdiff1d(p.observations.point_index, gq)[0])
+    far = p.points_enu0.copy()
+    far[tie, 2] += 1e5
+    with pytest.raises(InvalidInputError, match=rf"1 point\(s\) cannot be solved.*{p.point_names[tie]} \(\d+ of \d+\)"):  # fmt: skip
+        adjust(p.replace(points_enu0=far), L2)
+    # A GCP starting there: its rays are left out (and said so) until its prior has pulled it
+    # back into the domain; the solution is the one from the usual start.
+    ref = adjust(p, L2)
+    g = int(gq[0])
+    far = p.points_enu0.copy()
+    far[g, 2] += 1e5
+    with caplog.at_level("WARNING", logger="blockgraph.solvers.adjust"):
+        res = adjust(p.replace(points_enu0=far), L2)
+    assert "cannot be evaluated at the start" in caplog.text
+    assert res.iterations > 0 and res.converged
+    assert np.abs(np.concatenate(res.thetas) - np.concatenate(ref.thetas)).max() < 1e-6
+    assert np.abs(res.points_enu - ref.points_enu).max() < 1e-5
+
+
+def test_rows_outside_the_domain_at_the_start_do_not_stall_the_solve() -> None:
+    # A tie point outside one image's RPC ground domain (a crop RPC's small validity box) while
+    # its other rays see it. Before: every trial step had that row unevaluable, so every step
+    # was rejected and LM reported convergence after 0 iterations at the start.
+    from dataclasses import replace
+
+    blk = make_block(np.random.default_rng(7), n_points=80, n_gcp=6, views=3)
+    p = blk.problem
+    obs = p.observations
+    lon, lat, h = obs.frame.geodetic_from_enu(p.points_enu0)
+    m0 = obs.images[0].model
+    ln, la, hn = m0.normalise_ground(lon, lat, h)
+    ext = np.max(np.abs(np.column_stack([ln, la, hn])), axis=1)
+    seen0 = np.unique(obs.point_index[obs.image_index == 0])
+    ties = np.setdiff1d(seen0, p.gcp.point_index)
+    order = ties[np.argsort(ext[ties])]
+    j = int(order[-1])  # the tie point farthest out in image 0's normalised ground coordinates
+    others = np.setdiff1d(seen0, [j])
+    lim = 0.5 * (ext[j] + ext[others].max())
+    assert np.sum(obs.point_index == j) >= 3
+    images = list(obs.images)
+    images[0] = replace(images[0], model=replace(m0, domain_limit=float(lim)))
+    small = replace(obs, images=tuple(images))
+    res = adjust(p.replace(observations=small), L2)
+    # the same as the block without that row
+    k = np.flatnonzero((obs.point_index == j) & (obs.image_index == 0))
+    keep = np.ones(obs.size, dtype=bool)
+    keep[k] = False
+    without = RpcReprojection(
+        obs.frame, small.images, obs.groups, obs.image_index[keep], obs.point_index[keep],
+        obs.uv_px[keep], obs.sigma_px[keep],
+    )  # fmt: skip
+    ref = adjust(p.replace(observations=without), L2)
+    assert res.iterations > 0 and res.converged
+    assert np.abs(np.concatenate(res.thetas) - np.concatenate(ref.thetas)).max() < 1e-6
