@@ -609,6 +609,8 @@ class FrameSession:
         history, batch, batch_s, block0 = list(self.history), self.batch, self.batch_s, self.block
         try:
             rep = self._add_gcps(point_index, control_enu, sigma_h_m, sigma_v_m)
+            if rep.converged:
+                self.check_datum()
         except (UnderconstrainedError, ConvergenceError) as exc:
             if on_failure == "raise":
                 raise
@@ -817,6 +819,37 @@ class FrameSession:
                            time.perf_counter() - t0, t_isam)  # fmt: skip
         self.history.append(rep)
         return rep
+
+    def check_datum(self) -> None:
+        """Raise :class:`~blockgraph.errors.UnderconstrainedError` when the control the current
+        solution's robust weights keep cannot fix the datum, as the batch solve tests after its
+        robust stages (:func:`~blockgraph.graphs.frame_block.check_datum_after_weights`, naming
+        the rejected control); :meth:`add_gcps` runs it after every converged update. The final
+        loss's weights of the GPS and GCP priors and of the GCPs' rays, at the state the update
+        ended in (a few ms: not the whole :meth:`result`, which projects every observation)."""
+        from blockgraph.graphs.frame_block import check_datum_after_weights, used_observations
+        from blockgraph.solvers.frame_adjust import _weights, _whitened_enu, stage_losses
+
+        b = self.block
+        last = stage_losses(self.options)[-1]
+        gps_rows = self._gps_rows
+        gps_res = np.full((b.n_images, 3), np.nan)
+        sig = np.column_stack([b.gps_sigma_h_m[gps_rows], b.gps_sigma_h_m[gps_rows], b.gps_sigma_v_m[gps_rows]])  # fmt: skip
+        gps_res[gps_rows] = -self._gps_whitened(gps_rows) * sig  # measured − adjusted (m)
+        gps_w = np.zeros(b.n_images)
+        gps_w[gps_rows] = _weights(_whitened_enu(gps_res[gps_rows], b.gps_sigma_h_m[gps_rows],
+                                                 b.gps_sigma_v_m[gps_rows]), last.gps, last.threshold)  # fmt: skip
+        gcp = np.flatnonzero(b.gcp_mask & self._used)
+        gcp_res = np.full((b.n_points, 3), np.nan)
+        gcp_res[gcp] = b.control_enu[gcp] - self._pts[gcp]
+        gcp_w = np.zeros(b.n_points)
+        gcp_w[gcp] = _weights(_whitened_enu(gcp_res[gcp], b.control_sigma_h_m[gcp],
+                                            b.control_sigma_v_m[gcp]), last.gcp, last.threshold)  # fmt: skip
+        obs_w = np.zeros(b.obs_image.size)  # only the GCPs' rays count in the test
+        ks = np.flatnonzero(used_observations(b) & np.isin(b.obs_point, gcp))
+        if ks.size:
+            obs_w[ks] = _weights(np.linalg.norm(self._whitened_obs(ks), axis=1), last.image, last.threshold)  # fmt: skip
+        check_datum_after_weights(b, obs_w, gps_w, gcp_w, gps_res, gcp_res)
 
     def _moved(self) -> float:
         """How far (m) a camera centre moved from where the models were last expanded."""

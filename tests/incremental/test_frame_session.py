@@ -286,3 +286,36 @@ def test_a_batch_that_cannot_be_rebuilt_on_travels_with_the_error(gps3_block, mo
         ses.add_gcps(checks, blk.control_enu[checks], 0.02, 0.05)
     res = ei.value.batch_result  # type: ignore[attr-defined]
     assert ei.value.batch_s > 0 and sum(res.block.gcp_mask) == 3  # type: ignore[attr-defined]
+
+
+def test_an_update_is_datum_checked_as_the_batch(uav_block, monkeypatch) -> None:
+    """The batch raises when its robust weights rejected the control fixing the datum; an update
+    is checked the same way (found in review: only the batch was). The test itself: the session's
+    GPS moved 60 m (60 sigma) from its solution and its GCPs dropped — Tukey rejects all GPS and
+    the error names them; then the wiring: a converged update runs it, a failing one falls back
+    to the batch."""
+    from dataclasses import replace
+
+    from blockgraph.errors import UnderconstrainedError
+
+    ses = FrameSession(uav_block)
+    ses.check_datum()  # the session's own solution keeps its datum
+    shifted = FrameSession(uav_block)
+    b = shifted.block
+    roles = tuple(PointRole.CHECK if r is PointRole.GCP else r for r in b.point_roles)
+    shifted.block = replace(b, gps_enu=b.gps_enu + np.array([60.0, 0.0, 0.0]), point_roles=roles)
+    with pytest.raises(UnderconstrainedError, match="GPS"):
+        shifted.check_datum()
+    calls = []
+    monkeypatch.setattr(FrameSession, "check_datum", lambda self: calls.append(1))
+    checks = [j for j, r in enumerate(uav_block.point_roles) if r is PointRole.CHECK][:1]
+    rep = ses.add_gcps(checks, uav_block.control_enu[checks], 0.02, 0.05)
+    assert rep.converged and calls == [1] and rep.fallback is None
+
+    def lost(self):
+        raise UnderconstrainedError("FrameSession: datum lost (test)", free=[])
+
+    monkeypatch.setattr(FrameSession, "check_datum", lost)
+    ses2 = FrameSession(uav_block)
+    rep2 = ses2.add_gcps(checks, uav_block.control_enu[checks], 0.02, 0.05)
+    assert rep2.fallback is not None and "datum lost (test)" in rep2.fallback
