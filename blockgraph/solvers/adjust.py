@@ -204,13 +204,15 @@ class RpcObjective:
         lost = np.flatnonzero((bad_rays > 0) & (rays - bad_rays < 2) & ~has_prior)
         if lost.size:
             names = [f"{prob.point_names[j]} ({bad_rays[j]} of {rays[j]})" for j in lost[:10]]
-            raise InvalidInputError(
+            # undetermined where the solve starts, as check_structure's points with < 2 rays
+            raise UnderconstrainedError(
                 f"{lost.size} point(s) cannot be solved: their start position is outside the "
                 "sensor model's domain for all but fewer than two of their observations "
                 "(point (rays outside of rays)): " + ", ".join(names)
                 + (" ..." if lost.size > 10 else "")
                 + "; check their initial coordinates (a height or a coordinate typo) and the "
-                "images' models"
+                "images' models",
+                free=[f"{prob.point_names[j]}.{c}" for j in lost for c in ("E", "N", "U")],
             )  # fmt: skip
         logger.warning(
             "%d observation row(s) of %d point(s) cannot be evaluated at the start (outside the "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.errors import UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel
 from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
@@ -277,7 +277,7 @@ def test_start_outside_the_rpc_domain_is_named_or_left_out(
     tie = int(np.setdiff1d(p.observations.point_index, gq)[0])
     far = p.points_enu0.copy()
     far[tie, 2] += 1e5
-    with pytest.raises(InvalidInputError, match=rf"1 point\(s\) cannot be solved.*{p.point_names[tie]} \(\d+ of \d+\)"):  # fmt: skip
+    with pytest.raises(UnderconstrainedError, match=rf"1 point\(s\) cannot be solved.*{p.point_names[tie]} \(\d+ of \d+\)"):  # fmt: skip
         adjust(p.replace(points_enu0=far), L2)
     # A GCP starting there: its rays are left out (and said so) until its prior has pulled it
     # back into the domain; the solution is the one from the usual start.
