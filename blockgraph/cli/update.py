@@ -1,7 +1,7 @@
 """``blockgraph update DIR --points new_points.csv --observations new_obs.csv``: continue an adjustment.
 
 ``DIR`` is the output folder of ``blockgraph adjust satellite ... --out DIR`` (or of
-``blockgraph adjust frame ... --out DIR``: :func:`update_frame`, below); its ``session.pkl``
+``blockgraph adjust frame ... --out DIR``: :func:`update_frame`, in :mod:`blockgraph.cli.update_frame`); its ``session.pkl``
 (written by :func:`blockgraph.solvers.incremental.save_session`) holds the block, the options and
 the solution. New GCPs (rows with role ``gcp``: new ids, or existing tie/check ids that become
 control), new tie points and new observations update the solution with iSAM2
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,6 +29,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from blockgraph.cli.update_common import (
+    _archive_report,
+    _image_sigma,
+    _m,
+    _s,
+    _steps_summary,
+    _warn_unconverged,
+    session_options,
+)
+from blockgraph.cli.update_frame import _print_frame_report, update_frame
 
 __all__ = ["register", "update_satellite", "update_frame"]
 
@@ -168,101 +178,6 @@ def run(args: argparse.Namespace) -> int:
         f"update {t['update_s']:.3f} s (batch solve was {_s(t.get('solve_s'))}); wrote {args.dir}"
     )
     return 0
-
-
-def _m(v: Any) -> str:
-    """A length in m for the console, ``n/a`` where the report has none (null: e.g. no heights
-    from a single-image block)."""
-    return f"{float(v):.3f} m" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
-
-
-def _s(v: Any) -> str:
-    return f"{float(v):.3f} s" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
-
-
-def session_options(out_dir: str | Path) -> dict[str, Any]:
-    """``options`` of the report.json in ``out_dir`` (what the session was run with: among them
-    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none."""
-    try:
-        rep = json.loads((Path(out_dir) / "report.json").read_text())
-    except (OSError, ValueError):
-        return {}
-    opts = rep.get("options") if isinstance(rep, dict) else None
-    return dict(opts) if isinstance(opts, dict) else {}
-
-
-def _positive(v: Any) -> float | None:
-    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) and v > 0 else None
-
-
-def _image_sigma(out_dir: str | Path, given: float | None) -> float:
-    """The image sigma of new observations without one: ``given`` (``--image-sigma``), else the
-    session's (its report.json ``options.image_sigma_px``), else 1 px with a warning."""
-    if given is not None:
-        return float(given)
-    v = _positive(session_options(out_dir).get("image_sigma_px"))
-    if v is None:
-        print(f"warning: {out_dir}/report.json records no image sigma (options.image_sigma_px); new "
-              "observations without sigma_px get 1 px (give --image-sigma)", file=sys.stderr)  # fmt: skip
-        return 1.0
-    return v
-
-
-def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
-    """A warning on stderr for every step of the update that ended at its budget."""
-    for st in report["update"]["steps"]:
-        if not st["converged"]:
-            print(f"warning: {st['kind']} ended after {st['iterations']} iterations without converging "
-                  f"(last step {st['max_step_px']:.2g} px, {st['max_step_m']:.2g} m); the saved estimate is "
-                  f"that of its last iteration. A larger budget: `blockgraph update {out_dir} --max-iterations N "
-                  "...` next time; the batch optimum: `blockgraph adjust` on the grown block", file=sys.stderr)  # fmt: skip
-
-
-def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
-    t, c = report["timing"], report["checkpoints"]
-    print(f"update: {report['update']['summary']}")
-    _warn_unconverged(report, out_dir)
-    if c.get("count"):
-        print(f"check points ({c['count']}): plane {_m(c.get('rmse_plane_m'))}, height {_m(c.get('rmse_h_m'))}")  # fmt: skip
-    print(f"update {t['update_s']:.3f} s (batch solve was {_s(t.get('solve_s'))}); wrote {out_dir}")
-    return 0
-
-
-def _odm_update_tables(gcp_list: Any, geoid_undulation_m: float | None, image_sigma_px: float) -> tuple[Any, Any]:  # fmt: skip
-    """The GCP rows of a read ODM gcp_list as points (WGS84, ellipsoidal: converted through the
-    list's CRS and the session's geoid setting) and image observations tables."""
-    from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
-
-    ctrl = gcp_list.to_control(geoid_undulation_m)
-    keep = [q for q, r in enumerate(ctrl.roles) if r is PointRole.GCP]
-    ll = ctrl.lonlath[keep] if keep else np.zeros((0, 3))
-    pts = GroundPoints(tuple(ctrl.names[q] for q in keep), tuple(PointRole.GCP for _ in keep),
-                       ll[:, 0], ll[:, 1], ll[:, 2], ctrl.sigma_h_m[keep], ctrl.sigma_v_m[keep])  # fmt: skip
-    ks = [k for k, q in enumerate(ctrl.obs_point.tolist()) if q in set(keep)]
-    obs = ImageObservations(tuple(ctrl.obs_image[k] for k in ks), tuple(ctrl.names[int(ctrl.obs_point[k])] for k in ks),
-                            ctrl.obs_uv_px[ks, 0], ctrl.obs_uv_px[ks, 1], np.full(len(ks), float(image_sigma_px)))  # fmt: skip
-    return pts, obs
-
-
-def _steps_summary(reports: list[Any], *, bias_blocks: bool = False) -> str:
-    """One line per update step for report.json's ``update.summary`` ("" for none)."""
-    return "; ".join(
-        f"{r.kind}: {r.touched_points} points, "
-        + (f"{r.touched_blocks} bias blocks, " if bias_blocks else "")
-        + f"{r.iterations} iterations, {'converged' if r.converged else 'NOT converged'}"
-        for r in reports
-    )
-
-
-def _archive_report(out: Path) -> Path:
-    """Move ``out/report.json`` to ``out/history/report_NNN.json`` (the next number); its path."""
-    hist = out / "history"
-    old_report = out / "report.json"
-    if old_report.is_file():
-        hist.mkdir(exist_ok=True)
-        n = len(list(hist.glob("report_*.json"))) + 1
-        os.replace(old_report, hist / f"report_{n:03d}.json")
-    return old_report
 
 
 @dataclass
@@ -674,166 +589,3 @@ if __name__ == "__main__":  # pragma: no cover
     register(ap.add_subparsers())
     a = ap.parse_args()
     sys.exit(a.func(a))
-
-
-def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
-                 gcp_list: Any = None, image_sigma_px: float | None = None, gcp_sigma_xy_m: float | None = None,
-                 gcp_sigma_h_m: float | None = None) -> dict[str, Any]:  # fmt: skip
-    """Make points of the UAV session in ``out_dir`` GCPs (``new_points`` rows with role ``gcp``:
-    surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas): existing check or tie points, or new
-    points whose image observations come in ``new_obs`` (two or more images each) — or all of it
-    from ``gcp_list``, a read ODM GCP list (its GCP rows; image sigma ``image_sigma_px``, default the
-    session's ``adjust frame --image-sigma``); update the
-    session with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's
-    outputs (previous report.json to ``history/``) and save the session again; the new report.
-    ``gcp_sigma_xy_m``, ``gcp_sigma_h_m``: horizontal and vertical sigmas of the rows without one
-    (default: the session's ``adjust frame --gcp-sigma-h/--gcp-sigma-v``).
-
-    Not supported (a named error): new observations of points that are already in the block (they
-    change its tie structure: re-run ``adjust frame``).
-    """
-    from blockgraph.analysis.frame_report import write_frame_outputs
-    from blockgraph.errors import InvalidInputError, UnderconstrainedError
-    from blockgraph.graphs.observations import PointRole
-    from blockgraph.solvers.frame_adjust import adjust_frame_block
-    from blockgraph.solvers.frame_session import (
-        FrameSession,
-        block_with_gcps,
-        load_frame_session_state,
-        save_frame_session,
-        with_new_points,
-    )
-
-    out = Path(out_dir)
-    t_start = time.perf_counter()
-    saved, ctx = load_frame_session_state(out)
-    ctx_opts = ctx.get("options", {})
-    if gcp_list is not None:  # a read ODM gcp_list: through its CRS and the session's geoid setting
-        if image_sigma_px is None:
-            image_sigma_px = _positive(ctx_opts.get("image_sigma_px")) or 1.0
-        new_points, new_obs = _odm_update_tables(gcp_list, ctx.get("geoid_undulation_m"), image_sigma_px)  # fmt: skip
-    if new_points is None or not len(new_points.ids):
-        raise InvalidInputError(
-            "blockgraph update (frame session): give --points with role gcp rows"
-        )
-    block = saved.block
-    index = {n: j for j, n in enumerate(block.point_names)}
-    rows = [q for q, r in enumerate(new_points.roles) if r is PointRole.GCP]
-    already = [new_points.ids[q] for q in rows if new_points.ids[q] in index
-               and block.point_roles[index[new_points.ids[q]]] is PointRole.GCP]  # fmt: skip
-    rows = [q for q in rows if new_points.ids[q] not in set(already)]
-    fresh = [q for q in rows if new_points.ids[q] not in index]
-    q_all = np.array(rows, dtype=np.int64)
-    enu = block.frame.enu_from_geodetic(new_points.lon_deg[q_all], new_points.lat_deg[q_all], new_points.h_m[q_all])  # fmt: skip
-    sh = np.where(np.isfinite(new_points.sigma_xy_m[q_all]), new_points.sigma_xy_m[q_all], float(gcp_sigma_xy_m or ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
-    sv = np.where(np.isfinite(new_points.sigma_h_m[q_all]), new_points.sigma_h_m[q_all], float(gcp_sigma_h_m or ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
-    dropped: list[str] = []
-    if new_obs is not None and len(new_obs):
-        img = {n: i for i, n in enumerate(block.image_names)}
-        # marks in images the block does not hold (an ODM gcp_list lists every photo of the
-        # survey) are left out, as `adjust frame` leaves them out
-        in_block = np.array([i in img for i in new_obs.image], dtype=bool)
-        if not in_block.all():
-            dropped = sorted({i for i, ok in zip(new_obs.image, in_block, strict=True) if not ok})
-            new_obs = new_obs.select(in_block)
-        have = {(block.image_names[i], block.point_names[j]) for i, j in zip(block.obs_image, block.obs_point, strict=True)}  # fmt: skip
-        old = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True)
-               if p in index and (i, p) not in have]  # fmt: skip
-        if old:
-            raise InvalidInputError(
-                f"frame session: observations {old[:5]} are new observations of points already in the "
-                "block; they change its tie structure (re-run `blockgraph adjust frame`)"
-            )
-        # (observations the block already holds, e.g. a check point's marks repeated in a
-        # gcp_list, are known: nothing to add)
-    if fresh:
-        names = [new_points.ids[q] for q in fresh]
-        pos = [rows.index(q) for q in fresh]
-        if new_obs is None or not len(new_obs):
-            raise InvalidInputError(f"frame session: new points {names[:5]} need their image observations (--observations)")  # fmt: skip
-        wanted = set(names)
-        ks = [k for k, p in enumerate(new_obs.point) if p in wanted]
-        saved = with_new_points(
-            saved, names, enu[pos], sh[pos], sv[pos], [img[new_obs.image[k]] for k in ks],
-            [new_obs.point[k] for k in ks], np.column_stack([new_obs.col[ks], new_obs.row[ks]]),
-            new_obs.sigma_px[ks],
-        )  # fmt: skip
-        block = saved.block
-        index = {n: j for j, n in enumerate(block.point_names)}
-    pj = [index[new_points.ids[q]] for q in rows]
-    ties = [j for j in pj if block.point_roles[j] is PointRole.TIE]
-    reports: list[Any] = []
-    fallback: dict[str, Any] | None = None
-    n_updates = 0
-    t1 = t_open = time.perf_counter() - t_start
-    reason: str | None = None
-    solved: Any = None
-    try:
-        if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
-            result = saved
-        else:
-            session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
-            t_open = time.perf_counter() - t_start
-            # an update the session cannot follow (RTK GCPs arriving on a GPS-only block move it
-            # by metres, beyond its once-expanded models) is replaced by the session's own
-            # batch re-solve of the grown block (FrameSession.add_gcps, on_failure="batch")
-            reports = [session.add_gcps(pj, enu, sh, sv)]
-            if reports[-1].fallback is not None:
-                print(f"warning: {reports[-1].fallback}", file=sys.stderr)
-                fallback = {
-                    "to": "batch",
-                    "reason": reports[-1].fallback,
-                    "batch_s": session.fallback_batch_s,
-                }
-            t1 = time.perf_counter()
-            result = session.result()
-            n_updates = len(session.history)
-    except UnderconstrainedError as exc:
-        # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
-        # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
-        reason = str(exc)
-        solved = getattr(exc, "batch_result", None)  # the session's fallback solved it already
-        solved_s = float(getattr(exc, "batch_s", float("nan")))
-    update_s = sum(r.update_s for r in reports)
-    if reason is not None:
-        # the batch re-solve of the grown block replaces the session
-        t_b = time.perf_counter()
-        if solved is None:
-            print(f"warning: {reason}; re-solving the grown block in batch", file=sys.stderr)
-            solved = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)
-            batch_s = time.perf_counter() - t_b
-        else:
-            print(f"warning: {reason}", file=sys.stderr)
-            batch_s = solved_s
-        result = solved
-        fallback = {"to": "batch", "reason": reason, "batch_s": batch_s}
-        # the update's time is what replaced it (from the session's open)
-        update_s = time.perf_counter() - t_start - t_open
-        t1 = time.perf_counter()
-    result_s = time.perf_counter() - t1
-    batch_timing = dict(ctx.get("batch_timing", {}))
-    _archive_report(out)
-    summary = _steps_summary(reports) or "nothing to update"
-    if fallback is not None:
-        summary = "the incremental update could not run or follow; replaced by a batch re-solve"
-    timing = {**batch_timing, "update_s": update_s, "solve_s": float(saved.solve_s), "open_s": t_open,
-              "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
-    update_info: dict[str, Any] = {
-        "summary": summary, "new_gcps": [new_points.ids[q] for q in rows], "already_gcps": already,
-        "new_points": [new_points.ids[q] for q in fresh], "steps": [r.as_dict() for r in reports],
-        "n_updates": n_updates,
-    }  # fmt: skip
-    if fallback is not None:
-        update_info["fallback"] = fallback
-    if dropped:
-        update_info["marks_in_other_images"] = dropped  # not in the block: left out
-    extra = {"georeferencing": ctx.get("georeferencing"), "session": "frame_session.pkl",
-             "update": update_info}  # fmt: skip
-
-    def keep_session(stage: Path) -> None:
-        save_frame_session(stage, result, **ctx)
-
-    return write_frame_outputs(
-        result, out, ctx.get("crs", "EPSG:4979"), ctx.get("options", {}), timing, extra,
-        ctx.get("geoid_undulation_m"), plots=plots, extra_files=keep_session,
-    )  # fmt: skip

@@ -1,0 +1,82 @@
+"""Helpers shared by ``blockgraph update``'s satellite and UAV paths (:mod:`blockgraph.cli.update`,
+:mod:`blockgraph.cli.update_frame`): the session's recorded options, the report archive, console
+lines."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _m(v: Any) -> str:
+    """A length in m for the console, ``n/a`` where the report has none (null: e.g. no heights
+    from a single-image block)."""
+    return f"{float(v):.3f} m" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
+
+
+def _s(v: Any) -> str:
+    return f"{float(v):.3f} s" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
+
+
+def session_options(out_dir: str | Path) -> dict[str, Any]:
+    """``options`` of the report.json in ``out_dir`` (what the session was run with: among them
+    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none."""
+    try:
+        rep = json.loads((Path(out_dir) / "report.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    opts = rep.get("options") if isinstance(rep, dict) else None
+    return dict(opts) if isinstance(opts, dict) else {}
+
+
+def _positive(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) and v > 0 else None
+
+
+def _image_sigma(out_dir: str | Path, given: float | None) -> float:
+    """The image sigma of new observations without one: ``given`` (``--image-sigma``), else the
+    session's (its report.json ``options.image_sigma_px``), else 1 px with a warning."""
+    if given is not None:
+        return float(given)
+    v = _positive(session_options(out_dir).get("image_sigma_px"))
+    if v is None:
+        print(f"warning: {out_dir}/report.json records no image sigma (options.image_sigma_px); new "
+              "observations without sigma_px get 1 px (give --image-sigma)", file=sys.stderr)  # fmt: skip
+        return 1.0
+    return v
+
+
+def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
+    """A warning on stderr for every step of the update that ended at its budget."""
+    for st in report["update"]["steps"]:
+        if not st["converged"]:
+            print(f"warning: {st['kind']} ended after {st['iterations']} iterations without converging "
+                  f"(last step {st['max_step_px']:.2g} px, {st['max_step_m']:.2g} m); the saved estimate is "
+                  f"that of its last iteration. A larger budget: `blockgraph update {out_dir} --max-iterations N "
+                  "...` next time; the batch optimum: `blockgraph adjust` on the grown block", file=sys.stderr)  # fmt: skip
+
+
+def _steps_summary(reports: list[Any], *, bias_blocks: bool = False) -> str:
+    """One line per update step for report.json's ``update.summary`` ("" for none)."""
+    return "; ".join(
+        f"{r.kind}: {r.touched_points} points, "
+        + (f"{r.touched_blocks} bias blocks, " if bias_blocks else "")
+        + f"{r.iterations} iterations, {'converged' if r.converged else 'NOT converged'}"
+        for r in reports
+    )
+
+
+def _archive_report(out: Path) -> Path:
+    """Move ``out/report.json`` to ``out/history/report_NNN.json`` (the next number); its path."""
+    hist = out / "history"
+    old_report = out / "report.json"
+    if old_report.is_file():
+        hist.mkdir(exist_ok=True)
+        n = len(list(hist.glob("report_*.json"))) + 1
+        os.replace(old_report, hist / f"report_{n:03d}.json")
+    return old_report
