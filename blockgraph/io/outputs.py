@@ -87,3 +87,26 @@ def write_json(path: str | Path, data: Any) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def load_pickle(path: str | Path, what: str, remedy: str) -> Any:
+    """Unpickle ``path`` (a file this package wrote: only open files you trust), turning a missing,
+    truncated or damaged file into an :class:`InvalidInputError` that names it, says what it
+    should have been (``what``) and what to do (``remedy``) instead of pickle's bare exception."""
+    import pickle
+
+    p = Path(path)
+    if p.is_dir():
+        raise InvalidInputError(f"{p}: a folder, not {what}")
+    if not p.is_file():
+        raise InvalidInputError(f"{p}: no such file ({what} expected); {remedy}")
+    try:
+        with p.open("rb") as fh:
+            return pickle.load(fh)
+    except (pickle.UnpicklingError, EOFError, UnicodeDecodeError, AttributeError, ImportError,
+            IndexError, KeyError, TypeError, ValueError, MemoryError, OverflowError) as exc:  # fmt: skip
+        size = p.stat().st_size
+        raise InvalidInputError(
+            f"{p}: damaged or not {what} ({size} bytes; reading it failed with "
+            f"{type(exc).__name__}: {str(exc)[:120] or 'no detail'}); {remedy}"
+        ) from None

@@ -80,7 +80,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import InvalidInputError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustStage
@@ -967,7 +967,7 @@ class AdjustmentSession:
                     remove.append(old_lin)
                 last[sl] = lin[sl]
             self._lin_last = last
-        res = self._isam.update(graph, values if values is not None else gtsam.Values(), remove)
+        res = self._isam_call(self._isam.update, graph, values if values is not None else gtsam.Values(), remove)  # fmt: skip
         idx = list(res.getNewFactorsIndices())
         for q, key in enumerate(keys):
             self._fidx[key] = idx[q]
@@ -975,7 +975,35 @@ class AdjustmentSession:
             self._corr_idx[a] = idx[len(keys) + q]
         if rhs is None:
             return None
-        return self._isam.calculateBestEstimate()
+        return cast(gtsam.Values, self._isam_call(self._isam.calculateBestEstimate))
+
+    def _isam_call(self, fn: Any, *args: Any) -> Any:
+        """``fn(*args)`` (iSAM2); GTSAM's indeterminate-system exception becomes an
+        :class:`UnderconstrainedError` naming the bias group (its parameters in ``free``)."""
+        try:
+            return fn(*args)
+        except RuntimeError as exc:
+            text = str(exc)
+            if "ndeterminant" not in text and "ndeterminate" not in text:
+                raise
+            import re
+
+            m = re.search(r"Symbol: b(\d+)", text)
+            groups = self.problem.groups
+            g = int(m.group(1)) if m else -1
+            off = self._offsets()
+            if 0 <= g < len(groups):
+                what = f"the bias of {groups[g].name!r}"
+                free = list(self.problem.param_names[off[g] : off[g + 1]])
+            else:
+                what, free = "a bias group", []
+            raise UnderconstrainedError(
+                f"iSAM2 finds the reduced system indeterminate at {what}: its parameters are not "
+                "determined by the session's observations and priors (e.g. a GCP removed or "
+                "corrected was the only control of its images); add GCPs or weak bias priors "
+                "(SolverOptions.bias_prior_sigma_px), or re-solve in batch",
+                free=free,
+            ) from None
 
     # ------------------------------------------------------------------ the chord iteration
     def _gradient(self, fams: Sequence[LinearizedFamily], ws: Sequence[F64]) -> tuple[F64, F64]:
@@ -1597,6 +1625,7 @@ class AdjustmentSession:
             "n_pts": len(added),
         }
 
+    # ------------------------------------------------------------------ updates (atomic)
     def add_gcps(
         self,
         names: Sequence[str],
@@ -1609,10 +1638,85 @@ class AdjustmentSession:
         uv_px: ArrayLike | None = None,
         sigma_px: ArrayLike | float = 1.0,
     ) -> UpdateReport:
-        """Add ground priors (surveyed ENU, sigmas) on new or existing points, with their image observations.
+        """Add ground priors (surveyed ENU, sigmas: scalars or one per name) on new or existing
+        points, with their image observations. A new point starts at its surveyed coordinates
+        (as in the batch problem), then at its rays' intersection.
 
-        A new point starts at its surveyed coordinates (as in the batch problem).
-        """
+        Atomic: an update that raises (bad input, or :class:`~blockgraph.errors.UnderconstrainedError`
+        when iSAM2 cannot factor the changed block) leaves the session as it was."""
+        n = len(names)
+        for arg, v in (("sigma_xy_m", sigma_xy_m), ("sigma_h_m", sigma_h_m)):
+            a = np.asarray(v, dtype=float)
+            if a.ndim > 1 or (a.ndim == 1 and a.size not in (1, n)):
+                raise InvalidInputError(f"add_gcps: {arg} must be a scalar or one value per name ({n}), got shape {a.shape}")  # fmt: skip
+            if not (np.isfinite(a).all() and (a > 0).all()):
+                raise InvalidInputError(f"add_gcps: {arg} must be positive and finite, got {a.tolist()}")  # fmt: skip
+        if len(set(names)) != n:
+            dup = sorted({x for x in names if list(names).count(x) > 1})
+            raise InvalidInputError(f"add_gcps: names given twice: {dup[:5]}")
+        return self._atomic(lambda: self._add_gcps_op(
+            names, points_enu, sigma_xy_m, sigma_h_m, image_index=image_index,
+            obs_point_names=obs_point_names, uv_px=uv_px, sigma_px=sigma_px))  # fmt: skip
+
+    def add_observations(
+        self,
+        image_index: ArrayLike,
+        point_names: Sequence[str],
+        uv_px: ArrayLike,
+        sigma_px: ArrayLike | float = 1.0,
+        *,
+        new_points_enu0: dict[str, ArrayLike] | None = None,
+    ) -> UpdateReport:
+        """Add image observations of existing points, or of new tie points (give their start).
+        Atomic, as :meth:`add_gcps`."""
+        return self._atomic(lambda: self._add_observations_op(
+            image_index, point_names, uv_px, sigma_px, new_points_enu0=new_points_enu0))  # fmt: skip
+
+    def remove_gcps(self, names: Sequence[str], *, keep_observations: bool = False) -> UpdateReport:
+        """Remove the ground priors of ``names``; their points and observations leave the solve too
+        (they become check points, as in a batch run without them) unless ``keep_observations``
+        (then they stay as tie points). Atomic, as :meth:`add_gcps`: removing the control a
+        block needs raises :class:`~blockgraph.errors.UnderconstrainedError` naming the free
+        parameters, the session unchanged."""
+        if not len(names):
+            raise InvalidInputError("remove_gcps: no GCP names given")
+        if len(set(names)) != len(names):
+            dup = sorted({x for x in names if list(names).count(x) > 1})
+            raise InvalidInputError(f"remove_gcps: names given twice: {dup[:5]}")
+        return self._atomic(lambda: self._remove_gcps_op(names, keep_observations=keep_observations))  # fmt: skip
+
+    def _atomic(self, op: Any) -> UpdateReport:
+        """Run the update ``op``; if it raises, restore the session's problem and solution and
+        rebuild its frozen model and iSAM2 there (the update may have changed both in part)."""
+        saved = (self.problem, self.theta.copy(), self.points.copy(), list(self.stages),
+                 list(self.history), self._stationary, self.max_iterations)  # fmt: skip
+        try:
+            return cast(UpdateReport, op())
+        except Exception:
+            (self.problem, self.theta, self.points, self.stages, self.history, stationary,
+             self.max_iterations) = saved  # fmt: skip
+            for cache in ("_index_key", "_rows_b_key", "_layout_of", "_lin_last"):
+                setattr(self, cache, None)
+            self._grown_index = None
+            self._mix = self._fresh = None
+            self._curv_floor = CURV_FLOOR
+            self._rebuild()  # the model at the restored solution (built there before: it factors)
+            self._stationary = stationary
+            raise
+
+    def _add_gcps_op(
+        self,
+        names: Sequence[str],
+        points_enu: ArrayLike,
+        sigma_xy_m: ArrayLike,
+        sigma_h_m: ArrayLike,
+        *,
+        image_index: ArrayLike | None = None,
+        obs_point_names: Sequence[str] | None = None,
+        uv_px: ArrayLike | None = None,
+        sigma_px: ArrayLike | float = 1.0,
+    ) -> UpdateReport:
+        """:meth:`add_gcps` (not atomic by itself)."""
         t0 = time.perf_counter()
         xyz = np.asarray(points_enu, dtype=float).reshape(-1, 3)
         if len(names) != xyz.shape[0]:
@@ -1695,7 +1799,7 @@ class AdjustmentSession:
         done = np.isfinite(x).all(axis=1)
         self.points[want[done]] = x[done]
 
-    def add_observations(
+    def _add_observations_op(
         self,
         image_index: ArrayLike,
         point_names: Sequence[str],
@@ -1704,7 +1808,7 @@ class AdjustmentSession:
         *,
         new_points_enu0: dict[str, ArrayLike] | None = None,
     ) -> UpdateReport:
-        """Add image observations of existing points, or of new tie points (give their start)."""
+        """:meth:`add_observations` (not atomic by itself)."""
         t0 = time.perf_counter()
         known = set(self.problem.point_names)
         new_names = list(dict.fromkeys(n for n in point_names if n not in known))
@@ -1725,11 +1829,10 @@ class AdjustmentSession:
                              new_rows=np.arange(k_all - g["n_obs"], k_all),
                              new_q=np.zeros(0, np.int64))  # fmt: skip
 
-    def remove_gcps(self, names: Sequence[str], *, keep_observations: bool = False) -> UpdateReport:
-        """Remove the ground priors of ``names``; their points and observations leave the solve too
-        (they become check points, as in a batch run without them) unless ``keep_observations``
-        (then they stay as tie points).
-        """
+    def _remove_gcps_op(
+        self, names: Sequence[str], *, keep_observations: bool = False
+    ) -> UpdateReport:
+        """:meth:`remove_gcps` (not atomic by itself)."""
         t0 = time.perf_counter()
         prob = self.problem
         index = {n: j for j, n in enumerate(prob.point_names)}
@@ -1819,10 +1922,7 @@ class AdjustmentSession:
     @classmethod
     def open(cls, path: str | Path) -> AdjustmentSession:
         """Reopen a saved session (only open files you wrote: this unpickles)."""
-        with Path(path).open("rb") as fh:
-            d = pickle.load(fh)
-        if not isinstance(d, dict) or d.get("format") != _FORMAT:
-            raise InvalidInputError(f"{path}: not a blockgraph session file ({_FORMAT})")
+        d = _load_state(path)
         tol_px, tol_m, max_it = d["tolerances"]
         s = cls(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"], polish=False,
                 tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip
@@ -1860,6 +1960,22 @@ def save_session(adjustment_or_session: Any, out_dir: str | Path, **extra: Any) 
     return p
 
 
+def _load_state(path: str | Path) -> dict[str, Any]:
+    """The state dict of a session file, or an :class:`InvalidInputError` naming the file (missing,
+    damaged, another format or a field missing)."""
+    from blockgraph.io.outputs import load_pickle
+
+    remedy = "re-run `blockgraph adjust satellite ... --out DIR` to write a new session"
+    d = load_pickle(path, f"a blockgraph satellite session ({_FORMAT})", remedy)
+    if not isinstance(d, dict) or d.get("format") != _FORMAT:
+        fmt = d.get("format") if isinstance(d, dict) else type(d).__name__
+        raise InvalidInputError(f"{path}: not a blockgraph satellite session file ({_FORMAT}; found {fmt!r}); {remedy}")  # fmt: skip
+    missing = [k for k in ("problem", "options", "theta", "points_enu", "stages", "history", "tolerances") if k not in d]  # fmt: skip
+    if missing:
+        raise InvalidInputError(f"{path}: session file without {', '.join(missing)}; {remedy}")
+    return cast(dict[str, Any], d)
+
+
 def open_session(out_dir: str | Path) -> tuple[AdjustmentSession, dict[str, Any]]:
     """The session saved by :func:`save_session` in ``out_dir`` and its context."""
     p = Path(out_dir) / SESSION_FILE
@@ -1867,10 +1983,7 @@ def open_session(out_dir: str | Path) -> tuple[AdjustmentSession, dict[str, Any]
         raise InvalidInputError(
             f"{out_dir}: no {SESSION_FILE} (run `blockgraph adjust satellite --out` first)"
         )
-    with p.open("rb") as fh:
-        d = pickle.load(fh)
-    if not isinstance(d, dict) or d.get("format") != _FORMAT:
-        raise InvalidInputError(f"{p}: not a blockgraph session file ({_FORMAT})")
+    d = _load_state(p)
     tol_px, tol_m, max_it = d["tolerances"]
     s = AdjustmentSession(d["problem"], d["options"], d["theta"], d["points_enu"], d["stages"], polish=False,
                           tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip

@@ -1,0 +1,85 @@
+"""A failed session update leaves the session as it was; damaged session files are named errors."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.factors.robust import RobustSchedule
+from blockgraph.solvers.adjust import SolverOptions, adjust
+from blockgraph.solvers.incremental import AdjustmentSession, open_session, save_session
+from tests.incremental.test_session import TIGHT, _compare, _gcp_ids, _new_gcp_args
+
+
+@pytest.fixture(scope="module")
+def l2_session(small_block):
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:12])
+    opts = SolverOptions(robust=RobustSchedule.none(), **TIGHT)
+    return small_block, gcps, prob, opts, adjust(prob, opts)
+
+
+def test_removing_the_control_raises_and_leaves_the_session_unchanged(l2_session) -> None:
+    # Before: GTSAM's C++ "Indeterminant linear system" RuntimeError escaped (`blockgraph update`
+    # printed a traceback instead of re-solving in batch), and the session kept the removal
+    # (306 -> 300 points, no GCP prior) with the old biases; result() then said "converged".
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    theta, points, names = s.theta.copy(), s.points.copy(), s.problem.point_names
+    history = list(s.history)  # (the polish of the start)
+    with pytest.raises(UnderconstrainedError, match=r"iSAM2 finds the reduced system indeterminate at the bias of '.+'") as exc:  # fmt: skip
+        s.remove_gcps(gcps[:12])
+    assert exc.value.free  # the group's parameters
+    assert s.problem.point_names == names and s.problem.gcp.size == 12
+    np.testing.assert_array_equal(s.theta, theta)
+    np.testing.assert_array_equal(s.points, points)
+    assert s.history == history
+    # and it goes on as if nothing had happened: an update matches the batch re-solve
+    s.add_gcps(**_new_gcp_args(block, gcps[12:14]))
+    prob2, _ = block.problem(gcp_ids=gcps[:14])
+    d_px, d_m, _, _ = _compare(s, adjust(prob2, opts), prob2)
+    assert d_px <= 0.01 and d_m <= 1e-3
+
+
+def test_update_arguments_are_checked_before_anything_changes(l2_session) -> None:
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    with pytest.raises(InvalidInputError, match="remove_gcps: no GCP names"):
+        s.remove_gcps([])  # before: a bare IndexError
+    with pytest.raises(InvalidInputError, match="names given twice"):
+        s.remove_gcps([gcps[0], gcps[0]])  # before: "some points have no ground prior"
+    args = _new_gcp_args(block, gcps[12:14])
+    with pytest.raises(InvalidInputError, match=r"sigma_xy_m must be a scalar or one value per name \(2\)"):  # fmt: skip
+        s.add_gcps(**{**args, "sigma_xy_m": np.ones(3)})  # before: numpy's broadcast ValueError
+    with pytest.raises(InvalidInputError, match="sigma_h_m must be positive"):
+        s.add_gcps(**{**args, "sigma_h_m": 0.0})
+    assert [h.kind for h in s.history] == ["polish"] and s.problem.gcp.size == 12
+
+
+def test_damaged_session_files_are_named(l2_session, tmp_path) -> None:
+    # Before: pickle's UnpicklingError / EOFError / UnicodeDecodeError tracebacks.
+    _, _, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    path = s.save(tmp_path / "s.pkl")
+    data = path.read_bytes()
+    for name, content in (("empty", b""), ("truncated", data[: len(data) // 3]),
+                          ("flipped", data[:40] + bytes([data[40] ^ 0xFF]) + data[41:200]),
+                          ("text", b"id,role,lon\n")):  # fmt: skip
+        bad = tmp_path / f"{name}.pkl"
+        bad.write_bytes(content)
+        with pytest.raises(InvalidInputError, match=rf"{name}\.pkl: damaged or not a blockgraph satellite session .*re-run"):  # fmt: skip
+            AdjustmentSession.open(bad)
+    other = tmp_path / "other.pkl"
+    other.write_bytes(pickle.dumps({"format": "something-else/1"}))
+    with pytest.raises(InvalidInputError, match="not a blockgraph satellite session file.*found 'something-else/1'"):  # fmt: skip
+        AdjustmentSession.open(other)
+    with pytest.raises(InvalidInputError, match="no such file"):
+        AdjustmentSession.open(tmp_path / "missing.pkl")
+    # the output folder of `adjust satellite --out DIR`
+    save_session(s, tmp_path / "dir")
+    (tmp_path / "dir" / "session.pkl").write_bytes(data[:100])
+    with pytest.raises(InvalidInputError, match=r"session\.pkl: damaged"):
+        open_session(tmp_path / "dir")
