@@ -37,19 +37,79 @@ def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
 
 
 def _odm_update_tables(gcp_list: Any, geoid_undulation_m: float | None, image_sigma_px: float) -> tuple[Any, Any]:  # fmt: skip
-    """The GCP rows of a read ODM gcp_list as points (WGS84, ellipsoidal: converted through the
-    list's CRS and the session's geoid setting) and image observations tables."""
+    """The rows of a read ODM gcp_list (GCPs and ``role=check`` points) as points (WGS84,
+    ellipsoidal: converted through the list's CRS and the session's geoid setting) and image
+    observations tables."""
     from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
 
     ctrl = gcp_list.to_control(geoid_undulation_m)
-    keep = [q for q, r in enumerate(ctrl.roles) if r is PointRole.GCP]
+    keep = [q for q, r in enumerate(ctrl.roles) if r in (PointRole.GCP, PointRole.CHECK)]
     ll = ctrl.lonlath[keep] if keep else np.zeros((0, 3))
-    pts = GroundPoints(tuple(ctrl.names[q] for q in keep), tuple(PointRole.GCP for _ in keep),
+    pts = GroundPoints(tuple(ctrl.names[q] for q in keep), tuple(ctrl.roles[q] for q in keep),
                        ll[:, 0], ll[:, 1], ll[:, 2], ctrl.sigma_h_m[keep], ctrl.sigma_v_m[keep])  # fmt: skip
     ks = [k for k, q in enumerate(ctrl.obs_point.tolist()) if q in set(keep)]
     obs = ImageObservations(tuple(ctrl.obs_image[k] for k in ks), tuple(ctrl.names[int(ctrl.obs_point[k])] for k in ks),
                             ctrl.obs_uv_px[ks, 0], ctrl.obs_uv_px[ks, 1], np.full(len(ks), float(image_sigma_px)))  # fmt: skip
     return pts, obs
+
+
+#: a surveyed coordinate equal to the session's within this (m, per ENU axis) is the same: the
+#: round-off of the geodetic / map CRS conversions (0.01 mm)
+SAME_COORDINATE_M = 1e-5
+#: a prior sigma equal to the session's within this relative tolerance is the same
+SAME_SIGMA_REL = 1e-9
+
+
+def _classify_rows(block: Any, pts: Any, enu: Any, sh: Any, sv: Any, source: str) -> dict[str, list[int]]:  # fmt: skip
+    """What the ``pts`` rows (ENU ``enu``, sigmas ``sh``/``sv`` with the defaults filled in) do to
+    the UAV session's ``block``: row indices per kind — ``fresh`` (new ids with role gcp),
+    ``promoted`` (check or tie points made GCPs), ``corrected`` (GCPs given other coordinates or
+    sigmas: their prior is replaced), ``already`` (GCP rows equal to the session's). Check rows of
+    check points and tie rows of tie points that equal the session's change nothing; every other
+    row (a role change, a new check or tie point, a check point moved) is refused, naming it:
+    the session cannot apply it."""
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.graphs.observations import PointRole
+
+    index = {n: j for j, n in enumerate(block.point_names)}
+    kinds: dict[str, list[int]] = {"fresh": [], "promoted": [], "corrected": [], "already": []}
+    refused: list[str] = []
+
+    def same_xyz(q: int, j: int) -> bool:
+        return bool(np.all(np.abs(enu[q] - block.control_enu[j]) <= SAME_COORDINATE_M))
+
+    def same_sigmas(q: int, j: int) -> bool:
+        return bool(np.allclose([sh[q], sv[q]], [block.control_sigma_h_m[j], block.control_sigma_v_m[j]],
+                                rtol=SAME_SIGMA_REL, atol=0.0))  # fmt: skip
+
+    for q, pid in enumerate(pts.ids):
+        role, j = pts.roles[q], index.get(pid)
+        old = None if j is None else block.point_roles[j]
+        if role is PointRole.GCP:
+            if j is None:
+                kinds["fresh"].append(q)
+            elif old is not PointRole.GCP:
+                kinds["promoted"].append(q)
+            elif same_xyz(q, j) and same_sigmas(q, j):
+                kinds["already"].append(q)
+            else:
+                kinds["corrected"].append(q)
+        elif j is None:
+            refused.append(f"{pid!r} (a new {role.value} point)")
+        elif old is not role:
+            refused.append(f"{pid!r} ({old.value} -> {role.value})")  # type: ignore[union-attr]
+        elif role is PointRole.CHECK and not same_xyz(q, j):
+            d = float(np.max(np.abs(enu[q] - block.control_enu[j])))
+            refused.append(f"{pid!r} (a check point {d:.3g} m from the session's coordinates)")
+    if refused:
+        raise InvalidInputError(
+            f"frame session: {source} rows {', '.join(refused[:5])}"
+            f"{' ...' if len(refused) > 5 else ''}: a UAV session's update makes points GCPs (rows with "
+            "role gcp: new GCPs with their image marks, check or tie points made GCPs, GCPs with corrected "
+            "coordinates or sigmas); it cannot take control away, add check or tie points or move a check "
+            "point (run `blockgraph adjust frame` on the changed tables, or leave those rows out)"
+        )  # fmt: skip
+    return kinds
 
 
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
@@ -58,14 +118,22 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     """Make points of the UAV session in ``out_dir`` GCPs (``new_points`` rows with role ``gcp``:
     surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas): existing check or tie points, or new
     points whose image observations come in ``new_obs`` (two or more images each) — or all of it
-    from ``gcp_list``, a read ODM GCP list (its GCP rows; image sigma ``image_sigma_px``, default the
+    from ``gcp_list``, a read ODM GCP list (image sigma ``image_sigma_px``, default the
     session's ``adjust frame --image-sigma``); update the
     session with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's
     outputs (previous report.json to ``history/``) and save the session again; the new report.
     ``gcp_sigma_xy_m``, ``gcp_sigma_h_m``: horizontal and vertical sigmas of the rows without one
     (default: the session's ``adjust frame --gcp-sigma-h/--gcp-sigma-v``).
 
-    Not supported (a named error): new observations of points that are already in the block (they
+    A gcp row of a GCP of the session with other coordinates or sigmas (beyond round-off:
+    ``SAME_COORDINATE_M``, ``SAME_SIGMA_REL``) corrects it: its prior is replaced (report.json
+    ``update.corrected_gcps``); rows equal to the session's change nothing
+    (``update.already_gcps`` for GCPs; check rows of its check points and tie rows of its tie
+    points are not reported).
+
+    Not supported (a named :class:`~blockgraph.errors.InvalidInputError`, the folder unchanged):
+    a GCP or check point made a check or tie point, new check or tie points, a check point's
+    coordinates corrected; new observations of points that are already in the block (they
     change its tie structure: re-run ``adjust frame``).
     """
     from blockgraph.analysis.frame_report import write_frame_outputs
@@ -94,15 +162,24 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         )
     block = saved.block
     index = {n: j for j, n in enumerate(block.point_names)}
-    rows = [q for q, r in enumerate(new_points.roles) if r is PointRole.GCP]
-    already = [new_points.ids[q] for q in rows if new_points.ids[q] in index
-               and block.point_roles[index[new_points.ids[q]]] is PointRole.GCP]  # fmt: skip
-    rows = [q for q in rows if new_points.ids[q] not in set(already)]
-    fresh = [q for q in rows if new_points.ids[q] not in index]
-    q_all = np.array(rows, dtype=np.int64)
-    enu = block.frame.enu_from_geodetic(new_points.lon_deg[q_all], new_points.lat_deg[q_all], new_points.h_m[q_all])  # fmt: skip
-    sh = np.where(np.isfinite(new_points.sigma_xy_m[q_all]), new_points.sigma_xy_m[q_all], float(gcp_sigma_xy_m or ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
-    sv = np.where(np.isfinite(new_points.sigma_h_m[q_all]), new_points.sigma_h_m[q_all], float(gcp_sigma_h_m or ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
+    has = new_points.has_coordinates
+    enu_all = np.full((len(new_points.ids), 3), np.nan)
+    if has.any():
+        enu_all[has] = np.reshape(block.frame.enu_from_geodetic(new_points.lon_deg[has], new_points.lat_deg[has], new_points.h_m[has]), (-1, 3))  # fmt: skip
+    # rows without sigmas get the defaults (--gcp-sigma-xy/-h, else the session's): a GCP row
+    # without sigmas equals the session's GCP when its sigmas are those defaults
+    sh_all = np.where(np.isfinite(new_points.sigma_xy_m), new_points.sigma_xy_m, float(gcp_sigma_xy_m or ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
+    sv_all = np.where(np.isfinite(new_points.sigma_h_m), new_points.sigma_h_m, float(gcp_sigma_h_m or ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
+    source = str(gcp_list.path) if gcp_list is not None and getattr(gcp_list, "path", None) else "--points"  # fmt: skip
+    kinds = _classify_rows(block, new_points, enu_all, sh_all, sv_all, source)
+    # the rows the session applies, in the table's order: new GCPs, check / tie points made GCPs
+    # and corrected GCPs (FrameSession.add_gcps replaces the prior of a point that is a GCP)
+    applied = set(kinds["fresh"]) | set(kinds["promoted"]) | set(kinds["corrected"])
+    rows = [q for q in range(len(new_points.ids)) if q in applied]
+    fresh = kinds["fresh"]
+    already = [new_points.ids[q] for q in kinds["already"]]
+    corrected = [new_points.ids[q] for q in kinds["corrected"]]
+    enu, sh, sv = enu_all[rows], sh_all[rows], sv_all[rows]
     dropped: list[str] = []
     if new_obs is not None and len(new_obs):
         img = {n: i for i, n in enumerate(block.image_names)}
@@ -195,7 +272,8 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     timing = {**batch_timing, "update_s": update_s, "solve_s": float(saved.solve_s), "open_s": t_open,
               "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     update_info: dict[str, Any] = {
-        "summary": summary, "new_gcps": [new_points.ids[q] for q in rows], "already_gcps": already,
+        "summary": summary, "new_gcps": [new_points.ids[q] for q in rows if new_points.ids[q] not in corrected],
+        "corrected_gcps": corrected, "already_gcps": already,
         "new_points": [new_points.ids[q] for q in fresh], "steps": [r.as_dict() for r in reports],
         "n_updates": n_updates,
     }  # fmt: skip
