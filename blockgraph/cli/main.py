@@ -65,6 +65,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BlockgraphError as exc:
         print(f"blockgraph {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader of our output went away (`blockgraph ... | head`): no traceback; stdout
+        # pointed at devnull so that the interpreter's final flush does not fail again
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

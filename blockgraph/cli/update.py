@@ -34,6 +34,7 @@ from blockgraph.cli.update_common import (
     _archive_report,
     _image_sigma,
     _m,
+    _remove_stale_plots,
     _s,
     _steps_summary,
     _warn_unconverged,
@@ -123,8 +124,20 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.errors import InvalidInputError
     from blockgraph.io.tables import read_observations_csv, read_points_csv
     from blockgraph.solvers.frame_session import FRAME_SESSION_FILE
+    from blockgraph.solvers.incremental import SESSION_FILE
 
-    frame = (Path(args.dir) / FRAME_SESSION_FILE).is_file()
+    d = Path(args.dir)
+    if not d.exists():
+        raise InvalidInputError(f"{d}: no such folder (give the output folder of `blockgraph adjust satellite|frame ... --out DIR`)")  # fmt: skip
+    if not d.is_dir():
+        raise InvalidInputError(f"{d}: a file, not an output folder (give the folder of `blockgraph adjust satellite|frame ... --out DIR`)")  # fmt: skip
+    frame = (d / FRAME_SESSION_FILE).is_file()
+    if not frame and not (d / SESSION_FILE).is_file():
+        raise InvalidInputError(
+            f"{d}: not a session folder (neither {SESSION_FILE} nor {FRAME_SESSION_FILE}): `blockgraph update` "
+            "continues the output folder of `blockgraph adjust satellite ... --out DIR` or "
+            "`blockgraph adjust frame ... --out DIR`"
+        )  # fmt: skip
     max_it = getattr(args, "max_iterations", None)
     if max_it is not None:
         if frame:
@@ -167,6 +180,9 @@ def run(args: argparse.Namespace) -> int:
     report = update_satellite(args.dir, pts, obs, plots=not args.no_plots, max_iterations=max_it,
                               image_sigma_px=obs_sigma, gcp_sigma_xy_m=gsig["gcp_sigma_xy"],
                               gcp_sigma_h_m=gsig["gcp_sigma_h"])  # fmt: skip
+    if report["update"].get("unchanged"):
+        print(f"update: {report['update']['summary']}; {args.dir} unchanged")
+        return 0
     t = report["timing"]
     c = report["checkpoints"]
     print(f"update: {report['update']['summary']}")
@@ -174,9 +190,22 @@ def run(args: argparse.Namespace) -> int:
     if c.get("count"):
         print(f"check points ({c['count']}): {c['rmse_px']:.3f} px; plane {_m(c.get('rmse_plane_m'))}, "
               f"height {_m(c.get('rmse_h_m'))}")  # fmt: skip
-    print(
-        f"update {t['update_s']:.3f} s (batch solve was {_s(t.get('solve_s'))}); wrote {args.dir}"
+    g = report.get("gcps") or {}
+    if g.get("count"):
+        print(f"GCPs ({g['count']}): {g['rmse_px']:.3f} px, plane {_m(g.get('rmse_plane_m'))}, "
+              f"height {_m(g.get('rmse_h_m'))} (against their survey)")  # fmt: skip
+    outl = report.get("outliers") or []
+    changed = set(report["update"].get("new_gcps", [])) | set(
+        report["update"].get("corrected_gcps", [])
     )
+    rejected = sorted(
+        {o["point"] for o in outl if o.get("image") is None and o.get("point") in changed}
+    )
+    print(f"outliers: {len(outl)}" + (f"; the robust loss rejected the survey of the new GCP(s) {', '.join(rejected)}: "
+          "check their coordinates (residuals.csv dcol_surveyed_px, drow_surveyed_px)" if rejected else ""))  # fmt: skip
+    fb = t.get("fallback_batch_s")
+    took = f"replaced by a batch re-solve ({fb:.3f} s)" if isinstance(fb, (int, float)) else f"update {t['update_s']:.3f} s"  # fmt: skip
+    print(f"{took} (batch solve was {_s(t.get('solve_s'))}); wrote {args.dir}")
     return 0
 
 
@@ -319,7 +348,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     from blockgraph.io.outputs import to_jsonable
     from blockgraph.io.tables import atomic_write_text
     from blockgraph.sensors.rpc.correction import write_back
-    from blockgraph.solvers.incremental import open_session, save_session
+    from blockgraph.solvers.incremental import SESSION_FILE, open_session, save_session
 
     out = Path(out_dir)
     t_start = time.perf_counter()
@@ -343,12 +372,27 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     else:
         pts, ch = block.points, _PointChanges()
     new_gcps = ch.new_gcps
+    if not (ch.new_gcps or ch.corrected_gcps or ch.new_checks or ch.corrected_checks or ch.new_ties) and not (
+        new_obs is not None and len(new_obs)
+    ):  # fmt: skip
+        # every row equals the session's: nothing is solved, archived or rewritten
+        rep_path = out / "report.json"
+        before = json.loads(rep_path.read_text()) if rep_path.is_file() else {}
+        return {**before, "update": {"summary": "nothing to update (every row equals the session's)",
+                                     "unchanged": True, "steps": []}}  # fmt: skip
     obs = block.observations
     if new_obs is not None and len(new_obs):
         have = set(zip(obs.image, obs.point, strict=True))
-        dup = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True) if (i, p) in have]
+        dup = [
+            k for k, ip in enumerate(zip(new_obs.image, new_obs.point, strict=True)) if ip in have
+        ]
         if dup:
-            raise InvalidInputError(f"observations already in the block: {dup[:5]}")
+            raise InvalidInputError(
+                f"{new_obs.where(dup[0])} is already in the block"
+                + (f" (and {len(dup) - 1} more rows)" if len(dup) > 1 else "")
+                + ": an update adds observations; to change a mark, re-run `blockgraph adjust` "
+                "with the corrected obs.csv"
+            )  # fmt: skip
         obs = ImageObservations.concatenate([obs, new_obs])
     nb = SatelliteBlock(block.models, pts, obs, block.strips, block.surface, block.image_extents)
     if sopts.gcp_ids is not None and new_gcps:
@@ -428,14 +472,20 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing)  # fmt: skip
+    before = (
+        json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
+    )
     old_report = _archive_report(out)
     write_satellite_outputs(adj, out, plots=plots, input_options=input_options)
     report = json.loads(old_report.read_text())
+    _remove_stale_plots(out, before, report.get("plots"))
+    report["session"] = SESSION_FILE  # saved again below
     summary = _satellite_summary(_steps_summary(reports, bias_blocks=True), ch, check_obs)
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "solve_s": batch_timing.get("solve_s"),
                         "open_s": t_open, "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     report["update"] = {"summary": summary, **_changes_dict(ch, check_obs, unobserved, image_sigma_px),
-                        "steps": [r.as_dict() for r in reports], "n_updates": len(session.history)}  # fmt: skip
+                        "steps": [r.as_dict() for r in reports],
+                        "n_updates": sum(h.kind != "polish" for h in session.history)}  # fmt: skip
     atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
     save_session(session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing,
                  input_options=input_options)  # fmt: skip
@@ -573,6 +623,7 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
         adj, out, plots=plots, session=True, input_options=input_options
     )  # a fresh session.pkl with it
     report = json.loads(old_report.read_text())
+    _remove_stale_plots(out, before, report.get("plots"))
     report["options"] = {**before.get("options", {}), **report.get("options", {})}
     summary = "; ".join([*filter(None, [_steps_summary(reports)]), "replaced by a batch re-solve"])
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "open_s": t_open,

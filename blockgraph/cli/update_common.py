@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,30 @@ def _archive_report(out: Path) -> Path:
     old_report = out / "report.json"
     if old_report.is_file():
         hist.mkdir(exist_ok=True)
-        n = len(list(hist.glob("report_*.json"))) + 1
+        # after the highest number there (not the count: a deleted report must not make the
+        # next one overwrite a kept one)
+        nums = [int(m.group(1)) for f in hist.glob("report_*.json") if (m := re.fullmatch(r"report_(\d+)\.json", f.name))]  # fmt: skip
+        n = max(nums, default=0) + 1
         os.replace(old_report, hist / f"report_{n:03d}.json")
     return old_report
+
+
+def _remove_stale_plots(out: Path, previous_report: dict[str, Any], written: Any) -> None:
+    """Delete the plots the previous report listed that this run did not write again (an update
+    with ``--no-plots`` would otherwise leave residual plots of the old solution beside the new
+    report)."""
+    old = previous_report.get("plots") if isinstance(previous_report, dict) else None
+    names: list[str] = []
+    if isinstance(old, dict):
+        names = [str(v) for v in old.values() if isinstance(v, str)]
+    elif isinstance(old, (list, tuple)):
+        names = [str(v) for v in old if isinstance(v, str)]
+    keep: set[str] = set()
+    if isinstance(written, dict):
+        keep = {str(v) for v in written.values() if isinstance(v, str)}
+    elif isinstance(written, (list, tuple)):
+        keep = {str(v) for v in written if isinstance(v, str)}
+    for name in names:
+        f = out / Path(name).name
+        if name not in keep and f.suffix.lower() == ".png" and f.is_file():
+            f.unlink()

@@ -177,6 +177,9 @@ class ImageObservations:
     #: set them; see :meth:`where`)
     source: str | None = field(default=None, compare=False, repr=False)
     lines: tuple[int, ...] | None = field(default=None, compare=False, repr=False)
+    #: per row, its file, when the rows come from several (:meth:`concatenate`; then ``source``
+    #: is None and a line of 0 means "not from a file")
+    sources: tuple[str | None, ...] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.image)
@@ -184,6 +187,8 @@ class ImageObservations:
             raise InvalidInputError(
                 f"ImageObservations: {len(self.lines)} source lines for {n} rows"
             )
+        if self.sources is not None and len(self.sources) != n:
+            raise InvalidInputError(f"ImageObservations: {len(self.sources)} sources for {n} rows")
         if len(self.point) != n:
             raise InvalidInputError(
                 f"ImageObservations: {len(self.point)} point ids for {n} images"
@@ -207,7 +212,13 @@ class ImageObservations:
             )
         dup = [k for k, c in Counter(zip(self.image, self.point, strict=True)).items() if c > 1]
         if dup:
-            raise InvalidInputError(f"duplicate observations (image, point): {dup[:5]}")
+            rows = [
+                k for k, ip in enumerate(zip(self.image, self.point, strict=True)) if ip == dup[0]
+            ]
+            raise InvalidInputError(
+                f"duplicate observations (image, point): {dup[:5]}"
+                + ("" if self.lines is None else f"; the first: {self.where(rows[0])} and {self.where(rows[1])}")
+            )  # fmt: skip
 
     def __len__(self) -> int:
         return len(self.image)
@@ -215,8 +226,9 @@ class ImageObservations:
     def where(self, k: int) -> str:
         """Row ``k`` for a message: ``observation (image, point)`` and, when known, its file and line."""
         what = f"observation ({self.image[k]!r}, {self.point[k]!r})"
-        if self.lines is not None:
-            return f"{self.source or 'observations'}, line {self.lines[k]}: {what}"
+        src = self.sources[k] if self.sources is not None else self.source
+        if self.lines is not None and self.lines[k] > 0:
+            return f"{src or 'observations'}, line {self.lines[k]}: {what}"
         return what
 
     @property
@@ -230,13 +242,23 @@ class ImageObservations:
             tuple(self.image[k] for k in idx), tuple(self.point[k] for k in idx),
             self.col[idx], self.row[idx], self.sigma_px[idx], self.source,
             None if self.lines is None else tuple(self.lines[k] for k in idx),
+            None if self.sources is None else tuple(self.sources[k] for k in idx),
         )  # fmt: skip
 
     @staticmethod
     def concatenate(parts: list[ImageObservations]) -> ImageObservations:
+        """The rows of ``parts`` in order, each keeping its file and line (for messages)."""
+        lines = sources = None
+        if any(p.lines is not None for p in parts):
+            lines = tuple(q for p in parts for q in (p.lines if p.lines is not None else (0,) * len(p)))  # fmt: skip
+            sources = tuple(
+                s for p in parts
+                for s in (p.sources if p.sources is not None else (p.source,) * len(p))
+            )  # fmt: skip
         return ImageObservations(
             tuple(x for p in parts for x in p.image), tuple(x for p in parts for x in p.point),
             np.concatenate([p.col for p in parts]) if parts else np.zeros(0),
             np.concatenate([p.row for p in parts]) if parts else np.zeros(0),
             np.concatenate([p.sigma_px for p in parts]) if parts else np.zeros(0),
+            None, lines, sources,
         )  # fmt: skip

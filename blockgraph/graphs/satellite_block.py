@@ -128,8 +128,8 @@ class SatelliteBlock(NamedImages[RpcModel]):
                     continue  # a crop RPC (or an image seen mostly outside its box): no box to test
                 bad = (cn > 2.0) | (rn > 2.0)
                 where = (
-                    f"its RPC describes cols {model.col_off - abs(model.col_scale):.0f}..{model.col_off + abs(model.col_scale):.0f}, "
-                    f"rows {model.row_off - abs(model.row_scale):.0f}..{model.row_off + abs(model.row_scale):.0f}"
+                    f"its RPC describes cols {round(model.col_off - abs(model.col_scale))}..{round(model.col_off + abs(model.col_scale))}, "
+                    f"rows {round(model.row_off - abs(model.row_scale))}..{round(model.row_off + abs(model.row_scale))}"
                 )  # fmt: skip
             if bad.any():
                 q = int(k[np.flatnonzero(bad)[0]])

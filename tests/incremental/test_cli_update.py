@@ -77,7 +77,10 @@ def test_update_moves_report_to_history_and_matches_batch(small_sim, tmp_path: P
         np.testing.assert_allclose(got, est.values, atol=2e-3)
     assert abs(rep["checkpoints"]["rmse_px"] - full.checkpoints.rmse_px) < 1e-3
 
-    # and the folder can be updated again (nothing new: the same solution, a second history entry)
+    # and updated again with the same rows: nothing changes (before: a second history entry
+    # and rewritten outputs, the biases moved by the session's polish)
+    after = (out / "report.json").read_text()
     args = ap.parse_args(["update", str(out), "--points", str(d / "new_points.csv"), "--no-plots"])
     assert args.func(args) == 0
-    assert len(list((out / "history").glob("report_*.json"))) == 2
+    assert len(list((out / "history").glob("report_*.json"))) == 1
+    assert (out / "report.json").read_text() == after
