@@ -48,9 +48,27 @@ def _odm_update_tables(gcp_list: Any, geoid_undulation_m: float | None, image_si
     pts = GroundPoints(tuple(ctrl.names[q] for q in keep), tuple(ctrl.roles[q] for q in keep),
                        ll[:, 0], ll[:, 1], ll[:, 2], ctrl.sigma_h_m[keep], ctrl.sigma_v_m[keep])  # fmt: skip
     ks = [k for k, q in enumerate(ctrl.obs_point.tolist()) if q in set(keep)]
+    lines = _odm_mark_lines(gcp_list)
     obs = ImageObservations(tuple(ctrl.obs_image[k] for k in ks), tuple(ctrl.names[int(ctrl.obs_point[k])] for k in ks),
-                            ctrl.obs_uv_px[ks, 0], ctrl.obs_uv_px[ks, 1], np.full(len(ks), float(image_sigma_px)))  # fmt: skip
+                            ctrl.obs_uv_px[ks, 0], ctrl.obs_uv_px[ks, 1], np.full(len(ks), float(image_sigma_px)),
+                            str(gcp_list.path) if getattr(gcp_list, "path", None) else None,
+                            None if lines is None else tuple(lines[k] for k in ks))  # fmt: skip
     return pts, obs
+
+
+def _odm_mark_lines(gcp_list: Any) -> tuple[int, ...] | None:
+    """The line of each mark of a read ODM gcp_list in its file, for messages: the reader keeps
+    the marks in the file's order, one per non-empty, non-comment line after the projection line;
+    None when the file cannot be read again or no longer matches."""
+    path = getattr(gcp_list, "path", None)
+    if path is None:
+        return None
+    try:
+        raw = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    ns = [n for n, t in enumerate(raw, start=1) if t.strip() and not t.strip().startswith("#")][1:]
+    return tuple(ns) if len(ns) == len(gcp_list.obs_image) else None
 
 
 #: a surveyed coordinate equal to the session's within this (m, per ENU axis) is the same: the
@@ -112,6 +130,118 @@ def _classify_rows(block: Any, pts: Any, enu: Any, sh: Any, sv: Any, source: str
     return kinds
 
 
+#: how far (px) a new mark may lie outside its image (``[-0.5, size - 0.5]``, 0-based pixel
+#: centres): the slack the satellite path allows
+MARK_SLACK_PX = 1.0
+#: a mark of an (image, point) pair the session holds is the same within this (px)
+SAME_MARK_PX = 1e-6
+
+
+def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list[str], dict[str, list[str]]]:  # fmt: skip
+    """The rows of ``obs`` (image marks) the UAV session's ``block`` does not hold: those of the
+    new points ``new_ids``, each in an image of the block and inside it; and, for an ODM
+    gcp_list (``odm``), the images not in the block its marks were left out of (as `adjust
+    frame` leaves them out: the list names every photo of the survey) with, per point, where
+    those marks are. Marks of (image, point) pairs the block holds at the same position are
+    known (nothing to add). Everything else is refused, naming the file, line and what is wrong:
+    a mark in an image the block does not hold (``--observations``), of a point neither in the
+    session nor new, outside its image, a changed mark of a pair the block holds, a new mark of a
+    point already in the block."""
+    from blockgraph.errors import InvalidInputError, closest_key_hint
+    from blockgraph.graphs.frame_assembly import near_miss
+
+    img = {n: i for i, n in enumerate(block.image_names)}
+    index = {n: j for j, n in enumerate(block.point_names)}
+    new = set(new_ids)
+    have = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(block.obs_image.tolist(), block.obs_point.tolist(), strict=True))}  # fmt: skip
+    n = len(obs)
+
+    def refuse(ks: list[int], what: Any, hint: str) -> None:
+        listed = "; ".join(f"{obs.where(k)}: {what(k)}" for k in ks[:5])
+        more = f" (and {len(ks) - 5} more such rows)" if len(ks) > 5 else ""
+        raise InvalidInputError(f"frame session: {listed}{more}: {hint}")
+
+    def image_hint(name: str) -> str:
+        v = near_miss(name, block.image_names)
+        return (
+            f" (did you mean {v!r}?)"
+            if v is not None
+            else closest_key_hint(name, block.image_names)
+        )
+
+    elsewhere = [k for k in range(n) if obs.image[k] not in img]
+    left_out: dict[str, list[str]] = {}
+    if elsewhere and not odm:
+        refuse(elsewhere, lambda k: f"image {obs.image[k]!r} is not in the block{image_hint(obs.image[k])}",
+               f"the session's images are the {len(img)} photos of its `adjust frame` ({', '.join(block.image_names[:3])}, ...); "
+               "fix the image name or leave the row out")  # fmt: skip
+    for k in elsewhere:
+        left_out.setdefault(obs.point[k], []).append(f"{obs.where(k)} (image not in the block{image_hint(obs.image[k])})")  # fmt: skip
+    ok = [k for k in range(n) if obs.image[k] in img]
+    unknown = [k for k in ok if obs.point[k] not in index and obs.point[k] not in new]
+    if unknown:
+        refuse(unknown, lambda k: f"point {obs.point[k]!r} is neither a point of the session nor a new GCP of the points table"
+               f"{closest_key_hint(obs.point[k], [*new, *block.point_names])}",
+               "give the point its row (role gcp, surveyed coordinates) in --points, or fix the point id")  # fmt: skip
+    known = [k for k in ok if obs.point[k] in index]
+    pair = {k: (img[obs.image[k]], index[obs.point[k]]) for k in known}
+    moved = [k for k in known if pair[k] in have
+             and np.max(np.abs(block.obs_uv_px[have[pair[k]]] - (obs.col[k], obs.row[k]))) > SAME_MARK_PX]  # fmt: skip
+    if moved:
+        refuse(moved, lambda k: "col {:.6g}, row {:.6g} where the session holds col {:.6g}, row {:.6g}".format(obs.col[k], obs.row[k], *block.obs_uv_px[have[pair[k]]]),
+               "a UAV session's update cannot move an existing mark (give the session's mark or leave the row "
+               "out; to re-mark a point, run `blockgraph adjust frame` on the corrected tables)")  # fmt: skip
+    extra = [k for k in known if pair[k] not in have]
+    if extra:
+        refuse(extra, lambda k: f"a new observation of {obs.point[k]!r}, a point already in the block",
+               "new observations of points already in the block change its tie structure "
+               "(re-run `blockgraph adjust frame`, or leave the row out)")  # fmt: skip
+    mine = [k for k in ok if obs.point[k] in new]
+    outside = []
+    for k in mine:
+        cam = block.cameras[int(block.camera_index[img[obs.image[k]]])]
+        if not bool(cam.inside(np.array(obs.col[k]), np.array(obs.row[k]), -MARK_SLACK_PX)):
+            outside.append(k)
+    if outside:
+
+        def size(k: int) -> str:
+            cam = block.cameras[int(block.camera_index[img[obs.image[k]]])]
+            return f"{cam.width_px} x {cam.height_px} px: col in [-0.5, {cam.width_px - 0.5}], row in [-0.5, {cam.height_px - 0.5}]"  # fmt: skip
+
+        refuse(outside, lambda k: f"col {obs.col[k]:.6g}, row {obs.row[k]:.6g} lies outside image {obs.image[k]!r} ({size(k)}, 0-based pixel centres)",
+               "a mistyped coordinate, col/row swapped or the wrong image")  # fmt: skip
+    keep = np.zeros(n, dtype=bool)
+    keep[mine] = True
+    return obs.select(keep), sorted({obs.image[k] for k in elsewhere}), left_out
+
+
+def _check_rays(names: list[str], obs: Any, left_out: dict[str, list[str]], given: bool) -> None:
+    """Each new point ``names`` needs marks in two or more images of the block (``obs``: the new
+    marks, validated); otherwise a named error: where its marks are, and those left out."""
+    from blockgraph.errors import InvalidInputError
+
+    if not given:
+        raise InvalidInputError(f"frame session: new points {names[:5]} need their image observations (--observations)")  # fmt: skip
+    rows: dict[str, list[int]] = {p: [] for p in names}
+    for k, p in enumerate(obs.point):
+        if p in rows:
+            rows[p].append(k)
+    few = [p for p in names if len(rows[p]) < 2]
+    if not few:
+        return
+    parts = []
+    for p in few[:5]:
+        at = "; ".join(obs.where(k) for k in rows[p]) or "none"
+        lost = f"; left out: {'; '.join(left_out[p][:5])}" if p in left_out else ""
+        parts.append(
+            f"new GCP {p!r} has marks in {len(rows[p])} image(s) of the block ({at}{lost})"
+        )
+    raise InvalidInputError(
+        f"frame session: {'; '.join(parts)}: a new GCP needs image observations in two or more images "
+        "of the block (give its marks in the session's photos)"
+    )
+
+
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
                  gcp_list: Any = None, image_sigma_px: float | None = None, gcp_sigma_xy_m: float | None = None,
                  gcp_sigma_h_m: float | None = None) -> dict[str, Any]:  # fmt: skip
@@ -134,7 +264,9 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     Not supported (a named :class:`~blockgraph.errors.InvalidInputError`, the folder unchanged):
     a GCP or check point made a check or tie point, new check or tie points, a check point's
     coordinates corrected; new observations of points that are already in the block (they
-    change its tie structure: re-run ``adjust frame``).
+    change its tie structure: re-run ``adjust frame``). Image marks are validated first (see
+    :func:`_new_marks`: unknown images of ``--observations``, unknown points, marks outside
+    their image, changed marks of pairs the session holds are refused by file and line).
     """
     from blockgraph.analysis.frame_report import write_frame_outputs
     from blockgraph.errors import InvalidInputError, UnderconstrainedError
@@ -181,31 +313,19 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     corrected = [new_points.ids[q] for q in kinds["corrected"]]
     enu, sh, sv = enu_all[rows], sh_all[rows], sv_all[rows]
     dropped: list[str] = []
-    if new_obs is not None and len(new_obs):
-        img = {n: i for i, n in enumerate(block.image_names)}
-        # marks in images the block does not hold (an ODM gcp_list lists every photo of the
-        # survey) are left out, as `adjust frame` leaves them out
-        in_block = np.array([i in img for i in new_obs.image], dtype=bool)
-        if not in_block.all():
-            dropped = sorted({i for i, ok in zip(new_obs.image, in_block, strict=True) if not ok})
-            new_obs = new_obs.select(in_block)
-        have = {(block.image_names[i], block.point_names[j]) for i, j in zip(block.obs_image, block.obs_point, strict=True)}  # fmt: skip
-        old = [(i, p) for i, p in zip(new_obs.image, new_obs.point, strict=True)
-               if p in index and (i, p) not in have]  # fmt: skip
-        if old:
-            raise InvalidInputError(
-                f"frame session: observations {old[:5]} are new observations of points already in the "
-                "block; they change its tie structure (re-run `blockgraph adjust frame`)"
-            )
-        # (observations the block already holds, e.g. a check point's marks repeated in a
-        # gcp_list, are known: nothing to add)
+    left_out: dict[str, list[str]] = {}
+    names = [new_points.ids[q] for q in fresh]
+    given = new_obs is not None and len(new_obs) > 0
+    if given:
+        # every mark validated before anything is written (a refusal leaves the folder as it
+        # was): the new points' marks remain; marks the block holds (a check point's marks
+        # repeated in a gcp_list) are known, nothing to add
+        new_obs, dropped, left_out = _new_marks(block, new_obs, names, odm=gcp_list is not None)
     if fresh:
-        names = [new_points.ids[q] for q in fresh]
         pos = [rows.index(q) for q in fresh]
-        if new_obs is None or not len(new_obs):
-            raise InvalidInputError(f"frame session: new points {names[:5]} need their image observations (--observations)")  # fmt: skip
-        wanted = set(names)
-        ks = [k for k, p in enumerate(new_obs.point) if p in wanted]
+        _check_rays(names, new_obs, left_out, given)
+        img = {n: i for i, n in enumerate(block.image_names)}
+        ks = list(range(len(new_obs)))
         saved = with_new_points(
             saved, names, enu[pos], sh[pos], sv[pos], [img[new_obs.image[k]] for k in ks],
             [new_obs.point[k] for k in ks], np.column_stack([new_obs.col[ks], new_obs.row[ks]]),
