@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         adj = adjust_satellite(
             block, SatelliteOptions(bias=BiasModel.AFFINE, scope=BiasScope.VIRTUAL_STRIP)
         )
-        write_satellite_outputs(adj, outputs, session=True)
+        # (the image sigma of rows without one, 1 px as read: `blockgraph update`'s default)
+        write_satellite_outputs(adj, outputs, session=True, input_options={"image_sigma_px": 1.0})
 
         c0, c = adj.initial_checkpoints, adj.checkpoints
         r = adj.result
