@@ -1895,7 +1895,13 @@ class AdjustmentSession:
         neq = obj.linearize(state) if covariance else None
         if not covariance:
             obj.last = None
-        return assemble_result(self.problem, opts, obj, state, neq, list(self.stages), t0, 0.0, 0.0)  # type: ignore[arg-type]
+        stages = list(self.stages)
+        if stages and not np.isfinite(stages[-1].final_cost):
+            # an update's stage: the final loss's cost at the session's solution (report.json
+            # final_cost; the updates do not track it while they iterate)
+            cost = neq.cost if neq is not None else obj.weights_and_cost(obj.families(state, jacobians=False))[1]  # fmt: skip
+            stages[-1] = replace(stages[-1], final_cost=float(cost))
+        return assemble_result(self.problem, opts, obj, state, neq, stages, t0, 0.0, 0.0)  # type: ignore[arg-type]
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -83,3 +83,14 @@ def test_damaged_session_files_are_named(l2_session, tmp_path) -> None:
     (tmp_path / "dir" / "session.pkl").write_bytes(data[:100])
     with pytest.raises(InvalidInputError, match=r"session\.pkl: damaged"):
         open_session(tmp_path / "dir")
+
+
+def test_result_after_an_update_has_its_cost(l2_session) -> None:
+    # Before: report.json final_cost was null after every update (the update stages carry NaN).
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    s.add_gcps(**_new_gcp_args(block, gcps[12:14]))
+    a, b = s.result(covariance=False), s.result(covariance=True)
+    assert np.isfinite(a.final_cost) and a.final_cost == pytest.approx(b.final_cost, rel=1e-12)
+    prob2, _ = block.problem(gcp_ids=gcps[:14])
+    assert a.final_cost == pytest.approx(adjust(prob2, opts).final_cost, rel=1e-6)
