@@ -211,12 +211,16 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
             name = f"gcp@{x:.3f},{y:.3f},{z:.3f}"
         if name in index:
             j = index[name]
-            if np.abs(np.array(xyz[j]) - [x, y, z]).max() > 1e-6:
+            diff = np.abs(np.array(xyz[j]) - [x, y, z])
+            if diff.max() > 1e-6:
+                q = int(np.argmax(diff > 1e-6))  # the first coordinate that differs
                 raise FileFormatError(
-                    f"point {name!r} has coordinates {[x, y, z]} here but {xyz[j]} earlier",
+                    f"point {name!r} has coordinates ({x:.3f}, {y:.3f}, {z:.3f}) here but "
+                    f"({xyz[j][0]:.3f}, {xyz[j][1]:.3f}, {xyz[j][2]:.3f}) on an earlier line: a "
+                    "GCP has one position on every line that marks it",
                     path=p,
                     line=n,
-                    field="geo_x",
+                    field=("geo_x", "geo_y", "geo_z")[q],
                 )
             if not np.isnan(sh):
                 sig_h[j] = sh

@@ -56,7 +56,12 @@ def test_read_odm_gcp_list(tmp_path):
             "EPSG:32633\n1 2 3 4 5 a.jpg g sigma_h=1\n",
             r"line 2, field 'sigma_h'.*did you mean 'sigma_h_m'",
         ),
-        ("EPSG:32633\n1 2 3 4 5 a.jpg g\n1 2 4 4 5 b.jpg g\n", r"line 3, field 'geo_x'"),
+        # the coordinate that differs (before: always 'geo_x')
+        (
+            "EPSG:32633\n1 2 3 4 5 a.jpg g\n1 2 4 4 5 b.jpg g\n",
+            r"line 3, field 'geo_z'.*\(1\.000, 2\.000, 4\.000\) here",
+        ),
+        ("EPSG:32633\n1 2 3 4 5 a.jpg g\n1 7 3 4 5 b.jpg g\n", r"line 3, field 'geo_y'"),
         ("EPSG:32633\n1 2 3 4 5 a.jpg g sigma_v_m=-1\n", r"field 'sigma_v_m'"),
     ],
 )
