@@ -339,6 +339,7 @@ def _damped(gfg: gtsam.GaussianFactorGraph, sqrt_diag: dict[int, F64], lam: floa
 def _run_stage(st: _JointStage, values: gtsam.Values, uav_only: Sequence[int], max_iterations: int,
                tol: float, ftol: float) -> tuple[gtsam.Values, StageReport]:  # fmt: skip
     """Levenberg–Marquardt on one stage (see the module docstring); returns the optimum."""
+    _check_start_domain(st, values)
     c0 = st.cost(values, strict=False)
     if c0 is None:
         raise ConvergenceError(f"stage {st.stage.loss.value}: the cost at the start is not finite")
@@ -377,10 +378,12 @@ def _run_stage(st: _JointStage, values: gtsam.Values, uav_only: Sequence[int], m
                 elif decrease <= ftol * max(cost + decrease, 1e-300):
                     term = Termination.COST_CONVERGED
                 break
-            if step < tol or (
-                new_cost is not None
-                and abs(cost - new_cost) <= _ROUNDOFF * cost
-                and 0 <= pred <= 1e-10 * cost
+            # A rejected step below ``tol`` is convergence only if its cost could be evaluated:
+            # a trial that leaves an RPC's domain says nothing about the optimum (before, such
+            # rejections shrank the step below tol and were counted as convergence).
+            if new_cost is not None and (
+                step < tol
+                or (abs(cost - new_cost) <= _ROUNDOFF * cost and 0 <= pred <= 1e-10 * cost)
             ):
                 term = Termination.STEP_CONVERGED  # at the optimum to round-off
                 break
@@ -393,6 +396,37 @@ def _run_stage(st: _JointStage, values: gtsam.Values, uav_only: Sequence[int], m
     logger.info("joint stage %s(%.3g): %s after %d iterations, cost %.6g -> %.6g",
                 st.stage.loss.value, st.stage.threshold, term.value, it, initial, cost)  # fmt: skip
     return values, rep
+
+
+def _check_start_domain(st: _JointStage, values: gtsam.Values) -> None:
+    """Raise :class:`ConvergenceError` when satellite observation rows cannot be evaluated where
+    the stage starts (the point outside the image's RPC ground domain).
+
+    The joint cost is compared over every row (a trial leaving a row's domain is rejected), so
+    from such a start every trial would be rejected: before this check the damping grew until
+    the step fell below ``tol`` and the solve reported convergence with nothing solved (a UAV
+    block 50 km off: 649 rows, 0 iterations, ``converged=True``).
+    """
+    sat = st.jb.satellite
+    bad = np.zeros(sat.observations.size, dtype=bool)
+    for sel, f in zip(sat.observations.family_rows().values(), st.families(values), strict=False):
+        if f.valid is not None:
+            bad[sel] = ~f.valid
+    if not bad.any():
+        return
+    o = sat.observations
+    pts = np.unique(o.point_index[bad])
+    from_uav = np.zeros(sat.n_points, dtype=bool)
+    from_uav[st.jb.shared_points] = True
+    n_uav = int(np.count_nonzero(from_uav[pts]))
+    named = ", ".join(repr(sat.point_names[j]) for j in pts[:6].tolist())
+    raise ConvergenceError(
+        f"joint solve: {int(bad.sum())} of {o.size} satellite observation rows ({pts.size} points, "
+        f"e.g. {named}{', ...' if pts.size > 6 else ''}) cannot be evaluated at the start: the "
+        f"point is outside the image's RPC domain. {n_uav} of these points start where the UAV "
+        "block puts them (a UAV block in another frame or CRS, or far from the satellite "
+        f"scenes?), {pts.size - n_uav} at the satellite problem's points_enu0; nothing was solved"
+    )
 
 
 def _start_values(jb: JointBlock, fg: FrameGraph) -> tuple[gtsam.Values, list[int]]:
