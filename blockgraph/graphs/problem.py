@@ -195,19 +195,52 @@ class RpcBlockProblem:
                 f"observation point_index {int(pj.max())} out of range for {j} points"
             )
         pairs = ii * max(j, 1) + pj
-        dup = pairs.size != np.unique(pairs).size
+        imgs = observations.images
+
+        def pair(q: int) -> str:
+            return f"({imgs[int(ii[q])].name!r}, {names[int(pj[q])]!r})"
+
+        u, first, counts = np.unique(pairs, return_index=True, return_counts=True)
+        if (counts > 1).any():
+            q = int(first[np.flatnonzero(counts > 1)[0]])
+            raise InvalidInputError(f"observation {pair(q)} is given twice among the new observations")  # fmt: skip
         old_pts = np.unique(pj[pj < j0])
-        if not dup and old_pts.size:
+        if old_pts.size:
             rows = np.flatnonzero(np.isin(self.observations.point_index, old_pts))
             old_pairs = (
                 self.observations.image_index[rows] * max(j, 1)
                 + self.observations.point_index[rows]
             )
-            dup = bool(np.isin(pairs, old_pairs).any())
-        if dup:
-            raise InvalidInputError(
-                "duplicate observation (image, point) pair among the new observations"
-            )
+            again = np.flatnonzero(np.isin(pairs, old_pairs))
+            if again.size:
+                raise InvalidInputError(
+                    f"observation {pair(int(again[0]))} is already in the block"
+                    + (f" (and {again.size - 1} more)" if again.size > 1 else "")
+                    + ": new observations add (image, point) pairs; to change a mark, re-solve"
+                )  # fmt: skip
+        # a mark far outside its image's RPC box (a typo), as the satellite block refuses it
+        # (images whose observations lie mostly outside their box: crop RPCs, not tested)
+        uv_new = observations.uv_px[k0:]
+        for i in np.unique(ii).tolist():
+            m = imgs[i].model
+            sel = np.flatnonzero(ii == i)
+            old = self.observations._by_image[i] if i < len(self.observations._by_image) else np.zeros(0, np.int64)  # fmt: skip
+            if old.size:
+                uo = self.observations.uv_px[old]
+                inside = (np.abs(uo[:, 0] - m.col_off) <= 1.1 * abs(m.col_scale)) & (np.abs(uo[:, 1] - m.row_off) <= 1.1 * abs(m.row_scale))  # fmt: skip
+                if inside.mean() < 0.5:
+                    continue
+            cn = np.abs(uv_new[sel, 0] - m.col_off) / abs(m.col_scale)
+            rn = np.abs(uv_new[sel, 1] - m.row_off) / abs(m.row_scale)
+            bad = sel[(cn > 2.0) | (rn > 2.0)]
+            if bad.size:
+                q = int(bad[0])
+                raise InvalidInputError(
+                    f"observation {pair(q)}: col {uv_new[q, 0]:.1f}, row {uv_new[q, 1]:.1f} lies far "
+                    f"outside image {m.name!r} (its RPC describes cols {round(m.col_off - abs(m.col_scale))}.."
+                    f"{round(m.col_off + abs(m.col_scale))}, rows {round(m.row_off - abs(m.row_scale))}.."
+                    f"{round(m.row_off + abs(m.row_scale))}): a mistyped coordinate, col/row swapped or the wrong image"
+                )  # fmt: skip
         if gcp is not None and gcp.size and gcp.point_index.max() >= j:
             raise InvalidInputError("GCP point_index out of range")
         out = object.__new__(RpcBlockProblem)

@@ -94,3 +94,24 @@ def test_result_after_an_update_has_its_cost(l2_session) -> None:
     assert np.isfinite(a.final_cost) and a.final_cost == pytest.approx(b.final_cost, rel=1e-12)
     prob2, _ = block.problem(gcp_ids=gcps[:14])
     assert a.final_cost == pytest.approx(adjust(prob2, opts).final_cost, rel=1e-6)
+
+
+def test_new_marks_are_checked_like_the_batch_block(l2_session) -> None:
+    # Before: add_gcps took a mark 1e6 px outside its image (the CLI refused it) and a repeat of
+    # an existing observation was "a duplicate among the new observations".
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    args = _new_gcp_args(block, gcps[12:13])
+    uv = np.array(args["uv_px"], dtype=float)
+    uv[0, 0] += 1e6
+    with pytest.raises(InvalidInputError, match=r"col .* lies far outside image '.+'.*mistyped"):
+        s.add_gcps(**{**args, "uv_px": uv})
+    o = s.problem.observations
+    k = 0
+    again = dict(image_index=[int(o.image_index[k])], point_names=[s.problem.point_names[int(o.point_index[k])]],
+                 uv_px=o.uv_px[k : k + 1], sigma_px=1.0)  # fmt: skip
+    with pytest.raises(
+        InvalidInputError, match=r"observation \('.+', '.+'\) is already in the block"
+    ):
+        s.add_observations(**again)
+    assert [h.kind for h in s.history] == ["polish"]
