@@ -249,16 +249,84 @@ class _TieSchur:
         return self.theta + np.linalg.solve(self.hpp, rhs[:, :, None])[:, :, 0]
 
 
+def _gcp_arguments(block: Any, point_index: Any, control_enu: Any, sigma_h_m: Any, sigma_v_m: Any,
+                  caller: str = "FrameSession.add_gcps") -> tuple[list[int], F64, F64, F64]:  # fmt: skip
+    """The GCP arguments of :meth:`FrameSession.add_gcps` (and :func:`block_with_gcps`) checked
+    against ``block`` and normalised: ``(point indices, control_enu (N, 3), sigma_h_m (N,),
+    sigma_v_m (N,))``. ``point_index``: N distinct integer indices into the block's points;
+    ``control_enu``: ``(N, 3)`` finite ENU coordinates (m; ``(3,)`` for one point); the sigmas
+    (m): positive and finite, a scalar or ``(N,)``. Anything else is an
+    :class:`~blockgraph.errors.InvalidInputError` naming ``caller``'s argument and the bad value."""
+    names = block.point_names
+    if isinstance(point_index, (str, bytes)) or not hasattr(point_index, "__iter__"):
+        raise InvalidInputError(f"{caller}: point_index must be a sequence of point indices, got {point_index!r}")  # fmt: skip
+    pj: list[int] = []
+    seen: dict[int, int] = {}
+    n_pts = len(names)
+    for q, v in enumerate(point_index):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise InvalidInputError(f"{caller}: point_index[{q}] must be an integer point index, got {v!r}")  # fmt: skip
+        j = int(v)
+        if not 0 <= j < n_pts:
+            raise InvalidInputError(
+                f"{caller}: point_index[{q}] = {j} is out of range: the block has {n_pts} points "
+                f"(indices 0..{n_pts - 1}{'; negative indices are not accepted' if j < 0 else ''})"
+            )
+        if j in seen:
+            raise InvalidInputError(
+                f"{caller}: point_index lists point {j} ({names[j]!r}) twice (point_index[{seen[j]}] "
+                f"and point_index[{q}]): one survey per point"
+            )
+        seen[j] = q
+        pj.append(j)
+    n = len(pj)
+    try:
+        xyz = np.array(control_enu, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{caller}: control_enu must be an (N, 3) array of ENU coordinates (m), got {control_enu!r}") from None  # fmt: skip
+    if n == 1 and xyz.shape == (3,):
+        xyz = xyz.reshape(1, 3)
+    if n == 0 and xyz.size == 0:
+        xyz = xyz.reshape(0, 3)
+    if xyz.shape != (n, 3):
+        raise InvalidInputError(
+            f"{caller}: control_enu must have shape ({n}, 3), one ENU row per point of point_index "
+            f"({n} points), got shape {xyz.shape}"
+        )
+    bad = ~np.isfinite(xyz).all(axis=1)
+    if bad.any():
+        q = int(np.flatnonzero(bad)[0])
+        raise InvalidInputError(f"{caller}: control_enu[{q}] (point {names[pj[q]]!r}) must be finite, got {xyz[q].tolist()}")  # fmt: skip
+    sig: list[F64] = []
+    for arg, value in (("sigma_h_m", sigma_h_m), ("sigma_v_m", sigma_v_m)):
+        try:
+            a = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{caller}: {arg} must be a positive sigma (m) or one per point, got {value!r}") from None  # fmt: skip
+        if a.ndim == 0:
+            if n and not (np.isfinite(a) and a > 0):  # (no points: no sigma used)
+                raise InvalidInputError(f"{caller}: {arg} must be positive and finite, got {float(a)}")  # fmt: skip
+            a = np.full(n, float(a))
+        elif a.shape != (n,):
+            raise InvalidInputError(
+                f"{caller}: {arg} must be a scalar or have shape ({n},), one sigma per point of "
+                f"point_index, got shape {a.shape}"
+            )
+        bad = ~(np.isfinite(a) & (a > 0))
+        if bad.any():
+            q = int(np.flatnonzero(bad)[0])
+            raise InvalidInputError(f"{caller}: {arg}[{q}] (point {names[pj[q]]!r}) must be positive and finite, got {float(a[q])}")  # fmt: skip
+        sig.append(a)
+    return pj, xyz, sig[0], sig[1]
+
+
 def block_with_gcps(block: Any, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike,
                     sigma_v_m: ArrayLike) -> Any:  # fmt: skip
     """``block`` with points ``point_index`` made GCPs at ``control_enu`` (ENU, m) with the given
     horizontal / vertical sigmas (m): what :meth:`FrameSession.add_gcps` adds, for a batch too."""
     from blockgraph.graphs.frame_block import PointRole
 
-    pj = [int(j) for j in point_index]
-    xyz = np.asarray(control_enu, dtype=float).reshape(-1, 3)
-    sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(pj),))
-    sv = np.broadcast_to(np.asarray(sigma_v_m, dtype=float), (len(pj),))
+    pj, xyz, sh, sv = _gcp_arguments(block, point_index, control_enu, sigma_h_m, sigma_v_m, "block_with_gcps")  # fmt: skip
     roles = list(block.point_roles)
     ctrl = block.control_enu.copy()
     csh, csv = block.control_sigma_h_m.copy(), block.control_sigma_v_m.copy()
@@ -584,7 +652,14 @@ class FrameSession:
                  sigma_v_m: ArrayLike, *, on_failure: str = "batch") -> UpdateReport:  # fmt: skip
         """Make block points ``point_index`` GCPs (surveyed ENU, sigmas); a check point's image
         observations join the graph with it (its variable starts at its rays' intersection, so
-        that a blundered survey is rejected by the robust loss as in batch).
+        that a blundered survey is rejected by the robust loss as in batch). A point that is a
+        GCP already gets the new survey: its prior is replaced.
+
+        The arguments are checked before anything in the session changes (an
+        :class:`~blockgraph.errors.InvalidInputError` naming the argument and the bad value):
+        distinct integer indices of the block's points, ``control_enu`` one finite ENU row per
+        index (``(N, 3)``), sigmas positive and finite (a scalar or one per index), no tie point
+        eliminated at the start (``marginalize_ties``).
 
         When the incremental update cannot follow — iSAM2 finds the system indeterminate, or the
         update ends unconverged (still moving after ``MAX_REEXPANSIONS`` re-expansions) — then with
@@ -604,7 +679,15 @@ class FrameSession:
         if on_failure not in ("batch", "raise"):
             raise InvalidInputError(f"FrameSession.add_gcps: on_failure must be 'batch' or 'raise', not {on_failure!r}")  # fmt: skip
         t0 = time.perf_counter()
-        point_index = [int(j) for j in point_index]
+        # every argument checked before anything in the session changes
+        point_index, control_enu, sigma_h_m, sigma_v_m = _gcp_arguments(self.block, point_index, control_enu, sigma_h_m, sigma_v_m)  # fmt: skip
+        tied = [j for j in point_index if self._used[j] and not self._var[j]]
+        if tied:
+            raise InvalidInputError(
+                f"FrameSession: points {tied} ({', '.join(repr(self.block.point_names[j]) for j in tied[:5])}) "
+                "are tie points eliminated at the start (marginalize_ties=True); open the session with "
+                "marginalize_ties=False to make them GCPs"
+            )  # fmt: skip
         self.fallback_batch_s = None
         history, batch, batch_s, block0 = list(self.history), self.batch, self.batch_s, self.block
         try:
