@@ -36,6 +36,11 @@ are flagged after the final stage, with the schedule's rule
 residual: RPC observations and satellite GCP priors (2-D / 3-D), UAV observations, GPS and GCP
 priors alike.
 
+Before solving, :func:`frame_consistency` compares the shared points' UAV positions with the
+satellite block adjusted alone: a UAV block in another frame (km off) is refused with the median
+offset, a moderate disagreement (heights of another datum) warned about. A satellite row that
+cannot be evaluated at the start (a point outside an RPC's domain) is a ConvergenceError.
+
 :func:`marginal_point_priors` is the two-step shortcut the joint solve is compared with: solve
 the UAV block alone and hand its points to the satellite problem as ground priors with the UAV's
 marginal sigmas (diagonal: horizontal = the larger of E/N, vertical = U).
@@ -54,22 +59,25 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import ConvergenceError, InvalidInputError
+from blockgraph.errors import BlockgraphError, ConvergenceError, InvalidInputError
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
+from blockgraph.factors.rpc_reprojection import RpcReprojection
 from blockgraph.graphs.frame_block import (
     FrameBlock,
     FrameGraph,
     GraphLosses,
     build_frame_graph,
+    factor_rows,
     initial_values,
     pose_key,
 )
 from blockgraph.graphs.keys import bias_key, point_key
 from blockgraph.graphs.linear import jacobian_factor_graph
 from blockgraph.graphs.problem import RpcBlockProblem
-from blockgraph.solvers.adjust import BlockState, RpcObjective
+from blockgraph.solvers.adjust import BlockState, RpcObjective, SolverOptions, adjust
+from blockgraph.solvers.intersection import forward_intersection
 from blockgraph.solvers.lm import Termination
 from blockgraph.solvers.result import StageReport
 
@@ -81,6 +89,8 @@ B = NDArray[np.bool_]
 __all__ = [
     "JointBlock",
     "JointResult",
+    "JointConsistency",
+    "frame_consistency",
     "solve_joint",
     "solve_uav",
     "marginal_point_priors",
@@ -126,6 +136,65 @@ class JointBlock:
         return np.flatnonzero(seen[: self.satellite.n_points])
 
 
+#: Consistency of the UAV block with the satellite block (:func:`frame_consistency`), in units of
+#: the sigma of the median offset. Under consistency ``z`` is at most ~|N(0, 1)| per component
+#: (the sigma used bounds the median's, see there): above 3 happens by chance < 0.3 % of the
+#: time per component, so it is reported (a warning: e.g. heights of another datum, a small
+#: frame shift); above 10 is not chance even if the a-priori sigmas were 3x optimistic, and the
+#: joint solve would bend the satellite biases to absorb it (a UAV block 2 km off: biases of
+#: 1185 px, check RMSE 356 px instead of 1.64, "converged"), so it is refused.
+_Z_WARN = 3.0
+_Z_GROSS = 10.0
+#: Without a satellite-only solution to compare with (its biases undetermined by its own GCPs /
+#: priors), the raw intersection through the problem's current biases is compared, whose error is
+#: the RPCs' own geolocation error: tens to a few hundred metres for the sensors blockgraph
+#: models (the simulated ZY-3 block: 171 m in height). A median offset beyond this is no RPC
+#: error.
+_RAW_RPC_LIMIT_M = 1000.0
+
+
+@dataclass(frozen=True)
+class JointConsistency:
+    """Where the UAV block and the satellite block alone put the shared points (before solving).
+
+    * ``n_points``: the shared points compared (in the UAV graph, with a satellite position);
+    * ``median_offset_enu (3,)``: median of UAV − satellite over them (m, E / N / U);
+    * ``sigma_enu (3,)``: the sigma of that offset (satellite and UAV datum combined; NaN for
+      the raw reference), ``z_enu (3,) = |median_offset| / sigma``;
+    * ``median_point_z``: median over the points of each point's largest ``|offset| / sigma``
+      (large with a small median offset: the points are not the same points);
+    * ``reference``: ``"satellite alone"`` (the satellite block adjusted by itself: its GCPs,
+      bias priors and rays, the joint's robust schedule), ``"raw RPC"`` (intersection through
+      the problem's current biases ``thetas0``, when the satellite alone is not determined) or
+      ``"none"``;
+    * ``level``: ``"ok"``, ``"moderate"`` (warned), ``"gross"`` (refused) or ``"unchecked"``;
+      ``reason``: why unchecked / which test decided.
+    """
+
+    n_points: int
+    median_offset_enu: F64
+    sigma_enu: F64
+    z_enu: F64
+    median_point_z: float
+    reference: str
+    level: str
+    reason: str = ""
+
+    def describe(self) -> str:
+        """One sentence for messages."""
+        e, n, u = self.median_offset_enu
+        s = (f"median offset UAV - satellite over {self.n_points} shared points: "
+             f"E {e:+.2f} m, N {n:+.2f} m, U {u:+.2f} m")  # fmt: skip
+        if self.reference == "satellite alone":
+            se, sn, su = self.sigma_enu
+            s += (f" (sigma {se:.2f} / {sn:.2f} / {su:.2f} m: {np.max(self.z_enu):.1f} sigma; median "
+                  f"point offset {self.median_point_z:.1f} sigma; satellite positions: the "
+                  "satellite block adjusted alone)")  # fmt: skip
+        else:
+            s += " (satellite positions: the raw RPC intersection through the current biases)"
+        return s
+
+
 def _empty_f() -> F64:
     return np.zeros(0)
 
@@ -149,7 +218,9 @@ class JointResult:
     * ``gps_norms / gps_outliers (I,)``: GPS priors (NaN / False without GPS);
     * ``uav_gcp_norms / uav_gcp_outliers (J_all,)``: UAV GCP priors (NaN / False for non-GCPs).
 
-    ``stages``: one report per robust stage; ``schedule``: the schedule that was run.
+    ``stages``: one report per robust stage; ``schedule``: the schedule that was run;
+    ``consistency``: the pre-solve comparison of the UAV and satellite positions of the shared
+    points (:func:`frame_consistency`; None when skipped).
     """
 
     theta: F64
@@ -175,6 +246,7 @@ class JointResult:
     gps_outliers: B = field(default_factory=_empty_b)
     uav_gcp_norms: F64 = field(default_factory=_empty_f)
     uav_gcp_outliers: B = field(default_factory=_empty_b)
+    consistency: JointConsistency | None = None
 
     @property
     def n_outliers(self) -> dict[str, int]:
@@ -447,6 +519,121 @@ def _start_values(jb: JointBlock, fg: FrameGraph) -> tuple[gtsam.Values, list[in
     return v, np.flatnonzero(used).tolist()
 
 
+def _satellite_alone(sat: RpcBlockProblem) -> tuple[RpcBlockProblem, NDArray[np.int64]]:
+    """The satellite problem without the points it cannot intersect by itself (< 2 rays and no
+    GCP prior: determined only through the UAV in the joint graph), and the kept indices."""
+    o = sat.observations
+    keep = np.bincount(o.point_index, minlength=sat.n_points) >= 2
+    if sat.gcp is not None and sat.gcp.size:
+        keep[sat.gcp.point_index] = True
+    idx = np.flatnonzero(keep)
+    if idx.size == sat.n_points:
+        return sat, idx
+    new = np.full(sat.n_points, -1, dtype=np.int64)
+    new[idx] = np.arange(idx.size)
+    rows = keep[o.point_index]
+    obs = RpcReprojection(o.frame, o.images, o.groups, o.image_index[rows], new[o.point_index[rows]],
+                          o.uv_px[rows], o.sigma_px[rows])  # fmt: skip
+    g = sat.gcp
+    gcp = None if g is None else GroundPrior(new[g.point_index], g.points_enu, g.sigma_xy_m, g.sigma_h_m)  # fmt: skip
+    names = tuple(sat.point_names[j] for j in idx.tolist())
+    return sat.replace(observations=obs, point_names=names, points_enu0=sat.points_enu0[idx], gcp=gcp), idx  # fmt: skip
+
+
+def _uav_datum_sigma(uav: FrameBlock, gps_rows: NDArray[np.int64], gcp_rows: NDArray[np.int64]) -> F64:  # fmt: skip
+    """Sigma (E, N, U) of the UAV block's position as a whole: the better of its GPS and its GCPs
+    (median sigma, not divided by sqrt(n): GPS errors are largely common to a flight)."""
+    out = np.full(3, np.inf)
+    for rows, sh, sv in ((gps_rows, uav.gps_sigma_h_m, uav.gps_sigma_v_m),
+                         (gcp_rows, uav.control_sigma_h_m, uav.control_sigma_v_m)):  # fmt: skip
+        if rows.size:
+            h, v = float(np.median(sh[rows])), float(np.median(sv[rows]))
+            out = np.minimum(out, [h, h, v])
+    return out
+
+
+def frame_consistency(
+    jb: JointBlock, robust: RobustSchedule | RobustLoss | str | None = None
+) -> JointConsistency:
+    """Compare the shared points' UAV positions with the satellite block's own (before solving).
+
+    The satellite position of a shared point is the satellite block adjusted **alone** (its GCPs,
+    bias priors and rays, schedule ``robust`` — :func:`solve_joint` passes its own), with its
+    posterior sigma (a-priori, scaled by σ0² when that exceeds 1). The UAV position is the UAV
+    block's start (what its GPS / GCPs put there; the joint solve starts from it).
+
+    Statistic: the median offset UAV − satellite per component over the shared points, divided
+    by ``sigma = sqrt(mean_j(σ_sat,j)² + σ_uav²)``. The satellite part of a point's error is
+    mostly common to the patch (the bias), so the offsets are correlated: the sigma of their mean
+    is at most the mean of their sigmas (Cauchy–Schwarz on the covariance), which is used (for
+    the median: the same for the common part, 1.25/sqrt(n) of it for the rest). ``σ_uav``: the
+    UAV block's datum (:func:`_uav_datum_sigma`). Each point's largest ``|offset| / sigma`` (its
+    own sigmas) is also taken; their median is large when the points are not the same points.
+    Levels: see ``_Z_WARN`` / ``_Z_GROSS``.
+
+    When the satellite alone is not determined (no GCP, no bias prior) the raw intersection
+    through ``thetas0`` is compared and only a median offset beyond ``_RAW_RPC_LIMIT_M`` counts.
+    """
+    if not isinstance(jb, JointBlock):
+        raise InvalidInputError(f"frame_consistency needs a JointBlock, got {type(jb).__name__}")
+    schedule = robust_schedule(robust)
+    sat, uav = jb.satellite, jb.uav
+    j_sat = sat.n_points
+    _, gps_rows, gcp_rows, used = factor_rows(uav)
+    cand = np.flatnonzero(used[:j_sat] & np.isfinite(uav.points_enu[:j_sat]).all(axis=1))
+    nan3 = np.full(3, np.nan)
+
+    def unchecked(reason: str) -> JointConsistency:
+        return JointConsistency(0, nan3, nan3, nan3, float("nan"), "none", "unchecked", reason)
+
+    if not cand.size:
+        return unchecked("no shared point in the UAV graph")
+    s_uav = _uav_datum_sigma(uav, gps_rows, gcp_rows)
+    if not np.isfinite(s_uav).all():
+        return unchecked("the UAV block has no GPS or GCP of its own")
+    sub, kept = _satellite_alone(sat)
+    try:
+        r = adjust(sub, SolverOptions(robust=schedule, scale_covariance=False))
+    except BlockgraphError as e:  # e.g. no satellite GCP / bias prior: its datum is free
+        logger.info("consistency check: the satellite block alone cannot be adjusted (%s); "
+                    "comparing with the raw RPC intersection", str(e).splitlines()[0])  # fmt: skip
+        r = None
+    if r is not None:
+        loc = np.full(j_sat, -1, dtype=np.int64)
+        loc[kept] = np.arange(kept.size)
+        js = cand[loc[cand] >= 0]
+        if not js.size:
+            return unchecked("no shared point is intersected by the satellite images alone")
+        s0 = float(r.sigma0_squared) if np.isfinite(r.sigma0_squared) else 1.0
+        sig_sat = r.points_sigma_enu[loc[js]] * np.sqrt(max(1.0, s0))
+        d = uav.points_enu[js] - r.points_enu[loc[js]]
+        med = np.median(d, axis=0)
+        sigma = np.sqrt(np.mean(sig_sat, axis=0) ** 2 + s_uav**2)
+        z = np.abs(med) / sigma
+        zj = float(np.median(np.max(np.abs(d) / np.sqrt(sig_sat**2 + s_uav**2), axis=1)))
+        worst = max(float(np.max(z)), zj)
+        level = "gross" if worst > _Z_GROSS else "moderate" if worst > _Z_WARN else "ok"
+        return JointConsistency(js.size, med, sigma, z, zj, "satellite alone", level)
+    pts, det = forward_intersection(sat.observations, sat.thetas0, j_sat, points_enu0=sat.points_enu0)  # fmt: skip
+    js = cand[det[cand]]
+    if not js.size:
+        return unchecked("no shared point is intersected by the satellite images alone")
+    med = np.median(uav.points_enu[js] - pts[js], axis=0)
+    level = "gross" if np.max(np.abs(med)) > _RAW_RPC_LIMIT_M else "ok"
+    return JointConsistency(js.size, med, nan3, nan3, float("nan"), "raw RPC", level,
+                            "the satellite block alone is not determined")  # fmt: skip
+
+
+def _consistency_message(c: JointConsistency) -> str:
+    return (
+        f"the UAV block and the satellite block disagree on where their shared points are: "
+        f"{c.describe()}. Likely causes: the UAV coordinates are in another frame or CRS than "
+        "the satellite problem's LocalFrame (re-express the block in that frame), heights of "
+        "another datum (geoid / orthometric vs ellipsoidal: a uniform U offset of tens of m), "
+        "or UAV point j is not the satellite's point j (match the points by name). solve_joint(check_consistency=False) skips this check"
+    )
+
+
 def _check_options(max_iterations: int, tol: float, stage_ftol: float, ftol: float) -> None:
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:  # fmt: skip
         raise InvalidInputError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
@@ -465,6 +652,7 @@ def solve_joint(
     robust_gcp: bool = True,
     stage_ftol: float = 1e-5,
     ftol: float = 1e-10,
+    check_consistency: bool = True,
 ) -> JointResult:
     """Robust damped Gauss–Newton on the joint graph (see the module docstring).
 
@@ -477,12 +665,25 @@ def solve_joint(
     * ``max_iterations``: linearisations per stage; ``tol``: a stage converges when no bias
       parameter or point coordinate moves by more than this; ``ftol``: or when an accepted step
       decreases the cost by at most this fraction (robust stages: ``stage_ftol``, as
-      :class:`~blockgraph.solvers.adjust.SolverOptions`).
+      :class:`~blockgraph.solvers.adjust.SolverOptions`);
+    * ``check_consistency``: before solving, compare the shared points' UAV positions with the
+      satellite block's own (:func:`frame_consistency`): a gross disagreement (a UAV block in
+      another frame, km off) raises :class:`InvalidInputError` stating the median offset, a
+      moderate one (e.g. +30 m heights: geoid vs ellipsoid) is logged as a warning; the
+      outcome is ``JointResult.consistency``. False skips it.
+
+    Raises :class:`ConvergenceError` when satellite rows cannot be evaluated at the start (a
+    point outside an RPC's domain).
     """
     if not isinstance(jb, JointBlock):
         raise InvalidInputError(f"solve_joint needs a JointBlock, got {type(jb).__name__}")
     _check_options(max_iterations, tol, stage_ftol, ftol)
     schedule = robust_schedule(robust)
+    consistency = frame_consistency(jb, schedule) if check_consistency else None
+    if consistency is not None and consistency.level == "gross":
+        raise InvalidInputError(_consistency_message(consistency))
+    if consistency is not None and consistency.level == "moderate":
+        logger.warning("%s", _consistency_message(consistency).replace("disagree", "moderately disagree", 1))  # fmt: skip
     sat, uav = jb.satellite, jb.uav
     fg0 = build_frame_graph(uav)  # L2: start values, and the whitened norms at the end
     values, used = _start_values(jb, fg0)
@@ -522,6 +723,7 @@ def solve_joint(
         schedule=schedule,
         initial_cost=reports[0].initial_cost,
         final_cost=reports[-1].final_cost,
+        consistency=consistency,
         **diag,
     )
 
