@@ -9,11 +9,20 @@ input (a block). :func:`run_sweep` runs them
   ``workers`` single-threaded worker processes by default, or the scheduler at ``address`` when a
   sweep outgrows one machine (``dask scheduler`` / ``dask worker ADDRESS`` on other hosts).
 
-The shared input is scattered to every worker once (``broadcast=True``), not pickled per task;
-results come back in the order of ``items``. Functions defined in a script (not an installed
-module) are shipped by value (``cloudpickle.register_pickle_by_value``) so workers need not import
-the script. Each worker pins BLAS to one thread (two processes on two cores must not each start
-a BLAS pool).
+Results come back in the order of ``items``. Neither the scheduler nor the workers import the
+caller's script: ``fn`` and ``shared`` are pickled together on the client with cloudpickle, *by
+value* for every module that is not installed (anything outside the standard library,
+site-packages and ``blockgraph``: the script, its sibling modules, test modules), into one bytes
+payload, and each item likewise. The task graph then holds only bytes and blockgraph's own
+:func:`_run_item`, which the scheduler and the workers import from their blockgraph install (they
+need blockgraph and what ``fn`` imports from installed packages, not the script); results come
+back as cloudpickle bytes. (Dask pickles a graph with plain pickle first, which pickles a script
+module's function *by reference*, so ``cloudpickle.register_pickle_by_value`` alone does not reach
+it: the scheduler then fails with ``ModuleNotFoundError`` while deserialising the graph.)
+
+The payload is scattered to every worker once (``broadcast=True``), not pickled per task; each
+worker unpickles it once per sweep. Each worker pins BLAS to one thread (two processes on two cores
+must not each start a BLAS pool).
 
 Dask is optional (``pip install blockgraph[distributed]``); the serial path never imports it.
 """
@@ -22,8 +31,13 @@ from __future__ import annotations
 
 import logging
 import os
+import pickle
+import site
 import sys
+import sysconfig
+import threading
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -50,7 +64,7 @@ class SweepResult:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _pin_blas() -> None:  # runs on each worker
+def _pin_blas() -> None:  # runs on each worker, before its first task
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:  # threadpoolctl ships with scipy's wheels' dependencies in most installs
@@ -61,16 +75,106 @@ def _pin_blas() -> None:  # runs on each worker
         pass
 
 
-def _ship_by_value(fn: Callable[..., Any]) -> None:
-    mod = sys.modules.get(getattr(fn, "__module__", "") or "")
-    if mod is None or getattr(fn, "__module__", "") == "__main__":
-        return  # cloudpickle already pickles __main__ functions by value
-    path = getattr(mod, "__file__", "") or ""
-    if "site-packages" in path or mod.__name__.startswith("blockgraph."):
-        return  # importable on every worker
+# ------------------------------------------------------------------ worker side (importable)
+_LOCK = threading.Lock()
+_PINNED = False
+# token -> (fn, shared) of the latest sweeps (two, for two clients sharing a cluster), oldest first
+_LOADED: dict[str, tuple[Callable[..., Any], Any]] = {}
+
+
+def _load_payload(token: str, payload: bytes) -> tuple[Callable[..., Any], Any]:
+    """``(fn, shared)`` of sweep ``token``, unpickled once per worker process."""
+    global _PINNED
+    with _LOCK:
+        if not _PINNED:
+            _pin_blas()
+            _PINNED = True
+        got = _LOADED.get(token)
+        if got is None:
+            while len(_LOADED) >= 2:  # release older sweeps' inputs
+                del _LOADED[next(iter(_LOADED))]
+            got = pickle.loads(payload)
+            _LOADED[token] = got
+    return got
+
+
+def _run_item(payload: bytes, token: str, item: bytes) -> bytes:
+    """The task every worker runs: ``fn(shared, item)``, its result pickled with cloudpickle."""
     import cloudpickle
 
-    cloudpickle.register_pickle_by_value(mod)
+    fn, shared = _load_payload(token, payload)
+    return cloudpickle.dumps(fn(shared, pickle.loads(item)), protocol=pickle.HIGHEST_PROTOCOL)
+
+
+# ------------------------------------------------------------------ client side
+def _installed_prefixes() -> tuple[str, ...]:
+    """Directories whose modules every worker of this environment imports by itself."""
+    dirs: set[str] = set()
+    for vars_ in (None, {"base": sys.base_prefix, "platbase": sys.base_exec_prefix}):
+        paths = sysconfig.get_paths(vars=vars_) if vars_ else sysconfig.get_paths()
+        dirs.update(paths[k] for k in ("stdlib", "platstdlib", "purelib", "platlib") if k in paths)
+    try:
+        dirs.update(site.getsitepackages())
+        dirs.add(site.getusersitepackages())
+    except AttributeError:  # pragma: no cover - old virtualenv's site module
+        pass
+    out = {os.path.join(os.path.abspath(d), "") for d in dirs if d}
+    out |= {os.path.join(os.path.realpath(d), "") for d in dirs if d}
+    return tuple(sorted(out))
+
+
+def _script_modules() -> list[Any]:
+    """Loaded pure-Python modules that are not installed: cloudpickle ships them by value.
+
+    ``__main__`` is always pickled by value by cloudpickle; blockgraph is imported on the workers.
+    """
+    prefixes = _installed_prefixes()
+    out = []
+    for name, mod in list(sys.modules.items()):
+        if mod is None or name in ("__main__", "__mp_main__") or name.split(".")[0] == "blockgraph":
+            continue
+        path = getattr(mod, "__file__", None)
+        if not isinstance(path, str) or not path.endswith(".py") or getattr(mod, "__name__", None) != name:  # fmt: skip
+            continue
+        path = os.path.abspath(path)
+        parts = path.split(os.sep)
+        if "site-packages" in parts or "dist-packages" in parts or path.startswith(prefixes):
+            continue
+        out.append(mod)
+    return out
+
+
+def _pickle_for_workers(fn: Callable[..., Any], shared: Any, items: list[Any]) -> tuple[bytes, list[bytes]]:  # fmt: skip
+    """cloudpickle bytes of ``(fn, shared)`` and of each item, script modules by value."""
+    try:
+        import cloudpickle
+    except ImportError as exc:  # pragma: no cover - distributed depends on cloudpickle
+        raise InvalidInputError(
+            "Dask sweeps need cloudpickle (a dependency of distributed)"
+        ) from exc
+    registered = set(cloudpickle.list_registry_pickle_by_value())
+    added = [m for m in _script_modules() if m.__name__ not in registered]
+    for mod in added:
+        cloudpickle.register_pickle_by_value(mod)
+    try:
+        try:
+            payload = cloudpickle.dumps((fn, shared), protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:
+            raise InvalidInputError(
+                f"run_sweep: fn and shared must be picklable to go to Dask workers: {type(exc).__name__}: {exc}"
+            ) from exc
+        blobs = []
+        for i, it in enumerate(items):
+            try:
+                blobs.append(cloudpickle.dumps(it, protocol=pickle.HIGHEST_PROTOCOL))
+            except Exception as exc:
+                raise InvalidInputError(
+                    f"run_sweep: item {i} is not picklable: {type(exc).__name__}: {exc}"
+                ) from exc
+    finally:
+        for mod in added:
+            cloudpickle.unregister_pickle_by_value(mod)
+    return payload, blobs
 
 
 def run_sweep(
@@ -101,25 +205,27 @@ def run_sweep(
         raise InvalidInputError(
             "Dask sweeps need the distributed extra: pip install 'blockgraph[distributed]'"
         ) from exc
-    _ship_by_value(fn)
     cluster = None
     if address is None:
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=threads_per_worker,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=None,  # no dashboard; its HTTP server (health, metrics) on a free
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # port, not 8787 (may be taken)
             env={"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
         )
     try:
         with Client(cluster if cluster is not None else address) as client:
-            client.run(_pin_blas)
             n_workers = len(client.scheduler_info()["workers"])
             t0 = time.perf_counter()
-            shared_f = client.scatter(shared, broadcast=True)
+            payload, blobs = _pickle_for_workers(fn, shared, items)
+            token = uuid.uuid4().hex
+            payload_f = client.scatter(payload, broadcast=True)
             t_scatter = time.perf_counter() - t0
-            futures = client.map(fn, [shared_f] * len(items), items, pure=False)
-            out = client.gather(futures)
+            n = len(items)
+            futures = client.map(_run_item, [payload_f] * n, [token] * n, blobs, pure=False)
+            out = [pickle.loads(b) for b in client.gather(futures)]
             wall = time.perf_counter() - t0
     finally:
         if cluster is not None:
