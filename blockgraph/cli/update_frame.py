@@ -7,8 +7,11 @@ GCPs with surveyed coordinates from ``--points`` (WGS84, ellipsoidal heights) or
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -242,6 +245,26 @@ def _check_rays(names: list[str], obs: Any, left_out: dict[str, list[str]], give
     )
 
 
+@contextmanager
+def _console_reports_fallbacks() -> Iterator[None]:
+    """While it runs: the FrameSession's log records announcing a fallback to the batch re-solve
+    (tagged :data:`~blockgraph.solvers.frame_session.FALLBACK_NOTICE`) are dropped, for
+    :func:`update_frame` prints that warning itself (before: the logger's WARNING, then the same
+    reason again as ``warning:``)."""
+    from blockgraph.solvers.frame_session import FALLBACK_NOTICE
+
+    log = logging.getLogger("blockgraph.solvers.frame_session")
+
+    def keep(record: logging.LogRecord) -> bool:
+        return not getattr(record, FALLBACK_NOTICE, False)
+
+    log.addFilter(keep)
+    try:
+        yield
+    finally:
+        log.removeFilter(keep)
+
+
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
                  gcp_list: Any = None, image_sigma_px: float | None = None, gcp_sigma_xy_m: float | None = None,
                  gcp_sigma_h_m: float | None = None) -> dict[str, Any]:  # fmt: skip
@@ -341,32 +364,37 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     t1 = t_open = time.perf_counter() - t_start
     reason: str | None = None
     solved: Any = None
-    try:
-        if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
-            result = saved
-        else:
-            session = FrameSession(block, saved.options, result=saved, marginalize_ties=not ties)
-            t_open = time.perf_counter() - t_start
-            # an update the session cannot follow (RTK GCPs arriving on a GPS-only block move it
-            # by metres, beyond its once-expanded models) is replaced by the session's own
-            # batch re-solve of the grown block (FrameSession.add_gcps, on_failure="batch")
-            reports = [session.add_gcps(pj, enu, sh, sv)]
-            if reports[-1].fallback is not None:
-                print(f"warning: {reports[-1].fallback}", file=sys.stderr)
-                fallback = {
-                    "to": "batch",
-                    "reason": reports[-1].fallback,
-                    "batch_s": session.fallback_batch_s,
-                }
-            t1 = time.perf_counter()
-            result = session.result()
-            n_updates = len(session.history)
-    except UnderconstrainedError as exc:
-        # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
-        # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
-        reason = str(exc)
-        solved = getattr(exc, "batch_result", None)  # the session's fallback solved it already
-        solved_s = float(getattr(exc, "batch_s", float("nan")))
+    # the session's own notices of a fallback (its log records) are left to the lines below:
+    # the user reads each once, as "warning: ..." on stderr (and in report.json update.fallback)
+    with _console_reports_fallbacks():
+        try:
+            if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
+                result = saved
+            else:
+                session = FrameSession(
+                    block, saved.options, result=saved, marginalize_ties=not ties
+                )
+                t_open = time.perf_counter() - t_start
+                # an update the session cannot follow (RTK GCPs arriving on a GPS-only block move it
+                # by metres, beyond its once-expanded models) is replaced by the session's own
+                # batch re-solve of the grown block (FrameSession.add_gcps, on_failure="batch")
+                reports = [session.add_gcps(pj, enu, sh, sv)]
+                if reports[-1].fallback is not None:
+                    print(f"warning: {reports[-1].fallback}; replaced by a batch re-solve of the grown block", file=sys.stderr)  # fmt: skip
+                    fallback = {
+                        "to": "batch",
+                        "reason": reports[-1].fallback,
+                        "batch_s": session.fallback_batch_s,
+                    }
+                t1 = time.perf_counter()
+                result = session.result()
+                n_updates = len(session.history)
+        except UnderconstrainedError as exc:
+            # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
+            # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
+            reason = str(exc)
+            solved = getattr(exc, "batch_result", None)  # the session's fallback solved it already
+            solved_s = float(getattr(exc, "batch_s", float("nan")))
     update_s = sum(r.update_s for r in reports)
     if reason is not None:
         # the batch re-solve of the grown block replaces the session

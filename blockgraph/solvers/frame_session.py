@@ -79,6 +79,11 @@ MAX_REEXPANSIONS = 3
 #: an update whose move grows past this many times its first iSAM2 update's (and past
 #: max_move_m) with growing increments is diverging
 DIVERGE_FACTOR = 3.0
+#: the attribute (True) of this module's log records that announce an update the session cannot
+#: follow and its batch re-solve: a caller that reports the fallback itself (``blockgraph
+#: update``: ``warning: ...`` on stderr, report.json ``update.fallback``) filters them out so
+#: that the user reads it once
+FALLBACK_NOTICE = "blockgraph_fallback_notice"
 B = NDArray[np.bool_]
 
 __all__ = [
@@ -701,11 +706,12 @@ class FrameSession:
         else:
             if rep.converged or on_failure == "raise":
                 return rep
-            reason = (f"the update did not converge: the block still moved after {MAX_REEXPANSIONS} "
-                      f"re-expansions of its models (max_move_m = {self.max_move_m:g} m)")  # fmt: skip
+            reason = (f"the update did not converge: the block still moved {self._moved():.3g} m after "
+                      f"{MAX_REEXPANSIONS} re-expansions of its models (max_move_m = {self.max_move_m:g} m)")  # fmt: skip
         from blockgraph.solvers.frame_adjust import Termination, adjust_frame_block
 
-        logger.warning("FrameSession: %s; re-solving the grown block in batch", reason)
+        logger.warning("FrameSession: %s; re-solving the grown block in batch", reason,
+                       extra={FALLBACK_NOTICE: True})  # fmt: skip
         grown = block_with_gcps(block0, point_index, control_enu, sigma_h_m, sigma_v_m)
         t_b = time.perf_counter()
         solved = adjust_frame_block(grown, self.options)
@@ -890,7 +896,8 @@ class FrameSession:
                 converged = False
                 logger.warning("FrameSession: the block still moved %.3g m after %d re-expansions of "
                                "its models (> max_move_m = %.3g m): not an exact update; re-solve in "
-                               "batch", self._moved(), rounds, self.max_move_m)  # fmt: skip
+                               "batch", self._moved(), rounds, self.max_move_m,
+                               extra={FALLBACK_NOTICE: True})  # fmt: skip
                 break
             rounds += 1
             t_r = time.perf_counter()

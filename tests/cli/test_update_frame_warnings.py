@@ -1,0 +1,82 @@
+"""``blockgraph update`` on a UAV session whose update diverges (the first RTK GCPs on a 3 m / 5 m
+GPS-only block) says so once on stderr: the FrameSession's log record of the fallback is left to
+the console's ``warning:`` line (before: a logger WARNING, then the same reason as ``warning:``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from blockgraph.cli.main import main
+from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
+from blockgraph.simulation.writers import write_uav_block
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def gps_only(tmp_path_factory):
+    """A GPS-only block (3 m / 5 m) adjusted into a session, and three RTK GCPs (2 cm / 5 cm)."""
+    tmp = tmp_path_factory.mktemp("uav_diverge")
+    sim = simulate_uav_block(
+        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=0, n_check=6, n_tie=600,
+                gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05),
+        seed=3,
+    )  # fmt: skip
+    d = write_uav_block(sim, tmp / "in")
+    out = tmp / "out"
+    assert main(["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
+                 "--checks", str(d / "check_list.txt"), "--out", str(out), "--no-plots"]) == 0  # fmt: skip
+    pts = sim.points
+    checks = [str(p) for p, r in zip(pts.ids, pts.roles, strict=True) if str(r) == "check"][:3]
+    rtk = tmp / "rtk.csv"
+    with rtk.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "role", "lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m"])
+        for pid in checks:
+            j = list(pts.ids).index(pid)
+            w.writerow([pid, "gcp", repr(float(pts.surveyed_lon_deg[j])), repr(float(pts.surveyed_lat_deg[j])),
+                        repr(float(pts.surveyed_h_m[j])), 0.02, 0.05])  # fmt: skip
+    return out, rtk
+
+
+def test_the_divergence_warning_is_printed_once(gps_only, tmp_path) -> None:
+    import shutil
+
+    out, rtk = gps_only
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}  # fmt: skip
+    run = subprocess.run(
+        [sys.executable, "-m", "blockgraph.cli.main", "update", str(work), "--points", str(rtk), "--no-plots"],
+        capture_output=True, text=True, env=env, timeout=600, check=False,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert run.stderr.count("diverging") == 1, run.stderr
+    assert "warning: the update is diverging" in run.stderr and "WARNING" not in run.stderr
+    fb = json.loads((work / "report.json").read_text())["update"]["fallback"]
+    assert "diverging" in fb["reason"] and fb["to"] == "batch"
+
+
+def test_the_session_still_logs_its_fallback_for_api_users(gps_only, caplog) -> None:
+    """Without ``blockgraph update`` around it, FrameSession.add_gcps logs the fallback."""
+    import numpy as np
+
+    from blockgraph.graphs.observations import PointRole
+    from blockgraph.solvers.frame_session import open_frame_session
+
+    out, _rtk = gps_only
+    ses, _ctx = open_frame_session(out)
+    c = [j for j, r in enumerate(ses.block.point_roles) if r is PointRole.CHECK][:3]
+    with caplog.at_level(logging.WARNING, logger="blockgraph.solvers.frame_session"):
+        rep = ses.add_gcps(c, ses.block.control_enu[c], 0.02, 0.05)
+    assert rep.fallback is not None and "diverging" in rep.fallback
+    assert any("diverging" in r.getMessage() for r in caplog.records)
+    assert np.isfinite(ses.poses_points()[1]).all()
