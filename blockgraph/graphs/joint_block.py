@@ -165,8 +165,8 @@ class JointConsistency:
       (large with a small median offset: the points are not the same points);
     * ``reference``: ``"satellite alone"`` (the satellite block adjusted by itself: its GCPs,
       bias priors and rays, the joint's robust schedule), ``"raw RPC"`` (intersection through
-      the problem's current biases ``thetas0``, when the satellite alone is not determined) or
-      ``"none"``;
+      the problem's current biases ``thetas0``, when the satellite has no GCP or is not
+      determined by them) or ``"none"``;
     * ``level``: ``"ok"``, ``"moderate"`` (warned), ``"gross"`` (refused) or ``"unchecked"``;
       ``reason``: why unchecked / which test decided.
     """
@@ -571,8 +571,9 @@ def frame_consistency(
     own sigmas) is also taken; their median is large when the points are not the same points.
     Levels: see ``_Z_WARN`` / ``_Z_GROSS``.
 
-    When the satellite alone is not determined (no GCP, no bias prior) the raw intersection
-    through ``thetas0`` is compared and only a median offset beyond ``_RAW_RPC_LIMIT_M`` counts.
+    When the satellite block has no GCP (a bias prior alone does not position it) or is not
+    determined by them, the raw intersection through ``thetas0`` is compared and only a median
+    offset beyond ``_RAW_RPC_LIMIT_M`` counts.
     """
     if not isinstance(jb, JointBlock):
         raise InvalidInputError(f"frame_consistency needs a JointBlock, got {type(jb).__name__}")
@@ -591,13 +592,18 @@ def frame_consistency(
     s_uav = _uav_datum_sigma(uav, gps_rows, gcp_rows)
     if not np.isfinite(s_uav).all():
         return unchecked("the UAV block has no GPS or GCP of its own")
-    sub, kept = _satellite_alone(sat)
-    try:
-        r = adjust(sub, SolverOptions(robust=schedule, scale_covariance=False))
-    except BlockgraphError as e:  # e.g. no satellite GCP / bias prior: its datum is free
-        logger.info("consistency check: the satellite block alone cannot be adjusted (%s); "
-                    "comparing with the raw RPC intersection", str(e).splitlines()[0])  # fmt: skip
-        r = None
+    r = None
+    # Only satellite GCPs give the satellite block a position of its own: a zero-mean bias prior
+    # alone is a regulariser, not a measurement (the benchmark's 5 px prior vs its ~25 px raw
+    # bias put the satellite-alone patch 169 m high at 24 m sigma: a false 7-sigma warning);
+    # without GCPs the raw intersection (the prior's mean) is the reference, with its wide limit.
+    if sat.gcp is not None and sat.gcp.size:
+        sub, kept = _satellite_alone(sat)
+        try:
+            r = adjust(sub, SolverOptions(robust=schedule, scale_covariance=False))
+        except BlockgraphError as e:  # e.g. its biases not determined by its GCPs
+            logger.info("consistency check: the satellite block alone cannot be adjusted (%s); "
+                        "comparing with the raw RPC intersection", str(e).splitlines()[0])  # fmt: skip
     if r is not None:
         loc = np.full(j_sat, -1, dtype=np.int64)
         loc[kept] = np.arange(kept.size)
@@ -630,7 +636,8 @@ def _consistency_message(c: JointConsistency) -> str:
         f"{c.describe()}. Likely causes: the UAV coordinates are in another frame or CRS than "
         "the satellite problem's LocalFrame (re-express the block in that frame), heights of "
         "another datum (geoid / orthometric vs ellipsoidal: a uniform U offset of tens of m), "
-        "or UAV point j is not the satellite's point j (match the points by name). solve_joint(check_consistency=False) skips this check"
+        "or UAV point j is not the satellite's point j (match the points by name); or the "
+        "satellite block's own control is wrong (a GCP blunder). solve_joint(check_consistency=False) skips this check"
     )
 
 

@@ -125,7 +125,7 @@ def test_points_matched_wrongly_are_refused(rtk) -> None:
 
 
 def test_without_satellite_control_the_raw_rpc_intersection_is_the_reference(rtk) -> None:
-    """No satellite GCP and no bias prior: the satellite alone is not determined; the raw RPC
+    """No satellite GCP (and no bias prior): the satellite alone has no position; the raw RPC
     intersection (171 m off in height in this simulation) only refuses offsets beyond 1 km."""
     _, d = rtk
     prob = d["problem"].replace(gcp=None, bias_prior=None)
@@ -134,3 +134,7 @@ def test_without_satellite_control_the_raw_rpc_intersection_is_the_reference(rtk
     assert 50.0 < np.max(np.abs(ok.median_offset_enu)) < 1000.0
     far = frame_consistency(JointBlock(prob, shifted(d, (2e3, 0.0, 0.0))), "l2")
     assert far.reference == "raw RPC" and far.level == "gross"
+    # a bias prior alone (the benchmark's 5 px, while the raw bias is ~25 px) is no position:
+    # before, the satellite-alone patch 169 m high at 24 m sigma gave a false 7-sigma warning
+    prior_only = frame_consistency(JointBlock(d["problem"].replace(gcp=None), d["uav"]), "l2")
+    assert prior_only.reference == "raw RPC" and prior_only.level == "ok"
