@@ -59,7 +59,12 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import BlockgraphError, ConvergenceError, InvalidInputError
+from blockgraph.errors import (
+    BlockgraphError,
+    ConvergenceError,
+    InvalidInputError,
+    UnderconstrainedError,
+)
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
@@ -151,6 +156,11 @@ _Z_GROSS = 10.0
 #: models (the simulated ZY-3 block: 171 m in height). A median offset beyond this is no RPC
 #: error.
 _RAW_RPC_LIMIT_M = 1000.0
+#: Default ``max_bias_sigma_px`` of :func:`solve_joint`: the satellite engine's
+#: (``blockgraph.analysis.satellite.SatelliteOptions.max_bias_sigma_px``, its
+#: ``check_practically_determined``): a bias parameter whose posterior sigma exceeds this is
+#: practically undetermined.
+MAX_BIAS_SIGMA_PX = 50.0
 
 
 @dataclass(frozen=True)
@@ -660,6 +670,7 @@ def solve_joint(
     stage_ftol: float = 1e-5,
     ftol: float = 1e-10,
     check_consistency: bool = True,
+    max_bias_sigma_px: float | None = MAX_BIAS_SIGMA_PX,
 ) -> JointResult:
     """Robust damped Gauss–Newton on the joint graph (see the module docstring).
 
@@ -677,7 +688,11 @@ def solve_joint(
       satellite block's own (:func:`frame_consistency`): a gross disagreement (a UAV block in
       another frame, km off) raises :class:`InvalidInputError` stating the median offset, a
       moderate one (e.g. +30 m heights: geoid vs ellipsoid) is logged as a warning; the
-      outcome is ``JointResult.consistency``. False skips it.
+      outcome is ``JointResult.consistency``. False skips it;
+    * ``max_bias_sigma_px``: as the satellite engine, a bias parameter whose posterior sigma
+      (``bias_covariance``, a-priori) exceeds this is practically undetermined: the solve raises
+      :class:`UnderconstrainedError` naming it (e.g. no satellite GCP and a UAV with 30 m GPS:
+      175 px). None disables the check.
 
     Raises :class:`ConvergenceError` when satellite rows cannot be evaluated at the start (a
     point outside an RPC's domain).
@@ -685,6 +700,12 @@ def solve_joint(
     if not isinstance(jb, JointBlock):
         raise InvalidInputError(f"solve_joint needs a JointBlock, got {type(jb).__name__}")
     _check_options(max_iterations, tol, stage_ftol, ftol)
+    if max_bias_sigma_px is not None and not (
+        isinstance(max_bias_sigma_px, (int, float, np.floating)) and max_bias_sigma_px > 0
+    ):
+        raise InvalidInputError(
+            f"max_bias_sigma_px must be a positive number or None, got {max_bias_sigma_px!r}"
+        )
     schedule = robust_schedule(robust)
     consistency = frame_consistency(jb, schedule) if check_consistency else None
     if consistency is not None and consistency.level == "gross":
@@ -717,6 +738,8 @@ def solve_joint(
     s = _uav_norms(fg0, values)
     uav_w = _uav_weights(st, fg0, s)
     cov = _bias_covariance(st, fg0, values, uav_w)
+    if max_bias_sigma_px is not None:
+        _check_practically_determined(sat, cov, float(max_bias_sigma_px))
     diag = _diagnostics(st, fg0, values, schedule, s, uav_w)
     return JointResult(
         theta,
@@ -733,6 +756,23 @@ def solve_joint(
         consistency=consistency,
         **diag,
     )
+
+
+def _check_practically_determined(sat: RpcBlockProblem, cov: F64, limit_px: float) -> None:
+    """:class:`UnderconstrainedError` naming the bias parameters whose posterior sigma exceeds
+    ``limit_px`` (the logic of ``blockgraph.analysis.satellite.check_practically_determined``)."""
+    sig = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    loose = [(n, float(sg)) for n, sg in zip(sat.param_names, sig, strict=True) if not sg <= limit_px]  # fmt: skip
+    if loose:
+        listed = ", ".join(f"{n} (sigma {sg:.3g} px)" for n, sg in loose[:12])
+        listed += ", ..." if len(loose) > 12 else ""
+        raise UnderconstrainedError(
+            f"{len(loose)} bias parameter(s) are practically undetermined by the joint block, "
+            f"posterior sigma above {limit_px:g} px: {listed}. The UAV points control only their "
+            "patch, and only as well as the UAV's GPS / GCPs: add satellite GCPs (spread over the "
+            "images), a better-controlled UAV block, a simpler bias model or a bias prior.",
+            free=[n for n, _ in loose],
+        )
 
 
 def _uav_norms(fg0: FrameGraph, values: gtsam.Values) -> F64:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from blockgraph.errors import ConvergenceError, InvalidInputError
+from blockgraph.errors import ConvergenceError, InvalidInputError, UnderconstrainedError
 from blockgraph.graphs.frame_block import FrameBlock
 from blockgraph.graphs.joint_block import JointBlock, frame_consistency, solve_joint
 
@@ -138,3 +138,29 @@ def test_without_satellite_control_the_raw_rpc_intersection_is_the_reference(rtk
     # before, the satellite-alone patch 169 m high at 24 m sigma gave a false 7-sigma warning
     prior_only = frame_consistency(JointBlock(d["problem"].replace(gcp=None), d["uav"]), "l2")
     assert prior_only.reference == "raw RPC" and prior_only.level == "ok"
+
+
+# ------------------------------------------------ practically undetermined biases
+def test_practically_undetermined_biases_are_refused_as_the_satellite_engine_does(rtk) -> None:
+    """No satellite GCP, no bias prior, a UAV with 30 / 60 m GPS and no UAV GCP: the only datum
+    is that GPS, the affine's terms reach a posterior sigma of ~175 px (before: returned,
+    converged, check RMSE 9 px). As blockgraph.analysis.satellite's max_bias_sigma_px (50 px)."""
+    _, d = rtk
+    uav = d["uav"]
+    n = uav.n_images
+    u = dataclasses.replace(
+        uav,
+        gps_sigma_h_m=np.full(n, 30.0),
+        gps_sigma_v_m=np.full(n, 60.0),
+        point_roles=tuple(type(r).TIE for r in uav.point_roles),
+    )
+    jb = JointBlock(d["problem"].replace(gcp=None, bias_prior=None), u)
+    with pytest.raises(UnderconstrainedError, match="practically undetermined") as e:
+        solve_joint(jb, robust="l2")
+    assert e.value.free and all(name in d["problem"].param_names for name in e.value.free)
+    jr = solve_joint(jb, robust="l2", max_bias_sigma_px=None)
+    sig = np.sqrt(np.diag(jr.bias_covariance))
+    assert sig.max() > 50.0
+    assert set(e.value.free) == {d["problem"].param_names[q] for q in np.flatnonzero(sig > 50.0)}
+    with pytest.raises(InvalidInputError, match="max_bias_sigma_px"):
+        solve_joint(jb, max_bias_sigma_px=0.0)
