@@ -1050,16 +1050,20 @@ def save_frame_session(out_dir: Any, result: Any, **extra: Any) -> Any:
 def load_frame_session_state(out_dir: Any) -> tuple[Any, dict[str, Any]]:
     """The saved solution (a :class:`~blockgraph.solvers.frame_adjust.FrameAdjustmentResult`) and
     extras of ``out_dir/frame_session.pkl`` (see :func:`save_frame_session`)."""
-    import pickle
     from pathlib import Path
+
+    from blockgraph.io.outputs import load_pickle
 
     p = Path(out_dir) / FRAME_SESSION_FILE
     if not p.is_file():
         raise InvalidInputError(f"{out_dir}: no {FRAME_SESSION_FILE} (not the output of `blockgraph adjust frame --out`)")  # fmt: skip
-    with p.open("rb") as fh:
-        d = pickle.load(fh)
+    # a truncated or damaged file: named, with the remedy (not pickle's bare exception)
+    remedy = "re-run `blockgraph adjust frame ... --out DIR` to write a new session"
+    d = load_pickle(p, f"a blockgraph frame session ({_FORMAT})", remedy)
     if not isinstance(d, dict) or d.get("format") != _FORMAT:
-        raise InvalidInputError(f"{p}: not a blockgraph frame session file ({_FORMAT})")
+        raise InvalidInputError(f"{p}: not a blockgraph frame session file ({_FORMAT}); {remedy}")
+    if "result" not in d:
+        raise InvalidInputError(f"{p}: frame session file without its solution (result); {remedy}")
     res = d.pop("result")
     d.pop("format")
     return res, d

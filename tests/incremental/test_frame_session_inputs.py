@@ -129,3 +129,23 @@ def test_accepted_shapes_and_block_with_gcps(folder) -> None:
         block_with_gcps(b, [-3], np.zeros((1, 3)), 0.02, 0.05)
     grown = block_with_gcps(b, c[1:3], b.control_enu[c[1:3]], 0.02, [0.05, 0.06])
     assert grown.control_sigma_v_m[c[2]] == 0.06 and grown.point_roles[c[1]] is PointRole.GCP
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "foreign"])
+def test_a_damaged_session_file_is_named(folder, tmp_path, damage) -> None:
+    """A truncated, damaged or foreign frame_session.pkl is an InvalidInputError naming the file
+    and the remedy (before: pickle's bare UnpicklingError for a truncated file)."""
+    import pickle
+    import shutil
+
+    work = tmp_path / "w"
+    shutil.copytree(folder, work)
+    f = work / "frame_session.pkl"
+    if damage == "truncated":
+        f.write_bytes(f.read_bytes()[:20000])
+    elif damage == "garbage":
+        f.write_bytes(b"not a pickle at all")
+    else:
+        f.write_bytes(pickle.dumps({"format": "something-else/1"}))
+    with pytest.raises(InvalidInputError, match=r"frame_session\.pkl.*adjust frame"):
+        open_frame_session(work)
