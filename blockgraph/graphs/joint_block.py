@@ -77,6 +77,7 @@ from blockgraph.graphs.frame_block import (
     factor_rows,
     initial_values,
     pose_key,
+    used_observations,
 )
 from blockgraph.graphs.keys import bias_key, point_key
 from blockgraph.graphs.linear import jacobian_factor_graph
@@ -132,12 +133,23 @@ class JointBlock:
             raise InvalidInputError(
                 "the UAV block and the satellite problem need the same LocalFrame"
             )
+        if not self.shared_points.size:
+            # No legitimate use: the graph would be two independent blocks, the satellite
+            # result exactly the satellite's alone while the caller believes the UAV helped.
+            raise InvalidInputError(
+                f"the UAV block shares none of the satellite problem's {j} points (UAV "
+                "observations in its graph: ties seen in >= 2 UAV images, GCPs seen once; check "
+                "points do not count): the joint solve would be the satellite block alone. Give "
+                "the UAV block the satellite's tie points (same names, listed first, in the "
+                "satellite's order) or solve the two blocks separately"
+            )
 
     @property
     def shared_points(self) -> NDArray[np.int64]:
-        """Satellite points that the UAV observes."""
+        """Satellite points that the UAV graph observes (the UAV observations that enter it: not
+        check points; ties seen in >= 2 UAV images, GCPs in >= 1): one variable for both."""
         seen = np.zeros(self.uav.n_points, dtype=bool)
-        seen[self.uav.obs_point] = True
+        seen[self.uav.obs_point[used_observations(self.uav)]] = True
         return np.flatnonzero(seen[: self.satellite.n_points])
 
 
