@@ -7,6 +7,7 @@ GCPs with surveyed coordinates from ``--points`` (WGS84, ellipsoidal heights) or
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 import time
@@ -30,12 +31,29 @@ __all__ = ["update_frame"]
 
 
 def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
+    if report["update"].get("unchanged"):
+        print(f"update: {report['update']['summary']}; {out_dir} unchanged")
+        return 0
     t, c = report["timing"], report["checkpoints"]
     print(f"update: {report['update']['summary']}")
     _warn_unconverged(report, out_dir)
     if c.get("count"):
         print(f"check points ({c['count']}): plane {_m(c.get('rmse_plane_m'))}, height {_m(c.get('rmse_h_m'))}")  # fmt: skip
-    print(f"update {t['update_s']:.3f} s (batch solve was {_s(t.get('solve_s'))}); wrote {out_dir}")
+    g = report.get("gcps") or {}
+    if g.get("count"):
+        print(f"GCPs ({g['count']}): {g['rmse_px']:.3f} px, plane {_m(g.get('rmse_plane_m'))}, "
+              f"height {_m(g.get('rmse_h_m'))} (against their survey)")  # fmt: skip
+    outl = report.get("outliers") or []
+    u = report["update"]
+    changed = set(u.get("new_gcps", [])) | set(u.get("corrected_gcps", []))
+    rejected = sorted(
+        {o["point"] for o in outl if o.get("kind") == "gcp" and o.get("point") in changed}
+    )
+    print(f"outliers: {len(outl)}" + (f"; the robust loss rejected the survey of the new GCP(s) {', '.join(rejected)}: "
+          "check their coordinates and marks" if rejected else ""))  # fmt: skip
+    fb = u.get("fallback")
+    took = f"replaced by a batch re-solve ({_s(fb.get('batch_s'))})" if isinstance(fb, dict) else f"update {t['update_s']:.3f} s"  # fmt: skip
+    print(f"{took} (batch solve was {_s(t.get('solve_s'))}); wrote {out_dir}")
     return 0
 
 
@@ -368,8 +386,13 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     # the user reads each once, as "warning: ..." on stderr (and in report.json update.fallback)
     with _console_reports_fallbacks():
         try:
-            if not pj:  # nothing new (every listed GCP is one already): the saved solution stands
-                result = saved
+            if not pj:
+                # nothing new (every row equals the session's): nothing solved, archived or
+                # rewritten (as on satellite sessions)
+                rep_path = out / "report.json"
+                before = json.loads(rep_path.read_text()) if rep_path.is_file() else {}
+                return {**before, "update": {"summary": "nothing to update (every row equals the session's)",
+                                             "unchanged": True, "steps": [], "already_gcps": already}}  # fmt: skip
             else:
                 session = FrameSession(
                     block, saved.options, result=saved, marginalize_ties=not ties
@@ -435,7 +458,11 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     def keep_session(stage: Path) -> None:
         save_frame_session(stage, result, **ctx)
 
-    return write_frame_outputs(
+    report = write_frame_outputs(
         result, out, ctx.get("crs", "EPSG:4979"), ctx.get("options", {}), timing, extra,
         ctx.get("geoid_undulation_m"), plots=plots, extra_files=keep_session,
     )  # fmt: skip
+    if not plots:  # the previous solution's plots go with it
+        for name in ("residuals.png", "dod.png"):
+            (out / name).unlink(missing_ok=True)
+    return report

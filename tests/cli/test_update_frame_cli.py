@@ -153,7 +153,7 @@ def test_new_gcp_with_its_observations_equals_turning_the_check_into_a_gcp(
     np.testing.assert_allclose(cb, ca, atol=1e-6)
 
 
-def test_update_with_an_odm_gcp_list(adjusted, tmp_path) -> None:
+def test_update_with_an_odm_gcp_list(adjusted, tmp_path, capsys) -> None:
     """``--gcps gcp_list.txt`` (ODM, map CRS): a check point listed as a GCP becomes one (its marks
     are already in the block), a new name with marks is added; GCPs already in the block and
     rows with role=check are left alone."""
@@ -182,17 +182,22 @@ def test_update_with_an_odm_gcp_list(adjusted, tmp_path) -> None:
     ]
     (tmp_path / "gcp_list.txt").write_text("\n".join(rows) + "\n")
     assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"), "--no-plots"]) == 0
+    printed = capsys.readouterr().out  # the GCPs and the outliers, as `adjust` prints them
+    assert "GCPs (" in printed and "against their survey" in printed and "outliers:" in printed
     rep = json.loads((work / "report.json").read_text())
     assert sorted(rep["update"]["new_gcps"]) == sorted([a, "odm_new"])
     assert rep["update"]["new_points"] == ["odm_new"]
     assert rep["gcps"]["count"] == first["gcps"]["count"] + 2
     assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"),
                  "--points", str(tmp_path / "x.csv")]) == 2  # fmt: skip
-    # the same list again: every listed point is a GCP already, the saved solution stands
+    # the same list again: every listed point is a GCP already, nothing is rewritten or
+    # archived (before: the report moved to history/ and was written again, unchanged)
+    before = (work / "report.json").read_text()
+    n_hist = len(list((work / "history").glob("*.json")))
     assert main(["update", str(work), "--gcps", str(tmp_path / "gcp_list.txt"), "--no-plots"]) == 0
-    again = json.loads((work / "report.json").read_text())
-    assert again["update"]["new_gcps"] == [] and again["update"]["steps"] == []
-    assert again["gcps"]["count"] == rep["gcps"]["count"]
+    assert "nothing to update" in capsys.readouterr().out
+    assert (work / "report.json").read_text() == before
+    assert len(list((work / "history").glob("*.json"))) == n_hist
 
 
 def test_first_rtk_gcps_on_a_3m_gps_block_are_re_solved_in_batch(tmp_path, capsys) -> None:

@@ -92,9 +92,10 @@ def test_other_sigmas_correct_a_gcp_and_equal_rows_change_nothing(adjusted, tmp_
     # equal rows: a GCP without sigmas (the session's defaults), a check point as it is
     same = _points(tmp_path / "same.csv", _row(block, g0, "gcp", sigmas=s0), _row(block, g1, "gcp"),
                    _row(block, c0, "check"))  # fmt: skip
+    before = (work / "report.json").read_text()
     assert main(["update", str(work), "--points", str(same), "--no-plots"]) == 0
-    rep = json.loads((work / "report.json").read_text())["update"]
-    assert rep["already_gcps"] == [g0, g1] and rep["corrected_gcps"] == [] and rep["steps"] == []
+    assert (work / "report.json").read_text() == before  # nothing to update: nothing rewritten
+    assert not (work / "history").exists()
     tight = _points(tmp_path / "tight.csv", _row(block, g0, "gcp", sigmas=(0.005, 0.01)))
     assert main(["update", str(work), "--points", str(tight), "--no-plots"]) == 0
     rep = json.loads((work / "report.json").read_text())["update"]
