@@ -58,8 +58,11 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
                        sessions: a gcp row of an existing GCP with other coordinates or sigmas
                        corrects it (its prior is removed and added again), a check row of an
                        existing check point corrects its coordinates, new check points (and new
-                       observations of check points) are evaluated, not used in the solve; rows
-                       equal to the session's change nothing
+                       observations of check points) are evaluated, not used in the solve; UAV
+                       sessions: a gcp row of an existing GCP with other coordinates or sigmas
+                       corrects it; new or moved check points, role changes and moved marks are
+                       refused (file and line named); rows equal to the session's change
+                       nothing (DIR is left as it is)
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
   --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
                        one line per image mark), e.g. the file ODM users edit; replaces
