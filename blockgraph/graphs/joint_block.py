@@ -3,7 +3,9 @@
 :class:`JointBlock` pairs an :class:`~blockgraph.graphs.problem.RpcBlockProblem` (satellite RPC
 observations, bias groups, points ``0..J-1`` in the block's local ENU frame) with a
 :class:`~blockgraph.graphs.frame_block.FrameBlock` in the **same** ENU frame whose point ``j`` is
-the satellite problem's point ``j`` (UAV-only points may follow, ``j >= J``). Both engines key a
+the satellite problem's point ``j`` (UAV-only points may follow, ``j >= J``;
+:meth:`JointBlock.aligned` builds that from a UAV block in its own frame and point order:
+:func:`frame_block_in_frame`, :func:`align_uav_block`). Both engines key a
 ground point as ``gtsam.symbol('p', j)`` (:func:`blockgraph.graphs.keys.point_key` and
 :func:`blockgraph.graphs.frame_block.point_key` agree), so a point seen by both is ONE variable.
 
@@ -69,6 +71,7 @@ from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcReprojection
+from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.frame_block import (
     FrameBlock,
     FrameGraph,
@@ -81,6 +84,7 @@ from blockgraph.graphs.frame_block import (
 )
 from blockgraph.graphs.keys import bias_key, point_key
 from blockgraph.graphs.linear import jacobian_factor_graph
+from blockgraph.graphs.observations import PointRole
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.adjust import BlockState, RpcObjective, SolverOptions, adjust
 from blockgraph.solvers.intersection import forward_intersection
@@ -97,6 +101,8 @@ __all__ = [
     "JointResult",
     "JointConsistency",
     "frame_consistency",
+    "frame_block_in_frame",
+    "align_uav_block",
     "solve_joint",
     "solve_uav",
     "marginal_point_priors",
@@ -114,24 +120,54 @@ _ROUNDOFF = 1e-12
 
 @dataclass(frozen=True)
 class JointBlock:
-    """A satellite problem and a UAV frame block sharing point indices (see the module docstring)."""
+    """A satellite problem and a UAV frame block sharing point indices (see the module docstring).
+
+    ``JointBlock(satellite, uav)``: ``satellite`` an :class:`RpcBlockProblem`, ``uav`` a
+    :class:`FrameBlock` in the **same** :class:`~blockgraph.frames.geodesy.LocalFrame` whose
+    first ``J = satellite.n_points`` points are the satellite's points ``0..J-1`` in the
+    satellite's order (same names; the UAV need not observe all of them: the ones it does not
+    see keep the satellite's start), UAV-only points after them. The UAV must observe at least
+    one of them (:attr:`shared_points`). A UAV block from elsewhere (its own frame, its own point
+    order): :meth:`aligned` re-expresses it in the satellite's frame and orders its points by
+    name (:func:`frame_block_in_frame`, :func:`align_uav_block`).
+    """
 
     satellite: RpcBlockProblem
     uav: FrameBlock
 
     def __post_init__(self) -> None:
-        j = self.satellite.n_points
-        if self.uav.n_points < j:
+        sat, uav = self.satellite, self.uav
+        if isinstance(sat, FrameBlock) and isinstance(uav, RpcBlockProblem):
             raise InvalidInputError(
-                f"the UAV block must list the satellite problem's {j} points first, has {self.uav.n_points}"
+                "JointBlock(satellite, uav): the arguments are swapped (a FrameBlock first, an "
+                "RpcBlockProblem second); call JointBlock(satellite_problem, uav_block)"
             )
-        if tuple(self.uav.point_names[:j]) != tuple(self.satellite.point_names):
+        if not isinstance(sat, RpcBlockProblem) or not isinstance(uav, FrameBlock):
             raise InvalidInputError(
-                "UAV point j must be the satellite problem's point j (names differ)"
+                "JointBlock(satellite, uav) needs an RpcBlockProblem and a FrameBlock, got "
+                f"{type(sat).__name__} and {type(uav).__name__}"
             )
-        if self.uav.frame != self.satellite.frame:
+        j = sat.n_points
+        if not _same_frame(uav.frame, sat.frame):
             raise InvalidInputError(
-                "the UAV block and the satellite problem need the same LocalFrame"
+                f"the UAV block's LocalFrame {_frame_str(uav.frame)} is not the satellite "
+                f"problem's {_frame_str(sat.frame)} (origins "
+                f"{float(np.linalg.norm(uav.frame.origin_ecef - sat.frame.origin_ecef)):.6g} m "
+                "apart); re-express the UAV block in the satellite's frame: "
+                "frame_block_in_frame(uav, satellite.frame), or JointBlock.aligned(satellite, uav)"
+            )
+        if uav.n_points < j:
+            raise InvalidInputError(
+                f"the UAV block must list the satellite problem's {j} points first, has "
+                f"{uav.n_points}; JointBlock.aligned(satellite, uav) matches them by name"
+            )
+        if tuple(uav.point_names[:j]) != tuple(sat.point_names):
+            q = next(q for q in range(j) if uav.point_names[q] != sat.point_names[q])
+            raise InvalidInputError(
+                "UAV point j must be the satellite problem's point j (the satellite's points "
+                f"first, in its order): point {q} is {uav.point_names[q]!r} in the UAV block, "
+                f"{sat.point_names[q]!r} in the satellite problem; JointBlock.aligned(satellite, "
+                "uav) matches them by name"
             )
         if not self.shared_points.size:
             # No legitimate use: the graph would be two independent blocks, the satellite
@@ -144,6 +180,12 @@ class JointBlock:
                 "satellite's order) or solve the two blocks separately"
             )
 
+    @classmethod
+    def aligned(cls, satellite: RpcBlockProblem, uav: FrameBlock) -> JointBlock:
+        """``JointBlock(satellite, align_uav_block(uav, satellite))``: the UAV block in the
+        satellite's frame, its points matched to the satellite's by name."""
+        return cls(satellite, align_uav_block(uav, satellite))
+
     @property
     def shared_points(self) -> NDArray[np.int64]:
         """Satellite points that the UAV graph observes (the UAV observations that enter it: not
@@ -151,6 +193,97 @@ class JointBlock:
         seen = np.zeros(self.uav.n_points, dtype=bool)
         seen[self.uav.obs_point[used_observations(self.uav)]] = True
         return np.flatnonzero(seen[: self.satellite.n_points])
+
+
+def _frame_str(f: LocalFrame) -> str:
+    return f"(lon0 {f.lon0_deg:.9f} deg, lat0 {f.lat0_deg:.9f} deg, h0 {f.h0_m:.3f} m, {f.ellipsoid.name or 'ellipsoid'})"  # fmt: skip
+
+
+def _same_frame(a: LocalFrame, b: LocalFrame) -> bool:
+    """The same frame to 1 mm: equal ellipsoids, origins within 1 mm (then the axes agree to
+    ~2e-10 rad: 20 µm at 100 km), so a frame differing by float noise is the same frame."""
+    if a == b:
+        return True
+    return a.ellipsoid == b.ellipsoid and float(np.linalg.norm(a.origin_ecef - b.origin_ecef)) < 1e-3  # fmt: skip
+
+
+def frame_block_in_frame(block: FrameBlock, frame: LocalFrame) -> FrameBlock:
+    """``block`` re-expressed in another local ENU frame (exact, through ECEF): image centres,
+    rotations (world-from-camera), points, control and GPS positions. The horizontal / vertical
+    sigmas are kept (the frames' up directions differ by the angle between their origins seen
+    from the Earth's centre: 0.009 deg per km)."""
+    if not isinstance(block, FrameBlock) or not isinstance(frame, LocalFrame):
+        raise InvalidInputError(
+            f"frame_block_in_frame(block: FrameBlock, frame: LocalFrame), got {type(block).__name__}, {type(frame).__name__}"  # fmt: skip
+        )
+    src = block.frame
+    if src == frame:
+        return block
+    rot = frame.enu_from_ecef_rotation @ src.enu_from_ecef_rotation.T  # new ENU from old ENU
+
+    def move(p: F64) -> F64:  # NaN rows (no GPS, no control) stay NaN
+        return frame.enu_from_ecef(src.ecef_from_enu(p)) if p.size else p.copy()
+
+    return dataclasses.replace(
+        block,
+        frame=frame,
+        world_from_cam_rotation=np.einsum("ab,ibc->iac", rot, block.world_from_cam_rotation),
+        centre_enu=move(block.centre_enu),
+        points_enu=move(block.points_enu),
+        control_enu=move(block.control_enu),
+        gps_enu=move(block.gps_enu),
+    )
+
+
+def align_uav_block(uav: FrameBlock, satellite: RpcBlockProblem) -> FrameBlock:
+    """The UAV block as :class:`JointBlock` needs it for ``satellite``: in the satellite's
+    frame (:func:`frame_block_in_frame`), its points ordered by name — the satellite's ``J``
+    points first in the satellite's order, then the UAV's own points (in its order).
+
+    A satellite point the UAV block does not have is added as a UAV tie point without
+    observations (starting at the satellite's ``points_enu0``); roles, control and observations
+    of the UAV's points are kept. Names are matched exactly.
+    """
+    if not isinstance(uav, FrameBlock) or not isinstance(satellite, RpcBlockProblem):
+        raise InvalidInputError(
+            f"align_uav_block(uav: FrameBlock, satellite: RpcBlockProblem), got {type(uav).__name__}, {type(satellite).__name__}"  # fmt: skip
+        )
+    u = frame_block_in_frame(uav, satellite.frame)
+    j_sat = satellite.n_points
+    sat_index = {n: j for j, n in enumerate(satellite.point_names)}
+    extra = [q for q, n in enumerate(u.point_names) if n not in sat_index]
+    new_of = np.empty(u.n_points, dtype=np.int64)  # new index of every UAV point
+    for q, n in enumerate(u.point_names):
+        if n in sat_index:
+            new_of[q] = sat_index[n]
+    new_of[extra] = j_sat + np.arange(len(extra))
+    n_new = j_sat + len(extra)
+    src = np.full(n_new, -1, dtype=np.int64)  # UAV point of every new index (-1: satellite only)
+    src[new_of] = np.arange(u.n_points)
+    has = src >= 0
+    s = np.maximum(src, 0)
+    fill = float(np.median(u.control_sigma_h_m)) if u.n_points else 1.0
+    fill_v = float(np.median(u.control_sigma_v_m)) if u.n_points else 1.0
+
+    def pick(a: F64, missing: F64 | float) -> F64:
+        out = a[s].copy()
+        out[~has] = missing if np.ndim(missing) == 0 else np.asarray(missing)[~has]
+        return out
+
+    sat_start = np.full((n_new, 3), np.nan)
+    sat_start[:j_sat] = satellite.points_enu0
+    names = tuple(satellite.point_names) + tuple(u.point_names[q] for q in extra)
+    roles = tuple(u.point_roles[int(src[k])] if has[k] else PointRole.TIE for k in range(n_new))
+    return dataclasses.replace(
+        u,
+        point_names=names,
+        point_roles=roles,
+        points_enu=pick(u.points_enu, sat_start),
+        control_enu=pick(u.control_enu, np.nan),
+        control_sigma_h_m=pick(u.control_sigma_h_m, fill),
+        control_sigma_v_m=pick(u.control_sigma_v_m, fill_v),
+        obs_point=new_of[u.obs_point],
+    )
 
 
 #: Consistency of the UAV block with the satellite block (:func:`frame_consistency`), in units of
@@ -229,6 +362,13 @@ def _empty_b() -> B:
 class JointResult:
     """Biases ``theta (nb,)``, points ``(J_all, 3)``, UAV poses, bias covariance, iterations.
 
+    ``bias_covariance (nb, nb)`` is the **a-priori** covariance (σ0 = 1: the inverse of the final
+    linearisation's information, IRLS weights included), not scaled by the variance of unit
+    weight. :func:`blockgraph.solvers.adjust.adjust` scales by default
+    (``SolverOptions.scale_covariance=True``): compare with ``scale_covariance=False``, or
+    multiply this by ``sigma0_squared`` (``Σ w·s² / redundancy`` over every residual component
+    of both parts, ``redundancy`` = used components − unknowns, as ``adjust`` counts them).
+
     ``iterations`` counts linearisations over all stages; ``converged`` is the final stage's.
     Diagnostics after the final stage (whitened norms ``s``, final IRLS weights, outlier flags by
     the schedule's rule), each in its input's order:
@@ -269,6 +409,8 @@ class JointResult:
     uav_gcp_norms: F64 = field(default_factory=_empty_f)
     uav_gcp_outliers: B = field(default_factory=_empty_b)
     consistency: JointConsistency | None = None
+    sigma0_squared: float = float("nan")
+    redundancy: int = 0
 
     @property
     def n_outliers(self) -> dict[str, int]:
@@ -656,9 +798,10 @@ def _consistency_message(c: JointConsistency) -> str:
     return (
         f"the UAV block and the satellite block disagree on where their shared points are: "
         f"{c.describe()}. Likely causes: the UAV coordinates are in another frame or CRS than "
-        "the satellite problem's LocalFrame (re-express the block in that frame), heights of "
-        "another datum (geoid / orthometric vs ellipsoidal: a uniform U offset of tens of m), "
-        "or UAV point j is not the satellite's point j (match the points by name); or the "
+        "the satellite problem's LocalFrame (re-express the block in that frame: "
+        "frame_block_in_frame), heights of another datum (geoid / orthometric vs ellipsoidal: a "
+        "uniform U offset of tens of m), or UAV point j is not the satellite's point j (match "
+        "the points by name: JointBlock.aligned / align_uav_block); or the "
         "satellite block's own control is wrong (a GCP blunder). solve_joint(check_consistency=False) skips this check"
     )
 
@@ -753,6 +896,7 @@ def solve_joint(
     if max_bias_sigma_px is not None:
         _check_practically_determined(sat, cov, float(max_bias_sigma_px))
     diag = _diagnostics(st, fg0, values, schedule, s, uav_w)
+    s0sq, redundancy = _sigma0_squared(st, fg0, values, s, uav_w)
     return JointResult(
         theta,
         points,
@@ -766,8 +910,27 @@ def solve_joint(
         initial_cost=reports[0].initial_cost,
         final_cost=reports[-1].final_cost,
         consistency=consistency,
+        sigma0_squared=s0sq,
+        redundancy=redundancy,
         **diag,
     )
+
+
+def _sigma0_squared(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, s: F64, uav_w: F64) -> tuple[float, int]:  # fmt: skip
+    """``(σ0², redundancy)`` at the solution, counted as :mod:`blockgraph.solvers.adjust` does: a
+    residual component is used when its final weight exceeds 1e-12; σ0² = Σ w·s² / redundancy
+    (NaN when the redundancy is not positive)."""
+    fams = st.families(values)
+    ws, _ = st.obj.weights_and_cost(fams)
+    used, wsum = 0, 0.0
+    for f, w in zip(fams, ws, strict=True):
+        used += int(np.count_nonzero(w > 1e-12)) * f.dim
+        wsum += float(np.sum(w * np.einsum("km,km->k", f.residual, f.residual)))
+    dims = np.array([fg0.graph.at(q).dim() for q in range(fg0.graph.size())], dtype=np.int64)
+    used += int(np.sum(dims[uav_w > 1e-12]))
+    wsum += float(np.sum(uav_w * s * s))
+    redundancy = used - int(sum(values.dims().values()))
+    return (wsum / redundancy if redundancy > 0 else float("nan")), redundancy
 
 
 def _check_practically_determined(sat: RpcBlockProblem, cov: F64, limit_px: float) -> None:

@@ -13,8 +13,14 @@ import numpy as np
 import pytest
 
 from blockgraph.errors import InvalidInputError
+from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.frame_block import FrameBlock
-from blockgraph.graphs.joint_block import JointBlock
+from blockgraph.graphs.joint_block import (
+    JointBlock,
+    align_uav_block,
+    frame_block_in_frame,
+    solve_joint,
+)
 from blockgraph.graphs.observations import PointRole
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
@@ -32,7 +38,7 @@ def _load(name: str) -> ModuleType:
 @pytest.fixture(scope="module")
 def scenario() -> tuple[ModuleType, dict[str, Any]]:
     jbm = _load("joint_block")
-    return jbm, jbm.build(seed=7, n_patch=40, n_sat_gcps=2)
+    return jbm, jbm.build(seed=7, n_patch=60, n_sat_gcps=2)
 
 
 def renamed_patch(d: dict[str, Any]) -> FrameBlock:
@@ -72,3 +78,92 @@ def test_shared_points_are_those_the_uav_graph_observes(scenario) -> None:
     ctrl = np.where(np.isnan(uav.control_enu), uav.points_enu, uav.control_enu)
     u = dataclasses.replace(uav, point_roles=tuple(roles), control_enu=ctrl)
     assert int(jb.shared_points[0]) not in JointBlock(d["problem"], u).shared_points
+
+
+# ------------------------------------------------ argument order, frames, point order
+def test_swapped_or_wrong_arguments_are_named(scenario) -> None:
+    """Before: JointBlock(uav, prob) was accepted and failed later ('check_mask')."""
+    _, d = scenario
+    with pytest.raises(InvalidInputError, match="swapped"):
+        JointBlock(d["uav"], d["problem"])  # type: ignore[arg-type]
+    with pytest.raises(
+        InvalidInputError, match="RpcBlockProblem and a FrameBlock, got RpcBlockProblem and dict"
+    ):
+        JointBlock(d["problem"], {})  # type: ignore[arg-type]
+
+
+def test_a_frame_mismatch_shows_both_frames_and_float_noise_is_the_same_frame(scenario) -> None:
+    _, d = scenario
+    prob, uav = d["problem"], d["uav"]
+    f = prob.frame
+    other = LocalFrame(f.lon0_deg + 0.5, f.lat0_deg, f.h0_m)
+    with pytest.raises(InvalidInputError, match="frame_block_in_frame") as e:
+        JointBlock(prob, dataclasses.replace(uav, frame=other))
+    msg = str(e.value)
+    assert f"{f.lon0_deg:.9f}" in msg and f"{other.lon0_deg:.9f}" in msg
+    # 1e-13 deg (1e-8 m) of float noise: the same frame (before: refused)
+    noise = LocalFrame(f.lon0_deg + 1e-13, f.lat0_deg, f.h0_m)
+    JointBlock(prob, dataclasses.replace(uav, frame=noise))
+
+
+@pytest.fixture(scope="module")
+def reference(scenario):
+    _, d = scenario
+    return solve_joint(JointBlock(d["problem"], d["uav"]), robust="l2")
+
+
+def test_a_uav_block_in_another_frame_re_expressed_gives_the_same_solution(scenario, reference) -> None:  # fmt: skip
+    """The UAV block in a frame 0.5 deg east (its own site frame, ~45 km away): re-expressed
+    through ECEF (JointBlock.aligned) the joint solution is the reference's."""
+    _, d = scenario
+    prob, uav = d["problem"], d["uav"]
+    f = prob.frame
+    there = frame_block_in_frame(uav, LocalFrame(f.lon0_deg + 0.5, f.lat0_deg, f.h0_m + 30.0))
+    assert np.linalg.norm(there.centre_enu - uav.centre_enu, axis=1).min() > 40e3
+    back = frame_block_in_frame(there, f)
+    for name in ("centre_enu", "points_enu", "gps_enu", "world_from_cam_rotation"):
+        np.testing.assert_allclose(getattr(back, name), getattr(uav, name), atol=1e-6)
+    ctrl = uav.gcp_mask
+    np.testing.assert_allclose(back.control_enu[ctrl], uav.control_enu[ctrl], atol=1e-6)
+    assert np.isnan(back.control_enu[~uav.control_mask]).all()
+    jr = solve_joint(JointBlock.aligned(prob, there), robust="l2")
+    np.testing.assert_allclose(jr.theta, reference.theta, atol=1e-6)  # measured 2e-10
+
+
+def test_points_matched_by_name(scenario, reference) -> None:
+    """A UAV block of its own points only (the patch, shuffled, plus one UAV-only point):
+    aligned, the satellite's points come first in its order, and the solution is the
+    reference's."""
+    _, d = scenario
+    prob, uav, jp = d["problem"], d["uav"], d["patch"]
+    order = np.random.default_rng(3).permutation(jp)
+    keep = np.concatenate([order, [int(jp[0])]])  # the last: a UAV-only copy of a patch point
+    names = tuple(uav.point_names[p] for p in order) + ("uav_only",)
+    loc = {int(p): q for q, p in enumerate(order)}
+    own = dataclasses.replace(
+        uav,
+        point_names=names,
+        point_roles=tuple(uav.point_roles[p] for p in keep[:-1]) + (PointRole.TIE,),
+        points_enu=uav.points_enu[keep],
+        control_enu=np.vstack([uav.control_enu[order], np.full((1, 3), np.nan)]),
+        control_sigma_h_m=uav.control_sigma_h_m[keep],
+        control_sigma_v_m=uav.control_sigma_v_m[keep],
+        obs_point=np.array([loc[int(p)] for p in uav.obs_point]),
+    )
+    with pytest.raises(InvalidInputError, match="aligned"):
+        JointBlock(prob, own)
+    aligned = align_uav_block(own, prob)
+    assert aligned.point_names[: prob.n_points] == prob.point_names
+    assert aligned.point_names[prob.n_points :] == ("uav_only",)
+    np.testing.assert_array_equal(aligned.points_enu[jp], uav.points_enu[jp])
+    jr = solve_joint(JointBlock(prob, aligned), robust="l2")
+    np.testing.assert_allclose(jr.theta, reference.theta, atol=1e-8)
+
+
+def test_sigma0_squared_scales_the_a_priori_covariance(reference) -> None:
+    """bias_covariance is a-priori (σ0 = 1); sigma0_squared is Σ w·s² / redundancy (L2: twice
+    the final cost over the redundancy), near 1 for the simulated noise."""
+    jr = reference
+    assert jr.redundancy > 0
+    assert jr.sigma0_squared == pytest.approx(2.0 * jr.final_cost / jr.redundancy, rel=1e-9)
+    assert 0.5 < jr.sigma0_squared < 1.5
