@@ -177,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
     if frame:
         return _print_frame_report(
             update_frame(args.dir, pts, obs, plots=not args.no_plots, gcp_sigma_xy_m=gsig["gcp_sigma_xy"],
-                         gcp_sigma_h_m=gsig["gcp_sigma_h"]),
+                         gcp_sigma_h_m=gsig["gcp_sigma_h"], points_source=args.points),
             args.dir,
         )  # fmt: skip
     report = update_satellite(args.dir, pts, obs, plots=not args.no_plots, max_iterations=max_it,

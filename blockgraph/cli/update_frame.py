@@ -285,7 +285,7 @@ def _console_reports_fallbacks() -> Iterator[None]:
 
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,
                  gcp_list: Any = None, image_sigma_px: float | None = None, gcp_sigma_xy_m: float | None = None,
-                 gcp_sigma_h_m: float | None = None) -> dict[str, Any]:  # fmt: skip
+                 gcp_sigma_h_m: float | None = None, points_source: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Make points of the UAV session in ``out_dir`` GCPs (``new_points`` rows with role ``gcp``:
     surveyed WGS84 lon/lat/ellipsoidal h, optional sigmas): existing check or tie points, or new
     points whose image observations come in ``new_obs`` (two or more images each) — or all of it
@@ -294,7 +294,8 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     session with a :class:`~blockgraph.solvers.frame_session.FrameSession`, rewrite the folder's
     outputs (previous report.json to ``history/``) and save the session again; the new report.
     ``gcp_sigma_xy_m``, ``gcp_sigma_h_m``: horizontal and vertical sigmas of the rows without one
-    (default: the session's ``adjust frame --gcp-sigma-h/--gcp-sigma-v``).
+    (default: the session's ``adjust frame --gcp-sigma-h/--gcp-sigma-v``). ``points_source``: the
+    file ``new_points`` were read from (named in the messages refusing its rows).
 
     A gcp row of a GCP of the session with other coordinates or sigmas (beyond round-off:
     ``SAME_COORDINATE_M``, ``SAME_SIGMA_REL``) corrects it: its prior is replaced (report.json
@@ -343,7 +344,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     # without sigmas equals the session's GCP when its sigmas are those defaults
     sh_all = np.where(np.isfinite(new_points.sigma_xy_m), new_points.sigma_xy_m, float(gcp_sigma_xy_m or ctx_opts.get("gcp_sigma_h_m", 0.02)))  # fmt: skip
     sv_all = np.where(np.isfinite(new_points.sigma_h_m), new_points.sigma_h_m, float(gcp_sigma_h_m or ctx_opts.get("gcp_sigma_v_m", 0.05)))  # fmt: skip
-    source = str(gcp_list.path) if gcp_list is not None and getattr(gcp_list, "path", None) else "--points"  # fmt: skip
+    source = str(gcp_list.path) if gcp_list is not None and getattr(gcp_list, "path", None) else (points_source or "--points")  # fmt: skip
     kinds = _classify_rows(block, new_points, enu_all, sh_all, sv_all, source)
     # the rows the session applies, in the table's order: new GCPs, check / tie points made GCPs
     # and corrected GCPs (FrameSession.add_gcps replaces the prior of a point that is a GCP)

@@ -155,4 +155,5 @@ def test_role_changes_the_session_cannot_apply_are_refused(adjusted, tmp_path, c
     assert main(["update", str(work), "--points", str(pts), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert repr(name) in err and said in err and "role gcp" in err and "Traceback" not in err
+    assert "bad.csv" in err  # the file the rows came from (before: "--points")
     assert _digest(work) == before
