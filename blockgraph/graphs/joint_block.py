@@ -1006,23 +1006,23 @@ def _bias_covariance(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, uav
         return np.asarray(gtsam.Marginals(lin, values).jointMarginalCovariance(keys).fullMatrix())
     except RuntimeError as e:
         raise ConvergenceError(
-            f"joint covariance: the final system is singular{_near_variable(e, st.jb)}; the "
+            f"joint covariance: the final system is singular{_near_variable(e, st.jb.uav, st.jb.satellite)}; the "
             "solution is not determined there (e.g. an image or point left without usable factors)"
         ) from None
 
 
-def _near_variable(e: Exception, jb: JointBlock) -> str:
+def _near_variable(e: Exception, uav: FrameBlock, sat: RpcBlockProblem | None = None) -> str:
     """``" near image 'x' (pose x18)"`` from GTSAM's indeterminant-system message, or ``""``."""
     m = re.search(r"Symbol: ([a-z])(\d+)", str(e))
     if m is None:
         return ""
     c, i = m.group(1), int(m.group(2))
-    if c == "x" and i < jb.uav.n_images:
-        return f" near UAV image {jb.uav.image_names[i]!r} (pose x{i})"
-    if c == "p" and i < jb.uav.n_points:
-        return f" near point {jb.uav.point_names[i]!r} (p{i})"
-    if c == "b" and i < len(jb.satellite.groups):
-        return f" near bias group {jb.satellite.groups[i].name!r} (b{i})"
+    if c == "x" and i < uav.n_images:
+        return f" near UAV image {uav.image_names[i]!r} (pose x{i})"
+    if c == "p" and i < uav.n_points:
+        return f" near point {uav.point_names[i]!r} (p{i})"
+    if sat is not None and c == "b" and i < len(sat.groups):
+        return f" near bias group {sat.groups[i].name!r} (b{i})"
     return f" near variable {c}{i}"
 
 
@@ -1069,6 +1069,41 @@ def _diagnostics(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, schedul
     }
 
 
+def _uav_singular(what: str, e: Exception, uav: FrameBlock) -> ConvergenceError:
+    """GTSAM's indeterminant-system RuntimeError of the UAV-only solve as a ConvergenceError
+    naming the image / point (not GTSAM's raw key), as :func:`solve_joint` does."""
+    return ConvergenceError(
+        f"UAV-only {what}: the system is singular{_near_variable(e, uav)}; the UAV block alone "
+        "does not determine it: its datum too weak (GPS / GCP sigmas so large that it is "
+        "numerically free, e.g. 1e4 m) or an image / point without usable factors"
+    )
+
+
+def _solve_uav_values(uav: FrameBlock, schedule: RobustSchedule, robust_gps: bool, robust_gcp: bool) -> tuple[gtsam.Values, FrameGraph]:  # fmt: skip
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-10)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(100)
+    result: gtsam.Values | None = None
+    fg: FrameGraph | None = None
+    for stage in schedule.stages:
+        fg = build_frame_graph(uav, _graph_losses(stage, robust_gps, robust_gcp))
+        start = initial_values(uav, fg) if result is None else result
+        try:
+            result = gtsam.LevenbergMarquardtOptimizer(fg.graph, start, params).optimize()
+        except RuntimeError as e:
+            raise _uav_singular("solve", e, uav) from None
+    assert fg is not None and result is not None
+    return result, fg
+
+
+def _uav_marginals(uav: FrameBlock, fg: FrameGraph, values: gtsam.Values) -> gtsam.Marginals:
+    try:
+        return gtsam.Marginals(fg.graph, values)
+    except RuntimeError as e:
+        raise _uav_singular("marginals", e, uav) from None
+
+
 def solve_uav(
     uav: FrameBlock,
     *,
@@ -1080,20 +1115,11 @@ def solve_uav(
 
     ``robust``: default L2 (the two-step baseline as it was); a schedule / loss runs its stages,
     each LM from the previous optimum, with GTSAM robust noise models; marginals on the last.
+    A singular system (GTSAM's indeterminant-system error) is a :class:`ConvergenceError`
+    naming the image or point.
     """
-    schedule = robust_schedule(robust)
-    params = gtsam.LevenbergMarquardtParams()
-    params.setRelativeErrorTol(1e-10)
-    params.setAbsoluteErrorTol(1e-12)
-    params.setMaxIterations(100)
-    result: gtsam.Values | None = None
-    fg: FrameGraph | None = None
-    for stage in schedule.stages:
-        fg = build_frame_graph(uav, _graph_losses(stage, robust_gps, robust_gcp))
-        start = initial_values(uav, fg) if result is None else result
-        result = gtsam.LevenbergMarquardtOptimizer(fg.graph, start, params).optimize()
-    assert fg is not None and result is not None
-    return result, gtsam.Marginals(fg.graph, result)
+    values, fg = _solve_uav_values(uav, robust_schedule(robust), robust_gps, robust_gcp)
+    return values, _uav_marginals(uav, fg, values)
 
 
 def marginal_point_priors(
@@ -1106,19 +1132,23 @@ def marginal_point_priors(
     """Ground priors on ``points`` (satellite indices = UAV indices) from the UAV-only solution.
 
     With ``fixed_sigma_m`` every prior gets that sigma (the "UAV points exported as fixed GCPs"
-    baseline); otherwise the UAV's marginal sigmas (horizontal: the larger of E and N).
-    ``robust``: the UAV-only solve's schedule (:func:`solve_uav`; default L2).
+    baseline; no marginals are computed); otherwise the UAV's marginal sigmas (horizontal: the
+    larger of E and N). ``robust``: the UAV-only solve's schedule (:func:`solve_uav`; default
+    L2). A singular UAV system is a :class:`ConvergenceError` naming the image or point.
     """
-    values, marg = solve_uav(uav, robust=robust)
+    values, fg = _solve_uav_values(uav, robust_schedule(robust), True, True)
     pj = np.array([int(j) for j in points if values.exists(point_key(int(j)))], dtype=np.int64)
     xyz = np.array([values.atPoint3(point_key(int(j))) for j in pj]).reshape(-1, 3)
     if fixed_sigma_m is not None:
         sxy = np.full(pj.size, fixed_sigma_m)
         sh = np.full(pj.size, fixed_sigma_m)
     else:
-        var = np.array([np.diag(marg.marginalCovariance(point_key(int(j)))) for j in pj]).reshape(
-            -1, 3
-        )
+        marg = _uav_marginals(uav, fg, values)
+        try:
+            var = np.array([np.diag(marg.marginalCovariance(point_key(int(j)))) for j in pj])
+        except RuntimeError as e:
+            raise _uav_singular("marginals", e, uav) from None
+        var = var.reshape(-1, 3)
         sxy = np.sqrt(np.maximum(var[:, 0], var[:, 1]))
         sh = np.sqrt(var[:, 2])
     return GroundPrior(pj, xyz, sxy, sh)

@@ -12,14 +12,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from blockgraph.errors import InvalidInputError
+from blockgraph.errors import ConvergenceError, InvalidInputError
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.frame_block import FrameBlock
 from blockgraph.graphs.joint_block import (
     JointBlock,
     align_uav_block,
     frame_block_in_frame,
+    marginal_point_priors,
     solve_joint,
+    solve_uav,
 )
 from blockgraph.graphs.observations import PointRole
 
@@ -167,3 +169,26 @@ def test_sigma0_squared_scales_the_a_priori_covariance(reference) -> None:
     assert jr.redundancy > 0
     assert jr.sigma0_squared == pytest.approx(2.0 * jr.final_cost / jr.redundancy, rel=1e-9)
     assert 0.5 < jr.sigma0_squared < 1.5
+
+
+# ------------------------------------------------ the UAV-only solve's singular system
+def test_the_uav_only_solve_names_the_image_of_a_singular_system(scenario) -> None:
+    """GPS sigma 1e4 m and no UAV GCP: the UAV alone is numerically free. Before: GTSAM's
+    RuntimeError quoting the raw key 8646911284551352337; now a ConvergenceError naming the
+    image, as solve_joint's. The fixed-GCP baseline needs no marginals and still works."""
+    _, d = scenario
+    uav = d["uav"]
+    n = uav.n_images
+    u = dataclasses.replace(
+        uav,
+        gps_sigma_h_m=np.full(n, 1e4),
+        gps_sigma_v_m=np.full(n, 2e4),
+        point_roles=tuple(PointRole.TIE if r is PointRole.GCP else r for r in uav.point_roles),
+    )
+    with pytest.raises(ConvergenceError, match=r"UAV-only marginals: .* near UAV image 'uav_img_\d+'") as e:  # fmt: skip
+        solve_uav(u)
+    assert "8646911284551352337" not in str(e.value) and "1e4 m" in str(e.value)
+    with pytest.raises(ConvergenceError, match="near UAV image"):
+        marginal_point_priors(u, d["patch"])
+    fixed = marginal_point_priors(u, d["patch"], fixed_sigma_m=1e-3)
+    assert fixed.point_index.size > 0.9 * d["patch"].size
