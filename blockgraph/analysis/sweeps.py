@@ -20,9 +20,18 @@ back as cloudpickle bytes. (Dask pickles a graph with plain pickle first, which 
 module's function *by reference*, so ``cloudpickle.register_pickle_by_value`` alone does not reach
 it: the scheduler then fails with ``ModuleNotFoundError`` while deserialising the graph.)
 
-The payload is scattered to every worker once (``broadcast=True``), not pickled per task; each
-worker unpickles it once per sweep. Each worker pins BLAS to one thread (two processes on two cores
-must not each start a BLAS pool).
+The payload is not scattered: it is one task of the graph (:func:`_payload`) on which every item
+task depends, so it is sent once, each worker fetches it once and unpickles it once per sweep, and
+when a worker dies with it the scheduler re-runs that task elsewhere instead of losing the sweep
+(scattered data cannot be recomputed: every task needing it was cancelled, "already forgotten").
+Items running on a dying worker are re-run too; an item whose workers keep dying
+(``distributed.scheduler.allowed-failures`` + 1 times, 4 by default: a crash, ``os._exit`` or the
+OOM killer in ``fn``) ends the sweep with a :class:`SweepError` saying that a worker died while
+running item *i*. An exception raised by ``fn`` ends it with a :class:`SweepError` naming the item
+(index and a short repr), serially as on Dask; the original exception is its ``__cause__`` (with
+the worker's traceback in ``remote_traceback``).
+
+Each worker pins BLAS to one thread (two processes on two cores must not each start a BLAS pool).
 
 Dask is optional (``pip install blockgraph[distributed]``); the serial path never imports it.
 """
@@ -32,24 +41,26 @@ from __future__ import annotations
 import logging
 import os
 import pickle
+import reprlib
 import site
 import sys
 import sysconfig
 import threading
 import time
+import traceback
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
-from blockgraph.errors import InvalidInputError
+from blockgraph.errors import BlockgraphError, InvalidInputError
 
 logger = logging.getLogger(__name__)
 
 S = TypeVar("S")
 T = TypeVar("T")
 
-__all__ = ["SweepResult", "run_sweep", "same_results"]
+__all__ = ["SweepError", "SweepResult", "run_sweep", "same_results"]
 
 
 @dataclass(frozen=True)
@@ -60,8 +71,62 @@ class SweepResult:
     wall_s: float
     workers: int
     address: str | None
-    scatter_s: float = 0.0
-    info: dict[str, Any] = field(default_factory=dict)
+    scatter_s: float = 0.0  # shipping the shared input: pickling fn + shared, submitting them
+    info: dict[str, Any] = field(default_factory=dict)  # Dask: tasks_per_worker
+
+
+class SweepError(BlockgraphError, RuntimeError):
+    """An item of a sweep failed: ``index`` (in ``items``) and ``item`` say which.
+
+    ``worker_died``: its worker process died while running it (Dask's ``KilledWorker``, or data
+    lost with a worker) rather than ``fn`` raising; otherwise ``__cause__`` is the exception
+    ``fn`` raised and ``remote_traceback`` its traceback on the worker (``""`` serially).
+    ``candidates``: the indices of every item Dask failed with it for the same deaths (it blames
+    all items running or queued on a dying worker); ``(index,)`` when there is no doubt.
+    """
+
+    def __init__(self, message: str, *, index: int = -1, item: Any = None, worker_died: bool = False, remote_traceback: str = "") -> None:  # fmt: skip
+        super().__init__(message)
+        self.index = index
+        self.item = item
+        self.worker_died = worker_died
+        self.remote_traceback = remote_traceback
+        self.candidates: tuple[int, ...] = (index,)
+
+    def __reduce__(self) -> Any:
+        kw = {"index": self.index, "item": self.item, "worker_died": self.worker_died,
+              "remote_traceback": self.remote_traceback}  # fmt: skip
+        return (_rebuild_sweep_error, (str(self), kw, self.candidates))
+
+
+def _rebuild_sweep_error(message: str, kw: dict[str, Any], candidates: tuple[int, ...]) -> SweepError:  # fmt: skip
+    err = SweepError(message, **kw)
+    err.candidates = candidates
+    return err
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxset = 8
+_REPR.maxdict = 4
+
+
+def _short(item: Any) -> str:
+    """A repr of ``item`` for messages (at most ~80 characters)."""
+    try:
+        text = _REPR.repr(item)
+    except Exception:  # a broken __repr__ must not hide the real error
+        text = f"<{type(item).__name__}>"
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _item_failed(index: int, item: Any, exc: BaseException, remote_traceback: str = "") -> SweepError:  # fmt: skip
+    return SweepError(
+        f"run_sweep: item {index} ({_short(item)}) failed: {type(exc).__name__}: {exc}",
+        index=index,
+        item=item,
+        remote_traceback=remote_traceback,
+    )
 
 
 def _pin_blas() -> None:  # runs on each worker, before its first task
@@ -98,12 +163,52 @@ def _load_payload(token: str, payload: bytes) -> tuple[Callable[..., Any], Any]:
     return got
 
 
+class _TaskFailure(Exception):
+    """Raised on a worker in place of ``fn``'s exception, with only importable contents:
+    ``(pickled exception or b"", "Type: message", traceback text, what failed)``."""
+
+    def __str__(self) -> str:
+        return str(self.args[1]) + (f" (while {self.args[3]})" if self.args[3] else "")
+
+    def __repr__(self) -> str:  # what the worker's "Compute Failed" log shows
+        return f"{type(self).__name__}({str(self)!r})"
+
+
+def _failure(exc: BaseException, stage: str) -> _TaskFailure:
+    import cloudpickle
+
+    text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    try:  # without its frames (they are in the text): tblib would pickle them all
+        blob = cloudpickle.dumps(exc.with_traceback(None), protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.loads(blob)  # an exception class whose __init__ its args cannot rebuild
+    except Exception:
+        blob = b""
+    return _TaskFailure(blob, f"{type(exc).__name__}: {exc}", text, stage)
+
+
+def _payload(data: bytes) -> bytes:
+    """The graph task holding the sweep's pickled ``(fn, shared)``: re-runnable, unlike scattered
+    data, when the worker holding its result dies."""
+    return data
+
+
 def _run_item(payload: bytes, token: str, item: bytes) -> bytes:
     """The task every worker runs: ``fn(shared, item)``, its result pickled with cloudpickle."""
     import cloudpickle
 
-    fn, shared = _load_payload(token, payload)
-    return cloudpickle.dumps(fn(shared, pickle.loads(item)), protocol=pickle.HIGHEST_PROTOCOL)
+    try:
+        fn, shared = _load_payload(token, payload)
+        arg = pickle.loads(item)
+    except Exception as exc:
+        raise _failure(exc, "unpickling the sweep's function, shared input or item on the worker") from None  # fmt: skip
+    try:
+        out = fn(shared, arg)
+    except Exception as exc:
+        raise _failure(exc, "") from None
+    try:
+        return cloudpickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:
+        raise _failure(exc, "pickling its result on the worker") from None
 
 
 # ------------------------------------------------------------------ client side
@@ -177,6 +282,65 @@ def _pickle_for_workers(fn: Callable[..., Any], shared: Any, items: list[Any]) -
     return payload, blobs
 
 
+def _dask_error(future: Any, index: int, items: list[Any], futures: list[Any]) -> SweepError:
+    """The :class:`SweepError` for item ``index`` whose future did not finish."""
+    from distributed.scheduler import KilledWorker
+
+    item = items[index]
+    where = f"item {index} ({_short(item)})"
+    try:
+        exc = None if future.status == "cancelled" else future.exception()
+    except Exception:  # a cancelled future may raise instead
+        exc = None
+    if exc is None:
+        return SweepError(
+            f"run_sweep: {where} was cancelled by the Dask scheduler: most often a worker died "
+            "and took data with it that the scheduler could not recompute (the scheduler's log "
+            "says more)",
+            index=index, item=item, worker_died=True,
+        )  # fmt: skip
+    if isinstance(exc, _TaskFailure):
+        blob, text, remote_tb, stage = exc.args
+        cause: BaseException | None = None
+        if blob:
+            try:
+                cause = pickle.loads(blob)
+            except Exception:  # the client cannot rebuild it: keep its text
+                cause = None
+        msg = f"run_sweep: {where} failed" + (f" while {stage}" if stage else "") + f": {text}"
+        err = SweepError(msg, index=index, item=item, remote_traceback=remote_tb)
+        if cause is not None:
+            if hasattr(cause, "add_note"):  # Python >= 3.11: the traceback prints with it
+                cause.add_note(f"Traceback on the Dask worker:\n{remote_tb.rstrip()}")
+            err.__cause__ = cause
+        return err
+    if isinstance(exc, KilledWorker):
+        # Dask blames every item running *or queued* on a worker that dies, so an item queued
+        # behind the culprit (or finished just before the death) may be failed with it.
+        time.sleep(0.1)  # items failed by the same death are reported together
+        blamed = [index]
+        for j, g in enumerate(futures):
+            if j != index and g.status == "error" and isinstance(g.exception(), KilledWorker):
+                blamed.append(j)
+        blamed.sort()
+        which = " or ".join(f"item {j} ({_short(items[j])})" for j in blamed)
+        n_died = exc.allowed_failures + 1
+        why = (f"{n_died} worker processes died while it was on them" if len(blamed) == 1 else
+               "Dask fails every item running or queued on a worker that dies, and "
+               f"{n_died} worker processes died while these were on them")  # fmt: skip
+        err = SweepError(
+            f"run_sweep: a worker died while running {which} ({why}): a crash, os._exit or the "
+            "OOM killer in fn? The workers' logs say more.",
+            index=blamed[0], item=items[blamed[0]], worker_died=True,
+        )  # fmt: skip
+        err.candidates = tuple(blamed)
+        err.__cause__ = exc
+        return err
+    err = SweepError(f"run_sweep: {where} failed: {type(exc).__name__}: {exc}", index=index, item=item)  # fmt: skip
+    err.__cause__ = exc
+    return err
+
+
 def run_sweep(
     fn: Callable[[S, T], Any],
     shared: S,
@@ -197,10 +361,16 @@ def run_sweep(
     items = list(items)
     if workers == 0 and address is None:
         t0 = time.perf_counter()
-        out = [fn(shared, it) for it in items]
+        out = []
+        for i, it in enumerate(items):
+            try:
+                out.append(fn(shared, it))
+            except Exception as exc:
+                raise _item_failed(i, it, exc) from exc
         return SweepResult(out, time.perf_counter() - t0, 0, None)
     try:
-        from distributed import Client, LocalCluster
+        import dask
+        from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise InvalidInputError(
             "Dask sweeps need the distributed extra: pip install 'blockgraph[distributed]'"
@@ -221,16 +391,32 @@ def run_sweep(
             t0 = time.perf_counter()
             payload, blobs = _pickle_for_workers(fn, shared, items)
             token = uuid.uuid4().hex
-            payload_f = client.scatter(payload, broadcast=True)
+            name = str(getattr(fn, "__name__", "sweep")).replace("<", "").replace(">", "")
+            # A task the scheduler can re-run, not scattered data (lost for good with its worker).
+            # It is in the graph once, however large: no "large graph" warning for it.
+            with dask.config.set({"distributed.admin.large-graph-warning-threshold": "1 PiB"}):
+                payload_f = client.submit(_payload, payload, key=f"{name}-shared-{token}")
             t_scatter = time.perf_counter() - t0
             n = len(items)
-            futures = client.map(_run_item, [payload_f] * n, [token] * n, blobs, pure=False)
+            keys = [f"{name}-{i}-{token}" for i in range(n)]
+            futures = client.map(_run_item, [payload_f] * n, [token] * n, blobs, key=keys)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for f in as_completed(futures):
+                if f.status != "finished":
+                    err = _dask_error(f, index[f.key], items, futures)
+                    client.cancel(futures)
+                    raise err
             out = [pickle.loads(b) for b in client.gather(futures)]
             wall = time.perf_counter() - t0
+            where = client.who_has(futures)
+            per_worker: dict[str, int] = {}
+            for k in keys:
+                for w in where.get(k, ())[:1]:
+                    per_worker[w] = per_worker.get(w, 0) + 1
     finally:
         if cluster is not None:
             cluster.close()
-    return SweepResult(list(out), wall, n_workers, address, t_scatter)
+    return SweepResult(out, wall, n_workers, address, t_scatter, {"tasks_per_worker": per_worker})
 
 
 def same_results(a: Sequence[Any], b: Sequence[Any], ignore: Sequence[str] = ()) -> bool:

@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from blockgraph.analysis.sweeps import run_sweep
+from blockgraph.analysis.sweeps import SweepError, run_sweep
 
 distributed = pytest.importorskip("distributed")
 
@@ -52,9 +52,13 @@ def helper(shared, k):
     return shared.scale * float(shared.table[k])
 
 
+class ScriptError(Exception):
+    pass
+
+
 def f(shared, item):
     if item.k < 0:
-        raise ValueError(f"negative k {item.k}")
+        raise ScriptError(f"negative k {item.k}")
     return Out(item.k, helper(shared, item.k))
 """
 
@@ -131,6 +135,18 @@ def test_script_functions_run_on_an_external_scheduler(external_scheduler: str, 
     assert res.workers == 2 and res.address == external_scheduler
     assert res.results == [mod.Out(it.k, 2.0 * it.k) for it in items]
     assert all(type(r) is mod.Out for r in res.results)  # the client's own class, not a copy
+
+
+def test_external_scheduler_failure_names_the_item(external_scheduler: str, script_module: Any) -> None:  # fmt: skip
+    import numpy as np
+
+    mod = script_module
+    items = [mod.Item(k) for k in (0, 1, -7, 2)]
+    with pytest.raises(SweepError, match=r"item 2 \(Item\(k=-7\)\) failed: ScriptError: negative k -7") as ei:  # fmt: skip
+        run_sweep(mod.f, mod.Shared(1.0, np.arange(3.0)), items, address=external_scheduler)
+    assert ei.value.index == 2 and ei.value.item == mod.Item(-7) and not ei.value.worker_died
+    assert type(ei.value.__cause__) is mod.ScriptError  # the script's exception class, rebuilt
+    assert "in f" in ei.value.remote_traceback
 
 
 def test_only_modules_that_are_not_installed_go_by_value(script_module: Any) -> None:
