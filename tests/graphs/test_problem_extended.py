@@ -55,7 +55,7 @@ def test_extended_validates_only_what_is_new(problem) -> None:
     assert grown.n_points == problem.n_points + 1 and grown.point_names[-1] == "new"
     # an (image, point) pair that already exists
     j = int(o.point_index[o.image_index == 0][0])
-    with pytest.raises(InvalidInputError, match="duplicate observation"):
+    with pytest.raises(InvalidInputError, match=r"observation \(.+\) is already in the block"):
         problem.extended(o.appended(point_index=[j], **one), [], np.zeros((0, 3)), problem.gcp)
     # a name that is already a point
     with pytest.raises(InvalidInputError, match="unique"):
