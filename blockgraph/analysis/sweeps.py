@@ -38,6 +38,7 @@ Dask is optional (``pip install blockgraph[distributed]``); the serial path neve
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import pickle
@@ -420,17 +421,58 @@ def run_sweep(
 
 
 def same_results(a: Sequence[Any], b: Sequence[Any], ignore: Sequence[str] = ()) -> bool:
-    """Whether two result lists are identical (dicts compared key by key, ``ignore`` keys skipped;
-    floats compared exactly, NaN equal to NaN)."""
+    """Whether two result lists are identical, value for value and bit for bit.
+
+    Compared recursively, element by element (``ignore``: dict keys skipped at every level):
+
+    * dicts: the same keys, then their values; lists and tuples (interchangeably): the same
+      length, then their elements; dataclass instances: the same type, then their fields;
+    * numpy arrays: the same shape and dtype, then every element as below (``object`` arrays
+      element by element, datetimes by their integer value so NaT equals NaT);
+    * floats and complex numbers (Python or numpy scalars, array elements of any precision):
+      the same type and bit-identical, so ``-0.0`` differs from ``0.0``, except that NaN equals
+      NaN whatever its sign or payload (complex: per component);
+    * anything else: the same type and ``==`` (so ``1`` is not ``1.0`` and ``True`` is not
+      ``1``: a sweep whose results differ in type is not reproduced).
+    """
+    import numpy as np
+
+    skip = set(ignore)
+
+    def floats_eq(x: Any, y: Any) -> bool:  # arrays of one float dtype and shape
+        same = (x == y) & (np.signbit(x) == np.signbit(y))
+        return bool(np.all(same | (np.isnan(x) & np.isnan(y))))
+
+    def arrays_eq(x: Any, y: Any) -> bool:
+        if x.shape != y.shape or x.dtype != y.dtype:
+            return False
+        kind = x.dtype.kind
+        if kind == "f":
+            return floats_eq(x, y)
+        if kind == "c":
+            return floats_eq(x.real, y.real) and floats_eq(x.imag, y.imag)
+        if kind in "mM":
+            return bool(np.array_equal(x.view(np.int64), y.view(np.int64)))
+        if kind == "O":
+            return all(eq(u, v) for u, v in zip(x.flat, y.flat, strict=True))
+        return bool(np.array_equal(x, y))
 
     def eq(x: Any, y: Any) -> bool:
         if isinstance(x, dict) and isinstance(y, dict):
-            kx = set(x) - set(ignore)
-            return kx == set(y) - set(ignore) and all(eq(x[k], y[k]) for k in kx)
+            kx = set(x) - skip
+            return kx == set(y) - skip and all(eq(x[k], y[k]) for k in kx)
         if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
             return len(x) == len(y) and all(eq(u, v) for u, v in zip(x, y, strict=True))
-        if isinstance(x, float) and isinstance(y, float):
-            return x == y or (x != x and y != y)
+        if type(x) is not type(y):
+            return False
+        if isinstance(x, np.ndarray):
+            return arrays_eq(x, y)
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            return all(eq(getattr(x, f.name), getattr(y, f.name)) for f in dataclasses.fields(x))
+        if isinstance(x, (float, complex, np.floating, np.complexfloating)):
+            return arrays_eq(np.asarray(x), np.asarray(y))
+        if isinstance(x, np.generic):
+            return arrays_eq(np.asarray(x), np.asarray(y))
         return bool(x == y)
 
     return len(a) == len(b) and all(eq(x, y) for x, y in zip(a, b, strict=True))

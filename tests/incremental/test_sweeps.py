@@ -40,3 +40,33 @@ def test_same_results_ignores_only_the_named_keys() -> None:
     assert same_results(a, b, ignore=("time_s",))
     assert not same_results(a, b)
     assert not same_results(a, [{"x": 1.0 + 1e-15, "time_s": 1.0, "y": [float("nan")]}])
+
+
+def test_same_results_compares_arrays_and_floats_bit_for_bit() -> None:
+    from dataclasses import dataclass
+
+    def same(x: Any, y: Any) -> bool:
+        return same_results([{"v": x}], [{"v": y}])
+
+    nan32 = np.float32("nan")
+    assert same(np.arange(3.0), np.arange(3.0))
+    assert same(np.array([1.0, np.nan, -np.nan]), np.array([1.0, -np.nan, np.nan]))  # any NaN
+    assert same(nan32, np.float32("nan")) and same(float("nan"), -float("nan"))
+    assert same(np.array([1 + 1j, complex(np.nan, 2)]), np.array([1 + 1j, complex(np.nan, 2)]))
+    assert same(np.array(["2020-01-01", "NaT"], dtype="M8[s]"), np.array(["2020-01-01", "NaT"], dtype="M8[s]"))  # fmt: skip
+    assert same(np.array([{"a": np.zeros(2)}], dtype=object), np.array([{"a": np.zeros(2)}], dtype=object))  # fmt: skip
+    assert not same(-0.0, 0.0) and not same(np.array([0.0]), np.array([-0.0]))
+    assert not same(np.arange(3.0), np.array([0.0, 1.0, np.nextafter(2.0, 3.0)]))
+    assert not same(np.arange(3.0), np.arange(3.0, dtype=np.float32))  # dtype
+    assert not same(np.zeros((2, 3)), np.zeros((3, 2))) and not same(np.zeros(3), [0.0, 0.0, 0.0])
+    assert not same(1, 1.0) and not same(True, 1) and not same(np.float64(1.0), 1.0)
+    assert not same(nan32, 1.0) and not same(np.array([np.nan]), np.array([1.0]))
+
+    @dataclass
+    class R:
+        x: np.ndarray
+        y: float
+
+    assert same(R(np.ones(2), float("nan")), R(np.ones(2), float("nan")))
+    assert not same(R(np.ones(2), 0.0), R(np.ones(2), -0.0))
+    assert same_results([{"t": 1.0, "r": {"t": 5, "a": np.ones(1)}}], [{"t": 2.0, "r": {"t": 6, "a": np.ones(1)}}], ignore=("t",))  # fmt: skip
