@@ -28,7 +28,16 @@ GCP. Joint L2 vs robust (and the satellite engine alone, robust), clean vs blund
 check RMSE and outlier flags (found / injected, and other flags). L2 flags use the same rule as
 Tukey's (whitened norm > 4.685).
 
-Run: ``python benchmarks/joint_block.py``; writes ``benchmarks/results/joint_block.{json,md}``.
+Seeds (third table per grade, ``--seeds``, default 1,2,3,4,5,7): the first table's cases over
+other simulated blocks (other terrain, RPC errors, noise, GCP choice), and how often each
+ordering holds; the first two tables are one seed (``--seed``, default 7).
+
+Every joint solve runs its pre-solve consistency check (the UAV vs the satellite-alone positions
+of the shared points, :func:`~blockgraph.graphs.joint_block.frame_consistency`); the joint times
+include it.
+
+Run: ``python benchmarks/joint_block.py [--out DIR]``; writes ``DIR/joint_block.{json,md}``
+(default ``benchmarks/results``, the committed results: pass another ``--out`` for trial runs).
 """
 
 from __future__ import annotations
@@ -321,45 +330,14 @@ def _with_priors(prob: Any, extra: GroundPrior) -> Any:
                                         np.concatenate([g.sigma_h_m, extra.sigma_h_m])))  # fmt: skip
 
 
-def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk", blunder_sat_gcps: int | None = 4) -> dict[str, Any]:  # fmt: skip
+def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk", blunder_sat_gcps: int | None = 4,
+        seeds: tuple[int, ...] = ()) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
     d = build(seed, n_patch, n_sat_gcps, *GRADES[grade])
-    prob, uav, jp = d["problem"], d["uav"], d["patch"]
-    # a-priori covariances (sigma0 = 1) everywhere, as the joint graph's marginals
-    opts = SolverOptions(robust=RobustSchedule.none(), scale_covariance=False)
-    shift = [q for q, n in enumerate(prob.param_names) if n.endswith(("a0", "b0"))]
-    rows: list[dict[str, Any]] = []
-
-    def add(case: str, theta: np.ndarray, cov: np.ndarray, t: float) -> None:
-        sig = np.sqrt(np.diag(cov))[shift] if cov.size else np.full(len(shift), np.nan)
-        rows.append({"case": case, "check_rmse_px": check_rmse(d, theta), "mean_shift_sigma_px": float(np.mean(sig)), "time_s": t})  # fmt: skip
-        print(f"{case:40s} check RMSE {rows[-1]['check_rmse_px']:.3f} px, shift sigma {rows[-1]['mean_shift_sigma_px']:.3f} px", flush=True)  # fmt: skip
-
-    t = time.perf_counter()
-    r = adjust(prob, opts)
-    add(
-        "no UAV (satellite GCPs only)",
-        np.concatenate(r.thetas),
-        r.bias_covariance,
-        time.perf_counter() - t,
-    )
-    for case, fixed in (
-        ("UAV points exported as fixed GCPs (1 mm)", 1e-3),
-        ("UAV marginal priors (two-step)", None),
-    ):
-        t = time.perf_counter()
-        pri = marginal_point_priors(uav, jp, fixed_sigma_m=fixed)
-        r = adjust(_with_priors(prob, pri), opts)
-        add(case, np.concatenate(r.thetas), r.bias_covariance, time.perf_counter() - t)
-    t = time.perf_counter()
-    jb = JointBlock(prob, uav)
-    jr = solve_joint(jb, robust=RobustSchedule.none())
-    add("joint graph (one linear system)", jr.theta, jr.bias_covariance, time.perf_counter() - t)
-    t = time.perf_counter()
-    jrr = solve_joint(jb)
-    add("joint graph, robust (L2 → Huber → Tukey)", jrr.theta, jrr.bias_covariance, time.perf_counter() - t)  # fmt: skip
+    rows, jb, jr, jrr = run_cases(d)
+    uav = d["uav"]
     seen = jb.shared_points
-    true = {int(j): d["true_patch_enu"][q] for q, j in enumerate(jp)}
+    true = {int(j): d["true_patch_enu"][q] for q, j in enumerate(d["patch"])}
     err = np.linalg.norm(jr.points_enu[seen] - np.array([true[int(j)] for j in seen]), axis=1)
     return {
         "benchmark": "joint_block",
@@ -388,18 +366,106 @@ def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk", blunder_sa
             "patch_point_rmse_vs_truth_m": float(np.sqrt(np.mean(err**2))),
             "robust_iterations": jrr.iterations,
             "robust_flags": jrr.n_outliers,
+            "consistency": _consistency_dict(jr),
         },  # fmt: skip
         "blunders": None
         if blunder_sat_gcps is None
         else run_blunders(seed, n_patch, blunder_sat_gcps, grade),
+        "seeds": run_seeds(seeds, n_patch, n_sat_gcps, grade) if seeds else None,
         "total_s": time.perf_counter() - t0,
     }
+
+
+def _consistency_dict(jr: JointResult) -> dict[str, Any] | None:
+    c = jr.consistency
+    if c is None:
+        return None
+    return {"level": c.level, "reference": c.reference, "n_points": c.n_points,
+            "median_offset_enu_m": c.median_offset_enu.tolist(), "z_enu": c.z_enu.tolist()}  # fmt: skip
+
+
+#: the case labels of :func:`run_cases`, in order, and their short names in the seed table
+CASES = (
+    ("no UAV (satellite GCPs only)", "no UAV"),
+    ("UAV points exported as fixed GCPs (1 mm)", "fixed GCPs"),
+    ("UAV marginal priors (two-step)", "marginal"),
+    ("joint graph (one linear system)", "joint"),
+    ("joint graph, robust (L2 → Huber → Tukey)", "joint robust"),
+)
+
+
+#: check RMSEs closer than this (px) count as equal in the seed table's orderings (with RTK
+#: control the fixed, marginal and joint cases agree to < 0.01 px)
+SAME_PX = 0.01
+
+
+def run_seeds(seeds: tuple[int, ...], n_patch: int, n_sat_gcps: int, grade: str) -> dict[str, Any]:
+    """The cases of :func:`run_cases` per seed, and in how many seeds each ordering holds."""
+    per: list[dict[str, Any]] = []
+    for seed in seeds:
+        rows, _, jr, _ = run_cases(build(seed, n_patch, n_sat_gcps, *GRADES[grade]), verbose=False)
+        rm = {short: r["check_rmse_px"] for (_, short), r in zip(CASES, rows, strict=True)}
+        per.append({"seed": seed, "check_rmse_px": rm, "consistency": _consistency_dict(jr)})
+        print(f"{grade:8s} seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in rm.items()), flush=True)  # fmt: skip
+    n = len(per)
+
+    def held(a: str, b: str) -> int:  # a's check RMSE above b's by more than SAME_PX
+        return sum(p["check_rmse_px"][a] > p["check_rmse_px"][b] + SAME_PX for p in per)
+
+    count = {
+        "fixed GCPs worse than no UAV": held("fixed GCPs", "no UAV"),
+        "joint (L2) better than no UAV": held("no UAV", "joint"),
+        "joint (L2) better than fixed GCPs": held("fixed GCPs", "joint"),
+        "joint (L2) better than marginal priors": held("marginal", "joint"),
+    }
+    return {"seeds": list(seeds), "per_seed": per, "orderings_held": count, "n": n}
+
+
+def run_cases(d: dict[str, Any], verbose: bool = True) -> tuple[list[dict[str, Any]], JointBlock, JointResult, JointResult]:  # fmt: skip
+    """The first table's cases on scenario ``d``; rows, the joint block, its L2 and robust results."""
+    prob, uav, jp = d["problem"], d["uav"], d["patch"]
+    # a-priori covariances (sigma0 = 1) everywhere, as the joint graph's marginals
+    opts = SolverOptions(robust=RobustSchedule.none(), scale_covariance=False)
+    shift = [q for q, n in enumerate(prob.param_names) if n.endswith(("a0", "b0"))]
+    rows: list[dict[str, Any]] = []
+
+    def add(case: str, theta: np.ndarray, cov: np.ndarray, t: float) -> None:
+        sig = np.sqrt(np.diag(cov))[shift] if cov.size else np.full(len(shift), np.nan)
+        rows.append({"case": case, "check_rmse_px": check_rmse(d, theta), "mean_shift_sigma_px": float(np.mean(sig)), "time_s": t})  # fmt: skip
+        if verbose:
+            print(f"{case:40s} check RMSE {rows[-1]['check_rmse_px']:.3f} px, shift sigma {rows[-1]['mean_shift_sigma_px']:.3f} px", flush=True)  # fmt: skip
+
+    t = time.perf_counter()
+    r = adjust(prob, opts)
+    add(
+        "no UAV (satellite GCPs only)",
+        np.concatenate(r.thetas),
+        r.bias_covariance,
+        time.perf_counter() - t,
+    )
+    for case, fixed in (
+        ("UAV points exported as fixed GCPs (1 mm)", 1e-3),
+        ("UAV marginal priors (two-step)", None),
+    ):
+        t = time.perf_counter()
+        pri = marginal_point_priors(uav, jp, fixed_sigma_m=fixed)
+        r = adjust(_with_priors(prob, pri), opts)
+        add(case, np.concatenate(r.thetas), r.bias_covariance, time.perf_counter() - t)
+    t = time.perf_counter()
+    jb = JointBlock(prob, uav)
+    jr = solve_joint(jb, robust=RobustSchedule.none())
+    add("joint graph (one linear system)", jr.theta, jr.bias_covariance, time.perf_counter() - t)
+    t = time.perf_counter()
+    jrr = solve_joint(jb)
+    add("joint graph, robust (L2 → Huber → Tukey)", jrr.theta, jrr.bias_covariance, time.perf_counter() - t)  # fmt: skip
+    assert [r["case"] for r in rows] == [c for c, _ in CASES]
+    return rows, jb, jr, jrr
 
 
 def markdown(res: dict[str, Any]) -> str:
     s = res["scenario"]
     lines = [f"Joint satellite + UAV ({s['uav_grade']} UAV: GPS {s['uav_gps_sigma_m'][0]} / {s['uav_gps_sigma_m'][1]} m, UAV GCPs {s['uav_gcps']}): {s['satellite_images']} RPC images ({s['satellite_gcps']} satellite GCPs, "
-             f"weak {s['bias_prior_px']:.0f} px bias prior), UAV {s['uav_images']} images over {s['patch_points']} shared points",
+             f"weak {s['bias_prior_px']:.0f} px bias prior), UAV {s['uav_images']} images over {s['patch_points']} patch points; one simulated block (seed {s['seed']}; other seeds below)",
              "", "| case | satellite check RMSE (px) | mean shift sigma (px) |", "|---|---:|---:|"]  # fmt: skip
     for r in res["cases"]:
         lines.append(f"| {r['case']} | {r['check_rmse_px']:.3f} | {r['mean_shift_sigma_px']:.3f} |")
@@ -438,6 +504,22 @@ def markdown(res: dict[str, Any]) -> str:
                      "Other satellite flags on a clean block: rays of 3-ray tie points that Tukey prefers to reject "
                      "(the satellite engine alone flags them too); 'on blundered points': the other rays of a point "
                      "with a blunder (with 2–3 rays not attributable).")  # fmt: skip
+    sd = res.get("seeds")
+    if sd:
+        lines += ["", f"Seeds ({s['uav_grade']} UAV, the first table's cases): satellite check RMSE (px)", "",
+                  "| seed | " + " | ".join(short for _, short in CASES) + " | consistency check |",
+                  "|---:|" + "---:|" * len(CASES) + "---|"]  # fmt: skip
+        for p in sd["per_seed"]:
+            k = p["consistency"]
+            if k is None:
+                cons = "—"
+            elif k["reference"] == "satellite alone":
+                cons = f"{k['level']} (max {max(k['z_enu']):.1f} sigma)"
+            else:
+                cons = f"{k['level']} ({k['reference']})"
+            lines.append(f"| {p['seed']} | " + " | ".join(f"{p['check_rmse_px'][short]:.3f}" for _, short in CASES) + f" | {cons} |")  # fmt: skip
+        lines += ["", f"Orderings (check RMSE differing by more than {SAME_PX} px) held in: "
+                  + "; ".join(f"{k}: {v} of {sd['n']} seeds" for k, v in sd["orderings_held"].items()) + "."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -447,12 +529,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--patch-points", type=int, default=120)
     ap.add_argument("--sat-gcps", type=int, default=2)
     ap.add_argument("--blunder-sat-gcps", type=int, default=4, help="satellite GCPs of the blunder table (0: skip it)")  # fmt: skip
+    ap.add_argument("--seeds", default="1,2,3,4,5,7", help="seeds of the seed table, comma-separated ('': skip it)")  # fmt: skip
+    ap.add_argument("--out", type=Path, default=RESULTS, help=f"output directory (default {RESULTS}: the committed results)")  # fmt: skip
     a = ap.parse_args(argv)
-    res = {grade: run(a.seed, a.patch_points, a.sat_gcps, grade, a.blunder_sat_gcps or None) for grade in GRADES}  # fmt: skip
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "joint_block.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    try:
+        seeds = tuple(int(x) for x in a.seeds.split(",") if x.strip())
+    except ValueError:
+        ap.error(f"--seeds: comma-separated integers, got {a.seeds!r}")
+    res = {grade: run(a.seed, a.patch_points, a.sat_gcps, grade, a.blunder_sat_gcps or None, seeds) for grade in GRADES}  # fmt: skip
+    out: Path = a.out
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "joint_block.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     md = "\n".join(markdown(r) for r in res.values())
-    (RESULTS / "joint_block.md").write_text(md)
+    (out / "joint_block.md").write_text(md)
     print(md)
     return 0
 
