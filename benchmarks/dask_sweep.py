@@ -1,14 +1,15 @@
-"""Dask sweeps (issue 6): the GCP-distribution experiment and Monte-Carlo runs, serial vs 2 workers.
+"""Dask sweeps (issue 6): the GCP-distribution experiment and Monte-Carlo runs, serial vs Dask.
 
 * GCP distribution: :func:`gcp_distribution.run_subset` (a pure function of one shared
   :class:`gcp_distribution.ZoneBlock` and a zone subset) over all 511 zone subsets (``--quick``:
-  the 94 subsets of 1, 3 and 9 zones), serially and on a 2-worker ``LocalCluster`` (or
-  ``--address``), results compared for identity (everything except the timing fields).
+  the 94 subsets of 1, 3 and 9 zones), serially and on a ``--workers``-process ``LocalCluster``
+  (default 2; or the scheduler at ``--address``), results compared for identity (everything
+  except the timing fields).
 * Monte Carlo: :func:`monte_carlo_run` simulates a small ZY-3-like block with one seed and adjusts
   it (check RMSE); a list of seeds, serially and on Dask.
 
-Run: ``python benchmarks/dask_sweep.py [--quick] [--workers 2] [--address tcp://...]``; writes
-``benchmarks/results/dask_sweep{,_quick}.{json,md}``.
+Run: ``python benchmarks/dask_sweep.py [--quick] [--workers 2] [--address tcp://...] [--out DIR]``;
+writes ``dask_sweep{,_quick}.{json,md}`` to ``DIR`` (default ``benchmarks/results``).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ def _timed_pair(fn: Any, shared: Any, items: list[Any], workers: int, address: s
 
 
 def run(quick: bool, workers: int, address: str | None, seed: int) -> dict[str, Any]:
+    load0 = os.getloadavg()
     t0 = time.perf_counter()
     cfg = gd.Config.quick(seed=seed) if quick else gd.Config.full(seed=seed, draws=1)
     sim = simulate_kompsat3a_block(cfg.spec, seed=cfg.seed)
@@ -88,7 +90,13 @@ def run(quick: bool, workers: int, address: str | None, seed: int) -> dict[str, 
     return {
         "benchmark": "dask_sweep",
         "quick": quick,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "address": address,
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "load_avg_1_5_15_start": list(load0),
+            "load_avg_1_5_15_end": list(os.getloadavg()),
+        },
         "simulate_s": t_sim,
         "gcp_distribution": {k: v for k, v in gcp.items() if k not in ("serial", "dask")}
         | {"results": gcp["dask"]},
@@ -98,10 +106,17 @@ def run(quick: bool, workers: int, address: str | None, seed: int) -> dict[str, 
 
 
 def markdown(res: dict[str, Any]) -> str:
+    n = sorted({res[k]["dask_workers"] for k in ("gcp_distribution", "monte_carlo")})
+    workers = "/".join(map(str, n)) + (" worker" if n == [1] else " workers")
+    where = f" at {res['address']}" if res.get("address") else ""
+    m = res["machine"]
+    load = ""
+    if "load_avg_1_5_15_start" in m:
+        load = f"; 1-min load average {m['load_avg_1_5_15_start'][0]:.2f} at the start, {m['load_avg_1_5_15_end'][0]:.2f} at the end"  # fmt: skip
     lines = [
-        f"Dask sweeps ({'quick' if res['quick'] else 'full'}; {res['machine']['cpus']} cores)",
+        f"Dask sweeps ({'quick' if res['quick'] else 'full'}; {m['cpus']} cores{where}{load})",
         "",
-        "| sweep | tasks | serial (s) | Dask 2 workers (s) | speed-up | identical |",
+        f"| sweep | tasks | serial (s) | Dask {workers} (s) | speed-up | identical |",
         "|---|---:|---:|---:|---:|---|",
     ]
     for name in ("gcp_distribution", "monte_carlo"):
@@ -114,18 +129,21 @@ def markdown(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--quick", action="store_true", help="94 zone subsets, 4 Monte-Carlo seeds")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=gd.int_at_least(1), default=2,
+                    help="LocalCluster worker processes (default 2; ignored with --address)")  # fmt: skip
     ap.add_argument(
         "--address", help="dask scheduler address (default: an in-process LocalCluster)"
     )
-    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--seed", type=gd.int_at_least(0), default=3)
+    ap.add_argument("--out", type=Path, default=RESULTS, metavar="DIR",
+                    help="directory for the .json/.md results (default: benchmarks/results)")  # fmt: skip
     a = ap.parse_args(argv)
     res = run(a.quick, a.workers, a.address, a.seed)
-    RESULTS.mkdir(exist_ok=True)
+    a.out.mkdir(parents=True, exist_ok=True)
     stem = "dask_sweep_quick" if a.quick else "dask_sweep"
-    (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    (a.out / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     md = markdown(res)
-    (RESULTS / f"{stem}.md").write_text(md)
+    (a.out / f"{stem}.md").write_text(md)
     print(md)
     return 0
 

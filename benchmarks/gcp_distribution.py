@@ -23,8 +23,9 @@ opposite edge's middle zone) and ``other``.
 (a later issue runs it with Dask). Robust loss: plain least squares (the simulation has no
 blunders, and a 1-zone subset has no redundancy for IRLS to work with).
 
-Run: ``python benchmarks/gcp_distribution.py [--quick] [--seed N] [--per-zone K]``; writes
-``benchmarks/results/gcp_distribution{,_quick}.{json,md,png}`` and prints the tables.
+Run: ``python benchmarks/gcp_distribution.py [--quick] [--seed N] [--per-zone K] [--draws D]
+[--out DIR]``; writes ``gcp_distribution{,_quick}.{json,md,png}`` to ``DIR`` (default
+``benchmarks/results``) and prints the tables.
 """
 
 from __future__ import annotations
@@ -431,21 +432,41 @@ def plot(res: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def int_at_least(minimum: int) -> Any:
+    """argparse type: an int >= ``minimum`` (argparse reports anything else as a usage error)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {v}")
+        return v
+
+    return parse
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument(
         "--quick", action="store_true", help="fewer points; subsets of 1, 3 and 9 zones"
     )
-    ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--per-zone", type=int, default=3, help="GCPs per zone (default 3)")
+    ap.add_argument("--seed", type=int_at_least(0), default=3)
+    ap.add_argument("--per-zone", type=int_at_least(1), default=3, help="GCPs per zone (default 3)")  # fmt: skip
     ap.add_argument(
-        "--draws", type=int, default=None, help="random GCP draws (default 3; 1 with --quick)"
-    )
-    ap.add_argument("--out", type=Path, default=RESULTS)
+        "--draws", type=int_at_least(1), default=None, help="random GCP draws (default 3; 1 with --quick)"
+    )  # fmt: skip
+    ap.add_argument("--out", type=Path, default=RESULTS, metavar="DIR",
+                    help="directory for the .json/.md/.png results (default: benchmarks/results)")  # fmt: skip
     args = ap.parse_args(argv)
     make = Config.quick if args.quick else Config.full
-    cfg = make(args.seed, args.per_zone, args.draws or (1 if args.quick else 3))
-    res = run_experiment(cfg)
+    draws = args.draws if args.draws is not None else (1 if args.quick else 3)
+    cfg = make(args.seed, args.per_zone, draws)
+    try:
+        res = run_experiment(cfg)
+    except InvalidInputError as exc:  # e.g. --per-zone above what a zone holds
+        ap.error(str(exc))
     res["quick"] = bool(args.quick)
     stem = "gcp_distribution_quick" if args.quick else "gcp_distribution"
     args.out.mkdir(parents=True, exist_ok=True)

@@ -38,6 +38,7 @@ Dask is optional (``pip install blockgraph[distributed]``); the serial path neve
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import logging
 import os
@@ -50,7 +51,7 @@ import threading
 import time
 import traceback
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -61,7 +62,7 @@ logger = logging.getLogger(__name__)
 S = TypeVar("S")
 T = TypeVar("T")
 
-__all__ = ["SweepError", "SweepResult", "run_sweep", "same_results"]
+__all__ = ["WAIT_FOR_WORKERS_S", "SweepError", "SweepResult", "run_sweep", "same_results"]
 
 
 @dataclass(frozen=True)
@@ -342,10 +343,104 @@ def _dask_error(future: Any, index: int, items: list[Any], futures: list[Any]) -
     return err
 
 
+def _count(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (ints and numpy integers; not bools, floats, strings)."""
+    if isinstance(value, bool) or not hasattr(value, "__index__"):
+        raise InvalidInputError(f"run_sweep: {name} must be an int >= {minimum}, got {value!r}")
+    n = int(value.__index__())
+    if n < minimum:
+        raise InvalidInputError(f"run_sweep: {name} must be >= {minimum}, got {n}")
+    return n
+
+
+def _is_main_guard(test: ast.expr) -> bool:
+    """``__name__ == "__main__"`` (either way round)."""
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):  # fmt: skip
+        return False
+    sides = [test.left, test.comparators[0]]
+    return any(isinstance(x, ast.Name) and x.id == "__name__" for x in sides) and any(
+        isinstance(x, ast.Constant) and x.value == "__main__" for x in sides
+    )
+
+
+def _guarded(stmts: list[ast.stmt], line: int) -> bool:
+    """Whether ``line`` of a module lies under an ``if __name__ == "__main__":`` block."""
+    for st in stmts:
+        if not st.lineno <= line <= (st.end_lineno or st.lineno):
+            continue
+        if isinstance(st, ast.If) and _is_main_guard(st.test):
+            if st.body and st.body[0].lineno <= line <= (st.body[-1].end_lineno or line):
+                return True
+            return _guarded(st.orelse, line)
+        children: list[ast.stmt] = []
+        for name in ("body", "orelse", "finalbody"):
+            children += getattr(st, name, None) or []
+        for h in getattr(st, "handlers", None) or []:
+            children += h.body
+        return _guarded(children, line)
+    return False
+
+
+def _unguarded_main_call() -> tuple[str, int] | None:
+    """(file, line) of the script's top-level statement running this call when it is not under
+    ``if __name__ == "__main__":`` and spawned processes would re-run it; else None."""
+    main = sys.modules.get("__main__")
+    spec_name = getattr(getattr(main, "__spec__", None), "name", None)
+    if main is None or (spec_name is not None and spec_name.split(".")[-1] == "__main__"):
+        return None  # interactive, or ``python -m pkg``: multiprocessing does not re-import it
+    path = getattr(main, "__file__", None)
+    if not isinstance(path, str) or not os.path.isfile(path):
+        return None  # ``python -c``, a notebook, a frozen app
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>" and frame.f_globals is vars(main)):  # fmt: skip
+        frame = frame.f_back  # type: ignore[assignment]
+    if frame is None:
+        return None  # called from a function the script runs later (a thread, atexit, ...)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            tree = ast.parse(fh.read())
+    except (OSError, SyntaxError, ValueError, UnicodeDecodeError):
+        return None
+    line = frame.f_lineno
+    return None if _guarded(tree.body, line) else (path, line)
+
+
+_GUARD_ADVICE = (
+    "the LocalCluster's worker processes are spawned and re-import the script, so the sweep would "
+    "start again in each of them ('Nanny failed to start'). Put it under "
+    '`if __name__ == "__main__":`, or pass address= to use a running scheduler'
+)
+
+
+def _check_main_guard() -> None:
+    """Refuse to start a LocalCluster that would re-run this call in its worker processes."""
+    import multiprocessing
+
+    import dask
+
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise InvalidInputError(
+            "run_sweep was called while a Dask worker process was starting, at the top level of "
+            "the script it re-imports: " + _GUARD_ADVICE
+        )
+    if dask.config.get("distributed.worker.multiprocessing-method", "spawn") == "fork":
+        return  # forked workers do not re-import the script
+    where = _unguarded_main_call()
+    if where is not None:
+        raise InvalidInputError(
+            f"run_sweep is called at the top level of {where[0]} (line {where[1]}), not under "
+            '`if __name__ == "__main__":`: ' + _GUARD_ADVICE
+        )
+
+
+#: How long a sweep on an external scheduler waits for its first worker (s).
+WAIT_FOR_WORKERS_S = 60.0
+
+
 def run_sweep(
     fn: Callable[[S, T], Any],
     shared: S,
-    items: Sequence[T],
+    items: Iterable[T],
     *,
     workers: int = 2,
     address: str | None = None,
@@ -353,13 +448,33 @@ def run_sweep(
 ) -> SweepResult:
     """``[fn(shared, item) for item in items]``, serially (``workers=0``) or on Dask.
 
-    With ``address`` the tasks go to that scheduler (``workers`` is then only reported);
-    otherwise a ``LocalCluster`` of ``workers`` processes is started for the sweep and closed
-    after it.
+    With ``address`` (``"tcp://host:8786"``) the tasks go to that scheduler (``workers`` is not
+    used; the sweep waits up to :data:`WAIT_FOR_WORKERS_S` for a first worker); otherwise a
+    ``LocalCluster`` of ``workers`` processes with ``threads_per_worker`` threads each is
+    started for the sweep and closed after it. A script that starts one must call ``run_sweep``
+    under ``if __name__ == "__main__":`` (its worker processes re-import the script); a call at
+    the script's top level is refused with an :class:`~blockgraph.errors.InvalidInputError`
+    saying so.
+
+    Raises :class:`SweepError` naming the item when ``fn`` raises or its worker dies, and
+    :class:`~blockgraph.errors.InvalidInputError` for bad arguments (naming them) or when ``fn``,
+    ``shared`` or an item cannot be pickled for the workers.
     """
-    if workers < 0:
-        raise InvalidInputError(f"workers must be >= 0, got {workers}")
+    if not callable(fn):
+        raise InvalidInputError(f"run_sweep: fn must be callable as fn(shared, item), got {fn!r}")
+    workers = _count("workers", workers, 0)
+    threads_per_worker = _count("threads_per_worker", threads_per_worker, 1)
+    if address is not None and (not isinstance(address, str) or not address.strip()):
+        raise InvalidInputError(
+            f"run_sweep: address must be a scheduler address such as 'tcp://host:8786', got {address!r}"
+        )
+    if items is None or isinstance(items, (str, bytes)) or not isinstance(items, Iterable):
+        raise InvalidInputError(
+            f"run_sweep: items must be a sequence (or iterable) of items, got {type(items).__name__}"
+        )
     items = list(items)
+    if not items:
+        return SweepResult([], 0.0, 0, address)
     if workers == 0 and address is None:
         t0 = time.perf_counter()
         out = []
@@ -376,6 +491,11 @@ def run_sweep(
         raise InvalidInputError(
             "Dask sweeps need the distributed extra: pip install 'blockgraph[distributed]'"
         ) from exc
+    if address is None:
+        _check_main_guard()
+    t0 = time.perf_counter()
+    payload, blobs = _pickle_for_workers(fn, shared, items)  # before any cluster: fail fast
+    t_pickle = time.perf_counter() - t0
     cluster = None
     if address is None:
         cluster = LocalCluster(
@@ -387,17 +507,32 @@ def run_sweep(
             env={"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
         )
     try:
-        with Client(cluster if cluster is not None else address) as client:
+        try:
+            client = Client(cluster if cluster is not None else address)
+        except ValueError as exc:  # "missing port number in address ..."
+            raise InvalidInputError(f"run_sweep: address {address!r}: {exc}") from exc
+        except OSError as exc:  # unreachable: after distributed.comm.timeouts.connect (30 s)
+            raise OSError(
+                f"run_sweep: cannot reach the Dask scheduler at {address!r}: {exc}"
+            ) from exc
+        with client:
+            if address is not None:
+                try:
+                    client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+                except TimeoutError:
+                    raise TimeoutError(
+                        f"run_sweep: no worker joined the Dask scheduler at {address} within "
+                        f"{WAIT_FOR_WORKERS_S:g} s: start some with `dask worker {address}`"
+                    ) from None
             n_workers = len(client.scheduler_info()["workers"])
-            t0 = time.perf_counter()
-            payload, blobs = _pickle_for_workers(fn, shared, items)
+            t1 = time.perf_counter()
             token = uuid.uuid4().hex
             name = str(getattr(fn, "__name__", "sweep")).replace("<", "").replace(">", "")
             # A task the scheduler can re-run, not scattered data (lost for good with its worker).
             # It is in the graph once, however large: no "large graph" warning for it.
             with dask.config.set({"distributed.admin.large-graph-warning-threshold": "1 PiB"}):
                 payload_f = client.submit(_payload, payload, key=f"{name}-shared-{token}")
-            t_scatter = time.perf_counter() - t0
+            t_scatter = t_pickle + time.perf_counter() - t1
             n = len(items)
             keys = [f"{name}-{i}-{token}" for i in range(n)]
             futures = client.map(_run_item, [payload_f] * n, [token] * n, blobs, key=keys)
@@ -408,7 +543,7 @@ def run_sweep(
                     client.cancel(futures)
                     raise err
             out = [pickle.loads(b) for b in client.gather(futures)]
-            wall = time.perf_counter() - t0
+            wall = t_pickle + time.perf_counter() - t1
             where = client.who_has(futures)
             per_worker: dict[str, int] = {}
             for k in keys:
