@@ -142,21 +142,15 @@ def check_practically_determined(
         )
     if opts.max_bias_sigma_px is None:
         return
-    loose = [
-        (f"{b.group}.{n}", float(sg))
-        for b in result.bias
-        for n, sg in zip(b.names, b.sigmas, strict=True)
-        if not sg <= opts.max_bias_sigma_px
-    ]
-    if loose:
-        listed = ", ".join(f"{n} (sigma {sg:.3g} px)" for n, sg in loose[:12])
-        raise UnderconstrainedError(
-            f"{len(loose)} bias parameter(s) are practically undetermined, posterior sigma above "
-            f"{opts.max_bias_sigma_px:g} px: {listed}. The block is ill-conditioned for the "
-            f"{opts.bias.value} model: add GCPs (spread over the images), use a simpler bias model, "
-            "or add a weak bias prior (--bias-prior-sigma).",
-            free=[n for n, _ in loose],
-        )
+    from blockgraph.solvers.rank import check_bias_sigmas
+
+    check_bias_sigmas(
+        [f"{b.group}.{n}" for b in result.bias for n in b.names],
+        [float(sg) for b in result.bias for sg in b.sigmas],
+        opts.max_bias_sigma_px,
+        advice=f"The block is ill-conditioned for the {opts.bias.value} model: add GCPs (spread "
+        "over the images), use a simpler bias model, or add a weak bias prior (--bias-prior-sigma).",
+    )
 
 
 def _bias_function(

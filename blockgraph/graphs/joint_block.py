@@ -65,7 +65,6 @@ from blockgraph.errors import (
     BlockgraphError,
     ConvergenceError,
     InvalidInputError,
-    UnderconstrainedError,
 )
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
@@ -935,19 +934,16 @@ def _sigma0_squared(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, s: F
 
 def _check_practically_determined(sat: RpcBlockProblem, cov: F64, limit_px: float) -> None:
     """:class:`UnderconstrainedError` naming the bias parameters whose posterior sigma exceeds
-    ``limit_px`` (the logic of ``blockgraph.analysis.satellite.check_practically_determined``)."""
-    sig = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    loose = [(n, float(sg)) for n, sg in zip(sat.param_names, sig, strict=True) if not sg <= limit_px]  # fmt: skip
-    if loose:
-        listed = ", ".join(f"{n} (sigma {sg:.3g} px)" for n, sg in loose[:12])
-        listed += ", ..." if len(loose) > 12 else ""
-        raise UnderconstrainedError(
-            f"{len(loose)} bias parameter(s) are practically undetermined by the joint block, "
-            f"posterior sigma above {limit_px:g} px: {listed}. The UAV points control only their "
-            "patch, and only as well as the UAV's GPS / GCPs: add satellite GCPs (spread over the "
-            "images), a better-controlled UAV block, a simpler bias model or a bias prior.",
-            free=[n for n, _ in loose],
-        )
+    ``limit_px`` (:func:`~blockgraph.solvers.rank.check_bias_sigmas`, as the satellite engine's
+    ``check_practically_determined``)."""
+    from blockgraph.solvers.rank import check_bias_sigmas
+
+    check_bias_sigmas(
+        sat.param_names, np.sqrt(np.maximum(np.diag(cov), 0.0)), limit_px, where=" by the joint block",
+        advice="The UAV points control only their patch, and only as well as the UAV's GPS / GCPs: "
+        "add satellite GCPs (spread over the images), a better-controlled UAV block, a simpler bias "
+        "model or a bias prior.",
+    )  # fmt: skip
 
 
 def _uav_norms(fg0: FrameGraph, values: gtsam.Values) -> F64:

@@ -25,7 +25,7 @@ from blockgraph.errors import UnderconstrainedError
 
 F64 = NDArray[np.float64]
 
-__all__ = ["free_directions", "check_determined", "RankWording", "RPC_WORDING"]
+__all__ = ["free_directions", "check_determined", "check_bias_sigmas", "RankWording", "RPC_WORDING"]
 
 
 @dataclass(frozen=True)
@@ -129,4 +129,24 @@ def check_determined(
         + "; ".join(parts)
         + f". {wording.advice}",
         free=free,
+    )
+
+
+def check_bias_sigmas(
+    names: Sequence[str], sigmas: Sequence[float] | F64, limit_px: float, *, where: str = "", advice: str
+) -> None:
+    """Raise :class:`UnderconstrainedError` naming the bias parameters whose posterior sigma is
+    above ``limit_px`` (or not finite): a block the rank test lets through that is still
+    ill-conditioned in practice. ``where`` qualifies the block in the message (e.g. " by the
+    joint block"), ``advice`` ends it. Shared by the satellite engine
+    (:func:`blockgraph.analysis.satellite.check_practically_determined`) and the joint solve."""
+    loose = [(n, float(sg)) for n, sg in zip(names, sigmas, strict=True) if not sg <= limit_px]
+    if not loose:
+        return
+    listed = ", ".join(f"{n} (sigma {sg:.3g} px)" for n, sg in loose[:12])
+    listed += ", ..." if len(loose) > 12 else ""
+    raise UnderconstrainedError(
+        f"{len(loose)} bias parameter(s) are practically undetermined{where}, posterior sigma above "
+        f"{limit_px:g} px: {listed}. {advice}",
+        free=[n for n, _ in loose],
     )
