@@ -249,6 +249,7 @@ def summarise(runs: list[dict[str, Any]], key: str, group: str) -> dict[str, dic
 
 
 def run_experiment(cfg: Config) -> dict[str, Any]:
+    load0 = os.getloadavg()
     t_all = time.perf_counter()
     t0 = time.perf_counter()
     sim = simulate_kompsat3a_block(cfg.spec, seed=cfg.seed)
@@ -310,7 +311,9 @@ def run_experiment(cfg: Config) -> dict[str, Any]:
             "platform": platform.platform(),
             "python": platform.python_version(),
             "numpy": np.__version__,
-            "note": "2 shared cores; other jobs ran at the same time, absolute times are noisy",
+            "note": "2 shared cores; other jobs may run at the same time (see the load averages)",
+            "load_avg_1_5_15_start": list(load0),
+            "load_avg_1_5_15_end": list(os.getloadavg()),
         },
     }
     return res
@@ -319,6 +322,13 @@ def run_experiment(cfg: Config) -> dict[str, Any]:
 # ------------------------------------------------------------------------------ output
 def _f(v: float, nd: int = 2) -> str:
     return f"{v:.{nd}f}" if np.isfinite(v) else "–"
+
+
+def _load(machine: dict[str, Any]) -> str:
+    if "load_avg_1_5_15_start" not in machine:
+        return ""
+    a, b = machine["load_avg_1_5_15_start"][0], machine["load_avg_1_5_15_end"][0]
+    return f"; 1-min load average {a:.2f} at the start, {b:.2f} at the end"
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -376,9 +386,10 @@ def markdown(res: dict[str, Any]) -> str:
     lines += [
         "",
         f"Timing: {t['runs']} subsets in {t['sweep']:.1f} s ({t['runs_per_s']:.2f} runs/s; "
-        f"solver {t['solve_s_total']:.1f} s of it, the rest is adjust_satellite's accuracy "
-        f"evaluation), simulation {t['simulate']:.1f} s, total {t['total']:.1f} s on "
-        f"{res['machine']['cpus']} cores ({res['machine']['platform']}).",
+        f"solver {t['solve_s_total']:.1f} s of it, the rest is building each subset's problem, "
+        f"adjust_satellite's accuracy evaluation and the truth scoring), simulation "
+        f"{t['simulate']:.1f} s, total {t['total']:.1f} s, one process on "
+        f"{res['machine']['cpus']} cores ({res['machine']['platform']}){_load(res['machine'])}.",
     ]
     return "\n".join(lines) + "\n"
 
