@@ -11,7 +11,9 @@ Every error says *what* is wrong, *where* (file, line, field or key) and what wa
     │       └── UnsupportedFormatError  a file whose format is not recognised at all
     ├── SensorModelError           a sensor model that cannot be evaluated as asked
     ├── UnderconstrainedError      a block whose parameters the observations cannot fix
-    └── ConvergenceError           an iterative method that failed to converge
+    ├── ConvergenceError           an iterative method that failed to converge
+    └── SweepError                 an item of a (Dask) sweep failed, or its worker died
+                                   (blockgraph.analysis.sweeps; also a RuntimeError)
 """
 
 from __future__ import annotations
