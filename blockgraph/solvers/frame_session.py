@@ -49,7 +49,7 @@ diverge before a re-expansion (4, 7, 76 m): detected, the update is replaced by 
 re-solve of the grown block and the session rebuilt on it (``add_gcps(on_failure="batch")``).
 
 Measured (benchmarks/results/incremental_uav.md, 208 images): +1/+5/+20 GCPs in 0.06–0.13 s,
-23–52× faster than the batch re-solve, ≤ 0.0009 px and ≤ 0.04 mm from the tightly converged
+24–48× faster than the batch re-solve (session 6), ≤ 0.0009 px and ≤ 0.04 mm from the tightly converged
 optimum. The error floor is the tie observations' models (linearised once at the batch optimum;
 no relinearisation): 0.26 mm for L2 and 0.3–0.8 mm for Tukey / Huber on the 48-image test block
 after a 15 cm move. A tie point cannot become a GCP with ``marginalize_ties=True`` (it has no
