@@ -133,7 +133,12 @@ def check_determined(
 
 
 def check_bias_sigmas(
-    names: Sequence[str], sigmas: Sequence[float] | F64, limit_px: float, *, where: str = "", advice: str
+    names: Sequence[str],
+    sigmas: Sequence[float] | F64,
+    limit_px: float,
+    *,
+    where: str = "",
+    advice: str,
 ) -> None:
     """Raise :class:`UnderconstrainedError` naming the bias parameters whose posterior sigma is
     above ``limit_px`` (or not finite): a block the rank test lets through that is still
