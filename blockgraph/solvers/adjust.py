@@ -121,6 +121,12 @@ class RpcObjective:
         self._off = self.layout.offsets
         self.structure = structure
         self.linearize_calls = 0
+        #: test the rows at the first linearisation (:meth:`_check_start_domain`): set for the
+        #: first stage of a solve only (not for a result's evaluation at a finished solution)
+        self.check_start = False
+        #: the last trial evaluated rows outside the current state's domain that entered it
+        #: (their cost is not in the comparison): LM must not call such a step converged
+        self.trial_rows_entered = False
         self._trial: tuple[BlockState, list[LinearizedFamily]] | None = None
         #: the last linearisation ``(state, families, normal equations)`` (reused when asked again)
         self.last: tuple[BlockState, list[LinearizedFamily], NormalEquations] | None = None
@@ -170,7 +176,7 @@ class RpcObjective:
             self.structure = SchurStructure(self.layout, fams)
         ws, cost = self.weights_and_cost(fams)
         self._valid_at = [None if f.valid is None else f.valid.copy() for f in fams]
-        if self.linearize_calls == 0:
+        if self.linearize_calls == 0 and self.check_start:
             self._check_start_domain(fams)
         self.linearize_calls += 1
         # A rejected ray (Tukey weight 0) may leave a two-ray tie point with one ray; a weight
@@ -230,9 +236,12 @@ class RpcObjective:
         ref = self._valid_at
         if ref is None or len(ref) != len(fams):
             ref = [None] * len(fams)
+        self.trial_rows_entered = False
         for f, v in zip(fams, ref, strict=True):
             if f.valid is not None and not (f.valid.all() if v is None else f.valid[v].all()):
                 return None  # the trial leaves the domain of a row evaluated at the current state
+            if f.valid is not None and v is not None and bool((f.valid & ~v).any()):
+                self.trial_rows_entered = True
         # compared over the rows of the current state (a row entering the domain is not a cost)
         return self.weights_and_cost(fams, ref)[1]
 
@@ -344,6 +353,7 @@ def run_stages(
     for q, stage in enumerate(opts.robust.stages):
         prev = obj
         obj = RpcObjective(prob, stage, opts.backend, structure)
+        obj.check_start = q == 0
         if reuse_families and prev is not None and prev.last is not None and prev.last[0] is state:
             obj._trial = (state, prev.last[1])  # same point, new weights: reuse the families
         if q == 0:

@@ -187,7 +187,10 @@ def levenberg_marquardt(
                 )
                 if callback is not None:
                     callback(it, cost, lam)
-                if decrease <= options.ftol * max(cost + decrease, 1e-300):
+                # (not when rows entered the model's domain with the step: its decrease was
+                # measured without them, and they have not been optimised yet)
+                entered = bool(getattr(problem, "trial_rows_entered", False))
+                if decrease <= options.ftol * max(cost + decrease, 1e-300) and not entered:
                     term = Termination.COST_CONVERGED
                 break
             if (

@@ -279,6 +279,11 @@ def test_start_outside_the_rpc_domain_is_named_or_left_out(
     far[tie, 2] += 1e5
     with pytest.raises(UnderconstrainedError, match=rf"1 point\(s\) cannot be solved.*{p.point_names[tie]} \(\d+ of \d+\)"):  # fmt: skip
         adjust(p.replace(points_enu0=far), L2)
+    # only where a solve starts: evaluating a state (a session's result) is not refused
+    from blockgraph.solvers.adjust import BlockState, RpcObjective
+
+    obj = RpcObjective(p, L2.robust.final)
+    obj.linearize(BlockState(np.concatenate(p.thetas0), far))
     # A GCP starting there: its rays are left out (and said so) until its prior has pulled it
     # back into the domain; the solution is the one from the usual start.
     ref = adjust(p, L2)
@@ -328,3 +333,44 @@ def test_rows_outside_the_domain_at_the_start_do_not_stall_the_solve() -> None:
     ref = adjust(p.replace(observations=without), L2)
     assert res.iterations > 0 and res.converged
     assert np.abs(np.concatenate(res.thetas) - np.concatenate(ref.thetas)).max() < 1e-6
+
+
+def test_a_row_entering_the_domain_is_optimised_before_convergence() -> None:
+    # Found in review: a start 0.1 mm outside a crop RPC's box, next to the optimum, with a 30 px
+    # blunder on that row — the step that brought the row in was measured without it and passed
+    # the cost test: COST_CONVERGED after 1 iteration, 3 m and 5 px from the optimum.
+    from dataclasses import replace
+
+    blk = make_block(np.random.default_rng(7), n_points=80, n_gcp=6, views=3)
+    p = blk.problem
+    obs = p.observations
+    seen0 = np.unique(obs.point_index[obs.image_index == 0])
+    ties = np.setdiff1d(seen0, p.gcp.point_index)
+    m0 = obs.images[0].model
+
+    def ext(pts: np.ndarray) -> np.ndarray:
+        lon, lat, h = obs.frame.geodetic_from_enu(np.atleast_2d(pts))
+        return np.max(np.abs(np.column_stack(m0.normalise_ground(lon, lat, h))), axis=1)
+
+    j = int(ties[np.argmax(ext(p.points_enu0)[ties])])
+    k = int(np.flatnonzero((obs.point_index == j) & (obs.image_index == 0))[0])
+    uv = obs.uv_px.copy()
+    uv[k, 0] += 30.0
+    # the optimum without the row; the solve starts there with the point 0.1 mm outward, just
+    # outside image 0's (crop) box, which the optimum without the row lies just inside
+    keep = np.ones(obs.size, dtype=bool)
+    keep[k] = False
+    without = RpcReprojection(obs.frame, obs.images, obs.groups, obs.image_index[keep], obs.point_index[keep], uv[keep], obs.sigma_px[keep])  # fmt: skip
+    ref0 = adjust(p.replace(observations=without), L2)
+    x = ref0.points_enu[j]
+    grad = np.array([(ext(x + 1e-3 * e)[0] - ext(x)[0]) / 1e-3 for e in np.eye(3)])
+    start = x + 1e-4 * grad / np.linalg.norm(grad)
+    images = list(obs.images)
+    images[0] = replace(images[0], model=replace(m0, domain_limit=float(0.5 * (ext(x)[0] + ext(start)[0]))))  # fmt: skip
+    crop = RpcReprojection(obs.frame, tuple(images), obs.groups, obs.image_index, obs.point_index, uv, obs.sigma_px)  # fmt: skip
+    pts0 = ref0.points_enu.copy()
+    pts0[j] = start
+    res = adjust(p.replace(observations=crop, points_enu0=pts0, thetas0=list(ref0.thetas)), L2)
+    full = adjust(p.replace(observations=crop), L2)
+    assert res.final_cost == pytest.approx(full.final_cost, rel=1e-9)
+    assert np.abs(res.points_enu[j] - full.points_enu[j]).max() < 1e-6
