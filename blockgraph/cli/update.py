@@ -44,6 +44,9 @@ from blockgraph.cli.update_frame import _print_frame_report, update_frame
 
 __all__ = ["register", "update_satellite", "update_frame"]
 
+#: a mark of an update's table equal to the session's within this (px) is the same observation
+SAME_MARK_PX = 1e-6
+
 DESCRIPTION = """\
 Update a satellite adjustment with new GCPs, tie points and observations, or a UAV frame
 adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-solve).
@@ -345,7 +348,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         corrected_models,
         write_satellite_outputs,
     )
-    from blockgraph.errors import InvalidInputError, UnderconstrainedError
+    from blockgraph.errors import UnderconstrainedError
     from blockgraph.graphs.observations import ImageObservations, PointRole
     from blockgraph.graphs.satellite_block import ProblemInfo, SatelliteBlock
     from blockgraph.io.outputs import to_jsonable
@@ -375,6 +378,8 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     else:
         pts, ch = block.points, _PointChanges()
     new_gcps = ch.new_gcps
+    if new_obs is not None and len(new_obs):
+        new_obs = _without_known_marks(block.observations, new_obs)
     if not (ch.new_gcps or ch.corrected_gcps or ch.new_checks or ch.corrected_checks or ch.new_ties) and not (
         new_obs is not None and len(new_obs)
     ):  # fmt: skip
@@ -385,17 +390,6 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
                                      "unchanged": True, "steps": []}}  # fmt: skip
     obs = block.observations
     if new_obs is not None and len(new_obs):
-        have = set(zip(obs.image, obs.point, strict=True))
-        dup = [
-            k for k, ip in enumerate(zip(new_obs.image, new_obs.point, strict=True)) if ip in have
-        ]
-        if dup:
-            raise InvalidInputError(
-                f"{new_obs.where(dup[0])} is already in the block"
-                + (f" (and {len(dup) - 1} more rows)" if len(dup) > 1 else "")
-                + ": an update adds observations; to change a mark, re-run `blockgraph adjust` "
-                "with the corrected obs.csv"
-            )  # fmt: skip
         obs = ImageObservations.concatenate([obs, new_obs])
     nb = SatelliteBlock(block.models, pts, obs, block.strips, block.surface, block.image_extents)
     if sopts.gcp_ids is not None and new_gcps:
@@ -493,6 +487,35 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     save_session(session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing,
                  input_options=input_options)  # fmt: skip
     return report
+
+
+def _without_known_marks(obs: Any, new_obs: Any) -> Any:
+    """``new_obs`` without the rows the session holds already (the same (image, point) within
+    ``SAME_MARK_PX``: the same table given again); a row that moves a mark of the session is an
+    :class:`~blockgraph.errors.InvalidInputError` naming its file and line."""
+    from blockgraph.errors import InvalidInputError
+
+    have = {ip: k for k, ip in enumerate(zip(obs.image, obs.point, strict=True))}
+    same: list[int] = []
+    moved: list[int] = []
+    for k, ip in enumerate(zip(new_obs.image, new_obs.point, strict=True)):
+        if ip in have:
+            q = have[ip]
+            d = max(abs(new_obs.col[k] - obs.col[q]), abs(new_obs.row[k] - obs.row[q]))
+            (same if d <= SAME_MARK_PX else moved).append(k)
+    if moved:
+        k = moved[0]
+        q = have[(new_obs.image[k], new_obs.point[k])]
+        raise InvalidInputError(
+            f"{new_obs.where(k)} is already in the block at col {obs.col[q]:.3f}, row {obs.row[q]:.3f} "
+            f"(here col {new_obs.col[k]:.3f}, row {new_obs.row[k]:.3f})"
+            + (f"; {len(moved) - 1} more rows move a mark" if len(moved) > 1 else "")
+            + ": an update adds observations; to change a mark, re-run `blockgraph adjust` with "
+            "the corrected obs.csv"
+        )  # fmt: skip
+    if not same:
+        return new_obs
+    return new_obs.select(~np.isin(np.arange(len(new_obs)), same))
 
 
 def _incremental_steps(session: Any, reports: list[Any], ch: _PointChanges, pts: Any, obs: Any,

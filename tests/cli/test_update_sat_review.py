@@ -41,12 +41,13 @@ def test_new_rows_are_named_by_file_and_line(split, tmp_path, capsys) -> None:  
         err = capsys.readouterr().err
         assert __import__("re").search(want, err), err
     base_obs = _rows(tmp / "base_obs.csv")
-    _write(bad, rows + [base_obs[0]])
+    moved = base_obs[0] | {"col": str(float(base_obs[0]["col"]) + 1.0)}
+    _write(bad, rows + [moved])
     assert main(["update", str(work), "--points", str(new_p), "--observations", str(bad), "--no-plots"]) == 2  # fmt: skip
     err = capsys.readouterr().err
     assert (
         f"bad_obs.csv, line {len(rows) + 2}: observation" in err
-        and "is already in the block" in err
+        and "is already in the block at col" in err
     ), err
     assert not (work / "history").exists()  # every refusal leaves the folder as it was
 
@@ -61,9 +62,10 @@ def test_noop_history_plots_session_key_and_console(split, tmp_path, capsys) -> 
     assert rep["plots"] and all((work / p).is_file() for p in rep["plots"])
     assert rep["session"] == "session.pkl" and rep["update"]["n_updates"] == 1
     assert f"GCPs ({rep['gcps']['count']}):" in out and "outliers:" in out
-    # the same rows again: nothing to update, nothing rewritten or archived
+    # the same rows again (points and observations): nothing to update, nothing rewritten or
+    # archived (before: the observations were refused as "already in the block")
     before = (work / "report.json").read_text()
-    assert main(["update", str(work), "--points", str(new_p), "--no-plots"]) == 0
+    assert main(["update", str(work), "--points", str(new_p), "--observations", str(new_o), "--no-plots"]) == 0  # fmt: skip
     assert "nothing to update" in capsys.readouterr().out
     assert (work / "report.json").read_text() == before
     assert sorted(p.name for p in (work / "history").iterdir()) == ["report_001.json"]
