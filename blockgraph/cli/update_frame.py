@@ -414,6 +414,12 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
                 result = session.result()
                 n_updates = len(session.history)
         except UnderconstrainedError as exc:
+            if getattr(exc, "batch_failed", False):
+                # the session's own batch re-solve of the grown block failed: not solved again
+                raise UnderconstrainedError(
+                    f"the update is not applied ({out} is unchanged): {str(exc).removeprefix('FrameSession: ')}",
+                    free=exc.free,
+                ) from exc
             # iSAM2 (no damping) cannot factor the block where the batch's LM can (measured: the
             # real ODM COPR kite block, GCP-only, nearly collinear GCPs at 3 m / 50 m)
             reason = str(exc)

@@ -714,7 +714,18 @@ class FrameSession:
                        extra={FALLBACK_NOTICE: True})  # fmt: skip
         grown = block_with_gcps(block0, point_index, control_enu, sigma_h_m, sigma_v_m)
         t_b = time.perf_counter()
-        solved = adjust_frame_block(grown, self.options)
+        try:
+            solved = adjust_frame_block(grown, self.options)
+        except UnderconstrainedError as exc:
+            # the grown block is undetermined for the batch too: nothing to fall back on (the
+            # error says so, with both reasons; a caller must not re-solve it again)
+            err = UnderconstrainedError(
+                f"FrameSession: {reason}; the batch re-solve of the grown block is undetermined "
+                f"too: {exc}",
+                free=exc.free,
+            )
+            err.batch_failed = True  # type: ignore[attr-defined]
+            raise err from exc
         t_batch = time.perf_counter() - t_b
         try:
             fresh = FrameSession(grown, self.options, result=solved, **self._init_kwargs)

@@ -157,3 +157,34 @@ def test_role_changes_the_session_cannot_apply_are_refused(adjusted, tmp_path, c
     assert repr(name) in err and said in err and "role gcp" in err and "Traceback" not in err
     assert "bad.csv" in err  # the file the rows came from (before: "--points")
     assert _digest(work) == before
+
+
+def test_a_failing_fallback_batch_is_not_solved_twice(adjusted, tmp_path, capsys, monkeypatch) -> None:  # fmt: skip
+    """Found in review: when the session's own batch re-solve of the grown block was undetermined
+    too, `update` solved the same block again (2 × the batch) and lost the incremental reason."""
+    import blockgraph.solvers.frame_adjust as fa
+    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.solvers.frame_session import FrameSession
+
+    _sim, _d, out = adjusted
+    work = _copy(out, tmp_path / "w")
+    block = load_frame_session_state(work)[0].block
+    c0 = _names(block, PointRole.CHECK)[0]
+    calls = []
+
+    def batch(*a, **k):
+        calls.append(1)
+        raise UnderconstrainedError("the batch rejected the datum (test)", ["datum.translation"])
+
+    def lost(self):
+        raise UnderconstrainedError("FrameSession: the update rejected the datum (test)", [])
+
+    monkeypatch.setattr(fa, "adjust_frame_block", batch)
+    monkeypatch.setattr(FrameSession, "check_datum", lost)
+    before = _digest(work)
+    pts = _points(tmp_path / "p.csv", _row(block, c0, "gcp", sigmas=(0.02, 0.05)))
+    assert main(["update", str(work), "--points", str(pts), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert calls == [1]
+    assert "the update is not applied" in err and "the update rejected the datum (test)" in err
+    assert "the batch rejected the datum (test)" in err and _digest(work) == before
