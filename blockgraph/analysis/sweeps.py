@@ -354,13 +354,11 @@ def _count(name: str, value: Any, minimum: int) -> int:
 
 
 def _is_main_guard(test: ast.expr) -> bool:
-    """``__name__ == "__main__"`` (either way round)."""
-    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):  # fmt: skip
-        return False
-    sides = [test.left, test.comparators[0]]
-    return any(isinstance(x, ast.Name) and x.id == "__name__" for x in sides) and any(
-        isinstance(x, ast.Constant) and x.value == "__main__" for x in sides
-    )
+    """A test that involves ``__name__`` (``__name__ == "__main__"`` either way round, combined
+    with other conditions, ``__name__ in (...)``, ...): taken as a guard (no false refusal of a
+    guarded script; a test that lets a spawned worker through is still caught at run time, by the
+    check inside the spawning worker)."""
+    return any(isinstance(x, ast.Name) and x.id == "__name__" for x in ast.walk(test))
 
 
 def _guarded(stmts: list[ast.stmt], line: int) -> bool:

@@ -83,11 +83,26 @@ def test_guard_detection_follows_the_module_structure() -> None:
             v = run()                           # 15
         with ctx():
             run()                               # 17
+        if __name__ == "__main__" and ok:
+            run()                               # 19
+        if __name__ in ("__main__",):
+            run()                               # 21
         """
     )
     body = ast.parse(src).body
-    guarded = {n: sweeps._guarded(body, n) for n in (2, 4, 6, 8, 11, 15, 17)}
-    assert guarded == {2: False, 4: True, 6: True, 8: False, 11: True, 15: False, 17: False}
+    guarded = {n: sweeps._guarded(body, n) for n in (2, 4, 6, 8, 11, 15, 17, 19, 21)}
+    # (19, 21: guards in other forms, refused before — found in review)
+    assert guarded == {
+        2: False,
+        4: True,
+        6: True,
+        8: False,
+        11: True,
+        15: False,
+        17: False,
+        19: True,
+        21: True,
+    }
 
 
 def test_a_script_calling_run_sweep_at_its_top_level_is_told_to_add_the_guard(tmp_path: Path) -> None:  # fmt: skip
