@@ -34,6 +34,7 @@ from blockgraph.cli.update_common import (
     _archive_report,
     _image_sigma,
     _m,
+    _next_update_count,
     _remove_stale_plots,
     _s,
     _steps_summary,
@@ -472,6 +473,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     before = (
         json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
     )
+    n_updates = _next_update_count(out)
     old_report = _archive_report(out)
     write_satellite_outputs(adj, out, plots=plots, input_options=input_options)
     report = json.loads(old_report.read_text())
@@ -482,7 +484,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
                         "open_s": t_open, "result_s": result_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     report["update"] = {"summary": summary, **_changes_dict(ch, check_obs, unobserved, image_sigma_px),
                         "steps": [r.as_dict() for r in reports],
-                        "n_updates": sum(h.kind != "polish" for h in session.history)}  # fmt: skip
+                        "n_updates": n_updates}  # fmt: skip
     atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
     save_session(session, out, block=nb, satellite_options=sopts, info=info, batch_timing=batch_timing,
                  input_options=input_options)  # fmt: skip
@@ -644,6 +646,7 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
     before = (
         json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
     )
+    n_updates = _next_update_count(out)
     old_report = _archive_report(out)
     write_satellite_outputs(
         adj, out, plots=plots, session=True, input_options=input_options
@@ -656,7 +659,8 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
                         "fallback_batch_s": batch_s, "total_s": time.perf_counter() - t_start}  # fmt: skip
     changes = _changes_dict(ch, [], [], None) if ch is not None else {"new_gcps": new_gcps}
     report["update"] = {"summary": summary, **changes,
-                        "steps": [r.as_dict() for r in reports], "fallback": {"to": "batch", "reason": reason}}  # fmt: skip
+                        "steps": [r.as_dict() for r in reports], "n_updates": n_updates,
+                        "fallback": {"to": "batch", "reason": reason}}  # fmt: skip
     atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
     return report
 

@@ -105,3 +105,14 @@ def _remove_stale_plots(out: Path, previous_report: dict[str, Any], written: Any
         f = out / Path(name).name
         if name not in keep and f.suffix.lower() == ".png" and f.is_file():
             f.unlink()
+
+
+def _next_update_count(out: Path) -> int:
+    """report.json ``update.n_updates`` for the update about to be written: the previous report's
+    count (0 after `adjust`) plus this one — cumulative over the folder's updates, whichever
+    path (incremental or a batch fallback, which writes a fresh session) each took."""
+    try:
+        prev = json.loads((out / "report.json").read_text()).get("update", {}).get("n_updates", 0)
+    except (OSError, ValueError, AttributeError):
+        prev = 0
+    return (int(prev) if isinstance(prev, int) and prev >= 0 else 0) + 1

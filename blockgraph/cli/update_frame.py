@@ -21,6 +21,7 @@ import numpy as np
 from blockgraph.cli.update_common import (
     _archive_report,
     _m,
+    _next_update_count,
     _positive,
     _s,
     _steps_summary,
@@ -379,7 +380,6 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     ties = [j for j in pj if block.point_roles[j] is PointRole.TIE]
     reports: list[Any] = []
     fallback: dict[str, Any] | None = None
-    n_updates = 0
     t1 = t_open = time.perf_counter() - t_start
     reason: str | None = None
     solved: Any = None
@@ -412,7 +412,6 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
                     }
                 t1 = time.perf_counter()
                 result = session.result()
-                n_updates = len(session.history)
         except UnderconstrainedError as exc:
             if getattr(exc, "batch_failed", False):
                 # the session's own batch re-solve of the grown block failed: not solved again
@@ -443,6 +442,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         t1 = time.perf_counter()
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
+    n_updates = _next_update_count(out)
     _archive_report(out)
     summary = _steps_summary(reports) or "nothing to update"
     if fallback is not None:

@@ -100,9 +100,14 @@ def test_other_sigmas_correct_a_gcp_and_equal_rows_change_nothing(adjusted, tmp_
     assert main(["update", str(work), "--points", str(tight), "--no-plots"]) == 0
     rep = json.loads((work / "report.json").read_text())["update"]
     assert rep["corrected_gcps"] == [g0] and rep["already_gcps"] == [] and len(rep["steps"]) == 1
+    assert rep["n_updates"] == 1
     b = load_frame_session_state(work)[0].block
     assert (b.control_sigma_h_m[j0], b.control_sigma_v_m[j0]) == (0.005, 0.01)
     np.testing.assert_allclose(b.control_enu[j0], block.control_enu[j0], atol=1e-6)
+    tighter = _points(tmp_path / "tighter.csv", _row(block, g0, "gcp", sigmas=(0.004, 0.008)))
+    assert main(["update", str(work), "--points", str(tighter), "--no-plots"]) == 0
+    # cumulative over the folder's updates (before: always 1, a fresh session's history)
+    assert json.loads((work / "report.json").read_text())["update"]["n_updates"] == 2
 
 
 def test_odm_list_with_a_moved_gcp_corrects_it(adjusted, tmp_path) -> None:

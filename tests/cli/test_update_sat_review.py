@@ -80,6 +80,7 @@ def test_noop_history_plots_session_key_and_console(split, tmp_path, capsys) -> 
         "report_005.json",
         "report_006.json",
     ]
+    assert json.loads((work / "report.json").read_text())["update"]["n_updates"] == 2  # cumulative
     # --no-plots: the previous solution's plots are gone with it (before: left beside the new report)
     assert not any((work / p).exists() for p in rep["plots"])
     assert json.loads((work / "report.json").read_text()).get("plots") is None
