@@ -1645,6 +1645,8 @@ class AdjustmentSession:
         Atomic: an update that raises (bad input, or :class:`~blockgraph.errors.UnderconstrainedError`
         when iSAM2 cannot factor the changed block) leaves the session as it was."""
         n = len(names)
+        if not n:
+            raise InvalidInputError("add_gcps: no GCP names given")
         for arg, v in (("sigma_xy_m", sigma_xy_m), ("sigma_h_m", sigma_h_m)):
             a = np.asarray(v, dtype=float)
             if a.ndim > 1 or (a.ndim == 1 and a.size not in (1, n)):
@@ -1683,6 +1685,17 @@ class AdjustmentSession:
         if len(set(names)) != len(names):
             dup = sorted({x for x in names if list(names).count(x) > 1})
             raise InvalidInputError(f"remove_gcps: names given twice: {dup[:5]}")
+        prob = self.problem
+        have = (
+            {prob.point_names[j] for j in prob.gcp.point_index} if prob.gcp is not None else set()
+        )
+        missing = [n for n in names if n not in have]
+        if missing:  # (checked here: a failure inside the update costs a rebuild of the session)
+            known = set(self._point_index())
+            what = [
+                f"{n!r} ({'not a GCP' if n in known else 'unknown point'})" for n in missing[:5]
+            ]
+            raise InvalidInputError(f"remove_gcps: {', '.join(what)}")
         return self._atomic(lambda: self._remove_gcps_op(names, keep_observations=keep_observations))  # fmt: skip
 
     def _atomic(self, op: Any) -> UpdateReport:

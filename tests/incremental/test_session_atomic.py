@@ -51,6 +51,13 @@ def test_update_arguments_are_checked_before_anything_changes(l2_session) -> Non
         s.remove_gcps([])  # before: a bare IndexError
     with pytest.raises(InvalidInputError, match="names given twice"):
         s.remove_gcps([gcps[0], gcps[0]])  # before: "some points have no ground prior"
+    with pytest.raises(InvalidInputError, match=r"remove_gcps: 'nope' \(unknown point\)"):
+        s.remove_gcps(["nope"])
+    tie = next(n for n in s.problem.point_names if n.startswith("tie"))
+    with pytest.raises(InvalidInputError, match=rf"remove_gcps: '{tie}' \(not a GCP\)"):
+        s.remove_gcps([tie])
+    with pytest.raises(InvalidInputError, match="add_gcps: no GCP names"):
+        s.add_gcps([], np.zeros((0, 3)), 1.0, 1.0)  # before: recorded as an update
     args = _new_gcp_args(block, gcps[12:14])
     with pytest.raises(InvalidInputError, match=r"sigma_xy_m must be a scalar or one value per name \(2\)"):  # fmt: skip
         s.add_gcps(**{**args, "sigma_xy_m": np.ones(3)})  # before: numpy's broadcast ValueError
