@@ -129,7 +129,11 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from blockgraph.errors import InvalidInputError
-    from blockgraph.io.tables import read_observations_csv, read_points_csv
+    from blockgraph.io.tables import (
+        observations_without_sigma,
+        read_observations_csv,
+        read_points_csv,
+    )
     from blockgraph.solvers.frame_session import FRAME_SESSION_FILE
     from blockgraph.solvers.incremental import SESSION_FILE
 
@@ -172,10 +176,16 @@ def run(args: argparse.Namespace) -> int:
     if args.points is None and args.observations is None:
         raise InvalidInputError("blockgraph update: give --points and/or --observations")
     pts = read_points_csv(args.points) if args.points else None
-    obs_sigma = _image_sigma(args.dir, image_sigma) if args.observations else None
+    # the session's default sigma only where a row needs one (no warning about a missing default
+    # when every row gives its sigma_px)
+    obs_sigma = (
+        _image_sigma(args.dir, image_sigma)
+        if args.observations and observations_without_sigma(args.observations)
+        else image_sigma
+    )
     obs = (
-        read_observations_csv(args.observations, default_sigma_px=obs_sigma)
-        if args.observations and obs_sigma
+        read_observations_csv(args.observations, default_sigma_px=obs_sigma or 1.0)
+        if args.observations
         else None
     )
     if frame:

@@ -34,6 +34,7 @@ from blockgraph.graphs.observations import GroundPoints, ImageObservations, Poin
 __all__ = [
     "read_points_csv",
     "read_observations_csv",
+    "observations_without_sigma",
     "read_strips_csv",
     "read_asp_gcp",
     "write_points_csv",
@@ -204,6 +205,13 @@ def read_points_csv(path: str | Path) -> GroundPoints:
         raise FileFormatError("no points", path=path)
     a = np.array(vals, dtype=float)
     return GroundPoints(tuple(ids), tuple(roles), a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+
+
+def observations_without_sigma(path: str | Path) -> int:
+    """How many rows of ``obs.csv`` give no ``sigma_px`` (the column missing or empty): the rows
+    a reader's default sigma applies to (malformed files are left to
+    :func:`read_observations_csv` to name)."""
+    return sum(1 for _, row in _rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL) if not (row.get("sigma_px") or "").strip())  # fmt: skip
 
 
 def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) -> ImageObservations:

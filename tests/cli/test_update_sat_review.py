@@ -113,3 +113,24 @@ def test_broken_pipe_is_not_a_traceback(monkeypatch) -> None:
     monkeypatch.setattr(args, "func", boom, raising=False)
     monkeypatch.setattr("os.dup2", lambda *a: None)
     assert m.main(["update", "x"]) == 1
+
+
+def test_missing_default_sigma_is_warned_only_when_a_row_needs_it(split, tmp_path, capsys) -> None:  # noqa: F811
+    # Before: "records no image sigma ... new observations without sigma_px get 1 px" printed
+    # even when every new row gave its sigma_px.
+    tmp, base, _batch, new_p, new_o, held = split
+    work = _work(base, tmp_path)
+    rep_path = work / "report.json"
+    rep = json.loads(rep_path.read_text())
+    rep["options"].pop("image_sigma_px", None)
+    rep_path.write_text(json.dumps(rep))
+    rows = _rows(new_o)
+    given = _write(tmp_path / "with_sigma.csv", [r | {"sigma_px": "0.7"} for r in rows])
+    assert main(["update", str(work), "--points", str(new_p), "--observations", str(given), "--no-plots"]) == 0  # fmt: skip
+    assert "records no image sigma" not in capsys.readouterr().err
+    work2 = _work(base, tmp_path / "b")
+    rep_path2 = work2 / "report.json"
+    rep_path2.write_text(json.dumps(rep))
+    partly = _write(tmp_path / "partly.csv", [r | {"sigma_px": "0.7"} for r in rows[:-1]] + [rows[-1] | {"sigma_px": ""}])  # fmt: skip
+    assert main(["update", str(work2), "--points", str(new_p), "--observations", str(partly), "--no-plots"]) == 0  # fmt: skip
+    assert "records no image sigma" in capsys.readouterr().err
