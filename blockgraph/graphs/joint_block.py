@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -81,7 +80,7 @@ from blockgraph.graphs.frame_block import (
     pose_key,
     used_observations,
 )
-from blockgraph.graphs.keys import bias_key, point_key
+from blockgraph.graphs.keys import bias_key, indeterminate_symbol, point_key
 from blockgraph.graphs.linear import jacobian_factor_graph
 from blockgraph.graphs.observations import PointRole
 from blockgraph.graphs.problem import RpcBlockProblem
@@ -1009,10 +1008,10 @@ def _bias_covariance(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, uav
 
 def _near_variable(e: Exception, uav: FrameBlock, sat: RpcBlockProblem | None = None) -> str:
     """``" near image 'x' (pose x18)"`` from GTSAM's indeterminant-system message, or ``""``."""
-    m = re.search(r"Symbol: ([a-z])(\d+)", str(e))
-    if m is None:
+    sym = indeterminate_symbol(e)
+    if sym is None:
         return ""
-    c, i = m.group(1), int(m.group(2))
+    c, i = sym
     if c == "x" and i < uav.n_images:
         return f" near UAV image {uav.image_names[i]!r} (pose x{i})"
     if c == "p" and i < uav.n_points:

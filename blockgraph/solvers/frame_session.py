@@ -348,17 +348,16 @@ def _isam_call(block: Any, fn: Any, *args: Any) -> Any:
     try:
         return fn(*args)
     except RuntimeError as exc:
-        text = str(exc)
-        if "ndeterminant" not in text and "ndeterminate" not in text:
-            raise
-        import re
+        from blockgraph.graphs.keys import indeterminate_symbol, is_indeterminate
 
-        m = re.search(r"Symbol: ([a-z])(\d+)", text)
+        if not is_indeterminate(exc):
+            raise
+        sym = indeterminate_symbol(exc)
         near = "a variable"
-        if m and m.group(1) == "x" and int(m.group(2)) < len(block.image_names):
-            near = f"image {block.image_names[int(m.group(2))]!r}"
-        elif m and m.group(1) == "p" and int(m.group(2)) < len(block.point_names):
-            near = f"point {block.point_names[int(m.group(2))]!r}"
+        if sym is not None and sym[0] == "x" and sym[1] < len(block.image_names):
+            near = f"image {block.image_names[sym[1]]!r}"
+        elif sym is not None and sym[0] == "p" and sym[1] < len(block.point_names):
+            near = f"point {block.point_names[sym[1]]!r}"
         raise UnderconstrainedError(
             f"FrameSession: iSAM2 finds the linear system indeterminate near {near}: the block's "
             "datum (GPS / GCPs) or that variable is too weakly determined for an undamped "

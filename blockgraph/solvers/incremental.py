@@ -85,7 +85,7 @@ from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcReprojection
-from blockgraph.graphs.keys import bias_key
+from blockgraph.graphs.keys import BIAS, bias_key, indeterminate_symbol, is_indeterminate
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.adjust import (
     BlockState,
@@ -983,14 +983,11 @@ class AdjustmentSession:
         try:
             return fn(*args)
         except RuntimeError as exc:
-            text = str(exc)
-            if "ndeterminant" not in text and "ndeterminate" not in text:
+            if not is_indeterminate(exc):
                 raise
-            import re
-
-            m = re.search(r"Symbol: b(\d+)", text)
+            sym = indeterminate_symbol(exc)
             groups = self.problem.groups
-            g = int(m.group(1)) if m else -1
+            g = sym[1] if sym is not None and sym[0] == BIAS else -1
             off = self._offsets()
             if 0 <= g < len(groups):
                 what = f"the bias of {groups[g].name!r}"
