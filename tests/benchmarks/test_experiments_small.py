@@ -9,34 +9,22 @@ straight-line 3-zone GCP patterns are worse than spread ones, and all 9 zones re
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses resolve their module by name
-    spec.loader.exec_module(mod)
-    return mod
+from tests.bench_modules import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def vs() -> ModuleType:
-    return _load("virtual_strip")
+    return load_benchmark("virtual_strip")
 
 
 @pytest.fixture(scope="module")
 def gd() -> ModuleType:
-    return _load("gcp_distribution")
+    return load_benchmark("gcp_distribution")
 
 
 def test_virtual_strip_ordering_with_4_corner_gcps(vs: ModuleType) -> None:

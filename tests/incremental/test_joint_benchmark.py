@@ -3,29 +3,16 @@ runs) and the seed table."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+from tests.bench_modules import BENCH, load_benchmark
 
 
 def test_out_directory_and_seeds_are_passed(tmp_path, monkeypatch) -> None:
-    jbm = _load("joint_block")
+    jbm = load_benchmark("joint_block")
     calls: list[tuple[Any, ...]] = []
 
     def fake_run(*args: Any) -> dict[str, Any]:
@@ -48,7 +35,7 @@ def test_out_directory_and_seeds_are_passed(tmp_path, monkeypatch) -> None:
 
 @pytest.mark.slow
 def test_seed_table_counts_the_orderings(tmp_path) -> None:
-    jbm = _load("joint_block")
+    jbm = load_benchmark("joint_block")
     res = jbm.run(7, 60, 2, "consumer", None, (1, 7))
     sd = res["seeds"]
     assert sd["n"] == 2 and [p["seed"] for p in sd["per_seed"]] == [1, 7]

@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
-
 import numpy as np
 import pytest
 
@@ -14,22 +9,12 @@ from blockgraph.errors import InvalidInputError
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.joint_block import JointBlock, marginal_point_priors, solve_joint
 from blockgraph.solvers.adjust import SolverOptions, adjust
-
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+from tests.bench_modules import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def scenario():
-    jbm = _load("joint_block")
+    jbm = load_benchmark("joint_block")
     return jbm, jbm.build(seed=7, n_patch=60, n_sat_gcps=2, gps_sigma_m=(3.0, 5.0), with_gcps=False)
 
 
@@ -64,7 +49,7 @@ def test_joint_block_rejects_mismatched_points(scenario) -> None:
 @pytest.fixture(scope="module")
 def blunders():
     """RTK UAV (3 UAV GCPs), 4 satellite GCPs; clean and blundered, each solved L2 and robust."""
-    jbm = _load("joint_block")
+    jbm = load_benchmark("joint_block")
     d = jbm.build(seed=7, n_patch=120, n_sat_gcps=4)
     db, truth = jbm.inject_blunders(d)
     out = {"jbm": jbm, "clean": d, "blundered": db, "truth": truth}

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -24,22 +21,12 @@ from blockgraph.graphs.joint_block import (
     solve_uav,
 )
 from blockgraph.graphs.observations import PointRole
-
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+from tests.bench_modules import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def scenario() -> tuple[ModuleType, dict[str, Any]]:
-    jbm = _load("joint_block")
+    jbm = load_benchmark("joint_block")
     return jbm, jbm.build(seed=7, n_patch=60, n_sat_gcps=2)
 
 

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -12,8 +11,7 @@ from typing import Any
 import pytest
 
 from blockgraph.errors import InvalidInputError
-
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+from tests.bench_modules import BENCH, load_benchmark, module_name
 
 
 @pytest.fixture()
@@ -23,13 +21,8 @@ def bench(monkeypatch: pytest.MonkeyPatch) -> Any:
     loaded: list[str] = []
 
     def load(name: str) -> ModuleType:
-        spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = mod
-        loaded.append(spec.name)
-        spec.loader.exec_module(mod)
-        return mod
+        loaded.append(module_name(name))
+        return load_benchmark(name)
 
     yield load
     for name in [*loaded, "gcp_distribution"]:
