@@ -35,10 +35,9 @@ from blockgraph.cli.update_common import (
     _image_sigma,
     _m,
     _next_update_count,
+    _print_update,
     _remove_stale_plots,
-    _s,
     _steps_summary,
-    _warn_unconverged,
     session_options,
 )
 from blockgraph.cli.update_frame import _print_frame_report, update_frame
@@ -197,33 +196,17 @@ def run(args: argparse.Namespace) -> int:
     report = update_satellite(args.dir, pts, obs, plots=not args.no_plots, max_iterations=max_it,
                               image_sigma_px=obs_sigma, gcp_sigma_xy_m=gsig["gcp_sigma_xy"],
                               gcp_sigma_h_m=gsig["gcp_sigma_h"])  # fmt: skip
-    if report["update"].get("unchanged"):
-        print(f"update: {report['update']['summary']}; {args.dir} unchanged")
-        return 0
-    t = report["timing"]
     c = report["checkpoints"]
-    print(f"update: {report['update']['summary']}")
-    _warn_unconverged(report, args.dir)
-    if c.get("count"):
-        print(f"check points ({c['count']}): {c['rmse_px']:.3f} px; plane {_m(c.get('rmse_plane_m'))}, "
-              f"height {_m(c.get('rmse_h_m'))}")  # fmt: skip
-    g = report.get("gcps") or {}
-    if g.get("count"):
-        print(f"GCPs ({g['count']}): {g['rmse_px']:.3f} px, plane {_m(g.get('rmse_plane_m'))}, "
-              f"height {_m(g.get('rmse_h_m'))} (against their survey)")  # fmt: skip
-    outl = report.get("outliers") or []
-    changed = set(report["update"].get("new_gcps", [])) | set(
-        report["update"].get("corrected_gcps", [])
+    checks = (
+        f"check points ({c['count']}): {c['rmse_px']:.3f} px; plane {_m(c.get('rmse_plane_m'))}, "
+        f"height {_m(c.get('rmse_h_m'))}"
+        if c.get("count")
+        else None
     )
-    rejected = sorted(
-        {o["point"] for o in outl if o.get("image") is None and o.get("point") in changed}
-    )
-    print(f"outliers: {len(outl)}" + (f"; the robust loss rejected the survey of the new GCP(s) {', '.join(rejected)}: "
-          "check their coordinates (residuals.csv dcol_surveyed_px, drow_surveyed_px)" if rejected else ""))  # fmt: skip
-    fb = t.get("fallback_batch_s")
-    took = f"replaced by a batch re-solve ({fb:.3f} s)" if isinstance(fb, (int, float)) else f"update {t['update_s']:.3f} s"  # fmt: skip
-    print(f"{took} (batch solve was {_s(t.get('solve_s'))}); wrote {args.dir}")
-    return 0
+    # (a GCP prior's outlier has no image; the residuals against the survey are in residuals.csv)
+    return _print_update(report, args.dir, checks=checks, prior_rejected=lambda o: o.get("image") is None,
+                         hint="coordinates (residuals.csv dcol_surveyed_px, drow_surveyed_px)",
+                         fallback_s=report.get("timing", {}).get("fallback_batch_s"))  # fmt: skip
 
 
 @dataclass

@@ -116,3 +116,33 @@ def _next_update_count(out: Path) -> int:
     except (OSError, ValueError, AttributeError):
         prev = 0
     return (int(prev) if isinstance(prev, int) and prev >= 0 else 0) + 1
+
+
+def _print_update(report: dict[str, Any], out_dir: Path, *, checks: str | None, prior_rejected: Any,
+                  hint: str, fallback_s: Any) -> int:  # fmt: skip
+    """The console report of an update, both paths: its summary (or that nothing changed), the
+    unconverged steps, ``checks`` (the check-point line), the GCPs against their survey, the
+    outliers — naming new or corrected GCPs whose survey the robust loss rejected
+    (``prior_rejected(outlier)``: the path's mark of a prior outlier; ``hint``: what to check) —
+    and the time (``fallback_s``: the batch re-solve that replaced it, if one did)."""
+    u = report["update"]
+    if u.get("unchanged"):
+        print(f"update: {u['summary']}; {out_dir} unchanged")
+        return 0
+    t = report["timing"]
+    print(f"update: {u['summary']}")
+    _warn_unconverged(report, out_dir)
+    if checks:
+        print(checks)
+    g = report.get("gcps") or {}
+    if g.get("count"):
+        print(f"GCPs ({g['count']}): {g['rmse_px']:.3f} px, plane {_m(g.get('rmse_plane_m'))}, "
+              f"height {_m(g.get('rmse_h_m'))} (against their survey)")  # fmt: skip
+    outl = report.get("outliers") or []
+    changed = set(u.get("new_gcps", [])) | set(u.get("corrected_gcps", []))
+    rejected = sorted({o["point"] for o in outl if prior_rejected(o) and o.get("point") in changed})
+    print(f"outliers: {len(outl)}" + (f"; the robust loss rejected the survey of the new GCP(s) {', '.join(rejected)}: "
+          f"check their {hint}" if rejected else ""))  # fmt: skip
+    took = f"replaced by a batch re-solve ({_s(fallback_s)})" if isinstance(fallback_s, (int, float)) else f"update {t['update_s']:.3f} s"  # fmt: skip
+    print(f"{took} (batch solve was {_s(t.get('solve_s'))}); wrote {out_dir}")
+    return 0

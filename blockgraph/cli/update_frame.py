@@ -23,39 +23,23 @@ from blockgraph.cli.update_common import (
     _m,
     _next_update_count,
     _positive,
-    _s,
+    _print_update,
     _steps_summary,
-    _warn_unconverged,
 )
 
 __all__ = ["update_frame"]
 
 
 def _print_frame_report(report: dict[str, Any], out_dir: Path) -> int:
-    if report["update"].get("unchanged"):
-        print(f"update: {report['update']['summary']}; {out_dir} unchanged")
-        return 0
-    t, c = report["timing"], report["checkpoints"]
-    print(f"update: {report['update']['summary']}")
-    _warn_unconverged(report, out_dir)
-    if c.get("count"):
-        print(f"check points ({c['count']}): plane {_m(c.get('rmse_plane_m'))}, height {_m(c.get('rmse_h_m'))}")  # fmt: skip
-    g = report.get("gcps") or {}
-    if g.get("count"):
-        print(f"GCPs ({g['count']}): {g['rmse_px']:.3f} px, plane {_m(g.get('rmse_plane_m'))}, "
-              f"height {_m(g.get('rmse_h_m'))} (against their survey)")  # fmt: skip
-    outl = report.get("outliers") or []
-    u = report["update"]
-    changed = set(u.get("new_gcps", [])) | set(u.get("corrected_gcps", []))
-    rejected = sorted(
-        {o["point"] for o in outl if o.get("kind") == "gcp" and o.get("point") in changed}
+    c = report.get("checkpoints") or {}
+    checks = (
+        f"check points ({c['count']}): plane {_m(c.get('rmse_plane_m'))}, height {_m(c.get('rmse_h_m'))}"
+        if c.get("count")
+        else None
     )
-    print(f"outliers: {len(outl)}" + (f"; the robust loss rejected the survey of the new GCP(s) {', '.join(rejected)}: "
-          "check their coordinates and marks" if rejected else ""))  # fmt: skip
-    fb = u.get("fallback")
-    took = f"replaced by a batch re-solve ({_s(fb.get('batch_s'))})" if isinstance(fb, dict) else f"update {t['update_s']:.3f} s"  # fmt: skip
-    print(f"{took} (batch solve was {_s(t.get('solve_s'))}); wrote {out_dir}")
-    return 0
+    fb = report["update"].get("fallback")
+    return _print_update(report, out_dir, checks=checks, prior_rejected=lambda o: o.get("kind") == "gcp",
+                         hint="coordinates and marks", fallback_s=fb.get("batch_s") if isinstance(fb, dict) else None)  # fmt: skip
 
 
 def _odm_update_tables(gcp_list: Any, geoid_undulation_m: float | None, image_sigma_px: float) -> tuple[Any, Any]:  # fmt: skip
