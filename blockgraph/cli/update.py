@@ -35,9 +35,11 @@ from blockgraph.cli.update_common import (
     _image_sigma,
     _m,
     _next_update_count,
+    _previous_report,
     _print_update,
     _remove_stale_plots,
     _steps_summary,
+    _unchanged,
     session_options,
 )
 from blockgraph.cli.update_frame import _print_frame_report, update_frame
@@ -378,10 +380,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         new_obs is not None and len(new_obs)
     ):  # fmt: skip
         # every row equals the session's: nothing is solved, archived or rewritten
-        rep_path = out / "report.json"
-        before = json.loads(rep_path.read_text()) if rep_path.is_file() else {}
-        return {**before, "update": {"summary": "nothing to update (every row equals the session's)",
-                                     "unchanged": True, "steps": []}}  # fmt: skip
+        return _unchanged(_previous_report(out))
     obs = block.observations
     if new_obs is not None and len(new_obs):
         obs = ImageObservations.concatenate([obs, new_obs])
@@ -463,10 +462,8 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing)  # fmt: skip
-    before = (
-        json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
-    )
-    n_updates = _next_update_count(out)
+    before = _previous_report(out)
+    n_updates = _next_update_count(before)
     old_report = _archive_report(out)
     write_satellite_outputs(adj, out, plots=plots, input_options=input_options)
     report = json.loads(old_report.read_text())
@@ -636,10 +633,8 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
             free=exc.free,
         ) from exc
     batch_s = time.perf_counter() - t_b
-    before = (
-        json.loads((out / "report.json").read_text()) if (out / "report.json").is_file() else {}
-    )
-    n_updates = _next_update_count(out)
+    before = _previous_report(out)
+    n_updates = _next_update_count(before)
     old_report = _archive_report(out)
     write_satellite_outputs(
         adj, out, plots=plots, session=True, input_options=input_options

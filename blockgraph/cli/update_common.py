@@ -24,14 +24,28 @@ def _s(v: Any) -> str:
     return f"{float(v):.3f} s" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
 
 
-def session_options(out_dir: str | Path) -> dict[str, Any]:
-    """``options`` of the report.json in ``out_dir`` (what the session was run with: among them
-    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none."""
+def _previous_report(out_dir: str | Path) -> dict[str, Any]:
+    """The report.json in ``out_dir`` (the one an update replaces), ``{}`` if there is none or it
+    cannot be read."""
     try:
         rep = json.loads((Path(out_dir) / "report.json").read_text())
     except (OSError, ValueError):
         return {}
-    opts = rep.get("options") if isinstance(rep, dict) else None
+    return rep if isinstance(rep, dict) else {}
+
+
+def _unchanged(previous: dict[str, Any], **update: Any) -> dict[str, Any]:
+    """What an update whose every row equals the session's returns: the previous report, its
+    ``update`` saying so (nothing is solved, archived or rewritten)."""
+    info = {"summary": "nothing to update (every row equals the session's)", "unchanged": True,
+            "steps": [], **update}  # fmt: skip
+    return {**previous, "update": info}
+
+
+def session_options(out_dir: str | Path) -> dict[str, Any]:
+    """``options`` of the report.json in ``out_dir`` (what the session was run with: among them
+    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none."""
+    opts = _previous_report(out_dir).get("options")
     return dict(opts) if isinstance(opts, dict) else {}
 
 
@@ -107,14 +121,12 @@ def _remove_stale_plots(out: Path, previous_report: dict[str, Any], written: Any
             f.unlink()
 
 
-def _next_update_count(out: Path) -> int:
+def _next_update_count(previous: dict[str, Any]) -> int:
     """report.json ``update.n_updates`` for the update about to be written: the previous report's
     count (0 after `adjust`) plus this one — cumulative over the folder's updates, whichever
     path (incremental or a batch fallback, which writes a fresh session) each took."""
-    try:
-        prev = json.loads((out / "report.json").read_text()).get("update", {}).get("n_updates", 0)
-    except (OSError, ValueError, AttributeError):
-        prev = 0
+    upd = previous.get("update")
+    prev = upd.get("n_updates", 0) if isinstance(upd, dict) else 0
     return (int(prev) if isinstance(prev, int) and prev >= 0 else 0) + 1
 
 

@@ -7,7 +7,6 @@ GCPs with surveyed coordinates from ``--points`` (WGS84, ellipsoidal heights) or
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import time
@@ -23,8 +22,10 @@ from blockgraph.cli.update_common import (
     _m,
     _next_update_count,
     _positive,
+    _previous_report,
     _print_update,
     _steps_summary,
+    _unchanged,
 )
 
 __all__ = ["update_frame"]
@@ -374,10 +375,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
             if not pj:
                 # nothing new (every row equals the session's): nothing solved, archived or
                 # rewritten (as on satellite sessions)
-                rep_path = out / "report.json"
-                before = json.loads(rep_path.read_text()) if rep_path.is_file() else {}
-                return {**before, "update": {"summary": "nothing to update (every row equals the session's)",
-                                             "unchanged": True, "steps": [], "already_gcps": already}}  # fmt: skip
+                return _unchanged(_previous_report(out), already_gcps=already)
             else:
                 session = FrameSession(
                     block, saved.options, result=saved, marginalize_ties=not ties
@@ -426,7 +424,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         t1 = time.perf_counter()
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
-    n_updates = _next_update_count(out)
+    n_updates = _next_update_count(_previous_report(out))
     _archive_report(out)
     summary = _steps_summary(reports) or "nothing to update"
     if fallback is not None:
