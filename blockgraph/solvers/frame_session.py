@@ -757,12 +757,7 @@ class FrameSession:
         self.block = b = block_with_gcps(self.block, pj, control_enu, sigma_h_m, sigma_v_m)
         ctrl = b.control_enu
         new = [j for j in pj if not self._used[j]]
-        tied = [j for j in pj if self._used[j] and not self._var[j]]
-        if tied:
-            raise InvalidInputError(
-                f"FrameSession: points {tied} are tie points eliminated at the start "
-                "(marginalize_ties=True); open the session with marginalize_ties=False to make them GCPs"
-            )
+        # (tie points eliminated at the start are refused by add_gcps, before anything changes)
         values = gtsam.Values()
         if new:
             mask = np.isin(b.obs_point, new)
