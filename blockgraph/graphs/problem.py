@@ -227,19 +227,15 @@ class RpcBlockProblem:
             old = self.observations._by_image[i] if i < len(self.observations._by_image) else np.zeros(0, np.int64)  # fmt: skip
             if old.size:
                 uo = self.observations.uv_px[old]
-                inside = (np.abs(uo[:, 0] - m.col_off) <= 1.1 * abs(m.col_scale)) & (np.abs(uo[:, 1] - m.row_off) <= 1.1 * abs(m.row_scale))  # fmt: skip
-                if inside.mean() < 0.5:
+                if not m.box_describes(uo[:, 0], uo[:, 1]):
                     continue
-            cn = np.abs(uv_new[sel, 0] - m.col_off) / abs(m.col_scale)
-            rn = np.abs(uv_new[sel, 1] - m.row_off) / abs(m.row_scale)
-            bad = sel[(cn > 2.0) | (rn > 2.0)]
+            bad = sel[m.far_outside_box(uv_new[sel, 0], uv_new[sel, 1])]
             if bad.size:
                 q = int(bad[0])
                 raise InvalidInputError(
                     f"observation {pair(q)}: col {uv_new[q, 0]:.1f}, row {uv_new[q, 1]:.1f} lies far "
-                    f"outside image {m.name!r} (its RPC describes cols {round(m.col_off - abs(m.col_scale))}.."
-                    f"{round(m.col_off + abs(m.col_scale))}, rows {round(m.row_off - abs(m.row_scale))}.."
-                    f"{round(m.row_off + abs(m.row_scale))}): a mistyped coordinate, col/row swapped or the wrong image"
+                    f"outside image {m.name!r} (its RPC describes {m.box_text()}): a mistyped "
+                    "coordinate, col/row swapped or the wrong image"
                 )  # fmt: skip
         if gcp is not None and gcp.size and gcp.point_index.max() >= j:
             raise InvalidInputError("GCP point_index out of range")

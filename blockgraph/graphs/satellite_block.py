@@ -122,15 +122,10 @@ class SatelliteBlock(NamedImages[RpcModel]):
                 bad = (c < ext.col_min - 1) | (c > ext.col_max + 1) | (r < ext.row_min - 1) | (r > ext.row_max + 1)  # fmt: skip
                 where = f"its extent: cols {ext.col_min:.1f}..{ext.col_max:.1f}, rows {ext.row_min:.1f}..{ext.row_max:.1f}"  # fmt: skip
             else:
-                cn = np.abs(c - model.col_off) / abs(model.col_scale)
-                rn = np.abs(r - model.row_off) / abs(model.row_scale)
-                if np.mean((cn <= 1.1) & (rn <= 1.1)) < 0.5:
+                if not model.box_describes(c, r):
                     continue  # a crop RPC (or an image seen mostly outside its box): no box to test
-                bad = (cn > 2.0) | (rn > 2.0)
-                where = (
-                    f"its RPC describes cols {round(model.col_off - abs(model.col_scale))}..{round(model.col_off + abs(model.col_scale))}, "
-                    f"rows {round(model.row_off - abs(model.row_scale))}..{round(model.row_off + abs(model.row_scale))}"
-                )  # fmt: skip
+                bad = model.far_outside_box(c, r)
+                where = f"its RPC describes {model.box_text()}"
             if bad.any():
                 q = int(k[np.flatnonzero(bad)[0]])
                 raise InvalidInputError(

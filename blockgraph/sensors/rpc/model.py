@@ -153,6 +153,12 @@ class RpcProjection:
     jac_geodetic: F64 | None = None
 
 
+#: observations within this many image-box radii of the centre count as inside an RPC's box
+BOX_INSIDE = 1.1
+#: an observation farther than this many box radii from the centre is far outside its image
+BOX_FAR = 2.0
+
+
 @dataclass(frozen=True)
 class RpcModel:
     """An RPC00B ground→image model in the internal pixel convention.
@@ -237,6 +243,30 @@ class RpcModel:
             h_min_m=self.h_off - abs(self.h_scale),
             h_max_m=self.h_off + abs(self.h_scale),
         )
+
+    def box_radii(self, col: ArrayLike, row: ArrayLike) -> tuple[F64, F64]:
+        """``|col - col_off| / |col_scale|``, ``|row - row_off| / |row_scale|``: image positions
+        in units of the RPC's image box (1 on its edge)."""
+        c = np.abs(np.asarray(col, dtype=float) - self.col_off) / abs(self.col_scale)
+        r = np.abs(np.asarray(row, dtype=float) - self.row_off) / abs(self.row_scale)
+        return c, r
+
+    def box_describes(self, col: ArrayLike, row: ArrayLike) -> bool:
+        """Whether the image box describes where these observations lie (most within
+        ``BOX_INSIDE`` of it); not for a crop RPC, whose offsets describe the full scene."""
+        c, r = self.box_radii(col, row)
+        return bool(np.mean((c <= BOX_INSIDE) & (r <= BOX_INSIDE)) >= 0.5)
+
+    def far_outside_box(self, col: ArrayLike, row: ArrayLike) -> NDArray[np.bool_]:
+        """Image positions more than ``BOX_FAR`` box radii from the centre: a mistyped
+        coordinate (for an image whose box :meth:`box_describes` its observations)."""
+        c, r = self.box_radii(col, row)
+        return np.asarray((c > BOX_FAR) | (r > BOX_FAR))
+
+    def box_text(self) -> str:
+        """``"cols 0..16384, rows 0..7200"``: the image box, for messages."""
+        e = self.extent()
+        return f"cols {round(e.col_min)}..{round(e.col_max)}, rows {round(e.row_min)}..{round(e.row_max)}"
 
     def valid_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
