@@ -204,9 +204,7 @@ class RpcObjective:
         n_bad = int(bad_rays.sum())
         if not n_bad:
             return
-        has_prior = np.zeros(n_pts, dtype=bool)
-        if prob.gcp is not None:
-            has_prior[prob.gcp.point_index] = True
+        has_prior = _has_ground_prior(prob)
         lost = np.flatnonzero((bad_rays > 0) & (rays - bad_rays < 2) & ~has_prior)
         if lost.size:
             names = [f"{prob.point_names[j]} ({bad_rays[j]} of {rays[j]})" for j in lost[:10]]
@@ -258,13 +256,19 @@ def with_weak_prior(problem: RpcBlockProblem, sigma_px: float | None) -> RpcBloc
     return problem.replace(bias_prior=BiasPrior.weak(problem.block_dims, sigma_px))
 
 
+def _has_ground_prior(problem: RpcBlockProblem) -> NDArray[np.bool_]:
+    """``(J,)``: the points with a ground prior (GCPs)."""
+    out = np.zeros(problem.n_points, dtype=bool)
+    if problem.gcp is not None:
+        out[problem.gcp.point_index] = True
+    return out
+
+
 def check_structure(problem: RpcBlockProblem) -> None:
     """Raise :class:`UnderconstrainedError` for points without a ground prior seen in < 2 images."""
     obs = problem.observations
     n_obs = np.bincount(obs.point_index, minlength=problem.n_points)
-    has_prior = np.zeros(problem.n_points, dtype=bool)
-    if problem.gcp is not None:
-        has_prior[problem.gcp.point_index] = True
+    has_prior = _has_ground_prior(problem)
     lonely = np.flatnonzero((n_obs < 2) & ~has_prior)
     if lonely.size:
         names = [problem.point_names[j] for j in lonely]
