@@ -100,23 +100,16 @@ def _archive_report(out: Path) -> Path:
     return old_report
 
 
-def _remove_stale_plots(out: Path, previous_report: dict[str, Any], written: Any) -> None:
-    """Delete the plots the previous report listed that this run did not write again (an update
-    with ``--no-plots`` would otherwise leave residual plots of the old solution beside the new
-    report)."""
-    old = previous_report.get("plots") if isinstance(previous_report, dict) else None
-    names: list[str] = []
-    if isinstance(old, dict):
-        names = [str(v) for v in old.values() if isinstance(v, str)]
-    elif isinstance(old, (list, tuple)):
-        names = [str(v) for v in old if isinstance(v, str)]
-    keep: set[str] = set()
-    if isinstance(written, dict):
-        keep = {str(v) for v in written.values() if isinstance(v, str)}
-    elif isinstance(written, (list, tuple)):
-        keep = {str(v) for v in written if isinstance(v, str)}
-    for name in names:
-        f = out / Path(name).name
+def _remove_stale_plots(
+    out: Path, previous_report: dict[str, Any], written: list[str] | None
+) -> None:
+    """Delete the plots (report.json ``plots``: PNG file names) the previous report listed that
+    this run did not write again (an update with ``--no-plots`` would otherwise leave residual
+    plots of the old solution beside the new report)."""
+    old = previous_report.get("plots")
+    keep = set(written or ())
+    for name in old if isinstance(old, list) else ():
+        f = out / Path(str(name)).name
         if name not in keep and f.suffix.lower() == ".png" and f.is_file():
             f.unlink()
 
