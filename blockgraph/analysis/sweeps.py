@@ -14,7 +14,7 @@ caller's script: ``fn`` and ``shared`` are pickled together on the client with c
 value* for every module that is not installed (anything outside the standard library,
 site-packages and ``blockgraph``: the script, its sibling modules, test modules), into one bytes
 payload, and each item likewise. The task graph then holds only bytes and blockgraph's own
-:func:`_run_item`, which the scheduler and the workers import from their blockgraph install (they
+:func:`_run_chunk`, which the scheduler and the workers import from their blockgraph install (they
 need blockgraph and what ``fn`` imports from installed packages, not the script); results come
 back as cloudpickle bytes. (Dask pickles a graph with plain pickle first, which pickles a script
 module's function *by reference*, so ``cloudpickle.register_pickle_by_value`` alone does not reach
@@ -24,7 +24,10 @@ The payload is not scattered: it is one task of the graph (:func:`_payload`) on 
 task depends, so it is sent once, each worker fetches it once and unpickles it once per sweep, and
 when a worker dies with it the scheduler re-runs that task elsewhere instead of losing the sweep
 (scattered data cannot be recomputed: every task needing it was cancelled, "already forgotten").
-Items running on a dying worker are re-run too; an item whose workers keep dying
+Items go to the workers in chunks of consecutive items (one task each, about
+:data:`CHUNKS_PER_WORKER` per worker: Dask's per-task cost is ~10 ms, as long as a GCP-subset
+run). Items running on a dying worker are re-run too (a chunk that keeps dying is re-run one item
+at a time, so that only the culprit fails); an item whose workers keep dying
 (``distributed.scheduler.allowed-failures`` + 1 times, 4 by default: a crash, ``os._exit`` or the
 OOM killer in ``fn``) ends the sweep with a :class:`SweepError` saying that a worker died while
 running item *i*. An exception raised by ``fn`` ends it with a :class:`SweepError` naming the item
@@ -167,7 +170,8 @@ def _load_payload(token: str, payload: bytes) -> tuple[Callable[..., Any], Any]:
 
 class _TaskFailure(Exception):
     """Raised on a worker in place of ``fn``'s exception, with only importable contents:
-    ``(pickled exception or b"", "Type: message", traceback text, what failed)``."""
+    ``(pickled exception or b"", "Type: message", traceback text, what failed[, the item's place
+    in its chunk])``."""
 
     def __str__(self) -> str:
         return str(self.args[1]) + (f" (while {self.args[3]})" if self.args[3] else "")
@@ -195,7 +199,7 @@ def _payload(data: bytes) -> bytes:
 
 
 def _run_item(payload: bytes, token: str, item: bytes) -> bytes:
-    """The task every worker runs: ``fn(shared, item)``, its result pickled with cloudpickle."""
+    """One item on a worker: ``fn(shared, item)``, its result pickled with cloudpickle."""
     import cloudpickle
 
     try:
@@ -211,6 +215,18 @@ def _run_item(payload: bytes, token: str, item: bytes) -> bytes:
         return cloudpickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception as exc:
         raise _failure(exc, "pickling its result on the worker") from None
+
+
+def _run_chunk(payload: bytes, token: str, items: list[bytes]) -> list[bytes]:
+    """The task every worker runs: :func:`_run_item` on consecutive items, in order; a failure
+    carries the failing item's place in the chunk (``_TaskFailure.args[4]``)."""
+    out = []
+    for q, item in enumerate(items):
+        try:
+            out.append(_run_item(payload, token, item))
+        except _TaskFailure as exc:
+            raise _TaskFailure(*exc.args[:4], q) from None
+    return out
 
 
 # ------------------------------------------------------------------ client side
@@ -284,10 +300,13 @@ def _pickle_for_workers(fn: Callable[..., Any], shared: Any, items: list[Any]) -
     return payload, blobs
 
 
-def _dask_error(future: Any, index: int, items: list[Any], futures: list[Any]) -> SweepError:
-    """The :class:`SweepError` for item ``index`` whose future did not finish."""
+def _dask_error(future: Any, chunk: int, spans: list[range], items: list[Any], futures: list[Any]) -> SweepError:  # fmt: skip
+    """The :class:`SweepError` for chunk ``chunk`` (items ``spans[chunk]``) whose future did not
+    finish: the item ``fn`` raised on, or the chunk's first item when its worker died (the
+    caller re-runs a longer dead chunk item by item first, see :func:`run_sweep`)."""
     from distributed.scheduler import KilledWorker
 
+    index = spans[chunk].start
     item = items[index]
     where = f"item {index} ({_short(item)})"
     try:
@@ -302,7 +321,11 @@ def _dask_error(future: Any, index: int, items: list[Any], futures: list[Any]) -
             index=index, item=item, worker_died=True,
         )  # fmt: skip
     if isinstance(exc, _TaskFailure):
-        blob, text, remote_tb, stage = exc.args
+        blob, text, remote_tb, stage = exc.args[:4]
+        if len(exc.args) > 4:
+            index = spans[chunk].start + int(exc.args[4])
+            item = items[index]
+            where = f"item {index} ({_short(item)})"
         cause: BaseException | None = None
         if blob:
             try:
@@ -320,10 +343,10 @@ def _dask_error(future: Any, index: int, items: list[Any], futures: list[Any]) -
         # Dask blames every item running *or queued* on a worker that dies, so an item queued
         # behind the culprit (or finished just before the death) may be failed with it.
         time.sleep(0.1)  # items failed by the same death are reported together
-        blamed = [index]
-        for j, g in enumerate(futures):
-            if j != index and g.status == "error" and isinstance(g.exception(), KilledWorker):
-                blamed.append(j)
+        blamed = list(spans[chunk])
+        for c, g in enumerate(futures):
+            if c != chunk and g.status == "error" and isinstance(g.exception(), KilledWorker):
+                blamed.extend(spans[c])
         blamed.sort()
         which = " or ".join(f"item {j} ({_short(items[j])})" for j in blamed)
         n_died = exc.allowed_failures + 1
@@ -433,6 +456,13 @@ def _check_main_guard() -> None:
 
 #: How long a sweep on an external scheduler waits for its first worker (s).
 WAIT_FOR_WORKERS_S = 60.0
+#: the automatic chunk size aims at this many tasks per worker: enough for the load to balance
+#: (the last chunks finish within one chunk's time of each other), few enough that Dask's
+#: per-task cost (~10 ms of scheduling, transfers and pickling) stays small next to the items
+#: (measured: 511 GCP-subset runs of ~13 ms, one item per task 1.23x on 2 workers)
+CHUNKS_PER_WORKER = 16
+#: seconds to reach a scheduler given by ``address`` (distributed's own default is 30 s)
+CONNECT_TIMEOUT_S = 10.0
 
 
 def run_sweep(
@@ -443,8 +473,14 @@ def run_sweep(
     workers: int = 2,
     address: str | None = None,
     threads_per_worker: int = 1,
+    chunk_size: int | None = None,
 ) -> SweepResult:
     """``[fn(shared, item) for item in items]``, serially (``workers=0``) or on Dask.
+
+    On Dask each task runs ``chunk_size`` consecutive items (default: enough for about
+    :data:`CHUNKS_PER_WORKER` tasks per worker, at least one item each), so that short items do
+    not pay Dask's per-task cost each; a chunk whose worker died is re-run one item at a time
+    before the sweep gives up, so that the error names the item that kills its worker.
 
     With ``address`` (``"tcp://host:8786"``) the tasks go to that scheduler (``workers`` is not
     used; the sweep waits up to :data:`WAIT_FOR_WORKERS_S` for a first worker); otherwise a
@@ -462,6 +498,8 @@ def run_sweep(
         raise InvalidInputError(f"run_sweep: fn must be callable as fn(shared, item), got {fn!r}")
     workers = _count("workers", workers, 0)
     threads_per_worker = _count("threads_per_worker", threads_per_worker, 1)
+    if chunk_size is not None:
+        chunk_size = _count("chunk_size", chunk_size, 1)
     if address is not None and (not isinstance(address, str) or not address.strip()):
         raise InvalidInputError(
             f"run_sweep: address must be a scheduler address such as 'tcp://host:8786', got {address!r}"
@@ -484,7 +522,7 @@ def run_sweep(
         return SweepResult(out, time.perf_counter() - t0, 0, None)
     try:
         import dask
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise InvalidInputError(
             "Dask sweeps need the distributed extra: pip install 'blockgraph[distributed]'"
@@ -506,12 +544,16 @@ def run_sweep(
         )
     try:
         try:
-            client = Client(cluster if cluster is not None else address)
+            if cluster is not None:
+                client = Client(cluster)
+            else:
+                client = Client(address, timeout=CONNECT_TIMEOUT_S)
         except ValueError as exc:  # "missing port number in address ..."
             raise InvalidInputError(f"run_sweep: address {address!r}: {exc}") from exc
-        except OSError as exc:  # unreachable: after distributed.comm.timeouts.connect (30 s)
+        except OSError as exc:  # unreachable within CONNECT_TIMEOUT_S
             raise OSError(
-                f"run_sweep: cannot reach the Dask scheduler at {address!r}: {exc}"
+                f"run_sweep: cannot reach the Dask scheduler at {address!r} within "
+                f"{CONNECT_TIMEOUT_S:g} s (is `dask scheduler` running there?): {exc}"
             ) from exc
         with client:
             if address is not None:
@@ -532,25 +574,56 @@ def run_sweep(
                 payload_f = client.submit(_payload, payload, key=f"{name}-shared-{token}")
             t_scatter = t_pickle + time.perf_counter() - t1
             n = len(items)
-            keys = [f"{name}-{i}-{token}" for i in range(n)]
-            futures = client.map(_run_item, [payload_f] * n, [token] * n, blobs, key=keys)
-            index = {f.key: i for i, f in enumerate(futures)}
-            for f in as_completed(futures):
-                if f.status != "finished":
-                    err = _dask_error(f, index[f.key], items, futures)
-                    client.cancel(futures)
-                    raise err
-            out = [pickle.loads(b) for b in client.gather(futures)]
+            size = chunk_size or max(1, -(-n // (CHUNKS_PER_WORKER * max(n_workers, 1))))
+            spans = [range(a, min(a + size, n)) for a in range(0, n, size)]
+            out = [None] * n
+            done = _run_chunks(client, payload_f, token, f"{name}-{token}", spans, blobs, items, out)  # fmt: skip
             wall = t_pickle + time.perf_counter() - t1
-            where = client.who_has(futures)
+            where = client.who_has(done)
             per_worker: dict[str, int] = {}
-            for k in keys:
-                for w in where.get(k, ())[:1]:
+            for f in done:
+                for w in where.get(f.key, ())[:1]:
                     per_worker[w] = per_worker.get(w, 0) + 1
     finally:
         if cluster is not None:
             cluster.close()
-    return SweepResult(out, wall, n_workers, address, t_scatter, {"tasks_per_worker": per_worker})
+    return SweepResult(out, wall, n_workers, address, t_scatter,
+                       {"tasks_per_worker": per_worker, "chunk_size": size, "tasks": len(spans)})  # fmt: skip
+
+
+def _run_chunks(client: Any, payload_f: Any, token: str, prefix: str, spans: list[range],
+                blobs: list[bytes], items: list[Any], out: list[Any]) -> list[Any]:  # fmt: skip
+    """Run the chunks ``spans`` of ``items`` (pickled: ``blobs``) on ``client``, their results
+    into ``out``; returns the finished futures. A chunk of several items whose worker died is
+    re-run one item at a time (the culprit then dies alone and is named; a chance death is
+    recovered); any other failure raises the :class:`SweepError` naming the item."""
+    from distributed import as_completed
+
+    m = len(spans)
+    futures = client.map(_run_chunk, [payload_f] * m, [token] * m, [blobs[r.start : r.stop] for r in spans],
+                         key=[f"{prefix}-{r.start}" for r in spans])  # fmt: skip
+    chunk_of = {f.key: c for c, f in enumerate(futures)}
+    done = []
+    for f in as_completed(futures):
+        c = chunk_of[f.key]
+        if f.status == "finished":
+            done.append(f)
+            continue
+        err = _dask_error(f, c, spans, items, futures)
+        if err.worker_died and len(spans[c]) > 1:
+            # one at a time: Dask fails every task queued on a dying worker, so items re-run
+            # side by side would be blamed with the culprit
+            for i in spans[c]:
+                done += _run_chunks(client, payload_f, token, f"{prefix}-{c}-single", [range(i, i + 1)], blobs, items, out)  # fmt: skip
+            continue
+        client.cancel(futures)
+        raise err
+    mine = [f for f in done if f.key in chunk_of]  # (the re-run singles filled theirs)
+    for f, blobs_out in zip(mine, client.gather(mine), strict=True):
+        start = spans[chunk_of[f.key]].start
+        for q, b in enumerate(blobs_out):
+            out[start + q] = pickle.loads(b)
+    return done
 
 
 def same_results(a: Sequence[Any], b: Sequence[Any], ignore: Sequence[str] = ()) -> bool:

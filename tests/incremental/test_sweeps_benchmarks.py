@@ -94,7 +94,20 @@ def test_dask_sweep_header_says_how_many_workers_and_out_is_used(bench: Any, tmp
 
     ds.run = fake_run
     assert ds.main(["--quick", "--workers", "3", "--out", str(tmp_path)]) == 0
-    assert calls == [(True, 3, None, 3)]
+    assert calls == [(True, 3, None, 3, None, 1)]  # quick, workers, address, seed, chunk, repeats
+    assert ds.main(["--workers", "2", "--chunk-size", "8", "--repeats", "2", "--out", str(tmp_path)]) == 0  # fmt: skip
+    assert calls[-1] == (False, 2, None, 3, 8, 2)
+    row = _fake_sweep_result(2, None)
+    row["machine"]["parallel_ceiling"] = {"ceiling": 1.6, "alone_s": 0.4, "together_s": 0.5}
+    for k in ("gcp_distribution", "monte_carlo"):
+        row[k] |= {"repeats": 2, "serial_runs_s": [1.9, 2.1], "dask_runs_s": [0.9, 1.2],
+                   "dask_tasks": 2, "dask_chunk_size": 2}  # fmt: skip
+    md = ds.markdown(row)
+    assert (
+        "Parallel ceiling of this machine: 1.60x" in md
+        and "| 2 (2) | 2.0 (1.9–2.1) | 1.0 (0.9–1.2) |" in md
+    )
+    assert "median (range) of 2 runs" in md
     assert "| Dask 3 workers (s) |" in (tmp_path / "dask_sweep_quick.md").read_text()
     assert (tmp_path / "dask_sweep_quick.json").is_file()
     with pytest.raises(SystemExit) as ei:

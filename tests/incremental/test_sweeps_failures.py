@@ -99,3 +99,18 @@ def test_an_item_that_keeps_killing_its_worker_is_named(address: str) -> None:
     with pytest.raises(SweepError, match=r"a worker died while running item 1 \(3\)") as ei:
         run_sweep(always_crash_on_3, None, [10, 3], address=address)
     assert ei.value.index == 1 and ei.value.worker_died
+
+
+def test_chunked_failures_name_the_item_and_not_its_chunk(address: str, tmp_path: Path) -> None:
+    """Items run in chunks (several per task): an exception names its own item, an item that
+    keeps killing its worker is found by re-running its chunk one item per task (not its
+    innocent chunk neighbours), and a chance death is recovered with every result in place."""
+    with pytest.raises(SweepError, match=r"item 2 \(3\) failed: ZeroDivisionError") as ei:
+        run_sweep(inverse, 1.0, [1, 2, 3, 4, 5], address=address, chunk_size=2)
+    assert (ei.value.index, ei.value.item) == (2, 3)
+    with pytest.raises(SweepError, match=r"a worker died while running item 2 \(3\) \(") as ej:
+        run_sweep(always_crash_on_3, None, [10, 11, 3, 12], address=address, chunk_size=4)
+    assert ej.value.candidates == (2,) and ej.value.worker_died
+    res = run_sweep(crash_then_run, str(tmp_path), [1, 2, 3, 4, 5, 6, 7], address=address, chunk_size=3)  # fmt: skip
+    assert res.results == [10, 20, 30, 40, 50, 60, 70]
+    assert res.info["chunk_size"] == 3 and res.info["tasks"] == 3

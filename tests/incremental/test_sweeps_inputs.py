@@ -32,6 +32,8 @@ def square(shared: Any, x: int) -> int:
         ({"workers": True}, "workers must be an int"),
         ({"workers": -1}, "workers must be >= 0, got -1"),
         ({"threads_per_worker": 0}, "threads_per_worker must be >= 1"),
+        ({"chunk_size": 0}, "chunk_size must be >= 1, got 0"),
+        ({"chunk_size": 2.0}, "chunk_size must be an int >= 1, got 2.0"),
         ({"items": None}, "items must be a sequence .* got NoneType"),
         ({"items": 5}, "items must be a sequence .* got int"),
         ({"items": "abc"}, "items must be a sequence .* got str"),
@@ -136,3 +138,17 @@ def test_a_scheduler_without_workers_is_reported(monkeypatch: pytest.MonkeyPatch
                                   scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as c:  # fmt: skip
         with pytest.raises(TimeoutError, match="no worker joined the Dask scheduler at .* 0.5 s"):
             run_sweep(square, None, [1], address=c.scheduler_address)
+
+
+def test_an_unreachable_scheduler_is_named_within_the_connect_timeout(monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    import socket
+    import time
+
+    monkeypatch.setattr(sweeps, "CONNECT_TIMEOUT_S", 1.0)
+    with socket.socket() as sock:  # a free port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    t0 = time.perf_counter()
+    with pytest.raises(OSError, match=rf"cannot reach the Dask scheduler at 'tcp://127.0.0.1:{port}' within 1 s"):  # fmt: skip
+        run_sweep(square, None, [1], address=f"tcp://127.0.0.1:{port}")
+    assert time.perf_counter() - t0 < 10.0  # distributed's own default waits 30 s
