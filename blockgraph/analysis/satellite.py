@@ -24,7 +24,12 @@ from blockgraph.analysis.accuracy import (
     relabel,
     summarise,
 )
-from blockgraph.analysis.block_outputs import solution_report, tie_summary, write_block_files
+from blockgraph.analysis.block_outputs import (
+    OWNED_OUTPUTS,
+    solution_report,
+    tie_summary,
+    write_block_files,
+)
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -153,6 +158,49 @@ def check_practically_determined(
     )
 
 
+#: a robust solve that rejected more than this fraction of the GCPs' image observations is
+#: warned about: the kept control is a minority, beyond any robust estimator's breakdown point
+REJECTED_CONTROL_FRACTION = 0.5
+#: an observation with a final robust weight below this counts as rejected
+REJECTED_WEIGHT = 1e-3
+
+
+def rejected_control(result: AdjustmentResult, problem: RpcBlockProblem, loss: str) -> str | None:
+    """The warning for a robust solve that rejected most of the control, or None.
+
+    Counts the image observations of the GCPs the solve used (``problem.gcp``) whose final weight
+    is below :data:`REJECTED_WEIGHT`; more than :data:`REJECTED_CONTROL_FRACTION` of them rejected
+    means the biases rest on a minority of the control (measured on the real SPOT-6 GCP2 table
+    with the default sigmas: 32 of 33 rejected, the shift fitted to one GCP, its sigmas 1 px while
+    the GCPs' RMS is 29 px). The negative-redundancy case is refused by
+    :func:`check_practically_determined`; this one has a solution, right only if the kept minority
+    is the good part of the control (a noisy table with a few good GCPs: the test of the mixed SPOT-6
+    tables)."""
+    if problem.gcp is None or not problem.gcp.size:
+        return None
+    o = problem.observations
+    rows = np.isin(o.point_index, np.unique(problem.gcp.point_index))
+    n = int(rows.sum())
+    if not n:
+        return None
+    rejected = rows & ~(np.asarray(result.weights) >= REJECTED_WEIGHT)
+    k = int(rejected.sum())
+    if k <= REJECTED_CONTROL_FRACTION * n:
+        return None
+    norm = np.linalg.norm(np.atleast_2d(result.residuals_whitened)[rows], axis=-1)
+    med = float(np.nanmedian(norm)) if norm.size else float("nan")
+    kept = sorted({result.point_names[int(j)] for j in o.point_index[rows & ~rejected]})
+    on = f" ({', '.join(kept[:5])}{', ...' if len(kept) > 5 else ''})" if kept else ""
+    return (
+        f"the {loss} loss rejected {k} of {n} image observations of the GCPs: the bias rests on the "
+        f"{n - k} it kept{on}. A fit that keeps a minority of the control is right only when that "
+        "minority is its good part (and the bias sigmas come from it alone); if the table is merely "
+        f"noisier than its sigmas (median normalised residual of the GCPs' observations {med:.3g}; "
+        "about 1 is expected), give realistic sigmas (--image-sigma, --gcp-sigma-xy) or use --robust "
+        "huber, which down-weights without rejecting."
+    )
+
+
 def _bias_function(
     group: BiasGroup, offset_px: tuple[float, float], theta: F64
 ) -> Callable[[F64, F64], tuple[F64, F64]]:
@@ -213,6 +261,8 @@ class SatelliteAdjustment:
     writeback: dict[str, WriteBack]
     #: seconds per stage; None where unknown (an update of a session saved without batch timing)
     timing: dict[str, float | None] = field(default_factory=dict)
+    #: what the solve warned about (also logged), e.g. :func:`rejected_control`; report.json ``warnings``
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def rpc_writeback_max_px(self) -> float:
@@ -241,6 +291,11 @@ def adjust_satellite(
     result = adjust(problem, opts.solver_options(), callback=callback)
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
+    warnings: list[str] = []
+    rejected = rejected_control(result, problem, opts.robust.value)
+    if rejected is not None:
+        logger.warning("%s", rejected)
+        warnings.append(rejected)
     models = corrected_models(block, info, result)
     pts = block.points
     pts = pts.with_gcp_subset(opts.gcp_ids)
@@ -273,7 +328,7 @@ def adjust_satellite(
     return SatelliteAdjustment(
         block=block, options=opts, info=info, result=result, models=models, errors=errors,
         checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
-        initial_checkpoints=initial, writeback=wb, timing=timing,
+        initial_checkpoints=initial, writeback=wb, timing=timing, warnings=warnings,
     )  # fmt: skip
 
 
@@ -317,6 +372,7 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
             "build_s": adj.timing.get("build_s"),
         },
         "rpc_writeback_max_px": adj.rpc_writeback_max_px if adj.writeback else None,
+        "warnings": list(adj.warnings),
     }
 
 
@@ -338,7 +394,7 @@ def write_satellite_outputs(
     from blockgraph.io.outputs import staged_output, write_json
 
     out = Path(out_dir)
-    with staged_output(out) as stage:
+    with staged_output(out, OWNED_OUTPUTS) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
         block = adj.block

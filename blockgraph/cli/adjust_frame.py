@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import time
 from pathlib import Path
 from typing import Any, Literal
@@ -22,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from blockgraph.cli.block_run import warn_unconverged
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
 from blockgraph.frames.crs import GEODETIC_3D
@@ -357,7 +359,40 @@ def _cmd(args: argparse.Namespace) -> int:
         f"GCPs: {g['count']} pts rmse plane {f(g['rmse_plane_m'])} m; outliers: {len(report['outliers'])}; "
         f"tie rmse {f(report['tie_points']['rmse_px'])} px -> {args.out}"
     )
+    warn_unconverged(report["termination"], report["iterations"],
+                     "raise --max-iterations, or look at the datum (GPS / GCPs, the warnings above) and the outliers")  # fmt: skip
+    rejected = rejected_gcps(report)
+    if rejected:
+        print(f"warning: {rejected}", file=sys.stderr)
     return 0
+
+
+def rejected_gcps(report: dict[str, Any]) -> str | None:
+    """A warning when the robust loss rejected every GCP of a block that also has GPS (the datum
+    check refuses a block left without control; this one rests on the GPS alone), or None.
+    Measured on the real Berlin block imported from OpenSfM: both 2 cm GCPs rejected, one 92 m
+    from its survey, exit 0 and no word before."""
+    gcps = [c["point"] for c in report.get("control_points") or [] if c.get("role") == "gcp"]
+    if not gcps:
+        return None
+    flagged = {o.get("point") for o in report.get("outliers") or [] if o.get("kind") == "gcp"}
+    if not set(gcps) <= flagged:
+        return None
+
+    def plane(c: dict[str, Any]) -> float:
+        d = (c.get("dE_m"), c.get("dN_m"))
+        return float(np.hypot(*d)) if None not in d else float("nan")
+
+    far = [c for c in report["control_points"] if c.get("role") == "gcp" and np.isfinite(plane(c))]
+    worst = max(far, key=plane, default=None)
+    at = (
+        f" ({worst['point']} is {plane(worst):.3g} m from its survey in plane)"
+        if worst is not None
+        else ""
+    )
+    return (f"the robust loss rejected every GCP ({len(gcps)}: {', '.join(gcps[:5])}{', ...' if len(gcps) > 5 else ''})"
+            f"{at}: the solution rests on the GPS alone. Check the GCPs' coordinates and CRS (the GCP "
+            "file's), their height datum (--geoid-undulation), their marks, and the GPS sigmas (--gps-sigma-h/-v)")  # fmt: skip
 
 
 def register_adjust(adjust_sub: Any) -> None:

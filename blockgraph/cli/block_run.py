@@ -78,6 +78,17 @@ def read_points_and_observations(
     return pts, read_observations_csv(observations, default_sigma_px=image_sigma_px)
 
 
+def warn_unconverged(termination: str, iterations: int, advice: str) -> None:
+    """A warning on stderr when a solve stopped at its iteration limit (``termination``
+    ``"max_iterations"``): its solution, and every figure printed after it, may be far from the
+    optimum (before: only the summary's first word said so, and the exit status was 0)."""
+    if termination != "max_iterations":
+        return
+    print(f"warning: the adjustment stopped at its iteration limit after {iterations} iterations without "
+          f"converging: its solution and the figures reported for it may be far from the optimum; {advice}",
+          file=sys.stderr)  # fmt: skip
+
+
 def print_summary(
     sol: BlockSolution,
     checkpoints: AccuracySummary,
@@ -93,6 +104,8 @@ def print_summary(
     """Termination, ``details`` (e.g. the estimates), check point and GCP accuracy, outliers
     (followed by ``outliers_note``) and where the outputs went, on stdout."""
     print(f"termination {sol.termination.value} after {sol.iterations} iterations; cost {sol.initial_cost:.6g} -> {sol.final_cost:.6g}")  # fmt: skip
+    warn_unconverged(sol.termination.value, sol.iterations,
+                     "raise --max-iterations (per robust stage), or check the GCPs, the bias model and the outliers")  # fmt: skip
     for line in details:
         print(line)
     c, g = checkpoints, gcps

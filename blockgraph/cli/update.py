@@ -89,7 +89,8 @@ Examples:
 The previous report.json moves to DIR/history/; the new report.json has timing.update_s (the
 update) beside timing.solve_s (the batch solve it continues). An update the session cannot
 follow is replaced by a batch re-solve of the grown block, with a warning and the reason in
-report.json update.fallback: a UAV block the new GCPs move by metres (the first RTK GCPs on a
+report.json update.fallback (with the batch's iterations and termination; a batch that stopped
+at its iteration limit is warned about too): a UAV block the new GCPs move by metres (the first RTK GCPs on a
 GPS-only block: the update diverges) or whose datum iSAM2 cannot factor, a satellite solution
 that is no longer practically determined (if the batch is undetermined too: an error, DIR
 unchanged). The folder stays a session either way.
@@ -342,6 +343,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         SatelliteAdjustment,
         check_practically_determined,
         corrected_models,
+        rejected_control,
         write_satellite_outputs,
     )
     from blockgraph.errors import UnderconstrainedError
@@ -459,9 +461,13 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     result_s = time.perf_counter() - t1
     timing = {"update_s": update_s, "solve_s": batch_timing.get("solve_s"), "build_s": batch_timing.get("build_s"),
               "total_s": time.perf_counter() - t_start}  # fmt: skip
+    warned = rejected_control(result, prob, sopts.robust.value)
+    if warned is not None:
+        print(f"warning: {warned}", file=sys.stderr)
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
-                              initial_checkpoints=initial, writeback=wb, timing=timing)  # fmt: skip
+                              initial_checkpoints=initial, writeback=wb, timing=timing,
+                              warnings=[warned] if warned is not None else [])  # fmt: skip
     before = _previous_report(out)
     n_updates = _next_update_count(before)
     old_report = _archive_report(out)
@@ -648,7 +654,8 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
     changes = _changes_dict(ch, [], [], None) if ch is not None else {"new_gcps": new_gcps}
     report["update"] = {"summary": summary, **changes,
                         "steps": [r.as_dict() for r in reports], "n_updates": n_updates,
-                        "fallback": {"to": "batch", "reason": reason}}  # fmt: skip
+                        "fallback": {"to": "batch", "reason": reason, "iterations": int(adj.result.iterations),
+                                     "termination": adj.result.termination.value}}  # fmt: skip
     atomic_write_text(old_report, json.dumps(to_jsonable(report), indent=2, allow_nan=False) + "\n")
     return report
 

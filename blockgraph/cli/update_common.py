@@ -67,13 +67,21 @@ def _image_sigma(out_dir: str | Path, given: float | None) -> float:
 
 
 def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
-    """A warning on stderr for every step of the update that ended at its budget."""
+    """A warning on stderr for every step of the update that ended at its budget, and for a batch
+    re-solve that replaced the update and stopped at its iteration limit."""
+    from blockgraph.cli.block_run import warn_unconverged
+
     for st in report["update"]["steps"]:
-        if not st["converged"]:
+        if not st["converged"] and not st.get("fallback"):  # (a replaced step: the batch's below)
             print(f"warning: {st['kind']} ended after {st['iterations']} iterations without converging "
                   f"(last step {st['max_step_px']:.2g} px, {st['max_step_m']:.2g} m); the saved estimate is "
                   f"that of its last iteration. A larger budget: `blockgraph update {out_dir} --max-iterations N "
                   "...` next time; the batch optimum: `blockgraph adjust` on the grown block", file=sys.stderr)  # fmt: skip
+    fb = report["update"].get("fallback")
+    if isinstance(fb, dict) and isinstance(fb.get("iterations"), int):
+        warn_unconverged(str(fb.get("termination")), fb["iterations"],
+                         "(the batch re-solve that replaced the update) re-run `blockgraph adjust` on the grown "
+                         "tables with a larger --max-iterations, or look at the datum and the outliers")  # fmt: skip
 
 
 def _steps_summary(reports: list[Any], *, bias_blocks: bool = False) -> str:

@@ -391,6 +391,8 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
                         "to": "batch",
                         "reason": reports[-1].fallback,
                         "batch_s": session.fallback_batch_s,
+                        "iterations": reports[-1].iterations,
+                        "termination": "converged" if reports[-1].converged else "max_iterations",
                     }
                 t1 = time.perf_counter()
                 result = session.result()
@@ -418,7 +420,8 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
             print(f"warning: {reason}", file=sys.stderr)
             batch_s = solved_s
         result = solved
-        fallback = {"to": "batch", "reason": reason, "batch_s": batch_s}
+        fallback = {"to": "batch", "reason": reason, "batch_s": batch_s,
+                    "iterations": int(solved.iterations), "termination": solved.termination.value}  # fmt: skip
         # the update's time is what replaced it (from the session's open)
         update_s = time.perf_counter() - t_start - t_open
         t1 = time.perf_counter()

@@ -236,3 +236,13 @@ def test_residuals_csv_shows_a_rejected_gcp_against_its_survey(
     others = [r for r in rows if r["role"] == "gcp" and r["point"] != f[0]]
     assert others and all(r["prior_outlier"] == "false" for r in others)
     assert all(r["dcol_surveyed_px"] == "" for r in rows if r["role"] != "gcp")
+
+
+def test_a_solve_stopped_at_its_iteration_limit_is_warned_about(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    """Before: exit 0 and only the summary's first word ("termination max_iterations") said so."""
+    assert main(_args(sim_dir, tmp_path / "o", "--max-iterations", "1")) == 0
+    err = capsys.readouterr().err
+    assert "warning: the adjustment stopped at its iteration limit after" in err
+    assert "raise --max-iterations" in err
+    assert main(_args(sim_dir, tmp_path / "o2")) == 0
+    assert "iteration limit" not in capsys.readouterr().err

@@ -80,3 +80,12 @@ def test_the_session_still_logs_its_fallback_for_api_users(gps_only, caplog) -> 
     assert rep.fallback is not None and "diverging" in rep.fallback
     assert any("diverging" in r.getMessage() for r in caplog.records)
     assert np.isfinite(ses.poses_points()[1]).all()
+
+
+def test_adjust_frame_stopped_at_its_iteration_limit_is_warned_about(tmp_path: Path, capsys) -> None:  # fmt: skip
+    from tests.cli.uav_session import adjusted_uav_session
+
+    adjusted_uav_session(tmp_path, "--max-iterations", "1")
+    err = capsys.readouterr().err
+    assert "warning: the adjustment stopped at its iteration limit after" in err
+    assert "raise --max-iterations" in err
