@@ -108,6 +108,12 @@ def tie_summary(
     }
 
 
+#: the files :func:`write_block_files` owns in an output folder: one of them an earlier run wrote
+#: and this one did not (another block's images, ``--no-plots``) is removed (see
+#: :func:`~blockgraph.io.outputs.staged_output`)
+OWNED_OUTPUTS = ("rpc/*_RPC.TXT", "residuals.png", "residuals_hist.png")
+
+
 def write_block_files(
     stage: Path,
     sol: BlockSolution,

@@ -9,13 +9,18 @@
 
 Files are written into a hidden staging folder inside ``out_dir`` (same file system, so the final
 moves are atomic renames). If the block raises, the staging folder is removed and ``out_dir`` is
-left as it was. Existing files of the same name are replaced; other files are kept.
+left as it was. Existing files of the same name are replaced; other files are kept, except those
+matching the writer's ``owned`` patterns (its own outputs, e.g. ``rpc/*_RPC.TXT`` and the plots) that
+this run did not write: a folder reused for another block (other images, ``--no-plots``) keeps no
+stale output of the earlier run (before: the 9 adjusted RPCs of an earlier ZY-3 run beside the one
+of a QuickBird run).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import os
 import shutil
@@ -32,9 +37,11 @@ from blockgraph.errors import InvalidInputError
 
 __all__ = ["staged_output", "to_jsonable", "write_json"]
 
+logger = logging.getLogger(__name__)
+
 
 @contextmanager
-def staged_output(out_dir: str | Path) -> Iterator[Path]:
+def staged_output(out_dir: str | Path, owned: tuple[str, ...] = ()) -> Iterator[Path]:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"output path {out} exists and is not a folder")
@@ -46,10 +53,17 @@ def staged_output(out_dir: str | Path) -> Iterator[Path]:
         shutil.rmtree(stage, ignore_errors=True)
         raise
     try:
-        for src in sorted(p for p in stage.rglob("*") if p.is_file()):
-            dst = out / src.relative_to(stage)
+        wrote = {src.relative_to(stage) for src in stage.rglob("*") if src.is_file()}
+        stale = sorted({p.relative_to(out) for pat in owned for p in out.glob(pat) if p.is_file()} - wrote)
+        for src in sorted(wrote):
+            dst = out / src
             dst.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(src, dst)
+            os.replace(stage / src, dst)
+        for rel in stale:
+            (out / rel).unlink(missing_ok=True)
+        if stale:
+            logger.info("%s: removed %d output(s) of an earlier run this one did not write: %s", out,
+                        len(stale), ", ".join(map(str, stale[:5])) + (", ..." if len(stale) > 5 else ""))  # fmt: skip
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 

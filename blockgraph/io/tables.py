@@ -56,6 +56,8 @@ def _current_umask() -> int:
 
 
 _UMASK = _current_umask()
+#: the mode of every file blockgraph writes: what ``open()`` would give (``mkstemp`` creates 0600)
+FILE_MODE = 0o666 & ~_UMASK
 
 
 def image_name_from_path(path: str | Path) -> str:
@@ -78,7 +80,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the usual permissions
+        os.chmod(tmp, FILE_MODE)  # mkstemp creates 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

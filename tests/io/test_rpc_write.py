@@ -176,3 +176,15 @@ def test_rpb_rejects_bad_identifiers(tmp_path: Path) -> None:
 
     with pytest.raises(InvalidInputError, match="quotes"):
         write_rpb(awkward_model(), tmp_path / "a.RPB", sat_id='W"V')
+
+
+def test_written_rpcs_get_the_usual_file_mode(tmp_path: Path) -> None:
+    """The adjusted RPCs are read by GDAL services that may run as other users: 0666 & ~umask as
+    every other output (before: mkstemp's 0600)."""
+    from blockgraph.io.tables import FILE_MODE, atomic_write_text
+
+    write_rpc_txt(awkward_model(4), tmp_path / "s_RPC.TXT")
+    write_rpb(awkward_model(4), tmp_path / "s.RPB")
+    atomic_write_text(tmp_path / "r.csv", "a\n")
+    modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
+    assert modes == {"s_RPC.TXT": FILE_MODE, "s.RPB": FILE_MODE, "r.csv": FILE_MODE}

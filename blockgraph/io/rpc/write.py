@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from blockgraph.errors import InvalidInputError
+from blockgraph.io.tables import FILE_MODE
 from blockgraph.sensors.rpc.model import RpcModel
 
 __all__ = ["write_rpc_txt", "write_rpb", "atomic_write_text"]
@@ -33,6 +34,9 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        # mkstemp creates 0600: the adjusted RPCs are the main product, read by GDAL services
+        # running as other users (before: 0600, every other output 0644)
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
