@@ -74,9 +74,12 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
                        --points/--observations
   --image-sigma PX     image sigma of new observations without sigma_px (default: the session's,
                        the `adjust --image-sigma` recorded in report.json options.image_sigma_px)
-  --gcp-sigma-xy M     horizontal / height sigma of new GCPs without sigma_xy_m / sigma_h_m
-  --gcp-sigma-h M      (default: the session's, those `adjust satellite --gcp-sigma-xy/-h` or
-                       `adjust frame --gcp-sigma-h/-v` (horizontal/vertical) was run with)
+  GCP sigmas of new GCPs without their own, with the flags of the command that made the session
+  (default: the session's, those that command was run with):
+  --gcp-sigma-xy M     satellite sessions (`adjust satellite`): horizontal sigma (sigma_xy_m)
+  --gcp-sigma-h M      satellite sessions: height sigma (sigma_h_m); UAV sessions (`adjust
+                       frame`): horizontal sigma (--gcp-sigma-xy is accepted for it too)
+  --gcp-sigma-v M      UAV sessions: vertical sigma (as `adjust frame --gcp-sigma-v`)
   --max-iterations N   satellite sessions: this update's iterations in its final robust stage
                        (default: the session's, 10; new factors' intermediate stages add at most
                        4 each). An update that ends at its budget says so (report.json
@@ -117,9 +120,12 @@ def register(subparsers: Any) -> None:
                    help="image sigma where obs.csv (or the gcp_list) gives none (default: the session's, "
                         "report.json options.image_sigma_px, i.e. the `adjust --image-sigma` it was run with)")  # fmt: skip
     p.add_argument("--gcp-sigma-xy", type=float, metavar="M",
-                   help="horizontal sigma of the new GCPs where points.csv gives none (default: the session's)")  # fmt: skip
+                   help="horizontal sigma of the new GCPs where their rows give none (default: the session's)")  # fmt: skip
     p.add_argument("--gcp-sigma-h", type=float, metavar="M",
-                   help="height sigma of the new GCPs where points.csv gives none (default: the session's)")  # fmt: skip
+                   help="satellite sessions: height sigma, as `adjust satellite --gcp-sigma-h`; UAV sessions: "
+                        "horizontal sigma, as `adjust frame --gcp-sigma-h` (default: the session's)")  # fmt: skip
+    p.add_argument("--gcp-sigma-v", type=float, metavar="M",
+                   help="UAV sessions: vertical sigma, as `adjust frame --gcp-sigma-v` (default: the session's)")  # fmt: skip
     p.add_argument("--gcps", type=Path, metavar="FILE",
                    help="UAV sessions: new GCPs as an ODM gcp_list.txt (any CRS, with their image marks), "
                         "instead of --points/--observations")  # fmt: skip
@@ -127,6 +133,27 @@ def register(subparsers: Any) -> None:
                    help="satellite sessions: this update's iterations in its final robust stage (default: the session's, 10)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
     p.set_defaults(func=run)
+
+
+def _gcp_sigma_flags(given: dict[str, float | None], frame: bool) -> dict[str, float | None]:
+    """The horizontal (``gcp_sigma_xy``) and height (``gcp_sigma_h``) sigmas of new GCPs from the
+    flags, read as the command that made the session reads them: `adjust satellite` --gcp-sigma-xy
+    (horizontal) / --gcp-sigma-h (height); `adjust frame` --gcp-sigma-h (horizontal) /
+    --gcp-sigma-v (vertical). Before, a UAV session read --gcp-sigma-h as the height sigma: a UAV
+    user passing `adjust frame`'s flags got the value on the other axis."""
+    from blockgraph.errors import InvalidInputError
+
+    xy, h, v = given["gcp_sigma_xy"], given["gcp_sigma_h"], given["gcp_sigma_v"]
+    if not frame:
+        if v is not None:
+            raise InvalidInputError("blockgraph update: --gcp-sigma-v is for UAV sessions (as `adjust frame`); a satellite "
+                                    "session's height sigma is --gcp-sigma-h (as `adjust satellite`)")  # fmt: skip
+        return {"gcp_sigma_xy": xy, "gcp_sigma_h": h}
+    if xy is not None and h is not None:
+        raise InvalidInputError("blockgraph update: a UAV session reads --gcp-sigma-h as the horizontal sigma (as "
+                                "`adjust frame`), and --gcp-sigma-xy is the same: give one of them, and the vertical "
+                                "sigma as --gcp-sigma-v")  # fmt: skip
+    return {"gcp_sigma_xy": h if h is not None else xy, "gcp_sigma_h": v}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -158,10 +185,11 @@ def run(args: argparse.Namespace) -> int:
         if max_it < 1:
             raise InvalidInputError(f"blockgraph update: --max-iterations must be at least 1, got {max_it}")  # fmt: skip
     image_sigma = getattr(args, "image_sigma", None)
-    gsig = {k: getattr(args, k, None) for k in ("gcp_sigma_xy", "gcp_sigma_h")}
-    for flag, v in (("--image-sigma", image_sigma), ("--gcp-sigma-xy", gsig["gcp_sigma_xy"]), ("--gcp-sigma-h", gsig["gcp_sigma_h"])):  # fmt: skip
+    given = {k: getattr(args, k, None) for k in ("gcp_sigma_xy", "gcp_sigma_h", "gcp_sigma_v")}
+    for flag, v in (("--image-sigma", image_sigma), *((f"--{k.replace('_', '-')}", v) for k, v in given.items())):  # fmt: skip
         if v is not None and not (np.isfinite(v) and v > 0):
             raise InvalidInputError(f"blockgraph update: {flag} must be positive, got {v}")
+    gsig = _gcp_sigma_flags(given, frame)
     if getattr(args, "gcps", None) is not None:
         if not frame:
             raise InvalidInputError("blockgraph update: --gcps (ODM gcp_list.txt) is for UAV sessions (`adjust frame --out DIR`); satellite blocks take --points/--observations")  # fmt: skip

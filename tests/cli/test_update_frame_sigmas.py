@@ -57,3 +57,52 @@ def test_frame_update_uses_the_session_image_sigma(adjusted, tmp_path, given) ->
     sig = _new_sigmas(work)
     assert sig.size >= 2 and np.all(sig == (2.5 if given is None else float(given)))
     assert json.loads((work / "report.json").read_text())["options"]["image_sigma_px"] == 2.5
+
+
+@pytest.mark.parametrize(
+    ("flags", "want"),
+    [(("--gcp-sigma-h", "0.011", "--gcp-sigma-v", "0.033"), (0.011, 0.033)),
+     (("--gcp-sigma-xy", "0.012"), (0.012, None))],
+)  # fmt: skip
+def test_frame_update_reads_the_gcp_sigma_flags_as_adjust_frame(adjusted, tmp_path, flags, want) -> None:  # fmt: skip
+    """A UAV session takes `adjust frame`'s flags: --gcp-sigma-h horizontal, --gcp-sigma-v vertical
+    (before: --gcp-sigma-h was the height sigma, the value landed on the other axis)."""
+    out, tmp = adjusted
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    before = json.loads((work / "report.json").read_text())["options"]
+    argv = ["update", str(work), "--points", str(tmp / "new.csv"), "--observations", str(tmp / "new_obs.csv"), "--no-plots", *flags]  # fmt: skip
+    assert main(argv) == 0
+    b = load_frame_session_state(work)[0].block
+    j = list(b.point_names).index("brand_new")
+    v = want[1] if want[1] is not None else before.get("gcp_sigma_v_m", 0.05)
+    assert (b.control_sigma_h_m[j], b.control_sigma_v_m[j]) == pytest.approx((want[0], v))
+
+
+def test_update_refuses_sigma_flags_of_the_other_kind_of_session(
+    adjusted, tmp_path, capsys
+) -> None:
+    out, tmp = adjusted
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    argv = ["update", str(work), "--points", str(tmp / "new.csv"), "--observations", str(tmp / "new_obs.csv"), "--no-plots"]  # fmt: skip
+    assert main([*argv, "--gcp-sigma-xy", "0.01", "--gcp-sigma-h", "0.02"]) == 2
+    assert "give one of them, and the vertical sigma as --gcp-sigma-v" in capsys.readouterr().err
+
+
+def test_gcp_sigma_flags_follow_the_command_that_made_the_session() -> None:
+    from blockgraph.cli.update import _gcp_sigma_flags
+    from blockgraph.errors import InvalidInputError
+
+    sat = _gcp_sigma_flags(
+        {"gcp_sigma_xy": 1.0, "gcp_sigma_h": 2.0, "gcp_sigma_v": None}, frame=False
+    )
+    assert sat == {"gcp_sigma_xy": 1.0, "gcp_sigma_h": 2.0}  # adjust satellite: xy, height
+    uav = _gcp_sigma_flags(
+        {"gcp_sigma_xy": None, "gcp_sigma_h": 0.02, "gcp_sigma_v": 0.05}, frame=True
+    )
+    assert uav == {"gcp_sigma_xy": 0.02, "gcp_sigma_h": 0.05}  # adjust frame: h = horizontal, v
+    with pytest.raises(InvalidInputError, match="--gcp-sigma-v is for UAV sessions"):
+        _gcp_sigma_flags(
+            {"gcp_sigma_xy": None, "gcp_sigma_h": None, "gcp_sigma_v": 1.0}, frame=False
+        )
