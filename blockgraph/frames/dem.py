@@ -17,9 +17,18 @@ from blockgraph.errors import InvalidInputError
 
 __all__ = ["HeightSurface", "GridDem", "ConstantHeight"]
 
+#: positions this close (in grid cells) beyond the outermost nodes still count as on the grid
+#: (floating-point rounding of ``lon0 + ix * dlon``)
+_EDGE_TOL_CELLS = 1e-9
+
 
 class HeightSurface(Protocol):
-    """Anything that gives an ellipsoidal height for geodetic positions."""
+    """Anything that gives an ellipsoidal height for geodetic positions.
+
+    Contract of :meth:`height_at`: an array of the broadcast shape of its inputs holding the
+    height, or NaN where the surface has no value (outside its extent, a void, a non-finite
+    position); it never raises for such positions, so callers test ``np.isfinite``.
+    """
 
     def height_at(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> NDArray[np.float64]: ...
 
@@ -69,12 +78,23 @@ class GridDem:
         object.__setattr__(self, "heights_m", h)
 
     def height_at(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> NDArray[np.float64]:
+        """Bilinear height at each position (inputs broadcast); NaN where the DEM has no value.
+
+        No value means: outside the grid, one of the four surrounding nodes void (NaN), or a
+        non-finite ``lon_deg``/``lat_deg``. Such positions never raise or index out of the grid.
+        """
         lon = np.asarray(lon_deg, dtype=float)
         lat = np.asarray(lat_deg, dtype=float)
         fx = (lon - self.lon0_deg) / self.dlon_deg
         fy = (lat - self.lat0_deg) / self.dlat_deg
         ny, nx = self.heights_m.shape
-        inside = (fx >= 0) & (fx <= nx - 1) & (fy >= 0) & (fy <= ny - 1)
+        # NaN positions compare False, so they are outside; the grid indices of outside
+        # positions are computed from a dummy 0 (casting NaN to int would give garbage indices).
+        # A rounding tolerance keeps the grid's own edge nodes (e.g. its bounds()) inside.
+        tol = _EDGE_TOL_CELLS
+        inside = (fx >= -tol) & (fx <= nx - 1 + tol) & (fy >= -tol) & (fy <= ny - 1 + tol)
+        fx = np.where(inside, fx, 0.0)
+        fy = np.where(inside, fy, 0.0)
         ix = np.clip(np.floor(fx), 0, nx - 2).astype(int)
         iy = np.clip(np.floor(fy), 0, ny - 2).astype(int)
         tx = np.clip(fx - ix, 0.0, 1.0)
@@ -90,6 +110,13 @@ class GridDem:
 
     def valid(self, lon_deg: ArrayLike, lat_deg: ArrayLike) -> NDArray[np.bool_]:
         return np.isfinite(self.height_at(lon_deg, lat_deg))
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(lon_min, lon_max, lat_min, lat_max)`` of the grid's node centres (degrees)."""
+        ny, nx = self.heights_m.shape
+        lon = (self.lon0_deg, self.lon0_deg + (nx - 1) * self.dlon_deg)
+        lat = (self.lat0_deg, self.lat0_deg + (ny - 1) * self.dlat_deg)
+        return min(lon), max(lon), min(lat), max(lat)
 
     def with_offset(self, offset_m: float | NDArray[np.float64]) -> GridDem:
         """Heights plus ``offset_m`` (scalar or grid): e.g. a geoid undulation to get ellipsoidal heights."""

@@ -14,10 +14,19 @@ derived from the scenes' own sensor models and a mean height (or a DEM), without
 
 A point of scene ``i`` at ``(col, row)`` then lies at ``(col, row) + s_i`` in strip coordinates,
 which is where the strip's shared bias is evaluated.
+
+Heights where a DEM has no value (a void, or a node whose ground position falls outside the
+DEM): adjacent scenes of one orbit see the ground from almost the same direction, so the shift
+depends only weakly on the height, and a mean height is the method's own default. Such grid
+nodes therefore take the strip's mean height, with a logged warning that names the strip and
+the number of nodes (``PairShift.n_no_dem``). A DEM that gives a height at fewer than
+:data:`STRIP_MIN_DEM_COVERAGE` of a strip's overlap nodes does not describe that strip (e.g. a
+tile of another area) and is refused with :class:`~blockgraph.errors.InvalidInputError`.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -30,17 +39,25 @@ from blockgraph.sensors.base import SensorModel
 
 F64 = NDArray[np.float64]
 
+logger = logging.getLogger(__name__)
+
 __all__ = [
     "StripShifts",
     "PairShift",
     "derive_strip_shifts",
     "order_along_track",
     "STRIP_MAX_DEV_PX",
+    "STRIP_MIN_DEM_COVERAGE",
 ]
 
 #: largest deviation (px) of a scene pair's shift over its overlap from its mean: beyond it the two
 #: scenes are not windows of one strip (adjacent scenes of one orbit agree to well below 1 px)
 STRIP_MAX_DEV_PX = 5.0
+
+#: smallest fraction of a strip's overlap grid nodes at which the DEM must give a height: below
+#: it the DEM does not describe the strip (another area, a wrong tile) and is refused; above it
+#: the nodes without a DEM height take the strip's mean height (see the module docstring)
+STRIP_MIN_DEM_COVERAGE = 0.1
 
 
 @dataclass(frozen=True)
@@ -53,6 +70,9 @@ class PairShift:
     std_px: tuple[float, float]
     max_dev_px: float
     n_grid: int
+    #: of the ``n_grid`` overlap nodes, those where the surface had no height (the strip's mean
+    #: height was used there)
+    n_no_dem: int = 0
 
 
 @dataclass(frozen=True)
@@ -76,7 +96,7 @@ class StripShifts:
                 {
                     "earlier": p.earlier, "later": p.later,
                     "shift_px": list(p.shift_px), "std_px": list(p.std_px),
-                    "max_deviation_px": p.max_dev_px, "n_grid": p.n_grid,
+                    "max_deviation_px": p.max_dev_px, "n_grid": p.n_grid, "n_grid_no_dem": p.n_no_dem,
                 }
                 for p in self.pairs
             ],
@@ -114,12 +134,22 @@ def order_along_track(
     return tuple(sorted(names, key=key))
 
 
+def _surface_height(
+    surface: HeightSurface, lon: F64, lat: F64, fallback_h_m: float
+) -> tuple[F64, NDArray[np.bool_]]:
+    """Surface heights, ``fallback_h_m`` where the surface has none; and where that was."""
+    h = np.asarray(surface.height_at(lon, lat), dtype=float)
+    void = ~np.isfinite(h)
+    return np.where(void, fallback_h_m, h), void
+
+
 def _pair_shift(
     earlier: SensorModel,
     later: SensorModel,
     surface: HeightSurface,
     n_grid: int,
     names: tuple[str, str],
+    fallback_h_m: float,
 ) -> PairShift:
     e_l = later.extent()
     e_e = earlier.extent()
@@ -128,13 +158,16 @@ def _pair_shift(
         np.linspace(e_l.row_min, e_l.row_max, 4 * n_grid),
     )
     col, row = cc.ravel(), rr.ravel()
-    h = surface.height_at(
-        *later.ground_from_image(col, row, np.full(col.size, 0.5 * (e_l.h_min_m + e_l.h_max_m)))
+    h, void = _surface_height(
+        surface,
+        *later.ground_from_image(col, row, np.full(col.size, 0.5 * (e_l.h_min_m + e_l.h_max_m))),
+        fallback_h_m,
     )
-    # Refine the localisation on the surface (a few fixed-point steps).
+    # Refine the localisation on the surface (a few fixed-point steps); nodes where the surface
+    # has no height keep the strip's mean height.
     for _ in range(5):
         lon, lat = later.ground_from_image(col, row, h)
-        h = surface.height_at(lon, lat)
+        h, void = _surface_height(surface, lon, lat, fallback_h_m)
     lon, lat = later.ground_from_image(col, row, h)
     ce, re = earlier.image_from_ground(lon, lat, h)
     inside = (
@@ -163,7 +196,62 @@ def _pair_shift(
     return PairShift(
         earlier=names[0], later=names[1],
         shift_px=(float(mean[0]), float(mean[1])), std_px=(float(d[:, 0].std()), float(d[:, 1].std())),
-        max_dev_px=dev, n_grid=int(inside.sum()),
+        max_dev_px=dev, n_grid=int(inside.sum()), n_no_dem=int((void & inside).sum()),
+    )  # fmt: skip
+
+
+def _surface_label(surface: HeightSurface) -> str:
+    name = getattr(surface, "name", None)
+    return (
+        f"DEM {name!r}"
+        if isinstance(name, str) and name
+        else f"height surface {type(surface).__name__}"
+    )
+
+
+def _check_dem_coverage(
+    strip: str,
+    models: Mapping[str, SensorModel],
+    order: Sequence[str],
+    surface: HeightSurface,
+    pairs: Sequence[PairShift],
+    mean_height_m: float,
+) -> None:
+    """Warn about overlap nodes without a DEM height; refuse a DEM that hardly covers the strip."""
+    n_total = sum(p.n_grid for p in pairs)
+    n_void = sum(p.n_no_dem for p in pairs)
+    if n_void == 0 or n_total == 0:
+        return
+    covered = (n_total - n_void) / n_total
+    label = _surface_label(surface)
+    if covered < STRIP_MIN_DEM_COVERAGE:
+        corners = []
+        for n in order:
+            e = models[n].extent()
+            corners.append(
+                models[n].ground_from_image(
+                    np.array([e.col_min, e.col_max, e.col_min, e.col_max]),
+                    np.array([e.row_min, e.row_min, e.row_max, e.row_max]),
+                    np.full(4, mean_height_m),
+                )
+            )
+        lon = np.concatenate([c[0] for c in corners])
+        lat = np.concatenate([c[1] for c in corners])
+        where = f"the strip spans lon {np.nanmin(lon):.3f}–{np.nanmax(lon):.3f}°, lat {np.nanmin(lat):.3f}–{np.nanmax(lat):.3f}°"
+        bounds = getattr(surface, "bounds", None)
+        if callable(bounds):
+            b = bounds()
+            where += f", the DEM lon {b[0]:.3f}–{b[1]:.3f}°, lat {b[2]:.3f}–{b[3]:.3f}°"
+        raise InvalidInputError(
+            f"strip {strip!r}: the {label} gives a height at only {n_total - n_void} of the {n_total} grid "
+            f"nodes on the overlaps of its scenes ({covered:.0%}; at least {STRIP_MIN_DEM_COVERAGE:.0%} needed): "
+            f"it does not cover this strip ({where}). Give a DEM that covers the strip (e.g. its tiles "
+            f"merged into one), or no DEM: the strip's mean height ({mean_height_m:.1f} m) is then used."
+        )
+    logger.warning(
+        "strip %r: the %s has no height at %d of the %d grid nodes on the overlaps of its scenes "
+        "(void or outside it; %.0f%% covered): the strip's mean height %.1f m is used there",
+        strip, label, n_void, n_total, 100 * covered, mean_height_m,
     )  # fmt: skip
 
 
@@ -180,8 +268,11 @@ def derive_strip_shifts(
     """Shifts of ``images`` (one strip) into the strip frame, from their models and a height surface.
 
     Give either a ``surface`` (e.g. a :class:`~blockgraph.frames.dem.GridDem`) or a
-    ``mean_height_m`` (default: the mean of the models' height ranges). Scenes are ordered along
-    track unless ``ordered`` is True.
+    ``mean_height_m`` (default: the mean of the models' height ranges). With a surface,
+    ``mean_height_m`` (same default) is the height of the grid nodes where the surface has none,
+    logged as a warning; a surface that gives a height at fewer than
+    :data:`STRIP_MIN_DEM_COVERAGE` of the nodes raises :class:`~blockgraph.errors.InvalidInputError`.
+    Scenes are ordered along track unless ``ordered`` is True.
     """
     names = list(images)
     if not names:
@@ -189,13 +280,17 @@ def derive_strip_shifts(
     missing = [n for n in names if n not in models]
     if missing:
         raise InvalidInputError(f"strip {strip!r}: no sensor model for images {missing}")
-    if surface is None:
-        if mean_height_m is None:
-            mean_height_m = float(
-                np.mean(
-                    [0.5 * (models[n].extent().h_min_m + models[n].extent().h_max_m) for n in names]
-                )
+    if mean_height_m is None:
+        mean_height_m = float(
+            np.mean(
+                [0.5 * (models[n].extent().h_min_m + models[n].extent().h_max_m) for n in names]
             )
+        )
+    if not np.isfinite(mean_height_m):
+        raise InvalidInputError(
+            f"strip {strip!r}: the mean height must be finite, got {mean_height_m}"
+        )
+    if surface is None:
         surface = ConstantHeight(mean_height_m)
     order = (
         tuple(names) if ordered or len(names) == 1 else order_along_track(models, names, surface)
@@ -204,8 +299,14 @@ def derive_strip_shifts(
     pairs = []
     for i in range(1, len(order)):
         p = _pair_shift(
-            models[order[i - 1]], models[order[i]], surface, n_grid, (order[i - 1], order[i])
+            models[order[i - 1]],
+            models[order[i]],
+            surface,
+            n_grid,
+            (order[i - 1], order[i]),
+            mean_height_m,
         )
         pairs.append(p)
         shifts[i] = shifts[i - 1] + np.asarray(p.shift_px)
+    _check_dem_coverage(strip, models, order, surface, pairs, mean_height_m)
     return StripShifts(strip=strip, images=order, shift_px=shifts, pairs=tuple(pairs))
