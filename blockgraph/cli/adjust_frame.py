@@ -202,12 +202,45 @@ def _validate_before_matching(
         )
 
 
+def _check_options(args: argparse.Namespace) -> None:
+    """The option values, before anything is read or matched (before: a sigma of 0 failed after
+    the 10 s of SIFT matching, as ``FrameBlock.gps_enu: image '01.jpg' has partial GPS``), the
+    image folders, and a warning for EXIF altitudes read as ellipsoidal heights."""
+    import math
+
+    def positive(flag: str, v: Any) -> None:
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise InvalidInputError(f"adjust frame: {flag} must be a positive number, got {v!r}")
+
+    for flag in ("--image-sigma", "--gcp-sigma-h", "--gcp-sigma-v", "--gps-sigma-h", "--gps-sigma-v", "--tukey-c", "--focal-px"):  # fmt: skip
+        positive(flag, getattr(args, flag[2:].replace("-", "_"), None))
+    if getattr(args, "max_iterations", None) is not None and args.max_iterations < 1:
+        raise InvalidInputError(f"adjust frame: --max-iterations must be at least 1, got {args.max_iterations}")  # fmt: skip
+    p = getattr(args, "outlier_probability", None)
+    if p is not None and not (0.0 < p < 1.0):
+        raise InvalidInputError(f"adjust frame: --outlier-probability must be in (0, 1), got {p}")
+    for flag in ("--images", "--image-dir"):
+        d = getattr(args, flag[2:].replace("-", "_"), None)
+        if d is not None and not Path(d).is_dir():
+            what = "is a file, not a folder" if Path(d).exists() else "does not exist"
+            raise InvalidInputError(
+                f"adjust frame: {flag} {d} {what} (give the folder of the photos)"
+            )
+    exif = args.gps == "exif" or (args.gps is None and getattr(args, "images", None))
+    if exif and args.gps_crs == GEODETIC_3D and args.geoid_undulation is None:
+        print("warning: --gps exif with --gps-crs EPSG:4979 reads the EXIF GPSAltitude as an ellipsoidal "
+              "height, but most cameras write it above mean sea level: the GPS heights are then off by the "
+              "geoid undulation (about 40-50 m in Europe). If yours does, give --gps-crs EPSG:4326+5773 "
+              "(EGM96 heights; --geoid-undulation N where PROJ has no geoid grid offline)", file=sys.stderr)  # fmt: skip
+
+
 def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     """Run the whole pipeline for parsed CLI arguments; returns the report dict."""
     from blockgraph.analysis.frame_report import write_frame_outputs
     from blockgraph.io.odm_gcp import read_odm_gcp_list
 
     t0 = time.perf_counter()
+    _check_options(args)
     model_frame: LocalFrame | None = None
     image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
     timing: dict[str, float] = {}
@@ -380,8 +413,12 @@ def rejected_gcps(report: dict[str, Any]) -> str | None:
         return None
 
     def plane(c: dict[str, Any]) -> float:
-        d = (c.get("dE_m"), c.get("dN_m"))
-        return float(np.hypot(*d)) if None not in d else float("nan")
+        de, dn = c.get("dE_m"), c.get("dN_m")
+        return (
+            float(np.hypot(float(de), float(dn)))
+            if de is not None and dn is not None
+            else float("nan")
+        )
 
     far = [c for c in report["control_points"] if c.get("role") == "gcp" and np.isfinite(plane(c))]
     worst = max(far, key=plane, default=None)

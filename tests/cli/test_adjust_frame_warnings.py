@@ -42,3 +42,39 @@ def test_real_berlin_block_with_both_gcps_rejected_is_warned_about(shared_data: 
         and "rests on the GPS alone" in err
     )
     assert "stopped at its iteration limit" in err  # measured: 300 iterations, max_iterations
+
+
+def test_bad_option_values_are_named_before_any_matching(tmp_path: Path, capsys) -> None:
+    """Before: --gps-sigma-h 0 failed after the SIFT matching as "FrameBlock.gps_enu: image '01.jpg'
+    has partial GPS", a missing --images folder as "0 photos in /nope have a GPS position"."""
+    import time
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    base = ["adjust", "frame", "--images", str(photos), "--gps", "exif", "--no-plots", "--out", str(tmp_path / "o")]  # fmt: skip
+    cases = [
+        (["--gps-sigma-h", "0"], "--gps-sigma-h must be a positive number, got 0.0"),
+        (["--image-sigma", "-1"], "--image-sigma must be a positive number, got -1.0"),
+        (["--gcp-sigma-v", "nan"], "--gcp-sigma-v must be a positive number"),
+        (["--max-iterations", "0"], "--max-iterations must be at least 1, got 0"),
+        (["--outlier-probability", "1.5"], "--outlier-probability must be in (0, 1), got 1.5"),
+    ]
+    for extra, msg in cases:
+        t0 = time.perf_counter()
+        assert main([*base, *extra]) == 2
+        assert msg in capsys.readouterr().err and time.perf_counter() - t0 < 5.0
+    nope = ["adjust", "frame", "--images", str(tmp_path / "nope"), "--gps", "exif", "--out", str(tmp_path / "o")]  # fmt: skip
+    assert main(nope) == 2
+    assert f"--images {tmp_path / 'nope'} does not exist" in capsys.readouterr().err
+
+
+def test_exif_altitude_read_as_ellipsoidal_height_is_warned_about(tmp_path: Path, capsys) -> None:
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    main(
+        ["adjust", "frame", "--images", str(photos), "--gps", "exif", "--out", str(tmp_path / "o")]
+    )
+    assert "reads the EXIF GPSAltitude as an ellipsoidal height" in capsys.readouterr().err
+    main(["adjust", "frame", "--images", str(photos), "--gps", "exif", "--gps-crs", "EPSG:4326+5773",
+          "--geoid-undulation", "40", "--out", str(tmp_path / "o")])  # fmt: skip
+    assert "GPSAltitude" not in capsys.readouterr().err
