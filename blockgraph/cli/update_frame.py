@@ -222,6 +222,40 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
     return obs.select(keep), sorted({obs.image[k] for k in elsewhere}), left_out
 
 
+def _say_left_out(block: Any, images: list[str], n_marks: int) -> None:
+    """On stderr: the gcp_list's marks in photos the block does not hold, left out as `adjust
+    frame` leaves them (a list names every photo of the survey) — a warning naming the block's
+    photo each near-miss name probably means (before: a list whose every image name was mistyped
+    was applied silently, its marks only in report.json ``update.marks_in_other_images``)."""
+    if not images:
+        return
+    from blockgraph.graphs.frame_assembly import near_miss
+
+    def one_char_off(a: str, b: str) -> bool:  # b is a with one character more
+        return len(b) == len(a) + 1 and any(b[:i] + b[i + 1 :] == a for i in range(len(b)))
+
+    def guess(n: str) -> str | None:
+        # case / extension, or one character dropped or added: survey photos share one name width,
+        # so a neighbour's name (IMG_0048 for IMG_0049) is not taken for a typo
+        v = near_miss(n, block.image_names)
+        if v is not None:
+            return repr(v)
+        near = [b for b in block.image_names if one_char_off(n, b) or one_char_off(b, n)]
+        if len(near) <= 1:
+            return repr(near[0]) if near else None
+        return "one of " + ", ".join(map(repr, near[:3])) + (", ..." if len(near) > 3 else "")
+
+    typos = [(n, v) for n in images if (v := guess(n)) is not None]
+    listed = ", ".join(images[:5]) + (f" and {len(images) - 5} more" if len(images) > 5 else "")
+    if typos:
+        close = "; ".join(f"{n!r} -> {v}" for n, v in typos[:5])
+        print(f"warning: {n_marks} marks of the GCP list are in {len(images)} photos the block does not hold "
+              f"({listed}), left out; names close to the block's photos, mistyped? {close}", file=sys.stderr)  # fmt: skip
+    else:
+        print(f"note: {n_marks} marks of the GCP list are in {len(images)} photos the block does not hold "
+              f"({listed}): left out, as `adjust frame` leaves them", file=sys.stderr)  # fmt: skip
+
+
 def _check_rays(names: list[str], obs: Any, left_out: dict[str, list[str]], given: bool) -> None:
     """Each new point ``names`` needs marks in two or more images of the block (``obs``: the new
     marks, validated); otherwise a named error: where its marks are, and those left out."""
@@ -349,6 +383,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         # was): the new points' marks remain; marks the block holds (a check point's marks
         # repeated in a gcp_list) are known, nothing to add
         new_obs, dropped, left_out = _new_marks(block, new_obs, names, odm=gcp_list is not None)
+        _say_left_out(block, dropped, sum(len(v) for v in left_out.values()))
     if fresh:
         pos = [rows.index(q) for q in fresh]
         _check_rays(names, new_obs, left_out, given)

@@ -89,3 +89,24 @@ def test_adjust_frame_stopped_at_its_iteration_limit_is_warned_about(tmp_path: P
     err = capsys.readouterr().err
     assert "warning: the adjustment stopped at its iteration limit after" in err
     assert "raise --max-iterations" in err
+
+
+def test_gcp_list_marks_in_photos_the_block_lacks_are_reported(tmp_path: Path, capsys) -> None:
+    """A gcp_list whose image names were mistyped (a digit dropped) was applied silently, its
+    marks only in report.json; now a warning pairs each mistyped name with the block's photo.
+    Photos of the survey the block does not hold (an ODM list names them all) are a note."""
+    from tests.cli.uav_session import adjusted_uav_session
+
+    _sim, d, out = adjusted_uav_session(tmp_path)
+    lines = (d / "gcp_list.txt").read_text().splitlines()
+    name = lines[1].split()[5]
+    typo = name[:-5] + name[-4:]  # one character dropped before the extension
+    bad = [lines[0]] + [ln.replace(name, typo) for ln in lines[1:]]
+    bad.append(" ".join(lines[1].split()[:5] + ["ZZZ_9999.jpg"] + lines[1].split()[6:]))
+    (tmp_path / "bad.txt").write_text("\n".join(bad) + "\n")
+    capsys.readouterr()
+    main(["update", str(out), "--gcps", str(tmp_path / "bad.txt"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert "photos the block does not hold" in err and f"{typo!r} -> " in err
+    assert repr(name) in err.split(f"{typo!r} -> ")[1].split(";")[0]  # among the candidates named
+    assert "ZZZ_9999.jpg" in err and "'ZZZ_9999.jpg' ->" not in err
