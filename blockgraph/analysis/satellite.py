@@ -332,10 +332,22 @@ def adjust_satellite(
     )  # fmt: skip
 
 
+#: report.json ``images.*.bias_frame.basis``: the basis functions φ_n(u, v) of each model, in the
+#: order of its parameters a_n (and b_n) — see :mod:`blockgraph.factors.bias`
+BIAS_BASIS = {
+    BiasModel.SHIFT: ["1"],
+    BiasModel.SHIFT_DRIFT: ["1", "v"],
+    BiasModel.AFFINE: ["1", "u", "v"],
+    BiasModel.POLY2: ["1", "u", "v", "u*v", "u^2", "v^2"],
+}
+
+
 def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
     """The report.json content (see issue 3's contract)."""
     r = adj.result
     images = {}
+    shifts = {name: s.shift_of(name) for s in adj.info.strip_shifts for name in s.images}
+    groups = {g.name: g for g in adj.info.groups}
     for i, name in enumerate(r.image_names):
         est = r.image_bias(i)
         entry: dict[str, Any] = {
@@ -344,6 +356,17 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
             "parameters_px": {n: float(v) for n, v in zip(est.names, est.values, strict=True)},
             "sigmas_px": {n: float(s) for n, s in zip(est.names, est.sigmas, strict=True)},
         }
+        g = groups.get(est.group)
+        if g is not None:
+            # what the parameters mean: Δcol = Σ a_n φ_n(u, v), Δrow = Σ b_n φ_n(u, v) with
+            # u = (col + offset_col - col0) / scale, v = (row + offset_row - row0) / scale
+            # (docs/conventions.md, "Bias models"), so the correction can be re-applied
+            off = shifts.get(name, (0.0, 0.0))
+            entry["bias_frame"] = {
+                "col0_px": g.frame.col0_px, "row0_px": g.frame.row0_px, "scale_px": g.frame.scale_px,
+                "offset_col_px": float(off[0]), "offset_row_px": float(off[1]),
+                "basis": BIAS_BASIS[est.model],
+            }  # fmt: skip
         if name in adj.writeback:
             w = adj.writeback[name]
             entry["rpc_writeback"] = {

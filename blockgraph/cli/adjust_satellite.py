@@ -26,8 +26,11 @@ inputs
 outputs in --out DIR (written only when the run succeeds)
   report.json          options, check point and GCP RMSEs (px and m: X, Y, plane, H, 3-D),
                        tie point residuals (ties: rmse_px, max_px over the rays kept), per-image
-                       bias parameters and sigmas, termination, costs, outliers, timing,
-                       rpc_writeback_max_px
+                       bias parameters and sigmas with their frame (images.*.bias_frame:
+                       dcol = sum a_n phi_n(u, v), drow = sum b_n phi_n(u, v), phi in basis,
+                       u = (col + offset_col_px - col0_px) / scale_px, v likewise with rows;
+                       a parameter is the shift it causes at u or v = 1, about the image edge),
+                       termination, costs, outliers, warnings, timing, rpc_writeback_max_px
   residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier,dcol_surveyed_px,
                        drow_surveyed_px,prior_outlier: measured - predicted, tie points and GCPs
                        through their adjusted coordinates, check points through their surveyed
@@ -36,6 +39,7 @@ outputs in --out DIR (written only when the run succeeds)
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
   rpc/<image>_RPC.TXT  adjusted RPCs (GDAL format) reproducing RPC + bias
   residuals.png        check point and GCP residual vectors over the image footprints
+  residuals_hist.png   histograms of the radial image residuals (px): check points, GCPs, tie points
 """
 
 EPILOG = """\

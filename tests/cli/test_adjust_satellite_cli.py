@@ -246,3 +246,34 @@ def test_a_solve_stopped_at_its_iteration_limit_is_warned_about(sim_dir: Path, t
     assert "raise --max-iterations" in err
     assert main(_args(sim_dir, tmp_path / "o2")) == 0
     assert "iteration limit" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bias", ["affine", "poly2", "shift-drift"])
+def test_report_bias_parameters_can_be_reapplied(sim_dir: Path, tmp_path: Path, bias: str) -> None:
+    """report.json holds each image's bias frame and basis: raw RPC + Σ a_n φ_n(u, v) from the
+    report alone reproduces the written-back adjusted RPC (before: the frame was nowhere)."""
+    from blockgraph.io import read_rpc
+
+    out = tmp_path / "o"
+    assert main(_args(sim_dir, out, "--bias", bias, "--no-plots")) == 0
+    rep = json.loads((out / "report.json").read_text())
+    rng = np.random.default_rng(1)
+    for rpc_path in sorted(sim_dir.glob("*_RPC.TXT"))[:2]:
+        raw = read_rpc(rpc_path)
+        name = raw.name
+        img = rep["images"][name]
+        fr, par = img["bias_frame"], img["parameters_px"]
+        lon = raw.lon_off + rng.uniform(-0.5, 0.5, 20) * raw.lon_scale
+        lat = raw.lat_off + rng.uniform(-0.5, 0.5, 20) * raw.lat_scale
+        h = raw.h_off + rng.uniform(-0.3, 0.3, 20) * raw.h_scale
+        c, r = raw.image_from_ground(lon, lat, h)
+        u = (c + fr["offset_col_px"] - fr["col0_px"]) / fr["scale_px"]
+        v = (r + fr["offset_row_px"] - fr["row0_px"]) / fr["scale_px"]
+        phi = {"1": np.ones_like(u), "u": u, "v": v, "u*v": u * v, "u^2": u * u, "v^2": v * v}
+        names = list(par)
+        n = len(fr["basis"])
+        dc = sum(par[names[q]] * phi[f] for q, f in enumerate(fr["basis"]))
+        dr = sum(par[names[n + q]] * phi[f] for q, f in enumerate(fr["basis"]))
+        adj = read_rpc(out / "rpc" / f"{name}_RPC.TXT")
+        c2, r2 = adj.image_from_ground(lon, lat, h)
+        assert np.abs(c + dc - c2).max() < 1e-3 and np.abs(r + dr - r2).max() < 1e-3

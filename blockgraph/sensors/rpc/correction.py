@@ -5,8 +5,9 @@ function of the RPC-projected coordinates (as in :mod:`blockgraph.factors.bias`)
 
 Write-back (:func:`write_back`) is exact where the algebra allows:
 
-* a shift, or a drift of each axis along itself (``Δcol = a0 + a1·col``, ``Δrow = b0 + b2·row``):
-  new offsets and scales, always exact;
+* a correction that moves each axis along itself only — a shift, or the affine's ``a1`` / ``b2``
+  terms (``Δcol = a0 + a1·u``, ``Δrow = b0 + b2·v``; the bias models' bases are in
+  :mod:`blockgraph.factors.bias`): new offsets and scales, always exact;
 * a full affine when line and sample share one denominator: the numerators mix, exact;
 * otherwise (different denominators, second-order polynomials) the corrected model is refitted
   over a 3-D grid with :func:`blockgraph.sensors.rpc.fit.fit_rpc`.
