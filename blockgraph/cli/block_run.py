@@ -113,8 +113,15 @@ def print_summary(
         b = initial_checkpoints
         # one image cannot intersect: plane at the surveyed height, no height (null in report.json)
         ground = f"; plane {c.rmse_plane_m:.3f} m" if np.isfinite(c.rmse_plane_m) else ""
-        ground += (f", height {c.rmse_h_m:.3f} m" if np.isfinite(c.rmse_h_m)
-                   else " (no height: the check points are seen by one image)")  # fmt: skip
+        # no height: one ray per check point, or rays too nearly parallel to intersect (images
+        # of one pass looking the same way, a pan + multispectral pair of one acquisition;
+        # before, that case was also said to be "seen by one image")
+        why = ("the check points are seen by one image" if c.n_observations <= c.count else
+               "their rays are too nearly parallel to intersect in height (e.g. images of one pass, "
+               "or pan + multispectral of one acquisition)")  # fmt: skip
+        ground += (
+            f", height {c.rmse_h_m:.3f} m" if np.isfinite(c.rmse_h_m) else f" (no height: {why})"
+        )
         print(
             f"check points ({c.count}): {b.rmse_px:.3f} px before, {c.rmse_px:.3f} px after{ground}"
         )

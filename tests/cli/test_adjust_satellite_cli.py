@@ -277,3 +277,23 @@ def test_report_bias_parameters_can_be_reapplied(sim_dir: Path, tmp_path: Path, 
         adj = read_rpc(out / "rpc" / f"{name}_RPC.TXT")
         c2, r2 = adj.image_from_ground(lon, lat, h)
         assert np.abs(c + dc - c2).max() < 1e-3 and np.abs(r + dr - r2).max() < 1e-3
+
+
+def test_no_height_for_parallel_rays_is_not_blamed_on_a_single_image(capsys) -> None:
+    """Check points seen by two images of one acquisition (pan + MS: measured on the real IKONOS
+    pair) have no intersected height; the summary said they were "seen by one image"."""
+    import math
+    import time
+    from types import SimpleNamespace
+
+    from blockgraph.cli.block_run import print_summary
+
+    sol = SimpleNamespace(termination=SimpleNamespace(value="gradient"), iterations=3, initial_cost=2.0,
+                          final_cost=1.0, outliers=np.zeros(1, bool), gcp_outliers=np.zeros(0, bool))  # fmt: skip
+    acc = SimpleNamespace(
+        count=2, n_observations=4, rmse_px=0.5, rmse_plane_m=1.0, rmse_h_m=math.nan
+    )
+    gcps = SimpleNamespace(count=0)
+    print_summary(sol, acc, acc, gcps, details=(), outliers_note="", out=Path("o"), t0=time.perf_counter(), solve_s=0.1)  # type: ignore[arg-type]  # fmt: skip
+    printed = capsys.readouterr().out
+    assert "no height: their rays are too nearly parallel" in printed and "one image" not in printed
