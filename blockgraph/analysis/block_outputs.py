@@ -213,8 +213,16 @@ def write_block_files(
     e = errors
     jp = points.index_of(list(e.point_ids))
     en = frame.enu_from_geodetic(points.lon_deg[jp], points.lat_deg[jp], points.h_m[jp])[:, :2]
+    # GCPs the robust loss rejected (their ground prior, or every one of their marks) are drawn
+    # apart: before, a GCP the solve ignored looked like one it fitted (real SPOT-6: 43 of 44)
+    kept_mark = {o.point[k] for k, q in solve_pos.items() if not sol.outliers[q]}
+    rejected = prior_out | {
+        p for p in e.point_ids if roles[p] is PointRole.GCP and p not in kept_mark
+    }
+    labels = [("gcp (rejected)" if p in rejected else r.value) if r is PointRole.GCP else r.value
+              for p, r in zip(e.point_ids, e.roles, strict=True)]  # fmt: skip
     residual_vector_map(stage / "residuals.png", models, frame, en, np.column_stack([e.dx_m, e.dy_m]),
-                        [r.value for r in e.roles], title="check points and GCPs: intersected − surveyed")  # fmt: skip
+                        labels, title="check points and GCPs: intersected − surveyed")  # fmt: skip
     radial = np.hypot(e.dcol_px, e.drow_px)
     series = {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
               for rl in (PointRole.CHECK, PointRole.GCP)}  # fmt: skip

@@ -87,7 +87,12 @@ def residual_vector_map(
     max_err = float(np.nanmax(np.hypot(err[finite, 0], err[finite, 1]))) if finite.any() else 0.0
     # Exaggerate so the largest vector is about 8 % of the block's extent.
     scale = (0.08 * extent_km * 1000.0 / max_err) if max_err > 0 else 1.0
-    colors = {"check": "tab:red", "gcp": "tab:blue", "tie": "tab:gray"}
+    colors = {
+        "check": "tab:red",
+        "gcp": "tab:blue",
+        "gcp (rejected)": "tab:orange",
+        "tie": "tab:gray",
+    }
     for lab in dict.fromkeys(labels):
         sel = finite & np.array([x == lab for x in labels])
         if not sel.any():

@@ -171,3 +171,20 @@ def test_a_fit_that_rejects_most_of_the_control_is_warned_about(shared_data, cap
     good = adjust_satellite(_table_block(shared_data, "GCP3.csv", "RPC2.XML"),
                             SatelliteOptions(bias=BiasModel.SHIFT), write_back_rpcs=False)  # fmt: skip
     assert good.warnings == [] and report_dict(good)["warnings"] == []
+
+
+def test_the_residual_map_draws_rejected_gcps_apart(shared_data, tmp_path, monkeypatch) -> None:
+    """residuals.png labels the GCPs the robust loss rejected "gcp (rejected)" (before: the 43
+    rejected SPOT-6 GCP2 points were drawn as the one kept)."""
+    import blockgraph.analysis.plots as plots
+    from blockgraph.analysis.satellite import write_satellite_outputs
+
+    seen: dict[str, list[str]] = {}
+    monkeypatch.setattr(
+        plots, "residual_vector_map", lambda path, *a, **k: seen.setdefault("labels", a[4])
+    )
+    adj = adjust_satellite(_table_block(shared_data, "GCP2.csv", "RPC2.XML"),
+                           SatelliteOptions(bias=BiasModel.SHIFT), write_back_rpcs=False)  # fmt: skip
+    write_satellite_outputs(adj, tmp_path / "o")
+    labels = seen["labels"]
+    assert labels.count("gcp (rejected)") == 43 and labels.count("gcp") == 1
