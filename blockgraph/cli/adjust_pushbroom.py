@@ -98,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         write_pushbroom_outputs,
     )
     from blockgraph.cli.block_run import (
+        check_options,
         print_summary,
         progress_output,
         read_points_and_observations,
@@ -107,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.io.physical import read_physical_model
     from blockgraph.io.tables import read_strips_csv
 
+    check_options(args)
     t0 = time.perf_counter()
     say, progress = progress_output(args.quiet)
     models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)

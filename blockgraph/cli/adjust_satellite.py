@@ -133,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
         write_satellite_outputs,
     )
     from blockgraph.cli.block_run import (
+        check_options,
         print_summary,
         progress_output,
         read_points_and_observations,
@@ -145,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.io import read_dem, read_rpc
     from blockgraph.io.tables import read_asp_gcp, read_observations_csv, read_strips_csv
 
+    check_options(args)
     t0 = time.perf_counter()
     say, progress = progress_output(args.quiet)
 

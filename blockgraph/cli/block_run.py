@@ -46,6 +46,23 @@ def add_run_arguments(p: Any) -> None:
     p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
 
 
+def check_options(args: Any) -> None:
+    """The numeric options of `adjust satellite` / `adjust pushbroom`, named by their flag, before
+    any file is read (before: ``--image-sigma -1`` was accepted when obs.csv gives every sigma,
+    and blamed on "obs.csv, line 2" when it does not)."""
+    import math
+
+    from blockgraph.errors import InvalidInputError
+
+    for flag in ("--image-sigma", "--gcp-sigma-xy", "--gcp-sigma-h", "--tukey-threshold", "--bias-prior-sigma"):  # fmt: skip
+        v = getattr(args, flag[2:].replace("-", "_"), None)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InvalidInputError(f"{flag} must be a positive number, got {v}")
+    n = getattr(args, "max_iterations", None)
+    if n is not None and n < 1:
+        raise InvalidInputError(f"--max-iterations must be at least 1, got {n}")
+
+
 def add_output_arguments(p: Any) -> None:
     """``--no-plots``, ``--quiet`` and ``--out``."""
     p.add_argument("--no-plots", action="store_true", help="skip residuals.png")

@@ -297,3 +297,18 @@ def test_no_height_for_parallel_rays_is_not_blamed_on_a_single_image(capsys) -> 
     print_summary(sol, acc, acc, gcps, details=(), outliers_note="", out=Path("o"), t0=time.perf_counter(), solve_s=0.1)  # type: ignore[arg-type]  # fmt: skip
     printed = capsys.readouterr().out
     assert "no height: their rays are too nearly parallel" in printed and "one image" not in printed
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [("--image-sigma", "-1", "--image-sigma must be a positive number, got -1.0"),
+     ("--gcp-sigma-xy", "0", "--gcp-sigma-xy must be a positive number, got 0.0"),
+     ("--tukey-threshold", "nan", "--tukey-threshold must be a positive number"),
+     ("--max-iterations", "0", "--max-iterations must be at least 1, got 0")],
+)  # fmt: skip
+def test_bad_option_values_are_named_by_their_flag(sim_dir: Path, tmp_path: Path, capsys, flag: str, value: str, message: str) -> None:  # fmt: skip
+    """Before: --image-sigma -1 was accepted when obs.csv gives every sigma, else blamed on
+    "obs.csv, line 2"; the others named internal option names."""
+    assert main(_args(sim_dir, tmp_path / "o", flag, value)) == 2
+    err = capsys.readouterr().err
+    assert message in err and "obs.csv" not in err
