@@ -206,6 +206,11 @@ def run(args: argparse.Namespace) -> int:
          f"over the rays kept; {ts['n_outliers']} rejected",)
         if ts["count"] and ts["rmse_px"] is not None else ()
     )  # fmt: skip
+    dropped = adj.info.dropped_points
+    if dropped:  # (before: only report.json dropped_points said so)
+        ties += (f"left out of the solve: {len(dropped)} tie point(s) seen in fewer than two images or "
+                 f"points never observed ({', '.join(dropped[:5])}{', ...' if len(dropped) > 5 else ''}; "
+                 "report.json dropped_points)",)  # fmt: skip
     print_summary(adj.result, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=ties,
                   outliers_note=f"; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px",
                   out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip

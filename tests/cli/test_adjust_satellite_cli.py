@@ -312,3 +312,21 @@ def test_bad_option_values_are_named_by_their_flag(sim_dir: Path, tmp_path: Path
     assert main(_args(sim_dir, tmp_path / "o", flag, value)) == 2
     err = capsys.readouterr().err
     assert message in err and "obs.csv" not in err
+
+
+def test_points_left_out_of_the_solve_are_named_on_the_console(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    d = tmp_path / "in"
+    d.mkdir()
+    for f in sim_dir.glob("*_RPC.TXT"):
+        (d / f.name).write_bytes(f.read_bytes())
+    pts = (sim_dir / "points.csv").read_text().rstrip("\n") + "\nlonely_tie,tie,,,,,\n"
+    (d / "points.csv").write_text(pts)
+    obs = (sim_dir / "obs.csv").read_text().splitlines()
+    first = obs[1].split(",")
+    (d / "obs.csv").write_text(
+        "\n".join(obs + [",".join([first[0], "lonely_tie", *first[2:]])]) + "\n"
+    )
+    assert main(_args(d, tmp_path / "o")) == 0
+    printed = capsys.readouterr().out
+    assert "left out of the solve: 1 tie point(s) seen in fewer than two images" in printed
+    assert "lonely_tie" in printed
