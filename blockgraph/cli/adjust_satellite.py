@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -165,18 +166,35 @@ def run(args: argparse.Namespace) -> int:
             )
         points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     strips = read_strips_csv(args.strips) if args.strips else None
-    surface = None
-    if args.dem:
-        surface = (
-            read_dem(args.dem, geoid_offset_m=args.dem_geoid_offset)
-            if args.dem_geoid_offset is not None
-            else read_dem(args.dem)
-        )
     scope = (
         BiasScope.VIRTUAL_STRIP
         if (args.scope == "virtual-strip" or (args.scope == "auto" and strips))
         else BiasScope.SCENE
     )
+    if args.dem_geoid_offset is not None and not args.dem:
+        raise InvalidInputError("--dem-geoid-offset applies to --dem, which is not given")
+    surface = None
+    if args.dem and scope is not BiasScope.VIRTUAL_STRIP:
+        # (before: read and ignored without a word, even a DEM of another continent)
+        print(f"warning: --dem {args.dem} is not used: the DEM serves the virtual-strip shifts "
+              "(--strips, --scope virtual-strip); each scene here has its own bias", file=sys.stderr)  # fmt: skip
+    elif args.dem:
+        try:
+            surface = (
+                read_dem(args.dem, geoid_offset_m=args.dem_geoid_offset)
+                if args.dem_geoid_offset is not None
+                else read_dem(args.dem)
+            )
+        except InvalidInputError as exc:
+            # the reader speaks its API (geoid_offset_m=N): the option here is --dem-geoid-offset
+            msg = str(exc)
+            if "geoid_offset_m=N" in msg:
+                raise InvalidInputError(
+                    f"{args.dem}: the DEM holds geoid (orthometric) heights, not ellipsoidal ones: give "
+                    "--dem-geoid-offset N, the geoid undulation N (m) of the area (h = H + N; e.g. about "
+                    "+47 m in central Europe; 0 uses the heights unchanged, an error of |N|)"
+                ) from exc
+            raise
     if scope is BiasScope.VIRTUAL_STRIP and strips is None:
         raise InvalidInputError("--scope virtual-strip needs --strips")
     block = SatelliteBlock(models, points, obs, strips, surface)

@@ -330,3 +330,20 @@ def test_points_left_out_of_the_solve_are_named_on_the_console(sim_dir: Path, tm
     printed = capsys.readouterr().out
     assert "left out of the solve: 1 tie point(s) seen in fewer than two images" in printed
     assert "lonely_tie" in printed
+
+
+def test_dem_options_that_would_be_ignored_are_said(sim_dir: Path, tmp_path: Path, capsys) -> None:
+    """Before: --dem without virtual strips and --dem-geoid-offset without --dem were ignored
+    silently; an SRTM tile without --dem-geoid-offset was told to pass an API argument."""
+    assert main(_args(sim_dir, tmp_path / "o", "--dem-geoid-offset", "40")) == 2
+    assert "--dem-geoid-offset applies to --dem, which is not given" in capsys.readouterr().err
+    assert main(_args(sim_dir, tmp_path / "o", "--dem", str(sim_dir / "dem.tif"))) == 0
+    assert f"warning: --dem {sim_dir / 'dem.tif'} is not used" in capsys.readouterr().err
+    hgt = tmp_path / "N34E109.hgt"  # SRTM: orthometric heights, needs the undulation
+    hgt.write_bytes(np.full((1201, 1201), 500, dtype=">i2").tobytes())
+    argv = _args(
+        sim_dir, tmp_path / "o", "--strips", str(sim_dir / "strips.csv"), "--dem", str(hgt)
+    )
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "give --dem-geoid-offset N" in err and "geoid_offset_m" not in err
