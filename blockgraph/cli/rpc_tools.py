@@ -91,6 +91,19 @@ def _project(args: argparse.Namespace) -> int:
     print("lon_deg,lat_deg,h_m,col,row,valid")
     for a, b, c, col, row, ok in zip(lon, lat, h, p.col, p.row, p.valid, strict=True):
         print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(col)!r},{float(row)!r},{bool(ok)}")
+    bad = np.flatnonzero(~p.valid)
+    if bad.size:  # why (before: nan,nan,False and exit 3, nothing more)
+        x, y, z = m.normalise_ground(lon, lat, h)
+        lim = m.domain_limit
+        for q in bad[:10].tolist():
+            why = [f"{what} {v:.6g} (valid {c0 - lim * abs(sc):.6g}..{c0 + lim * abs(sc):.6g}{unit})"
+                   for what, v, n, c0, sc, unit in (("lon", lon[q], x[q], m.lon_off, m.lon_scale, " deg"),
+                                                    ("lat", lat[q], y[q], m.lat_off, m.lat_scale, " deg"),
+                                                    ("h", h[q], z[q], m.h_off, m.h_scale, " m"))
+                   if not abs(n) <= lim]  # fmt: skip
+            reason = (f"outside the RPC's validity domain (offset ± {lim:g} × scale): " + ", ".join(why)
+                      if why else "a vanishing RPC denominator")  # fmt: skip
+            print(f"point {q + 1}: not projected: {reason}", file=sys.stderr)
     return 0 if p.valid.all() else 3
 
 
@@ -101,4 +114,8 @@ def _localise(args: argparse.Namespace) -> int:
     print("col,row,h_m,lon_deg,lat_deg,converged")
     for a, b, c, x, y, k in zip(col, row, h, lon, lat, ok, strict=True):
         print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(x)!r},{float(y)!r},{bool(k)}")
+    for q in np.flatnonzero(~np.asarray(ok))[:10].tolist():
+        print(f"point {q + 1}: not localised: the inversion did not converge (image position or height outside "
+              f"the RPC's domain? image {m.box_text()}, heights {m.h_off - abs(m.h_scale):.6g}..{m.h_off + abs(m.h_scale):.6g} m)",
+              file=sys.stderr)  # fmt: skip
     return 0 if ok.all() else 3

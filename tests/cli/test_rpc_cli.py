@@ -46,3 +46,15 @@ def test_project_then_localise_prints_plain_numbers_and_round_trips(rpc_file: Pa
     (back,) = _rows(out)
     assert back["converged"] == "True"
     assert abs(float(back["lon_deg"]) - lon) < 1e-8 and abs(float(back["lat_deg"]) - lat) < 1e-8
+
+
+def test_a_point_that_cannot_be_projected_says_why(rpc_file: Path, capsys) -> None:
+    """Before: "nan,nan,False" and exit 3, no reason."""
+    fields = dict(line.split(":", 1) for line in rpc_file.read_text().splitlines() if ":" in line)
+    lon, lat, h0, hs = (float(fields[k].split()[0]) for k in ("LONG_OFF", "LAT_OFF", "HEIGHT_OFF", "HEIGHT_SCALE"))  # fmt: skip
+    far_h = h0 + 3.0 * abs(hs)
+    assert main(["rpc", "project", str(rpc_file), "--lon", str(lon), "--lat", str(lat), "--h", str(h0), str(far_h)]) == 3  # fmt: skip
+    cap = capsys.readouterr()
+    assert [r["valid"] for r in _rows(cap.out)] == ["True", "False"]
+    assert "point 2: not projected: outside the RPC's validity domain" in cap.err
+    assert f"h {far_h:.6g} (valid" in cap.err and "point 1" not in cap.err
