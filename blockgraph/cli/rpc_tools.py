@@ -17,7 +17,9 @@ def register(sub: Any) -> None:
         help="inspect an RPC file, project ground points or localise image points",
         description="Work with one RPC00B model (any format blockgraph reads: GDAL _RPC.TXT, "
         "DG .RPB/XML, IKONOS _rpc.txt, DIMAP XML, OSSIM .geom, GeoTIFF tags, DFC JSON). "
-        "Image coordinates are (col, row), 0-based pixel centre; heights are ellipsoidal (WGS84).",
+        "Image coordinates are (col, row), 0-based pixel centre; heights are ellipsoidal (WGS84). "
+        "project / localise print CSV on stdout and exit with status 3 when a point cannot be "
+        "projected / localised (its row says valid/converged False, the reason goes to stderr).",
     )
     rsub = p.add_subparsers(dest="rpc_command", metavar="ACTION", required=True)
 
