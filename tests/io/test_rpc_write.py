@@ -188,3 +188,20 @@ def test_written_rpcs_get_the_usual_file_mode(tmp_path: Path) -> None:
     atomic_write_text(tmp_path / "r.csv", "a\n")
     modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
     assert modes == {"s_RPC.TXT": FILE_MODE, "s.RPB": FILE_MODE, "r.csv": FILE_MODE}
+
+
+def test_an_rpc_whose_denominator_vanishes_at_its_centre_is_named(tmp_path: Path) -> None:
+    """A corrupt LINE_DEN_COEFF_1 of 0: before, a numpy RuntimeWarning and an adjustment that
+    rejected every observation of the image; now the reader names the field."""
+    from blockgraph.errors import BlockgraphError
+    from blockgraph.io import read_rpc
+
+    p = tmp_path / "s_RPC.TXT"
+    write_rpc_txt(awkward_model(4), p)
+    text = "\n".join(
+        "LINE_DEN_COEFF_1: 0.0" if ln.startswith("LINE_DEN_COEFF_1:") else ln
+        for ln in p.read_text().splitlines()
+    )
+    p.write_text(text + "\n")
+    with pytest.raises(BlockgraphError, match=r"LINE_DEN_COEFF_1.*undefined at its own centre"):
+        read_rpc(p)

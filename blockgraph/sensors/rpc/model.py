@@ -213,6 +213,16 @@ class RpcModel:
             )
         if not np.any(self.col_den) or not np.any(self.row_den):
             raise InvalidInputError("RPC denominators are identically zero")
+        for fname, gdal in (("col_den", "SAMP_DEN_COEFF_1"), ("row_den", "LINE_DEN_COEFF_1")):
+            d = getattr(self, fname)
+            if not abs(d[0]) > 1e-9 * float(np.max(np.abs(d))):
+                # the denominator at the model's own centre (every monomial but the first is 0
+                # there): a corrupt file (before: a numpy RuntimeWarning, then an adjustment that
+                # "rejected" every observation of the image)
+                raise InvalidInputError(
+                    f"RPC field {fname!r} ({gdal}): its constant term is {d[0]!r}, so the model is "
+                    "undefined at its own centre (normally 1): a corrupt or mis-parsed RPC file"
+                )
         if not (self.domain_limit > 0):
             raise InvalidInputError(f"RPC domain_limit must be positive, got {self.domain_limit}")
         c = np.stack([self.col_num, self.col_den, self.row_num, self.row_den])
