@@ -10,7 +10,10 @@ Inputs are plain data, independent of file formats (readers in ``io/`` produce t
 :func:`assemble_frame_block` builds the local ENU frame (at the GPS or control centroid), moves an
 OpenSfM-style georeferenced model into it exactly (ECEF round trip), or brings an arbitrary SfM
 frame into it with a 7-parameter Helmert from the GPS centres (else from GCPs intersected in the
-model frame), with one robust refit.
+model frame), with one robust refit. When those positions are nearly collinear the Helmert leaves
+the rotation about their line to the noise (three street photos once came out upside down); an
+orientation prior (:func:`upright_rotation_about_line`, OpenSfM's ``align_orientation_prior``
+"horizontal") then fixes it: photos are upright, looking down-forward.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +40,9 @@ __all__ = [
     "assemble_frame_block",
     "robust_helmert",
     "near_miss",
+    "UprightAlignment",
+    "upright_rotation_about_line",
+    "collinear_axis",
 ]
 
 log = logging.getLogger(__name__)
@@ -187,11 +193,222 @@ def robust_helmert(
     return fit.transform, keep, float(np.sqrt(np.mean(np.sum(res[keep] ** 2, axis=1))))
 
 
+UP_ENU = np.array([0.0, 0.0, 1.0])
+#: The cameras' x axes must make at least this angle with the line (rms of its sine) for "x
+#: horizontal" to fix the rotation about it: an x axis along the line stays as tilted whatever the
+#: rotation (nadir photos with the image width along the flight line, facades shot sideways from a
+#: street). The same angle bounds the down-forward fallback (a near-vertical line: a heading).
+MIN_ACROSS_LINE_DEG = 10.0
+_N_GRID = 720  # 0.5 degree steps, then a bounded 1-D refinement
+
+
+def collinear_axis(points_enu: F64, sigma_h_m: F64) -> tuple[F64, float] | None:
+    """``(direction (3,), spread_m)`` of the line that ``points_enu (N, 3)`` nearly lie on, when
+    their rms spread across it is below twice the median of ``sigma_h_m (N,)``: the test behind the
+    "weak datum" warning of :mod:`blockgraph.graphs.frame_block` (there on all GPS and GCP priors),
+    here on the pairs of the Helmert. None for N < 3 or well-spread points."""
+    pts = np.asarray(points_enu, dtype=float).reshape(-1, 3)
+    if len(pts) < 3:
+        return None
+    _, sv, vt = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)
+    spread = float(sv[1] / np.sqrt(len(pts)))
+    if spread < 2.0 * float(np.median(np.asarray(sigma_h_m, dtype=float))):
+        return vt[0] / np.linalg.norm(vt[0]), spread
+    return None
+
+
+def _rotation_about(axis: F64, angle_rad: float) -> F64:
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * k + (1.0 - np.cos(angle_rad)) * (k @ k)
+
+
+@dataclass(frozen=True)
+class UprightAlignment:
+    """The rotation by ``angle_rad`` about the line through ``pivot_enu (3,)`` along the unit
+    ``axis_enu (3,)`` that makes a block's photos upright (:func:`upright_rotation_about_line`).
+
+    ``criterion``: what fixed the angle — ``"x_horizontal"`` (the prior), ``"down_forward"`` (the
+    x axes lie along the line: the cameras' mean (y + z) axis made to point down) or ``"none"``
+    (a near-vertical line, whose rotation is a heading no prior on "up" sees: angle 0).
+    ``x_tilt_rms_deg_*``: rms elevation of the cameras' x axes, before and after;
+    ``yz_up_*``: mean ``(y_cam + z_cam)·up / √2`` (negative: looking down-forward), before and after.
+    """
+
+    angle_rad: float
+    axis_enu: F64
+    pivot_enu: F64
+    criterion: Literal["x_horizontal", "down_forward", "none"]
+    x_tilt_rms_deg_before: float
+    x_tilt_rms_deg_after: float
+    yz_up_before: float
+    yz_up_after: float
+
+    @property
+    def rotation(self) -> F64:
+        return _rotation_about(self.axis_enu, self.angle_rad)
+
+    @property
+    def similarity(self) -> Similarity3:
+        """The rotation about the line as a :class:`Similarity3` (ENU → ENU)."""
+        r = self.rotation
+        return Similarity3(1.0, r, self.pivot_enu - r @ self.pivot_enu)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "prior": "horizontal", "criterion": self.criterion, "angle_deg": float(np.degrees(self.angle_rad)),
+            "axis_enu": self.axis_enu.tolist(), "pivot_enu_m": self.pivot_enu.tolist(),
+            "x_tilt_rms_deg_before": self.x_tilt_rms_deg_before, "x_tilt_rms_deg_after": self.x_tilt_rms_deg_after,
+            "yz_up_before": self.yz_up_before, "yz_up_after": self.yz_up_after,
+        }  # fmt: skip
+
+
+def upright_rotation_about_line(
+    world_from_cam_rotation: F64, axis_enu: F64, pivot_enu: F64
+) -> UprightAlignment:
+    """The rotation about a line (``axis_enu (3,)`` through ``pivot_enu (3,)``) that makes photos
+    ``world_from_cam_rotation (I, 3, 3)`` (ENU, camera axes x right, y down, z forward) upright.
+
+    Why: a Helmert from (nearly) collinear positions fixes everything but the rotation about their
+    line, which the noise decides — as often upside down as not. OpenSfM then re-levels the whole
+    model with an orientation prior (``align_orientation_prior``, default "horizontal": the
+    cameras' x and z axes horizontal, −y up). Here only the one free angle is set, from the part of
+    that prior that holds for street and aerial photos alike — **photos are taken upright**, each
+    camera's image x axis (along the rows) horizontal — and the side "y (down the image) points
+    down" decides between the two solutions, extended to nadir photos as below.
+
+    The angle: a world vector ``v`` rotated by θ about the unit ``u`` (Rodrigues) has the height
+    ``up·R(θ)v = cos θ (up·v − (u·up)(u·v)) + sin θ up·(u×v) + (u·up)(u·v)``, so the mean squared
+    elevation of the x axes, ``S(θ) = mean_i (up·R(θ)x_i)²``, is a trigonometric polynomial of
+    degree 2: at most two minima. For a horizontal line they are 180° apart with equal S (a
+    rotation by π about a horizontal ``u`` maps ``v`` to ``2(u·v)u − v``: same x elevation up to
+    sign, every height reversed); for a tilted line they differ but remain "upright" and
+    "upside down". They are found on a 0.5° grid and refined (bounded Brent).
+
+    The choice between them: the cameras look down-forward. A camera pitched α below the horizon
+    with x horizontal has ``y·up = −cos α`` and ``z·up = −sin α``, so
+    ``(y + z)·up = −(cos α + sin α) = −√2 cos(α − 45°)``: negative for every α in (−45°, 135°) —
+    upright street photos (α ≈ 0, also when tilted up to a facade by < 45°), oblique and nadir
+    aerial photos (α = 90°) alike — and, about a horizontal line, positive by the same amount once
+    flipped. The minimum with the lower ``mean_i (y_i + z_i)·up`` is taken (one vote over all
+    cameras).
+
+    When the x axes lie along the line (sin of their angle to it below ``MIN_ACROSS_LINE_DEG``
+    rms), no rotation about it tilts them and S is flat; the angle then makes the mean (y + z) axis
+    point as far down as it can (45° below the horizon for cameras perpendicular to the line:
+    within 45° of both street and nadir photos; a warning says so). A near-vertical line (its
+    rotation is a heading, invisible to both) keeps angle 0.
+
+    Images with EXIF Orientation ≠ 1 (the camera held sideways) break the prior: their stored x
+    axis is vertical (blockgraph does not read the tag).
+    """
+    from scipy.optimize import minimize_scalar
+
+    rot = np.asarray(world_from_cam_rotation, dtype=float).reshape(-1, 3, 3)
+    u = np.asarray(axis_enu, dtype=float) / np.linalg.norm(axis_enu)
+    pivot = np.asarray(pivot_enu, dtype=float).reshape(3)
+
+    def height_coefficients(v: F64) -> tuple[F64, F64, F64]:
+        along = (v @ u) * float(u @ UP_ENU)
+        return v @ UP_ENU - along, np.cross(u, v) @ UP_ENU, along
+
+    px, qx, cx = height_coefficients(rot[:, :, 0])
+    pb, qb, cb = height_coefficients((rot[:, :, 1] + rot[:, :, 2]) / np.sqrt(2.0))
+
+    def x_up(th: F64 | float) -> F64:
+        t = np.asarray(th, dtype=float)[..., None]
+        return np.cos(t) * px + np.sin(t) * qx + cx
+
+    def s_of(th: F64 | float) -> F64:
+        return np.mean(x_up(th) ** 2, axis=-1)
+
+    def v_of(th: F64 | float) -> F64:
+        t = np.asarray(th, dtype=float)[..., None]
+        return np.mean(np.cos(t) * pb + np.sin(t) * qb + cb, axis=-1)
+
+    def refine(f: Any, th0: float, step: float) -> float:
+        r = minimize_scalar(
+            lambda t: float(f(t)), bounds=(th0 - step, th0 + step), method="bounded",
+            options={"xatol": 1e-10},
+        )  # fmt: skip
+        return float(r.x) if float(f(r.x)) <= float(f(th0)) else th0
+
+    grid = np.linspace(0.0, 2.0 * np.pi, _N_GRID, endpoint=False)
+    step = float(grid[1])
+    s_grid, v_grid = s_of(grid), v_of(grid)
+    floor = np.sin(np.radians(MIN_ACROSS_LINE_DEG))
+    criterion: Literal["x_horizontal", "down_forward", "none"]
+    if np.sqrt(max(float(s_grid.max() - s_grid.min()), 0.0)) >= floor:
+        criterion = "x_horizontal"
+        minima = np.flatnonzero((s_grid <= np.roll(s_grid, 1)) & (s_grid < np.roll(s_grid, -1)))
+        candidates = [refine(s_of, float(grid[k]), step) for k in minima]
+        angle = min(candidates, key=lambda t: float(v_of(t)))
+    elif 0.5 * float(v_grid.max() - v_grid.min()) >= floor:
+        criterion = "down_forward"
+        angle = refine(v_of, float(grid[int(np.argmin(v_grid))]), step)
+    else:
+        criterion, angle = "none", 0.0
+    angle = float(np.angle(np.exp(1j * angle)))  # (-pi, pi]
+
+    def tilt_rms_deg(th: float) -> float:
+        return float(np.degrees(np.sqrt(np.mean(np.arcsin(np.clip(x_up(th), -1, 1)) ** 2))))
+
+    return UprightAlignment(
+        angle, u, pivot, criterion, tilt_rms_deg(0.0), tilt_rms_deg(angle),
+        float(v_of(0.0)), float(v_of(angle)),
+    )  # fmt: skip
+
+
+def _orientation_prior(
+    h: Similarity3, rms: float, rot: F64, src: F64, tgt: F64, sig: F64, how: str
+) -> tuple[Similarity3, float, dict[str, Any] | None]:
+    """The Helmert ``h`` (RMS ``rms``) of the kept pairs ``src, tgt, sig (N, 3)``, turned about the
+    targets' line by :func:`upright_rotation_about_line` when they are nearly collinear
+    (:func:`collinear_axis`); unchanged otherwise. Returns it, its RMS (m) and the report entry
+    (None when unchanged)."""
+    line = collinear_axis(tgt, sig[:, 0])
+    if line is None:
+        return h, rms, None
+    axis, spread = line
+    up = upright_rotation_about_line(h.apply_rotation(rot), axis, tgt.mean(axis=0))
+    turned = up.similarity.compose(h)
+    res = tgt - turned.apply(src)
+    rms_after = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+    what = {"gps": "GPS", "gcp": "GCP"}.get(how, how)
+    az = float((np.degrees(np.arctan2(axis[0], axis[1])) + 0.5) % 180.0 - 0.5)  # a line: [0, 180)
+    el = float(np.degrees(np.arcsin(abs(float(axis[2])))))
+    log.warning(
+        "weak datum: the %d %s positions of the Helmert are nearly collinear (spread across the line "
+        "%.3g m vs sigma %.3g m); orientation prior 'horizontal' (photos upright: image x horizontal, "
+        "looking down-forward, %s): turned %.1f deg about the line (azimuth %.0f deg, elevation %.0f deg); "
+        "camera x-axis tilt rms %.1f -> %.1f deg, mean (y+z).up/sqrt2 %.2f -> %.2f, Helmert rms %.3g -> %.3g m",
+        len(tgt), what, spread, float(np.median(sig[:, 0])), up.criterion, np.degrees(up.angle_rad), az, el,
+        up.x_tilt_rms_deg_before, up.x_tilt_rms_deg_after, up.yz_up_before, up.yz_up_after, rms, rms_after,
+    )  # fmt: skip
+    if up.criterion == "down_forward":
+        log.warning(
+            "orientation prior: the cameras' x axes lie along the line, so 'x horizontal' cannot fix "
+            "the rotation about it; the cameras were pointed down-forward (their pitch may be off by "
+            "up to 45 deg) — add GCPs or GPS positions off the line"
+        )
+    elif up.criterion == "none":
+        log.warning(
+            "orientation prior: the line is near vertical; the rotation about it (a heading) is "
+            "left to the Helmert — add GCPs or GPS positions off the line"
+        )
+    entry = up.as_dict() | {"spread_across_line_m": spread, "rms_m_before": rms}
+    return turned, rms_after, entry
+
+
 def assemble_frame_block(
     inputs: FrameInputs, defaults: FrameDefaults = FrameDefaults()
 ) -> tuple[FrameBlock, dict[str, Any]]:
     """Build the :class:`FrameBlock` in a local ENU frame; returns it and a dict of georeferencing
-    information (Helmert parameters, which data fixed the datum) for the report."""
+    information (Helmert parameters, which data fixed the datum) for the report.
+
+    ``info["helmert"]["orientation_prior"]``: None, or when the Helmert's positions are nearly
+    collinear the rotation about their line that :func:`upright_rotation_about_line` applied
+    (:meth:`UprightAlignment.as_dict`, plus ``spread_across_line_m`` and ``rms_m_before``, the
+    plain Helmert's RMS); the other keys then describe the transform actually applied."""
     p = inputs.parts
     n_img = len(p.image_names)
     cp = inputs.control if inputs.control is not None else ControlPoints.empty()
@@ -320,6 +537,7 @@ def assemble_frame_block(
                 None,
             )
         if how is not None:
+            h, rms, prior = _orientation_prior(h, rms, rot, src[keep], tgt[keep], sig[keep], how)
             block = make(
                 h.apply_rotation(rot),
                 h.apply(cen),
@@ -329,6 +547,7 @@ def assemble_frame_block(
                 "from": how, "scale": h.scale, "rotation": h.rotation.tolist(), "translation_m": h.translation.tolist(),
                 "n_points": int(len(src)), "n_rejected": int((~keep).sum()), "rms_m": rms,
                 "rejected": [src_names[q] for q in np.flatnonzero(~keep)],
+                "orientation_prior": prior,
             }  # fmt: skip
     elif inputs.model_frame is None:
         raise UnderconstrainedError(
