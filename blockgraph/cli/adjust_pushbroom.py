@@ -59,6 +59,7 @@ example:
 
 def register_adjust(adjust_sub: Any) -> None:
     from blockgraph.cli.block_run import (
+        add_height_arguments,
         add_output_arguments,
         add_robust_arguments,
         add_run_arguments,
@@ -84,6 +85,7 @@ def register_adjust(adjust_sub: Any) -> None:
     p.add_argument("--groups", type=Path, metavar="FILE", help="image,strip table: scenes sharing one correction")  # fmt: skip
     add_robust_arguments(p)
     add_sigma_arguments(p)
+    add_height_arguments(p)
     add_run_arguments(p)
     p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis and height layers (default 15 7)")  # fmt: skip
     p.add_argument("--no-rpc", action="store_true", help="skip the RPC regeneration")
@@ -99,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from blockgraph.cli.block_run import (
         check_options,
+        ellipsoidal_heights,
         print_summary,
         progress_output,
         read_points_and_observations,
@@ -114,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)
     say(f"read {len(models)} physical models: {', '.join(m.name for m in models)}")
     points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
+    points = ellipsoidal_heights(points, args.geoid_undulation)
     groups = read_strips_csv(args.groups) if args.groups else None
     block = PushbroomBlock(models, points, obs, groups)
     options = PushbroomOptions(
@@ -129,7 +133,13 @@ def run(args: argparse.Namespace) -> int:
 
     adj = adjust_pushbroom(block, options, callback=progress)
     out = write_pushbroom_outputs(
-        adj, args.out, plots=not args.no_plots, input_options={"image_sigma_px": args.image_sigma}
+        adj,
+        args.out,
+        plots=not args.no_plots,
+        input_options={
+            "image_sigma_px": args.image_sigma,
+            "points_geoid_undulation_m": args.geoid_undulation,
+        },
     )
     s = adj.solution
     estimates = [

@@ -58,6 +58,7 @@ example:
 
 def register_adjust(adjust_sub: Any) -> None:
     from blockgraph.cli.block_run import (
+        add_height_arguments,
         add_output_arguments,
         add_robust_arguments,
         add_run_arguments,
@@ -116,6 +117,7 @@ def register_adjust(adjust_sub: Any) -> None:
     p.add_argument("--dem-geoid-offset", type=float, metavar="N_M",
                    help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N)")  # fmt: skip
     add_sigma_arguments(p)
+    add_height_arguments(p)
     p.add_argument(
         "--bias-prior-sigma",
         type=float,
@@ -135,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from blockgraph.cli.block_run import (
         check_options,
+        ellipsoidal_heights,
         print_summary,
         progress_output,
         read_points_and_observations,
@@ -165,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
                 "--observations is required unless --points is an ASP .gcp file"
             )
         points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
+    points = ellipsoidal_heights(points, args.geoid_undulation)
     strips = read_strips_csv(args.strips) if args.strips else None
     scope = (
         BiasScope.VIRTUAL_STRIP
@@ -214,12 +218,15 @@ def run(args: argparse.Namespace) -> int:
         adj,
         args.out,
         plots=not args.no_plots,
-        input_options={"image_sigma_px": args.image_sigma},
+        input_options={
+            "image_sigma_px": args.image_sigma,
+            "points_geoid_undulation_m": args.geoid_undulation,
+        },
         session=True,  # the output folder is the session that `blockgraph update DIR` continues
     )
     # the tie figures as report.json holds them (computed once, when the report was written)
     ts = json.loads((out / "report.json").read_text())["ties"]
-    ties = (
+    ties: tuple[str, ...] = (
         (f"tie points ({ts['count']}, {ts['n_observations']} rays): {ts['rmse_px']:.3f} px RMS, max {ts['max_px']:.3f} px "
          f"over the rays kept; {ts['n_outliers']} rejected",)
         if ts["count"] and ts["rmse_px"] is not None else ()

@@ -23,6 +23,8 @@ __all__ = [
     "add_output_arguments",
     "progress_output",
     "read_points_and_observations",
+    "add_height_arguments",
+    "ellipsoidal_heights",
     "print_summary",
 ]
 
@@ -38,6 +40,31 @@ def add_sigma_arguments(p: Any) -> None:
     p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX", help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
     p.add_argument("--gcp-sigma-xy", type=float, default=0.5, metavar="M", help="GCP horizontal sigma default (0.5 m)")  # fmt: skip
     p.add_argument("--gcp-sigma-h", type=float, default=1.0, metavar="M", help="GCP vertical sigma default (1.0 m)")  # fmt: skip
+
+
+def add_height_arguments(p: Any) -> None:
+    """``--geoid-undulation``: the datum of the surveyed heights."""
+    p.add_argument("--geoid-undulation", type=float, metavar="N_M",
+                   help="the surveyed heights of points.csv (or of the ASP .gcp file) are geoid (orthometric, "
+                        "e.g. mean-sea-level) heights: h = H + N with this undulation N (m) for the whole "
+                        "block (default: they are WGS84 ellipsoidal heights); every output stays ellipsoidal")  # fmt: skip
+
+
+def ellipsoidal_heights(points: GroundPoints, geoid_undulation_m: float | None) -> GroundPoints:
+    """``points`` with their surveyed heights made ellipsoidal, ``h = H + N`` (unchanged for None)."""
+    import dataclasses
+    import math
+
+    from blockgraph.errors import InvalidInputError
+
+    if geoid_undulation_m is None:
+        return points
+    if not math.isfinite(geoid_undulation_m) or abs(geoid_undulation_m) > 150.0:
+        raise InvalidInputError(
+            f"--geoid-undulation must be a finite undulation in metres (the geoid lies within about "
+            f"-107..+86 m of the WGS84 ellipsoid), got {geoid_undulation_m}"
+        )
+    return dataclasses.replace(points, h_m=points.h_m + float(geoid_undulation_m))
 
 
 def add_run_arguments(p: Any) -> None:

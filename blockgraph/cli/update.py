@@ -72,6 +72,8 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
   --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
                        one line per image mark), e.g. the file ODM users edit; replaces
                        --points/--observations
+  (satellite sessions adjusted with --geoid-undulation N take the new rows' heights as geoid
+  heights too: h = H + N with the session's N)
   --image-sigma PX     image sigma of new observations without sigma_px (default: the session's,
                        the `adjust --image-sigma` recorded in report.json options.image_sigma_px)
   GCP sigmas of new GCPs without their own, with the flags of the command that made the session
@@ -206,6 +208,13 @@ def run(args: argparse.Namespace) -> int:
     if args.points is None and args.observations is None:
         raise InvalidInputError("blockgraph update: give --points and/or --observations")
     pts = read_points_csv(args.points) if args.points else None
+    n_geoid = session_options(args.dir).get("points_geoid_undulation_m")
+    if pts is not None and not frame and isinstance(n_geoid, (int, float)):
+        # the session's surveyed heights were geoid heights (`adjust --geoid-undulation`): so are
+        # the new rows', made ellipsoidal with the same undulation
+        from blockgraph.cli.block_run import ellipsoidal_heights
+
+        pts = ellipsoidal_heights(pts, float(n_geoid))
     # the session's default sigma only where a row needs one (no warning about a missing default
     # when every row gives its sigma_px)
     obs_sigma = (

@@ -347,3 +347,42 @@ def test_dem_options_that_would_be_ignored_are_said(sim_dir: Path, tmp_path: Pat
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "give --dem-geoid-offset N" in err and "geoid_offset_m" not in err
+
+
+def test_geoid_heights_of_the_survey_are_made_ellipsoidal(sim_dir: Path, tmp_path: Path) -> None:
+    """points.csv with heights above the geoid (H = h - N) and --geoid-undulation N gives the
+    ellipsoidal run's solution; report.json records N (before: no way to declare them)."""
+    d = tmp_path / "in"
+    d.mkdir()
+    for f in list(sim_dir.glob("*_RPC.TXT")) + [sim_dir / "obs.csv"]:
+        (d / f.name).write_bytes(f.read_bytes())
+    n_geoid = 31.5
+    with (sim_dir / "points.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        if r["h_m"]:
+            r["h_m"] = repr(float(r["h_m"]) - n_geoid)
+    with (d / "points.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    assert main(_args(sim_dir, tmp_path / "ell", "--no-plots")) == 0
+    assert main(_args(d, tmp_path / "geo", "--no-plots", "--geoid-undulation", str(n_geoid))) == 0
+    ell, geo = (json.loads((tmp_path / x / "report.json").read_text()) for x in ("ell", "geo"))
+    assert geo["options"]["points_geoid_undulation_m"] == n_geoid
+    for name, img in ell["images"].items():
+        for k, v in img["parameters_px"].items():
+            assert abs(geo["images"][name]["parameters_px"][k] - v) < 1e-6
+    assert abs(geo["checkpoints"]["rmse_h_m"] - ell["checkpoints"]["rmse_h_m"]) < 1e-6
+    assert main(_args(d, tmp_path / "bad", "--geoid-undulation", "500")) == 2
+    # `blockgraph update` of the geoid session takes its new rows' heights as geoid heights too:
+    # a check point made a GCP gives the update of the ellipsoidal session
+    chk = next(r for r in rows if r["role"] == "check")
+    for x, h in (("ell", float(chk["h_m"]) + n_geoid), ("geo", float(chk["h_m"]))):
+        (tmp_path / f"{x}.csv").write_text(f"id,role,lon_deg,lat_deg,h_m\n{chk['id']},gcp,{chk['lon_deg']},{chk['lat_deg']},{h!r}\n")  # fmt: skip
+        assert main(["update", str(tmp_path / x), "--points", str(tmp_path / f"{x}.csv"), "--no-plots"]) == 0  # fmt: skip
+    ell, geo = (json.loads((tmp_path / x / "report.json").read_text()) for x in ("ell", "geo"))
+    assert ell["update"]["new_gcps"] == geo["update"]["new_gcps"] == [chk["id"]]
+    for name, img in ell["images"].items():
+        for k, v in img["parameters_px"].items():
+            assert abs(geo["images"][name]["parameters_px"][k] - v) < 1e-6
