@@ -54,7 +54,9 @@ def staged_output(out_dir: str | Path, owned: tuple[str, ...] = ()) -> Iterator[
         raise
     try:
         wrote = {src.relative_to(stage) for src in stage.rglob("*") if src.is_file()}
-        stale = sorted({p.relative_to(out) for pat in owned for p in out.glob(pat) if p.is_file()} - wrote)
+        stale = sorted(
+            {p.relative_to(out) for pat in owned for p in out.glob(pat) if p.is_file()} - wrote
+        )
         for src in sorted(wrote):
             dst = out / src
             dst.parent.mkdir(parents=True, exist_ok=True)
