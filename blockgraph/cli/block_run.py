@@ -109,6 +109,18 @@ def progress_output(
     def progress(iteration: int, cost: float, lam: float) -> None:
         say(f"  iteration {iteration:3d}  cost {cost:.6g}  lambda {lam:.2g}")
 
+    def stage(q: int, n: int, st: Any) -> None:
+        # the solver announces each robust stage (before: "iteration 1" restarted unlabelled)
+        loss = getattr(getattr(st, "loss", None), "value", str(st))
+        thr = getattr(st, "threshold", None)
+        what = (
+            "none (least squares)"
+            if loss == "none"
+            else loss + (f" (threshold {thr:g})" if thr else "")
+        )
+        say(f"stage {q + 1}/{n}: {what}")
+
+    progress.stage = stage  # type: ignore[attr-defined]
     return say, None if quiet else progress
 
 

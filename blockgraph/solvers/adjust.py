@@ -385,6 +385,9 @@ def run_stages(
                 xtol=max(opts.lm.xtol, opts.stage_ftol),
             )
         )
+        announce = getattr(callback, "stage", None)
+        if callable(announce):  # a progress callback that labels its stages (the CLI's)
+            announce(q, len(opts.robust.stages), stage)
         state, neq, rep = levenberg_marquardt(obj, state, lm, callback)
         structure = obj.structure
         t_lin += rep.linearize_s

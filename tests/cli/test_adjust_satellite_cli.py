@@ -386,3 +386,14 @@ def test_geoid_heights_of_the_survey_are_made_ellipsoidal(sim_dir: Path, tmp_pat
     for name, img in ell["images"].items():
         for k, v in img["parameters_px"].items():
             assert abs(geo["images"][name]["parameters_px"][k] - v) < 1e-6
+
+
+def test_progress_output_names_each_robust_stage(sim_dir: Path, tmp_path: Path, capsys) -> None:
+    """Before: "iteration 1" restarted for every stage with nothing saying which."""
+    argv = [a for a in _args(sim_dir, tmp_path / "o", "--no-plots") if a != "--quiet"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("stage ")]
+    assert lines == ["stage 1/3: none (least squares)", "stage 2/3: huber (threshold 1.345)",
+                     "stage 3/3: tukey (threshold 4.685)"]  # fmt: skip
+    assert err.index("stage 2/3") < err.rindex("iteration   1")
