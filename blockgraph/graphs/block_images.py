@@ -59,8 +59,11 @@ def index_block_images(
     if table is not None:
         for img in table:
             if img not in index:
+                at = getattr(table, "where", None)  # a table read from a file names its line
+                where = at(img) if callable(at) else table_name
                 raise InvalidInputError(
-                    f"{table_name}: unknown image {img!r}{closest_key_hint(img, names)}"
+                    f"{where}: unknown image {img!r}{closest_key_hint(img, names)} (the {table_name} "
+                    f"table names images of the block: {', '.join(names[:3])}{', ...' if len(names) > 3 else ''})"
                 )
         missing = [n for n in names if n not in table]
         if missing:

@@ -131,6 +131,13 @@ class GroundPoints:
         if gcp_ids is None:
             return self
         wanted = set(gcp_ids)
+        unknown = [p for p in gcp_ids if p not in self._index]
+        if unknown:
+            raise InvalidInputError(
+                f"the GCP subset (--gcps) names unknown point id {unknown[0]!r}"
+                f"{closest_key_hint(unknown[0], self.ids)}"
+                + (f" and {len(unknown) - 1} more" if len(unknown) > 1 else "")
+            )
         for pid in wanted:
             j = int(self.index_of([pid])[0])
             if not self.has_coordinates[j]:

@@ -254,11 +254,29 @@ def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) ->
     return ImageObservations(tuple(images), tuple(points), a[:, 0], a[:, 1], a[:, 2], str(path), tuple(lines))  # fmt: skip
 
 
+class SourcedTable(dict[str, str]):
+    """A ``{key: value}`` table read from a file that remembers where each key came from, so that
+    a later check (e.g. an image the block does not hold) names the file and line."""
+
+    path: Path | None = None
+    lines: dict[str, int]
+
+    def where(self, key: str) -> str:
+        line = getattr(self, "lines", {}).get(key)
+        return (
+            f"{self.path}, line {line}"
+            if self.path is not None and line
+            else str(self.path or "table")
+        )
+
+
 def read_strips_csv(path: str | Path) -> dict[str, str]:
-    """Read ``strips.csv``: returns ``{image: strip}``."""
+    """Read ``strips.csv``: returns ``{image: strip}`` (a :class:`SourcedTable`: each image's line)."""
     path = Path(path)
-    out: dict[str, str] = {}
+    out = SourcedTable()
+    out.path, out.lines = path, {}
     for line, row in _rows(path, ("image", "strip"), ()):
+        out.lines[row["image"]] = line
         if not row["image"] or not row["strip"]:
             raise FileFormatError("empty image or strip name", path=path, line=line)
         if row["image"] in out:

@@ -397,3 +397,15 @@ def test_progress_output_names_each_robust_stage(sim_dir: Path, tmp_path: Path, 
     assert lines == ["stage 1/3: none (least squares)", "stage 2/3: huber (threshold 1.345)",
                      "stage 3/3: tukey (threshold 4.685)"]  # fmt: skip
     assert err.index("stage 2/3") < err.rindex("iteration   1")
+
+
+def test_unknown_names_in_strips_and_gcps_name_their_source(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    strips = tmp_path / "strips.csv"
+    lines = (sim_dir / "strips.csv").read_text().splitlines()
+    strips.write_text("\n".join([*lines, "no_such_image,s9"]) + "\n")
+    assert main(_args(sim_dir, tmp_path / "o", "--strips", str(strips))) == 2
+    assert (
+        f"{strips}, line {len(lines) + 1}: unknown image 'no_such_image'" in capsys.readouterr().err
+    )
+    assert main(_args(sim_dir, tmp_path / "o", "--gcps", "gcp_0000", "gcp_00x1")) == 2
+    assert "the GCP subset (--gcps) names unknown point id 'gcp_00x1'" in capsys.readouterr().err
