@@ -405,8 +405,10 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
             entry: dict[str, Any] = {"group": est.group, "parameters": groups[q]["parameters"], "sigmas": groups[q]["sigmas"]}  # fmt: skip
             fit = adj.rpc_fits.get(name)
             if fit is not None:
+                r = fit.rpc
                 entry["rpc_fit"] = {"fit_rms_px": fit.fit_rms_px, "fit_max_px": fit.fit_max_px,
-                                    "check_rms_px": fit.check_rms_px, "check_max_px": fit.check_max_px}  # fmt: skip
+                                    "check_rms_px": fit.check_rms_px, "check_max_px": fit.check_max_px,
+                                    "fit_h_range_m": [r.h_off - abs(r.h_scale), r.h_off + abs(r.h_scale)]}  # fmt: skip
             if name in adj.rpc_fit_errors:
                 entry["rpc_fit_error"] = adj.rpc_fit_errors[name]
             images[name] = entry

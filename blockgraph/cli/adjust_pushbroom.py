@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 DESCRIPTION = """\
 Adjust the exterior orientation of rigorous pushbroom models (attitude roll/pitch/yaw offsets and
@@ -34,7 +37,10 @@ outputs in --out DIR (written only when the run succeeds)
                        drow_surveyed_px, prior_outlier (GCP rows: against the survey, and
                        whether the GCP's ground prior was rejected)
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
-  rpc/<image>_RPC.TXT  RPC00B fitted to each adjusted rigorous model (GDAL format)
+  rpc/<image>_RPC.TXT  RPC00B fitted to each adjusted rigorous model (GDAL format) over the
+                       image and the surveyed points' heights ± 500 m (within the model's range;
+                       report.json images.*.rpc_fit: fit/check errors, fit_h_range_m); points
+                       outside that height range do not project through it
   residuals.png        check point and GCP residual vectors over the image footprints
 """
 
@@ -55,6 +61,10 @@ example:
   blockgraph adjust pushbroom --model PHRDIMAP_A.XML PHRDIMAP_B.XML --points points.csv \\
       --observations obs.csv --attitude-order 1 --out result/
 """
+
+
+#: an RPC regenerated from an adjusted rigorous model worse than this (px, max) is warned about
+RPC_FIT_WARN_PX = 0.1
 
 
 def register_adjust(adjust_sub: Any) -> None:
@@ -149,4 +159,10 @@ def run(args: argparse.Namespace) -> int:
     fit = f"; RPC fit max error {adj.rpc_fit_max_px:.2e} px" if adj.rpc_fits else ""
     print_summary(s, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=estimates,
                   outliers_note=fit, out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
+    for name, f in adj.rpc_fits.items():
+        worst = max(f.fit_max_px, f.check_max_px if np.isfinite(f.check_max_px) else 0.0)
+        if worst > RPC_FIT_WARN_PX:  # (before: printed in the summary line only)
+            print(f"warning: the RPC fitted to {name}'s adjusted model reproduces it to {worst:.3g} px only "
+                  f"(max over the fit and check grids; > {RPC_FIT_WARN_PX:g} px): tools reading "
+                  f"rpc/{name}_RPC.TXT lose that much; a finer --rpc-grid, or the rigorous model", file=sys.stderr)  # fmt: skip
     return 0

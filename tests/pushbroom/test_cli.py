@@ -141,3 +141,27 @@ def test_cli_rejects_a_gcp_blundered_by_2_km_inside_the_image(inputs, tmp_path: 
     for q, n in enumerate(("roll_0_urad", "pitch_0_urad", "yaw_0_urad")):
         assert abs(img["parameters"][n] - TRUTH_URAD[q]) < 3 * img["sigmas"][n] + 1e-3, (n, img)
     assert rep["checkpoints"]["rmse_px"] < 0.3
+
+
+def test_cli_reports_the_rpc_fit_height_range_and_warns_a_coarse_fit(inputs, tmp_path: Path, capsys, monkeypatch) -> None:  # fmt: skip
+    """report.json says over which heights the regenerated RPC was fitted (the survey's ± 500 m,
+    before: only in a docstring), and a fit worse than 0.1 px is a warning on stderr (before: a
+    number at the end of the summary line)."""
+    model, pts, obs = inputs
+    out = tmp_path / "out"
+    assert _run(["--model", str(model), "--points", str(pts), "--observations", str(obs), "--out", str(out), "--no-plots"]) == 0  # fmt: skip
+    lo, hi = json.loads((out / "report.json").read_text())["images"][NAME]["rpc_fit"][
+        "fit_h_range_m"
+    ]
+    assert lo <= -400.0 and hi >= 800.0 and hi - lo < 2000.0  # survey heights 0..400 m ± 500 m
+    assert "warning: the RPC fitted" not in capsys.readouterr().err
+    coarse = ["--model", str(model), "--points", str(pts), "--observations", str(obs), "--out", str(tmp_path / "c"),
+              "--no-plots", "--rpc-grid", "4", "4"]  # fmt: skip
+    import blockgraph.cli.adjust_pushbroom as cli
+
+    monkeypatch.setattr(cli, "RPC_FIT_WARN_PX", 0.005)  # this smooth model fits to 0.01 px even so
+    assert _run(coarse) == 0
+    rep = json.loads((tmp_path / "c" / "report.json").read_text())
+    err = capsys.readouterr().err
+    assert rep["rpc_fit_max_px"] > 0.005, rep["rpc_fit_max_px"]  # a 4x4x4 grid: coarser
+    assert f"warning: the RPC fitted to {NAME}'s adjusted model" in err
