@@ -404,6 +404,9 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
         for name in est.images:
             entry: dict[str, Any] = {"group": est.group, "parameters": groups[q]["parameters"], "sigmas": groups[q]["sigmas"]}  # fmt: skip
             fit = adj.rpc_fits.get(name)
+            body = next((m.ellipsoid for m in adj.block.models if m.name == name), None)
+            if body is not None:  # the body's ellipsoid of the model (and of its regenerated RPC)
+                entry["ellipsoid"] = {"name": body.name, "a_m": body.a_m, "b_m": body.b_m}
             if fit is not None:
                 r = fit.rpc
                 entry["rpc_fit"] = {"fit_rms_px": fit.fit_rms_px, "fit_max_px": fit.fit_max_px,

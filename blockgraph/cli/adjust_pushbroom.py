@@ -159,6 +159,18 @@ def run(args: argparse.Namespace) -> int:
     fit = f"; RPC fit max error {adj.rpc_fit_max_px:.2e} px" if adj.rpc_fits else ""
     print_summary(s, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=estimates,
                   outliers_note=fit, out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
+    from blockgraph.frames.geodesy import WGS84
+
+    for m in adj.block.models:
+        e = m.ellipsoid
+        if m.name in adj.rpc_fits and (
+            abs(e.a_m - WGS84.a_m) > 1.0 or abs(e.b_m - WGS84.b_m) > 1.0
+        ):
+            # GDAL's RPC format has no body: a Mars model's RPC reads as an Earth one (before: silent)
+            print(f"warning: the ellipsoid of {m.name} is not WGS84 (a {e.a_m:.1f} m, b {e.b_m:.1f} m: another body), "
+                  f"but rpc/{m.name}_RPC.TXT cannot say so: GDAL and other RPC readers take its lon/lat/h "
+                  "as WGS84 (Earth); use it only with tools told the body (report.json images.*.ellipsoid)",
+                  file=sys.stderr)  # fmt: skip
     for name, f in adj.rpc_fits.items():
         worst = max(f.fit_max_px, f.check_max_px if np.isfinite(f.check_max_px) else 0.0)
         if worst > RPC_FIT_WARN_PX:  # (before: printed in the summary line only)

@@ -154,7 +154,12 @@ def test_cli_reports_the_rpc_fit_height_range_and_warns_a_coarse_fit(inputs, tmp
         "fit_h_range_m"
     ]
     assert lo <= -400.0 and hi >= 800.0 and hi - lo < 2000.0  # survey heights 0..400 m ± 500 m
-    assert "warning: the RPC fitted" not in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "warning: the RPC fitted" not in err and "is not WGS84" not in err  # an Earth model
+    assert (
+        json.loads((out / "report.json").read_text())["images"][NAME]["ellipsoid"]["a_m"]
+        == 6378137.0
+    )
     coarse = ["--model", str(model), "--points", str(pts), "--observations", str(obs), "--out", str(tmp_path / "c"),
               "--no-plots", "--rpc-grid", "4", "4"]  # fmt: skip
     import blockgraph.cli.adjust_pushbroom as cli

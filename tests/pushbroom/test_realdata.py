@@ -57,6 +57,11 @@ def test_mars_ctx_self_consistency(shared_data: Path) -> None:
     z = (run.recovered_urad + run.perturbation_urad) / run.sigmas_urad
     assert np.all(np.abs(z) < 3.0), z
     assert adj.checkpoints.rmse_px < 0.2
+    # its report says which body the model (and its regenerated RPC) is on: GDAL's RPC format cannot
+    from blockgraph.analysis.pushbroom import report_dict
+
+    body = report_dict(adj)["images"][model.name]["ellipsoid"]
+    assert body["a_m"] == pytest.approx(3396190.0) and body["b_m"] == pytest.approx(3376200.0)
 
 
 def test_lro_nac_self_consistency(shared_data: Path) -> None:
@@ -67,3 +72,30 @@ def test_lro_nac_self_consistency(shared_data: Path) -> None:
     )
     z = (run.recovered_urad + run.perturbation_urad) / run.sigmas_urad
     assert np.all(np.abs(z) < 3.0), z
+
+
+def test_mars_model_rpc_is_warned_to_read_as_earth(
+    shared_data: Path, tmp_path: Path, capsys
+) -> None:
+    """The regenerated RPC of a Mars CTX model would read as a WGS84 one in GDAL: warned (before:
+    written without a word)."""
+    import argparse
+
+    from blockgraph.cli.adjust_pushbroom import register_adjust
+
+    path = shared_data / "usgscsm_linescan_isd" / "ctxLineScan.json"
+    model = read_physical_model(path)
+    c, r = (v.ravel() for v in np.meshgrid(np.linspace(0.05, 0.95, 4) * (model.n_cols - 1),
+                                           np.linspace(0.05, 0.95, 4) * (model.n_rows - 1)))  # fmt: skip
+    h = np.zeros(c.size)
+    lon, lat = model.ground_from_image(c, r, h)
+    (tmp_path / "p.csv").write_text("id,role,lon_deg,lat_deg,h_m\n" + "".join(
+        f"g{k},gcp,{float(lon[k])!r},{float(lat[k])!r},0.0\n" for k in range(c.size)))  # fmt: skip
+    (tmp_path / "o.csv").write_text("image,point,col,row\n" + "".join(
+        f"{path.stem},g{k},{float(c[k])!r},{float(r[k])!r}\n" for k in range(c.size)))  # fmt: skip
+    p = argparse.ArgumentParser()
+    register_adjust(p.add_subparsers(dest="kind"))
+    args = p.parse_args(["pushbroom", "--model", str(path), "--points", str(tmp_path / "p.csv"), "--observations",
+                         str(tmp_path / "o.csv"), "--no-plots", "--quiet", "--out", str(tmp_path / "out")])  # fmt: skip
+    assert args.func(args) == 0
+    assert f"warning: the ellipsoid of {path.stem} is not WGS84" in capsys.readouterr().err
