@@ -98,3 +98,22 @@ def test_dg_missing_block_is_named(worldview: Path, tmp_path: Path, block: str, 
 def test_dg_rpc_only_file_is_unsupported_and_says_so(shared_data: Path) -> None:
     with pytest.raises(UnsupportedFormatError, match=r"no <EPH>, <ATT>, <GEO> blocks .*RPC-only"):
         read_physical_model(shared_data / "rpc_samples_rpcm" / "rpc_WV2.xml")
+
+
+def test_dimap_corrupted_ephemeris_sample_is_named(dimap: Path, tmp_path: Path) -> None:
+    """One ephemeris coordinate x1000 (the review's edit): before, read without a word and the
+    adjustment blamed the GCPs ("check the lon/lat order...")."""
+    from blockgraph.io.physical.dimap import _EPH_SENSOR, _EPH_STRIP
+
+    def edit(r: ET.Element) -> None:
+        pts = r.findall(_EPH_SENSOR) or r.findall(_EPH_STRIP)
+        loc = pts[len(pts) // 2].find("LOCATION_VALUES")
+        v = loc.text.split()
+        v[0] = repr(float(v[0]) * 1000.0)
+        loc.text = " ".join(v)
+
+    bad = edited_xml(dimap, tmp_path / "eph.XML", edit)
+    with pytest.raises(FileFormatError, match=r"ephemeris sample \d+ .* m off the orbit of its neighbours") as exc:  # fmt: skip
+        read_dimap_physical(bad)
+    assert exc.value.path == bad and "LOCATION_VALUES" in str(exc.value.field)
+    read_dimap_physical(dimap)  # the real file's orbit passes

@@ -161,6 +161,38 @@ def check_increasing(times_s: F64, path: Path, field: str) -> None:
         )
 
 
+#: an ephemeris position farther than this (m) from the cubic through its four nearest neighbours
+#: is not a sample of a smooth orbit (interpolation error of real orbits: ~1 m at 30 s spacing)
+EPHEMERIS_JUMP_M = 1000.0
+
+
+def check_smooth_ephemeris(times_s: F64, positions_m: F64, path: Path, field: str) -> None:
+    """Raise when an ephemeris position ``positions_m (N, 3)`` jumps off the orbit its neighbours
+    describe (a corrupted or mistyped sample: before, the adjustment blamed the GCPs): each sample
+    against the cubic through the four nearest other samples (N >= 5; names the sample, 1-based)."""
+    t = np.asarray(times_s, dtype=float)
+    x = np.asarray(positions_m, dtype=float).reshape(-1, 3)
+    n = t.size
+    if n < 5:
+        return
+    for k in range(n):
+        others = np.delete(np.arange(n), k)
+        near = others[np.argsort(np.abs(t[others] - t[k]), kind="stable")[:4]]
+        tt = t[near] - t[k]
+        # Lagrange weights of the cubic through the 4 neighbours, evaluated at t[k]
+        w = np.array(
+            [np.prod([-tt[m] / (tt[q] - tt[m]) for m in range(4) if m != q]) for q in range(4)]
+        )
+        off = float(np.linalg.norm(w @ x[near] - x[k]))
+        if not off <= EPHEMERIS_JUMP_M:
+            raise FileFormatError(
+                f"ephemeris sample {k + 1} ({t[k]:.6f} s) lies {off:.4g} m off the orbit of its neighbours "
+                f"(a smooth orbit: under {EPHEMERIS_JUMP_M:g} m): a corrupted or mistyped position",
+                path=path,
+                field=field,
+            )
+
+
 def check_unit_quaternions(q: F64, path: Path, field: str, tol: float = 1e-6) -> None:
     """Raise unless every row of ``q (M,4)`` has unit norm within ``tol``."""
     norms = np.linalg.norm(q, axis=1)

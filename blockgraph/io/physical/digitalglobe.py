@@ -44,6 +44,7 @@ from blockgraph.io.physical._common import (
     build_or_raise,
     check_covers,
     check_increasing,
+    check_smooth_ephemeris,
     check_unit_quaternions,
 )
 from blockgraph.sensors.pushbroom import (
@@ -179,6 +180,7 @@ def read_dg_physical(
     eph = _table(xml, "EPH/EPHEMLISTList/EPHEMLIST", 7)
     eph_t = _sample_times(xml, "EPH", eph[:, 0], first)
     check_increasing(eph_t, p, "EPH/EPHEMLISTList/EPHEMLIST")
+    check_smooth_ephemeris(eph_t, eph[:, 1:4], p, "EPH/EPHEMLISTList/EPHEMLIST")
     check_covers((eph_t[0], eph_t[-1]), need, p, "EPH/EPHEMLISTList/EPHEMLIST", "ephemeris")
     ephemeris = build_or_raise(
         p, "EPH", lambda: Ephemeris(eph_t, eph[:, 1:4], eph[:, 4:7], EphemerisInterpolation.HERMITE)

@@ -44,6 +44,7 @@ from blockgraph.io.physical._common import (
     build_or_raise,
     check_covers,
     check_increasing,
+    check_smooth_ephemeris,
     check_unit_quaternions,
 )
 from blockgraph.sensors.pushbroom import (
@@ -195,6 +196,7 @@ def read_dimap_physical(
     eph_t = np.array([xml.utc("UTC_TIME", pt).seconds_since(start) for pt in points])
     eph_p = np.stack([xml.floats("LOCATION_VALUES", pt, count=3) for pt in points])
     check_increasing(eph_t, p, f"{eph_field}/UTC_TIME")
+    check_smooth_ephemeris(eph_t, eph_p, p, f"{eph_field}/LOCATION_VALUES")
     check_covers((eph_t[0], eph_t[-1]), need, p, f"{eph_field}/UTC_TIME", "ephemeris")
     ephemeris = build_or_raise(
         p,
