@@ -108,10 +108,30 @@ def tie_summary(
     }
 
 
-#: the files :func:`write_block_files` owns in an output folder: one of them an earlier run wrote
-#: and this one did not (another block's images, ``--no-plots``) is removed (see
-#: :func:`~blockgraph.io.outputs.staged_output`)
-OWNED_OUTPUTS = ("rpc/*_RPC.TXT", "residuals.png", "residuals_hist.png")
+def previous_outputs(out_dir: Path) -> list[str]:
+    """The files the previous satellite / pushbroom run wrote in ``out_dir`` that a new run may
+    not write again: its adjusted RPCs (``rpc/<image>_RPC.TXT``, one per image of its report.json)
+    and its plots (report.json ``plots``); none when there is no such report. Handed to
+    :func:`~blockgraph.io.outputs.staged_output`, which removes those the new run does not write."""
+    import json
+
+    try:
+        rep = json.loads((Path(out_dir) / "report.json").read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(rep, dict) or rep.get("blockgraph_report") not in ("satellite", "pushbroom"):
+        return []
+    images = rep.get("images")
+    plots = rep.get("plots")
+    names = [
+        str(n)
+        for n in (images if isinstance(images, dict) else {})
+        if "/" not in str(n) and "\\" not in str(n)
+    ]
+    kept = [
+        p for p in (plots if isinstance(plots, list) else []) if isinstance(p, str) and "/" not in p
+    ]
+    return [f"rpc/{n}_RPC.TXT" for n in names] + kept
 
 
 def write_block_files(

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
-from blockgraph.analysis.block_outputs import OWNED_OUTPUTS, solution_report, write_block_files
+from blockgraph.analysis.block_outputs import previous_outputs, solution_report, write_block_files
 from blockgraph.errors import ConvergenceError, InvalidInputError, SensorModelError
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -451,7 +451,7 @@ def write_pushbroom_outputs(
     from blockgraph.io.outputs import staged_output, write_json
 
     out = Path(out_dir)
-    with staged_output(out, OWNED_OUTPUTS) as stage:
+    with staged_output(out, previous_outputs(out)) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
         written = write_block_files(

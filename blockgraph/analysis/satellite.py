@@ -25,7 +25,7 @@ from blockgraph.analysis.accuracy import (
     summarise,
 )
 from blockgraph.analysis.block_outputs import (
-    OWNED_OUTPUTS,
+    previous_outputs,
     solution_report,
     tie_summary,
     write_block_files,
@@ -417,7 +417,7 @@ def write_satellite_outputs(
     from blockgraph.io.outputs import staged_output, write_json
 
     out = Path(out_dir)
-    with staged_output(out, OWNED_OUTPUTS) as stage:
+    with staged_output(out, previous_outputs(out)) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
         block = adj.block

@@ -155,6 +155,14 @@ def run(args: argparse.Namespace) -> int:
     say, progress = progress_output(args.quiet)
 
     models = tuple(read_rpc(p) for p in args.rpc)
+    for path, m in zip(args.rpc, models, strict=True):
+        # the adjusted RPCs go to --out/rpc/<image>_RPC.TXT: never over an input (the raw RPC lost)
+        target = Path(args.out) / "rpc" / f"{m.name}_RPC.TXT"
+        if target.exists() and target.resolve() == Path(path).resolve():
+            raise InvalidInputError(
+                f"--out {args.out} would overwrite the input RPC {path} with its adjusted version "
+                f"({target}): give another --out folder (or keep the raw RPCs elsewhere)"
+            )
     say(f"read {len(models)} RPC models: {', '.join(m.name for m in models)}")
     if args.points.suffix.lower() == ".gcp":
         points, obs = read_asp_gcp(args.points)

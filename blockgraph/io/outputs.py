@@ -9,11 +9,12 @@
 
 Files are written into a hidden staging folder inside ``out_dir`` (same file system, so the final
 moves are atomic renames). If the block raises, the staging folder is removed and ``out_dir`` is
-left as it was. Existing files of the same name are replaced; other files are kept, except those
-matching the writer's ``owned`` patterns (its own outputs, e.g. ``rpc/*_RPC.TXT`` and the plots) that
-this run did not write: a folder reused for another block (other images, ``--no-plots``) keeps no
-stale output of the earlier run (before: the 9 adjusted RPCs of an earlier ZY-3 run beside the one
-of a QuickBird run).
+left as it was. Existing files of the same name are replaced; other files are kept, except the
+earlier run's outputs the writer names (``remove``: what the previous report.json lists, e.g. its
+adjusted RPCs and plots) that this run did not write — a folder reused for another block (other
+images, ``--no-plots``) keeps no stale output of the earlier run (before: the 9 adjusted RPCs of an
+earlier ZY-3 run beside the one of a QuickBird run). Nothing else is ever removed: not a file the
+earlier run did not list (raw RPCs kept in ``rpc/``), nor anything reached through a symbolic link.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
@@ -41,7 +42,7 @@ logger = logging.getLogger(__name__)
 
 
 @contextmanager
-def staged_output(out_dir: str | Path, owned: tuple[str, ...] = ()) -> Iterator[Path]:
+def staged_output(out_dir: str | Path, remove: Iterable[str] = ()) -> Iterator[Path]:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"output path {out} exists and is not a folder")
@@ -54,9 +55,18 @@ def staged_output(out_dir: str | Path, owned: tuple[str, ...] = ()) -> Iterator[
         raise
     try:
         wrote = {src.relative_to(stage) for src in stage.rglob("*") if src.is_file()}
-        stale = sorted(
-            {p.relative_to(out) for pat in owned for p in out.glob(pat) if p.is_file()} - wrote
-        )
+        root = out.resolve()
+        stale = []
+        for rel in sorted({Path(r) for r in remove} - wrote):
+            p = out / rel
+            # only a plain file inside the folder itself: never through a symbolic link
+            if rel.is_absolute() or ".." in rel.parts or not p.is_file():
+                continue
+            if any((out / Path(*rel.parts[: i + 1])).is_symlink() for i in range(len(rel.parts))):
+                continue
+            if p.resolve().parent != (root / rel).parent:
+                continue
+            stale.append(rel)
         for src in sorted(wrote):
             dst = out / src
             dst.parent.mkdir(parents=True, exist_ok=True)
@@ -64,7 +74,7 @@ def staged_output(out_dir: str | Path, owned: tuple[str, ...] = ()) -> Iterator[
         for rel in stale:
             (out / rel).unlink(missing_ok=True)
         if stale:
-            logger.info("%s: removed %d output(s) of an earlier run this one did not write: %s", out,
+            logger.info("%s: removed %d output(s) of the earlier run this one did not write: %s", out,
                         len(stale), ", ".join(map(str, stale[:5])) + (", ..." if len(stale) > 5 else ""))  # fmt: skip
     finally:
         shutil.rmtree(stage, ignore_errors=True)

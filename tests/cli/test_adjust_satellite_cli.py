@@ -409,3 +409,36 @@ def test_unknown_names_in_strips_and_gcps_name_their_source(sim_dir: Path, tmp_p
     )
     assert main(_args(sim_dir, tmp_path / "o", "--gcps", "gcp_0000", "gcp_00x1")) == 2
     assert "the GCP subset (--gcps) names unknown point id 'gcp_00x1'" in capsys.readouterr().err
+
+
+def test_a_reused_output_folder_loses_the_earlier_runs_rpcs_but_never_raw_ones(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    """The review's layout, raw RPCs in proj/rpc/ and --out proj: refused where an adjusted RPC
+    would overwrite its raw input (before: silently replaced), and the raw RPCs of images not in the
+    run are kept (the first version of the stale-output removal deleted them); a second run on
+    other images removes the earlier run's adjusted RPCs (its report lists them)."""
+    proj = tmp_path / "proj"
+    (proj / "rpc").mkdir(parents=True)
+    for f in sim_dir.glob("*_RPC.TXT"):
+        (proj / "rpc" / f.name).write_bytes(f.read_bytes())
+    obs = (sim_dir / "obs.csv").read_text().splitlines()
+    for part in ("s00", "s01"):
+        (proj / f"obs_{part}.csv").write_text("\n".join([obs[0]] + [ln for ln in obs[1:] if f"_{part}," in ln]) + "\n")  # fmt: skip
+    raw = {p.name: p.read_bytes() for p in (proj / "rpc").iterdir()}
+
+    def run(rpc_dir: Path, part: str, out: Path) -> int:
+        return main(["adjust", "satellite", "--rpc", *map(str, sorted(rpc_dir.glob(f"*_{part}_RPC.TXT"))),
+                     "--points", str(sim_dir / "points.csv"), "--observations", str(proj / f"obs_{part}.csv"),
+                     "--bias", "shift", "--out", str(out), "--quiet", "--no-plots"])  # fmt: skip
+
+    assert run(proj / "rpc", "s00", proj) == 2
+    assert "would overwrite the input RPC" in capsys.readouterr().err
+    assert (
+        run(sim_dir, "s00", proj) == 0
+    )  # the same images' RPCs from elsewhere: adjusted into proj/rpc
+    s00 = {f.name for f in sim_dir.glob("*_s00_RPC.TXT")}
+    for name, data in raw.items():  # s01's raw RPCs untouched, s00's replaced by the adjusted ones
+        assert ((proj / "rpc" / name).read_bytes() == data) == (name not in s00), name
+    assert (
+        run(sim_dir, "s01", proj) == 0
+    )  # another block in the same folder: s00's adjusted RPCs go
+    assert sorted(p.name for p in (proj / "rpc").iterdir()) == sorted(f.name for f in sim_dir.glob("*_s01_RPC.TXT"))  # fmt: skip

@@ -52,26 +52,50 @@ def test_to_jsonable_nested() -> None:
     }
 
 
-def test_owned_outputs_of_an_earlier_run_are_removed_and_the_rest_kept(tmp_path: Path) -> None:
-    """A folder reused for another block: the earlier run's adjusted RPCs and plots that this run
-    does not write go (before: 9 stale ZY-3 RPCs beside the new QuickBird one); the user's own files
-    and outputs outside the owned patterns stay; a failed run removes nothing."""
+def test_the_earlier_runs_listed_outputs_are_removed_and_nothing_else(tmp_path: Path) -> None:
+    """A folder reused for another block: the outputs the earlier run listed that this run does not
+    write go (before: 9 stale ZY-3 RPCs beside the new QuickBird one); a raw RPC the earlier run did
+    not write, the user's files and anything through a symbolic link stay (review: the first
+    version removed every rpc/*_RPC.TXT, raw vendor RPCs included); a failed run removes nothing."""
     out = tmp_path / "out"
     (out / "rpc").mkdir(parents=True)
-    for name in (
-        "rpc/zy3_a_RPC.TXT",
-        "rpc/zy3_b_RPC.TXT",
-        "residuals.png",
-        "notes.txt",
-        "rpc/readme.md",
-    ):
+    for name in ("rpc/zy3_a_RPC.TXT", "rpc/raw_b_RPC.TXT", "residuals.png", "notes.txt"):
         (out / name).write_text("old")
-    with staged_output(out, ("rpc/*_RPC.TXT", "residuals.png")) as stage:
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / "other_RPC.TXT").write_text("theirs")
+    (out / "linked").symlink_to(store, target_is_directory=True)
+    earlier = [
+        "rpc/zy3_a_RPC.TXT",
+        "residuals.png",
+        "linked/other_RPC.TXT",
+        "../x.txt",
+        "/etc/hosts",
+    ]
+    with staged_output(out, earlier) as stage:
         (stage / "rpc").mkdir()
         (stage / "rpc" / "qb_RPC.TXT").write_text("new")
-    assert sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()) == [
-        "notes.txt", "rpc/qb_RPC.TXT", "rpc/readme.md"]  # fmt: skip
+    left = sorted(
+        str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and not p.is_symlink()
+    )
+    assert left == ["notes.txt", "rpc/qb_RPC.TXT", "rpc/raw_b_RPC.TXT"]
+    assert (store / "other_RPC.TXT").read_text() == "theirs"
     with pytest.raises(RuntimeError):
-        with staged_output(out, ("rpc/*_RPC.TXT", "notes.txt")) as stage:
+        with staged_output(out, ["rpc/qb_RPC.TXT", "notes.txt"]) as stage:
             raise RuntimeError("solve failed")
     assert (out / "rpc" / "qb_RPC.TXT").read_text() == "new" and (out / "notes.txt").is_file()
+
+
+def test_previous_outputs_come_from_the_earlier_report_only(tmp_path: Path) -> None:
+    import json as _json
+
+    from blockgraph.analysis.block_outputs import previous_outputs
+
+    assert previous_outputs(tmp_path) == []  # no report: nothing is an earlier output
+    (tmp_path / "report.json").write_text(_json.dumps({"blockgraph_report": "satellite", "images": {"a": {}, "b": {}},
+                                                       "plots": ["residuals.png"]}))  # fmt: skip
+    assert previous_outputs(tmp_path) == ["rpc/a_RPC.TXT", "rpc/b_RPC.TXT", "residuals.png"]
+    (tmp_path / "report.json").write_text(
+        _json.dumps({"blockgraph_report": "frame", "images": {"a": {}}})
+    )
+    assert previous_outputs(tmp_path) == []  # another writer's folder
