@@ -332,16 +332,6 @@ def adjust_satellite(
     )  # fmt: skip
 
 
-#: report.json ``images.*.bias_frame.basis``: the basis functions φ_n(u, v) of each model, in the
-#: order of its parameters a_n (and b_n) — see :mod:`blockgraph.factors.bias`
-BIAS_BASIS = {
-    BiasModel.SHIFT: ["1"],
-    BiasModel.SHIFT_DRIFT: ["1", "v"],
-    BiasModel.AFFINE: ["1", "u", "v"],
-    BiasModel.POLY2: ["1", "u", "v", "u*v", "u^2", "v^2"],
-}
-
-
 def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
     """The report.json content (see issue 3's contract)."""
     r = adj.result
@@ -365,7 +355,7 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
             entry["bias_frame"] = {
                 "col0_px": g.frame.col0_px, "row0_px": g.frame.row0_px, "scale_px": g.frame.scale_px,
                 "offset_col_px": float(off[0]), "offset_row_px": float(off[1]),
-                "basis": BIAS_BASIS[est.model],
+                "basis": list(est.model.basis_functions),
             }  # fmt: skip
         if name in adj.writeback:
             w = adj.writeback[name]

@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.cli.block_run import warn_unconverged
+from blockgraph.cli.block_run import check_positive, warn_unconverged
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
 from blockgraph.frames.crs import GEODETIC_3D
@@ -206,14 +206,8 @@ def _check_options(args: argparse.Namespace) -> None:
     """The option values, before anything is read or matched (before: a sigma of 0 failed after
     the 10 s of SIFT matching, as ``FrameBlock.gps_enu: image '01.jpg' has partial GPS``), the
     image folders, and a warning for EXIF altitudes read as ellipsoidal heights."""
-    import math
 
-    def positive(flag: str, v: Any) -> None:
-        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise InvalidInputError(f"adjust frame: {flag} must be a positive number, got {v!r}")
-
-    for flag in ("--image-sigma", "--gcp-sigma-h", "--gcp-sigma-v", "--gps-sigma-h", "--gps-sigma-v", "--tukey-c", "--focal-px"):  # fmt: skip
-        positive(flag, getattr(args, flag[2:].replace("-", "_"), None))
+    check_positive(args, ("--image-sigma", "--gcp-sigma-h", "--gcp-sigma-v", "--gps-sigma-h", "--gps-sigma-v", "--tukey-c", "--focal-px"), "adjust frame: ")  # fmt: skip
     if getattr(args, "max_iterations", None) is not None and args.max_iterations < 1:
         raise InvalidInputError(f"adjust frame: --max-iterations must be at least 1, got {args.max_iterations}")  # fmt: skip
     p = getattr(args, "outlier_probability", None)
@@ -227,11 +221,12 @@ def _check_options(args: argparse.Namespace) -> None:
                 f"adjust frame: {flag} {d} {what} (give the folder of the photos)"
             )
     exif = args.gps == "exif" or (args.gps is None and getattr(args, "images", None))
-    if exif and args.gps_crs == GEODETIC_3D and args.geoid_undulation is None:
+    if exif and args.gps_crs == GEODETIC_3D:
+        # (--geoid-undulation does not change this: it applies to compound CRSs only)
         print("warning: --gps exif with --gps-crs EPSG:4979 reads the EXIF GPSAltitude as an ellipsoidal "
               "height, but most cameras write it above mean sea level: the GPS heights are then off by the "
               "geoid undulation (about 40-50 m in Europe). If yours does, give --gps-crs EPSG:4326+5773 "
-              "(EGM96 heights; --geoid-undulation N where PROJ has no geoid grid offline)", file=sys.stderr)  # fmt: skip
+              "(EGM96 heights; with --geoid-undulation N where PROJ has no geoid grid offline)", file=sys.stderr)  # fmt: skip
 
 
 def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:

@@ -24,6 +24,7 @@ __all__ = [
     "progress_output",
     "read_points_and_observations",
     "add_height_arguments",
+    "check_positive",
     "ellipsoidal_heights",
     "print_summary",
 ]
@@ -73,18 +74,26 @@ def add_run_arguments(p: Any) -> None:
     p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
 
 
-def check_options(args: Any) -> None:
-    """The numeric options of `adjust satellite` / `adjust pushbroom`, named by their flag, before
-    any file is read (before: ``--image-sigma -1`` was accepted when obs.csv gives every sigma,
-    and blamed on "obs.csv, line 2" when it does not)."""
+def check_positive(args: Any, flags: Sequence[str], prefix: str = "") -> None:
+    """Each of ``flags`` (``"--image-sigma"``, read as ``args.image_sigma``) a positive finite
+    number when given; otherwise an :class:`~blockgraph.errors.InvalidInputError` naming the flag."""
     import math
 
     from blockgraph.errors import InvalidInputError
 
-    for flag in ("--image-sigma", "--gcp-sigma-xy", "--gcp-sigma-h", "--tukey-threshold", "--bias-prior-sigma"):  # fmt: skip
+    for flag in flags:
         v = getattr(args, flag[2:].replace("-", "_"), None)
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise InvalidInputError(f"{flag} must be a positive number, got {v}")
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise InvalidInputError(f"{prefix}{flag} must be a positive number, got {v!r}")
+
+
+def check_options(args: Any) -> None:
+    """The numeric options of `adjust satellite` / `adjust pushbroom`, named by their flag, before
+    any file is read (before: ``--image-sigma -1`` was accepted when obs.csv gives every sigma,
+    and blamed on "obs.csv, line 2" when it does not)."""
+    from blockgraph.errors import InvalidInputError
+
+    check_positive(args, ("--image-sigma", "--gcp-sigma-xy", "--gcp-sigma-h", "--tukey-threshold", "--bias-prior-sigma"))  # fmt: skip
     n = getattr(args, "max_iterations", None)
     if n is not None and n < 1:
         raise InvalidInputError(f"--max-iterations must be at least 1, got {n}")

@@ -118,6 +118,6 @@ def _localise(args: argparse.Namespace) -> int:
         print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(x)!r},{float(y)!r},{bool(k)}")
     for q in np.flatnonzero(~np.asarray(ok))[:10].tolist():
         print(f"point {q + 1}: not localised: the inversion did not converge (image position or height outside "
-              f"the RPC's domain? image {m.box_text()}, heights {m.h_off - abs(m.h_scale):.6g}..{m.h_off + abs(m.h_scale):.6g} m)",
+              f"the RPC's domain? image {m.box_text()}, heights {m.h_off - m.domain_limit * abs(m.h_scale):.6g}..{m.h_off + m.domain_limit * abs(m.h_scale):.6g} m)",
               file=sys.stderr)  # fmt: skip
     return 0 if ok.all() else 3

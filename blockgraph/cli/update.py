@@ -151,6 +151,10 @@ def _gcp_sigma_flags(given: dict[str, float | None], frame: bool) -> dict[str, f
             raise InvalidInputError("blockgraph update: --gcp-sigma-v is for UAV sessions (as `adjust frame`); a satellite "
                                     "session's height sigma is --gcp-sigma-h (as `adjust satellite`)")  # fmt: skip
         return {"gcp_sigma_xy": xy, "gcp_sigma_h": h}
+    if h is not None and v is None:
+        # (until 2026-12-13 a UAV session read --gcp-sigma-h as the height sigma: say which it is)
+        print("note: a UAV session reads --gcp-sigma-h as the horizontal GCP sigma, as `adjust frame` does; "
+              "the vertical one is --gcp-sigma-v", file=sys.stderr)  # fmt: skip
     if xy is not None and h is not None:
         raise InvalidInputError("blockgraph update: a UAV session reads --gcp-sigma-h as the horizontal sigma (as "
                                 "`adjust frame`), and --gcp-sigma-xy is the same: give one of them, and the vertical "
@@ -188,9 +192,9 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidInputError(f"blockgraph update: --max-iterations must be at least 1, got {max_it}")  # fmt: skip
     image_sigma = getattr(args, "image_sigma", None)
     given = {k: getattr(args, k, None) for k in ("gcp_sigma_xy", "gcp_sigma_h", "gcp_sigma_v")}
-    for flag, v in (("--image-sigma", image_sigma), *((f"--{k.replace('_', '-')}", v) for k, v in given.items())):  # fmt: skip
-        if v is not None and not (np.isfinite(v) and v > 0):
-            raise InvalidInputError(f"blockgraph update: {flag} must be positive, got {v}")
+    from blockgraph.cli.block_run import check_positive
+
+    check_positive(args, ("--image-sigma", "--gcp-sigma-xy", "--gcp-sigma-h", "--gcp-sigma-v"), "blockgraph update: ")  # fmt: skip
     gsig = _gcp_sigma_flags(given, frame)
     if getattr(args, "gcps", None) is not None:
         if not frame:
@@ -399,10 +403,12 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     sopts = ctx["satellite_options"]
     info0: ProblemInfo = ctx["info"]
     batch_timing = dict(ctx.get("batch_timing", {}))
-    # what the session's observations without a sigma were given (`adjust --image-sigma`), kept
-    # in the rewritten report.json and in the session (a later update's default)
+    # what the session's observations without a sigma were given (`adjust --image-sigma`) and
+    # the geoid undulation of its survey heights (`adjust --geoid-undulation`), kept in the
+    # rewritten report.json and in the session (a later update's defaults; review: N was dropped
+    # by the first update, so the second read geoid heights as ellipsoidal)
     input_options = {k: v for k, v in {**prev_options, **ctx.get("input_options", {})}.items()
-                     if k == "image_sigma_px"}  # fmt: skip
+                     if k in ("image_sigma_px", "points_geoid_undulation_m")}  # fmt: skip
     t_open = time.perf_counter() - t_start
     prob = session.problem
     solve_gcps = {prob.point_names[j] for j in prob.gcp.point_index} if prob.gcp is not None else set()  # fmt: skip

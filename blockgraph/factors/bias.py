@@ -75,6 +75,12 @@ class BiasModel(Enum):
         return _BASIS_INDEX[self]
 
     @property
+    def basis_functions(self) -> tuple[str, ...]:
+        """The basis functions φ(u, v) in parameter order, as text (``"1"``, ``"u"``, ``"u*v"``,
+        ``"u^2"``...): what report.json ``images.*.bias_frame.basis`` says."""
+        return tuple(_BASIS_FUNCTIONS[s] for s in _BASIS_INDEX[self])
+
+    @property
     def n_basis(self) -> int:
         return len(_BASIS_INDEX[self])
 
@@ -87,6 +93,9 @@ class BiasModel(Enum):
     def param_names(self) -> tuple[str, ...]:
         return tuple(f"a{s}" for s in self.basis_names) + tuple(f"b{s}" for s in self.basis_names)
 
+
+#: the function of each basis index (the affine's coefficient names: a0 · 1, a1 · u, a2 · v, ...)
+_BASIS_FUNCTIONS = {"0": "1", "1": "u", "2": "v", "3": "u*v", "4": "u^2", "5": "v^2"}
 
 _BASIS_INDEX: dict[BiasModel, tuple[str, ...]] = {
     BiasModel.SHIFT: ("0",),

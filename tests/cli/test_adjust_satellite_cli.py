@@ -377,15 +377,19 @@ def test_geoid_heights_of_the_survey_are_made_ellipsoidal(sim_dir: Path, tmp_pat
     assert main(_args(d, tmp_path / "bad", "--geoid-undulation", "500")) == 2
     # `blockgraph update` of the geoid session takes its new rows' heights as geoid heights too:
     # a check point made a GCP gives the update of the ellipsoidal session
-    chk = next(r for r in rows if r["role"] == "check")
-    for x, h in (("ell", float(chk["h_m"]) + n_geoid), ("geo", float(chk["h_m"]))):
-        (tmp_path / f"{x}.csv").write_text(f"id,role,lon_deg,lat_deg,h_m\n{chk['id']},gcp,{chk['lon_deg']},{chk['lat_deg']},{h!r}\n")  # fmt: skip
-        assert main(["update", str(tmp_path / x), "--points", str(tmp_path / f"{x}.csv"), "--no-plots"]) == 0  # fmt: skip
-    ell, geo = (json.loads((tmp_path / x / "report.json").read_text()) for x in ("ell", "geo"))
-    assert ell["update"]["new_gcps"] == geo["update"]["new_gcps"] == [chk["id"]]
-    for name, img in ell["images"].items():
-        for k, v in img["parameters_px"].items():
-            assert abs(geo["images"][name]["parameters_px"][k] - v) < 1e-6
+    # (two updates: the first once dropped N from the session's options, and the second then read
+    # geoid heights as ellipsoidal, 0.15 px off)
+    checks = [r for r in rows if r["role"] == "check"][:2]
+    for chk in checks:
+        for x, h in (("ell", float(chk["h_m"]) + n_geoid), ("geo", float(chk["h_m"]))):
+            (tmp_path / f"{x}.csv").write_text(f"id,role,lon_deg,lat_deg,h_m\n{chk['id']},gcp,{chk['lon_deg']},{chk['lat_deg']},{h!r}\n")  # fmt: skip
+            assert main(["update", str(tmp_path / x), "--points", str(tmp_path / f"{x}.csv"), "--no-plots"]) == 0  # fmt: skip
+        ell, geo = (json.loads((tmp_path / x / "report.json").read_text()) for x in ("ell", "geo"))
+        assert ell["update"]["new_gcps"] == geo["update"]["new_gcps"] == [chk["id"]]
+        assert geo["options"]["points_geoid_undulation_m"] == n_geoid
+        for name, img in ell["images"].items():
+            for k, v in img["parameters_px"].items():
+                assert abs(geo["images"][name]["parameters_px"][k] - v) < 1e-6
 
 
 def test_progress_output_names_each_robust_stage(sim_dir: Path, tmp_path: Path, capsys) -> None:

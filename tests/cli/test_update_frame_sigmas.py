@@ -90,7 +90,7 @@ def test_update_refuses_sigma_flags_of_the_other_kind_of_session(
     assert "give one of them, and the vertical sigma as --gcp-sigma-v" in capsys.readouterr().err
 
 
-def test_gcp_sigma_flags_follow_the_command_that_made_the_session() -> None:
+def test_gcp_sigma_flags_follow_the_command_that_made_the_session(capsys) -> None:
     from blockgraph.cli.update import _gcp_sigma_flags
     from blockgraph.errors import InvalidInputError
 
@@ -102,6 +102,11 @@ def test_gcp_sigma_flags_follow_the_command_that_made_the_session() -> None:
         {"gcp_sigma_xy": None, "gcp_sigma_h": 0.02, "gcp_sigma_v": 0.05}, frame=True
     )
     assert uav == {"gcp_sigma_xy": 0.02, "gcp_sigma_h": 0.05}  # adjust frame: h = horizontal, v
+    assert "note:" not in capsys.readouterr().err
+    _gcp_sigma_flags({"gcp_sigma_xy": None, "gcp_sigma_h": 0.02, "gcp_sigma_v": None}, frame=True)
+    assert (
+        "reads --gcp-sigma-h as the horizontal GCP sigma" in capsys.readouterr().err
+    )  # (was height)
     with pytest.raises(InvalidInputError, match="--gcp-sigma-v is for UAV sessions"):
         _gcp_sigma_flags(
             {"gcp_sigma_xy": None, "gcp_sigma_h": None, "gcp_sigma_v": 1.0}, frame=False

@@ -64,3 +64,15 @@ def test_basis_shapes() -> None:
     phi, du, dv = bias_basis(BiasModel.POLY2, np.zeros(4), np.ones(4))
     assert phi.shape == du.shape == dv.shape == (4, 6)
     np.testing.assert_allclose(phi[0], [1, 0, 1, 0, 0, 1])
+
+
+@pytest.mark.parametrize("model", list(BiasModel))
+def test_basis_functions_text_is_the_evaluated_basis(model: BiasModel) -> None:
+    """report.json's bias_frame.basis (BiasModel.basis_functions) names what bias_basis computes."""
+    rng = np.random.default_rng(3)
+    u, v = rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 7)
+    phi = bias_basis(model, u, v)[0]
+    env = {"u": u, "v": v}
+    for q, f in enumerate(model.basis_functions):
+        want = np.broadcast_to(eval(f.replace("^", "**"), {}, env), u.shape)  # noqa: S307
+        np.testing.assert_allclose(phi[:, q], want, rtol=0, atol=1e-15)
