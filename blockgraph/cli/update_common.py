@@ -95,7 +95,11 @@ def _steps_summary(reports: list[Any], *, bias_blocks: bool = False) -> str:
 
 
 def _archive_report(out: Path) -> Path:
-    """Move ``out/report.json`` to ``out/history/report_NNN.json`` (the next number); its path."""
+    """Copy ``out/report.json`` to ``out/history/report_NNN.json`` (the next number; not again when
+    the newest one holds the same report: an update that failed after archiving, then re-run);
+    returns the path of ``out/report.json``, which the update's outputs then replace atomically.
+    A copy, not a move: an update whose outputs fail to write leaves the folder with its report
+    (review: the move left it without one, and the next update without the session's options)."""
     hist = out / "history"
     old_report = out / "report.json"
     if old_report.is_file():
@@ -103,8 +107,12 @@ def _archive_report(out: Path) -> Path:
         # after the highest number there (not the count: a deleted report must not make the
         # next one overwrite a kept one)
         nums = [int(m.group(1)) for f in hist.glob("report_*.json") if (m := re.fullmatch(r"report_(\d+)\.json", f.name))]  # fmt: skip
-        n = max(nums, default=0) + 1
-        os.replace(old_report, hist / f"report_{n:03d}.json")
+        data = old_report.read_bytes()
+        last = hist / f"report_{max(nums):03d}.json" if nums else None
+        if last is None or not last.is_file() or last.read_bytes() != data:
+            tmp = hist / f".report_{max(nums, default=0) + 1:03d}.json.tmp"
+            tmp.write_bytes(data)
+            os.replace(tmp, hist / f"report_{max(nums, default=0) + 1:03d}.json")
     return old_report
 
 

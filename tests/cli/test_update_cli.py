@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+import pytest
+
 from blockgraph.cli.main import main
 from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
 from blockgraph.simulation.writers import write_satellite_block
@@ -85,3 +87,28 @@ def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path
     assert "add_gcps ended after" in err and "--max-iterations N" in err
     session, _ = open_session(out)
     assert session.max_iterations == 10  # the saved session keeps its own budget
+
+
+def test_an_update_whose_outputs_fail_keeps_the_folders_report(tmp_path: Path, monkeypatch, capsys) -> None:  # fmt: skip
+    """The previous report.json is copied to history/, not moved, before the new outputs are
+    written (review: a failed write left the folder without report.json and the next update
+    without the session's options); the update re-run after the failure archives it once."""
+    import blockgraph.analysis.satellite as sat
+
+    d, out = _adjusted(tmp_path)
+    first = (out / "report.json").read_bytes()
+    new = _checks_as_gcps(d, slice(0, 2), tmp_path / "new.csv")
+    real = sat.write_satellite_outputs
+
+    def disk_full(*a, **k):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(sat, "write_satellite_outputs", disk_full)
+    with pytest.raises(OSError, match="No space left"):
+        main(["update", str(out), "--points", str(new), "--no-plots"])
+    assert (out / "report.json").read_bytes() == first
+    monkeypatch.setattr(sat, "write_satellite_outputs", real)
+    assert main(["update", str(out), "--points", str(new), "--no-plots"]) == 0
+    history = sorted((out / "history").glob("report_*.json"))
+    assert [h.read_bytes() for h in history] == [first]  # once, not once per attempt
+    assert json.loads((out / "report.json").read_text())["update"]["new_gcps"]
