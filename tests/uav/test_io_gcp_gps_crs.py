@@ -63,6 +63,9 @@ def test_read_odm_gcp_list(tmp_path):
         ),
         ("EPSG:32633\n1 2 3 4 5 a.jpg g\n1 7 3 4 5 b.jpg g\n", r"line 3, field 'geo_y'"),
         ("EPSG:32633\n1 2 3 4 5 a.jpg g sigma_v_m=-1\n", r"field 'sigma_v_m'"),
+        # another format where a gcp_list is expected (before: PROJ's "unrecognised projection '{'")
+        ('{"points": []}\n', r"line 1: not an ODM gcp_list.txt but a JSON file \(OpenSfM"),
+        ("name,x,y,z\ng1,1,2,3\n", r"line 1: not an ODM gcp_list.txt but a CSV file"),
     ],
 )
 def test_odm_gcp_named_errors(tmp_path, text, match):
