@@ -108,6 +108,50 @@ def tie_summary(
     }
 
 
+def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: GroundPoints,
+                   errors: PointErrors, rejected: set[str]) -> dict[str, Any]:  # fmt: skip
+    """points.geojson (RFC 7946: WGS84 lon/lat, ellipsoidal height as the third coordinate): one
+    Point per row of points.csv (``rows``: id, role, lon, lat, h, sigma_x/y/h m) — adjusted tie
+    points and GCPs, intersected check points — with its sigmas and, for check points and GCPs,
+    the survey, the error intersected − surveyed (``errors``: dx, dy, dh m, the rays) and whether
+    the robust loss rejected the GCP; check points that no two rays intersect sit at their survey
+    (``intersected`` false; their plane error is the mono-plot's at the surveyed height)."""
+    err = {p: q for q, p in enumerate(errors.point_ids)}
+    feats: list[dict[str, Any]] = []
+    seen: set[str] = set()
+
+    def survey(p: str) -> dict[str, Any]:
+        q = err.get(p)
+        if q is None:
+            return {}
+        j = int(points.index_of([p])[0])
+        return {"surveyed_lon_deg": points.lon_deg[j], "surveyed_lat_deg": points.lat_deg[j],
+                "surveyed_h_m": points.h_m[j], "dx_m": errors.dx_m[q], "dy_m": errors.dy_m[q],
+                "dh_m": errors.dh_m[q], "n_rays": int(errors.n_rays[q])}  # fmt: skip
+
+    def feature(xyz: Sequence[float], props: dict[str, Any]) -> dict[str, Any]:
+        return {"type": "Feature", "geometry": {"type": "Point", "coordinates": [float(v) for v in xyz]},
+                "properties": props}  # fmt: skip
+
+    for p, role, vals in rows:
+        seen.add(p)
+        props: dict[str, Any] = {"id": p, "role": role, "sigma_x_m": vals[3], "sigma_y_m": vals[4],
+                                 "sigma_h_m": vals[5]}  # fmt: skip
+        if role in ("gcp", "check"):
+            props |= survey(p) | {"intersected": True}
+        if role == "gcp":
+            props["rejected"] = p in rejected
+        feats.append(feature(vals[:3], props))
+    for p, r in zip(errors.point_ids, errors.roles, strict=True):
+        if p not in seen and r is PointRole.CHECK:
+            j = int(points.index_of([p])[0])
+            xyz = (points.lon_deg[j], points.lat_deg[j], points.h_m[j])
+            feats.append(
+                feature(xyz, {"id": p, "role": "check", **survey(p), "intersected": False})
+            )
+    return {"type": "FeatureCollection", "features": feats}
+
+
 def previous_outputs(out_dir: Path) -> list[str]:
     """The files the previous satellite / pushbroom run wrote in ``out_dir`` that a new run may
     not write again: its adjusted RPCs (``rpc/<image>_RPC.TXT``, one per image of its report.json)
@@ -156,6 +200,7 @@ def write_block_files(
     ``prior_outlier`` column.
     """
     from blockgraph.io import write_rpc_txt
+    from blockgraph.io.outputs import write_json
     from blockgraph.io.tables import atomic_write_text
     from blockgraph.sensors.intersection import intersect
 
@@ -210,18 +255,28 @@ def write_block_files(
                      f"{f(o.row[k] - pred[k, 1])},{f(w)},{str(flag).lower()},{extra}")  # fmt: skip
     atomic_write_text(stage / "residuals.csv", "\n".join(lines) + "\n")
     pl = ["id,role,lon_deg,lat_deg,h_m,sigma_x_m,sigma_y_m,sigma_h_m"]
+    rows: list[
+        tuple[str, str, tuple[float, ...]]
+    ] = []  # (id, role, lon, lat, h, sigmas) as points.csv
     for q, p in enumerate(sol.point_names):
-        vals = (*sol.points_lonlath[q], *sol.points_sigma_enu[q])
-        pl.append(",".join([p, roles[p].value] + [f(v) for v in vals]))
+        rows.append((p, roles[p].value, (*sol.points_lonlath[q], *sol.points_sigma_enu[q])))
     chk = [k for k in range(len(o)) if roles[o.point[k]] is PointRole.CHECK]
     if chk:
         res = intersect(models, [o.image[k] for k in chk], [o.point[k] for k in chk], o.col[chk],
                         o.row[chk], sigma_px=o.sigma_px[chk], frame=frame)  # fmt: skip
         for q, p in enumerate(res.point_ids):
             if res.ok[q]:
-                vals = (res.lon_deg[q], res.lat_deg[q], res.h_m[q], *res.sigma_enu_m[q])
-                pl.append(",".join([p, "check"] + [f(v) for v in vals]))
+                rows.append(
+                    (p, "check", (res.lon_deg[q], res.lat_deg[q], res.h_m[q], *res.sigma_enu_m[q]))
+                )
+    pl += [",".join([p, role] + [f(v) for v in vals]) for p, role, vals in rows]
     atomic_write_text(stage / "points.csv", "\n".join(pl) + "\n")
+    # GCPs the robust loss rejected (their ground prior, or every one of their marks)
+    kept_mark = {o.point[k] for k, q in solve_pos.items() if not sol.outliers[q]}
+    rejected = prior_out | {
+        p for p in errors.point_ids if roles[p] is PointRole.GCP and p not in kept_mark
+    }
+    write_json(stage / "points.geojson", points_geojson(rows, points, errors, rejected))
     if rpcs:
         (stage / "rpc").mkdir()
         for name, rpc in rpcs.items():
@@ -233,12 +288,8 @@ def write_block_files(
     e = errors
     jp = points.index_of(list(e.point_ids))
     en = frame.enu_from_geodetic(points.lon_deg[jp], points.lat_deg[jp], points.h_m[jp])[:, :2]
-    # GCPs the robust loss rejected (their ground prior, or every one of their marks) are drawn
-    # apart: before, a GCP the solve ignored looked like one it fitted (real SPOT-6: 43 of 44)
-    kept_mark = {o.point[k] for k, q in solve_pos.items() if not sol.outliers[q]}
-    rejected = prior_out | {
-        p for p in e.point_ids if roles[p] is PointRole.GCP and p not in kept_mark
-    }
+    # the rejected GCPs are drawn apart: before, a GCP the solve ignored looked like one it fitted
+    # (real SPOT-6: 43 of 44)
     labels = [("gcp (rejected)" if p in rejected else r.value) if r is PointRole.GCP else r.value
               for p, r in zip(e.point_ids, e.roles, strict=True)]  # fmt: skip
     residual_vector_map(stage / "residuals.png", models, frame, en, np.column_stack([e.dx_m, e.dy_m]),

@@ -473,6 +473,56 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
     plt.close(fig)
 
 
+def _feature(frame: Any, enu: F64, props: dict[str, Any]) -> dict[str, Any]:
+    lon, lat, h = frame.geodetic_from_enu(np.asarray(enu, dtype=float).reshape(1, 3))
+    xyz = [float(np.ravel(lon)[0]), float(np.ravel(lat)[0]), float(np.ravel(h)[0])]
+    return {
+        "type": "Feature",
+        "geometry": {"type": "Point", "coordinates": xyz},
+        "properties": props,
+    }
+
+
+def _cameras_geojson(result: FrameAdjustmentResult, xyz: F64, opk: F64, crs: str) -> dict[str, Any]:
+    """cameras.geojson (RFC 7946: WGS84 lon/lat, ellipsoidal height): one Point per camera centre,
+    with cameras.csv's row (x, y, z and omega/phi/kappa in the output CRS) as properties."""
+    b = result.block
+    feats = [
+        _feature(
+            b.frame,
+            result.centre_enu[i],
+            {
+                "image": name,
+                "crs": crs,
+                "x": xyz[i, 0],
+                "y": xyz[i, 1],
+                "z": xyz[i, 2],
+                "omega_deg": opk[i, 0],
+                "phi_deg": opk[i, 1],
+                "kappa_deg": opk[i, 2],
+            },
+        )  # fmt: skip
+        for i, name in enumerate(b.image_names)
+        if np.isfinite(result.centre_enu[i]).all()
+    ]
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def _control_geojson(result: FrameAdjustmentResult, acc: Any) -> dict[str, Any]:
+    """points.geojson: the GCPs and check points at their surveyed positions (WGS84), with the
+    error adjusted − surveyed (dE/dN/dH m, as report.json control_points) and their rays."""
+    b = result.block
+    feats = []
+    for j, n, d in zip(acc.points.tolist(), acc.n_rays, acc.d_enu, strict=True):
+        if not np.isfinite(b.control_enu[j]).all():
+            continue
+        feats.append(_feature(b.frame, b.control_enu[j], {
+            "id": b.point_names[j], "role": b.point_roles[j].value, "n_rays": int(n),
+            "dE_m": float(d[0]), "dN_m": float(d[1]), "dH_m": float(d[2]),
+        }))  # fmt: skip
+    return {"type": "FeatureCollection", "features": feats}
+
+
 def write_frame_outputs(
     result: FrameAdjustmentResult,
     out_dir: str | Path,
@@ -485,7 +535,8 @@ def write_frame_outputs(
     dod: tuple[Any, tuple[float, float, float, float]] | None = None,
     extra_files: Callable[[Path], Any] | None = None,
 ) -> dict[str, Any]:
-    """Write report.json, residuals.csv, cameras.csv, colmap/ and residuals.png into ``out_dir``
+    """Write report.json, residuals.csv, cameras.csv (+ cameras.geojson), points.geojson (GCPs and
+    check points), colmap/ and residuals.png into ``out_dir``
     atomically; return the report dict. ``dod``: a :class:`~blockgraph.analysis.dem_difference.DodResult`
     and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``.
     ``extra_files(stage_dir)`` writes further files into the same atomic output (the session)."""
@@ -525,6 +576,8 @@ def write_frame_outputs(
         for i, name in enumerate(b.image_names):
             lines.append(",".join([name] + [_fmt(v) for v in xyz[i]] + [_fmt(v) for v in opk[i]]))
         (stage / "cameras.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        write_json(stage / "cameras.geojson", _cameras_geojson(result, xyz, opk, crs))
+        write_json(stage / "points.geojson", _control_geojson(result, acc))
         # points_enu is (J, 3), so this is a (J,) mask, not a scalar
         keep = cast(NDArray[np.bool_], np.isfinite(result.points_enu).all(axis=1))
         new_index = np.cumsum(keep) - 1

@@ -60,7 +60,8 @@ then 'x y z px py image [name] [sigma_h_m=.. sigma_v_m=.. role=check]'); heights
 vertical datum (a compound CRS such as EPSG:32633+5773 means geoid heights: give
 --geoid-undulation when PROJ has no geoid grid offline).
 Outputs in --out: report.json, residuals.csv, cameras.csv (image,x,y,z,omega_deg,phi_deg,
-kappa_deg in --crs), colmap/ (adjusted model as COLMAP text) and residuals.png.
+kappa_deg in --crs), cameras.geojson and points.geojson (camera centres; GCPs and check points
+with their dE/dN/dH: WGS84 for GIS), colmap/ (adjusted model as COLMAP text) and residuals.png.
 """
 
 

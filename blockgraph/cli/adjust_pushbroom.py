@@ -37,6 +37,8 @@ outputs in --out DIR (written only when the run succeeds)
                        drow_surveyed_px, prior_outlier (GCP rows: against the survey, and
                        whether the GCP's ground prior was rejected)
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
+  points.geojson       the same points (WGS84 lon/lat, ellipsoidal h) for GIS, check points and
+                       GCPs with their survey and error dx/dy/dh_m
   rpc/<image>_RPC.TXT  RPC00B fitted to each adjusted rigorous model (GDAL format) over the
                        image and the surveyed points' heights ± 500 m (within the model's range;
                        report.json images.*.rpc_fit: fit/check errors, fit_h_range_m); points

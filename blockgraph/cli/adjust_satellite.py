@@ -38,6 +38,8 @@ outputs in --out DIR (written only when the run succeeds)
                        ones; GCP rows also through the surveyed coordinates (as report.json's gcps)
                        and whether the robust loss rejected the GCP's ground prior
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
+  points.geojson       the same points (WGS84 lon/lat, ellipsoidal h) for GIS, check points and
+                       GCPs with their survey and error dx/dy/dh_m, GCPs rejected flagged
   rpc/<image>_RPC.TXT  adjusted RPCs (GDAL format) reproducing RPC + bias
   residuals.png        check point and GCP residual vectors over the image footprints
   residuals_hist.png   histograms of the radial image residuals (px): check points, GCPs, tie points

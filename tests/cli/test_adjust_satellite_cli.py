@@ -446,3 +446,37 @@ def test_a_reused_output_folder_loses_the_earlier_runs_rpcs_but_never_raw_ones(s
         run(sim_dir, "s01", proj) == 0
     )  # another block in the same folder: s00's adjusted RPCs go
     assert sorted(p.name for p in (proj / "rpc").iterdir()) == sorted(f.name for f in sim_dir.glob("*_s01_RPC.TXT"))  # fmt: skip
+
+
+def test_points_geojson_holds_every_point_with_its_survey_error(
+    sim_dir: Path, tmp_path: Path
+) -> None:
+    """points.geojson (RFC 7946, WGS84): the rows of points.csv as Points, check points and GCPs
+    with their survey and error intersected − surveyed (before: no GeoJSON output at all)."""
+    out = tmp_path / "o"
+    assert main(_args(sim_dir, out, "--no-plots")) == 0
+    g = json.loads((out / "points.geojson").read_text())
+    assert g["type"] == "FeatureCollection"
+    with (out / "points.csv").open(newline="") as fh:
+        rows = {r["id"]: r for r in csv.DictReader(fh)}
+    feats = {f["properties"]["id"]: f for f in g["features"]}
+    assert set(rows) <= set(feats)
+    for pid, r in rows.items():
+        lon, lat, h = feats[pid]["geometry"]["coordinates"]
+        assert (lon, lat, h) == pytest.approx((float(r["lon_deg"]), float(r["lat_deg"]), float(r["h_m"])), abs=1e-9)  # fmt: skip
+    chk = next(f["properties"] | {"xyz": f["geometry"]["coordinates"]} for f in g["features"]
+               if f["properties"]["role"] == "check" and f["properties"]["intersected"])  # fmt: skip
+    m_per_deg = 111_320.0
+    de = (
+        (chk["xyz"][0] - chk["surveyed_lon_deg"])
+        * m_per_deg
+        * np.cos(np.radians(chk["surveyed_lat_deg"]))
+    )
+    dn = (chk["xyz"][1] - chk["surveyed_lat_deg"]) * 110_950.0
+    assert abs(de - chk["dx_m"]) < 0.02 * max(1.0, abs(chk["dx_m"])) and abs(dn - chk["dy_m"]) < 0.02 * max(1.0, abs(chk["dy_m"]))  # fmt: skip
+    # (the errors are the check-point evaluation's, report.json checkpoints; points.csv intersects
+    # again: measured 2 mm apart in height)
+    assert chk["dh_m"] == pytest.approx(chk["xyz"][2] - chk["surveyed_h_m"], abs=0.01)
+    assert all(
+        "rejected" in f["properties"] for f in g["features"] if f["properties"]["role"] == "gcp"
+    )

@@ -110,3 +110,26 @@ def test_gcp_list_marks_in_photos_the_block_lacks_are_reported(tmp_path: Path, c
     assert "photos the block does not hold" in err and f"{typo!r} -> " in err
     assert repr(name) in err.split(f"{typo!r} -> ")[1].split(";")[0]  # among the candidates named
     assert "ZZZ_9999.jpg" in err and "'ZZZ_9999.jpg' ->" not in err
+
+
+def test_frame_outputs_include_geojson_of_cameras_and_control(tmp_path: Path) -> None:
+    """cameras.geojson (a Point per camera centre, cameras.csv's row as properties) and
+    points.geojson (GCPs and check points at their survey, report.json's dE/dN/dH)."""
+    from tests.cli.uav_session import adjusted_uav_session
+
+    _sim, _d, out = adjusted_uav_session(tmp_path)
+    cams = json.loads((out / "cameras.geojson").read_text())
+    with (out / "cameras.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [f["properties"]["image"] for f in cams["features"]] == [r["image"] for r in rows]
+    f0 = cams["features"][0]
+    assert f0["properties"]["omega_deg"] == pytest.approx(float(rows[0]["omega_deg"]))
+    lon, lat, _h = f0["geometry"]["coordinates"]
+    assert -180 <= lon <= 180 and -90 <= lat <= 90
+    rep = json.loads((out / "report.json").read_text())
+    pts = {f["properties"]["id"]: f["properties"] for f in json.loads((out / "points.geojson").read_text())["features"]}  # fmt: skip
+    for c in rep["control_points"]:
+        assert (
+            pts[c["point"]]["dE_m"] == pytest.approx(c["dE_m"])
+            and pts[c["point"]]["role"] == c["role"]
+        )
