@@ -474,8 +474,8 @@ def test_points_geojson_holds_every_point_with_its_survey_error(
     )
     dn = (chk["xyz"][1] - chk["surveyed_lat_deg"]) * 110_950.0
     assert abs(de - chk["dx_m"]) < 0.02 * max(1.0, abs(chk["dx_m"])) and abs(dn - chk["dy_m"]) < 0.02 * max(1.0, abs(chk["dy_m"]))  # fmt: skip
-    # (the errors are the check-point evaluation's, report.json checkpoints; points.csv intersects
-    # again: measured 2 mm apart in height)
+    # (the errors are the check-point evaluation's, in the block's ENU frame at its origin, whose
+    # up axis leans from the point's vertical: 2 mm of a 2 m horizontal error here)
     assert chk["dh_m"] == pytest.approx(chk["xyz"][2] - chk["surveyed_h_m"], abs=0.01)
     assert all(
         "rejected" in f["properties"] for f in g["features"] if f["properties"]["role"] == "gcp"
