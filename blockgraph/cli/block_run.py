@@ -194,5 +194,10 @@ def print_summary(
         plane = f", plane {g.rmse_plane_m:.3f} m" if np.isfinite(g.rmse_plane_m) else ""
         print(f"GCPs ({g.count}): {g.rmse_px:.3f} px{plane}")
     n_out = int(sol.outliers.sum() + sol.gcp_outliers.sum())
-    print(f"outliers: {n_out}{outliers_note}")
+    stages = getattr(sol, "stages", ())
+    last = getattr(stages[-1], "loss", None) if stages else None
+    # Huber flags residuals beyond Tukey's 4.685 sigma but keeps them, down-weighted (review: "33
+    # outliers" read as 33 rejected GCP marks, though Huber rejects nothing)
+    kept = " (beyond 4.685 sigma; Huber down-weights them, it rejects nothing)" if getattr(last, "value", "") == "huber" and n_out else ""  # fmt: skip
+    print(f"outliers: {n_out}{kept}{outliers_note}")
     print(f"wrote {out} in {time.perf_counter() - t0:.2f} s (solve {solve_s:.2f} s)")

@@ -480,3 +480,23 @@ def test_points_geojson_holds_every_point_with_its_survey_error(
     assert all(
         "rejected" in f["properties"] for f in g["features"] if f["properties"]["role"] == "gcp"
     )
+
+
+def test_huber_outliers_are_said_to_be_down_weighted_not_rejected(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    obs = (sim_dir / "obs.csv").read_text().splitlines()
+    f = obs[1].split(",")
+    f[2] = repr(float(f[2]) + 40.0)  # one mark 40 px off
+    d = tmp_path / "in"
+    d.mkdir()
+    for p in sim_dir.glob("*_RPC.TXT"):
+        (d / p.name).write_bytes(p.read_bytes())
+    (d / "points.csv").write_bytes((sim_dir / "points.csv").read_bytes())
+    (d / "obs.csv").write_text("\n".join([obs[0], ",".join(f), *obs[2:]]) + "\n")
+    assert main(_args(d, tmp_path / "h", "--robust", "huber", "--no-plots")) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("outliers:"))
+    assert "Huber down-weights them, it rejects nothing" in line
+    assert (
+        main(_args(d, tmp_path / "t", "--no-plots")) == 0
+    )  # tukey: they are rejected, no such note
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("outliers:"))
+    assert "down-weights" not in line and not line.startswith("outliers: 0")
