@@ -140,7 +140,9 @@ def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: G
         props: dict[str, Any] = {"id": p, "role": role, "sigma_x_m": vals[3], "sigma_y_m": vals[4],
                                  "sigma_h_m": vals[5]}  # fmt: skip
         if role in ("gcp", "check"):
-            props |= survey(p) | {"intersected": True}
+            props |= survey(p)
+        if role == "check":
+            props["intersected"] = True
         if role == "gcp":
             props["rejected"] = p in rejected
         feats.append(feature(vals[:3], props))
@@ -152,6 +154,10 @@ def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: G
                 feature(xyz, {"id": p, "role": "check", **survey(p), "intersected": False})
             )
     return {"type": "FeatureCollection", "features": feats}
+
+
+#: the plots :func:`write_block_files` writes
+PLOT_FILES = ("residuals.png", "residuals_hist.png")
 
 
 def previous_outputs(out_dir: Path) -> list[str]:
@@ -169,15 +175,13 @@ def previous_outputs(out_dir: Path) -> list[str]:
         return []
     images = rep.get("images")
     plots = rep.get("plots")
-    names = [
-        str(n)
-        for n in (images if isinstance(images, dict) else {})
-        if "/" not in str(n) and "\\" not in str(n)
-    ]
-    kept = [
-        p for p in (plots if isinstance(plots, list) else []) if isinstance(p, str) and "/" not in p
-    ]
-    return [f"rpc/{n}_RPC.TXT" for n in names] + kept
+    # the images it wrote an RPC for (satellite: rpc_writeback; pushbroom: rpc_fit — an image whose
+    # fit failed got none), and only the plots this writer makes (review: any listed name went)
+    wrote = [str(n) for n, e in (images.items() if isinstance(images, dict) else ())
+             if isinstance(e, dict) and ("rpc_writeback" in e or "rpc_fit" in e)
+             and "/" not in str(n) and "\\" not in str(n)]  # fmt: skip
+    kept = [p for p in (plots if isinstance(plots, list) else []) if p in PLOT_FILES]
+    return [f"rpc/{n}_RPC.TXT" for n in wrote] + kept
 
 
 def write_block_files(
@@ -278,7 +282,9 @@ def write_block_files(
     rejected = prior_out | {
         p for p in errors.point_ids if roles[p] is PointRole.GCP and p not in kept_mark
     }
-    write_json(stage / "points.geojson", points_geojson(rows, points, errors, rejected))
+    if frame.ellipsoid.name == "WGS84" or abs(frame.ellipsoid.a_m - 6378137.0) < 1.0:
+        # GeoJSON is WGS84 by definition (RFC 7946): none for another body (a Mars CTX block)
+        write_json(stage / "points.geojson", points_geojson(rows, points, errors, rejected))
     if rpcs:
         (stage / "rpc").mkdir()
         for name, rpc in rpcs.items():

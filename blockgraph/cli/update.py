@@ -6,7 +6,7 @@
 the solution. New GCPs (rows with role ``gcp``: new ids, or existing tie/check ids that become
 control), new tie points and new observations update the solution with iSAM2
 (:class:`~blockgraph.solvers.incremental.AdjustmentSession`) instead of re-solving. The previous
-``report.json`` moves to ``DIR/history/report_NNN.json``; the new one carries
+``report.json`` is copied to ``DIR/history/report_NNN.json``; the new one carries
 ``timing.update_s`` (the update itself) beside the batch run's ``timing.solve_s``; residuals.csv,
 points.csv, rpc/ and the plots are rewritten; ``session.pkl`` is saved again (update again later).
 
@@ -91,7 +91,7 @@ Examples:
   blockgraph update sat_out --points new_gcps.csv --observations new_obs.csv
   blockgraph update uav_out --gcps gcp_list_v2.txt
 
-The previous report.json moves to DIR/history/; the new report.json has timing.update_s (the
+The previous report.json is copied to DIR/history/; the new report.json has timing.update_s (the
 update) beside timing.solve_s (the batch solve it continues). An update the session cannot
 follow is replaced by a batch re-solve of the grown block, with a warning and the reason in
 report.json update.fallback (with the batch's iterations and termination; a batch that stopped

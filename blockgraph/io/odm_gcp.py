@@ -146,24 +146,23 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
     if not lines:
         raise FileFormatError("empty GCP list (expected a projection line)", path=p, line=1)
     n0, header = lines[0]
-    if header.startswith(("{", "[")) or (
-        "," in header and "[" not in header
-    ):  # (WKT has commas in brackets)
-        # another format given where an ODM list is expected (review: an OpenSfM JSON or a CSV
-        # ended in PROJ's "unrecognised projection '{'")
-        what = (
-            "a JSON file (OpenSfM ground_control_points.json?)"
-            if header[0] in "{["
-            else "a CSV file"
-        )
-        raise FileFormatError(
-            f"not an ODM gcp_list.txt but {what}: a gcp_list starts with its projection line (e.g. "
-            "'EPSG:32632' or '+proj=utm +zone=32 +datum=WGS84'), then 'x y z px py image [name]' lines",
-            path=p, line=n0,
-        )  # fmt: skip
     try:
         crs = odm_projection_to_crs(header)
     except BlockgraphError as exc:
+        if header.startswith(("{", "[")) or "," in header:
+            # another format given where an ODM list is expected (before: PROJ's "unrecognised
+            # projection '{'" for an OpenSfM JSON or a CSV); asked only once PROJ refused it (a
+            # +towgs84=... or URN projection line has commas)
+            what = (
+                "a JSON file (OpenSfM ground_control_points.json?)"
+                if header[0] in "{["
+                else "a CSV file"
+            )
+            raise FileFormatError(
+                f"not an ODM gcp_list.txt but {what}: a gcp_list starts with its projection line (e.g. "
+                "'EPSG:32632' or '+proj=utm +zone=32 +datum=WGS84'), then 'x y z px py image [name]' lines",
+                path=p, line=n0,
+            ) from None  # fmt: skip
         raise FileFormatError(
             f"unrecognised projection {header!r}: {exc}", path=p, line=n0, field="projection"
         ) from None

@@ -92,8 +92,11 @@ def test_previous_outputs_come_from_the_earlier_report_only(tmp_path: Path) -> N
     from blockgraph.analysis.block_outputs import previous_outputs
 
     assert previous_outputs(tmp_path) == []  # no report: nothing is an earlier output
-    (tmp_path / "report.json").write_text(_json.dumps({"blockgraph_report": "satellite", "images": {"a": {}, "b": {}},
-                                                       "plots": ["residuals.png"]}))  # fmt: skip
+    images = {"a": {"rpc_writeback": {}}, "b": {"rpc_fit": {}}, "c": {"rpc_fit_error": "failed"}}
+    (tmp_path / "report.json").write_text(_json.dumps({"blockgraph_report": "satellite", "images": images,
+                                                       "plots": ["residuals.png", "gcps.csv"]}))  # fmt: skip
+    # an image without an RPC written (its fit failed) and a name that is no plot of this writer
+    # are not listed (review: they were, so a vendor RPC or a user file would have gone)
     assert previous_outputs(tmp_path) == ["rpc/a_RPC.TXT", "rpc/b_RPC.TXT", "residuals.png"]
     (tmp_path / "report.json").write_text(
         _json.dumps({"blockgraph_report": "frame", "images": {"a": {}}})

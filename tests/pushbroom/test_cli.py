@@ -160,6 +160,7 @@ def test_cli_reports_the_rpc_fit_height_range_and_warns_a_coarse_fit(inputs, tmp
         json.loads((out / "report.json").read_text())["images"][NAME]["ellipsoid"]["a_m"]
         == 6378137.0
     )
+    assert json.loads((out / "points.geojson").read_text())["type"] == "FeatureCollection"  # Earth
     coarse = ["--model", str(model), "--points", str(pts), "--observations", str(obs), "--out", str(tmp_path / "c"),
               "--no-plots", "--rpc-grid", "4", "4"]  # fmt: skip
     import blockgraph.cli.adjust_pushbroom as cli

@@ -117,3 +117,30 @@ def test_dimap_corrupted_ephemeris_sample_is_named(dimap: Path, tmp_path: Path) 
         read_dimap_physical(bad)
     assert exc.value.path == bad and "LOCATION_VALUES" in str(exc.value.field)
     read_dimap_physical(dimap)  # the real file's orbit passes
+
+
+def test_a_sparse_or_gappy_smooth_orbit_is_not_taken_for_a_jump() -> None:
+    """The tolerance grows with the cubic's own error on a Keplerian orbit (review: samples 110 s
+    apart, or a last one 250 s after the others, were refused at a fixed 1 km)."""
+    from pathlib import Path as _P
+
+    from blockgraph.io.physical._common import check_smooth_ephemeris
+
+    r, w = 7.07e6, 2 * np.pi / 5900.0
+
+    def orbit(t: np.ndarray) -> np.ndarray:
+        return np.c_[
+            r * np.cos(w * t), r * np.sin(w * t) * np.cos(1.7), r * np.sin(w * t) * np.sin(1.7)
+        ]
+
+    for t in (
+        np.arange(10) * 120.0,
+        np.r_[np.arange(8) * 30.0, 460.0],
+        np.r_[0, 30, 60, 90, 120, 120.05, 150, 180.0],
+    ):
+        check_smooth_ephemeris(t, np.round(orbit(t), 3), _P("eph.xml"), "EPH")
+    t = np.arange(12) * 30.0
+    x = orbit(t)
+    x[6, 1] += 5000.0  # a 5 km jump
+    with pytest.raises(FileFormatError, match="ephemeris sample 7 .* off the orbit"):
+        check_smooth_ephemeris(t, x, _P("eph.xml"), "EPH")

@@ -99,3 +99,7 @@ def test_mars_model_rpc_is_warned_to_read_as_earth(
                          str(tmp_path / "o.csv"), "--no-plots", "--quiet", "--out", str(tmp_path / "out")])  # fmt: skip
     assert args.func(args) == 0
     assert f"warning: the ellipsoid of {path.stem} is not WGS84" in capsys.readouterr().err
+    # GeoJSON is WGS84 by definition: none for a Mars block (review: written, placed on Earth)
+    assert (tmp_path / "out" / "points.csv").is_file() and not (
+        tmp_path / "out" / "points.geojson"
+    ).exists()

@@ -75,6 +75,16 @@ def test_odm_gcp_named_errors(tmp_path, text, match):
         read_odm_gcp_list(p)
 
 
+def test_projection_lines_with_commas_are_still_read(tmp_path):
+    """The JSON / CSV detection runs only once PROJ refused the line (review: a +towgs84=...
+    projection line was refused as "a CSV file")."""
+    p = tmp_path / "g.txt"
+    p.write_text("+proj=utm +zone=32 +ellps=intl +towgs84=-87,-98,-121,0,0,0,0 +units=m +no_defs\n"
+                 "500000 5000000 100 10 20 a.jpg g1\n")  # fmt: skip
+    g = read_odm_gcp_list(p)
+    assert g.names == ("g1",) and "towgs84" in str(g.crs)
+
+
 def test_odm_projection_forms():
     assert odm_projection_to_crs("WGS84 UTM 11N") == "EPSG:32611"
     assert odm_projection_to_crs("WGS84 UTM 21S") == "EPSG:32721"

@@ -161,36 +161,51 @@ def check_increasing(times_s: F64, path: Path, field: str) -> None:
         )
 
 
-#: an ephemeris position farther than this (m) from the cubic through its four nearest neighbours
-#: is not a sample of a smooth orbit (interpolation error of real orbits: ~1 m at 30 s spacing)
+#: an ephemeris position farther than this (m), beyond the cubic's own error on a smooth orbit,
+#: from the cubic through its four nearest neighbours is not a sample of a smooth orbit
 EPHEMERIS_JUMP_M = 1000.0
+#: the Earth's gravitational parameter (m^3/s^2): the orbit's acceleration bounds the cubic's error
+_GM_EARTH = 3.986004418e14
 
 
 def check_smooth_ephemeris(times_s: F64, positions_m: F64, path: Path, field: str) -> None:
-    """Raise when an ephemeris position ``positions_m (N, 3)`` jumps off the orbit its neighbours
-    describe (a corrupted or mistyped sample: before, the adjustment blamed the GCPs): each sample
-    against the cubic through the four nearest other samples (N >= 5; names the sample, 1-based)."""
+    """Raise when an ephemeris position ``positions_m (N, 3)`` (Earth orbit, ECEF m) jumps off the
+    orbit its neighbours describe (a corrupted or mistyped sample: before, the adjustment blamed
+    the GCPs): each sample against the cubic through the four nearest other samples (N >= 5;
+    names the sample, 1-based). The tolerance is ``EPHEMERIS_JUMP_M`` plus three times the cubic's
+    error bound on a Keplerian orbit, ``|Π (t_k − t_m)| · r · (GM / r³)² / 24`` (the fourth
+    derivative of a circular orbit is ``ω⁴ r``): an end sample extrapolated over sparse samples
+    (review: 110 s spacing, 1.3 km) is not taken for a jump; a ×1000 coordinate is."""
     t = np.asarray(times_s, dtype=float)
     x = np.asarray(positions_m, dtype=float).reshape(-1, 3)
     n = t.size
     if n < 5:
         return
-    for k in range(n):
-        others = np.delete(np.arange(n), k)
-        near = others[np.argsort(np.abs(t[others] - t[k]), kind="stable")[:4]]
-        tt = t[near] - t[k]
-        # Lagrange weights of the cubic through the 4 neighbours, evaluated at t[k]
-        w = np.array(
-            [np.prod([-tt[m] / (tt[q] - tt[m]) for m in range(4) if m != q]) for q in range(4)]
+    # (times strictly increasing, checked before): the 4 neighbours by index, 2 on each side where
+    # there are, all vectorised
+    k = np.arange(n)
+    lo = np.clip(k - 2, 0, n - 5)
+    near = lo[:, None] + np.arange(5)[None, :]
+    near = np.where(near >= k[:, None], near + 1, near)[:, :4]  # skip k itself
+    near = np.where(near > n - 1, near - 5, near)
+    tt = t[near] - t[:, None]  # (n, 4)
+    w = np.ones((n, 4))
+    for q in range(4):
+        for m in range(4):
+            if m != q:
+                w[:, q] *= -tt[:, m] / (tt[:, q] - tt[:, m])
+    off = np.linalg.norm(np.einsum("kq,kqa->ka", w, x[near]) - x, axis=1)
+    r = np.maximum(np.median(np.linalg.norm(x[near], axis=2), axis=1), 1.0)
+    tol = EPHEMERIS_JUMP_M + 3.0 * np.abs(np.prod(tt, axis=1)) * r * (_GM_EARTH / r**3) ** 2 / 24.0
+    bad = np.flatnonzero(~(off <= tol))
+    if bad.size:  # the worst one: a jump also pulls its neighbours' cubics off
+        q = int(bad[np.argmax(off[bad] / tol[bad])])
+        raise FileFormatError(
+            f"ephemeris sample {q + 1} ({t[q]:.6f} s) lies {off[q]:.4g} m off the orbit of its neighbours "
+            f"(a smooth orbit: under {tol[q]:.4g} m here): a corrupted or mistyped position",
+            path=path,
+            field=field,
         )
-        off = float(np.linalg.norm(w @ x[near] - x[k]))
-        if not off <= EPHEMERIS_JUMP_M:
-            raise FileFormatError(
-                f"ephemeris sample {k + 1} ({t[k]:.6f} s) lies {off:.4g} m off the orbit of its neighbours "
-                f"(a smooth orbit: under {EPHEMERIS_JUMP_M:g} m): a corrupted or mistyped position",
-                path=path,
-                field=field,
-            )
 
 
 def check_unit_quaternions(q: F64, path: Path, field: str, tol: float = 1e-6) -> None:
