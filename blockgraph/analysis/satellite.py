@@ -292,6 +292,13 @@ def adjust_satellite(
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
     warnings: list[str] = []
+    for st in info.strip_shifts:  # (logged by the strip module when derived; kept in the report)
+        n_void = sum(p.n_no_dem for p in st.pairs)
+        if n_void:
+            warnings.append(
+                f"strip {st.strip!r}: {n_void} of {sum(p.n_grid for p in st.pairs)} overlap grid nodes have no "
+                "DEM height (a void or outside the DEM): the strip's mean height was used there"
+            )
     rejected = rejected_control(result, problem, opts.robust.value)
     if rejected is not None:
         logger.warning("%s", rejected)

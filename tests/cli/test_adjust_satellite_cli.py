@@ -500,3 +500,27 @@ def test_huber_outliers_are_said_to_be_down_weighted_not_rejected(sim_dir: Path,
     )  # tukey: they are rejected, no such note
     line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("outliers:"))
     assert "down-weights" not in line and not line.startswith("outliers: 0")
+
+
+def test_dem_voids_under_a_strip_are_in_the_report_warnings(sim_dir: Path) -> None:
+    """The virtual-strip shifts' mean-height fallback at DEM voids was only logged; report.json
+    ``warnings`` keeps it."""
+    import dataclasses
+
+    from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite, report_dict
+    from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
+    from blockgraph.io import read_dem, read_rpc
+    from blockgraph.io.tables import read_observations_csv, read_points_csv, read_strips_csv
+
+    dem = read_dem(sim_dir / "dem.tif")
+    z = np.array(dem.heights_m, dtype=float)
+    z[: z.shape[0] // 2] = np.nan  # the northern half void
+    block = SatelliteBlock(tuple(read_rpc(p) for p in sorted(sim_dir.glob("*_RPC.TXT"))),
+                           read_points_csv(sim_dir / "points.csv"), read_observations_csv(sim_dir / "obs.csv"),
+                           read_strips_csv(sim_dir / "strips.csv"), dataclasses.replace(dem, heights_m=z))  # fmt: skip
+    adj = adjust_satellite(
+        block, SatelliteOptions(scope=BiasScope.VIRTUAL_STRIP), write_back_rpcs=False
+    )
+    voids = [w for w in adj.warnings if "have no DEM height" in w]
+    assert voids and all(w.startswith("strip ") for w in voids)
+    assert report_dict(adj)["warnings"] == adj.warnings
