@@ -157,6 +157,17 @@ def run(args: argparse.Namespace) -> int:
     say, progress = progress_output(args.quiet)
 
     models = tuple(read_rpc(p) for p in args.rpc)
+    by_name: dict[str, list[str]] = {}
+    for path, m in zip(args.rpc, models, strict=True):
+        by_name.setdefault(m.name, []).append(str(path))
+    twice = {n: ps for n, ps in by_name.items() if len(ps) > 1}
+    if twice:  # (before: "duplicate image names [...]" without the files)
+        n, ps = next(iter(twice.items()))
+        raise InvalidInputError(
+            f"--rpc: {len(ps)} files give the image name {n!r} (an image is named after its RPC file's "
+            f"stem): {', '.join(ps)}"
+            + (f"; and {len(twice) - 1} more such names" if len(twice) > 1 else "")
+        )
     for path, m in zip(args.rpc, models, strict=True):
         # the adjusted RPCs go to --out/rpc/<image>_RPC.TXT: never over an input (the raw RPC lost)
         target = Path(args.out) / "rpc" / f"{m.name}_RPC.TXT"

@@ -524,3 +524,18 @@ def test_dem_voids_under_a_strip_are_in_the_report_warnings(sim_dir: Path) -> No
     voids = [w for w in adj.warnings if "have no DEM height" in w]
     assert voids and all(w.startswith("strip ") for w in voids)
     assert report_dict(adj)["warnings"] == adj.warnings
+
+
+def test_two_rpc_files_of_one_image_name_are_both_named(
+    sim_dir: Path, tmp_path: Path, capsys
+) -> None:
+    rpc = sorted(sim_dir.glob("*_RPC.TXT"))[0]
+    other = tmp_path / "copy"
+    other.mkdir()
+    (other / rpc.name).write_bytes(rpc.read_bytes())
+    argv = _args(sim_dir, tmp_path / "o")
+    argv[argv.index("--rpc") + 1 : argv.index("--rpc") + 1] = [str(other / rpc.name)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"2 files give the image name {rpc.stem.removesuffix('_RPC')!r}" in err
+    assert str(other / rpc.name) in err and str(rpc) in err
