@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.cli.block_run import (
         check_options,
         ellipsoidal_heights,
+        input_options,
         print_summary,
         progress_output,
         read_points_and_observations,
@@ -148,10 +149,7 @@ def run(args: argparse.Namespace) -> int:
         adj,
         args.out,
         plots=not args.no_plots,
-        input_options={
-            "image_sigma_px": args.image_sigma,
-            "points_geoid_undulation_m": args.geoid_undulation,
-        },
+        input_options=input_options(args),
     )
     s = adj.solution
     estimates = [

@@ -25,6 +25,8 @@ __all__ = [
     "read_points_and_observations",
     "add_height_arguments",
     "check_positive",
+    "INPUT_OPTIONS",
+    "input_options",
     "ellipsoidal_heights",
     "print_summary",
 ]
@@ -72,6 +74,16 @@ def add_run_arguments(p: Any) -> None:
     """``--gcps`` and ``--max-iterations``."""
     p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these GCPs as control (the others become check points)")  # fmt: skip
     p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
+
+
+#: the reading options of `adjust satellite` / `adjust pushbroom` that report.json records (under
+#: ``options``) and `blockgraph update` keeps: the defaults of what new rows do not give
+INPUT_OPTIONS = ("image_sigma_px", "points_geoid_undulation_m")
+
+
+def input_options(args: Any) -> dict[str, Any]:
+    """:data:`INPUT_OPTIONS` of a run's arguments (``--image-sigma``, ``--geoid-undulation``)."""
+    return {"image_sigma_px": args.image_sigma, "points_geoid_undulation_m": args.geoid_undulation}
 
 
 def check_positive(args: Any, flags: Sequence[str], prefix: str = "") -> None:

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from blockgraph.cli.block_run import INPUT_OPTIONS
 from blockgraph.cli.update_common import (
     _archive_report,
     _image_sigma,
@@ -37,7 +38,6 @@ from blockgraph.cli.update_common import (
     _next_update_count,
     _previous_report,
     _print_update,
-    _remove_stale_plots,
     _steps_summary,
     _unchanged,
     session_options,
@@ -408,7 +408,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     # rewritten report.json and in the session (a later update's defaults; review: N was dropped
     # by the first update, so the second read geoid heights as ellipsoidal)
     input_options = {k: v for k, v in {**prev_options, **ctx.get("input_options", {})}.items()
-                     if k in ("image_sigma_px", "points_geoid_undulation_m")}  # fmt: skip
+                     if k in INPUT_OPTIONS}  # fmt: skip
     t_open = time.perf_counter() - t_start
     prob = session.problem
     solve_gcps = {prob.point_names[j] for j in prob.gcp.point_index} if prob.gcp is not None else set()  # fmt: skip
@@ -516,7 +516,6 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     old_report = _archive_report(out)
     write_satellite_outputs(adj, out, plots=plots, input_options=input_options)
     report = json.loads(old_report.read_text())
-    _remove_stale_plots(out, before, report.get("plots"))
     report["session"] = SESSION_FILE  # saved again below
     summary = _satellite_summary(_steps_summary(reports, bias_blocks=True), ch, check_obs)
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "solve_s": batch_timing.get("solve_s"),
@@ -689,7 +688,6 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
         adj, out, plots=plots, session=True, input_options=input_options
     )  # a fresh session.pkl with it
     report = json.loads(old_report.read_text())
-    _remove_stale_plots(out, before, report.get("plots"))
     report["options"] = {**before.get("options", {}), **report.get("options", {})}
     summary = "; ".join([*filter(None, [_steps_summary(reports)]), "replaced by a batch re-solve"])
     report["timing"] = {**report.get("timing", {}), "update_s": update_s, "open_s": t_open,

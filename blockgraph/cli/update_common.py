@@ -116,20 +116,6 @@ def _archive_report(out: Path) -> Path:
     return old_report
 
 
-def _remove_stale_plots(
-    out: Path, previous_report: dict[str, Any], written: list[str] | None
-) -> None:
-    """Delete the plots (report.json ``plots``: PNG file names) the previous report listed that
-    this run did not write again (an update with ``--no-plots`` would otherwise leave residual
-    plots of the old solution beside the new report)."""
-    old = previous_report.get("plots")
-    keep = set(written or ())
-    for name in old if isinstance(old, list) else ():
-        f = out / Path(str(name)).name
-        if name not in keep and f.suffix.lower() == ".png" and f.is_file():
-            f.unlink()
-
-
 def _next_update_count(previous: dict[str, Any]) -> int:
     """report.json ``update.n_updates`` for the update about to be written: the previous report's
     count (0 after `adjust`) plus this one — cumulative over the folder's updates, whichever
