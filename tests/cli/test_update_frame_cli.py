@@ -4,9 +4,7 @@ report goes to history/, and the answer is the batch re-solve's."""
 
 from __future__ import annotations
 
-import csv
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,21 +12,7 @@ import pytest
 from blockgraph.cli.main import main
 from blockgraph.errors import InvalidInputError
 from blockgraph.graphs.observations import PointRole
-from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-from blockgraph.simulation.writers import write_uav_block
-from tests.cli.uav_session import adjusted_uav_session
-
-
-def _points_csv(path: Path, sim, ids) -> Path:
-    pts = sim.points
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["id", "role", "lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m"])
-        for pid in ids:
-            j = list(pts.ids).index(pid)
-            w.writerow([pid, "gcp", repr(float(pts.surveyed_lon_deg[j])), repr(float(pts.surveyed_lat_deg[j])),
-                        repr(float(pts.surveyed_h_m[j])), 0.02, 0.05])  # fmt: skip
-    return path
+from tests.cli.uav_session import adjusted_uav_session, gps_only_session, rtk_points_csv
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +32,7 @@ def test_adjust_frame_then_update_with_new_gcps(adjusted, capsys) -> None:
         for p, r in zip(sim.points.ids, sim.points.roles, strict=True)
         if str(r) == PointRole.CHECK.value
     ]
-    new = _points_csv(tmp / "new.csv", sim, checks[:3])
+    new = rtk_points_csv(tmp / "new.csv", sim, checks[:3])
     capsys.readouterr()
     assert main(["update", str(out), "--points", str(new), "--no-plots"]) == 0
     assert "update:" in capsys.readouterr().out
@@ -73,7 +57,7 @@ def test_adjust_frame_then_update_with_new_gcps(adjusted, capsys) -> None:
     used = np.isfinite(ref.points_enu).all(axis=1)
     assert np.max(np.linalg.norm(saved.points_enu[used] - ref.points_enu[used], axis=1)) < 2e-3
     # and again: the saved session continues
-    assert main(["update", str(out), "--points", str(_points_csv(tmp / "new2.csv", sim, checks[3:5])), "--no-plots"]) == 0  # fmt: skip
+    assert main(["update", str(out), "--points", str(rtk_points_csv(tmp / "new2.csv", sim, checks[3:5])), "--no-plots"]) == 0  # fmt: skip
     third = json.loads((out / "report.json").read_text())
     assert third["gcps"]["count"] == second["gcps"]["count"] + 2
     assert len(sorted((out / "history").glob("*.json"))) == 2
@@ -204,19 +188,10 @@ def test_first_rtk_gcps_on_a_3m_gps_block_are_re_solved_in_batch(tmp_path, capsy
     """A GPS-only block (3 m / 5 m) adjusted, then three RTK GCPs: they move it by metres, the
     incremental update diverges, and ``blockgraph update`` reports the session's batch re-solve
     (``update.fallback``) — the saved solution is the batch's, and the session continues."""
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=0, n_check=6, n_tie=600,
-                gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05),
-        seed=3,
-    )  # fmt: skip
-    d = write_uav_block(sim, tmp_path / "in")
-    out = tmp_path / "out"
-    argv = ["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
-            "--checks", str(d / "check_list.txt"), "--out", str(out), "--no-plots"]  # fmt: skip
-    assert main(argv) == 0
+    sim, d, out = gps_only_session(tmp_path)
     checks = [str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == PointRole.CHECK.value]  # fmt: skip
     capsys.readouterr()
-    assert main(["update", str(out), "--points", str(_points_csv(tmp_path / "rtk.csv", sim, checks[:3])), "--no-plots"]) == 0  # fmt: skip
+    assert main(["update", str(out), "--points", str(rtk_points_csv(tmp_path / "rtk.csv", sim, checks[:3])), "--no-plots"]) == 0  # fmt: skip
     err = capsys.readouterr().err
     assert "diverging" in err
     rep = json.loads((out / "report.json").read_text())
@@ -233,6 +208,6 @@ def test_first_rtk_gcps_on_a_3m_gps_block_are_re_solved_in_batch(tmp_path, capsy
     ref = adjust_frame_block(saved.block, saved.options)
     assert np.max(np.abs(saved.centre_enu - ref.centre_enu)) < 1e-3
     # the next GCP goes incrementally from the batch's solution
-    assert main(["update", str(out), "--points", str(_points_csv(tmp_path / "one.csv", sim, checks[3:4])), "--no-plots"]) == 0  # fmt: skip
+    assert main(["update", str(out), "--points", str(rtk_points_csv(tmp_path / "one.csv", sim, checks[3:4])), "--no-plots"]) == 0  # fmt: skip
     rep2 = json.loads((out / "report.json").read_text())
     assert "fallback" not in rep2["update"] and rep2["gcps"]["count"] == 4

@@ -5,7 +5,6 @@ the folder left as it was."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -16,7 +15,7 @@ import pytest
 from blockgraph.cli.main import main
 from blockgraph.graphs.observations import PointRole
 from blockgraph.solvers.frame_session import load_frame_session_state
-from tests.cli.uav_session import adjusted_uav_session
+from tests.cli.uav_session import adjusted_uav_session, folder_digest
 
 
 @pytest.fixture(scope="module")
@@ -29,14 +28,6 @@ def adjusted(tmp_path_factory):
 def _copy(out: Path, dst: Path) -> Path:
     shutil.copytree(out, dst)
     return dst
-
-
-def _digest(folder: Path) -> str:
-    h = hashlib.sha256()
-    for f in sorted(p for p in folder.rglob("*") if p.is_file()):
-        h.update(str(f.relative_to(folder)).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
 
 
 def _row(block, name: str, role: str, d_enu=(0.0, 0.0, 0.0), sigmas: tuple[float, float] | None = None) -> str:  # fmt: skip
@@ -154,14 +145,14 @@ def test_role_changes_the_session_cannot_apply_are_refused(adjusted, tmp_path, c
     else:
         name = _names(block, PointRole.CHECK if kind != "gcp" else PointRole.GCP)[0]
         row = _row(block, name, role, (0.3, 0.0, 0.0) if kind == "moved_check" else (0.0, 0.0, 0.0))
-    before = _digest(work)
+    before = folder_digest(work)
     pts = _points(tmp_path / "bad.csv", row)
     capsys.readouterr()
     assert main(["update", str(work), "--points", str(pts), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert repr(name) in err and said in err and "role gcp" in err and "Traceback" not in err
     assert "bad.csv" in err  # the file the rows came from (before: "--points")
-    assert _digest(work) == before
+    assert folder_digest(work) == before
 
 
 def test_a_failing_fallback_batch_is_not_solved_twice(adjusted, tmp_path, capsys, monkeypatch) -> None:  # fmt: skip
@@ -186,10 +177,10 @@ def test_a_failing_fallback_batch_is_not_solved_twice(adjusted, tmp_path, capsys
 
     monkeypatch.setattr(fa, "adjust_frame_block", batch)
     monkeypatch.setattr(FrameSession, "check_datum", lost)
-    before = _digest(work)
+    before = folder_digest(work)
     pts = _points(tmp_path / "p.csv", _row(block, c0, "gcp", sigmas=(0.02, 0.05)))
     assert main(["update", str(work), "--points", str(pts), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert calls == [1]
     assert "the update is not applied" in err and "the update rejected the datum (test)" in err
-    assert "the batch rejected the datum (test)" in err and _digest(work) == before
+    assert "the batch rejected the datum (test)" in err and folder_digest(work) == before

@@ -7,7 +7,6 @@ with fewer than two."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from blockgraph.cli.main import main
-from tests.cli.uav_session import adjusted_uav_session
+from tests.cli.uav_session import adjusted_uav_session, folder_digest
 
 
 @pytest.fixture(scope="module")
@@ -34,26 +33,18 @@ def adjusted(tmp_path_factory):
     return out, d, pts, marks
 
 
-def _digest(folder: Path) -> str:
-    h = hashlib.sha256()
-    for f in sorted(p for p in folder.rglob("*") if p.is_file()):
-        h.update(str(f.relative_to(folder)).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
-
-
 def _obs(path: Path, rows: list[tuple[str, str, str, str]]) -> Path:
     path.write_text("image,point,col,row\n" + "".join(f"{i},{p},{c},{r}\n" for i, p, c, r in rows))
     return path
 
 
 def _refused(work: Path, argv: list[str], capsys) -> str:
-    before = _digest(work)
+    before = folder_digest(work)
     capsys.readouterr()
     assert main(["update", str(work), *argv, "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    assert _digest(work) == before  # the folder as it was
+    assert folder_digest(work) == before  # the folder as it was
     return err
 
 

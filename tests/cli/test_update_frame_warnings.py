@@ -15,8 +15,7 @@ from pathlib import Path
 import pytest
 
 from blockgraph.cli.main import main
-from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-from blockgraph.simulation.writers import write_uav_block
+from tests.cli.uav_session import gps_only_session, rtk_points_csv
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,25 +24,9 @@ ROOT = Path(__file__).resolve().parents[2]
 def gps_only(tmp_path_factory):
     """A GPS-only block (3 m / 5 m) adjusted into a session, and three RTK GCPs (2 cm / 5 cm)."""
     tmp = tmp_path_factory.mktemp("uav_diverge")
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=0, n_check=6, n_tie=600,
-                gps_sigma_h_m=3.0, gps_sigma_v_m=5.0, gcp_sigma_xy_m=0.02, gcp_sigma_h_m=0.05),
-        seed=3,
-    )  # fmt: skip
-    d = write_uav_block(sim, tmp / "in")
-    out = tmp / "out"
-    assert main(["adjust", "frame", "--colmap", str(d / "colmap"), "--gps", str(d / "gps.csv"),
-                 "--checks", str(d / "check_list.txt"), "--out", str(out), "--no-plots"]) == 0  # fmt: skip
-    pts = sim.points
-    checks = [str(p) for p, r in zip(pts.ids, pts.roles, strict=True) if str(r) == "check"][:3]
-    rtk = tmp / "rtk.csv"
-    with rtk.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["id", "role", "lon_deg", "lat_deg", "h_m", "sigma_xy_m", "sigma_h_m"])
-        for pid in checks:
-            j = list(pts.ids).index(pid)
-            w.writerow([pid, "gcp", repr(float(pts.surveyed_lon_deg[j])), repr(float(pts.surveyed_lat_deg[j])),
-                        repr(float(pts.surveyed_h_m[j])), 0.02, 0.05])  # fmt: skip
+    sim, _d, out = gps_only_session(tmp)
+    checks = [str(p) for p, r in zip(sim.points.ids, sim.points.roles, strict=True) if str(r) == "check"][:3]  # fmt: skip
+    rtk = rtk_points_csv(tmp / "rtk.csv", sim, checks)
     return out, rtk
 
 

@@ -13,6 +13,8 @@ import numpy as np
 
 from blockgraph.factors.frame import intrinsics_vector, project_points
 from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.frames.helmert import Similarity3
+from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.graphs.frame_block import FrameBlock, PointRole
 from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics, world_from_cam_nadir
 
@@ -162,3 +164,16 @@ def add_blunders(
     jump = np.zeros(b.n_images, bool)
     jump[jump_idx] = True
     return replace(b, obs_uv_px=uv, gps_enu=gps), blunder, jump
+
+
+def tie_model_parts(b: FrameBlock, world_from_cam: np.ndarray, centres_enu: np.ndarray,
+                    points_enu: np.ndarray, model_from_enu: Similarity3) -> FrameModelParts:  # fmt: skip
+    """An SfM model of block ``b``'s tie points and their rays, the poses and points (given in ENU:
+    ``(I, 3, 3)``, ``(I, 3)``, ``(J, 3)``) taken into a model frame by ``model_from_enu``."""
+    tie = b.tie_mask[b.obs_point]
+    new = np.cumsum(b.tie_mask) - 1
+    return FrameModelParts(
+        b.image_names, b.cameras, b.camera_index, model_from_enu.apply_rotation(world_from_cam),
+        model_from_enu.apply(centres_enu), tuple(n for n, k in zip(b.point_names, b.tie_mask, strict=True) if k),
+        model_from_enu.apply(points_enu[b.tie_mask]), b.obs_image[tie], new[b.obs_point[tie]], b.obs_uv_px[tie],
+    )  # fmt: skip

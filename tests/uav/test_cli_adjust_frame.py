@@ -13,9 +13,8 @@ from blockgraph.cli.adjust_frame import register
 from blockgraph.frames.helmert import Similarity3
 from blockgraph.frames.map_crs import map_from_enu
 from blockgraph.frames.opk import world_from_cam_from_opk
-from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.io.colmap import colmap_from_parts, read_colmap_text, write_colmap_text
-from tests.uav.blocks import add_blunders, make_block
+from tests.uav.blocks import add_blunders, make_block, tie_model_parts
 
 UTM = "EPSG:32633"
 
@@ -28,20 +27,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def _write_inputs(tmp, truth, block, similarity: Similarity3):
     """COLMAP model of ``block``'s (perturbed) state in a model frame = similarity^-1(ENU)."""
-    inv = similarity.inverse()
     b = block
-    parts = FrameModelParts(
-        b.image_names, b.cameras, b.camera_index, inv.apply_rotation(b.world_from_cam_rotation), inv.apply(b.centre_enu),
-        b.point_names, inv.apply(b.points_enu), b.obs_image, b.obs_point, b.obs_uv_px,
-    )  # fmt: skip
-    tie = b.tie_mask[b.obs_point]
-    keep_pts = b.tie_mask
-    new = np.cumsum(keep_pts) - 1
-    parts = FrameModelParts(
-        parts.image_names, parts.cameras, parts.camera_index, parts.world_from_cam_rotation, parts.centre,
-        tuple(n for n, k in zip(b.point_names, keep_pts, strict=True) if k), parts.points_xyz[keep_pts],
-        b.obs_image[tie], new[b.obs_point[tie]], b.obs_uv_px[tie],
-    )  # fmt: skip
+    parts = tie_model_parts(
+        b, b.world_from_cam_rotation, b.centre_enu, b.points_enu, similarity.inverse()
+    )
     write_colmap_text(colmap_from_parts(parts), tmp / "model")
     lonlath = np.column_stack(b.frame.geodetic_from_enu(b.gps_enu))
     with (tmp / "gps.csv").open("w", newline="") as fh:

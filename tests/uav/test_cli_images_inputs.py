@@ -13,8 +13,8 @@ import pytest
 import blockgraph.features.initialise as initialise
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.frames.helmert import Similarity3
-from blockgraph.graphs.frame_assembly import FrameModelParts, near_miss
-from tests.uav.blocks import make_block
+from blockgraph.graphs.frame_assembly import near_miss
+from tests.uav.blocks import make_block, tie_model_parts
 from tests.uav.test_cli_adjust_frame import _parser, _write_inputs
 
 SIM = Similarity3(2.0, np.diag([1.0, -1.0, -1.0]), np.array([5.0, -3.0, 20.0]))
@@ -35,14 +35,7 @@ def _folder(tmp, truth, monkeypatch, matched=True):
 
     for nm in b.image_names:  # tiny photos without EXIF GPS
         Image.new("L", (8, 8)).save(tmp / "images" / nm)
-    inv = SIM.inverse()
-    tie = b.tie_mask[b.obs_point]
-    new = np.cumsum(b.tie_mask) - 1
-    parts = FrameModelParts(
-        b.image_names, b.cameras, b.camera_index, inv.apply_rotation(b.world_from_cam_rotation),
-        inv.apply(b.centre_enu), tuple(n for n, t in zip(b.point_names, b.tie_mask, strict=True) if t),
-        inv.apply(b.points_enu[b.tie_mask]), b.obs_image[tie], new[b.obs_point[tie]], b.obs_uv_px[tie],
-    )  # fmt: skip
+    parts = tie_model_parts(b, b.world_from_cam_rotation, b.centre_enu, b.points_enu, SIM.inverse())
     calls = []
 
     def fake(image_dir, gps_csv=None, **kw):

@@ -20,7 +20,6 @@ from blockgraph.frames.helmert import Similarity3
 from blockgraph.frames.opk import world_from_cam_from_opk
 from blockgraph.graphs.frame_assembly import (
     FrameInputs,
-    FrameModelParts,
     assemble_frame_block,
     collinear_axis,
     robust_helmert,
@@ -28,7 +27,7 @@ from blockgraph.graphs.frame_assembly import (
 )
 from blockgraph.sensors.frame import world_from_cam_nadir
 from blockgraph.solvers.frame_adjust import adjust_frame_block
-from tests.uav.blocks import make_block
+from tests.uav.blocks import make_block, tie_model_parts
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -115,13 +114,7 @@ def test_collinear_axis_uses_the_weak_datum_test():
 
 def _parts_and_gps(truth, model_from_enu: Similarity3, gps_enu: np.ndarray):
     b = truth.block
-    tie = b.tie_mask[b.obs_point]
-    new = np.cumsum(b.tie_mask) - 1
-    parts = FrameModelParts(
-        b.image_names, b.cameras, b.camera_index, model_from_enu.apply_rotation(truth.rotations),
-        model_from_enu.apply(truth.centres), tuple(n for n, k in zip(b.point_names, b.tie_mask, strict=True) if k),
-        model_from_enu.apply(truth.points[b.tie_mask]), b.obs_image[tie], new[b.obs_point[tie]], b.obs_uv_px[tie],
-    )  # fmt: skip
+    parts = tie_model_parts(b, truth.rotations, truth.centres, truth.points, model_from_enu)
     lonlath = np.column_stack(b.frame.geodetic_from_enu(gps_enu))
     return parts, lonlath
 
