@@ -118,8 +118,11 @@ def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: G
     point's vertical by their distance over the Earth's radius —, the rays) and whether
     the robust loss rejected the GCP; check points that no two rays intersect sit at their survey
     (``intersected`` false; their plane error is the mono-plot's at the surveyed height)."""
+    from blockgraph.io.outputs import geojson_points
+
     err = {p: q for q, p in enumerate(errors.point_ids)}
-    feats: list[dict[str, Any]] = []
+    xyz: list[Sequence[float]] = []
+    props: list[dict[str, Any]] = []
     seen: set[str] = set()
 
     def survey(p: str) -> dict[str, Any]:
@@ -131,29 +134,24 @@ def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: G
                 "surveyed_h_m": points.h_m[j], "dx_m": errors.dx_m[q], "dy_m": errors.dy_m[q],
                 "dh_m": errors.dh_m[q], "n_rays": int(errors.n_rays[q])}  # fmt: skip
 
-    def feature(xyz: Sequence[float], props: dict[str, Any]) -> dict[str, Any]:
-        return {"type": "Feature", "geometry": {"type": "Point", "coordinates": [float(v) for v in xyz]},
-                "properties": props}  # fmt: skip
-
     for p, role, vals in rows:
         seen.add(p)
-        props: dict[str, Any] = {"id": p, "role": role, "sigma_x_m": vals[3], "sigma_y_m": vals[4],
-                                 "sigma_h_m": vals[5]}  # fmt: skip
+        pr: dict[str, Any] = {"id": p, "role": role, "sigma_x_m": vals[3], "sigma_y_m": vals[4],
+                              "sigma_h_m": vals[5]}  # fmt: skip
         if role in ("gcp", "check"):
-            props |= survey(p)
+            pr |= survey(p)
         if role == "check":
-            props["intersected"] = True
+            pr["intersected"] = True
         if role == "gcp":
-            props["rejected"] = p in rejected
-        feats.append(feature(vals[:3], props))
+            pr["rejected"] = p in rejected
+        xyz.append(vals[:3])
+        props.append(pr)
     for p, r in zip(errors.point_ids, errors.roles, strict=True):
         if p not in seen and r is PointRole.CHECK:
             j = int(points.index_of([p])[0])
-            xyz = (points.lon_deg[j], points.lat_deg[j], points.h_m[j])
-            feats.append(
-                feature(xyz, {"id": p, "role": "check", **survey(p), "intersected": False})
-            )
-    return {"type": "FeatureCollection", "features": feats}
+            xyz.append((points.lon_deg[j], points.lat_deg[j], points.h_m[j]))
+            props.append({"id": p, "role": "check", **survey(p), "intersected": False})
+    return geojson_points(np.array(xyz, dtype=float).reshape(-1, 3), props)
 
 
 #: the plots :func:`write_block_files` writes

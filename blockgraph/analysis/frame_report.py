@@ -473,54 +473,37 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
     plt.close(fig)
 
 
-def _feature(frame: Any, enu: F64, props: dict[str, Any]) -> dict[str, Any]:
-    lon, lat, h = frame.geodetic_from_enu(np.asarray(enu, dtype=float).reshape(1, 3))
-    xyz = [float(np.ravel(lon)[0]), float(np.ravel(lat)[0]), float(np.ravel(h)[0])]
-    return {
-        "type": "Feature",
-        "geometry": {"type": "Point", "coordinates": xyz},
-        "properties": props,
-    }
+def _enu_geojson(frame: Any, enu: F64, props: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`~blockgraph.io.outputs.geojson_points` of local ENU positions ``enu (N, 3)``."""
+    from blockgraph.io.outputs import geojson_points
+
+    enu = np.asarray(enu, dtype=float).reshape(-1, 3)
+    lonlath = np.full_like(enu, np.nan)
+    ok = np.isfinite(enu).all(axis=1)
+    if ok.any():
+        lonlath[ok] = np.column_stack(frame.geodetic_from_enu(enu[ok]))
+    return geojson_points(lonlath, props)
 
 
 def _cameras_geojson(result: FrameAdjustmentResult, xyz: F64, opk: F64, crs: str) -> dict[str, Any]:
     """cameras.geojson (RFC 7946: WGS84 lon/lat, ellipsoidal height): one Point per camera centre,
     with cameras.csv's row (x, y, z and omega/phi/kappa in the output CRS) as properties."""
     b = result.block
-    feats = [
-        _feature(
-            b.frame,
-            result.centre_enu[i],
-            {
-                "image": name,
-                "crs": crs,
-                "x": xyz[i, 0],
-                "y": xyz[i, 1],
-                "z": xyz[i, 2],
-                "omega_deg": opk[i, 0],
-                "phi_deg": opk[i, 1],
-                "kappa_deg": opk[i, 2],
-            },
-        )  # fmt: skip
-        for i, name in enumerate(b.image_names)
-        if np.isfinite(result.centre_enu[i]).all()
-    ]
-    return {"type": "FeatureCollection", "features": feats}
+    props = [{"image": name, "crs": crs, "x": xyz[i, 0], "y": xyz[i, 1], "z": xyz[i, 2],
+              "omega_deg": opk[i, 0], "phi_deg": opk[i, 1], "kappa_deg": opk[i, 2]}
+             for i, name in enumerate(b.image_names)]  # fmt: skip
+    return _enu_geojson(b.frame, result.centre_enu, props)
 
 
 def _control_geojson(result: FrameAdjustmentResult, acc: Any) -> dict[str, Any]:
     """points.geojson: the GCPs and check points at their surveyed positions (WGS84), with the
     error adjusted − surveyed (dE/dN/dH m, as report.json control_points) and their rays."""
     b = result.block
-    feats = []
-    for j, n, d in zip(acc.points.tolist(), acc.n_rays, acc.d_enu, strict=True):
-        if not np.isfinite(b.control_enu[j]).all():
-            continue
-        feats.append(_feature(b.frame, b.control_enu[j], {
-            "id": b.point_names[j], "role": b.point_roles[j].value, "n_rays": int(n),
-            "dE_m": float(d[0]), "dN_m": float(d[1]), "dH_m": float(d[2]),
-        }))  # fmt: skip
-    return {"type": "FeatureCollection", "features": feats}
+    js = np.asarray(acc.points, dtype=np.int64).reshape(-1)
+    props = [{"id": b.point_names[j], "role": b.point_roles[j].value, "n_rays": int(n),
+              "dE_m": float(d[0]), "dN_m": float(d[1]), "dH_m": float(d[2])}
+             for j, n, d in zip(js.tolist(), acc.n_rays, acc.d_enu, strict=True)]  # fmt: skip
+    return _enu_geojson(b.frame, b.control_enu[js], props)
 
 
 def write_frame_outputs(

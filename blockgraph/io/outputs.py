@@ -26,7 +26,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
@@ -36,7 +36,7 @@ import numpy as np
 
 from blockgraph.errors import InvalidInputError
 
-__all__ = ["staged_output", "to_jsonable", "write_json"]
+__all__ = ["staged_output", "to_jsonable", "write_json", "geojson_points"]
 
 logger = logging.getLogger(__name__)
 
@@ -107,6 +107,25 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, Enum):
         return to_jsonable(obj.value)
     return obj
+
+
+def geojson_points(lonlath: Any, properties: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """A GeoJSON FeatureCollection (RFC 7946: WGS84 lon/lat, ellipsoidal height as the third
+    coordinate) of Points ``lonlath (N, 3)`` with ``properties`` (N dicts); rows that are not
+    finite are left out (GeoJSON has no NaN coordinates)."""
+    xyz = np.asarray(lonlath, dtype=float).reshape(-1, 3)
+    return {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "geometry": {"type": "Point", "coordinates": c.tolist()},
+                "properties": props,
+            }
+            for c, props in zip(xyz, properties, strict=True)
+            if np.isfinite(c).all()
+        ],
+    }
 
 
 def write_json(path: str | Path, data: Any) -> None:

@@ -186,8 +186,7 @@ def check_smooth_ephemeris(times_s: F64, positions_m: F64, path: Path, field: st
     k = np.arange(n)
     lo = np.clip(k - 2, 0, n - 5)
     near = lo[:, None] + np.arange(5)[None, :]
-    near = np.where(near >= k[:, None], near + 1, near)[:, :4]  # skip k itself
-    near = np.where(near > n - 1, near - 5, near)
+    near = np.where(near >= k[:, None], near + 1, near)[:, :4]  # skip k itself (at most lo + 4)
     tt = t[near] - t[:, None]  # (n, 4)
     w = np.ones((n, 4))
     for q in range(4):
