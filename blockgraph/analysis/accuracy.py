@@ -5,8 +5,8 @@ Definitions (the report contract of the satellite, pushbroom and UAV adjustments
 * **image residuals** are measured minus the projection of the *surveyed* coordinates through the
   adjusted model: ``dcol = col_measured − col(adjusted model, surveyed point)``;
 * **ground errors** compare the forward intersection of the point's observations through the
-  adjusted models with the surveyed coordinates, in a local ENU frame: ``X`` east, ``Y`` north,
-  ``H`` up, metres (intersected − surveyed). A point seen in a single image cannot be intersected;
+  adjusted models with the surveyed coordinates, in the local ENU frame at the surveyed point:
+  ``X`` east, ``Y`` north, ``H`` up along its ellipsoid normal, metres (intersected − surveyed). A point seen in a single image cannot be intersected;
   its planimetric error is taken by localising the observation at the surveyed height
   (mono-plotting) and it has no height error;
 * RMSEs: ``rmse_px = sqrt(mean(dcol² + drow²))`` over observations; ``rmse_plane_m =
@@ -112,7 +112,7 @@ def point_errors(
         ri = np.array([order[p] for p in ids])
         n_rays = res.n_rays[ri]
         ok = res.ok[ri]
-        err = res.points_enu[ri] - truth
+        err = frame.local_offsets_enu(res.points_enu[ri], truth)
         dx[ok], dy[ok], dh[ok] = err[ok, 0], err[ok, 1], err[ok, 2]
         # Single-ray points: mono-plot at the surveyed height, one localisation call per image.
         single = np.flatnonzero(~ok)
@@ -127,7 +127,7 @@ def point_errors(
                 k_sel, kk_sel = single[sel], kks[sel]
                 h_s = points.h_m[jp[k_sel]]
                 lon, lat = models[name].ground_from_image(obs.col[kk_sel], obs.row[kk_sel], h_s)
-                e = frame.enu_from_geodetic(lon, lat, h_s) - truth[k_sel]
+                e = frame.local_offsets_enu(frame.enu_from_geodetic(lon, lat, h_s), truth[k_sel])
                 good = np.isfinite(e).all(axis=1)
                 dx[k_sel[good]], dy[k_sel[good]] = e[good, 0], e[good, 1]
     roles_out = tuple(points.roles[j] for j in jp) if n else ()

@@ -5,8 +5,8 @@ Same report contract as the satellite adjustment (:mod:`blockgraph.analysis.accu
 * image residuals of surveyed points are measured − projection of the *surveyed* coordinates
   through the adjusted cameras;
 * ground errors are the forward intersection of the point's (non-outlier) observations through
-  the adjusted cameras minus the surveyed coordinates, in the block's ENU frame (X east, Y north,
-  H up, metres). A single-ray point is intersected with the horizontal plane at its surveyed
+  the adjusted cameras minus the surveyed coordinates, in the ENU frame at the surveyed point
+  (X east, Y north, H up, metres). A single-ray point is intersected with the horizontal plane at its surveyed
   height: planimetric error only.
 
 Outputs (:func:`write_frame_outputs`, atomically): ``report.json`` (``options``,
@@ -200,7 +200,7 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
         p = c + t[:, None] * d
         p[:, 2] = np.nan
         est[single] = p
-    d_enu = est - b.control_enu[ctrl]
+    d_enu = b.frame.local_offsets_enu(est, b.control_enu[ctrl])
     roles = np.array([b.point_roles[j] for j in ctrl], dtype=object)
     summaries = {}
     for role in (PointRole.CHECK, PointRole.GCP):
@@ -215,6 +215,7 @@ def frame_accuracy(result: FrameAdjustmentResult) -> FrameAccuracy:
         [b.point_names[j] for j in ctrl[chk]],
         est[chk].reshape(-1, 3),
         b.control_enu[ctrl[chk]].reshape(-1, 3),
+        frame=b.frame,
     )
     return FrameAccuracy(
         ctrl,

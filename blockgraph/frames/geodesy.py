@@ -228,6 +228,46 @@ class LocalFrame:
     def geodetic_from_enu(self, points_enu: ArrayLike) -> tuple[F64, F64, F64]:
         return geodetic_from_ecef(self.ecef_from_enu(points_enu), self.ellipsoid)
 
+    def local_offsets_enu(self, points_enu: ArrayLike, reference_enu: ArrayLike) -> F64:
+        """``points - reference`` in the east-north-up frame *at each reference point*, ``(N, 3)``
+        metres: X east, Y north, H along the ellipsoid normal there. (This frame's own axes lean
+        from a point's vertical by about its distance / 6371 km, 4.7 mrad at 30 km: there a 2 m
+        horizontal error would show as 9 mm of height.)
+
+        A point without a height (NaN ``H`` only, e.g. mono-plotted at the reference's height)
+        gets its horizontal offset with ``H`` NaN; any other non-finite row gives NaN."""
+        p = np.array(points_enu, dtype=float).reshape(-1, 3)
+        ref_all = np.asarray(reference_enu, dtype=float).reshape(-1, 3)
+        if p.shape != ref_all.shape:
+            raise InvalidInputError(
+                f"local_offsets_enu: points {p.shape} and references {ref_all.shape} differ"
+            )
+        out = np.full(p.shape, np.nan)
+        ref_ok = np.isfinite(ref_all).all(axis=1)
+        flat = np.isnan(p[:, 2]) & np.isfinite(p[:, :2]).all(axis=1) & ref_ok
+        p[flat, 2] = ref_all[flat, 2]
+        ok = np.isfinite(p).all(axis=1) & ref_ok
+        if not ok.any():
+            return out
+        p, ref = p[ok], ref_all[ok]
+        lon, lat, _ = self.geodetic_from_enu(ref)
+        lo, la = np.asarray(lon, dtype=float) * DEG, np.asarray(lat, dtype=float) * DEG
+        sl, cl, sp, cp = np.sin(lo), np.cos(lo), np.sin(la), np.cos(la)
+        z = np.zeros_like(lo)
+        local_from_ecef = np.stack(
+            [
+                np.stack([-sl, cl, z], axis=-1),
+                np.stack([-sp * cl, -sp * sl, cp], axis=-1),
+                np.stack([cp * cl, cp * sl, sp], axis=-1),
+            ],
+            axis=1,
+        )
+        # (the offset's ECEF vector: the frame's rotation transposed; a translation cancels)
+        d_ecef = (p - ref) @ self.enu_from_ecef_rotation
+        out[ok] = np.einsum("nab,nb->na", local_from_ecef, d_ecef)
+        out[flat, 2] = np.nan
+        return out
+
     def jacobian_geodetic_from_enu(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
     ) -> F64:

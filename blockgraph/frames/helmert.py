@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.frames.geodesy import LocalFrame
 
 __all__ = [
     "Similarity3",
@@ -351,16 +352,23 @@ class CheckTable:
 
 
 def check_table(
-    names: tuple[str, ...] | list[str], estimated_enu: ArrayLike, reference_enu: ArrayLike
+    names: tuple[str, ...] | list[str],
+    estimated_enu: ArrayLike,
+    reference_enu: ArrayLike,
+    *,
+    frame: LocalFrame | None = None,
 ) -> CheckTable:
-    """The seed papers' check table: per point dE, dN, dH, horizontal and vertical, plus RMSEs."""
+    """The seed papers' check table: per point dE, dN, dH, horizontal and vertical, plus RMSEs.
+
+    With the points' ``frame`` the offsets are taken in the ENU frame at each reference point
+    (:meth:`LocalFrame.local_offsets_enu`); without it, in the points' own frame."""
     est = np.asarray(estimated_enu, dtype=float).reshape(-1, 3)
     ref = np.asarray(reference_enu, dtype=float).reshape(-1, 3)
     if est.shape != ref.shape or len(names) != len(est):
         raise InvalidInputError(
             f"check_table: {len(names)} names, estimated {est.shape}, reference {ref.shape}"
         )
-    d = est - ref
+    d = est - ref if frame is None else frame.local_offsets_enu(est, ref)
     hz = np.hypot(d[:, 0], d[:, 1])
     vt = np.abs(d[:, 2])
     ok = np.isfinite(d).all(axis=1)

@@ -87,3 +87,19 @@ def test_known_shift_in_one_image_shows_in_pixels_and_metres() -> None:
         "rmse_h_m",
         "rmse_3d_m",
     }
+
+
+def test_ground_errors_are_taken_at_the_surveyed_point_not_the_block_origin() -> None:
+    """A survey 1 m too high reads dh = -1 m, dx = dy = 0 even when the block's ENU origin is
+    ~40 km away (its up axis leans 6 mrad there: 6 mm of horizontal error per metre before)."""
+    models, pts, obs, _ = _block()
+    a = models["a"]
+    far = LocalFrame(a.lon_off + 0.5, a.lat_off + 0.15, 0.0)
+    raised = GroundPoints(pts.ids, pts.roles, pts.lon_deg, pts.lat_deg, pts.h_m + 1.0,
+                          pts.sigma_xy_m, pts.sigma_h_m)  # fmt: skip
+    err = point_errors(models, raised, obs, far)
+    two = err.n_rays == 2
+    assert np.allclose(err.dh_m[two], -1.0, atol=1e-4)
+    assert np.abs(err.dx_m[two]).max() < 1e-4 and np.abs(err.dy_m[two]).max() < 1e-4
+    exact = point_errors(models, pts, obs, far)
+    assert np.nanmax(np.abs(np.column_stack([exact.dx_m, exact.dy_m, exact.dh_m]))) < 1e-4
