@@ -22,7 +22,12 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import InvalidInputError, UnderconstrainedError, closest_key_hint
+from blockgraph.errors import (
+    FileFormatError,
+    InvalidInputError,
+    UnderconstrainedError,
+    closest_key_hint,
+)
 from blockgraph.factors.frame import (
     CalibrationModel,
     RobustLoss,
@@ -408,6 +413,13 @@ def parts_from_images(
         pos = np.full((len(paths), 3), np.nan)
         pos[ok] = frame.enu_from_geodetic(llh[ok, 0], llh[ok, 1], llh[ok, 2])
     grays = [read_gray(p) for p in paths]
+    for e, gray, p in zip(exifs, grays, paths, strict=True):
+        if gray.shape != (e.height_px, e.width_px):
+            raise FileFormatError(
+                f"decoded {gray.shape[1]} x {gray.shape[0]} px, but its header (EXIF Orientation "
+                f"{e.orientation} applied) says {e.width_px} x {e.height_px}",
+                path=p,
+            )
     tracks, stats = match_images(grays, names, cameras, pos, options)
     model = reconstruct(tracks, cameras, stats)
     reg = model.registered

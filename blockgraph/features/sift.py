@@ -39,7 +39,9 @@ class Features:
 
 
 def read_gray(path: str | Path) -> NDArray[np.uint8]:
-    """The image as 8-bit grey (raises :class:`FileFormatError` if OpenCV cannot read it)."""
+    """The image as 8-bit grey, as displayed (OpenCV applies EXIF Orientation, as
+    :func:`blockgraph.io.exif.read_exif` does for the size); raises :class:`FileFormatError` if
+    OpenCV cannot read it."""
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise FileFormatError("OpenCV cannot read this image", path=path)

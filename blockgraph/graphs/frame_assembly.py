@@ -298,8 +298,10 @@ def upright_rotation_about_line(
     within 45° of both street and nadir photos; a warning says so). A near-vertical line (its
     rotation is a heading, invisible to both) keeps angle 0.
 
-    Images with EXIF Orientation ≠ 1 (the camera held sideways) break the prior: their stored x
-    axis is vertical (blockgraph does not read the tag).
+    Photos taken with the camera held sideways are upright as displayed: blockgraph's pixel grid is
+    the displayed one (EXIF Orientation applied, :func:`blockgraph.io.exif.read_exif`), so their x
+    axis is horizontal too. A model imported with stored-grid cameras of such photos (or a camera
+    really rolled 90°) breaks the prior.
     """
     from scipy.optimize import minimize_scalar
 

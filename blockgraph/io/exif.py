@@ -8,6 +8,9 @@ Pillow (already required by matplotlib, well kept, no native EXIF dependency) re
   (``--gps-crs``); NaN when the image has no GPS.
 * focal length in pixels: from ``FocalLengthIn35mmFilm`` (``f35 / 36 mm · max(w, h)``), else from
   ``FocalLength`` and ``FocalPlaneXResolution``; NaN when neither is present.
+* size: of the photo **as displayed** — EXIF ``Orientation`` applied, width and height swapped
+  for a camera held sideways (5–8) — the pixel grid OpenCV's ``imread`` decodes (features, the
+  orientation prior) and the one OpenSfM / ODM mark GCPs in; ``orientation`` keeps the tag.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ __all__ = ["ImageExif", "read_exif"]
 
 _GPS_IFD = 0x8825
 _EXIF_IFD = 0x8769
+_ORIENTATION = 0x0112
 
 
 @dataclass(frozen=True)
@@ -37,6 +41,7 @@ class ImageExif:
     focal_mm: float
     focal_35mm: float
     focal_px: float
+    orientation: int = 1  # EXIF Orientation (1: as stored; 5-8: a camera held sideways)
 
     @property
     def has_gps(self) -> bool:
@@ -53,7 +58,7 @@ def _dms(v) -> float:
 
 
 def read_exif(path: str | Path) -> ImageExif:
-    """Read size, GPS and focal length of ``path`` (JPEG/TIFF)."""
+    """Read size (as displayed), GPS and focal length of ``path`` (JPEG/TIFF)."""
     from PIL import Image, UnidentifiedImageError
 
     p = Path(path)
@@ -63,6 +68,18 @@ def read_exif(path: str | Path) -> ImageExif:
             exif = im.getexif()
     except (OSError, UnidentifiedImageError) as exc:
         raise FileFormatError(f"cannot read image EXIF: {exc}", path=p) from None
+    try:
+        orientation = int(exif.get(_ORIENTATION, 1))
+    except (TypeError, ValueError):
+        orientation = 0
+    if not 1 <= orientation <= 8:
+        raise FileFormatError(
+            f"EXIF Orientation must be 1..8, got {exif.get(_ORIENTATION)!r}",
+            path=p,
+            field="Orientation",
+        )
+    if orientation >= 5:  # transposed for display: OpenCV decodes it h x w
+        w, h = h, w
     nan = float("nan")
     lon = lat = alt = nan
     gps = exif.get_ifd(_GPS_IFD)
@@ -85,4 +102,4 @@ def read_exif(path: str | Path) -> ImageExif:
     elif math.isfinite(focal_mm) and 0xA20E in ex:
         unit = {2: 25.4, 3: 10.0, 4: 1.0}.get(int(ex.get(0xA210, 2)), 25.4)
         focal_px = focal_mm * float(ex[0xA20E]) / unit
-    return ImageExif(p.name, int(w), int(h), lon, lat, alt, focal_mm, f35, focal_px)
+    return ImageExif(p.name, int(w), int(h), lon, lat, alt, focal_mm, f35, focal_px, orientation)

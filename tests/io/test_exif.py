@@ -1,0 +1,39 @@
+"""EXIF reading: the size is the photo's as displayed (Orientation applied), as OpenCV decodes it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from blockgraph.errors import FileFormatError
+from blockgraph.features.sift import read_gray
+from blockgraph.io.exif import read_exif
+
+
+def _jpeg(path: Path, orientation: object, w: int = 64, h: int = 48) -> Path:
+    rng = np.random.default_rng(0)
+    im = Image.fromarray(rng.integers(0, 255, (h, w, 3), dtype=np.uint8))
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    exif[0x8769] = {0xA405: 28}  # FocalLengthIn35mmFilm
+    im.save(path, exif=exif)
+    return path
+
+
+@pytest.mark.parametrize("orientation, size", [(1, (64, 48)), (3, (64, 48)), (6, (48, 64)), (8, (48, 64))])  # fmt: skip
+def test_size_follows_exif_orientation_as_opencv_decodes(tmp_path: Path, orientation: int, size: tuple[int, int]) -> None:  # fmt: skip
+    p = _jpeg(tmp_path / "a.jpg", orientation)
+    e = read_exif(p)
+    assert (e.width_px, e.height_px) == size and e.orientation == orientation
+    assert read_gray(p).shape == (e.height_px, e.width_px)
+    # the focal length in pixels does not depend on how the camera was held
+    assert e.focal_px == pytest.approx(28 / 36 * 64)
+
+
+def test_bad_orientation_tag_is_named(tmp_path: Path) -> None:
+    p = _jpeg(tmp_path / "b.jpg", 9)
+    with pytest.raises(FileFormatError, match=r"b\.jpg.*Orientation must be 1\.\.8, got 9"):
+        read_exif(p)
