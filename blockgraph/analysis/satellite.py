@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,6 +165,20 @@ REJECTED_CONTROL_FRACTION = 0.5
 REJECTED_WEIGHT = 1e-3
 
 
+def strip_shift_warnings(strip_shifts: Sequence[Any]) -> list[str]:
+    """report.json ``warnings`` of virtual-strip shifts derived with DEM voids (logged by the strip
+    module when derived; a batch run and every update of its session keep them)."""
+    out = []
+    for st in strip_shifts:
+        n_void = sum(p.n_no_dem for p in st.pairs)
+        if n_void:
+            out.append(
+                f"strip {st.strip!r}: {n_void} of {sum(p.n_grid for p in st.pairs)} overlap grid nodes have no "
+                "DEM height (a void or outside the DEM): the strip's mean height was used there"
+            )
+    return out
+
+
 def rejected_control(result: AdjustmentResult, problem: RpcBlockProblem, loss: str) -> str | None:
     """The warning for a robust solve that rejected most of the control, or None.
 
@@ -291,14 +305,7 @@ def adjust_satellite(
     result = adjust(problem, opts.solver_options(), callback=callback)
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
-    warnings: list[str] = []
-    for st in info.strip_shifts:  # (logged by the strip module when derived; kept in the report)
-        n_void = sum(p.n_no_dem for p in st.pairs)
-        if n_void:
-            warnings.append(
-                f"strip {st.strip!r}: {n_void} of {sum(p.n_grid for p in st.pairs)} overlap grid nodes have no "
-                "DEM height (a void or outside the DEM): the strip's mean height was used there"
-            )
+    warnings = strip_shift_warnings(info.strip_shifts)
     rejected = rejected_control(result, problem, opts.robust.value)
     if rejected is not None:
         logger.warning("%s", rejected)

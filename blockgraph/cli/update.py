@@ -385,6 +385,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         check_practically_determined,
         corrected_models,
         rejected_control,
+        strip_shift_warnings,
         write_satellite_outputs,
     )
     from blockgraph.errors import UnderconstrainedError
@@ -507,10 +508,12 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     warned = rejected_control(result, prob, sopts.robust.value)
     if warned is not None:
         print(f"warning: {warned}", file=sys.stderr)
+    # the batch run's input warnings stand (its strip shifts are the session's)
+    warnings = strip_shift_warnings(info0.strip_shifts) + ([warned] if warned is not None else [])
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing,
-                              warnings=[warned] if warned is not None else [])  # fmt: skip
+                              warnings=warnings)  # fmt: skip
     before = _previous_report(out)
     n_updates = _next_update_count(before)
     old_report = _archive_report(out)

@@ -250,3 +250,29 @@ def test_console_lengths_print_na_for_missing_values(capsys) -> None:
     rep["checkpoints"]["rmse_h_m"] = None
     assert _print_frame_report(rep, Path("d")) == 0
     assert "height n/a" in capsys.readouterr().out
+
+
+def test_an_update_keeps_the_batch_runs_dem_void_warnings(sim_dir: Path, split, tmp_path: Path) -> None:  # fmt: skip
+    """A virtual-strip session whose shifts met DEM voids: report.json ``warnings`` said so after
+    the batch run and lost it at the first update (only the rejected-control warning was kept)."""
+    import dataclasses
+
+    from blockgraph.io import read_dem
+    from blockgraph.simulation.writers import write_dem_geotiff
+
+    if not (sim_dir / "dem.tif").exists():
+        pytest.skip("no dem.tif (rasterio missing)")
+    dem = read_dem(sim_dir / "dem.tif")
+    z = np.array(dem.heights_m, dtype=float)
+    z[: z.shape[0] // 2] = np.nan  # the northern half void
+    void = write_dem_geotiff(dataclasses.replace(dem, heights_m=z), tmp_path / "void.tif")
+    tmp, _base, _batch, new_p, new_o, _held = split
+    out = _adjust(sim_dir, tmp / "base_points.csv", tmp / "base_obs.csv", tmp_path / "s", "--strips", str(sim_dir / "strips.csv"),
+                  "--dem", str(void))  # fmt: skip
+    first = [w for w in json.loads((out / "report.json").read_text())["warnings"] if "have no DEM height" in w]  # fmt: skip
+    assert first
+    argv = ["update", str(out), "--points", str(new_p), "--observations", str(new_o), "--no-plots"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["update"]["n_updates"] == 1 and "fallback" not in report["update"]
+    assert [w for w in report["warnings"] if "have no DEM height" in w] == first
