@@ -152,8 +152,8 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
     those marks are. Marks of (image, point) pairs the block holds at the same position are
     known (nothing to add). Everything else is refused, naming the file, line and what is wrong:
     a mark in an image the block does not hold (``--observations``), of a point neither in the
-    session nor new, outside its image, a changed mark of a pair the block holds, a new mark of a
-    point already in the block."""
+    session nor new, outside its image, a changed mark (or, ``--observations``, sigma_px) of a
+    pair the block holds, a new mark of a point already in the block."""
     from blockgraph.errors import InvalidInputError, closest_key_hint
     from blockgraph.graphs.frame_assembly import near_miss
 
@@ -198,6 +198,16 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
         refuse(moved, lambda k: "col {:.6g}, row {:.6g} where the session holds col {:.6g}, row {:.6g}".format(obs.col[k], obs.row[k], *block.obs_uv_px[have[pair[k]]]),
                "a UAV session's update cannot move an existing mark (give the session's mark or leave the row "
                "out; to re-mark a point, run `blockgraph adjust frame` on the corrected tables)")  # fmt: skip
+    if (
+        not odm
+    ):  # (a gcp_list has no sigma of its own: its marks take --image-sigma, or the session's)
+        reweighted = [k for k in known if pair[k] in have and not np.isclose(
+            obs.sigma_px[k], block.obs_sigma_px[have[pair[k]]], rtol=1e-9, atol=0.0)]  # fmt: skip
+        if reweighted:
+            refuse(reweighted, lambda k: f"sigma_px {obs.sigma_px[k]:.6g} where the session holds {block.obs_sigma_px[have[pair[k]]]:.6g}",
+                   "a UAV session's update cannot re-weight an existing mark (give the session's sigma_px, or "
+                   "leave the row out; rows without sigma_px take --image-sigma, else the session's; to "
+                   "re-weight, run `blockgraph adjust frame` on the corrected tables)")  # fmt: skip
     extra = [k for k in known if pair[k] not in have]
     if extra:
         refuse(extra, lambda k: f"a new observation of {obs.point[k]!r}, a point already in the block",

@@ -137,3 +137,25 @@ def test_odm_marks_in_other_photos_are_left_out_and_named(adjusted, tmp_path, ca
     err = _refused(work, ["--gcps", str(few)], capsys)
     assert "'odm_new' has marks in 1 image(s)" in err and f"{few}, line 2:" in err, err
     assert f"{few}, line 3: observation ('IMG_9999.JPG', 'odm_new') (image not in the block" in err, err  # fmt: skip
+
+
+def test_a_reweighted_mark_of_a_pair_the_session_holds_is_refused(adjusted, tmp_path, capsys) -> None:  # fmt: skip
+    """A repeated mark with another sigma_px was taken as known (silently keeping the session's
+    weight); it is refused by file and line. Repeated without sigma_px it is known."""
+    out, d, _pts, _marks = adjusted
+    lines = (d / "check_list.txt").read_text().splitlines()
+    chk = lines[1].split()[6]
+    own = [t for t in (ln.split() for ln in lines[1:]) if t[6] == chk]
+    pts = tmp_path / "p.csv"
+    pts.write_text(f"id,role,lon_deg,lat_deg,h_m\n{chk},gcp,{_geodetic_row(out, chk)}\n")
+    from blockgraph.solvers.frame_session import load_frame_session_state
+
+    held = float(load_frame_session_state(out)[0].block.obs_sigma_px[0])
+    obs = tmp_path / "rew.csv"
+    obs.write_text("image,point,col,row,sigma_px\n" + "".join(
+        f"{t[5]},{chk},{t[3]},{t[4]},{held if q != 1 else 3 * held!r}\n" for q, t in enumerate(own)))  # fmt: skip
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    err = _refused(work, ["--points", str(pts), "--observations", str(obs)], capsys)
+    assert f"{obs}, line 3:" in err and "cannot re-weight an existing mark" in err, err
+    assert f"sigma_px {3 * held:.6g} where the session holds {held:.6g}" in err, err
