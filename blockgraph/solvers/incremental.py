@@ -80,7 +80,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from blockgraph.errors import InvalidInputError, UnderconstrainedError
+from blockgraph.errors import InvalidInputError, UnderconstrainedError, closest_key_hint
 from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustStage
@@ -155,6 +155,9 @@ POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch sto
 LOCAL_PAIRS = 64  # a frozen-model change on at most this many block pairs is added block by block
 LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
+IMPOSSIBLE_PX = 500.0  # a new mark this far (px) from its point through the adjusted biases is
+# refused as an input error (after an adjustment a good mark is within a few px; a blunder a robust
+# loss can reject is tens of px; this is a point in the wrong frame, a swapped col/row, another image)
 
 
 def _curvature(stage: RobustStage, s: F64) -> F64:
@@ -1653,9 +1656,107 @@ class AdjustmentSession:
         if len(set(names)) != n:
             dup = sorted({x for x in names if list(names).count(x) > 1})
             raise InvalidInputError(f"add_gcps: names given twice: {dup[:5]}")
+        xyz = np.asarray(points_enu, dtype=float)
+        if xyz.shape == (3,) and n == 1:
+            xyz = xyz.reshape(1, 3)
+        if xyz.shape != (n, 3):
+            raise InvalidInputError(
+                f"add_gcps: points_enu must have shape ({n}, 3) (one ENU row per name, metres in the "
+                f"session's frame), got shape {xyz.shape}"
+            )
+        if not np.isfinite(xyz).all():
+            raise InvalidInputError("add_gcps: points_enu must be finite")
+        rows = None
+        if obs_point_names is not None or image_index is not None or uv_px is not None:
+            rows = self._new_rows("add_gcps", image_index, obs_point_names, uv_px, sigma_px)
+            image_index, obs_point_names, uv_px, sigma_px = rows
+            self._check_marks_near("add_gcps", rows, dict(zip(names, xyz, strict=True)))
         return self._atomic(lambda: self._add_gcps_op(
-            names, points_enu, sigma_xy_m, sigma_h_m, image_index=image_index,
+            names, xyz, sigma_xy_m, sigma_h_m, image_index=image_index,
             obs_point_names=obs_point_names, uv_px=uv_px, sigma_px=sigma_px))  # fmt: skip
+
+    def _new_rows(self, op: str, image_index: Any, point_names: Any, uv_px: Any, sigma_px: Any) -> tuple[I64, list[str], F64, F64]:  # fmt: skip
+        """New observation rows checked and normalised: image indices (image names accepted),
+        point names, ``uv_px (M, 2)`` (col, row: 0-based pixel centres), ``sigma_px (M,)``."""
+        if image_index is None or point_names is None or uv_px is None:
+            raise InvalidInputError(f"{op}: image observations need image_index, the point names and uv_px together")  # fmt: skip
+        if isinstance(point_names, str):
+            raise InvalidInputError(f"{op}: the observations' point names must be a sequence of names, got the string {point_names!r}")  # fmt: skip
+        pn = [str(x) for x in point_names]
+        m = len(pn)
+        names = [im.name for im in self.problem.observations.images]
+        raw = list(image_index) if not isinstance(image_index, str) else [image_index]
+        if len(raw) != m:
+            raise InvalidInputError(f"{op}: {len(raw)} image indices for {m} observations")
+        ii = np.zeros(m, dtype=np.int64)
+        for q, v in enumerate(raw):
+            if isinstance(v, str):
+                if v not in names:
+                    raise InvalidInputError(f"{op}: observation {q}: image {v!r} is not in the session{closest_key_hint(v, names)}")  # fmt: skip
+                ii[q] = names.index(v)
+            elif isinstance(v, (int, np.integer)) and 0 <= int(v) < len(names):
+                ii[q] = int(v)
+            else:
+                raise InvalidInputError(f"{op}: observation {q}: image_index must be an image name or an index in [0, {len(names)}), got {v!r}")  # fmt: skip
+        uv = np.asarray(uv_px, dtype=float)
+        if uv.shape != (m, 2):
+            raise InvalidInputError(f"{op}: uv_px must have shape ({m}, 2) (col, row per observation), got shape {uv.shape}")  # fmt: skip
+        if not np.isfinite(uv).all():
+            raise InvalidInputError(f"{op}: uv_px must be finite")
+        sg = np.asarray(sigma_px, dtype=float)
+        if sg.ndim > 1 or (sg.ndim == 1 and sg.size != m):
+            raise InvalidInputError(f"{op}: sigma_px must be a scalar or one value per observation ({m}), got shape {sg.shape}")  # fmt: skip
+        sg = np.broadcast_to(sg, (m,)).copy()
+        if not (np.isfinite(sg).all() and (sg > 0).all()):
+            raise InvalidInputError(f"{op}: sigma_px must be positive and finite")
+        return ii, pn, uv, sg
+
+    def _check_marks_near(self, op: str, rows: tuple[I64, list[str], F64, F64], surveyed: dict[str, F64]) -> None:  # fmt: skip
+        """Refuse new marks more than ``IMPOSSIBLE_PX`` from their point (its survey for a new GCP,
+        else its current estimate) through the session's biases: the point is in another frame
+        (lon/lat given as ENU), col/row swapped or the image is wrong — no robust loss can be
+        expected to sort that out, and the session would be moved far from its solution."""
+        ii, pn, uv, sg = rows
+        index = self._point_index()
+        pos: list[F64 | None] = []
+        for nm in pn:
+            if nm in surveyed:
+                pos.append(surveyed[nm])
+            elif nm in index:
+                pos.append(self.points[index[nm]])
+            else:
+                pos.append(None)
+        o = self.problem.observations
+        # (a mark far outside its image's RPC box is refused by RpcBlockProblem.extended, with
+        # its own words)
+        far = np.zeros(len(pn), dtype=bool)
+        for i in np.unique(ii).tolist():
+            sel = np.flatnonzero(ii == i)
+            far[sel] = o.images[i].model.far_outside_box(uv[sel, 0], uv[sel, 1])
+        known = [q for q, x in enumerate(pos) if x is not None and not far[q]]
+        if not known:
+            return
+        ks = np.asarray(known, dtype=np.int64)
+        sub = RpcReprojection(o.frame, o.images, o.groups, ii[ks], np.arange(ks.size), uv[ks], sg[ks])  # fmt: skip
+        pred = sub.predict(np.array([pos[q] for q in known], dtype=float), self._thetas(self.theta), jacobians=False)  # fmt: skip
+        off = np.where(pred.valid, np.hypot(*(pred.predicted_px - uv[ks]).T), np.inf)
+        bad = np.flatnonzero(~(off <= IMPOSSIBLE_PX))
+        if not bad.size:
+            return
+        q = int(ks[bad[0]])
+        img = o.images[int(ii[q])].name
+        what = "its surveyed position" if pn[q] in surveyed else "its current estimate"
+        dist = (
+            f"{off[bad[0]]:.0f} px from"
+            if np.isfinite(off[bad[0]])
+            else "outside the RPC domain of"
+        )
+        raise InvalidInputError(
+            f"{op}: observation {q} of {pn[q]!r} in {img!r} (col {uv[q, 0]:.1f}, row {uv[q, 1]:.1f}) lies "
+            f"{dist} {what} through the adjusted biases ({bad.size} such observation(s); at most "
+            f"{IMPOSSIBLE_PX:.0f} px accepted): points_enu are ENU metres in the session's frame "
+            "(not lon/lat: LocalFrame.enu_from_geodetic), uv_px is (col, row), or the image is wrong"
+        )
 
     def add_observations(
         self,
@@ -1668,6 +1769,16 @@ class AdjustmentSession:
     ) -> UpdateReport:
         """Add image observations of existing points, or of new tie points (give their start).
         Atomic, as :meth:`add_gcps`."""
+        rows = self._new_rows("add_observations", image_index, point_names, uv_px, sigma_px)
+        starts: dict[str, F64] = {}
+        for nm, x in (new_points_enu0 or {}).items():
+            a = np.asarray(x, dtype=float)
+            if a.shape != (3,) or not np.isfinite(a).all():
+                raise InvalidInputError(f"add_observations: new_points_enu0[{nm!r}] must be a finite ENU point (3,), got {a.tolist()}")  # fmt: skip
+            starts[str(nm)] = a
+        # (a new tie point's start may be rough: only the marks of points the session holds)
+        self._check_marks_near("add_observations", rows, {})
+        image_index, point_names, uv_px, sigma_px = rows
         return self._atomic(lambda: self._add_observations_op(
             image_index, point_names, uv_px, sigma_px, new_points_enu0=new_points_enu0))  # fmt: skip
 

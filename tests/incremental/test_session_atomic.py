@@ -122,3 +122,39 @@ def test_new_marks_are_checked_like_the_batch_block(l2_session) -> None:
     ):
         s.add_observations(**again)
     assert [h.kind for h in s.history] == ["polish"]
+
+
+def test_misshapen_or_impossible_new_rows_are_refused_before_the_session_changes(l2_session) -> None:  # fmt: skip
+    """Before: points_enu transposed or uv_px transposed were reshaped silently (NaN result,
+    "converged"); lon/lat/h given as ENU moved the biases 415 px and rejected every GCP; a
+    swapped col/row corrupted the session (result() then raised about unrelated tie points);
+    image names as image_index raised ``ValueError: invalid literal for int()``."""
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    theta, points, history = s.theta.copy(), s.points.copy(), list(s.history)
+    names = gcps[12:14]
+    args = _new_gcp_args(block, names)
+    uv = np.asarray(args["uv_px"], dtype=float)
+    with pytest.raises(InvalidInputError, match=r"points_enu must have shape \(2, 3\).*got shape \(3, 2\)"):  # fmt: skip
+        s.add_gcps(**{**args, "points_enu": args["points_enu"].T})
+    with pytest.raises(InvalidInputError, match=rf"uv_px must have shape \({uv.shape[0]}, 2\)"):
+        s.add_gcps(**{**args, "uv_px": uv.T})
+    j = block.points.index_of(list(names))
+    lonlath = np.column_stack([block.points.lon_deg[j], block.points.lat_deg[j], block.points.h_m[j]])  # fmt: skip
+    with pytest.raises(InvalidInputError, match=r"px from its surveyed position.*not lon/lat"):
+        s.add_gcps(**{**args, "points_enu": lonlath})
+    with pytest.raises(InvalidInputError, match=r"col/row swapped|uv_px is \(col, row\)"):
+        s.add_gcps(**{**args, "uv_px": uv[:, ::-1].copy()})
+    with pytest.raises(InvalidInputError, match=r"image 'nope' is not in the session"):
+        s.add_gcps(**{**args, "image_index": ["nope"] * uv.shape[0]})
+    with pytest.raises(InvalidInputError, match=r"sigma_px must be a scalar or one value per observation"):  # fmt: skip
+        s.add_gcps(**{**args, "sigma_px": np.ones(3 * uv.shape[0])})
+    np.testing.assert_array_equal(s.theta, theta)
+    np.testing.assert_array_equal(s.points, points)
+    assert s.history == history
+    # image names are accepted for image_index, with the same result as the indices
+    by_name = {**args, "image_index": [block.image_names[i] for i in args["image_index"]]}
+    s.add_gcps(**by_name)
+    t = AdjustmentSession.from_result(prob, opts, base)
+    t.add_gcps(**args)
+    np.testing.assert_allclose(s.theta, t.theta, rtol=0, atol=1e-12)
