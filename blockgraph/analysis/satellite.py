@@ -45,7 +45,7 @@ from blockgraph.graphs.satellite_block import (
 from blockgraph.sensors.rpc.correction import CorrectedRpc, WriteBack, write_back
 from blockgraph.solvers.adjust import SolverOptions, adjust
 from blockgraph.solvers.lm import LMOptions
-from blockgraph.solvers.result import AdjustmentResult
+from blockgraph.solvers.result import AdjustmentResult, BlockSolution
 
 logger = logging.getLogger(__name__)
 
@@ -57,6 +57,9 @@ __all__ = [
     "adjust_satellite",
     "write_satellite_outputs",
     "corrected_models",
+    "RejectedGcps",
+    "rejected_gcps",
+    "control_warnings",
 ]
 
 
@@ -215,6 +218,89 @@ def rejected_control(result: AdjustmentResult, problem: RpcBlockProblem, loss: s
     )
 
 
+@dataclass(frozen=True)
+class RejectedGcps:
+    """The GCPs a robust solve took no control from (final robust weight below
+    :data:`REJECTED_WEIGHT`): ``survey``, those whose ground prior (surveyed coordinates) it
+    rejected; ``marks``, those with image marks every one of which it rejected. Sorted ids."""
+
+    survey: tuple[str, ...] = ()
+    marks: tuple[str, ...] = ()
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        """Every rejected GCP once, sorted."""
+        return tuple(sorted(set(self.survey) | set(self.marks)))
+
+    def as_dict(self) -> dict[str, Any]:
+        """report.json ``gcps`` keys: ``rejected`` (all), ``rejected_survey``, ``rejected_marks``."""
+        return {"rejected": list(self.ids), "rejected_survey": list(self.survey),
+                "rejected_marks": list(self.marks)}  # fmt: skip
+
+    def warnings(self, loss: str) -> list[str]:
+        """One warning naming the GCPs of each kind (none when nothing was rejected)."""
+
+        def listed(ids: tuple[str, ...]) -> str:
+            return f"{len(ids)} GCP(s) {', '.join(ids[:10])}{', ...' if len(ids) > 10 else ''}"
+
+        out = []
+        if self.survey:
+            out.append(
+                f"the {loss} loss rejected the survey (ground prior) of {listed(self.survey)}: their "
+                "rays fit an adjusted point far from the surveyed one, so they do not control the "
+                "adjustment; check their coordinates (a blunder, another datum or height reference, a "
+                "mislabelled point)"
+            )
+        if self.marks:
+            out.append(
+                f"the {loss} loss rejected every image mark of {listed(self.marks)}: they do not "
+                "control the adjustment; check their marks in obs.csv (a wrong image, point id or "
+                "pixel position) and their surveyed coordinates"
+            )
+        return out
+
+
+def rejected_gcps(
+    solution: BlockSolution, obs_points: Sequence[str], gcp_ids: Sequence[str]
+) -> RejectedGcps:
+    """The GCPs whose survey, or all of whose image marks, the robust loss rejected.
+
+    ``obs_points (K,)``: the point of every observation of the solve (the order of
+    ``solution.weights``); ``gcp_ids (Q,)``: the GCP of every ground prior (the order of
+    ``solution.gcp_weights``). A mark or prior is rejected when its final weight is below
+    :data:`REJECTED_WEIGHT` (Tukey's zero weight; Huber and L2 reject nothing)."""
+    gcp = [str(g) for g in gcp_ids]
+    gw = np.asarray(solution.gcp_weights, dtype=float)
+    survey = sorted({g for g, w in zip(gcp, gw, strict=True) if not w >= REJECTED_WEIGHT})
+    pts = np.asarray(list(obs_points), dtype=object)
+    kept = np.asarray(solution.weights, dtype=float) >= REJECTED_WEIGHT
+    marks = []
+    for g in sorted(set(gcp)):
+        rows = pts == g
+        if rows.any() and not kept[rows].any():
+            marks.append(g)
+    return RejectedGcps(tuple(survey), tuple(marks))
+
+
+def _problem_rejected_gcps(result: AdjustmentResult, problem: RpcBlockProblem) -> RejectedGcps:
+    names = result.point_names
+    gcp = [] if problem.gcp is None else [names[int(j)] for j in problem.gcp.point_index]
+    return rejected_gcps(result, [names[int(j)] for j in problem.observations.point_index], gcp)
+
+
+def control_warnings(result: AdjustmentResult, problem: RpcBlockProblem, loss: str) -> list[str]:
+    """Every warning about the control of a robust solve, each logged: the GCPs whose survey or all
+    of whose marks the ``loss`` rejected, named (:class:`RejectedGcps`), then
+    :func:`rejected_control` (most of the GCP marks rejected). report.json ``warnings``."""
+    out = _problem_rejected_gcps(result, problem).warnings(loss)
+    most = rejected_control(result, problem, loss)
+    if most is not None:
+        out.append(most)
+    for w in out:
+        logger.warning("%s", w)
+    return out
+
+
 def _bias_function(
     group: BiasGroup, offset_px: tuple[float, float], theta: F64
 ) -> Callable[[F64, F64], tuple[F64, F64]]:
@@ -275,7 +361,7 @@ class SatelliteAdjustment:
     writeback: dict[str, WriteBack]
     #: seconds per stage; None where unknown (an update of a session saved without batch timing)
     timing: dict[str, float | None] = field(default_factory=dict)
-    #: what the solve warned about (also logged), e.g. :func:`rejected_control`; report.json ``warnings``
+    #: what the solve warned about (also logged), e.g. :func:`control_warnings`; report.json ``warnings``
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -306,10 +392,7 @@ def adjust_satellite(
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
     warnings = strip_shift_warnings(info.strip_shifts)
-    rejected = rejected_control(result, problem, opts.robust.value)
-    if rejected is not None:
-        logger.warning("%s", rejected)
-        warnings.append(rejected)
+    warnings += control_warnings(result, problem, opts.robust.value)
     models = corrected_models(block, info, result)
     pts = block.points
     pts = pts.with_gcp_subset(opts.gcp_ids)
@@ -344,6 +427,12 @@ def adjust_satellite(
         checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
         initial_checkpoints=initial, writeback=wb, timing=timing, warnings=warnings,
     )  # fmt: skip
+
+
+def solution_rejected_gcps(adj: SatelliteAdjustment) -> RejectedGcps:
+    """:func:`rejected_gcps` of an adjustment (report.json ``gcps.rejected``, the console)."""
+    points = [adj.block.observations.point[int(k)] for k in adj.info.obs_index]
+    return rejected_gcps(adj.result, points, adj.info.gcp_ids)
 
 
 def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
@@ -384,7 +473,7 @@ def report_dict(adj: SatelliteAdjustment) -> dict[str, Any]:
         "options": adj.options.as_dict(),
         "checkpoints": adj.checkpoints.as_dict(),
         "checkpoints_before_adjustment": adj.initial_checkpoints.as_dict(),
-        "gcps": adj.gcps.as_dict(),
+        "gcps": {**adj.gcps.as_dict(), **solution_rejected_gcps(adj).as_dict()},
         "images": images,
         "strips": [s.as_dict() for s in adj.info.strip_shifts],
         **solution_report(

@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.analysis.satellite import (
         SatelliteOptions,
         adjust_satellite,
+        solution_rejected_gcps,
         write_satellite_outputs,
     )
     from blockgraph.cli.block_run import (
@@ -257,5 +258,6 @@ def run(args: argparse.Namespace) -> int:
                  "report.json dropped_points)",)  # fmt: skip
     print_summary(adj.result, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=ties,
                   outliers_note=f"; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px",
-                  out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
+                  out=out, t0=t0, solve_s=adj.timing["solve_s"],
+                  gcps_rejected=solution_rejected_gcps(adj).ids)  # fmt: skip
     return 0

@@ -177,8 +177,10 @@ def print_summary(
     out: Path,
     t0: float,
     solve_s: float | None,
+    gcps_rejected: Sequence[str] | None = None,
 ) -> None:
-    """Termination, ``details`` (e.g. the estimates), check point and GCP accuracy, outliers
+    """Termination, ``details`` (e.g. the estimates), check point and GCP accuracy (with how many
+    GCPs, ``gcps_rejected``, the robust loss took no control from, when given), outliers
     (followed by ``outliers_note``) and where the outputs went, on stdout."""
     print(f"termination {sol.termination.value} after {sol.iterations} iterations; cost {sol.initial_cost:.6g} -> {sol.final_cost:.6g}")  # fmt: skip
     warn_unconverged(sol.termination.value, sol.iterations,
@@ -204,7 +206,13 @@ def print_summary(
         )
     if g.count:
         plane = f", plane {g.rmse_plane_m:.3f} m" if np.isfinite(g.rmse_plane_m) else ""
-        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px{plane}")
+        rej = ""
+        if gcps_rejected is not None:
+            ids = list(gcps_rejected)
+            rej = f"; {len(ids)} rejected by the robust loss" + (
+                f" ({', '.join(ids[:5])}{', ...' if len(ids) > 5 else ''}; see the warnings)" if ids else ""
+            )  # fmt: skip
+        print(f"GCPs ({g.count}): {g.rmse_px:.3f} px{plane}{rej}")
     n_out = int(sol.outliers.sum() + sol.gcp_outliers.sum())
     stages = getattr(sol, "stages", ())
     last = getattr(stages[-1], "loss", None) if stages else None
