@@ -394,7 +394,12 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     from blockgraph.io.outputs import to_jsonable
     from blockgraph.io.tables import atomic_write_text
     from blockgraph.sensors.rpc.correction import write_back
-    from blockgraph.solvers.incremental import SESSION_FILE, open_session, save_session
+    from blockgraph.solvers.incremental import (
+        SESSION_FILE,
+        ImplausibleObservationError,
+        open_session,
+        save_session,
+    )
 
     out = Path(out_dir)
     t_start = time.perf_counter()
@@ -466,6 +471,13 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         session.max_iterations = session_budget
         return _satellite_fallback(out, nb, sopts, reports, new_gcps, time.perf_counter() - t0, t_open, t_start,
                                    _point_names_in(exc, session.problem.point_names), plots, ch, input_options)  # fmt: skip
+    except ImplausibleObservationError as exc:
+        # a new mark hundreds of px from its survey (a blunder, col/row swapped): the session
+        # cannot follow it; the batch's robust loss judges it, as `blockgraph adjust` would
+        session.max_iterations = session_budget
+        return _satellite_fallback(out, nb, sopts, reports, new_gcps, time.perf_counter() - t0, t_open, t_start,
+                                   exc.detail, plots, ch, input_options,
+                                   lead="the session cannot follow the new rows")  # fmt: skip
     update_s = time.perf_counter() - t0
     session.max_iterations = session_budget
     # ---------------------------------------------------------------- results and outputs
@@ -661,7 +673,8 @@ def _changes_dict(ch: _PointChanges, check_obs: list[tuple[str, str]], unobserve
 
 def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_gcps: list[str], update_s: float,
                         t_open: float, t_start: float, reason: str, plots: bool, ch: _PointChanges | None = None,
-                        input_options: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+                        input_options: dict[str, Any] | None = None,
+                        lead: str = "the update left the block practically undetermined") -> dict[str, Any]:  # fmt: skip
     """Re-solve the grown block in batch after an update that left it practically undetermined:
     its outputs, a fresh session from the batch solution, and the report saying why. If the
     batch is undetermined too, :class:`UnderconstrainedError` saying so (the folder unchanged)."""
@@ -670,8 +683,7 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
     from blockgraph.io.outputs import to_jsonable
     from blockgraph.io.tables import atomic_write_text
 
-    print(f"warning: the update left the block practically undetermined ({reason}); re-solving the "
-          "grown block in batch", file=sys.stderr)  # fmt: skip
+    print(f"warning: {lead} ({reason}); re-solving the grown block in batch", file=sys.stderr)
     t_b = time.perf_counter()
     try:
         adj = adjust_satellite(nb, sopts)

@@ -108,6 +108,7 @@ I64 = NDArray[np.int64]
 __all__ = [
     "AdjustmentSession",
     "FrameSession",
+    "ImplausibleObservationError",
     "UpdateReport",
     "SESSION_FILE",
     "save_session",
@@ -158,6 +159,17 @@ _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch
 IMPOSSIBLE_PX = 500.0  # a new mark this far (px) from its point through the adjusted biases is
 # refused as an input error (after an adjustment a good mark is within a few px; a blunder a robust
 # loss can reject is tens of px; this is a point in the wrong frame, a swapped col/row, another image)
+
+
+class ImplausibleObservationError(InvalidInputError):
+    """New marks an update refuses: more than ``IMPOSSIBLE_PX`` from their point through the
+    adjusted biases. ``detail``: what is wrong, without the API advice (the CLI re-solves in
+    batch instead, whose robust loss judges them); ``rows``: their indices in the given rows."""
+
+    def __init__(self, message: str, *, detail: str, rows: list[int]) -> None:
+        super().__init__(message)
+        self.detail = detail
+        self.rows = rows
 
 
 def _curvature(stage: RobustStage, s: F64) -> F64:
@@ -1751,11 +1763,16 @@ class AdjustmentSession:
             if np.isfinite(off[bad[0]])
             else "outside the RPC domain of"
         )
-        raise InvalidInputError(
-            f"{op}: observation {q} of {pn[q]!r} in {img!r} (col {uv[q, 0]:.1f}, row {uv[q, 1]:.1f}) lies "
-            f"{dist} {what} through the adjusted biases ({bad.size} such observation(s); at most "
-            f"{IMPOSSIBLE_PX:.0f} px accepted): points_enu are ENU metres in the session's frame "
-            "(not lon/lat: LocalFrame.enu_from_geodetic), uv_px is (col, row), or the image is wrong"
+        detail = (
+            f"the observation of {pn[q]!r} in {img!r} (col {uv[q, 0]:.1f}, row {uv[q, 1]:.1f}) lies "
+            f"{dist} {what} through the adjusted biases ({bad.size} such observation(s); a session "
+            f"follows at most {IMPOSSIBLE_PX:.0f} px)"
+        )
+        raise ImplausibleObservationError(
+            f"{op}: observation {q}: {detail}: points_enu are ENU metres in the session's frame "
+            "(not lon/lat: LocalFrame.enu_from_geodetic), uv_px is (col, row), or the image is wrong",
+            detail=detail,
+            rows=ks[bad].tolist(),
         )
 
     def add_observations(

@@ -276,3 +276,26 @@ def test_an_update_keeps_the_batch_runs_dem_void_warnings(sim_dir: Path, split, 
     report = json.loads((out / "report.json").read_text())
     assert report["update"]["n_updates"] == 1 and "fallback" not in report["update"]
     assert [w for w in report["warnings"] if "have no DEM height" in w] == first
+
+
+def test_a_new_mark_far_from_its_survey_is_left_to_the_batch_re_solve(sim_dir: Path, split, tmp_path: Path, capsys) -> None:  # fmt: skip
+    """A new GCP's mark 3000 px off (a blunder the session cannot follow: it refuses marks more
+    than 500 px from their point): the update is replaced by the batch re-solve, whose robust
+    loss judges it as `blockgraph adjust` does — the same result as the batch of the tables."""
+    tmp, base, _batch, new_p, new_o, _held = split
+    rows = _rows(new_o)
+    rows[0] = rows[0] | {"col": repr(float(rows[0]["col"]) + 3000.0)}
+    bad_o = _write(tmp_path / "bad_obs.csv", rows)
+    full_o = _write(tmp_path / "full_obs.csv", _rows(tmp / "base_obs.csv") + rows)
+    full_p = tmp / "full_points.csv"
+    sig = ("--image-sigma", "0.6", "--gcp-sigma-xy", "1.5", "--gcp-sigma-h", "2.5")
+    ref = _adjust(sim_dir, full_p, full_o, tmp_path / "ref", *sig)
+    work = tmp_path / "w"
+    shutil.copytree(base, work)
+    capsys.readouterr()
+    assert main(["update", str(work), "--points", str(new_p), "--observations", str(bad_o), "--no-plots"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "the session cannot follow the new rows" in err and f"{rows[0]['point']!r}" in err, err
+    rep, want = (json.loads((x / "report.json").read_text()) for x in (work, ref))
+    assert rep["update"]["fallback"]["to"] == "batch"
+    np.testing.assert_allclose(_biases(rep), _biases(want), rtol=0, atol=1e-6)
