@@ -8,11 +8,12 @@ rpc/<image>_RPC.TXT, residuals.png) atomically.
 from __future__ import annotations
 
 import logging
+import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +46,7 @@ from blockgraph.graphs.satellite_block import (
 from blockgraph.sensors.rpc.correction import CorrectedRpc, WriteBack, write_back
 from blockgraph.solvers.adjust import SolverOptions, adjust
 from blockgraph.solvers.lm import LMOptions
+from blockgraph.solvers.rank import RPC_WORDING, RankWording
 from blockgraph.solvers.result import AdjustmentResult, BlockSolution
 
 logger = logging.getLogger(__name__)
@@ -65,7 +67,11 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SatelliteOptions:
-    """Options of a satellite adjustment (the defaults of ``blockgraph adjust satellite``)."""
+    """Options of a satellite adjustment (the defaults of ``blockgraph adjust satellite``).
+
+    ``bias``, ``scope`` and ``robust`` take their enum or its value as a string
+    (case-insensitive: ``bias="shift-drift"``, ``scope="virtual-strip"``, ``robust="huber"``),
+    converted here; ``gcp_ids`` is a sequence of point ids (a bare string is refused)."""
 
     bias: BiasModel = BiasModel.AFFINE
     scope: BiasScope = BiasScope.SCENE
@@ -82,12 +88,32 @@ class SatelliteOptions:
     max_bias_sigma_px: float | None = 50.0
 
     def __post_init__(self) -> None:
+        # the modes may be given as their enum's values ("affine", "virtual-strip", "huber"),
+        # case-insensitive; anything else is refused here, naming the valid values
+        own = "SatelliteOptions"
+        object.__setattr__(self, "bias", enum_option(own, "bias", self.bias, BiasModel))
+        object.__setattr__(self, "scope", enum_option(own, "scope", self.scope, BiasScope))
+        object.__setattr__(self, "robust", enum_option(own, "robust", self.robust, RobustLoss))
         for name in ("gcp_sigma_xy_m", "gcp_sigma_h_m", "tukey_threshold"):
-            v = getattr(self, name)
+            v = number_option("SatelliteOptions", name, getattr(self, name))
             if not (np.isfinite(v) and v > 0):
                 raise InvalidInputError(f"option {name} must be positive, got {v}")
+        for name in ("bias_prior_sigma_px", "max_bias_sigma_px"):
+            v = getattr(self, name)
+            if v is not None and not (
+                np.isfinite(number_option("SatelliteOptions", name, v)) and v > 0
+            ):
+                raise InvalidInputError(f"option {name} must be positive or None, got {v}")
+        it = self.max_iterations
+        if isinstance(it, bool) or not isinstance(it, (int, np.integer)):
+            raise InvalidInputError(
+                f"SatelliteOptions(max_iterations=...): expected an int, got {type(it).__name__} {it!r}"
+            )
         if self.max_iterations < 1:
             raise InvalidInputError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        object.__setattr__(
+            self, "gcp_ids", id_tuple_option("SatelliteOptions", "gcp_ids", self.gcp_ids)
+        )
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -113,6 +139,70 @@ class SatelliteOptions:
             lm=LMOptions(max_iterations=self.max_iterations),
             bias_prior_sigma_px=self.bias_prior_sigma_px,
         )
+
+
+E = TypeVar("E", BiasModel, BiasScope, RobustLoss)
+
+
+#: the under-constrained message of :func:`adjust_satellite`: its API option is
+#: ``SatelliteOptions.bias_prior_sigma_px`` (``adjust``'s default names ``SolverOptions``')
+SATELLITE_WORDING = RankWording(
+    parameters=RPC_WORDING.parameters,
+    priors=RPC_WORDING.priors,
+    advice="Add GCPs, observations or weak bias priors (--bias-prior-sigma on the command line, "
+    "SatelliteOptions.bias_prior_sigma_px in the API).",
+)
+
+
+def enum_option(owner: str, name: str, value: object, kind: type[E]) -> E:
+    """``value`` as a ``kind`` member: the member itself, or one of its values as a string
+    (case-insensitive, ``kind.parse``); anything else is an :class:`InvalidInputError` naming
+    ``owner(name=...)``, what was given and the valid values."""
+    if isinstance(value, kind):
+        return value
+    valid = sorted({m.value for m in kind})
+    if isinstance(value, str):
+        try:
+            return kind.parse(value)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"{owner}({name}={value!r}): {exc}") from None
+    raise InvalidInputError(
+        f"{owner}({name}=...): expected a {kind.__name__} or one of the strings {valid}, got "
+        f"{type(value).__name__} {value!r}"
+    )
+
+
+def number_option(owner: str, name: str, value: object) -> float:
+    """``value`` as a float when it is a real number (not a bool, not a string), else an
+    :class:`InvalidInputError` naming ``owner(name=...)`` and what was given."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidInputError(
+            f"{owner}({name}=...): expected a number, got {type(value).__name__} {value!r}"
+        )
+    return float(value)
+
+
+def id_tuple_option(owner: str, name: str, value: object) -> tuple[str, ...] | None:
+    """A point-id subset (``gcp_ids``) as a tuple of strings, or None. A bare string is refused
+    (iterated, it would be its characters), as is any element that is not a string."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)):
+        raise InvalidInputError(
+            f"{owner}({name}={value!r}): expected a sequence of point ids, got one string; "
+            f"write {name}=({value!r},) for a single id"
+        )
+    if not isinstance(value, Iterable) or isinstance(value, Mapping):
+        raise InvalidInputError(
+            f"{owner}({name}=...): expected a sequence of point ids, got {type(value).__name__} {value!r}"
+        )
+    ids = tuple(value)
+    bad = [v for v in ids if not isinstance(v, str)]
+    if bad:
+        raise InvalidInputError(
+            f"{owner}({name}=...): point ids are strings, got {type(bad[0]).__name__} {bad[0]!r}"
+        )
+    return ids
 
 
 def check_practically_determined(
@@ -146,7 +236,8 @@ def check_practically_determined(
             )
         raise UnderconstrainedError(
             f"fewer observations than unknowns (redundancy {result.redundancy}): add GCPs or tie points, "
-            "use a simpler bias model or a bias prior (--bias-prior-sigma)"
+            "use a simpler bias model or a bias prior (--bias-prior-sigma; "
+            "SatelliteOptions.bias_prior_sigma_px in the API)"
         )
     if opts.max_bias_sigma_px is None:
         return
@@ -157,7 +248,8 @@ def check_practically_determined(
         [float(sg) for b in result.bias for sg in b.sigmas],
         opts.max_bias_sigma_px,
         advice=f"The block is ill-conditioned for the {opts.bias.value} model: add GCPs (spread "
-        "over the images), use a simpler bias model, or add a weak bias prior (--bias-prior-sigma).",
+        "over the images), use a simpler bias model, or add a weak bias prior (--bias-prior-sigma; "
+        "SatelliteOptions.bias_prior_sigma_px in the API).",
     )
 
 
@@ -377,6 +469,17 @@ def adjust_satellite(
     callback: Callable[..., None] | None = None,
 ) -> SatelliteAdjustment:
     """Adjust the block's RPC biases with its GCPs and tie points; evaluate check points."""
+    if not isinstance(block, SatelliteBlock):
+        raise InvalidInputError(
+            f"adjust_satellite(block=...): expected a SatelliteBlock (SatelliteBlock(models, points, "
+            f"observations)), got {type(block).__name__}"
+        )
+    if options is not None and not isinstance(options, SatelliteOptions):
+        hint = f" (write SatelliteOptions(**{options!r}))" if isinstance(options, Mapping) else ""
+        raise InvalidInputError(
+            f"adjust_satellite(options=...): expected a SatelliteOptions or None, got "
+            f"{type(options).__name__}{hint}"
+        )
     opts = options or SatelliteOptions()
     t0 = time.perf_counter()
     problem, info = block.problem(
@@ -388,7 +491,7 @@ def adjust_satellite(
     )
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    result = adjust(problem, opts.solver_options(), callback=callback)
+    result = adjust(problem, opts.solver_options(), callback=callback, wording=SATELLITE_WORDING)
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
     warnings = strip_shift_warnings(info.strip_shifts)
@@ -509,6 +612,21 @@ def write_satellite_outputs(
     """
     from blockgraph.io.outputs import staged_output, write_json
 
+    if not isinstance(adj, SatelliteAdjustment):
+        hint = (
+            ": adjust it first, write_satellite_outputs(adjust_satellite(block), out_dir)"
+            if isinstance(adj, SatelliteBlock)
+            else ""
+        )
+        raise InvalidInputError(
+            f"write_satellite_outputs(adj=...): expected the SatelliteAdjustment adjust_satellite "
+            f"returns, got {type(adj).__name__}{hint}"
+        )
+    if not isinstance(out_dir, (str, os.PathLike)):
+        raise InvalidInputError(
+            f"write_satellite_outputs(out_dir=...): expected a folder path (str or Path), got "
+            f"{type(out_dir).__name__} {out_dir!r}"
+        )
     out = Path(out_dir)
     with staged_output(out, previous_outputs(out)) as stage:
         report = report_dict(adj)

@@ -9,13 +9,14 @@ optional image → group table (strips, correction groups); :class:`NamedImages`
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from os import PathLike
 from typing import Generic, TypeVar
 
 from blockgraph.errors import InvalidInputError, closest_key_hint
 from blockgraph.graphs.observations import GroundPoints, ImageObservations
 from blockgraph.sensors.base import SensorModel
 
-__all__ = ["NamedImages", "index_block_images"]
+__all__ = ["NamedImages", "check_block_arguments", "index_block_images"]
 
 M = TypeVar("M", bound=SensorModel)
 
@@ -28,11 +29,21 @@ def index_block_images(
     *,
     table_name: str,
     stems: str,
+    block: str = "block",
+    model_type: type = SensorModel,
+    reader: str = "blockgraph.read_physical_model",
 ) -> dict[str, int]:
     """``{image name: index}`` after checking that the block has images with unique names, that
     the observations refer to known images and points and that ``table`` (image → group, named
     ``table_name`` in messages) covers exactly the images; ``stems`` says what the image names
-    are the stems of (``"RPC"``, ``"model"``)."""
+    are the stems of (``"RPC"``, ``"model"``).
+
+    First the argument types (a user of the API may pass file paths or a dict): ``models`` a
+    sequence of ``model_type`` (read from files with ``reader``), ``points``
+    :class:`GroundPoints`, ``observations`` :class:`ImageObservations`, ``table`` a mapping or
+    None; ``block`` names the class in messages."""
+    check_block_arguments(models, points, observations, table, table_name=table_name, block=block,
+                          model_type=model_type, reader=reader)  # fmt: skip
     names = [m.name for m in models]
     if not names:
         raise InvalidInputError("a block needs at least one image")
@@ -71,6 +82,57 @@ def index_block_images(
                 f"{table_name}: images {missing} are in no {table_name.removesuffix('s')}"
             )
     return index
+
+
+def _given(value: object) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
+def check_block_arguments(
+    models: object,
+    points: object,
+    observations: object,
+    table: object,
+    *,
+    table_name: str,
+    block: str,
+    model_type: type,
+    reader: str,
+) -> None:
+    """:class:`InvalidInputError` naming the argument, what was given and what is expected, for
+    arguments of a block of the wrong type (see :func:`index_block_images`)."""
+    kind = model_type.__name__
+    if isinstance(models, Mapping):
+        raise InvalidInputError(
+            f"{block}(models=...): expected a sequence of {kind} (each named by its .name), got a "
+            f"{type(models).__name__}: pass list(models.values())"
+        )
+    if isinstance(models, (str, bytes, PathLike)) or not isinstance(models, Sequence):
+        raise InvalidInputError(
+            f"{block}(models=...): expected a sequence of {kind}, got {_given(models)}: read each "
+            f"file with {reader}(path)"
+        )
+    for i, m in enumerate(models):
+        if not isinstance(m, model_type):
+            how = f": read it with {reader}(path)" if isinstance(m, (str, PathLike)) else ""
+            raise InvalidInputError(
+                f"{block}(models=...): models[{i}] is {_given(m)}, expected an instance of {kind}{how}"
+            )
+    for arg, value, want, read in (
+        ("points", points, GroundPoints, "blockgraph.read_points_csv"),
+        ("observations", observations, ImageObservations, "blockgraph.read_observations_csv"),
+    ):
+        if not isinstance(value, want):
+            how = f": read the file with {read}(path)" if isinstance(value, (str, PathLike)) else ""
+            raise InvalidInputError(
+                f"{block}({arg}=...): expected a {want.__name__}, got {_given(value)}{how}"
+            )
+    if table is not None and not isinstance(table, Mapping):
+        raise InvalidInputError(
+            f"{block}({table_name}=...): expected a mapping image -> {table_name.removesuffix('s')} "
+            f"or None, got {_given(table)}"
+        )
 
 
 class NamedImages(Generic[M]):

@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cached_property
+from os import PathLike
 from typing import cast
 
 import numpy as np
@@ -101,7 +102,20 @@ class SatelliteBlock(NamedImages[RpcModel]):
 
     def __post_init__(self) -> None:
         index = index_block_images(self.models, self.points, self.observations, self.strips,
-                                   table_name="strips", stems="RPC")  # fmt: skip
+                                   table_name="strips", stems="RPC", block="SatelliteBlock",
+                                   model_type=RpcModel, reader="blockgraph.read_rpc")  # fmt: skip
+        object.__setattr__(self, "models", tuple(self.models))
+        if self.surface is not None and not callable(getattr(self.surface, "height_at", None)):
+            how = ": read it with blockgraph.read_dem(path)" if isinstance(self.surface, (str, PathLike)) else ""  # fmt: skip
+            raise InvalidInputError(
+                f"SatelliteBlock(surface=...): expected a height surface (a DEM from "
+                f"blockgraph.read_dem) or None, got {type(self.surface).__name__}{how}"
+            )
+        if self.image_extents is not None and not isinstance(self.image_extents, Mapping):
+            raise InvalidInputError(
+                "SatelliteBlock(image_extents=...): expected a mapping image -> ImageExtent or "
+                f"None, got {type(self.image_extents).__name__}"
+            )
         self._check_domain()
         self._check_image_coordinates()
         object.__setattr__(self, "_image_index", index)

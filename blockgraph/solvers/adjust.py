@@ -285,24 +285,31 @@ def adjust(
     options: SolverOptions | None = None,
     *,
     callback: ProgressCallback | None = None,
+    wording: RankWording = RPC_WORDING,
 ) -> AdjustmentResult:
     """Adjust bias parameters and ground points; see the module docstring.
 
     Raises :class:`UnderconstrainedError` (naming the free parameters or points) when the
-    observations and priors do not determine the unknowns.
+    observations and priors do not determine the unknowns; ``wording`` is its advice (the
+    default names ``SolverOptions.bias_prior_sigma_px``; a caller with its own options class,
+    e.g. :func:`~blockgraph.analysis.satellite.adjust_satellite`, names its own).
     """
     with reuse_heap_pages():
-        return _adjust(problem, options, callback)
+        return _adjust(problem, options, callback, wording)
 
 
 def _adjust(
-    problem: RpcBlockProblem, options: SolverOptions | None, callback: ProgressCallback | None
+    problem: RpcBlockProblem,
+    options: SolverOptions | None,
+    callback: ProgressCallback | None,
+    wording: RankWording = RPC_WORDING,
 ) -> AdjustmentResult:
     opts = options or SolverOptions()
     t_start = time.perf_counter()
     prob = with_weak_prior(problem, opts.bias_prior_sigma_px)
     has_control = (prob.gcp is not None and prob.gcp.size > 0) or prob.bias_prior is not None
-    run = run_stages(prob, opts, callback, has_control=has_control, weak_rtol=opts.weak_rtol)
+    run = run_stages(prob, opts, callback, has_control=has_control, weak_rtol=opts.weak_rtol,
+                     wording=wording)  # fmt: skip
     return assemble_result(prob, opts, run.objective, run.state, run.neq, run.stages, t_start,
                            run.linearize_s, run.solve_s, run.weak)  # fmt: skip
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from os import PathLike
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -380,6 +381,21 @@ def fit_rpc(
     name:
         Name of the returned RPC (default the model's name).
     """
+    if not isinstance(model, SensorModel):
+        how = (
+            ": read the file first (blockgraph.read_rpc or blockgraph.read_physical_model)"
+            if isinstance(model, (str, PathLike))
+            else ""
+        )
+        raise InvalidInputError(
+            f"fit_rpc(model=...): expected a SensorModel (RpcModel, PushbroomModel, FrameCamera), "
+            f"got {type(model).__name__} {model!r}"[:200]
+            + how
+        )
+    if extent is not None and not isinstance(extent, ImageExtent):
+        raise InvalidInputError(
+            f"fit_rpc(extent=...): expected an ImageExtent or None, got {type(extent).__name__}"
+        )
     n_col, n_row = _resolve_counts(n_xy)
     if n_h < 4:
         raise InvalidInputError(
