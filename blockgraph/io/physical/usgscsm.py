@@ -22,7 +22,7 @@ relative to ``center_ephemeris_time``):
   ``starting_detector_line``), focal-plane ``(x, y)`` mm from the inverse of the 2x2 focal2pixel matrix.
 * ``optical_distortion`` — ``radial`` (``(x, y) (1 - (k0 + k1 r^2 + k2 r^4))``) and ``lrolrocnac``
   (``y / (1 + k y^2)``) are removed per detector; other models raise.
-* ``radii`` (km) — the body ellipsoid; ``reference_height`` — the model's height range.
+* ``radii`` (km) — the body ellipsoid, named after the target body (:func:`body_name`); ``reference_height`` — the model's height range.
 
 Look direction: the sensor frame is the SPICE instrument frame (boresight +z, towards the body),
 and a focal-plane point ``(x, y)`` looks along ``(x, y, f)`` — blockgraph's camera frame directly
@@ -69,6 +69,33 @@ __all__ = ["read_usgscsm_isd"]
 log = logging.getLogger(__name__)
 
 _TIME_TOL_S = 1e-6  # ISD tables end exactly at the image edges; allow rounding
+
+
+#: ISD keys that may name the target body (ALE writes none in the USGS line-scan ISD; others do)
+TARGET_KEYS = ("name_target", "target_name", "target")
+#: bodies known by their ISD radii (m): name, a, and the polar radii taken for it (a sphere of
+#: the body's mean equatorial radius is common in ISIS-derived ISDs)
+KNOWN_BODIES = (
+    ("Mars", 3396190.0, (3376200.0, 3396190.0)),
+    ("Moon", 1737400.0, (1737400.0,)),
+    ("Earth", 6378137.0, (6356752.314245179,)),
+)
+
+
+def body_name(doc: dict[str, Any], a_m: float, b_m: float) -> str:
+    """The name of the ISD's target body, for its ellipsoid (report.json ``images.*.ellipsoid``):
+    its target name when the ISD has one (:data:`TARGET_KEYS`; an all-capitals name as
+    ``Mars``), else the body whose radii these are (:data:`KNOWN_BODIES`, to 1 m), else
+    ``"unknown body (a=… m, b=… m)"``. Never the spacecraft (``name_platform``)."""
+    for key in TARGET_KEYS:
+        v = doc.get(key)
+        if isinstance(v, str) and v.strip():
+            name = v.strip()
+            return name.title() if name.isupper() else name
+    for name, a, bs in KNOWN_BODIES:
+        if abs(a_m - a) <= 1.0 and any(abs(b_m - b) <= 1.0 for b in bs):
+            return name
+    return f"unknown body (a={a_m:.1f} m, b={b_m:.1f} m)"
 
 
 class _Isd:
@@ -304,7 +331,7 @@ def read_usgscsm_isd(path: str | Path) -> PushbroomModel:
 
     a_m, b_m = isd.number("radii.semimajor") * 1000.0, isd.number("radii.semiminor") * 1000.0
     ellipsoid = build_or_raise(
-        p, "radii", lambda: Ellipsoid(a_m, b_m, str(isd.doc.get("name_platform", "")))
+        p, "radii", lambda: Ellipsoid(a_m, b_m, body_name(isd.doc, a_m, b_m))
     )
     h_min = (
         isd.number("reference_height.minheight")
