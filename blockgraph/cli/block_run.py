@@ -182,7 +182,10 @@ def print_summary(
     """Termination, ``details`` (e.g. the estimates), check point and GCP accuracy (with how many
     GCPs, ``gcps_rejected``, the robust loss took no control from, when given), outliers
     (followed by ``outliers_note``) and where the outputs went, on stdout."""
-    print(f"termination {sol.termination.value} after {sol.iterations} iterations; cost {sol.initial_cost:.6g} -> {sol.final_cost:.6g}")  # fmt: skip
+    from blockgraph.solvers.lm import Termination
+
+    ended = Termination(sol.termination.value).phrase  # the words, not report.json's value
+    print(f"{ended} after {sol.iterations} iterations; cost {sol.initial_cost:.6g} -> {sol.final_cost:.6g}")  # fmt: skip
     warn_unconverged(sol.termination.value, sol.iterations,
                      "raise --max-iterations (per robust stage), or check the GCPs, the bias model and the outliers")  # fmt: skip
     for line in details:

@@ -65,6 +65,21 @@ class Termination(Enum):
             Termination.COST_CONVERGED,
         )
 
+    @property
+    def phrase(self) -> str:
+        """What the termination means, for people (the console); ``value`` stays the
+        report.json contract (``"cost"``, ``"max_iterations"``...)."""
+        return _TERMINATION_PHRASES[self]
+
+
+_TERMINATION_PHRASES = {
+    Termination.GRADIENT_CONVERGED: "converged (gradient below tolerance)",
+    Termination.STEP_CONVERGED: "converged (step below tolerance)",
+    Termination.COST_CONVERGED: "converged (cost change below tolerance)",
+    Termination.MAX_ITERATIONS: "stopped at the iteration limit",
+    Termination.DAMPING_LIMIT: "stopped at the damping limit (no step lowered the cost)",
+}
+
 
 @dataclass(frozen=True)
 class LMOptions:
