@@ -13,7 +13,8 @@ Outputs (:func:`write_frame_outputs`, atomically): ``report.json`` (``options``,
 ``checkpoints``, ``gcps`` with count / rmse_col_px / rmse_row_px / rmse_px / rmse_x_m / rmse_y_m /
 rmse_plane_m / rmse_h_m / rmse_3d_m — the pixel figures over the marks used — and
 n_excluded_observations / excluded_max_px / excluded for the marks left out, the check table, per-image GPS residuals, ``termination``,
-``iterations``, ``initial_cost``, ``final_cost``, ``outliers``, ``timing``), ``residuals.csv``
+``iterations``, ``initial_cost``, ``final_cost``, ``outliers``, ``timing``, ``warnings``: what the run
+warned about, among them :func:`rejected_gcps`), ``residuals.csv``
 (``image,point,role,dcol_px,drow_px,weight,outlier``; ``outlier`` is true for the outliers of
 the solve and the rays the robust intersection rejected, as ``outliers`` in the report),
 ``cameras.csv``
@@ -24,7 +25,7 @@ text in ``colmap/`` (same frame) and ``residuals.png``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import combinations
 from pathlib import Path
@@ -50,6 +51,8 @@ __all__ = [
     "write_frame_outputs",
     "cameras_in_crs",
     "arrow_scale",
+    "rejected_gcps",
+    "REJECTED_GCP_FRACTION",
 ]
 
 F64 = NDArray[np.float64]
@@ -386,6 +389,67 @@ def frame_report_dict(
     }
 
 
+#: more than this fraction of the GCPs rejected (their prior an outlier, or every mark of theirs
+#: left out) is warned about: the solution rests on a minority of the control (as the satellite
+#: adjustment's ``REJECTED_CONTROL_FRACTION``)
+REJECTED_GCP_FRACTION = 0.5
+
+
+def rejected_gcps(report: dict[str, Any]) -> str | None:
+    """A warning when the robust solve rejected most GCPs (:data:`REJECTED_GCP_FRACTION`) of the
+    report's ``control_points``, or None. A GCP is rejected when its survey is an outlier
+    (``outliers`` kind ``gcp``) or when no mark of it was kept (``n_rays`` 0: every mark an
+    outlier of the solve or rejected by the intersection). Measured: the real Berlin block
+    imported from OpenSfM, both 2 cm GCPs' surveys rejected, one 92 m from its survey; the
+    demo's GCPs given the next UTM zone's CRS line, every mark rejected (88 marks 4e14 px from
+    the surveyed points) while the prior stood — exit 0 and no word before."""
+    cps = [c for c in report.get("control_points") or [] if c.get("role") == "gcp"]
+    if not cps:
+        return None
+    flagged = {o.get("point") for o in report.get("outliers") or [] if o.get("kind") == "gcp"}
+    no_marks = [c["point"] for c in cps if c.get("n_rays") == 0]
+    rejected = [c["point"] for c in cps if c["point"] in flagged or c["point"] in no_marks]
+    if len(rejected) <= REJECTED_GCP_FRACTION * len(cps):
+        return None
+
+    def plane(c: dict[str, Any]) -> float:
+        de, dn = c.get("dE_m"), c.get("dN_m")
+        return (
+            float(np.hypot(float(de), float(dn)))
+            if de is not None and dn is not None
+            else float("nan")
+        )
+
+    def names(xs: list[str]) -> str:
+        return ", ".join(xs[:5]) + (", ..." if len(xs) > 5 else "")
+
+    far = [c for c in cps if c["point"] in rejected and np.isfinite(plane(c))]
+    worst = max(far, key=plane, default=None)
+    at = (
+        f" ({worst['point']} is {plane(worst):.3g} m from its survey in plane)"
+        if worst is not None
+        else ""
+    )
+    kept = [c["point"] for c in cps if c["point"] not in rejected]
+    has_gps = bool((report.get("gps") or {}).get("count"))
+    if kept:
+        what = f"the robust loss rejected {len(rejected)} of {len(cps)} GCPs ({names(rejected)})"
+        rests = f"the solution rests on {'the GPS and ' if has_gps else ''}the {len(kept)} GCP(s) it kept ({names(kept)})"
+    else:
+        what = f"the robust loss rejected every GCP ({len(cps)}: {names(rejected)})"
+        rests = "the solution rests on the GPS alone"
+    marks = ""
+    if no_marks:
+        ex = (report.get("gcps") or {}).get("excluded_max_px")
+        big = (
+            f"; up to {ex:.3g} px from the surveyed points" if isinstance(ex, (int, float)) else ""
+        )
+        marks = f"; every mark of {names(no_marks)} was rejected{big}"
+    return (f"{what}{at}{marks}: {rests}. Check the GCPs' coordinates and CRS (the GCP file's first line; "
+            "x/y, lon/lat order), their height datum (--geoid-undulation), their marks, and the GPS sigmas "
+            "(--gps-sigma-h/-v)")  # fmt: skip
+
+
 def _fmt(v: float) -> str:
     v = float(v)
     return repr(v) if np.isfinite(v) else ""
@@ -518,12 +582,16 @@ def write_frame_outputs(
     plots: bool = True,
     dod: tuple[Any, tuple[float, float, float, float]] | None = None,
     extra_files: Callable[[Path], Any] | None = None,
+    warnings: Sequence[str] = (),
+    report_warnings: Callable[[dict[str, Any]], Sequence[str]] | None = None,
 ) -> dict[str, Any]:
     """Write report.json, residuals.csv, cameras.csv (+ cameras.geojson), points.geojson (GCPs and
     check points), colmap/ and residuals.png into ``out_dir``
     atomically; return the report dict. ``dod``: a :class:`~blockgraph.analysis.dem_difference.DodResult`
     and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``.
-    ``extra_files(stage_dir)`` writes further files into the same atomic output (the session)."""
+    ``extra_files(stage_dir)`` writes further files into the same atomic output (the session).
+    ``report["warnings"]``: ``warnings`` (what the run warned about), :func:`rejected_gcps` and
+    ``report_warnings(report)`` (warnings drawn from the report itself), each once."""
     from blockgraph.graphs.frame_assembly import FrameModelParts
     from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
     from blockgraph.io.outputs import staged_output, write_json
@@ -539,6 +607,10 @@ def write_frame_outputs(
         if geographic
         else crs
     )
+    warned = [*warnings, *filter(None, [rejected_gcps(report)])]
+    if report_warnings is not None:
+        warned += list(report_warnings(report))
+    report["warnings"] = list(dict.fromkeys(warned))
     with staged_output(out_dir) as stage:
         # residuals.csv: measured - predicted for every observation (check points: surveyed coordinates).
         pts = np.where(np.isfinite(result.points_enu), result.points_enu, b.control_enu)

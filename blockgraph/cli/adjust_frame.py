@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from blockgraph.analysis.frame_report import rejected_gcps
 from blockgraph.cli.block_run import check_positive, warn_unconverged
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
@@ -42,6 +43,8 @@ __all__ = [
     "register",
     "register_adjust",
     "run_frame_adjustment",
+    "rejected_gcps",
+    "unconverged_warning",
 ]
 
 log = logging.getLogger(__name__)
@@ -133,11 +136,12 @@ def _hints(unknown: list[str], valid: tuple[str, ...] | list[str]) -> str:
 
 def _validate_before_matching(
     args: argparse.Namespace, gcps: GcpList | Literal["opensfm"] | None, checks: GcpList | None
-) -> None:
+) -> int:
     """Checks of the ``--images`` inputs that need no tie points, run before the (slow) matching:
     GCP / check names that repeat, GPS rows and control marks that name no photo of the folder
     (warned, with the closest name), and a datum that cannot be fixed (fewer than 3 GPS
-    positions and fewer than 3 GCPs marked in 2 photos) -> UnderconstrainedError."""
+    positions and fewer than 3 GCPs marked in 2 photos) -> UnderconstrainedError. Returns the
+    number of photos with a GPS position (EXIF or the --gps CSV's)."""
     from blockgraph.errors import UnderconstrainedError
     from blockgraph.features.initialise import IMAGE_SUFFIXES
     from blockgraph.graphs.frame_block import PointRole
@@ -193,7 +197,7 @@ def _validate_before_matching(
                 sum(m >= 2 and r is PointRole.GCP for m, r in zip(marks, lst.roles, strict=True))
             )
     if gcps == "opensfm":
-        return  # OpenSfM GCPs are read once the image sizes are known
+        return n_gps  # OpenSfM GCPs are read once the image sizes are known
     if n_gps < 3 and n_gcp < 3:
         raise UnderconstrainedError(
             f"the datum cannot be fixed: {n_gps} photos in {d} have a GPS position "
@@ -201,12 +205,41 @@ def _validate_before_matching(
             "its photos; need 3 of either (see the warnings above for names that match no photo)",
             ["datum"],
         )
+    return n_gps
+
+
+def _exif_altitude_warning(args: argparse.Namespace) -> str | None:
+    """The warning for EXIF GPSAltitudes read as ellipsoidal heights (``--gps-crs EPSG:4979``)
+    when the GPS comes from the EXIF (``--gps exif``, or ``--images`` without ``--gps``), or None."""
+    exif = args.gps == "exif" or (args.gps is None and getattr(args, "images", None))
+    if not exif or args.gps_crs != GEODETIC_3D:  # (--geoid-undulation: compound CRSs only)
+        return None
+    return ("--gps exif with --gps-crs EPSG:4979 reads the EXIF GPSAltitude as an ellipsoidal "
+            "height, but most cameras write it above mean sea level: the GPS heights are then off by the "
+            "geoid undulation (about 40-50 m in Europe). If yours does, give --gps-crs EPSG:4326+5773 "
+            "(EGM96 heights; with --geoid-undulation N where PROJ has no geoid grid offline)")  # fmt: skip
+
+
+def unconverged_warning(termination: str, iterations: int, advice: str) -> str | None:
+    """The text :func:`~blockgraph.cli.block_run.warn_unconverged` prints for a solve that stopped
+    at its iteration limit (without ``warning:``), or None: for report.json ``warnings``."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stderr(buf):
+        warn_unconverged(termination, iterations, advice)
+    return buf.getvalue().strip().removeprefix("warning: ") or None
+
+
+#: what `adjust frame` advises for a solve stopped at its iteration limit
+UNCONVERGED_ADVICE = "raise --max-iterations, or look at the datum (GPS / GCPs, the warnings above) and the outliers"  # fmt: skip
 
 
 def _check_options(args: argparse.Namespace) -> None:
     """The option values, before anything is read or matched (before: a sigma of 0 failed after
-    the 10 s of SIFT matching, as ``FrameBlock.gps_enu: image '01.jpg' has partial GPS``), the
-    image folders, and a warning for EXIF altitudes read as ellipsoidal heights."""
+    the 10 s of SIFT matching, as ``FrameBlock.gps_enu: image '01.jpg' has partial GPS``) and
+    the image folders."""
 
     check_positive(args, ("--image-sigma", "--gcp-sigma-h", "--gcp-sigma-v", "--gps-sigma-h", "--gps-sigma-v", "--tukey-c", "--focal-px"), "adjust frame: ")  # fmt: skip
     if getattr(args, "max_iterations", None) is not None and args.max_iterations < 1:
@@ -221,22 +254,33 @@ def _check_options(args: argparse.Namespace) -> None:
             raise InvalidInputError(
                 f"adjust frame: {flag} {d} {what} (give the folder of the photos)"
             )
-    exif = args.gps == "exif" or (args.gps is None and getattr(args, "images", None))
-    if exif and args.gps_crs == GEODETIC_3D:
-        # (--geoid-undulation does not change this: it applies to compound CRSs only)
-        print("warning: --gps exif with --gps-crs EPSG:4979 reads the EXIF GPSAltitude as an ellipsoidal "
-              "height, but most cameras write it above mean sea level: the GPS heights are then off by the "
-              "geoid undulation (about 40-50 m in Europe). If yours does, give --gps-crs EPSG:4326+5773 "
-              "(EGM96 heights; with --geoid-undulation N where PROJ has no geoid grid offline)", file=sys.stderr)  # fmt: skip
 
 
 def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the whole pipeline for parsed CLI arguments; returns the report dict."""
+    """Run the whole pipeline for parsed CLI arguments; returns the report dict. Its
+    ``warnings`` hold what the run warned about: the log's warnings (Helmert, weak datum,
+    orientation prior, names matching no photo), the EXIF-altitude warning, the iteration limit
+    and the rejected GCPs (:func:`~blockgraph.analysis.frame_report.rejected_gcps`)."""
+    from blockgraph.graphs.frame_assembly import logged_warnings
+
+    warned: list[str] = []
+
+    def say(text: str | None) -> None:
+        if text is not None:
+            print(f"warning: {text}", file=sys.stderr)
+            warned.append(text)
+
+    with logged_warnings("blockgraph") as logged:
+        return _run(args, say, logged, warned)
+
+
+def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str]) -> dict[str, Any]:  # fmt: skip
     from blockgraph.analysis.frame_report import write_frame_outputs
     from blockgraph.io.odm_gcp import read_odm_gcp_list
 
     t0 = time.perf_counter()
     _check_options(args)
+    say(_exif_altitude_warning(args))
     model_frame: LocalFrame | None = None
     image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
     timing: dict[str, float] = {}
@@ -256,6 +300,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
 
         parts = parts_from_colmap(read_colmap_text(args.colmap))
         gps_llh, gps_sh, gps_sv = _gps_from_args(args, parts, image_dir)
+
     elif args.opensfm:
         from blockgraph.io.opensfm import read_opensfm_reconstruction, read_opensfm_tracks
 
@@ -279,8 +324,8 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
 
         image_dir = Path(args.images)
         _validate_before_matching(args, gcps, checks)
-        t1 = time.perf_counter()
         exif_gps = args.gps == "exif" or args.gps is None
+        t1 = time.perf_counter()
         parts, gps_llh, info_feat = parts_from_images(
             image_dir, gps_csv=None if exif_gps else Path(args.gps), gps_crs=args.gps_crs,
             geoid_undulation_m=args.geoid_undulation, focal_px=args.focal_px,
@@ -309,13 +354,20 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     if checks is not None:
         chk = checks.to_control(args.geoid_undulation)
         control = chk if control is None else control.concatenate(chk)
-    inputs = FrameInputs(parts, model_frame, gps_llh, gps_sh, gps_sv, control)
+    gps_source = {"exif": "exif (the photos' EXIF)", "opensfm": "opensfm (the OpenSfM shots)"}.get(
+        str(args.gps), args.gps or "exif (the photos' EXIF, read as no --gps was given)"
+    )
+    inputs = FrameInputs(parts, model_frame, gps_llh, gps_sh, gps_sv, control,
+                         gps_source=gps_source, gcp_source=args.gcps)  # fmt: skip
     block, info = assemble_frame_block(inputs, defaults)
     opts = FrameAdjustOptions(
         robust=RobustLoss.parse(args.robust), strategy=RobustStrategy.parse(args.strategy), self_calibrate=args.self_calibrate,
         max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_probability=args.outlier_probability,
     )  # fmt: skip
     result = adjust_frame_block(block, opts)
+    unconverged = unconverged_warning(
+        result.termination.value, result.iterations, UNCONVERGED_ADVICE
+    )
     crs = args.crs or (
         gcps.crs if gcps is not None else (checks.crs if checks is not None else GEODETIC_3D)
     )
@@ -337,7 +389,12 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
 
     def session(stage: Path) -> None:  # the output folder is the session: `blockgraph update`
         save_frame_session(stage, result, crs=crs, options=options, batch_timing=dict(timing),
-                           geoid_undulation_m=args.geoid_undulation, georeferencing=info)  # fmt: skip
+                           geoid_undulation_m=args.geoid_undulation, georeferencing=info,
+                           **({"matching": info_feat} if info_feat is not None else {}))  # fmt: skip
+
+    # what the run warned about: the log's warnings and the CLI's, in their order, then the
+    # iteration limit (printed by _cmd after the summary line, as before)
+    run_warnings = [*logged, *warned] + ([unconverged] if unconverged else [])
 
     return write_frame_outputs(
         result,
@@ -350,6 +407,7 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
         plots=not args.no_plots,
         dod=dod,
         extra_files=session,
+        warnings=run_warnings,
     )
 
 
@@ -388,44 +446,11 @@ def _cmd(args: argparse.Namespace) -> int:
         f"GCPs: {g['count']} pts rmse plane {f(g['rmse_plane_m'])} m; outliers: {len(report['outliers'])}; "
         f"tie rmse {f(report['tie_points']['rmse_px'])} px -> {args.out}"
     )
-    warn_unconverged(report["termination"], report["iterations"],
-                     "raise --max-iterations, or look at the datum (GPS / GCPs, the warnings above) and the outliers")  # fmt: skip
+    warn_unconverged(report["termination"], report["iterations"], UNCONVERGED_ADVICE)
     rejected = rejected_gcps(report)
     if rejected:
         print(f"warning: {rejected}", file=sys.stderr)
     return 0
-
-
-def rejected_gcps(report: dict[str, Any]) -> str | None:
-    """A warning when the robust loss rejected every GCP of a block that also has GPS (the datum
-    check refuses a block left without control; this one rests on the GPS alone), or None.
-    Measured on the real Berlin block imported from OpenSfM: both 2 cm GCPs rejected, one 92 m
-    from its survey, exit 0 and no word before."""
-    gcps = [c["point"] for c in report.get("control_points") or [] if c.get("role") == "gcp"]
-    if not gcps:
-        return None
-    flagged = {o.get("point") for o in report.get("outliers") or [] if o.get("kind") == "gcp"}
-    if not set(gcps) <= flagged:
-        return None
-
-    def plane(c: dict[str, Any]) -> float:
-        de, dn = c.get("dE_m"), c.get("dN_m")
-        return (
-            float(np.hypot(float(de), float(dn)))
-            if de is not None and dn is not None
-            else float("nan")
-        )
-
-    far = [c for c in report["control_points"] if c.get("role") == "gcp" and np.isfinite(plane(c))]
-    worst = max(far, key=plane, default=None)
-    at = (
-        f" ({worst['point']} is {plane(worst):.3g} m from its survey in plane)"
-        if worst is not None
-        else ""
-    )
-    return (f"the robust loss rejected every GCP ({len(gcps)}: {', '.join(gcps[:5])}{', ...' if len(gcps) > 5 else ''})"
-            f"{at}: the solution rests on the GPS alone. Check the GCPs' coordinates and CRS (the GCP "
-            "file's), their height datum (--geoid-undulation), their marks, and the GPS sigmas (--gps-sigma-h/-v)")  # fmt: skip
 
 
 def register_adjust(adjust_sub: Any) -> None:

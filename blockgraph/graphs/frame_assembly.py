@@ -14,12 +14,23 @@ model frame), with one robust refit. When those positions are nearly collinear t
 the rotation about their line to the noise (three street photos once came out upside down); an
 orientation prior (:func:`upright_rotation_about_line`, OpenSfM's ``align_orientation_prior``
 "horizontal") then fixes it: photos are upright, looking down-forward.
+
+When the GPS georeferences the model, the GCPs are then checked against it
+(:func:`gcps_against_gps`): GCPs whose marks intersect hundreds of metres or kilometres (and
+many sigmas) from their surveyed coordinates mean a wrong CRS line, swapped lon/lat or a wrong
+``--gps-crs`` in one of the two files, and are refused (:class:`InvalidInputError`) before
+anything is solved (before: a GCP file in the next UTM zone, 450 km off, adjusted with exit 0,
+every GCP mark rejected as an outlier and no word).
+
+The warnings logged while a block is assembled (the Helmert's rejected pairs, the weak-datum
+orientation prior) are kept in ``info["warnings"]`` as well, for report.json.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -43,6 +54,12 @@ __all__ = [
     "UprightAlignment",
     "upright_rotation_about_line",
     "collinear_axis",
+    "ControlOffsets",
+    "gcps_against_gps",
+    "logged_warnings",
+    "FAR_CONTROL_H_M",
+    "FAR_CONTROL_V_M",
+    "FAR_CONTROL_SIGMAS",
 ]
 
 log = logging.getLogger(__name__)
@@ -154,6 +171,133 @@ class FrameInputs:
     gps_sigma_h_m: F64
     gps_sigma_v_m: F64
     control: ControlPoints | None = None
+    #: where the GPS and the GCPs were read from (file names), named in the errors
+    gps_source: str | None = None
+    gcp_source: str | None = None
+
+
+@contextmanager
+def logged_warnings(logger: str = "blockgraph") -> Iterator[list[str]]:
+    """Collect the WARNING (and worse) records of ``logger`` and its children while the block
+    runs, as their messages (the records still reach the console as before): what a run warned
+    about, for report.json ``warnings``."""
+    out: list[str] = []
+
+    class _Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            out.append(record.getMessage())
+
+    handler = _Collect(logging.WARNING)
+    lg = logging.getLogger(logger)
+    lg.addHandler(handler)
+    try:
+        yield out
+    finally:
+        lg.removeHandler(handler)
+
+
+#: GCPs whose marks intersect farther than this from their surveyed coordinates (m, horizontal /
+#: vertical) and :data:`FAR_CONTROL_SIGMAS` times their combined sigmas, in a block the GPS
+#: georeferences, are in another place than the photos: a wrong CRS line (the next UTM zone is
+#: ~450 km off, a local datum such as ED50 100-200 m), lon/lat swapped (thousands of km) or a
+#: wrong --gps-crs. A consumer GPS is off by metres, a barometric or geoid height error by tens of
+#: metres (the geoid undulation stays within -106..+85 m): the vertical floor leaves those to
+#: the robust adjustment.
+FAR_CONTROL_H_M = 100.0
+FAR_CONTROL_V_M = 250.0
+FAR_CONTROL_SIGMAS = 20.0
+
+
+@dataclass(frozen=True)
+class ControlOffsets:
+    """The GCPs against the GPS-georeferenced block: ``names (P,)`` of the GCPs marked in 2 or
+    more photos, ``offset_enu (P, 3)`` surveyed − intersected (block ENU, m), ``far (P,)``
+    beyond both :data:`FAR_CONTROL_H_M` / :data:`FAR_CONTROL_V_M` and
+    :data:`FAR_CONTROL_SIGMAS` times ``sigma_h_m, sigma_v_m (P,)`` (GCP and median GPS sigma
+    combined)."""
+
+    names: tuple[str, ...]
+    offset_enu: F64
+    far: NDArray[np.bool_]
+    sigma_h_m: F64
+    sigma_v_m: F64
+
+    @property
+    def mostly_far(self) -> bool:
+        """More than half of the GCPs far (one blunder is the robust adjustment's to reject)."""
+        return bool(len(self.names) and int(self.far.sum()) > len(self.names) / 2)
+
+    @property
+    def median_distance_m(self) -> float:
+        return float(np.median(np.linalg.norm(self.offset_enu, axis=1)))
+
+
+def gcps_against_gps(block: FrameBlock, gps_sigma_h_m: float, gps_sigma_v_m: float) -> ControlOffsets | None:  # fmt: skip
+    """Intersect every GCP of ``block`` (georeferenced by its GPS) from its marks and compare
+    with its surveyed coordinates (:class:`ControlOffsets`); None when no GCP is marked in two
+    photos. ``gps_sigma_h_m``, ``gps_sigma_v_m``: the GPS sigmas (median) the block rests on."""
+    tri, n_rays = triangulate_points(block, obs_mask=block.gcp_mask[block.obs_point])
+    js = np.flatnonzero(block.gcp_mask & (n_rays >= 2) & np.isfinite(tri).all(axis=1))
+    if not js.size:
+        return None
+    off = block.control_enu[js] - tri[js]
+    sh = np.hypot(block.control_sigma_h_m[js], gps_sigma_h_m)
+    sv = np.hypot(block.control_sigma_v_m[js], gps_sigma_v_m)
+    dh, dv = np.hypot(off[:, 0], off[:, 1]), np.abs(off[:, 2])
+    far = ((dh > FAR_CONTROL_H_M) & (dh > FAR_CONTROL_SIGMAS * sh)) | (
+        (dv > FAR_CONTROL_V_M) & (dv > FAR_CONTROL_SIGMAS * sv)
+    )
+    return ControlOffsets(tuple(block.point_names[j] for j in js), off, far, sh, sv)
+
+
+def _distance(m: float) -> str:
+    return f"{m / 1000:.4g} km" if abs(m) >= 1000 else f"{m:.3g} m"
+
+
+def _swapped_distance(lonlath: F64, other: F64) -> tuple[float, float] | None:
+    """Distances (m) from the median of ``other (M, 3)`` to the median of ``lonlath (N, 3)``
+    (both EPSG:4979) as given and with its lon and lat exchanged; None when they cannot be."""
+    a = np.nanmedian(lonlath, axis=0)
+    b = np.nanmedian(other, axis=0)
+    if not (np.isfinite(a).all() and np.isfinite(b).all()) or abs(a[0]) > 90.0:
+        return None
+    frame = LocalFrame(float(b[0]), float(b[1]), float(b[2]))
+    d = float(np.linalg.norm(frame.enu_from_geodetic(a[0], a[1], a[2])))
+    return d, float(np.linalg.norm(frame.enu_from_geodetic(a[1], a[0], a[2])))
+
+
+def _far_control_error(off: ControlOffsets, inputs: FrameInputs, gps_llh: F64, gcp_llh: F64) -> InvalidInputError:  # fmt: skip
+    gcps = f"--gcps {inputs.gcp_source}" if inputs.gcp_source else "the GCPs"
+    gps = f"--gps {inputs.gps_source}" if inputs.gps_source else "the GPS"
+    far = off.far
+    med = np.median(off.offset_enu[far], axis=0)
+    named = [f"{n} {_distance(float(np.linalg.norm(o)))}" for n, o, f in zip(off.names, off.offset_enu, far, strict=True) if f]  # fmt: skip
+    swaps = []
+    for what, a, b in ((gps, gps_llh, gcp_llh), (gcps, gcp_llh, gps_llh)):
+        d = _swapped_distance(a, b)
+        if d is not None and d[1] < min(0.01 * d[0], 20_000.0):
+            swaps.append(f"x and y of {what} exchanged put the two {_distance(d[1])} apart")
+    if swaps:  # (either exchange brings them together: which file is wrong, only its user knows)
+        cause = (
+            f"lon and lat swapped in one of the two files ({'; '.join(swaps)}): check the x, y column "
+            f"order of {gps} (x = lon, y = lat for --gps-crs EPSG:4979) and of {gcps} (x = easting or "
+            "lon first)"
+        )
+    else:
+        cause = (
+            f"a wrong CRS line in {gcps} (its first line: e.g. EPSG:32633 for EPSG:32632, the next UTM "
+            "zone, puts points ~450 km away; a local datum such as ED50 100-200 m), x and y (lon/lat, "
+            f"easting/northing) swapped in either file, or a wrong --gps-crs for {gps}"
+        )
+    return InvalidInputError(
+        f"{gcps} and {gps} disagree: {int(far.sum())} of the {len(off.names)} GCPs marked in 2 or more "
+        f"photos lie {_distance(off.median_distance_m)} (median) from where their marks intersect in the "
+        f"block the GPS georeferences ({', '.join(named[:5])}{', ...' if len(named) > 5 else ''}; median "
+        f"surveyed - intersected: east {_distance(float(med[0]))}, north {_distance(float(med[1]))}, up "
+        f"{_distance(float(med[2]))}), beyond {FAR_CONTROL_H_M:.0f} m and {FAR_CONTROL_SIGMAS:.0f} times "
+        f"their sigmas (GCP and GPS: {float(np.median(off.sigma_h_m)):.3g} m horizontal, "
+        f"{float(np.median(off.sigma_v_m)):.3g} m vertical). Both cannot be right; the likely cause: {cause}"
+    )
 
 
 def near_miss(name: str, valid: Sequence[str]) -> str | None:
@@ -407,10 +551,22 @@ def assemble_frame_block(
     """Build the :class:`FrameBlock` in a local ENU frame; returns it and a dict of georeferencing
     information (Helmert parameters, which data fixed the datum) for the report.
 
+    ``info["warnings"]``: the warnings logged while assembling (also on the console). Raises
+    :class:`InvalidInputError` when the GPS georeferences the model and most GCPs lie far from
+    where their marks intersect (:func:`gcps_against_gps`), naming both files and the likely
+    cause.
+
     ``info["helmert"]["orientation_prior"]``: None, or when the Helmert's positions are nearly
     collinear the rotation about their line that :func:`upright_rotation_about_line` applied
     (:meth:`UprightAlignment.as_dict`, plus ``spread_across_line_m`` and ``rms_m_before``, the
     plain Helmert's RMS); the other keys then describe the transform actually applied."""
+    with logged_warnings(__name__) as warned:
+        block, info = _assemble(inputs, defaults)
+    info["warnings"] = list(warned)
+    return block, info
+
+
+def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock, dict[str, Any]]:
     p = inputs.parts
     n_img = len(p.image_names)
     cp = inputs.control if inputs.control is not None else ControlPoints.empty()
@@ -551,6 +707,13 @@ def assemble_frame_block(
                 "rejected": [src_names[q] for q in np.flatnonzero(~keep)],
                 "orientation_prior": prior,
             }  # fmt: skip
+            if how == "gps":
+                off = gcps_against_gps(block, float(np.median(gps_sh[has_gps])), float(np.median(gps_sv[has_gps])))  # fmt: skip
+                if off is not None and off.mostly_far:
+                    gcp = np.array([r is PointRole.GCP for r in roles], bool)
+                    raise _far_control_error(
+                        off, inputs, inputs.gps_lonlath[has_gps], ctrl_llh[gcp]
+                    )
     elif inputs.model_frame is None:
         raise UnderconstrainedError(
             "the model is in an arbitrary frame and neither 3 GPS positions nor 3 GCPs seen in 2 images "
