@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from blockgraph import __version__
 from blockgraph.errors import BlockgraphError
+from blockgraph.io.outputs import check_no_input_clash, check_output_folder, protected_inputs
 
 EPILOG = """\
 examples:
@@ -50,6 +53,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _input_paths(args: argparse.Namespace) -> list[str]:
+    """The command's arguments naming existing files or folders (its inputs), but the output
+    folder (``--out``, ``update``'s session folder): they must not be overwritten."""
+    out: list[str] = []
+    for key, v in vars(args).items():
+        if key in ("out", "dir", "func", "command"):
+            continue
+        for x in v if isinstance(v, (list, tuple)) else [v]:
+            if isinstance(x, (str, Path)) and str(x) and os.path.exists(x):
+                out.append(str(x))
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -61,7 +77,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 1
     try:
-        return int(args.func(args) or 0)
+        with protected_inputs(_input_paths(args)):
+            out = getattr(args, "out", None)
+            if out is not None:
+                check_output_folder(out)
+            elif args.command == "update" and getattr(args, "dir", None) is not None:
+                # (update names a missing or wrong folder itself)
+                check_no_input_clash(args.dir, "the session folder")
+            return int(args.func(args) or 0)
     except BlockgraphError as exc:
         print(f"blockgraph {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -15,6 +15,12 @@ adjusted RPCs and plots) that this run did not write — a folder reused for ano
 images, ``--no-plots``) keeps no stale output of the earlier run (before: the 9 adjusted RPCs of an
 earlier ZY-3 run beside the one of a QuickBird run). Nothing else is ever removed: not a file the
 earlier run did not list (raw RPCs kept in ``rpc/``), nor anything reached through a symbolic link.
+
+Inputs are never overwritten: the CLI runs each command inside :func:`protected_inputs` (every
+file it was given, and the files of the folders it was given); :func:`check_output_folder` refuses
+an output folder holding an input under an output's name before anything runs, and
+:func:`staged_output` refuses to replace a protected file (``--out`` pointed at the inputs'
+folder rewrote points.csv and colmap/images.txt with the adjusted ones).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
+from contextvars import ContextVar
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -36,9 +43,92 @@ import numpy as np
 
 from blockgraph.errors import InvalidInputError
 
-__all__ = ["staged_output", "to_jsonable", "write_json", "geojson_points"]
+__all__ = [
+    "staged_output",
+    "to_jsonable",
+    "write_json",
+    "geojson_points",
+    "protected_inputs",
+    "check_output_folder",
+    "check_no_input_clash",
+]
 
 logger = logging.getLogger(__name__)
+
+#: Names blockgraph's writers give their files in an output folder (the early check of
+#: :func:`check_output_folder`; :func:`staged_output` checks what is actually written).
+OUTPUT_FILES = frozenset({"report.json", "residuals.csv", "points.csv", "points.geojson",
+                          "cameras.csv", "cameras.geojson", "session.pkl"})  # fmt: skip
+OUTPUT_SUBFOLDERS = {"rpc": ("_RPC.TXT",), "colmap": ("cameras.txt", "images.txt", "points3D.txt")}
+_MAX_PROTECTED = 20000  # files of a given folder protected, at most (a photo folder: its photos)
+_PROTECTED: ContextVar[frozenset[Path]] = ContextVar("protected_inputs", default=frozenset())
+
+
+@contextmanager
+def protected_inputs(paths: Iterable[str | Path]) -> Iterator[frozenset[Path]]:
+    """Within the block, :func:`staged_output` refuses to replace any of ``paths`` (files; for a
+    folder, the files in it and its sub-folders, up to ``_MAX_PROTECTED``)."""
+    files: set[Path] = set()
+    for p in paths:
+        q = Path(p)
+        try:
+            if q.is_file():
+                files.add(q.resolve())
+            elif q.is_dir():
+                for n, f in enumerate(q.rglob("*")):
+                    if n >= _MAX_PROTECTED:
+                        break
+                    if f.is_file():
+                        files.add(f.resolve())
+        except OSError:  # (unreadable: the command's own reader says so)
+            continue
+    token = _PROTECTED.set(frozenset(files) | _PROTECTED.get())
+    try:
+        yield _PROTECTED.get()
+    finally:
+        _PROTECTED.reset(token)
+
+
+def _output_name(f: Path, root: Path) -> bool:
+    """Whether ``f`` (resolved) has the name of a file blockgraph writes into the folder ``root``."""
+    try:
+        rel = f.relative_to(root)
+    except ValueError:
+        return False
+    if len(rel.parts) == 1:
+        return rel.name in OUTPUT_FILES or rel.suffix.lower() == ".png"
+    ends = OUTPUT_SUBFOLDERS.get(rel.parts[0])
+    return len(rel.parts) == 2 and ends is not None and any(rel.name.endswith(e) for e in ends)
+
+
+def check_output_folder(out_dir: str | Path, option: str = "--out") -> None:
+    """Refuse, before anything runs, an output folder that cannot be created or written (a file
+    on its path, no write permission) or that holds a protected input under the name of an
+    output (:func:`protected_inputs`)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"{option} {out}: exists and is not a folder")
+    a = out
+    while not a.exists() and a != a.parent:
+        a = a.parent
+    if not a.is_dir():
+        raise InvalidInputError(f"{option} {out}: cannot create the output folder: {a} is a file")
+    if not os.access(a, os.W_OK | os.X_OK):
+        raise InvalidInputError(f"{option} {out}: cannot write into {a} (permission denied)")
+    check_no_input_clash(out, option)
+
+
+def check_no_input_clash(out_dir: str | Path, option: str = "--out") -> None:
+    """Refuse an output folder that holds a protected input under the name of an output."""
+    out = Path(out_dir)
+    root = out.resolve()
+    clash = sorted(f for f in _PROTECTED.get() if _output_name(f, root))
+    if clash:
+        names = ", ".join(str(f) for f in clash[:3]) + (f" (and {len(clash) - 3} more)" if len(clash) > 3 else "")  # fmt: skip
+        raise InvalidInputError(
+            f"{option} {out} would overwrite input file(s) {names} with this run's outputs: "
+            "choose another output folder"
+        )
 
 
 @contextmanager
@@ -46,8 +136,11 @@ def staged_output(out_dir: str | Path, remove: Iterable[str] = ()) -> Iterator[P
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"output path {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
+    except OSError as exc:
+        raise InvalidInputError(f"cannot create the output folder {out}: {exc.strerror or exc}") from None  # fmt: skip
     try:
         yield stage
     except BaseException:
@@ -56,6 +149,14 @@ def staged_output(out_dir: str | Path, remove: Iterable[str] = ()) -> Iterator[P
     try:
         wrote = {src.relative_to(stage) for src in stage.rglob("*") if src.is_file()}
         root = out.resolve()
+        protected = _PROTECTED.get()
+        hit = sorted(str(out / w) for w in wrote if (out / w).resolve() in protected)
+        if hit:
+            raise InvalidInputError(
+                f"the outputs would overwrite input file(s) {', '.join(hit[:3])}"
+                + (f" (and {len(hit) - 3} more)" if len(hit) > 3 else "")
+                + f": nothing was written to {out}; choose another output folder"
+            )
         stale = []
         for rel in sorted({Path(r) for r in remove} - wrote):
             p = out / rel

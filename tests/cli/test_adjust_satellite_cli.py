@@ -435,7 +435,8 @@ def test_a_reused_output_folder_loses_the_earlier_runs_rpcs_but_never_raw_ones(s
                      "--bias", "shift", "--out", str(out), "--quiet", "--no-plots"])  # fmt: skip
 
     assert run(proj / "rpc", "s00", proj) == 2
-    assert "would overwrite the input RPC" in capsys.readouterr().err
+    err = capsys.readouterr().err  # (refused before the solve, naming the raw RPC)
+    assert "would overwrite input file(s)" in err and "_s00_RPC.TXT" in err, err
     assert (
         run(sim_dir, "s00", proj) == 0
     )  # the same images' RPCs from elsewhere: adjusted into proj/rpc
