@@ -113,10 +113,11 @@ def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: G
     """points.geojson (RFC 7946: WGS84 lon/lat, ellipsoidal height as the third coordinate): one
     Point per row of points.csv (``rows``: id, role, lon, lat, h, sigma_x/y/h m) — adjusted tie
     points and GCPs, intersected check points — with its sigmas and, for check points and GCPs,
-    the survey, the error intersected − surveyed (``errors``: dx, dy, dh m in the block's local ENU
-    frame at its origin, as report.json's check-point figures — its up axis leans from a distant
-    point's vertical by their distance over the Earth's radius —, the rays) and whether
-    the robust loss rejected the GCP; check points that no two rays intersect sit at their survey
+    the survey, the error intersected − surveyed (``errors``: dx, dy, dh m in the ENU frame at the
+    surveyed point, as report.json's check-point figures, and the rays) and whether the robust loss
+    rejected the GCP. A GCP's geometry is its adjusted position (its survey prior included), its
+    error that of its rays alone (their intersection through the adjusted models): the two differ
+    by what the prior pulled; check points that no two rays intersect sit at their survey
     (``intersected`` false; their plane error is the mono-plot's at the surveyed height)."""
     from blockgraph.io.outputs import geojson_points
 

@@ -520,8 +520,12 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     warned = rejected_control(result, prob, sopts.robust.value)
     if warned is not None:
         print(f"warning: {warned}", file=sys.stderr)
-    # the batch run's input warnings stand (its strip shifts are the session's)
+    # the batch run's input warnings stand (its strip shifts are the session's); the steps that
+    # ended at their budget (also on the console, from the report's steps)
     warnings = strip_shift_warnings(info0.strip_shifts) + ([warned] if warned is not None else [])
+    warnings += [f"{r.kind} ended after {r.iterations} iterations without converging (last step "
+                 f"{r.max_step_px:.2g} px, {r.max_step_m:.2g} m): the saved estimate is that of its last iteration"
+                 for r in reports if not r.converged]  # fmt: skip
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing,

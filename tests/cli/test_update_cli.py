@@ -85,6 +85,9 @@ def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path
     # one final iteration is too few for 8 new GCPs on this block: the update says so
     assert not steps[0]["converged"]
     assert "add_gcps ended after" in err and "--max-iterations N" in err
+    # and report.json's warnings keep it (they held the rejected-control warning alone)
+    warned = json.loads((out / "report.json").read_text())["warnings"]
+    assert any(w.startswith("add_gcps ended after") and "without converging" in w for w in warned)
     session, _ = open_session(out)
     assert session.max_iterations == 10  # the saved session keeps its own budget
 
