@@ -208,13 +208,23 @@ def _validate_before_matching(
     return n_gps
 
 
-def _exif_altitude_warning(args: argparse.Namespace) -> str | None:
-    """The warning for EXIF GPSAltitudes read as ellipsoidal heights (``--gps-crs EPSG:4979``)
-    when the GPS comes from the EXIF (``--gps exif``, or ``--images`` without ``--gps``), or None."""
-    exif = args.gps == "exif" or (args.gps is None and getattr(args, "images", None))
-    if not exif or args.gps_crs != GEODETIC_3D:  # (--geoid-undulation: compound CRSs only)
+def _exif_altitude_warning(args: argparse.Namespace, n_exif_gps: int | None) -> str | None:
+    """The warning for EXIF GPSAltitudes read as ellipsoidal heights (``--gps-crs EPSG:4979``),
+    or None: for ``--gps exif`` (``n_exif_gps`` None: asked for, before anything is read), and
+    for ``--images`` without ``--gps`` only once ``n_exif_gps`` photos are found with an EXIF GPS
+    position (before: also printed for photos without any GPS, e.g. the COPR kite block
+    adjusted on its GCPs alone)."""
+    if args.gps_crs != GEODETIC_3D:  # (--geoid-undulation applies to compound CRSs only)
         return None
-    return ("--gps exif with --gps-crs EPSG:4979 reads the EXIF GPSAltitude as an ellipsoidal "
+    if args.gps == "exif":
+        which = "--gps exif"
+    elif args.gps is None and getattr(args, "images", None) and n_exif_gps:
+        which = (
+            f"the EXIF GPS of the {n_exif_gps} photos that have one (read as no --gps was given)"
+        )
+    else:
+        return None
+    return (f"{which} with --gps-crs EPSG:4979 reads the EXIF GPSAltitude as an ellipsoidal "
             "height, but most cameras write it above mean sea level: the GPS heights are then off by the "
             "geoid undulation (about 40-50 m in Europe). If yours does, give --gps-crs EPSG:4326+5773 "
             "(EGM96 heights; with --geoid-undulation N where PROJ has no geoid grid offline)")  # fmt: skip
@@ -280,7 +290,7 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
 
     t0 = time.perf_counter()
     _check_options(args)
-    say(_exif_altitude_warning(args))
+    say(_exif_altitude_warning(args, None))  # --gps exif: before anything is read
     model_frame: LocalFrame | None = None
     image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
     timing: dict[str, float] = {}
@@ -323,8 +333,10 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
         from blockgraph.features.initialise import parts_from_images
 
         image_dir = Path(args.images)
-        _validate_before_matching(args, gcps, checks)
+        n_gps = _validate_before_matching(args, gcps, checks)
         exif_gps = args.gps == "exif" or args.gps is None
+        if args.gps is None:  # EXIF GPS, read as no --gps was given: warned when there is some
+            say(_exif_altitude_warning(args, n_gps))
         t1 = time.perf_counter()
         parts, gps_llh, info_feat = parts_from_images(
             image_dir, gps_csv=None if exif_gps else Path(args.gps), gps_crs=args.gps_crs,
