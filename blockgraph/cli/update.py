@@ -383,8 +383,8 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     from blockgraph.analysis.satellite import (
         SatelliteAdjustment,
         check_practically_determined,
+        control_warnings,
         corrected_models,
-        rejected_control,
         strip_shift_warnings,
         write_satellite_outputs,
     )
@@ -517,12 +517,11 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     result_s = time.perf_counter() - t1
     timing = {"update_s": update_s, "solve_s": batch_timing.get("solve_s"), "build_s": batch_timing.get("build_s"),
               "total_s": time.perf_counter() - t_start}  # fmt: skip
-    warned = rejected_control(result, prob, sopts.robust.value)
-    if warned is not None:
-        print(f"warning: {warned}", file=sys.stderr)
+    # the GCPs the robust loss rejected, named (logged), as the batch run does
+    warned = control_warnings(result, prob, sopts.robust.value)
     # the batch run's input warnings stand (its strip shifts are the session's); the steps that
     # ended at their budget (also on the console, from the report's steps)
-    warnings = strip_shift_warnings(info0.strip_shifts) + ([warned] if warned is not None else [])
+    warnings = strip_shift_warnings(info0.strip_shifts) + warned
     warnings += [f"{r.kind} ended after {r.iterations} iterations without converging (last step "
                  f"{r.max_step_px:.2g} px, {r.max_step_m:.2g} m): the saved estimate is that of its last iteration"
                  for r in reports if not r.converged]  # fmt: skip

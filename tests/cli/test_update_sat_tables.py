@@ -299,3 +299,24 @@ def test_a_new_mark_far_from_its_survey_is_left_to_the_batch_re_solve(sim_dir: P
     rep, want = (json.loads((x / "report.json").read_text()) for x in (work, ref))
     assert rep["update"]["fallback"]["to"] == "batch"
     np.testing.assert_allclose(_biases(rep), _biases(want), rtol=0, atol=1e-6)
+
+
+def test_an_update_names_a_new_gcp_whose_survey_the_robust_loss_rejected(split, tmp_path: Path, capsys, caplog) -> None:  # fmt: skip
+    """A new GCP surveyed 60 m off (its marks fine): Tukey rejects its prior after the update, as
+    in batch, and the update names it (warnings, gcps.rejected) — before, only a majority of
+    rejected GCP marks was warned about."""
+    _tmp, base, _batch, new_p, new_o, held = split
+    rows = _rows(new_p)
+    lat = float(rows[0]["lat_deg"]) + 60.0 / 111_320.0
+    rows[0] = rows[0] | {"lat_deg": repr(lat)}
+    bad_p = _write(tmp_path / "bad_points.csv", rows)
+    work = tmp_path / "w"
+    shutil.copytree(base, work)
+    capsys.readouterr()
+    assert main(["update", str(work), "--points", str(bad_p), "--observations", str(new_o), "--no-plots"]) == 0  # fmt: skip
+    rep = json.loads((work / "report.json").read_text())
+    assert "fallback" not in rep["update"]
+    named = [w for w in rep["warnings"] if rows[0]["id"] in w]
+    assert named, rep["warnings"]
+    assert rows[0]["id"] in rep["gcps"]["rejected"], rep["gcps"]
+    assert any(rows[0]["id"] in r.getMessage() for r in caplog.records if r.levelname == "WARNING")
