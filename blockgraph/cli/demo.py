@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         c0, c = adj.initial_checkpoints, adj.checkpoints
         r = adj.result
         print(
-            f"adjusted {len(models)} scenes in {adj.timing['solve_s']:.2f} s: {r.termination.value} after {r.iterations} iterations"
+            f"adjusted {len(models)} scenes in {adj.timing['solve_s']:.2f} s: {r.termination.phrase} after {r.iterations} iterations"
         )
         print(f"{'check points':24s} {'before':>10s} {'after':>10s}")
         print(f"{'  image RMSE (px)':24s} {c0.rmse_px:10.3f} {c.rmse_px:10.3f}")

@@ -1013,7 +1013,8 @@ class AdjustmentSession:
                 f"iSAM2 finds the reduced system indeterminate at {what}: its parameters are not "
                 "determined by the session's observations and priors (e.g. a GCP removed or "
                 "corrected was the only control of its images); add GCPs or weak bias priors "
-                "(SolverOptions.bias_prior_sigma_px), or re-solve in batch",
+                "(`blockgraph adjust satellite --bias-prior-sigma`, SatelliteOptions / SolverOptions "
+                "bias_prior_sigma_px), or re-solve in batch",
                 free=free,
             ) from None
 
