@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
 from blockgraph.analysis.block_outputs import previous_outputs, solution_report, write_block_files
+from blockgraph.analysis.satellite import RejectedGcps, rejected_gcps
 from blockgraph.errors import ConvergenceError, InvalidInputError, SensorModelError
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
@@ -191,6 +192,15 @@ class PushbroomAdjustment:
     rpc_fits: dict[str, RpcFitResult]
     rpc_fit_errors: dict[str, str] = field(default_factory=dict)  # image -> why the fit failed
     timing: dict[str, float] = field(default_factory=dict)
+    #: what the run warned about (also logged or printed): GCPs the robust loss rejected, RPC
+    #: regenerations that failed, and what the CLI adds (a coarse RPC fit, another body);
+    #: report.json ``warnings``
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def rejected(self) -> RejectedGcps:
+        """The GCPs the robust loss took no control from (report.json ``gcps.rejected*``)."""
+        return _rejected_gcps(self.solution, self.block, self.info)
 
     @property
     def rpc_fit_max_px(self) -> float:
@@ -319,12 +329,24 @@ def adjust_pushbroom(
                 fit_errors[n] = str(exc)
     t_fit = time.perf_counter() - t2
     timing = {"build_s": t_build, "solve_s": t_solve, "rpc_fit_s": t_fit, "total_s": time.perf_counter() - t0}  # fmt: skip
+    # the GCPs the robust loss took no control from, named (as the satellite adjustment does)
+    rejected = _rejected_gcps(sol, block, info)
+    warnings = rejected.warnings(opts.robust.value)
+    for w in warnings:
+        logger.warning("%s", w)
+    warnings += [f"RPC regeneration of {n} failed: {why}" for n, why in fit_errors.items()]
     return PushbroomAdjustment(
         block=block, options=opts, problem=problem, info=info, solution=sol, models=models,
         points=pts, errors=errors, checkpoints=checkpoints,
         gcps=summarise(errors, PointRole.GCP), initial_checkpoints=initial, rpc_fits=fits,
-        rpc_fit_errors=fit_errors, timing=timing,
+        rpc_fit_errors=fit_errors, timing=timing, warnings=warnings,
     )  # fmt: skip
+
+
+def _rejected_gcps(sol: PushbroomSolution, block: PushbroomBlock, info: PushbroomProblemInfo) -> RejectedGcps:  # fmt: skip
+    """:func:`~blockgraph.analysis.satellite.rejected_gcps` of a pushbroom solve."""
+    o = block.observations
+    return rejected_gcps(sol, [o.point[int(k)] for k in info.obs_index], list(info.gcp_ids))
 
 
 # ---------------------------------------------------------------------- prediction
@@ -421,7 +443,7 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
         "options": adj.options.as_dict(),
         "checkpoints": adj.checkpoints.as_dict(),
         "checkpoints_before_adjustment": adj.initial_checkpoints.as_dict(),
-        "gcps": adj.gcps.as_dict(),
+        "gcps": {**adj.gcps.as_dict(), **adj.rejected.as_dict()},
         "images": images,
         "groups": groups,
         **solution_report(
@@ -434,6 +456,7 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
         "timing": {k: adj.timing.get(k) for k in ("total_s", "solve_s", "build_s", "rpc_fit_s")},
         "rpc_fit_max_px": fit_max,
         "rpc_writeback_max_px": fit_max,
+        "warnings": list(adj.warnings),
     }
 
 

@@ -69,6 +69,28 @@ example:
 RPC_FIT_WARN_PX = 0.1
 
 
+def _output_warnings(adj: Any) -> list[str]:
+    """What the written RPCs of a pushbroom adjustment cannot carry: another body than WGS84
+    (GDAL's RPC format has none: a Mars model's RPC reads as an Earth one), a fit coarser than
+    ``RPC_FIT_WARN_PX`` (before: said in the summary line only)."""
+    from blockgraph.frames.geodesy import WGS84
+
+    out = []
+    for m in adj.block.models:
+        e = m.ellipsoid
+        if m.name in adj.rpc_fits and (abs(e.a_m - WGS84.a_m) > 1.0 or abs(e.b_m - WGS84.b_m) > 1.0):  # fmt: skip
+            out.append(f"the ellipsoid of {m.name} is not WGS84 (a {e.a_m:.1f} m, b {e.b_m:.1f} m: another body), "
+                       f"but rpc/{m.name}_RPC.TXT cannot say so: GDAL and other RPC readers take its lon/lat/h "
+                       "as WGS84 (Earth); use it only with tools told the body (report.json images.*.ellipsoid)")  # fmt: skip
+    for name, f in adj.rpc_fits.items():
+        worst = max(f.fit_max_px, f.check_max_px if np.isfinite(f.check_max_px) else 0.0)
+        if worst > RPC_FIT_WARN_PX:
+            out.append(f"the RPC fitted to {name}'s adjusted model reproduces it to {worst:.3g} px only "
+                       f"(max over the fit and check grids; > {RPC_FIT_WARN_PX:g} px): tools reading "
+                       f"rpc/{name}_RPC.TXT lose that much; a finer --rpc-grid, or the rigorous model")  # fmt: skip
+    return out
+
+
 def register_adjust(adjust_sub: Any) -> None:
     from blockgraph.cli.block_run import (
         add_height_arguments,
@@ -145,6 +167,8 @@ def run(args: argparse.Namespace) -> int:
     say(f"block: {len(points)} points, {len(obs)} observations, parameters {', '.join(options.corrections.param_names)}")  # fmt: skip
 
     adj = adjust_pushbroom(block, options, callback=progress)
+    extra = _output_warnings(adj)
+    adj = dataclasses.replace(adj, warnings=adj.warnings + extra)
     out = write_pushbroom_outputs(
         adj,
         args.out,
@@ -158,23 +182,8 @@ def run(args: argparse.Namespace) -> int:
     ]  # fmt: skip
     fit = f"; RPC fit max error {adj.rpc_fit_max_px:.2e} px" if adj.rpc_fits else ""
     print_summary(s, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=estimates,
-                  outliers_note=fit, out=out, t0=t0, solve_s=adj.timing["solve_s"])  # fmt: skip
-    from blockgraph.frames.geodesy import WGS84
-
-    for m in adj.block.models:
-        e = m.ellipsoid
-        if m.name in adj.rpc_fits and (
-            abs(e.a_m - WGS84.a_m) > 1.0 or abs(e.b_m - WGS84.b_m) > 1.0
-        ):
-            # GDAL's RPC format has no body: a Mars model's RPC reads as an Earth one (before: silent)
-            print(f"warning: the ellipsoid of {m.name} is not WGS84 (a {e.a_m:.1f} m, b {e.b_m:.1f} m: another body), "
-                  f"but rpc/{m.name}_RPC.TXT cannot say so: GDAL and other RPC readers take its lon/lat/h "
-                  "as WGS84 (Earth); use it only with tools told the body (report.json images.*.ellipsoid)",
-                  file=sys.stderr)  # fmt: skip
-    for name, f in adj.rpc_fits.items():
-        worst = max(f.fit_max_px, f.check_max_px if np.isfinite(f.check_max_px) else 0.0)
-        if worst > RPC_FIT_WARN_PX:  # (before: printed in the summary line only)
-            print(f"warning: the RPC fitted to {name}'s adjusted model reproduces it to {worst:.3g} px only "
-                  f"(max over the fit and check grids; > {RPC_FIT_WARN_PX:g} px): tools reading "
-                  f"rpc/{name}_RPC.TXT lose that much; a finer --rpc-grid, or the rigorous model", file=sys.stderr)  # fmt: skip
+                  outliers_note=fit, out=out, t0=t0, solve_s=adj.timing["solve_s"],
+                  gcps_rejected=adj.rejected.ids)  # fmt: skip
+    for w in extra:
+        print(f"warning: {w}", file=sys.stderr)
     return 0

@@ -137,6 +137,9 @@ def test_cli_rejects_a_gcp_blundered_by_2_km_inside_the_image(inputs, tmp_path: 
     rep = json.loads((out / "report.json").read_text())
     flagged = [ln.split(",")[1] for ln in (out / "residuals.csv").read_text().splitlines()[1:] if ln.endswith(",true")]  # fmt: skip
     assert flagged == ["p0"], flagged
+    # named as the satellite adjustment names it (before: in residuals.csv only)
+    assert rep["gcps"]["rejected"] == ["p0"], rep["gcps"]
+    assert any("p0" in w and "rejected" in w for w in rep["warnings"]), rep["warnings"]
     img = rep["images"][NAME]
     for q, n in enumerate(("roll_0_urad", "pitch_0_urad", "yaw_0_urad")):
         assert abs(img["parameters"][n] - TRUTH_URAD[q]) < 3 * img["sigmas"][n] + 1e-3, (n, img)
@@ -171,3 +174,5 @@ def test_cli_reports_the_rpc_fit_height_range_and_warns_a_coarse_fit(inputs, tmp
     err = capsys.readouterr().err
     assert rep["rpc_fit_max_px"] > 0.005, rep["rpc_fit_max_px"]  # a 4x4x4 grid: coarser
     assert f"warning: the RPC fitted to {NAME}'s adjusted model" in err
+    # and report.json keeps it (the pushbroom report had no warnings)
+    assert any(w.startswith(f"the RPC fitted to {NAME}'s adjusted model") for w in rep["warnings"])
