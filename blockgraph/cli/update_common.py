@@ -66,22 +66,87 @@ def _image_sigma(out_dir: str | Path, given: float | None) -> float:
     return v
 
 
+#: what the advice of a batch re-solve that replaced an update and stopped at its limit says
+FALLBACK_UNCONVERGED_ADVICE = ("(the batch re-solve that replaced the update) re-run `blockgraph adjust` on the grown "
+                               "tables with a larger --max-iterations, or look at the datum and the outliers")  # fmt: skip
+
+
+def unconverged_warnings(update: dict[str, Any], out_dir: Path) -> list[str]:
+    """The warnings (without ``warning:``) for every step of an update (``update``: report.json's
+    ``update`` section) that ended at its budget, and for a batch re-solve that replaced the
+    update and stopped at its iteration limit: on the console (:func:`_warn_unconverged`) and in
+    report.json ``warnings``."""
+    from blockgraph.cli.adjust_frame import unconverged_warning
+
+    out: list[str] = []
+    for st in update.get("steps") or []:
+        if not st["converged"] and not st.get("fallback"):  # (a replaced step: the batch's below)
+            out.append(f"{st['kind']} ended after {st['iterations']} iterations without converging "
+                       f"(last step {st['max_step_px']:.2g} px, {st['max_step_m']:.2g} m); the saved estimate is "
+                       f"that of its last iteration. A larger budget: `blockgraph update {out_dir} --max-iterations N "
+                       "...` next time; the batch optimum: `blockgraph adjust` on the grown block")  # fmt: skip
+    fb = update.get("fallback")
+    if isinstance(fb, dict) and isinstance(fb.get("iterations"), int):
+        w = unconverged_warning(
+            str(fb.get("termination")), fb["iterations"], FALLBACK_UNCONVERGED_ADVICE
+        )
+        if w is not None:
+            out.append(w)
+    return out
+
+
 def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
     """A warning on stderr for every step of the update that ended at its budget, and for a batch
     re-solve that replaced the update and stopped at its iteration limit."""
-    from blockgraph.cli.block_run import warn_unconverged
+    for w in unconverged_warnings(report["update"], out_dir):
+        print(f"warning: {w}", file=sys.stderr)
 
-    for st in report["update"]["steps"]:
-        if not st["converged"] and not st.get("fallback"):  # (a replaced step: the batch's below)
-            print(f"warning: {st['kind']} ended after {st['iterations']} iterations without converging "
-                  f"(last step {st['max_step_px']:.2g} px, {st['max_step_m']:.2g} m); the saved estimate is "
-                  f"that of its last iteration. A larger budget: `blockgraph update {out_dir} --max-iterations N "
-                  "...` next time; the batch optimum: `blockgraph adjust` on the grown block", file=sys.stderr)  # fmt: skip
-    fb = report["update"].get("fallback")
-    if isinstance(fb, dict) and isinstance(fb.get("iterations"), int):
-        warn_unconverged(str(fb.get("termination")), fb["iterations"],
-                         "(the batch re-solve that replaced the update) re-run `blockgraph adjust` on the grown "
-                         "tables with a larger --max-iterations, or look at the datum and the outliers")  # fmt: skip
+
+#: an update whose tie-point RMSE grew by more than this fraction over the session's ...
+WORSE_TIE_RMSE = 0.10
+#: ... or whose outliers are this many times the session's (and at least WORSE_OUTLIERS_MIN more)
+WORSE_OUTLIER_FACTOR = 2.0
+WORSE_OUTLIERS_MIN = 10
+
+
+def worse_than_session(previous: dict[str, Any], report: dict[str, Any]) -> str | None:
+    """A warning when the updated solution ``report`` is clearly worse than the session's
+    (``previous``: the report it replaces): tie-point RMSE up by more than
+    :data:`WORSE_TIE_RMSE`, outliers multiplied (:data:`WORSE_OUTLIER_FACTOR`,
+    :data:`WORSE_OUTLIERS_MIN`), with the solve's termination when it stopped unconverged; None
+    otherwise or when the previous report lacks the figures. Measured on the real COPR kite block
+    (GCP-only, nearly collinear GCPs): its update with gcp04 fell back to a batch re-solve that
+    stopped at 208 iterations, tie RMSE 0.573 -> 0.671 px, outliers 27 -> 361, and said nothing."""
+
+    def tie(r: dict[str, Any]) -> float | None:
+        v = (r.get("tie_points") or {}).get("rmse_px")
+        return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
+
+    def n_out(r: dict[str, Any]) -> int | None:
+        o = r.get("outliers")
+        return len(o) if isinstance(o, list) else None
+
+    t0, t1, o0, o1 = tie(previous), tie(report), n_out(previous), n_out(report)
+    worse = []
+    if t0 is not None and t1 is not None and t1 > (1.0 + WORSE_TIE_RMSE) * t0:
+        worse.append(f"tie-point RMSE {t0:.3f} -> {t1:.3f} px (+{100.0 * (t1 / t0 - 1.0):.0f} %)")
+    if (
+        o0 is not None
+        and o1 is not None
+        and o1 >= WORSE_OUTLIER_FACTOR * o0
+        and o1 - o0 >= WORSE_OUTLIERS_MIN
+    ):
+        worse.append(f"outliers {o0} -> {o1}" + (f" (x{o1 / o0:.3g})" if o0 else ""))
+    if not worse:
+        return None
+    fb = (report.get("update") or {}).get("fallback")
+    ended = ""
+    if report.get("termination") == "max_iterations":
+        by = "the batch re-solve that replaced the update" if isinstance(fb, dict) else "the update"
+        ended = f", and {by} stopped at its iteration limit ({report.get('iterations')} iterations)"
+    return (f"the updated solution is clearly worse than the session's: {', '.join(worse)}{ended}. The "
+            "session's report is kept in history/; check the new GCPs' coordinates and marks, or re-run "
+            "`blockgraph adjust` on the grown tables (with a larger --max-iterations)")  # fmt: skip
 
 
 def _steps_summary(reports: list[Any], *, bias_blocks: bool = False) -> str:
@@ -139,6 +204,8 @@ def _print_update(report: dict[str, Any], out_dir: Path, *, checks: str | None, 
     t = report["timing"]
     print(f"update: {u['summary']}")
     _warn_unconverged(report, out_dir)
+    if u.get("worse_than_session"):
+        print(f"warning: {u['worse_than_session']}", file=sys.stderr)
     if checks:
         print(checks)
     g = report.get("gcps") or {}

@@ -26,6 +26,8 @@ from blockgraph.cli.update_common import (
     _print_update,
     _steps_summary,
     _unchanged,
+    unconverged_warnings,
+    worse_than_session,
 )
 
 __all__ = ["update_frame"]
@@ -232,13 +234,14 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
     return obs.select(keep), sorted({obs.image[k] for k in elsewhere}), left_out
 
 
-def _say_left_out(block: Any, images: list[str], n_marks: int) -> None:
+def _say_left_out(block: Any, images: list[str], n_marks: int) -> str | None:
     """On stderr: the gcp_list's marks in photos the block does not hold, left out as `adjust
     frame` leaves them (a list names every photo of the survey) — a warning naming the block's
     photo each near-miss name probably means (before: a list whose every image name was mistyped
-    was applied silently, its marks only in report.json ``update.marks_in_other_images``)."""
+    was applied silently, its marks only in report.json ``update.marks_in_other_images``).
+    Returns the warning (without ``warning:``), None for none or the note."""
     if not images:
-        return
+        return None
     from blockgraph.graphs.frame_assembly import near_miss
 
     def one_char_off(a: str, b: str) -> bool:  # b is a with one character more
@@ -259,11 +262,13 @@ def _say_left_out(block: Any, images: list[str], n_marks: int) -> None:
     listed = ", ".join(images[:5]) + (f" and {len(images) - 5} more" if len(images) > 5 else "")
     if typos:
         close = "; ".join(f"{n!r} -> {v}" for n, v in typos[:5])
-        print(f"warning: {n_marks} marks of the GCP list are in {len(images)} photos the block does not hold "
-              f"({listed}), left out; names close to the block's photos, mistyped? {close}", file=sys.stderr)  # fmt: skip
-    else:
-        print(f"note: {n_marks} marks of the GCP list are in {len(images)} photos the block does not hold "
-              f"({listed}): left out, as `adjust frame` leaves them", file=sys.stderr)  # fmt: skip
+        text = (f"{n_marks} marks of the GCP list are in {len(images)} photos the block does not hold "
+                f"({listed}), left out; names close to the block's photos, mistyped? {close}")  # fmt: skip
+        print(f"warning: {text}", file=sys.stderr)
+        return text
+    print(f"note: {n_marks} marks of the GCP list are in {len(images)} photos the block does not hold "
+          f"({listed}): left out, as `adjust frame` leaves them", file=sys.stderr)  # fmt: skip
+    return None
 
 
 def _check_rays(names: list[str], obs: Any, left_out: dict[str, list[str]], given: bool) -> None:
@@ -339,7 +344,33 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     change its tie structure: re-run ``adjust frame``). Image marks are validated first (see
     :func:`_new_marks`: unknown images of ``--observations``, unknown points, marks outside
     their image, changed marks of pairs the session holds are refused by file and line).
+
+    The new report keeps the sections it does not recompute (:data:`KEPT_SECTIONS`, e.g. the
+    ``matching`` of an ``--images`` run, and ``georeferencing``), and its ``warnings`` hold the
+    adjust run's georeferencing warnings (its Helmert stands), what the update warned about (the
+    log, a fallback to the batch re-solve, steps or a re-solve stopped at their iteration limit)
+    and, when the result is clearly worse than the session's
+    (:func:`~blockgraph.cli.update_common.worse_than_session`: tie RMSE up, outliers multiplied),
+    that too (also report.json ``update.worse_than_session`` and the console).
     """
+    from blockgraph.graphs.frame_assembly import logged_warnings
+
+    with logged_warnings("blockgraph") as logged:
+        return _update_frame(out_dir, new_points, new_obs, plots=plots, gcp_list=gcp_list, image_sigma_px=image_sigma_px,
+                             gcp_sigma_xy_m=gcp_sigma_xy_m, gcp_sigma_h_m=gcp_sigma_h_m, points_source=points_source,
+                             logged=logged)  # fmt: skip
+
+
+#: report.json sections of the session's run that an update does not recompute and that stay
+#: valid (the tie-point matching of an `adjust frame --images` run); ``georeferencing`` (the
+#: initial Helmert) comes with the session. Not kept: ``dem_of_difference``, of the tie points
+#: the update moves.
+KEPT_SECTIONS = ("matching",)
+
+
+def _update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool, gcp_list: Any,
+                  image_sigma_px: float | None, gcp_sigma_xy_m: float | None, gcp_sigma_h_m: float | None,
+                  points_source: str | None, logged: list[str]) -> dict[str, Any]:  # fmt: skip
     from blockgraph.analysis.frame_report import write_frame_outputs
     from blockgraph.errors import InvalidInputError, UnderconstrainedError
     from blockgraph.graphs.observations import PointRole
@@ -386,6 +417,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     enu, sh, sv = enu_all[rows], sh_all[rows], sv_all[rows]
     dropped: list[str] = []
     left_out: dict[str, list[str]] = {}
+    left_out_warning: str | None = None
     names = [new_points.ids[q] for q in fresh]
     given = new_obs is not None and len(new_obs) > 0
     if given:
@@ -393,7 +425,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         # was): the new points' marks remain; marks the block holds (a check point's marks
         # repeated in a gcp_list) are known, nothing to add
         new_obs, dropped, left_out = _new_marks(block, new_obs, names, odm=gcp_list is not None)
-        _say_left_out(block, dropped, sum(len(v) for v in left_out.values()))
+        left_out_warning = _say_left_out(block, dropped, sum(len(v) for v in left_out.values()))
     if fresh:
         pos = [rows.index(q) for q in fresh]
         _check_rays(names, new_obs, left_out, given)
@@ -412,6 +444,7 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
     fallback: dict[str, Any] | None = None
     t1 = t_open = time.perf_counter() - t_start
     reason: str | None = None
+    fallback_warning: str | None = None
     solved: Any = None
     # the session's own notices of a fallback (its log records) are left to the lines below:
     # the user reads each once, as "warning: ..." on stderr (and in report.json update.fallback)
@@ -431,7 +464,10 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
                 # batch re-solve of the grown block (FrameSession.add_gcps, on_failure="batch")
                 reports = [session.add_gcps(pj, enu, sh, sv)]
                 if reports[-1].fallback is not None:
-                    print(f"warning: {reports[-1].fallback}; replaced by a batch re-solve of the grown block", file=sys.stderr)  # fmt: skip
+                    fallback_warning = (
+                        f"{reports[-1].fallback}; replaced by a batch re-solve of the grown block"
+                    )
+                    print(f"warning: {fallback_warning}", file=sys.stderr)
                     fallback = {
                         "to": "batch",
                         "reason": reports[-1].fallback,
@@ -458,10 +494,12 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         # the batch re-solve of the grown block replaces the session
         t_b = time.perf_counter()
         if solved is None:
-            print(f"warning: {reason}; re-solving the grown block in batch", file=sys.stderr)
+            fallback_warning = f"{reason}; re-solving the grown block in batch"
+            print(f"warning: {fallback_warning}", file=sys.stderr)
             solved = adjust_frame_block(block_with_gcps(block, pj, enu, sh, sv), saved.options)
             batch_s = time.perf_counter() - t_b
         else:
+            fallback_warning = reason
             print(f"warning: {reason}", file=sys.stderr)
             batch_s = solved_s
         result = solved
@@ -472,7 +510,8 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         t1 = time.perf_counter()
     result_s = time.perf_counter() - t1
     batch_timing = dict(ctx.get("batch_timing", {}))
-    n_updates = _next_update_count(_previous_report(out))
+    previous = _previous_report(out)  # the session's report, which this one replaces
+    n_updates = _next_update_count(previous)
     _archive_report(out)
     summary = _steps_summary(reports) or "nothing to update"
     if fallback is not None:
@@ -489,15 +528,35 @@ def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: b
         update_info["fallback"] = fallback
     if dropped:
         update_info["marks_in_other_images"] = dropped  # not in the block: left out
-    extra = {"georeferencing": ctx.get("georeferencing"), "session": "frame_session.pkl",
-             "update": update_info}  # fmt: skip
+    # the sections the update does not recompute: from the session (newer sessions carry them),
+    # else from the report it replaces (a session written before they were saved with it)
+    kept = {
+        k: ctx[k] if ctx.get(k) is not None else previous.get(k)
+        for k in ("georeferencing", *KEPT_SECTIONS)
+    }
+    kept = {k: v for k, v in kept.items() if v is not None or k == "georeferencing"}
+    extra = {**kept, "session": "frame_session.pkl", "update": update_info}  # fmt: skip
+    georef = kept.get("georeferencing")
+    warnings = list(georef.get("warnings") or []) if isinstance(georef, dict) else []
+    warnings += [*logged, *filter(None, [left_out_warning, fallback_warning])]
+    warnings += unconverged_warnings(update_info, out)
+
+    def worse(rep: dict[str, Any]) -> list[str]:
+        msg = worse_than_session(previous, rep)
+        if msg is None:
+            return []
+        rep["update"]["worse_than_session"] = msg  # (the console prints it from there)
+        return [msg]
 
     def keep_session(stage: Path) -> None:
-        save_frame_session(stage, result, **ctx)
+        save_frame_session(
+            stage, result, **{**ctx, **{k: v for k, v in kept.items() if v is not None}}
+        )
 
     report = write_frame_outputs(
         result, out, ctx.get("crs", "EPSG:4979"), ctx.get("options", {}), timing, extra,
-        ctx.get("geoid_undulation_m"), plots=plots, extra_files=keep_session,
+        ctx.get("geoid_undulation_m"), plots=plots, extra_files=keep_session, warnings=warnings,
+        report_warnings=worse,
     )  # fmt: skip
     if not plots:  # the previous solution's plots go with it
         for name in ("residuals.png", "dod.png"):
