@@ -15,10 +15,18 @@ fisheye models OPENCV_FISHEYE (fx fy cx cy k1 k2 k3 k4), RADIAL_FISHEYE (f cx cy
 SIMPLE_RADIAL_FISHEYE (f cx cy k1), all GTSAM ``Cal3Fisheye``. Fisheye cameras are written as
 OPENCV_FISHEYE, Brown ones as OPENCV, distortion-free ones as PINHOLE. Others raise
 :class:`~blockgraph.errors.UnsupportedFormatError`.
+
+Reading checks what COLMAP guarantees: UTF-8 text (a leading byte-order mark is accepted), valid
+intrinsics (positive focal lengths and sizes), unique CAMERA_ID, IMAGE_ID, NAME and POINT3D_ID,
+two lines per image, integer POINT3D_IDs (−1 = no 3D point). A keypoint naming a POINT3D_ID that
+``points3D.txt`` does not hold is left out of the observations with a logged warning (count and
+first image). Every error names the file, the line and the field.
 """
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +40,7 @@ from blockgraph.errors import (
     closest_key_hint,
 )
 from blockgraph.graphs.frame_assembly import FrameModelParts  # re-exported for io users
+from blockgraph.io.tables import read_text_file
 from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
 __all__ = [
@@ -48,6 +57,7 @@ __all__ = [
     "colmap_from_parts",
 ]
 
+log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 COLMAP_PIXEL_OFFSET = 0.5  #: internal = COLMAP − 0.5
 
@@ -249,12 +259,18 @@ class ColmapModel:
         return np.concatenate(ii), np.concatenate(jj), np.concatenate(uv)
 
 
-def _lines(path: Path):
-    with path.open(encoding="utf-8") as fh:
-        for n, line in enumerate(fh, start=1):
-            s = line.strip()
-            if s and not s.startswith("#"):
-                yield n, s
+def _text_lines(path: Path) -> list[str]:
+    """The file's lines as text-mode reading numbers them (``\n``, ``\r\n`` or ``\r`` ends)."""
+    text = read_text_file(path, "COLMAP model file")
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    return lines[:-1] if lines and not lines[-1] else lines  # the last line's end starts none
+
+
+def _lines(path: Path) -> Iterator[tuple[int, str]]:
+    for n, line in enumerate(_text_lines(path), start=1):
+        s = line.strip()
+        if s and not s.startswith("#"):
+            yield n, s
 
 
 def _num(path: Path, n: int, field: str, text: str, kind: type = float):
@@ -304,18 +320,44 @@ def _read_cameras(path: Path) -> dict[int, ColmapCamera]:
             raise FileFormatError(
                 f"duplicate CAMERA_ID {cid}", path=path, line=n, field="CAMERA_ID"
             )
-        cams[cid] = ColmapCamera(
+        cam = ColmapCamera(
             cid,
             model,
             _num(path, n, "WIDTH", tok[2], int),
             _num(path, n, "HEIGHT", tok[3], int),
             tuple(params),
         )
+        try:
+            cam.intrinsics()  # positive focal lengths and sizes, finite distortion
+        except UnsupportedFormatError:
+            pass  # valid COLMAP, refused where it is converted (parts_from_colmap)
+        except InvalidInputError as exc:
+            raise FileFormatError(
+                f"camera {cid} ({model}): {exc}", path=path, line=n, field="PARAMS"
+            ) from None
+        cams[cid] = cam
     return cams
 
 
+def _looks_like_image_line(tok: list[str]) -> bool:
+    """``IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME`` (a POINTS2D line has numbers only)."""
+    if len(tok) < 10:
+        return False
+    try:
+        int(tok[0]), [float(t) for t in tok[1:8]], int(tok[8])
+    except ValueError:
+        return False
+    try:
+        float(tok[9])
+    except ValueError:
+        return True  # a NAME where a POINTS2D line has its next X
+    return False
+
+
 def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapImage, ...]:
-    out = []
+    out: list[ColmapImage] = []
+    ids: dict[int, int] = {}
+    names: dict[str, int] = {}
     it = _lines_with_blank(path)
     for n, s in it:
         tok = s.split()
@@ -324,6 +366,12 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
                 "expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME'", path=path, line=n
             )
         iid = _num(path, n, "IMAGE_ID", tok[0], int)
+        if iid in ids:
+            raise FileFormatError(
+                f"duplicate IMAGE_ID {iid} (first on line {ids[iid]})",
+                path=path, line=n, field="IMAGE_ID",
+            )  # fmt: skip
+        ids[iid] = n
         q = np.array(
             [_num(path, n, f, t) for f, t in zip(("QW", "QX", "QY", "QZ"), tok[1:5], strict=True)]
         )
@@ -338,11 +386,26 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
                 f"quaternion norm {np.linalg.norm(q):.3g} is not ~1", path=path, line=n, field="QW"
             )
         name = " ".join(tok[9:])
+        if name in names:
+            raise FileFormatError(
+                f"duplicate image NAME {name!r} (first on line {names[name]}, IMAGE_ID "
+                f"{out[list(names).index(name)].image_id}): one image file is one image",
+                path=path, line=n, field="NAME",
+            )  # fmt: skip
+        names[name] = n
+        truncated = (
+            f"image {iid} {name!r} (line {n}) has no POINTS2D line: images.txt holds two lines per "
+            "image (an image without keypoints has an empty second line); a truncated or edited file?"
+        )
         try:
             n2, s2 = next(it)
         except StopIteration:
-            raise FileFormatError("missing POINTS2D line", path=path, line=n + 1) from None
+            raise FileFormatError(truncated, path=path, line=n + 1) from None
         tok2 = s2.split()
+        if _looks_like_image_line(tok2):
+            raise FileFormatError(
+                f"{truncated} Line {n2} is the next image's first line", path=path, line=n2
+            )
         if len(tok2) % 3:
             raise FileFormatError(
                 f"POINTS2D needs triplets 'X Y POINT3D_ID', got {len(tok2)} values",
@@ -356,18 +419,30 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
             raise FileFormatError(
                 "POINTS2D values must be numbers", path=path, line=n2, field="POINTS2D"
             ) from None
+        if not np.isfinite(arr[:, :2]).all():
+            raise FileFormatError(
+                "POINTS2D X, Y must be finite", path=path, line=n2, field="POINTS2D"
+            )
+        pid = arr[:, 2]
+        bad = ~np.isfinite(pid) | (pid != np.round(pid)) | (pid < -1)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise FileFormatError(
+                f"POINTS2D entry {k}: POINT3D_ID {tok2[3 * k + 2]!r} is not an id (an integer "
+                "≥ 0, or -1 for no 3D point)",
+                path=path, line=n2, field="POINTS2D",
+            )  # fmt: skip
         out.append(
             ColmapImage(
-                iid, q, t, cid, name, arr[:, :2] - COLMAP_PIXEL_OFFSET, arr[:, 2].astype(np.int64)
+                iid, q, t, cid, name, arr[:, :2] - COLMAP_PIXEL_OFFSET, pid.astype(np.int64)
             )
         )
     return tuple(out)
 
 
-def _lines_with_blank(path: Path):
+def _lines_with_blank(path: Path) -> Iterator[tuple[int, str]]:
     """Image records are two lines; an image without keypoints has an empty second line."""
-    with path.open(encoding="utf-8") as fh:
-        lines = [(n, ln.rstrip("\n")) for n, ln in enumerate(fh, start=1)]
+    lines = list(enumerate(_text_lines(path), start=1))
     body = [(n, ln.strip()) for n, ln in lines if not ln.strip().startswith("#")]
     # Drop trailing empties only; keep an empty POINTS2D line after a header line.
     i = 0
@@ -386,6 +461,7 @@ def _lines_with_blank(path: Path):
 
 def _read_points(path: Path) -> tuple[NDArray[np.int64], F64, NDArray[np.uint8], F64]:
     ids, xyz, rgb, err = [], [], [], []
+    first: dict[int, int] = {}
     for n, s in _lines(path):
         tok = s.split()
         if len(tok) < 8 or (len(tok) - 8) % 2:
@@ -394,13 +470,18 @@ def _read_points(path: Path) -> tuple[NDArray[np.int64], F64, NDArray[np.uint8],
                 path=path,
                 line=n,
             )
-        ids.append(_num(path, n, "POINT3D_ID", tok[0], int))
+        pid = _num(path, n, "POINT3D_ID", tok[0], int)
+        if pid in first:
+            raise FileFormatError(
+                f"duplicate POINT3D_ID {pid} (first on line {first[pid]})",
+                path=path, line=n, field="POINT3D_ID",
+            )  # fmt: skip
+        first[pid] = n
+        ids.append(pid)
         xyz.append([_num(path, n, f, t) for f, t in zip("XYZ", tok[1:4], strict=True)])
         rgb.append([_num(path, n, f, t, int) for f, t in zip("RGB", tok[4:7], strict=True)])
         e = tok[7]
-        err.append(float(e) if e.lower() not in ("nan", "-1") else float(e))
-    if len(set(ids)) != len(ids):
-        raise FileFormatError("duplicate POINT3D_ID", path=path)
+        err.append(float("nan") if e.lower() == "nan" else _num(path, n, "ERROR", e))
     return (
         np.array(ids, np.int64),
         np.array(xyz, float).reshape(-1, 3),
@@ -412,12 +493,28 @@ def _read_points(path: Path) -> tuple[NDArray[np.int64], F64, NDArray[np.uint8],
 def read_colmap_text(directory: str | Path) -> ColmapModel:
     """Read ``cameras.txt``, ``images.txt``, ``points3D.txt`` from ``directory``."""
     d = Path(directory)
+    if d.is_file():
+        raise FileFormatError(
+            "is a file, not a folder (expected the folder holding cameras.txt, images.txt and "
+            "points3D.txt)",
+            path=d,
+        )
     for f in ("cameras.txt", "images.txt", "points3D.txt"):
         if not (d / f).is_file():
             raise FileFormatError(f"COLMAP text model is missing {f}", path=d / f)
     cams = _read_cameras(d / "cameras.txt")
     images = _read_images(d / "images.txt", cams)
     ids, xyz, rgb, err = _read_points(d / "points3D.txt")
+    dangling = [(im, (im.point3d_ids >= 0) & ~np.isin(im.point3d_ids, ids)) for im in images]
+    dangling = [(im, m) for im, m in dangling if m.any()]
+    if dangling:
+        im0, m0 = dangling[0]
+        log.warning(
+            "%s: %d keypoints of %d images name a POINT3D_ID that %s does not hold (left out of "
+            "the observations), e.g. %d in image %r: an inconsistent model?",
+            d / "images.txt", sum(int(m.sum()) for _, m in dangling), len(dangling),
+            d / "points3D.txt", int(im0.point3d_ids[m0][0]), im0.name,
+        )  # fmt: skip
     return ColmapModel(cams, images, ids, xyz, rgb, err)
 
 

@@ -4,11 +4,16 @@ Header ``image,x,y,z`` with optional ``sigma_h_m,sigma_v_m`` (any column order; 
 are ignored). ``image`` is the image file name as in the COLMAP / OpenSfM model; coordinates are
 in the CRS given by the caller (``--gps-crs``, default ``EPSG:4979``: x = lon_deg, y = lat_deg,
 z = ellipsoidal height). Empty sigma cells mean "use the default".
+
+The file is UTF-8 (a leading byte-order mark is accepted). In a geographic CRS, x must be a
+longitude in [-180, 180] and y a latitude in [-90, 90]; in any CRS but a geocentric one, z must be
+a height in [-12 km, +100 km]. A file without rows is refused.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +21,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.errors import FileFormatError, closest_key_hint
-from blockgraph.frames.crs import GEODETIC_3D
+from blockgraph.frames.crs import GEODETIC_3D, parse_crs
+from blockgraph.frames.map_crs import is_geographic
+from blockgraph.io.tables import check_geographic, check_height, read_text_file
 
 __all__ = ["GpsTable", "read_gps_csv", "write_gps_csv"]
 
@@ -39,11 +46,10 @@ class GpsTable:
 def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
     """Read a GPS CSV; bad rows raise :class:`FileFormatError` with line and column."""
     p = Path(path)
-    try:
-        fh = p.open(newline="", encoding="utf-8")
-    except OSError as exc:
-        raise FileFormatError(f"cannot read GPS file: {exc.strerror}", path=p) from None
-    with fh:
+    geographic = is_geographic(crs)  # an unknown CRS is refused before the file is read
+    has_height = not parse_crs(crs).is_geocentric
+    text = read_text_file(p, "GPS file")
+    with io.StringIO(text, newline="") as fh:
         reader = csv.reader(fh)
         try:
             header = [h.strip() for h in next(reader)]
@@ -98,8 +104,15 @@ def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
                         field=col,
                     )
                 vals.append(v)
+            if geographic:
+                check_geographic(vals[0], vals[1], path=p, line=n, fields=("x", "y"),
+                                 hint=f"{crs} takes x = lon, y = lat in degrees")  # fmt: skip
+            if has_height:
+                check_height(vals[2], path=p, line=n, field="z")
             images.append(name)
             rows.append(vals)
+    if not images:
+        raise FileFormatError("no GPS rows (only the header)", path=p)
     a = np.array(rows, float).reshape(-1, 5)
     return GpsTable(tuple(images), a[:, :3], a[:, 3], a[:, 4], crs)
 

@@ -19,6 +19,10 @@ the image name (and name) —
 
 Heights are in the CRS's vertical datum: ellipsoidal for a horizontal-only CRS, geoid for a
 compound one (see :mod:`blockgraph.frames.map_crs`).
+
+The file is UTF-8 (a leading byte-order mark is accepted). In a geographic CRS (``EPSG:4326``)
+geo_x must be a longitude in [-180, 180] and geo_y a latitude in [-90, 90]; geo_z must be a
+height in [-12 km, +100 km] (unless the CRS is geocentric). A list without GCP rows is refused.
 """
 
 from __future__ import annotations
@@ -32,9 +36,10 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import BlockgraphError, FileFormatError, closest_key_hint
 from blockgraph.frames.crs import parse_crs
-from blockgraph.frames.map_crs import geodetic_from_map
+from blockgraph.frames.map_crs import geodetic_from_map, is_geographic
 from blockgraph.graphs.frame_assembly import ControlPoints
 from blockgraph.graphs.observations import PointRole
+from blockgraph.io.tables import check_geographic, check_height, read_text_file
 
 __all__ = ["GcpList", "read_odm_gcp_list", "write_odm_gcp_list", "odm_projection_to_crs"]
 
@@ -134,10 +139,7 @@ def _float(path: Path, n: int, field: str, text: str) -> float:
 def read_odm_gcp_list(path: str | Path) -> GcpList:
     """Read an ODM ``gcp_list.txt`` (with the optional blockgraph key=value extension)."""
     p = Path(path)
-    try:
-        raw = p.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise FileFormatError(f"cannot read GCP list: {exc.strerror}", path=p) from None
+    raw = read_text_file(p, "GCP list").splitlines()
     lines = [
         (n, s.strip())
         for n, s in enumerate(raw, start=1)
@@ -166,6 +168,14 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
         raise FileFormatError(
             f"unrecognised projection {header!r}: {exc}", path=p, line=n0, field="projection"
         ) from None
+    geographic = is_geographic(crs)
+    has_height = not parse_crs(crs).is_geocentric
+    if len(lines) == 1:
+        raise FileFormatError(
+            f"no GCP rows: only the projection line {header!r}; expected "
+            "'geo_x geo_y geo_z px py image [name]' lines after it",
+            path=p, line=n0,
+        )  # fmt: skip
     names: list[str] = []
     index: dict[str, int] = {}
     xyz: list[list[float]] = []
@@ -187,6 +197,11 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
         x, y, z = (
             _float(p, n, f, t) for f, t in zip(("geo_x", "geo_y", "geo_z"), tok[:3], strict=True)
         )
+        if geographic:
+            check_geographic(x, y, path=p, line=n, fields=("geo_x", "geo_y"),
+                             hint=f"the projection line says {header!r}: x = lon, y = lat in degrees")  # fmt: skip
+        if has_height:
+            check_height(z, path=p, line=n, field="geo_z")
         u, v = _float(p, n, "px", tok[3]), _float(p, n, "py", tok[4])
         image = tok[5]
         rest = tok[6:]

@@ -14,22 +14,34 @@ Conventions converted here (docs/conventions.md):
 
 Camera models: ``perspective`` (focal, k1, k2), ``simple_radial``, ``radial`` and ``brown``
 (focal_x/y, c_x/y, k1, k2, p1, p2; k3 must be 0 for GTSAM Cal3DS2).
+
+A reconstruction must be georeferenced: its ``reference_lla`` (or, as older OpenSfM versions
+wrote it, a ``reference_lla.json`` beside it) is the origin of its frame, which blockgraph takes
+as given. Every shot's camera, rotation and translation, every point's coordinates and every
+tracks.csv row are checked; errors name the file, the shot, point or line, and the field.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import FileFormatError, UnsupportedFormatError
+from blockgraph.errors import (
+    FileFormatError,
+    InvalidInputError,
+    UnsupportedFormatError,
+    closest_key_hint,
+)
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.odm_gcp import GcpList
+from blockgraph.io.tables import read_text_file
 from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
 
 __all__ = [
@@ -40,7 +52,11 @@ __all__ = [
     "pixels_from_normalised",
 ]
 
+log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
+#: the tracks.csv versions OpenSfM writes and reads (v0: no version line)
+TRACKS_VERSIONS = (0, 1, 2, 3)
+_TRACKS_HEADER = "OPENSFM_TRACKS_VERSION"
 
 
 def pixels_from_normalised(xy: F64, width_px: int, height_px: int) -> F64:
@@ -101,7 +117,17 @@ def _camera(path: Path, cid: str, c: dict) -> FrameIntrinsics:
             )
     except KeyError as exc:
         raise FileFormatError(
-            f"camera {cid!r} lacks {exc.args[0]!r}", path=path, field=str(exc.args[0])
+            f"camera {cid!r} lacks {exc.args[0]!r}", path=path, field=f"cameras.{cid}.{exc.args[0]}"
+        ) from None
+    except FileFormatError:
+        raise
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InvalidInputError):  # FrameIntrinsics: e.g. a zero focal length
+            raise FileFormatError(
+                f"camera {cid!r}: {exc}", path=path, field=f"cameras.{cid}"
+            ) from None
+        raise FileFormatError(
+            f"camera {cid!r}: a value is not a number ({exc})", path=path, field=f"cameras.{cid}"
         ) from None
     raise UnsupportedFormatError(
         f"camera {cid!r}: projection_type {t!r} not supported", path=path, field="projection_type"
@@ -145,49 +171,131 @@ class OpenSfmReconstruction:
         return OpenSfmReconstruction(parts, self.frame, self.gps_enu, self.gps_dop_m)
 
 
-def _load_json(path: Path):
+def _load_json(path: Path, what: str = "JSON file"):
+    text = read_text_file(path, what)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise FileFormatError(f"cannot read: {exc.strerror}", path=path) from None
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise FileFormatError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+
+
+def _vector(path: Path, what: str, field: str, value: object, n: int = 3) -> F64:
+    """``value`` as ``n`` finite numbers, or a :class:`FileFormatError` naming ``what``/``field``."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (n,) or not np.isfinite(v).all():
+        raise FileFormatError(
+            f"{what}: {field} must be {n} finite numbers, got {value!r}", path=path, field=field
+        )
+    return v
+
+
+def _reference_frame(path: Path, r: dict) -> LocalFrame:
+    """The reconstruction's ENU frame: ``reference_lla`` in it, else ``reference_lla.json``."""
+    src, field = path, "reference_lla"
+    ref = r.get("reference_lla")
+    if ref is None:
+        side = path.with_name("reference_lla.json")
+        if not side.is_file():
+            raise FileFormatError(
+                "reconstruction lacks 'reference_lla' (the latitude, longitude and altitude of the "
+                "origin of its frame) and no reference_lla.json lies beside it: without it the "
+                "model cannot be placed on the Earth (run OpenSfM with GPS or GCPs)",
+                path=path, field="reference_lla",
+            )  # fmt: skip
+        src, field, ref = side, "", _load_json(side, "OpenSfM reference_lla.json")
+    vals = []
+    for key in ("latitude", "longitude", "altitude"):
+        f = f"{field}.{key}" if field else key
+        if not isinstance(ref, dict) or key not in ref:
+            raise FileFormatError(f"{field or 'reference'} lacks {key!r}", path=src, field=f)
+        try:
+            v = float(ref[key])
+        except (TypeError, ValueError):
+            v = float("nan")
+        if not np.isfinite(v):
+            raise FileFormatError(f"expected a finite number, got {ref[key]!r}", path=src, field=f)
+        vals.append(v)
+    lat, lon, alt = vals
+    if not -90.0 <= lat <= 90.0:
+        raise FileFormatError(
+            f"latitude {lat} outside [-90, 90]", path=src, field=f"{field}.latitude" if field else "latitude"
+        )  # fmt: skip
+    if not -180.0 <= lon <= 180.0:
+        raise FileFormatError(
+            f"longitude {lon} outside [-180, 180]", path=src, field=f"{field}.longitude" if field else "longitude"
+        )  # fmt: skip
+    try:
+        return LocalFrame(lon, lat, alt)
+    except InvalidInputError as exc:
+        raise FileFormatError(str(exc), path=src, field=field or None) from None
 
 
 def read_opensfm_reconstruction(path: str | Path, index: int = 0) -> OpenSfmReconstruction:
     """Read reconstruction ``index`` of an OpenSfM ``reconstruction.json``."""
     p = Path(path)
-    data = _load_json(p)
+    data = _load_json(p, "OpenSfM reconstruction")
     if not isinstance(data, list) or not data:
         raise FileFormatError("expected a non-empty list of reconstructions", path=p)
     if index >= len(data):
         raise FileFormatError(f"reconstruction {index} requested, file has {len(data)}", path=p)
     r = data[index]
+    if not isinstance(r, dict):
+        raise FileFormatError(f"reconstruction {index} is not a JSON object", path=p)
     for key in ("cameras", "shots", "points"):
         if key not in r:
             raise FileFormatError(f"reconstruction lacks {key!r}", path=p, field=key)
-    ref = r.get("reference_lla", {"latitude": 0.0, "longitude": 0.0, "altitude": 0.0})
-    frame = LocalFrame(float(ref["longitude"]), float(ref["latitude"]), float(ref["altitude"]))
+        if not isinstance(r[key], dict):
+            raise FileFormatError(
+                f"{key!r} must be an object keyed by id, got {type(r[key]).__name__}",
+                path=p, field=key,
+            )  # fmt: skip
+    frame = _reference_frame(p, r)
     cam_ids = sorted(r["cameras"])
     cams = tuple(_camera(p, cid, r["cameras"][cid]) for cid in cam_ids)
+    cam_pos = {c: q for q, c in enumerate(cam_ids)}
     names = tuple(sorted(r["shots"]))
     rots, cens, cidx, gps, dop = [], [], [], [], []
     for name in names:
         s = r["shots"][name]
-        try:
-            r_cw = _rotation_from_axis_angle(np.asarray(s["rotation"], float))
-            t = np.asarray(s["translation"], float)
-            cidx.append(cam_ids.index(s["camera"]))
-        except (KeyError, ValueError) as exc:
+        what, key = f"shot {name!r}", f"shots.{name}"
+        if not isinstance(s, dict):
+            raise FileFormatError(f"{what} is not a JSON object", path=p, field=key)
+        for f in ("camera", "rotation", "translation"):
+            if f not in s:
+                raise FileFormatError(f"{what} lacks {f!r}", path=p, field=f"{key}.{f}")
+        cam = s["camera"]
+        if not isinstance(cam, str) or cam not in cam_pos:
             raise FileFormatError(
-                f"shot {name!r}: bad or missing {exc}", path=p, field=f"shots.{name}"
-            ) from None
+                f"{what}: camera {cam!r} is not one of the reconstruction's cameras "
+                f"{cam_ids[:5]}{closest_key_hint(str(cam), cam_ids)}",
+                path=p, field=f"{key}.camera",
+            )  # fmt: skip
+        r_cw = _rotation_from_axis_angle(_vector(p, what, f"{key}.rotation", s["rotation"]))
+        t = _vector(p, what, f"{key}.translation", s["translation"])
+        cidx.append(cam_pos[cam])
         rots.append(r_cw.T)
         cens.append(-r_cw.T @ t)
-        gps.append(s.get("gps_position", [np.nan] * 3))
-        dop.append(float(s.get("gps_dop", np.nan)))
+        g = s.get("gps_position")
+        gps.append(np.full(3, np.nan) if g is None else _vector(p, what, f"{key}.gps_position", g))
+        d = s.get("gps_dop")
+        if d is None:
+            dop.append(np.nan)
+        else:
+            dv = _vector(p, what, f"{key}.gps_dop", [d], 1)[0]
+            if dv <= 0:
+                raise FileFormatError(
+                    f"{what}: gps_dop must be positive, got {d!r}", path=p, field=f"{key}.gps_dop"
+                )
+            dop.append(dv)
     pnames = tuple(sorted(r["points"], key=lambda x: (len(x), x)))
-    xyz = np.array([r["points"][k]["coordinates"] for k in pnames], float).reshape(-1, 3)
+    coords = [r["points"][k].get("coordinates") if isinstance(r["points"][k], dict) else None for k in pnames]  # fmt: skip
+    xyz = np.array(
+        [_vector(p, f"point {k!r}", f"points.{k}.coordinates", c) for k, c in zip(pnames, coords, strict=True)],
+        float,
+    ).reshape(-1, 3)  # fmt: skip
     parts = FrameModelParts(
         names, cams, np.array(cidx, np.int64), np.array(rots).reshape(-1, 3, 3), np.array(cens).reshape(-1, 3), pnames, xyz,
         np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
@@ -199,34 +307,85 @@ def read_opensfm_tracks(
     path: str | Path, image_sizes: dict[str, tuple[int, int]]
 ) -> tuple[tuple[str, ...], tuple[str, ...], F64]:
     """Read ``tracks.csv`` (v0–v3, tab separated): ``(images (K,), track_ids (K,), uv_px (K, 2))``.
-    Rows of images not in ``image_sizes`` are skipped."""
+
+    A file without the ``OPENSFM_TRACKS_VERSION_vN`` line is read as version 0, as OpenSfM does,
+    with a logged warning; an unknown version is refused. Rows of images not in ``image_sizes``
+    (images OpenSfM did not reconstruct) are skipped with a logged warning giving their count; a
+    file none of whose rows names an image of ``image_sizes`` is refused. A keypoint outside its
+    image (normalised coordinates lie within ±0.5) is refused with its line.
+    """
     p = Path(path)
-    try:
-        lines = p.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise FileFormatError(f"cannot read: {exc.strerror}", path=p) from None
-    start = 1 if lines and lines[0].startswith("OPENSFM_TRACKS_VERSION") else 0
+    lines = read_text_file(p, "OpenSfM tracks file").splitlines()
+    start = 0
+    if lines and lines[0].startswith(_TRACKS_HEADER):
+        tail = lines[0][len(_TRACKS_HEADER) :].strip()
+        version = int(tail[2:]) if tail.startswith("_v") and tail[2:].isdigit() else None
+        if version not in TRACKS_VERSIONS:
+            raise FileFormatError(
+                f"unknown tracks version {lines[0].strip()!r}; expected {_TRACKS_HEADER}_v0 … _v3",
+                path=p, line=1,
+            )  # fmt: skip
+        start = 1
+    elif any(ln.strip() for ln in lines):
+        log.warning(
+            "%s: no %s_vN line: read as a version-0 file (older OpenSfM)", p, _TRACKS_HEADER
+        )
     ims, tids, xy = [], [], []
+    skipped: dict[str, int] = {}
+    n_rows = 0
     for n, line in enumerate(lines[start:], start=start + 1):
         if not line.strip():
             continue
+        n_rows += 1
         tok = line.split("\t")
         if len(tok) < 5:
             raise FileFormatError(
-                f"expected >= 5 tab-separated fields, got {len(tok)}", path=p, line=n
-            )
+                f"expected >= 5 tab-separated fields (image, track, feature, x, y, ...), got {len(tok)}",
+                path=p, line=n,
+            )  # fmt: skip
         if tok[0] not in image_sizes:
+            skipped.setdefault(tok[0], n)
             continue
-        try:
-            x, y = float(tok[3]), float(tok[4])
-        except ValueError:
-            raise FileFormatError(
-                f"bad coordinates {tok[3:5]}", path=p, line=n, field="x"
-            ) from None
+        coords = []
+        for field, text in (("x", tok[3]), ("y", tok[4])):
+            try:
+                v = float(text)
+            except ValueError:
+                v = float("nan")
+            if not np.isfinite(v):
+                raise FileFormatError(
+                    f"expected a finite normalised coordinate, got {text!r}",
+                    path=p, line=n, field=field,
+                )  # fmt: skip
+            coords.append(v)
         w, h = image_sizes[tok[0]]
+        uv = pixels_from_normalised(np.array([coords]), w, h)[0]
+        tol = max(2.0, 0.01 * max(w, h))  # px: rounding of the normalisation, and some slack
+        for q, (field, size) in enumerate((("x", w), ("y", h))):
+            if not -0.5 - tol <= uv[q] <= size - 0.5 + tol:
+                raise FileFormatError(
+                    f"normalised {field} = {coords[q]} puts the keypoint at {('col', 'row')[q]} "
+                    f"{uv[q]:.1f} px, outside image {tok[0]!r} ({w} x {h} px): OpenSfM normalised "
+                    "coordinates are centred on the image and divided by its larger side (within ±0.5)",
+                    path=p, line=n, field=field,
+                )  # fmt: skip
         ims.append(tok[0])
         tids.append(tok[1])
-        xy.append(pixels_from_normalised(np.array([[x, y]]), w, h)[0])
+        xy.append(uv)
+    if skipped:
+        first = min(skipped, key=skipped.__getitem__)
+        if not ims:
+            raise FileFormatError(
+                f"none of the {n_rows} rows names an image of the reconstruction (e.g. {first!r}, "
+                f"line {skipped[first]}{closest_key_hint(first, image_sizes)}; the reconstruction "
+                f"has {sorted(image_sizes)[:5]})",
+                path=p,
+            )
+        log.warning(
+            "%s: rows of %d image(s) not in the reconstruction are skipped (not reconstructed, or "
+            "misnamed), e.g. %r on line %d%s",
+            p, len(skipped), first, skipped[first], closest_key_hint(first, image_sizes),
+        )  # fmt: skip
     return tuple(ims), tuple(tids), np.array(xy, float).reshape(-1, 2)
 
 
@@ -234,7 +393,9 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
     """Read ``ground_control_points.json`` as a :class:`GcpList` in EPSG:4979; points without a
     position are skipped (they are not control); observations in unknown images are dropped."""
     p = Path(path)
-    data = _load_json(p)
+    data = _load_json(p, "OpenSfM GCP file")
+    if not isinstance(data, dict):
+        raise FileFormatError("expected a JSON object with 'points'", path=p)
     names, xyz, obs_point, obs_image, uv = [], [], [], [], []
     for q, pt in enumerate(data.get("points", [])):
         pos = pt.get("position")

@@ -15,7 +15,10 @@ ASP ``.gcp``
     first in this format; pixels are 0-based with the pixel centre at integer values. The image is
     named by its file stem.
 
-Every problem is reported with the file, the 1-based line and the column name.
+Files are UTF-8 (a leading byte-order mark is accepted; other encodings are refused with the
+byte and its offset). Longitudes must lie in [-180, 180], latitudes in [-90, 90], heights in
+[-12 km, +100 km]. Every problem — a missing file or a folder included — is a
+:class:`~blockgraph.errors.FileFormatError` with the file, the 1-based line and the column name.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from __future__ import annotations
 import csv
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -87,18 +90,80 @@ def atomic_write_text(path: str | Path, text: str) -> None:
         raise
 
 
-def _rows(
-    path: Path, required: tuple[str, ...], optional: tuple[str, ...]
-) -> Iterator[tuple[int, dict[str, str]]]:
+_BOM = b"\xef\xbb\xbf"
+#: plausible heights of points near the Earth's surface (GCPs, GPS of cameras), metres: below the
+#: deepest ocean trench with margin, above any aircraft; outside is a unit or CRS mistake
+H_MIN_M, H_MAX_M = -12_000.0, 100_000.0
+
+
+def read_text_file(path: str | Path, what: str = "file") -> str:
+    """The text of a UTF-8 file, a leading byte-order mark dropped.
+
+    A missing file, a folder, an unreadable file or bytes that are not UTF-8 raise
+    :class:`FileFormatError` naming the file (and, for bad bytes, the line and byte offset);
+    ``what`` names the file's role in the message (``"GPS file"``).
+    """
+    p = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        data = p.read_bytes()
     except FileNotFoundError:
-        raise InvalidInputError(f"{path}: file not found") from None
+        raise FileFormatError(f"{what} not found", path=p) from None
+    except IsADirectoryError:
+        raise FileFormatError(f"is a folder, not a file (expected a {what})", path=p) from None
+    except OSError as exc:
+        if p.is_dir():  # Windows reports a folder as PermissionError
+            raise FileFormatError(f"is a folder, not a file (expected a {what})", path=p) from None
+        raise FileFormatError(f"cannot read {what}: {exc.strerror or exc}", path=p) from None
+    skip = len(_BOM) if data.startswith(_BOM) else 0
+    try:
+        return data[skip:].decode("utf-8")
     except UnicodeDecodeError as exc:
+        at = skip + exc.start
         raise FileFormatError(
-            f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path=path
-        ) from None
-    lines = text.splitlines()
+            f"not UTF-8 text (byte 0x{data[at]:02x} at offset {at}): save the file as UTF-8 "
+            "(e.g. `iconv -f latin1 -t utf-8`)",
+            path=p, line=data.count(b"\n", 0, at) + 1,
+        ) from None  # fmt: skip
+
+
+def check_geographic(
+    lon_deg: float, lat_deg: float, *, path: Path, line: int, fields: tuple[str, str], hint: str
+) -> None:
+    """Refuse a longitude outside [-180, 180] or a latitude outside [-90, 90] (``fields``: the
+    two column names; ``hint`` ends the message, e.g. ``"x = lon, y = lat?"``)."""
+    if not -90.0 <= lat_deg <= 90.0:
+        raise FileFormatError(
+            f"latitude {float(lat_deg)} outside [-90, 90] ({hint})",
+            path=path,
+            line=line,
+            field=fields[1],
+        )
+    if not -180.0 <= lon_deg <= 180.0:
+        raise FileFormatError(
+            f"longitude {float(lon_deg)} outside [-180, 180] ({hint})",
+            path=path, line=line, field=fields[0],
+        )  # fmt: skip
+
+
+def check_height(h_m: float, *, path: Path, line: int, field: str) -> None:
+    """Refuse a height outside [:data:`H_MIN_M`, :data:`H_MAX_M`], implausible for a point at or
+    above the Earth's surface."""
+    if not H_MIN_M <= h_m <= H_MAX_M:
+        raise FileFormatError(
+            f"height {float(h_m)} m is implausible for a point near the Earth's surface (expected within "
+            f"[{H_MIN_M / 1000:g} km, +{H_MAX_M / 1000:g} km]; feet, ECEF or a wrong CRS?)",
+            path=path, line=line, field=field,
+        )  # fmt: skip
+
+
+def _rows(
+    path: Path,
+    required: tuple[str, ...],
+    optional: tuple[str, ...],
+    what: str,
+    check_header: Callable[[list[str]], str | None] | None = None,
+) -> Iterator[tuple[int, dict[str, str]]]:
+    lines = read_text_file(path, what).splitlines()
     reader = csv.reader(lines)
     try:
         header = [h.strip() for h in next(reader)]
@@ -106,6 +171,9 @@ def _rows(
         raise FileFormatError(
             f"empty file; expected a header {','.join(required)}", path=path, line=1
         ) from None
+    refusal = None if check_header is None else check_header(header)
+    if refusal:
+        raise FileFormatError(refusal, path=path, line=1)
     allowed = required + optional
     for name in header:
         if name not in allowed:
@@ -150,14 +218,33 @@ def _number(row: dict[str, str], name: str, path: Path, line: int, *, allow_empt
     return value
 
 
+def _not_output(header: list[str]) -> str | None:
+    if "sigma_x_m" in header and "sigma_y_m" in header:
+        return (
+            "this is the points.csv that blockgraph adjust writes (columns sigma_x_m, sigma_y_m, "
+            "sigma_h_m: posterior sigmas of adjusted positions; its gcp rows hold adjusted, not "
+            "surveyed, coordinates and its check rows intersections), not an input table: give the "
+            "points.csv the block was adjusted from. To use adjusted positions as control, keep "
+            "id,role,lon_deg,lat_deg,h_m and give the survey's sigmas as sigma_xy_m,sigma_h_m"
+        )
+    return None
+
+
 def read_points_csv(path: str | Path) -> GroundPoints:
-    """Read ``points.csv`` (see the module docstring) into :class:`GroundPoints`."""
+    """Read ``points.csv`` (see the module docstring) into :class:`GroundPoints`.
+
+    Longitudes must lie in [-180, 180], latitudes in [-90, 90] and heights in
+    [:data:`H_MIN_M`, :data:`H_MAX_M`] (points near the Earth's surface). The ``points.csv``
+    that ``blockgraph adjust`` writes (``sigma_x_m, sigma_y_m, sigma_h_m``: posterior sigmas; gcp
+    rows adjusted and check rows intersected, not surveyed) is refused with a message saying so:
+    re-using it would take estimates for surveys and compare check points with themselves.
+    """
     path = Path(path)
     ids: list[str] = []
     roles: list[PointRole] = []
     vals: list[list[float]] = []
     seen: dict[str, int] = {}
-    for line, row in _rows(path, POINT_COLUMNS, POINT_OPTIONAL):
+    for line, row in _rows(path, POINT_COLUMNS, POINT_OPTIONAL, "points table", _not_output):
         pid = row["id"]
         if not pid:
             raise FileFormatError("empty point id", path=path, line=line, field="id")
@@ -187,13 +274,10 @@ def read_points_csv(path: str | Path) -> GroundPoints:
             raise FileFormatError(
                 "coordinates must be all given or all empty", path=path, line=line, field=missing[0]
             )
-        if np.isfinite(coords[1]) and abs(coords[1]) > 90:
-            raise FileFormatError(
-                f"latitude {coords[1]} outside [-90, 90] (lon before lat?)",
-                path=path,
-                line=line,
-                field="lat_deg",
-            )
+        if n_given:
+            check_geographic(coords[0], coords[1], path=path, line=line,
+                             fields=("lon_deg", "lat_deg"), hint="lon before lat?")  # fmt: skip
+            check_height(coords[2], path=path, line=line, field="h_m")
         sig = [_number(row, c, path, line, allow_empty=True) for c in POINT_OPTIONAL]
         for c, s in zip(POINT_OPTIONAL, sig, strict=True):
             if np.isfinite(s) and s <= 0:
@@ -213,7 +297,7 @@ def observations_without_sigma(path: str | Path) -> int:
     """How many rows of ``obs.csv`` give no ``sigma_px`` (the column missing or empty): the rows
     a reader's default sigma applies to (malformed files are left to
     :func:`read_observations_csv` to name)."""
-    return sum(1 for _, row in _rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL) if not (row.get("sigma_px") or "").strip())  # fmt: skip
+    return sum(1 for _, row in _rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL, "observations table") if not (row.get("sigma_px") or "").strip())  # fmt: skip
 
 
 def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) -> ImageObservations:
@@ -224,7 +308,7 @@ def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) ->
     vals: list[tuple[float, float, float]] = []
     lines: list[int] = []
     seen: dict[tuple[str, str], int] = {}
-    for line, row in _rows(path, OBS_COLUMNS, OBS_OPTIONAL):
+    for line, row in _rows(path, OBS_COLUMNS, OBS_OPTIONAL, "observations table"):
         for name in ("image", "point"):
             if not row[name]:
                 raise FileFormatError(f"empty {name} name", path=path, line=line, field=name)
@@ -275,7 +359,7 @@ def read_strips_csv(path: str | Path) -> dict[str, str]:
     path = Path(path)
     out = SourcedTable()
     out.path, out.lines = path, {}
-    for line, row in _rows(path, ("image", "strip"), ()):
+    for line, row in _rows(path, ("image", "strip"), (), "strips table"):
         out.lines[row["image"]] = line
         if not row["image"] or not row["strip"]:
             raise FileFormatError("empty image or strip name", path=path, line=line)
@@ -292,10 +376,7 @@ def read_strips_csv(path: str | Path) -> dict[str, str]:
 def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
     """Read an ASP-style ``.gcp`` file (see the module docstring): GCPs and their image observations."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError(f"{path}: file not found") from None
+    text = read_text_file(path, "ASP .gcp file")
     ids: list[str] = []
     coords: list[tuple[float, float, float, float, float]] = []
     o_img: list[str] = []
@@ -327,13 +408,9 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
                 )
             nums.append(v)
         lat, lon, h, sx, sy, sz = nums
-        if abs(lat) > 90:
-            raise FileFormatError(
-                f"latitude {lat} outside [-90, 90] (ASP files put latitude first)",
-                path=path,
-                line=line,
-                field="lat_deg",
-            )
+        check_geographic(lon, lat, path=path, line=line, fields=("lon_deg", "lat_deg"),
+                         hint="ASP files put latitude first")  # fmt: skip
+        check_height(h, path=path, line=line, field="h_m")
         if min(sx, sy, sz) <= 0:
             raise FileFormatError("sigmas must be positive", path=path, line=line, field="sigma")
         pid = tok[0]

@@ -140,6 +140,8 @@ def read_text(path: Path) -> str:
     """Read a small text metadata file; empty or binary files raise with the file named."""
     try:
         data = path.read_bytes()
+    except IsADirectoryError:
+        raise FileFormatError("is a folder, not a file (expected an RPC file)", path=path) from None
     except OSError as exc:
         raise FileFormatError(f"cannot read file: {exc.strerror or exc}", path=path) from None
     if not data.strip():

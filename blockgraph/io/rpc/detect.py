@@ -79,6 +79,8 @@ def _sniff(path: Path) -> tuple[RpcFormat, str | XmlNode | None]:
             head = fh.read(4)
     except FileNotFoundError:
         raise FileFormatError("no such file", path=path) from None
+    except IsADirectoryError:
+        raise FileFormatError("is a folder, not a file (expected an RPC file)", path=path) from None
     except OSError as exc:
         raise FileFormatError(f"cannot read file: {exc.strerror or exc}", path=path) from None
     if head in _TIFF_MAGIC:

@@ -220,7 +220,7 @@ class RpcModel:
                 # there): a corrupt file (before: a numpy RuntimeWarning, then an adjustment that
                 # "rejected" every observation of the image)
                 raise InvalidInputError(
-                    f"RPC field {fname!r} ({gdal}): its constant term is {d[0]!r}, so the model is "
+                    f"RPC field {fname!r} ({gdal}): its constant term is {float(d[0])}, so the model is "
                     "undefined at its own centre (normally 1): a corrupt or mis-parsed RPC file"
                 )
         if not (self.domain_limit > 0):
