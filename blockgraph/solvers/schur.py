@@ -480,14 +480,21 @@ def invert_point_blocks(
 ) -> F64:
     """Inverses of the 3×3 point blocks ``(J, 3, 3)``; raises :class:`UnderconstrainedError` for singular ones.
 
-    A point is singular when its smallest eigenvalue is below ``rtol`` times its largest (e.g. a
-    tie point seen in one image only: one ray fixes two of its three coordinates). ``check=False``
-    skips the test (damped blocks are positive definite by construction).
+    A point is singular when the smallest eigenvalue of its block scaled to a unit diagonal
+    (``D^-1/2 H D^-1/2``) is below ``rtol`` times its largest (e.g. a tie point seen in one image
+    only: one ray fixes two of its three coordinates). The scaling leaves a rank deficiency or a
+    coupled near-degeneracy (nearly parallel rays) as it is but not a strong prior on one axis: a
+    GCP with a 1e-12 m sigma was "not determined" (eigenvalues 1e24 : 1), and its inverse is
+    computed in the scaled form too. ``check=False`` skips the test (damped blocks are positive
+    definite by construction).
     """
     if h_pp.shape[0] == 0:
         return h_pp.copy()
+    d = np.sqrt(np.maximum(np.einsum("jii->ji", h_pp), 1e-300))
+    dd = d[:, :, None] * d[:, None, :]
+    h_s = h_pp / dd
     if check:
-        ev = np.linalg.eigvalsh(h_pp)
+        ev = np.linalg.eigvalsh(h_s)
         bad = ~(ev[:, 0] > rtol * np.maximum(ev[:, 2], 1e-300))
         if bad.any():
             idx = np.flatnonzero(bad)
@@ -500,7 +507,7 @@ def invert_point_blocks(
                 f"(need two or more rays with different views, or a ground prior): {shown}",
                 free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
             )
-    return np.asarray(np.linalg.inv(h_pp), dtype=float)
+    return np.asarray(np.linalg.inv(h_s) / dd, dtype=float)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,37 @@
+"""invert_point_blocks: a strong prior on one axis is not a singular point; one ray is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blockgraph.errors import UnderconstrainedError
+from blockgraph.solvers.schur import invert_point_blocks
+
+
+def _ray_info(directions: list[list[float]], w: float = 1.0) -> np.ndarray:
+    """Information of rays (each fixes the two coordinates across its direction)."""
+    h = np.zeros((3, 3))
+    for d in directions:
+        u = np.asarray(d, dtype=float) / np.linalg.norm(d)
+        h += w * (np.eye(3) - np.outer(u, u))
+    return h
+
+
+def test_a_tight_gcp_prior_is_determined_and_inverted_accurately() -> None:
+    """Before: a GCP with sigma_xy 1e-12 m (information 1e24 against the rays' ~1) was "not
+    determined by its observations and priors"."""
+    rays = _ray_info([[0.3, 0.0, -1.0], [-0.3, 0.1, -1.0]])
+    prior = np.diag([1e24, 1e24, 1.0])
+    h = (rays + prior)[None]
+    inv = invert_point_blocks(h, ["gcp_0003"])
+    assert np.allclose(inv[0] @ h[0], np.eye(3), atol=1e-9)
+
+
+def test_a_single_ray_point_is_still_named() -> None:
+    h = _ray_info([[0.2, 0.1, -1.0]])[None] * 1e6
+    with pytest.raises(UnderconstrainedError, match=r"not determined.*tie_7"):
+        invert_point_blocks(h, ["tie_7"])
+    # and a point without any information on one axis
+    with pytest.raises(UnderconstrainedError, match="tie_8"):
+        invert_point_blocks(np.diag([1.0, 1.0, 0.0])[None], ["tie_8"])
