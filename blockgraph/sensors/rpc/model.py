@@ -274,9 +274,10 @@ class RpcModel:
         return np.asarray((c > BOX_FAR) | (r > BOX_FAR))
 
     def box_text(self) -> str:
-        """``"cols 0..16384, rows 0..7200"``: the image box, for messages."""
+        """``"col_px -0.5..16383.5, row_px -0.5..7199.5"``: the image box, for messages (in
+        ``rpc info``'s pixel-centre convention; before: the rounded edges "cols 0..16384")."""
         e = self.extent()
-        return f"cols {round(e.col_min)}..{round(e.col_max)}, rows {round(e.row_min)}..{round(e.row_max)}"
+        return f"col_px {e.col_min:.6g}..{e.col_max:.6g}, row_px {e.row_min:.6g}..{e.row_max:.6g}"
 
     def valid_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
