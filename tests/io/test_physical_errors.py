@@ -322,3 +322,27 @@ def test_not_xml_and_not_a_model(tmp_path: Path) -> None:
     missing = tmp_path / "nope.xml"
     with pytest.raises(FileFormatError, match="cannot read"):
         read_physical_model(missing)
+
+
+def test_a_model_whose_lines_of_sight_miss_the_earth_is_named(shared_data: Path, tmp_path: Path) -> None:  # fmt: skip
+    """Two attitude quaternion components negated (polynomial and samples): before, the model read
+    fine, ground_from_image gave NaN and the RPC fit said it 'could localise 0 grid points'."""
+    from blockgraph.io.physical import read_physical_model
+
+    src = shared_data / "pleiades_shareloc" / "physical_model" / "PHRDIMAP_P1BP--2018122638935449CP.XML"  # fmt: skip
+
+    def negate(r: ET.Element) -> None:
+        for q in ("Q2", "Q3"):
+            for el in r.iter(q):
+                c = el.find("COEFFICIENTS")
+                if c is not None and c.text:
+                    c.text = " ".join(repr(-float(x)) for x in c.text.split())
+        for el in r.iter("Q_VALUES"):
+            v = [float(x) for x in (el.text or "").split()]
+            if len(v) == 4:
+                el.text = " ".join(repr(x) for x in (v[0], v[1], -v[2], -v[3]))
+
+    bad = edited_xml(src, tmp_path / "PHRDIMAP_q.XML", negate)
+    with pytest.raises(FileFormatError, match=r"misses the WGS84 ellipsoid.*attitude or the ephemeris") as info:  # fmt: skip
+        read_physical_model(bad)
+    assert info.value.path == bad

@@ -36,8 +36,41 @@ __all__ = [
 
 
 def read_physical_model(path: str | Path) -> PushbroomModel:
-    """Read any supported physical line-scanner model file (format recognised from the content)."""
+    """Read any supported physical line-scanner model file (format recognised from the content);
+    a model whose lines of sight miss its body (wrong attitude or ephemeris) is a named error."""
     p = Path(path)
+    return check_sees_its_body(_read_physical_model(p), p)
+
+
+def check_sees_its_body(model: PushbroomModel, path: Path) -> PushbroomModel:
+    """``model``, after checking that the lines of sight of a 3 x 3 grid over its image meet its
+    ellipsoid (before: a DIMAP with two quaternion components negated read fine, then
+    ``ground_from_image`` gave NaN and the RPC fit 'could localise 0 grid points')."""
+    import numpy as np
+
+    e = model.extent()
+    cols = np.linspace(e.col_min + 0.5, e.col_max - 0.5, 3)
+    rows = np.linspace(e.row_min + 0.5, e.row_max - 0.5, 3)
+    cc, rr = (a.ravel() for a in np.meshgrid(cols, rows))
+    h = np.full(cc.shape, 0.5 * (e.h_min_m + e.h_max_m))
+    try:
+        lon, lat = model.ground_from_image(cc, rr, h)
+    except (ValueError, FloatingPointError, ArithmeticError):
+        lon = lat = np.full(cc.shape, np.nan)
+    bad = np.flatnonzero(~(np.isfinite(lon) & np.isfinite(lat)))
+    if bad.size:
+        k = int(bad[0])
+        body = model.ellipsoid.name or "its"
+        raise FileFormatError(
+            f"the line of sight of col {cc[k]:.0f}, row {rr[k]:.0f} (and {bad.size - 1} more of a 3 x 3 grid over "
+            f"the image) misses the {body} ellipsoid at h {h[k]:.0f} m: the attitude or the ephemeris is "
+            "wrong (quaternion components negated or in another order, another frame, a unit error)",
+            path=path,
+        )
+    return model
+
+
+def _read_physical_model(p: Path) -> PushbroomModel:
     try:
         head = p.read_bytes()[:4096].lstrip()
     except OSError as exc:
