@@ -380,6 +380,14 @@ def _problem_rejected_gcps(result: AdjustmentResult, problem: RpcBlockProblem) -
     return rejected_gcps(result, [names[int(j)] for j in problem.observations.point_index], gcp)
 
 
+def _unobserved_gcps(block: SatelliteBlock, gcp_ids: Sequence[str] | None) -> list[str]:
+    """The GCPs (with coordinates; of ``gcp_ids`` when given) that no observation names."""
+    pts = block.points.with_gcp_subset(gcp_ids)
+    seen = set(block.observations.point)
+    return [p for p, r, h in zip(pts.ids, pts.roles, pts.has_coordinates, strict=True)
+            if r is PointRole.GCP and h and p not in seen]  # fmt: skip
+
+
 def control_warnings(result: AdjustmentResult, problem: RpcBlockProblem, loss: str) -> list[str]:
     """Every warning about the control of a robust solve, each logged: the GCPs whose survey or all
     of whose marks the ``loss`` rejected, named (:class:`RejectedGcps`), then
@@ -491,7 +499,24 @@ def adjust_satellite(
     )
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    result = adjust(problem, opts.solver_options(), callback=callback, wording=SATELLITE_WORDING)
+    try:
+        result = adjust(
+            problem, opts.solver_options(), callback=callback, wording=SATELLITE_WORDING
+        )
+    except UnderconstrainedError as exc:
+        unseen = (
+            _unobserved_gcps(block, opts.gcp_ids)
+            if problem.gcp is None or not problem.gcp.size
+            else []
+        )
+        if not unseen:
+            raise
+        raise UnderconstrainedError(
+            f"{exc} ({len(unseen)} GCP(s) of the points table, e.g. {', '.join(unseen[:3])}, have no image "
+            "observations: the observations table names other points or images, or an ASP .gcp lacks "
+            "its image lines)",
+            free=exc.free,
+        ) from exc
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
     warnings = strip_shift_warnings(info.strip_shifts)

@@ -540,3 +540,19 @@ def test_two_rpc_files_of_one_image_name_are_both_named(
     err = capsys.readouterr().err
     assert f"2 files give the image name {rpc.stem.removesuffix('_RPC')!r}" in err
     assert str(other / rpc.name) in err and str(rpc) in err
+
+
+def test_gcps_without_observations_are_named_when_the_datum_is_free(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    """Before: 'the block has no ground control' with the points table holding GCPs (an ASP .gcp
+    without its image lines, observations naming other points)."""
+    pts = [ln.split(",") for ln in (sim_dir / "points.csv").read_text().splitlines()]
+    gcps = {r[0] for r in pts[1:] if r[1] == "gcp"}
+    obs = (sim_dir / "obs.csv").read_text().splitlines()
+    kept = [obs[0]] + [ln for ln in obs[1:] if ln.split(",")[1] not in gcps]
+    (tmp_path / "obs.csv").write_text("\n".join(kept) + "\n")
+    argv = _args(sim_dir, tmp_path / "o")
+    argv[argv.index("--observations") + 1] = str(tmp_path / "obs.csv")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "no ground control" in err and f"{len(gcps)} GCP(s) of the points table" in err, err
+    assert "have no image observations" in err
