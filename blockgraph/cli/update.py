@@ -184,6 +184,19 @@ def run(args: argparse.Namespace) -> int:
             "continues the output folder of `blockgraph adjust satellite ... --out DIR` or "
             "`blockgraph adjust frame ... --out DIR`"
         )  # fmt: skip
+    rep = d / "report.json"
+    if rep.exists():
+        # the options the session was run with (image / GCP sigmas, geoid undulation) are read
+        # from it; a damaged one would silently give the new rows other defaults (before: the
+        # update ran, and archived the damaged report as the session's)
+        try:
+            json.loads(rep.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InvalidInputError(
+                f"{rep}: cannot be read ({exc}): an update takes the options its session was run "
+                f"with from it; restore it (e.g. the newest {d / 'history'}/report_NNN.json) or re-run "
+                "`blockgraph adjust`"
+            ) from None
     max_it = getattr(args, "max_iterations", None)
     if max_it is not None:
         if frame:

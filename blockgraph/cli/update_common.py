@@ -210,8 +210,14 @@ def _print_update(report: dict[str, Any], out_dir: Path, *, checks: str | None, 
         print(checks)
     g = report.get("gcps") or {}
     if g.get("count"):
+        ids = g.get("rejected")
+        rej = (
+            f"; {len(ids)} rejected by the robust loss"
+            + (f" ({', '.join(map(str, ids[:5]))}{', ...' if len(ids) > 5 else ''}; see the warnings)" if ids else "")
+            if isinstance(ids, list) else ""
+        )  # fmt: skip
         print(f"GCPs ({g['count']}): {g['rmse_px']:.3f} px, plane {_m(g.get('rmse_plane_m'))}, "
-              f"height {_m(g.get('rmse_h_m'))} (against their survey)")  # fmt: skip
+              f"height {_m(g.get('rmse_h_m'))} (against their survey){rej}")  # fmt: skip
     outl = report.get("outliers") or []
     changed = set(u.get("new_gcps", [])) | set(u.get("corrected_gcps", []))
     rejected = sorted({o["point"] for o in outl if prior_rejected(o) and o.get("point") in changed})

@@ -34,7 +34,7 @@ def test_new_rows_are_named_by_file_and_line(split, tmp_path, capsys) -> None:  
     for change, want in (
         ({"image": "nosuchimage"}, r"bad_obs\.csv, line 3: observation \('nosuchimage', .*unknown image"),
         ({"point": "ghost"}, r"bad_obs\.csv, line 3: observation \(.*'ghost'\).*unknown point"),
-        ({"col": "99999"}, r"bad_obs\.csv, line 3: .*lies outside image .*cols 0\.\."),
+        ({"col": "99999"}, r"bad_obs\.csv, line 3: .*lies outside image .*col_px -0\.5\.\."),
     ):  # fmt: skip
         _write(bad, [rows[0], rows[1] | change] + rows[2:])
         assert main(["update", str(work), "--points", str(new_p), "--observations", str(bad), "--no-plots"]) == 2  # fmt: skip
@@ -134,3 +134,18 @@ def test_missing_default_sigma_is_warned_only_when_a_row_needs_it(split, tmp_pat
     partly = _write(tmp_path / "partly.csv", [r | {"sigma_px": "0.7"} for r in rows[:-1]] + [rows[-1] | {"sigma_px": ""}])  # fmt: skip
     assert main(["update", str(work2), "--points", str(new_p), "--observations", str(partly), "--no-plots"]) == 0  # fmt: skip
     assert "records no image sigma" in capsys.readouterr().err
+
+
+def test_a_damaged_report_is_refused_not_archived(tmp_path, capsys) -> None:
+    """Before: the update ran with default sigmas (the options are read from report.json) and
+    copied the damaged report into history/ as the session's."""
+    from tests.cli.test_update_cli import _adjusted, _checks_as_gcps
+
+    d, out = _adjusted(tmp_path)
+    new = _checks_as_gcps(d, slice(0, 2), tmp_path / "new.csv")
+    (out / "report.json").write_text('{"options": {"image_sigma_px": 0.5,')
+    capsys.readouterr()
+    assert main(["update", str(out), "--points", str(new), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "report.json: cannot be read" in err and "history" in err, err
+    assert not (out / "history").exists()

@@ -320,3 +320,5 @@ def test_an_update_names_a_new_gcp_whose_survey_the_robust_loss_rejected(split, 
     assert named, rep["warnings"]
     assert rows[0]["id"] in rep["gcps"]["rejected"], rep["gcps"]
     assert any(rows[0]["id"] in r.getMessage() for r in caplog.records if r.levelname == "WARNING")
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("GCPs"))
+    assert f"1 rejected by the robust loss ({rows[0]['id']}" in line, line
