@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.frame_report import rejected_gcps
-from blockgraph.cli.block_run import check_positive, warn_unconverged
+from blockgraph.cli.block_run import check_positive, unconverged_message, warn_unconverged
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
 from blockgraph.frames.crs import GEODETIC_3D
@@ -233,13 +233,7 @@ def _exif_altitude_warning(args: argparse.Namespace, n_exif_gps: int | None) -> 
 def unconverged_warning(termination: str, iterations: int, advice: str) -> str | None:
     """The text :func:`~blockgraph.cli.block_run.warn_unconverged` prints for a solve that stopped
     at its iteration limit (without ``warning:``), or None: for report.json ``warnings``."""
-    import contextlib
-    import io
-
-    buf = io.StringIO()
-    with contextlib.redirect_stderr(buf):
-        warn_unconverged(termination, iterations, advice)
-    return buf.getvalue().strip().removeprefix("warning: ") or None
+    return unconverged_message(termination, iterations, advice)
 
 
 #: what `adjust frame` advises for a solve stopped at its iteration limit

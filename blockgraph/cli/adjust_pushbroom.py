@@ -140,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
         print_summary,
         progress_output,
         read_points_and_observations,
+        say_promoted,
     )
     from blockgraph.factors.robust import RobustLoss
     from blockgraph.graphs.pushbroom_block import PushbroomBlock
@@ -153,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
     say(f"read {len(models)} physical models: {', '.join(m.name for m in models)}")
     points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     points = ellipsoidal_heights(points, args.geoid_undulation)
+    say_promoted(points, args.gcps)
     groups = read_strips_csv(args.groups) if args.groups else None
     block = PushbroomBlock(models, points, obs, groups)
     options = PushbroomOptions(

@@ -145,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
         print_summary,
         progress_output,
         read_points_and_observations,
+        say_promoted,
     )
     from blockgraph.errors import InvalidInputError
     from blockgraph.factors.bias import BiasModel
@@ -192,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
             )
         points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     points = ellipsoidal_heights(points, args.geoid_undulation)
+    say_promoted(points, args.gcps)
     strips = read_strips_csv(args.strips) if args.strips else None
     scope = (
         BiasScope.VIRTUAL_STRIP

@@ -72,7 +72,8 @@ def ellipsoidal_heights(points: GroundPoints, geoid_undulation_m: float | None) 
 
 def add_run_arguments(p: Any) -> None:
     """``--gcps`` and ``--max-iterations``."""
-    p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these GCPs as control (the others become check points)")  # fmt: skip
+    p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these surveyed points as control: the GCPs listed stay GCPs, check points listed become GCPs, "
+                   "the other GCPs become check points")  # fmt: skip
     p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
 
 
@@ -155,15 +156,36 @@ def read_points_and_observations(
     return pts, read_observations_csv(observations, default_sigma_px=image_sigma_px)
 
 
+def say_promoted(points: GroundPoints, gcp_ids: Sequence[str] | None) -> None:
+    """A note on stderr naming the check points ``--gcps`` makes control (allowed: a GCP-subset
+    experiment; before, silent)."""
+    if not gcp_ids:
+        return
+    from blockgraph.graphs.observations import PointRole
+
+    role = dict(zip(points.ids, points.roles, strict=True))
+    made = [p for p in gcp_ids if role.get(p) is PointRole.CHECK]
+    if made:
+        listed = ", ".join(made[:5]) + (f" and {len(made) - 5} more" if len(made) > 5 else "")
+        print(f"note: --gcps makes {len(made)} check point(s) of the points table control: {listed}", file=sys.stderr)  # fmt: skip
+
+
+def unconverged_message(termination: str, iterations: int, advice: str) -> str | None:
+    """What :func:`warn_unconverged` says (without ``warning:``), or None when the solve did not
+    stop at its iteration limit: for report.json ``warnings``."""
+    if termination != "max_iterations":
+        return None
+    return (f"the adjustment stopped at its iteration limit after {iterations} iterations without "
+            f"converging: its solution and the figures reported for it may be far from the optimum; {advice}")  # fmt: skip
+
+
 def warn_unconverged(termination: str, iterations: int, advice: str) -> None:
     """A warning on stderr when a solve stopped at its iteration limit (``termination``
     ``"max_iterations"``): its solution, and every figure printed after it, may be far from the
     optimum (before: only the summary's first word said so, and the exit status was 0)."""
-    if termination != "max_iterations":
-        return
-    print(f"warning: the adjustment stopped at its iteration limit after {iterations} iterations without "
-          f"converging: its solution and the figures reported for it may be far from the optimum; {advice}",
-          file=sys.stderr)  # fmt: skip
+    msg = unconverged_message(termination, iterations, advice)
+    if msg is not None:
+        print(f"warning: {msg}", file=sys.stderr)
 
 
 def print_summary(

@@ -556,3 +556,14 @@ def test_gcps_without_observations_are_named_when_the_datum_is_free(sim_dir: Pat
     err = capsys.readouterr().err
     assert "no ground control" in err and f"{len(gcps)} GCP(s) of the points table" in err, err
     assert "have no image observations" in err
+
+
+def test_gcps_option_says_which_check_points_it_makes_control(sim_dir: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    pts = [ln.split(",") for ln in (sim_dir / "points.csv").read_text().splitlines()]
+    gcps = [r[0] for r in pts[1:] if r[1] == "gcp"]
+    chk = next(r[0] for r in pts[1:] if r[1] == "check")
+    assert main(_args(sim_dir, tmp_path / "o", "--gcps", *gcps, chk, "--no-plots")) == 0
+    err = capsys.readouterr().err
+    assert f"note: --gcps makes 1 check point(s) of the points table control: {chk}" in err, err
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["gcps"]["count"] == len(gcps) + 1
