@@ -69,20 +69,33 @@ def residual_vector_map(
     *,
     title: str = "planimetric residuals (intersected − surveyed)",
 ) -> None:
-    """Save a vector map: footprints, and one arrow per point coloured by its label (role)."""
+    """Save a vector map: footprints, and one arrow per point coloured by its label (role).
+
+    Footprints whose centres nearly coincide (the views of one scene: forward, nadir, backward)
+    share one label listing their names (before: the names were printed over each other); the
+    figure takes the block's aspect ratio (a long strip was a band in a square of white)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
-    for name, m in models.items():
-        fp = footprint_enu(m, frame) / 1000.0
-        if fp.shape[0] >= 3:
-            ax.fill(
-                fp[:, 0], fp[:, 1], facecolor=(0.5, 0.5, 0.5, 0.06), edgecolor="0.3", linewidth=0.8
-            )
-            c = fp.mean(axis=0)
-            ax.text(c[0], c[1], name, fontsize=7, color="0.35", ha="center", va="center")
+    fps = {name: footprint_enu(m, frame) / 1000.0 for name, m in models.items()}
+    fps = {n: fp for n, fp in fps.items() if fp.shape[0] >= 3 and np.isfinite(fp).all()}
     pts = np.asarray(points_en_m, dtype=float) / 1000.0
     err = np.asarray(errors_en_m, dtype=float)
     finite = np.isfinite(err).all(axis=1) & np.isfinite(pts).all(axis=1)
+    xy = np.concatenate([*fps.values(), pts[finite].reshape(-1, 2)]) if fps or finite.any() else np.zeros((1, 2))  # fmt: skip
+    span = np.maximum(np.ptp(xy, axis=0), 1e-9)
+    aspect = float(np.clip(span[1] / span[0], 0.3, 2.5))
+    fig, ax = plt.subplots(figsize=(9.0, min(max(9.0 * aspect + 1.6, 4.5), 11.0)), dpi=110)
+    groups: list[tuple[F64, list[str]]] = []
+    for name, fp in fps.items():
+        ax.fill(fp[:, 0], fp[:, 1], facecolor=(0.5, 0.5, 0.5, 0.06), edgecolor="0.3", linewidth=0.8)  # fmt: skip
+        c = fp.mean(axis=0)
+        near = next((g for g in groups if np.hypot(*(g[0] - c)) < 0.03 * float(span.max())), None)
+        if near is None:
+            groups.append((c, [name]))
+        else:
+            near[1].append(name)
+    for c, names in groups:
+        shown = names[:4] + ([f"+{len(names) - 4} more"] if len(names) > 4 else [])
+        ax.text(c[0], c[1], "\n".join(shown), fontsize=7, color="0.35", ha="center", va="center")
     extent_km = float(np.ptp(pts[finite], axis=0).max()) if finite.sum() > 1 else 1.0
     max_err = float(np.nanmax(np.hypot(err[finite, 0], err[finite, 1]))) if finite.any() else 0.0
     # Exaggerate so the largest vector is about 8 % of the block's extent.
