@@ -483,13 +483,10 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
         gh = np.hypot(g[ok, 0], g[ok, 1])
         cspan = float(np.ptp(result.centre_enu[:, :2], axis=0).max(initial=0.0))
         gscale, gref = arrow_scale(cspan, float(np.nanmax(gh)) if np.isfinite(gh).any() else 0.0)
-        gq = ax.quiver(
+        ax.quiver(
             result.centre_enu[ok, 0], result.centre_enu[ok, 1], g[ok, 0] * gscale, g[ok, 1] * gscale,
-            color="0.5", angles="xy", scale_units="xy", scale=1, label=f"GPS residual (x{gscale:.3g})",
-        )  # fmt: skip
-        ax.quiverkey(
-            gq, 0.80, 0.14, gref * gscale, f"{gref:.3g} m GPS", coordinates="axes", labelpos="E",
-            fontproperties={"size": 7},
+            color="0.5", angles="xy", scale_units="xy", scale=1,
+            label=f"GPS residual (x{gscale:.3g}: {gref:.3g} m drawn as {gref * gscale:.3g} m)",
         )  # fmt: skip
         bad = result.gps_outlier
         ax.plot(
@@ -506,35 +503,35 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
     for role, colour in ((PointRole.GCP, "tab:blue"), (PointRole.CHECK, "tab:red")):
         sel = np.array([b.point_roles[j] is role for j in accuracy.points], bool)
         if sel.any():
-            q = ax.quiver(
+            ax.quiver(
                 p[sel, 0], p[sel, 1], d[sel, 0] * scale, d[sel, 1] * scale, color=colour,
-                angles="xy", scale_units="xy", scale=1, label=f"{role.value} error (x{scale:.3g})",
+                angles="xy", scale_units="xy", scale=1,
+                label=f"{role.value} error (x{scale:.3g}: {ref_m:.3g} m drawn as {ref_m * scale:.3g} m)",
             )  # fmt: skip
             ax.plot(p[sel, 0], p[sel, 1], "^", color=colour, ms=6)
-            ax.quiverkey(
-                q, 0.80, 0.04 if role is PointRole.GCP else 0.09, ref_m * scale,
-                f"{ref_m:.3g} m {role.value}", coordinates="axes", labelpos="E", fontproperties={"size": 7},
-            )  # fmt: skip
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal")
-    ax.legend(fontsize=8)
+    # (below the map: inside it the legend and the reference arrows covered data)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, -0.08), ncol=1, frameon=False)
     ax.set_title("planimetric errors of control points (intersected − surveyed)")
     r = np.linalg.norm(result.obs_residual_px[result.obs_used], axis=1)
     r = r[np.isfinite(r)]
     if r.size:
-        hx.hist(np.clip(r, 0, 10), bins=50, color="tab:gray")
-        hx.axvline(
-            result.options.flag_threshold(2) * float(np.median(b.obs_sigma_px)),
-            color="r",
-            ls="--",
-            label="outlier threshold",
-        )
+        # a log count axis: the few outliers stay visible beside thousands of good rays
+        thr = result.options.flag_threshold(2) * float(np.median(b.obs_sigma_px))
+        below = r[r <= thr]
+        rms = float(np.sqrt(np.mean(below**2))) if below.size else float("nan")
+        hx.hist(np.clip(r, 0, 10), bins=50, color="tab:gray",
+                label=f"{r.size} observations: rms {rms:.3g} px below the threshold, {r.size - below.size} beyond")  # fmt: skip
+        hx.axvline(thr, color="r", ls="--", label=f"outlier threshold ({thr:.3g} px)")
+        hx.set_yscale("log")
         hx.legend(fontsize=8)
+    hx.set_title("image residuals of the solve (observations used)")
     hx.set_xlabel("image residual [px] (clipped at 10)")
-    hx.set_ylabel("observations")
+    hx.set_ylabel("observations (log)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
