@@ -86,7 +86,6 @@ def test_arrow_scale_and_plot_legend(adjusted, tmp_path):
     def spy(fig, path, **kw):
         ax = fig.axes[0]
         seen["legend"] = [t.get_text() for t in ax.get_legend().get_texts()]
-        seen["keys"] = [c.text.get_text() for c in ax.get_children() if hasattr(c, "Q")]
         return real_savefig(fig, path, **kw)
 
     plt.Figure.savefig = spy
@@ -96,6 +95,6 @@ def test_arrow_scale_and_plot_legend(adjusted, tmp_path):
         plt.Figure.savefig = real_savefig
     assert any(t.startswith("gcp error (x") and t != "gcp error (x0)" for t in seen["legend"])
     assert any(t.startswith("GPS residual (x") for t in seen["legend"])
-    assert any(t.endswith(" m gcp") for t in seen["keys"]) and any(
-        t.endswith(" m GPS") for t in seen["keys"]
-    )
+    # each scale with its reference length (the arrows' keys, once drawn over the data)
+    assert any(t.startswith("gcp error (x") and " m drawn as " in t for t in seen["legend"])
+    assert any(t.startswith("GPS residual (x") and " m drawn as " in t for t in seen["legend"])
