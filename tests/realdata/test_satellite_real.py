@@ -159,18 +159,26 @@ def test_spot6_noisy_table_is_flagged_by_tukey_and_the_good_table_survives(share
 def test_a_fit_that_rejects_most_of_the_control_is_warned_about(shared_data, caplog) -> None:
     """SPOT-6 GCP2 alone with the default 1 px image sigma: Tukey keeps 1 of the 44 GCP marks
     (before: exit 0, no warning, bias sigmas ~1 px while the GCPs' RMS is 29 px); the good GCP3
-    table keeps all of them and is not warned about. report.json carries the warning."""
+    table keeps most of them, naming the two it rejected. report.json carries the warnings."""
     from blockgraph.analysis.satellite import report_dict
 
     noisy = _table_block(shared_data, "GCP2.csv", "RPC2.XML")
     with caplog.at_level("WARNING", logger="blockgraph.analysis.satellite"):
         adj = adjust_satellite(noisy, SatelliteOptions(bias=BiasModel.SHIFT), write_back_rpcs=False)  # fmt: skip
-    assert len(adj.warnings) == 1 and "rejected 43 of 44 image observations of the GCPs" in adj.warnings[0]  # fmt: skip
-    assert "rests on the 1 it kept (GCP2_7)" in adj.warnings[0] and "--robust huber" in adj.warnings[0]  # fmt: skip
-    assert adj.warnings[0] in caplog.text and report_dict(adj)["warnings"] == adj.warnings
+    # the GCPs named (every mark of 43 rejected), then the majority warning
+    assert len(adj.warnings) == 2 and "rejected every image mark of 43 GCP(s)" in adj.warnings[0], adj.warnings  # fmt: skip
+    most = adj.warnings[1]
+    assert "rejected 43 of 44 image observations of the GCPs" in most
+    assert "rests on the 1 it kept (GCP2_7)" in most and "--robust huber" in most
+    assert (
+        all(w in caplog.text for w in adj.warnings) and report_dict(adj)["warnings"] == adj.warnings
+    )
     good = adjust_satellite(_table_block(shared_data, "GCP3.csv", "RPC2.XML"),
                             SatelliteOptions(bias=BiasModel.SHIFT), write_back_rpcs=False)  # fmt: skip
-    assert good.warnings == [] and report_dict(good)["warnings"] == []
+    # no majority warning; the two GCPs whose marks Tukey rejected are named (silent before)
+    assert not any("image observations of the GCPs" in w for w in good.warnings), good.warnings
+    assert len(good.warnings) == 1 and "of 2 GCP(s) GCP_new_3, GCP_new_8" in good.warnings[0]
+    assert report_dict(good)["gcps"]["rejected"] == ["GCP_new_3", "GCP_new_8"]
 
 
 def test_the_residual_map_draws_rejected_gcps_apart(shared_data, tmp_path, monkeypatch) -> None:
