@@ -475,39 +475,56 @@ class SchurStructure:
         return c4[self.u_block[self.pair_u[sl]], self.u_block[self.pair_v[sl]]]
 
 
+#: a point block the eigenvalue-ratio test finds ill-conditioned is still determined when its
+#: weakest direction has a sigma below this (m): the ratio came from a strong prior, not a lack
+POINT_SIGMA_OK_M = 10.0
+
+
 def invert_point_blocks(
     h_pp: F64, point_names: Sequence[str] | None = None, rtol: float = 1e-10, check: bool = True
 ) -> F64:
     """Inverses of the 3×3 point blocks ``(J, 3, 3)``; raises :class:`UnderconstrainedError` for singular ones.
 
-    A point is singular when the smallest eigenvalue of its block scaled to a unit diagonal
-    (``D^-1/2 H D^-1/2``) is below ``rtol`` times its largest (e.g. a tie point seen in one image
-    only: one ray fixes two of its three coordinates). The scaling leaves a rank deficiency or a
-    coupled near-degeneracy (nearly parallel rays) as it is but not a strong prior on one axis: a
-    GCP with a 1e-12 m sigma was "not determined" (eigenvalues 1e24 : 1), and its inverse is
-    computed in the scaled form too. ``check=False`` skips the test (damped blocks are positive
-    definite by construction).
+    A point is singular when its smallest eigenvalue is below ``rtol`` times its largest (e.g. a
+    tie point seen in one image only: one ray fixes two of its three coordinates; nearly parallel
+    rays) — unless its weakest direction is still known to ``POINT_SIGMA_OK_M``: a strong prior
+    on one axis (a GCP with a 1e-12 m sigma, eigenvalues 1e24 : 1) is not "not determined" — and
+    when its block scaled to a unit diagonal (``D^-1/2 H D^-1/2``) is (a rank deficiency). The
+    inverse is then computed in the scaled form. ``check=False`` skips the test (damped blocks are
+    positive definite by construction).
     """
     if h_pp.shape[0] == 0:
         return h_pp.copy()
+    if not check:  # (damped LM blocks: plain inverses, as fast as before)
+        return np.asarray(np.linalg.inv(h_pp), dtype=float)
     d = np.sqrt(np.maximum(np.einsum("jii->ji", h_pp), 1e-300))
     dd = d[:, :, None] * d[:, None, :]
     h_s = h_pp / dd
-    if check:
-        ev = np.linalg.eigvalsh(h_s)
-        bad = ~(ev[:, 0] > rtol * np.maximum(ev[:, 2], 1e-300))
-        if bad.any():
-            idx = np.flatnonzero(bad)
-            names = [point_names[int(j)] if point_names is not None else f"point {j}" for j in idx]
-            shown = ", ".join(names[:10]) + (
-                f" and {len(names) - 10} more" if len(names) > 10 else ""
-            )
-            raise UnderconstrainedError(
-                f"{len(names)} ground point(s) are not determined by their observations and priors "
-                f"(need two or more rays with different views, or a ground prior): {shown}",
-                free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
-            )
-    return np.asarray(np.linalg.inv(h_s) / dd, dtype=float)
+    ev_s = np.linalg.eigvalsh(h_s)
+    bad = ~(ev_s[:, 0] > rtol * np.maximum(ev_s[:, 2], 1e-300))  # rank deficient
+    out = np.full_like(h_pp, np.nan)
+    ok = np.flatnonzero(~bad)
+    if ok.size:
+        out[ok] = np.linalg.inv(h_s[ok]) / dd[ok]
+        # the raw eigenvalue ratio from the accurate ends, the largest eigenvalues of H and of its
+        # inverse (within 3x: their traces; H's smallest is lost in rounding next to a 1e24 one).
+        # Ill-conditioned and weak (sigma above POINT_SIGMA_OK_M) is not determined: the raw test
+        # alone flagged strong priors, the scaled one alone passed nearly parallel rays along an
+        # axis (near-nadir stereo, weak in height), whose weakness the scaling removes.
+        tr_h = np.einsum("jii->j", h_pp[ok])
+        tr_c = np.einsum("jii->j", out[ok])
+        weak = ~(tr_c * tr_h * rtol < 1.0) & ~(tr_c <= POINT_SIGMA_OK_M**2)
+        bad[ok[weak]] = True
+    if bad.any():
+        idx = np.flatnonzero(bad)
+        names = [point_names[int(j)] if point_names is not None else f"point {j}" for j in idx]
+        shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+        raise UnderconstrainedError(
+            f"{len(names)} ground point(s) are not determined by their observations and priors "
+            f"(need two or more rays with different views, or a ground prior): {shown}",
+            free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
+        )
+    return out
 
 
 @dataclass(frozen=True)
