@@ -77,8 +77,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 1
     try:
-        with protected_inputs(_input_paths(args)):
-            out = getattr(args, "out", None)
+        out = getattr(args, "out", None)
+        session = getattr(args, "dir", None) if args.command == "update" else None
+        with protected_inputs(_input_paths(args), out=out if out is not None else session):
             if out is not None:
                 check_output_folder(out)
             elif args.command == "update" and getattr(args, "dir", None) is not None:

@@ -35,6 +35,7 @@ import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from contextvars import ContextVar
+from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -56,55 +57,78 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 #: Names blockgraph's writers give their files in an output folder (the early check of
-#: :func:`check_output_folder`; :func:`staged_output` checks what is actually written).
-OUTPUT_FILES = frozenset({"report.json", "residuals.csv", "points.csv", "points.geojson",
-                          "cameras.csv", "cameras.geojson", "session.pkl"})  # fmt: skip
+#: :func:`check_no_input_clash`; :func:`staged_output` checks what is actually written).
+OUTPUT_FILES = frozenset({"report.json", "residuals.csv", "points.csv", "points.geojson", "cameras.csv",
+                          "cameras.geojson", "session.pkl", "frame_session.pkl", "residuals.png",
+                          "residuals_hist.png", "dod.png"})  # fmt: skip
 OUTPUT_SUBFOLDERS = {"rpc": ("_RPC.TXT",), "colmap": ("cameras.txt", "images.txt", "points3D.txt")}
-_MAX_PROTECTED = 20000  # files of a given folder protected, at most (a photo folder: its photos)
-_PROTECTED: ContextVar[frozenset[Path]] = ContextVar("protected_inputs", default=frozenset())
+
+
+@dataclass(frozen=True)
+class _Protected:
+    """The inputs of the running command: ``files`` and ``folders`` (resolved), and its output
+    folder ``out`` (resolved, or None)."""
+
+    files: frozenset[Path] = frozenset()
+    folders: frozenset[Path] = frozenset()
+    out: Path | None = None
+
+    def covers(self, target: Path) -> bool:
+        """Whether writing ``target`` would replace an input: a file given, or an existing file in
+        a folder given — except inside the output folder when that folder lies in the input
+        folder (``--images . --out bg``: bg/ holds the earlier run's outputs, not inputs)."""
+        t = target.resolve()
+        if t in self.files:
+            return True
+        if not self.folders or not t.is_file():
+            return False
+        for f in self.folders:
+            if f in t.parents:
+                out = self.out
+                if out is not None and (out == f or f in out.parents) and (out == t.parent or out in t.parents):  # fmt: skip
+                    continue
+                return True
+        return False
+
+
+_PROTECTED: ContextVar[_Protected | None] = ContextVar("protected_inputs", default=None)
+
+
+def _protected() -> _Protected:
+    return _PROTECTED.get() or _Protected()
 
 
 @contextmanager
-def protected_inputs(paths: Iterable[str | Path]) -> Iterator[frozenset[Path]]:
-    """Within the block, :func:`staged_output` refuses to replace any of ``paths`` (files; for a
-    folder, the files in it and its sub-folders, up to ``_MAX_PROTECTED``)."""
+def protected_inputs(paths: Iterable[str | Path], out: str | Path | None = None) -> Iterator[None]:
+    """Within the block, :func:`staged_output` and :func:`check_no_input_clash` refuse to replace
+    any of ``paths`` (files) or an existing file in one of them (folders) — see
+    :meth:`_Protected.covers` for the output folder ``out`` inside an input folder. Nothing is
+    enumerated (a photo folder of 20 000 files costs nothing)."""
     files: set[Path] = set()
+    folders: set[Path] = set()
     for p in paths:
         q = Path(p)
         try:
             if q.is_file():
                 files.add(q.resolve())
             elif q.is_dir():
-                for n, f in enumerate(q.rglob("*")):
-                    if n >= _MAX_PROTECTED:
-                        break
-                    if f.is_file():
-                        files.add(f.resolve())
+                folders.add(q.resolve())
         except OSError:  # (unreadable: the command's own reader says so)
             continue
-    token = _PROTECTED.set(frozenset(files) | _PROTECTED.get())
+    prev = _protected()
+    cur = _Protected(prev.files | files, prev.folders | folders,
+                     Path(out).resolve() if out is not None else prev.out)  # fmt: skip
+    token = _PROTECTED.set(cur)
     try:
-        yield _PROTECTED.get()
+        yield
     finally:
         _PROTECTED.reset(token)
-
-
-def _output_name(f: Path, root: Path) -> bool:
-    """Whether ``f`` (resolved) has the name of a file blockgraph writes into the folder ``root``."""
-    try:
-        rel = f.relative_to(root)
-    except ValueError:
-        return False
-    if len(rel.parts) == 1:
-        return rel.name in OUTPUT_FILES or rel.suffix.lower() == ".png"
-    ends = OUTPUT_SUBFOLDERS.get(rel.parts[0])
-    return len(rel.parts) == 2 and ends is not None and any(rel.name.endswith(e) for e in ends)
 
 
 def check_output_folder(out_dir: str | Path, option: str = "--out") -> None:
     """Refuse, before anything runs, an output folder that cannot be created or written (a file
     on its path, no write permission) or that holds a protected input under the name of an
-    output (:func:`protected_inputs`)."""
+    output (:func:`check_no_input_clash`)."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"{option} {out}: exists and is not a folder")
@@ -121,10 +145,16 @@ def check_output_folder(out_dir: str | Path, option: str = "--out") -> None:
 def check_no_input_clash(out_dir: str | Path, option: str = "--out") -> None:
     """Refuse an output folder that holds a protected input under the name of an output."""
     out = Path(out_dir)
-    root = out.resolve()
-    clash = sorted(f for f in _PROTECTED.get() if _output_name(f, root))
+    if not out.is_dir():
+        return
+    cands = [out / n for n in OUTPUT_FILES]
+    for sub, ends in OUTPUT_SUBFOLDERS.items():
+        if (out / sub).is_dir():
+            cands += [f for f in (out / sub).iterdir() if any(f.name.endswith(e) for e in ends)]
+    prot = _protected()
+    clash = sorted(str(c) for c in cands if prot.covers(c))
     if clash:
-        names = ", ".join(str(f) for f in clash[:3]) + (f" (and {len(clash) - 3} more)" if len(clash) > 3 else "")  # fmt: skip
+        names = ", ".join(clash[:3]) + (f" (and {len(clash) - 3} more)" if len(clash) > 3 else "")
         raise InvalidInputError(
             f"{option} {out} would overwrite input file(s) {names} with this run's outputs: "
             "choose another output folder"
@@ -149,8 +179,8 @@ def staged_output(out_dir: str | Path, remove: Iterable[str] = ()) -> Iterator[P
     try:
         wrote = {src.relative_to(stage) for src in stage.rglob("*") if src.is_file()}
         root = out.resolve()
-        protected = _PROTECTED.get()
-        hit = sorted(str(out / w) for w in wrote if (out / w).resolve() in protected)
+        protected = _protected()
+        hit = sorted(str(out / w) for w in wrote if protected.covers(out / w))
         if hit:
             raise InvalidInputError(
                 f"the outputs would overwrite input file(s) {', '.join(hit[:3])}"

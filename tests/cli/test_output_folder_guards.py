@@ -83,3 +83,33 @@ def test_staged_output_never_replaces_a_protected_file(tmp_path: Path) -> None:
             (stage / "notes.txt").write_text("theirs")
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert not list(tmp_path.glob(".staging-*"))
+
+
+def test_rerunning_into_an_output_folder_inside_an_input_folder_works(tmp_path: Path, capsys) -> None:  # fmt: skip
+    """Review: an input folder protected every file under it, the earlier run's outputs in an
+    --out inside it included (`--images . --out bg` failed the second time)."""
+    _sim, d, _out = adjusted_uav_session(tmp_path)
+    model = d / "colmap"
+    argv = ["adjust", "frame", "--colmap", str(model), "--gps", str(d / "gps.csv"),
+            "--out", str(model / "bg"), "--no-plots"]  # fmt: skip
+    before = folder_digest(model)
+    assert main(argv) == 0
+    assert main(argv) == 0, capsys.readouterr().err  # again, over its own outputs
+    # the model's own files untouched (bg/ holds the outputs)
+    assert sorted(p.name for p in model.iterdir()) == sorted(["bg", "cameras.txt", "images.txt", "points3D.txt"])  # fmt: skip
+    assert (model / "bg" / "report.json").is_file() and before != folder_digest(model)
+
+
+def test_protection_enumerates_nothing(tmp_path: Path) -> None:
+    """A folder input is protected without listing it (it stat-ed 20 000 entries up front)."""
+    big = tmp_path / "photos"
+    big.mkdir()
+    (big / "a.jpg").write_bytes(b"x")
+    with protected_inputs([big], out=tmp_path / "out"), pytest.raises(InvalidInputError):
+        with staged_output(big) as stage:  # (outputs into the photo folder: a.jpg is protected)
+            (stage / "a.jpg").write_bytes(b"y")
+    assert (big / "a.jpg").read_bytes() == b"x"
+    with protected_inputs([big], out=tmp_path / "out"):
+        with staged_output(tmp_path / "out") as stage:  # a new file beside it: fine
+            (stage / "report.json").write_text("{}")
+    assert (tmp_path / "out" / "report.json").is_file()
