@@ -362,22 +362,31 @@ def rejected_gcps(
     ``solution.gcp_weights``). A mark or prior is rejected when its final weight is below
     :data:`REJECTED_WEIGHT` (Tukey's zero weight; Huber and L2 reject nothing)."""
     gcp = [str(g) for g in gcp_ids]
+    order = sorted(set(gcp))
+    code = {g: q for q, g in enumerate(order)}
+    obs_code = np.fromiter((code.get(str(p), -1) for p in obs_points), dtype=np.int64)
+    return _rejected_by_index(solution, obs_code, np.array([code[g] for g in gcp], dtype=np.int64), order)  # fmt: skip
+
+
+def _rejected_by_index(solution: BlockSolution, obs_point: NDArray[np.int64], gcp_point: NDArray[np.int64], names: Sequence[str]) -> RejectedGcps:  # fmt: skip
+    """:func:`rejected_gcps` on point indices into ``names`` (-1: not a GCP), in one pass over
+    the observations (was a scan of every observation per GCP: 2.4 s at 500k rows, 300 GCPs)."""
+    n = len(names)
     gw = np.asarray(solution.gcp_weights, dtype=float)
-    survey = sorted({g for g, w in zip(gcp, gw, strict=True) if not w >= REJECTED_WEIGHT})
-    pts = np.asarray(list(obs_points), dtype=object)
-    kept = np.asarray(solution.weights, dtype=float) >= REJECTED_WEIGHT
-    marks = []
-    for g in sorted(set(gcp)):
-        rows = pts == g
-        if rows.any() and not kept[rows].any():
-            marks.append(g)
+    survey = sorted({names[int(j)] for j, w in zip(gcp_point, gw, strict=True) if not w >= REJECTED_WEIGHT})  # fmt: skip
+    kept = (np.asarray(solution.weights, dtype=float) >= REJECTED_WEIGHT).astype(float)
+    sel = obs_point >= 0
+    rows = np.bincount(obs_point[sel], minlength=n)
+    good = np.bincount(obs_point[sel], weights=kept[sel], minlength=n)
+    gcps = sorted({int(j) for j in gcp_point})
+    marks = sorted(names[j] for j in gcps if rows[j] > 0 and good[j] == 0)
     return RejectedGcps(tuple(survey), tuple(marks))
 
 
 def _problem_rejected_gcps(result: AdjustmentResult, problem: RpcBlockProblem) -> RejectedGcps:
-    names = result.point_names
-    gcp = [] if problem.gcp is None else [names[int(j)] for j in problem.gcp.point_index]
-    return rejected_gcps(result, [names[int(j)] for j in problem.observations.point_index], gcp)
+    gj = np.zeros(0, np.int64) if problem.gcp is None else np.asarray(problem.gcp.point_index, np.int64)  # fmt: skip
+    return _rejected_by_index(result, np.asarray(problem.observations.point_index, np.int64), gj,
+                              list(result.point_names))  # fmt: skip
 
 
 def _unobserved_gcps(block: SatelliteBlock, gcp_ids: Sequence[str] | None) -> list[str]:
