@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -146,6 +146,32 @@ MARK_SLACK_PX = 1.0
 SAME_MARK_PX = 1e-6
 
 
+def _sigma_given(obs: Any) -> Callable[[int], bool]:
+    """Whether row ``k`` of ``obs`` gave its ``sigma_px`` itself: False for a row of an obs.csv
+    (its file and line, :meth:`ImageObservations.where`) whose sigma_px is missing or empty —
+    :func:`~blockgraph.io.tables.read_observations_csv` filled it with its default. Rows not
+    from a readable obs.csv count as given."""
+    from blockgraph.errors import FileFormatError
+    from blockgraph.io.tables import observation_lines_without_sigma
+
+    cache: dict[str, frozenset[int]] = {}
+
+    def without(src: str) -> frozenset[int]:
+        if src not in cache:
+            try:
+                cache[src] = observation_lines_without_sigma(src)
+            except (FileFormatError, OSError):
+                cache[src] = frozenset()
+        return cache[src]
+
+    def given(k: int) -> bool:
+        src = obs.sources[k] if obs.sources is not None else obs.source
+        line = obs.lines[k] if obs.lines is not None else 0
+        return not (src and line > 0 and line in without(src))
+
+    return given
+
+
 def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list[str], dict[str, list[str]]]:  # fmt: skip
     """The rows of ``obs`` (image marks) the UAV session's ``block`` does not hold: those of the
     new points ``new_ids``, each in an image of the block and inside it; and, for an ODM
@@ -203,12 +229,16 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
     if (
         not odm
     ):  # (a gcp_list has no sigma of its own: its marks take --image-sigma, or the session's)
-        reweighted = [k for k in known if pair[k] in have and not np.isclose(
+        # only a sigma_px the file gives is the user's: a row without one took the reader's
+        # default (--image-sigma) and repeats the session's mark, whatever its weight (before: a
+        # repeated mark without sigma_px was refused for the --image-sigma it was filled with)
+        given = _sigma_given(obs)
+        reweighted = [k for k in known if pair[k] in have and given(k) and not np.isclose(
             obs.sigma_px[k], block.obs_sigma_px[have[pair[k]]], rtol=1e-9, atol=0.0)]  # fmt: skip
         if reweighted:
             refuse(reweighted, lambda k: f"sigma_px {obs.sigma_px[k]:.6g} where the session holds {block.obs_sigma_px[have[pair[k]]]:.6g}",
-                   "a UAV session's update cannot re-weight an existing mark (give the session's sigma_px, or "
-                   "leave the row out; rows without sigma_px take --image-sigma, else the session's; to "
+                   "a UAV session's update cannot re-weight an existing mark (give the session's sigma_px, leave "
+                   "it empty (a repeated mark without sigma_px keeps the session's), or leave the row out; to "
                    "re-weight, run `blockgraph adjust frame` on the corrected tables)")  # fmt: skip
     extra = [k for k in known if pair[k] not in have]
     if extra:

@@ -38,6 +38,7 @@ __all__ = [
     "read_points_csv",
     "read_observations_csv",
     "observations_without_sigma",
+    "observation_lines_without_sigma",
     "read_strips_csv",
     "read_asp_gcp",
     "write_points_csv",
@@ -297,7 +298,15 @@ def observations_without_sigma(path: str | Path) -> int:
     """How many rows of ``obs.csv`` give no ``sigma_px`` (the column missing or empty): the rows
     a reader's default sigma applies to (malformed files are left to
     :func:`read_observations_csv` to name)."""
-    return sum(1 for _, row in _rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL, "observations table") if not (row.get("sigma_px") or "").strip())  # fmt: skip
+    return len(observation_lines_without_sigma(path))
+
+
+def observation_lines_without_sigma(path: str | Path) -> frozenset[int]:
+    """The 1-based lines of the rows of ``obs.csv`` that give no ``sigma_px`` (the column
+    missing or empty), as :attr:`ImageObservations.lines` of :func:`read_observations_csv` holds
+    them: the rows whose sigma is the reader's default, not the user's (malformed files are left
+    to :func:`read_observations_csv` to name)."""
+    return frozenset(line for line, row in _rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL, "observations table") if not (row.get("sigma_px") or "").strip())  # fmt: skip
 
 
 def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) -> ImageObservations:

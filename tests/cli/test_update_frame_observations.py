@@ -159,3 +159,19 @@ def test_a_reweighted_mark_of_a_pair_the_session_holds_is_refused(adjusted, tmp_
     err = _refused(work, ["--points", str(pts), "--observations", str(obs)], capsys)
     assert f"{obs}, line 3:" in err and "cannot re-weight an existing mark" in err, err
     assert f"sigma_px {3 * held:.6g} where the session holds {held:.6g}" in err, err
+    # repeated without sigma_px it is known, whatever --image-sigma fills the rows with (before:
+    # refused for "sigma_px 0.5 where the session holds 1", a value the file never gave); a row
+    # of the same file that gives another sigma_px is still refused
+    nosig = _obs(tmp_path / "nosig.csv", [(t[5], chk, t[3], t[4]) for t in own])
+    err = _refused(work, ["--points", str(pts), "--observations", str(obs), "--image-sigma", repr(held / 2)], capsys)  # fmt: skip
+    assert f"{obs}, line 3:" in err and f"sigma_px {3 * held:.6g} where" in err, err
+    mixed = tmp_path / "mixed.csv"
+    mixed.write_text("image,point,col,row,sigma_px\n" + "".join(
+        f"{t[5]},{chk},{t[3]},{t[4]},{'' if q != 1 else repr(3 * held)}\n" for q, t in enumerate(own)))  # fmt: skip
+    err = _refused(work, ["--points", str(pts), "--observations", str(mixed), "--image-sigma", repr(held / 2)], capsys)  # fmt: skip
+    assert f"{mixed}, line 3:" in err and f"sigma_px {3 * held:.6g} where" in err, err
+    assert f"{mixed}, line 2:" not in err and f"sigma_px {held / 2:.6g}" not in err, err
+    capsys.readouterr()
+    assert main(["update", str(work), "--points", str(pts), "--observations", str(nosig),
+                 "--image-sigma", repr(held / 2), "--no-plots"]) == 0, capsys.readouterr().err  # fmt: skip
+    assert json.loads((work / "report.json").read_text())["update"]["new_gcps"] == [chk]
