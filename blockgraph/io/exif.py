@@ -10,11 +10,14 @@ Pillow (already required by matplotlib, well kept, no native EXIF dependency) re
   ``FocalLength`` and ``FocalPlaneXResolution``; NaN when neither is present.
 * size: of the photo **as displayed** — EXIF ``Orientation`` applied, width and height swapped
   for a camera held sideways (5–8) — the pixel grid OpenCV's ``imread`` decodes (features, the
-  orientation prior) and the one OpenSfM / ODM mark GCPs in; ``orientation`` keeps the tag.
+  orientation prior) and the one OpenSfM / ODM mark GCPs in; ``orientation`` keeps the tag. A
+  tag outside 1..8 (0, "undefined", is written by some cameras and tools) or unreadable is taken
+  as 1 with a logged warning naming the file: OpenCV decodes such a photo as stored.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +29,8 @@ __all__ = ["ImageExif", "read_exif"]
 _GPS_IFD = 0x8825
 _EXIF_IFD = 0x8769
 _ORIENTATION = 0x0112
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,24 @@ class ImageExif:
         )
 
 
+_warned: set[str] = set()
+
+
+def _warn_orientation(p: Path, value: object) -> None:
+    """Warn (once per file: its EXIF is read more than once) that ``p``'s Orientation tag is
+    not 1..8 and is taken as 1."""
+    key = str(p.resolve())
+    if key in _warned:
+        return
+    _warned.add(key)
+    log.warning(
+        "%s: EXIF Orientation %r is not 1..8 (undefined or unreadable): taken as 1, the photo "
+        "as stored (as OpenCV decodes it)",
+        p,
+        value,
+    )
+
+
 def _dms(v) -> float:
     d, m, s = (float(x) for x in v)
     return d + m / 60.0 + s / 3600.0
@@ -73,11 +96,10 @@ def read_exif(path: str | Path) -> ImageExif:
     except (TypeError, ValueError):
         orientation = 0
     if not 1 <= orientation <= 8:
-        raise FileFormatError(
-            f"EXIF Orientation must be 1..8, got {exif.get(_ORIENTATION)!r}",
-            path=p,
-            field="Orientation",
-        )
+        # 0 ("undefined") is written by some cameras and tools; OpenCV decodes such a file (and
+        # any value outside 1..8) as stored, so it is read as 1 (before: a FileFormatError)
+        _warn_orientation(p, exif.get(_ORIENTATION))
+        orientation = 1
     if orientation >= 5:  # transposed for display: OpenCV decodes it h x w
         w, h = h, w
     nan = float("nan")

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from blockgraph.errors import FileFormatError
 from blockgraph.features.sift import read_gray
 from blockgraph.io.exif import read_exif
 
@@ -33,7 +33,15 @@ def test_size_follows_exif_orientation_as_opencv_decodes(tmp_path: Path, orienta
     assert e.focal_px == pytest.approx(28 / 36 * 64)
 
 
-def test_bad_orientation_tag_is_named(tmp_path: Path) -> None:
-    p = _jpeg(tmp_path / "b.jpg", 9)
-    with pytest.raises(FileFormatError, match=r"b\.jpg.*Orientation must be 1\.\.8, got 9"):
-        read_exif(p)
+@pytest.mark.parametrize("value", [0, 9, 65535])
+def test_orientation_outside_1_to_8_is_taken_as_stored_with_a_warning(tmp_path: Path, value: object, caplog) -> None:  # fmt: skip
+    """Orientation 0 ("undefined", written by some cameras and tools) or another value outside 1..8
+    is read as 1 — the size as stored, as OpenCV decodes it — with a warning naming the file
+    (before: a FileFormatError refused the photo)."""
+    p = _jpeg(tmp_path / f"b{value}.jpg", value, w=64, h=48)
+    with caplog.at_level(logging.WARNING, logger="blockgraph.io.exif"):
+        e = read_exif(p)
+    assert (e.width_px, e.height_px) == (64, 48) and e.orientation == 1
+    assert read_gray(p).shape == (e.height_px, e.width_px)
+    said = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(said) == 1 and str(p) in said[0] and "Orientation" in said[0] and "taken as 1" in said[0], said  # fmt: skip
