@@ -17,10 +17,12 @@ orientation prior (:func:`upright_rotation_about_line`, OpenSfM's ``align_orient
 
 When the GPS georeferences the model, the GCPs are then checked against it
 (:func:`gcps_against_gps`): GCPs whose marks intersect hundreds of metres or kilometres (and
-many sigmas) from their surveyed coordinates mean a wrong CRS line, swapped lon/lat or a wrong
-``--gps-crs`` in one of the two files, and are refused (:class:`InvalidInputError`) before
-anything is solved (before: a GCP file in the next UTM zone, 450 km off, adjusted with exit 0,
-every GCP mark rejected as an outlier and no word).
+many sigmas) horizontally from their surveyed coordinates mean a wrong CRS line, swapped lon/lat
+or a wrong ``--gps-crs`` in one of the two files, and are refused (:class:`InvalidInputError`)
+before anything is solved (before: a GCP file in the next UTM zone, 450 km off, adjusted with
+exit 0, every GCP mark rejected as an outlier and no word). GCPs off only vertically (by hundreds
+of metres) mean GPS altitudes on another reference (above the take-off point, barometric), which
+the GCPs fix: a warning naming it and --gps-sigma-v.
 
 The warnings logged while a block is assembled (the Helmert's rejected pairs, the weak-datum
 orientation prior) are kept in ``info["warnings"]`` as well, for report.json.
@@ -196,13 +198,15 @@ def logged_warnings(logger: str = "blockgraph") -> Iterator[list[str]]:
         lg.removeHandler(handler)
 
 
-#: GCPs whose marks intersect farther than this from their surveyed coordinates (m, horizontal /
-#: vertical) and :data:`FAR_CONTROL_SIGMAS` times their combined sigmas, in a block the GPS
-#: georeferences, are in another place than the photos: a wrong CRS line (the next UTM zone is
-#: ~450 km off, a local datum such as ED50 100-200 m), lon/lat swapped (thousands of km) or a
-#: wrong --gps-crs. A consumer GPS is off by metres, a barometric or geoid height error by tens of
-#: metres (the geoid undulation stays within -106..+85 m): the vertical floor leaves those to
-#: the robust adjustment.
+#: GCPs whose marks intersect farther than this horizontally from their surveyed coordinates (m)
+#: and :data:`FAR_CONTROL_SIGMAS` times their combined sigmas, in a block the GPS georeferences,
+#: are in another place than the photos: a wrong CRS line (the next UTM zone is ~450 km off, a
+#: local datum such as ED50 100-200 m), lon/lat swapped (thousands of km) or a wrong --gps-crs —
+#: an input error. Beyond the vertical floor only (m, and the sigmas) it is the GPS heights'
+#: reference: EXIF altitudes above the take-off point or barometric ones are off by the site's
+#: height (hundreds of metres), exactly what the GCPs fix — a warning. A consumer GPS is off by
+#: metres, a geoid height error by tens of metres (the undulation stays within -106..+85 m): the
+#: vertical floor leaves those to the robust adjustment.
 FAR_CONTROL_H_M = 100.0
 FAR_CONTROL_V_M = 250.0
 FAR_CONTROL_SIGMAS = 20.0
@@ -212,20 +216,28 @@ FAR_CONTROL_SIGMAS = 20.0
 class ControlOffsets:
     """The GCPs against the GPS-georeferenced block: ``names (P,)`` of the GCPs marked in 2 or
     more photos, ``offset_enu (P, 3)`` surveyed − intersected (block ENU, m), ``far (P,)``
-    beyond both :data:`FAR_CONTROL_H_M` / :data:`FAR_CONTROL_V_M` and
-    :data:`FAR_CONTROL_SIGMAS` times ``sigma_h_m, sigma_v_m (P,)`` (GCP and median GPS sigma
-    combined)."""
+    horizontally beyond both :data:`FAR_CONTROL_H_M` and :data:`FAR_CONTROL_SIGMAS` times
+    ``sigma_h_m (P,)`` (GCP and median GPS sigma combined), ``high (P,)`` vertically beyond both
+    :data:`FAR_CONTROL_V_M` and :data:`FAR_CONTROL_SIGMAS` times ``sigma_v_m (P,)``."""
 
     names: tuple[str, ...]
     offset_enu: F64
     far: NDArray[np.bool_]
     sigma_h_m: F64
     sigma_v_m: F64
+    high: NDArray[np.bool_]
 
     @property
     def mostly_far(self) -> bool:
-        """More than half of the GCPs far (one blunder is the robust adjustment's to reject)."""
+        """More than half of the GCPs far horizontally (one blunder is the robust adjustment's to
+        reject)."""
         return bool(len(self.names) and int(self.far.sum()) > len(self.names) / 2)
+
+    @property
+    def mostly_high(self) -> bool:
+        """More than half of the GCPs off vertically beyond :data:`FAR_CONTROL_V_M` (and the
+        sigmas): the GPS heights' reference, not the GCPs' place."""
+        return bool(len(self.names) and int(self.high.sum()) > len(self.names) / 2)
 
     @property
     def median_distance_m(self) -> float:
@@ -244,10 +256,33 @@ def gcps_against_gps(block: FrameBlock, gps_sigma_h_m: float, gps_sigma_v_m: flo
     sh = np.hypot(block.control_sigma_h_m[js], gps_sigma_h_m)
     sv = np.hypot(block.control_sigma_v_m[js], gps_sigma_v_m)
     dh, dv = np.hypot(off[:, 0], off[:, 1]), np.abs(off[:, 2])
-    far = ((dh > FAR_CONTROL_H_M) & (dh > FAR_CONTROL_SIGMAS * sh)) | (
-        (dv > FAR_CONTROL_V_M) & (dv > FAR_CONTROL_SIGMAS * sv)
+    # horizontal only: a vertical-only disagreement is the GPS heights' reference (EXIF altitude
+    # above the take-off point, barometric), which the GCPs fix (before: refused as a wrong CRS
+    # line or lon/lat swapped)
+    far = (dh > FAR_CONTROL_H_M) & (dh > FAR_CONTROL_SIGMAS * sh)
+    high = (dv > FAR_CONTROL_V_M) & (dv > FAR_CONTROL_SIGMAS * sv)
+    return ControlOffsets(tuple(block.point_names[j] for j in js), off, far, sh, sv, high)
+
+
+def _high_control_warning(off: ControlOffsets, inputs: FrameInputs) -> str:
+    """The warning for GCPs that agree with the GPS horizontally but lie hundreds of metres
+    above or below where their marks intersect: the GPS heights' reference."""
+    gcps = f"--gcps {inputs.gcp_source}" if inputs.gcp_source else "the GCPs"
+    gps = f"--gps {inputs.gps_source}" if inputs.gps_source else "the GPS"
+    dv = off.offset_enu[off.high, 2]
+    med = float(np.median(dv))
+    return (
+        f"{gcps} and {gps} disagree in height: {int(off.high.sum())} of the {len(off.names)} GCPs "
+        f"marked in 2 or more photos lie {_distance(abs(med))} {'above' if med > 0 else 'below'} "
+        f"(median) where their marks intersect in the block the GPS georeferences, while they agree "
+        f"horizontally (beyond {FAR_CONTROL_V_M:.0f} m and {FAR_CONTROL_SIGMAS:.0f} times their "
+        f"vertical sigmas, GCP and GPS: {float(np.median(off.sigma_v_m)):.3g} m). The GPS altitudes' "
+        "reference is likely wrong: EXIF altitudes above the take-off point or barometric, or above "
+        "the geoid read as ellipsoidal (--gps-crs, --geoid-undulation). The GCPs fix the heights; "
+        f"give the GPS a vertical sigma that covers the offset (--gps-sigma-v, e.g. "
+        f"{_distance(abs(med))}, or the sigma_v_m column of {gps}, which --gps-sigma-v only "
+        "fills where empty) or correct its heights, else the GPS pulls the block off them"
     )
-    return ControlOffsets(tuple(block.point_names[j] for j in js), off, far, sh, sv)
 
 
 def _distance(m: float) -> str:
@@ -714,6 +749,8 @@ def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock,
                     raise _far_control_error(
                         off, inputs, inputs.gps_lonlath[has_gps], ctrl_llh[gcp]
                     )
+                if off is not None and off.mostly_high:
+                    log.warning("%s", _high_control_warning(off, inputs))
     elif inputs.model_frame is None:
         raise UnderconstrainedError(
             "the model is in an arbitrary frame and neither 3 GPS positions nor 3 GCPs seen in 2 images "
