@@ -21,6 +21,7 @@ and rewrites that folder's outputs the same way.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -41,6 +42,7 @@ from blockgraph.cli.update_common import (
     _steps_summary,
     _unchanged,
     session_options,
+    unconverged_warnings,
 )
 from blockgraph.cli.update_frame import _print_frame_report, update_frame
 
@@ -535,9 +537,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     # the batch run's input warnings stand (its strip shifts are the session's); the steps that
     # ended at their budget (also on the console, from the report's steps)
     warnings = strip_shift_warnings(info0.strip_shifts) + warned
-    warnings += [f"{r.kind} ended after {r.iterations} iterations without converging (last step "
-                 f"{r.max_step_px:.2g} px, {r.max_step_m:.2g} m): the saved estimate is that of its last iteration"
-                 for r in reports if not r.converged]  # fmt: skip
+    warnings += unconverged_warnings({"steps": [r.as_dict() for r in reports]}, out)
     adj = SatelliteAdjustment(block=nb, options=sopts, info=info, result=result, models=models, errors=errors,
                               checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
                               initial_checkpoints=initial, writeback=wb, timing=timing,
@@ -699,10 +699,12 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
     from blockgraph.io.outputs import to_jsonable
     from blockgraph.io.tables import atomic_write_text
 
-    print(f"warning: {lead} ({reason}); re-solving the grown block in batch", file=sys.stderr)
+    said = f"{lead} ({reason}); re-solving the grown block in batch"
+    print(f"warning: {said}", file=sys.stderr)
     t_b = time.perf_counter()
     try:
         adj = adjust_satellite(nb, sopts)
+        adj = dataclasses.replace(adj, warnings=[said, *adj.warnings])  # (report.json keeps it)
     except UnderconstrainedError as exc:
         gcps = (ch.new_gcps + ch.corrected_gcps) if ch is not None else list(new_gcps)
         hint = f" (check the coordinates of the new or corrected GCPs {_ids(gcps)})" if gcps else ""

@@ -298,6 +298,7 @@ def test_a_new_mark_far_from_its_survey_is_left_to_the_batch_re_solve(sim_dir: P
     assert "the session cannot follow the new rows" in err and f"{rows[0]['point']!r}" in err, err
     rep, want = (json.loads((x / "report.json").read_text()) for x in (work, ref))
     assert rep["update"]["fallback"]["to"] == "batch"
+    assert any(w.startswith("the session cannot follow the new rows") for w in rep["warnings"])
     np.testing.assert_allclose(_biases(rep), _biases(want), rtol=0, atol=1e-6)
 
 
