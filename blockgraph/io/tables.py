@@ -16,8 +16,9 @@ ASP ``.gcp``
     named by its file stem.
 
 Files are UTF-8 (a leading byte-order mark is accepted; other encodings are refused with the
-byte and its offset). Longitudes must lie in [-180, 180], latitudes in [-90, 90], heights in
-[-12 km, +100 km]. Every problem — a missing file or a folder included — is a
+byte and its offset). Longitudes must lie in [-180, 360] (east-positive; planetary data such as
+ISIS's give 0..360), latitudes in [-90, 90], heights in [-12 km, +100 km] (the Earth, Mars and the
+Moon alike). Every problem — a missing file or a folder included — is a
 :class:`~blockgraph.errors.FileFormatError` with the file, the 1-based line and the column name.
 """
 
@@ -92,8 +93,9 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 
 _BOM = b"\xef\xbb\xbf"
-#: plausible heights of points near the Earth's surface (GCPs, GPS of cameras), metres: below the
-#: deepest ocean trench with margin, above any aircraft; outside is a unit or CRS mistake
+#: plausible heights of points near a body's surface (GCPs, GPS of cameras), metres: below the
+#: deepest ocean trench with margin (Mars's Hellas basin is -8 km), above any aircraft; outside is
+#: a unit or CRS mistake
 H_MIN_M, H_MAX_M = -12_000.0, 100_000.0
 
 
@@ -127,11 +129,25 @@ def read_text_file(path: str | Path, what: str = "file") -> str:
         ) from None  # fmt: skip
 
 
+#: the widest longitudes accepted where planetary blocks come from (points.csv, ASP .gcp): east
+#: longitudes in -180..180 or 0..360 (ISIS, Mars/Moon products); geodetic -> ECEF is periodic
+LON_MAX_PLANETARY_DEG = 360.0
+
+
 def check_geographic(
-    lon_deg: float, lat_deg: float, *, path: Path, line: int, fields: tuple[str, str], hint: str
+    lon_deg: float,
+    lat_deg: float,
+    *,
+    path: Path,
+    line: int,
+    fields: tuple[str, str],
+    hint: str,
+    lon_max_deg: float = 180.0,
 ) -> None:
-    """Refuse a longitude outside [-180, 180] or a latitude outside [-90, 90] (``fields``: the
-    two column names; ``hint`` ends the message, e.g. ``"x = lon, y = lat?"``)."""
+    """Refuse a longitude outside [-180, ``lon_max_deg``] or a latitude outside [-90, 90]
+    (``fields``: the two column names; ``hint`` ends the message, e.g. ``"x = lon, y = lat?"``).
+    ``lon_max_deg`` is 180 for Earth-only inputs (UAV GPS, ODM lists), or
+    :data:`LON_MAX_PLANETARY_DEG` for tables that may hold 0..360 east longitudes."""
     if not -90.0 <= lat_deg <= 90.0:
         raise FileFormatError(
             f"latitude {float(lat_deg)} outside [-90, 90] ({hint})",
@@ -139,19 +155,19 @@ def check_geographic(
             line=line,
             field=fields[1],
         )
-    if not -180.0 <= lon_deg <= 180.0:
+    if not -180.0 <= lon_deg <= lon_max_deg:
         raise FileFormatError(
-            f"longitude {float(lon_deg)} outside [-180, 180] ({hint})",
+            f"longitude {float(lon_deg)} outside [-180, {lon_max_deg:g}] ({hint})",
             path=path, line=line, field=fields[0],
         )  # fmt: skip
 
 
 def check_height(h_m: float, *, path: Path, line: int, field: str) -> None:
     """Refuse a height outside [:data:`H_MIN_M`, :data:`H_MAX_M`], implausible for a point at or
-    above the Earth's surface."""
+    above a planet's surface (the Earth, Mars, the Moon)."""
     if not H_MIN_M <= h_m <= H_MAX_M:
         raise FileFormatError(
-            f"height {float(h_m)} m is implausible for a point near the Earth's surface (expected within "
+            f"height {float(h_m)} m is implausible for a point near a planet's surface (expected within "
             f"[{H_MIN_M / 1000:g} km, +{H_MAX_M / 1000:g} km]; feet, ECEF or a wrong CRS?)",
             path=path, line=line, field=field,
         )  # fmt: skip
@@ -234,8 +250,9 @@ def _not_output(header: list[str]) -> str | None:
 def read_points_csv(path: str | Path) -> GroundPoints:
     """Read ``points.csv`` (see the module docstring) into :class:`GroundPoints`.
 
-    Longitudes must lie in [-180, 180], latitudes in [-90, 90] and heights in
-    [:data:`H_MIN_M`, :data:`H_MAX_M`] (points near the Earth's surface). The ``points.csv``
+    Longitudes must lie in [-180, 360] (0..360 east longitudes of planetary data too),
+    latitudes in [-90, 90] and heights in [:data:`H_MIN_M`, :data:`H_MAX_M`] (points near a
+    planet's surface). The ``points.csv``
     that ``blockgraph adjust`` writes (``sigma_x_m, sigma_y_m, sigma_h_m``: posterior sigmas; gcp
     rows adjusted and check rows intersected, not surveyed) is refused with a message saying so:
     re-using it would take estimates for surveys and compare check points with themselves.
@@ -277,7 +294,8 @@ def read_points_csv(path: str | Path) -> GroundPoints:
             )
         if n_given:
             check_geographic(coords[0], coords[1], path=path, line=line,
-                             fields=("lon_deg", "lat_deg"), hint="lon before lat?")  # fmt: skip
+                             fields=("lon_deg", "lat_deg"), hint="lon before lat?",
+                             lon_max_deg=LON_MAX_PLANETARY_DEG)  # fmt: skip
             check_height(coords[2], path=path, line=line, field="h_m")
         sig = [_number(row, c, path, line, allow_empty=True) for c in POINT_OPTIONAL]
         for c, s in zip(POINT_OPTIONAL, sig, strict=True):
@@ -418,7 +436,7 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
             nums.append(v)
         lat, lon, h, sx, sy, sz = nums
         check_geographic(lon, lat, path=path, line=line, fields=("lon_deg", "lat_deg"),
-                         hint="ASP files put latitude first")  # fmt: skip
+                         hint="ASP files put latitude first", lon_max_deg=LON_MAX_PLANETARY_DEG)  # fmt: skip
         check_height(h, path=path, line=line, field="h_m")
         if min(sx, sy, sz) <= 0:
             raise FileFormatError("sigmas must be positive", path=path, line=line, field="sigma")

@@ -248,7 +248,8 @@ def test_gcp_list_geographic_header_with_utm_rows(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("edit", "field", "message"),
     [
-        (("10.5,45.25", "470,45.25"), "lon_deg", r"longitude 470.0 outside \[-180, 180\] \(lon before lat\?\)"),
+        (("10.5,45.25", "400,45.25"), "lon_deg", r"longitude 400.0 outside \[-180, 360\] \(lon before lat\?\)"),
+        (("10.5,45.25", "-180.5,45.25"), "lon_deg", r"longitude -180.5 outside \[-180, 360\]"),
         (("10.5,45.25", "45.25,95.5"), "lat_deg", r"latitude 95.5 outside \[-90, 90\]"),
         ((",300", ",-20000"), "h_m", r"height -20000.0 m is implausible"),
     ],
@@ -260,10 +261,30 @@ def test_points_csv_out_of_range(tmp_path, edit, field, message) -> None:
 
 
 def test_asp_gcp_out_of_range(tmp_path) -> None:
-    with pytest.raises(FileFormatError, match=r"a.gcp, line 1, field 'lon_deg': longitude 190.5"):
-        read_asp_gcp(_write(tmp_path / "a.gcp", ASP.replace(" 10.5 300", " 190.5 300")))
+    with pytest.raises(FileFormatError, match=r"a.gcp, line 1, field 'lon_deg': longitude 400.5 outside \[-180, 360\]"):  # fmt: skip
+        read_asp_gcp(_write(tmp_path / "a.gcp", ASP.replace(" 10.5 300", " 400.5 300")))
     with pytest.raises(FileFormatError, match=r"a.gcp, line 1, field 'h_m': height 300000.0 m"):
         read_asp_gcp(_write(tmp_path / "a.gcp", ASP.replace(" 300 ", " 300000 ")))
+
+
+def test_planetary_east_longitudes_0_to_360_are_read(tmp_path) -> None:
+    """Mars/Moon blocks (ISIS) give east longitudes in 0..360; geodetic -> ECEF is periodic, so
+    200.5 is -159.5 (before review 8d: refused as "(lon before lat?)"). UAV GPS stays -180..180."""
+    from blockgraph.frames.geodesy import ecef_from_geodetic
+
+    pts = read_points_csv(_write(tmp_path / "points.csv", POINTS.replace("10.5,45.25", "200.5,45.25")))  # fmt: skip
+    assert pts.lon_deg[0] == 200.5
+    a, b = ecef_from_geodetic(200.5, 45.25, 300.0), ecef_from_geodetic(-159.5, 45.25, 300.0)
+    assert np.allclose(a, b, atol=1e-6)
+    gcp, _ = read_asp_gcp(_write(tmp_path / "a.gcp", ASP.replace(" 10.5 300", " 359.5 300")))
+    assert float(gcp.lon_deg[0]) == 359.5
+    with pytest.raises(FileFormatError, match=r"longitude 200.5 outside \[-180, 180\]"):
+        read_gps_csv(_write(tmp_path / "gps.csv", GPS.replace("10.5,45.25", "200.5,45.25")))
+
+
+def test_height_message_is_not_earth_only(tmp_path) -> None:
+    with pytest.raises(FileFormatError, match=r"implausible for a point near a planet's surface"):
+        read_points_csv(_write(tmp_path / "points.csv", POINTS.replace(",300", ",-20000")))
 
 
 # ---------------------------------------------------------------------- 5. empty tables
