@@ -171,14 +171,7 @@ def run(args: argparse.Namespace) -> int:
             f"stem): {', '.join(ps)}"
             + (f"; and {len(twice) - 1} more such names" if len(twice) > 1 else "")
         )
-    for path, m in zip(args.rpc, models, strict=True):
-        # the adjusted RPCs go to --out/rpc/<image>_RPC.TXT: never over an input (the raw RPC lost)
-        target = Path(args.out) / "rpc" / f"{m.name}_RPC.TXT"
-        if target.exists() and target.resolve() == Path(path).resolve():
-            raise InvalidInputError(
-                f"--out {args.out} would overwrite the input RPC {path} with its adjusted version "
-                f"({target}): give another --out folder (or keep the raw RPCs elsewhere)"
-            )
+    # (an --out whose rpc/ holds the input RPCs is refused by the CLI's output guard, io.outputs)
     say(f"read {len(models)} RPC models: {', '.join(m.name for m in models)}")
     if args.points.suffix.lower() == ".gcp":
         points, obs = read_asp_gcp(args.points)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from blockgraph.sensors.rpc.model import RpcModel
+    pass
 
 
 def register(sub: Any) -> None:
@@ -78,14 +78,6 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _image_box(m: RpcModel) -> str:
-    """The image box in messages, in ``rpc info``'s convention (docs/conventions.md: pixel
-    centres at integers, so the box runs from the outer edge -0.5 of the first pixel):
-    ``"col_px -0.5..23999.5, row_px -0.5..11999.5"``."""
-    e = m.extent()
-    return f"col_px {e.col_min:.10g}..{e.col_max:.10g}, row_px {e.row_min:.10g}..{e.row_max:.10g}"
-
-
 def _broadcast(*lists: list[float]) -> list[np.ndarray]:
     from blockgraph.errors import InvalidInputError
 
@@ -129,7 +121,7 @@ def _localise(args: argparse.Namespace) -> int:
         print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(x)!r},{float(y)!r},{bool(k)}")
     for q in np.flatnonzero(~np.asarray(ok))[:10].tolist():
         print(f"point {q + 1}: not localised: the inversion did not converge (image position or height outside "
-              f"the RPC's domain? image {_image_box(m)}, heights {m.h_off - m.domain_limit * abs(m.h_scale):.6g}..{m.h_off + m.domain_limit * abs(m.h_scale):.6g} m "
+              f"the RPC's domain? image {m.box_text()}, heights {m.h_off - m.domain_limit * abs(m.h_scale):.6g}..{m.h_off + m.domain_limit * abs(m.h_scale):.6g} m "
               f"(the validity domain, offset ± {m.domain_limit:g} × scale))",
               file=sys.stderr)  # fmt: skip
     return 0 if ok.all() else 3

@@ -275,9 +275,12 @@ class RpcModel:
 
     def box_text(self) -> str:
         """``"col_px -0.5..16383.5, row_px -0.5..7199.5"``: the image box, for messages (in
-        ``rpc info``'s pixel-centre convention; before: the rounded edges "cols 0..16384")."""
+        ``rpc info``'s pixel-centre convention, docs/conventions.md: pixel centres at integers, so
+        the box runs from the outer edge -0.5 of the first pixel; before: "cols 0..16384")."""
         e = self.extent()
-        return f"col_px {e.col_min:.6g}..{e.col_max:.6g}, row_px {e.row_min:.6g}..{e.row_max:.6g}"
+        return (
+            f"col_px {e.col_min:.10g}..{e.col_max:.10g}, row_px {e.row_min:.10g}..{e.row_max:.10g}"
+        )
 
     def valid_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
