@@ -76,7 +76,7 @@ def unconverged_warnings(update: dict[str, Any], out_dir: Path) -> list[str]:
     ``update`` section) that ended at its budget, and for a batch re-solve that replaced the
     update and stopped at its iteration limit: on the console (:func:`_warn_unconverged`) and in
     report.json ``warnings``."""
-    from blockgraph.cli.adjust_frame import unconverged_warning
+    from blockgraph.cli.block_run import unconverged_message
 
     out: list[str] = []
     for st in update.get("steps") or []:
@@ -87,7 +87,7 @@ def unconverged_warnings(update: dict[str, Any], out_dir: Path) -> list[str]:
                        "...` next time; the batch optimum: `blockgraph adjust` on the grown block")  # fmt: skip
     fb = update.get("fallback")
     if isinstance(fb, dict) and isinstance(fb.get("iterations"), int):
-        w = unconverged_warning(
+        w = unconverged_message(
             str(fb.get("termination")), fb["iterations"], FALLBACK_UNCONVERGED_ADVICE
         )
         if w is not None:

@@ -70,7 +70,7 @@ from __future__ import annotations
 import logging
 import pickle
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, TypedDict, cast, overload
@@ -1794,11 +1794,18 @@ class AdjustmentSession:
             if a.shape != (3,) or not np.isfinite(a).all():
                 raise InvalidInputError(f"add_observations: new_points_enu0[{nm!r}] must be a finite ENU point (3,), got {a.tolist()}")  # fmt: skip
             starts[str(nm)] = a
+        known = self._point_index()
+        missing = sorted({n for n in rows[1] if n not in known and n not in starts})
+        if missing:
+            raise InvalidInputError(
+                f"add_observations: new tie point(s) {missing[:5]} need a start in new_points_enu0 "
+                "(ENU metres, e.g. the intersection of their rays)"
+            )
         # (a new tie point's start may be rough: only the marks of points the session holds)
         self._check_marks_near("add_observations", rows, {})
         image_index, point_names, uv_px, sigma_px = rows
         return self._atomic(lambda: self._add_observations_op(
-            image_index, point_names, uv_px, sigma_px, new_points_enu0=new_points_enu0))  # fmt: skip
+            image_index, point_names, uv_px, sigma_px, new_points_enu0=starts))  # fmt: skip
 
     def remove_gcps(self, names: Sequence[str], *, keep_observations: bool = False) -> UpdateReport:
         """Remove the ground priors of ``names``; their points and observations leave the solve too
@@ -1945,7 +1952,7 @@ class AdjustmentSession:
         uv_px: ArrayLike,
         sigma_px: ArrayLike | float = 1.0,
         *,
-        new_points_enu0: dict[str, ArrayLike] | None = None,
+        new_points_enu0: Mapping[str, ArrayLike] | None = None,
     ) -> UpdateReport:
         """:meth:`add_observations` (not atomic by itself)."""
         t0 = time.perf_counter()

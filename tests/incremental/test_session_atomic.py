@@ -158,3 +158,16 @@ def test_misshapen_or_impossible_new_rows_are_refused_before_the_session_changes
     t = AdjustmentSession.from_result(prob, opts, base)
     t.add_gcps(**args)
     np.testing.assert_allclose(s.theta, t.theta, rtol=0, atol=1e-12)
+
+
+def test_add_observations_names_a_new_tie_point_without_a_start(l2_session) -> None:
+    """Review: a new tie point missing from new_points_enu0 raised a bare KeyError."""
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    o = s.problem.observations
+    rows = dict(image_index=[int(o.image_index[0]), int(o.image_index[1])], point_names=["new_a", "new_a"],
+                uv_px=o.uv_px[:2] + 3.0, sigma_px=1.0)  # fmt: skip
+    with pytest.raises(InvalidInputError, match=r"new tie point\(s\) \['new_a'\] need a start"):
+        s.add_observations(**rows, new_points_enu0={"other": [0.0, 0.0, 0.0]})
+    with pytest.raises(InvalidInputError, match=r"new_points_enu0\['new_a'\] must be a finite ENU point"):  # fmt: skip
+        s.add_observations(**rows, new_points_enu0={"new_a": [0.0, 0.0]})
