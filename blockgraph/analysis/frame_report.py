@@ -52,6 +52,8 @@ __all__ = [
     "cameras_in_crs",
     "arrow_scale",
     "rejected_gcps",
+    "rejected_gcps_named",
+    "rejected_gcp_names",
     "REJECTED_GCP_FRACTION",
 ]
 
@@ -395,6 +397,66 @@ def frame_report_dict(
 REJECTED_GCP_FRACTION = 0.5
 
 
+def _gcp_rejections(report: dict[str, Any]) -> tuple[list[dict[str, Any]], set[Any], list[str]]:
+    """The report's GCP rows (``control_points`` role gcp), the GCPs whose survey is an outlier
+    (``outliers`` kind ``gcp``) and those no mark of which was kept (``n_rays`` 0)."""
+    cps = [c for c in report.get("control_points") or [] if c.get("role") == "gcp"]
+    flagged = {o.get("point") for o in report.get("outliers") or [] if o.get("kind") == "gcp"}
+    no_marks = [c["point"] for c in cps if c.get("n_rays") == 0]
+    return cps, flagged, no_marks
+
+
+def _plane_m(c: dict[str, Any]) -> float:
+    de, dn = c.get("dE_m"), c.get("dN_m")
+    return float(np.hypot(float(de), float(dn))) if de is not None and dn is not None else float("nan")  # fmt: skip
+
+
+def rejected_gcp_names(report: dict[str, Any]) -> list[str]:
+    """The GCPs of the report the robust solve rejected, in ``control_points`` order: the survey
+    an outlier (``outliers`` kind ``gcp``) or no mark kept (``n_rays`` 0)."""
+    cps, flagged, no_marks = _gcp_rejections(report)
+    return [c["point"] for c in cps if c["point"] in flagged or c["point"] in no_marks]
+
+
+#: at most this many rejected GCPs are named in :func:`rejected_gcps_named` (the rest: report.json)
+NAMED_REJECTED_GCPS = 20
+
+
+def rejected_gcps_named(report: dict[str, Any]) -> str | None:
+    """A warning naming every GCP the robust solve rejected (:func:`rejected_gcp_names`; up to
+    :data:`NAMED_REJECTED_GCPS`, then how many more), with what of it was rejected — its survey
+    (and how far the solution put it, in plane) or every mark — or None when none was. Before
+    review 8d only a majority of rejected GCPs was warned about (:func:`rejected_gcps`, which
+    still gives that); one GCP of four silently left out of the control went unsaid, while
+    the satellite and pushbroom paths name every one
+    (:meth:`blockgraph.analysis.satellite.RejectedGcps.warnings`)."""
+    cps, flagged, no_marks = _gcp_rejections(report)
+    rejected = [c for c in cps if c["point"] in flagged or c["point"] in no_marks]
+    if not rejected:
+        return None
+
+    def what(c: dict[str, Any]) -> str:
+        kinds = []
+        if c["point"] in flagged:
+            d = _plane_m(c)
+            kinds.append(
+                f"survey, {d:.3g} m in plane from the solution" if np.isfinite(d) else "survey"
+            )
+        if c["point"] in no_marks:
+            kinds.append("every mark")
+        return f"{c['point']} ({'; '.join(kinds)})"
+
+    listed = ", ".join(what(c) for c in rejected[:NAMED_REJECTED_GCPS])
+    more = (
+        f", and {len(rejected) - NAMED_REJECTED_GCPS} more (report.json control_points, outliers)"
+        if len(rejected) > NAMED_REJECTED_GCPS
+        else ""
+    )
+    return (f"the robust loss rejected {len(rejected)} of {len(cps)} GCP(s): {listed}{more}; they do not "
+            "control the adjustment. Check their surveyed coordinates (a blunder, another datum or height "
+            "reference, a mislabelled point) and their marks (a wrong photo, point name or pixel position)")  # fmt: skip
+
+
 def rejected_gcps(report: dict[str, Any]) -> str | None:
     """A warning when the robust solve rejected most GCPs (:data:`REJECTED_GCP_FRACTION`) of the
     report's ``control_points``, or None. A GCP is rejected when its survey is an outlier
@@ -403,30 +465,18 @@ def rejected_gcps(report: dict[str, Any]) -> str | None:
     imported from OpenSfM, both 2 cm GCPs' surveys rejected, one 92 m from its survey; the
     demo's GCPs given the next UTM zone's CRS line, every mark rejected (88 marks 4e14 px from
     the surveyed points) while the prior stood — exit 0 and no word before."""
-    cps = [c for c in report.get("control_points") or [] if c.get("role") == "gcp"]
-    if not cps:
-        return None
-    flagged = {o.get("point") for o in report.get("outliers") or [] if o.get("kind") == "gcp"}
-    no_marks = [c["point"] for c in cps if c.get("n_rays") == 0]
+    cps, flagged, no_marks = _gcp_rejections(report)
     rejected = [c["point"] for c in cps if c["point"] in flagged or c["point"] in no_marks]
-    if len(rejected) <= REJECTED_GCP_FRACTION * len(cps):
+    if not cps or len(rejected) <= REJECTED_GCP_FRACTION * len(cps):
         return None
-
-    def plane(c: dict[str, Any]) -> float:
-        de, dn = c.get("dE_m"), c.get("dN_m")
-        return (
-            float(np.hypot(float(de), float(dn)))
-            if de is not None and dn is not None
-            else float("nan")
-        )
 
     def names(xs: list[str]) -> str:
         return ", ".join(xs[:5]) + (", ..." if len(xs) > 5 else "")
 
-    far = [c for c in cps if c["point"] in rejected and np.isfinite(plane(c))]
-    worst = max(far, key=plane, default=None)
+    far = [c for c in cps if c["point"] in rejected and np.isfinite(_plane_m(c))]
+    worst = max(far, key=_plane_m, default=None)
     at = (
-        f" ({worst['point']} is {plane(worst):.3g} m from its survey in plane)"
+        f" ({worst['point']} is {_plane_m(worst):.3g} m from its survey in plane)"
         if worst is not None
         else ""
     )
@@ -587,7 +637,8 @@ def write_frame_outputs(
     atomically; return the report dict. ``dod``: a :class:`~blockgraph.analysis.dem_difference.DodResult`
     and its map extent, written as ``report["dem_of_difference"]`` and ``dod.png``.
     ``extra_files(stage_dir)`` writes further files into the same atomic output (the session).
-    ``report["warnings"]``: ``warnings`` (what the run warned about), :func:`rejected_gcps` and
+    ``report["warnings"]``: ``warnings`` (what the run warned about), :func:`rejected_gcps_named`,
+    :func:`rejected_gcps` and
     ``report_warnings(report)`` (warnings drawn from the report itself), each once."""
     from blockgraph.graphs.frame_assembly import FrameModelParts
     from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
@@ -604,7 +655,11 @@ def write_frame_outputs(
         if geographic
         else crs
     )
-    warned = [*warnings, *filter(None, [rejected_gcps(report)])]
+    # report.json gcps.rejected: the GCPs the robust solve rejected (as the satellite report's)
+    if isinstance(report.get("gcps"), dict):
+        report["gcps"]["rejected"] = rejected_gcp_names(report)
+    # every rejected GCP named, then (when most are) the majority warning, as the satellite path
+    warned = [*warnings, *filter(None, [rejected_gcps_named(report), rejected_gcps(report)])]
     if report_warnings is not None:
         warned += list(report_warnings(report))
     report["warnings"] = list(dict.fromkeys(warned))

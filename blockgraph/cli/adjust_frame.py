@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.analysis.frame_report import rejected_gcps
+from blockgraph.analysis.frame_report import rejected_gcp_names, rejected_gcps, rejected_gcps_named
 from blockgraph.cli.block_run import check_positive, unconverged_message, warn_unconverged
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
@@ -44,7 +44,6 @@ __all__ = [
     "register_adjust",
     "run_frame_adjustment",
     "rejected_gcps",
-    "unconverged_warning",
 ]
 
 log = logging.getLogger(__name__)
@@ -230,12 +229,6 @@ def _exif_altitude_warning(args: argparse.Namespace, n_exif_gps: int | None) -> 
             "(EGM96 heights; with --geoid-undulation N where PROJ has no geoid grid offline)")  # fmt: skip
 
 
-def unconverged_warning(termination: str, iterations: int, advice: str) -> str | None:
-    """The text :func:`~blockgraph.cli.block_run.warn_unconverged` prints for a solve that stopped
-    at its iteration limit (without ``warning:``), or None: for report.json ``warnings``."""
-    return unconverged_message(termination, iterations, advice)
-
-
 #: what `adjust frame` advises for a solve stopped at its iteration limit
 UNCONVERGED_ADVICE = "raise --max-iterations, or look at the datum (GPS / GCPs, the warnings above) and the outliers"  # fmt: skip
 
@@ -264,7 +257,8 @@ def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
     """Run the whole pipeline for parsed CLI arguments; returns the report dict. Its
     ``warnings`` hold what the run warned about: the log's warnings (Helmert, weak datum,
     orientation prior, names matching no photo), the EXIF-altitude warning, the iteration limit
-    and the rejected GCPs (:func:`~blockgraph.analysis.frame_report.rejected_gcps`)."""
+    and the rejected GCPs (:func:`~blockgraph.analysis.frame_report.rejected_gcps_named`, every
+    one named, and :func:`~blockgraph.analysis.frame_report.rejected_gcps`, most of them)."""
     from blockgraph.graphs.frame_assembly import logged_warnings
 
     warned: list[str] = []
@@ -371,7 +365,7 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
         max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_probability=args.outlier_probability,
     )  # fmt: skip
     result = adjust_frame_block(block, opts)
-    unconverged = unconverged_warning(
+    unconverged = unconverged_message(
         result.termination.value, result.iterations, UNCONVERGED_ADVICE
     )
     crs = args.crs or (
@@ -446,16 +440,20 @@ def _cmd(args: argparse.Namespace) -> int:
     def f(v: Any) -> str:
         return "n/a" if v is None else f"{v:.4g}"
 
+    n_rejected = len(rejected_gcp_names(report))
     print(
         f"{report['termination']} after {report['iterations']} iterations; "
         f"checks: {c['count']} pts rmse plane {f(c['rmse_plane_m'])} m, h {f(c['rmse_h_m'])} m, {f(c['rmse_px'])} px; "
-        f"GCPs: {g['count']} pts rmse plane {f(g['rmse_plane_m'])} m; outliers: {len(report['outliers'])}; "
+        f"GCPs: {g['count']} pts rmse plane {f(g['rmse_plane_m'])} m"
+        + (f", {n_rejected} rejected" if n_rejected else "")
+        + f"; outliers: {len(report['outliers'])}; "
         f"tie rmse {f(report['tie_points']['rmse_px'])} px -> {args.out}"
     )
     warn_unconverged(report["termination"], report["iterations"], UNCONVERGED_ADVICE)
-    rejected = rejected_gcps(report)
-    if rejected:
-        print(f"warning: {rejected}", file=sys.stderr)
+    # every rejected GCP named, then the majority warning (report.json holds both)
+    for text in (rejected_gcps_named(report), rejected_gcps(report)):
+        if text:
+            print(f"warning: {text}", file=sys.stderr)
     return 0
 
 
