@@ -58,21 +58,28 @@ class ImageExif:
 
 
 _warned: set[str] = set()
+_WARN_FILES = 3
 
 
 def _warn_orientation(p: Path, value: object) -> None:
-    """Warn (once per file: its EXIF is read more than once) that ``p``'s Orientation tag is
-    not 1..8 and is taken as 1."""
+    """Warn (once per file: its EXIF is read more than once; the first ``_WARN_FILES`` files by
+    name, then once that more follow — a survey whose camera writes 0 gave one line per photo)
+    that ``p``'s Orientation tag is not 1..8 and is taken as 1."""
     key = str(p.resolve())
     if key in _warned:
         return
     _warned.add(key)
-    log.warning(
-        "%s: EXIF Orientation %r is not 1..8 (undefined or unreadable): taken as 1, the photo "
-        "as stored (as OpenCV decodes it)",
-        p,
-        value,
-    )
+    n = len(_warned)
+    if n <= _WARN_FILES:
+        log.warning(
+            "%s: EXIF Orientation %r is not 1..8 (undefined or unreadable): taken as 1, the photo "
+            "as stored (as OpenCV decodes it)%s",
+            p,
+            value,
+            "; further such photos are not named" if n == _WARN_FILES else "",
+        )
+    else:
+        log.debug("%s: EXIF Orientation %r taken as 1", p, value)
 
 
 def _dms(v) -> float:

@@ -34,10 +34,13 @@ def test_size_follows_exif_orientation_as_opencv_decodes(tmp_path: Path, orienta
 
 
 @pytest.mark.parametrize("value", [0, 9, 65535])
-def test_orientation_outside_1_to_8_is_taken_as_stored_with_a_warning(tmp_path: Path, value: object, caplog) -> None:  # fmt: skip
+def test_orientation_outside_1_to_8_is_taken_as_stored_with_a_warning(tmp_path: Path, value: object, caplog, monkeypatch) -> None:  # fmt: skip
     """Orientation 0 ("undefined", written by some cameras and tools) or another value outside 1..8
     is read as 1 — the size as stored, as OpenCV decodes it — with a warning naming the file
     (before: a FileFormatError refused the photo)."""
+    import blockgraph.io.exif as exif_mod
+
+    monkeypatch.setattr(exif_mod, "_warned", set())
     p = _jpeg(tmp_path / f"b{value}.jpg", value, w=64, h=48)
     with caplog.at_level(logging.WARNING, logger="blockgraph.io.exif"):
         e = read_exif(p)
@@ -45,3 +48,14 @@ def test_orientation_outside_1_to_8_is_taken_as_stored_with_a_warning(tmp_path: 
     assert read_gray(p).shape == (e.height_px, e.width_px)
     said = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(said) == 1 and str(p) in said[0] and "Orientation" in said[0] and "taken as 1" in said[0], said  # fmt: skip
+
+
+def test_a_survey_of_orientation_0_photos_is_not_a_line_per_photo(tmp_path: Path, caplog, monkeypatch) -> None:  # fmt: skip
+    import blockgraph.io.exif as exif_mod
+
+    monkeypatch.setattr(exif_mod, "_warned", set())
+    with caplog.at_level(logging.WARNING, logger="blockgraph.io.exif"):
+        for q in range(8):
+            read_exif(_jpeg(tmp_path / f"s{q}.jpg", 0))
+    said = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(said) == 3 and said[-1].endswith("further such photos are not named"), said
