@@ -18,8 +18,9 @@ inputs
                        stem without _RPC (foo_RPC.TXT and foo.RPB -> foo)
   --points FILE        points.csv: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m]; role is
                        gcp, check or tie; WGS84 degrees, ellipsoidal heights; tie rows may leave
-                       coordinates empty. An ASP .gcp file is accepted too (its image
-                       observations are added).
+                       coordinates empty. An ASP .gcp file or a GeoJSON of GCP marks
+                       (orthority's gcps.geojson: Point lon,lat,h; properties id, filename, ji =
+                       [col, row]) is accepted too (its image observations are added).
   --observations FILE  obs.csv: image,point,col,row[,sigma_px]; col/row 0-based, pixel centre
                        (the GDAL/rpcm convention)
   --strips FILE        strips.csv: image,strip; scenes of one strip share one bias (virtual strip)
@@ -87,13 +88,13 @@ def register_adjust(adjust_sub: Any) -> None:
         type=Path,
         required=True,
         metavar="FILE",
-        help="points.csv (or an ASP .gcp file)",
+        help="points.csv (or an ASP .gcp file, or a GeoJSON of GCP marks)",
     )
     p.add_argument(
         "--observations",
         type=Path,
         metavar="FILE",
-        help="obs.csv (required unless --points is a .gcp file)",
+        help="obs.csv (required unless --points is a .gcp or GeoJSON file)",
     )
     p.add_argument(
         "--bias",
@@ -153,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.graphs.observations import ImageObservations
     from blockgraph.graphs.satellite_block import BiasScope, SatelliteBlock
     from blockgraph.io import read_dem, read_rpc
+    from blockgraph.io.gcp_geojson import is_gcp_geojson, read_gcp_geojson
     from blockgraph.io.tables import read_asp_gcp, read_observations_csv, read_strips_csv
 
     check_options(args)
@@ -173,8 +175,13 @@ def run(args: argparse.Namespace) -> int:
         )
     # (an --out whose rpc/ holds the input RPCs is refused by the CLI's output guard, io.outputs)
     say(f"read {len(models)} RPC models: {', '.join(m.name for m in models)}")
-    if args.points.suffix.lower() == ".gcp":
-        points, obs = read_asp_gcp(args.points)
+    geojson = is_gcp_geojson(args.points)
+    if args.points.suffix.lower() == ".gcp" or geojson:
+        points, obs = (
+            read_gcp_geojson(args.points, default_sigma_px=args.image_sigma)
+            if geojson
+            else read_asp_gcp(args.points)
+        )
         if args.observations is not None:
             obs = ImageObservations.concatenate(
                 [obs, read_observations_csv(args.observations, default_sigma_px=args.image_sigma)]
@@ -182,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         if args.observations is None:
             raise InvalidInputError(
-                "--observations is required unless --points is an ASP .gcp file"
+                "--observations is required unless --points is an ASP .gcp file or a GeoJSON of GCP marks"
             )
         points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     points = ellipsoidal_heights(points, args.geoid_undulation)

@@ -139,7 +139,7 @@ def check_geographic(
     lat_deg: float,
     *,
     path: Path,
-    line: int,
+    line: int | None,
     fields: tuple[str, str],
     hint: str,
     lon_max_deg: float = 180.0,
@@ -162,7 +162,7 @@ def check_geographic(
         )  # fmt: skip
 
 
-def check_height(h_m: float, *, path: Path, line: int, field: str) -> None:
+def check_height(h_m: float, *, path: Path, line: int | None, field: str) -> None:
     """Refuse a height outside [:data:`H_MIN_M`, :data:`H_MAX_M`], implausible for a point at or
     above a planet's surface (the Earth, Mars, the Moon)."""
     if not H_MIN_M <= h_m <= H_MAX_M:
