@@ -53,6 +53,7 @@ __all__ = [
     "arrow_scale",
     "rejected_gcps",
     "rejected_gcps_named",
+    "implausible_checks",
     "rejected_gcp_names",
     "REJECTED_GCP_FRACTION",
 ]
@@ -418,6 +419,26 @@ def rejected_gcp_names(report: dict[str, Any]) -> list[str]:
     return [c["point"] for c in cps if c["point"] in flagged or c["point"] in no_marks]
 
 
+#: check points this far (m, median in plane) from where the adjusted block puts them are not an
+#: accuracy figure but a check file in another CRS (or its axes swapped)
+IMPLAUSIBLE_CHECK_M = 100.0
+
+
+def implausible_checks(report: dict[str, Any]) -> str | None:
+    """A warning when the check points (two or more) lie, at the median, more than
+    :data:`IMPLAUSIBLE_CHECK_M` in plane from their intersection: the ``--checks`` file's CRS line
+    or axis order is wrong and the check figures mean nothing (the GCP/GPS consistency test
+    before the solve does not see check points)."""
+    rows = [r for r in report.get("check_table") or [] if isinstance(r, dict)]
+    d = np.array([float(r["horizontal_m"]) for r in rows if isinstance(r.get("horizontal_m"), (int, float))])  # fmt: skip
+    d = d[np.isfinite(d)]
+    if d.size < 2 or not float(np.median(d)) > IMPLAUSIBLE_CHECK_M:
+        return None
+    return (f"the {d.size} check points lie {float(np.median(d)):.4g} m (median, in plane) from where the adjusted "
+            "block intersects them: their file's CRS line or axis order (x = east / lon first) is probably "
+            "wrong, and the check-point figures mean nothing")  # fmt: skip
+
+
 #: at most this many rejected GCPs are named in :func:`rejected_gcps_named` (the rest: report.json)
 NAMED_REJECTED_GCPS = 20
 
@@ -659,7 +680,7 @@ def write_frame_outputs(
     if isinstance(report.get("gcps"), dict):
         report["gcps"]["rejected"] = rejected_gcp_names(report)
     # every rejected GCP named, then (when most are) the majority warning, as the satellite path
-    warned = [*warnings, *filter(None, [rejected_gcps_named(report), rejected_gcps(report)])]
+    warned = [*warnings, *filter(None, [rejected_gcps_named(report), rejected_gcps(report), implausible_checks(report)])]  # fmt: skip
     if report_warnings is not None:
         warned += list(report_warnings(report))
     report["warnings"] = list(dict.fromkeys(warned))

@@ -23,7 +23,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.analysis.frame_report import rejected_gcp_names, rejected_gcps, rejected_gcps_named
+from blockgraph.analysis.frame_report import (
+    implausible_checks,
+    rejected_gcp_names,
+    rejected_gcps,
+    rejected_gcps_named,
+)
 from blockgraph.cli.block_run import check_positive, unconverged_message, warn_unconverged
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
@@ -451,7 +456,7 @@ def _cmd(args: argparse.Namespace) -> int:
     )
     warn_unconverged(report["termination"], report["iterations"], UNCONVERGED_ADVICE)
     # every rejected GCP named, then the majority warning (report.json holds both)
-    for text in (rejected_gcps_named(report), rejected_gcps(report)):
+    for text in (rejected_gcps_named(report), rejected_gcps(report), implausible_checks(report)):
         if text:
             print(f"warning: {text}", file=sys.stderr)
     return 0

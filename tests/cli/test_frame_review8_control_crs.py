@@ -142,3 +142,22 @@ def test_report_warnings_hold_the_iteration_limit_and_the_log(uav_inputs: Path, 
     assert len(limit) == 1 and f"warning: {limit[0]}" in err
     for w in rep["warnings"]:  # every entry was on the console (log records or warning: lines)
         assert w in err
+
+
+def test_check_points_in_another_crs_are_warned_about(uav_inputs: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
+    """A --checks file with the next UTM zone's CRS line: the check table read 450 km errors as
+    accuracy figures, silently (the GCP/GPS test before the solve does not see check points)."""
+    lines = (uav_inputs / "check_list.txt").read_text().splitlines()
+    assert lines[0] == "EPSG:32632"
+    bad = tmp_path / "checks_wrongcrs.txt"
+    bad.write_text("\n".join(["EPSG:32633", *lines[1:]]) + "\n")
+    argv = _argv(uav_inputs, tmp_path / "o")
+    argv[argv.index("--checks") + 1] = str(bad)
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "check points lie" in err and "CRS line or axis order" in err, err
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert any("check points lie" in w for w in rep["warnings"])
+    # the good file: no such warning
+    assert main(_argv(uav_inputs, tmp_path / "g")) == 0
+    assert "check points lie" not in capsys.readouterr().err
