@@ -264,6 +264,36 @@ def gcps_against_gps(block: FrameBlock, gps_sigma_h_m: float, gps_sigma_v_m: flo
     return ControlOffsets(tuple(block.point_names[j] for j in js), off, far, sh, sv, high)
 
 
+#: GCPs that agree with one another but lie this many times their combined sigma (and 1 m) from
+#: where the GPS puts them, all in one direction, are warned about before the solve
+SHIFTED_CONTROL_SIGMAS = 10.0
+
+
+def _shifted_control_warning(off: ControlOffsets, inputs: FrameInputs) -> str | None:
+    """The warning for GCPs offset as a whole from the block the GPS georeferences — below the
+    refusal of :data:`FAR_CONTROL_H_M`, yet far beyond the sigmas (a datum, epoch or CRS
+    difference, a biased GPS): the robust solve then rejects one side or both, and its datum
+    error could only blame the sigmas. None when the offsets do not share one direction."""
+    if len(off.names) < 2 or off.mostly_far:
+        return None
+    m = off.offset_enu.mean(axis=0)
+    rms = float(np.sqrt(np.mean(np.sum(off.offset_enu**2, axis=1))))
+    sig = float(np.median(np.hypot(off.sigma_h_m, off.sigma_v_m)))
+    dist = float(np.linalg.norm(m))
+    if not (dist > max(1.0, SHIFTED_CONTROL_SIGMAS * sig) and dist > 0.7 * rms):
+        return None
+    gcps = f"--gcps {inputs.gcp_source}" if inputs.gcp_source else "the GCPs"
+    gps = f"--gps {inputs.gps_source}" if inputs.gps_source else "the GPS"
+    return (
+        f"{gcps} and {gps} disagree as a whole: the {len(off.names)} GCPs marked in 2 or more photos lie "
+        f"{_distance(dist)} (mean E {m[0]:.3g}, N {m[1]:.3g}, U {m[2]:.3g} m, surveyed - intersected) from where "
+        f"their marks intersect in the block the GPS georeferences, {dist / sig:.0f} times their combined "
+        "sigma: another datum, epoch or CRS in one of them, or a biased GPS. The adjustment will reject "
+        "one side or both; fix the coordinates, or let the GCPs fix the datum with GPS sigmas above the "
+        "offset (--gps-sigma-h / --gps-sigma-v)"
+    )
+
+
 def _high_control_warning(off: ControlOffsets, inputs: FrameInputs) -> str:
     """The warning for GCPs that agree with the GPS horizontally but lie hundreds of metres
     above or below where their marks intersect: the GPS heights' reference."""
@@ -751,6 +781,8 @@ def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock,
                     )
                 if off is not None and off.mostly_high:
                     log.warning("%s", _high_control_warning(off, inputs))
+                elif off is not None and (shifted := _shifted_control_warning(off, inputs)):
+                    log.warning("%s", shifted)
     elif inputs.model_frame is None:
         raise UnderconstrainedError(
             "the model is in an arbitrary frame and neither 3 GPS positions nor 3 GCPs seen in 2 images "

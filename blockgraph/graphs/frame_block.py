@@ -317,6 +317,10 @@ def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
         )  # fmt: skip
 
 
+#: at most this many rejected and kept control points are listed in the datum error
+DATUM_LISTED = 8
+
+
 def check_datum_after_weights(
     block: FrameBlock,
     obs_weight: ArrayLike,
@@ -378,6 +382,11 @@ def check_datum_after_weights(
         )
     kept = [f"GCP {block.point_names[j]}" for j in np.flatnonzero(gcp_ok)]
     kept += [f"GPS of {block.image_names[i]}" for i in np.flatnonzero(gps_ok)]
+    # (a 208-photo block listed every GPS: a 5 kB message)
+    if len(rejected) > DATUM_LISTED:
+        rejected = rejected[:DATUM_LISTED] + [f"and {len(rejected) - DATUM_LISTED} more"]
+    if len(kept) > DATUM_LISTED:
+        kept = kept[:DATUM_LISTED] + [f"and {len(kept) - DATUM_LISTED} more"]
     hints = []
     if (gcp_in & ~gcp_ok).any():
         hints.append("larger GCP sigmas (--gcp-sigma-h / --gcp-sigma-v)")
@@ -388,7 +397,7 @@ def check_datum_after_weights(
         f"What it kept ({', '.join(kept) or 'nothing'}; {n_eq} of the 7 equations needed, from "
         "non-collinear positions) cannot fix the block's position, orientation and scale, so the "
         f"solution is arbitrary. Give {' or '.join(hints) or 'more control'} if the control is "
-        "less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
+        f"less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
         ["datum.translation", "datum.rotation", "datum.scale"],
     )
 

@@ -161,3 +161,28 @@ def test_check_points_in_another_crs_are_warned_about(uav_inputs: Path, tmp_path
     # the good file: no such warning
     assert main(_argv(uav_inputs, tmp_path / "g")) == 0
     assert "check points lie" not in capsys.readouterr().err
+
+
+def test_gcps_offset_as_a_whole_from_the_gps_are_said_to_be(uav_inputs: Path, tmp_path: Path, capsys, caplog) -> None:  # fmt: skip
+    """Every GCP 60 m east of where the 1 m GPS puts the block (below the pre-solve refusal): the
+    datum error listed every rejected GPS (5 kB on a big block) and could only blame the sigmas;
+    a warning before the solve now says the GCPs and the GPS disagree as a whole, and the error
+    lists at most 8 of each kind."""
+    lines = (uav_inputs / "gcp_list.txt").read_text().splitlines()
+    rows = []
+    for ln in lines[1:]:
+        t = ln.split("\t") if "\t" in ln else ln.split()
+        t[0] = repr(float(t[0]) + 60.0)
+        rows.append("\t".join(t))
+    bad = tmp_path / "gcp_shift.txt"
+    bad.write_text("\n".join([lines[0], *rows]) + "\n")
+    rc = main(_argv(uav_inputs, tmp_path / "o", gcps=bad))
+    err = capsys.readouterr().err
+    said = [r.getMessage() for r in caplog.records if "disagree as a whole" in r.getMessage()]
+    assert said and "mean E 59.6" in said[0], said  # (60 m east, surveyed - intersected)
+    if rc == 2:
+        assert err.count("GPS of ") <= 8 and "and 4" in err, err  # the rest counted, not listed
+    # consistent files: no such warning
+    caplog.clear()
+    assert main(_argv(uav_inputs, tmp_path / "g")) == 0
+    assert not [r for r in caplog.records if "disagree as a whole" in r.getMessage()]
