@@ -14,8 +14,14 @@ Figures: check RMSE (px; measured − projection of the surveyed point) and the 
 adjusted model at the TRUE point vs the TRUE image position: no image or survey noise), mean over
 seeds. Image noise 0.3 px, survey 0.2 m / 0.3 m.
 
-Run: ``python benchmarks/pushbroom_attitude_order.py [--seeds N] [--quick]``; writes
-``benchmarks/results/pushbroom_attitude_order{,_quick}.{json,md,png}``.
+A cell the library refuses is recorded with its reason: ``UnderconstrainedError`` (free
+parameters) as "under-constrained", ``ConvergenceError`` (an implausible solution, e.g. the robust
+loss rejecting every GCP observation) as "refused".
+
+Run: ``python benchmarks/pushbroom_attitude_order.py [--seeds N] [--quick] [--out DIR]``; the
+default run (3 seeds) writes ``benchmarks/results/pushbroom_attitude_order.{json,md,png}``,
+``--quick`` ``..._quick.*``, other seed counts ``..._seedsN.*`` (the committed results are only
+replaced by a default run).
 """
 
 from __future__ import annotations
@@ -38,9 +44,10 @@ sys.path.insert(
     0, str(Path(__file__).resolve().parents[1])
 )  # the simulation helper lives in tests/
 
+from benchmarks._util import THREAD_NOTE, add_out_arg, out_dir, positive_int, refusal_cell  # noqa: E402
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
-from blockgraph.errors import UnderconstrainedError  # noqa: E402
+from blockgraph.errors import ConvergenceError, UnderconstrainedError  # noqa: E402
 from blockgraph.factors.bias import BiasModel  # noqa: E402
 from blockgraph.graphs.observations import PointRole  # noqa: E402
 from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
@@ -52,7 +59,7 @@ from blockgraph.sensors.pushbroom.synthetic import (
 from blockgraph.sensors.rpc.fit import fit_rpc  # noqa: E402
 from tests.pushbroom.simblock import grid_uv, simulate, truth_error_px, with_true_attitude  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_SEEDS = 3
 ORDERS = (0, 1, 2, 3)
 RPC_BIASES = (BiasModel.SHIFT, BiasModel.AFFINE, BiasModel.POLY2)
 
@@ -70,9 +77,10 @@ def gcp_sets(model):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=THREAD_NOTE)
+    ap.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS)
     ap.add_argument("--quick", action="store_true", help="one seed, smaller strip")
+    add_out_arg(ap)
     args = ap.parse_args()
     n_rows = 12000 if args.quick else 30000
     seeds = 1 if args.quick else args.seeds
@@ -113,6 +121,8 @@ def main() -> None:
                             "iterations": adj.solution.iterations}  # fmt: skip
                 except UnderconstrainedError as exc:
                     row |= {"underconstrained": str(exc)[:200]}
+                except ConvergenceError as exc:
+                    row |= {"refused": str(exc)[:300]}
                 row["time_s"] = time.perf_counter() - t0
                 rows.append(row)
             sat = SatelliteBlock((rpc,), sim.block.points, sim.block.observations)
@@ -127,69 +137,81 @@ def main() -> None:
                             "iterations": adj_s.result.iterations}  # fmt: skip
                 except UnderconstrainedError as exc:
                     row |= {"underconstrained": str(exc)[:200]}
+                except ConvergenceError as exc:
+                    row |= {"refused": str(exc)[:300]}
                 row["time_s"] = time.perf_counter() - t0
                 rows.append(row)
             print(f"seed {seed} {set_name}: done", file=sys.stderr, flush=True)
     methods = [f"rigorous order {o}" for o in ORDERS] + [f"RPC {b.value}" for b in RPC_BIASES]
     sets = list(gcp_sets(nominal))
-    table: dict[str, dict[str, dict[str, float | None]]] = {}
+    table: dict[str, dict[str, dict]] = {}
+    texts: dict[str, dict[str, str]] = {}
     for m in methods:
-        table[m] = {}
+        table[m], texts[m] = {}, {}
         for s in sets:
             rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
-            ok = [r for r in rs if "check_rmse_px" in r]
-            table[m][s] = {
-                "check_rmse_px": float(np.mean([r["check_rmse_px"] for r in ok]))
-                if len(ok) == len(rs)
-                else None,
-                "truth_error_px": float(np.mean([r["truth_error_px"] for r in ok]))
-                if len(ok) == len(rs)
-                else None,
-            }
-    suffix = "_quick" if args.quick else ""
-    RESULTS.mkdir(exist_ok=True)
+            table[m][s], texts[m][s] = refusal_cell(rs)
+    suffix = "_quick" if args.quick else ("" if seeds == DEFAULT_SEEDS else f"_seeds{seeds}")
+    results = out_dir(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": seeds,
             "strip_px": [nominal.n_cols, nominal.n_rows], "rpc_fit_max_px": None,
             "drift_urad_tau_coeffs": drift_urad.tolist(), "jitter_urad": 1.0, "image_sigma_px": 0.3,
             "total_s": time.perf_counter() - t_start}  # fmt: skip
-    (RESULTS / f"pushbroom_attitude_order{suffix}.json").write_text(
+    (results / f"pushbroom_attitude_order{suffix}.json").write_text(
         json.dumps({"meta": meta, "table": table, "runs": rows}, indent=1)
     )
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for m in methods:
-        cells = []
-        for s in sets:
-            v = table[m][s]
-            cells.append(
-                "under-constrained"
-                if v["check_rmse_px"] is None
-                else f"{v['check_rmse_px']:.2f} ({v['truth_error_px']:.2f})"
-            )
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    md = f"check RMSE px (truth error px), mean of {seeds} seed(s)\n\n" + "\n".join(lines) + "\n"
-    (RESULTS / f"pushbroom_attitude_order{suffix}.md").write_text(md)
+        lines.append(f"| {m} | " + " | ".join(texts[m][s] for s in sets) + " |")
+    refused = [r for r in rows if "refused" in r]
+    cells = dict.fromkeys((r["gcps"], r["method"]) for r in refused)
+    notes = ""
+    for g, m in cells:
+        rs = [r for r in refused if (r["gcps"], r["method"]) == (g, m)]
+        notes += f"\n- {m}, {g} (seed {', '.join(str(r['seed']) for r in rs)}): {rs[0]['refused'][:160]}…"
+    md = (
+        f"check RMSE px (truth error px), mean of {seeds} seed(s); under-constrained = "
+        "UnderconstrainedError, refused = ConvergenceError (implausible solution)\n\n"
+        + "\n".join(lines)
+        + "\n"
+        + (f"\nRefused runs:{notes}\n" if refused else "")
+    )
+    (results / f"pushbroom_attitude_order{suffix}.md").write_text(md)
     print(md)
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    fig, ax = plt.subplots(figsize=(9, 5.5), dpi=110)
     x = np.arange(len(sets))
-    for m in methods:
-        y = [
-            np.nan if table[m][s]["truth_error_px"] is None else table[m][s]["truth_error_px"]
-            for s in sets
-        ]
-        ax.plot(x, y, "o-" if m.startswith("rigorous") else "s--", label=m)
+    clip = 4.0  # px: a diverged cell (e.g. 256 px) is drawn at the top edge with its value
+    styles = {"rigorous order 0": ("o", "-"), "rigorous order 1": ("s", "-"),
+              "rigorous order 2": ("^", "-"), "rigorous order 3": ("D", "-"),
+              "RPC shift": ("x", ":"), "RPC affine": ("+", "--"), "RPC poly2": ("v", "-.")}  # fmt: skip
+    for i, m in enumerate(methods):
+        dx = (i - (len(methods) - 1) / 2) * 0.05  # separate coinciding lines (order 0 ≈ RPC shift)
+        y = np.array(
+            [
+                np.nan if table[m][s]["truth_error_px"] is None else table[m][s]["truth_error_px"]
+                for s in sets
+            ]
+        )
+        marker, ls = styles[m]
+        ax.plot(x + dx, np.minimum(y, clip), marker=marker, linestyle=ls, label=m, ms=7)
+        for xi, yi in zip(x + dx, y, strict=True):
+            if np.isfinite(yi) and yi > clip:
+                ax.annotate(f"{yi:.0f} px", (xi, clip), xytext=(4, -12),
+                            textcoords="offset points", fontsize=8)  # fmt: skip
     ax.set_xticks(x, sets)
-    ax.set_yscale("log")
-    ax.set_ylabel("truth error at check points (px)")
-    ax.set_title("attitude order vs GCPs: rigorous pushbroom vs RPC bias compensation")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_ylim(0, clip * 1.04)
+    ax.set_ylabel(f"truth error at check points (px; clipped at {clip:g})")
+    ax.set_title("attitude order vs GCPs: rigorous pushbroom vs RPC bias compensation\n"
+                 "(missing point = under-constrained or refused)", fontsize=10)  # fmt: skip
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
-    fig.savefig(RESULTS / f"pushbroom_attitude_order{suffix}.png")
+    fig.savefig(results / f"pushbroom_attitude_order{suffix}.png")
 
 
 if __name__ == "__main__":

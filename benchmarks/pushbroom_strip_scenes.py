@@ -17,8 +17,11 @@ two identical rays and cannot be intersected (the block drops them). Methods:
   scenes share one bias through shifts derived from the RPCs).
 
 Figures: check RMSE and truth error (px; adjusted model at the TRUE point vs the TRUE image
-position), mean over seeds. Run: ``python benchmarks/pushbroom_strip_scenes.py [--seeds N]``;
-writes ``benchmarks/results/pushbroom_strip_scenes.{json,md}``.
+position), mean over seeds. A cell the library refuses is recorded with its reason:
+``UnderconstrainedError`` as "under-constrained", ``ConvergenceError`` (an implausible solution)
+as "refused". Run: ``python benchmarks/pushbroom_strip_scenes.py [--seeds N] [--out DIR]``; the
+default run (3 seeds) writes ``benchmarks/results/pushbroom_strip_scenes.{json,md}``, other seed
+counts ``pushbroom_strip_scenes_seedsN.{json,md}``.
 """
 
 from __future__ import annotations
@@ -41,9 +44,10 @@ sys.path.insert(
     0, str(Path(__file__).resolve().parents[1])
 )  # the simulation helper lives in tests/
 
+from benchmarks._util import THREAD_NOTE, add_out_arg, out_dir, positive_int, refusal_cell  # noqa: E402
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
-from blockgraph.errors import UnderconstrainedError  # noqa: E402
+from blockgraph.errors import ConvergenceError, UnderconstrainedError  # noqa: E402
 from blockgraph.factors.bias import BiasModel  # noqa: E402
 from blockgraph.graphs.observations import PointRole  # noqa: E402
 from blockgraph.graphs.pushbroom_block import PushbroomBlock  # noqa: E402
@@ -57,13 +61,14 @@ from blockgraph.sensors.pushbroom.synthetic import (  # noqa: E402
 from blockgraph.sensors.rpc.fit import fit_rpc  # noqa: E402
 from tests.pushbroom.simblock import grid_uv, simulate, truth_error_px, with_true_attitude  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_SEEDS = 3
 SCENE_ROWS, OVERLAP = 12250, 500
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=THREAD_NOTE)
+    ap.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS)
+    add_out_arg(ap)
     args = ap.parse_args()
     orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
     strip = synthetic_pushbroom(orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=36000, gsd_m=2.1, name="strip")  # fmt: skip
@@ -120,6 +125,8 @@ def main() -> None:
                     }
                 except UnderconstrainedError as exc:
                     row |= {"underconstrained": str(exc)[:200]}
+                except ConvergenceError as exc:
+                    row |= {"refused": str(exc)[:300]}
                 row["time_s"] = time.perf_counter() - t0
                 rows.append(row)
             for scope in (BiasScope.SCENE, BiasScope.VIRTUAL_STRIP):
@@ -142,48 +149,46 @@ def main() -> None:
                         }
                     except UnderconstrainedError as exc:
                         row |= {"underconstrained": str(exc)[:200]}
+                    except ConvergenceError as exc:
+                        row |= {"refused": str(exc)[:300]}
                     row["time_s"] = time.perf_counter() - t0
                     rows.append(row)
             print(f"seed {seed} {set_name}: done", file=sys.stderr, flush=True)
     methods = list(dict.fromkeys(r["method"] for r in rows))
     sets = list(gcp_sets)
-    table = {}
+    table: dict[str, dict[str, dict]] = {}
+    texts: dict[str, dict[str, str]] = {}
     for m in methods:
-        table[m] = {}
+        table[m], texts[m] = {}, {}
         for s in sets:
             rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
-            ok = [r for r in rs if "check_rmse_px" in r]
-            full = len(ok) == len(rs)
-            table[m][s] = {
-                "check_rmse_px": float(np.mean([r["check_rmse_px"] for r in ok])) if full else None,
-                "truth_error_px": float(np.mean([r["truth_error_px"] for r in ok]))
-                if full
-                else None,
-            }
-    RESULTS.mkdir(exist_ok=True)
+            table[m][s], texts[m][s] = refusal_cell(rs)
+    suffix = "" if args.seeds == DEFAULT_SEEDS else f"_seeds{args.seeds}"
+    results = out_dir(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": args.seeds,
             "strip_px": [strip.n_cols, strip.n_rows], "scene_rows": SCENE_ROWS, "overlap_rows": OVERLAP,
             "total_s": time.perf_counter() - t_start}  # fmt: skip
-    (RESULTS / "pushbroom_strip_scenes.json").write_text(
+    (results / f"pushbroom_strip_scenes{suffix}.json").write_text(
         json.dumps({"meta": meta, "table": table, "runs": rows}, indent=1)
     )
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for m in methods:
-        cells = []
-        for s in sets:
-            v = table[m][s]
-            cells.append(
-                "under-constrained"
-                if v["check_rmse_px"] is None
-                else f"{v['check_rmse_px']:.2f} ({v['truth_error_px']:.2f})"
-            )
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        lines.append(f"| {m} | " + " | ".join(texts[m][s] for s in sets) + " |")
+    refused = [r for r in rows if "refused" in r]
+    cells = dict.fromkeys((r["gcps"], r["method"]) for r in refused)
+    notes = ""
+    for g, m in cells:
+        rs = [r for r in refused if (r["gcps"], r["method"]) == (g, m)]
+        notes += f"\n- {m}, {g} (seed {', '.join(str(r['seed']) for r in rs)}): {rs[0]['refused'][:160]}…"
     md = (
-        f"check RMSE px (truth error px), mean of {args.seeds} seed(s)\n\n"
+        f"check RMSE px (truth error px), mean of {args.seeds} seed(s); under-constrained = "
+        "UnderconstrainedError, refused = ConvergenceError (implausible solution); [k/n refused]: "
+        "mean over the other seeds\n\n"
         + "\n".join(lines)
         + "\n"
+        + (f"\nRefused runs:{notes}\n" if refused else "")
     )
-    (RESULTS / "pushbroom_strip_scenes.md").write_text(md)
+    (results / f"pushbroom_strip_scenes{suffix}.md").write_text(md)
     print(md)
 
 
