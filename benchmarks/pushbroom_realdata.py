@@ -8,12 +8,15 @@ image sigma 0.05 px, GCP sigma 0.01 m). The recovered correction should be minus
 perturbation, up to the model-vs-RPC misfit. usgscsm ISDs (Mars CTX, LRO NAC): the reference is the
 model itself plus 0.1 px noise (self-consistency on a non-Earth ellipsoid).
 
-Run: ``python benchmarks/pushbroom_realdata.py``; writes ``benchmarks/results/pushbroom_realdata.json``
-and prints a table. Needs ../shared/data (tests/conftest.py's location or BLOCKGRAPH_SHARED_DATA).
+Run: ``python benchmarks/pushbroom_realdata.py [--data DIR] [--out DIR]``; writes
+``benchmarks/results/pushbroom_realdata.json`` and prints a table. Needs the shared data folder
+(``--data``, else ``$BLOCKGRAPH_SHARED_DATA``, else ../shared/data next to the repository as in
+tests/conftest.py); a missing file is a one-line error (exit 2) before anything runs.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 import sys
@@ -24,17 +27,42 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # helpers live in tests/
 
+from benchmarks._util import add_out_arg, out_dir  # noqa: E402
 from blockgraph.io import read_rpc  # noqa: E402
 from blockgraph.io.physical import read_physical_model  # noqa: E402
 from tests.conftest import shared_data_path  # noqa: E402
 from tests.io.physical_refs import dimap_v1_global_rfm  # noqa: E402
 from tests.pushbroom.realdata import run_real  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+FILES = (
+    "pleiades_shareloc/physical_model/PHRDIMAP_P1BP--2018122638935449CP.XML",
+    "pleiades_shareloc/physical_model/PHRDIMAP_P1BP--2017030824934340CP.XML",
+    "rpc_samples_rpcm/rpc_WV1.xml",
+    "rpc_samples_rpcm/rpc_WV3.xml",
+    "usgscsm_linescan_isd/ctxLineScan.json",
+    "usgscsm_linescan_isd/toughLroNacLineScan.json",
+)
 
 
 def main() -> None:
-    d = shared_data_path()
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"shared data folder (default: $BLOCKGRAPH_SHARED_DATA or {shared_data_path()})",
+    )
+    add_out_arg(ap)
+    args = ap.parse_args()
+    d = args.data or shared_data_path()
+    missing = [f for f in FILES if not (d / f).is_file()]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        ap.exit(2, f"error: data file not found: {d / missing[0]}{more}; give --data DIR or set "
+                   "BLOCKGRAPH_SHARED_DATA\n")  # fmt: skip
     cases = []
     for n in ("PHRDIMAP_P1BP--2018122638935449CP.XML", "PHRDIMAP_P1BP--2017030824934340CP.XML"):
         p = d / "pleiades_shareloc" / "physical_model" / n
@@ -77,9 +105,9 @@ def main() -> None:
             "time_s": time.perf_counter() - t0,
         })  # fmt: skip
         print(f"{path.name}: done", file=sys.stderr, flush=True)
-    RESULTS.mkdir(exist_ok=True)
+    results = out_dir(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(), "perturbation_urad": [[30, -20, 50], [4, -3, 6]]}  # fmt: skip
-    (RESULTS / "pushbroom_realdata.json").write_text(
+    (results / "pushbroom_realdata.json").write_text(
         json.dumps({"meta": meta, "runs": rows}, indent=1)
     )
     print(

@@ -21,7 +21,14 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-DEFAULT_RPC = HERE.parent.parent / "shared" / "data" / "rpc_samples_rpcm" / "rpc_IKONOS.txt"
+RPC_IN_SHARED = Path("rpc_samples_rpcm") / "rpc_IKONOS.txt"
+
+
+def default_rpc() -> Path:
+    """The IKONOS sample in $BLOCKGRAPH_SHARED_DATA, else in ../shared/data next to the repository
+    (as tests/conftest.py)."""
+    env = os.environ.get("BLOCKGRAPH_SHARED_DATA")
+    return (Path(env) if env else HERE.parent.parent / "shared" / "data") / RPC_IN_SHARED
 
 
 def best_of(fn, repeat: int) -> float:
@@ -37,12 +44,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--rpc", type=Path, default=DEFAULT_RPC, help="an RPC file both libraries read")
+    ap.add_argument(
+        "--rpc",
+        type=Path,
+        default=None,
+        help=f"an RPC file both libraries read (default: $BLOCKGRAPH_SHARED_DATA/{RPC_IN_SHARED}, "
+        f"else {default_rpc()})",
+    )
     ap.add_argument("--n-project", type=int, default=1_000_000)
     ap.add_argument("--n-localise", type=int, default=100_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", type=Path, default=HERE / "results" / "rpc_throughput.json")
     args = ap.parse_args()
+    if args.rpc is None:
+        args.rpc = default_rpc()
+    if not args.rpc.is_file():
+        how = "" if os.environ.get("BLOCKGRAPH_SHARED_DATA") else "; set BLOCKGRAPH_SHARED_DATA"
+        ap.exit(2, f"error: RPC file not found: {args.rpc} (give --rpc FILE{how})\n")
+    for name in ("n_project", "n_localise", "repeat"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be >= 1")
 
     import rpcm
 

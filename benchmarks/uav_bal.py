@@ -8,8 +8,14 @@
   distortion): ``GenericProjectionFactorCal3DS2`` with the published intrinsics fixed, gauge by a
   prior on the first pose and the first point; L2.
 
-Reported: initial and final reprojection RMS / median (px), iterations, time. Usage:
-``python benchmarks/uav_bal.py [--data ../shared/data] [--out benchmarks/uav_bal.json]``
+Reported: initial and final reprojection RMS / median (px), iterations, time, and a note when a
+run did not optimise: "no progress" (final RMS within 0.1 % of the start), "worse than start"
+(final RMS above the start: a robust loss keeps down-weighted residuals large), "iteration cap"
+(LM stopped at its 100-iteration limit, not converged). The solver is GTSAM's LM as configured
+here; the notes only describe its outcome. Usage:
+``python benchmarks/uav_bal.py [--data DIR] [--out FILE]``: ``--data`` defaults to
+``$BLOCKGRAPH_SHARED_DATA`` or ``../shared/data`` next to the repository; the JSON goes to
+``benchmarks/results/uav_bal.json``.
 """
 
 from __future__ import annotations
@@ -25,6 +31,24 @@ import gtsam
 import numpy as np
 
 from blockgraph.factors.frame import RobustLoss, robust_noise
+
+MAX_ITERATIONS = 100
+
+
+def note(row: dict) -> str:
+    """What a run's outcome says beyond its numbers (empty when it optimised normally)."""
+    r0, r1 = row["initial"]["rms_px"], row["final"]["rms_px"]
+    notes = []
+    if abs(r1 - r0) <= 1e-3 * r0:
+        notes.append("no progress")
+    elif r1 > r0:
+        notes.append("worse than start")
+    if row["iterations"] >= MAX_ITERATIONS:
+        notes.append("iteration cap")
+    return ", ".join(notes)
+
+
+RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def _stats(err: np.ndarray) -> dict:
@@ -80,7 +104,7 @@ def bal(
     e0 = errors(e_file if e_file is not None else values)
     n_behind0 = int((~np.isfinite(e0)).sum())
     params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(100)
+    params.setMaxIterations(MAX_ITERATIONS)
     params.setOrderingType("METIS")
     t0 = time.perf_counter()
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
@@ -186,7 +210,7 @@ def libmv(path: Path) -> dict:
         )
     )
     params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(100)
+    params.setMaxIterations(MAX_ITERATIONS)
     t0 = time.perf_counter()
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = opt.optimize()
@@ -203,23 +227,57 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument(
-        "--data", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "data"
+        "--data",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="shared data folder (default: $BLOCKGRAPH_SHARED_DATA, else ../shared/data next to "
+        "the repository)",
     )
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/uav_bal.json"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=RESULTS / "uav_bal.json",
+        metavar="FILE",
+        help=f"JSON output (default: {RESULTS / 'uav_bal.json'})",
+    )
     args = ap.parse_args()
-    path = args.data / "bal_ladybug" / "problem-49-7776-pre.txt"
+    env = os.environ.get("BLOCKGRAPH_SHARED_DATA")
+    data = args.data or (
+        Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    )
+    path = data / "bal_ladybug" / "problem-49-7776-pre.txt"
+    libmv_path = data / "libmv_ba_tears_of_steel" / "problem_01.txt"
+    for f in (path, libmv_path):
+        if not f.is_file():
+            how = "--data" if args.data else ("BLOCKGRAPH_SHARED_DATA" if env else "the default")
+            ap.exit(2, f"error: data file not found: {f} (data folder from {how}: {data})\n")
+
+    def done(row: dict) -> dict:
+        row["note"] = note(row)
+        print(f"{row['problem']} {row.get('loss', 'none')}: rms {row['initial']['rms_px']:.3f} -> "
+              f"{row['final']['rms_px']:.3f} px, {row['iterations']} it, {row['time_s']:.1f} s"
+              + (f" ({row['note']})" if row["note"] else ""), flush=True)  # fmt: skip
+        return row
+
     l2, l2_values = bal(path, RobustLoss.NONE)
+    done(l2)
     huber, _ = bal(path, RobustLoss.HUBER)
+    done(huber)
     sched, _ = bal(path, RobustLoss.HUBER, start=l2_values)
-    rows = [l2, huber, sched, libmv(args.data / "libmv_ba_tears_of_steel" / "problem_01.txt")]
+    done(sched)
+    rows = [l2, huber, sched, done(libmv(libmv_path))]
+    print()
     print(
-        f"{'problem':28s} {'loss':6s} {'obs':>7s} {'rms0':>8s} {'med0':>7s} {'rms':>8s} {'med':>7s} {'it':>4s} {'time':>7s}"
+        f"{'problem':28s} {'loss':16s} {'obs':>7s} {'rms0':>8s} {'med0':>7s} {'rms':>8s} {'med':>7s} {'it':>4s} {'time':>7s}  note"
     )
     for r in rows:
         print(f"{r['problem']:28s} {r.get('loss', 'none'):16s} {r['observations']:7d} {r['initial']['rms_px']:8.3f} {r['initial']['median_px']:7.3f} "
-              f"{r['final']['rms_px']:8.3f} {r['final']['median_px']:7.3f} {r['iterations']:4d} {r['time_s']:7.2f}")  # fmt: skip
+              f"{r['final']['rms_px']:8.3f} {r['final']['median_px']:7.3f} {r['iterations']:4d} {r['time_s']:7.2f}  {r['note']}")  # fmt: skip
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.out.parent.is_dir():
+        args.out.parent.mkdir(parents=True)
+        print(f"created output folder {args.out.parent}")
     args.out.write_text(json.dumps({"machine": machine, "runs": rows}, indent=2) + "\n")
 
 

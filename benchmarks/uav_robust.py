@@ -5,7 +5,8 @@ of the images; the check-point RMSE should stay within 1.2x of the clean run, ev
 >= 95 % of the tie blunders flagged. The start is perturbed by ``--start-m`` metres and
 ``--start-deg`` degrees (a poor start: plain Tukey is expected to lock onto a wrong minimum).
 
-Usage: ``python benchmarks/uav_robust.py [--seeds 3 4] [--start-m 5] [--start-deg 2] [--out FILE]``
+Usage: ``python benchmarks/uav_robust.py [--seeds 3 4] [--start-m 5] [--start-deg 2] [--out FILE]``;
+the JSON goes to ``benchmarks/results/uav_robust.json`` by default.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from blockgraph.solvers.frame_adjust import FrameAdjustOptions, RobustStrategy, 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.uav.sim_adapter import frame_block_from_simulation  # noqa: E402  (shared adapter)
 
+RESULTS = Path(__file__).resolve().parent / "results"
+
 RUNS = {
     "l2": FrameAdjustOptions(robust=RobustLoss.NONE),
     "tukey_direct": FrameAdjustOptions(robust=RobustLoss.TUKEY, strategy=RobustStrategy.DIRECT),
@@ -43,7 +46,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[3, 4])
     ap.add_argument("--start-m", type=float, default=5.0)
     ap.add_argument("--start-deg", type=float, default=2.0)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/uav_robust.json"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=RESULTS / "uav_robust.json",
+        metavar="FILE",
+        help=f"JSON output (default: {RESULTS / 'uav_robust.json'})",
+    )
     args = ap.parse_args()
     rows = []
     for seed in args.seeds:
@@ -67,7 +76,7 @@ def main() -> None:
             dt = time.perf_counter() - t0
             acc = frame_accuracy(r)
             inl = r.obs_used & ~blunder
-            rows.append({
+            row = {
                 "seed": seed, "run": name, "images": bad_block.n_images, "observations": int(bad_block.obs_image.size),
                 "clean_check_rmse_3d_m": ref, "check_rmse_3d_m": acc.checkpoints.rmse_3d_m,
                 "ratio_to_clean": acc.checkpoints.rmse_3d_m / ref,
@@ -77,7 +86,10 @@ def main() -> None:
                 "gps_false_flags": int((r.gps_outlier & ~jump).sum()),
                 "inlier_rmse_px": float(np.sqrt(np.nanmean(np.sum(r.obs_residual_px[inl] ** 2, axis=1)))),
                 "iterations": r.iterations, "time_s": dt,
-            })  # fmt: skip
+            }  # fmt: skip
+            rows.append(row)
+            print(f"seed {seed} {name}: check RMSE {row['check_rmse_3d_m']:.3f} m "
+                  f"({row['ratio_to_clean']:.2f}x clean {ref:.3f} m), {dt:.1f} s", flush=True)  # fmt: skip
     print(
         f"{'seed':>4s} {'run':24s} {'chk3d':>7s} {'ratio':>6s} {'blund':>9s} {'false':>5s} {'gps':>7s} {'rms px':>7s} {'it':>4s} {'s':>6s}"
     )
@@ -86,7 +98,9 @@ def main() -> None:
               f"{r['tie_blunders_flagged']:4d}/{r['tie_blunders']:<4d} {r['false_flags']:5d} {r['gps_jumps_flagged']:3d}/{r['gps_jumps']:<3d} "
               f"{r['inlier_rmse_px']:7.3f} {r['iterations']:4d} {r['time_s']:6.2f}")  # fmt: skip
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.out.parent.is_dir():
+        args.out.parent.mkdir(parents=True)
+        print(f"created output folder {args.out.parent}")
     args.out.write_text(
         json.dumps(
             {

@@ -18,7 +18,8 @@ wall time, pycolmap runs Ceres with ``--threads 1``); on a shared machine the CP
 steadier one. Both times include problem construction (GTSAM graph and values; pycolmap's
 bundle-adjuster set-up) and exclude reading the model.
 
-Usage: ``python benchmarks/uav_speed.py [--out results.json] [--threads 1] [--repeats 3]``
+Usage: ``python benchmarks/uav_speed.py [--out FILE] [--threads 1] [--repeats 3]``; the JSON goes to
+``benchmarks/results/uav_speed.json`` by default.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ from blockgraph.graphs.frame_block import FrameBlock, PointRole
 from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
 from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
 from blockgraph.solvers.frame_adjust import FrameAdjustOptions, adjust_frame_block
+
+RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def make_problem(seed: int = 0) -> tuple[FrameBlock, np.ndarray, np.ndarray]:
@@ -184,7 +187,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/uav_speed.json"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=RESULTS / "uav_speed.json",
+        metavar="FILE",
+        help=f"JSON output (default: {RESULTS / 'uav_speed.json'})",
+    )
     ap.add_argument("--threads", type=int, default=1, help="Ceres threads for pycolmap (default 1)")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved L2 repeats (best kept)")
     args = ap.parse_args()
@@ -208,25 +217,33 @@ def main() -> None:
         pycolmap = None
         print("pycolmap not installed: GTSAM rows only")
     runs: dict[str, list[dict]] = {}
+
+    def record(name: str, run: dict) -> None:
+        runs.setdefault(name, []).append(run)
+        print(f"  {name} run {len(runs[name])}: {run['time_s']:.3f} s wall, {run['cpu_s']:.3f} s CPU, "
+              f"{run['iterations'] or 0} it, rmse {run['rmse_px']:.6f} px", flush=True)  # fmt: skip
+
     with tempfile.TemporaryDirectory() as tmp:
         if pycolmap is not None:
             write_model(block, Path(tmp))
         for _ in range(args.repeats):  # interleaved: machine load hits both libraries alike
             if pycolmap is not None:
-                runs.setdefault("pycolmap_trivial", []).append(
-                    run_pycolmap(block, Path(tmp), "TRIVIAL", args.threads, priors=True)
+                record(
+                    "pycolmap_trivial",
+                    run_pycolmap(block, Path(tmp), "TRIVIAL", args.threads, priors=True),
                 )
             for name, opts in l2_runs.items():
-                runs.setdefault(name, []).append(run_gtsam(block, opts))
+                record(name, run_gtsam(block, opts))
         for _ in range(2):
             for name, opts in (
                 ("gtsam_huber_schedule", FrameAdjustOptions(robust=RobustLoss.HUBER)),
                 ("gtsam_tukey_schedule", FrameAdjustOptions(robust=RobustLoss.TUKEY)),
             ):
-                runs.setdefault(name, []).append(run_gtsam(block, opts))
+                record(name, run_gtsam(block, opts))
             if pycolmap is not None:
-                runs.setdefault("pycolmap_cauchy", []).append(
-                    run_pycolmap(block, Path(tmp), "CAUCHY", args.threads, priors=True)
+                record(
+                    "pycolmap_cauchy",
+                    run_pycolmap(block, Path(tmp), "CAUCHY", args.threads, priors=True),
                 )
     rows = {name: best_of(r) for name, r in runs.items()}
     for r in rows.values():
@@ -249,7 +266,9 @@ def main() -> None:
         )
         for k, v in ratios.items():
             print(f"ratio {k}: {v:.2f}x")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.out.parent.is_dir():
+        args.out.parent.mkdir(parents=True)
+        print(f"created output folder {args.out.parent}")
     args.out.write_text(
         json.dumps({"problem": info, "runs": rows, "ratios": ratios}, indent=2) + "\n"
     )
