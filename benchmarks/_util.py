@@ -12,10 +12,11 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-#: one line for every script's --help epilog
+#: one line for the --help epilog of every script that limits the BLAS threads
 THREAD_NOTE = (
     "Sets OPENBLAS_NUM_THREADS=1 and OMP_NUM_THREADS=1 unless already set (single-threaded BLAS)."
 )
+THREAD_NOTE_OPENBLAS = "Sets OPENBLAS_NUM_THREADS=1 unless already set (single-threaded BLAS)."
 
 
 def shared_data_path() -> Path:

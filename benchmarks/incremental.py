@@ -23,8 +23,10 @@ points, ~32k observations, affine bias per image. The session starts from the ba
 * ``long_*``: the same update with a 100-iteration budget and ``tol_px=1e-5`` (convergence);
 * blunder: one added GCP surveyed 30 m off: is its prior flagged after the update, and in batch?
 
-Run: ``python benchmarks/incremental.py [--quick]``; writes
-``benchmarks/results/incremental{,_quick}.{json,md}``.
+Run: ``python benchmarks/incremental.py [--quick] [--base N] [--seed N] [--out DIR]``; the default
+run writes ``benchmarks/results/incremental.{json,md}``, ``--quick`` ``incremental_quick.*``, other
+``--base`` / ``--seed`` values add ``_baseN`` / ``_seedN`` to the name (the committed results are
+only replaced by a default run).
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
+
+from benchmarks._util import THREAD_NOTE_OPENBLAS, add_out_arg, out_dir, positive_int  # noqa: E402
 from blockgraph.factors.robust import RobustSchedule  # noqa: E402
 from blockgraph.graphs.observations import PointRole  # noqa: E402
 from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
@@ -52,7 +57,7 @@ from blockgraph.solvers.adjust import SolverOptions, adjust  # noqa: E402
 from blockgraph.solvers.incremental import AdjustmentSession  # noqa: E402
 from blockgraph.solvers.lm import LMOptions  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_BASE, DEFAULT_SEED = 30, 5
 LONG_ITERATIONS = 100  # budget of the second, long update (tol 1e-5 px)
 REPEATS = 3  # update and batch each timed this many times (fresh session / same problem): the best
 
@@ -285,17 +290,19 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=THREAD_NOTE_OPENBLAS)  # fmt: skip
     ap.add_argument("--quick", action="store_true", help="6-image block with 600 tie points")
-    ap.add_argument("--base", type=int, default=30, help="GCPs in the base solve (default 30)")
-    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--base", type=positive_int, default=DEFAULT_BASE, help=f"GCPs in the base solve (default {DEFAULT_BASE})")  # fmt: skip
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    add_out_arg(ap)
     a = ap.parse_args(argv)
+    results = out_dir(a.out)
     res = run(a.quick, a.base, a.seed)
-    RESULTS.mkdir(exist_ok=True)
-    stem = "incremental_quick" if a.quick else "incremental"
-    (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    stem = "incremental" + ("_quick" if a.quick else "")
+    stem += (f"_base{a.base}" if a.base != DEFAULT_BASE else "") + (f"_seed{a.seed}" if a.seed != DEFAULT_SEED else "")  # fmt: skip
+    (results / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     md = markdown(res)
-    (RESULTS / f"{stem}.md").write_text(md)
+    (results / f"{stem}.md").write_text(md)
     print(md)
     return 0
 

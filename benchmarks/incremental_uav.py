@@ -1,7 +1,9 @@
 """Incremental GCPs on a UAV block (issue 6): :class:`FrameSession` update vs batch re-solve.
 
-Run: ``python benchmarks/incremental_uav.py [--quick] [--repeats N]``; writes
-``benchmarks/results/incremental_uav{,_quick}.{json,md}``.
+Run: ``python benchmarks/incremental_uav.py [--quick] [--seed N] [--repeats N] [--out DIR]``; the
+default run writes ``benchmarks/results/incremental_uav.{json,md}``, ``--quick``
+``incremental_uav_quick.*``, other ``--seed`` / ``--repeats`` values add ``_seedN`` / ``_repeatsN``
+(the committed results are only replaced by a default run).
 
 For +1, +5 and +20 check points turned into GCPs (and +1 blundered by 30 m east): the update
 time (:meth:`FrameSession.add_gcps`, best of ``--repeats`` fresh sessions) against the batch
@@ -28,7 +30,11 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
+
+from benchmarks._util import THREAD_NOTE_OPENBLAS, add_out_arg, out_dir, positive_int  # noqa: E402
+
+DEFAULT_SEED, DEFAULT_REPEATS = 5, 3
 
 
 def _tight(block: Any, res: Any) -> tuple[Any, Any, Any]:
@@ -227,17 +233,19 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=THREAD_NOTE_OPENBLAS)  # fmt: skip
     ap.add_argument("--quick", action="store_true", help="small UAV block")
-    ap.add_argument("--seed", type=int, default=5)
-    ap.add_argument("--repeats", type=int, default=3, help="best of N (update and batch)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    ap.add_argument("--repeats", type=positive_int, default=DEFAULT_REPEATS, help="best of N (update and batch)")  # fmt: skip
+    add_out_arg(ap)
     a = ap.parse_args(argv)
+    results = out_dir(a.out)
     res = {"uav": run_uav(a.seed, a.quick, a.repeats), "first_rtk": run_first_rtk(a.seed, a.quick)}
-    RESULTS.mkdir(exist_ok=True)
-    stem = "incremental_uav_quick" if a.quick else "incremental_uav"
-    (RESULTS / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    stem = "incremental_uav" + ("_quick" if a.quick else "")
+    stem += (f"_seed{a.seed}" if a.seed != DEFAULT_SEED else "") + (f"_repeats{a.repeats}" if a.repeats != DEFAULT_REPEATS else "")  # fmt: skip
+    (results / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     md = markdown(res)
-    (RESULTS / f"{stem}.md").write_text(md)
+    (results / f"{stem}.md").write_text(md)
     print(md)
     return 0
 

@@ -11,8 +11,9 @@ Both adjustments get the same observations and the same L2 → Huber → Tukey s
 
 Reported per method: build time (problem incl. the forward intersection of the tie points),
 solve time, iterations, time per iteration, check RMSE; and the ratios rigorous / RPC in the same
-run. Run: ``python benchmarks/pushbroom_speed.py [--ties N]``; writes
-``benchmarks/results/pushbroom_speed.json``.
+run. Run: ``python benchmarks/pushbroom_speed.py [--ties N] [--out DIR]``; the default run (5000
+ties) writes ``benchmarks/results/pushbroom_speed.json``, other sizes ``pushbroom_speed_tiesN.json``
+(the committed results are only replaced by a default run).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ sys.path.insert(
     0, str(Path(__file__).resolve().parents[1])
 )  # the simulation helper lives in tests/
 
+from benchmarks._util import THREAD_NOTE, add_out_arg, out_dir, positive_int  # noqa: E402
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
 from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
@@ -42,13 +44,15 @@ from blockgraph.sensors.pushbroom.synthetic import zy3_like_triplet  # noqa: E40
 from blockgraph.sensors.rpc.fit import fit_rpc  # noqa: E402
 from tests.pushbroom.simblock import grid_uv, simulate  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_TIES = 5000
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ties", type=int, default=5000)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=THREAD_NOTE)
+    ap.add_argument("--ties", type=positive_int, default=DEFAULT_TIES, help="tie points (>= 1)")
+    add_out_arg(ap)
     args = ap.parse_args()
+    results = out_dir(args.out)
     rng = np.random.default_rng(42)
     tri = zy3_like_triplet(110.0, 35.0, n_rows=12000, n_cols=8192)
     nominal = [tri[k] for k in ("fwd", "nad", "bwd")]
@@ -76,7 +80,10 @@ def main() -> None:
                        "s_per_iteration": adj.timing["solve_s"] / max(s.iterations, 1),
                        "n_solve_observations": int(adj.info.obs_index.size),
                        "check_rmse_px": adj.checkpoints.rmse_px, "termination": s.termination.value}  # fmt: skip
-    print("rigorous", out["rigorous"], file=sys.stderr, flush=True)
+    d = out["rigorous"]
+    print(f"rigorous (order 1): build {d['build_s']:.2f} s, solve {d['solve_s']:.2f} s, "
+          f"{d['iterations']} iterations, check RMSE {d['check_rmse_px']:.3f} px ({d['termination']})",
+          file=sys.stderr, flush=True)  # fmt: skip
     # RPC
     t0 = time.perf_counter()
     rpcs = tuple(fit_rpc(m, n_xy=15, n_h=7).rpc for m in nominal)
@@ -92,11 +99,14 @@ def main() -> None:
                   "stages": [(st.loss.value, st.iterations) for st in r.stages],
                   "s_per_iteration": adj_s.timing["solve_s"] / max(r.iterations, 1),
                   "check_rmse_px": adj_s.checkpoints.rmse_px, "termination": r.termination.value}  # fmt: skip
-    print("rpc", out["rpc"], file=sys.stderr, flush=True)
+    d = out["rpc"]
+    print(f"RPC affine: fit {d['rpc_fit_s']:.2f} s, build {d['build_s']:.2f} s, solve {d['solve_s']:.2f} s, "
+          f"{d['iterations']} iterations, check RMSE {d['check_rmse_px']:.3f} px ({d['termination']})",
+          file=sys.stderr, flush=True)  # fmt: skip
     a, b = out["rigorous"], out["rpc"]
     out["ratios_rigorous_over_rpc"] = {k: a[k] / b[k] for k in ("build_s", "solve_s", "total_s", "iterations", "s_per_iteration")}  # fmt: skip
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "pushbroom_speed.json").write_text(json.dumps(out, indent=1))
+    name = "pushbroom_speed" + ("" if args.ties == DEFAULT_TIES else f"_ties{args.ties}")
+    (results / f"{name}.json").write_text(json.dumps(out, indent=1))
     print(
         "| method | build s | solve s | total s | iterations | s/iteration | check RMSE px |\n|---|---|---|---|---|---|---|"
     )
