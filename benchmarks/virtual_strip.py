@@ -26,8 +26,10 @@ px) and ground errors (forward intersection through the adjusted models − surv
 north, H up, m), as in :mod:`blockgraph.analysis.accuracy`; plus the truth error (adjusted model at
 the TRUE point − TRUE image position), which contains neither image nor survey noise.
 
-Run: ``python benchmarks/virtual_strip.py [--quick] [--seed N]``; writes
-``benchmarks/results/virtual_strip{,_quick}.{json,md,png}`` and prints the table.
+Run: ``python benchmarks/virtual_strip.py [--quick] [--seed N] [--replicate N ...] [--prior-sigma PX]
+[--out DIR]``; writes ``benchmarks/results/virtual_strip{,_quick}.{json,md,png}`` and prints the
+table. Non-default ``--seed`` / ``--replicate`` / ``--prior-sigma`` add ``_seedN_R...`` /
+``_priorPX`` to the name (the committed results are only replaced by a default run).
 """
 
 from __future__ import annotations
@@ -414,6 +416,8 @@ def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all"), c
             "scenes_per_pass": list(cfg.spec.scenes_per_pass),
             "views": [v.value for v in cfg.spec.views],
             "scene_rows": cfg.spec.scene_rows,
+            "nadir_cols": cfg.spec.nadir_cols,
+            "nadir_gsd_m": cfg.spec.nadir_gsd_m,
             "overlap_rows": cfg.spec.overlap_rows,
             "n_gcp_pool": cfg.spec.observations.n_gcp,
             "n_check": cfg.spec.observations.n_check,
@@ -530,11 +534,16 @@ def markdown(res: dict[str, Any]) -> str:
             lines.append(f"| {r0['case']} | {r0['gcps']} | " + " | ".join(cells) + " |")
     d = [g["distance_m"] for r in res["runs"] if r["case"] == "virtual strip" for g in r.get("gcp_placement", [])]  # fmt: skip
     if d:
+        sp, dflt = res["spec"], Zy3BlockSpec()
+        gsd = sp.get("nadir_gsd_m", dflt.nadir_gsd_m)
+        width_km = sp.get("nadir_cols", dflt.nadir_cols) * gsd / 1e3
+        lengths = [(n * (sp["scene_rows"] - sp["overlap_rows"]) + sp["overlap_rows"]) * gsd / 1e3 for n in sp["scenes_per_pass"]]  # fmt: skip
+        span = f"{min(lengths):.0f}" + ("" if len(set(lengths)) == 1 else f"–{max(lengths):.0f}")
         lines += [
             "",
             f"GCP placement: the chosen pool GCPs (seen by every camera of the pass) lie {np.mean(d) / 1e3:.1f} km "
             f"on average (max {max(d) / 1e3:.1f} km) from their targets (3 % inset corners / edge midpoints of a "
-            "~50 km wide, 170–290 km long pass).",
+            f"~{width_km:.0f} km wide, {span} km long pass).",
         ]
     sh = res["scene_block"]["strip_shifts"]
     fits = res["strip_block"]["strips"].values()
@@ -607,7 +616,10 @@ def plot(res: dict[str, Any], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Sets OPENBLAS_NUM_THREADS=1 and OMP_NUM_THREADS=1 unless already set "
+        "(single-threaded BLAS).",
     )
     ap.add_argument("--quick", action="store_true", help="small block (2 and 3 scenes, 2 cameras)")
     ap.add_argument("--seed", type=int, default=1, help="seed of the main table (default 1)")
@@ -618,9 +630,23 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="further seeds for the replication table (default 2 3; none with --quick)",
     )
+    ap.add_argument(
+        "--prior-sigma",
+        type=float,
+        default=Config.prior_sigma_px,
+        metavar="PX",
+        help="sigma of the weak bias prior of the 'standard scenes + prior' case "
+        f"(default {Config.prior_sigma_px:g} px)",
+    )
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
-    make = Config.quick if args.quick else Config.full
+    if not args.prior_sigma > 0:
+        ap.error(f"--prior-sigma must be > 0 px, got {args.prior_sigma:g}")
+    base_make = Config.quick if args.quick else Config.full
+
+    def make(seed: int) -> Config:
+        return replace(base_make(seed), prior_sigma_px=args.prior_sigma)
+
     replicate = args.replicate if args.replicate is not None else ([] if args.quick else [2, 3])
     print(HEADER)
     res = run_experiment(make(args.seed))
@@ -639,7 +665,13 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
     stem = "virtual_strip_quick" if args.quick else "virtual_strip"
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.seed != 1 or args.replicate is not None:
+        stem += f"_seed{args.seed}" + "".join(f"_{r}" for r in replicate)
+    if args.prior_sigma != Config.prior_sigma_px:
+        stem += f"_prior{args.prior_sigma:g}"
+    if not args.out.is_dir():
+        args.out.mkdir(parents=True)
+        print(f"created output folder {args.out}")
     (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
     md = markdown(res)
     (args.out / f"{stem}.md").write_text(md)
