@@ -37,6 +37,7 @@ import gcp_distribution as gd  # noqa: E402
 
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
 from blockgraph.analysis.sweeps import run_sweep, same_results  # noqa: E402
+from blockgraph.errors import InvalidInputError  # noqa: E402
 from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
 from blockgraph.simulation.satellite import (  # noqa: E402
     ObservationSpec,
@@ -209,7 +210,9 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Sets OPENBLAS_NUM_THREADS=1 and OMP_NUM_THREADS=1 unless already set "
+                                 "(single-threaded BLAS).")  # fmt: skip
     ap.add_argument("--quick", action="store_true", help="94 zone subsets, 4 Monte-Carlo seeds")
     ap.add_argument("--workers", type=gd.int_at_least(1), default=2,
                     help="LocalCluster worker processes (default 2; ignored with --address)")  # fmt: skip
@@ -225,8 +228,17 @@ def main(argv: list[str] | None = None) -> int:
                     help="directory for the .json/.md results (default: benchmarks/results)")  # fmt: skip
     a = ap.parse_args(argv)
     repeats = a.repeats or (1 if a.quick else 3)
-    res = run(a.quick, a.workers, a.address, a.seed, a.chunk_size, repeats)
-    a.out.mkdir(parents=True, exist_ok=True)
+    if a.out.exists() and not a.out.is_dir():
+        ap.error(f"--out {a.out} is not a directory")
+    try:
+        res = run(a.quick, a.workers, a.address, a.seed, a.chunk_size, repeats)
+    except (InvalidInputError, OSError) as exc:
+        if a.address is None:
+            raise
+        ap.error(f"--address {a.address}: {str(exc).splitlines()[0]}")
+    if not a.out.is_dir():
+        a.out.mkdir(parents=True)
+        print(f"created output directory {a.out}", file=sys.stderr)
     stem = "dask_sweep_quick" if a.quick else "dask_sweep"
     (a.out / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     md = markdown(res)

@@ -40,6 +40,7 @@ import argparse  # noqa: E402
 import itertools  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Iterable, Sequence  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
@@ -459,7 +460,9 @@ def int_at_least(minimum: int) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Sets OPENBLAS_NUM_THREADS=1 and OMP_NUM_THREADS=1 unless already set "
+                                 "(single-threaded BLAS).")  # fmt: skip
     ap.add_argument(
         "--quick", action="store_true", help="fewer points; subsets of 1, 3 and 9 zones"
     )
@@ -480,7 +483,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(exc))
     res["quick"] = bool(args.quick)
     stem = "gcp_distribution_quick" if args.quick else "gcp_distribution"
-    args.out.mkdir(parents=True, exist_ok=True)
+    if not args.out.is_dir():
+        args.out.mkdir(parents=True)
+        print(f"created output directory {args.out}", file=sys.stderr)
     (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1) + "\n")
     md = markdown(res)
     (args.out / f"{stem}.md").write_text(md)

@@ -38,6 +38,7 @@ from scipy.optimize import least_squares
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from blockgraph.errors import InvalidInputError, UnderconstrainedError  # noqa: E402
 from blockgraph.factors.bias import BiasModel  # noqa: E402
 from blockgraph.factors.robust import RobustSchedule  # noqa: E402
 from blockgraph.graphs.problem import RpcBlockProblem  # noqa: E402
@@ -341,8 +342,22 @@ def summarise(out: dict) -> list[str]:
     return lines
 
 
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="Sets OPENBLAS_NUM_THREADS=1 and OMP_NUM_THREADS=1 unless already set "
+        "(single-threaded BLAS).",
+    )
     ap.add_argument(
         "--million", action="store_true", help="add a ~1M-observation block (minutes, several GiB)"
     )
@@ -350,22 +365,30 @@ def main(argv: list[str] | None = None) -> int:
         "--scipy-max", type=int, default=40000, help="largest block (observations) scipy is run on"
     )
     ap.add_argument(
-        "--repeats", type=int, default=2, help="best of N runs for blockgraph and numpy-Schur"
+        "--repeats", type=_positive, default=2, help="best of N runs for blockgraph and numpy-Schur"
     )
     ap.add_argument(
         "--no-robust",
         action="store_true",
         help="skip the default-robust run (its column then repeats L2)",
     )
-    ap.add_argument("--scenes", type=int, default=20, help="scenes in the strip (2 images each)")
-    ap.add_argument("--sizes", type=int, nargs="*", default=[1000, 4000, 16000, 32000, 64000])
+    ap.add_argument(
+        "--scenes", type=_positive, default=20, help="scenes in the strip (2 images each)"
+    )
+    ap.add_argument("--sizes", type=_positive, nargs="*", default=[1000, 4000, 16000, 32000, 64000],
+                    help="observation counts (each >= 1; a block too small to determine its "
+                    "biases is refused)")  # fmt: skip
     ap.add_argument(
         "--out", type=Path, default=REPO / "benchmarks" / "results" / "solver_scaling.json"
     )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     sizes = list(args.sizes) + ([1_000_000] if args.million else [])
-    out = run(sizes, args.scipy_max, args.repeats, args.scenes, not args.no_robust)
+    try:
+        out = run(sizes, args.scipy_max, args.repeats, args.scenes, not args.no_robust)
+    except (UnderconstrainedError, InvalidInputError) as exc:
+        first = str(exc).splitlines()[0][:200]
+        ap.error(f"--sizes {' '.join(map(str, sizes))}: cannot build/solve the block: {first}")
     for line in summarise(out):
         print(line)
     args.out.parent.mkdir(parents=True, exist_ok=True)
