@@ -243,12 +243,19 @@ def _gcp_deviations(block: PushbroomBlock, pts: GroundPoints) -> list[tuple[str,
     return sorted(out, key=lambda t: -t[2] if np.isfinite(t[2]) else -np.inf)
 
 
+#: a GCP residual through the unadjusted model this many times the median deviation (and
+#: ``BLUNDER_MIN_PX``) stands out as a blunder; without one, a refused solution is an underfit
+BLUNDER_FACTOR = 5.0
+BLUNDER_MIN_PX = 20.0
+
+
 def _check_plausible(
     block: PushbroomBlock,
     pts: GroundPoints,
     sol: PushbroomSolution,
     checkpoints: AccuracySummary,
     initial: AccuracySummary,
+    attitude_order: int = 0,
 ) -> None:
     """Refuse a solution that is evidently wrong rather than write it: the robust loss rejected
     most observations (more than :data:`MAX_OUTLIER_FRACTION`), or the check points got much worse
@@ -266,13 +273,32 @@ def _check_plausible(
         why.append(f"the robust loss rejected {n_out} of the {n_obs} image observations")
     if worse:
         why.append(f"the check points got worse ({before:.2f} px before, {after:.2f} px after)")
-    devs = [d for d in _gcp_deviations(block, pts) if np.isfinite(d[2])][:5]
+    all_devs = [d for d in _gcp_deviations(block, pts) if np.isfinite(d[2])]
+    devs = all_devs[:5]
     hint = ", ".join(f"{p} in {i} {v:.0f} px" for p, i, v in devs)
+    vals = np.array([d[2] for d in all_devs])
+    standout = bool(
+        vals.size and vals[0] > max(BLUNDER_MIN_PX, BLUNDER_FACTOR * float(np.median(vals)))
+    )
+    blunders = (
+        "several GCPs are wrong (coordinates of another point, a shifted datum, geoid heights)"
+        f"{f'; GCP residuals farthest from the median through the unadjusted model: {hint}' if hint else ''}. "
+        "Check or drop them (--gcps), or raise the image/GCP sigmas if the observations are that poor"
+    )
+    underfit = (
+        f"the correction model is too simple for the attitude error (attitude order {attitude_order}: a "
+        "drift it cannot follow leaves residuals the robust loss rejects): give --attitude-order "
+        f"{attitude_order + 1}, or --robust huber, which down-weights without rejecting"
+    )
+    # (no GCP stands out through the unadjusted model: a drift, not a blunder — before, an
+    # order-0 fit of a drifting strip was blamed on "several GCPs")
+    lead = (
+        f"Most likely {blunders}; or {underfit}."
+        if standout
+        else f"Most likely {underfit}; or {blunders}."
+    )
     raise ConvergenceError(
-        f"the adjustment reached an implausible solution: {' and '.join(why)}. "
-        "Most likely several GCPs are wrong (coordinates of another point, a shifted datum, "
-        f"geoid heights){f'; GCP residuals farthest from the median through the unadjusted model: {hint}' if hint else ''}. "
-        "Check or drop them (--gcps), or raise the image/GCP sigmas if the observations are that poor."
+        f"the adjustment reached an implausible solution: {' and '.join(why)}. {lead}"
     )
 
 
@@ -316,7 +342,7 @@ def adjust_pushbroom(
         PointRole.CHECK,
     )
     checkpoints = summarise(errors, PointRole.CHECK)
-    _check_plausible(block, pts, sol, checkpoints, initial)
+    _check_plausible(block, pts, sol, checkpoints, initial, opts.attitude_order)
     t2 = time.perf_counter()
     fits: dict[str, RpcFitResult] = {}
     fit_errors: dict[str, str] = {}

@@ -69,3 +69,28 @@ def test_too_many_blundered_gcps_are_refused(sim: SimBlock) -> None:
     hint = str(exc.value).split("unadjusted model: ")[1].split(". ")[0]
     named = [part.split(" in ")[0] for part in hint.split(", ")]
     assert len(named) == 5 and set(named) <= set(ids), (named, ids)
+    # six blunders stand out through the unadjusted model: the GCPs lead the diagnosis
+    assert str(exc.value).split("Most likely ")[1].startswith("several GCPs are wrong")
+
+
+def test_an_order_0_fit_of_a_drifting_strip_is_said_to_underfit(sim: SimBlock) -> None:
+    """A strip whose attitude drifts (a linear pitch/yaw term, 40 urad at the ends) with clean GCPs:
+    order 0 leaves residuals Tukey rejects and the fit is refused — before, with the advice that
+    "several GCPs are wrong"; now it says the model is too simple (and order 1 solves it)."""
+    from tests.pushbroom.simblock import with_true_attitude
+
+    strip = sim.block.models[0]
+    drift = np.zeros((3, 2))
+    drift[:, 0] = TRUTH_URAD * 1e-6
+    drift[1:, 1] = 40e-6
+    truth = with_true_attitude(strip, drift)
+    rng = np.random.default_rng(5)
+    drifting = simulate([strip], [truth], rng, gcp_uv=grid_uv(strip, 3, 4), check_uv=grid_uv(strip, 3, 3, 0.2))  # fmt: skip
+    with pytest.raises(ConvergenceError, match="implausible solution") as exc:
+        adjust_pushbroom(drifting.block, PushbroomOptions(rpc_fit=False))
+    lead = str(exc.value).split("Most likely ")[1]
+    assert lead.startswith("the correction model is too simple") and "--attitude-order 1" in lead, (
+        lead
+    )
+    ok = adjust_pushbroom(drifting.block, PushbroomOptions(rpc_fit=False, attitude_order=1))
+    assert ok.checkpoints.rmse_px < 1.0
