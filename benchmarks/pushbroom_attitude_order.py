@@ -82,6 +82,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one seed, smaller strip")
     add_out_arg(ap)
     args = ap.parse_args()
+    results = out_dir(args.out)  # (checked before the run, not after it)
     n_rows = 12000 if args.quick else 30000
     seeds = 1 if args.quick else args.seeds
     orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
@@ -152,7 +153,6 @@ def main() -> None:
             rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
             table[m][s], texts[m][s] = refusal_cell(rs)
     suffix = "_quick" if args.quick else ("" if seeds == DEFAULT_SEEDS else f"_seeds{seeds}")
-    results = out_dir(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": seeds,
             "strip_px": [nominal.n_cols, nominal.n_rows], "rpc_fit_max_px": None,
             "drift_urad_tau_coeffs": drift_urad.tolist(), "jitter_urad": 1.0, "image_sigma_px": 0.3,

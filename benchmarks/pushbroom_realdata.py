@@ -57,6 +57,7 @@ def main() -> None:
     )
     add_out_arg(ap)
     args = ap.parse_args()
+    results = out_dir(args.out)  # (checked before the run, not after it)
     d = args.data or shared_data_path()
     missing = [f for f in FILES if not (d / f).is_file()]
     if missing:
@@ -105,11 +106,10 @@ def main() -> None:
             "time_s": time.perf_counter() - t0,
         })  # fmt: skip
         print(f"{path.name}: done", file=sys.stderr, flush=True)
-    results = out_dir(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(), "perturbation_urad": [[30, -20, 50], [4, -3, 6]]}  # fmt: skip
-    (results / "pushbroom_realdata.json").write_text(
-        json.dumps({"meta": meta, "runs": rows}, indent=1)
-    )
+    # (another --data than the default: its own name, the committed result stays)
+    name = "pushbroom_realdata.json" if args.data is None or args.data.resolve() == shared_data_path().resolve() else "pushbroom_realdata_otherdata.json"  # fmt: skip
+    (results / name).write_text(json.dumps({"meta": meta, "runs": rows}, indent=1))
     print(
         "| file | reference | ref−model RMS px | max recovery error µrad | check px before → after | plane m | RPC fit max px |"
     )

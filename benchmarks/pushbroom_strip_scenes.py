@@ -70,6 +70,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS)
     add_out_arg(ap)
     args = ap.parse_args()
+    results = out_dir(args.out)  # (checked before the run, not after it)
     orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
     strip = synthetic_pushbroom(orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=36000, gsd_m=2.1, name="strip")  # fmt: skip
     scenes = split_strip(strip, SCENE_ROWS, OVERLAP)
@@ -164,7 +165,6 @@ def main() -> None:
             rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
             table[m][s], texts[m][s] = refusal_cell(rs)
     suffix = "" if args.seeds == DEFAULT_SEEDS else f"_seeds{args.seeds}"
-    results = out_dir(args.out)
     meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": args.seeds,
             "strip_px": [strip.n_cols, strip.n_rows], "scene_rows": SCENE_ROWS, "overlap_rows": OVERLAP,
             "total_s": time.perf_counter() - t_start}  # fmt: skip

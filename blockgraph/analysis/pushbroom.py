@@ -292,11 +292,16 @@ def _check_plausible(
     )
     # (no GCP stands out through the unadjusted model: a drift, not a blunder — before, an
     # order-0 fit of a drifting strip was blamed on "several GCPs")
-    lead = (
-        f"Most likely {blunders}; or {underfit}."
-        if standout
-        else f"Most likely {underfit}; or {blunders}."
-    )
+    per_image: dict[str, int] = {}
+    for _p, img, _v in all_devs:
+        per_image[img] = per_image.get(img, 0) + 1
+    if min(per_image.values(), default=0) < 3:
+        # (with 1 or 2 marks an image's deviations from their median cannot single one out)
+        lead = f"Either {blunders}; or {underfit}."
+    elif standout:
+        lead = f"Most likely {blunders}; or {underfit}."
+    else:
+        lead = f"Most likely {underfit}; or {blunders}."
     raise ConvergenceError(
         f"the adjustment reached an implausible solution: {' and '.join(why)}. {lead}"
     )

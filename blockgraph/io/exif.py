@@ -57,27 +57,30 @@ class ImageExif:
         )
 
 
-_warned: set[str] = set()
+_warned: dict[str, set[str]] = {}  # folder -> its photos warned about
 _WARN_FILES = 3
 
 
 def _warn_orientation(p: Path, value: object) -> None:
-    """Warn (once per file: its EXIF is read more than once; the first ``_WARN_FILES`` files by
-    name, then once that more follow — a survey whose camera writes 0 gave one line per photo)
-    that ``p``'s Orientation tag is not 1..8 and is taken as 1."""
-    key = str(p.resolve())
-    if key in _warned:
+    """Warn (once per file: its EXIF is read more than once) that ``p``'s Orientation tag is
+    not 1..8 and is taken as 1: the first ``_WARN_FILES`` photos of a folder by name, then once,
+    at the next one, that more follow (a survey whose camera writes 0 gave one line per photo).
+    Counted per folder: another folder (another run in the same process) is warned about anew."""
+    r = p.resolve()
+    seen = _warned.setdefault(str(r.parent), set())
+    if r.name in seen:
         return
-    _warned.add(key)
-    n = len(_warned)
+    seen.add(r.name)
+    n = len(seen)
     if n <= _WARN_FILES:
         log.warning(
             "%s: EXIF Orientation %r is not 1..8 (undefined or unreadable): taken as 1, the photo "
-            "as stored (as OpenCV decodes it)%s",
+            "as stored (as OpenCV decodes it)",
             p,
             value,
-            "; further such photos are not named" if n == _WARN_FILES else "",
         )
+    elif n == _WARN_FILES + 1:
+        log.warning("%s: more photos of %s have an EXIF Orientation outside 1..8 (taken as 1); not named further", p, r.parent)  # fmt: skip
     else:
         log.debug("%s: EXIF Orientation %r taken as 1", p, value)
 

@@ -9,6 +9,8 @@ A FeatureCollection of Point features, one per mark of a GCP in an image::
 * ``geometry``: WGS84 longitude, latitude (degrees, RFC 7946) and the ellipsoidal height (m; a
   missing height is an error: a GCP needs one); the same GCP marked in several images repeats its
   feature with the same coordinates (different ones are an error);
+* ``properties.id``: the GCP (optional, as in orthority: marks without one at the same
+  coordinates are one GCP, named ``gcp_001``, ...);
 * ``properties.ji``: the mark (col, row) in blockgraph's pixel convention (0-based, pixel
   centre: orthority's too); ``properties.filename``: the image file, whose name without its
   suffix (and without ``_RPC``) is the image name, as for ``--rpc`` files;
@@ -21,6 +23,7 @@ Errors name the file and the feature (``features[3].properties.ji``).
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +40,8 @@ from blockgraph.io.tables import (
 )
 
 __all__ = ["read_gcp_geojson", "is_gcp_geojson"]
+
+log = logging.getLogger(__name__)
 
 
 def is_gcp_geojson(path: str | Path) -> bool:
@@ -85,8 +90,14 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tupl
     crs = doc.get("crs")
     if isinstance(crs, dict):  # (RFC 7946 has none; the 2008 draft's named CRS: WGS84 only)
         name = str((crs.get("properties") or {}).get("name", ""))
-        if not any(k in name.upper() for k in ("CRS84", "4326", "4979")):
-            raise FileFormatError(f"crs {name!r}: only WGS84 longitude/latitude (RFC 7946) is read", path=p, field="crs")  # fmt: skip
+        up = name.upper()
+        if "CRS84" not in up:
+            if not any(k in up for k in ("4326", "4979")):
+                raise FileFormatError(f"crs {name!r}: only WGS84 longitude/latitude (RFC 7946) is read", path=p, field="crs")  # fmt: skip
+            # EPSG:4326 / 4979 are latitude-first by definition, yet GeoJSON writers put longitude
+            # first: taken as GeoJSON's order, and said
+            log.warning("%s: crs %r taken as longitude, latitude (GeoJSON's order, OGC CRS84); if the file "
+                        "holds latitude first, write it as CRS84 or drop its crs member", p, name)  # fmt: skip
     ids: list[str] = []
     coords: dict[str, tuple[float, float, float, float, float]] = {}
     first: dict[str, str] = {}
@@ -94,6 +105,7 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tupl
     o_pt: list[str] = []
     o_val: list[tuple[float, float, float]] = []
     seen: set[tuple[str, str]] = set()
+    unnamed: dict[tuple[float, float, float], str] = {}
     for q, f in enumerate(feats):
         where = f"features[{q}]"
         if not isinstance(f, dict) or f.get("type") != "Feature":
@@ -116,7 +128,11 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tupl
                          hint="GeoJSON puts longitude first", lon_max_deg=LON_MAX_PLANETARY_DEG)  # fmt: skip
         check_height(h, path=p, line=None, field=f"{where}.geometry.coordinates[2]")
         pid = props.get("id")
-        if not isinstance(pid, (str, int)) or isinstance(pid, bool) or not str(pid).strip():
+        if pid is None or (isinstance(pid, str) and not pid.strip()):
+            # orthority's id is optional: marks at the same coordinates are one GCP
+            key = (round(lon, 9), round(lat, 9), round(h, 4))
+            pid = unnamed.setdefault(key, f"gcp_{len(unnamed) + 1:03d}")
+        elif not isinstance(pid, (str, int)) or isinstance(pid, bool):
             raise FileFormatError(f"expected a GCP id, got {pid!r}", path=p, field=f"{where}.properties.id")  # fmt: skip
         pid = str(pid).strip()
         fn = props.get("filename")

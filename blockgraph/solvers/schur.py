@@ -476,8 +476,10 @@ class SchurStructure:
 
 
 #: a point block the eigenvalue-ratio test finds ill-conditioned is still determined when its
-#: weakest direction has a sigma below this (m): the ratio came from a strong prior, not a lack
-POINT_SIGMA_OK_M = 10.0
+#: weakest direction has a sigma below this (m): the ratio then comes from a strong prior on the
+#: other axes (a "fixed" GCP), not from a lack of information (nearly parallel rays: their
+#: height sigma is kilometres). Large, so that how tight a prior is hardly decides it.
+POINT_SIGMA_OK_M = 1000.0
 
 
 def invert_point_blocks(

@@ -40,7 +40,7 @@ def test_orientation_outside_1_to_8_is_taken_as_stored_with_a_warning(tmp_path: 
     (before: a FileFormatError refused the photo)."""
     import blockgraph.io.exif as exif_mod
 
-    monkeypatch.setattr(exif_mod, "_warned", set())
+    monkeypatch.setattr(exif_mod, "_warned", {})
     p = _jpeg(tmp_path / f"b{value}.jpg", value, w=64, h=48)
     with caplog.at_level(logging.WARNING, logger="blockgraph.io.exif"):
         e = read_exif(p)
@@ -53,9 +53,10 @@ def test_orientation_outside_1_to_8_is_taken_as_stored_with_a_warning(tmp_path: 
 def test_a_survey_of_orientation_0_photos_is_not_a_line_per_photo(tmp_path: Path, caplog, monkeypatch) -> None:  # fmt: skip
     import blockgraph.io.exif as exif_mod
 
-    monkeypatch.setattr(exif_mod, "_warned", set())
+    monkeypatch.setattr(exif_mod, "_warned", {})
     with caplog.at_level(logging.WARNING, logger="blockgraph.io.exif"):
         for q in range(8):
             read_exif(_jpeg(tmp_path / f"s{q}.jpg", 0))
     said = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
-    assert len(said) == 3 and said[-1].endswith("further such photos are not named"), said
+    assert len(said) == 4 and "more photos of" in said[-1] and "not named further" in said[-1], said
+    assert all("more photos" not in w for w in said[:3])

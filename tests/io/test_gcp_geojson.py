@@ -111,3 +111,22 @@ def test_quickbird_crop_shift_from_the_orthority_gcps(shared_data: Path, tmp_pat
     a0, b0 = (rep["images"]["qb2_basic1b"]["parameters_px"][k] for k in ("a0", "b0"))
     assert abs(a0 - -2.98) < 0.01 and abs(b0 - -2.09) < 0.01, (a0, b0)
     assert rep["gcps"]["count"] == 5 and abs(rep["gcps"]["rmse_px"] - 0.10) < 0.01
+
+
+def test_marks_without_an_id_are_grouped_by_their_coordinates(tmp_path: Path) -> None:
+    """orthority's id is optional (review: "expected a GCP id, got None" refused such files)."""
+    f = _write(tmp_path / "noid.geojson", [
+        {**_feature("x", "a.tif", [1.0, 2.0], [24.4, -33.6, 10.0]), "properties": {"filename": "a.tif", "ji": [1.0, 2.0]}},
+        {**_feature("x", "b.tif", [3.0, 4.0], [24.4, -33.6, 10.0]), "properties": {"filename": "b.tif", "ji": [3.0, 4.0], "id": ""}},
+        {**_feature("x", "a.tif", [5.0, 6.0], [24.5, -33.6, 10.0]), "properties": {"filename": "a.tif", "ji": [5.0, 6.0], "id": None}},
+    ])  # fmt: skip
+    pts, obs = read_gcp_geojson(f)
+    assert pts.ids == ("gcp_001", "gcp_002") and obs.point == ("gcp_001", "gcp_001", "gcp_002")
+
+
+def test_an_epsg_4326_crs_member_is_read_longitude_first_and_said(tmp_path: Path, caplog) -> None:
+    f = _write(tmp_path / "epsg.geojson", [_feature("a", "s.tif", [1.0, 2.0], [24.4, -33.6, 1.0])],
+               crs={"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::4326"}})  # fmt: skip
+    with caplog.at_level("WARNING", logger="blockgraph.io.gcp_geojson"):
+        pts, _ = read_gcp_geojson(f)
+    assert pts.lon_deg[0] == 24.4 and "taken as longitude, latitude" in caplog.text
