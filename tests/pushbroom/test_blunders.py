@@ -94,3 +94,26 @@ def test_an_order_0_fit_of_a_drifting_strip_is_said_to_underfit(sim: SimBlock) -
     )
     ok = adjust_pushbroom(drifting.block, PushbroomOptions(rpc_fit=False, attitude_order=1))
     assert ok.checkpoints.rmse_px < 1.0
+
+
+def test_with_two_gcp_marks_the_refusal_ranks_neither_cause(sim: SimBlock) -> None:
+    """Two marks in an image deviate from their median by the same amount: no blunder can stand
+    out, so the refusal names both causes without ranking them (review: it always blamed the
+    model)."""
+    from types import SimpleNamespace
+
+    from blockgraph.analysis.accuracy import AccuracySummary
+    from blockgraph.analysis.pushbroom import _check_plausible
+
+    strip = sim.block.models[0]
+    two = simulate([strip], [strip], np.random.default_rng(3), gcp_uv=grid_uv(strip, 1, 2))
+    summary = lambda px: AccuracySummary(4, 8, px, px, px, px, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  # noqa: E731
+    sol = SimpleNamespace(outliers=np.array([True, True]))  # every GCP mark rejected
+    pts = two.block.points
+    with pytest.raises(ConvergenceError, match="implausible solution") as exc:
+        _check_plausible(two.block, pts, sol, summary(9.0), summary(1.0), 0)  # type: ignore[arg-type]
+    text = str(exc.value)
+    assert (
+        "Either several GCPs are wrong" in text
+        and "; or the correction model is too simple" in text
+    ), text
