@@ -26,18 +26,6 @@ def shared_data_path() -> Path:
     return Path(env) if env else REPO_ROOT.parent / "shared" / "data"
 
 
-def missing_data_exit(path: Path, what: str) -> None:
-    """One-line error and exit 2 when ``path`` does not exist."""
-    if not path.exists():
-        hint = (
-            ""
-            if os.environ.get("BLOCKGRAPH_SHARED_DATA")
-            else " (set BLOCKGRAPH_SHARED_DATA to the shared data folder)"
-        )
-        print(f"error: {what} not found: {path}{hint}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def add_out_arg(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--out",
@@ -100,3 +88,14 @@ def refusal_cell(rows: list[dict]) -> tuple[dict, str]:
             parts.append(f"{n_und}/{len(rows)} under-constrained")
         text += " [" + ", ".join(parts) + "]"
     return summary, text
+
+
+def refused_notes(rows: list[dict]) -> str:
+    """The markdown list of refused runs (rows with a ``refused`` reason), one line per table cell
+    (``gcps``, ``method``) with its seeds and the first 160 characters of the reason; "" if none."""
+    refused = [r for r in rows if "refused" in r]
+    notes = ""
+    for g, m in dict.fromkeys((r["gcps"], r["method"]) for r in refused):
+        rs = [r for r in refused if (r["gcps"], r["method"]) == (g, m)]
+        notes += f"\n- {m}, {g} (seed {', '.join(str(r['seed']) for r in rs)}): {rs[0]['refused'][:160]}…"
+    return f"\nRefused runs:{notes}\n" if refused else ""

@@ -27,10 +27,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # helpers live in tests/
 
-from benchmarks._util import add_out_arg, out_dir  # noqa: E402
+from benchmarks._util import add_out_arg, out_dir, shared_data_path  # noqa: E402
 from blockgraph.io import read_rpc  # noqa: E402
 from blockgraph.io.physical import read_physical_model  # noqa: E402
-from tests.conftest import shared_data_path  # noqa: E402
 from tests.io.physical_refs import dimap_v1_global_rfm  # noqa: E402
 from tests.pushbroom.realdata import run_real  # noqa: E402
 

@@ -44,7 +44,14 @@ sys.path.insert(
     0, str(Path(__file__).resolve().parents[1])
 )  # the simulation helper lives in tests/
 
-from benchmarks._util import THREAD_NOTE, add_out_arg, out_dir, positive_int, refusal_cell  # noqa: E402
+from benchmarks._util import (  # noqa: E402
+    THREAD_NOTE,
+    add_out_arg,
+    out_dir,
+    positive_int,
+    refusal_cell,
+    refused_notes,
+)
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
 from blockgraph.errors import ConvergenceError, UnderconstrainedError  # noqa: E402
@@ -174,19 +181,10 @@ def main() -> None:
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for m in methods:
         lines.append(f"| {m} | " + " | ".join(texts[m][s] for s in sets) + " |")
-    refused = [r for r in rows if "refused" in r]
-    cells = dict.fromkeys((r["gcps"], r["method"]) for r in refused)
-    notes = ""
-    for g, m in cells:
-        rs = [r for r in refused if (r["gcps"], r["method"]) == (g, m)]
-        notes += f"\n- {m}, {g} (seed {', '.join(str(r['seed']) for r in rs)}): {rs[0]['refused'][:160]}…"
     md = (
         f"check RMSE px (truth error px), mean of {args.seeds} seed(s); under-constrained = "
         "UnderconstrainedError, refused = ConvergenceError (implausible solution); [k/n refused]: "
-        "mean over the other seeds\n\n"
-        + "\n".join(lines)
-        + "\n"
-        + (f"\nRefused runs:{notes}\n" if refused else "")
+        "mean over the other seeds\n\n" + "\n".join(lines) + "\n" + refused_notes(rows)
     )
     (results / f"pushbroom_strip_scenes{suffix}.md").write_text(md)
     print(md)

@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -22,13 +23,14 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 RPC_IN_SHARED = Path("rpc_samples_rpcm") / "rpc_IKONOS.txt"
+sys.path.insert(0, str(HERE.parent))
+
+from benchmarks._util import shared_data_path  # noqa: E402
 
 
 def default_rpc() -> Path:
-    """The IKONOS sample in $BLOCKGRAPH_SHARED_DATA, else in ../shared/data next to the repository
-    (as tests/conftest.py)."""
-    env = os.environ.get("BLOCKGRAPH_SHARED_DATA")
-    return (Path(env) if env else HERE.parent.parent / "shared" / "data") / RPC_IN_SHARED
+    """The IKONOS sample in the shared data (:func:`benchmarks._util.shared_data_path`)."""
+    return shared_data_path() / RPC_IN_SHARED
 
 
 def best_of(fn, repeat: int) -> float:

@@ -38,6 +38,7 @@ from scipy.optimize import least_squares
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from benchmarks._util import positive_int  # noqa: E402
 from blockgraph.errors import InvalidInputError, UnderconstrainedError  # noqa: E402
 from blockgraph.factors.bias import BiasModel  # noqa: E402
 from blockgraph.factors.robust import RobustSchedule  # noqa: E402
@@ -342,16 +343,6 @@ def summarise(out: dict) -> list[str]:
     return lines
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
@@ -365,7 +356,10 @@ def main(argv: list[str] | None = None) -> int:
         "--scipy-max", type=int, default=40000, help="largest block (observations) scipy is run on"
     )
     ap.add_argument(
-        "--repeats", type=_positive, default=2, help="best of N runs for blockgraph and numpy-Schur"
+        "--repeats",
+        type=positive_int,
+        default=2,
+        help="best of N runs for blockgraph and numpy-Schur",
     )
     ap.add_argument(
         "--no-robust",
@@ -373,9 +367,9 @@ def main(argv: list[str] | None = None) -> int:
         help="skip the default-robust run (its column then repeats L2)",
     )
     ap.add_argument(
-        "--scenes", type=_positive, default=20, help="scenes in the strip (2 images each)"
+        "--scenes", type=positive_int, default=20, help="scenes in the strip (2 images each)"
     )
-    ap.add_argument("--sizes", type=_positive, nargs="*", default=[1000, 4000, 16000, 32000, 64000],
+    ap.add_argument("--sizes", type=positive_int, nargs="*", default=[1000, 4000, 16000, 32000, 64000],
                     help="observation counts (each >= 1; a block too small to determine its "
                     "biases is refused)")  # fmt: skip
     ap.add_argument(

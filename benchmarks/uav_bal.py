@@ -24,13 +24,17 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
 import gtsam
 import numpy as np
 
-from blockgraph.factors.frame import RobustLoss, robust_noise
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._util import shared_data_path  # noqa: E402
+from blockgraph.factors.frame import RobustLoss, robust_noise  # noqa: E402
 
 MAX_ITERATIONS = 100
 
@@ -243,9 +247,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     env = os.environ.get("BLOCKGRAPH_SHARED_DATA")
-    data = args.data or (
-        Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
-    )
+    data = args.data or shared_data_path()
     path = data / "bal_ladybug" / "problem-49-7776-pre.txt"
     libmv_path = data / "libmv_ba_tears_of_steel" / "problem_01.txt"
     for f in (path, libmv_path):
