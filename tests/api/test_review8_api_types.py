@@ -24,18 +24,12 @@ from blockgraph import (
     write_satellite_outputs,
 )
 from blockgraph.sensors.rpc.fit import fit_rpc
-from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
-from blockgraph.simulation.writers import write_satellite_block
+from tests.satellite_files import one_scene_block_files
 
 
 @pytest.fixture(scope="module")
 def sim_dir(tmp_path_factory) -> Path:
-    spec = Zy3BlockSpec(
-        scenes_per_pass=(1,), observations=ObservationSpec(n_gcp=8, n_check=6, n_tie=60)
-    )
-    return write_satellite_block(
-        simulate_zy3_block(spec, seed=5), tmp_path_factory.mktemp("sim"), dem=False
-    )
+    return one_scene_block_files(tmp_path_factory.mktemp("sim"))
 
 
 @pytest.fixture(scope="module")

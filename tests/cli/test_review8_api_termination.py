@@ -10,19 +10,13 @@ from pathlib import Path
 import pytest
 
 from blockgraph.cli.main import main
-from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
-from blockgraph.simulation.writers import write_satellite_block
 from blockgraph.solvers.lm import Termination
+from tests.satellite_files import one_scene_block_files
 
 
 @pytest.fixture(scope="module")
 def sim_dir(tmp_path_factory) -> Path:
-    spec = Zy3BlockSpec(
-        scenes_per_pass=(1,), observations=ObservationSpec(n_gcp=8, n_check=6, n_tie=60)
-    )
-    return write_satellite_block(
-        simulate_zy3_block(spec, seed=5), tmp_path_factory.mktemp("sim"), dem=False
-    )
+    return one_scene_block_files(tmp_path_factory.mktemp("sim"))
 
 
 def test_every_termination_has_a_phrase() -> None:

@@ -16,18 +16,13 @@ from pathlib import Path
 import pytest
 
 from blockgraph.cli.main import main
-from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-from blockgraph.simulation.writers import write_uav_block
+from tests.cli.uav_session import uav_block_files
 
 
 @pytest.fixture(scope="module")
 def uav_inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The simulated block of tests/cli/test_frame_review8_control_crs.py, as files."""
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=4, n_check=8, n_tie=400),
-        seed=11,
-    )
-    return write_uav_block(sim, tmp_path_factory.mktemp("uav") / "in")
+    return uav_block_files(tmp_path_factory.mktemp("uav") / "in")[1]
 
 
 def _shifted_gps(d: Path, path: Path, *, dlon_deg: float = 0.0, dh_m: float = 0.0, sigma_v_m: float | None = None) -> Path:  # fmt: skip

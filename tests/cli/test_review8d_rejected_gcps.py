@@ -14,8 +14,7 @@ import pytest
 
 from blockgraph.analysis.frame_report import rejected_gcp_names, rejected_gcps, rejected_gcps_named
 from blockgraph.cli.main import main
-from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
-from blockgraph.simulation.writers import write_uav_block
+from tests.cli.uav_session import uav_block_files
 
 
 def _report(flagged: list[str], no_marks: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -42,11 +41,7 @@ def test_every_rejected_gcp_is_named_not_only_a_majority() -> None:
 @pytest.fixture(scope="module")
 def uav_inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The simulated block of tests/cli/test_frame_review8_control_crs.py, as files."""
-    sim = simulate_uav_block(
-        UavSpec(plan=FlightPlan(width_m=120.0, length_m=150.0), n_gcp=4, n_check=8, n_tie=400),
-        seed=11,
-    )
-    return write_uav_block(sim, tmp_path_factory.mktemp("uav") / "in")
+    return uav_block_files(tmp_path_factory.mktemp("uav") / "in")[1]
 
 
 def test_one_gcp_blunder_of_four_is_named_on_the_console_and_in_the_report(uav_inputs: Path, tmp_path: Path, capsys) -> None:  # fmt: skip
