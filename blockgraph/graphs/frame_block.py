@@ -397,7 +397,7 @@ def check_datum_after_weights(
         f"What it kept ({', '.join(kept) or 'nothing'}; {n_eq} of the 7 equations needed, from "
         "non-collinear positions) cannot fix the block's position, orientation and scale, so the "
         f"solution is arbitrary. Give {' or '.join(hints) or 'more control'} if the control is "
-        f"less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
+        "less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
         ["datum.translation", "datum.rotation", "datum.scale"],
     )
 

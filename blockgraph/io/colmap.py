@@ -285,6 +285,19 @@ def _num(path: Path, n: int, field: str, text: str, kind: type = float):
     return v
 
 
+def _first_time(seen: dict[int, int], key: int, path: Path, line: int, field: str) -> None:
+    """Record ``key`` (an id column ``field``) as seen on ``line``; a second one is a named error
+    pointing at the first."""
+    if key in seen:
+        raise FileFormatError(
+            f"duplicate {field} {key} (first on line {seen[key]})",
+            path=path,
+            line=line,
+            field=field,
+        )
+    seen[key] = line
+
+
 def _read_cameras(path: Path) -> dict[int, ColmapCamera]:
     cams: dict[int, ColmapCamera] = {}
     for n, s in _lines(path):
@@ -366,12 +379,7 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
                 "expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME'", path=path, line=n
             )
         iid = _num(path, n, "IMAGE_ID", tok[0], int)
-        if iid in ids:
-            raise FileFormatError(
-                f"duplicate IMAGE_ID {iid} (first on line {ids[iid]})",
-                path=path, line=n, field="IMAGE_ID",
-            )  # fmt: skip
-        ids[iid] = n
+        _first_time(ids, iid, path, n, "IMAGE_ID")
         q = np.array(
             [_num(path, n, f, t) for f, t in zip(("QW", "QX", "QY", "QZ"), tok[1:5], strict=True)]
         )
@@ -471,12 +479,7 @@ def _read_points(path: Path) -> tuple[NDArray[np.int64], F64, NDArray[np.uint8],
                 line=n,
             )
         pid = _num(path, n, "POINT3D_ID", tok[0], int)
-        if pid in first:
-            raise FileFormatError(
-                f"duplicate POINT3D_ID {pid} (first on line {first[pid]})",
-                path=path, line=n, field="POINT3D_ID",
-            )  # fmt: skip
-        first[pid] = n
+        _first_time(first, pid, path, n, "POINT3D_ID")
         ids.append(pid)
         xyz.append([_num(path, n, f, t) for f, t in zip("XYZ", tok[1:4], strict=True)])
         rgb.append([_num(path, n, f, t, int) for f, t in zip("RGB", tok[4:7], strict=True)])
