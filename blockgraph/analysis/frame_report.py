@@ -12,7 +12,8 @@ Same report contract as the satellite adjustment (:mod:`blockgraph.analysis.accu
 Outputs (:func:`write_frame_outputs`, atomically): ``report.json`` (``options``,
 ``checkpoints``, ``gcps`` with count / rmse_col_px / rmse_row_px / rmse_px / rmse_x_m / rmse_y_m /
 rmse_plane_m / rmse_h_m / rmse_3d_m — the pixel figures over the marks used — and
-n_excluded_observations / excluded_max_px / excluded for the marks left out, the check table, per-image GPS residuals, ``termination``,
+n_excluded_observations / excluded_max_px / n_excluded_far_outside_image (surveyed point projecting
+> 10 image diagonals away or behind the camera) / excluded for the marks left out, the check table, per-image GPS residuals, ``termination``,
 ``iterations``, ``initial_cost``, ``final_cost``, ``outliers``, ``timing``, ``warnings``: what the run
 warned about, among them :func:`rejected_gcps`), ``residuals.csv``
 (``image,point,role,dcol_px,drow_px,weight,outlier``; ``outlier`` is true for the outliers of
@@ -253,15 +254,26 @@ def cameras_in_crs(
     return xyz, rot, opk_from_world_from_cam(rot)
 
 
+FAR_OUTSIDE_DIAGONALS = 10.0  # an excluded mark's surveyed point projecting further than this many
+# image diagonals from it (or behind the camera) is counted in n_excluded_far_outside_image
+
+
 def _excluded(accuracy: FrameAccuracy, b: Any, role: PointRole) -> dict[str, Any]:
     """Marks of ``role`` points left out of the pixel statistics (solve outliers and rays the
     robust intersection rejected): their count and their residuals at the surveyed point."""
     sel = np.array([b.point_roles[j] is role for j in b.obs_point[accuracy.obs]], bool)
     ex = sel & accuracy.excluded_obs
     r = np.hypot(accuracy.obs_residual_px[ex, 0], accuracy.obs_residual_px[ex, 1])
+    # a surveyed point that projects far outside the image (behind the camera: NaN, or just in
+    # front of its plane: 1e14 px) has no meaningful pixel distance to its mark: counted apart
+    cams = [b.cameras[b.camera_index[i]] for i in b.obs_image[accuracy.obs[ex]].tolist()]
+    diag = np.array([np.hypot(c.width_px, c.height_px) for c in cams], dtype=float)
+    far = ~(r <= FAR_OUTSIDE_DIAGONALS * diag)
+    near = r[~far]
     return {
         "n_excluded_observations": int(ex.sum()),
-        "excluded_max_px": float(np.nanmax(r)) if np.isfinite(r).any() else None,
+        "excluded_max_px": float(near.max()) if near.size else None,
+        "n_excluded_far_outside_image": int(far.sum()),
         "excluded": [
             {"image": b.image_names[b.obs_image[k]], "point": b.point_names[b.obs_point[k]]}
             for k in accuracy.obs[ex].tolist()
@@ -511,10 +523,13 @@ def rejected_gcps(report: dict[str, Any]) -> str | None:
         rests = "the solution rests on the GPS alone"
     marks = ""
     if no_marks:
-        ex = (report.get("gcps") or {}).get("excluded_max_px")
+        gcps = report.get("gcps") or {}
+        ex, n_far = gcps.get("excluded_max_px"), gcps.get("n_excluded_far_outside_image") or 0
         big = (
             f"; up to {ex:.3g} px from the surveyed points" if isinstance(ex, (int, float)) else ""
         )
+        if n_far:
+            big += f"; {n_far} mark(s) far outside the image the surveyed point projects into"
         marks = f"; every mark of {names(no_marks)} was rejected{big}"
     return (f"{what}{at}{marks}: {rests}. Check the GCPs' coordinates and CRS (the GCP file's first line; "
             "x/y, lon/lat order), their height datum (--geoid-undulation), their marks, and the GPS sigmas "

@@ -62,6 +62,7 @@ def test_pixel_statistics_over_the_marks_used_and_csv_flags(adjusted, tmp_path):
     rep = write_frame_outputs(res, tmp_path, "EPSG:4979", {}, {"total_s": 0.0}, plots=False)
     chk = rep["checkpoints"]
     assert chk["n_excluded_observations"] == 1 and chk["excluded_max_px"] > 2000.0
+    assert chk["n_excluded_far_outside_image"] == 0  # 2062 px: a blunder inside the image's reach
     assert chk["excluded"] == [{"image": b.image_names[b.obs_image[k]], "point": b.point_names[j]}]
     listed = {(o["image"], o["point"]) for o in rep["outliers"]}
     with (tmp_path / "residuals.csv").open() as fh:
