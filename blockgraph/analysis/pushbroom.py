@@ -32,8 +32,13 @@ from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
 from blockgraph.analysis.block_outputs import previous_outputs, solution_report, write_block_files
-from blockgraph.analysis.satellite import RejectedGcps, rejected_gcps
-from blockgraph.errors import ConvergenceError, InvalidInputError, SensorModelError
+from blockgraph.analysis.satellite import RejectedGcps, refuse_rejected_redundancy, rejected_gcps
+from blockgraph.errors import (
+    ConvergenceError,
+    InvalidInputError,
+    SensorModelError,
+    UnderconstrainedError,
+)
 from blockgraph.factors.pushbroom_reprojection import CorrectionSet, PushbroomReprojection
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
 from blockgraph.graphs.observations import GroundPoints, PointRole
@@ -249,6 +254,31 @@ BLUNDER_FACTOR = 5.0
 BLUNDER_MIN_PX = 20.0
 
 
+def _check_determined(sol: PushbroomSolution, opts: PushbroomOptions) -> None:
+    """Refuse a solution the robust loss left undetermined, as the satellite adjustment does: a
+    negative redundancy after its rejections (e.g. every GCP prior rejected: GCP heights in
+    feet), or a posterior sigma above ``opts.max_sigma`` (theta units) — the a-priori test of
+    :func:`~blockgraph.solvers.pushbroom.check_sigmas` runs with every observation's weight,
+    before the loss rejected any (measured: a yaw at ±17,342 µrad written as a result)."""
+    refuse_rejected_redundancy(sol, opts.robust.value)
+    if not np.isfinite(opts.max_sigma):
+        return
+    bad = [(e.group, n, float(sg)) for e in sol.estimates for n, sg in zip(e.names, e.sigmas, strict=True)
+           if not float(sg) <= opts.max_sigma]  # fmt: skip
+    if bad:
+        listed = ", ".join(f"{g}.{n} ±{sg:.3g}" for g, n, sg in bad[:8])
+        n_rej = int(np.count_nonzero(~(sol.weights > 1e-12)))
+        g_rej = int(np.count_nonzero(~(sol.gcp_weights > 1e-12)))
+        raise UnderconstrainedError(
+            f"the {opts.robust.value} loss rejected {n_rej} of {sol.weights.size} image observations and "
+            f"{g_rej} of {sol.gcp_weights.size} GCP priors: what it kept no longer determines "
+            f"{len(bad)} correction parameter(s) (posterior sigma above {opts.max_sigma:g} µrad / m / ppm): "
+            f"{listed}{', ...' if len(bad) > 8 else ''}. Check the GCP table (datum, CRS, unit (feet?), "
+            "height reference: --geoid-undulation) and the marks, or give realistic sigmas",
+            free=[f"{g}.{n}" for g, n, _ in bad],
+        )
+
+
 def _check_plausible(
     block: PushbroomBlock,
     pts: GroundPoints,
@@ -348,6 +378,7 @@ def adjust_pushbroom(
     )
     checkpoints = summarise(errors, PointRole.CHECK)
     _check_plausible(block, pts, sol, checkpoints, initial, opts.attitude_order)
+    _check_determined(sol, opts)  # (after: its diagnosis of rejected marks is the more specific)
     t2 = time.perf_counter()
     fits: dict[str, RpcFitResult] = {}
     fit_errors: dict[str, str] = {}

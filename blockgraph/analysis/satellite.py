@@ -46,7 +46,7 @@ from blockgraph.graphs.satellite_block import (
 from blockgraph.sensors.rpc.correction import CorrectedRpc, WriteBack, write_back
 from blockgraph.solvers.adjust import SolverOptions, adjust
 from blockgraph.solvers.lm import LMOptions
-from blockgraph.solvers.rank import RPC_WORDING, RankWording
+from blockgraph.solvers.rank import RPC_WORDING, RankWording, rejected_redundancy_message
 from blockgraph.solvers.result import AdjustmentResult, BlockSolution
 
 logger = logging.getLogger(__name__)
@@ -205,6 +205,36 @@ def id_tuple_option(owner: str, name: str, value: object) -> tuple[str, ...] | N
     return ids
 
 
+def refuse_rejected_redundancy(result: BlockSolution, loss: str, pairs: Sequence[str] = ()) -> None:
+    """Raise :class:`UnderconstrainedError` when the redundancy is negative because the robust
+    loss rejected observations or GCP priors (how many, ``pairs``: the first rejected image
+    observations named, the median normalised residual) — the solution is not determined by
+    what the loss kept. Returns when the redundancy is not negative or nothing was rejected."""
+    if result.redundancy >= 0:
+        return
+    n_rejected = int(np.count_nonzero(~(result.weights > 1e-12)))
+    g_rejected = int(np.count_nonzero(~(result.gcp_weights > 1e-12)))
+    if not (n_rejected or g_rejected):
+        return
+    named = (
+        f" (e.g. {', '.join(pairs)}{', ...' if n_rejected > len(pairs) else ''})" if pairs else ""
+    )
+    norm = np.linalg.norm(np.atleast_2d(result.residuals_whitened), axis=-1)
+    med = float(np.nanmedian(norm)) if norm.size else float("nan")
+    raise UnderconstrainedError(
+        rejected_redundancy_message(
+            loss,
+            n_rejected,
+            int(result.weights.size),
+            g_rejected,
+            int(result.gcp_weights.size),
+            result.redundancy,
+            med,
+            named,
+        )
+    )
+
+
 def check_practically_determined(
     result: AdjustmentResult, opts: SatelliteOptions, problem: RpcBlockProblem | None = None
 ) -> None:
@@ -215,25 +245,12 @@ def check_practically_determined(
     message says so (how many, the first ones named when ``problem`` is given, the median
     normalised residual) instead of asking for more data the user already gave."""
     if result.redundancy < 0:
-        rejected = np.flatnonzero(~(result.weights > 1e-12))
-        g_rejected = int(np.count_nonzero(~(result.gcp_weights > 1e-12)))
-        if rejected.size or g_rejected:
-            named = ""
-            if problem is not None and rejected.size:
-                o = problem.observations
-                pairs = [f"({result.image_names[int(o.image_index[k])]}, {result.point_names[int(o.point_index[k])]})"
-                         for k in rejected[:8]]  # fmt: skip
-                named = f" (e.g. {', '.join(pairs)}{', ...' if rejected.size > 8 else ''})"
-            norm = np.linalg.norm(np.atleast_2d(result.residuals_whitened), axis=-1)
-            med = float(np.nanmedian(norm)) if norm.size else float("nan")
-            raise UnderconstrainedError(
-                f"the {opts.robust.value} loss rejected {rejected.size} of {result.weights.size} image observations"
-                f"{named} and {g_rejected} of {result.gcp_weights.size} GCP priors: the rest no longer determine "
-                f"the unknowns (redundancy {result.redundancy}). The data disagree with their sigmas "
-                f"(median normalised image residual {med:.3g}; about 1 is expected): a table noisier than "
-                "--image-sigma / --gcp-sigma-xy say, or blunders. Give realistic sigmas, or use --robust huber, "
-                "which down-weights without rejecting."
-            )
+        pairs: list[str] = []
+        if problem is not None:
+            o = problem.observations
+            pairs = [f"({result.image_names[int(o.image_index[k])]}, {result.point_names[int(o.point_index[k])]})"
+                     for k in np.flatnonzero(~(result.weights > 1e-12))[:8]]  # fmt: skip
+        refuse_rejected_redundancy(result, opts.robust.value, pairs)
         raise UnderconstrainedError(
             f"fewer observations than unknowns (redundancy {result.redundancy}): add GCPs or tie points, "
             "use a simpler bias model or a bias prior (--bias-prior-sigma; "

@@ -29,7 +29,12 @@ from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.covariance import Covariance, posterior_covariance
 from blockgraph.solvers.lm import LMOptions, ProgressCallback, levenberg_marquardt
-from blockgraph.solvers.rank import RPC_WORDING, RankWording, check_determined
+from blockgraph.solvers.rank import (
+    RPC_WORDING,
+    RankWording,
+    check_determined,
+    rejected_redundancy_message,
+)
 from blockgraph.solvers.result import AdjustmentResult, BiasEstimate, StageReport, Timing
 from blockgraph.solvers.schur import (
     BlockLayout,
@@ -462,7 +467,27 @@ def posterior(
     sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
     scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
     if opts.compute_covariance:
-        cov = posterior_covariance(neq, scale)
+        try:
+            cov = posterior_covariance(neq, scale)
+        except np.linalg.LinAlgError:
+            # (scipy's Cholesky: "leading minor not positive definite") the final robust weights
+            # left directions of the unknowns without information
+            w0 = ws[0]
+            g_rej = int(np.count_nonzero(~(gcp_w > 1e-12))) if gcp_w.size else 0
+            norm = fams[0].norms()
+            med = float(np.nanmedian(norm)) if norm.size else float("nan")
+            raise UnderconstrainedError(
+                "the solution's normal matrix is singular (no covariance): "
+                + rejected_redundancy_message(
+                    opts.robust.final.loss.value,
+                    int(np.count_nonzero(~(w0 > 1e-12))),
+                    int(w0.size),
+                    g_rej,
+                    int(gcp_w.size),
+                    int(redundancy),
+                    med,
+                )
+            ) from None
     else:
         nb = obj.layout.n_params
         cov = Covariance(np.full((nb, nb), np.nan), np.full((prob.n_points, 3, 3), np.nan), scale)

@@ -155,3 +155,37 @@ def check_bias_sigmas(
         f"{limit_px:g} px: {listed}. {advice}",
         free=[n for n, _ in loose],
     )
+
+
+def rejected_redundancy_message(
+    loss: str,
+    n_rejected: int,
+    n_obs: int,
+    g_rejected: int,
+    n_gcp: int,
+    redundancy: int,
+    median_norm: float,
+    named: str = "",
+) -> str:
+    """Why a robust solve's kept observations no longer determine the unknowns: ``n_rejected`` of
+    ``n_obs`` image observations (``named``: some of them) and ``g_rejected`` of ``n_gcp`` GCP
+    priors rejected, the redundancy left and the median normalised image residual. When the
+    marks fit (median ≤ 3) and GCP priors were rejected, the surveyed coordinates are blamed
+    (measured on real Pléiades: GCP heights in feet, every prior rejected, the marks fitted)."""
+    why = (
+        f"The data disagree with their sigmas (median normalised image residual {median_norm:.3g}; "
+        "about 1 is expected): a table noisier than --image-sigma / --gcp-sigma-xy / --gcp-sigma-h say, "
+        "or blunders"
+    )
+    if g_rejected and not median_norm > 3.0:
+        why = (
+            f"The image marks fit (median normalised residual {median_norm:.3g}) but the surveyed "
+            f"coordinates of {g_rejected} GCP(s) disagree with them: another datum, CRS, unit (feet?) or "
+            "height reference (--geoid-undulation), mislabelled points, or --gcp-sigma-xy / --gcp-sigma-h "
+            "too small"
+        )
+    return (
+        f"the {loss} loss rejected {n_rejected} of {n_obs} image observations{named} and {g_rejected} of "
+        f"{n_gcp} GCP priors: the rest no longer determine the unknowns (redundancy {redundancy}). {why}. "
+        "Give realistic sigmas, or use --robust huber, which down-weights without rejecting."
+    )

@@ -103,3 +103,39 @@ def test_mars_model_rpc_is_warned_to_read_as_earth(
     assert (tmp_path / "out" / "points.csv").is_file() and not (
         tmp_path / "out" / "points.geojson"
     ).exists()
+
+
+def test_pleiades_gcp_heights_in_feet_are_refused(shared_data: Path) -> None:
+    """Review 9: GCP heights in feet (×3.28) on the real Pléiades model, one mark per GCP: the
+    corrections follow the marks, the Tukey loss rejects every GCP prior and the redundancy turns
+    negative. Before: exit 0, yaw ±17,342 µrad and check points at 72 px written as the result."""
+    from dataclasses import replace
+
+    from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom
+    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.graphs.observations import PointRole
+    from blockgraph.graphs.pushbroom_block import PushbroomBlock
+
+    path = shared_data / "pleiades_shareloc" / "physical_model" / PLEIADES[0]
+    run = run_real(read_physical_model(path), dimap_v1_global_rfm(path).projection, (1500.0, 2500.0),
+                   order=0, n_gcp=4, noise_px=0.2)  # fmt: skip
+    b = run.adjustment.block
+    gcp = np.array([r is PointRole.GCP for r in b.points.roles])
+    # a survey table without sigma columns (the defaults apply), as a user's points.csv
+    nan = np.full(len(b.points), np.nan)
+    pts = replace(b.points, sigma_xy_m=nan, sigma_h_m=nan)
+    b = PushbroomBlock(b.models, pts, b.observations)
+    feet = PushbroomBlock(b.models, replace(pts, h_m=np.where(gcp, pts.h_m * 3.2808, pts.h_m)), b.observations)  # fmt: skip
+    with pytest.raises(UnderconstrainedError) as exc:
+        adjust_pushbroom(feet, PushbroomOptions(rpc_fit=False))  # the CLI's defaults
+    msg = str(exc.value)
+    assert "GCP priors" in msg and "no longer determine" in msg and "feet" in msg, msg
+    import re
+
+    m = re.search(r"and (\d+) of (\d+) GCP priors", msg)
+    assert m is not None and int(m.group(1)) >= int(m.group(2)) // 2 > 0, (
+        msg
+    )  # most priors rejected
+    # the same block with its heights adjusts (what is refused is the heights, not the set-up)
+    ok = adjust_pushbroom(b, PushbroomOptions(rpc_fit=False))
+    assert ok.solution.redundancy > 0 and ok.checkpoints.rmse_px < 1.0
