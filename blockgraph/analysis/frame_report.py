@@ -258,6 +258,10 @@ FAR_OUTSIDE_DIAGONALS = 10.0  # an excluded mark's surveyed point projecting fur
 # image diagonals from it (or behind the camera) is counted in n_excluded_far_outside_image
 
 
+#: The plots :func:`write_frame_outputs` draws (a reused folder's ones it does not draw go).
+FRAME_PLOT_FILES = ("residuals.png", "dod.png")
+
+
 def _excluded(accuracy: FrameAccuracy, b: Any, role: PointRole) -> dict[str, Any]:
     """Marks of ``role`` points left out of the pixel statistics (solve outliers and rays the
     robust intersection rejected): their count and their residuals at the surveyed point."""
@@ -667,6 +671,7 @@ def write_frame_outputs(
     extra_files: Callable[[Path], Any] | None = None,
     warnings: Sequence[str] = (),
     report_warnings: Callable[[dict[str, Any]], Sequence[str]] | None = None,
+    fresh: bool = True,
 ) -> dict[str, Any]:
     """Write report.json, residuals.csv, cameras.csv (+ cameras.geojson), points.geojson (GCPs and
     check points), colmap/ and residuals.png into ``out_dir``
@@ -675,10 +680,12 @@ def write_frame_outputs(
     ``extra_files(stage_dir)`` writes further files into the same atomic output (the session).
     ``report["warnings"]``: ``warnings`` (what the run warned about), :func:`rejected_gcps_named`,
     :func:`rejected_gcps` and
-    ``report_warnings(report)`` (warnings drawn from the report itself), each once."""
+    ``report_warnings(report)`` (warnings drawn from the report itself), each once. ``fresh`` (a
+    new adjustment): the folder's earlier session files and ``history/`` reports are removed
+    (``blockgraph update`` passes False: it continues that session)."""
     from blockgraph.graphs.frame_assembly import FrameModelParts
     from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
-    from blockgraph.io.outputs import staged_output, write_json
+    from blockgraph.io.outputs import staged_output, stale_session_outputs, write_json
 
     b = result.block
     acc = frame_accuracy(result)
@@ -699,7 +706,11 @@ def write_frame_outputs(
     if report_warnings is not None:
         warned += list(report_warnings(report))
     report["warnings"] = list(dict.fromkeys(warned))
-    with staged_output(out_dir) as stage:
+    # fresh (a new adjustment): the folder's earlier session and its history/ reports are stale
+    # (``extra_files`` writes the new session); ``blockgraph update`` passes fresh=False
+    # and a plot this run does not draw (--no-plots, no DEM) is the previous run's: removed
+    stale = [*FRAME_PLOT_FILES, *(stale_session_outputs(out_dir) if fresh else ())]
+    with staged_output(out_dir, stale) as stage:
         # residuals.csv: measured - predicted for every observation (check points: surveyed coordinates).
         pts = np.where(np.isfinite(result.points_enu), result.points_enu, b.control_enu)
         res, _, _ = evaluate_block(

@@ -533,10 +533,11 @@ def write_pushbroom_outputs(
 
     ``input_options`` (e.g. the reader's default image sigma) are recorded under ``options``.
     """
-    from blockgraph.io.outputs import staged_output, write_json
+    from blockgraph.io.outputs import staged_output, stale_session_outputs, write_json
 
     out = Path(out_dir)
-    with staged_output(out, previous_outputs(out)) as stage:
+    # (a pushbroom folder holds no session: an earlier run's session and its history are stale)
+    with staged_output(out, previous_outputs(out) + stale_session_outputs(out)) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
         written = write_block_files(

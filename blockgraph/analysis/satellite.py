@@ -653,15 +653,20 @@ def write_satellite_outputs(
     plots: bool = True,
     input_options: dict[str, Any] | None = None,
     session: bool = False,
+    fresh: bool = True,
 ) -> Path:
     """Write report.json, residuals.csv, points.csv, rpc/<image>_RPC.TXT and residuals.png atomically.
+
+    ``fresh`` (a new adjustment, the default): the session the folder held before and its
+    ``history/`` reports are stale and removed (``session`` writes the new one); ``blockgraph
+    update`` writes with ``fresh=False`` (it continues that session).
 
     ``input_options`` (e.g. the image sigma the reader gave observations without one) are
     recorded in ``report.json`` under ``options`` beside the adjustment's own options. With
     ``session`` the folder also holds ``session.pkl``, everything ``blockgraph update`` needs to
     continue the adjustment incrementally (iSAM2) when new GCPs or observations arrive.
     """
-    from blockgraph.io.outputs import staged_output, write_json
+    from blockgraph.io.outputs import staged_output, stale_session_outputs, write_json
 
     if not isinstance(adj, SatelliteAdjustment):
         hint = (
@@ -679,7 +684,8 @@ def write_satellite_outputs(
             f"{type(out_dir).__name__} {out_dir!r}"
         )
     out = Path(out_dir)
-    with staged_output(out, previous_outputs(out)) as stage:
+    remove = previous_outputs(out) + (stale_session_outputs(out) if fresh else [])
+    with staged_output(out, remove) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
         block = adj.block

@@ -545,7 +545,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     before = _previous_report(out)
     n_updates = _next_update_count(before)
     old_report = _archive_report(out)
-    write_satellite_outputs(adj, out, plots=plots, input_options=input_options)
+    write_satellite_outputs(adj, out, plots=plots, input_options=input_options, fresh=False)
     report = json.loads(old_report.read_text())
     report["session"] = SESSION_FILE  # saved again below
     summary = _satellite_summary(_steps_summary(reports, bias_blocks=True), ch, check_obs)
@@ -718,8 +718,8 @@ def _satellite_fallback(out: Path, nb: Any, sopts: Any, reports: list[Any], new_
     n_updates = _next_update_count(before)
     old_report = _archive_report(out)
     write_satellite_outputs(
-        adj, out, plots=plots, session=True, input_options=input_options
-    )  # a fresh session.pkl with it
+        adj, out, plots=plots, session=True, input_options=input_options, fresh=False
+    )  # a new session.pkl with it (the history stays: this update archived into it)
     report = json.loads(old_report.read_text())
     report["options"] = {**before.get("options", {}), **report.get("options", {})}
     summary = "; ".join([*filter(None, [_steps_summary(reports)]), "replaced by a batch re-solve"])

@@ -586,9 +586,6 @@ def _update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: 
     report = write_frame_outputs(
         result, out, ctx.get("crs", "EPSG:4979"), ctx.get("options", {}), timing, extra,
         ctx.get("geoid_undulation_m"), plots=plots, extra_files=keep_session, warnings=warnings,
-        report_warnings=worse,
+        report_warnings=worse, fresh=False,
     )  # fmt: skip
-    if not plots:  # the previous solution's plots go with it
-        for name in ("residuals.png", "dod.png"):
-            (out / name).unlink(missing_ok=True)
-    return report
+    return report  # (a plot not drawn: the writer removed the previous one)

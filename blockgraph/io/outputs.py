@@ -30,6 +30,7 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterable, Iterator, Sequence
@@ -52,6 +53,8 @@ __all__ = [
     "protected_inputs",
     "check_output_folder",
     "check_no_input_clash",
+    "stale_session_outputs",
+    "SESSION_FILES",
 ]
 
 logger = logging.getLogger(__name__)
@@ -62,6 +65,21 @@ OUTPUT_FILES = frozenset({"report.json", "residuals.csv", "points.csv", "points.
                           "cameras.geojson", "session.pkl", "frame_session.pkl", "residuals.png",
                           "residuals_hist.png", "dod.png"})  # fmt: skip
 OUTPUT_SUBFOLDERS = {"rpc": ("_RPC.TXT",), "colmap": ("cameras.txt", "images.txt", "points3D.txt")}
+
+
+#: The session files an output folder may hold (``blockgraph update DIR`` continues from them).
+SESSION_FILES = ("session.pkl", "frame_session.pkl")
+
+
+def stale_session_outputs(out_dir: str | Path) -> list[str]:
+    """What a *new* adjustment written to ``out_dir`` makes stale: the session files of the run
+    before it and that session's archived reports (``history/report_NNN.json``). Handed to
+    :func:`staged_output`, which removes those the new run does not write (review 9: a pushbroom
+    run into a satellite session's folder left its session.pkl, and ``blockgraph update`` then
+    replaced the pushbroom results by a satellite update of the old session)."""
+    hist = Path(out_dir) / "history"
+    archived = sorted(p.name for p in hist.glob("report_*.json") if re.fullmatch(r"report_\d+\.json", p.name)) if hist.is_dir() else []  # fmt: skip
+    return [*SESSION_FILES, *(f"history/{n}" for n in archived)]
 
 
 @dataclass(frozen=True)
@@ -204,6 +222,13 @@ def staged_output(out_dir: str | Path, remove: Iterable[str] = ()) -> Iterator[P
             os.replace(stage / src, dst)
         for rel in stale:
             (out / rel).unlink(missing_ok=True)
+        for folder in sorted(
+            {rel.parent for rel in stale if rel.parent != Path(".")}, reverse=True
+        ):
+            try:
+                (out / folder).rmdir()  # only when the removal emptied it
+            except OSError:
+                pass
         if stale:
             logger.info("%s: removed %d output(s) of the earlier run this one did not write: %s", out,
                         len(stale), ", ".join(map(str, stale[:5])) + (", ..." if len(stale) > 5 else ""))  # fmt: skip
