@@ -482,6 +482,8 @@ def report_dict(adj: PushbroomAdjustment) -> dict[str, Any]:
         groups.append({
             "group": est.group, "images": list(est.images),
             "time_ref_s": est.time_ref_s, "time_scale_s": est.time_scale_s,
+            # (the group's times are seconds after the epoch of its first image)
+            "time_epoch_utc": next((m.epoch_utc for m in adj.block.models if m.name == est.images[0]), ""),
             "parameters": {n: float(v) for n, v in zip(est.names, est.values, strict=True)},
             "sigmas": {n: float(s) for n, s in zip(est.names, est.sigmas, strict=True)},
         })  # fmt: skip

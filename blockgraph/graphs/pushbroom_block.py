@@ -7,7 +7,11 @@
 
 * correction groups: by default one per image; ``groups`` (image → group name) lets the scenes
   of one strip share one correction, whose time polynomials are normalised over the union of the
-  scenes' time spans (``tau`` in [-1, 1] over the group);
+  scenes' time spans (``tau`` in [-1, 1] over the group). Each model's times count from its own
+  epoch (``epoch_utc``: a DIMAP START, a DigitalGlobe FIRSTLINETIME): the group's time frame is
+  in seconds after the epoch of its first image, and each image's correction frame is shifted by
+  its epoch's offset from it. A group whose epochs span more than :data:`MAX_GROUP_SPAN_S` (not
+  one pass), or whose models' epochs cannot be compared, is refused;
 * GCPs: ground priors (per-point sigmas, defaults where the table gives none) plus their image
   observations; check points are never used in the solve; tie points start at the multi-ray
   forward intersection through the unadjusted models; ties seen in fewer than two images are
@@ -157,6 +161,39 @@ class PushbroomProblemInfo:
     obs_index: NDArray[np.int64]  # (K_solve,) rows of block.observations used in the solve
 
 
+#: The longest time a correction group (one strip, one orbital pass) may span (s): adjacent
+#: scenes of a pass are seconds apart, one orbit takes ~100 min.
+MAX_GROUP_SPAN_S = 1800.0
+
+
+def epoch_seconds(epoch: str) -> tuple[str, float] | None:
+    """``(time scale, seconds)`` of a model's ``epoch_utc``, or None when it is not given: ISO-8601
+    UTC (``2018-12-26T10:48:55.449Z``; seconds after 1970 with their fraction), or usgscsm's
+    ``ET <s> s past J2000 (TDB)``. Only epochs of one time scale are compared."""
+    import datetime as dt
+    import re
+
+    e = epoch.strip()
+    if not e:
+        return None
+    m = re.fullmatch(r"ET\s+([-+0-9.eE]+)\s+s past J2000.*", e)
+    if m:
+        return ("ET", float(m.group(1)))
+    m = re.fullmatch(
+        r"(\d{4}-\d{2}-\d{2})[T ](\d{2}):(\d{2}):(\d{2}(?:\.\d+)?)\s*(Z|[+-]\d{2}:?\d{2})?", e
+    )
+    if not m:
+        return None
+    day = dt.datetime.strptime(m.group(1), "%Y-%m-%d").replace(tzinfo=dt.timezone.utc)
+    secs = day.timestamp() + 3600.0 * int(m.group(2)) + 60.0 * int(m.group(3)) + float(m.group(4))
+    tz = m.group(5)
+    if tz and tz != "Z":
+        sign = 1.0 if tz[0] == "+" else -1.0
+        hh, mm = int(tz[1:3]), int(tz[-2:])
+        secs -= sign * (3600.0 * hh + 60.0 * mm)
+    return ("UTC", secs)
+
+
 def _base_correction(
     model: PushbroomModel, cs: CorrectionSet, time_ref_s: float, time_scale_s: float
 ) -> PushbroomCorrection:
@@ -299,18 +336,64 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
         else:
             gnames = tuple(dict.fromkeys(self.groups[n] for n in self.image_names))
             image_group = tuple(gnames.index(self.groups[n]) for n in self.image_names)
+        offsets = self.epoch_offsets_s(gnames, image_group)
         frames = []
         for g in range(len(gnames)):
             spans = np.array(
                 [
-                    m.image_time_span_s
-                    for m, q in zip(self.models, image_group, strict=True)
+                    np.asarray(m.image_time_span_s) + off
+                    for m, q, off in zip(self.models, image_group, offsets, strict=True)
                     if q == g
                 ]
             )
             t0, t1 = float(spans.min()), float(spans.max())
             frames.append((0.5 * (t0 + t1), 0.5 * (t1 - t0)))
         return gnames, image_group, tuple(frames)
+
+    def epoch_offsets_s(
+        self, gnames: Sequence[str], image_group: Sequence[int]
+    ) -> tuple[float, ...]:
+        """Per image: its epoch minus the epoch of its group's first image (s; 0 for one-image
+        groups). Raises :class:`InvalidInputError` for a group whose images' epochs cannot be
+        compared (missing, unreadable or of another time scale, and not all equal) or span more
+        than :data:`MAX_GROUP_SPAN_S` (scenes of different passes)."""
+        offsets = [0.0] * len(self.models)
+        for g, gname in enumerate(gnames):
+            idx = [i for i, q in enumerate(image_group) if q == g]
+            if len(idx) < 2:
+                continue
+            epochs = [self.models[i].epoch_utc for i in idx]
+            if len(set(epochs)) == 1:
+                continue  # one epoch (e.g. scenes cut from one acquisition): one time base
+            parsed = [epoch_seconds(e) for e in epochs]
+            if any(p is None for p in parsed) or len({p[0] for p in parsed if p is not None}) > 1:
+                listed = ", ".join(
+                    f"{self.models[i].name} {e!r}" for i, e in zip(idx, epochs, strict=True)
+                )
+                raise InvalidInputError(
+                    f"correction group {gname!r}: the epochs of its images' times cannot be compared "
+                    f"({listed}), so one correction polynomial in time cannot be shared; give each image "
+                    "its own group (no --groups entry)"
+                )
+            secs = [p[1] for p in parsed if p is not None]
+            t_ref = secs[0]
+            span = [
+                (self.models[i].image_time_span_s, t - t_ref)
+                for i, t in zip(idx, secs, strict=True)
+            ]
+            lo = min(a[0] + off for a, off in span)
+            hi = max(a[1] + off for a, off in span)
+            if hi - lo > MAX_GROUP_SPAN_S:
+                first, last = min(zip(secs, idx, strict=True)), max(zip(secs, idx, strict=True))
+                raise InvalidInputError(
+                    f"correction group {gname!r}: its images were acquired {_duration(hi - lo)} apart "
+                    f"({self.models[first[1]].name} at {epochs[idx.index(first[1])]}, {self.models[last[1]].name} "
+                    f"at {epochs[idx.index(last[1])]}): a group is the scenes of one strip (one orbital pass, "
+                    f"at most {MAX_GROUP_SPAN_S / 60:g} min); give them separate groups in the --groups table"
+                )
+            for i, t in zip(idx, secs, strict=True):
+                offsets[i] = t - t_ref
+        return tuple(offsets)
 
     def problem(
         self,
@@ -333,9 +416,12 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
             gcp_ids=gcp_ids, default_sigma_xy_m=default_sigma_xy_m, default_sigma_h_m=default_sigma_h_m,
         )  # fmt: skip
         gnames, image_group, tframes = self.group_layout()
+        offsets = self.epoch_offsets_s(gnames, image_group)
+        # each image's correction frame in its own time base: the group's reference shifted by
+        # the image's epoch offset (so tau is the same at the same instant in every scene)
         images = tuple(
-            PushbroomImage(m, g, _base_correction(m, cs, *tframes[g]))
-            for m, g in zip(self.models, image_group, strict=True)
+            PushbroomImage(m, g, _base_correction(m, cs, tframes[g][0] - off, tframes[g][1]))
+            for m, g, off in zip(self.models, image_group, offsets, strict=True)
         )
         obs = self.observations
         reproj = PushbroomReprojection(
@@ -361,3 +447,11 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
             obs_index=sp.obs_index,
         )
         return prob, info
+
+
+def _duration(s: float) -> str:
+    """A readable duration: seconds, minutes, hours or days."""
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if s >= 2 * size:
+            return f"{s / size:.3g} {unit}"
+    return f"{s:.3g} s"
