@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from blockgraph.analysis.accuracy import point_errors, summarise
+from blockgraph.analysis.accuracy import PointErrors, point_errors, summarise
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
 from blockgraph.sensors.rpc.correction import CorrectedRpc
@@ -103,3 +103,67 @@ def test_ground_errors_are_taken_at_the_surveyed_point_not_the_block_origin() ->
     assert np.abs(err.dx_m[two]).max() < 1e-4 and np.abs(err.dy_m[two]).max() < 1e-4
     exact = point_errors(models, pts, obs, far)
     assert np.nanmax(np.abs(np.column_stack([exact.dx_m, exact.dy_m, exact.dh_m]))) < 1e-4
+
+
+def test_metre_rmses_of_known_survey_offsets() -> None:
+    """Surveyed check points displaced by known ENU offsets (±3 m east, ∓4 m north, ±1.2 m up;
+    the single-ray point horizontally only) read back as −offset: rmse_x 3, rmse_y 4, rmse_plane
+    hypot(3, 4) = 5, rmse_h 1.2 and rmse_3d sqrt(25 + 1.44) over the two-ray points."""
+    models, pts, obs, frame = _block()
+    lon, lat, h = pts.lon_deg.copy(), pts.lat_deg.copy(), pts.h_m.copy()
+    offsets = {}
+    for j, (pid, role) in enumerate(zip(pts.ids, pts.roles, strict=True)):
+        if role is not PointRole.CHECK:
+            continue
+        s = 1.0 if j % 4 < 2 else -1.0
+        d = np.array([3.0 * s, -4.0 * s, 0.0 if pid == "single" else 1.2 * s])
+        at = LocalFrame(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
+        lo, la, hh = at.geodetic_from_enu(d[None])
+        lon[j], lat[j], h[j] = lo[0], la[0], hh[0]
+        offsets[pid] = d
+    assert len(offsets) == 26
+    displaced = GroundPoints(pts.ids, pts.roles, lon, lat, h, pts.sigma_xy_m, pts.sigma_h_m)
+    err = point_errors(models, displaced, obs, frame)
+    for k, pid in enumerate(err.point_ids):
+        if pid in offsets:  # estimated − surveyed = −offset
+            got = [err.dx_m[k], err.dy_m[k], 0.0 if pid == "single" else err.dh_m[k]]
+            np.testing.assert_allclose(got, -offsets[pid], atol=1e-3)
+    s = summarise(err, PointRole.CHECK)
+    assert s.count == 26
+    np.testing.assert_allclose(s.rmse_x_m, 3.0, atol=1e-3)
+    np.testing.assert_allclose(s.rmse_y_m, 4.0, atol=1e-3)
+    np.testing.assert_allclose(s.rmse_plane_m, 5.0, atol=1e-3)
+    np.testing.assert_allclose(s.rmse_plane_m, np.hypot(s.rmse_x_m, s.rmse_y_m), atol=1e-9)
+    np.testing.assert_allclose(s.max_plane_m, 5.0, atol=1e-3)
+    np.testing.assert_allclose(s.rmse_h_m, 1.2, atol=1e-3)
+    np.testing.assert_allclose(s.rmse_3d_m, np.sqrt(25.0 + 1.44), atol=1e-3)
+    g = summarise(err, PointRole.GCP)  # GCPs were not moved
+    assert g.count == 25 and g.rmse_3d_m < 1e-4
+
+
+def test_summarise_metre_rmses_by_hand() -> None:
+    """Hand-built errors: two checks (one single-ray, no height) and a GCP left out."""
+    e = PointErrors(
+        obs_image=("a", "b", "a", "a"),
+        obs_point=("p", "p", "q", "g"),
+        dcol_px=np.array([3.0, -1.0, 0.0, 50.0]),
+        drow_px=np.array([4.0, 1.0, 2.0, 50.0]),
+        point_ids=("p", "q", "g"),
+        roles=(PointRole.CHECK, PointRole.CHECK, PointRole.GCP),
+        dx_m=np.array([1.0, -2.0, 100.0]),
+        dy_m=np.array([2.0, 0.0, 100.0]),
+        dh_m=np.array([-2.0, np.nan, 100.0]),
+        n_rays=np.array([2, 1, 1]),
+    )
+    s = summarise(e, PointRole.CHECK)
+    assert (s.count, s.n_observations) == (2, 3)
+    assert np.isclose(s.rmse_col_px, np.sqrt((9 + 1 + 0) / 3))
+    assert np.isclose(s.rmse_row_px, np.sqrt((16 + 1 + 4) / 3))
+    assert np.isclose(s.rmse_px, np.sqrt((25 + 2 + 4) / 3))
+    assert np.isclose(s.max_px, 5.0)
+    assert np.isclose(s.rmse_x_m, np.sqrt((1 + 4) / 2))
+    assert np.isclose(s.rmse_y_m, np.sqrt((4 + 0) / 2))
+    assert np.isclose(s.rmse_plane_m, np.sqrt((5 + 4) / 2))  # sqrt(mean(x² + y²))
+    assert np.isclose(s.max_plane_m, np.sqrt(5.0))
+    assert np.isclose(s.rmse_h_m, 2.0)  # the single-ray point has no height error
+    assert np.isclose(s.rmse_3d_m, 3.0)  # sqrt(1 + 4 + 4), two-ray point only
