@@ -299,8 +299,17 @@ def write_block_files(
     # (real SPOT-6: 43 of 44)
     labels = [("gcp (rejected)" if p in rejected else r.value) if r is PointRole.GCP else r.value
               for p, r in zip(e.point_ids, e.roles, strict=True)]  # fmt: skip
+    # footprints at the height of the points each image sees (before: the middle of the model's
+    # height range, 4250 m for a Pleiades DIMAP: 0.85 km off the points)
+    heights = {}
+    h_of = dict(zip(points.ids, points.h_m.tolist(), strict=True))
+    for name in models:
+        hs = [h_of.get(p, np.nan) for i, p in zip(o.image, o.point, strict=True) if i == name]
+        hs = [h for h in hs if np.isfinite(h)]
+        if hs:
+            heights[name] = float(np.median(hs))
     residual_vector_map(stage / "residuals.png", models, frame, en, np.column_stack([e.dx_m, e.dy_m]),
-                        labels, title="check points and GCPs: intersected − surveyed")  # fmt: skip
+                        labels, title="check points and GCPs: intersected − surveyed", heights_m=heights)  # fmt: skip
     radial = np.hypot(e.dcol_px, e.drow_px)
     series = {rl.value: radial[np.array([roles[p] is rl for p in e.obs_point], dtype=bool)]
               for rl in (PointRole.CHECK, PointRole.GCP)}  # fmt: skip

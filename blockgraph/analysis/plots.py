@@ -59,6 +59,10 @@ def footprint_enu(
     return frame.enu_from_geodetic(lon[ok], lat[ok], np.full(int(ok.sum()), h))[:, :2]
 
 
+#: The points spanning less than this fraction of the image footprints: the map is zoomed to them.
+ZOOM_FRACTION = 0.1
+
+
 def residual_vector_map(
     path: str | Path,
     models: Mapping[str, SensorModel],
@@ -68,19 +72,35 @@ def residual_vector_map(
     labels: list[str],
     *,
     title: str = "planimetric residuals (intersected − surveyed)",
+    heights_m: Mapping[str, float] | None = None,
 ) -> None:
     """Save a vector map: footprints, and one arrow per point coloured by its label (role).
 
     Footprints whose centres nearly coincide (the views of one scene: forward, nadir, backward)
     share one label listing their names (before: the names were printed over each other); the
-    figure takes the block's aspect ratio (a long strip was a band in a square of white)."""
+    figure takes the block's aspect ratio (a long strip was a band in a square of white).
+    ``heights_m``: per image, the height its footprint is localised at (default the middle of
+    the model's height range). When the points cover less than :data:`ZOOM_FRACTION` of the
+    footprints (a small crop of a large scene), the map is zoomed to the points and says so."""
     plt = _pyplot()
-    fps = {name: footprint_enu(m, frame) / 1000.0 for name, m in models.items()}
+    hs = heights_m or {}
+    fps = {name: footprint_enu(m, frame, hs.get(name)) / 1000.0 for name, m in models.items()}
     fps = {n: fp for n, fp in fps.items() if fp.shape[0] >= 3 and np.isfinite(fp).all()}
     pts = np.asarray(points_en_m, dtype=float) / 1000.0
     err = np.asarray(errors_en_m, dtype=float)
     finite = np.isfinite(err).all(axis=1) & np.isfinite(pts).all(axis=1)
     xy = np.concatenate([*fps.values(), pts[finite].reshape(-1, 2)]) if fps or finite.any() else np.zeros((1, 2))  # fmt: skip
+    zoom: tuple[F64, F64] | None = None
+    if finite.sum() > 1 and fps:
+        p_span = float(np.ptp(pts[finite], axis=0).max())
+        f_span = float(np.ptp(np.concatenate(list(fps.values())), axis=0).max())
+        if p_span < ZOOM_FRACTION * f_span:
+            # the points would be one dot in the scene: the view is theirs (the footprints run
+            # off it); before, a crop's arrows could not be seen (real Ventoux crop, 20 km scene)
+            lo, hi = pts[finite].min(axis=0), pts[finite].max(axis=0)
+            pad = 0.15 * max(float((hi - lo).max()), 1e-3)
+            zoom = (lo - pad, hi + pad)
+            xy = np.array([zoom[0], zoom[1]])
     span = np.maximum(np.ptp(xy, axis=0), 1e-9)
     aspect = float(np.clip(span[1] / span[0], 0.3, 2.5))
     fig, ax = plt.subplots(figsize=(9.0, min(max(9.0 * aspect + 1.6, 4.5), 11.0)), dpi=110)
@@ -95,7 +115,16 @@ def residual_vector_map(
             near[1].append(name)
     for c, names in groups:
         shown = names[:4] + ([f"+{len(names) - 4} more"] if len(names) > 4 else [])
-        ax.text(c[0], c[1], "\n".join(shown), fontsize=7, color="0.35", ha="center", va="center")
+        ax.text(
+            c[0],
+            c[1],
+            "\n".join(shown),
+            fontsize=7,
+            color="0.35",
+            ha="center",
+            va="center",
+            clip_on=True,
+        )
     extent_km = float(np.ptp(pts[finite], axis=0).max()) if finite.sum() > 1 else 1.0
     max_err = float(np.nanmax(np.hypot(err[finite, 0], err[finite, 1]))) if finite.any() else 0.0
     # Exaggerate so the largest vector is about 8 % of the block's extent.
@@ -124,6 +153,12 @@ def residual_vector_map(
             label=f"vectors ×{scale:.0f} (max {max_err:.3g} m; {ref:g} m = {ref * scale / 1000:.3g} km)",
         )
     ax.set_aspect("equal")
+    if zoom is not None:
+        ax.set_xlim(zoom[0][0], zoom[1][0])
+        ax.set_ylim(zoom[0][1], zoom[1][1])
+        ax.set_autoscale_on(False)  # (the footprints' patches would re-expand it at draw time)
+        ax.text(0.99, 0.99, "zoomed to the points (image footprints extend beyond)", transform=ax.transAxes,
+                ha="right", va="top", fontsize=8, color="0.35")  # fmt: skip
     ax.set_xlabel("east (km, local ENU)")
     ax.set_ylabel("north (km, local ENU)")
     ax.set_title(title)

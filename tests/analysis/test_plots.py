@@ -66,3 +66,46 @@ def test_views_of_one_scene_share_one_footprint_label(tmp_path, monkeypatch) -> 
     monkeypatch.setattr(Axes, "text", spy)
     residual_vector_map(tmp_path / "r.png", models, frame, np.zeros((1, 2)), np.ones((1, 2)), ["check"])  # fmt: skip
     assert "fwd\nnad" in texts and "far" in texts, texts
+
+
+def test_a_small_crop_is_zoomed_and_footprints_take_the_points_height(
+    tmp_path, monkeypatch
+) -> None:
+    """Review 9: points over 300 m of a 13 km scene were one dot (the vectors invisible): the view
+    is zoomed to the points and says so. Footprints are localised at the given height per image
+    (before: the middle of the model's height range, 0.85 km off a Pleiades block's points)."""
+    from matplotlib.axes import Axes
+
+    rng = np.random.default_rng(2)
+    models = _stereo(rng)
+    a = models["a"]
+    frame = LocalFrame(a.lon_off, a.lat_off, a.h_off)
+    e = a.extent()
+    fp_lo, fp_hi = footprint_enu(a, frame, e.h_min_m), footprint_enu(a, frame, e.h_max_m)
+    assert np.abs(fp_lo - fp_hi).max() > 1.0  # off-nadir: the height moves the footprint
+    limits: list[tuple[float, float]] = []
+    texts: list[str] = []
+    real_title, real_text = Axes.set_title, Axes.text
+
+    def spy_title(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        limits.append(tuple(float(v) for v in self.get_xlim()))  # (the title is set after the view)
+        return real_title(self, *args, **kwargs)
+
+    def spy_text(self, x, y, s, *args, **kwargs):  # type: ignore[no-untyped-def]
+        texts.append(str(s))
+        return real_text(self, x, y, s, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "set_title", spy_title)
+    monkeypatch.setattr(Axes, "text", spy_text)
+    pts = rng.uniform(-150, 150, size=(12, 2))  # a 300 m crop
+    residual_vector_map(tmp_path / "r.png", models, frame, pts, rng.normal(scale=0.3, size=(12, 2)), ["check"] * 12,
+                        heights_m={n: e.h_min_m for n in models})  # fmt: skip
+    assert limits and limits[-1][1] - limits[-1][0] < 1.0  # km: the view spans the crop, not 13 km
+    assert any("zoomed to the points" in t for t in texts)
+    limits.clear()
+    texts.clear()
+    spread = rng.uniform(-5000, 5000, size=(12, 2))  # points over the scene: no zoom
+    residual_vector_map(
+        tmp_path / "s.png", models, frame, spread, rng.normal(size=(12, 2)), ["check"] * 12
+    )
+    assert not any("zoomed" in t for t in texts)
