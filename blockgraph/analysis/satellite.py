@@ -62,6 +62,7 @@ __all__ = [
     "RejectedGcps",
     "rejected_gcps",
     "control_warnings",
+    "solution_warnings",
 ]
 
 
@@ -327,6 +328,59 @@ def rejected_control(result: AdjustmentResult, problem: RpcBlockProblem, loss: s
     )
 
 
+#: check points whose RMSE after the adjustment exceeds CHECKS_WORSE_FACTOR × the RMSE before
+#: + CHECKS_WORSE_PX are warned about (the rule with which the pushbroom adjustment refuses a
+#: solution, analysis.pushbroom._check_plausible)
+CHECKS_WORSE_FACTOR = 2.0
+CHECKS_WORSE_PX = 1.0
+
+
+def solution_warnings(
+    result: BlockSolution,
+    checkpoints: AccuracySummary,
+    initial: AccuracySummary,
+    loss: str,
+    *,
+    rejected_most: bool = False,
+) -> list[str]:
+    """The warnings about a solution that cannot be judged or is evidently worse than none, each
+    logged (report.json ``warnings``): a redundancy of 0, so no σ0 (the kept control is fitted
+    exactly and nothing checks it), and check points that got much worse than through the raw
+    RPCs (after > :data:`CHECKS_WORSE_FACTOR` × before + :data:`CHECKS_WORSE_PX`).
+
+    Measured on the real IKONOS pan table (4 GCPs, 2 check points, affine): the robust loss
+    rejected one GCP's marks, the affine then fitted the other 3 exactly (redundancy 0) and the
+    check points went from 14.6 px to 30.7 px, with exit status 0 and only the rejected GCP said
+    (before). A warning, not a refusal as in the pushbroom adjustment: a satellite solve is also
+    the measurement of a set-up (GCP patterns, bias models, benchmarks/gcp_distribution.py), and
+    two check points are thin evidence; the warnings say what to do. ``rejected_most``: the
+    robust loss rejected most of the control, warned by :func:`rejected_control` (the bias rests
+    on the marks it kept), which then stands for the redundancy warning."""
+    out = []
+    rejected = int(np.count_nonzero(~(np.asarray(result.weights) >= REJECTED_WEIGHT)))
+    rejected += int(np.count_nonzero(~(np.asarray(result.gcp_weights) >= REJECTED_WEIGHT)))
+    if result.redundancy == 0 and not rejected_most:
+        after = f" after the {loss} loss rejected {rejected} observation(s) or GCP prior(s)" if rejected else ""  # fmt: skip
+        out.append(
+            f"the solve has no redundancy (as many unknowns as observations{after}): the bias fits "
+            "the control exactly, so there is no sigma0 (report.json sigma0 null), the GCP residuals "
+            "say nothing about the accuracy and the fit cannot be judged; add GCPs, or use a simpler "
+            "bias model (--bias shift-drift or shift)"
+        )
+    before, now = initial.rmse_px, checkpoints.rmse_px
+    if np.isfinite(before) and np.isfinite(now) and now > CHECKS_WORSE_FACTOR * before + CHECKS_WORSE_PX:  # fmt: skip
+        out.append(
+            f"the check points got much worse: {before:.2f} px RMS through the unadjusted RPCs, "
+            f"{now:.2f} px after the adjustment (more than {CHECKS_WORSE_FACTOR:g} x before + "
+            f"{CHECKS_WORSE_PX:g} px): the adjusted RPCs are worse than the raw ones there. The bias is "
+            "fitted to too few or wrong GCPs: check the GCPs (residuals.csv, points.geojson), use a "
+            "simpler bias model (--bias shift-drift or shift) or more GCPs, or keep the raw RPCs"
+        )
+    for w in out:
+        logger.warning("%s", w)
+    return out
+
+
 @dataclass(frozen=True)
 class RejectedGcps:
     """The GCPs a robust solve took no control from (final robust weight below
@@ -568,6 +622,11 @@ def adjust_satellite(
     initial = summarise(
         relabel(raw_errors, dict(zip(pts.ids, pts.roles, strict=True))), PointRole.CHECK
     )
+    checkpoints = summarise(errors, PointRole.CHECK)
+    most = rejected_control(result, problem, opts.robust.value) is not None
+    warnings += solution_warnings(
+        result, checkpoints, initial, opts.robust.value, rejected_most=most
+    )
     wb: dict[str, WriteBack] = {}
     if write_back_rpcs:
         wb = {name: write_back(m, name=name) for name, m in models.items()}
@@ -578,7 +637,7 @@ def adjust_satellite(
     }
     return SatelliteAdjustment(
         block=block, options=opts, info=info, result=result, models=models, errors=errors,
-        checkpoints=summarise(errors, PointRole.CHECK), gcps=summarise(errors, PointRole.GCP),
+        checkpoints=checkpoints, gcps=summarise(errors, PointRole.GCP),
         initial_checkpoints=initial, writeback=wb, timing=timing, warnings=warnings,
     )  # fmt: skip
 
