@@ -29,7 +29,12 @@ from blockgraph.analysis.frame_report import (
     rejected_gcps,
     rejected_gcps_named,
 )
-from blockgraph.cli.block_run import check_positive, unconverged_message, warn_unconverged
+from blockgraph.cli.block_run import (
+    check_positive,
+    progress_output,
+    unconverged_message,
+    warn_unconverged,
+)
 from blockgraph.errors import InvalidInputError
 from blockgraph.factors.frame import RobustLoss
 from blockgraph.frames.crs import GEODETIC_3D
@@ -283,6 +288,7 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
 
     t0 = time.perf_counter()
     _check_options(args)
+    progress, _ = progress_output(getattr(args, "quiet", False))  # lines on stderr
     say(_exif_altitude_warning(args, None))  # --gps exif: before anything is read
     model_frame: LocalFrame | None = None
     image_dir: Path | None = Path(args.image_dir) if args.image_dir else None
@@ -333,7 +339,7 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
         t1 = time.perf_counter()
         parts, gps_llh, info_feat = parts_from_images(
             image_dir, gps_csv=None if exif_gps else Path(args.gps), gps_crs=args.gps_crs,
-            geoid_undulation_m=args.geoid_undulation, focal_px=args.focal_px,
+            geoid_undulation_m=args.geoid_undulation, focal_px=args.focal_px, progress=progress,
         )  # fmt: skip
         timing["features_s"] = time.perf_counter() - t1
         gps_sh = np.full(len(parts.image_names), np.nan)
@@ -369,7 +375,7 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
         robust=RobustLoss.parse(args.robust), strategy=RobustStrategy.parse(args.strategy), self_calibrate=args.self_calibrate,
         max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_probability=args.outlier_probability,
     )  # fmt: skip
-    result = adjust_frame_block(block, opts)
+    result = adjust_frame_block(block, opts, progress=progress)
     unconverged = unconverged_message(
         result.termination.value, result.iterations, UNCONVERGED_ADVICE
     )
@@ -615,6 +621,9 @@ def register_adjust(adjust_sub: Any) -> None:
         help="level of detection for the DoD (default %(default)s m)",
     )
     p.add_argument("--no-plots", action="store_true", help="skip residuals.png (and dod.png)")
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress output (matching, solve) on stderr"
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (written atomically)")
     p.set_defaults(func=_cmd)
 

@@ -18,12 +18,26 @@ are measured − predicted; image residuals are ``(dcol_px, drow_px)`` in the in
 convention (0-based, pixel centre). Tangent order of a ``Pose3`` is (rotation, translation), of a
 ``Point3`` (x, y, z), of ``Cal3DS2`` (fx, fy, s, u0, v0, k1, k2, p1, p2), of ``Cal3_S2``
 (fx, fy, s, u0, v0), of ``Cal3Fisheye`` (fx, fy, s, u0, v0, k1, k2, k3, k4).
+
+GTSAM's self-calibrating factors (``GeneralSFMFactor2``) write a line ``CheiralityException:
+Landmark p12 behind Camera x3`` to C++ ``std::cout`` each time they are evaluated with the point
+behind the camera (a Levenberg–Marquardt trial step can do that thousands of times);
+:class:`BehindCameraLog` captures that text around the GTSAM calls (file descriptor 1) and counts
+it, so that the solver can say so once, with the block's names.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import ctypes
+import os
+import re
+import sys
+import tempfile
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from enum import Enum
+from typing import IO
 
 import gtsam
 import numpy as np
@@ -48,6 +62,7 @@ __all__ = [
     "gps_factor",
     "gcp_prior_factor",
     "calibration_prior_factor",
+    "BehindCameraLog",
     "DEFAULT_HUBER_K",
     "DEFAULT_TUKEY_C",
 ]
@@ -347,3 +362,131 @@ def calibration_prior_factor(
     if not isinstance(calibration, gtsam.Cal3_S2):
         sig += [sigma_distortion] * 4
     return prior_cls(calibration_key, calibration, gtsam.noiseModel.Diagonal.Sigmas(np.array(sig)))
+
+
+# ------------------------------------------------------------------ C++ console output
+
+#: what GTSAM's reprojection factors print for a point behind the camera (GeneralSFMFactor2:
+#: "Landmark p1 behind Camera x0"; GenericProjectionFactor with verboseCheirality: "... moved
+#: behind camera x0")
+_BEHIND_LINE = re.compile(
+    rb"^CheiralityException: Landmark (\S+) (?:moved )?behind [Cc]amera (\S+)\s*$"
+)
+_EXAMPLES = 3  #: (point, image) examples kept for the summary
+
+
+_LIBC: list[ctypes.CDLL | None] = []
+
+
+def _flush_c_stdout() -> None:
+    """Flush C stdio's ``stdout`` buffer (C++ ``std::cout`` writes through it), best effort."""
+    if not _LIBC:
+        try:
+            _LIBC.append(ctypes.CDLL(None))
+        except OSError:  # pragma: no cover (no process symbol table)
+            _LIBC.append(None)
+    libc = _LIBC[0]
+    if libc is not None:
+        try:
+            libc.fflush(None)
+        except AttributeError:  # pragma: no cover (no fflush symbol)
+            pass
+
+
+def _flush_python_stdout() -> None:
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError, AttributeError):  # closed or replaced by an object without it
+        pass
+
+
+def _key_name(key: str, char: str, names: Sequence[str]) -> str:
+    """``names[i]`` for GTSAM's key text ``f"{char}{i}"``; the key text itself otherwise."""
+    if key[:1] == char and key[1:].isdigit() and int(key[1:]) < len(names):
+        return names[int(key[1:])]
+    return key
+
+
+class BehindCameraLog:
+    """Counts GTSAM's C++ reports of points behind their camera made inside :meth:`capture`,
+    and keeps them off the console.
+
+    ``n_evaluations``: the lines captured (one per factor evaluation or linearisation with the
+    point behind the camera); ``per_image`` / ``points``: GTSAM key texts (``x3`` / ``p12``).
+    Any other text the calls print is passed on to file descriptor 1 unchanged.
+    """
+
+    def __init__(self) -> None:
+        self.n_evaluations = 0
+        self.per_image: Counter[str] = Counter()
+        self.points: set[str] = set()
+        self.examples: list[tuple[str, str]] = []  # (point key, image key), distinct points
+
+    @contextmanager
+    def capture(self) -> Iterator[None]:
+        """Run the body with file descriptor 1 redirected to a temporary file (one redirection
+        for the whole body: no cost per factor), restored in every case, then count what it
+        received. Without a usable descriptor 1 the body runs uncaptured."""
+        _flush_python_stdout()
+        _flush_c_stdout()
+        try:
+            saved = os.dup(1)
+        except OSError:  # no descriptor 1 (a closed stdout): nothing to keep off it
+            saved = -1
+        if saved < 0:
+            yield
+            return
+        try:
+            with tempfile.TemporaryFile() as tmp:
+                os.dup2(tmp.fileno(), 1)
+                try:
+                    yield
+                finally:
+                    _flush_python_stdout()
+                    _flush_c_stdout()
+                    os.dup2(saved, 1)
+                    self._parse(tmp)
+        finally:
+            os.close(saved)
+
+    def _parse(self, f: IO[bytes]) -> None:
+        """Count the lines of ``f`` (positioned at its end); write the others to descriptor 1."""
+        if f.tell() == 0:
+            return
+        f.seek(0)
+        other: list[bytes] = []
+        for line in f:
+            m = _BEHIND_LINE.match(line)
+            if m is None:
+                other.append(line)
+                continue
+            point, image = m.group(1).decode(errors="replace"), m.group(2).decode(errors="replace")
+            self.n_evaluations += 1
+            self.per_image[image] += 1
+            if point not in self.points:
+                self.points.add(point)
+                if len(self.examples) < _EXAMPLES:
+                    self.examples.append((point, image))
+        if other:  # not ours to hide
+            data = b"".join(other)
+            while data:
+                data = data[os.write(1, data) :]
+
+    def summary(self, image_names: Sequence[str], point_names: Sequence[str]) -> str | None:
+        """One sentence with the counts and a few (point, image) examples named as the block
+        names them (``image_names[i]`` for key ``x{i}``, ``point_names[j]`` for ``p{j}``), or
+        None when nothing was captured."""
+        if not self.n_evaluations:
+            return None
+        ex = ", ".join(
+            f"point {_key_name(p, 'p', point_names)} in {_key_name(i, 'x', image_names)}"
+            for p, i in self.examples
+        )
+        most, n_most = self.per_image.most_common(1)[0]
+        n, n_pts, n_img = self.n_evaluations, len(self.points), len(self.per_image)
+        return (
+            f"{n} evaluation{'s' * (n != 1)} of reprojection factors met a point behind its "
+            f"camera ({n_pts} point{'s' * (n_pts != 1)} in {n_img} image{'s' * (n_img != 1)}, "
+            f"most in {_key_name(most, 'x', image_names)}: {n_most}; e.g. {ex}); GTSAM counts "
+            "such a reprojection as zero residual while the point stays behind"
+        )

@@ -13,6 +13,7 @@ which the adjustment pipeline brings into the map frame with a Helmert from GPS 
 from __future__ import annotations
 
 import logging
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -44,6 +45,7 @@ from blockgraph.features.matching import (
     refine_subpixel,
     verify_pair,
 )
+from blockgraph.features.progress import Progress, ProgressCallback, reporting_to
 from blockgraph.features.sift import detect_sift, read_gray
 from blockgraph.features.tracks import Tracks, build_tracks
 from blockgraph.frames.geodesy import LocalFrame
@@ -85,12 +87,20 @@ def match_images(
     cameras: list[FrameIntrinsics],
     positions_enu: F64 | None,
     options: TiePointOptions = TiePointOptions(),
+    progress: ProgressCallback | None = None,
 ) -> tuple[Tracks, list[tuple[int, int, int]]]:
-    """SIFT + pairwise verified matches + tracks. Returns the tracks and ``(i, i2, n_inliers)``."""
+    """SIFT + pairwise verified matches + tracks. Returns the tracks and ``(i, i2, n_inliers)``.
+
+    ``progress``: receives the progress lines of the feature extraction, the matching and the
+    sub-pixel refinement (default: the context's, :func:`~blockgraph.features.progress.reporting_to`).
+    """
     feats = []
+    bar = Progress("features", len(grays), "photos", progress)
     for q, (g, nm) in enumerate(zip(grays, names, strict=True)):
         feats.append(detect_sift(g, nm, options.max_features, options.max_size_px))
         log.info("SIFT %d/%d %s: %d features", q + 1, len(grays), nm, len(feats[-1]))
+        bar.update(q + 1)
+    bar.finish(f"{sum(len(f) for f in feats)} keypoints")
     n = len(feats)
     pos = np.full((n, 3), np.nan) if positions_enu is None else positions_enu
     pairs = pairs_from_positions(pos, k=options.pairs_k)
@@ -99,9 +109,12 @@ def match_images(
     uv_all = [f.uv_px.copy() for f in feats]
     step = max(1, len(pairs) // 10)
     log.info("matching %d image pairs (%d images)", len(pairs), n)
+    bar = Progress("matching", len(pairs), "photo pairs", progress)
     for q, (i, i2) in enumerate(pairs):
         if q and q % step == 0:
             log.info("matched %d of %d pairs (%d verified)", q, len(pairs), len(matches))
+        if q:
+            bar.update(q, f"{len(matches)} verified")
         idx = match_descriptors(feats[i], feats[i2], options.ratio)
         if len(idx) < options.min_matches:
             continue
@@ -119,13 +132,18 @@ def match_images(
         idx = idx[inl]
         matches.append((i, i2, idx))
         stats.append((i, i2, int(len(idx))))
+    # (the lines above stop one step short of the end: "matched 14 of 15 pairs")
+    log.info("matched %d of %d pairs (%d verified)", len(pairs), len(pairs), len(matches))
+    bar.finish(f"{len(matches)} verified")
     tracks = build_tracks([len(f) for f in feats], matches, uv_all, min_length=2)
     if options.subpixel and tracks.track.size:
         # Refine every observation against the track's first (reference) observation.
         uv = tracks.uv_px.copy()
         first = np.r_[True, tracks.track[1:] != tracks.track[:-1]]
         ref_of = np.maximum.accumulate(np.where(first, np.arange(tracks.track.size), 0))
+        bar = Progress("sub-pixel refinement", n, "photos", progress)
         for i2 in range(n):
+            bar.update(i2)
             sel = np.flatnonzero((tracks.image == i2) & ~first)
             for i in np.unique(tracks.image[ref_of[sel]]).tolist():
                 s2 = sel[tracks.image[ref_of[sel]] == i]
@@ -134,6 +152,7 @@ def match_images(
                 )
                 keep = ok & (np.linalg.norm(new - tracks.uv_px[s2], axis=1) < 1.5)
                 uv[s2[keep]] = new[keep]
+        bar.finish(f"{tracks.n_tracks} tracks")
         tracks = Tracks(tracks.track, tracks.image, tracks.keypoint, uv)
     return tracks, stats
 
@@ -267,13 +286,15 @@ def reconstruct(
     pair_stats: list[tuple[int, int, int]],
     min_inliers: int = 20,
     min_pnp_inliers: int = 10,
+    progress: ProgressCallback | None = None,
 ) -> IncrementalModel:
     """Incremental reconstruction from ``tracks``; raises if no initial pair works.
 
     ``min_inliers``: triangulated points needed for the two-view start; ``min_pnp_inliers``:
     RANSAC inliers needed to resect a further image (low, because the bundle adjustment after each
     step and the final robust adjustment check it; on the Lund walk-around 20 left 14 of 29
-    images unregistered, 8 left 5)."""
+    images unregistered, 8 left 5). ``progress``: receives a line as the images are registered
+    (default: the context's, :func:`~blockgraph.features.progress.reporting_to`)."""
     n = len(cameras)
     if not pair_stats:
         raise UnderconstrainedError("no image pair has enough verified matches", ["tie points"])
@@ -312,7 +333,9 @@ def reconstruct(
         )
     _, i0, i1, rot, cen, xyz = best
     registered = [i0, i1]
+    bar = Progress("orientation", n, "photos registered", progress)
     rot, cen, xyz = _bundle(tracks, np.array(registered), rot, cen, xyz, cameras, (i0, i1))
+    bar.update(len(registered))
     failed: set[int] = set()
     while len(registered) + len(failed) < n:
         has3d = np.isfinite(xyz[tracks.track]).all(axis=1)
@@ -352,6 +375,8 @@ def reconstruct(
         # Re-triangulate tracks dropped earlier (more rays now) and keep the bundle's points.
         again = _triangulate(tracks, reg, rot, cen, cameras)
         xyz = np.where(np.isfinite(xyz), xyz, again)
+        bar.update(len(registered))
+    bar.finish(done=len(registered))
     if failed or len(registered) < n:  # parts_from_images names them
         log.info("%d of %d images could not be registered", n - len(registered), n)
     return IncrementalModel(np.array(sorted(registered), np.int64), rot, cen, xyz)
@@ -364,8 +389,27 @@ def parts_from_images(
     geoid_undulation_m: float | None = None,
     focal_px: float | None = None,
     options: TiePointOptions = TiePointOptions(),
+    progress: ProgressCallback | None = None,
 ) -> tuple[FrameModelParts, F64, dict[str, Any]]:
-    """Images → (model in an arbitrary frame, GPS ``lonlath (I, 3)`` per registered image, info)."""
+    """Images → (model in an arbitrary frame, GPS ``lonlath (I, 3)`` per registered image, info).
+
+    ``progress``: receives progress lines of the reading, feature extraction, matching and
+    orientation of the photos (:class:`~blockgraph.features.progress.Progress`); None: the
+    context's (:func:`~blockgraph.features.progress.reporting_to`), by default none."""
+    with reporting_to(progress) if progress is not None else nullcontext():
+        return _parts_from_images(
+            image_dir, gps_csv, gps_crs, geoid_undulation_m, focal_px, options
+        )
+
+
+def _parts_from_images(
+    image_dir: str | Path,
+    gps_csv: Path | None,
+    gps_crs: str,
+    geoid_undulation_m: float | None,
+    focal_px: float | None,
+    options: TiePointOptions,
+) -> tuple[FrameModelParts, F64, dict[str, Any]]:
     from blockgraph.frames.map_crs import geodetic_from_map
     from blockgraph.io.exif import read_exif
 
@@ -412,7 +456,12 @@ def parts_from_images(
         )
         pos = np.full((len(paths), 3), np.nan)
         pos[ok] = frame.enu_from_geodetic(llh[ok, 0], llh[ok, 1], llh[ok, 2])
-    grays = [read_gray(p) for p in paths]
+    grays = []
+    bar = Progress("reading", len(paths), "photos")
+    for q, p in enumerate(paths):
+        grays.append(read_gray(p))
+        bar.update(q + 1)
+    bar.finish()
     for e, gray, p in zip(exifs, grays, paths, strict=True):
         if gray.shape != (e.height_px, e.width_px):
             raise FileFormatError(

@@ -7,17 +7,20 @@ no offset is applied; only the optional down-scaling for speed is undone
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
 import cv2
 import numpy as np
+from cv2.utils import logging as cv_logging
 from numpy.typing import NDArray
 
 from blockgraph.errors import FileFormatError, InvalidInputError
 
-__all__ = ["Features", "read_gray", "detect_sift"]
+__all__ = ["Features", "read_gray", "detect_sift", "opencv_errors_only"]
 
 F64 = NDArray[np.float64]
 
@@ -38,11 +41,26 @@ class Features:
         return len(self.uv_px)
 
 
+@contextmanager
+def opencv_errors_only() -> Iterator[None]:
+    """OpenCV's C++ log at ERROR level for the body (restored after): its decoders' warnings,
+    e.g. libtiff's ``TIFF_Warning ... Unknown field with tag 42112`` once per DJI TIFF, are
+    not the user's business."""
+    old = cv_logging.getLogLevel()
+    cv_logging.setLogLevel(min(old, cv_logging.LOG_LEVEL_ERROR))
+    try:
+        yield
+    finally:
+        cv_logging.setLogLevel(old)
+
+
 def read_gray(path: str | Path) -> NDArray[np.uint8]:
     """The image as 8-bit grey, as displayed (OpenCV applies EXIF Orientation, as
     :func:`blockgraph.io.exif.read_exif` does for the size); raises :class:`FileFormatError` if
-    OpenCV cannot read it."""
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    OpenCV cannot read it. OpenCV's decoder warnings are kept off the console
+    (:func:`opencv_errors_only`)."""
+    with opencv_errors_only():
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise FileFormatError("OpenCV cannot read this image", path=path)
     # IMREAD_GRAYSCALE (without IMREAD_ANYDEPTH) always decodes to 8-bit

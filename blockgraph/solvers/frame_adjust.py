@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import Enum
 from statistics import NormalDist
@@ -34,6 +35,7 @@ from blockgraph.errors import ConvergenceError, InvalidInputError, closest_key_h
 from blockgraph.factors.frame import (
     DEFAULT_HUBER_K,
     DEFAULT_TUKEY_C,
+    BehindCameraLog,
     Calibration,
     CalibrationModel,
     RobustLoss,
@@ -59,6 +61,7 @@ __all__ = [
     "StageReport",
     "FrameAdjustmentResult",
     "adjust_frame_block",
+    "ProgressCallback",
     "assemble_frame_result",
     "evaluate_block",
     "prior_weights",
@@ -351,31 +354,103 @@ def _whitened_enu(res: F64, sigma_h: F64, sigma_v: F64) -> F64:
         return np.sqrt((res[:, 0] ** 2 + res[:, 1] ** 2) / sigma_h**2 + res[:, 2] ** 2 / sigma_v**2)
 
 
+#: receives one line of progress text (e.g. a CLI printing it on stderr)
+ProgressCallback = Callable[[str], None]
+
+
 def adjust_frame_block(
-    block: FrameBlock, options: FrameAdjustOptions = FrameAdjustOptions()
+    block: FrameBlock,
+    options: FrameAdjustOptions = FrameAdjustOptions(),
+    progress: ProgressCallback | None = None,
 ) -> FrameAdjustmentResult:
     """Adjust ``block`` (poses, used points and, with self-calibration, intrinsics).
+
+    ``progress``: called with one line per optimisation stage (its loss, iterations, cost and
+    time) and a final line. GTSAM's reports of points behind their camera (C++ text on standard
+    output) are kept off the console and summarised in one logged warning
+    (:class:`~blockgraph.factors.frame.BehindCameraLog`).
 
     Raises :class:`~blockgraph.errors.UnderconstrainedError` for a block without datum and
     :class:`~blockgraph.errors.ConvergenceError` if the cost becomes non-finite.
     """
+    behind = BehindCameraLog()
+    result: FrameAdjustmentResult | None = None
+    try:
+        result, fgraph, gnc_weights = _solve(block, options, behind, progress)
+    finally:  # (also when a stage fails: what GTSAM reported is part of the story)
+        _warn_behind_camera(behind, block, result)
+    gps_w, gcp_w = prior_weights(result, fgraph.gps_rows, fgraph.gcp_rows, gnc_weights)
+    # The pre-solve datum test counted every prior; the robust loss may have rejected them.
+    check_datum_after_weights(
+        block, result.obs_weight, gps_w, gcp_w, result.gps_residual_enu, result.gcp_residual_enu
+    )
+    return result
+
+
+def _warn_behind_camera(
+    behind: BehindCameraLog, block: FrameBlock, result: FrameAdjustmentResult | None
+) -> None:
+    """One warning for every report of a point behind its camera during the solve, with how many
+    observations are behind their camera at the solution."""
+    text = behind.summary(block.image_names, block.point_names)
+    if text is None:
+        return
+    if result is not None:
+        bad = result.obs_used & ~np.isfinite(result.obs_residual_px).all(axis=1)
+        n_bad = int(bad.sum())
+        if n_bad:
+            names = sorted({block.point_names[j] for j in block.obs_point[bad].tolist()})
+            listed = ", ".join(names[:5]) + (
+                f" and {len(names) - 5} more" if len(names) > 5 else ""
+            )
+            are = "observations are" if n_bad != 1 else "observation is"
+            text += (
+                f"; at the solution {n_bad} {are} behind their camera (point"
+                f"{'s' * (len(names) != 1)} {listed}: no residual, no part in the solution)"
+            )
+        else:
+            text += "; at the solution every point is in front of the cameras that see it"
+    log.warning("%s", text)
+
+
+def _solve(
+    block: FrameBlock,
+    options: FrameAdjustOptions,
+    behind: BehindCameraLog,
+    progress: ProgressCallback | None,
+) -> tuple[FrameAdjustmentResult, FrameGraph, F64 | None]:
+    """The stages of :func:`adjust_frame_block` (GTSAM's calls inside ``behind.capture()``)."""
     t0 = time.perf_counter()
     stages: list[StageReport] = []
     values: gtsam.Values | None = None
     fgraph: FrameGraph | None = None
     termination = Termination.CONVERGED
     gnc_weights: F64 | None = None
+
+    def report(what: str, n: int, q: int, iterations: int, e0: float, e1: float, t: float) -> None:
+        log.info("stage %s: %d iterations, cost %.6g -> %.6g", what, iterations, e0, e1)
+        if progress is not None:
+            its = f"{iterations} iterations, " if iterations >= 0 else ""
+            progress(
+                f"solve stage {q}/{n} ({what}): {its}cost {e0:.6g} -> {e1:.6g} "
+                f"({time.perf_counter() - t:.1f} s)"
+            )
+
     if options.strategy is RobustStrategy.GNC and options.robust is not RobustLoss.NONE:
         fgraph = build_frame_graph(block, GraphLosses(), options.self_calibrate)
         values = initial_values(block, fgraph)
         order = points_first_ordering(block, fgraph)
         # Start GNC from the L2 optimum (GNC's convex surrogate needs a reasonable linearisation point).
-        lm = gtsam.LevenbergMarquardtOptimizer(
-            fgraph.graph, values, _lm_params(options, ordering=order)
-        )
-        e0 = fgraph.graph.error(values)
-        values = lm.optimize()
-        stages.append(StageReport("none", lm.iterations(), e0, fgraph.graph.error(values)))
+        t1 = time.perf_counter()
+        with behind.capture():
+            lm = gtsam.LevenbergMarquardtOptimizer(
+                fgraph.graph, values, _lm_params(options, ordering=order)
+            )
+            e0 = lm.error()
+            values = lm.optimize()
+            e1 = lm.error()
+        stages.append(StageReport("none", lm.iterations(), e0, e1))
+        report("none", 2, 1, lm.iterations(), e0, e1, t1)
         gparams = gtsam.GncLMParams(_lm_params(options, ordering=order))
         gparams.setLossType(gtsam.GncLossType.TLS)
         n_obs = len(fgraph.obs_rows)
@@ -392,13 +467,16 @@ def adjust_frame_block(
                     )
                 )
             gparams.setKnownInliers(known)
-        gnc = gtsam.GncLMOptimizer(fgraph.graph, values, gparams)
-        # TLS: a factor is an inlier when ½‖r‖² ≤ ½ c² (c on the whitened norm).
-        gnc.setInlierCostThresholds(0.5 * options.tukey_c**2)
-        e1 = fgraph.graph.error(values)
-        values = gnc.optimize()
+        t1 = time.perf_counter()
+        with behind.capture():
+            gnc = gtsam.GncLMOptimizer(fgraph.graph, values, gparams)
+            # TLS: a factor is an inlier when ½‖r‖² ≤ ½ c² (c on the whitened norm).
+            gnc.setInlierCostThresholds(0.5 * options.tukey_c**2)
+            values = gnc.optimize()
+            e2 = fgraph.graph.error(values)
         gnc_weights = np.asarray(gnc.getWeights(), dtype=float)[:n_fac]
-        stages.append(StageReport("gnc-tls", -1, e1, fgraph.graph.error(values)))
+        stages.append(StageReport("gnc-tls", -1, e1, e2))
+        report("gnc-tls", 2, 2, -1, e1, e2, t1)
     else:
         schedule = stage_losses(options)
         order = None
@@ -411,12 +489,14 @@ def adjust_frame_block(
             if order is None:  # the same variables in every stage
                 order = points_first_ordering(block, fgraph)
             final = n_stage == len(schedule) - 1
-            lm = gtsam.LevenbergMarquardtOptimizer(
-                fgraph.graph, values, _lm_params(options, final, order)
-            )
-            e0 = lm.error()  # the optimiser's own evaluation: no extra pass over the graph
-            values = lm.optimize()
-            e1 = lm.error()
+            t1 = time.perf_counter()
+            with behind.capture():
+                lm = gtsam.LevenbergMarquardtOptimizer(
+                    fgraph.graph, values, _lm_params(options, final, order)
+                )
+                e0 = lm.error()  # the optimiser's own evaluation: no extra pass over the graph
+                values = lm.optimize()
+                e1 = lm.error()
             if not np.isfinite(e1):
                 raise ConvergenceError(f"stage {losses.image.value}: cost became non-finite")
             termination = (
@@ -425,13 +505,7 @@ def adjust_frame_block(
                 else Termination.CONVERGED
             )
             stages.append(StageReport(losses.image.value, lm.iterations(), e0, e1))
-            log.info(
-                "stage %s: %d iterations, cost %.6g -> %.6g",
-                losses.image.value,
-                lm.iterations(),
-                e0,
-                e1,
-            )
+            report(losses.image.value, len(schedule), n_stage + 1, lm.iterations(), e0, e1, t1)
     if fgraph is None or values is None:  # pragma: no cover (every path runs a stage)
         raise ConvergenceError("no optimisation stage ran")
     solve_s = time.perf_counter() - t0
@@ -440,12 +514,11 @@ def adjust_frame_block(
         block, options, fgraph.obs_rows, fgraph.gps_rows, fgraph.gcp_rows, rot, cen, pts, cams,
         tuple(stages), termination, solve_s, gnc_weights,
     )  # fmt: skip
-    gps_w, gcp_w = prior_weights(result, fgraph.gps_rows, fgraph.gcp_rows, gnc_weights)
-    # The pre-solve datum test counted every prior; the robust loss may have rejected them.
-    check_datum_after_weights(
-        block, result.obs_weight, gps_w, gcp_w, result.gps_residual_enu, result.gcp_residual_enu
-    )
-    return result
+    if progress is not None:
+        progress(
+            f"solve: {termination.value} after {result.iterations} iterations in {solve_s:.1f} s"
+        )
+    return result, fgraph, gnc_weights
 
 
 def prior_weights(
