@@ -112,9 +112,9 @@ def register_adjust(adjust_sub: Any) -> None:
     p.add_argument("--observations", type=Path, required=True, metavar="FILE", help="obs.csv")
     p.add_argument("--attitude-order", type=int, default=0, metavar="N", help="attitude polynomial degree (default 0: constant offsets)")  # fmt: skip
     p.add_argument("--position", action="store_true", help="also estimate an orbital along/across/radial position bias (m)")  # fmt: skip
-    p.add_argument("--position-prior-sigma", type=float, metavar="M", help="zero-mean prior sigma of the position bias (e.g. the ephemeris accuracy)")  # fmt: skip
+    p.add_argument("--position-prior-sigma", type=float, metavar="M", help="zero-mean prior sigma of the position bias (e.g. the ephemeris accuracy); needs --position")  # fmt: skip
     p.add_argument("--look-scale", action="store_true", help="also estimate a look-angle (focal length) scale (ppm)")  # fmt: skip
-    p.add_argument("--look-scale-prior-sigma", type=float, metavar="PPM", help="zero-mean prior sigma of the look-angle scale")  # fmt: skip
+    p.add_argument("--look-scale-prior-sigma", type=float, metavar="PPM", help="zero-mean prior sigma of the look-angle scale; needs --look-scale")  # fmt: skip
     p.add_argument("--attitude-prior-sigma", type=float, metavar="URAD", help="weak zero-mean prior on every attitude coefficient")  # fmt: skip
     p.add_argument("--groups", type=Path, metavar="FILE", help="image,strip table: scenes sharing one correction")  # fmt: skip
     add_robust_arguments(p)
@@ -134,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         write_pushbroom_outputs,
     )
     from blockgraph.cli.block_run import (
+        check_needed_options,
         check_options,
         ellipsoidal_heights,
         input_options,
@@ -148,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.io.tables import read_strips_csv
 
     check_options(args)
+    check_needed_options(args, (("--position-prior-sigma", "--position"), ("--look-scale-prior-sigma", "--look-scale")))  # fmt: skip
     t0 = time.perf_counter()
     say, progress = progress_output(args.quiet)
     models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)

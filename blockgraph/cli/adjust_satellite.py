@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -115,10 +116,10 @@ def register_adjust(adjust_sub: Any) -> None:
         "--dem",
         type=Path,
         metavar="FILE",
-        help="DEM (SRTM .hgt or GeoTIFF) for the virtual-strip shifts",
+        help="DEM (SRTM .hgt or GeoTIFF) for the virtual-strip shifts (with --strips; unused otherwise)",
     )
     p.add_argument("--dem-geoid-offset", type=float, metavar="N_M",
-                   help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N)")  # fmt: skip
+                   help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N); needs --dem")  # fmt: skip
     add_sigma_arguments(p)
     add_height_arguments(p)
     p.add_argument(
@@ -140,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         write_satellite_outputs,
     )
     from blockgraph.cli.block_run import (
+        check_needed_options,
         check_options,
         ellipsoidal_heights,
         input_options,
@@ -158,6 +160,10 @@ def run(args: argparse.Namespace) -> int:
     from blockgraph.io.tables import read_asp_gcp, read_observations_csv, read_strips_csv
 
     check_options(args)
+    check_needed_options(args, (("--dem-geoid-offset", "--dem"),))
+    if args.dem is not None and not args.dem.is_file():  # (before: not opened without --strips)
+        what = "a folder, not a DEM file" if args.dem.is_dir() else "no such file"
+        raise InvalidInputError(f"--dem {args.dem}: {what}")
     t0 = time.perf_counter()
     say, progress = progress_output(args.quiet)
 
@@ -200,13 +206,14 @@ def run(args: argparse.Namespace) -> int:
         if (args.scope == "virtual-strip" or (args.scope == "auto" and strips))
         else BiasScope.SCENE
     )
-    if args.dem_geoid_offset is not None and not args.dem:
-        raise InvalidInputError("--dem-geoid-offset applies to --dem, which is not given")
     surface = None
+    unused: list[str] = []
     if args.dem and scope is not BiasScope.VIRTUAL_STRIP:
-        # (before: read and ignored without a word, even a DEM of another continent)
-        print(f"warning: --dem {args.dem} is not used: the DEM serves the virtual-strip shifts "
-              "(--strips, --scope virtual-strip); each scene here has its own bias", file=sys.stderr)  # fmt: skip
+        # (before: read and ignored without a word, even a DEM of another continent; then said on
+        # the console only, report.json did not record it)
+        unused.append(f"--dem {args.dem} is not used: the DEM serves the virtual-strip shifts "
+                      "(--strips, --scope virtual-strip); each scene here has its own bias")  # fmt: skip
+        print(f"warning: {unused[-1]}", file=sys.stderr)
     elif args.dem:
         try:
             surface = (
@@ -239,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
 
     adj = adjust_satellite(block, options, callback=progress)
+    if unused:
+        adj = dataclasses.replace(adj, warnings=[*unused, *adj.warnings])
     out = write_satellite_outputs(
         adj,
         args.out,

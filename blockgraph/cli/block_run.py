@@ -25,6 +25,7 @@ __all__ = [
     "read_points_and_observations",
     "add_height_arguments",
     "check_positive",
+    "check_needed_options",
     "INPUT_OPTIONS",
     "input_options",
     "ellipsoidal_heights",
@@ -110,6 +111,25 @@ def check_options(args: Any) -> None:
     n = getattr(args, "max_iterations", None)
     if n is not None and n < 1:
         raise InvalidInputError(f"--max-iterations must be at least 1, got {n}")
+
+
+def check_needed_options(args: Any, pairs: Sequence[tuple[str, str]]) -> None:
+    """Refuse an option given without the one it applies to: for each ``(flag, needed)``
+    (``("--position-prior-sigma", "--position")``, read as ``args.position_prior_sigma``), an
+    :class:`~blockgraph.errors.InvalidInputError` "FLAG applies to NEEDED, which is not given"
+    when ``flag`` is given (not None) and ``needed`` is not (None or False). Before: such options
+    did nothing, without a word (``--position-prior-sigma`` without ``--position``)."""
+    from blockgraph.errors import InvalidInputError
+
+    def given(flag: str) -> bool:
+        v = getattr(args, flag[2:].replace("-", "_"), None)
+        return v is not None and v is not False
+
+    for flag, needed in pairs:
+        if given(flag) and not given(needed):
+            raise InvalidInputError(
+                f"{flag} applies to {needed}, which is not given: add {needed}, or leave {flag} out"
+            )
 
 
 def add_output_arguments(p: Any) -> None:
