@@ -53,6 +53,9 @@ __all__ = [
     "assemble_frame_block",
     "robust_helmert",
     "near_miss",
+    "MARK_SLACK_PX",
+    "mark_outside_image",
+    "check_control_marks",
     "UprightAlignment",
     "upright_rotation_about_line",
     "collinear_axis",
@@ -94,7 +97,8 @@ class ControlPoints:
     """Surveyed points ``(P,)``: ``names``, ``roles`` (GCP or CHECK), ``lonlath (P, 3)``
     (EPSG:4979, ellipsoidal heights), ``sigma_h_m, sigma_v_m (P,)`` (NaN = default); image
     observations ``(M,)``: ``obs_point`` (index into names), ``obs_image`` (image names),
-    ``obs_uv_px (M, 2)`` internal convention."""
+    ``obs_uv_px (M, 2)`` internal convention; ``obs_where (M,)``: where each mark was read
+    (``gcp_list.txt, line 4``; "" unknown), for messages, or None."""
 
     names: tuple[str, ...]
     roles: tuple[PointRole, ...]
@@ -104,6 +108,7 @@ class ControlPoints:
     obs_point: NDArray[np.int64]
     obs_image: tuple[str, ...]
     obs_uv_px: F64
+    obs_where: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.names)
@@ -122,6 +127,10 @@ class ControlPoints:
         m = len(self.obs_image)
         if np.shape(self.obs_point) != (m,) or np.shape(self.obs_uv_px) != (m, 2):
             raise InvalidInputError("ControlPoints: observation arrays disagree in length")
+        if self.obs_where is not None and len(self.obs_where) != m:
+            raise InvalidInputError(
+                "ControlPoints: obs_where disagrees with the observations in length"
+            )
 
     @classmethod
     def empty(cls) -> ControlPoints:
@@ -139,12 +148,22 @@ class ControlPoints:
     def concatenate(self, other: ControlPoints) -> ControlPoints:
         """Both sets of points (names must not repeat)."""
         n = len(self.names)
+        where = None
+        if self.obs_where is not None or other.obs_where is not None:
+            where = (self.obs_where or ("",) * len(self.obs_image)) + (other.obs_where or ("",) * len(other.obs_image))  # fmt: skip
         return ControlPoints(
             self.names + other.names, self.roles + other.roles, np.vstack([self.lonlath, other.lonlath]),
             np.concatenate([self.sigma_h_m, other.sigma_h_m]), np.concatenate([self.sigma_v_m, other.sigma_v_m]),
             np.concatenate([self.obs_point, n + np.asarray(other.obs_point, np.int64)]), self.obs_image + other.obs_image,
-            np.vstack([self.obs_uv_px, other.obs_uv_px]),
+            np.vstack([self.obs_uv_px, other.obs_uv_px]), where,
         )  # fmt: skip
+
+    def where(self, k: int) -> str:
+        """Mark ``k`` for a message: ``observation (image, point)``, after its file and line when
+        known (the wording of :meth:`~blockgraph.graphs.observations.ImageObservations.where`)."""
+        what = f"observation ({self.obs_image[k]!r}, {self.names[int(self.obs_point[k])]!r})"
+        src = self.obs_where[k] if self.obs_where is not None else ""
+        return f"{src}: {what}" if src else what
 
 
 @dataclass(frozen=True)
@@ -363,6 +382,44 @@ def _far_control_error(off: ControlOffsets, inputs: FrameInputs, gps_llh: F64, g
         f"their sigmas (GCP and GPS: {float(np.median(off.sigma_h_m)):.3g} m horizontal, "
         f"{float(np.median(off.sigma_v_m)):.3g} m vertical). Both cannot be right; the likely cause: {cause}"
     )
+
+
+#: how far (px) a control mark may lie outside its image (``[-0.5, size - 0.5]``, 0-based pixel
+#: centres) — the slack of ``blockgraph update`` (``blockgraph.cli.update_frame.MARK_SLACK_PX``)
+#: and of the satellite path
+MARK_SLACK_PX = 1.0
+
+
+def mark_outside_image(image: str, col: float, row: float, width_px: int, height_px: int) -> str | None:  # fmt: skip
+    """The words for a mark at ``col, row`` (0-based pixel centres) outside its ``width_px x
+    height_px`` image by more than :data:`MARK_SLACK_PX` — as ``blockgraph update`` refuses one —
+    or None when it is inside."""
+    s = MARK_SLACK_PX
+    if -0.5 - s <= col <= width_px - 0.5 + s and -0.5 - s <= row <= height_px - 0.5 + s:
+        return None
+    return (
+        f"col {col:.6g}, row {row:.6g} lies outside image {image!r} ({width_px} x {height_px} px: col in "
+        f"[-0.5, {width_px - 0.5}], row in [-0.5, {height_px - 0.5}], 0-based pixel centres)"
+    )
+
+
+def check_control_marks(control: ControlPoints, sizes: dict[str, tuple[int, int]]) -> None:
+    """Refuse (:class:`InvalidInputError`, naming file, line and image size) the marks of
+    ``control`` that lie outside their image: ``sizes`` maps image names to ``(width_px,
+    height_px)``; marks in other images are not looked at. Before: `adjust frame` adjusted a mark
+    at row -20 (a 4.6 m check height error) and ended one at col 5000 of a 4272 px photo in a
+    robust adjustment that blamed another GCP, where `blockgraph update` refused both."""
+    bad = []
+    for k, (im, uv) in enumerate(zip(control.obs_image, control.obs_uv_px, strict=True)):
+        if im in sizes:
+            text = mark_outside_image(im, float(uv[0]), float(uv[1]), *sizes[im])
+            if text is not None:
+                bad.append(f"{control.where(k)}: {text}")
+    if bad:
+        more = f" (and {len(bad) - 5} more such marks)" if len(bad) > 5 else ""
+        raise InvalidInputError(
+            f"{'; '.join(bad[:5])}{more}: a mistyped coordinate, col/row swapped or the wrong image"
+        )
 
 
 def near_miss(name: str, valid: Sequence[str]) -> str | None:
@@ -672,6 +729,8 @@ def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock,
         rot = np.einsum("ab,ibc->iac", r, rot)
     # Observations: model tie points, then control points.
     img_index = {n: i for i, n in enumerate(p.image_names)}
+    sizes = {n: (p.cameras[c].width_px, p.cameras[c].height_px) for n, c in zip(p.image_names, p.camera_index.tolist(), strict=True)}  # fmt: skip
+    check_control_marks(cp, sizes)  # (file, line and image size, as `blockgraph update` says)
     tie_names = tuple(f"tie:{n}" for n in p.point_names)
     n_tie = len(tie_names)
     c_obs = [(j, img_index[im], uv) for j, im, uv in ctrl_obs if im in img_index]

@@ -63,7 +63,8 @@ def odm_projection_to_crs(text: str) -> str:
 class GcpList:
     """Points ``(P,)``: ``names``, ``roles``, ``xyz_map (P, 3)`` in ``crs``, ``sigma_h_m,
     sigma_v_m (P,)`` (NaN = use the defaults). Observations ``(M,)``: ``obs_point`` (index into
-    names), ``obs_image`` (image file names), ``obs_uv_px (M, 2)`` internal convention."""
+    names), ``obs_image`` (image file names), ``obs_uv_px (M, 2)`` internal convention;
+    ``obs_line (M,)``: the line of ``path`` each mark is on (None: not read from lines)."""
 
     crs: str
     names: tuple[str, ...]
@@ -75,6 +76,7 @@ class GcpList:
     obs_image: tuple[str, ...]
     obs_uv_px: F64
     path: Path | None = None
+    obs_line: tuple[int, ...] | None = None
 
     def with_checks(self, check_names: set[str] | frozenset[str]) -> GcpList:
         """A copy where the named points are check points (unknown names raise)."""
@@ -98,6 +100,7 @@ class GcpList:
             self.obs_image,
             self.obs_uv_px,
             self.path,
+            self.obs_line,
         )
 
     def to_control(self, geoid_undulation_m: float | None = None) -> ControlPoints:
@@ -117,7 +120,16 @@ class GcpList:
             self.obs_point,
             self.obs_image,
             self.obs_uv_px,
+            self._obs_where(),
         )
+
+    def _obs_where(self) -> tuple[str, ...] | None:
+        """``path, line n`` of each mark (``path`` alone without lines), for messages."""
+        if self.path is None:
+            return None
+        if self.obs_line is None or len(self.obs_line) != len(self.obs_image):
+            return (str(self.path),) * len(self.obs_image)
+        return tuple(f"{self.path}, line {n}" for n in self.obs_line)
 
     def as_checks(self) -> GcpList:
         """All points as check points (for a ``--checks`` file)."""
@@ -185,6 +197,7 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
     obs_point: list[int] = []
     obs_image: list[str] = []
     obs_uv: list[list[float]] = []
+    obs_line: list[int] = []
     seen_obs: set[tuple[str, str]] = set()
     for n, s in lines[1:]:
         tok = s.split()
@@ -272,6 +285,7 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
         obs_point.append(index[name])
         obs_image.append(image)
         obs_uv.append([u, v])
+        obs_line.append(n)
     return GcpList(
         crs,
         tuple(names),
@@ -283,6 +297,7 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
         tuple(obs_image),
         np.array(obs_uv, float).reshape(-1, 2),
         p,
+        tuple(obs_line),
     )
 
 
