@@ -95,7 +95,25 @@ def test_blunder_gcp_is_flagged_like_batch(small_block) -> None:
     prob2 = prob2.replace(gcp=type(g)(g.point_index, moved, g.sigma_xy_m, g.sigma_h_m))
     ref = adjust(prob2, opts)
     assert ref.gcp_outliers[qq] and ref.gcp_outliers.sum() == 1
-    assert not r.outliers.any() or r.outliers.sum() == ref.outliers.sum()
+    # the same image observations flagged, row by row (matched by image and point; measured: 2)
+    _, _, _, ks = _compare(session, ref, prob2)
+    assert len(ks) == len(session.problem.observations.image_index) == len(ref.outliers)
+    assert ref.outliers.any()  # a comparison with something in it
+    assert np.array_equal(r.outliers[ks], ref.outliers), (
+        np.flatnonzero(r.outliers[ks]),
+        np.flatnonzero(ref.outliers),
+    )
+    # and the same GCP priors, matched by name
+    names = session.problem.point_names
+    inc = {
+        names[j]: bool(f)
+        for j, f in zip(session.problem.gcp.point_index, r.gcp_outliers, strict=True)
+    }
+    bat = {
+        prob2.point_names[j]: bool(f)
+        for j, f in zip(prob2.gcp.point_index, ref.gcp_outliers, strict=True)
+    }
+    assert inc == bat
 
 
 def test_save_open_round_trip_then_update_again(small_block, tmp_path) -> None:
