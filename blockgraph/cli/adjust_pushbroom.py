@@ -67,6 +67,31 @@ example:
 
 #: an RPC regenerated from an adjusted rigorous model worse than this (px, max) is warned about
 RPC_FIT_WARN_PX = 0.1
+#: the --rpc-grid accepted: nodes per image axis, height layers (the fit needs at least 3 x 3 and
+#: 4, a cubic in height; 101 x 101 x 41 took 27 s and 0.8 GB for a Pleiades scene; before, no upper
+#: limit: 1000 100 asked for 24 GB and ended in a numpy _ArrayMemoryError traceback)
+RPC_GRID_NXY = (3, 101)
+RPC_GRID_NH = (4, 41)
+#: and at least this many nodes in all, NXY² × NH (the RPC fit's minimum of correspondences)
+RPC_GRID_MIN_NODES = 60
+
+
+def check_rpc_grid(n_xy: int, n_h: int) -> None:
+    """Refuse an ``--rpc-grid NXY NH`` outside :data:`RPC_GRID_NXY` / :data:`RPC_GRID_NH` or with
+    fewer than :data:`RPC_GRID_MIN_NODES` nodes, naming the flag and the range."""
+    from blockgraph.errors import InvalidInputError
+
+    (lo, hi), (hlo, hhi) = RPC_GRID_NXY, RPC_GRID_NH
+    if not (lo <= n_xy <= hi and hlo <= n_h <= hhi):
+        raise InvalidInputError(
+            f"--rpc-grid {n_xy} {n_h}: NXY (nodes per image axis) must lie in {lo}..{hi} and NH (height "
+            f"layers) in {hlo}..{hhi} (default 15 7)"
+        )
+    if n_xy * n_xy * n_h < RPC_GRID_MIN_NODES:
+        raise InvalidInputError(
+            f"--rpc-grid {n_xy} {n_h}: {n_xy * n_xy * n_h} nodes, the RPC fit needs at least "
+            f"{RPC_GRID_MIN_NODES} (NXY x NXY x NH; e.g. 4 4 or 3 7)"
+        )
 
 
 def _output_warnings(adj: Any) -> list[str]:
@@ -121,7 +146,7 @@ def register_adjust(adjust_sub: Any) -> None:
     add_sigma_arguments(p)
     add_height_arguments(p)
     add_run_arguments(p)
-    p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis and height layers (default 15 7)")  # fmt: skip
+    p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis (3..101) and height layers (4..41), at least 60 nodes in all (default 15 7)")  # fmt: skip
     p.add_argument("--no-rpc", action="store_true", help="skip the RPC regeneration")
     add_output_arguments(p)
     p.set_defaults(func=run)
@@ -150,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_options(args)
     check_needed_options(args, (("--position-prior-sigma", "--position"), ("--look-scale-prior-sigma", "--look-scale")))  # fmt: skip
+    check_rpc_grid(*args.rpc_grid)
     t0 = time.perf_counter()
     say, progress = progress_output(args.quiet)
     models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)
