@@ -114,19 +114,50 @@ def test_l2_is_hurt_by_blunders():
 
 
 def test_self_calibration_recovers_focal_and_distortion():
-    true_dist = BrownDistortion(k1=-0.08, k2=0.01)
-    truth = make_block(seed=4, distortion=true_dist, n_points=900)
-    start_cam = FrameIntrinsics(1200, 900, 1030.0, 1030.0, 600.0, 450.0)
+    """Every Cal3DS2 parameter recovered within 3 sigma (the marginal covariance of the graph at
+    the solution, image sigma = the simulated 0.3 px noise): fx 1000 / fy 1004 (a swap is ~13
+    sigma off), a principal point 12.5 / -8.5 px off the image centre, decentring p1 / p2 of
+    6e-4 / -4e-4 (a swap is ~10 sigma off). Measured |z| <= 1.8 for all."""
     from dataclasses import replace
 
-    block = replace(truth.block, cameras=(start_cam,))
+    from blockgraph.graphs.frame_block import (
+        GraphLosses,
+        build_frame_graph,
+        calibration_key,
+        initial_values,
+    )
+
+    true_dist = BrownDistortion(k1=-0.08, k2=0.01, p1=6e-4, p2=-4e-4)
+    true_cam = FrameIntrinsics(1200, 900, 1000.0, 1004.0, 612.0, 441.0, true_dist)
+    truth = make_block(seed=4, n_points=900, noise_px=0.0)
+    b = truth.block
+    q = np.repeat(intrinsics_vector(true_cam)[None], b.obs_image.size, axis=0)
+    uv, _ = project_points(truth.rotations[b.obs_image], truth.centres[b.obs_image],
+                           truth.points[b.obs_point], q)  # fmt: skip
+    uv += np.random.default_rng(40).normal(0.0, 0.3, uv.shape)
+    measured = replace(b, obs_uv_px=uv, obs_sigma_px=np.full(b.obs_image.size, 0.3))
+    truth = replace(truth, block=measured)
+    start_cam = FrameIntrinsics(1200, 900, 1030.0, 1030.0, 599.5, 449.5)  # centred, no distortion
+    block = replace(measured, cameras=(start_cam,))
     fixed = adjust_frame_block(block, FrameAdjustOptions(robust=RobustLoss.NONE))
     calib = adjust_frame_block(
         block, FrameAdjustOptions(robust=RobustLoss.NONE, self_calibrate=True)
     )
+    assert calib.termination is Termination.CONVERGED
     cam = calib.cameras[0]
-    assert abs(cam.fx_px - 1000.0) < 2.0
-    assert abs(cam.distortion.k1 - true_dist.k1) < 0.01
+    d = cam.distortion
+    est = np.array([cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px, d.k1, d.k2, d.p1, d.p2])
+    tru = np.array([1000.0, 1004.0, 612.0, 441.0, -0.08, 0.01, 6e-4, -4e-4])
+    adj = calib.adjusted_block()
+    fg = build_frame_graph(adj, GraphLosses(), True)
+    cov = gtsam.Marginals(fg.graph, initial_values(adj, fg, calib.cameras)).marginalCovariance(
+        calibration_key(0)
+    )
+    sig = np.sqrt(np.diag(cov))[[0, 1, 3, 4, 5, 6, 7, 8]]  # Cal3DS2: fx fy s u0 v0 k1 k2 p1 p2
+    assert np.all(sig < [1.0, 1.0, 1.0, 1.0, 2e-3, 3e-3, 2e-4, 2e-4]), sig  # well determined
+    z = (est - tru) / sig
+    names = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"]
+    assert np.all(np.abs(z) < 3.0), dict(zip(names, z.round(2), strict=True))
     used = calib.obs_used
     rms_fixed = np.sqrt(np.nanmean(fixed.obs_residual_px[used] ** 2))
     rms_cal = np.sqrt(np.nanmean(calib.obs_residual_px[used] ** 2))
