@@ -11,6 +11,7 @@ the residual plots.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,8 @@ from blockgraph.graphs.observations import GroundPoints, ImageObservations, Poin
 from blockgraph.sensors.base import SensorModel
 from blockgraph.sensors.rpc.model import RpcModel
 from blockgraph.solvers.result import BlockSolution
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["fmt_number", "solution_report", "write_block_files"]
 
@@ -159,6 +162,18 @@ def points_geojson(rows: Sequence[tuple[str, str, tuple[float, ...]]], points: G
 PLOT_FILES = ("residuals.png", "residuals_hist.png")
 
 
+def geojson_skipped(frame: LocalFrame) -> str | None:
+    """Why ``points.geojson`` is not written for a block on ``frame``'s body, or None (Earth).
+    GeoJSON is WGS84 by definition (RFC 7946): none for another body (a Mars CTX block; before,
+    it was left out without a word while --help promised it)."""
+    e = frame.ellipsoid
+    if e.name == "WGS84" or abs(e.a_m - 6378137.0) < 1.0:
+        return None
+    return (f"points.geojson is not written: GeoJSON coordinates are WGS84 (Earth) by definition, and this "
+            f"block is on another body ({e.name}, a {e.a_m:.1f} m); points.csv holds the points in that "
+            "body's geodetic coordinates")  # fmt: skip
+
+
 def previous_outputs(out_dir: Path) -> list[str]:
     """The files the previous satellite / pushbroom run wrote in ``out_dir`` that a new run may
     not write again: its adjusted RPCs (``rpc/<image>_RPC.TXT``, one per image of its report.json)
@@ -281,9 +296,11 @@ def write_block_files(
     rejected = prior_out | {
         p for p in errors.point_ids if roles[p] is PointRole.GCP and p not in kept_mark
     }
-    if frame.ellipsoid.name == "WGS84" or abs(frame.ellipsoid.a_m - 6378137.0) < 1.0:
-        # GeoJSON is WGS84 by definition (RFC 7946): none for another body (a Mars CTX block)
+    skipped = geojson_skipped(frame)
+    if skipped is None:
         write_json(stage / "points.geojson", points_geojson(rows, points, errors, rejected))
+    else:
+        logger.warning("%s", skipped)
     if rpcs:
         (stage / "rpc").mkdir()
         for name, rpc in rpcs.items():

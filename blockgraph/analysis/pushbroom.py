@@ -31,7 +31,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.analysis.accuracy import AccuracySummary, PointErrors, point_errors, summarise
-from blockgraph.analysis.block_outputs import previous_outputs, solution_report, write_block_files
+from blockgraph.analysis.block_outputs import (
+    geojson_skipped,
+    previous_outputs,
+    solution_report,
+    write_block_files,
+)
 from blockgraph.analysis.satellite import RejectedGcps, refuse_rejected_redundancy, rejected_gcps
 from blockgraph.errors import (
     ConvergenceError,
@@ -549,5 +554,8 @@ def write_pushbroom_outputs(
         )  # fmt: skip
         if written:
             report["plots"] = written
+        skipped = geojson_skipped(adj.block.frame)
+        if skipped is not None:
+            report["warnings"] = [*report.get("warnings", []), skipped]
         write_json(stage / "report.json", report)
     return out

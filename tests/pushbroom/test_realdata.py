@@ -103,6 +103,13 @@ def test_mars_model_rpc_is_warned_to_read_as_earth(
     assert (tmp_path / "out" / "points.csv").is_file() and not (
         tmp_path / "out" / "points.geojson"
     ).exists()
+    # ... and said so (review 9: --help promises points.geojson, its absence was silent)
+    import json
+
+    said = json.loads((tmp_path / "out" / "report.json").read_text())["warnings"]
+    assert any(
+        w.startswith("points.geojson is not written") and "another body" in w for w in said
+    ), said
 
 
 def test_pleiades_gcp_heights_in_feet_are_refused(shared_data: Path) -> None:
