@@ -58,6 +58,39 @@ def test_weighted_least_squares_with_sigmas():
     np.testing.assert_allclose(fit.residuals, tgt - fit.transform.apply(src), atol=1e-9)
 
 
+@pytest.mark.parametrize("stated", [1.0, 0.5], ids=["true-sigmas", "optimistic-sigmas"])
+def test_helmert_sigmas_match_the_scatter_of_the_estimates(stated):
+    """Monte Carlo (200 noise draws, seed 7): each parameter's error over its reported sigma has
+    a standard deviation in [0.8, 1.25] (1 ± 0.05 expected with 200 draws; measured 0.91–1.05);
+    sigmas 10x too large (covariance x 100) or too small would fall outside. Target sigmas
+    stated 2x too small (``stated`` 0.5) give sigma0 ~2 and, the covariance being scaled by
+    sigma0², the same spread. Errors in the fit's parametrisation: translation, a small rotation
+    on the left (R_est = exp([w]) R_true), log of the scale."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    truth = Similarity3(0.5, _rot(rng), np.array([10.0, -5.0, 3.0]))
+    src = rng.uniform(-200, 200, (40, 3))
+    sig = np.tile([0.02, 0.02, 0.05], (40, 1))
+    z, s0 = [], []
+    for _ in range(200):
+        tgt = truth.apply(src) + rng.normal(size=(40, 3)) * sig
+        fit = similarity_least_squares(src, tgt, stated * sig)
+        h = fit.transform
+        err = np.concatenate(
+            [
+                h.translation - truth.translation,
+                Rotation.from_matrix(h.rotation @ truth.rotation.T).as_rotvec(),
+                [np.log(h.scale / truth.scale)],
+            ]
+        )
+        z.append(err / fit.sigmas)
+        s0.append(fit.sigma0)
+    assert abs(np.mean(s0) * stated - 1.0) < 0.05
+    spread = np.std(np.array(z), axis=0)
+    assert np.all((0.8 < spread) & (spread < 1.25)), spread.round(3)
+
+
 def test_collinear_or_too_few_points_raise():
     with pytest.raises(UnderconstrainedError):
         similarity_closed_form(np.zeros((2, 3)), np.zeros((2, 3)))
