@@ -63,6 +63,7 @@ class Progress:
         self.min_interval_s = min_interval_s
         self.t0 = self._last_t = clock()
         self._last_tenth = 0
+        self._last_line: tuple[int, str] | None = None
         self.done = 0
 
     def _line(self, done: int, detail: str) -> str:
@@ -82,9 +83,12 @@ class Progress:
         since = now - self._last_t
         if since >= self.min_interval_s and (tenth > self._last_tenth or since >= self.every_s):
             self._last_tenth, self._last_t = tenth, now
+            self._last_line = (done, detail)
             self.callback(self._line(done, detail))
 
     def finish(self, detail: str = "", done: int | None = None) -> None:
-        """The step's last line (``done`` items, default ``total``)."""
-        if self.callback is not None:
-            self.callback(self._line(self.total if done is None else done, detail))
+        """The step's last line (``done`` items, default ``total``; none when the previous line
+        said the same: a step that stopped short of its total)."""
+        n = self.total if done is None else done
+        if self.callback is not None and self._last_line != (n, detail):
+            self.callback(self._line(n, detail))

@@ -384,6 +384,11 @@ def adjust_frame_block(
     check_datum_after_weights(
         block, result.obs_weight, gps_w, gcp_w, result.gps_residual_enu, result.gcp_residual_enu
     )
+    if progress is not None:  # (after the datum test: not "converged" before its error)
+        progress(
+            f"solve: {result.termination.value} after {result.iterations} iterations in "
+            f"{result.solve_s:.1f} s"
+        )
     return result
 
 
@@ -514,10 +519,6 @@ def _solve(
         block, options, fgraph.obs_rows, fgraph.gps_rows, fgraph.gcp_rows, rot, cen, pts, cams,
         tuple(stages), termination, solve_s, gnc_weights,
     )  # fmt: skip
-    if progress is not None:
-        progress(
-            f"solve: {termination.value} after {result.iterations} iterations in {solve_s:.1f} s"
-        )
     return result, fgraph, gnc_weights
 
 

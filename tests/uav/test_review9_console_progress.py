@@ -73,6 +73,20 @@ def test_progress_throttled_for_fast_steps_and_by_time_for_slow_ones() -> None:
     ]
 
 
+def test_progress_says_a_step_that_stopped_short_once() -> None:
+    lines: list[str] = []
+    clock = _Clock()
+    bar = Progress("orientation", 29, "photos registered", lines.append, clock=clock)
+    for q in (2, 12, 24):
+        clock.t += 5.0
+        bar.update(q)
+    bar.finish(done=24)  # 5 photos left out: "24/29" was the last line already
+    assert [ln.split(" (")[0] for ln in lines] == [  # (2/29: not a tenth, 5 s after the start)
+        "orientation: 12/29 photos registered",
+        "orientation: 24/29 photos registered",
+    ]
+
+
 def test_progress_silent_without_a_callback_and_found_in_the_context() -> None:
     Progress("x", 3, "items").finish()  # no callback: nothing, no error
     lines: list[str] = []
