@@ -7,8 +7,10 @@ import pytest
 
 from blockgraph.errors import InvalidInputError
 from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.io import read_physical_model
 from blockgraph.sensors.base import ImageExtent
 from blockgraph.sensors.frame import FrameCamera, FrameIntrinsics, world_from_cam_nadir
+from blockgraph.sensors.pushbroom import synthetic
 from blockgraph.sensors.rpc.fit import fit_grid, fit_rpc, fit_rpc_to_correspondences
 from tests.sensors.rpc_factory import synthetic_rpc
 
@@ -109,7 +111,6 @@ def test_invalid_input() -> None:
 
 @pytest.mark.parametrize("view_pitch_deg", [0.0, 22.0, -22.0])
 def test_fit_to_synthetic_pushbroom_is_below_a_centipixel(view_pitch_deg: float) -> None:
-    synthetic = pytest.importorskip("blockgraph.sensors.pushbroom.synthetic")
     orbit = synthetic.CircularOrbit.over(110.0, 35.0, 505e3, 97.4)
     model = synthetic.synthetic_pushbroom(
         orbit, lon_deg=110.0, lat_deg=35.0, h_m=800.0, n_cols=24000, n_rows=12000,
@@ -134,7 +135,6 @@ def test_fit_to_synthetic_pushbroom_is_below_a_centipixel(view_pitch_deg: float)
 
 
 def test_fit_to_kompsat_like_scene_full_height_range() -> None:
-    synthetic = pytest.importorskip("blockgraph.sensors.pushbroom.synthetic")
     model = synthetic.kompsat3a_like_scene(127.0, 37.5, view_roll_deg=10.0)
     res = fit_rpc(model)  # the model's own height range, -500 .. 9000 m
     assert res.check_rms_px <= 0.01 and res.check_max_px <= 0.01
@@ -145,10 +145,7 @@ PLEIADES = ("PHRDIMAP_P1BP--2017030824934340CP.XML", "PHRDIMAP_P1BP--20181226389
 
 @pytest.mark.parametrize("fname", PLEIADES)
 def test_fit_to_real_pleiades_physical_model(shared_data, fname: str) -> None:
-    io = pytest.importorskip("blockgraph.io")
-    if not hasattr(io, "read_physical_model"):
-        pytest.skip("blockgraph.io.read_physical_model not available")
-    model = io.read_physical_model(shared_data / "pleiades_shareloc" / "physical_model" / fname)
+    model = read_physical_model(shared_data / "pleiades_shareloc" / "physical_model" / fname)
     e = model.extent()
     for h_min, h_max in ((-500.0, 9000.0), (0.0, 2000.0)):
         res = fit_rpc(
@@ -162,7 +159,6 @@ def test_fit_to_real_pleiades_physical_model(shared_data, fname: str) -> None:
 def test_fit_to_jittered_pushbroom_damps_the_denominator() -> None:
     # Attitude jitter (1 µrad ≈ 0.24 px at 2.1 m from 505 km) is not rational-cubic: a free
     # denominator would grow poles; the fit raises the regularisation and stays at the jitter level.
-    synthetic = pytest.importorskip("blockgraph.sensors.pushbroom.synthetic")
     orbit = synthetic.CircularOrbit.over(110.0, 35.0, 505e3, 97.4)
     jitter = synthetic.AttitudeJitter.random(np.random.default_rng(1), amplitude_rad=1e-6)
     model = synthetic.synthetic_pushbroom(
