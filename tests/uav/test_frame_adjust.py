@@ -173,8 +173,16 @@ def test_lever_arm_gps():
     antenna = truth.centres + np.einsum("iab,b->ia", truth.rotations, lever)
     block = replace(truth.block, gps_enu=antenna, lever_arm_cam=lever)
     res = adjust_frame_block(block)
-    assert np.abs(res.centre_enu - truth.centres).max() < 0.1
-    assert np.nanmax(np.abs(res.gps_residual_enu)) < 0.1
+    # measured 0.012 m (0.34 m with the lever arm ignored)
+    assert np.abs(res.centre_enu - truth.centres).max() < 0.03
+    # the reported GPS residuals are measured − adjusted antenna (centre + R · lever) ...
+    ant = res.centre_enu + np.einsum("iab,b->ia", res.world_from_cam_rotation, lever)
+    np.testing.assert_allclose(res.gps_residual_enu, antenna - ant, atol=1e-9)
+    # ... and within 3 sigma (measured 0.2 / 0.23 sigma; 7.7 / 6.8 with the lever arm ignored)
+    r = res.gps_residual_enu
+    assert np.all(np.hypot(r[:, 0], r[:, 1]) < 3 * block.gps_sigma_h_m)
+    assert np.all(np.abs(r[:, 2]) < 3 * block.gps_sigma_v_m)
+    assert not res.gps_outlier.any()
 
 
 def test_underconstrained_block_raises():
