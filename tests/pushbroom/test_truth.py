@@ -161,7 +161,11 @@ def test_look_angle_scale_and_position_bias_recovered(strip: PushbroomModel) -> 
     adj = adjust_pushbroom(sim.block, opts)
     est = adj.solution.estimates[0]
     assert adj.solution.converged and np.all(est.sigmas[3:6] < 5.0)
-    assert np.all(np.abs(est.values[:3] - truth[:3]) < 3 * est.sigmas[:3])
+    assert est.names[3:6] == ("along_m", "across_m", "radial_m")
+    # every estimate within 3 sigma of the truth, the position bias (truth 0) included
+    # (measured: along/across/radial -0.03 / -0.02 / 0.00 m, sigmas 4.4 m)
+    truth_all = np.array([20.0, -10.0, 30.0, 0.0, 0.0, 0.0, 150.0])
+    assert np.all(np.abs(est.values - truth_all) < 3 * est.sigmas), (est.values, est.sigmas)
     assert adj.checkpoints.rmse_px < 0.7
 
 
