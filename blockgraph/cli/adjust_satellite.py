@@ -7,8 +7,11 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 DESCRIPTION = """\
 Adjust the image-space biases of RPC images with GCPs and tie points (one GTSAM-style factor
@@ -52,12 +55,60 @@ defaults: --bias affine, --robust tukey (L2 -> Huber -> Tukey 4.685 schedule), i
 GCP sigmas 0.5 m horizontal / 1.0 m vertical where points.csv gives none. Check points are never
 used in the solve. A block that the observations cannot determine (e.g. an affine bias on an
 image without GCPs and without a bias prior) stops with an error naming the free parameters;
-add GCPs or --bias-prior-sigma.
+add GCPs or --bias-prior-sigma. Before the solve, an observation outside its image (W x H px by
+its RPC, col in [-0.5, W - 0.5], 1 px of tolerance) stops with an error naming its file and line.
 
 example:
   blockgraph adjust satellite --rpc img1_RPC.TXT img2_RPC.TXT --points points.csv \\
       --observations obs.csv --bias affine --out result/
 """
+
+
+def check_observations_in_images(models: Sequence[Any], obs: Any) -> None:
+    """Refuse an observation outside its image, naming its file and line: the image is the one
+    its RPC describes, ``W = 2 |col_scale|`` by ``H = 2 |row_scale|`` px with pixel centres at
+    ``0..W-1`` (col in ``[-0.5, W - 0.5]``, the box ``col_off ± col_scale`` included) ±
+    :data:`~blockgraph.graphs.pushbroom_block.OBSERVATION_TOLERANCE_PX`, as ``adjust pushbroom``
+    checks; when every such observation lies inside with col and row swapped, the message says so.
+    Skipped for an image whose RPC box does not describe its observations, nor them with col and
+    row exchanged (a crop RPC, whose offsets describe the full scene: :meth:`RpcModel.box_describes`). Before: only marks beyond
+    twice the box were refused, so col/row swapped in obs.csv (col 20421 in an image 18609 px wide)
+    was solved and blamed on "a table noisier than --image-sigma" (median normalised residual
+    2.75e3)."""
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.graphs.pushbroom_block import OBSERVATION_TOLERANCE_PX as tol
+
+    for m in models:
+        ks = np.flatnonzero(np.array([i == m.name for i in obs.image], dtype=bool))
+        c, r = obs.col[ks], obs.row[ks]
+        if not ks.size or not (m.box_describes(c, r) or m.box_describes(r, c)):
+            continue  # (described with col and row exchanged: the whole table swapped, not a crop)
+        e = m.extent()
+        w, h = round(2.0 * abs(m.col_scale)), round(2.0 * abs(m.row_scale))
+        c0, c1 = min(-0.5, e.col_min), max(w - 0.5, e.col_max)
+        r0, r1 = min(-0.5, e.row_min), max(h - 0.5, e.row_max)
+
+        def inside(c: Any, r: Any) -> Any:
+            return (c >= c0 - tol) & (c <= c1 + tol) & (r >= r0 - tol) & (r <= r1 + tol)  # noqa: B023
+
+        out = ~inside(c, r)
+        if not out.any():
+            continue
+        k = int(ks[np.flatnonzero(out)[0]])
+        n = int(out.sum())
+        hint = (
+            f"with col and row exchanged {'it' if n == 1 else f'all {n}'} would lie inside: are the two "
+            "columns swapped? (col is the sample, across the image's width, row the line; the header "
+            "names the columns, so it must give them in the order of the values)"
+            if bool(inside(r[out], c[out]).all())
+            else "check the col and row columns (col is the sample, row the line), the pixel convention "
+            "(0-based pixel centres) and that the observation belongs to this image"
+        )
+        raise InvalidInputError(
+            f"{obs.where(k)}: col {obs.col[k]:.3f}, row {obs.row[k]:.3f} lies outside image {m.name!r} "
+            f"({w} x {h} px by its RPC: col in [-0.5, {w - 0.5:g}], row in [-0.5, {h - 0.5:g}], 0-based "
+            f"pixel centres); {n} of the image's {ks.size} observations are outside; {hint}"
+        )
 
 
 def register_adjust(adjust_sub: Any) -> None:
@@ -200,6 +251,7 @@ def run(args: argparse.Namespace) -> int:
         points, obs = read_points_and_observations(args.points, args.observations, args.image_sigma)
     points = ellipsoidal_heights(points, args.geoid_undulation)
     say_promoted(points, args.gcps)
+    check_observations_in_images(models, obs)
     strips = read_strips_csv(args.strips) if args.strips else None
     scope = (
         BiasScope.VIRTUAL_STRIP
