@@ -57,6 +57,8 @@ def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
         second["timing"]["update_s"] > 0
         and second["timing"]["solve_s"] == first["timing"]["solve_s"]
     )
+    # the update is part of the update run's own total (seconds, not ms or a clock reading)
+    assert second["timing"]["update_s"] < second["timing"]["total_s"]
     # A second update continues from the updated session.
     more = _checks_as_gcps(d, slice(5, 7), tmp_path / "more.csv")
     assert main(["update", str(out), "--points", str(more)]) == 0

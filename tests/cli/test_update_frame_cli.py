@@ -41,6 +41,8 @@ def test_adjust_frame_then_update_with_new_gcps(adjusted, capsys) -> None:
     assert len(history) == 1 and json.loads(history[0].read_text()) == first
     assert second["update"]["new_gcps"] == checks[:3]
     assert second["timing"]["update_s"] > 0 and second["timing"]["solve_s"] > 0
+    # the update is part of the update run's own total (seconds, not ms or a clock reading)
+    assert second["timing"]["update_s"] < second["timing"]["total_s"]
     assert second["gcps"]["count"] == first["gcps"]["count"] + 3
     assert second["checkpoints"]["count"] == first["checkpoints"]["count"] - 3
     # the batch re-solve of the block with the same control: the same cameras and points (to the

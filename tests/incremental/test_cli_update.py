@@ -63,6 +63,8 @@ def test_update_moves_report_to_history_and_matches_batch(small_sim, tmp_path: P
     assert len(hist) == 1 and json.loads(hist[0].read_text()) == before
     rep = json.loads((out / "report.json").read_text())
     assert rep["timing"]["update_s"] > 0 and rep["timing"]["solve_s"] == before["timing"]["solve_s"]
+    # the update is part of the update run's own total (seconds, not ms or a clock reading)
+    assert rep["timing"]["update_s"] < rep["timing"]["total_s"]
     assert rep["gcps"]["count"] == before["gcps"]["count"] + 3
     assert sorted(rep["update"]["new_gcps"]) == sorted(held)
 
