@@ -188,8 +188,12 @@ def _validate_before_matching(
     for lst in (gcps, checks):
         if not isinstance(lst, GcpList):
             continue
-        missing = sorted({im for im in lst.obs_image if im not in names})
-        from blockgraph.graphs.frame_assembly import near_miss
+        from blockgraph.graphs.frame_assembly import match_image_names, near_miss
+
+        # names with a folder prefix match the photos by file name (the assembly says so)
+        by_file = match_image_names(lst.obs_image, names)[0]
+        images = [by_file.get(im, im) for im in lst.obs_image]
+        missing = sorted({im for im in images if im not in names})
 
         misnamed = [im for im in missing if near_miss(im, names) is not None]
         if misnamed:
@@ -199,7 +203,7 @@ def _validate_before_matching(
             )  # fmt: skip
         if lst is gcps:
             marks = np.bincount(
-                [q for q, im in zip(lst.obs_point.tolist(), lst.obs_image, strict=True) if im in names],
+                [q for q, im in zip(lst.obs_point.tolist(), images, strict=True) if im in names],
                 minlength=len(lst.names),
             )  # fmt: skip
             n_gcp = int(

@@ -33,7 +33,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -53,6 +53,8 @@ __all__ = [
     "assemble_frame_block",
     "robust_helmert",
     "near_miss",
+    "name_hint",
+    "match_image_names",
     "MARK_SLACK_PX",
     "mark_outside_image",
     "check_control_marks",
@@ -435,6 +437,103 @@ def near_miss(name: str, valid: Sequence[str]) -> str | None:
     return None
 
 
+def _file_name(name: str) -> str:
+    """The file name of an image name that may carry folders (``images/IMG_0037.jpg``)."""
+    return name.replace("\\", "/").rsplit("/", 1)[-1]
+
+
+def match_image_names(names: Sequence[str], valid: Sequence[str]) -> tuple[dict[str, str], dict[str, list[str]]]:  # fmt: skip
+    """The names of ``names`` that are not in ``valid`` but name one of its photos by file name
+    alone — a folder prefix on either side (``images/IMG_0037.jpg`` for ``IMG_0037.jpg``, as a
+    gcp_list written beside the photo folder has them) — when that is unambiguous: ``(matched,
+    ambiguous)``, ``matched`` mapping such names to the photo of ``valid``, ``ambiguous`` the
+    names left unmatched to the photos they could mean (several photos of ``valid`` share that
+    file name, or several names of ``names`` would be the same photo)."""
+    have = set(valid)
+    by_file: dict[str, list[str]] = {}
+    for v in valid:
+        by_file.setdefault(_file_name(v), []).append(v)
+    want = {n: by_file.get(_file_name(n), []) for n in dict.fromkeys(names) if n not in have}
+    claims: dict[str, list[str]] = {}
+    for n, vs in want.items():
+        if len(vs) == 1:
+            claims.setdefault(vs[0], []).append(n)
+    matched: dict[str, str] = {}
+    ambiguous: dict[str, list[str]] = {}
+    taken = set(names) & have  # a photo named exactly too is not taken again by file name
+    for n, vs in want.items():
+        if len(vs) == 1 and len(claims[vs[0]]) == 1 and vs[0] not in taken:
+            matched[n] = vs[0]
+        elif vs:
+            ambiguous[n] = vs
+    return matched, ambiguous
+
+
+def _one_char_off(a: str, b: str) -> bool:
+    """``b`` is ``a`` with one character more."""
+    return len(b) == len(a) + 1 and any(b[:i] + b[i + 1 :] == a for i in range(len(b)))
+
+
+def name_hint(name: str, valid: Sequence[str]) -> str | None:
+    """What ``name`` (an image name not in ``valid``) probably meant, for a message: the name
+    equal ignoring case or extension (:func:`near_miss`), the same file name in another folder,
+    or one character dropped or added — as ``repr`` (or ``one of 'a', 'b'``); None otherwise. Not
+    the closest name of ``valid`` by spelling: survey photos share one name width, so a
+    neighbour's name (``24.jpg`` for ``25.jpg``, a photo that did not register) is no typo."""
+    v = near_miss(name, valid)
+    if v is not None:
+        return repr(v)
+    f = _file_name(name)
+    same = [b for b in valid if _file_name(b) == f or near_miss(f, [_file_name(b)]) is not None]
+    if not same:
+        same = [b for b in valid if _one_char_off(name, b) or _one_char_off(b, name)]
+    if len(same) <= 1:
+        return repr(same[0]) if same else None
+    return "one of " + ", ".join(map(repr, same[:3])) + (", ..." if len(same) > 3 else "")
+
+
+def _control_in_model(cp: ControlPoints, image_names: Sequence[str]) -> ControlPoints:
+    """``cp`` with its image names that name a photo of the model by file name alone
+    (:func:`match_image_names`) replaced by the model's (said once, as a warning); what is left
+    out warned about: names that could mean several photos, near misses (with the name meant),
+    and a control list none of whose marks is in a photo of the model."""
+    matched, ambiguous = match_image_names(cp.obs_image, image_names)
+    if matched:
+        log.warning(
+            "%d image names of the control match the model's photos by file name only (a folder "
+            "prefix ignored; matched): %s",
+            len(matched),
+            ", ".join(f"{a!r} -> {b!r}" for a, b in list(matched.items())[:5])
+            + (", ..." if len(matched) > 5 else ""),
+        )
+        cp = replace(cp, obs_image=tuple(matched.get(im, im) for im in cp.obs_image))
+    if ambiguous:
+        log.warning(
+            "%d image names of the control match several of the model's photos by file name "
+            "(left out; give the model's names): %s",
+            len(ambiguous),
+            ", ".join(f"{a!r} (one of {', '.join(map(repr, b[:3]))})" for a, b in list(ambiguous.items())[:5]),
+        )  # fmt: skip
+    have = set(image_names)
+    dropped = [im for im in dict.fromkeys(cp.obs_image) if im not in have and im not in ambiguous]
+    hints = {im: h for im in dropped if (h := name_hint(im, image_names)) is not None}
+    if hints:
+        log.warning(
+            "%d control images match no image of the model but are close to one (left out): %s",
+            len(hints),
+            ", ".join(f"{im!r} (did you mean {v}?)" for im, v in list(hints.items())[:10]),
+        )
+    if cp.obs_image and not (set(cp.obs_image) & have) and len(hints) < len(dropped):
+        left = [im for im in dropped if im not in hints]
+        log.warning(
+            "none of the %d control marks is in a photo of the model: their %d images (%s%s) are "
+            "not among the model's %d (%s, ...): every mark is left out",
+            len(cp.obs_image), len(dropped), ", ".join(map(repr, left[:5])),
+            ", ..." if len(left) > 5 else "", len(image_names), ", ".join(map(repr, image_names[:3])),
+        )  # fmt: skip
+    return cp
+
+
 def robust_helmert(
     source: F64, target: F64, sigma: F64, names: Sequence[str] | None = None
 ) -> tuple[Similarity3, NDArray[np.bool_], float]:
@@ -692,6 +791,7 @@ def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock,
     p = inputs.parts
     n_img = len(p.image_names)
     cp = inputs.control if inputs.control is not None else ControlPoints.empty()
+    cp = _control_in_model(cp, p.image_names)
     names, roles, ctrl_llh, ctrl_sh, ctrl_sv = (
         cp.names,
         cp.roles,
@@ -735,16 +835,7 @@ def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock,
     n_tie = len(tie_names)
     c_obs = [(j, img_index[im], uv) for j, im, uv in ctrl_obs if im in img_index]
     dropped = sorted({im for _, im, _ in ctrl_obs if im not in img_index})
-    misses = {im: near_miss(im, p.image_names) for im in dropped}
-    misnamed = {im: v for im, v in misses.items() if v is not None}
-    if misnamed:
-        log.warning(
-            "%d control images match no image of the model but differ from one only in case or "
-            "extension (left out): %s",
-            len(misnamed),
-            ", ".join(f"{im!r} (did you mean {v!r}?)" for im, v in list(misnamed.items())[:10]),
-        )
-    if dropped:
+    if dropped:  # (the near misses and a list without any mark in the model: warned above)
         log.info(
             "%d control observations are in images not in the model: %s",
             len(ctrl_obs) - len(c_obs),
@@ -845,6 +936,8 @@ def _assemble(inputs: FrameInputs, defaults: FrameDefaults) -> tuple[FrameBlock,
     elif inputs.model_frame is None:
         raise UnderconstrainedError(
             "the model is in an arbitrary frame and neither 3 GPS positions nor 3 GCPs seen in 2 images "
-            "are available to georeference it", ["datum"],
+            "are available to georeference it"
+            + (f" ({len(ctrl_obs) - len(c_obs)} control marks are in images the model does not hold, e.g. "
+               f"{dropped[0]!r}: see the warnings above)" if dropped else ""), ["datum"],
         )  # fmt: skip
     return block, info
