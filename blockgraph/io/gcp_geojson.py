@@ -36,6 +36,7 @@ from blockgraph.io.tables import (
     check_geographic,
     check_height,
     image_name_from_path,
+    projected_hint,
     read_text_file,
 )
 
@@ -125,7 +126,8 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tupl
             )  # fmt: skip
         lon, lat, h = (_number(v, p, f"{where}.geometry.coordinates") for v in c)
         check_geographic(lon, lat, path=p, line=None, fields=(f"{where}.geometry.coordinates[0]", f"{where}.geometry.coordinates[1]"),
-                         hint="GeoJSON puts longitude first", lon_max_deg=LON_MAX_PLANETARY_DEG)  # fmt: skip
+                         hint="GeoJSON puts longitude first", lon_max_deg=LON_MAX_PLANETARY_DEG,
+                         projected=projected_hint("GeoJSON (RFC 7946)"))  # fmt: skip
         check_height(h, path=p, line=None, field=f"{where}.geometry.coordinates[2]")
         pid = props.get("id")
         if pid is None or (isinstance(pid, str) and not pid.strip()):

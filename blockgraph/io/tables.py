@@ -18,7 +18,8 @@ ASP ``.gcp``
 Files are UTF-8 (a leading byte-order mark is accepted; other encodings are refused with the
 byte and its offset). Longitudes must lie in [-180, 360] (east-positive; planetary data such as
 ISIS's give 0..360), latitudes in [-90, 90], heights in [-12 km, +100 km] (the Earth, Mars and the
-Moon alike). Every problem — a missing file or a folder included — is a
+Moon alike); values beyond 1000 are taken for projected metres (UTM) and refused as such (convert
+them to WGS84 degrees). Every problem — a missing file or a folder included — is a
 :class:`~blockgraph.errors.FileFormatError` with the file, the 1-based line and the column name.
 """
 
@@ -134,6 +135,20 @@ def read_text_file(path: str | Path, what: str = "file") -> str:
 LON_MAX_PLANETARY_DEG = 360.0
 
 
+#: a longitude or latitude beyond this (degrees) is no angle at all: projected metres (UTM
+#: eastings are 166 000..834 000, northings 0..10 000 000)
+PROJECTED_MIN = 1000.0
+
+
+def projected_hint(table: str) -> str:
+    """The advice for a ``table`` (e.g. ``"points.csv"``) whose coordinates look projected."""
+    return (
+        f"{table} needs WGS84 longitude and latitude in degrees: convert projected coordinates first, "
+        "e.g. with pyproj, Transformer.from_crs('EPSG:32631', 'EPSG:4326', always_xy=True) (lon, lat "
+        "out), or PROJ's cs2cs EPSG:32631 EPSG:4326 (lat, lon out), with your CRS's code for EPSG:32631"
+    )
+
+
 def check_geographic(
     lon_deg: float,
     lat_deg: float,
@@ -143,11 +158,22 @@ def check_geographic(
     fields: tuple[str, str],
     hint: str,
     lon_max_deg: float = 180.0,
+    projected: str | None = None,
 ) -> None:
     """Refuse a longitude outside [-180, ``lon_max_deg``] or a latitude outside [-90, 90]
     (``fields``: the two column names; ``hint`` ends the message, e.g. ``"x = lon, y = lat?"``).
     ``lon_max_deg`` is 180 for Earth-only inputs (UAV GPS, ODM lists), or
-    :data:`LON_MAX_PLANETARY_DEG` for tables that may hold 0..360 east longitudes."""
+    :data:`LON_MAX_PLANETARY_DEG` for tables that may hold 0..360 east longitudes.
+    ``projected``: the advice when a value is beyond :data:`PROJECTED_MIN` (projected metres, e.g.
+    UTM, not degrees; :func:`projected_hint`), instead of ``hint`` (before: "latitude 4850073.971
+    outside [-90, 90] (lon before lat?)" for a UTM points.csv)."""
+    if projected is not None and max(abs(lon_deg), abs(lat_deg)) > PROJECTED_MIN:
+        bad = 1 if not -90.0 <= lat_deg <= 90.0 else 0
+        raise FileFormatError(
+            f"longitude {float(lon_deg)} and latitude {float(lat_deg)} are not degrees: they look like "
+            f"projected coordinates in metres (e.g. UTM easting, northing); {projected}",
+            path=path, line=line, field=fields[bad],
+        )  # fmt: skip
     if not -90.0 <= lat_deg <= 90.0:
         raise FileFormatError(
             f"latitude {float(lat_deg)} outside [-90, 90] ({hint})",
@@ -247,6 +273,24 @@ def _not_output(header: list[str]) -> str | None:
     return None
 
 
+#: header names of projected coordinates (a points.csv exported from a GIS in UTM)
+_PROJECTED_COLUMNS = ("easting", "northing", "east", "north", "e_m", "n_m", "x_m", "y_m", "x", "y")
+
+
+def _points_header(header: list[str]) -> str | None:
+    """:func:`_not_output`, then a header naming projected coordinates (easting, northing)."""
+    refusal = _not_output(header)
+    if refusal or "lon_deg" in header:
+        return refusal
+    named = [h for h in header if h.lower() in _PROJECTED_COLUMNS]
+    if named:
+        return (
+            f"columns {named} look like projected coordinates (expected id,role,lon_deg,lat_deg,h_m); "
+            + projected_hint("points.csv")
+        )
+    return None
+
+
 def read_points_csv(path: str | Path) -> GroundPoints:
     """Read ``points.csv`` (see the module docstring) into :class:`GroundPoints`.
 
@@ -262,7 +306,7 @@ def read_points_csv(path: str | Path) -> GroundPoints:
     roles: list[PointRole] = []
     vals: list[list[float]] = []
     seen: dict[str, int] = {}
-    for line, row in _rows(path, POINT_COLUMNS, POINT_OPTIONAL, "points table", _not_output):
+    for line, row in _rows(path, POINT_COLUMNS, POINT_OPTIONAL, "points table", _points_header):
         pid = row["id"]
         if not pid:
             raise FileFormatError("empty point id", path=path, line=line, field="id")
@@ -295,7 +339,7 @@ def read_points_csv(path: str | Path) -> GroundPoints:
         if n_given:
             check_geographic(coords[0], coords[1], path=path, line=line,
                              fields=("lon_deg", "lat_deg"), hint="lon before lat?",
-                             lon_max_deg=LON_MAX_PLANETARY_DEG)  # fmt: skip
+                             lon_max_deg=LON_MAX_PLANETARY_DEG, projected=projected_hint("points.csv"))  # fmt: skip
             check_height(coords[2], path=path, line=line, field="h_m")
         sig = [_number(row, c, path, line, allow_empty=True) for c in POINT_OPTIONAL]
         for c, s in zip(POINT_OPTIONAL, sig, strict=True):
@@ -436,7 +480,8 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
             nums.append(v)
         lat, lon, h, sx, sy, sz = nums
         check_geographic(lon, lat, path=path, line=line, fields=("lon_deg", "lat_deg"),
-                         hint="ASP files put latitude first", lon_max_deg=LON_MAX_PLANETARY_DEG)  # fmt: skip
+                         hint="ASP files put latitude first", lon_max_deg=LON_MAX_PLANETARY_DEG,
+                         projected=projected_hint("an ASP .gcp file"))  # fmt: skip
         check_height(h, path=path, line=line, field="h_m")
         if min(sx, sy, sz) <= 0:
             raise FileFormatError("sigmas must be positive", path=path, line=line, field="sigma")
