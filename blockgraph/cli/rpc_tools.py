@@ -66,6 +66,9 @@ def _info(args: argparse.Namespace) -> int:
         "h_m": [e.h_min_m, e.h_max_m],
         "col_px": [e.col_min, e.col_max],
         "row_px": [e.row_min, e.row_max],
+        # where project / localise accept ground points (offset ± 1.5 × scale; the lines above
+        # are the vendor's box, offset ± scale)
+        "valid_domain": {k: list(v) for k, v in m.ground_domain().items()},
         "has_image_to_ground_rfm": m.inverse is not None,
         "localisation_round_trip_max_px": m.check_localisation(),
     }
@@ -121,7 +124,7 @@ def _localise(args: argparse.Namespace) -> int:
         print(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(x)!r},{float(y)!r},{bool(k)}")
     for q in np.flatnonzero(~np.asarray(ok))[:10].tolist():
         print(f"point {q + 1}: not localised: the inversion did not converge (image position or height outside "
-              f"the RPC's domain? image {m.box_text()}, heights {m.h_off - m.domain_limit * abs(m.h_scale):.6g}..{m.h_off + m.domain_limit * abs(m.h_scale):.6g} m "
+              f"the RPC's domain? image {m.box_text()}, heights {m.ground_domain()['h_m'][0]:.6g}..{m.ground_domain()['h_m'][1]:.6g} m "
               f"(the validity domain, offset ± {m.domain_limit:g} × scale))",
               file=sys.stderr)  # fmt: skip
     return 0 if ok.all() else 3

@@ -282,6 +282,31 @@ class RpcModel:
             f"col_px {e.col_min:.10g}..{e.col_max:.10g}, row_px {e.row_min:.10g}..{e.row_max:.10g}"
         )
 
+    def ground_domain(self) -> dict[str, tuple[float, float]]:
+        """The ground domain :meth:`project` enforces, ``offset ± domain_limit × |scale|`` per
+        axis: ``{"lon_deg": (lo, hi), "lat_deg": (lo, hi), "h_m": (lo, hi)}`` (wider than the
+        vendor's box, :meth:`extent`, by ``domain_limit``)."""
+        lim = self.domain_limit
+        return {
+            key: (off - lim * abs(sc), off + lim * abs(sc))
+            for key, off, sc in (
+                ("lon_deg", self.lon_off, self.lon_scale),
+                ("lat_deg", self.lat_off, self.lat_scale),
+                ("h_m", self.h_off, self.h_scale),
+            )
+        }
+
+    def domain_text(self) -> str:
+        """``"lon 2.062500..2.397900 deg, lat ..., h 447.5..702.5 m (offset ± 1.5 × scale)"``: the
+        ground domain :meth:`project` enforces (:meth:`ground_domain`), for messages (before, a
+        domain error said "h 575±85 m", the scale alone, while h = 700 m was accepted)."""
+        d = self.ground_domain()
+        (x0, x1), (y0, y1), (h0, h1) = d["lon_deg"], d["lat_deg"], d["h_m"]
+        return (
+            f"lon {x0:.6f}..{x1:.6f} deg, lat {y0:.6f}..{y1:.6f} deg, h {h0:.6g}..{h1:.6g} m "
+            f"(offset ± {self.domain_limit:g} × scale)"
+        )
+
     def valid_ground(
         self, lon_deg: ArrayLike, lat_deg: ArrayLike, h_m: ArrayLike
     ) -> NDArray[np.bool_]:
