@@ -116,7 +116,8 @@ def _gps_from_args(
     unknown = [nm for nm in table.images if nm not in index]
     if unknown:
         log.warning(
-            "%d of %d GPS rows name images not in the model (left out): %s",
+            "%d of %d GPS rows name photos that are not in the model (left out: photos that did not "
+            "register, or names the model does not hold): %s",
             len(unknown),
             len(table.images),
             _hints(unknown, parts.image_names),
@@ -130,16 +131,16 @@ def _gps_from_args(
 
 
 def _hints(unknown: list[str], valid: tuple[str, ...] | list[str]) -> str:
-    """``'a' (did you mean 'a.jpg'?), 'b', ...`` for the first few unknown names."""
-    from blockgraph.errors import closest_key_hint
-    from blockgraph.graphs.frame_assembly import near_miss
+    """``'a' (did you mean 'a.jpg'?), 'b', ...`` for the first few unknown names: a name meant
+    only for a near miss (:func:`~blockgraph.graphs.frame_assembly.name_hint`: case, extension,
+    folder, one character), not the closest spelling — a photo that did not register is no
+    typo of its neighbour (before: "'25.jpg' (did you mean '24.jpg'?)")."""
+    from blockgraph.graphs.frame_assembly import name_hint
 
     out = []
     for nm in unknown[:5]:
-        miss = near_miss(nm, valid)
-        out.append(
-            f"{nm!r} (did you mean {miss!r}?)" if miss else f"{nm!r}{closest_key_hint(nm, valid)}"
-        )
+        miss = name_hint(nm, valid)
+        out.append(f"{nm!r} (did you mean {miss}?)" if miss else repr(nm))
     return ", ".join(out) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
 
 
