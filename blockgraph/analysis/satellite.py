@@ -400,8 +400,9 @@ class RejectedGcps:
         return {"rejected": list(self.ids), "rejected_survey": list(self.survey),
                 "rejected_marks": list(self.marks)}  # fmt: skip
 
-    def warnings(self, loss: str) -> list[str]:
-        """One warning naming the GCPs of each kind (none when nothing was rejected)."""
+    def warnings(self, loss: str, marks_in: str = "obs.csv") -> list[str]:
+        """One warning naming the GCPs of each kind (none when nothing was rejected); ``marks_in``
+        names where the image marks came from (:func:`marks_source`)."""
 
         def listed(ids: tuple[str, ...]) -> str:
             return f"{len(ids)} GCP(s) {', '.join(ids[:10])}{', ...' if len(ids) > 10 else ''}"
@@ -417,7 +418,7 @@ class RejectedGcps:
         if self.marks:
             out.append(
                 f"the {loss} loss rejected every image mark of {listed(self.marks)}: they do not "
-                "control the adjustment; check their marks in obs.csv (a wrong image, point id or "
+                f"control the adjustment; check their marks in {marks_in} (a wrong image, point id or "
                 "pixel position) and their surveyed coordinates"
             )
         return out
@@ -468,11 +469,21 @@ def _unobserved_gcps(block: SatelliteBlock, gcp_ids: Sequence[str] | None) -> li
             if r is PointRole.GCP and h and p not in seen]  # fmt: skip
 
 
-def control_warnings(result: AdjustmentResult, problem: RpcBlockProblem, loss: str) -> list[str]:
+def marks_source(observations: Any) -> str:
+    """Where image observations came from, for messages: their files (``source`` / ``sources``:
+    an obs.csv, an ASP .gcp, a GeoJSON of GCP marks), else ``"obs.csv"``."""
+    files = dict.fromkeys(s for s in (getattr(observations, "sources", None) or (getattr(observations, "source", None),)) if s)  # fmt: skip
+    return " or ".join(files) if files else "obs.csv"
+
+
+def control_warnings(
+    result: AdjustmentResult, problem: RpcBlockProblem, loss: str, marks_in: str = "obs.csv"
+) -> list[str]:
     """Every warning about the control of a robust solve, each logged: the GCPs whose survey or all
-    of whose marks the ``loss`` rejected, named (:class:`RejectedGcps`), then
-    :func:`rejected_control` (most of the GCP marks rejected). report.json ``warnings``."""
-    out = _problem_rejected_gcps(result, problem).warnings(loss)
+    of whose marks the ``loss`` rejected, named (:class:`RejectedGcps`; ``marks_in``: where the
+    marks came from), then :func:`rejected_control` (most of the GCP marks rejected). report.json
+    ``warnings``."""
+    out = _problem_rejected_gcps(result, problem).warnings(loss, marks_in)
     most = rejected_control(result, problem, loss)
     if most is not None:
         out.append(most)
@@ -600,7 +611,9 @@ def adjust_satellite(
     check_practically_determined(result, opts, problem)
     t_solve = time.perf_counter() - t1
     warnings = strip_shift_warnings(info.strip_shifts)
-    warnings += control_warnings(result, problem, opts.robust.value)
+    warnings += control_warnings(
+        result, problem, opts.robust.value, marks_source(block.observations)
+    )
     models = corrected_models(block, info, result)
     pts = block.points
     pts = pts.with_gcp_subset(opts.gcp_ids)

@@ -235,7 +235,9 @@ def run(args: argparse.Namespace) -> int:
     geojson = is_gcp_geojson(args.points)
     if args.points.suffix.lower() == ".gcp" or geojson:
         points, obs = (
-            read_gcp_geojson(args.points, default_sigma_px=args.image_sigma)
+            read_gcp_geojson(
+                args.points, default_sigma_px=args.image_sigma, image_names=[m.name for m in models]
+            )
             if geojson
             else read_asp_gcp(args.points)
         )

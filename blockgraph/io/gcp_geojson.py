@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from blockgraph.errors import FileFormatError
+from blockgraph.errors import FileFormatError, closest_key_hint
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
 from blockgraph.io.tables import (
     LON_MAX_PLANETARY_DEG,
@@ -75,9 +76,12 @@ def _sigma(props: dict[str, Any], key: str, path: Path, where: str) -> float:
     return v
 
 
-def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tuple[GroundPoints, ImageObservations]:  # fmt: skip
+def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0, image_names: Sequence[str] | None = None) -> tuple[GroundPoints, ImageObservations]:  # fmt: skip
     """Read GCPs and their marks from a GeoJSON FeatureCollection (see the module docstring);
-    marks without ``sigma_px`` get ``default_sigma_px``."""
+    marks without ``sigma_px`` get ``default_sigma_px``. With ``image_names`` (the block's
+    images), a mark whose ``filename`` names none of them is refused naming the file and the
+    feature (before: "observation ('QB2_BASIC1B', 'house-swcnr-90b') refers to unknown image",
+    neither named)."""
     p = Path(path)
     try:
         doc = json.loads(read_text_file(p, "GeoJSON GCP file"))
@@ -164,6 +168,16 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tupl
             coords[pid] = here
             first[pid] = where
         img = image_name_from_path(fn.strip())
+        if image_names is not None and img not in image_names:
+            names = list(image_names)
+            caseless = [n for n in names if n.lower() == img.lower()]
+            hint = f" (did you mean {caseless[0]!r}? names are case-sensitive)" if caseless else closest_key_hint(img, names)  # fmt: skip
+            raise FileFormatError(
+                f"GCP {pid!r}: its image file {fn.strip()!r} is image {img!r} (the file name without its "
+                "suffix and _RPC, as for the --rpc files), not one of the block's images "
+                f"{', '.join(names[:5])}{', ...' if len(names) > 5 else ''}{hint}",
+                path=p, field=f"{where}.properties.filename",
+            )  # fmt: skip
         if (img, pid) in seen:
             raise FileFormatError(f"GCP {pid!r} is marked twice in image {img!r}", path=p, field=where)  # fmt: skip
         seen.add((img, pid))
@@ -173,5 +187,5 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0) -> tupl
     a = np.array([coords[i] for i in ids], dtype=float).reshape(-1, 5)
     pts = GroundPoints(tuple(ids), tuple(PointRole.GCP for _ in ids), a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])  # fmt: skip
     ov = np.array(o_val, dtype=float).reshape(-1, 3)
-    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2])
+    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2], str(p))
     return pts, obs

@@ -453,6 +453,7 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
     o_img: list[str] = []
     o_pt: list[str] = []
     o_val: list[tuple[float, float, float]] = []
+    o_line: list[int] = []
     fields = ("id", "lat_deg", "lon_deg", "h_m", "sigma_x_m", "sigma_y_m", "sigma_z_m")
     for line, raw in enumerate(text.splitlines(), start=1):
         s = raw.split("#", 1)[0].strip()
@@ -507,6 +508,7 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
             o_img.append(img)
             o_pt.append(pid)
             o_val.append((c, r, float(np.sqrt(sc * sr))))
+            o_line.append(line)
     if not ids:
         raise FileFormatError("no GCPs", path=path)
     a = np.array(coords, dtype=float)
@@ -514,7 +516,8 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
         tuple(ids), tuple(PointRole.GCP for _ in ids), a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4]
     )
     ov = np.array(o_val, dtype=float).reshape(-1, 3)
-    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2])
+    # each mark names its file and line in messages (before: none, and warnings said "obs.csv")
+    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2], str(path), tuple(o_line))  # fmt: skip
     return pts, obs
 
 
