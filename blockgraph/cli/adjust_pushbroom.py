@@ -65,6 +65,9 @@ example:
 """
 
 
+#: the highest --attitude-order (CorrectionSet's limit, refused there as
+#: "CorrectionSet.attitude_order must be an integer in [0, 8]", an API name on the command line)
+MAX_ATTITUDE_ORDER = 8
 #: an RPC regenerated from an adjusted rigorous model worse than this (px, max) is warned about
 RPC_FIT_WARN_PX = 0.1
 #: the --rpc-grid accepted: nodes per image axis, height layers (the fit needs at least 3 x 3 and
@@ -135,7 +138,7 @@ def register_adjust(adjust_sub: Any) -> None:
     p.add_argument("--model", type=Path, nargs="+", required=True, metavar="FILE", help="physical model files, one per image")  # fmt: skip
     p.add_argument("--points", type=Path, required=True, metavar="FILE", help="points.csv")
     p.add_argument("--observations", type=Path, required=True, metavar="FILE", help="obs.csv")
-    p.add_argument("--attitude-order", type=int, default=0, metavar="N", help="attitude polynomial degree (default 0: constant offsets)")  # fmt: skip
+    p.add_argument("--attitude-order", type=int, default=0, metavar="N", help="attitude polynomial degree, 0..8 (default 0: constant offsets)")  # fmt: skip
     p.add_argument("--position", action="store_true", help="also estimate an orbital along/across/radial position bias (m)")  # fmt: skip
     p.add_argument("--position-prior-sigma", type=float, metavar="M", help="zero-mean prior sigma of the position bias (e.g. the ephemeris accuracy); needs --position")  # fmt: skip
     p.add_argument("--look-scale", action="store_true", help="also estimate a look-angle (focal length) scale (ppm)")  # fmt: skip
@@ -168,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
         read_points_and_observations,
         say_promoted,
     )
+    from blockgraph.errors import InvalidInputError
     from blockgraph.factors.robust import RobustLoss
     from blockgraph.graphs.pushbroom_block import PushbroomBlock
     from blockgraph.io.physical import read_physical_model
@@ -176,6 +180,11 @@ def run(args: argparse.Namespace) -> int:
     check_options(args)
     check_needed_options(args, (("--position-prior-sigma", "--position"), ("--look-scale-prior-sigma", "--look-scale")))  # fmt: skip
     check_rpc_grid(*args.rpc_grid)
+    if not 0 <= args.attitude_order <= MAX_ATTITUDE_ORDER:
+        raise InvalidInputError(
+            f"--attitude-order must be in 0..{MAX_ATTITUDE_ORDER} (the degree of the attitude time "
+            f"polynomials; 0: constant offsets), got {args.attitude_order}"
+        )
     t0 = time.perf_counter()
     say, progress = progress_output(args.quiet)
     models = tuple(dataclasses.replace(read_physical_model(p), name=p.stem) for p in args.model)
