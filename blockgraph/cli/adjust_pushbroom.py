@@ -115,8 +115,27 @@ def _output_warnings(adj: Any) -> list[str]:
         if worst > RPC_FIT_WARN_PX:
             out.append(f"the RPC fitted to {name}'s adjusted model reproduces it to {worst:.3g} px only "
                        f"(max over the fit and check grids; > {RPC_FIT_WARN_PX:g} px): tools reading "
-                       f"rpc/{name}_RPC.TXT lose that much; a finer --rpc-grid, or the rigorous model")  # fmt: skip
+                       f"rpc/{name}_RPC.TXT lose that much; {_rpc_fit_advice(f)}")  # fmt: skip
     return out
+
+
+#: a check-grid error (between the fit nodes) above this factor × the fit-grid error (at them)
+#: is the grid's (a finer --rpc-grid helps); below, the RPC's own limit for the model
+RPC_GRID_HELPS = 2.0
+
+
+def _rpc_fit_advice(f: Any) -> str:
+    """What helps a coarse RPC fit, as measured by its fit and check grids (real models: WV1
+    0.195 px at the nodes, 0.367 px between them, 0.349 px with a 31 x 11 grid; CTX 0.64 / 0.73,
+    0.65 px; LRO NAC 7.2 / 28.6 px, 11 px with 31 x 11; before, a finer --rpc-grid was advised
+    for every model)."""
+    if not np.isfinite(f.check_max_px) or f.check_max_px > RPC_GRID_HELPS * f.fit_max_px:
+        return "a finer --rpc-grid should help (it misses most between the grid's nodes), or use the rigorous model"  # fmt: skip
+    return (
+        f"that is the RPC's own limit for this model (it misses by {f.fit_max_px:.3g} px at the fit "
+        "grid's nodes already): a finer --rpc-grid will not help much; use the rigorous model where "
+        "it matters"
+    )
 
 
 def register_adjust(adjust_sub: Any) -> None:
