@@ -368,9 +368,12 @@ def _merge_points(old: Any, new: Any, solve_gcps: set[str] | None = None,
             refused.append(f"{pid} ({old.roles[j].value} -> {role.value})")
     if refused:
         raise InvalidInputError(
-            f"blockgraph update: points {', '.join(refused[:5])}{' ...' if len(refused) > 5 else ''}: an update "
-            "makes points GCPs (role gcp) and corrects GCP or check point coordinates, it does not take "
-            "control away (run `blockgraph adjust` on the changed table, or leave those rows out)"
+            f"blockgraph update: refused: points {', '.join(refused[:5])}{' ...' if len(refused) > 5 else ''} change "
+            "role in a way an update cannot apply. An update only adds to the adjustment: new points, existing tie "
+            "or check points made GCPs (role gcp), corrected coordinates of GCPs and check points. It cannot take "
+            "anything out of the solve (a GCP's control, a tie point's rays: check points are never in the solve) "
+            "or bring a check point's rays in as a tie point. Run `blockgraph adjust` on the changed table, or "
+            "leave those rows out"
         )  # fmt: skip
     return GroundPoints(tuple(ids), tuple(roles), *(np.array(cols[f]) for f in fields)), ch
 

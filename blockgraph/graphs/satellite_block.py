@@ -168,9 +168,8 @@ class SatelliteBlock(NamedImages[RpcModel]):
                 p = self.points
                 raise InvalidInputError(
                     f"point {p.ids[bad]!r} (lon {p.lon_deg[bad]:.6f}, lat {p.lat_deg[bad]:.6f}, h {p.h_m[bad]:.1f} m) "
-                    f"lies outside the ground domain of image {model.name!r} "
-                    f"(lon {model.lon_off:.4f}±{abs(model.lon_scale):.4f}, lat {model.lat_off:.4f}±{abs(model.lat_scale):.4f}, "
-                    f"h {model.h_off:.0f}±{abs(model.h_scale):.0f} m): check lon/lat order and that heights are ellipsoidal (WGS84)"
+                    f"lies outside the ground domain of image {model.name!r} ({model.domain_text()}): check "
+                    "lon/lat order and that heights are ellipsoidal (WGS84)"
                 )
 
     # ------------------------------------------------------------------ derived data

@@ -167,7 +167,7 @@ def test_corrected_gcp_coordinates_are_applied_as_the_batch_of_the_corrected_tab
     capsys.readouterr()
     assert main(["update", str(out), "--points", str(demote), "--no-plots"]) == 2
     err = capsys.readouterr().err
-    assert f"{g['id']} (gcp -> check)" in err and "does not take control away" in err
+    assert f"{g['id']} (gcp -> check)" in err and "cannot take anything out of the solve" in err
 
 
 def test_new_check_points_are_evaluated_and_unobserved_gcps_warned(

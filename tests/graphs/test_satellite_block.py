@@ -86,6 +86,12 @@ def test_point_outside_the_rpc_domain_hints_at_axis_order_and_datum() -> None:
         InvalidInputError, match="outside the ground domain.*lon/lat order.*ellipsoidal"
     ):
         _one_point_block(m, 100.0, 100.0, lon=m.lat_off, lat=m.lon_off)
+    # the message states the bound enforced: offset ± domain_limit × scale (was "h 575±85 m", the
+    # scale alone, while h = 700 m of a 575 ± 85 m RPC was accepted; review 9)
+    with pytest.raises(InvalidInputError) as exc:
+        _one_point_block(m, 100.0, 100.0, lon=m.lat_off, lat=m.lon_off)
+    lim = m.domain_limit * abs(m.h_scale)
+    assert f"h {m.h_off - lim:.6g}..{m.h_off + lim:.6g} m" in str(exc.value), str(exc.value)
 
 
 def test_a_mistyped_image_coordinate_is_named_with_its_file_line(tmp_path) -> None:
