@@ -248,6 +248,77 @@ def _exif_altitude_warning(args: argparse.Namespace, n_exif_gps: int | None) -> 
 UNCONVERGED_ADVICE = "raise --max-iterations, or look at the datum (GPS / GCPs, the warnings above) and the outliers"  # fmt: skip
 
 
+def _missing_geoid_grid(crs: str) -> str | None:
+    """The grid PROJ's best transformation EPSG:4979 -> ``crs`` needs and does not have offline
+    (None when it has them): the first of the most accurate operation, not every candidate's
+    (:func:`blockgraph.frames.map_crs._missing_grids` lists those: 21 for EPSG:32611+5703).
+    (pyproj outside frames/, for this message only; the operations' order is not exposed there.)"""
+    from blockgraph.frames.map_crs import _missing_grids
+
+    missing = _missing_grids(GEODETIC_3D, crs)
+    if not missing:
+        return None
+    import warnings
+
+    from pyproj import network
+    from pyproj.transformer import TransformerGroup
+
+    from blockgraph.frames.crs import parse_crs
+
+    was_enabled = network.is_network_enabled()
+    try:
+        if was_enabled:
+            network.set_network_enabled(active=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            group = TransformerGroup(parse_crs(GEODETIC_3D), parse_crs(crs), always_xy=True)
+    finally:
+        if was_enabled:
+            network.set_network_enabled(active=True)
+    for op in group.unavailable_operations:
+        names = [g.short_name for g in op.grids if not g.available]
+        if names:
+            return ", ".join(names)
+    return missing[0]
+
+
+def _check_crs(what: str, crs: str, geoid_undulation_m: float | None) -> None:
+    """``crs`` (given as ``what``: ``--crs``, ``--gps-crs``, a file's CRS line) is one PROJ knows
+    and, holding geoid heights, can convert offline (or ``--geoid-undulation`` is given); else
+    a one-line InvalidInputError naming the option and the reason, without PROJ's internals
+    (before: ``--crs EPSG:99999`` failed after the matching and the solve with "Internal Proj
+    Error: proj_create: ...", ``EPSG:32611+5703`` without its grid with a list of 21 grids)."""
+    from blockgraph.frames.crs import parse_crs
+    from blockgraph.frames.map_crs import has_geoid_heights
+    from blockgraph.io.odm_gcp import crs_refusal_reason
+
+    try:
+        c = parse_crs(crs)
+    except InvalidInputError as exc:
+        raise InvalidInputError(
+            f"adjust frame: {what} {crs!r} is not a CRS: {crs_refusal_reason(str(exc))} (give e.g. "
+            "EPSG:32611, EPSG:32611+5773 for EGM96 heights, or a PROJ string)"
+        ) from None
+    if c.is_vertical and not c.is_compound:
+        raise InvalidInputError(
+            f"adjust frame: {what} {crs!r} is a vertical CRS only ({c.name}); give a horizontal "
+            f"or compound one (e.g. EPSG:32611+{c.to_epsg() or 5773})"
+        )
+    if geoid_undulation_m is None and has_geoid_heights(crs):
+        grid = _missing_geoid_grid(crs)
+        if grid is not None:
+            vertical = next((s.name for s in c.sub_crs_list if s.is_vertical), "a vertical datum")
+            grids = grid.split(", ")
+            them = f"the grid {grid}" if len(grids) == 1 else f"the grids {grid}"
+            raise InvalidInputError(
+                f"adjust frame: {what} {crs} has geoid heights ({vertical}), and PROJ has not {them} "
+                f"it needs to convert them offline: `projsync --file {grids[0]}`"
+                f"{' (and the others)' if len(grids) > 1 else ''} installs {'it' if len(grids) == 1 else 'them'} "
+                "(PROJ_NETWORK=ON alone does not: grids are judged offline), or give --geoid-undulation N "
+                "(m, h = H + N)"
+            )
+
+
 def _check_options(args: argparse.Namespace) -> None:
     """The option values, before anything is read or matched (before: a sigma of 0 failed after
     the 10 s of SIFT matching, as ``FrameBlock.gps_enu: image '01.jpg' has partial GPS``) and
@@ -266,6 +337,11 @@ def _check_options(args: argparse.Namespace) -> None:
             raise InvalidInputError(
                 f"adjust frame: {flag} {d} {what} (give the folder of the photos)"
             )
+    if args.crs:
+        _check_crs("--crs", args.crs, args.geoid_undulation)
+    gps_crs_read = args.gps not in (None, "opensfm") or (args.gps is None and getattr(args, "images", None))  # fmt: skip
+    if gps_crs_read:  # (--images reads the EXIF GPS when no --gps is given)
+        _check_crs("--gps-crs", args.gps_crs, args.geoid_undulation)
 
 
 def run_frame_adjustment(args: argparse.Namespace) -> dict[str, Any]:
@@ -309,6 +385,9 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
             frozenset(s.strip() for s in args.check_names.split(",") if s.strip())
         )
     checks = read_odm_gcp_list(args.checks).as_checks() if args.checks else None
+    for flag, lst in (("--gcps", gcps), ("--checks", checks)):  # a geoid grid: before matching
+        if isinstance(lst, GcpList):
+            _check_crs(f"the CRS line of {flag} {lst.path}:", lst.crs, args.geoid_undulation)
     if args.colmap:
         from blockgraph.io.colmap import parts_from_colmap, read_colmap_text
 

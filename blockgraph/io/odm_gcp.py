@@ -41,11 +41,34 @@ from blockgraph.graphs.frame_assembly import ControlPoints
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.tables import check_geographic, check_height, read_text_file
 
-__all__ = ["GcpList", "read_odm_gcp_list", "write_odm_gcp_list", "odm_projection_to_crs"]
+__all__ = [
+    "GcpList",
+    "read_odm_gcp_list",
+    "write_odm_gcp_list",
+    "odm_projection_to_crs",
+    "crs_refusal_reason",
+]
 
 F64 = NDArray[np.float64]
 _KEYS = ("sigma_h_m", "sigma_v_m", "role")
 _ODM_UTM = re.compile(r"^\s*WGS84\s+UTM\s+(\d{1,2})\s*([NS])\s*$", re.IGNORECASE)
+
+
+def crs_refusal_reason(message: str) -> str:
+    """PROJ's reason in the message of a CRS string :func:`~blockgraph.frames.crs.parse_crs`
+    refused, in a few words and without PROJ's internals (``Internal Proj Error: proj_create:
+    crs not found: EPSG:99999`` -> ``EPSG:99999 is not in PROJ's database``)."""
+    m = re.search(r"proj_create: (.*?)\)?\s*$", message)
+    why = m.group(1) if m else message.rsplit(": ", 1)[-1]
+    why = re.sub(
+        r"^Error \d+ \(.*?\): ", "", why
+    )  # "Error 1027 (Invalid value ...): Unknown projection"
+    if why.startswith("crs not found"):
+        code = why.partition(": ")[2]
+        return f"{code or 'it'} is not in PROJ's database"
+    if why == "unrecognized format / unknown name":
+        return "neither an EPSG code, a PROJ string nor WKT"
+    return why
 
 
 def odm_projection_to_crs(text: str) -> str:
