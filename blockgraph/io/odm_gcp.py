@@ -66,6 +66,8 @@ def crs_refusal_reason(message: str) -> str:
     if why.startswith("crs not found"):
         code = why.partition(": ")[2]
         return f"{code or 'it'} is not in PROJ's database"
+    if why.startswith("several objects matching this name: "):
+        return f"an ambiguous name ({why.partition(': ')[2]})"
     if why == "unrecognized format / unknown name":
         return "neither an EPSG code, a PROJ string nor WKT"
     return why
@@ -171,6 +173,18 @@ def _float(path: Path, n: int, field: str, text: str) -> float:
     return v
 
 
+def _looks_like_a_row(line: str) -> bool:
+    """``x y z px py image ...``: five numbers, then a name."""
+    tok = line.split()
+    if len(tok) < 6:
+        return False
+    try:
+        [float(t) for t in tok[:5]]
+    except ValueError:
+        return False
+    return True
+
+
 def read_odm_gcp_list(path: str | Path) -> GcpList:
     """Read an ODM ``gcp_list.txt`` (with the optional blockgraph key=value extension)."""
     p = Path(path)
@@ -200,9 +214,17 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
                 "'EPSG:32632' or '+proj=utm +zone=32 +datum=WGS84'), then 'x y z px py image [name]' lines",
                 path=p, line=n0,
             ) from None  # fmt: skip
+        if _looks_like_a_row(header):  # (before: the row three times and PROJ's internals)
+            raise FileFormatError(
+                f"the first line must be the CRS (e.g. 'EPSG:32611' or a PROJ string such as '+proj=utm "
+                f"+zone=11 +datum=WGS84'), then the 'x y z px py image [name]' lines; this one is a data "
+                f"row: {header!r}", path=p, line=n0, field="projection",
+            ) from None  # fmt: skip
         raise FileFormatError(
-            f"unrecognised projection {header!r}: {exc}", path=p, line=n0, field="projection"
-        ) from None
+            f"unrecognised projection {header!r}: {crs_refusal_reason(str(exc))} (expected e.g. "
+            "'EPSG:32611', '+proj=utm +zone=11 +datum=WGS84' or 'WGS84 UTM 11N')",
+            path=p, line=n0, field="projection",
+        ) from None  # fmt: skip
     geographic = is_geographic(crs)
     has_height = not parse_crs(crs).is_geocentric
     if len(lines) == 1:
