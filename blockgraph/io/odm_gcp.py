@@ -17,6 +17,10 @@ the image name (and name) —
 * ``sigma_h_m=<float>`` / ``sigma_v_m=<float>``: per-point horizontal / vertical prior sigma (m);
 * ``role=check``: the point is a check point (never used in the solve); ``role=gcp`` is the default.
 
+A point's keys hold for the point, not the line: lines of one point that give other sigmas or
+roles are refused, naming both lines, and so is ``role=check`` on some of its lines only (the
+others say gcp); a sigma given on one of its lines only applies to the point.
+
 Heights are in the CRS's vertical datum: ellipsoidal for a horizontal-only CRS, geoid for a
 compound one (see :mod:`blockgraph.frames.map_crs`).
 
@@ -173,6 +177,39 @@ def _float(path: Path, n: int, field: str, text: str) -> float:
     return v
 
 
+def _check_point_keys(path: Path, n: int, name: str, extra: dict[str, str], role: PointRole, sh: float, sv: float, first: dict[tuple[str, str], tuple[int, str]]) -> None:  # fmt: skip
+    """The role and sigmas line ``n`` gives point ``name`` against the earlier lines' (``first``:
+    ``(name, key) -> (line, value)`` of the first line giving each, updated here): a sigma given
+    otherwise than on an earlier line, a role other than an earlier line's, or a role on some
+    lines only (the others mean the default, gcp) is refused naming both lines — as differing
+    coordinates are (before: the last line given won, silently). A sigma left out on a line keeps
+    the one given on another."""
+    values = {"role": role.value if "role" in extra else "", "sigma_h_m": sh, "sigma_v_m": sv}
+    for key, value in values.items():
+        if key != "role" and np.isnan(value):
+            continue
+        text = value if isinstance(value, str) else repr(float(value))
+        line0, text0 = first.setdefault((name, key), (n, text))
+        if text0 == text or (key == "role" and (text0 or "gcp") == (text or "gcp")):
+            continue  # (no role= is role=gcp)
+        if key != "role":
+            how = f"a point has one {key}: give the same on every line that gives one (or on one line only)"  # fmt: skip
+        elif text and text0:
+            how = "a point has one role: give the same on every line that marks it"
+        else:
+            how = f"a point has one role: give role={text or text0} on every line that marks it, or on none"  # fmt: skip
+        raise FileFormatError(
+            f"point {name!r} has {_key_said(key, text)} here but {_key_said(key, text0)} on line {line0}: {how}",
+            path=path, line=n, field=key,
+        )  # fmt: skip
+
+
+def _key_said(key: str, text: str) -> str:
+    if key != "role":
+        return f"{key}={float(text):g}"
+    return f"role={text}" if text else "no role= (role gcp, the default)"
+
+
 def _looks_like_a_row(line: str) -> bool:
     """``x y z px py image ...``: five numbers, then a name."""
     tok = line.split()
@@ -244,6 +281,7 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
     obs_uv: list[list[float]] = []
     obs_line: list[int] = []
     seen_obs: set[tuple[str, str]] = set()
+    first_given: dict[tuple[str, str], tuple[int, str]] = {}
     for n, s in lines[1:]:
         tok = s.split()
         if len(tok) < 6:
@@ -315,6 +353,7 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
                 sig_v[j] = sv
             if "role" in extra:
                 roles[j] = role
+            _check_point_keys(p, n, name, extra, role, sh, sv, first_given)
         else:
             index[name] = len(names)
             names.append(name)
@@ -322,6 +361,7 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
             sig_h.append(sh)
             sig_v.append(sv)
             roles.append(role)
+            _check_point_keys(p, n, name, extra, role, sh, sv, first_given)
         if (name, image) in seen_obs:
             raise FileFormatError(
                 f"point {name!r} observed twice in image {image!r}", path=p, line=n, field="image"
