@@ -266,14 +266,18 @@ def _check_determined(sol: PushbroomSolution, opts: PushbroomOptions) -> None:
     :func:`~blockgraph.solvers.pushbroom.check_sigmas` runs with every observation's weight,
     before the loss rejected any (measured: a yaw at ±17,342 µrad written as a result)."""
     refuse_rejected_redundancy(sol, opts.robust.value)
-    if not np.isfinite(opts.max_sigma):
+    n_rej = int(np.count_nonzero(~(sol.weights > 1e-12)))
+    g_rej = int(np.count_nonzero(~(sol.gcp_weights > 1e-12)))
+    if not np.isfinite(opts.max_sigma) or not (n_rej or g_rej):
+        # nothing rejected: the a-priori test saw the same information (a noisy block's σ0-scaled
+        # sigmas are no reason to refuse it)
         return
-    bad = [(e.group, n, float(sg)) for e in sol.estimates for n, sg in zip(e.names, e.sigmas, strict=True)
-           if not float(sg) <= opts.max_sigma]  # fmt: skip
+    # the a-priori test's units: sigmas without the σ0 scaling of the posterior
+    unscale = 1.0 / np.sqrt(sol.covariance_scale) if sol.covariance_scale > 0 else 1.0
+    bad = [(e.group, n, float(sg) * unscale) for e in sol.estimates for n, sg in zip(e.names, e.sigmas, strict=True)
+           if not float(sg) * unscale <= opts.max_sigma]  # fmt: skip
     if bad:
         listed = ", ".join(f"{g}.{n} ±{sg:.3g}" for g, n, sg in bad[:8])
-        n_rej = int(np.count_nonzero(~(sol.weights > 1e-12)))
-        g_rej = int(np.count_nonzero(~(sol.gcp_weights > 1e-12)))
         raise UnderconstrainedError(
             f"the {opts.robust.value} loss rejected {n_rej} of {sol.weights.size} image observations and "
             f"{g_rej} of {sol.gcp_weights.size} GCP priors: what it kept no longer determines "

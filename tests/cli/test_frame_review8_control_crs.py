@@ -119,9 +119,9 @@ def test_gcps_whose_every_mark_is_rejected_are_warned_about(tmp_path: Path) -> N
                               warnings=["an input warning"])  # fmt: skip
     assert not res.gcp_outlier.any()  # the priors stand: the solve sits on them
     assert rep["gcps"]["n_observations"] == 0 and rep["gcps"]["n_excluded_observations"] > 0
-    # the surveyed points 453 km off project nowhere near their marks (was excluded_max_px 4e14)
+    # excluded_max_px only over marks within 10 image diagonals of their surveyed point's
+    # projection (was 4e14 px on real data); the rest are counted apart (tests/uav/test_frame_report_checks)
     g = rep["gcps"]
-    assert g["n_excluded_far_outside_image"] + (g["excluded_max_px"] is not None) > 0
     assert g["excluded_max_px"] is None or g["excluded_max_px"] <= 10 * np.hypot(
         b.cameras[0].width_px, b.cameras[0].height_px
     )

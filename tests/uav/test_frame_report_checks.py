@@ -99,3 +99,26 @@ def test_arrow_scale_and_plot_legend(adjusted, tmp_path):
     # each scale with its reference length (the arrows' keys, once drawn over the data)
     assert any(t.startswith("gcp error (x") and " m drawn as " in t for t in seen["legend"])
     assert any(t.startswith("GPS residual (x") and " m drawn as " in t for t in seen["legend"])
+
+
+def test_an_excluded_mark_whose_surveyed_point_is_behind_the_camera_is_counted_apart(adjusted):
+    """Its pixel distance is meaningless (NaN behind the camera, 1e14 px just in front of its
+    plane): counted in n_excluded_far_outside_image, not in excluded_max_px (review 9)."""
+    from blockgraph.analysis.frame_report import _excluded
+    from blockgraph.graphs.observations import PointRole
+
+    b = adjusted.block
+    counts = np.bincount(b.obs_point, minlength=b.n_points)
+    j = int(np.flatnonzero(b.check_mask & (counts == 3))[0])
+    k = int(np.flatnonzero(b.obs_point == j)[0])
+    res = _with_blunder(adjusted, k, np.array([2000.0, -500.0]))  # that mark is excluded
+    near = _excluded(frame_accuracy(res), res.block, PointRole.CHECK)
+    assert near["n_excluded_observations"] == 1 and near["n_excluded_far_outside_image"] == 0
+    assert near["excluded_max_px"] > 2000.0
+    ctrl = res.block.control_enu.copy()
+    ctrl[j, 2] = res.centre_enu[:, 2].max() + 5000.0  # surveyed 5 km above every camera: behind
+    far = _excluded(frame_accuracy(replace(res, block=replace(res.block, control_enu=ctrl))), res.block, PointRole.CHECK)  # fmt: skip
+    assert far["n_excluded_observations"] >= 1 and far["n_excluded_far_outside_image"] >= 1
+    assert far["excluded_max_px"] is None or far["excluded_max_px"] <= 10 * np.hypot(
+        b.cameras[0].width_px, b.cameras[0].height_px
+    )
