@@ -33,6 +33,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -407,6 +408,9 @@ def _key_name(key: str, char: str, names: Sequence[str]) -> str:
     return key
 
 
+_REDIRECT_LOCK = threading.Lock()  # held by the one capture that redirects descriptor 1
+
+
 class BehindCameraLog:
     """Counts GTSAM's C++ reports of points behind their camera made inside :meth:`capture`,
     and keeps them off the console.
@@ -427,27 +431,36 @@ class BehindCameraLog:
         """Run the body with file descriptor 1 redirected to a temporary file (one redirection
         for the whole body: no cost per factor), restored in every case, then count what it
         received. Without a usable descriptor 1 the body runs uncaptured."""
-        _flush_python_stdout()
-        _flush_c_stdout()
-        try:
-            saved = os.dup(1)
-        except OSError:  # no descriptor 1 (a closed stdout): nothing to keep off it
-            saved = -1
-        if saved < 0:
+        # descriptor 1 is the process's: one capture redirects it at a time. Another thread's
+        # capture (threaded Dask workers) runs uncaptured meanwhile — its lines reach the active
+        # capture's file and are counted and passed on there, never lost; nested captures alike
+        if not _REDIRECT_LOCK.acquire(blocking=False):
             yield
             return
         try:
-            with tempfile.TemporaryFile() as tmp:
-                os.dup2(tmp.fileno(), 1)
-                try:
-                    yield
-                finally:
-                    _flush_python_stdout()
-                    _flush_c_stdout()
-                    os.dup2(saved, 1)
-                    self._parse(tmp)
+            _flush_python_stdout()
+            _flush_c_stdout()
+            try:
+                saved = os.dup(1)
+            except OSError:  # no descriptor 1 (a closed stdout): nothing to keep off it
+                saved = -1
+            if saved < 0:
+                yield
+                return
+            try:
+                with tempfile.TemporaryFile() as tmp:
+                    os.dup2(tmp.fileno(), 1)
+                    try:
+                        yield
+                    finally:
+                        _flush_python_stdout()
+                        _flush_c_stdout()
+                        os.dup2(saved, 1)
+                        self._parse(tmp)
+            finally:
+                os.close(saved)
         finally:
-            os.close(saved)
+            _REDIRECT_LOCK.release()
 
     def _parse(self, f: IO[bytes]) -> None:
         """Count the lines of ``f`` (positioned at its end); write the others to descriptor 1."""

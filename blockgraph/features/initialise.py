@@ -45,7 +45,7 @@ from blockgraph.features.matching import (
     refine_subpixel,
     verify_pair,
 )
-from blockgraph.features.progress import Progress, ProgressCallback, reporting_to
+from blockgraph.features.progress import Progress, ProgressLine, reporting_to
 from blockgraph.features.sift import detect_sift, read_gray
 from blockgraph.features.tracks import Tracks, build_tracks
 from blockgraph.frames.geodesy import LocalFrame
@@ -87,7 +87,7 @@ def match_images(
     cameras: list[FrameIntrinsics],
     positions_enu: F64 | None,
     options: TiePointOptions = TiePointOptions(),
-    progress: ProgressCallback | None = None,
+    progress: ProgressLine | None = None,
 ) -> tuple[Tracks, list[tuple[int, int, int]]]:
     """SIFT + pairwise verified matches + tracks. Returns the tracks and ``(i, i2, n_inliers)``.
 
@@ -286,7 +286,7 @@ def reconstruct(
     pair_stats: list[tuple[int, int, int]],
     min_inliers: int = 20,
     min_pnp_inliers: int = 10,
-    progress: ProgressCallback | None = None,
+    progress: ProgressLine | None = None,
 ) -> IncrementalModel:
     """Incremental reconstruction from ``tracks``; raises if no initial pair works.
 
@@ -389,7 +389,7 @@ def parts_from_images(
     geoid_undulation_m: float | None = None,
     focal_px: float | None = None,
     options: TiePointOptions = TiePointOptions(),
-    progress: ProgressCallback | None = None,
+    progress: ProgressLine | None = None,
 ) -> tuple[FrameModelParts, F64, dict[str, Any]]:
     """Images → (model in an arbitrary frame, GPS ``lonlath (I, 3)`` per registered image, info).
 

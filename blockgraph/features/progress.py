@@ -16,16 +16,16 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 
-__all__ = ["ProgressCallback", "Progress", "reporting_to", "current_callback"]
+__all__ = ["ProgressLine", "Progress", "reporting_to", "current_callback"]
 
 #: receives one line of progress text
-ProgressCallback = Callable[[str], None]
+ProgressLine = Callable[[str], None]
 
-_CALLBACK: ContextVar[ProgressCallback | None] = ContextVar("blockgraph_progress", default=None)
+_CALLBACK: ContextVar[ProgressLine | None] = ContextVar("blockgraph_progress", default=None)
 
 
 @contextmanager
-def reporting_to(callback: ProgressCallback | None) -> Iterator[None]:
+def reporting_to(callback: ProgressLine | None) -> Iterator[None]:
     """Make ``callback`` the progress callback of the body (None: no progress lines)."""
     token = _CALLBACK.set(callback)
     try:
@@ -34,7 +34,7 @@ def reporting_to(callback: ProgressCallback | None) -> Iterator[None]:
         _CALLBACK.reset(token)
 
 
-def current_callback() -> ProgressCallback | None:
+def current_callback() -> ProgressLine | None:
     """The callback :func:`reporting_to` set, or None."""
     return _CALLBACK.get()
 
@@ -51,7 +51,7 @@ class Progress:
         what: str,
         total: int,
         unit: str,
-        callback: ProgressCallback | None = None,
+        callback: ProgressLine | None = None,
         every_fraction: float = 0.1,
         every_s: float = 10.0,
         min_interval_s: float = 1.0,

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import Enum
 from statistics import NormalDist
@@ -42,6 +41,7 @@ from blockgraph.factors.frame import (
     intrinsics_from_calibration,
     project_with_intrinsics,
 )
+from blockgraph.features.progress import ProgressLine
 from blockgraph.graphs.frame_block import (
     FrameBlock,
     FrameGraph,
@@ -61,7 +61,7 @@ __all__ = [
     "StageReport",
     "FrameAdjustmentResult",
     "adjust_frame_block",
-    "ProgressCallback",
+    "ProgressLine",
     "assemble_frame_result",
     "evaluate_block",
     "prior_weights",
@@ -354,14 +354,10 @@ def _whitened_enu(res: F64, sigma_h: F64, sigma_v: F64) -> F64:
         return np.sqrt((res[:, 0] ** 2 + res[:, 1] ** 2) / sigma_h**2 + res[:, 2] ** 2 / sigma_v**2)
 
 
-#: receives one line of progress text (e.g. a CLI printing it on stderr)
-ProgressCallback = Callable[[str], None]
-
-
 def adjust_frame_block(
     block: FrameBlock,
     options: FrameAdjustOptions = FrameAdjustOptions(),
-    progress: ProgressCallback | None = None,
+    progress: ProgressLine | None = None,
 ) -> FrameAdjustmentResult:
     """Adjust ``block`` (poses, used points and, with self-calibration, intrinsics).
 
@@ -422,7 +418,7 @@ def _solve(
     block: FrameBlock,
     options: FrameAdjustOptions,
     behind: BehindCameraLog,
-    progress: ProgressCallback | None,
+    progress: ProgressLine | None,
 ) -> tuple[FrameAdjustmentResult, FrameGraph, F64 | None]:
     """The stages of :func:`adjust_frame_block` (GTSAM's calls inside ``behind.capture()``)."""
     t0 = time.perf_counter()

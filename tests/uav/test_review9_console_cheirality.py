@@ -122,3 +122,36 @@ def test_capture_restores_stdout_when_the_body_raises(capfd: pytest.CaptureFixtu
     out, _ = capfd.readouterr()
     assert "after" in out and "CheiralityException" not in out
     assert log.n_evaluations == 1
+
+
+def test_overlapping_captures_in_threads_keep_descriptor_1(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    """Descriptor 1 is the process's: two captures overlapping in threads (threaded Dask workers)
+    must leave it where it was and lose no line (review 9: an unlocked redirect could leave fd 1
+    on a deleted temporary file, every later write vanishing)."""
+    import threading
+
+    f, v = _behind_factor_values()
+    before = os.fstat(1)
+    logs = [BehindCameraLog() for _ in range(2)]
+    inside = threading.Barrier(2)
+
+    def run(log: BehindCameraLog) -> None:
+        with log.capture():
+            inside.wait()  # both bodies run at once
+            for _ in range(200):
+                f.error(v)
+            inside.wait()
+
+    threads = [threading.Thread(target=run, args=(lg,)) for lg in logs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    after = os.fstat(1)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    os.write(1, b"still visible\n")
+    out, _ = capfd.readouterr()
+    assert "still visible" in out and "CheiralityException" not in out
+    assert sum(lg.n_evaluations for lg in logs) == 400  # counted by the capture that redirected
