@@ -106,8 +106,8 @@ def check_observations_in_images(models: Sequence[Any], obs: Any) -> None:
         )
         raise InvalidInputError(
             f"{obs.where(k)}: col {obs.col[k]:.3f}, row {obs.row[k]:.3f} lies outside image {m.name!r} "
-            f"({w} x {h} px by its RPC: col in [-0.5, {w - 0.5:g}], row in [-0.5, {h - 0.5:g}], 0-based "
-            f"pixel centres); {n} of the image's {ks.size} observations are outside; {hint}"
+            f"(by its RPC: col in [{c0:g}, {c1:g}], row in [{r0:g}, {r1:g}], 0-based pixel centres, "
+            f"± {tol:g} px); {n} of the image's {ks.size} observations are outside; {hint}"
         )
 
 

@@ -445,6 +445,12 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     new_gcps = ch.new_gcps
     if new_obs is not None and len(new_obs):
         new_obs = _without_known_marks(block.observations, new_obs)
+        # the same in-image check as `adjust satellite` (file and line, swapped columns named)
+        from blockgraph.cli.adjust_satellite import check_observations_in_images
+
+        check_observations_in_images(
+            [m for m in block.models if m.name in set(new_obs.image)], new_obs
+        )
     if not (ch.new_gcps or ch.corrected_gcps or ch.new_checks or ch.corrected_checks or ch.new_ties) and not (
         new_obs is not None and len(new_obs)
     ):  # fmt: skip

@@ -45,7 +45,9 @@ def test_swapped_columns_are_named_with_file_and_line(scene: Path, tmp_path: Pat
     err = capsys.readouterr().err
     first = next(q for q, r in enumerate(swapped) if r.startswith(IMAGE) and float(r.split(",")[3]) > 7200)  # fmt: skip
     assert f"{obs}, line {first + 1}: observation ('{IMAGE}', " in err, err
-    assert f"lies outside image '{IMAGE}' (16384 x 7200 px by its RPC: col in [-0.5, 16383.5], row in [-0.5, 7199.5]" in err  # fmt: skip
+    # the range the check applies, stated as such (a W = 2·scale size was one pixel short for RPCs
+    # whose box spans the pixel centres 0..W-1, e.g. Pléiades col_scale 19999.5 for 40000 px)
+    assert f"lies outside image '{IMAGE}' (by its RPC: col in [-0.5, 16383.5], row in [-0.5, 7199.5]" in err  # fmt: skip
     assert "with col and row exchanged" in err and "are the two columns swapped?" in err
     assert "noisier" not in err and not (tmp_path / "o").exists()
 

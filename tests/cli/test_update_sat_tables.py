@@ -323,3 +323,23 @@ def test_an_update_names_a_new_gcp_whose_survey_the_robust_loss_rejected(split, 
     assert any(rows[0]["id"] in r.getMessage() for r in caplog.records if r.levelname == "WARNING")
     line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("GCPs"))
     assert f"1 rejected by the robust loss ({rows[0]['id']}" in line, line
+
+
+def test_new_observations_outside_their_image_are_refused_as_adjust_refuses_them(split, tmp_path, capsys) -> None:  # fmt: skip
+    """Review 9: `blockgraph update --observations` accepted a mark with col and row swapped that
+    `adjust satellite` refuses (the library's check only refuses marks beyond twice the RPC box);
+    now the same check, naming the file and line, and the folder is left as it was."""
+    _tmp, base, _batch, new_p, new_o, _held = split
+    work = tmp_path / "w"
+    shutil.copytree(base, work)
+    rows = _rows(new_o)
+    # a mark whose swap lands past the image's 7200 rows but within twice its RPC box (rows
+    # -3600..10800), which the library's own check lets pass
+    big = next(q for q, r in enumerate(rows) if 7300.0 < float(r["col"]) < 10500.0)
+    rows[big] = rows[big] | {"col": rows[big]["row"], "row": rows[big]["col"]}
+    bad = _write(tmp_path / "swapped.csv", rows, ())
+    before = (work / "report.json").read_bytes()
+    assert main(["update", str(work), "--points", str(new_p), "--observations", str(bad), "--no-plots"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert f"{bad}, line {big + 2}" in err and "lies outside image" in err, err
+    assert (work / "report.json").read_bytes() == before and not (work / "history").exists()
