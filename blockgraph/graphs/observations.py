@@ -236,6 +236,8 @@ class ImageObservations:
         src = self.sources[k] if self.sources is not None else self.source
         if self.lines is not None and self.lines[k] > 0:
             return f"{src or 'observations'}, line {self.lines[k]}: {what}"
+        if src:  # a file without line numbers (a GeoJSON's features): at least the file
+            return f"{src}: {what}"
         return what
 
     @property
