@@ -7,7 +7,8 @@ z = ellipsoidal height). Empty sigma cells mean "use the default".
 
 The file is UTF-8 (a leading byte-order mark is accepted). In a geographic CRS, x must be a
 longitude in [-180, 180] and y a latitude in [-90, 90]; in any CRS but a geocentric one, z must be
-a height in [-12 km, +100 km]. A file without rows is refused.
+a height in [-12 km, +100 km]; in a projected CRS with an area of use, x and y must be plausible
+in it (:func:`blockgraph.io.odm_gcp.implausible_map_coordinates`). A file without rows is refused.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
         idx = {h: header.index(h) for h in REQUIRED + OPTIONAL if h in header}
         images: list[str] = []
         rows: list[list[float]] = []
+        lines: list[int] = []
         for n, rec in enumerate(reader, start=2):
             if not rec or all(not c.strip() for c in rec):
                 continue
@@ -111,9 +113,19 @@ def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
                 check_height(vals[2], path=p, line=n, field="z")
             images.append(name)
             rows.append(vals)
+            lines.append(n)
     if not images:
         raise FileFormatError("no GPS rows (only the header)", path=p)
     a = np.array(rows, float).reshape(-1, 5)
+    from blockgraph.io.odm_gcp import implausible_map_coordinates
+
+    bad = implausible_map_coordinates(a[:, 0], a[:, 1], crs)
+    if bad is not None:  # (lon/lat read as UTM: GPS positions near the false origin)
+        q, why = bad
+        raise FileFormatError(
+            f"x {a[q, 0]:.10g}, y {a[q, 1]:.10g} are not plausible in {crs}, the CRS the file is "
+            f"read in (--gps-crs): {why}", path=p, line=lines[q], field="x",
+        )  # fmt: skip
     return GpsTable(tuple(images), a[:, :3], a[:, 3], a[:, 4], crs)
 
 

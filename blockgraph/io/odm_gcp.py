@@ -26,7 +26,9 @@ compound one (see :mod:`blockgraph.frames.map_crs`).
 
 The file is UTF-8 (a leading byte-order mark is accepted). In a geographic CRS (``EPSG:4326``)
 geo_x must be a longitude in [-180, 180] and geo_y a latitude in [-90, 90]; geo_z must be a
-height in [-12 km, +100 km] (unless the CRS is geocentric). A list without GCP rows is refused.
+height in [-12 km, +100 km] (unless the CRS is geocentric). In a projected CRS with an area of
+use, the coordinates must be plausible in it (:func:`implausible_map_coordinates`: not lon/lat
+degrees, not far beyond the area). A list without GCP rows is refused.
 """
 
 from __future__ import annotations
@@ -39,8 +41,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from blockgraph.errors import BlockgraphError, FileFormatError, closest_key_hint
-from blockgraph.frames.crs import parse_crs
-from blockgraph.frames.map_crs import geodetic_from_map, is_geographic
+from blockgraph.frames.crs import parse_crs, transformer
+from blockgraph.frames.map_crs import geodetic_from_map, horizontal_crs, is_geographic
 from blockgraph.graphs.frame_assembly import ControlPoints
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.tables import check_geographic, check_height, read_text_file
@@ -51,6 +53,7 @@ __all__ = [
     "write_odm_gcp_list",
     "odm_projection_to_crs",
     "crs_refusal_reason",
+    "implausible_map_coordinates",
 ]
 
 F64 = NDArray[np.float64]
@@ -208,6 +211,56 @@ def _key_said(key: str, text: str) -> str:
     if key != "role":
         return f"{key}={float(text):g}"
     return f"role={text}" if text else "no role= (role gcp, the default)"
+
+
+#: coordinates beyond their projected CRS's area of use by more than its size on that axis (and
+#: this, m) are no coordinates of it
+IMPLAUSIBLE_MARGIN_M = 50_000.0
+
+
+def implausible_map_coordinates(x: F64, y: F64, crs: str) -> tuple[int, str] | None:
+    """``(row, why)`` for coordinates ``x, y (N,)`` that cannot be in the projected ``crs`` (the
+    first such row and what they look like), judged against its area of use: all of them
+    longitude / latitude degrees inside that area (UTM 11N eastings of -119.9 and northings of
+    34.4), or a row beyond the area's projected box by more than its size on that axis (and
+    :data:`IMPLAUSIBLE_MARGIN_M`): x and y swapped, another datum's or zone's numbers, a typo.
+    None when they are plausible or the CRS cannot be judged (not projected, no area of use)."""
+    h = horizontal_crs(crs)
+    c = parse_crs(h)
+    if not c.is_projected or not len(x):
+        return None
+    area = c.area_of_use
+    if area is None and c.to_epsg() is not None:  # a PROJ string PROJ identifies (+proj=utm ...)
+        area = parse_crs(f"EPSG:{c.to_epsg()}").area_of_use
+    if area is None or area.west > area.east:  # (none, or across the antimeridian)
+        return None
+    w, s, e, n = area.bounds
+    unit = c.axis_info[0].unit_name if c.axis_info else "metre"
+    try:
+        x0, y0, x1, y1 = transformer("EPSG:4326", h).transform_bounds(w, s, e, n, densify_pts=21)
+    except Exception:  # noqa: BLE001 (PROJ cannot bound it: not judged)
+        return None
+    where = (
+        f"{c.name}, area of use lon {w:g}..{e:g}, lat {s:g}..{n:g}: x {x0:.0f}..{x1:.0f}, "
+        f"y {y0:.0f}..{y1:.0f} {unit}s"
+    )
+    mx, my = np.median(x), np.median(y)
+    degrees = bool(np.all(np.abs(x) <= 180.0) and np.all(np.abs(y) <= 90.0))
+    if degrees and w - 1.0 <= mx <= e + 1.0 and s - 1.0 <= my <= n + 1.0:
+        return 0, (
+            f"they look like longitude / latitude degrees, not {unit}s of the CRS ({where}); "
+            "lon/lat need a geographic CRS (EPSG:4326), or give their projected coordinates"
+        )
+    to_m = c.axis_info[0].unit_conversion_factor if c.axis_info else 1.0
+    slack = IMPLAUSIBLE_MARGIN_M / (to_m or 1.0)
+    dx, dy = max(x1 - x0, slack), max(y1 - y0, slack)
+    far = (x < x0 - dx) | (x > x1 + dx) | (y < y0 - dy) | (y > y1 + dy)
+    if far.any():
+        return int(np.argmax(far)), (
+            f"they lie far outside the CRS's area of use ({where}): x and y swapped, numbers of "
+            "another CRS (zone, datum) or a mistyped coordinate"
+        )
+    return None
 
 
 def _looks_like_a_row(line: str) -> bool:
@@ -371,6 +424,15 @@ def read_odm_gcp_list(path: str | Path) -> GcpList:
         obs_image.append(image)
         obs_uv.append([u, v])
         obs_line.append(n)
+    xyz_a = np.array(xyz, float).reshape(-1, 3)
+    bad = implausible_map_coordinates(xyz_a[:, 0], xyz_a[:, 1], crs)
+    if bad is not None:  # (before: datum warnings and "its marks were rejected")
+        q, why = bad
+        n = obs_line[obs_point.index(q)]
+        raise FileFormatError(
+            f"x {xyz_a[q, 0]:.10g}, y {xyz_a[q, 1]:.10g} are not plausible in the CRS of line {n0} "
+            f"({header!r}): {why}", path=p, line=n, field="geo_x",
+        )  # fmt: skip
     return GcpList(
         crs,
         tuple(names),
