@@ -319,6 +319,38 @@ def _check_crs(what: str, crs: str, geoid_undulation_m: float | None) -> None:
             )
 
 
+def _gps_crs_read(args: argparse.Namespace) -> bool:
+    """Whether the run reads GPS coordinates in ``--gps-crs``: a CSV or the EXIF (``--gps exif``,
+    or ``--images`` without ``--gps``); not the OpenSfM shots."""
+    return args.gps not in (None, "opensfm") or bool(args.gps is None and getattr(args, "images", None))  # fmt: skip
+
+
+def _check_geoid_undulation(args: argparse.Namespace, gcps: GcpList | Literal["opensfm"] | None, checks: GcpList | None) -> None:  # fmt: skip
+    """``--geoid-undulation N`` converts the geoid heights of compound CRSs (h = H + N); refused
+    when no CRS of the run has them — the GPS's (``--gps-crs``), the GCP and check files', the
+    output's (``--crs``): it would change nothing, while report.json recorded it (before: silently
+    ignored). Not judged with ``--pre-dtm``, whose CRS is read later."""
+    from blockgraph.frames.map_crs import has_geoid_heights
+
+    if args.geoid_undulation is None or args.pre_dtm:
+        return
+    crss = [("--crs", args.crs)] if args.crs else []
+    if _gps_crs_read(args):
+        crss.append(("--gps-crs", args.gps_crs))
+    for flag, lst in (("--gcps", gcps), ("--checks", checks)):
+        if isinstance(lst, GcpList):
+            crss.append((f"the CRS line of {flag} {lst.path}", lst.crs))
+    if any(has_geoid_heights(c) for _, c in crss):
+        return
+    named = "; ".join(f"{w} {c!r}" for w, c in crss) or "EPSG:4979 only"
+    raise InvalidInputError(
+        f"adjust frame: --geoid-undulation {args.geoid_undulation:g} converts geoid heights, those of a "
+        f"compound CRS (e.g. EPSG:32633+5773, EPSG:4326+5773), but no CRS of this run has them ({named}): "
+        "their heights are ellipsoidal, and it would change nothing. Leave it out, or give the compound "
+        "CRS your heights are in"
+    )
+
+
 def _check_options(args: argparse.Namespace) -> None:
     """The option values, before anything is read or matched (before: a sigma of 0 failed after
     the 10 s of SIFT matching, as ``FrameBlock.gps_enu: image '01.jpg' has partial GPS``) and
@@ -339,8 +371,7 @@ def _check_options(args: argparse.Namespace) -> None:
             )
     if args.crs:
         _check_crs("--crs", args.crs, args.geoid_undulation)
-    gps_crs_read = args.gps not in (None, "opensfm") or (args.gps is None and getattr(args, "images", None))  # fmt: skip
-    if gps_crs_read:  # (--images reads the EXIF GPS when no --gps is given)
+    if _gps_crs_read(args):  # (--images reads the EXIF GPS when no --gps is given)
         _check_crs("--gps-crs", args.gps_crs, args.geoid_undulation)
 
 
@@ -388,6 +419,7 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
     for flag, lst in (("--gcps", gcps), ("--checks", checks)):  # a geoid grid: before matching
         if isinstance(lst, GcpList):
             _check_crs(f"the CRS line of {flag} {lst.path}:", lst.crs, args.geoid_undulation)
+    _check_geoid_undulation(args, gcps, checks)
     if args.colmap:
         from blockgraph.io.colmap import parts_from_colmap, read_colmap_text
 
@@ -612,7 +644,8 @@ def register_adjust(adjust_sub: Any) -> None:
         "--geoid-undulation",
         type=float,
         metavar="N_M",
-        help="constant geoid undulation N (m) for compound CRSs when PROJ has no geoid grid",
+        help="constant geoid undulation N (m, h = H + N) for the geoid heights of compound CRSs when "
+        "PROJ has no geoid grid (refused when no CRS of the run is compound)",
     )
     p.add_argument(
         "--robust",
