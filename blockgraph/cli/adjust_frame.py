@@ -93,6 +93,8 @@ def _gps_from_args(
             raise InvalidInputError(
                 "--gps exif needs --images DIR (or --image-dir) to read the EXIF from"
             )
+        absent: list[str] = []
+        no_gps: list[str] = []
         for i, name in enumerate(parts.image_names):
             path = image_dir / name
             if path.is_file():
@@ -103,6 +105,16 @@ def _gps_from_args(
                         args.gps_crs,
                         args.geoid_undulation,
                     )[0]
+                else:
+                    no_gps.append(name)
+            else:
+                absent.append(name)
+        if absent:
+            log.warning(
+                "--gps exif: %d of the model's %d photos are not in --image-dir %s (no GPS for them): %s",
+                len(absent), len(parts.image_names), image_dir, _first_names(absent),
+            )  # fmt: skip
+        _warn_no_exif_gps(no_gps, len(parts.image_names) - len(absent))
         return llh, sh, sv
     from blockgraph.io.gps_csv import read_gps_csv
 
@@ -128,6 +140,27 @@ def _gps_from_args(
             sh[index[nm]] = table.sigma_h_m[q]
             sv[index[nm]] = table.sigma_v_m[q]
     return llh, sh, sv
+
+
+def _first_names(names: list[str], n: int = 5) -> str:
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
+
+
+def _warn_no_exif_gps(no_gps: list[str], n_photos: int) -> None:
+    """The warning (log: on the console and in report.json ``warnings``) for photos read for
+    their EXIF GPS that have none: they get no GPS prior (before: no word, for 0 of the 6 COPR kite
+    photos or 2 of 8 in a mixed folder)."""
+    if not no_gps:
+        return
+    rest = (
+        "the datum rests on the GCPs"
+        if len(no_gps) == n_photos
+        else "they get no GPS prior; the others' GPS and the GCPs fix the datum"
+    )
+    log.warning(
+        "EXIF GPS: %d of %d photos have no GPS position in their EXIF (%s): %s",
+        len(no_gps), n_photos, _first_names(no_gps), rest,
+    )  # fmt: skip
 
 
 def _hints(unknown: list[str], valid: tuple[str, ...] | list[str]) -> str:
@@ -173,7 +206,10 @@ def _validate_before_matching(
     if args.gps in ("exif", None):  # --images reads the EXIF GPS when no --gps is given
         from blockgraph.io.exif import read_exif
 
-        n_gps = sum(read_exif(d / nm).has_gps for nm in names)
+        has = [read_exif(d / nm).has_gps for nm in names]
+        n_gps = sum(has)
+        if args.gps == "exif" or 0 < n_gps < len(names):  # (none without --gps: a GCP-only block)
+            _warn_no_exif_gps([nm for nm, h in zip(names, has, strict=True) if not h], len(names))
     elif args.gps is not None:
         from blockgraph.io.gps_csv import read_gps_csv
 
