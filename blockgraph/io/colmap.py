@@ -504,7 +504,14 @@ def read_colmap_text(directory: str | Path) -> ColmapModel:
         )
     for f in ("cameras.txt", "images.txt", "points3D.txt"):
         if not (d / f).is_file():
-            raise FileFormatError(f"COLMAP text model is missing {f}", path=d / f)
+            binary = (d / f).with_suffix(".bin")
+            hint = (
+                f" ({binary.name} is there: a binary model, which blockgraph does not read; convert it "
+                f"with `colmap model_converter --input_path {d} --output_path {d} --output_type TXT`)"
+                if binary.is_file()
+                else ""
+            )
+            raise FileFormatError(f"COLMAP text model is missing {f}{hint}", path=d / f)
     cams = _read_cameras(d / "cameras.txt")
     images = _read_images(d / "images.txt", cams)
     ids, xyz, rgb, err = _read_points(d / "points3D.txt")
