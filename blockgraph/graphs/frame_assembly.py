@@ -442,6 +442,13 @@ def _file_name(name: str) -> str:
     return name.replace("\\", "/").rsplit("/", 1)[-1]
 
 
+def _path_ends_with(a: str, b: str) -> bool:
+    """One of the two image paths is the other with folders in front (``/``-separated parts)."""
+    pa, pb = a.replace("\\", "/").split("/"), b.replace("\\", "/").split("/")
+    short, long = (pa, pb) if len(pa) <= len(pb) else (pb, pa)
+    return long[len(long) - len(short) :] == short
+
+
 def match_image_names(names: Sequence[str], valid: Sequence[str]) -> tuple[dict[str, str], dict[str, list[str]]]:  # fmt: skip
     """The names of ``names`` that are not in ``valid`` but name one of its photos by file name
     alone — a folder prefix on either side (``images/IMG_0037.jpg`` for ``IMG_0037.jpg``, as a
@@ -453,7 +460,10 @@ def match_image_names(names: Sequence[str], valid: Sequence[str]) -> tuple[dict[
     by_file: dict[str, list[str]] = {}
     for v in valid:
         by_file.setdefault(_file_name(v), []).append(v)
-    want = {n: by_file.get(_file_name(n), []) for n in dict.fromkeys(names) if n not in have}
+    # a prefix on one side only: one path ends with the other (``101MEDIA/DJI_0001.JPG`` is not
+    # ``100MEDIA/DJI_0001.JPG``: DJI restarts its numbering in each folder — review 9)
+    want = {n: [v for v in by_file.get(_file_name(n), []) if _path_ends_with(n, v)]
+            for n in dict.fromkeys(names) if n not in have}  # fmt: skip
     claims: dict[str, list[str]] = {}
     for n, vs in want.items():
         if len(vs) == 1:
@@ -470,8 +480,17 @@ def match_image_names(names: Sequence[str], valid: Sequence[str]) -> tuple[dict[
 
 
 def _one_char_off(a: str, b: str) -> bool:
-    """``b`` is ``a`` with one character more."""
-    return len(b) == len(a) + 1 and any(b[:i] + b[i + 1 :] == a for i in range(len(b)))
+    """``b`` is ``a`` with one character more — not a digit, unless a padding zero leading a
+    number (``IMG_001`` / ``IMG_0001``): unpadded photo numbers differ by one digit (``2.jpg`` /
+    ``25.jpg``, ``DJI_12`` / ``DJI_125``: other photos, not typos — review 9)."""
+
+    def typo(i: int) -> bool:
+        if not b[i].isdigit():
+            return True
+        pad = b[i] == "0" and i + 1 < len(b) and b[i + 1].isdigit()
+        return pad and (i == 0 or not b[i - 1].isdigit())
+
+    return len(b) == len(a) + 1 and any(b[:i] + b[i + 1 :] == a and typo(i) for i in range(len(b)))
 
 
 def name_hint(name: str, valid: Sequence[str]) -> str | None:

@@ -91,3 +91,18 @@ def test_images_folder_counts_prefixed_gcp_names_before_matching(
     with caplog.at_level(logging.WARNING):
         assert _run(tmp_path, "--gcps", str(g)) == 0  # before: "0 GCPs are marked", no matching
     assert calls == [None] and "by file name only" in caplog.text
+
+
+def test_same_file_name_in_another_folder_is_another_photo() -> None:
+    """DJI restarts its numbering in each folder: 101MEDIA/DJI_0001.JPG is not 100MEDIA/DJI_0001.JPG
+    (review 9: the marks were moved to the other folder's photo with only a warning)."""
+    from blockgraph.graphs.frame_assembly import match_image_names, name_hint
+
+    matched, ambiguous = match_image_names(["101MEDIA/DJI_0001.JPG", "images/IMG_1.jpg"],
+                                           ["100MEDIA/DJI_0001.JPG", "IMG_1.jpg"])  # fmt: skip
+    assert matched == {"images/IMG_1.jpg": "IMG_1.jpg"} and ambiguous == {}
+    # unpadded photo numbers one digit apart are other photos, not typos
+    assert name_hint("25.jpg", [f"{i}.jpg" for i in range(1, 25)]) is None
+    assert name_hint("DJI_125.JPG", ["DJI_12.JPG", "DJI_15.JPG"]) is None
+    assert name_hint("IMG_0031.jpgg", ["IMG_0031.jpg"]) == "'IMG_0031.jpg'"  # a letter typed twice
+    assert name_hint("20.jpg", ["2.jpg"]) is None and name_hint("1025.jpg", ["125.jpg"]) is None
