@@ -139,9 +139,6 @@ def _classify_rows(block: Any, pts: Any, enu: Any, sh: Any, sv: Any, source: str
     return kinds
 
 
-#: how far (px) a new mark may lie outside its image (``[-0.5, size - 0.5]``, 0-based pixel
-#: centres): the slack the satellite path allows
-MARK_SLACK_PX = 1.0
 #: a mark of an (image, point) pair the session holds is the same within this (px)
 SAME_MARK_PX = 1e-6
 
@@ -182,9 +179,21 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
     a mark in an image the block does not hold (``--observations``), of a point neither in the
     session nor new, outside its image, a changed mark (or, ``--observations``, sigma_px) of a
     pair the block holds, a new mark of a point already in the block."""
-    from blockgraph.errors import InvalidInputError, closest_key_hint
-    from blockgraph.graphs.frame_assembly import near_miss
+    import dataclasses
 
+    from blockgraph.errors import InvalidInputError, closest_key_hint
+    from blockgraph.graphs.frame_assembly import mark_outside_image, match_image_names, name_hint
+
+    # image names with a folder prefix on one side match the session's photos by file name, as
+    # `adjust frame` matches them (said once; before, such a gcp_list was refused here)
+    matched, _ambiguous = match_image_names(obs.image, block.image_names)
+    if matched:
+        logging.getLogger("blockgraph").warning(
+            "%d image names match the session's photos by file name only (a folder prefix ignored): %s",
+            len(matched), ", ".join(f"{a!r} -> {b!r}" for a, b in list(matched.items())[:5])
+            + (", ..." if len(matched) > 5 else ""),
+        )  # fmt: skip
+        obs = dataclasses.replace(obs, image=tuple(matched.get(i, i) for i in obs.image))
     img = {n: i for i, n in enumerate(block.image_names)}
     index = {n: j for j, n in enumerate(block.point_names)}
     new = set(new_ids)
@@ -197,12 +206,9 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
         raise InvalidInputError(f"frame session: {listed}{more}: {hint}")
 
     def image_hint(name: str) -> str:
-        v = near_miss(name, block.image_names)
-        return (
-            f" (did you mean {v!r}?)"
-            if v is not None
-            else closest_key_hint(name, block.image_names)
-        )
+        # (as `adjust frame` words it: no neighbouring photo number offered as a typo)
+        v = name_hint(name, block.image_names)
+        return f" (did you mean {v}?)" if v is not None else ""
 
     elsewhere = [k for k in range(n) if obs.image[k] not in img]
     left_out: dict[str, list[str]] = {}
@@ -246,19 +252,18 @@ def _new_marks(block: Any, obs: Any, new_ids: Any, odm: bool) -> tuple[Any, list
                "new observations of points already in the block change its tie structure "
                "(re-run `blockgraph adjust frame`, or leave the row out)")  # fmt: skip
     mine = [k for k in ok if obs.point[k] in new]
-    outside = []
-    for k in mine:
+    why_out: dict[int, str] = {}
+    for k in mine:  # the check `adjust frame` applies (frame_assembly.mark_outside_image)
         cam = block.cameras[int(block.camera_index[img[obs.image[k]]])]
-        if not bool(cam.inside(np.array(obs.col[k]), np.array(obs.row[k]), -MARK_SLACK_PX)):
-            outside.append(k)
-    if outside:
-
-        def size(k: int) -> str:
-            cam = block.cameras[int(block.camera_index[img[obs.image[k]]])]
-            return f"{cam.width_px} x {cam.height_px} px: col in [-0.5, {cam.width_px - 0.5}], row in [-0.5, {cam.height_px - 0.5}]"  # fmt: skip
-
-        refuse(outside, lambda k: f"col {obs.col[k]:.6g}, row {obs.row[k]:.6g} lies outside image {obs.image[k]!r} ({size(k)}, 0-based pixel centres)",
-               "a mistyped coordinate, col/row swapped or the wrong image")  # fmt: skip
+        text = mark_outside_image(obs.image[k], float(obs.col[k]), float(obs.row[k]), cam.width_px, cam.height_px)  # fmt: skip
+        if text is not None:
+            why_out[k] = text
+    if why_out:
+        refuse(
+            list(why_out),
+            lambda k: why_out[k],
+            "a mistyped coordinate, col/row swapped or the wrong image",
+        )
     keep = np.zeros(n, dtype=bool)
     keep[mine] = True
     return obs.select(keep), sorted({obs.image[k] for k in elsewhere}), left_out

@@ -175,3 +175,28 @@ def test_a_reweighted_mark_of_a_pair_the_session_holds_is_refused(adjusted, tmp_
     assert main(["update", str(work), "--points", str(pts), "--observations", str(nosig),
                  "--image-sigma", repr(held / 2), "--no-plots"]) == 0, capsys.readouterr().err  # fmt: skip
     assert json.loads((work / "report.json").read_text())["update"]["new_gcps"] == [chk]
+
+
+def test_image_names_with_a_folder_prefix_match_as_adjust_frame_matches_them(adjusted, tmp_path, capsys, caplog) -> None:  # fmt: skip
+    """Review 9: `adjust frame` matches `images/IMG.jpg` to the model's `IMG.jpg` (one path ending
+    with the other); `blockgraph update` refused such marks as images not in the block."""
+    import logging
+
+    out, _d, pts, marks = adjusted
+    work = tmp_path / "w"
+    shutil.copytree(out, work)
+    plain = _obs(tmp_path / "plain.csv", [(i, "brand_new", c, r) for i, c, r in marks])
+    prefixed = _obs(
+        tmp_path / "prefixed.csv", [(f"images/{i}", "brand_new", c, r) for i, c, r in marks]
+    )
+    with caplog.at_level(logging.WARNING, logger="blockgraph"):
+        assert main(["update", str(work), "--points", str(pts), "--observations", str(prefixed), "--no-plots"]) == 0  # fmt: skip
+    assert any("by file name only" in r.getMessage() for r in caplog.records)
+    ref = tmp_path / "ref"
+    shutil.copytree(out, ref)
+    assert main(["update", str(ref), "--points", str(pts), "--observations", str(plain), "--no-plots"]) == 0  # fmt: skip
+    a, b = (json.loads((x / "report.json").read_text()) for x in (work, ref))
+    assert (
+        a["gcps"]["count"] == b["gcps"]["count"]
+        and a["gcps"]["n_observations"] == b["gcps"]["n_observations"]
+    )
