@@ -285,37 +285,11 @@ UNCONVERGED_ADVICE = "raise --max-iterations, or look at the datum (GPS / GCPs, 
 
 
 def _missing_geoid_grid(crs: str) -> str | None:
-    """The grid PROJ's best transformation EPSG:4979 -> ``crs`` needs and does not have offline
-    (None when it has them): the first of the most accurate operation, not every candidate's
-    (:func:`blockgraph.frames.map_crs._missing_grids` lists those: 21 for EPSG:32611+5703).
-    (pyproj outside frames/, for this message only; the operations' order is not exposed there.)"""
-    from blockgraph.frames.map_crs import _missing_grids
+    """The grids PROJ's most accurate transformation EPSG:4979 -> ``crs`` needs and does not have
+    offline, joined (None when it has them): :func:`blockgraph.frames.map_crs.best_missing_grids`."""
+    from blockgraph.frames.map_crs import best_missing_grids
 
-    missing = _missing_grids(GEODETIC_3D, crs)
-    if not missing:
-        return None
-    import warnings
-
-    from pyproj import network
-    from pyproj.transformer import TransformerGroup
-
-    from blockgraph.frames.crs import parse_crs
-
-    was_enabled = network.is_network_enabled()
-    try:
-        if was_enabled:
-            network.set_network_enabled(active=False)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            group = TransformerGroup(parse_crs(GEODETIC_3D), parse_crs(crs), always_xy=True)
-    finally:
-        if was_enabled:
-            network.set_network_enabled(active=True)
-    for op in group.unavailable_operations:
-        names = [g.short_name for g in op.grids if not g.available]
-        if names:
-            return ", ".join(names)
-    return missing[0]
+    return ", ".join(best_missing_grids(GEODETIC_3D, crs)) or None
 
 
 def _check_crs(what: str, crs: str, geoid_undulation_m: float | None) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import warnings
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -59,30 +60,50 @@ def horizontal_crs(crs: str) -> str:
 
 
 @lru_cache(maxsize=32)
-def _missing_grids(src: str, dst: str) -> tuple[str, ...]:
-    """Grid names the best transformation src → dst needs but PROJ cannot find (empty if fine)."""
+def _offline_group(src: str, dst: str) -> Any:
+    """PROJ's transformations src → dst (a ``TransformerGroup``, most accurate first), their grids
+    judged from PROJ's local data only: with network access enabled (srtm4, which rpcm imports,
+    switches it on globally) a remote grid counts as "available" and an offline transform then
+    silently returns inf."""
     from pyproj import network
     from pyproj.transformer import TransformerGroup
 
-    # Judge availability from PROJ's local data only: with network access enabled (srtm4, which
-    # rpcm imports, switches it on globally) a remote grid counts as "available" and an offline
-    # transform then silently returns inf.
     was_enabled = network.is_network_enabled()
     try:
         if was_enabled:
             network.set_network_enabled(active=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # pyproj warns about the missing grid; we raise instead
-            group = TransformerGroup(parse_crs(src), parse_crs(dst), always_xy=True)
+            return TransformerGroup(parse_crs(src), parse_crs(dst), always_xy=True)
     finally:
         if was_enabled:
             network.set_network_enabled(active=True)
+
+
+def _missing_grids(src: str, dst: str) -> tuple[str, ...]:
+    """Grid names the best transformation src → dst needs but PROJ cannot find (empty if fine):
+    every candidate operation's, sorted."""
+    group = _offline_group(src, dst)
     if group.best_available:
         return ()
     names = []
     for op in group.unavailable_operations:
         names += [g.short_name for g in op.grids if not g.available]
     return tuple(sorted(set(names))) or ("(unknown grid)",)
+
+
+def best_missing_grids(src: str, dst: str) -> tuple[str, ...]:
+    """The grids the most accurate transformation src → dst needs and PROJ does not have offline
+    (the first unavailable operation's; empty when the best is available) — for a message that
+    names what to install (every candidate's would be 21 grids for EPSG:32611+5703)."""
+    group = _offline_group(src, dst)
+    if group.best_available:
+        return ()
+    for op in group.unavailable_operations:
+        names = tuple(g.short_name for g in op.grids if not g.available)
+        if names:
+            return names
+    return _missing_grids(src, dst)[:1]
 
 
 def _require_grids(src: str, dst: str) -> None:
