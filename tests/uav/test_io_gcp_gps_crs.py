@@ -154,9 +154,9 @@ def test_geoid_grid_check_ignores_a_globally_enabled_proj_network():
     was = network.is_network_enabled()
     network.set_network_enabled(active=True)
     try:
-        map_crs._missing_grids.cache_clear()
+        map_crs._offline_group.cache_clear()
         test_geoid_heights_need_grid_or_explicit_undulation()
         assert network.is_network_enabled()  # the check leaves the global setting as it was
     finally:
         network.set_network_enabled(active=was)
-        map_crs._missing_grids.cache_clear()
+        map_crs._offline_group.cache_clear()
