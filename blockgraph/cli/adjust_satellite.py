@@ -68,7 +68,7 @@ def check_observations_in_images(models: Sequence[Any], obs: Any) -> None:
     """Refuse an observation outside its image, naming its file and line: the image is the one
     its RPC describes, ``W = 2 |col_scale|`` by ``H = 2 |row_scale|`` px with pixel centres at
     ``0..W-1`` (col in ``[-0.5, W - 0.5]``, the box ``col_off ± col_scale`` included) ±
-    :data:`~blockgraph.graphs.pushbroom_block.OBSERVATION_TOLERANCE_PX`, as ``adjust pushbroom``
+    :data:`~blockgraph.graphs.observations.OBSERVATION_TOLERANCE_PX`, as ``adjust pushbroom``
     checks; when every such observation lies inside with col and row swapped, the message says so.
     Skipped for an image whose RPC box does not describe its observations, nor them with col and
     row exchanged (a crop RPC, whose offsets describe the full scene: :meth:`RpcModel.box_describes`). Before: only marks beyond
@@ -76,7 +76,7 @@ def check_observations_in_images(models: Sequence[Any], obs: Any) -> None:
     was solved and blamed on "a table noisier than --image-sigma" (median normalised residual
     2.75e3)."""
     from blockgraph.errors import InvalidInputError
-    from blockgraph.graphs.pushbroom_block import OBSERVATION_TOLERANCE_PX as tol
+    from blockgraph.graphs.observations import OBSERVATION_TOLERANCE_PX as tol
 
     for m in models:
         ks = np.flatnonzero(np.array([i == m.name for i in obs.image], dtype=bool))

@@ -43,6 +43,7 @@ from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.frames.helmert import Similarity3, similarity_robust
 from blockgraph.graphs.frame_block import FrameBlock, PointRole, triangulate_points
+from blockgraph.graphs.observations import OBSERVATION_TOLERANCE_PX
 from blockgraph.sensors.frame import FrameIntrinsics
 
 __all__ = [
@@ -387,9 +388,8 @@ def _far_control_error(off: ControlOffsets, inputs: FrameInputs, gps_llh: F64, g
 
 
 #: how far (px) a control mark may lie outside its image (``[-0.5, size - 0.5]``, 0-based pixel
-#: centres) — the slack of ``blockgraph update`` (``blockgraph.cli.update_frame.MARK_SLACK_PX``)
-#: and of the satellite path
-MARK_SLACK_PX = 1.0
+#: centres): :data:`blockgraph.graphs.observations.OBSERVATION_TOLERANCE_PX`, the one rule
+MARK_SLACK_PX = OBSERVATION_TOLERANCE_PX
 
 
 def mark_outside_image(image: str, col: float, row: float, width_px: int, height_px: int) -> str | None:  # fmt: skip

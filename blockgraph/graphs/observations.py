@@ -17,9 +17,13 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import InvalidInputError, closest_key_hint
 
-__all__ = ["PointRole", "GroundPoints", "ImageObservations"]
+__all__ = ["PointRole", "GroundPoints", "ImageObservations", "OBSERVATION_TOLERANCE_PX"]
 
 F64 = NDArray[np.float64]
+
+#: How far (px) an image observation may lie outside its image ``[-0.5, n - 0.5]`` (0-based pixel
+#: centres) before it is refused — one rule for satellite, pushbroom and frame marks.
+OBSERVATION_TOLERANCE_PX = 1.0
 
 
 class PointRole(Enum):

@@ -51,7 +51,7 @@ from blockgraph.factors.pushbroom_reprojection import (
 )
 from blockgraph.frames.geodesy import WGS84, LocalFrame, geodetic_from_ecef
 from blockgraph.graphs.block_images import NamedImages, index_block_images
-from blockgraph.graphs.observations import GroundPoints, ImageObservations
+from blockgraph.graphs.observations import OBSERVATION_TOLERANCE_PX, GroundPoints, ImageObservations
 from blockgraph.graphs.problem import check_problem_layout
 from blockgraph.graphs.solve_points import select_solve_points
 from blockgraph.sensors.base import SensorModel
@@ -74,8 +74,6 @@ __all__ = [
 
 DEFAULT_GCP_SIGMA_XY_M = 0.5
 DEFAULT_GCP_SIGMA_H_M = 1.0
-#: How far (px) an observation may lie outside the image ``[-0.5, n - 0.5]``.
-OBSERVATION_TOLERANCE_PX = 1.0
 #: A surveyed point must project within the image grown by ``max(fraction · size, min px)``.
 DOMAIN_MARGIN_FRACTION = 0.10
 DOMAIN_MARGIN_MIN_PX = 500.0
