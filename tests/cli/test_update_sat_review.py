@@ -34,7 +34,7 @@ def test_new_rows_are_named_by_file_and_line(split, tmp_path, capsys) -> None:  
     for change, want in (
         ({"image": "nosuchimage"}, r"bad_obs\.csv, line 3: observation \('nosuchimage', .*unknown image"),
         ({"point": "ghost"}, r"bad_obs\.csv, line 3: observation \(.*'ghost'\).*unknown point"),
-        ({"col": "99999"}, r"bad_obs\.csv, line 3: .*lies outside image .*col_px -0\.5\.\."),
+        ({"col": "99999"}, r"bad_obs\.csv, line 3: .*lies outside image .*col in \[-0\.5, 16383\.5\]"),
     ):  # fmt: skip
         _write(bad, [rows[0], rows[1] | change] + rows[2:])
         assert main(["update", str(work), "--points", str(new_p), "--observations", str(bad), "--no-plots"]) == 2  # fmt: skip
