@@ -616,17 +616,18 @@ def _incremental_steps(session: Any, reports: list[Any], ch: _PointChanges, pts:
     pairs = {(prob.observations.images[i].name, prob.point_names[j])
              for i, j in zip(prob.observations.image_index, prob.observations.point_index, strict=True)}  # fmt: skip
     add = ch.new_gcps + ch.corrected_gcps
+    want = set(add)
+    ks = [k for k in range(len(obs)) if obs.point[k] in want and (obs.image[k], obs.point[k]) not in pairs]  # fmt: skip
+    # a new GCP no image sees stays out of the solve, as the batch leaves it out (warned above)
+    marked = {obs.point[k] for k in ks}
+    add = [p for p in add if p in in_solve or p in marked]
     if add:
         j = pts.index_of(add)
         xyz = frame.enu_from_geodetic(pts.lon_deg[j], pts.lat_deg[j], pts.h_m[j])
         sxy = np.where(np.isfinite(pts.sigma_xy_m[j]), pts.sigma_xy_m[j], sopts.gcp_sigma_xy_m)
         sh = np.where(np.isfinite(pts.sigma_h_m[j]), pts.sigma_h_m[j], sopts.gcp_sigma_h_m)
         want = set(add)
-        ks = [
-            k
-            for k in range(len(obs))
-            if obs.point[k] in want and (obs.image[k], obs.point[k]) not in pairs
-        ]
+        ks = [k for k in ks if obs.point[k] in want]
         reports.append(session.add_gcps(
             add, xyz, sxy, sh,
             image_index=[img_index[obs.image[k]] for k in ks], obs_point_names=[obs.point[k] for k in ks],

@@ -156,6 +156,8 @@ POLISH_ITERATIONS = 50  # iterations converging a session's start (the batch sto
 LOCAL_PAIRS = 64  # a frozen-model change on at most this many block pairs is added block by block
 LIN_TOL = 1e-10  # a block's linear term (whitened px) is re-sent to iSAM2 when it moved more
 _FLOOR = 1e-6  # smallest weight / curvature in the frozen Hessian (as the batch weight floor)
+IMPOSSIBLE_SURVEY_M = 1000.0  # a survey of a point the session holds this far (m) from its
+IMPOSSIBLE_SURVEY_SIGMAS = 100.0  # estimate and this many of its sigmas is refused (another frame)
 IMPOSSIBLE_PX = 500.0  # a new mark this far (px) from its point through the adjusted biases is
 # refused as an input error (after an adjustment a good mark is within a few px; a blunder a robust
 # loss can reject is tens of px; this is a point in the wrong frame, a swapped col/row, another image)
@@ -1657,6 +1659,8 @@ class AdjustmentSession:
 
         Atomic: an update that raises (bad input, or :class:`~blockgraph.errors.UnderconstrainedError`
         when iSAM2 cannot factor the changed block) leaves the session as it was."""
+        if isinstance(names, str):
+            raise InvalidInputError(f"add_gcps: names must be a sequence of point names, got the string {names!r}")  # fmt: skip
         n = len(names)
         if not n:
             raise InvalidInputError("add_gcps: no GCP names given")
@@ -1684,6 +1688,16 @@ class AdjustmentSession:
             rows = self._new_rows("add_gcps", image_index, obs_point_names, uv_px, sigma_px)
             image_index, obs_point_names, uv_px, sigma_px = rows
             self._check_marks_near("add_gcps", rows, dict(zip(names, xyz, strict=True)))
+        index = self._point_index()
+        marked = set(rows[1]) if rows is not None else set()
+        unseen = [nm for nm in names if nm not in index and nm not in marked]
+        if unseen:
+            # (before: an IndexError inside the L2 step, or a dangling prior the robust runs kept)
+            raise InvalidInputError(
+                f"add_gcps: {unseen[:5]} are neither points of the session nor given image marks "
+                "(image_index / obs_point_names / uv_px): a GCP controls the block through its marks"
+            )
+        self._check_survey_near("add_gcps", names, xyz, sigma_xy_m, sigma_h_m)
         return self._atomic(lambda: self._add_gcps_op(
             names, xyz, sigma_xy_m, sigma_h_m, image_index=image_index,
             obs_point_names=obs_point_names, uv_px=uv_px, sigma_px=sigma_px))  # fmt: skip
@@ -1776,6 +1790,33 @@ class AdjustmentSession:
             rows=ks[bad].tolist(),
         )
 
+    def _check_survey_near(self, op: str, names: Sequence[str], xyz: F64, sigma_xy_m: ArrayLike, sigma_h_m: ArrayLike) -> None:  # fmt: skip
+        """Refuse a survey of a point the session holds that lies further than
+        ``IMPOSSIBLE_SURVEY_SIGMAS`` of its sigmas and ``IMPOSSIBLE_SURVEY_M`` from the point's
+        current estimate (marks given with it are checked by :meth:`_check_marks_near`; without
+        marks, lon/lat given as ENU moved a session's biases by 6681 px — review 9)."""
+        index = self._point_index()
+        sxy = np.broadcast_to(np.asarray(sigma_xy_m, dtype=float), (len(names),))
+        sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(names),))
+        for q, nm in enumerate(names):
+            j = index.get(nm)
+            if j is None:
+                continue
+            d = xyz[q] - self.points[j]
+            dist = float(np.linalg.norm(d))
+            norm = float(np.hypot(np.hypot(d[0], d[1]) / sxy[q], d[2] / sh[q]))
+            if dist > IMPOSSIBLE_SURVEY_M and norm > IMPOSSIBLE_SURVEY_SIGMAS:
+                detail = (
+                    f"the survey of {nm!r} lies {dist:.4g} m from where the session puts the point "
+                    f"({norm:.3g} of its sigmas)"
+                )
+                raise ImplausibleObservationError(
+                    f"{op}: {detail}: points_enu are ENU metres in the session's frame (not lon/lat: "
+                    "LocalFrame.enu_from_geodetic), or the point name is wrong",
+                    detail=detail,
+                    rows=[],
+                )
+
     def add_observations(
         self,
         image_index: ArrayLike,
@@ -1801,6 +1842,14 @@ class AdjustmentSession:
                 f"add_observations: new tie point(s) {missing[:5]} need a start in new_points_enu0 "
                 "(ENU metres, e.g. the intersection of their rays)"
             )
+        one_ray = [nm for nm in dict.fromkeys(rows[1]) if nm not in known and rows[1].count(nm) < 2]
+        if one_ray:
+            # (a batch run drops such points; before, the session took one and every result()
+            # after it raised "point 608 is not determined")
+            raise InvalidInputError(
+                f"add_observations: new tie point(s) {one_ray[:5]} have one observation: a tie point "
+                "needs at least two rays (marks in two images)"
+            )
         # (a new tie point's start may be rough: only the marks of points the session holds)
         self._check_marks_near("add_observations", rows, {})
         image_index, point_names, uv_px, sigma_px = rows
@@ -1813,6 +1862,8 @@ class AdjustmentSession:
         (then they stay as tie points). Atomic, as :meth:`add_gcps`: removing the control a
         block needs raises :class:`~blockgraph.errors.UnderconstrainedError` naming the free
         parameters, the session unchanged."""
+        if isinstance(names, str):
+            raise InvalidInputError(f"remove_gcps: names must be a sequence of point names, got the string {names!r}")  # fmt: skip
         if not len(names):
             raise InvalidInputError("remove_gcps: no GCP names given")
         if len(set(names)) != len(names):
