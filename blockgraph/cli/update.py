@@ -406,7 +406,7 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
         strip_shift_warnings,
         write_satellite_outputs,
     )
-    from blockgraph.errors import UnderconstrainedError
+    from blockgraph.errors import InvalidInputError, UnderconstrainedError
     from blockgraph.graphs.observations import ImageObservations, PointRole
     from blockgraph.graphs.satellite_block import ProblemInfo, SatelliteBlock
     from blockgraph.io.outputs import to_jsonable
@@ -423,6 +423,13 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     t_start = time.perf_counter()
     prev_options = session_options(out)
     session, ctx = open_session(out)
+    if not all(k in ctx for k in ("block", "satellite_options", "info")):
+        raise InvalidInputError(
+            f"blockgraph update: {out / 'session.pkl'} is a bare AdjustmentSession (saved by the API "
+            "without its block and options): `blockgraph update` continues the folder of `blockgraph "
+            "adjust satellite`, or of save_session(satellite_adjustment, DIR); reopen this one with "
+            "AdjustmentSession.open and update it in Python"
+        )
     block: SatelliteBlock = ctx["block"]
     sopts = ctx["satellite_options"]
     info0: ProblemInfo = ctx["info"]

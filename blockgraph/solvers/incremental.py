@@ -464,6 +464,7 @@ class AdjustmentSession:
         cls, problem: RpcBlockProblem, options: SolverOptions | None = None
     ) -> AdjustmentSession:
         """Batch-adjust ``problem`` and open a session on its solution."""
+        _check_session_args("AdjustmentSession.start", problem, options)
         opts = options or SolverOptions()
         res = adjust(problem, replace(opts, compute_covariance=False))
         return cls.from_result(problem, opts, res)
@@ -473,7 +474,21 @@ class AdjustmentSession:
         cls, problem: RpcBlockProblem, options: SolverOptions, result: AdjustmentResult
     ) -> AdjustmentSession:
         """A session on an existing batch result (no re-solve)."""
+        _check_session_args("AdjustmentSession.from_result", problem, options)
+        if not isinstance(result, AdjustmentResult):
+            raise InvalidInputError(
+                f"AdjustmentSession.from_result(result=...): expected the AdjustmentResult adjust(problem) "
+                f"returns, got {type(result).__name__}"
+            )
         theta = np.concatenate(result.thetas) if result.thetas else np.zeros(0)
+        if tuple(result.point_names) != tuple(problem.point_names) or theta.size != sum(
+            problem.block_dims
+        ):
+            raise InvalidInputError(
+                "AdjustmentSession.from_result: the result is not of this problem (its "
+                f"{len(result.point_names)} points and {theta.size} bias parameters, the problem's "
+                f"{problem.n_points} and {sum(problem.block_dims)}): give the result adjust(problem) returned"
+            )
         return cls(problem, options, theta, result.points_enu, result.stages)
 
     # ------------------------------------------------------------------ layout helpers
@@ -2133,6 +2148,21 @@ class AdjustmentSession:
         return s
 
 
+def _check_session_args(where: str, problem: Any, options: Any) -> None:
+    """The types a session takes, named (before: a SatelliteBlock gave AttributeError 'gcp', the
+    README's SatelliteOptions a TypeError on 'compute_covariance')."""
+    if not isinstance(problem, RpcBlockProblem):
+        hint = ": build it with block.problem(gcp_ids=...)" if hasattr(problem, "problem") else ""
+        raise InvalidInputError(f"{where}(problem=...): expected an RpcBlockProblem, got {type(problem).__name__}{hint}")  # fmt: skip
+    if options is not None and not isinstance(options, SolverOptions):
+        hint = (
+            ": a SatelliteOptions gives its solver options with .solver_options()"
+            if hasattr(options, "solver_options")
+            else ""
+        )
+        raise InvalidInputError(f"{where}(options=...): expected a SolverOptions, got {type(options).__name__}{hint}")  # fmt: skip
+
+
 def save_session(adjustment_or_session: Any, out_dir: str | Path, **extra: Any) -> Path:
     """Write ``out_dir/session.pkl`` so ``blockgraph update out_dir ...`` can continue from it.
 
@@ -2144,6 +2174,14 @@ def save_session(adjustment_or_session: Any, out_dir: str | Path, **extra: Any) 
     out = Path(out_dir)
     if isinstance(obj, AdjustmentSession):
         session, context = obj, dict(extra)
+        missing = [k for k in ("block", "satellite_options", "info") if k not in context]
+        if missing:
+            # (before: blockgraph update on such a folder died with KeyError: 'block')
+            logger.warning(
+                "save_session: a bare session without %s: `AdjustmentSession.open` reopens it, but "
+                "`blockgraph update %s` needs the folder of `blockgraph adjust satellite` (or "
+                "save_session(satellite_adjustment, out_dir))", ", ".join(missing), out
+            )  # fmt: skip
     else:
         opts = obj.options
         problem, _info = obj.block.problem(

@@ -62,3 +62,26 @@ def test_a_gcp_without_marks_or_point_and_a_one_ray_tie_are_refused(l2_session) 
         s.add_gcps("g1", [[0.0, 0.0, 0.0]], 0.5, 1.0)  # type: ignore[arg-type]
     _same(s, before)
     s.result(covariance=True)  # the session still answers
+
+
+def test_session_constructors_name_wrong_arguments(l2_session, tmp_path, capsys) -> None:  # noqa: F811
+    from blockgraph.analysis.satellite import SatelliteOptions
+    from blockgraph.cli.main import main
+    from blockgraph.solvers.incremental import save_session
+
+    block, gcps, prob, opts, base = l2_session
+    with pytest.raises(InvalidInputError, match=r"expected a SolverOptions, got SatelliteOptions: .*solver_options\(\)"):  # fmt: skip
+        AdjustmentSession.start(prob, SatelliteOptions())  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError, match=r"expected an RpcBlockProblem, got SatelliteBlock: build it with block.problem"):  # fmt: skip
+        AdjustmentSession.start(block)  # type: ignore[arg-type]
+    other, _ = block.problem(gcp_ids=gcps[:5])  # other GCPs: other points in the solve
+    assert other.point_names != prob.point_names
+    with pytest.raises(InvalidInputError, match="the result is not of this problem"):
+        AdjustmentSession.from_result(other, opts, base)  # was a numpy broadcast ValueError
+    # a bare session saved by the API: blockgraph update says what it needs (was KeyError: 'block')
+    save_session(AdjustmentSession.from_result(prob, opts, base), tmp_path / "bare")
+    (tmp_path / "p.csv").write_text("id,role,lon_deg,lat_deg,h_m\ng_new,gcp,110.0,35.0,500.0\n")
+    capsys.readouterr()
+    assert main(["update", str(tmp_path / "bare"), "--points", str(tmp_path / "p.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "is a bare AdjustmentSession" in err and "Traceback" not in err, err
