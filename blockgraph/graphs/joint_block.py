@@ -860,6 +860,7 @@ def solve_joint(
             f"max_bias_sigma_px must be a positive number or None, got {max_bias_sigma_px!r}"
         )
     schedule = robust_schedule(robust)
+    _check_uav_priors_near(jb.uav)
     consistency = frame_consistency(jb, schedule) if check_consistency else None
     if consistency is not None and consistency.level == "gross":
         raise InvalidInputError(_consistency_message(consistency))
@@ -895,6 +896,14 @@ def solve_joint(
         _check_practically_determined(sat, cov, float(max_bias_sigma_px))
     diag = _diagnostics(st, fg0, values, schedule, s, uav_w)
     s0sq, redundancy = _sigma0_squared(st, fg0, values, s, uav_w)
+    if np.isfinite(s0sq) and s0sq > SIGMA0_SQ_WARN:
+        # (review 9: UAV control in lon/lat ended "converged", consistency "ok", σ0² 272,218)
+        logger.warning(
+            "the joint solution's variance of unit weight is %.3g (about 1 expected): the "
+            "observations disagree with their sigmas by a factor %.3g — check the units and frames "
+            "of the UAV control and GPS (ENU metres in the UAV block's frame), the sigmas, and the "
+            "outliers", s0sq, float(np.sqrt(s0sq)),
+        )  # fmt: skip
     return JointResult(
         theta,
         points,
@@ -912,6 +921,42 @@ def solve_joint(
         redundancy=redundancy,
         **diag,
     )
+
+
+#: a joint solution whose σ0² exceeds this (σ0 > 10: residuals ten times their sigmas) is warned about
+SIGMA0_SQ_WARN = 100.0
+#: UAV GCP / GPS priors whose median offset from the block's start exceeds this many sigmas and
+#: ``_PRIOR_FAR_M`` are refused before the solve (another unit or frame, e.g. lon/lat as ENU)
+_PRIOR_FAR_SIGMAS = 1000.0
+_PRIOR_FAR_M = 100.0
+
+
+def _check_uav_priors_near(uav: Any) -> None:
+    """Refuse UAV GCP or GPS priors far from where the UAV block starts (its points and camera
+    centres): a median offset above ``_PRIOR_FAR_SIGMAS`` sigmas and ``_PRIOR_FAR_M`` metres is no
+    disagreement a robust loss can sort out but another unit or frame (lon/lat given as ENU)."""
+    checks = []
+    ctrl = np.flatnonzero(
+        np.isfinite(uav.control_enu).all(axis=1) & np.isfinite(uav.points_enu).all(axis=1)
+    )
+    if ctrl.size:
+        d = uav.control_enu[ctrl] - uav.points_enu[ctrl]
+        sig = np.column_stack([uav.control_sigma_h_m[ctrl]] * 2 + [uav.control_sigma_v_m[ctrl]])
+        checks.append(("GCP control (control_enu)", d, sig, "the block's points"))
+    gps = np.flatnonzero(np.isfinite(uav.gps_enu).all(axis=1))
+    if gps.size:
+        d = uav.gps_enu[gps] - uav.centre_enu[gps]
+        sig = np.column_stack([uav.gps_sigma_h_m[gps]] * 2 + [uav.gps_sigma_v_m[gps]])
+        checks.append(("GPS (gps_enu)", d, sig, "the camera centres"))
+    for what, d, sig, where in checks:
+        dist = float(np.median(np.linalg.norm(d, axis=1)))
+        z = float(np.median(np.linalg.norm(d / sig, axis=1)))
+        if dist > _PRIOR_FAR_M and z > _PRIOR_FAR_SIGMAS:
+            raise InvalidInputError(
+                f"joint block: the UAV {what} lies a median {dist:.4g} m ({z:.3g} sigmas) from {where} "
+                "the UAV block starts at: priors must be ENU metres in the UAV block's frame (not lon/lat "
+                "or another CRS: LocalFrame.enu_from_geodetic, frames.map_crs.enu_from_map)"
+            )
 
 
 def _sigma0_squared(st: _JointStage, fg0: FrameGraph, values: gtsam.Values, s: F64, uav_w: F64) -> tuple[float, int]:  # fmt: skip

@@ -179,3 +179,27 @@ def test_the_uav_only_solve_names_the_image_of_a_singular_system(scenario) -> No
         marginal_point_priors(u, d["patch"])
     fixed = marginal_point_priors(u, d["patch"], fixed_sigma_m=1e-3)
     assert fixed.point_index.size > 0.9 * d["patch"].size
+
+
+def test_uav_priors_in_lon_lat_are_refused_before_the_solve(scenario, reference) -> None:
+    """Review 9: UAV GCPs given as lon/lat (not ENU) ended "converged", consistency "ok", check
+    RMSE 1141 px and σ0² 272,218; GPS in lon/lat 22 px, also "ok"."""
+    _, d = scenario
+    uav = d["uav"]
+    g = np.flatnonzero(np.isfinite(uav.control_enu).all(axis=1))
+    assert g.size
+    lon, lat, h = uav.frame.geodetic_from_enu(uav.control_enu[g]) if hasattr(uav, "frame") else d["problem"].frame.geodetic_from_enu(uav.control_enu[g])  # fmt: skip
+    c2 = uav.control_enu.copy()
+    c2[g] = np.column_stack([lon, lat, h])
+    with pytest.raises(InvalidInputError, match=r"UAV GCP control \(control_enu\) lies a median .* from the block's points .*not lon/lat"):  # fmt: skip
+        solve_joint(JointBlock(d["problem"], dataclasses.replace(uav, control_enu=c2)), robust="l2")
+    gi = np.flatnonzero(np.isfinite(uav.gps_enu).all(axis=1))
+    if gi.size:
+        lon, lat, h = d["problem"].frame.geodetic_from_enu(uav.gps_enu[gi])
+        g2 = uav.gps_enu.copy()
+        g2[gi] = np.column_stack([lon, lat, h])
+        with pytest.raises(InvalidInputError, match=r"UAV GPS \(gps_enu\) lies a median"):
+            solve_joint(JointBlock(d["problem"], dataclasses.replace(uav, gps_enu=g2)), robust="l2")
+    assert (
+        np.isfinite(reference.sigma0_squared) and reference.sigma0_squared < 100.0
+    )  # the sound block: no warning
