@@ -416,6 +416,7 @@ class FrameSession:
             gps_factor,
         )
         from blockgraph.graphs.frame_block import (
+            FrameBlock,
             build_frame_graph,
             initial_values,
             point_key,
@@ -427,6 +428,16 @@ class FrameSession:
             stage_losses,
         )
 
+        if not isinstance(block, FrameBlock):
+            hint = (
+                ": build one with FrameBlock(...) or from a COLMAP / OpenSfM model (blockgraph.io)"
+            )
+            raise InvalidInputError(f"FrameSession(block=...): expected a FrameBlock, got {type(block).__name__}{hint}")  # fmt: skip
+        if options is not None and not isinstance(options, FrameAdjustOptions):
+            raise InvalidInputError(
+                f"FrameSession(options=...): expected a FrameAdjustOptions (the UAV solver's), got "
+                f"{type(options).__name__}"
+            )
         self.options = options or FrameAdjustOptions()
         self.max_move_m = max_move_m
         self._init_kwargs: dict[str, Any] = dict(

@@ -149,3 +149,20 @@ def test_a_damaged_session_file_is_named(folder, tmp_path, damage) -> None:
         f.write_bytes(pickle.dumps({"format": "something-else/1"}))
     with pytest.raises(InvalidInputError, match=r"frame_session\.pkl.*adjust frame"):
         open_frame_session(work)
+
+
+def test_wrong_block_or_options_types_are_named() -> None:
+    """Review 9: FrameSession(simulated UAV block) gave AttributeError 'point_names', and
+    FrameSession(block, SolverOptions()) AttributeError 'strategy'."""
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.solvers.adjust import SolverOptions
+    from blockgraph.solvers.frame_session import FrameSession
+    from tests.uav.blocks import make_block
+
+    with pytest.raises(InvalidInputError, match="expected a FrameBlock, got dict"):
+        FrameSession({"images": []})
+    block = make_block(seed=3, n_strips=2, n_per_strip=4, n_points=60).block
+    with pytest.raises(
+        InvalidInputError, match="expected a FrameAdjustOptions .*got SolverOptions"
+    ):
+        FrameSession(block, SolverOptions())
