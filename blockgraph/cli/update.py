@@ -49,7 +49,7 @@ from blockgraph.cli.update_frame import _print_frame_report, update_frame
 __all__ = ["register", "update_satellite", "update_frame"]
 
 #: a mark of an update's table equal to the session's within this (px) is the same observation
-SAME_MARK_PX = 1e-6
+SAME_MARK_PX = 1e-3  # (a table written again with 3 decimals repeats its marks: review 9)
 
 DESCRIPTION = """\
 Update a satellite adjustment with new GCPs, tie points and observations, or a UAV frame
@@ -594,8 +594,8 @@ def _without_known_marks(obs: Any, new_obs: Any) -> Any:
         k = moved[0]
         q = have[(new_obs.image[k], new_obs.point[k])]
         raise InvalidInputError(
-            f"{new_obs.where(k)} is already in the block at col {obs.col[q]:.3f}, row {obs.row[q]:.3f} "
-            f"(here col {new_obs.col[k]:.3f}, row {new_obs.row[k]:.3f})"
+            f"{new_obs.where(k)} is already in the block at col {obs.col[q]:.6f}, row {obs.row[q]:.6f} "
+            f"(here col {new_obs.col[k]:.6f}, row {new_obs.row[k]:.6f}; the same mark within {SAME_MARK_PX:g} px)"
             + (f"; {len(moved) - 1} more rows move a mark" if len(moved) > 1 else "")
             + ": an update adds observations; to change a mark, re-run `blockgraph adjust` with "
             "the corrected obs.csv"

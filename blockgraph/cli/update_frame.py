@@ -140,7 +140,7 @@ def _classify_rows(block: Any, pts: Any, enu: Any, sh: Any, sv: Any, source: str
 
 
 #: a mark of an (image, point) pair the session holds is the same within this (px)
-SAME_MARK_PX = 1e-6
+SAME_MARK_PX = 1e-3  # (a table written again with 3 decimals repeats its marks: review 9)
 
 
 def _sigma_given(obs: Any) -> Callable[[int], bool]:

@@ -149,3 +149,18 @@ def test_a_damaged_report_is_refused_not_archived(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert "report.json: cannot be read" in err and "history" in err, err
     assert not (out / "history").exists()
+
+
+def test_marks_written_again_with_3_decimals_are_the_session_s(split, tmp_path, capsys) -> None:  # noqa: F811
+    """Review 9: the session's own marks rewritten with 3 decimals were refused as moved marks,
+    the message printing identical col/row (SAME_MARK_PX was 1e-6 px)."""
+    tmp, base, _batch, new_p, new_o, held = split
+    work = _work(base, tmp_path)
+    base_obs = _rows(tmp / "base_obs.csv")
+    again = [
+        r | {"col": f"{float(r['col']):.3f}", "row": f"{float(r['row']):.3f}"}
+        for r in base_obs[:20]
+    ]
+    bad = tmp_path / "again.csv"
+    _write(bad, _rows(new_o) + again)
+    assert main(["update", str(work), "--points", str(new_p), "--observations", str(bad), "--no-plots"]) == 0  # fmt: skip
