@@ -70,6 +70,7 @@ from __future__ import annotations
 import logging
 import pickle
 import time
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -1857,7 +1858,8 @@ class AdjustmentSession:
                 f"add_observations: new tie point(s) {missing[:5]} need a start in new_points_enu0 "
                 "(ENU metres, e.g. the intersection of their rays)"
             )
-        one_ray = [nm for nm in dict.fromkeys(rows[1]) if nm not in known and rows[1].count(nm) < 2]
+        rays = Counter(rows[1])
+        one_ray = [nm for nm, c in rays.items() if nm not in known and c < 2]
         if one_ray:
             # (a batch run drops such points; before, the session took one and every result()
             # after it raised "point 608 is not determined")
