@@ -26,6 +26,17 @@ def shared_data_path() -> Path:
     return Path(env) if env else REPO_ROOT.parent / "shared" / "data"
 
 
+def add_data_arg(ap: argparse.ArgumentParser) -> None:
+    """``--data DIR``: the shared data folder (None: :func:`shared_data_path`)."""
+    ap.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"shared data folder (default: $BLOCKGRAPH_SHARED_DATA or {shared_data_path()})",
+    )
+
+
 def add_out_arg(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--out",

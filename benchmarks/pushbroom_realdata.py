@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # helpers live in tests/
 
-from benchmarks._util import add_out_arg, out_dir, shared_data_path  # noqa: E402
+from benchmarks._util import add_data_arg, add_out_arg, out_dir, shared_data_path  # noqa: E402
 from blockgraph.io import read_rpc  # noqa: E402
 from blockgraph.io.physical import read_physical_model  # noqa: E402
 from tests.io.physical_refs import dimap_v1_global_rfm  # noqa: E402
@@ -47,13 +47,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument(
-        "--data",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help=f"shared data folder (default: $BLOCKGRAPH_SHARED_DATA or {shared_data_path()})",
-    )
+    add_data_arg(ap)
     add_out_arg(ap)
     args = ap.parse_args()
     results = out_dir(args.out)  # (checked before the run, not after it)

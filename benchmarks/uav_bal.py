@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._util import shared_data_path  # noqa: E402
+from benchmarks._util import add_data_arg, shared_data_path  # noqa: E402
 from blockgraph.factors.frame import RobustLoss, robust_noise  # noqa: E402
 
 MAX_ITERATIONS = 100
@@ -230,14 +230,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument(
-        "--data",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="shared data folder (default: $BLOCKGRAPH_SHARED_DATA, else ../shared/data next to "
-        "the repository)",
-    )
+    add_data_arg(ap)
     ap.add_argument(
         "--out",
         type=Path,
