@@ -318,13 +318,14 @@ def write_block_files(
               for p, r in zip(e.point_ids, e.roles, strict=True)]  # fmt: skip
     # footprints at the height of the points each image sees (before: the middle of the model's
     # height range, 4250 m for a Pleiades DIMAP: 0.85 km off the points)
-    heights = {}
+    # (one pass over the observations, grouped by image)
     h_of = dict(zip(points.ids, points.h_m.tolist(), strict=True))
-    for name in models:
-        hs = [h_of.get(p, np.nan) for i, p in zip(o.image, o.point, strict=True) if i == name]
-        hs = [h for h in hs if np.isfinite(h)]
-        if hs:
-            heights[name] = float(np.median(hs))
+    per_image: dict[str, list[float]] = {}
+    for i, p in zip(o.image, o.point, strict=True):
+        h = h_of.get(p, np.nan)
+        if np.isfinite(h):
+            per_image.setdefault(i, []).append(h)
+    heights = {name: float(np.median(per_image[name])) for name in models if per_image.get(name)}
     residual_vector_map(stage / "residuals.png", models, frame, en, np.column_stack([e.dx_m, e.dy_m]),
                         labels, title="check points and GCPs: intersected − surveyed", heights_m=heights)  # fmt: skip
     radial = np.hypot(e.dcol_px, e.drow_px)
