@@ -328,6 +328,15 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
         self,
     ) -> tuple[tuple[str, ...], tuple[int, ...], tuple[tuple[float, float], ...]]:
         """Group names, the group of each image and each group's ``(time_ref_s, time_scale_s)``."""
+        return self._layout[:3]
+
+    @cached_property
+    def _layout(
+        self,
+    ) -> tuple[
+        tuple[str, ...], tuple[int, ...], tuple[tuple[float, float], ...], tuple[float, ...]
+    ]:
+        """:meth:`group_layout` and each image's :meth:`epoch_offsets_s` (the epochs parsed once)."""
         if self.groups is None:
             gnames = self.image_names
             image_group = tuple(range(len(self.models)))
@@ -346,7 +355,7 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
             )
             t0, t1 = float(spans.min()), float(spans.max())
             frames.append((0.5 * (t0 + t1), 0.5 * (t1 - t0)))
-        return gnames, image_group, tuple(frames)
+        return gnames, image_group, tuple(frames), offsets
 
     def epoch_offsets_s(
         self, gnames: Sequence[str], image_group: Sequence[int]
@@ -413,8 +422,7 @@ class PushbroomBlock(NamedImages[PushbroomModel]):
             self.points, self.observations, self._image_index, self.frame, lambda: self.intersection,
             gcp_ids=gcp_ids, default_sigma_xy_m=default_sigma_xy_m, default_sigma_h_m=default_sigma_h_m,
         )  # fmt: skip
-        gnames, image_group, tframes = self.group_layout()
-        offsets = self.epoch_offsets_s(gnames, image_group)
+        gnames, image_group, tframes, offsets = self._layout
         # each image's correction frame in its own time base: the group's reference shifted by
         # the image's epoch offset (so tau is the same at the same instant in every scene)
         images = tuple(
