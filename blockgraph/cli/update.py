@@ -33,6 +33,7 @@ import numpy as np
 
 from blockgraph.cli.block_run import INPUT_OPTIONS
 from blockgraph.cli.update_common import (
+    SAME_MARK_PX,
     _archive_report,
     _image_sigma,
     _m,
@@ -48,8 +49,6 @@ from blockgraph.cli.update_frame import _print_frame_report, update_frame
 
 __all__ = ["register", "update_satellite", "update_frame"]
 
-#: a mark of an update's table equal to the session's within this (px) is the same observation
-SAME_MARK_PX = 1e-3  # (a table written again with 3 decimals repeats its marks: review 9)
 
 DESCRIPTION = """\
 Update a satellite adjustment with new GCPs, tie points and observations, or a UAV frame

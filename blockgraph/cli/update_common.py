@@ -102,6 +102,10 @@ def _warn_unconverged(report: dict[str, Any], out_dir: Path) -> None:
         print(f"warning: {w}", file=sys.stderr)
 
 
+#: a new mark equal to one the session holds (same image and point) within this (px) is the
+#: same observation, satellite and UAV (a table written again with 3 decimals repeats its marks)
+SAME_MARK_PX = 1e-3
+
 #: an update whose tie-point RMSE grew by more than this fraction over the session's ...
 WORSE_TIE_RMSE = 0.10
 #: ... or whose outliers are this many times the session's (and at least WORSE_OUTLIERS_MIN more)

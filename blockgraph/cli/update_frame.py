@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from blockgraph.cli.update_common import (
+    SAME_MARK_PX,
     _archive_report,
     _m,
     _next_update_count,
@@ -137,10 +138,6 @@ def _classify_rows(block: Any, pts: Any, enu: Any, sh: Any, sv: Any, source: str
             "point (run `blockgraph adjust frame` on the changed tables, or leave those rows out)"
         )  # fmt: skip
     return kinds
-
-
-#: a mark of an (image, point) pair the session holds is the same within this (px)
-SAME_MARK_PX = 1e-3  # (a table written again with 3 decimals repeats its marks: review 9)
 
 
 def _sigma_given(obs: Any) -> Callable[[int], bool]:
