@@ -715,6 +715,12 @@ class FrameSession:
             reason = str(exc).removeprefix("FrameSession: ")
         else:
             if rep.converged or on_failure == "raise":
+                if not rep.converged:  # (the CLI warns too; an API user would see nothing)
+                    logger.warning(
+                        "FrameSession.add_gcps: not converged after %d iterations (the block "
+                        "still moved %.3g m; on_failure='raise' keeps this estimate)",
+                        rep.iterations, self._moved(),
+                    )  # fmt: skip
                 return rep
             reason = (f"the update did not converge: the block still moved {self._moved():.3g} m after "
                       f"{MAX_REEXPANSIONS} re-expansions of its models (max_move_m = {self.max_move_m:g} m)")  # fmt: skip
@@ -1055,6 +1061,7 @@ def save_frame_session(out_dir: Any, result: Any, **extra: Any) -> Any:
     import pickle
     from pathlib import Path
 
+    Path(out_dir).mkdir(parents=True, exist_ok=True)  # (as save_session does)
     p = Path(out_dir) / FRAME_SESSION_FILE
     tmp = p.with_name(p.name + ".tmp")
     with tmp.open("wb") as fh:

@@ -1530,6 +1530,13 @@ class AdjustmentSession:
         rep = UpdateReport(kind, it, len(touched_a), len(blocks), converged, step_px, step_m,
                            time.perf_counter() - t_start, t_isam)  # fmt: skip
         self.history.append(rep)
+        if not converged:  # (the CLI warns too; an API user would not see it otherwise)
+            logger.warning(
+                "AdjustmentSession.%s: not converged after %d iterations (last step %.3g px, "
+                "%.3g m; tol %.3g px): the estimate is that of its last iteration. A larger budget: "
+                "set session.max_iterations before the next update; the batch optimum: "
+                "solvers.adjust.adjust on session.problem", kind, it, step_px, step_m, self.tol_px,
+            )  # fmt: skip
         self.stages.append(
             StageReport(self.stage.loss, self.stage.threshold,
                         Termination.STEP_CONVERGED if converged else Termination.MAX_ITERATIONS,

@@ -319,3 +319,32 @@ def test_an_update_is_datum_checked_as_the_batch(uav_block, monkeypatch) -> None
     ses2 = FrameSession(uav_block)
     rep2 = ses2.add_gcps(checks, uav_block.control_enu[checks], 0.02, 0.05)
     assert rep2.fallback is not None and "datum lost (test)" in rep2.fallback
+
+
+def test_an_unconverged_update_kept_by_raise_is_logged(gps_only_block, monkeypatch, caplog) -> None:
+    """``on_failure="raise"`` keeps an unconverged estimate (no exception: it did not fail to
+    factor); the API logs that it is not final, as the CLI warns."""
+    import logging
+
+    import blockgraph.solvers.frame_session as fs
+
+    monkeypatch.setattr(fs, "MAX_REEXPANSIONS", 0)
+    blk = gps_only_block
+    checks = [j for j, r in enumerate(blk.point_roles) if r is PointRole.CHECK][:3]
+    ses = FrameSession(blk)
+    with caplog.at_level(logging.WARNING, logger="blockgraph.solvers.frame_session"):
+        rep = ses.add_gcps(checks, blk.control_enu[checks], 0.02, 0.05, on_failure="raise")
+    assert not rep.converged and rep.fallback is None
+    assert any("not converged" in r.getMessage() for r in caplog.records)
+
+
+def test_save_frame_session_creates_its_folder(gps_only_block, tmp_path) -> None:
+    """As save_session does (before: FileNotFoundError for a folder not yet made)."""
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
+    from blockgraph.solvers.frame_session import load_frame_session_state, save_frame_session
+
+    res = adjust_frame_block(gps_only_block)
+    p = save_frame_session(tmp_path / "new" / "dir", res)
+    assert p.is_file()
+    back, _extra = load_frame_session_state(tmp_path / "new" / "dir")
+    assert np.allclose(back.centre_enu, res.centre_enu)

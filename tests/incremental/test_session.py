@@ -303,3 +303,26 @@ def test_add_model_symmetrises_a_one_sided_change(pairs):
     np.testing.assert_allclose(ses._g, want, atol=1e-12)
     a, c = flat // nblk, flat % nblk
     assert ses._pending == {(int(min(x, y)), int(max(x, y))) for x, y in zip(a, c, strict=True)}
+
+
+def test_an_unconverged_update_is_logged_for_api_users(small_block, caplog) -> None:
+    """The CLI warns about an update that stopped at its budget; the API logs it too (before: an
+    API user saw nothing unless they read ``rep.converged``). A converged update logs nothing."""
+    import logging
+
+    gcps = _gcp_ids(small_block)
+    prob, _ = small_block.problem(gcp_ids=gcps[:12])
+    opts = SolverOptions(**TIGHT)  # L2 -> Huber -> Tukey: more than one iteration
+    session = AdjustmentSession.start(prob, opts)
+    session.max_iterations = 1
+    with caplog.at_level(logging.WARNING, logger="blockgraph.solvers.incremental"):
+        rep = session.add_gcps(**_new_gcp_args(small_block, gcps[12:17]))
+    assert not rep.converged
+    msgs = [r.getMessage() for r in caplog.records if "not converged" in r.getMessage()]
+    assert len(msgs) == 1 and "add_gcps" in msgs[0] and "session.max_iterations" in msgs[0]
+    caplog.clear()
+    session.max_iterations = 50
+    with caplog.at_level(logging.WARNING, logger="blockgraph.solvers.incremental"):
+        rep = session.add_gcps(**_new_gcp_args(small_block, gcps[17:19]))
+    assert rep.converged
+    assert not [r for r in caplog.records if "not converged" in r.getMessage()]
