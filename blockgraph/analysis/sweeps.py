@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from blockgraph.errors import BlockgraphError, InvalidInputError
+from blockgraph.features.progress import Progress, ProgressLine
 
 logger = logging.getLogger(__name__)
 
@@ -474,8 +475,13 @@ def run_sweep(
     address: str | None = None,
     threads_per_worker: int = 1,
     chunk_size: int | None = None,
+    progress: ProgressLine | None = None,
 ) -> SweepResult:
     """``[fn(shared, item) for item in items]``, serially (``workers=0``) or on Dask.
+
+    ``progress`` receives a line ``"sweep fn: done/total items (elapsed s)"`` after each tenth of
+    the items or every 10 s, and one when the sweep is done (default: the callback of
+    :func:`~blockgraph.features.progress.reporting_to`, else silent); e.g. ``progress=print``.
 
     On Dask each task runs ``chunk_size`` consecutive items (default: enough for about
     :data:`CHUNKS_PER_WORKER` tasks per worker, at least one item each), so that short items do
@@ -508,9 +514,13 @@ def run_sweep(
         raise InvalidInputError(
             f"run_sweep: items must be a sequence (or iterable) of items, got {type(items).__name__}"
         )
+    if progress is not None and not callable(progress):
+        raise InvalidInputError(f"run_sweep: progress must be callable with one line of text, got {progress!r}")  # fmt: skip
     items = list(items)
     if not items:
         return SweepResult([], 0.0, 0, address)
+    label = str(getattr(fn, "__name__", "sweep")).replace("<", "").replace(">", "")
+    bar = Progress(f"sweep {label}", len(items), "items", progress)
     if workers == 0 and address is None:
         t0 = time.perf_counter()
         out = []
@@ -519,6 +529,8 @@ def run_sweep(
                 out.append(fn(shared, it))
             except Exception as exc:
                 raise _item_failed(i, it, exc) from exc
+            bar.update(i + 1)
+        bar.finish()
         return SweepResult(out, time.perf_counter() - t0, 0, None)
     try:
         import dask
@@ -567,7 +579,7 @@ def run_sweep(
             n_workers = len(client.scheduler_info()["workers"])
             t1 = time.perf_counter()
             token = uuid.uuid4().hex
-            name = str(getattr(fn, "__name__", "sweep")).replace("<", "").replace(">", "")
+            name = label
             # A task the scheduler can re-run, not scattered data (lost for good with its worker).
             # It is in the graph once, however large: no "large graph" warning for it.
             with dask.config.set({"distributed.admin.large-graph-warning-threshold": "1 PiB"}):
@@ -577,7 +589,8 @@ def run_sweep(
             size = chunk_size or max(1, -(-n // (CHUNKS_PER_WORKER * max(n_workers, 1))))
             spans = [range(a, min(a + size, n)) for a in range(0, n, size)]
             out = [None] * n
-            done = _run_chunks(client, payload_f, token, f"{name}-{token}", spans, blobs, items, out)  # fmt: skip
+            done = _run_chunks(client, payload_f, token, f"{name}-{token}", spans, blobs, items, out, bar)  # fmt: skip
+            bar.finish()
             wall = t_pickle + time.perf_counter() - t1
             where = client.who_has(done)
             per_worker: dict[str, int] = {}
@@ -592,7 +605,7 @@ def run_sweep(
 
 
 def _run_chunks(client: Any, payload_f: Any, token: str, prefix: str, spans: list[range],
-                blobs: list[bytes], items: list[Any], out: list[Any]) -> list[Any]:  # fmt: skip
+                blobs: list[bytes], items: list[Any], out: list[Any], bar: Progress) -> list[Any]:  # fmt: skip
     """Run the chunks ``spans`` of ``items`` (pickled: ``blobs``) on ``client``, their results
     into ``out``; returns the finished futures. A chunk of several items whose worker died is
     re-run one item at a time (the culprit then dies alone and is named; a chance death is
@@ -608,13 +621,14 @@ def _run_chunks(client: Any, payload_f: Any, token: str, prefix: str, spans: lis
         c = chunk_of[f.key]
         if f.status == "finished":
             done.append(f)
+            bar.update(bar.done + len(spans[c]))
             continue
         err = _dask_error(f, c, spans, items, futures)
         if err.worker_died and len(spans[c]) > 1:
             # one at a time: Dask fails every task queued on a dying worker, so items re-run
             # side by side would be blamed with the culprit
             for i in spans[c]:
-                done += _run_chunks(client, payload_f, token, f"{prefix}-{c}-single", [range(i, i + 1)], blobs, items, out)  # fmt: skip
+                done += _run_chunks(client, payload_f, token, f"{prefix}-{c}-single", [range(i, i + 1)], blobs, items, out, bar)  # fmt: skip
             continue
         client.cancel(futures)
         raise err

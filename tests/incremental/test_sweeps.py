@@ -27,9 +27,14 @@ def subset_run(block: Any, n_gcps: int) -> dict[str, Any]:
 
 def test_dask_sweep_is_identical_to_serial(small_block) -> None:
     items = [6, 9, 12, 18]
-    serial = run_sweep(subset_run, small_block, items, workers=0)
-    par = run_sweep(subset_run, small_block, items, workers=2)
+    lines_serial: list[str] = []
+    lines_par: list[str] = []
+    serial = run_sweep(subset_run, small_block, items, workers=0, progress=lines_serial.append)
+    par = run_sweep(subset_run, small_block, items, workers=2, progress=lines_par.append)
     assert par.workers == 2
+    # progress: a line at least when done, counting the items
+    for lines in (lines_serial, lines_par):
+        assert lines and lines[-1].startswith("sweep subset_run: 4/4 items"), lines
     assert [r["n_gcps"] for r in par.results] == items
     assert same_results(serial.results, par.results)
 
@@ -70,3 +75,28 @@ def test_same_results_compares_arrays_and_floats_bit_for_bit() -> None:
     assert same(R(np.ones(2), float("nan")), R(np.ones(2), float("nan")))
     assert not same(R(np.ones(2), 0.0), R(np.ones(2), -0.0))
     assert same_results([{"t": 1.0, "r": {"t": 5, "a": np.ones(1)}}], [{"t": 2.0, "r": {"t": 6, "a": np.ones(1)}}], ignore=("t",))  # fmt: skip
+
+
+def test_sweep_progress_lines_count_the_items_and_a_bad_callback_is_named(monkeypatch) -> None:
+    from blockgraph.errors import InvalidInputError
+
+    lines: list[str] = []
+    clock = iter(range(0, 1000, 20))  # 20 s between calls: every item gets its line
+
+    import blockgraph.analysis.sweeps as sw
+
+    real = sw.Progress
+
+    def fake(*a: Any, **k: Any) -> Any:
+        return real(*a, clock=lambda: float(next(clock)), **k)
+
+    monkeypatch.setattr(sw, "Progress", fake)
+    res = run_sweep(lambda shared, x: shared + x, 10, [1, 2, 3], workers=0, progress=lines.append)
+    assert res.results == [11, 12, 13]
+    assert [ln.split(" (")[0] for ln in lines] == [
+        "sweep lambda: 1/3 items",
+        "sweep lambda: 2/3 items",
+        "sweep lambda: 3/3 items",
+    ]
+    with pytest.raises(InvalidInputError, match="progress must be callable"):
+        run_sweep(lambda shared, x: x, None, [1], workers=0, progress="stderr")  # type: ignore[arg-type]
