@@ -569,9 +569,16 @@ def adjust_satellite(
 ) -> SatelliteAdjustment:
     """Adjust the block's RPC biases with its GCPs and tie points; evaluate check points."""
     if not isinstance(block, SatelliteBlock):
+        from blockgraph.simulation.satellite_block import SatelliteBlock as SimulatedBlock
+
+        if isinstance(block, SimulatedBlock):  # (same class name: the message contradicted itself)
+            raise InvalidInputError(
+                "adjust_satellite(block=...): got a simulated block (blockgraph.simulation, with "
+                "its truth); adjust what it delivers: adjust_satellite(sim.delivered())"
+            )
         raise InvalidInputError(
-            f"adjust_satellite(block=...): expected a SatelliteBlock (SatelliteBlock(models, points, "
-            f"observations)), got {type(block).__name__}"
+            f"adjust_satellite(block=...): expected a blockgraph.SatelliteBlock (SatelliteBlock(models, "
+            f"points, observations)), got {type(block).__module__}.{type(block).__name__}"
         )
     if options is not None and not isinstance(options, SatelliteOptions):
         hint = f" (write SatelliteOptions(**{options!r}))" if isinstance(options, Mapping) else ""

@@ -24,6 +24,7 @@ from blockgraph.simulation.perturbation import check_range
 from blockgraph.simulation.terrain import SyntheticTerrain
 
 if TYPE_CHECKING:  # the specs live with the builders, which import this module
+    from blockgraph.graphs import satellite_block as graphs_block
     from blockgraph.simulation.satellite import Kompsat3aSpec, Zy3BlockSpec
 
 F64 = NDArray[np.float64]
@@ -172,6 +173,19 @@ class SatelliteBlock:
     def strips(self) -> dict[str, str]:
         """Image name → strip name (the content of ``strips.csv``)."""
         return {s.name: s.strip for s in self.scenes}
+
+    def delivered(self) -> graphs_block.SatelliteBlock:
+        """What a user of this block receives, as the block to adjust: the delivered RPCs, the
+        points as surveyed (roles, delivered coordinates and sigmas) and the measured image
+        observations (noise and blunders included), without the truth —
+        ``adjust_satellite(sim.delivered())``."""
+        from blockgraph.graphs.satellite_block import SatelliteBlock as Block
+
+        return Block(
+            self.rpcs,
+            self.points.delivered(),
+            self.observations.delivered(self.image_names, list(self.points.ids)),
+        )
 
     def as_strip_products(self) -> SatelliteBlock:
         """The same block delivered as strip products: one image (and RPC) per strip.

@@ -103,7 +103,8 @@ def test_entry_points_check_their_argument_types(parts: tuple, tmp_path: Path) -
     ):
         adjust_satellite(block, {"bias": "shift"})  # type: ignore[arg-type]
     with pytest.raises(
-        InvalidInputError, match=r"adjust_satellite\(block=\.\.\.\): expected a SatelliteBlock"
+        InvalidInputError,
+        match=r"adjust_satellite\(block=\.\.\.\): expected a blockgraph\.SatelliteBlock",
     ):
         adjust_satellite(models)  # type: ignore[arg-type]
     with pytest.raises(
@@ -127,3 +128,22 @@ def test_the_under_constrained_advice_names_the_satellite_options(parts: tuple) 
         adjust_satellite(block, SatelliteOptions(gcp_ids=()), write_back_rpcs=False)
     assert "SatelliteOptions.bias_prior_sigma_px" in str(exc.value)
     assert "SolverOptions" not in str(exc.value)
+
+
+def test_a_simulated_block_is_adjusted_through_what_it_delivers() -> None:
+    """Found in review: ``adjust_satellite(simulate_zy3_block())`` said "expected a SatelliteBlock
+    ..., got SatelliteBlock" (the simulation's class of the same name); the message names
+    ``sim.delivered()``, which gives the block to adjust — its biases are recovered."""
+    from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(2,), observations=ObservationSpec(n_gcp=12, n_check=10, n_tie=200)
+    )
+    sim = simulate_zy3_block(spec, seed=3)
+    with pytest.raises(InvalidInputError, match=r"simulated block.*sim\.delivered\(\)"):
+        adjust_satellite(sim)  # type: ignore[arg-type]
+    block = sim.delivered()
+    assert isinstance(block, SatelliteBlock)
+    adj = adjust_satellite(block)
+    # the delivered observations carry the truth's bias: the adjustment brings checks to noise
+    assert adj.checkpoints.rmse_px < 0.5 * adj.initial_checkpoints.rmse_px
