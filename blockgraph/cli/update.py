@@ -42,10 +42,12 @@ from blockgraph.cli.update_common import (
     _print_update,
     _steps_summary,
     _unchanged,
+    cli_reports,
     session_options,
     unconverged_warnings,
 )
 from blockgraph.cli.update_frame import _print_frame_report, update_frame
+from blockgraph.solvers.session_report import UNCONVERGED_NOTICE
 
 __all__ = ["register", "update_satellite", "update_frame"]
 
@@ -493,8 +495,9 @@ def update_satellite(out_dir: str | Path, new_points: Any, new_obs: Any, *, plot
     t0 = time.perf_counter()
     reports: list[Any] = []
     try:
-        _incremental_steps(session, reports, ch, pts, obs, roles, new_obs is not None and len(new_obs) > 0,
-                           sopts, img_index, frame, block, info0)  # fmt: skip
+        with cli_reports("blockgraph.solvers.incremental", UNCONVERGED_NOTICE):  # (warned below)
+            _incremental_steps(session, reports, ch, pts, obs, roles, new_obs is not None and len(new_obs) > 0,
+                               sopts, img_index, frame, block, info0)  # fmt: skip
     except UnderconstrainedError as exc:
         # iSAM2 cannot factor a step (e.g. a corrected GCP that was the only control of its
         # image: removing it leaves the image free until it is added again)

@@ -5,9 +5,12 @@ lines."""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +72,24 @@ def _image_sigma(out_dir: str | Path, given: float | None) -> float:
 #: what the advice of a batch re-solve that replaced an update and stopped at its limit says
 FALLBACK_UNCONVERGED_ADVICE = ("(the batch re-solve that replaced the update) re-run `blockgraph adjust` on the grown "
                                "tables with a larger --max-iterations, or look at the datum and the outliers")  # fmt: skip
+
+
+@contextmanager
+def cli_reports(logger_name: str, *tags: str) -> Iterator[None]:
+    """While it runs: the log records of ``logger_name`` carrying any of the attributes
+    ``tags`` (e.g. :data:`~blockgraph.solvers.session_report.UNCONVERGED_NOTICE`) are dropped,
+    for the command prints that warning itself (else the API's log line, then the same again
+    as ``warning:``)."""
+    log = logging.getLogger(logger_name)
+
+    def keep(record: logging.LogRecord) -> bool:
+        return not any(getattr(record, t, False) for t in tags)
+
+    log.addFilter(keep)
+    try:
+        yield
+    finally:
+        log.removeFilter(keep)
 
 
 def unconverged_warnings(update: dict[str, Any], out_dir: Path) -> list[str]:

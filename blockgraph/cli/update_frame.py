@@ -10,8 +10,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +26,11 @@ from blockgraph.cli.update_common import (
     _print_update,
     _steps_summary,
     _unchanged,
+    cli_reports,
     unconverged_warnings,
     worse_than_session,
 )
+from blockgraph.solvers.session_report import UNCONVERGED_NOTICE
 
 __all__ = ["update_frame"]
 
@@ -330,24 +331,15 @@ def _check_rays(names: list[str], obs: Any, left_out: dict[str, list[str]], give
     )
 
 
-@contextmanager
-def _console_reports_fallbacks() -> Iterator[None]:
+def _console_reports_fallbacks() -> Any:
     """While it runs: the FrameSession's log records announcing a fallback to the batch re-solve
-    (tagged :data:`~blockgraph.solvers.frame_session.FALLBACK_NOTICE`) are dropped, for
-    :func:`update_frame` prints that warning itself (before: the logger's WARNING, then the same
-    reason again as ``warning:``)."""
+    (tagged :data:`~blockgraph.solvers.frame_session.FALLBACK_NOTICE`) or an unconverged update
+    (:data:`~blockgraph.solvers.session_report.UNCONVERGED_NOTICE`) are dropped, for
+    :func:`update_frame` prints those warnings itself (before: the logger's WARNING, then the
+    same reason again as ``warning:``)."""
     from blockgraph.solvers.frame_session import FALLBACK_NOTICE
 
-    log = logging.getLogger("blockgraph.solvers.frame_session")
-
-    def keep(record: logging.LogRecord) -> bool:
-        return not getattr(record, FALLBACK_NOTICE, False)
-
-    log.addFilter(keep)
-    try:
-        yield
-    finally:
-        log.removeFilter(keep)
+    return cli_reports("blockgraph.solvers.frame_session", FALLBACK_NOTICE, UNCONVERGED_NOTICE)
 
 
 def update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: bool = True,

@@ -69,7 +69,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import ConvergenceError, InvalidInputError, UnderconstrainedError
-from blockgraph.solvers.session_report import UpdateReport
+from blockgraph.solvers.session_report import UNCONVERGED_NOTICE, UpdateReport
 
 F64 = NDArray[np.float64]
 logger = logging.getLogger(__name__)
@@ -719,7 +719,7 @@ class FrameSession:
                     logger.warning(
                         "FrameSession.add_gcps: not converged after %d iterations (the block "
                         "still moved %.3g m; on_failure='raise' keeps this estimate)",
-                        rep.iterations, self._moved(),
+                        rep.iterations, self._moved(), extra={UNCONVERGED_NOTICE: True},
                     )  # fmt: skip
                 return rep
             reason = (f"the update did not converge: the block still moved {self._moved():.3g} m after "

@@ -99,7 +99,7 @@ from blockgraph.solvers.adjust import (
 from blockgraph.solvers.lm import Termination
 from blockgraph.solvers.result import AdjustmentResult, StageReport
 from blockgraph.solvers.schur import BlockLayout
-from blockgraph.solvers.session_report import UpdateReport
+from blockgraph.solvers.session_report import UNCONVERGED_NOTICE, UpdateReport
 
 logger = logging.getLogger(__name__)
 
@@ -1536,6 +1536,7 @@ class AdjustmentSession:
                 "%.3g m; tol %.3g px): the estimate is that of its last iteration. A larger budget: "
                 "set session.max_iterations before the next update; the batch optimum: "
                 "solvers.adjust.adjust on session.problem", kind, it, step_px, step_m, self.tol_px,
+                extra={UNCONVERGED_NOTICE: True},
             )  # fmt: skip
         self.stages.append(
             StageReport(self.stage.loss, self.stage.threshold,

@@ -5,7 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["UpdateReport"]
+__all__ = ["UpdateReport", "UNCONVERGED_NOTICE"]
+
+#: attribute set on the sessions' "not converged" log records: ``blockgraph update`` reports an
+#: unconverged step itself (console and report.json) and drops these records
+UNCONVERGED_NOTICE = "blockgraph_unconverged_notice"
 
 
 @dataclass(frozen=True)

@@ -66,9 +66,12 @@ def test_adjust_then_update_with_new_gcps(tmp_path: Path, capsys) -> None:
     assert json.loads((out / "report.json").read_text())["checkpoints"]["count"] == 23
 
 
-def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path, capsys) -> None:
+def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path, capsys, caplog) -> None:  # fmt: skip
     """``--max-iterations`` bounds this update only (the saved session keeps its budget); an
-    update that ends at its budget says so on stderr and in report.json; bad values are named."""
+    update that ends at its budget says so on stderr and in report.json, once (the session's
+    own log record for API users is dropped); bad values are named."""
+    import logging
+
     from blockgraph.solvers.incremental import open_session
 
     d, out = _adjusted(tmp_path)
@@ -77,9 +80,12 @@ def test_update_iteration_budget_and_the_warning_when_it_runs_out(tmp_path: Path
     for bad in ("0", "-3"):
         assert main(["update", str(out), "--points", str(new), "--max-iterations", bad]) == 2
         assert "--max-iterations must be at least 1" in capsys.readouterr().err
-    assert (
-        main(["update", str(out), "--points", str(new), "--max-iterations", "1", "--no-plots"]) == 0
-    )
+    with caplog.at_level(logging.WARNING):
+        assert (
+            main(["update", str(out), "--points", str(new), "--max-iterations", "1", "--no-plots"])
+            == 0
+        )
+    assert not [r for r in caplog.records if "not converged" in r.getMessage()]
     err = capsys.readouterr().err
     steps = json.loads((out / "report.json").read_text())["update"]["steps"]
     # Tukey (the default): the new factors' Huber phase (at most 4) + 1 final iteration + 1
