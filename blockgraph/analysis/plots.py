@@ -176,28 +176,50 @@ def residual_vector_map(
 def residual_histogram(
     path: str | Path, radial_px: Mapping[str, F64], *, title: str = "image residuals"
 ) -> None:
-    """Save histograms of radial image residuals (px), one series per label."""
+    """Save histograms of radial image residuals (px): one panel per label (its own count axis:
+    95 check residuals stay visible beside 4,000 tie residuals), on one shared px axis that ends
+    at the largest residual of any label, outliers aside; those (beyond both the label's 99.5th
+    percentile and ~7 sigma of its bulk) are counted in the panel's corner, not drawn (one
+    400 px tie outlier would squash the rest)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    vals = [np.asarray(v, dtype=float) for v in radial_px.values()]
-    vals = [v[np.isfinite(v)] for v in vals]
-    top = max((float(v.max()) for v in vals if v.size), default=1.0)
-    bins = np.linspace(0.0, top if top > 0 else 1.0, 40)
-    for (lab, _), v in zip(radial_px.items(), vals, strict=True):
-        if v.size:
-            ax.hist(
-                v,
-                bins=bins,
-                alpha=0.5,
-                label=f"{lab} (n={v.size}, rms {np.sqrt(np.mean(v**2)):.3g} px)",
+    vals = {lab: np.asarray(v, dtype=float) for lab, v in radial_px.items()}
+    vals = {lab: v[np.isfinite(v)] for lab, v in vals.items()}
+    drawn = {lab: v for lab, v in vals.items() if v.size}
+    n_rows = max(len(drawn), 1)
+    fig, axes = plt.subplots(n_rows, 1, figsize=(7, 1.2 + 1.6 * n_rows), dpi=110, sharex=True,
+                             squeeze=False)  # fmt: skip
+    axs = axes[:, 0]
+    if drawn:
+        # per label: its largest residual, unless beyond both its 99.5th percentile and ~7
+        # sigma of its bulk (4 x 1.4826 x median) — an outlier, counted but not drawn
+        top = max(
+            min(
+                float(v.max()), max(float(np.percentile(v, 99.5)), 4 * 1.4826 * float(np.median(v)))
             )
-    ax.set_xlabel("radial residual (px)")
-    ax.set_ylabel("observations")
-    ax.set_title(title)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
+            for v in drawn.values()
+        )
+        top = top if top > 0 else 1.0
+        bins = np.linspace(0.0, top, 41)
+        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for q, (ax, (lab, v)) in enumerate(zip(axs, drawn.items(), strict=True)):
+            rms_v = float(np.sqrt(np.mean(v**2)))
+            ax.hist(v[v <= top], bins=bins, color=colours[q % len(colours)], alpha=0.8,
+                    label=f"{lab} (n={v.size}, rms {rms_v:.3g} px)")  # fmt: skip
+            if rms_v <= top:
+                ax.axvline(rms_v, color="0.2", lw=0.8, ls="--")
+            beyond = int(np.count_nonzero(v > top))
+            if beyond:
+                ax.text(0.99, 0.6, f"{beyond} beyond {top:.3g} px (max {float(v.max()):.3g})",
+                        transform=ax.transAxes, ha="right", fontsize=7, color="0.3")  # fmt: skip
+            ax.set_ylabel("observations")
+            ax.legend(fontsize=8, loc="upper right")
+        axs[-1].set_xlim(0.0, top)
+        axs[-1].set_xlabel("radial residual (px); dashed: RMS")
     else:
-        ax.text(0.5, 0.5, "no residuals to draw", transform=ax.transAxes, ha="center", color="0.3")
+        axs[0].text(0.5, 0.5, "no residuals to draw", transform=axs[0].transAxes, ha="center",
+                    color="0.3")  # fmt: skip
+        axs[0].set_xlabel("radial residual (px)")
+    axs[0].set_title(title)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -109,3 +109,30 @@ def test_a_small_crop_is_zoomed_and_footprints_take_the_points_height(
         tmp_path / "s.png", models, frame, spread, rng.normal(size=(12, 2)), ["check"] * 12
     )
     assert not any("zoomed" in t for t in texts)
+
+
+def test_residual_histogram_gives_each_role_its_own_count_axis(tmp_path, monkeypatch) -> None:
+    """Found in review: 95 check and 51 GCP residuals were a few pixels high behind 4,252 tie
+    residuals on one count axis; each role now has its panel, and one far outlier does not
+    squash the px axis (it is counted in the corner)."""
+    import matplotlib.pyplot as plt
+
+    figs = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
+    rng = np.random.default_rng(4)
+    tie = np.abs(rng.normal(scale=0.3, size=4252))
+    tie[0] = 400.0  # one gross outlier
+    series = {"tie": tie, "check": np.abs(rng.normal(scale=0.5, size=95)),
+              "gcp": np.abs(rng.normal(scale=0.4, size=51))}  # fmt: skip
+    residual_histogram(tmp_path / "h.png", series)
+    (fig,) = figs
+    axes = fig.get_axes()
+    assert len(axes) == 3
+    for ax, v in zip(axes, series.values(), strict=True):
+        heights = [p.get_height() for p in ax.patches]
+        assert ax.get_ylim()[1] < 1.2 * max(heights) + 1  # its own scale: its bars fill the panel
+        assert sum(heights) == np.count_nonzero(v <= ax.get_xlim()[1])
+    assert axes[0].get_xlim()[1] < 5.0  # not stretched to the 400 px outlier
+    assert axes[0].get_xlim()[1] >= max(series["check"].max(), series["gcp"].max())  # all drawn
+    assert any("beyond" in t.get_text() and "max 400" in t.get_text() for t in axes[0].texts)
+    plt.close(fig)
