@@ -576,7 +576,7 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
         ax.quiver(
             result.centre_enu[ok, 0], result.centre_enu[ok, 1], g[ok, 0] * gscale, g[ok, 1] * gscale,
             color="0.5", angles="xy", scale_units="xy", scale=1,
-            label=f"GPS residual (x{gscale:.3g}: {gref:.3g} m drawn as {gref * gscale:.3g} m)",
+            label=f"GPS residual, GPS − estimated centre (x{gscale:.3g}: {gref:.3g} m drawn as {gref * gscale:.3g} m)",
         )  # fmt: skip
         bad = result.gps_outlier
         ax.plot(
@@ -596,7 +596,7 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
             ax.quiver(
                 p[sel, 0], p[sel, 1], d[sel, 0] * scale, d[sel, 1] * scale, color=colour,
                 angles="xy", scale_units="xy", scale=1,
-                label=f"{role.value} error (x{scale:.3g}: {ref_m:.3g} m drawn as {ref_m * scale:.3g} m)",
+                label=f"{role.value} error, intersected − surveyed (x{scale:.3g}: {ref_m:.3g} m drawn as {ref_m * scale:.3g} m)",
             )  # fmt: skip
             ax.plot(p[sel, 0], p[sel, 1], "^", color=colour, ms=6)
     ax.set_xlabel("east [m]")
@@ -604,7 +604,7 @@ def _plot(result: FrameAdjustmentResult, accuracy: FrameAccuracy, path: Path) ->
     ax.set_aspect("equal")
     # (below the map: inside it the legend and the reference arrows covered data)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, -0.08), ncol=1, frameon=False)
-    ax.set_title("planimetric errors of control points (intersected − surveyed)")
+    ax.set_title("planimetric errors of control points and GPS residuals")
     r = np.linalg.norm(result.obs_residual_px[result.obs_used], axis=1)
     r = r[np.isfinite(r)]
     if r.size:
