@@ -516,13 +516,17 @@ def posterior(
 
 
 def assemble_result(prob: RpcBlockProblem, opts: SolverOptions, obj: RpcObjective, state: BlockState, neq: NormalEquations,
-            stages: list[StageReport], t_start: float, t_lin: float, t_sol: float, weak: tuple[str, ...] = ()) -> AdjustmentResult:  # fmt: skip
+            stages: list[StageReport], t_start: float, t_lin: float, t_sol: float, weak: tuple[str, ...] = (),
+            families: list[LinearizedFamily] | None = None) -> AdjustmentResult:  # fmt: skip
+    """The typed result at ``state``; its residuals from ``families`` when given (evaluated at
+    ``state``), else from the objective's last linearisation at ``state``, else evaluated."""
     t0 = time.perf_counter()
-    fams = (
-        obj.last[1]
-        if obj.last is not None and obj.last[0] is state
-        else obj.families(state, jacobians=False)
-    )
+    if families is not None:
+        fams = families
+    elif obj.last is not None and obj.last[0] is state:
+        fams = obj.last[1]
+    else:
+        fams = obj.families(state, jacobians=False)
     ws, _ = obj.weights_and_cost(fams)
     obs = prob.observations
     k = obs.size

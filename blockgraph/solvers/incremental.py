@@ -2115,15 +2115,17 @@ class AdjustmentSession:
         obj = RpcObjective(self.problem, self.stage, opts.backend)
         state = BlockState(self.theta.copy(), self.points.copy())
         neq = obj.linearize(state) if covariance else None
+        # the residuals once (before: evaluated for the cost, then again for the result)
+        fams = obj.last[1] if obj.last is not None else obj.families(state, jacobians=False)
         if not covariance:
             obj.last = None
         stages = list(self.stages)
         if stages and not np.isfinite(stages[-1].final_cost):
             # an update's stage: the final loss's cost at the session's solution (report.json
             # final_cost; the updates do not track it while they iterate)
-            cost = neq.cost if neq is not None else obj.weights_and_cost(obj.families(state, jacobians=False))[1]  # fmt: skip
+            cost = neq.cost if neq is not None else obj.weights_and_cost(fams)[1]
             stages[-1] = replace(stages[-1], final_cost=float(cost))
-        return assemble_result(self.problem, opts, obj, state, neq, stages, t0, 0.0, 0.0)  # type: ignore[arg-type]
+        return assemble_result(self.problem, opts, obj, state, neq, stages, t0, 0.0, 0.0, families=fams)  # type: ignore[arg-type]  # fmt: skip
 
     def state_dict(self) -> dict[str, Any]:
         return {
