@@ -5,9 +5,18 @@ points, ~32k observations, affine bias per image. The session starts from the ba
 ``--base`` GCPs; then 1, 5 and 20 further GCPs (with their image observations) are added by
 :meth:`AdjustmentSession.add_gcps` and compared with a batch re-solve of the grown problem:
 
-* ``update_s``: the update (iSAM2 + numpy), not the session's construction nor the report;
+* ``update_s``: the session's own timing of the update (iSAM2 + numpy, as ``blockgraph update``'s
+  ``timing.update_s``); ``update_call_s``: the wall time of the ``add_gcps`` call (its input
+  checks too); ``update_result_s``: the ``result(covariance=False)`` after it (residuals,
+  weights, flags: what a user reads after the update);
 * ``batch_s``: :func:`blockgraph.solvers.adjust.adjust` with the default options (the run the
-  update replaces), ``ratio = batch_s / update_s``; both the best of ``REPEATS`` runs (the
+  update replaces, timed in the same process), of which ``batch_result_s`` assembles its result;
+* like for like: ``ratio = (batch_s - batch_result_s) / update_call_s`` (input checks and solve,
+  no result on either side); ``ratio_with_result = batch_s / (update_call_s + update_result_s)``
+  (each to its result); ``ratio_with_assembly`` adds the batch's problem assembly (selection and
+  forward intersection of the grown block) to the latter; ``ratio_update_s = batch_s /
+  update_s`` is the figure earlier versions called ``ratio`` (it set the update's solve against
+  the batch's solve and result: found in review). All the best of ``REPEATS`` runs (the
   machine's load varies by 1.5x between minutes);
 * accuracy against one well-defined reference (:func:`reference`): the grown block's final robust
   loss minimised by the batch engine (Schur LM) warm-started from the previous optimum (the
@@ -36,6 +45,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
@@ -60,6 +70,28 @@ from blockgraph.solvers.lm import LMOptions  # noqa: E402
 DEFAULT_BASE, DEFAULT_SEED = 30, 5
 LONG_ITERATIONS = 100  # budget of the second, long update (tol 1e-5 px)
 REPEATS = 3  # update and batch each timed this many times (fresh session / same problem): the best
+
+
+@contextlib.contextmanager
+def _timed_assembly() -> Any:
+    """While it runs, the time of each :func:`blockgraph.solvers.adjust.assemble_result` call
+    (the batch's result assembly) is appended to the yielded list."""
+    import blockgraph.solvers.adjust as adjust_mod
+
+    real, times = adjust_mod.assemble_result, []
+
+    def timed(*a: Any, **k: Any) -> Any:
+        t = time.perf_counter()
+        try:
+            return real(*a, **k)
+        finally:
+            times.append(time.perf_counter() - t)
+
+    adjust_mod.assemble_result = timed  # type: ignore[assignment]
+    try:
+        yield times
+    finally:
+        adjust_mod.assemble_result = real  # type: ignore[assignment]
 
 
 def new_gcp_args(block: SatelliteBlock, names: list[str], blunder_m: float = 0.0) -> dict[str, Any]:
@@ -171,7 +203,7 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
         cases: list[tuple[int, float]] = [(1, 0.0), (5, 0.0), (20, 0.0), (1, 30.0)]
         for n, blunder in cases:
             names = gcps[base : base + n]
-            update_times = []
+            update_times, call_times, result_times = [], [], []
             for _ in range(REPEATS):  # the same update on fresh sessions: the best time
                 t1 = time.perf_counter()
                 ses = AdjustmentSession.from_result(prob, opts, base_res)
@@ -180,9 +212,16 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                     ses.theta.copy(),
                     dict(zip(ses.problem.point_names, ses.points, strict=True)),
                 )
-                rep = ses.add_gcps(**new_gcp_args(block, names, blunder))
+                args = new_gcp_args(block, names, blunder)
+                t1 = time.perf_counter()
+                rep = ses.add_gcps(**args)
+                call_times.append(time.perf_counter() - t1)
+                t1 = time.perf_counter()
+                ses.result(covariance=False)
+                result_times.append(time.perf_counter() - t1)
                 update_times.append(rep.update_s)
             rep = dataclasses.replace(rep, update_s=min(update_times))
+            t_call, t_res = min(call_times), min(result_times)
             t1 = time.perf_counter()
             r_inc = ses.result(covariance=True)
             t_result = time.perf_counter() - t1
@@ -207,17 +246,23 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                 )
             # the batch re-solve the update replaces: default schedule and options, same block,
             # timed here in the same process
-            batch_times = []
+            batch_times, batch_result_times = [], []
             for _ in range(REPEATS):
-                t1 = time.perf_counter()
-                batch = adjust(prob2, opts)
-                batch_times.append(time.perf_counter() - t1)
-            t_batch = min(batch_times)
+                with _timed_assembly() as assembled:
+                    t1 = time.perf_counter()
+                    batch = adjust(prob2, opts)
+                    batch_times.append(time.perf_counter() - t1)
+                batch_result_times.append(sum(assembled))
+            q_best = int(np.argmin(batch_times))
+            t_batch, t_batch_res = batch_times[q_best], batch_result_times[q_best]
             ref = reference(prob2, opts, prev_theta, prev_points, batch)
             # the same update with a long budget: how far the default one is from convergence
             long = AdjustmentSession.from_result(prob, opts, base_res)
             long.max_iterations, long.tol_px = LONG_ITERATIONS, 1e-5
-            rep_long = long.add_gcps(**new_gcp_args(block, names, blunder))
+            args = new_gcp_args(block, names, blunder)
+            t1 = time.perf_counter()
+            rep_long = long.add_gcps(**args)
+            t_long = time.perf_counter() - t1
             r_long = long.result(covariance=False)
             row = {
                 "robust": label, "added_gcps": n, "blunder_m": blunder,
@@ -225,16 +270,18 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
                 "converged": rep.converged, "touched_points": rep.touched_points,
                 "touched_bias_blocks": rep.touched_blocks,
                 "session_build_s": t_session, "result_with_covariance_s": t_result,
-                "batch_s": t_batch, "batch_iterations": batch.iterations,
-                "assembly_s": t_assembly, "ratio_with_assembly": (t_assembly + t_batch) / rep.update_s,
+                "update_call_s": t_call, "update_result_s": t_res,
+                "batch_s": t_batch, "batch_result_s": t_batch_res, "batch_iterations": batch.iterations,
+                "assembly_s": t_assembly, "ratio_with_assembly": (t_assembly + t_batch) / (t_call + t_res),
+                "ratio_with_result": t_batch / (t_call + t_res), "ratio_update_s": t_batch / rep.update_s,
                 "prediction_error_px": pred_err_px,
                 "reference_iterations": ref.iterations, "reference_termination": ref.termination.value,
                 "base_batch_s": t_base,
-                "ratio": t_batch / rep.update_s,
+                "ratio": (t_batch - t_batch_res) / t_call,
                 "incremental_vs_reference": compare(ses.points, ses.problem.point_names, r_inc, ses.problem, ref, prob2),
                 "batch_vs_reference": compare(batch.points_enu, prob2.point_names, batch, prob2, ref, prob2),
                 "long_update_s": rep_long.update_s, "long_iterations": rep_long.iterations,
-                "long_converged": rep_long.converged, "long_ratio": t_batch / rep_long.update_s,
+                "long_converged": rep_long.converged, "long_ratio": (t_batch - t_batch_res) / t_long,
                 "incremental_long_vs_reference": compare(long.points, long.problem.point_names, r_long, long.problem, ref, prob2),
             }  # fmt: skip
             if blunder:
@@ -246,7 +293,8 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
             out["runs"].append(row)
             c = row["incremental_vs_reference"]
             print(f"{label:5s} +{n:2d} GCPs{' (30 m blunder)' if blunder else '':15s} update {rep.update_s:.3f} s "
-                  f"({rep.iterations} it), batch {t_batch:.2f} s -> ratio {row['ratio']:.1f}x "
+                  f"({rep.iterations} it; call {t_call:.3f} s, result {t_res:.3f} s), batch {t_batch:.2f} s -> ratio "
+                  f"{row['ratio']:.1f}x solve vs solve, {row['ratio_with_result']:.1f}x each with its result "
                   f"({row['ratio_with_assembly']:.1f}x with the batch's problem assembly {t_assembly:.2f} s); "
                   f"max dproj {c['max_proj_px']:.4f} px, max dpoint {c['max_point_m'] * 1e3:.2f} mm "
                   f"({c['points_over_1mm']} pts > 1 mm, {c['ambiguous_points']} ambiguous, {c['undetermined_points']} undetermined; all points {c['max_proj_px_all']:.4f} px / {c['max_point_m_all'] * 1e3:.2f} mm), "
@@ -263,18 +311,19 @@ def markdown(res: dict[str, Any]) -> str:
         "Reference: the grown block's final robust loss minimised by the batch engine from the previous",
         "optimum to tight convergence (see `reference()`); Δ over determined, unambiguous points",
         "(ambiguous: a ray whose weight differs by > 0.1; undetermined: < 2 weighted rays), then over all.",
-        "Ratio = batch solve / update; incl. assembly adds the batch's problem assembly (selection and",
-        "forward intersection of the grown block), which a re-solve also needs.",
+        "Ratio (solve vs solve) = (batch − its result assembly) / the add_gcps call, both with their input",
+        "checks; with result = batch / (add_gcps call + session.result()); incl. assembly adds the batch's",
+        "problem assembly (selection and forward intersection of the grown block), which a re-solve also needs.",
         "",
-        "| loss | added | update (s) | it | batch (s) | ratio | ratio incl. assembly | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous | long update: s / it / ratio / Δproj (px) / Δpoint (mm), all points |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
+        "| loss | added | update call (s) | it | batch (s) | ratio | ratio with result | ratio incl. assembly | max Δproj (px) | max Δpoint (mm) | pts > 1 mm | ambiguous | undetermined | all points: Δproj (px) / Δpoint (mm) | max Δθ (px) | flags equal | batch from scratch vs reference: Δproj (px) / Δpoint (mm) / ambiguous | long update: s / it / ratio / Δproj (px) / Δpoint (mm), all points |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for r in res["runs"]:
         c, d = r["incremental_vs_reference"], r["batch_vs_reference"]
         added = f"{r['added_gcps']}" + (f" (blunder {r['blunder_m']:.0f} m: flagged inc {r['blunder_flagged_incremental']}, batch {r['blunder_flagged_batch']})" if r["blunder_m"] else "")  # fmt: skip
         lines.append(
-            f"| {r['robust']} | {added} | {r['update_s']:.3f} | {r['iterations']} | {r['batch_s']:.2f} | "
-            f"{r['ratio']:.1f}x | {r['ratio_with_assembly']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
+            f"| {r['robust']} | {added} | {r['update_call_s']:.3f} | {r['iterations']} | {r['batch_s']:.2f} | "
+            f"{r['ratio']:.1f}x | {r['ratio_with_result']:.1f}x | {r['ratio_with_assembly']:.1f}x | {c['max_proj_px']:.4f} | {c['max_point_m'] * 1e3:.2f} | "
             f"{c['points_over_1mm']} | {c['ambiguous_points']} | {c['undetermined_points']} | "
             f"{c['max_proj_px_all']:.4f} / {c['max_point_m_all'] * 1e3:.1f} | {c['max_theta_px']:.1e} | {c['outlier_flags_equal']} | "
             f"{d['max_proj_px']:.4f} / {d['max_point_m'] * 1e3:.1f} / {d['ambiguous_points']} | "
