@@ -58,6 +58,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
 
+import blockgraph.solvers.adjust as adjust_mod  # noqa: E402
 from benchmarks._util import THREAD_NOTE_OPENBLAS, add_out_arg, out_dir, positive_int  # noqa: E402
 from blockgraph.factors.robust import RobustSchedule  # noqa: E402
 from blockgraph.graphs.observations import PointRole  # noqa: E402
@@ -73,12 +74,11 @@ REPEATS = 3  # update and batch each timed this many times (fresh session / same
 
 
 @contextlib.contextmanager
-def _timed_assembly() -> Any:
-    """While it runs, the time of each :func:`blockgraph.solvers.adjust.assemble_result` call
-    (the batch's result assembly) is appended to the yielded list."""
-    import blockgraph.solvers.adjust as adjust_mod
-
-    real, times = adjust_mod.assemble_result, []
+def timed_calls(module: Any, name: str) -> Any:
+    """While it runs, the duration of each call of ``module.name`` (looked up at call time, e.g.
+    :func:`blockgraph.solvers.adjust.assemble_result`, the batch's result assembly) is appended
+    to the yielded list."""
+    real, times = getattr(module, name), []
 
     def timed(*a: Any, **k: Any) -> Any:
         t = time.perf_counter()
@@ -87,11 +87,11 @@ def _timed_assembly() -> Any:
         finally:
             times.append(time.perf_counter() - t)
 
-    adjust_mod.assemble_result = timed  # type: ignore[assignment]
+    setattr(module, name, timed)
     try:
         yield times
     finally:
-        adjust_mod.assemble_result = real  # type: ignore[assignment]
+        setattr(module, name, real)
 
 
 def new_gcp_args(block: SatelliteBlock, names: list[str], blunder_m: float = 0.0) -> dict[str, Any]:
@@ -248,7 +248,7 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
             # timed here in the same process
             batch_times, batch_result_times = [], []
             for _ in range(REPEATS):
-                with _timed_assembly() as assembled:
+                with timed_calls(adjust_mod, "assemble_result") as assembled:
                     t1 = time.perf_counter()
                     batch = adjust(prob2, opts)
                     batch_times.append(time.perf_counter() - t1)

@@ -6,9 +6,12 @@ default run writes ``benchmarks/results/incremental_uav.{json,md}``, ``--quick``
 (the committed results are only replaced by a default run).
 
 For +1, +5 and +20 check points turned into GCPs (and +1 blundered by 30 m east): the update
-time (:meth:`FrameSession.add_gcps`, best of ``--repeats`` fresh sessions) against the batch
-re-solve a user would run instead (:func:`adjust_frame_block` with default options on the block
-with the new roles, best of ``--repeats``, in the same process); the differences in every
+(the wall time of :meth:`FrameSession.add_gcps`, best of ``--repeats`` fresh sessions) against
+the batch re-solve a user would run instead (:func:`adjust_frame_block` with default options on
+the block with the new roles, best of ``--repeats``, in the same process), like for like:
+``ratio`` = (batch − its result assembly) / the call, ``ratio_with_result`` = batch / (call +
+``FrameSession.result()``); ``ratio_update_s`` = batch / the session's own ``update_s`` (the
+figure earlier versions called ``ratio``); the differences in every
 projection (px), point and camera centre (mm) against that batch re-solve and against a tightly
 converged reference (the batch answer polished by LM on the final loss to a relative cost change
 of 1e-14: the batch stops at 1e-7, so this measures the update's own error). Then the first
@@ -97,6 +100,8 @@ def _adapter() -> Any:
 def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
     """UAV block (the shared simulator): check points turned into GCPs by :class:`FrameSession`
     vs a batch re-solve (:func:`adjust_frame_block`, L2 → Huber → Tukey) with the same roles."""
+    import blockgraph.solvers.frame_adjust as frame_adjust
+    from benchmarks.incremental import timed_calls
     from blockgraph.graphs.observations import PointRole as Role
     from blockgraph.simulation.uav import FlightPlan, UavSpec, simulate_uav_block
     from blockgraph.solvers.frame_adjust import adjust_frame_block
@@ -116,25 +121,37 @@ def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
         pj = checks[:n]
         xyz = block.control_enu[pj].copy()
         xyz[:, 0] += blunder
-        reps = []
+        reps, calls, results = [], [], []
         for _ in range(repeats):
             ses = FrameSession(block)
+            t1 = time.perf_counter()
             reps.append(ses.add_gcps(pj, xyz, 0.02, 0.05))
+            calls.append(time.perf_counter() - t1)
+            t1 = time.perf_counter()
+            ses.result()
+            results.append(time.perf_counter() - t1)
         rep = min(reps, key=lambda r: r.update_s)
+        t_call, t_res = min(calls), min(results)
         sol = ses.poses_points()
         flagged_inc = bool(ses.gcp_outliers()[pj].any())
-        t_batch = []
+        t_batch, t_batch_res = [], []
         for _ in range(repeats):
-            t1 = time.perf_counter()
-            res = adjust_frame_block(ses.block)
-            t_batch.append(time.perf_counter() - t1)
+            with timed_calls(frame_adjust, "assemble_frame_result") as assembled:
+                t1 = time.perf_counter()
+                res = adjust_frame_block(ses.block)
+                t_batch.append(time.perf_counter() - t1)
+            t_batch_res.append(sum(assembled))
         batch = (res.world_from_cam_rotation, res.centre_enu, res.points_enu)
         ref = _tight(ses.block, res)
         db, dt, dbt = _diff(block, sol, batch), _diff(block, sol, ref), _diff(block, batch, ref)
         moved = float(np.max(np.linalg.norm(ref[1] - ses.batch.centre_enu, axis=1)))
-        tb = min(t_batch)
+        q_best = int(np.argmin(t_batch))
+        tb, tb_res = t_batch[q_best], t_batch_res[q_best]
+        # like for like (see benchmarks/incremental.py): solve vs solve, each with its checks
         row = {"added_gcps": n, "blunder_m": blunder, "update_s": rep.update_s, "batch_s": tb,
-               "ratio": tb / rep.update_s, "updates": rep.iterations, "converged": rep.converged,
+               "update_call_s": t_call, "update_result_s": t_res, "batch_result_s": tb_res,
+               "ratio": (tb - tb_res) / t_call, "ratio_with_result": tb / (t_call + t_res),
+               "ratio_update_s": tb / rep.update_s, "updates": rep.iterations, "converged": rep.converged,
                "max_proj_px": db[0], "max_point_m": db[1], "max_centre_m": db[2],
                "tight_proj_px": dt[0], "tight_point_m": dt[1], "tight_centre_m": dt[2],
                "batch_vs_tight_point_m": dbt[1], "max_centre_move_m": moved,
@@ -142,7 +159,8 @@ def run_uav(seed: int, quick: bool, repeats: int) -> dict[str, Any]:
                "session_batch_s": ses.batch_s}  # fmt: skip
         out["runs"].append(row)
         tag = f"+{n:2d} GCPs" + (f" (blunder {blunder:.0f} m)" if blunder else "")
-        print(f"uav {tag}: update {rep.update_s:.3f} s, batch {tb:.2f} s -> {row['ratio']:.1f}x; vs batch "
+        print(f"uav {tag}: update call {t_call:.3f} s (result {t_res:.3f} s), batch {tb:.2f} s -> {row['ratio']:.1f}x "
+              f"solve vs solve, {row['ratio_with_result']:.1f}x each with its result; vs batch "
               f"{db[0]:.4f} px {db[1] * 1e3:.3f} mm {db[2] * 1e3:.3f} mm; vs tight {dt[0]:.4f} px "
               f"{dt[1] * 1e3:.3f} mm {dt[2] * 1e3:.3f} mm; flagged {flagged_inc}/{row['flagged_batch']}", flush=True)  # fmt: skip
     return out
@@ -169,20 +187,22 @@ def run_first_rtk(seed: int, quick: bool) -> list[dict[str, Any]]:
         block, _truth = mod.frame_block_from_simulation(sim, seed=seed)
         pj = [j for j, r in enumerate(block.point_roles) if r is Role.CHECK][:3]
         ses = FrameSession(block)
+        t1 = time.perf_counter()
         rep = ses.add_gcps(pj, block.control_enu[pj], 0.02, 0.05)
+        t_call = time.perf_counter() - t1
         cen = ses.poses_points()[1]
         t1 = time.perf_counter()
         res = adjust_frame_block(ses.block)
         tb = time.perf_counter() - t1
         row = {"gps_sigma_h_m": gps_h, "gps_sigma_v_m": gps_v, "update_s": rep.update_s, "batch_s": tb,
-               "ratio": tb / rep.update_s, "converged": rep.converged, "fallback": rep.fallback,
+               "update_call_s": t_call, "ratio": tb / t_call, "converged": rep.converged, "fallback": rep.fallback,
                "fallback_batch_s": ses.fallback_batch_s,
                "max_centre_vs_batch_m": float(np.max(np.linalg.norm(cen - res.centre_enu, axis=1))),
                "block_moved_m": float(np.max(np.linalg.norm(res.centre_enu - ses.batch.centre_enu, axis=1))),
                "flagged": int(ses.gcp_outliers()[pj].sum())}  # fmt: skip
         rows.append(row)
         print(f"first RTK GCPs, GPS {gps_h:g} / {gps_v:g} m: moved {row['block_moved_m']:.2f} m; update "
-              f"{rep.update_s:.3f} s vs batch {tb:.3f} s ({row['ratio']:.2f}x), "
+              f"call {t_call:.3f} s vs batch {tb:.3f} s ({row['ratio']:.2f}x), "
               f"{row['max_centre_vs_batch_m'] * 1e3:.2f} mm from it; fallback: {rep.fallback}", flush=True)  # fmt: skip
     return rows
 
@@ -197,16 +217,19 @@ def markdown(res: dict[str, Any]) -> str:
         "Δ vs batch: against the batch re-solve (`adjust_frame_block`, default options); Δ vs tight: "
         "against the final loss minimised from there to a relative cost change of 1e-14.",
         "",
-        "| added | update (s) | batch (s) | ratio | max Δproj (px) | max Δpoint (mm) | max Δcentre (mm) "
+        "Ratio: (batch − its result assembly) / the add_gcps call (solve vs solve, each with its input "
+        "checks); with result: batch / (add_gcps call + session.result()).",
+        "",
+        "| added | update call (s) | batch (s) | ratio | ratio with result | max Δproj (px) | max Δpoint (mm) | max Δcentre (mm) "
         "| vs tight: Δproj (px) / Δpoint (mm) / Δcentre (mm) | batch vs tight Δpoint (mm) "
         "| block moved (mm) | blunder flagged (inc / batch) |",
-        "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|",
     ]
     for r in u["runs"]:
         name = f"{r['added_gcps']}" + (" (30 m blunder)" if r["blunder_m"] else "")
         flag = f"{r['flagged_incremental']} / {r['flagged_batch']}"
         lines.append(
-            f"| {name} | {r['update_s']:.3f} | {r['batch_s']:.2f} | {r['ratio']:.1f}x | "
+            f"| {name} | {r['update_call_s']:.3f} | {r['batch_s']:.2f} | {r['ratio']:.1f}x | {r['ratio_with_result']:.1f}x | "
             f"{r['max_proj_px']:.4f} | {r['max_point_m'] * 1e3:.2f} | {r['max_centre_m'] * 1e3:.2f} | "
             f"{r['tight_proj_px']:.4f} / {r['tight_point_m'] * 1e3:.3f} / {r['tight_centre_m'] * 1e3:.3f} | "
             f"{r['batch_vs_tight_point_m'] * 1e3:.2f} | {r['max_centre_move_m'] * 1e3:.1f} | {flag} |"
@@ -218,7 +241,7 @@ def markdown(res: dict[str, Any]) -> str:
             "move by re-expanding its models, or replaces an update it cannot follow by the batch "
             "re-solve (one run each).",
             "",
-            "| GPS sigma h / v (m) | block moved (m) | update (s) | batch (s) | ratio | Δcentre vs batch (mm) "
+            "| GPS sigma h / v (m) | block moved (m) | update call (s) | batch (s) | ratio | Δcentre vs batch (mm) "
             "| GCPs flagged | replaced by the batch |",
             "|---|---:|---:|---:|---:|---:|---:|---|",
         ]
@@ -226,7 +249,7 @@ def markdown(res: dict[str, Any]) -> str:
             fb = "no" if r["fallback"] is None else f"yes ({r['fallback'].split(':')[0]})"
             lines.append(
                 f"| {r['gps_sigma_h_m']:g} / {r['gps_sigma_v_m']:g} | {r['block_moved_m']:.2f} | "
-                f"{r['update_s']:.3f} | {r['batch_s']:.3f} | {r['ratio']:.2f}x | "
+                f"{r['update_call_s']:.3f} | {r['batch_s']:.3f} | {r['ratio']:.2f}x | "
                 f"{r['max_centre_vs_batch_m'] * 1e3:.2f} | {r['flagged']} | {fb} |"
             )
     return "\n".join(lines) + "\n"
