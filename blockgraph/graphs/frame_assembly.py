@@ -57,6 +57,7 @@ __all__ = [
     "name_hint",
     "match_image_names",
     "MARK_SLACK_PX",
+    "keypoint_slack_px",
     "mark_outside_image",
     "check_control_marks",
     "UprightAlignment",
@@ -390,6 +391,16 @@ def _far_control_error(off: ControlOffsets, inputs: FrameInputs, gps_llh: F64, g
 #: how far (px) a control mark may lie outside its image (``[-0.5, size - 0.5]``, 0-based pixel
 #: centres): :data:`blockgraph.graphs.observations.OBSERVATION_TOLERANCE_PX`, the one rule
 MARK_SLACK_PX = OBSERVATION_TOLERANCE_PX
+
+
+def keypoint_slack_px(width_px: int, height_px: int) -> float:
+    """How far (px) a tie keypoint of an imported reconstruction (COLMAP ``images.txt``, OpenSfM
+    ``tracks.csv``) may lie outside its ``width_px x height_px`` image (``[-0.5, size - 0.5]``,
+    0-based pixel centres) before the reader refuses it: 2 px or 1 % of the larger side, whichever
+    is more — the rounding of OpenSfM's normalised coordinates, and the keypoints near the border
+    that an undistorted model's smaller image leaves just outside. A keypoint farther out is a
+    corrupt file (before: one at X 99999 of a 4000 px camera ruined a whole adjustment)."""
+    return max(2.0, 0.01 * max(width_px, height_px))
 
 
 def mark_outside_image(image: str, col: float, row: float, width_px: int, height_px: int) -> str | None:  # fmt: skip

@@ -18,7 +18,9 @@ OPENCV_FISHEYE, Brown ones as OPENCV, distortion-free ones as PINHOLE. Others ra
 
 Reading checks what COLMAP guarantees: UTF-8 text (a leading byte-order mark is accepted), valid
 intrinsics (positive focal lengths and sizes), unique CAMERA_ID, IMAGE_ID, NAME and POINT3D_ID,
-two lines per image, integer POINT3D_IDs (−1 = no 3D point). A keypoint naming a POINT3D_ID that
+two lines per image, integer POINT3D_IDs (−1 = no 3D point), keypoints with a 3D point inside
+their camera's image (X in [0, W], Y in [0, H], with the slack of OpenSfM's tracks,
+:func:`~blockgraph.graphs.frame_assembly.keypoint_slack_px`). A keypoint naming a POINT3D_ID that
 ``points3D.txt`` does not hold is left out of the observations with a logged warning (count and
 first image). Every error names the file, the line and the field.
 """
@@ -39,7 +41,10 @@ from blockgraph.errors import (
     UnsupportedFormatError,
     closest_key_hint,
 )
-from blockgraph.graphs.frame_assembly import FrameModelParts  # re-exported for io users
+from blockgraph.graphs.frame_assembly import (  # FrameModelParts: re-exported for io users
+    FrameModelParts,
+    keypoint_slack_px,
+)
 from blockgraph.io.tables import read_text_file
 from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
@@ -440,12 +445,34 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
                 "≥ 0, or -1 for no 3D point)",
                 path=path, line=n2, field="POINTS2D",
             )  # fmt: skip
+        _check_keypoints_in_image(path, n2, arr[:, :2], pid, cameras[cid], name)
         out.append(
             ColmapImage(
                 iid, q, t, cid, name, arr[:, :2] - COLMAP_PIXEL_OFFSET, pid.astype(np.int64)
             )
         )
     return tuple(out)
+
+
+def _check_keypoints_in_image(path: Path, n: int, xy: F64, pid: F64, cam: ColmapCamera, name: str) -> None:  # fmt: skip
+    """Refuse a keypoint with a 3D point (``xy (M, 2)``, COLMAP's convention: pixel corner at 0,
+    so X in ``[0, W]``: internal ``[-0.5, W - 0.5]``) outside its camera's image by more than
+    :func:`~blockgraph.graphs.frame_assembly.keypoint_slack_px`, the rule of OpenSfM's tracks.
+    Before: a keypoint at X 99999 of a 4000 px wide camera was adjusted as a tie observation (exit
+    0, every GCP rejected by the robust solve)."""
+    w, h = cam.width_px, cam.height_px
+    s = keypoint_slack_px(w, h)
+    for q, (axis, size) in enumerate((("X", w), ("Y", h))):
+        out = (pid >= 0) & ((xy[:, q] < -s) | (xy[:, q] > size + s))
+        if out.any():
+            k = int(np.flatnonzero(out)[0])
+            raise FileFormatError(
+                f"{axis} {xy[k, q]:.10g} outside image ({w} x {h}) of camera {cam.camera_id}: keypoint "
+                f"{k} of image {name!r}, POINT3D_ID {int(pid[k])} ({int(out.sum())} such on this line; "
+                f"COLMAP keypoints lie in X 0..{w}, Y 0..{h}, pixel corner at 0, within {s:g} px): a "
+                "corrupt or edited model, or the wrong cameras.txt?",
+                path=path, line=n, field="POINTS2D",
+            )  # fmt: skip
 
 
 def _lines_with_blank(path: Path) -> Iterator[tuple[int, str]]:

@@ -38,7 +38,7 @@ from blockgraph.errors import (
     closest_key_hint,
 )
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.graphs.frame_assembly import FrameModelParts
+from blockgraph.graphs.frame_assembly import FrameModelParts, keypoint_slack_px
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.odm_gcp import GcpList
 from blockgraph.io.tables import read_text_file
@@ -360,7 +360,7 @@ def read_opensfm_tracks(
             coords.append(v)
         w, h = image_sizes[tok[0]]
         uv = pixels_from_normalised(np.array([coords]), w, h)[0]
-        tol = max(2.0, 0.01 * max(w, h))  # px: rounding of the normalisation, and some slack
+        tol = keypoint_slack_px(w, h)  # px: rounding of the normalisation, and some slack
         for q, (field, size) in enumerate((("x", w), ("y", h))):
             if not -0.5 - tol <= uv[q] <= size - 0.5 + tol:
                 raise FileFormatError(
