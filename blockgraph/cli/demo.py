@@ -1,12 +1,6 @@
-"""``blockgraph demo``: simulate a satellite block with known truth, adjust it from files, report.
+"""``blockgraph demo``: simulate a satellite and a UAV block with known truth, adjust and update them.
 
-The demo is a real job: it simulates a ZiYuan-3-like strip (rigorous pushbroom truth; delivered
-RPCs fitted to a perturbed model, so they carry a realistic bias), writes it in the formats a
-user would have (``*_RPC.TXT``, ``points.csv``, ``obs.csv``, ``strips.csv``), reads it back,
-adjusts it (affine bias per virtual strip, Tukey-robust), compares the recovered bias with the
-truth and writes the usual output folder. Then it simulates a UAV block (208 frames, GPS with 10 %
-jumps, tie blunders), writes it as COLMAP text + GPS CSV + ODM gcp_list.txt and adjusts it with
-``blockgraph adjust frame`` (``--no-uav`` skips this part).
+The text of ``blockgraph demo --help`` is :data:`DESCRIPTION`.
 """
 
 from __future__ import annotations
@@ -20,12 +14,32 @@ from typing import Any
 
 import numpy as np
 
+DESCRIPTION = """\
+Run blockgraph end to end on simulated blocks with known truth, from files as a user has them:
+
+1. satellite: a ZiYuan-3-like strip (3 views x --scenes scenes, 12 GCPs, 40 check points, --ties
+   tie points). The truth is a rigorous pushbroom model; the delivered RPCs are fitted to a
+   perturbed one, so they carry a bias (with the defaults 1.1 to 21.7 px at the observations).
+   The block is written as *_RPC.TXT, points.csv, obs.csv and strips.csv (truth.json beside
+   them), read back and adjusted (affine bias per virtual strip, Tukey-robust); the check-point
+   accuracy before and after and the recovered bias against the truth are printed, and the
+   output folder is written (a session). Then `blockgraph update` turns 5 check points into GCPs
+   (iSAM2, no re-solve).
+2. UAV (skipped with --no-uav): a block of 208 frames with GPS (1 m / 2 m, 10 % jumps of 10 m) and
+   tie-point blunders (20 %), written as COLMAP text, a GPS CSV and ODM gcp_list.txt /
+   check_list.txt, adjusted with `blockgraph adjust frame` (robust schedule); then
+   `blockgraph update` turns 3 check points into GCPs.
+
+--out DIR keeps inputs/, results/, uav_inputs/, uav_results/ and uav_new_gcps.csv there (by
+default everything is in a temporary folder, removed at the end).
+"""
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "demo",
-        help="simulate a small satellite block with known truth and adjust it",
-        description=__doc__,
+        help="simulate a satellite and a UAV block with known truth, adjust each and update it with new GCPs",
+        description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(

@@ -19,7 +19,8 @@ from blockgraph.io.outputs import check_no_input_clash, check_output_folder, pro
 
 EPILOG = """\
 examples:
-  blockgraph demo                         simulate a small satellite block and adjust it
+  blockgraph demo                         simulate a satellite and a UAV block with known truth,
+                                          adjust each from its files, then add GCPs (update)
   blockgraph adjust satellite --rpc a_RPC.TXT b_RPC.TXT --points points.csv --observations obs.csv --out result/
   blockgraph update result/ --points new_points.csv --observations new_obs.csv
                                           add GCPs to a finished adjustment (iSAM2, no re-solve)
