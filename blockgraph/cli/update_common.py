@@ -27,9 +27,47 @@ def _s(v: Any) -> str:
     return f"{float(v):.3f} s" if isinstance(v, (int, float)) and np.isfinite(v) else "n/a"
 
 
+def require_report(out_dir: str | Path) -> None:
+    """Refuse a session folder (``adjust satellite|frame --out DIR``) without its report.json: an
+    update takes the options its session was run with from it (the image sigma of observations
+    without one, the geoid undulation of the survey heights) and its update count (review: with
+    it deleted, the update ran with no word and weighted the new marks at 1 px). A folder that
+    holds no session, or a bare API session, is left to the caller, which names what it needs."""
+    d = Path(out_dir)
+    rep = d / "report.json"
+    if rep.exists():
+        return
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.solvers.frame_session import FRAME_SESSION_FILE
+    from blockgraph.solvers.incremental import SESSION_FILE
+
+    if (d / FRAME_SESSION_FILE).is_file():
+        kind = "frame"
+    elif (d / SESSION_FILE).is_file():
+        from blockgraph.solvers.incremental import open_session
+
+        ctx = open_session(d)[1]
+        if not all(k in ctx for k in ("block", "satellite_options", "info")):
+            return  # a bare AdjustmentSession: `blockgraph update` refuses it, saying so
+        kind = "satellite"
+    else:
+        return
+    hist = sorted((int(m.group(1)), f) for f in (d / "history").glob("report_*.json")
+                  if (m := re.fullmatch(r"report_(\d+)\.json", f.name)))  # fmt: skip
+    restore = (f"restore it (e.g. copy {hist[-1][1]} back: the report before the last update, with the "
+               "session's options)" if hist else "restore it")  # fmt: skip
+    raise InvalidInputError(
+        f"{rep}: missing: an update takes the options its session was run with from it (the image "
+        "sigma of new observations without sigma_px, the geoid undulation of the survey heights, "
+        f"the update count) and replaces it; {restore}, or re-run `blockgraph adjust {kind} ... "
+        f"--out {d}`"
+    )
+
+
 def _previous_report(out_dir: str | Path) -> dict[str, Any]:
-    """The report.json in ``out_dir`` (the one an update replaces), ``{}`` if there is none or it
-    cannot be read."""
+    """The report.json in ``out_dir`` (the one an update replaces), ``{}`` if it cannot be read;
+    a session folder without one is refused (:func:`require_report`)."""
+    require_report(out_dir)
     try:
         rep = json.loads((Path(out_dir) / "report.json").read_text())
     except (OSError, ValueError):
@@ -47,7 +85,8 @@ def _unchanged(previous: dict[str, Any], **update: Any) -> dict[str, Any]:
 
 def session_options(out_dir: str | Path) -> dict[str, Any]:
     """``options`` of the report.json in ``out_dir`` (what the session was run with: among them
-    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none."""
+    ``image_sigma_px``, the image sigma its observations without one were given); ``{}`` if none.
+    A session folder without report.json is refused (:func:`require_report`)."""
     opts = _previous_report(out_dir).get("options")
     return dict(opts) if isinstance(opts, dict) else {}
 
@@ -58,7 +97,9 @@ def _positive(v: Any) -> float | None:
 
 def _image_sigma(out_dir: str | Path, given: float | None) -> float:
     """The image sigma of new observations without one: ``given`` (``--image-sigma``), else the
-    session's (its report.json ``options.image_sigma_px``), else 1 px with a warning."""
+    session's (its report.json ``options.image_sigma_px``), else 1 px with a warning. A session
+    folder without report.json is refused even when ``given`` (the update needs it besides)."""
+    require_report(out_dir)
     if given is not None:
         return float(given)
     v = _positive(session_options(out_dir).get("image_sigma_px"))
