@@ -61,8 +61,9 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
                        --points rows with role gcp (WGS84, ellipsoidal heights) make existing
                        check/tie points GCPs, or add new GCPs whose image observations (2+ images)
                        come in --observations)
-  --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m];
-                       role gcp on an existing tie/check id turns it into control; satellite
+  --points FILE        points.csv rows to add: id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m]
+                       (sigma_xy_m horizontal, sigma_h_m HEIGHT, in satellite and UAV sessions
+                       alike); role gcp on an existing tie/check id turns it into control; satellite
                        sessions: a gcp row of an existing GCP with other coordinates or sigmas
                        corrects it (its prior is removed and added again), a check row of an
                        existing check point corrects its coordinates, new check points (and new
@@ -74,7 +75,9 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
   --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
                        one line per image mark), e.g. the file ODM users edit; replaces
-                       --points/--observations
+                       --points/--observations. Its per-point sigmas are `sigma_h_m=` HORIZONTAL
+                       and `sigma_v_m=` vertical (the gcp_list extension `adjust frame` reads):
+                       the same name sigma_h_m is the height sigma in --points (points.csv)
   (satellite sessions adjusted with --geoid-undulation N take the new rows' heights as geoid
   heights too: h = H + N with the session's N)
   --image-sigma PX     image sigma of new observations without sigma_px (default: the session's,
