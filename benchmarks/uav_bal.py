@@ -8,7 +8,8 @@
   distortion): ``GenericProjectionFactorCal3DS2`` with the published intrinsics fixed, gauge by a
   prior on the first pose and the first point; L2.
 
-Reported: initial and final reprojection RMS / median (px), iterations, time, and a note when a
+Reported: initial (where LM starts: the file's values, or for "huber (from L2)" the L2 result it
+continues from) and final reprojection RMS / median (px), iterations, time, and a note when a
 run did not optimise: "no progress" (final RMS within 0.1 % of the start), "worse than start"
 (final RMS above the start: a robust loss keeps down-weighted residuals large), "iteration cap"
 (LM stopped at its 100-iteration limit, not converged). The solver is GTSAM's LM as configured
@@ -23,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._util import add_data_arg, shared_data_path  # noqa: E402
+from benchmarks._util import add_data_arg, record_machine, shared_data_path  # noqa: E402
 from blockgraph.factors.frame import RobustLoss, robust_noise  # noqa: E402
 
 MAX_ITERATIONS = 100
@@ -77,9 +77,7 @@ def bal(
         values.insert(c(i), sfm.camera(i))
     for j in range(sfm.numberTracks()):
         values.insert(p(j), sfm.track(j).point3())
-    e_file = None
-    if start is not None:  # schedule: continue from an earlier stage's optimum
-        e_file = values
+    if start is not None:  # schedule: continue from an earlier stage's optimum (its start)
         values = start
     graph.push_back(
         gtsam.PriorFactorPinholeCameraCal3Bundler(
@@ -105,7 +103,7 @@ def bal(
                     out.append(np.inf)
         return np.array(out)
 
-    e0 = errors(e_file if e_file is not None else values)
+    e0 = errors(values)  # where LM starts: the file's values, or the earlier stage's optimum
     n_behind0 = int((~np.isfinite(e0)).sum())
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(MAX_ITERATIONS)
@@ -248,6 +246,8 @@ def main() -> None:
             how = "--data" if args.data else ("BLOCKGRAPH_SHARED_DATA" if env else "the default")
             ap.exit(2, f"error: data file not found: {f} (data folder from {how}: {data})\n")
 
+    machine = record_machine()
+
     def done(row: dict) -> dict:
         row["note"] = note(row)
         print(f"{row['problem']} {row.get('loss', 'none')}: rms {row['initial']['rms_px']:.3f} -> "
@@ -269,7 +269,6 @@ def main() -> None:
     for r in rows:
         print(f"{r['problem']:28s} {r.get('loss', 'none'):16s} {r['observations']:7d} {r['initial']['rms_px']:8.3f} {r['initial']['median_px']:7.3f} "
               f"{r['final']['rms_px']:8.3f} {r['final']['median_px']:7.3f} {r['iterations']:4d} {r['time_s']:7.2f}  {r['note']}")  # fmt: skip
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     if not args.out.parent.is_dir():
         args.out.parent.mkdir(parents=True)
         print(f"created output folder {args.out.parent}")
