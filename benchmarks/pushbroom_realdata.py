@@ -8,8 +8,11 @@ image sigma 0.05 px, GCP sigma 0.01 m). The recovered correction should be minus
 perturbation, up to the model-vs-RPC misfit. usgscsm ISDs (Mars CTX, LRO NAC): the reference is the
 model itself plus 0.1 px noise (self-consistency on a non-Earth ellipsoid).
 
+Per case the JSON and the table record the GCPs the robust loss (the default Tukey schedule)
+rejected every image mark of (``rejected_gcps``): they do not control the result.
+
 Run: ``python benchmarks/pushbroom_realdata.py [--data DIR] [--out DIR]``; writes
-``benchmarks/results/pushbroom_realdata.json`` and prints a table. Needs the shared data folder
+``benchmarks/results/pushbroom_realdata.{json,md}`` and prints the table. Needs the shared data folder
 (``--data``, else ``$BLOCKGRAPH_SHARED_DATA``, else ../shared/data next to the repository as in
 tests/conftest.py); a missing file is a one-line error (exit 2) before anything runs.
 """
@@ -18,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
@@ -27,7 +29,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # helpers live in tests/
 
-from benchmarks._util import add_data_arg, add_out_arg, out_dir, shared_data_path  # noqa: E402
+from benchmarks._util import (  # noqa: E402
+    add_data_arg,
+    add_out_arg,
+    machine_line,
+    out_dir,
+    record_machine,
+    shared_data_path,
+)
 from blockgraph.io import read_rpc  # noqa: E402
 from blockgraph.io.physical import read_physical_model  # noqa: E402
 from tests.io.physical_refs import dimap_v1_global_rfm  # noqa: E402
@@ -57,6 +66,7 @@ def main() -> None:
         more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
         ap.exit(2, f"error: data file not found: {d / missing[0]}{more}; give --data DIR or set "
                    "BLOCKGRAPH_SHARED_DATA\n")  # fmt: skip
+    machine = record_machine()
     cases = []
     for n in ("PHRDIMAP_P1BP--2018122638935449CP.XML", "PHRDIMAP_P1BP--2017030824934340CP.XML"):
         p = d / "pleiades_shareloc" / "physical_model" / n
@@ -95,22 +105,40 @@ def main() -> None:
             "check_rmse_px_before": a.initial_checkpoints.rmse_px, "check_rmse_px": a.checkpoints.rmse_px,
             "check_rmse_plane_m": a.checkpoints.rmse_plane_m, "gcp_rmse_px": a.gcps.rmse_px,
             "rpc_fit_max_px": a.rpc_fit_max_px if a.rpc_fits else None, "rpc_fit_errors": a.rpc_fit_errors,
+            "gcps": len(a.info.gcp_ids), "rejected_gcps": a.rejected.as_dict(),
             "iterations": a.solution.iterations, "termination": a.solution.termination.value,
             "time_s": time.perf_counter() - t0,
         })  # fmt: skip
         print(f"{path.name}: done", file=sys.stderr, flush=True)
-    meta = {"machine": platform.platform(), "python": platform.python_version(), "perturbation_urad": [[30, -20, 50], [4, -3, 6]]}  # fmt: skip
+    meta = {
+        "perturbation_urad": [[30, -20, 50], [4, -3, 6]],
+        "robust": "tukey (the default schedule)",
+    }
     # (another --data than the default: its own name, the committed result stays)
-    name = "pushbroom_realdata.json" if args.data is None or args.data.resolve() == shared_data_path().resolve() else "pushbroom_realdata_otherdata.json"  # fmt: skip
-    (results / name).write_text(json.dumps({"meta": meta, "runs": rows}, indent=1))
-    print(
-        "| file | reference | ref−model RMS px | max recovery error µrad | check px before → after | plane m | RPC fit max px |"
+    default = args.data is None or args.data.resolve() == shared_data_path().resolve()
+    stem = "pushbroom_realdata" if default else "pushbroom_realdata_otherdata"
+    (results / f"{stem}.json").write_text(
+        json.dumps({"machine": machine, "meta": meta, "runs": rows}, indent=1)
     )
-    print("|---|---|---|---|---|---|---|")
+    lines = [
+        "| file | reference | ref−model RMS px | max recovery error µrad | check px before → after "
+        "| plane m | RPC fit max px | GCPs rejected by the robust loss |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         fit = "n/a" if r["rpc_fit_max_px"] is None else f"{r['rpc_fit_max_px']:.3g}"
-        print(f"| {r['file']} | {r['kind']} | {r['reference_vs_model_rms_px']:.4f} | {r['max_abs_recovery_error_urad']:.3f} | "
-              f"{r['check_rmse_px_before']:.1f} → {r['check_rmse_px']:.3f} | {r['check_rmse_plane_m']:.3f} | {fit} |")  # fmt: skip
+        rej = r["rejected_gcps"]["rejected"]
+        rej_txt = f"{len(rej)} of {r['gcps']}: {', '.join(rej)}" if rej else f"none of {r['gcps']}"
+        lines.append(f"| {r['file']} | {r['kind']} | {r['reference_vs_model_rms_px']:.4f} | {r['max_abs_recovery_error_urad']:.3f} | "
+                     f"{r['check_rmse_px_before']:.1f} → {r['check_rmse_px']:.3f} | {r['check_rmse_plane_m']:.3f} | {fit} | {rej_txt} |")  # fmt: skip
+    md = (
+        "Attitude perturbation (30, −20, 50) µrad + (4, −3, 6) µrad drift recovered at order 1 "
+        "against 5×5 GCPs from the reference, scored on 6×6 check points; the default robust "
+        "schedule (L2 → Huber → Tukey). A GCP whose every image mark the robust loss rejected "
+        f"does not control the result.\n\n{machine_line(machine)}\n\n" + "\n".join(lines) + "\n"
+    )
+    (results / f"{stem}.md").write_text(md)
+    print(md)
 
 
 if __name__ == "__main__":
