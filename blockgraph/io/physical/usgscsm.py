@@ -3,8 +3,8 @@
 Keys used and what blockgraph makes of them (times are ephemeris seconds, TDB past J2000, made
 relative to ``center_ephemeris_time``):
 
-* ``image_lines``, ``image_samples`` — size; ISD/CSM pixels have the first pixel centre at 0.5:
-  internal = ISD - 0.5.
+* ``image_lines``, ``image_samples`` — size, whole numbers up to :data:`MAX_IMAGE_SIZE` px a
+  side; ISD/CSM pixels have the first pixel centre at 0.5: internal = ISD - 0.5.
 * ``line_scan_rate`` — ``[[start_line, start_time, integration_time], ...]``: the time of
   ISD line ``l`` in segment k is ``start_time_k + integration_time_k * (l - start_line_k + 0.5)``
   (usgscsm's exposure centre), i.e. internal row ``r`` at ``start_time + dt * (r + 1 - start_line)``.
@@ -17,11 +17,13 @@ relative to ``center_ephemeris_time``):
   ``constant_rotation`` (3x3, row-major) from there to the sensor frame:
   ``sensor_from_j2000 = C @ R(q)``; ``body_fixed_from_sensor = body_from_j2000 @ sensor_from_j2000^T``.
 * ``focal_length_model.focal_length`` (mm), ``focal2pixel_lines/samples``, ``detector_center``,
-  ``starting_detector_line/sample``, ``detector_line/sample_summing`` — the usgscsm focal-plane map
-  ``detSample = sample * summing + starting_sample`` (line term taken at detector line
-  ``starting_detector_line``), focal-plane ``(x, y)`` mm from the inverse of the 2x2 focal2pixel matrix.
-* ``optical_distortion`` — ``radial`` (``(x, y) (1 - (k0 + k1 r^2 + k2 r^4))``) and ``lrolrocnac``
-  (``y / (1 + k y^2)``) are removed per detector; other models raise.
+  ``starting_detector_line/sample``, ``detector_line/sample_summing`` (positive) — the usgscsm
+  focal-plane map ``detSample = sample * summing + starting_sample`` (line term taken at detector
+  line ``starting_detector_line``), focal-plane ``(x, y)`` mm from the inverse of the 2x2
+  focal2pixel matrix.
+* ``optical_distortion`` — ``radial`` (``(x, y) (1 - (k0 + k1 r^2 + k2 r^4))``: usgscsm's three
+  coefficients, missing higher ones zero; more than three are refused, usgscsm has no term for
+  them) and ``lrolrocnac`` (``y / (1 + k y^2)``) are removed per detector; other models raise.
 * ``radii`` (km) — the body ellipsoid, named after the target body (:func:`body_name`); ``reference_height`` — the model's height range.
 
 Look direction: the sensor frame is the SPICE instrument frame (boresight +z, towards the body),
@@ -69,6 +71,10 @@ __all__ = ["read_usgscsm_isd"]
 log = logging.getLogger(__name__)
 
 _TIME_TOL_S = 1e-6  # ISD tables end exactly at the image edges; allow rounding
+#: the largest ``image_lines`` / ``image_samples`` read (px): real line scanners stay far below
+#: (CTX 5000 samples, HiRISE 20,048; strips of some 10^5 lines); beyond it the detector table
+#: alone would take terabytes (review: 1e12 samples gave a MemoryError of 7.28 TiB)
+MAX_IMAGE_SIZE = 1_000_000
 
 
 #: ISD keys that may name the target body (ALE writes none in the USGS line-scan ISD; others do)
@@ -131,13 +137,11 @@ class _Isd:
             a = np.asarray(raw, dtype=float)
         except (TypeError, ValueError):
             raise FileFormatError("expected numbers", path=self.path, field=key) from None
-        if (
-            a.shape[1:] != shape_tail
-            or (shape_tail and a.ndim != 1 + len(shape_tail))
-            or not np.isfinite(a).all()
-        ):
+        if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail or not np.isfinite(a).all():
+            # (a single number, not a list: before, indexing it raised IndexError further on)
+            got = f"the single number {raw!r}" if a.ndim == 0 else f"shape {a.shape}"
             raise FileFormatError(
-                f"expected finite numbers of shape (N, {', '.join(map(str, shape_tail))}), got shape {a.shape}",
+                f"expected a list of finite numbers of shape (N, {', '.join(map(str, shape_tail))}), got {got}",
                 path=self.path,
                 field=key,
             )
@@ -148,6 +152,26 @@ class _Isd:
         if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
             raise FileFormatError(f"expected a finite number, got {v!r}", path=self.path, field=key)
         return float(v)
+
+    def size(self, key: str, least: int) -> int:
+        """A whole number of pixels in ``[least, MAX_IMAGE_SIZE]`` (before: 0.5 was truncated to
+        0, 1e12 allocated terabytes)."""
+        v = self.number(key)
+        if v != int(v) or not least <= v <= MAX_IMAGE_SIZE:
+            raise FileFormatError(
+                f"expected a whole number of pixels from {least} to {MAX_IMAGE_SIZE:,}, got {self.get(key)!r}",
+                path=self.path,
+                field=key,
+            )
+        return int(v)
+
+    def positive(self, key: str) -> float:
+        v = self.number(key)
+        if not v > 0:
+            raise FileFormatError(
+                f"must be positive, got {self.get(key)!r}", path=self.path, field=key
+            )
+        return v
 
 
 def _rotation_table(isd: _Isd, key: str, t_center: float) -> tuple[np.ndarray, np.ndarray]:
@@ -203,8 +227,16 @@ def _remove_distortion(isd: _Isd, x: np.ndarray, y: np.ndarray) -> tuple[np.ndar
         )
     coeffs = isd.array(f"optical_distortion.{kind}.coefficients")
     if kind == "radial":
+        if not 1 <= coeffs.size <= 3:
+            # usgscsm's radial model has three terms (Distortion.cpp: opticalDistCoef[3]); before,
+            # a fourth and later were dropped without a word
+            raise FileFormatError(
+                f"the radial model has 1 to 3 coefficients (k0 + k1 r^2 + k2 r^4, as usgscsm), got {coeffs.size}",
+                path=isd.path,
+                field=f"optical_distortion.{kind}.coefficients",
+            )
         k = np.zeros(3)
-        k[: min(3, coeffs.size)] = coeffs[:3]
+        k[: coeffs.size] = coeffs
         rr = x * x + y * y
         dr = k[0] + rr * (k[1] + rr * k[2])
         return x * (1.0 - dr), y * (1.0 - dr)
@@ -227,11 +259,11 @@ def read_usgscsm_isd(path: str | Path) -> PushbroomModel:
             path=p,
             field="name_model",
         )
-    n_rows, n_cols = int(isd.number("image_lines")), int(isd.number("image_samples"))
-    if n_rows < 1 or n_cols < 2:
-        raise FileFormatError(
-            f"image size must be positive, got {n_cols} x {n_rows}", path=p, field="image_lines"
-        )
+    n_rows, n_cols = isd.size("image_lines", 1), isd.size("image_samples", 2)
+    sample_summing = isd.positive("detector_sample_summing")  # (before: -1 was read)
+    if isd.has("detector_line_summing"):
+        # (it scales the line term, taken at the starting detector line: checked, not used)
+        isd.positive("detector_line_summing")
     t_center = isd.number("center_ephemeris_time")
 
     # Line times.
@@ -310,9 +342,7 @@ def read_usgscsm_isd(path: str | Path) -> PushbroomModel:
             "singular focal2pixel transformation", path=p, field="focal2pixel_lines"
         )
     cols = np.arange(-1.0, n_cols + 1.0)
-    det_sample = (cols + 0.5) * isd.number("detector_sample_summing") + isd.number(
-        "starting_detector_sample"
-    )
+    det_sample = (cols + 0.5) * sample_summing + isd.number("starting_detector_sample")
     det_line = np.full(cols.shape, isd.number("starting_detector_line"))
     t1 = det_line - isd.number("detector_center.line") - it_l[0]
     t2 = det_sample - isd.number("detector_center.sample") - it_s[0]
