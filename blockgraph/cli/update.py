@@ -69,9 +69,10 @@ adjustment with new GCPs (incremental iSAM2 update of the saved session; no re-s
                        existing check point corrects its coordinates, new check points (and new
                        observations of check points) are evaluated, not used in the solve; UAV
                        sessions: a gcp row of an existing GCP with other coordinates or sigmas
-                       corrects it; new or moved check points, role changes and moved marks are
-                       refused (file and line named); rows equal to the session's change
-                       nothing (DIR is left as it is)
+                       corrects it; new check/tie points, moved check points and role changes
+                       are refused (the file and the point ids named), as are changed marks of
+                       pairs the session holds (the --observations / --gcps file and line);
+                       rows equal to the session's change nothing (DIR is left as it is)
   --observations FILE  obs.csv rows to add: image,point,col,row[,sigma_px]
   --gcps FILE          UAV sessions only: the new GCPs as an ODM gcp_list.txt (map CRS header,
                        one line per image mark), e.g. the file ODM users edit; replaces
@@ -101,7 +102,8 @@ The previous report.json is copied to DIR/history/; the new report.json has timi
 update) beside timing.solve_s (the batch solve it continues). An update the session cannot
 follow is replaced by a batch re-solve of the grown block, with a warning and the reason in
 report.json update.fallback (with the batch's iterations and termination; a batch that stopped
-at its iteration limit is warned about too): a UAV block the new GCPs move by metres (the first RTK GCPs on a
+at its iteration limit is warned about too). That key exists only after a fallback: an update
+that ran incrementally has none, and its update.steps[].fallback are null. Fallbacks: a UAV block the new GCPs move by metres (the first RTK GCPs on a
 GPS-only block: the update diverges) or whose datum iSAM2 cannot factor, a satellite solution
 that is no longer practically determined (if the batch is undetermined too: an error, DIR
 unchanged). The folder stays a session either way.
@@ -135,8 +137,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--gcp-sigma-v", type=float, metavar="M",
                    help="UAV sessions: vertical sigma, as `adjust frame --gcp-sigma-v` (default: the session's)")  # fmt: skip
     p.add_argument("--gcps", type=Path, metavar="FILE",
-                   help="UAV sessions: new GCPs as an ODM gcp_list.txt (any CRS, with their image marks), "
-                        "instead of --points/--observations")  # fmt: skip
+                   help="UAV sessions: new GCPs as an ODM gcp_list.txt (any CRS, with their image marks; its "
+                        "sigma_h_m= is the horizontal sigma, sigma_v_m= the vertical), instead of --points/--observations")  # fmt: skip
     p.add_argument("--max-iterations", type=int, metavar="N",
                    help="satellite sessions: this update's iterations in its final robust stage (default: the session's, 10)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
