@@ -107,6 +107,9 @@ that ran incrementally has none, and its update.steps[].fallback are null. Fallb
 GPS-only block: the update diverges) or whose datum iSAM2 cannot factor, a satellite solution
 that is no longer practically determined (if the batch is undetermined too: an error, DIR
 unchanged). The folder stays a session either way.
+
+Security: session.pkl and frame_session.pkl are Python pickles, loaded by this command; loading a
+crafted pickle runs arbitrary code. Only update session folders you (or someone you trust) wrote.
 """
 
 

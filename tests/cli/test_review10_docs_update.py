@@ -1,7 +1,8 @@
 """Review 10: the README and ``blockgraph update --help`` say precisely where a fallback's reason
 is (``update.fallback`` exists only after a fallback; an incremental update has
-``update.steps[].fallback: null``) and how UAV refusals are named (a new check point: the file
-and its id, no line; a changed mark: the file and line)."""
+``update.steps[].fallback: null``), how UAV refusals are named (a new check point: the file and
+its id, no line; a changed mark: the file and line) and that session files are pickles (open only
+trusted ones)."""
 
 from __future__ import annotations
 
@@ -60,3 +61,12 @@ def test_a_uav_update_refuses_a_new_check_point_by_file_and_id_and_reports_null_
     update = json.loads((out / "report.json").read_text(encoding="utf-8"))["update"]
     assert "fallback" not in update
     assert update["steps"] and all(st["fallback"] is None for st in update["steps"])
+
+
+def test_readme_and_help_warn_that_sessions_are_pickles(capsys) -> None:
+    text = _flat(README.read_text(encoding="utf-8"))
+    assert "**Session files are Python pickles:**" in text
+    assert "only update or open session folders you (or someone you trust) wrote" in text
+    help_text = _update_help(capsys)
+    assert "session.pkl and frame_session.pkl are Python pickles" in help_text
+    assert "Only update session folders you (or someone you trust) wrote." in help_text
