@@ -26,6 +26,7 @@ text in ``colmap/`` (same frame) and ``residuals.png``.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -685,7 +686,12 @@ def write_frame_outputs(
     (``blockgraph update`` passes False: it continues that session)."""
     from blockgraph.graphs.frame_assembly import FrameModelParts
     from blockgraph.io.colmap import colmap_from_parts, write_colmap_text
-    from blockgraph.io.outputs import staged_output, stale_session_outputs, write_json
+    from blockgraph.io.outputs import (
+        other_kind_warning,
+        staged_output,
+        stale_session_outputs,
+        write_json,
+    )
 
     b = result.block
     acc = frame_accuracy(result)
@@ -705,6 +711,10 @@ def write_frame_outputs(
     warned = [*warnings, *filter(None, [rejected_gcps_named(report), rejected_gcps(report), implausible_checks(report)])]  # fmt: skip
     if report_warnings is not None:
         warned += list(report_warnings(report))
+    other = other_kind_warning(out_dir, "frame")
+    if other is not None:
+        logging.getLogger(__name__).warning("%s", other)
+        warned.append(other)
     report["warnings"] = list(dict.fromkeys(warned))
     # fresh (a new adjustment): the folder's earlier session and its history/ reports are stale
     # (``extra_files`` writes the new session); ``blockgraph update`` passes fresh=False

@@ -544,13 +544,23 @@ def write_pushbroom_outputs(
 
     ``input_options`` (e.g. the reader's default image sigma) are recorded under ``options``.
     """
-    from blockgraph.io.outputs import staged_output, stale_session_outputs, write_json
+    from blockgraph.io.outputs import (
+        other_kind_warning,
+        staged_output,
+        stale_session_outputs,
+        write_json,
+    )
 
     out = Path(out_dir)
+    other = other_kind_warning(out, "pushbroom")
+    if other is not None:
+        logger.warning("%s", other)
     # (a pushbroom folder holds no session: an earlier run's session and its history are stale)
     with staged_output(out, previous_outputs(out) + stale_session_outputs(out)) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
+        if other is not None:
+            report["warnings"] = [*report.get("warnings", []), other]
         written = write_block_files(
             stage, adj.solution, adj.block.observations, adj.info.obs_index, adj.points,
             adj.block.frame, adj.models, {name: fit.rpc for name, fit in adj.rpc_fits.items()},

@@ -745,7 +745,12 @@ def write_satellite_outputs(
     ``session`` the folder also holds ``session.pkl``, everything ``blockgraph update`` needs to
     continue the adjustment incrementally (iSAM2) when new GCPs or observations arrive.
     """
-    from blockgraph.io.outputs import staged_output, stale_session_outputs, write_json
+    from blockgraph.io.outputs import (
+        other_kind_warning,
+        staged_output,
+        stale_session_outputs,
+        write_json,
+    )
 
     if not isinstance(adj, SatelliteAdjustment):
         hint = (
@@ -764,9 +769,14 @@ def write_satellite_outputs(
         )
     out = Path(out_dir)
     remove = previous_outputs(out) + (stale_session_outputs(out) if fresh else [])
+    other = other_kind_warning(out, "satellite")
+    if other is not None:
+        logger.warning("%s", other)
     with staged_output(out, remove) as stage:
         report = report_dict(adj)
         report["options"].update(input_options or {})
+        if other is not None:
+            report["warnings"] = [*report.get("warnings", []), other]
         block = adj.block
         written = write_block_files(
             stage, adj.result, block.observations, adj.info.obs_index,

@@ -54,6 +54,7 @@ __all__ = [
     "check_output_folder",
     "check_no_input_clash",
     "stale_session_outputs",
+    "other_kind_warning",
     "SESSION_FILES",
 ]
 
@@ -69,6 +70,35 @@ OUTPUT_SUBFOLDERS = {"rpc": ("_RPC.TXT",), "colmap": ("cameras.txt", "images.txt
 
 #: The session files an output folder may hold (``blockgraph update DIR`` continues from them).
 SESSION_FILES = ("session.pkl", "frame_session.pkl")
+
+
+#: what each kind of run leaves in a folder that a run of the other family does not replace
+_KIND_FAMILY = {"satellite": "rpc", "pushbroom": "rpc", "frame": "frame"}
+_KIND_LEFT = {
+    "rpc": "points.csv, rpc/, residuals_hist.png",
+    "frame": "cameras.csv, cameras.geojson, colmap/",
+}
+
+
+def other_kind_warning(out_dir: str | Path, kind: str) -> str | None:
+    """A warning when ``out_dir`` holds the outputs of another kind of run than ``kind``
+    (``"satellite"``, ``"pushbroom"`` or ``"frame"``): a frame run into a satellite run's folder
+    replaces report.json but leaves that run's points.csv and rpc/ beside its own files (found
+    in review: silently). Satellite and pushbroom runs replace each other's files; None
+    otherwise."""
+    try:
+        prev = json.loads((Path(out_dir) / "report.json").read_text())
+    except (OSError, ValueError):
+        return None
+    was = prev.get("blockgraph_report") if isinstance(prev, dict) else None
+    fam, was_fam = _KIND_FAMILY.get(kind), _KIND_FAMILY.get(str(was))
+    if fam is None or was_fam is None or fam == was_fam:
+        return None
+    return (
+        f"{out_dir} held the outputs of a `blockgraph adjust {was}` run: this {kind} run replaced "
+        f"its report.json, but its own files ({_KIND_LEFT[was_fam]}) stay beside the new ones; "
+        "give each kind of run its own folder"
+    )
 
 
 def stale_session_outputs(out_dir: str | Path) -> list[str]:

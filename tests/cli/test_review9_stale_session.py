@@ -87,3 +87,35 @@ def test_a_frame_run_into_a_session_folder_replaces_session_and_plots(tmp_path: 
     (out / "history" / "report_001.json").write_text("{}")
     write_frame_outputs(res, out, "EPSG:4979", {}, {"total_s": 0.0}, plots=False, fresh=False)
     assert (out / "history" / "report_001.json").is_file()
+
+
+def test_a_run_of_the_other_kind_into_a_folder_warns_what_stays(tmp_path: Path, caplog) -> None:
+    """Review 10: a frame run into a satellite run's folder replaces report.json but leaves its
+    points.csv and rpc/; it now says so (console and report.json), and so does a satellite run
+    into a frame folder. A satellite run into a satellite folder says nothing."""
+    import logging
+
+    from blockgraph.analysis.frame_report import write_frame_outputs
+    from blockgraph.solvers.frame_adjust import adjust_frame_block
+    from tests.uav.blocks import make_block
+
+    out = tmp_path / "out"
+    adj = adjust_satellite(_block(tmp_path), SatelliteOptions(bias="shift"))
+    with caplog.at_level(logging.WARNING):
+        write_satellite_outputs(adj, out, plots=False)
+        write_satellite_outputs(adj, out, plots=False)
+    assert not [r for r in caplog.records if "held the outputs" in r.getMessage()]
+    res = adjust_frame_block(make_block(seed=3, n_strips=2, n_per_strip=5, n_points=120).block)
+    with caplog.at_level(logging.WARNING):
+        write_frame_outputs(res, out, "EPSG:4979", {}, {"total_s": 0.0}, plots=False)
+    msgs = [r.getMessage() for r in caplog.records if "held the outputs" in r.getMessage()]
+    assert len(msgs) == 1 and "adjust satellite" in msgs[0] and "points.csv, rpc/" in msgs[0]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["blockgraph_report"] == "frame" and msgs[0] in rep["warnings"]
+    assert (out / "points.csv").is_file()  # what the warning names: still there
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        write_satellite_outputs(adj, out, plots=False)
+    msgs = [r.getMessage() for r in caplog.records if "held the outputs" in r.getMessage()]
+    assert len(msgs) == 1 and "adjust frame" in msgs[0] and "cameras.csv" in msgs[0]
+    assert msgs[0] in json.loads((out / "report.json").read_text())["warnings"]
