@@ -20,7 +20,9 @@ Calling without a choice for geoid or undeclared heights raises
 Grid geometry: SRTM samples are *points* on whole-degree-inclusive lines — a 1201×1201 (3")
 or 3601×3601 (1") big-endian int16 grid whose first row is the tile's north edge and first
 column its west edge, named after the south-west corner (``N44E005.hgt`` covers lon 5–6°,
-lat 44–45°). Voids (-32768) become NaN. GeoTIFF samples are taken at pixel centres (GDAL
+lat 44–45°). Voids (-32768) become NaN; any other height outside [:data:`SRTM_H_MIN_M`,
+:data:`SRTM_H_MAX_M`] is refused (a little-endian tile read as SRTM's big-endian int16 gave
+heights of ±32 km). GeoTIFF samples are taken at pixel centres (GDAL
 reports the geotransform of the pixel corner); nodata becomes NaN. Only axis-aligned
 geographic (lon/lat degree) GeoTIFFs are accepted; projected DEMs raise
 :class:`~blockgraph.errors.UnsupportedFormatError` naming the CRS.
@@ -45,6 +47,7 @@ from blockgraph.errors import (
 )
 from blockgraph.frames.dem import GridDem
 from blockgraph.io.rpc.geotiff import import_rasterio
+from blockgraph.io.tables import H_MIN_M
 
 logger = logging.getLogger(__name__)
 
@@ -69,6 +72,10 @@ class _Declared(Enum):
 _HGT_NAME = re.compile(r"^([NS])(\d{2})([EW])(\d{3})", re.I)
 _HGT_SIZES = {1201 * 1201 * 2: 1201, 3601 * 3601 * 2: 3601}
 _SRTM_VOID = -32768
+#: plausible SRTM (EGM96) heights, m: the lower bound of the surface points' heights
+#: (:data:`blockgraph.io.tables.H_MIN_M`, below the deepest trench), the upper above Everest
+#: (8,849 m); outside is a byte-order mistake or not an SRTM tile
+SRTM_H_MIN_M, SRTM_H_MAX_M = H_MIN_M, 9_000.0
 
 
 def _parse_vertical(vertical: DemVertical | str | None) -> DemVertical | None:
@@ -129,6 +136,30 @@ def _to_ellipsoidal(
     )
 
 
+def _check_srtm_heights(raw: np.ndarray, path: Path) -> None:
+    """Refuse an SRTM grid (big-endian int16 as read) holding a height other than the void value
+    outside [:data:`SRTM_H_MIN_M`, :data:`SRTM_H_MAX_M`], naming the first and saying when the
+    byte-swapped grid would be plausible (a little-endian tile)."""
+
+    def implausible(a: np.ndarray) -> np.ndarray:
+        return (a != _SRTM_VOID) & ((a < SRTM_H_MIN_M) | (a > SRTM_H_MAX_M))
+
+    bad = implausible(raw)
+    if not bad.any():
+        return
+    i, j = (int(v) for v in np.argwhere(bad)[0])
+    n_bad = int(bad.sum())
+    valid = raw != _SRTM_VOID
+    first = (f"{n_bad:,} of its {int(valid.sum()):,} heights (voids, {_SRTM_VOID}, aside) are outside "
+             f"[{SRTM_H_MIN_M:g}, +{SRTM_H_MAX_M:g}] m, the first {int(raw[i, j])} m at row {i}, column {j}")  # fmt: skip
+    if not implausible(raw.byteswap()).any():
+        why = ("its byte order is probably wrong: SRTM .hgt is big-endian int16, and read "
+               "little-endian every height is plausible; swap its bytes (e.g. numpy .byteswap())")  # fmt: skip
+    else:
+        why = "its byte order is probably wrong (SRTM .hgt is big-endian int16), or it is not an SRTM tile"
+    raise FileFormatError(f"{first}: {why}", path=path, field="heights")
+
+
 def read_srtm_hgt(
     path: str | Path,
     *,
@@ -161,6 +192,7 @@ def read_srtm_hgt(
             path=p, field="size",
         )  # fmt: skip
     raw = np.frombuffer(data, dtype=">i2").reshape(n, n)
+    _check_srtm_heights(raw, p)
     heights = np.where(raw == _SRTM_VOID, np.nan, raw.astype(float))
     heights = _to_ellipsoidal(
         heights, _Declared.GEOID, p, geoid_offset_m, _parse_vertical(vertical), "SRTM (EGM96)"
