@@ -34,7 +34,7 @@ degrees, not far beyond the area). A list without GCP rows is refused.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -96,7 +96,9 @@ class GcpList:
     """Points ``(P,)``: ``names``, ``roles``, ``xyz_map (P, 3)`` in ``crs``, ``sigma_h_m,
     sigma_v_m (P,)`` (NaN = use the defaults). Observations ``(M,)``: ``obs_point`` (index into
     names), ``obs_image`` (image file names), ``obs_uv_px (M, 2)`` internal convention;
-    ``obs_line (M,)``: the line of ``path`` each mark is on (None: not read from lines)."""
+    ``obs_line (M,)``: the line of ``path`` each mark is on (None: not read from lines);
+    ``obs_field (M,)``: where in ``path`` each mark is when it has no lines (a JSON path such as
+    ``points[3].observations[1]``), or None."""
 
     crs: str
     names: tuple[str, ...]
@@ -109,6 +111,7 @@ class GcpList:
     obs_uv_px: F64
     path: Path | None = None
     obs_line: tuple[int, ...] | None = None
+    obs_field: tuple[str, ...] | None = None
 
     def with_checks(self, check_names: set[str] | frozenset[str]) -> GcpList:
         """A copy where the named points are check points (unknown names raise)."""
@@ -121,19 +124,7 @@ class GcpList:
             PointRole.CHECK if n in check_names else r
             for n, r in zip(self.names, self.roles, strict=True)
         )
-        return GcpList(
-            self.crs,
-            self.names,
-            roles,
-            self.xyz_map,
-            self.sigma_h_m,
-            self.sigma_v_m,
-            self.obs_point,
-            self.obs_image,
-            self.obs_uv_px,
-            self.path,
-            self.obs_line,
-        )
+        return replace(self, roles=roles)
 
     def to_control(self, geoid_undulation_m: float | None = None) -> ControlPoints:
         """Geodetic control (EPSG:4979, ellipsoidal heights) for the block assembly; geoid heights
@@ -159,6 +150,8 @@ class GcpList:
         """``path, line n`` of each mark (``path`` alone without lines), for messages."""
         if self.path is None:
             return None
+        if self.obs_field is not None and len(self.obs_field) == len(self.obs_image):
+            return tuple(f"{self.path}, {f}" for f in self.obs_field)
         if self.obs_line is None or len(self.obs_line) != len(self.obs_image):
             return (str(self.path),) * len(self.obs_image)
         return tuple(f"{self.path}, line {n}" for n in self.obs_line)

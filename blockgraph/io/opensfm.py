@@ -38,10 +38,16 @@ from blockgraph.errors import (
     closest_key_hint,
 )
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.graphs.frame_assembly import FrameModelParts, keypoint_slack_px
+from blockgraph.graphs.frame_assembly import (
+    FrameModelParts,
+    keypoint_slack_px,
+    mark_outside_image,
+    match_image_names,
+    name_hint,
+)
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.odm_gcp import GcpList
-from blockgraph.io.tables import read_text_file
+from blockgraph.io.tables import check_geographic, check_height, read_text_file
 from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
 
 __all__ = [
@@ -389,37 +395,190 @@ def read_opensfm_tracks(
     return tuple(ims), tuple(tids), np.array(xy, float).reshape(-1, 2)
 
 
+def _json_number(path: Path, field: str, value: object) -> float:
+    """``value`` as a finite number (not a string, a boolean, NaN or infinity), or a
+    :class:`FileFormatError` naming ``field`` (a JSON path)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise FileFormatError(f"expected a finite number, got {value!r}", path=path, field=field)
+    return float(value)
+
+
+def _gcp_position(path: Path, where: str, pos: object) -> list[float]:
+    """``[lon, lat, alt]`` of the ``position`` at ``where`` (``points[3]``), checked."""
+    if not isinstance(pos, dict):
+        raise FileFormatError(
+            f"expected an object with latitude, longitude, altitude, got {pos!r}",
+            path=path, field=f"{where}.position",
+        )  # fmt: skip
+    vals = {}
+    for key in ("latitude", "longitude", "altitude"):
+        if key not in pos:
+            raise FileFormatError(
+                f"position lacks {key!r} (a GCP needs latitude, longitude and altitude)",
+                path=path, field=f"{where}.position.{key}",
+            )  # fmt: skip
+        vals[key] = _json_number(path, f"{where}.position.{key}", pos[key])
+    check_geographic(vals["longitude"], vals["latitude"], path=path, line=None,
+                     fields=(f"{where}.position.longitude", f"{where}.position.latitude"),
+                     hint="latitude and longitude swapped?")  # fmt: skip
+    check_height(vals["altitude"], path=path, line=None, field=f"{where}.position.altitude")
+    return [vals["longitude"], vals["latitude"], vals["altitude"]]
+
+
 def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]]) -> GcpList:
-    """Read ``ground_control_points.json`` as a :class:`GcpList` in EPSG:4979; points without a
-    position are skipped (they are not control); observations in unknown images are dropped."""
+    """Read ``ground_control_points.json`` as a :class:`GcpList` in EPSG:4979.
+
+    Every field is checked, errors naming the JSON path (``points[3].observations[1].projection``):
+    ``points`` a non-empty list of objects; ``id`` a string or integer, unique; ``position`` an
+    object with finite ``latitude`` (in [-90, 90]), ``longitude`` (in [-180, 180]) and
+    ``altitude`` (a plausible height); ``observations`` a list of objects with a ``shot_id``
+    string and a ``projection`` of 2 finite normalised coordinates inside the image (±0.5, and
+    :data:`~blockgraph.graphs.frame_assembly.MARK_SLACK_PX`); a shot marked twice by one point is
+    refused. Points without a position are not control: skipped with a logged warning; a file
+    where no point has one is refused. Observations in shots not in ``image_sizes`` are dropped
+    with a logged warning (a shot named with a folder prefix matches its photo by file name,
+    :func:`~blockgraph.graphs.frame_assembly.match_image_names`).
+    """
     p = Path(path)
     data = _load_json(p, "OpenSfM GCP file")
     if not isinstance(data, dict):
-        raise FileFormatError("expected a JSON object with 'points'", path=p)
-    names, xyz, obs_point, obs_image, uv = [], [], [], [], []
-    for q, pt in enumerate(data.get("points", [])):
-        pos = pt.get("position")
-        if not pos:
-            continue
-        try:
-            xyz.append([float(pos["longitude"]), float(pos["latitude"]), float(pos["altitude"])])
-        except KeyError as exc:
+        raise FileFormatError(
+            f"expected a JSON object with 'points', got a {type(data).__name__}", path=p
+        )
+    points = data.get("points")
+    if points is None:
+        raise FileFormatError(
+            "no GCPs in the file: it has no 'points' (an OpenSfM ground_control_points.json is "
+            '{"points": [{"id": ..., "position": {...}, "observations": [...]}, ...]})',
+            path=p, field="points",
+        )  # fmt: skip
+    if not isinstance(points, list):
+        raise FileFormatError(
+            f"'points' must be a list of GCPs, got {type(points).__name__}", path=p, field="points"
+        )
+    if not points:
+        raise FileFormatError("no GCPs in the file ('points' is empty)", path=p, field="points")
+    names: list[str] = []
+    first: dict[str, str] = {}
+    xyz: list[list[float]] = []
+    obs_point: list[int] = []
+    obs_shot: list[str] = []
+    obs_xy: list[list[float]] = []
+    obs_field: list[str] = []
+    seen: dict[tuple[str, str], str] = {}
+    no_position: list[str] = []
+    for q, pt in enumerate(points):
+        where = f"points[{q}]"
+        if not isinstance(pt, dict):
+            raise FileFormatError(f"expected a GCP object, got {pt!r}", path=p, field=where)
+        pid = pt.get("id", q)
+        if isinstance(pid, bool) or not isinstance(pid, (str, int)) or not str(pid).strip():
             raise FileFormatError(
-                f"point {pt.get('id', q)!r}: position lacks {exc.args[0]!r}",
-                path=p,
-                field=f"points[{q}].position",
-            ) from None
-        names.append(str(pt.get("id", q)))
-        for ob in pt.get("observations", []):
+                f"expected a GCP id (a string or integer), got {pid!r}", path=p, field=f"{where}.id"
+            )
+        name = str(pid).strip()
+        if name in first:
+            raise FileFormatError(
+                f"duplicate GCP id {name!r} (also {first[name]})", path=p, field=f"{where}.id"
+            )
+        first[name] = where
+        pos = pt.get("position")
+        if pos is None:
+            no_position.append(name)
+            continue
+        xyz.append(_gcp_position(p, where, pos))
+        names.append(name)
+        if "observations" not in pt:
+            raise FileFormatError(
+                f"GCP {name!r} has no 'observations' (a list of its marks: shot_id, projection)",
+                path=p, field=f"{where}.observations",
+            )  # fmt: skip
+        obs = pt["observations"]
+        if not isinstance(obs, list):
+            raise FileFormatError(
+                f"expected a list of marks (shot_id, projection), got {obs!r}",
+                path=p, field=f"{where}.observations",
+            )  # fmt: skip
+        for k, ob in enumerate(obs):
+            at = f"{where}.observations[{k}]"
+            if not isinstance(ob, dict):
+                raise FileFormatError(
+                    f"expected a mark object (shot_id, projection), got {ob!r}", path=p, field=at
+                )
+            for key in ("shot_id", "projection"):
+                if key not in ob:
+                    raise FileFormatError(
+                        f"mark lacks {key!r} (a mark is {{\"shot_id\": image, \"projection\": [x, y]}})",
+                        path=p, field=f"{at}.{key}",
+                    )  # fmt: skip
             shot = ob.get("shot_id")
-            if shot not in image_sizes:
-                continue
-            w, h = image_sizes[shot]
+            if not isinstance(shot, str) or not shot.strip():
+                raise FileFormatError(
+                    f"expected the shot's image name, got {shot!r}", path=p, field=f"{at}.shot_id"
+                )
+            proj = ob.get("projection")
+            if not isinstance(proj, list) or len(proj) != 2:
+                raise FileFormatError(
+                    f"expected the normalised mark [x, y], got {proj!r}",
+                    path=p, field=f"{at}.projection",
+                )  # fmt: skip
+            xy = [_json_number(p, f"{at}.projection[{c}]", v) for c, v in enumerate(proj)]
+            if (name, shot) in seen:
+                raise FileFormatError(
+                    f"GCP {name!r} is marked twice in shot {shot!r} (also {seen[name, shot]})",
+                    path=p, field=f"{at}.shot_id",
+                )  # fmt: skip
+            seen[name, shot] = at
             obs_point.append(len(names) - 1)
-            obs_image.append(shot)
-            uv.append(pixels_from_normalised(np.asarray(ob["projection"], float)[None], w, h)[0])
+            obs_shot.append(shot)
+            obs_xy.append(xy)
+            obs_field.append(at)
+    if not names:
+        raise FileFormatError(
+            f"no GCPs in the file: none of its {len(points)} points has a position (latitude, "
+            "longitude, altitude); points without one are not control",
+            path=p, field="points",
+        )  # fmt: skip
+    if no_position:
+        log.warning(
+            "%s: %d of %d points have no position and are not control (skipped): %s",
+            p, len(no_position), len(points), ", ".join(map(repr, no_position[:5]))
+            + (", ..." if len(no_position) > 5 else ""),
+        )  # fmt: skip
+    matched, _ = match_image_names(obs_shot, list(image_sizes))
+    shots = [matched.get(s, s) for s in obs_shot]
+    keep = [k for k, s in enumerate(shots) if s in image_sizes]
+    dropped = [s for s in dict.fromkeys(obs_shot) if matched.get(s, s) not in image_sizes]
+    if dropped:
+        log.warning(
+            "%s: %d of %d GCP observations are in shots not in the model (left out): %s",
+            p, len(obs_shot) - len(keep), len(obs_shot), _name_hints(dropped, list(image_sizes)),
+        )  # fmt: skip
+    uv = []
+    for k in keep:
+        w, h = image_sizes[shots[k]]
+        col, row = pixels_from_normalised(np.array([obs_xy[k]]), w, h)[0]
+        outside = mark_outside_image(shots[k], float(col), float(row), w, h)
+        if outside is not None:
+            raise FileFormatError(
+                f"normalised mark {obs_xy[k]}: {outside}; OpenSfM normalised coordinates are centred "
+                "on the image and divided by its larger side (within ±0.5)",
+                path=p, field=f"{obs_field[k]}.projection",
+            )  # fmt: skip
+        uv.append([col, row])
     n = len(names)
     return GcpList(
         "EPSG:4979", tuple(names), (PointRole.GCP,) * n, np.array(xyz, float).reshape(-1, 3), np.full(n, np.nan), np.full(n, np.nan),
-        np.array(obs_point, np.int64), tuple(obs_image), np.array(uv, float).reshape(-1, 2), p,
+        np.array([obs_point[k] for k in keep], np.int64), tuple(shots[k] for k in keep), np.array(uv, float).reshape(-1, 2), p,
+        obs_field=tuple(obs_field[k] for k in keep),
     )  # fmt: skip
+
+
+def _name_hints(names: list[str], valid: list[str]) -> str:
+    """``'a' (did you mean 'A.jpg'?), 'b', ...`` for the first few ``names`` (near misses only,
+    :func:`~blockgraph.graphs.frame_assembly.name_hint`)."""
+    out = []
+    for nm in names[:5]:
+        h = name_hint(nm, valid)
+        out.append(f"{nm!r} (did you mean {h}?)" if h else repr(nm))
+    return ", ".join(out) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
