@@ -14,13 +14,17 @@ Figures: check RMSE (px; measured − projection of the surveyed point) and the 
 adjusted model at the TRUE point vs the TRUE image position: no image or survey noise), mean over
 seeds. Image noise 0.3 px, survey 0.2 m / 0.3 m.
 
-A cell the library refuses is recorded with its reason: ``UnderconstrainedError`` (free
-parameters) as "under-constrained", ``ConvergenceError`` (an implausible solution, e.g. the robust
-loss rejecting every GCP observation) as "refused".
+A cell the library refuses is recorded with its reason and labelled by its cause
+(``_util.refusal_cause``): "under-constrained" when the GCP geometry leaves parameters free or
+undetermined (``UnderconstrainedError``), "rejected (robust loss)" when the robust loss rejected
+the (clean) GCP marks the model cannot fit and the library refused what was left (an
+``UnderconstrainedError`` for the redundancy, e.g. the RPC shift with 4 corners, or a
+``ConvergenceError`` for the implausible solution, e.g. attitude order 0), "refused
+(implausible)" for another ``ConvergenceError``.
 
 Run: ``python benchmarks/pushbroom_attitude_order.py [--seeds N] [--quick] [--out DIR]``; the
 default run (3 seeds) writes ``benchmarks/results/pushbroom_attitude_order.{json,md,png}``,
-``--quick`` ``..._quick.*``, other seed counts ``..._seedsN.*`` (the committed results are only
+``--quick`` (one seed, 12000-row strip; not with ``--seeds``) ``..._quick.*``, other seed counts ``..._seedsN.*`` (the committed results are only
 replaced by a default run).
 """
 
@@ -33,7 +37,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -45,11 +48,15 @@ sys.path.insert(
 )  # the simulation helper lives in tests/
 
 from benchmarks._util import (  # noqa: E402
+    CAUSE_LEGEND,
     THREAD_NOTE,
     add_out_arg,
+    machine_line,
     out_dir,
     positive_int,
+    record_machine,
     refusal_cell,
+    refusal_fields,
     refused_notes,
 )
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
@@ -69,6 +76,8 @@ from tests.pushbroom.simblock import grid_uv, simulate, truth_error_px, with_tru
 DEFAULT_SEEDS = 3
 ORDERS = (0, 1, 2, 3)
 RPC_BIASES = (BiasModel.SHIFT, BiasModel.AFFINE, BiasModel.POLY2)
+#: Realistic navigation error over the strip (µrad, coefficients of tau^k, tau in [-1, 1]).
+DRIFT_URAD = np.array([[25.0, 12.0, -6.0, 4.0], [-18.0, 9.0, 5.0, -3.0], [40.0, -10.0, 0.0, 0.0]])
 
 
 def gcp_sets(model):
@@ -83,31 +92,24 @@ def gcp_sets(model):
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=THREAD_NOTE)
-    ap.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS)
-    ap.add_argument("--quick", action="store_true", help="one seed, smaller strip")
-    add_out_arg(ap)
-    args = ap.parse_args()
-    results = out_dir(args.out)  # (checked before the run, not after it)
-    n_rows = 12000 if args.quick else 30000
-    seeds = 1 if args.quick else args.seeds
+QUICK_ROWS, FULL_ROWS = 12000, 30000  # strip length (rows) of --quick / the default run
+
+
+def run_experiment(seeds: int, n_rows: int) -> tuple[list[dict], list[str]]:
+    """Every method on every GCP set for ``seeds`` seeds on a strip of ``n_rows`` rows: one row
+    per run (``check_rmse_px``/``truth_error_px``, or the :func:`refusal_fields` of a refusal),
+    and the GCP set names in table order."""
     orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
     nominal = synthetic_pushbroom(orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=n_rows, gsd_m=2.1, name="strip")  # fmt: skip
     rpc = fit_rpc(nominal, n_xy=(15, 41), n_h=7).rpc
-    # Realistic navigation error over the strip (µrad, coefficients of tau^k, tau in [-1, 1]).
-    drift_urad = np.array(
-        [[25.0, 12.0, -6.0, 4.0], [-18.0, 9.0, 5.0, -3.0], [40.0, -10.0, 0.0, 0.0]]
-    )
     rows = []
-    t_start = time.perf_counter()
     for seed in range(seeds):
         rng = np.random.default_rng(100 + seed)
         jitter = AttitudeJitter.random(
             rng, n_harmonics=3, amplitude_rad=1e-6, f_min_hz=0.1, f_max_hz=2.0
         )
         truth = with_true_attitude(
-            nominal, drift_urad * 1e-6 * rng.uniform(0.7, 1.3, (3, 1)), jitter
+            nominal, DRIFT_URAD * 1e-6 * rng.uniform(0.7, 1.3, (3, 1)), jitter
         )
         checks = grid_uv(nominal, 10, 30, 0.05)
         for set_name, uv in gcp_sets(nominal).items():
@@ -127,10 +129,8 @@ def main() -> None:
                     row |= {"check_rmse_px": adj.checkpoints.rmse_px, "check_max_px": adj.checkpoints.max_px,
                             "truth_error_px": truth_error_px(adj.models, sim, ids),
                             "iterations": adj.solution.iterations}  # fmt: skip
-                except UnderconstrainedError as exc:
-                    row |= {"underconstrained": str(exc)[:200]}
-                except ConvergenceError as exc:
-                    row |= {"refused": str(exc)[:300]}
+                except (UnderconstrainedError, ConvergenceError) as exc:
+                    row |= refusal_fields(exc)
                 row["time_s"] = time.perf_counter() - t0
                 rows.append(row)
             sat = SatelliteBlock((rpc,), sim.block.points, sim.block.observations)
@@ -143,15 +143,29 @@ def main() -> None:
                     row |= {"check_rmse_px": adj_s.checkpoints.rmse_px, "check_max_px": adj_s.checkpoints.max_px,
                             "truth_error_px": truth_error_px(adj_s.models, sim, ids),
                             "iterations": adj_s.result.iterations}  # fmt: skip
-                except UnderconstrainedError as exc:
-                    row |= {"underconstrained": str(exc)[:200]}
-                except ConvergenceError as exc:
-                    row |= {"refused": str(exc)[:300]}
+                except (UnderconstrainedError, ConvergenceError) as exc:
+                    row |= refusal_fields(exc)
                 row["time_s"] = time.perf_counter() - t0
                 rows.append(row)
             print(f"seed {seed} {set_name}: done", file=sys.stderr, flush=True)
+    return rows, list(gcp_sets(nominal))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=THREAD_NOTE)
+    ap.add_argument("--seeds", type=positive_int, default=None,
+                    help=f"number of seeds (default {DEFAULT_SEEDS}; not with --quick)")  # fmt: skip
+    ap.add_argument("--quick", action="store_true", help="one seed, smaller strip")
+    add_out_arg(ap)
+    args = ap.parse_args()
+    if args.quick and args.seeds is not None:
+        ap.error("--quick runs one seed on a smaller strip; it cannot be combined with --seeds")
+    results = out_dir(args.out)  # (checked before the run, not after it)
+    machine = record_machine()
+    seeds = 1 if args.quick else (args.seeds or DEFAULT_SEEDS)
+    t_start = time.perf_counter()
+    rows, sets = run_experiment(seeds, QUICK_ROWS if args.quick else FULL_ROWS)
     methods = [f"rigorous order {o}" for o in ORDERS] + [f"RPC {b.value}" for b in RPC_BIASES]
-    sets = list(gcp_sets(nominal))
     table: dict[str, dict[str, dict]] = {}
     texts: dict[str, dict[str, str]] = {}
     for m in methods:
@@ -160,19 +174,19 @@ def main() -> None:
             rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
             table[m][s], texts[m][s] = refusal_cell(rs)
     suffix = "_quick" if args.quick else ("" if seeds == DEFAULT_SEEDS else f"_seeds{seeds}")
-    meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": seeds,
-            "strip_px": [nominal.n_cols, nominal.n_rows], "rpc_fit_max_px": None,
-            "drift_urad_tau_coeffs": drift_urad.tolist(), "jitter_urad": 1.0, "image_sigma_px": 0.3,
+    meta = {"seeds": seeds,
+            "strip_px": [5000, QUICK_ROWS if args.quick else FULL_ROWS], "rpc_fit_max_px": None,
+            "drift_urad_tau_coeffs": DRIFT_URAD.tolist(), "jitter_urad": 1.0, "image_sigma_px": 0.3,
             "total_s": time.perf_counter() - t_start}  # fmt: skip
     (results / f"pushbroom_attitude_order{suffix}.json").write_text(
-        json.dumps({"meta": meta, "table": table, "runs": rows}, indent=1)
+        json.dumps({"machine": machine, "meta": meta, "table": table, "runs": rows}, indent=1)
     )
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for m in methods:
         lines.append(f"| {m} | " + " | ".join(texts[m][s] for s in sets) + " |")
     md = (
-        f"check RMSE px (truth error px), mean of {seeds} seed(s); under-constrained = "
-        "UnderconstrainedError, refused = ConvergenceError (implausible solution)\n\n"
+        f"check RMSE px (truth error px), mean of {seeds} seed(s); {CAUSE_LEGEND}; [k/n ...]: "
+        f"mean over the other seeds\n\n{machine_line(machine)}\n\n"
         + "\n".join(lines)
         + "\n"
         + refused_notes(rows)

@@ -17,9 +17,9 @@ two identical rays and cannot be intersected (the block drops them). Methods:
   scenes share one bias through shifts derived from the RPCs).
 
 Figures: check RMSE and truth error (px; adjusted model at the TRUE point vs the TRUE image
-position), mean over seeds. A cell the library refuses is recorded with its reason:
-``UnderconstrainedError`` as "under-constrained", ``ConvergenceError`` (an implausible solution)
-as "refused". Run: ``python benchmarks/pushbroom_strip_scenes.py [--seeds N] [--out DIR]``; the
+position), mean over seeds. A cell the library refuses is recorded with its reason and labelled by its cause (as in
+``pushbroom_attitude_order.py``: "under-constrained", "rejected (robust loss)", "refused
+(implausible)"). Run: ``python benchmarks/pushbroom_strip_scenes.py [--seeds N] [--out DIR]``; the
 default run (3 seeds) writes ``benchmarks/results/pushbroom_strip_scenes.{json,md}``, other seed
 counts ``pushbroom_strip_scenes_seedsN.{json,md}``.
 """
@@ -33,7 +33,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -45,11 +44,15 @@ sys.path.insert(
 )  # the simulation helper lives in tests/
 
 from benchmarks._util import (  # noqa: E402
+    CAUSE_LEGEND,
     THREAD_NOTE,
     add_out_arg,
+    machine_line,
     out_dir,
     positive_int,
+    record_machine,
     refusal_cell,
+    refusal_fields,
     refused_notes,
 )
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
@@ -78,6 +81,7 @@ def main() -> None:
     add_out_arg(ap)
     args = ap.parse_args()
     results = out_dir(args.out)  # (checked before the run, not after it)
+    machine = record_machine()
     orbit = CircularOrbit.over(20.0, 45.0, altitude_m=505e3, inclination_deg=97.4)
     strip = synthetic_pushbroom(orbit, lon_deg=20.0, lat_deg=45.0, n_cols=5000, n_rows=36000, gsd_m=2.1, name="strip")  # fmt: skip
     scenes = split_strip(strip, SCENE_ROWS, OVERLAP)
@@ -131,10 +135,8 @@ def main() -> None:
                         "check_rmse_px": adj.checkpoints.rmse_px,
                         "truth_error_px": truth_error_px(adj.models, sim, ids),
                     }
-                except UnderconstrainedError as exc:
-                    row |= {"underconstrained": str(exc)[:200]}
-                except ConvergenceError as exc:
-                    row |= {"refused": str(exc)[:300]}
+                except (UnderconstrainedError, ConvergenceError) as exc:
+                    row |= refusal_fields(exc)
                 row["time_s"] = time.perf_counter() - t0
                 rows.append(row)
             for scope in (BiasScope.SCENE, BiasScope.VIRTUAL_STRIP):
@@ -155,10 +157,8 @@ def main() -> None:
                             "check_rmse_px": adj_s.checkpoints.rmse_px,
                             "truth_error_px": truth_error_px(adj_s.models, sim, ids),
                         }
-                    except UnderconstrainedError as exc:
-                        row |= {"underconstrained": str(exc)[:200]}
-                    except ConvergenceError as exc:
-                        row |= {"refused": str(exc)[:300]}
+                    except (UnderconstrainedError, ConvergenceError) as exc:
+                        row |= refusal_fields(exc)
                     row["time_s"] = time.perf_counter() - t0
                     rows.append(row)
             print(f"seed {seed} {set_name}: done", file=sys.stderr, flush=True)
@@ -172,19 +172,21 @@ def main() -> None:
             rs = [r for r in rows if r["method"] == m and r["gcps"] == s]
             table[m][s], texts[m][s] = refusal_cell(rs)
     suffix = "" if args.seeds == DEFAULT_SEEDS else f"_seeds{args.seeds}"
-    meta = {"machine": platform.platform(), "python": platform.python_version(), "seeds": args.seeds,
+    meta = {"seeds": args.seeds,
             "strip_px": [strip.n_cols, strip.n_rows], "scene_rows": SCENE_ROWS, "overlap_rows": OVERLAP,
             "total_s": time.perf_counter() - t_start}  # fmt: skip
     (results / f"pushbroom_strip_scenes{suffix}.json").write_text(
-        json.dumps({"meta": meta, "table": table, "runs": rows}, indent=1)
+        json.dumps({"machine": machine, "meta": meta, "table": table, "runs": rows}, indent=1)
     )
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for m in methods:
         lines.append(f"| {m} | " + " | ".join(texts[m][s] for s in sets) + " |")
     md = (
-        f"check RMSE px (truth error px), mean of {args.seeds} seed(s); under-constrained = "
-        "UnderconstrainedError, refused = ConvergenceError (implausible solution); [k/n refused]: "
-        "mean over the other seeds\n\n" + "\n".join(lines) + "\n" + refused_notes(rows)
+        f"check RMSE px (truth error px), mean of {args.seeds} seed(s); {CAUSE_LEGEND}; [k/n ...]: "
+        f"mean over the other seeds\n\n{machine_line(machine)}\n\n"
+        + "\n".join(lines)
+        + "\n"
+        + refused_notes(rows)
     )
     (results / f"pushbroom_strip_scenes{suffix}.md").write_text(md)
     print(md)
