@@ -1,19 +1,26 @@
-"""The one internal pixel convention, and conversions from vendor conventions.
+"""The one internal pixel convention, and the offsets of vendor conventions to it.
 
 Internal convention (used everywhere outside ``io/``): image coordinates are ``(col, row)``,
 0-based, with integer values at pixel **centres** — the GDAL/rpcm RPC convention. The centre
 of the top-left pixel is ``(0.0, 0.0)``; its top-left corner is ``(-0.5, -0.5)``.
 
-Vendor conventions are converted in ``io/`` only, with the offsets below:
+Vendor conventions are converted in ``io/`` only. The readers apply their offsets themselves
+(``io/rpc/xml_dimap.py`` and ``io/physical/dimap.py`` −1, ``io/colmap.py``
+``COLMAP_PIXEL_OFFSET``, ``io/opensfm.py``); :class:`PixelConvention` and
+:func:`offset_to_internal` name the offsets below for reference and are called by no reader:
 
-=====================================  ==================================  ============
-convention                              first pixel centre                  to internal
-=====================================  ==================================  ============
-internal, GDAL RPC, rpcm, OSSIM .geom   (0, 0)                              +0
-DIMAP (Pleiades, SPOT 6/7) RPC/model    (1, 1)                              −1
-corner based (CNES grids, OpenCV        (0.5, 0.5)                          −0.5
-keypoint centres in image corners)
-=====================================  ==================================  ============
+=========================================  ==================================  ============
+convention                                  first pixel centre                  to internal
+=========================================  ==================================  ============
+internal, GDAL RPC, rpcm, OSSIM .geom,      (0, 0)                              +0
+OpenCV (``KeyPoint.pt``, optical flow)
+DIMAP v1/v2 (Pleiades, SPOT 6/7)            (1, 1)                              −1
+RPC/model
+corner based (CNES localisation grids,      (0.5, 0.5)                          −0.5
+read only by the tests; COLMAP text)
+=========================================  ==================================  ============
+
+See docs/conventions.md for every format.
 """
 
 from __future__ import annotations
