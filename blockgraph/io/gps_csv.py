@@ -1,8 +1,9 @@
 """GPS positions of images from a CSV file.
 
-Header ``image,x,y,z`` with optional ``sigma_h_m,sigma_v_m`` (any column order; extra columns
-are ignored). ``image`` is the image file name as in the COLMAP / OpenSfM model; coordinates are
-in the CRS given by the caller (``--gps-crs``, default ``EPSG:4979``: x = lon_deg, y = lat_deg,
+Header ``image,x,y,z`` with optional ``sigma_h_m,sigma_v_m`` (any column order; other columns
+are refused, naming them, and so are rows with more fields than the header: a decimal comma?).
+``image`` is the image file name as in the COLMAP / OpenSfM model; coordinates are in the CRS
+given by the caller (``--gps-crs``, default ``EPSG:4979``: x = lon_deg, y = lat_deg,
 z = ellipsoidal height). Empty sigma cells mean "use the default".
 
 The file is UTF-8 (a leading byte-order mark is accepted). In a geographic CRS, x must be a
@@ -14,17 +15,16 @@ in it (:func:`blockgraph.io.odm_gcp.implausible_map_coordinates`). A file withou
 from __future__ import annotations
 
 import csv
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from blockgraph.errors import FileFormatError, closest_key_hint
+from blockgraph.errors import FileFormatError
 from blockgraph.frames.crs import GEODETIC_3D, parse_crs
 from blockgraph.frames.map_crs import is_geographic
-from blockgraph.io.tables import check_geographic, check_height, read_text_file
+from blockgraph.io.tables import check_geographic, check_height, table_rows
 
 __all__ = ["GpsTable", "read_gps_csv", "write_gps_csv"]
 
@@ -44,76 +44,71 @@ class GpsTable:
     crs: str = GEODETIC_3D
 
 
+def _gps_header(header: list[str]) -> str | None:
+    """The refusal of a header that is blockgraph's own ``cameras.csv`` (adjusted centres and
+    orientations), or None."""
+    if {"omega_deg", "phi_deg", "kappa_deg"} <= set(header):
+        return (
+            "this is the cameras.csv that blockgraph adjust frame writes (adjusted centres and omega, "
+            "phi, kappa, in its output CRS), not a GPS file: to use its centres as GPS positions, keep "
+            f"the columns image,x,y,z (with {','.join(OPTIONAL)} for their sigmas) and give its CRS "
+            "as --gps-crs"
+        )
+    return None
+
+
 def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
-    """Read a GPS CSV; bad rows raise :class:`FileFormatError` with line and column."""
+    """Read a GPS CSV; bad rows raise :class:`FileFormatError` with line and column.
+
+    The table rules of :func:`blockgraph.io.tables.table_rows` hold: the header holds the
+    required columns and no unknown ones (before: a misspelt ``sigma_h`` was ignored and the
+    defaults used), and a row with more fields than the header is refused (before: a decimal
+    comma in z, ``47.369,499,323``, read z = 499)."""
     p = Path(path)
     geographic = is_geographic(crs)  # an unknown CRS is refused before the file is read
     has_height = not parse_crs(crs).is_geocentric
-    text = read_text_file(p, "GPS file")
-    with io.StringIO(text, newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
+    images: list[str] = []
+    first: dict[str, int] = {}
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    for n, rec in table_rows(p, REQUIRED, OPTIONAL, "GPS file", _gps_header):
+        name = rec["image"]
+        if not name:
+            raise FileFormatError("empty image name", path=p, line=n, field="image")
+        if name in first:
             raise FileFormatError(
-                "empty GPS file (expected header image,x,y,z)", path=p, line=1
-            ) from None
-        for col in REQUIRED:
-            if col not in header:
-                near = next((h for h in header if closest_key_hint(h, [col])), "")
+                f"duplicate image {name!r} (first on line {first[name]})",
+                path=p, line=n, field="image",
+            )  # fmt: skip
+        first[name] = n
+        vals = []
+        for col in ("x", "y", "z") + OPTIONAL:
+            cell = rec.get(col, "")
+            if not cell and col in OPTIONAL:
+                vals.append(np.nan)
+                continue
+            try:
+                v = float(cell)
+            except ValueError:
                 raise FileFormatError(
-                    f"missing column {col!r}{f' (found {near!r})' if near else ''}; header must contain {list(REQUIRED)}",
+                    f"expected a number, got {cell!r}", path=p, line=n, field=col
+                ) from None
+            if not np.isfinite(v) or (col in OPTIONAL and v <= 0):
+                raise FileFormatError(
+                    f"{'sigma must be positive' if col in OPTIONAL else 'value must be finite'}, got {cell!r}",
                     path=p,
-                    line=1,
+                    line=n,
                     field=col,
                 )
-        idx = {h: header.index(h) for h in REQUIRED + OPTIONAL if h in header}
-        images: list[str] = []
-        rows: list[list[float]] = []
-        lines: list[int] = []
-        for n, rec in enumerate(reader, start=2):
-            if not rec or all(not c.strip() for c in rec):
-                continue
-            if len(rec) < len(header):
-                raise FileFormatError(
-                    f"expected {len(header)} fields, got {len(rec)}", path=p, line=n
-                )
-            name = rec[idx["image"]].strip()
-            if not name:
-                raise FileFormatError("empty image name", path=p, line=n, field="image")
-            if name in images:
-                raise FileFormatError(f"duplicate image {name!r}", path=p, line=n, field="image")
-            vals = []
-            for col in ("x", "y", "z") + OPTIONAL:
-                if col not in idx:
-                    vals.append(np.nan)
-                    continue
-                cell = rec[idx[col]].strip()
-                if not cell and col in OPTIONAL:
-                    vals.append(np.nan)
-                    continue
-                try:
-                    v = float(cell)
-                except ValueError:
-                    raise FileFormatError(
-                        f"expected a number, got {cell!r}", path=p, line=n, field=col
-                    ) from None
-                if not np.isfinite(v) or (col in OPTIONAL and v <= 0):
-                    raise FileFormatError(
-                        f"{'sigma must be positive' if col in OPTIONAL else 'value must be finite'}, got {cell!r}",
-                        path=p,
-                        line=n,
-                        field=col,
-                    )
-                vals.append(v)
-            if geographic:
-                check_geographic(vals[0], vals[1], path=p, line=n, fields=("x", "y"),
-                                 hint=f"{crs} takes x = lon, y = lat in degrees")  # fmt: skip
-            if has_height:
-                check_height(vals[2], path=p, line=n, field="z")
-            images.append(name)
-            rows.append(vals)
-            lines.append(n)
+            vals.append(v)
+        if geographic:
+            check_geographic(vals[0], vals[1], path=p, line=n, fields=("x", "y"),
+                             hint=f"{crs} takes x = lon, y = lat in degrees")  # fmt: skip
+        if has_height:
+            check_height(vals[2], path=p, line=n, field="z")
+        images.append(name)
+        rows.append(vals)
+        lines.append(n)
     if not images:
         raise FileFormatError("no GPS rows (only the header)", path=p)
     a = np.array(rows, float).reshape(-1, 5)

@@ -46,6 +46,7 @@ __all__ = [
     "write_points_csv",
     "write_observations_csv",
     "image_name_from_path",
+    "table_rows",
     "atomic_write_text",
 ]
 
@@ -199,13 +200,23 @@ def check_height(h_m: float, *, path: Path, line: int | None, field: str) -> Non
         )  # fmt: skip
 
 
-def _rows(
+def table_rows(
     path: Path,
     required: tuple[str, ...],
     optional: tuple[str, ...],
     what: str,
     check_header: Callable[[list[str]], str | None] | None = None,
 ) -> Iterator[tuple[int, dict[str, str]]]:
+    """The rows of the comma-separated table ``path`` (``what``: its role, for messages) as
+    ``(line, {column: stripped cell})``, blank rows and rows starting with ``#`` skipped.
+
+    The header must hold the ``required`` columns, and no others than ``optional`` ones, each
+    once (unknown ones are refused naming them and the known ones, with a did-you-mean); empty
+    names after the last column (a trailing comma) are allowed when their cells are empty.
+    ``check_header(header)`` may refuse a header first (its message). A row with another number
+    of fields than the header is refused: more fields are said to be a decimal comma or an
+    unquoted comma in a name (before: read without them, in the GPS table: z 47.369,499 read as
+    499)."""
     lines = read_text_file(path, what).splitlines()
     reader = csv.reader(lines)
     try:
@@ -217,29 +228,52 @@ def _rows(
     refusal = None if check_header is None else check_header(header)
     if refusal:
         raise FileFormatError(refusal, path=path, line=1)
+    n_named = len(header)
+    while n_named and not header[n_named - 1]:
+        n_named -= 1  # (a trailing comma: unnamed columns, whose cells must be empty)
+    named = header[:n_named]
     allowed = required + optional
-    for name in header:
-        if name not in allowed:
+    unknown = [h for h in named if h not in allowed]
+    for name in required:
+        if name not in named:
+            near = [u for u in unknown if closest_key_hint(u, [name])]
             raise FileFormatError(
-                f"unknown column {name!r}; expected {list(allowed)}{closest_key_hint(name, allowed)}",
+                f"missing column {name!r}{f' (found {near[0]!r})' if near else ''}; header is {named}"
+                + (f", whose {_quoted(unknown)} {'is' if len(unknown) == 1 else 'are'} unknown: expected "
+                   f"{list(allowed)}" if unknown else ""),
                 path=path, line=1, field=name,
             )  # fmt: skip
-    for name in required:
-        if name not in header:
-            raise FileFormatError(
-                f"missing column {name!r}; header is {header}", path=path, line=1, field=name
-            )
-    dups = {h for h in header if header.count(h) > 1}
+    if unknown:
+        name = unknown[0]
+        raise FileFormatError(
+            f"unknown column{'s' if len(unknown) > 1 else ''} {_quoted(unknown)}; expected "
+            f"{list(required)}, optional {list(optional)}{closest_key_hint(name, allowed)}"
+            + ("" if name else " (an empty column name)"),
+            path=path, line=1, field=name,
+        )  # fmt: skip
+    dups = {h for h in named if named.count(h) > 1}
     if dups:
         raise FileFormatError(f"duplicated column(s) {sorted(dups)}", path=path, line=1)
     for lineno, values in enumerate(reader, start=2):
         if not values or all(not v.strip() for v in values) or values[0].lstrip().startswith("#"):
             continue
-        if len(values) != len(header):
+        if len(values) > len(header) or (len(values) > n_named and any(v.strip() for v in values[n_named:])):  # fmt: skip
             raise FileFormatError(
-                f"expected {len(header)} values, got {len(values)}", path=path, line=lineno
-            )
-        yield lineno, {h: v.strip() for h, v in zip(header, values, strict=True)}
+                f"expected {n_named} values, got {len(values)}: more fields than the header "
+                f"({','.join(named)}); a decimal comma (47,369 for 47.369: write a point) or a comma "
+                "inside a value (quote it: \"a,b\")?",
+                path=path, line=lineno,
+            )  # fmt: skip
+        if len(values) < n_named:
+            raise FileFormatError(
+                f"expected {n_named} values, got {len(values)} (header {','.join(named)})",
+                path=path, line=lineno,
+            )  # fmt: skip
+        yield lineno, {h: v.strip() for h, v in zip(named, values, strict=False)}
+
+
+def _quoted(names: list[str]) -> str:
+    return ", ".join(map(repr, names))
 
 
 def _number(row: dict[str, str], name: str, path: Path, line: int, *, allow_empty: bool) -> float:
@@ -306,7 +340,9 @@ def read_points_csv(path: str | Path) -> GroundPoints:
     roles: list[PointRole] = []
     vals: list[list[float]] = []
     seen: dict[str, int] = {}
-    for line, row in _rows(path, POINT_COLUMNS, POINT_OPTIONAL, "points table", _points_header):
+    for line, row in table_rows(
+        path, POINT_COLUMNS, POINT_OPTIONAL, "points table", _points_header
+    ):
         pid = row["id"]
         if not pid:
             raise FileFormatError("empty point id", path=path, line=line, field="id")
@@ -368,7 +404,7 @@ def observation_lines_without_sigma(path: str | Path) -> frozenset[int]:
     missing or empty), as :attr:`ImageObservations.lines` of :func:`read_observations_csv` holds
     them: the rows whose sigma is the reader's default, not the user's (malformed files are left
     to :func:`read_observations_csv` to name)."""
-    return frozenset(line for line, row in _rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL, "observations table") if not (row.get("sigma_px") or "").strip())  # fmt: skip
+    return frozenset(line for line, row in table_rows(Path(path), OBS_COLUMNS, OBS_OPTIONAL, "observations table") if not (row.get("sigma_px") or "").strip())  # fmt: skip
 
 
 def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) -> ImageObservations:
@@ -379,7 +415,7 @@ def read_observations_csv(path: str | Path, *, default_sigma_px: float = 1.0) ->
     vals: list[tuple[float, float, float]] = []
     lines: list[int] = []
     seen: dict[tuple[str, str], int] = {}
-    for line, row in _rows(path, OBS_COLUMNS, OBS_OPTIONAL, "observations table"):
+    for line, row in table_rows(path, OBS_COLUMNS, OBS_OPTIONAL, "observations table"):
         for name in ("image", "point"):
             if not row[name]:
                 raise FileFormatError(f"empty {name} name", path=path, line=line, field=name)
@@ -430,7 +466,7 @@ def read_strips_csv(path: str | Path) -> dict[str, str]:
     path = Path(path)
     out = SourcedTable()
     out.path, out.lines = path, {}
-    for line, row in _rows(path, ("image", "strip"), (), "strips table"):
+    for line, row in table_rows(path, ("image", "strip"), (), "strips table"):
         out.lines[row["image"]] = line
         if not row["image"] or not row["strip"]:
             raise FileFormatError("empty image or strip name", path=path, line=line)
