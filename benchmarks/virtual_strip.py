@@ -42,7 +42,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -51,6 +51,9 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
+
+from benchmarks._util import machine_line, record_machine  # noqa: E402
 from blockgraph.analysis.accuracy import PointErrors, point_errors  # noqa: E402
 from blockgraph.analysis.satellite import (  # noqa: E402
     SatelliteAdjustment,
@@ -443,17 +446,6 @@ def run_experiment(cfg: Config, patterns: tuple[str, ...] = ("4", "8", "all"), c
             "runs": float(sum(r["time_s"] for r in runs)),
             "total": time.perf_counter() - t_all,
         },
-        "machine": machine(),
-    }
-
-
-def machine() -> dict[str, Any]:
-    return {
-        "cpus": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "note": "2 shared cores; other jobs ran at the same time, absolute times are noisy",
     }
 
 
@@ -563,8 +555,10 @@ def markdown(res: dict[str, Any]) -> str:
         + "".join(
             f"; seed {r['seed']} {r['timing_s']['total']:.1f} s" for r in res.get("replicates", [])
         )
-        + f" ({res['machine']['cpus']} cores, {res['machine']['platform']}).",
+        + ".",
     ]
+    if "machine" in res:
+        lines.append(machine_line(res["machine"]))
     return "\n".join(lines) + "\n"
 
 
@@ -648,8 +642,9 @@ def main(argv: list[str] | None = None) -> int:
         return replace(base_make(seed), prior_sigma_px=args.prior_sigma)
 
     replicate = args.replicate if args.replicate is not None else ([] if args.quick else [2, 3])
+    machine = record_machine()
     print(HEADER)
-    res = run_experiment(make(args.seed))
+    res = run_experiment(make(args.seed)) | {"machine": machine}
     res["quick"] = bool(args.quick)
     res["replicates"] = []
     for seed in replicate:
