@@ -156,9 +156,21 @@ def refine_subpixel(
     """Refine ``uv2_px (M, 2)`` to sub-pixel precision by least-squares (Lucas–Kanade) matching of
     a ``(2w+1)²`` window around ``uv1_px``, started at ``uv2_px`` (OpenCV ``calcOpticalFlowPyrLK``,
     one pyramid level). Returns the refined points and a mask of refinements accepted (converged,
-    moved ≤ ``max_shift_px``, mean absolute grey residual ≤ ``max_error``)."""
+    moved ≤ ``max_shift_px``, mean absolute grey residual ≤ ``max_error``, both windows inside
+    their own image). Images of different sizes (two crops of a stereo pair) are padded to a
+    common size, which OpenCV ≥ 5 requires of ``calcOpticalFlowPyrLK`` (before: an assertion
+    in lkpyramid.cpp on every real pair); a window that reaches the padding is not accepted."""
     if len(uv1_px) == 0:
         return uv2_px.copy(), np.zeros(0, bool)
+    shape1, shape2 = gray1.shape[:2], gray2.shape[:2]
+    if shape1 != shape2:
+        common = (max(shape1[0], shape2[0]), max(shape1[1], shape2[1]))
+
+        def pad(g: NDArray[np.uint8]) -> NDArray[np.uint8]:
+            extra = [(0, common[0] - g.shape[0]), (0, common[1] - g.shape[1])]
+            return np.pad(g, extra + [(0, 0)] * (g.ndim - 2), mode="edge")
+
+        gray1, gray2 = pad(gray1), pad(gray2)
     p1 = np.ascontiguousarray(uv1_px, dtype=np.float32).reshape(-1, 1, 2)
     p2 = np.ascontiguousarray(uv2_px, dtype=np.float32).reshape(-1, 1, 2)
     win = (2 * half_window_px + 1, 2 * half_window_px + 1)
@@ -173,8 +185,19 @@ def refine_subpixel(
         criteria=crit,
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
     )
-    out = out.reshape(-1, 2).astype(float)
+    refined: F64 = np.asarray(out, dtype=float).reshape(-1, 2)
     ok = (status.reshape(-1) == 1) & (err.reshape(-1) <= max_error)
-    ok &= np.linalg.norm(out - uv2_px, axis=1) <= max_shift_px
+    ok &= np.linalg.norm(refined - uv2_px, axis=1) <= max_shift_px
+
+    def inside(uv: F64, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        # the window's pixel centres within the image's own (unpadded) extent
+        h, w = shape[0], shape[1]
+        return (
+            (uv[:, 0] >= half_window_px) & (uv[:, 0] <= w - 1 - half_window_px)
+            & (uv[:, 1] >= half_window_px) & (uv[:, 1] <= h - 1 - half_window_px)
+        )  # fmt: skip
+
+    if shape1 != shape2:
+        ok &= inside(np.asarray(uv1_px, float), shape1) & inside(refined, shape2)
     # OpenCV's LK uses pixel-centre coordinates like ours; no offset.
-    return np.where(ok[:, None], out, uv2_px), ok
+    return np.where(ok[:, None], refined, uv2_px), ok

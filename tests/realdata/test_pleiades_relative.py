@@ -204,7 +204,7 @@ def test_ventoux_relative_compensation_removes_the_real_bias(ventoux) -> None:
     v, crops, uv_a, uv_b = ventoux
     models = [read_rpc(v / "left_image.geom"), read_rpc(v / "right_image.geom")]
     block = _pair_block(models, crops, uv_a, uv_b)
-    assert len(uv_a) >= 300  # measured 453 verified matches of 4000 keypoints per crop
+    assert len(uv_a) >= 300  # measured 468 verified matches of 4000 keypoints per crop (OpenCV 5.1)
     # Ties only: the datum (common shift, along-epipolar relative shift) is free.
     with pytest.raises(UnderconstrainedError, match="3 free direction"):
         adjust_satellite(block, SatelliteOptions(bias=BiasModel.SHIFT), write_back_rpcs=False)
@@ -227,6 +227,21 @@ def test_ventoux_relative_compensation_removes_the_real_bias(ventoux) -> None:
     assert float((rel100 - rel) @ np.array([-d[1], d[0]])) == pytest.approx(0.0, abs=0.05)
     affine = _adjust(block, BiasModel.AFFINE)
     assert _rms_after(affine) <= 0.3  # measured 0.164 px: the crop is 1 % of the scene's width
+
+
+def test_ventoux_subpixel_refinement_lowers_the_residuals(ventoux) -> None:
+    """refine=True (LK sub-pixel refinement of the second point): the two crops differ in size
+    (500 x 500 and 495 x 498 px), which OpenCV 5's calcOpticalFlowPyrLK refused (every real
+    pair failed); padded to a common size, the refinement works and lowers the compensated RMS."""
+    v, crops, _uv_a, _uv_b = ventoux
+    assert crops[0].pixels.shape != crops[1].pixels.shape
+    models = [read_rpc(v / "left_image.geom"), read_rpc(v / "right_image.geom")]
+    uv_a, uv_b = match_image_pair(
+        crops[0].pixels, crops[1].pixels, SatelliteMatchOptions(refine=True)
+    )
+    assert len(uv_a) >= 300  # measured 450
+    refined = _rms_after(_adjust(_pair_block(models, crops, uv_a, uv_b), BiasModel.SHIFT))
+    assert refined <= 0.12  # measured 0.089 px (0.164 px unrefined)
 
 
 def test_ventoux_synthetic_60px_row_bias_from_ties_only(ventoux) -> None:
@@ -295,7 +310,7 @@ def test_s2p_reunion_pair_relative_compensation(shared_data) -> None:
     d = shared_data / "pleiades_s2p" / "pair_reunion"
     files = [d / "img_01.tif", d / "img_02.tif"]
     block = _tracks_block([read_image_crop(f) for f in files], [read_rpc(f) for f in files])
-    assert len(block.points) >= 1000  # measured 1342 tracks
+    assert len(block.points) >= 1000  # measured 1433 tracks (OpenCV 5.1)
     before = _rms_before(block)
     assert 0.3 <= before <= 0.5  # measured 0.395 px (per-point median 0.36; SOURCE.md 0.36)
     shift = _adjust(block, BiasModel.SHIFT)

@@ -92,3 +92,25 @@ def test_pairs_from_positions():
     pairs = pairs_from_positions(pos, k=1)
     assert (0, 1) in pairs and (1, 2) in pairs and (2, 3) in pairs
     assert all((q, 4) in pairs for q in range(4))  # no position: paired with everything
+
+
+def test_refinement_of_images_of_different_sizes():
+    """Two crops of a stereo pair differ in size (Ventoux: 500 x 500 and 495 x 498 px); OpenCV 5's
+    calcOpticalFlowPyrLK refuses that (an assertion in lkpyramid.cpp: refine=True failed on every
+    real pair). The images are padded to a common size; the refined points still recover the
+    known shift, and a window reaching the padding is not accepted."""
+    rng = np.random.default_rng(2)
+    img1 = _texture(rng, 500, 500)
+    shift = np.array([3.37, -2.61])
+    hmat = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]], [0.0, 0.0, 1.0]])
+    img2 = cv2.warpPerspective(img1, hmat, (500, 500), flags=cv2.INTER_CUBIC)[:495, :498]
+    uv1 = rng.uniform(30, 460, size=(200, 2))
+    truth = uv1 + shift
+    start = truth + rng.uniform(-0.4, 0.4, size=truth.shape)
+    near_edge = np.array([[495.0, 250.0]])  # its window in img2 reaches past column 497
+    refined, ok = refine_subpixel(
+        img1, img2, np.vstack([uv1, near_edge - shift]), np.vstack([start, near_edge])
+    )
+    assert ok[:-1].mean() > 0.9 and not ok[-1]
+    err = np.linalg.norm(refined[:-1][ok[:-1]] - truth[ok[:-1]], axis=1)
+    assert np.median(err) < 0.05
