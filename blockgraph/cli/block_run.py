@@ -25,6 +25,7 @@ __all__ = [
     "read_points_and_observations",
     "add_height_arguments",
     "check_positive",
+    "SIGMA_FLAG_UNITS",
     "check_needed_options",
     "INPUT_OPTIONS",
     "input_options",
@@ -88,17 +89,41 @@ def input_options(args: Any) -> dict[str, Any]:
     return {"image_sigma_px": args.image_sigma, "points_geoid_undulation_m": args.geoid_undulation}
 
 
+#: the unit of each sigma flag: a sigma flag is also held to the smallest sigma of its unit
+#: (:data:`~blockgraph.graphs.observations.MIN_SIGMA_PX` / ``MIN_SIGMA_M``, the bound every
+#: observation and prior is built with); bias priors are in image pixels
+SIGMA_FLAG_UNITS = {
+    "--image-sigma": "px",
+    "--bias-prior-sigma": "px",
+    "--gcp-sigma-xy": "m",
+    "--gcp-sigma-h": "m",
+    "--gcp-sigma-v": "m",
+    "--gps-sigma-h": "m",
+    "--gps-sigma-v": "m",
+    "--position-prior-sigma": "m",
+}
+
+
 def check_positive(args: Any, flags: Sequence[str], prefix: str = "") -> None:
     """Each of ``flags`` (``"--image-sigma"``, read as ``args.image_sigma``) a positive finite
-    number when given; otherwise an :class:`~blockgraph.errors.InvalidInputError` naming the flag."""
+    number when given, and a sigma flag (:data:`SIGMA_FLAG_UNITS`) no smaller than the smallest
+    sigma of its unit; otherwise an :class:`~blockgraph.errors.InvalidInputError` naming the flag
+    (before: ``--image-sigma 1e-300`` passed, then numpy's "Eigenvalues did not converge")."""
     import math
 
     from blockgraph.errors import InvalidInputError
+    from blockgraph.graphs.observations import sigma_problem
 
     for flag in flags:
         v = getattr(args, flag[2:].replace("-", "_"), None)
-        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        if v is None:
+            continue
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise InvalidInputError(f"{prefix}{flag} must be a positive number, got {v!r}")
+        unit = SIGMA_FLAG_UNITS.get(flag)
+        why = None if unit is None else sigma_problem(v, unit)
+        if why is not None:
+            raise InvalidInputError(f"{prefix}{flag} {why}")
 
 
 def check_options(args: Any) -> None:

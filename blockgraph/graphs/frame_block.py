@@ -34,7 +34,7 @@ from blockgraph.factors.frame import (
     robust_noise,
 )
 from blockgraph.frames.geodesy import LocalFrame
-from blockgraph.graphs.observations import PointRole
+from blockgraph.graphs.observations import PointRole, check_sigmas
 from blockgraph.sensors.frame import FrameIntrinsics
 
 __all__ = [
@@ -171,8 +171,11 @@ class FrameBlock:
         for name in ("world_from_cam_rotation", "centre_enu", "obs_uv_px"):
             if not np.isfinite(getattr(self, name)).all():
                 raise InvalidInputError(f"FrameBlock.{name}: values must be finite")
-        if not (np.isfinite(self.obs_sigma_px).all() and (self.obs_sigma_px > 0).all()):
-            raise InvalidInputError("FrameBlock.obs_sigma_px: sigmas must be positive and finite")
+        check_sigmas(
+            self.obs_sigma_px, "px",
+            lambda k: f"FrameBlock.obs_sigma_px: the observation of {self.point_names[int(self.obs_point[k])]!r} "
+            f"in {self.image_names[int(self.obs_image[k])]!r}",
+        )  # fmt: skip
         ctrl = self.control_mask
         has = np.isfinite(self.control_enu).all(axis=1)
         if (ctrl & ~has).any():
@@ -180,13 +183,16 @@ class FrameBlock:
             raise InvalidInputError(
                 f"FrameBlock: {self.point_roles[j].value} point {self.point_names[j]!r} has no coordinates"
             )
-        sig_ok = (self.control_sigma_h_m > 0) & (self.control_sigma_v_m > 0)
-        if (self.gcp_mask & ~sig_ok).any():
-            j = int(np.flatnonzero(self.gcp_mask & ~sig_ok)[0])
-            raise InvalidInputError(
-                f"FrameBlock: GCP {self.point_names[j]!r} needs positive sigmas"
-            )
+        gj = np.flatnonzero(self.gcp_mask)
+        names = self.point_names
+        check_sigmas(self.control_sigma_h_m[gj], "m", lambda q: f"FrameBlock: GCP {names[int(gj[q])]!r}: control_sigma_h_m")  # fmt: skip
+        check_sigmas(self.control_sigma_v_m[gj], "m", lambda q: f"FrameBlock: GCP {names[int(gj[q])]!r}: control_sigma_v_m")  # fmt: skip
         g = self.has_gps
+        # (an image without GPS has NaN or non-positive sigmas: has_gps leaves it out)
+        gi = np.flatnonzero(g)
+        images = self.image_names
+        check_sigmas(self.gps_sigma_h_m[gi], "m", lambda q: f"FrameBlock: the GPS of image {images[int(gi[q])]!r}: gps_sigma_h_m")  # fmt: skip
+        check_sigmas(self.gps_sigma_v_m[gi], "m", lambda q: f"FrameBlock: the GPS of image {images[int(gi[q])]!r}: gps_sigma_v_m")  # fmt: skip
         partial = np.isfinite(self.gps_enu).any(axis=1) & ~g
         if partial.any():
             raise InvalidInputError(

@@ -7,23 +7,80 @@ identified by its ``(image, point)`` pair; image coordinates are in the internal
 
 from __future__ import annotations
 
+import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import InvalidInputError, closest_key_hint
 
-__all__ = ["PointRole", "GroundPoints", "ImageObservations", "OBSERVATION_TOLERANCE_PX"]
+__all__ = [
+    "PointRole",
+    "GroundPoints",
+    "ImageObservations",
+    "OBSERVATION_TOLERANCE_PX",
+    "MIN_SIGMA_PX",
+    "MIN_SIGMA_M",
+    "sigma_problem",
+    "check_sigmas",
+]
 
 F64 = NDArray[np.float64]
 
 #: How far (px) an image observation may lie outside its image ``[-0.5, n - 0.5]`` (0-based pixel
 #: centres) before it is refused — one rule for satellite, pushbroom and frame marks.
 OBSERVATION_TOLERANCE_PX = 1.0
+
+#: The smallest sigma accepted for an image measurement (px) and for a surveyed or prior
+#: coordinate (m): one rule for every observation and prior a block is built from (files, the
+#: command line, the API and the sessions). The best image measurements (least-squares matching
+#: of signalised targets) reach about 0.01 px and the best surveys (static GNSS, levelling) about
+#: 1 mm: each bound is a hundred times tighter than that, so no real measurement is refused. Below
+#: them a sigma is a typo or a "hold this fixed" hack, and its weight 1/sigma² wrecks the solve:
+#: 1e-300 overflows to inf (the point blocks' eigen-decomposition then fails, or the cost turns
+#: NaN), and far smaller but finite sigmas weight one observation so many orders of magnitude
+#: above the others that float64 cannot resolve the rest (ratios beyond ~1e10: points "not
+#: determined" although they have priors). Bias priors are in image pixels (``px``).
+MIN_SIGMA_PX = 1e-4
+MIN_SIGMA_M = 1e-5
+_MIN_SIGMA = {"px": MIN_SIGMA_PX, "m": MIN_SIGMA_M}
+_BEST = {"px": "the best image measurements reach about 0.01 px", "m": "the best surveys reach about 1 mm"}  # fmt: skip
+
+
+def sigma_problem(value: object, unit: str) -> str | None:
+    """What is wrong with ``value`` as a sigma in ``unit`` (``"px"`` or ``"m"``), or None when it
+    is a usable one: ``"must be ..., got ..."``, to follow the name of the sigma in a message."""
+    low = _MIN_SIGMA[unit]
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return f"must be a positive number ({unit}), got {value!r}"
+    if not (math.isfinite(v) and v > 0):
+        return f"must be positive and finite ({unit}), got {v}"
+    if v < low:
+        return (
+            f"must be at least {low:g} {unit}, got {v:g}: {_BEST[unit]}, and a smaller sigma "
+            "weights its observation so far above the others that the adjustment cannot be solved "
+            "in float64"
+        )
+    return None
+
+
+def check_sigmas(values: ArrayLike, unit: str, name: Callable[[int], str] | str) -> None:
+    """Raise :class:`~blockgraph.errors.InvalidInputError` for the first of ``values`` (a scalar or
+    an array; NaN entries must be masked out by the caller) that is not a usable sigma in ``unit``
+    (:func:`sigma_problem`: positive, finite, at least :data:`MIN_SIGMA_PX` / :data:`MIN_SIGMA_M`).
+    ``name``: the sigma's name in the message, or a function of the entry's index giving it."""
+    a = np.asarray(values, dtype=float).reshape(-1)
+    bad = ~(np.isfinite(a) & (a >= _MIN_SIGMA[unit]))
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        what = name if isinstance(name, str) else name(k)
+        raise InvalidInputError(f"{what} {sigma_problem(a[k], unit)}")
 
 
 class PointRole(Enum):
@@ -98,12 +155,10 @@ class GroundPoints:
             )
         for name in ("sigma_xy_m", "sigma_h_m"):
             s = getattr(self, name)
-            bad = np.isfinite(s) & (s <= 0)
-            if bad.any():
-                j = int(np.flatnonzero(bad)[0])
-                raise InvalidInputError(
-                    f"point {self.ids[j]!r}: {name} must be positive, got {s[j]}"
-                )
+            for j in np.flatnonzero(~np.isnan(s)).tolist():  # (NaN: not given, defaults apply)
+                why = sigma_problem(s[j], "m")
+                if why is not None:
+                    raise InvalidInputError(f"point {self.ids[j]!r}: {name} {why}")
         object.__setattr__(self, "_index", {pid: j for j, pid in enumerate(self.ids)})
 
     def __len__(self) -> int:
@@ -215,12 +270,7 @@ class ImageObservations:
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             raise InvalidInputError(f"{self.where(k)}: col/row must be finite")
-        bad = ~(np.isfinite(self.sigma_px) & (self.sigma_px > 0))
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise InvalidInputError(
-                f"{self.where(k)}: sigma_px must be positive, got {self.sigma_px[k]}"
-            )
+        check_sigmas(self.sigma_px, "px", lambda k: f"{self.where(k)}: sigma_px")
         dup = [k for k, c in Counter(zip(self.image, self.point, strict=True)).items() if c > 1]
         if dup:
             rows = [

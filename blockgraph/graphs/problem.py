@@ -25,6 +25,7 @@ from blockgraph.factors.ground_prior import GroundPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
 from blockgraph.frames.geodesy import LocalFrame
+from blockgraph.graphs.observations import check_sigmas
 from blockgraph.sensors.rpc.model import RpcModel
 
 F64 = NDArray[np.float64]
@@ -73,6 +74,35 @@ def check_problem_layout(
     return pts
 
 
+def _check_sigmas(
+    observations: RpcReprojection,
+    point_names: Sequence[str],
+    gcp: GroundPrior | None,
+    bias_prior: BiasPrior | None,
+    first_row: int = 0,
+) -> None:
+    """The sigmas of the observation rows from ``first_row`` on, of the GCP priors and of the bias
+    priors no smaller than a measurement can be (:func:`~blockgraph.graphs.observations.check_sigmas`;
+    the factors accept any positive sigma, and 1e-300 overflowed the normal equations), each
+    named by its image and point, GCP or bias group."""
+    o = observations
+
+    def row(q: int) -> str:
+        k = first_row + q
+        img = o.images[int(o.image_index[k])].name
+        return f"observation ({img!r}, {point_names[int(o.point_index[k])]!r}): sigma_px"
+
+    check_sigmas(o.sigma_px[first_row:], "px", row)
+    if gcp is not None and gcp.size:
+        pj = gcp.point_index
+        check_sigmas(gcp.sigma_xy_m, "m", lambda q: f"GCP {point_names[int(pj[q])]!r}: sigma_xy_m")
+        check_sigmas(gcp.sigma_h_m, "m", lambda q: f"GCP {point_names[int(pj[q])]!r}: sigma_h_m")
+    if bias_prior is not None:
+        for g, sg in zip(bias_prior.groups, bias_prior.sigmas, strict=True):
+            name = o.groups[g].name if 0 <= g < len(o.groups) else str(g)
+            check_sigmas(sg, "px", f"the bias prior on {name!r}: its sigma")
+
+
 @dataclass(frozen=True)
 class RpcBlockProblem:
     """Everything one RPC bias adjustment needs (see the module docstring)."""
@@ -105,6 +135,7 @@ class RpcBlockProblem:
                     raise InvalidInputError(
                         f"bias prior on group {g}: group out of range or wrong size {m.shape}"
                     )
+        _check_sigmas(obs, self.point_names, self.gcp, self.bias_prior)
         object.__setattr__(self, "points_enu0", pts)
         object.__setattr__(self, "thetas0", tuple(th))
         object.__setattr__(self, "point_names", tuple(self.point_names))
@@ -239,6 +270,7 @@ class RpcBlockProblem:
                 )  # fmt: skip
         if gcp is not None and gcp.size and gcp.point_index.max() >= j:
             raise InvalidInputError("GCP point_index out of range")
+        _check_sigmas(observations, names, gcp, None, first_row=k0)
         out = object.__new__(RpcBlockProblem)
         put = object.__setattr__
         put(out, "observations", observations)

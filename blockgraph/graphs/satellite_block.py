@@ -33,7 +33,7 @@ from blockgraph.factors.rpc_reprojection import RpcImage, RpcReprojection
 from blockgraph.frames.dem import HeightSurface
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.graphs.block_images import NamedImages, index_block_images
-from blockgraph.graphs.observations import GroundPoints, ImageObservations
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, check_sigmas
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.graphs.solve_points import select_solve_points
 from blockgraph.sensors.base import ImageExtent
@@ -247,6 +247,8 @@ class SatelliteBlock(NamedImages[RpcModel]):
         default_sigma_h_m: float = DEFAULT_GCP_SIGMA_H_M,
     ) -> tuple[RpcBlockProblem, ProblemInfo]:
         """The adjustment problem; ``gcp_ids`` restricts control to a subset (others become checks)."""
+        check_sigmas(default_sigma_xy_m, "m", "SatelliteBlock.problem: default_sigma_xy_m (the GCPs' horizontal sigma where points give none)")  # fmt: skip
+        check_sigmas(default_sigma_h_m, "m", "SatelliteBlock.problem: default_sigma_h_m (the GCPs' vertical sigma where points give none)")  # fmt: skip
         sp = select_solve_points(
             self.points, self.observations, self._image_index, self.frame, lambda: self.intersection,
             gcp_ids=gcp_ids, default_sigma_xy_m=default_sigma_xy_m, default_sigma_h_m=default_sigma_h_m,

@@ -26,6 +26,7 @@ from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias_prior import BiasPrior
 from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustSchedule, RobustStage
+from blockgraph.graphs.observations import check_sigmas
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.covariance import Covariance, posterior_covariance
 from blockgraph.solvers.lm import LMOptions, ProgressCallback, levenberg_marquardt
@@ -100,10 +101,14 @@ class SolverOptions:
             raise InvalidInputError(
                 f"SolverOptions.backend must be a ReducedBackend, got {self.backend!r}"
             )
-        if self.bias_prior_sigma_px is not None and not self.bias_prior_sigma_px > 0:
-            raise InvalidInputError(
-                f"bias_prior_sigma_px must be positive, got {self.bias_prior_sigma_px}"
-            )
+        if self.bias_prior_sigma_px is not None:
+            if not self.bias_prior_sigma_px > 0:
+                raise InvalidInputError(
+                    f"bias_prior_sigma_px must be positive, got {self.bias_prior_sigma_px}"
+                )
+            # (and no tighter than an image measurement can be: 1e-300 overflowed the normal
+            # equations, then iSAM2 called the biases indeterminate)
+            check_sigmas(self.bias_prior_sigma_px, "px", "SolverOptions.bias_prior_sigma_px")
 
 
 @dataclass(frozen=True)

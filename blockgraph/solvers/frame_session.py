@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -69,6 +69,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from blockgraph.errors import ConvergenceError, InvalidInputError, UnderconstrainedError
+from blockgraph.graphs.observations import check_sigmas
 from blockgraph.solvers.session_report import UNCONVERGED_NOTICE, UpdateReport
 
 F64 = NDArray[np.float64]
@@ -254,6 +255,11 @@ class _TieSchur:
         return self.theta + np.linalg.solve(self.hpp, rhs[:, :, None])[:, :, 0]
 
 
+def _naming(what: str, names: Sequence[str], pj: Sequence[int]) -> Callable[[int], str]:
+    """``q`` → ``"what[q] (point 'name')"``, a message's name of entry ``q`` of an argument."""
+    return lambda q: f"{what}[{q}] (point {names[pj[q]]!r})"
+
+
 def _gcp_arguments(block: Any, point_index: Any, control_enu: Any, sigma_h_m: Any, sigma_v_m: Any,
                   caller: str = "FrameSession.add_gcps") -> tuple[list[int], F64, F64, F64]:  # fmt: skip
     """The GCP arguments of :meth:`FrameSession.add_gcps` (and :func:`block_with_gcps`) checked
@@ -321,6 +327,8 @@ def _gcp_arguments(block: Any, point_index: Any, control_enu: Any, sigma_h_m: An
         if bad.any():
             q = int(np.flatnonzero(bad)[0])
             raise InvalidInputError(f"{caller}: {arg}[{q}] (point {names[pj[q]]!r}) must be positive and finite, got {float(a[q])}")  # fmt: skip
+        # (before: 1e-300 "converged")
+        check_sigmas(a, "m", _naming(f"{caller}: {arg}", names, pj))
         sig.append(a)
     return pj, xyz, sig[0], sig[1]
 

@@ -87,6 +87,7 @@ from blockgraph.factors.linearized import LinearizedFamily
 from blockgraph.factors.robust import RobustLoss, RobustStage
 from blockgraph.factors.rpc_reprojection import RpcReprojection
 from blockgraph.graphs.keys import BIAS, bias_key, indeterminate_symbol, is_indeterminate
+from blockgraph.graphs.observations import check_sigmas
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.solvers.adjust import (
     BlockState,
@@ -1694,6 +1695,11 @@ class AdjustmentSession:
                 raise InvalidInputError(f"add_gcps: {arg} must be a scalar or one value per name ({n}), got shape {a.shape}")  # fmt: skip
             if not (np.isfinite(a).all() and (a > 0).all()):
                 raise InvalidInputError(f"add_gcps: {arg} must be positive and finite, got {a.tolist()}")  # fmt: skip
+            if a.ndim == 0 or a.size == 1:
+                check_sigmas(a, "m", f"add_gcps: {arg}")
+            else:
+                for q in range(n):
+                    check_sigmas(a[q], "m", f"add_gcps: {arg}[{q}] ({names[q]!r})")
         if len(set(names)) != n:
             dup = sorted({x for x in names if list(names).count(x) > 1})
             raise InvalidInputError(f"add_gcps: names given twice: {dup[:5]}")
@@ -1760,6 +1766,8 @@ class AdjustmentSession:
         sg = np.broadcast_to(sg, (m,)).copy()
         if not (np.isfinite(sg).all() and (sg > 0).all()):
             raise InvalidInputError(f"{op}: sigma_px must be positive and finite")
+        # (before: 1e-300 "converged" with the new point NaN)
+        check_sigmas(sg, "px", lambda q: f"{op}: sigma_px of observation {q} ({pn[q]!r} in {names[int(ii[q])]!r})")  # fmt: skip
         return ii, pn, uv, sg
 
     def _check_marks_near(self, op: str, rows: tuple[I64, list[str], F64, F64], surveyed: dict[str, F64]) -> None:  # fmt: skip

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.linearized import LinearizedFamily
+from blockgraph.graphs.observations import MIN_SIGMA_M, MIN_SIGMA_PX
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -482,6 +483,34 @@ class SchurStructure:
 POINT_SIGMA_OK_M = 1000.0
 
 
+def _point_list(idx: I64, point_names: Sequence[str] | None) -> tuple[list[str], str]:
+    names = [point_names[int(j)] if point_names is not None else f"point {j}" for j in idx]
+    shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+    return names, shown
+
+
+def _check_finite_blocks(h_pp: F64, point_names: Sequence[str] | None, force: bool = False) -> None:
+    """Raise :class:`~blockgraph.errors.InvalidInputError` naming the points whose normal block
+    is not finite, or (``force``: numpy could not decompose finite blocks) whose entries are so
+    large that its algorithms overflow — before: numpy's "Eigenvalues did not converge"
+    traceback (``--image-sigma 1e-300``: weights of 1e600)."""
+    big = np.sqrt(np.finfo(float).max) if force else np.inf
+    bad = ~(np.abs(h_pp) < big).all(axis=(1, 2))
+    if force and not bad.any():
+        bad = np.ones(h_pp.shape[0], dtype=bool)
+    if not bad.any():
+        return
+    idx = np.flatnonzero(bad)
+    _, shown = _point_list(idx, point_names)
+    raise InvalidInputError(
+        f"the normal equations of {idx.size} ground point(s) are not finite"
+        + (" or too large to decompose" if force else "")
+        + f": {shown}. Their observations' or priors' weights 1/sigma² overflow (a sigma far "
+        f"below {MIN_SIGMA_PX:g} px or {MIN_SIGMA_M:g} m: check sigma_px, sigma_xy_m / sigma_h_m "
+        "and the bias prior sigma), or their residuals are not finite"
+    )
+
+
 def invert_point_blocks(
     h_pp: F64, point_names: Sequence[str] | None = None, rtol: float = 1e-10, check: bool = True
 ) -> F64:
@@ -497,12 +526,21 @@ def invert_point_blocks(
     """
     if h_pp.shape[0] == 0:
         return h_pp.copy()
+    _check_finite_blocks(h_pp, point_names)
     if not check:  # (damped LM blocks: plain inverses, as fast as before)
-        return np.asarray(np.linalg.inv(h_pp), dtype=float)
+        try:
+            return np.asarray(np.linalg.inv(h_pp), dtype=float)
+        except np.linalg.LinAlgError:  # (a damped block is positive definite: overflow only)
+            _check_finite_blocks(h_pp, point_names, force=True)
+            raise
     d = np.sqrt(np.maximum(np.einsum("jii->ji", h_pp), 1e-300))
     dd = d[:, :, None] * d[:, None, :]
     h_s = h_pp / dd
-    ev_s = np.linalg.eigvalsh(h_s)
+    try:
+        ev_s = np.linalg.eigvalsh(h_s)
+    except np.linalg.LinAlgError:  # ("Eigenvalues did not converge": values near overflow)
+        _check_finite_blocks(h_pp, point_names, force=True)
+        raise
     bad = ~(ev_s[:, 0] > rtol * np.maximum(ev_s[:, 2], 1e-300))  # rank deficient
     out = np.full_like(h_pp, np.nan)
     ok = np.flatnonzero(~bad)
@@ -518,15 +556,50 @@ def invert_point_blocks(
         weak = ~(tr_c * tr_h * rtol < 1.0) & ~(tr_c <= POINT_SIGMA_OK_M**2)
         bad[ok[weak]] = True
     if bad.any():
-        idx = np.flatnonzero(bad)
-        names = [point_names[int(j)] if point_names is not None else f"point {j}" for j in idx]
-        shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
-        raise UnderconstrainedError(
-            f"{len(names)} ground point(s) are not determined by their observations and priors "
-            f"(need two or more rays with different views, or a ground prior): {shown}",
-            free=[f"{n}.{c}" for n in names for c in ("E", "N", "U")],
-        )
+        _raise_singular_points(h_pp, np.flatnonzero(bad), point_names, rtol)
     return out
+
+
+#: a raw point block's smallest eigenvalue above this times its largest is real information
+#: (eigvalsh is accurate to about eps·λmax; a rank deficiency comes out at ~1e-16 of it)
+_REAL_EIGENVALUE = 1e3 * float(np.finfo(float).eps)
+
+
+def _raise_singular_points(
+    h_pp: F64, idx: I64, point_names: Sequence[str] | None, rtol: float
+) -> None:
+    """:class:`UnderconstrainedError` for the points ``idx`` that :func:`invert_point_blocks`
+    refused, in two kinds: not determined (a rank deficiency, or a weakest direction with a sigma
+    above ``POINT_SIGMA_OK_M``), and determined in every direction but weighted so far apart
+    that float64 cannot resolve the weak one (before, these were "not determined by their
+    observations and priors" too, GCPs with priors at ``--image-sigma 1e-6``)."""
+    ev = np.linalg.eigvalsh(h_pp[idx])
+    top = np.maximum(ev[:, 2], 1e-300)
+    real = ev[:, 0] > _REAL_EIGENVALUE * top
+    weakest_m = np.where(real, 1.0 / np.sqrt(np.where(real, ev[:, 0], 1.0)), np.inf)
+    apart = real & (weakest_m <= POINT_SIGMA_OK_M)
+    parts: list[str] = []
+    free: list[str] = []
+    if (~apart).any():
+        names, shown = _point_list(idx[~apart], point_names)
+        parts.append(
+            f"{len(names)} ground point(s) are not determined by their observations and priors "
+            f"(need two or more rays with different views, or a ground prior): {shown}"
+        )
+        free += [f"{n}.{c}" for n in names for c in ("E", "N", "U")]
+    if apart.any():
+        names, shown = _point_list(idx[apart], point_names)
+        ratio = float(np.min(ev[apart, 0] / top[apart]))
+        parts.append(
+            f"{len(names)} ground point(s) cannot be solved in float64: their observations and "
+            f"priors are weighted so far apart (eigenvalue ratio of the point's normal block down "
+            f"to {ratio:.1e}, below {rtol:g}) that its weakest direction is lost in rounding: "
+            f"{shown}. Typically image sigmas many orders of magnitude tighter than the ground "
+            "priors' (sigma_px / --image-sigma against sigma_xy_m / sigma_h_m / --gcp-sigma-*): "
+            "give realistic sigmas"
+        )
+        free += [f"{n}.{c}" for n in names for c in ("E", "N", "U")]
+    raise UnderconstrainedError("; ".join(parts), free=free)
 
 
 @dataclass(frozen=True)
