@@ -45,7 +45,7 @@ from blockgraph.graphs.frame_assembly import (  # FrameModelParts: re-exported f
     FrameModelParts,
     keypoint_slack_px,
 )
-from blockgraph.io.tables import read_text_file
+from blockgraph.io.tables import number_error, parse_number, read_text_file
 from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
 __all__ = [
@@ -280,14 +280,22 @@ def _lines(path: Path) -> Iterator[tuple[int, str]]:
 
 def _num(path: Path, n: int, field: str, text: str, kind: type = float):
     try:
-        v = kind(text)
-    except ValueError:
+        v = parse_number(text, kind)
+    except ValueError as exc:
         raise FileFormatError(
-            f"expected {kind.__name__}, got {text!r}", path=path, line=n, field=field
+            number_error(text, exc, kind.__name__), path=path, line=n, field=field
         ) from None
     if kind is float and not np.isfinite(v):
         raise FileFormatError(f"value must be finite, got {text!r}", path=path, line=n, field=field)
     return v
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _first_time(seen: dict[int, int], key: int, path: Path, line: int, field: str) -> None:
@@ -427,11 +435,14 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
                 field="POINTS2D",
             )
         try:
-            arr = np.array(tok2, dtype=float).reshape(-1, 3)
-        except ValueError:
+            arr = np.array([parse_number(t) for t in tok2], dtype=float).reshape(-1, 3)
+        except ValueError as exc:
+            bad_tok = next(t for t in tok2 if "_" in t or not _is_float(t))
             raise FileFormatError(
-                "POINTS2D values must be numbers", path=path, line=n2, field="POINTS2D"
-            ) from None
+                f"POINTS2D values must be numbers, got {bad_tok!r} (value {tok2.index(bad_tok)})"
+                + (f": {exc}" if "underscore" in str(exc) else ""),
+                path=path, line=n2, field="POINTS2D",
+            ) from None  # fmt: skip
         if not np.isfinite(arr[:, :2]).all():
             raise FileFormatError(
                 "POINTS2D X, Y must be finite", path=path, line=n2, field="POINTS2D"

@@ -24,7 +24,13 @@ from numpy.typing import NDArray
 from blockgraph.errors import FileFormatError
 from blockgraph.frames.crs import GEODETIC_3D, parse_crs
 from blockgraph.frames.map_crs import is_geographic
-from blockgraph.io.tables import check_geographic, check_height, table_rows
+from blockgraph.io.tables import (
+    check_geographic,
+    check_height,
+    number_error,
+    parse_number,
+    table_rows,
+)
 
 __all__ = ["GpsTable", "read_gps_csv", "write_gps_csv"]
 
@@ -88,11 +94,9 @@ def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
                 vals.append(np.nan)
                 continue
             try:
-                v = float(cell)
-            except ValueError:
-                raise FileFormatError(
-                    f"expected a number, got {cell!r}", path=p, line=n, field=col
-                ) from None
+                v = parse_number(cell)
+            except ValueError as exc:
+                raise FileFormatError(number_error(cell, exc), path=p, line=n, field=col) from None
             if not np.isfinite(v) or (col in OPTIONAL and v <= 0):
                 raise FileFormatError(
                     f"{'sigma must be positive' if col in OPTIONAL else 'value must be finite'}, got {cell!r}",

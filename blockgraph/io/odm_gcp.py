@@ -45,7 +45,13 @@ from blockgraph.frames.crs import parse_crs, transformer
 from blockgraph.frames.map_crs import geodetic_from_map, horizontal_crs, is_geographic
 from blockgraph.graphs.frame_assembly import ControlPoints
 from blockgraph.graphs.observations import PointRole
-from blockgraph.io.tables import check_geographic, check_height, read_text_file
+from blockgraph.io.tables import (
+    check_geographic,
+    check_height,
+    number_error,
+    parse_number,
+    read_text_file,
+)
 
 __all__ = [
     "GcpList",
@@ -163,11 +169,9 @@ class GcpList:
 
 def _float(path: Path, n: int, field: str, text: str) -> float:
     try:
-        v = float(text)
-    except ValueError:
-        raise FileFormatError(
-            f"expected a number, got {text!r}", path=path, line=n, field=field
-        ) from None
+        v = parse_number(text)
+    except ValueError as exc:
+        raise FileFormatError(number_error(text, exc), path=path, line=n, field=field) from None
     if not np.isfinite(v):
         raise FileFormatError(f"value must be finite, got {text!r}", path=path, line=n, field=field)
     return v

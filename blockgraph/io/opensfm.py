@@ -47,7 +47,13 @@ from blockgraph.graphs.frame_assembly import (
 )
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.odm_gcp import GcpList
-from blockgraph.io.tables import check_geographic, check_height, read_text_file
+from blockgraph.io.tables import (
+    check_geographic,
+    check_height,
+    number_error,
+    parse_number,
+    read_text_file,
+)
 from blockgraph.sensors.frame import BrownDistortion, FrameIntrinsics
 
 __all__ = [
@@ -355,9 +361,12 @@ def read_opensfm_tracks(
         coords = []
         for field, text in (("x", tok[3]), ("y", tok[4])):
             try:
-                v = float(text)
-            except ValueError:
-                v = float("nan")
+                v = parse_number(text)
+            except ValueError as exc:
+                raise FileFormatError(
+                    number_error(text, exc, "a finite normalised coordinate"),
+                    path=p, line=n, field=field,
+                ) from None  # fmt: skip
             if not np.isfinite(v):
                 raise FileFormatError(
                     f"expected a finite normalised coordinate, got {text!r}",

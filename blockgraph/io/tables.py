@@ -47,6 +47,9 @@ __all__ = [
     "write_observations_csv",
     "image_name_from_path",
     "table_rows",
+    "parse_number",
+    "number_error",
+    "other_separator_hint",
     "atomic_write_text",
 ]
 
@@ -129,6 +132,44 @@ def read_text_file(path: str | Path, what: str = "file") -> str:
             "(e.g. `iconv -f latin1 -t utf-8`)",
             path=p, line=data.count(b"\n", 0, at) + 1,
         ) from None  # fmt: skip
+
+
+def parse_number(text: str, kind: type = float) -> float:
+    """``float(text)`` (or ``int``) of a number as a file holds one: Python's own extension, the
+    underscore digit separator, is refused (``1_1047.835`` is no number: ``float`` read it as
+    11047.835). Raises :class:`ValueError` with the reason; callers add the file, line and field
+    (:func:`number_error`)."""
+    if "_" in text:
+        raise ValueError("an underscore is no part of a number (a digit separator or a typo?)")
+    return kind(text)
+
+
+def number_error(text: str, exc: ValueError, kind: str = "a number") -> str:
+    """The message for ``text`` that :func:`parse_number` refused with ``exc``."""
+    why = str(exc) if "underscore" in str(exc) else ""
+    return f"expected {kind}, got {text!r}" + (f": {why}" if why else "")
+
+
+#: characters that separate the fields of a file that is not comma-separated
+_OTHER_SEPARATORS = {";": "semicolons", "\t": "tabs"}
+
+
+def other_separator_hint(header_line: str) -> str | None:
+    """The refusal of a header line that separates its fields by semicolons or tabs (a spreadsheet
+    export), not commas, or None (before: "unknown column 'id;role;lon_deg;...'")."""
+    for sep, name in _OTHER_SEPARATORS.items():
+        if sep in header_line and header_line.count(sep) >= header_line.count(","):
+            why = (
+                "a spreadsheet's export in a locale with decimal commas? Then its numbers may have "
+                "decimal commas too, 47,369 for 47.369"
+                if sep == ";"
+                else "a tab-separated export?"
+            )
+            return (
+                f"comma-separated values expected; this file uses {sep!r} ({name}) between its fields "
+                f"({why}): export it as CSV with commas between fields and points in numbers"
+            )
+    return None
 
 
 #: the widest longitudes accepted where planetary blocks come from (points.csv, ASP .gcp): east
@@ -225,7 +266,9 @@ def table_rows(
         raise FileFormatError(
             f"empty file; expected a header {','.join(required)}", path=path, line=1
         ) from None
-    refusal = None if check_header is None else check_header(header)
+    refusal = other_separator_hint(lines[0])
+    if refusal is None and check_header is not None:
+        refusal = check_header(header)
     if refusal:
         raise FileFormatError(refusal, path=path, line=1)
     n_named = len(header)
@@ -283,11 +326,9 @@ def _number(row: dict[str, str], name: str, path: Path, line: int, *, allow_empt
             return float("nan")
         raise FileFormatError("value is empty; expected a number", path=path, line=line, field=name)
     try:
-        value = float(text)
-    except ValueError:
-        raise FileFormatError(
-            f"expected a number, got {text!r}", path=path, line=line, field=name
-        ) from None
+        value = parse_number(text)
+    except ValueError as exc:
+        raise FileFormatError(number_error(text, exc), path=path, line=line, field=name) from None
     if not np.isfinite(value):
         raise FileFormatError(
             f"expected a finite number, got {text!r}", path=path, line=line, field=name
@@ -505,10 +546,10 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
         nums = []
         for name, t in zip(fields[1:], tok[1:7], strict=True):
             try:
-                v = float(t)
-            except ValueError:
+                v = parse_number(t)
+            except ValueError as exc:
                 raise FileFormatError(
-                    f"expected a number, got {t!r}", path=path, line=line, field=name
+                    number_error(t, exc), path=path, line=line, field=name
                 ) from None
             if not np.isfinite(v):
                 raise FileFormatError(
@@ -530,11 +571,13 @@ def read_asp_gcp(path: str | Path) -> tuple[GroundPoints, ImageObservations]:
         for b in range(7, len(tok), 5):
             img = image_name_from_path(tok[b])
             try:
-                c, r, sc, sr = (float(t) for t in tok[b + 1 : b + 5])
-            except ValueError:
+                c, r, sc, sr = (parse_number(t) for t in tok[b + 1 : b + 5])
+            except ValueError as exc:
+                why = str(exc) if "underscore" in str(exc) else ""
                 raise FileFormatError(
-                    f"image block {tok[b : b + 5]} has a non-numeric value", path=path, line=line
-                ) from None
+                    f"image block {tok[b : b + 5]} has a non-numeric value{f' ({why})' if why else ''}",
+                    path=path, line=line,
+                ) from None  # fmt: skip
             if not (np.isfinite([c, r, sc, sr]).all() and sc > 0 and sr > 0):
                 raise FileFormatError(
                     f"image block {tok[b : b + 5]}: values must be finite, sigmas positive",
