@@ -109,6 +109,7 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0, image_n
     o_img: list[str] = []
     o_pt: list[str] = []
     o_val: list[tuple[float, float, float]] = []
+    o_src: list[str] = []  # each mark's feature, for later messages (outside its image, ...)
     seen: set[tuple[str, str]] = set()
     unnamed: dict[tuple[float, float, float], str] = {}
     for q, f in enumerate(feats):
@@ -184,8 +185,10 @@ def read_gcp_geojson(path: str | Path, *, default_sigma_px: float = 1.0, image_n
         o_img.append(img)
         o_pt.append(pid)
         o_val.append((col, row, spx if np.isfinite(spx) else float(default_sigma_px)))
+        o_src.append(f"{p}, {where}")
     a = np.array([coords[i] for i in ids], dtype=float).reshape(-1, 5)
     pts = GroundPoints(tuple(ids), tuple(PointRole.GCP for _ in ids), a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])  # fmt: skip
     ov = np.array(o_val, dtype=float).reshape(-1, 3)
-    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2], str(p))
+    # (each row named by its feature: ``gcps.geojson, features[3]: observation (...)``)
+    obs = ImageObservations(tuple(o_img), tuple(o_pt), ov[:, 0], ov[:, 1], ov[:, 2], str(p), sources=tuple(o_src))  # fmt: skip
     return pts, obs
