@@ -71,8 +71,12 @@ FILE_MODE = 0o666 & ~_UMASK
 
 
 def image_name_from_path(path: str | Path) -> str:
-    """The image name of a model file: its stem without ``_RPC``/``_rpc`` (``foo_RPC.TXT`` → ``foo``)."""
-    stem = Path(path).name
+    """The image name of a model file: its stem without ``_RPC``/``_rpc`` (``foo_RPC.TXT`` → ``foo``).
+
+    Folders are dropped with ``/`` and ``\\`` alike: a file name written on Windows
+    (``C:\\data\\qb2_basic1b.tif``, in a GeoJSON or an ASP .gcp) names image ``qb2_basic1b`` on
+    any system (before: ``C:\\data\\qb2_basic1b`` off Windows)."""
+    stem = str(path).replace("\\", "/").rstrip("/").rsplit("/", 1)[-1]
     for suffix in (".gz",):
         stem = stem.removesuffix(suffix)
     stem = stem.rsplit(".", 1)[0] if "." in stem else stem
