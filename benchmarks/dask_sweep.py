@@ -25,7 +25,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -35,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import gcp_distribution as gd  # noqa: E402
 
+from benchmarks._util import machine, machine_line  # noqa: E402  (gcp_distribution put the repo on the path)
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
 from blockgraph.analysis.sweeps import run_sweep, same_results  # noqa: E402
 from blockgraph.errors import InvalidInputError  # noqa: E402
@@ -133,7 +133,8 @@ def run(
     chunk_size: int | None = None,
     repeats: int = 1,
 ) -> dict[str, Any]:
-    load0 = os.getloadavg()
+    m0 = machine("dask", "distributed")
+    print(machine_line(m0), flush=True)
     ceiling = parallel_ceiling(workers) if address is None else None
     t0 = time.perf_counter()
     cfg = gd.Config.quick(seed=seed) if quick else gd.Config.full(seed=seed, draws=1)
@@ -150,11 +151,9 @@ def run(
         "benchmark": "dask_sweep",
         "quick": quick,
         "address": address,
-        "machine": {
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_avg_1_5_15_start": list(load0),
-            "load_avg_1_5_15_end": list(os.getloadavg()),
+        "machine": m0
+        | {
+            "load_avg_1_5_15_end": [round(x, 2) for x in os.getloadavg()],
             "parallel_ceiling": ceiling,
             "parallel_ceiling_end": parallel_ceiling(workers) if address is None else None,
         },
@@ -180,7 +179,7 @@ def markdown(res: dict[str, Any]) -> str:
     if "load_avg_1_5_15_start" in m:
         load = f"; 1-min load average {m['load_avg_1_5_15_start'][0]:.2f} at the start, {m['load_avg_1_5_15_end'][0]:.2f} at the end"  # fmt: skip
     lines = [
-        f"Dask sweeps ({'quick' if res['quick'] else 'full'}; {m['cpus']} cores{where}{load})",
+        f"Dask sweeps ({'quick' if res['quick'] else 'full'}; {m.get('cores', m.get('cpus'))} cores{where}{load})",
         "",
     ]
     pc, pc_end = m.get("parallel_ceiling"), m.get("parallel_ceiling_end")

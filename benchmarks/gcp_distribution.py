@@ -39,7 +39,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import itertools  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Iterable, Sequence  # noqa: E402
@@ -50,6 +49,9 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
+
+from benchmarks._util import machine, machine_line  # noqa: E402
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
 from blockgraph.errors import InvalidInputError, UnderconstrainedError  # noqa: E402
 from blockgraph.factors.bias import BiasModel  # noqa: E402
@@ -250,7 +252,7 @@ def summarise(runs: list[dict[str, Any]], key: str, group: str) -> dict[str, dic
 
 
 def run_experiment(cfg: Config) -> dict[str, Any]:
-    load0 = os.getloadavg()
+    m0 = machine()
     t_all = time.perf_counter()
     t0 = time.perf_counter()
     sim = simulate_kompsat3a_block(cfg.spec, seed=cfg.seed)
@@ -307,15 +309,7 @@ def run_experiment(cfg: Config) -> dict[str, Any]:
             "solve_s_total": float(sum(r.get("solve_s", 0.0) for r in runs)),
             "total": time.perf_counter() - t_all,
         },
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "note": "2 shared cores; other jobs may run at the same time (see the load averages)",
-            "load_avg_1_5_15_start": list(load0),
-            "load_avg_1_5_15_end": list(os.getloadavg()),
-        },
+        "machine": m0 | {"load_avg_1_5_15_end": [round(x, 2) for x in os.getloadavg()]},
     }
     return res
 
@@ -390,7 +384,8 @@ def markdown(res: dict[str, Any]) -> str:
         f"solver {t['solve_s_total']:.1f} s of it, the rest is building each subset's problem, "
         f"adjust_satellite's accuracy evaluation and the truth scoring), simulation "
         f"{t['simulate']:.1f} s, total {t['total']:.1f} s, one process on "
-        f"{res['machine']['cpus']} cores ({res['machine']['platform']}){_load(res['machine'])}.",
+        f"{res['machine'].get('cores', res['machine'].get('cpus'))} cores "
+        f"({res['machine']['platform']}){_load(res['machine'])}.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -478,6 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     draws = args.draws if args.draws is not None else (1 if args.quick else 3)
     cfg = make(args.seed, args.per_zone, draws)
     try:
+        print(machine_line(machine()), flush=True)
         res = run_experiment(cfg)
     except InvalidInputError as exc:  # e.g. --per-zone above what a zone holds
         ap.error(str(exc))

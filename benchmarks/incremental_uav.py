@@ -35,7 +35,13 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
 
-from benchmarks._util import THREAD_NOTE_OPENBLAS, add_out_arg, out_dir, positive_int  # noqa: E402
+from benchmarks._util import (  # noqa: E402
+    THREAD_NOTE_OPENBLAS,
+    add_out_arg,
+    out_dir,
+    positive_int,
+    record_machine,
+)
 
 DEFAULT_SEED, DEFAULT_REPEATS = 5, 3
 
@@ -263,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     add_out_arg(ap)
     a = ap.parse_args(argv)
     results = out_dir(a.out)
-    res = {"uav": run_uav(a.seed, a.quick, a.repeats), "first_rtk": run_first_rtk(a.seed, a.quick)}
+    machine = record_machine()
+    res = {"uav": run_uav(a.seed, a.quick, a.repeats), "first_rtk": run_first_rtk(a.seed, a.quick),
+           "machine": machine}  # fmt: skip
     stem = "incremental_uav" + ("_quick" if a.quick else "")
     stem += (f"_seed{a.seed}" if a.seed != DEFAULT_SEED else "") + (f"_repeats{a.repeats}" if a.repeats != DEFAULT_REPEATS else "")  # fmt: skip
     (results / f"{stem}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")

@@ -45,8 +45,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -54,6 +52,9 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
+
+from benchmarks._util import machine, record_machine  # noqa: E402
 from blockgraph.factors.bias_prior import BiasPrior
 from blockgraph.factors.frame import intrinsics_vector, project_points
 from blockgraph.factors.ground_prior import GroundPrior
@@ -333,6 +334,7 @@ def _with_priors(prob: Any, extra: GroundPrior) -> Any:
 def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk", blunder_sat_gcps: int | None = 4,
         seeds: tuple[int, ...] = ()) -> dict[str, Any]:  # fmt: skip
     t0 = time.perf_counter()
+    m0 = machine()
     d = build(seed, n_patch, n_sat_gcps, *GRADES[grade])
     rows, jb, jr, jrr = run_cases(d)
     uav = d["uav"]
@@ -341,11 +343,7 @@ def run(seed: int, n_patch: int, n_sat_gcps: int, grade: str = "rtk", blunder_sa
     err = np.linalg.norm(jr.points_enu[seen] - np.array([true[int(j)] for j in seen]), axis=1)
     return {
         "benchmark": "joint_block",
-        "machine": {
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "note": "2 cores shared with other jobs",
-        },
+        "machine": m0,
         "scenario": {
             "satellite_images": len(d["sim"].scenes),
             "satellite_gcps": n_sat_gcps,
@@ -536,6 +534,7 @@ def main(argv: list[str] | None = None) -> int:
         seeds = tuple(int(x) for x in a.seeds.split(",") if x.strip())
     except ValueError:
         ap.error(f"--seeds: comma-separated integers, got {a.seeds!r}")
+    record_machine()  # (printed; each grade's result records the block at its own start)
     res = {grade: run(a.seed, a.patch_points, a.sat_gcps, grade, a.blunder_sat_gcps or None, seeds) for grade in GRADES}  # fmt: skip
     out: Path = a.out
     out.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -36,7 +35,7 @@ sys.path.insert(
     0, str(Path(__file__).resolve().parents[1])
 )  # the simulation helper lives in tests/
 
-from benchmarks._util import THREAD_NOTE, add_out_arg, out_dir, positive_int  # noqa: E402
+from benchmarks._util import THREAD_NOTE, add_out_arg, out_dir, positive_int, record_machine  # noqa: E402
 from blockgraph.analysis.pushbroom import PushbroomOptions, adjust_pushbroom  # noqa: E402
 from blockgraph.analysis.satellite import SatelliteOptions, adjust_satellite  # noqa: E402
 from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
@@ -53,6 +52,7 @@ def main() -> None:
     add_out_arg(ap)
     args = ap.parse_args()
     results = out_dir(args.out)
+    machine = record_machine()
     rng = np.random.default_rng(42)
     tri = zy3_like_triplet(110.0, 35.0, n_rows=12000, n_cols=8192)
     nominal = [tri[k] for k in ("fwd", "nad", "bwd")]
@@ -66,8 +66,7 @@ def main() -> None:
                    check_uv=grid_uv(nominal[1], 10, 10, 0.15), n_ties=args.ties, reference=1)  # fmt: skip
     o = sim.block.observations
     n_obs = len(o)
-    out: dict = {"meta": {"machine": platform.platform(), "python": platform.python_version(),
-                          "ties": args.ties, "observations": n_obs}}  # fmt: skip
+    out: dict = {"machine": machine, "meta": {"ties": args.ties, "observations": n_obs}}
     # Rigorous
     t0 = time.perf_counter()
     adj = adjust_pushbroom(sim.block, PushbroomOptions(attitude_order=1, gcp_sigma_xy_m=0.2,

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -25,7 +24,7 @@ HERE = Path(__file__).resolve().parent
 RPC_IN_SHARED = Path("rpc_samples_rpcm") / "rpc_IKONOS.txt"
 sys.path.insert(0, str(HERE.parent))
 
-from benchmarks._util import shared_data_path  # noqa: E402
+from benchmarks._util import record_machine, shared_data_path  # noqa: E402
 
 
 def default_rpc() -> Path:
@@ -71,6 +70,8 @@ def main() -> None:
 
     from blockgraph.io import read_rpc
 
+    machine = record_machine("rpcm")
+
     model = read_rpc(args.rpc)
     ref = rpcm.rpc_from_rpc_file(str(args.rpc))
     rng = np.random.default_rng(0)
@@ -95,11 +96,7 @@ def main() -> None:
     loc_err = float(np.nanmax(np.hypot(c2 - cl, r2 - rl)))
 
     results = {
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-        },
+        "machine": machine,
         "rpc": str(args.rpc.name),
         "n_project": n,
         "n_localise": m,
@@ -130,7 +127,7 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
 
-    print(f"RPC throughput on {results['rpc']} ({platform.machine()}, {os.cpu_count()} cores)")
+    print(f"RPC throughput on {results['rpc']} ({machine['processor']}, {machine['cores']} cores)")
     print(f"{'operation':38s} {'blockgraph':>12s} {'rpcm':>12s} {'speed-up':>9s}")
     print(
         f"{'project ' + format(n, ',') + ' points':38s} {t_bg:11.3f}s {t_rpcm:11.3f}s {t_rpcm / t_bg:8.2f}x"

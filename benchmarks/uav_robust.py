@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -27,6 +25,7 @@ from blockgraph.simulation.uav import UavSpec, simulate_uav_block
 from blockgraph.solvers.frame_adjust import FrameAdjustOptions, RobustStrategy, adjust_frame_block
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks._util import record_machine  # noqa: E402
 from tests.uav.sim_adapter import frame_block_from_simulation  # noqa: E402  (shared adapter)
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -54,6 +53,7 @@ def main() -> None:
         help=f"JSON output (default: {RESULTS / 'uav_robust.json'})",
     )
     args = ap.parse_args()
+    machine = record_machine()
     rows = []
     for seed in args.seeds:
         clean_sim = simulate_uav_block(UavSpec(n_tie=1500), seed=seed)
@@ -97,7 +97,6 @@ def main() -> None:
         print(f"{r['seed']:4d} {r['run']:24s} {r['check_rmse_3d_m']:7.3f} {r['ratio_to_clean']:6.2f} "
               f"{r['tie_blunders_flagged']:4d}/{r['tie_blunders']:<4d} {r['false_flags']:5d} {r['gps_jumps_flagged']:3d}/{r['gps_jumps']:<3d} "
               f"{r['inlier_rmse_px']:7.3f} {r['iterations']:4d} {r['time_s']:6.2f}")  # fmt: skip
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     if not args.out.parent.is_dir():
         args.out.parent.mkdir(parents=True)
         print(f"created output folder {args.out.parent}")
