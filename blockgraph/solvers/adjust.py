@@ -472,26 +472,39 @@ def posterior(
     sigma0_sq = wsum / redundancy if redundancy > 0 else float("nan")
     scale = sigma0_sq if (opts.scale_covariance and redundancy > 0) else 1.0
     if opts.compute_covariance:
-        try:
-            cov = posterior_covariance(neq, scale)
-        except np.linalg.LinAlgError:
-            # (scipy's Cholesky: "leading minor not positive definite") the final robust weights
-            # left directions of the unknowns without information
+
+        def rejected() -> tuple[int, str]:
+            """How many observations and priors the final robust weights rejected, and why."""
             w0 = ws[0]
+            n_rej = int(np.count_nonzero(~(w0 > 1e-12)))
             g_rej = int(np.count_nonzero(~(gcp_w > 1e-12))) if gcp_w.size else 0
             norm = fams[0].norms()
             med = float(np.nanmedian(norm)) if norm.size else float("nan")
+            return n_rej + g_rej, rejected_redundancy_message(
+                opts.robust.final.loss.value, n_rej, int(w0.size), g_rej, int(gcp_w.size),
+                int(redundancy), med,
+            )  # fmt: skip
+
+        try:
+            cov = posterior_covariance(neq, scale, point_names=prob.point_names)
+        except np.linalg.LinAlgError:
+            # (scipy's Cholesky: "leading minor not positive definite") the final robust weights
+            # left directions of the unknowns without information
             raise UnderconstrainedError(
-                "the solution's normal matrix is singular (no covariance): "
-                + rejected_redundancy_message(
-                    opts.robust.final.loss.value,
-                    int(np.count_nonzero(~(w0 > 1e-12))),
-                    int(w0.size),
-                    g_rej,
-                    int(gcp_w.size),
-                    int(redundancy),
-                    med,
-                )
+                "the solution's normal matrix is singular (no covariance): " + rejected()[1]
+            ) from None
+        except UnderconstrainedError as exc:
+            # points the start determined, left with a ray or a prior that the robust loss
+            # rejected (weight floored at 1e-6): say so (before: "not determined", unexplained)
+            n_rej, why = rejected()
+            if not n_rej:
+                raise
+            names = list(dict.fromkeys(f.rsplit(".", 1)[0] for f in exc.free))
+            shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")  # fmt: skip
+            raise UnderconstrainedError(
+                f"at the solution, {len(names)} ground point(s) are no longer determined: {shown}. "
+                f"{why[0].upper()}{why[1:]}",
+                free=exc.free,
             ) from None
     else:
         nb = obj.layout.n_params

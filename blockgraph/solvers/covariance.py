@@ -12,6 +12,7 @@ right; ``scale=False`` reports the a-priori (σ0 = 1) covariances. Points in ENU
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,10 +36,15 @@ class Covariance:
 
 
 def posterior_covariance(
-    neq: NormalEquations, scale: float = 1.0, chunk_pairs: int = 200_000
+    neq: NormalEquations,
+    scale: float = 1.0,
+    chunk_pairs: int = 200_000,
+    point_names: Sequence[str] | None = None,
 ) -> Covariance:
-    """Covariances at the normal equations ``neq`` (see the module docstring)."""
-    red = reduce(neq, 0.0)
+    """Covariances at the normal equations ``neq`` (see the module docstring). ``point_names``
+    name the points an :class:`~blockgraph.errors.UnderconstrainedError` lists (before: "point 2",
+    their index)."""
+    red = reduce(neq, 0.0, point_names)
     st = neq.structure
     nb = red.s.shape[0]
     if nb:
