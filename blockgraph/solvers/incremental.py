@@ -1913,7 +1913,54 @@ class AdjustmentSession:
                 f"{n!r} ({'not a GCP' if n in known else 'unknown point'})" for n in missing[:5]
             ]
             raise InvalidInputError(f"remove_gcps: {', '.join(what)}")
+        self._check_removable(names, keep_observations)
         return self._atomic(lambda: self._remove_gcps_op(names, keep_observations=keep_observations))  # fmt: skip
+
+    def _check_removable(self, names: Sequence[str], keep_observations: bool) -> None:
+        """Refuse a removal whose rest cannot be solved, before anything changes: images left
+        without any observation (their points were all these GCPs) whose bias has no prior, no
+        observation left at all, or (``keep_observations``) a GCP left a tie point of one ray.
+        (Before: removing every GCP of a GCP-only block was an IndexError deep in the update, and
+        one kept with a single ray "converged", then every ``result()`` raised.)"""
+        prob = self.problem
+        o = prob.observations
+        index = self._point_index()
+        pj = np.array([index[n] for n in names], dtype=np.int64)
+        shown = ", ".join(repr(n) for n in names[:5]) + (" ..." if len(names) > 5 else "")
+        if keep_observations:
+            rays = np.bincount(o.point_index, minlength=prob.n_points)[pj]
+            few = np.flatnonzero(rays < 2).tolist()
+            lone = [f"{names[q]!r} ({int(rays[q])} ray{'' if rays[q] == 1 else 's'})" for q in few]
+            if lone:
+                raise UnderconstrainedError(
+                    f"remove_gcps: kept as tie points (keep_observations=True), {', '.join(lone[:5])} "
+                    "would not be determined: a tie point needs rays in two images. Remove them with "
+                    "their observations (keep_observations=False)",
+                    free=[f"{names[q]}.{c}" for q in few for c in "ENU"],
+                )  # fmt: skip
+            return
+        left = ~np.isin(o.point_index, pj)
+        group_of = np.array([im.group for im in o.images], dtype=np.int64)
+        n_left = np.bincount(group_of[o.image_index[left]], minlength=len(prob.groups))
+        priors = set(prob.bias_prior.groups) if prob.bias_prior is not None else set()
+        empty = [g for g in np.flatnonzero(n_left == 0).tolist() if g not in priors]
+        if empty:
+            off = self._offsets()
+            free = [n for g in empty for n in prob.param_names[off[g] : off[g + 1]]]
+            imgs = [im.name for im in o.images if im.group in empty]
+            raise UnderconstrainedError(
+                f"remove_gcps: removing {shown} with their observations leaves image(s) "
+                f"{', '.join(repr(i) for i in imgs[:8])} without any observation, so nothing "
+                f"determines the bias parameters {', '.join(free[:8])}{' ...' if len(free) > 8 else ''}: "
+                "keep some of these GCPs, add GCPs or tie points first, or give weak bias priors "
+                "(SolverOptions.bias_prior_sigma_px; `blockgraph adjust satellite --bias-prior-sigma`)",
+                free=free,
+            )  # fmt: skip
+        if not left.any():
+            raise InvalidInputError(
+                f"remove_gcps: removing {shown} with their observations leaves the session without "
+                "any image observation: nothing is left to adjust"
+            )
 
     def _atomic(self, op: Any) -> UpdateReport:
         """Run the update ``op``; if it raises, restore the session's problem and solution and
