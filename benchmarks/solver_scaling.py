@@ -2,7 +2,11 @@
 
 Synthetic RPC strips (tests/solvers/synthetic_block.py) of 1k → 64k observations (``--million``
 adds ~1M), affine biases of ~10 px, 0.5 px noise, 10 GCPs, every solver from the same start
-(zero bias, forward-intersected points) to the same plain least-squares optimum. Per size and
+(zero bias, forward-intersected points) to the same plain least-squares optimum, with stopping
+rules of the same strength (blockgraph's and numpy-Schur's relative cost change 1e-10; scipy's
+ftol = xtol = gtol = 1e-10, LSMR atol = btol = 1e-10), each best of ``--repeats``; the run checks
+that numpy-Schur and scipy reach blockgraph's optimum (``same_optimum``: projections within
+1e-4 px, costs within 1e-8) and says so. Per size and
 solver: wall time, iterations, final cost, max difference of the bias-corrected projections to
 blockgraph's (px), and peak resident memory (VmHWM, reset before each run).
 
@@ -19,7 +23,6 @@ import argparse
 import json
 import logging
 import os
-import platform
 import sys
 
 # Small dense factorisations (the reduced system has a few hundred unknowns) are 100-500x slower
@@ -38,12 +41,13 @@ from scipy.optimize import least_squares
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks._util import positive_int  # noqa: E402
+from benchmarks._util import positive_int, record_machine  # noqa: E402
 from blockgraph.errors import InvalidInputError, UnderconstrainedError  # noqa: E402
 from blockgraph.factors.bias import BiasModel  # noqa: E402
 from blockgraph.factors.robust import RobustSchedule  # noqa: E402
 from blockgraph.graphs.problem import RpcBlockProblem  # noqa: E402
 from blockgraph.solvers.adjust import SolverOptions, adjust  # noqa: E402
+from blockgraph.solvers.lm import LMOptions  # noqa: E402
 from tests.solvers.synthetic_block import make_block  # noqa: E402
 
 log = logging.getLogger("solver_scaling")
@@ -162,6 +166,23 @@ def numpy_schur_reference(problem: RpcBlockProblem, max_iter: int = 50, ftol: fl
 
 
 # ---------------------------------------------------------------------------- scipy
+#: scipy's stopping rule as strong as blockgraph's default (``LMOptions``: relative cost change,
+#: scaled step and scaled gradient 1e-10; scipy stops when any of its ftol/xtol/gtol is met, as
+#: blockgraph does), and LSMR's tolerances at the same level so that the inner solve does not cap
+#: the accuracy. (Before: 1e-12 everywhere, i.e. scipy ran 2-3 evaluations past the optimum
+#: blockgraph stops at — 7 instead of 4 at 4.4k observations — for no change of the answer.)
+SCIPY_TOL = {"ftol": LMOptions().ftol, "xtol": LMOptions().xtol, "gtol": LMOptions().gtol}
+SCIPY_LSMR_TOL = {"atol": 1e-10, "btol": 1e-10}
+#: both solvers reached the same optimum: projections within this many px, costs within this
+#: relative difference
+SAME_OPTIMUM_PX, SAME_OPTIMUM_COST = 1e-4, 1e-8
+
+
+def same_optimum(dpx: float, cost: float, cost_ref: float) -> bool:
+    """Whether a solution is blockgraph's optimum (:data:`SAME_OPTIMUM_PX`, ``_COST``)."""
+    return bool(dpx <= SAME_OPTIMUM_PX and abs(cost - cost_ref) <= SAME_OPTIMUM_COST * cost_ref)
+
+
 def scipy_reference(problem: RpcBlockProblem):
     nimg = len(problem.groups)
     nb = 6 * nimg
@@ -200,11 +221,9 @@ def scipy_reference(problem: RpcBlockProblem):
         jac=jac,
         method="trf",
         x_scale="jac",
-        ftol=1e-12,
-        xtol=1e-12,
-        gtol=1e-12,
         tr_solver="lsmr",
-        tr_options={"atol": 1e-12, "btol": 1e-12},
+        tr_options=SCIPY_LSMR_TOL,
+        **SCIPY_TOL,
     )
     th, pts = split(sol.x)
     return th, pts, float(sol.cost), int(sol.nfev)
@@ -252,8 +271,10 @@ def run(
                                "peak_rss_mib": bg_mem, "termination": res.termination.value}  # fmt: skip
         pred_bg = _pred(prob, np.concatenate(res.thetas), res.points_enu)
         th, pts, cost, it = ref
+        dpx = float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))
         entry["numpy_schur"] = {"time_s": ns_w, "cpu_s": ns_c, "iterations": it, "final_cost": cost, "peak_rss_mib": ns_mem,
-                                "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
+                                "max_dpx_vs_blockgraph": dpx,
+                                "same_optimum": same_optimum(dpx, cost, res.final_cost)}  # fmt: skip
         _reset_peak()
         w0, c0 = time.perf_counter(), time.process_time()
         res_rob = adjust(
@@ -279,22 +300,24 @@ def run(
             "peak_rss_mib": _peak_mib(),
         }
         if k <= scipy_max:
-            _reset_peak()
-            w0, c0 = time.perf_counter(), time.process_time()
-            th, pts, cost, nfev = scipy_reference(prob)
-            entry["scipy"] = {"time_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0, "nfev": nfev, "final_cost": cost,
-                              "peak_rss_mib": _peak_mib(), "max_dpx_vs_blockgraph": float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))}  # fmt: skip
+            sc_w = sc_c = np.inf  # best of ``repeats``, as blockgraph and numpy-Schur
+            for _ in range(repeats):
+                _reset_peak()
+                w0, c0 = time.perf_counter(), time.process_time()
+                th, pts, cost, nfev = scipy_reference(prob)
+                sc_w, sc_c = (
+                    min(sc_w, time.perf_counter() - w0),
+                    min(sc_c, time.process_time() - c0),
+                )
+                sc_mem = _peak_mib()
+            dpx = float(np.max(np.abs(_pred(prob, th, pts) - pred_bg)))
+            entry["scipy"] = {"time_s": sc_w, "cpu_s": sc_c, "nfev": nfev, "final_cost": cost,
+                              "peak_rss_mib": sc_mem, "max_dpx_vs_blockgraph": dpx,
+                              "same_optimum": same_optimum(dpx, cost, res.final_cost),
+                              "tolerances": SCIPY_TOL | {"lsmr": SCIPY_LSMR_TOL}}  # fmt: skip
         rows.append(entry)
         log.info("%d observations done", k)
-    return {
-        "machine": {
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-        },
-        "sizes": rows,
-    }
+    return {"sizes": rows}
 
 
 def summarise(out: dict) -> list[str]:
@@ -339,6 +362,17 @@ def summarise(out: dict) -> list[str]:
     for a, b in zip(rows, rows[1:], strict=False):
         lines.append(f"  scaling {a['observations']} -> {b['observations']}: {b['observations'] / a['observations']:.2f}x observations -> "
                      f"{b['blockgraph']['cpu_s'] / a['blockgraph']['cpu_s']:.2f}x CPU time")  # fmt: skip
+    for r in rows:
+        for name in ("numpy_schur", "scipy"):
+            if name in r and not r[name]["same_optimum"]:
+                lines.append(f"WARNING: {name} at {r['observations']} observations did not reach blockgraph's "
+                             f"optimum (dpx {r[name]['max_dpx_vs_blockgraph']:.1e} px, cost "
+                             f"{r[name]['final_cost']:.6f} vs {r['blockgraph']['final_cost']:.6f}): "
+                             "its time is not comparable")  # fmt: skip
+    if all(r[n]["same_optimum"] for r in rows for n in ("numpy_schur", "scipy") if n in r):
+        lines.append(f"numpy-Schur and scipy reached blockgraph's optimum at every size (projections within "
+                     f"{SAME_OPTIMUM_PX:g} px, costs within {SAME_OPTIMUM_COST:g} relative); scipy stops at "
+                     f"ftol = xtol = gtol = {SCIPY_TOL['ftol']:g} as blockgraph")  # fmt: skip
     out["summary"] = lines
     return lines
 
@@ -378,8 +412,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     sizes = list(args.sizes) + ([1_000_000] if args.million else [])
+    machine = record_machine("scipy")
     try:
-        out = run(sizes, args.scipy_max, args.repeats, args.scenes, not args.no_robust)
+        out = {"machine": machine} | run(
+            sizes, args.scipy_max, args.repeats, args.scenes, not args.no_robust
+        )
     except (UnderconstrainedError, InvalidInputError) as exc:
         first = str(exc).splitlines()[0][:200]
         ap.error(f"--sizes {' '.join(map(str, sizes))}: cannot build/solve the block: {first}")
