@@ -1684,13 +1684,12 @@ class AdjustmentSession:
 
         Atomic: an update that raises (bad input, or :class:`~blockgraph.errors.UnderconstrainedError`
         when iSAM2 cannot factor the changed block) leaves the session as it was."""
-        if isinstance(names, str):
-            raise InvalidInputError(f"add_gcps: names must be a sequence of point names, got the string {names!r}")  # fmt: skip
+        names = _point_names_arg("add_gcps", names, "names")
         n = len(names)
         if not n:
             raise InvalidInputError("add_gcps: no GCP names given")
         for arg, v in (("sigma_xy_m", sigma_xy_m), ("sigma_h_m", sigma_h_m)):
-            a = np.asarray(v, dtype=float)
+            a = _float_arg("add_gcps", arg, v, "a positive number (m) or one per name")
             if a.ndim > 1 or (a.ndim == 1 and a.size not in (1, n)):
                 raise InvalidInputError(f"add_gcps: {arg} must be a scalar or one value per name ({n}), got shape {a.shape}")  # fmt: skip
             if not (np.isfinite(a).all() and (a > 0).all()):
@@ -1703,7 +1702,7 @@ class AdjustmentSession:
         if len(set(names)) != n:
             dup = sorted({x for x in names if list(names).count(x) > 1})
             raise InvalidInputError(f"add_gcps: names given twice: {dup[:5]}")
-        xyz = np.asarray(points_enu, dtype=float)
+        xyz = _float_arg("add_gcps", "points_enu", points_enu, f"({n}, 3) ENU coordinates (m)")
         if xyz.shape == (3,) and n == 1:
             xyz = xyz.reshape(1, 3)
         if xyz.shape != (n, 3):
@@ -1739,10 +1738,11 @@ class AdjustmentSession:
             raise InvalidInputError(f"{op}: image observations need image_index, the point names and uv_px together")  # fmt: skip
         if isinstance(point_names, str):
             raise InvalidInputError(f"{op}: the observations' point names must be a sequence of names, got the string {point_names!r}")  # fmt: skip
-        pn = [str(x) for x in point_names]
+        pn = _point_names_arg(op, point_names, "the observations' point names")
         m = len(pn)
         names = [im.name for im in self.problem.observations.images]
-        raw = list(image_index) if not isinstance(image_index, str) else [image_index]
+        # (one image name or index for one observation; before: 0 was "'int' object is not iterable")
+        raw = [image_index] if isinstance(image_index, str) or np.ndim(image_index) == 0 else list(image_index)  # fmt: skip
         if len(raw) != m:
             raise InvalidInputError(f"{op}: {len(raw)} image indices for {m} observations")
         ii = np.zeros(m, dtype=np.int64)
@@ -1755,12 +1755,12 @@ class AdjustmentSession:
                 ii[q] = int(v)
             else:
                 raise InvalidInputError(f"{op}: observation {q}: image_index must be an image name or an index in [0, {len(names)}), got {v!r}")  # fmt: skip
-        uv = np.asarray(uv_px, dtype=float)
+        uv = _float_arg(op, "uv_px", uv_px, f"({m}, 2) image coordinates (col, row, px)")
         if uv.shape != (m, 2):
             raise InvalidInputError(f"{op}: uv_px must have shape ({m}, 2) (col, row per observation), got shape {uv.shape}")  # fmt: skip
         if not np.isfinite(uv).all():
             raise InvalidInputError(f"{op}: uv_px must be finite")
-        sg = np.asarray(sigma_px, dtype=float)
+        sg = _float_arg(op, "sigma_px", sigma_px, "a positive number (px) or one per observation")
         if sg.ndim > 1 or (sg.ndim == 1 and sg.size != m):
             raise InvalidInputError(f"{op}: sigma_px must be a scalar or one value per observation ({m}), got shape {sg.shape}")  # fmt: skip
         sg = np.broadcast_to(sg, (m,)).copy()
@@ -1861,9 +1861,13 @@ class AdjustmentSession:
         """Add image observations of existing points, or of new tie points (give their start).
         Atomic, as :meth:`add_gcps`."""
         rows = self._new_rows("add_observations", image_index, point_names, uv_px, sigma_px)
+        if new_points_enu0 is not None and not isinstance(new_points_enu0, Mapping):
+            raise InvalidInputError(f"add_observations: new_points_enu0 must map new point names to their ENU starts (3,), got {type(new_points_enu0).__name__}")  # fmt: skip
         starts: dict[str, F64] = {}
         for nm, x in (new_points_enu0 or {}).items():
-            a = np.asarray(x, dtype=float)
+            a = _float_arg(
+                "add_observations", f"new_points_enu0[{nm!r}]", x, "a finite ENU point (3,)"
+            )
             if a.shape != (3,) or not np.isfinite(a).all():
                 raise InvalidInputError(f"add_observations: new_points_enu0[{nm!r}] must be a finite ENU point (3,), got {a.tolist()}")  # fmt: skip
             starts[str(nm)] = a
@@ -1895,8 +1899,9 @@ class AdjustmentSession:
         (then they stay as tie points). Atomic, as :meth:`add_gcps`: removing the control a
         block needs raises :class:`~blockgraph.errors.UnderconstrainedError` naming the free
         parameters, the session unchanged."""
-        if isinstance(names, str):
-            raise InvalidInputError(f"remove_gcps: names must be a sequence of point names, got the string {names!r}")  # fmt: skip
+        names = _point_names_arg("remove_gcps", names, "names")
+        if not isinstance(keep_observations, (bool, np.bool_)):
+            raise InvalidInputError(f"remove_gcps: keep_observations must be True or False, got {keep_observations!r}")  # fmt: skip
         if not len(names):
             raise InvalidInputError("remove_gcps: no GCP names given")
         if len(set(names)) != len(names):
@@ -2213,6 +2218,32 @@ class AdjustmentSession:
                 tol_px=tol_px, tol_m=tol_m, max_iterations=max_it)  # fmt: skip
         s.history = list(d["history"])
         return s
+
+
+def _point_names_arg(op: str, value: Any, arg: str) -> list[str]:
+    """``value`` as a list of point names, or an :class:`~blockgraph.errors.InvalidInputError`
+    naming ``op``'s argument ``arg`` (before: None or a generator was "object of type ... has no
+    len()"). Any iterable of strings is taken (a list, a tuple, a numpy array, a generator)."""
+    if isinstance(value, (str, bytes)):
+        raise InvalidInputError(f"{op}: {arg} must be a sequence of point names, got the string {value!r}")  # fmt: skip
+    try:
+        out = list(value)
+    except TypeError:
+        raise InvalidInputError(f"{op}: {arg} must be a sequence of point names (strings), got {value!r}") from None  # fmt: skip
+    for q, v in enumerate(out):
+        if not isinstance(v, str):
+            raise InvalidInputError(f"{op}: {arg}[{q}] must be a point name (a string), got {v!r}")
+    return [str(v) for v in out]
+
+
+def _float_arg(op: str, arg: str, value: Any, expected: str) -> F64:
+    """``value`` as a float array, or an :class:`~blockgraph.errors.InvalidInputError` naming
+    ``op``'s argument ``arg`` and what is ``expected`` (before: numpy's "could not convert string
+    to float")."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{op}: {arg} must be {expected}, got {value!r}") from None
 
 
 def _check_session_args(where: str, problem: Any, options: Any) -> None:
