@@ -12,7 +12,8 @@ COLAMD orderings (multifrontal Cholesky, the earlier default), the blockgraph ro
 COLMAP's pose-prior bundle adjuster when available). pycolmap is optional
 (``pip install pycolmap``); without it only the GTSAM rows are printed.
 
-Timing: the L2 runs of both libraries are interleaved, ``--repeats`` times, and each row keeps
+Timing: each library gets one untimed warm-up run (GTSAM L2, pycolmap trivial loss); then the
+L2 runs of both libraries are interleaved, ``--repeats`` times, and each row keeps
 its best wall time and best process CPU time (both single-threaded: GTSAM's CPU time equals its
 wall time, pycolmap runs Ceres with ``--threads 1``); on a shared machine the CPU-time ratio is the
 steadier one. Both times include problem construction (GTSAM graph and values; pycolmap's
@@ -26,8 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -35,6 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
+
+from benchmarks._util import record_machine  # noqa: E402
 from blockgraph.factors.frame import RobustLoss
 from blockgraph.graphs.frame_assembly import FrameModelParts
 from blockgraph.graphs.frame_block import FrameBlock, PointRole
@@ -45,10 +48,15 @@ from blockgraph.solvers.frame_adjust import FrameAdjustOptions, adjust_frame_blo
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def make_problem(seed: int = 0) -> tuple[FrameBlock, np.ndarray, np.ndarray]:
-    plan = FlightPlan(width_m=280.0, length_m=320.0, forward_overlap=0.72, side_overlap=0.5)
+def make_problem(
+    seed: int = 0, n_tie: int = 20000, plan: FlightPlan | None = None
+) -> tuple[FrameBlock, np.ndarray, np.ndarray]:
+    """The benchmark's block (``n_tie`` tie points over ``plan``, default the issue's 96 images)
+    from a perturbed start, the true camera centres and the true points (ENU)."""
+    if plan is None:
+        plan = FlightPlan(width_m=280.0, length_m=320.0, forward_overlap=0.72, side_overlap=0.5)
     sim = simulate_uav_block(
-        UavSpec(plan=plan, n_tie=20000, n_gcp=0, n_check=0, min_tie_views=2), seed=seed
+        UavSpec(plan=plan, n_tie=n_tie, n_gcp=0, n_check=0, min_tie_views=2), seed=seed
     )
     rng = np.random.default_rng(seed)
     import gtsam
@@ -197,9 +205,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="Ceres threads for pycolmap (default 1)")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved L2 repeats (best kept)")
     args = ap.parse_args()
+    machine = record_machine("pycolmap")
     block, true_centres, _ = make_problem()
-    info = {"images": block.n_images, "points": block.n_points, "observations": int(block.obs_image.size),
-            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores", "python": platform.python_version()}  # fmt: skip
+    info = {"images": block.n_images, "points": block.n_points, "observations": int(block.obs_image.size)}  # fmt: skip
     print(
         f"problem: {info['images']} images, {info['points']} points, {info['observations']} observations, GPS priors"
     )
@@ -210,7 +218,6 @@ def main() -> None:
         "gtsam_l2_metis": replace(l2, ordering="METIS", linear_solver="MULTIFRONTAL_CHOLESKY"),
         "gtsam_l2_colamd": replace(l2, ordering="COLAMD", linear_solver="MULTIFRONTAL_CHOLESKY"),
     }
-    adjust_frame_block(block, l2)  # warm-up (allocator, imports)
     try:
         import pycolmap  # noqa: F401
     except ImportError:
@@ -224,8 +231,11 @@ def main() -> None:
               f"{run['iterations'] or 0} it, rmse {run['rmse_px']:.6f} px", flush=True)  # fmt: skip
 
     with tempfile.TemporaryDirectory() as tmp:
+        # one untimed warm-up run per library (allocator, imports, first-call set-up)
+        adjust_frame_block(block, l2)
         if pycolmap is not None:
             write_model(block, Path(tmp))
+            run_pycolmap(block, Path(tmp), "TRIVIAL", args.threads, priors=True)
         for _ in range(args.repeats):  # interleaved: machine load hits both libraries alike
             if pycolmap is not None:
                 record(
@@ -270,7 +280,8 @@ def main() -> None:
         args.out.parent.mkdir(parents=True)
         print(f"created output folder {args.out.parent}")
     args.out.write_text(
-        json.dumps({"problem": info, "runs": rows, "ratios": ratios}, indent=2) + "\n"
+        json.dumps({"machine": machine, "problem": info, "runs": rows, "ratios": ratios}, indent=2)
+        + "\n"
     )
 
 
