@@ -55,6 +55,7 @@ __all__ = [
     "robust_helmert",
     "near_miss",
     "name_hint",
+    "no_image_match_message",
     "match_image_names",
     "MARK_SLACK_PX",
     "keypoint_slack_px",
@@ -102,7 +103,9 @@ class ControlPoints:
     (EPSG:4979, ellipsoidal heights), ``sigma_h_m, sigma_v_m (P,)`` (NaN = default); image
     observations ``(M,)``: ``obs_point`` (index into names), ``obs_image`` (image names),
     ``obs_uv_px (M, 2)`` internal convention; ``obs_where (M,)``: where each mark was read
-    (``gcp_list.txt, line 4``; "" unknown), for messages, or None."""
+    (``gcp_list.txt, line 4``; "" unknown), for messages, or None; ``obs_source (M,)``: the file
+    each mark was read from ("" unknown), or None: a file none of whose marks is in a photo of the
+    model is refused (:func:`assemble_frame_block`)."""
 
     names: tuple[str, ...]
     roles: tuple[PointRole, ...]
@@ -113,6 +116,7 @@ class ControlPoints:
     obs_image: tuple[str, ...]
     obs_uv_px: F64
     obs_where: tuple[str, ...] | None = None
+    obs_source: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.names)
@@ -131,10 +135,11 @@ class ControlPoints:
         m = len(self.obs_image)
         if np.shape(self.obs_point) != (m,) or np.shape(self.obs_uv_px) != (m, 2):
             raise InvalidInputError("ControlPoints: observation arrays disagree in length")
-        if self.obs_where is not None and len(self.obs_where) != m:
-            raise InvalidInputError(
-                "ControlPoints: obs_where disagrees with the observations in length"
-            )
+        for name in ("obs_where", "obs_source"):
+            if getattr(self, name) is not None and len(getattr(self, name)) != m:
+                raise InvalidInputError(
+                    f"ControlPoints: {name} disagrees with the observations in length"
+                )
 
     @classmethod
     def empty(cls) -> ControlPoints:
@@ -152,14 +157,16 @@ class ControlPoints:
     def concatenate(self, other: ControlPoints) -> ControlPoints:
         """Both sets of points (names must not repeat)."""
         n = len(self.names)
-        where = None
+        where = source = None
         if self.obs_where is not None or other.obs_where is not None:
             where = (self.obs_where or ("",) * len(self.obs_image)) + (other.obs_where or ("",) * len(other.obs_image))  # fmt: skip
+        if self.obs_source is not None or other.obs_source is not None:
+            source = (self.obs_source or ("",) * len(self.obs_image)) + (other.obs_source or ("",) * len(other.obs_image))  # fmt: skip
         return ControlPoints(
             self.names + other.names, self.roles + other.roles, np.vstack([self.lonlath, other.lonlath]),
             np.concatenate([self.sigma_h_m, other.sigma_h_m]), np.concatenate([self.sigma_v_m, other.sigma_v_m]),
             np.concatenate([self.obs_point, n + np.asarray(other.obs_point, np.int64)]), self.obs_image + other.obs_image,
-            np.vstack([self.obs_uv_px, other.obs_uv_px]), where,
+            np.vstack([self.obs_uv_px, other.obs_uv_px]), where, source,
         )  # fmt: skip
 
     def where(self, k: int) -> str:
@@ -522,6 +529,39 @@ def name_hint(name: str, valid: Sequence[str]) -> str | None:
     return "one of " + ", ".join(map(repr, same[:3])) + (", ..." if len(same) > 3 else "")
 
 
+def no_image_match_message(what: str, names: Sequence[str], valid: Sequence[str], verb: str = "names") -> str:  # fmt: skip
+    """The message for a file all of whose ``names`` (the image names of its ``what``: ``"control
+    marks"``, ``"GPS rows"``, one per item) are in none of the model's images ``valid``: the count,
+    the first few names (with :func:`name_hint`'s guess), the model's names, and — when names
+    differ from the model's only in case or extension — that, since image names match exactly.
+    ``verb`` joins them (``none of the 8 control marks is in a photo of the model``); the callers
+    put the file in front. Before: a warning, then "GCPs: 0 pts" and exit 0."""
+    distinct = list(dict.fromkeys(names))
+    shown = []
+    for nm in distinct[:5]:
+        h = name_hint(nm, valid)
+        shown.append(f"{nm!r} (did you mean {h}?)" if h else repr(nm))
+    more = f" and {len(distinct) - 5} more" if len(distinct) > 5 else ""
+    model = ", ".join(map(repr, list(valid)[:5])) + (", ..." if len(valid) > 5 else "")
+    near = [(nm, v) for nm in distinct if (v := near_miss(nm, valid)) is not None]
+    why = ""
+    if near:
+        nm, v = near[0]
+        how = "case" if nm.lower() == v.lower() else "extension"
+        share = "all" if len(near) == len(distinct) else f"{len(near)}"
+        why = (
+            f"; {share} of these {len(distinct)} image names differ from the model's only in case or "
+            f"extension (e.g. {nm!r} for {v!r}: the {how}): image names must match the model's "
+            "exactly — rename them"
+        )
+    n = len(names)
+    return (
+        f"none of the {n} {what} {verb} a photo of the model: all {n} {what} are in images the model "
+        f"does not hold, e.g. {', '.join(shown)}{more} ({len(distinct)} images); the model's "
+        f"{len(valid)} images are {model}{why}"
+    )
+
+
 def _control_in_model(cp: ControlPoints, image_names: Sequence[str]) -> ControlPoints:
     """``cp`` with its image names that name a photo of the model by file name alone
     (:func:`match_image_names`) replaced by the model's (said once, as a warning); what is left
@@ -553,14 +593,15 @@ def _control_in_model(cp: ControlPoints, image_names: Sequence[str]) -> ControlP
             len(hints),
             ", ".join(f"{im!r} (did you mean {v}?)" for im, v in list(hints.items())[:10]),
         )
-    if cp.obs_image and not (set(cp.obs_image) & have) and len(hints) < len(dropped):
-        left = [im for im in dropped if im not in hints]
-        log.warning(
-            "none of the %d control marks is in a photo of the model: their %d images (%s%s) are "
-            "not among the model's %d (%s, ...): every mark is left out",
-            len(cp.obs_image), len(dropped), ", ".join(map(repr, left[:5])),
-            ", ..." if len(left) > 5 else "", len(image_names), ", ".join(map(repr, image_names[:3])),
-        )  # fmt: skip
+    by_source: dict[str, list[str]] = {}
+    for src, im in zip(cp.obs_source or ("",) * len(cp.obs_image), cp.obs_image, strict=True):
+        by_source.setdefault(src, []).append(im)
+    for src, ims in by_source.items():  # a file none of whose marks is in a photo of the model
+        if not any(im in have or im in ambiguous for im in ims):
+            raise InvalidInputError(
+                f"{src or 'control points'}: "
+                + no_image_match_message("control marks", ims, image_names, "is in")
+            )
     return cp
 
 

@@ -150,6 +150,7 @@ class GcpList:
             self.obs_image,
             self.obs_uv_px,
             self._obs_where(),
+            None if self.path is None else (str(self.path),) * len(self.obs_image),
         )
 
     def _obs_where(self) -> tuple[str, ...] | None:

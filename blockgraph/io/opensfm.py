@@ -44,6 +44,7 @@ from blockgraph.graphs.frame_assembly import (
     mark_outside_image,
     match_image_names,
     name_hint,
+    no_image_match_message,
 )
 from blockgraph.graphs.observations import PointRole
 from blockgraph.io.odm_gcp import GcpList
@@ -445,7 +446,7 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
     :data:`~blockgraph.graphs.frame_assembly.MARK_SLACK_PX`); a shot marked twice by one point is
     refused. Points without a position are not control: skipped with a logged warning; a file
     where no point has one is refused. Observations in shots not in ``image_sizes`` are dropped
-    with a logged warning (a shot named with a folder prefix matches its photo by file name,
+    with a logged warning, and a file none of whose observations is in one is refused (a shot named with a folder prefix matches its photo by file name,
     :func:`~blockgraph.graphs.frame_assembly.match_image_names`).
     """
     p = Path(path)
@@ -558,6 +559,11 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
     shots = [matched.get(s, s) for s in obs_shot]
     keep = [k for k, s in enumerate(shots) if s in image_sizes]
     dropped = [s for s in dict.fromkeys(obs_shot) if matched.get(s, s) not in image_sizes]
+    if obs_shot and not keep:  # (before: a GcpList without marks, "GCPs: 0 pts" and exit 0)
+        raise FileFormatError(
+            no_image_match_message("GCP observations", obs_shot, sorted(image_sizes), "is in"),
+            path=p, field="points",
+        )  # fmt: skip
     if dropped:
         log.warning(
             "%s: %d of %d GCP observations are in shots not in the model (left out): %s",
