@@ -94,11 +94,13 @@ def test_arrow_scale_and_plot_legend(adjusted, tmp_path):
         _plot(adjusted, frame_accuracy(adjusted), tmp_path / "r.png")
     finally:
         plt.Figure.savefig = real_savefig
-    assert any(t.startswith("gcp error (x") and t != "gcp error (x0)" for t in seen["legend"])
-    assert any(t.startswith("GPS residual (x") for t in seen["legend"])
+    gcp = "gcp error, intersected − surveyed (x"
+    gps = "GPS residual, GPS − estimated centre (x"  # each arrow's sign stated (review 10)
+    assert any(t.startswith(gcp) and not t.startswith(gcp + "0)") for t in seen["legend"])
+    assert any(t.startswith(gps) for t in seen["legend"])
     # each scale with its reference length (the arrows' keys, once drawn over the data)
-    assert any(t.startswith("gcp error (x") and " m drawn as " in t for t in seen["legend"])
-    assert any(t.startswith("GPS residual (x") and " m drawn as " in t for t in seen["legend"])
+    assert any(t.startswith(gcp) and " m drawn as " in t for t in seen["legend"])
+    assert any(t.startswith(gps) and " m drawn as " in t for t in seen["legend"])
 
 
 def test_an_excluded_mark_whose_surveyed_point_is_behind_the_camera_is_counted_apart(adjusted):
