@@ -325,7 +325,8 @@ def read_opensfm_tracks(
     with a logged warning; an unknown version is refused. Rows of images not in ``image_sizes``
     (images OpenSfM did not reconstruct) are skipped with a logged warning giving their count; a
     file none of whose rows names an image of ``image_sizes`` is refused. A keypoint outside its
-    image (normalised coordinates lie within ±0.5) is refused with its line.
+    image (normalised coordinates lie within ±0.5) is refused with its line, and so is a file
+    without rows.
     """
     p = Path(path)
     lines = read_text_file(p, "OpenSfM tracks file").splitlines()
@@ -388,6 +389,12 @@ def read_opensfm_tracks(
         ims.append(tok[0])
         tids.append(tok[1])
         xy.append(uv)
+    if not n_rows:  # (before: "3 images have no usable observation", the file not named)
+        raise FileFormatError(
+            f"no tracks: the file holds no rows ({'only its version line' if start else 'it is empty'}; "
+            "expected tab-separated 'image, track, feature, x, y, ...' rows, one per keypoint of a track)",
+            path=p, line=start or None,
+        )  # fmt: skip
     if skipped:
         first = min(skipped, key=skipped.__getitem__)
         if not ims:
