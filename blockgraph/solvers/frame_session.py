@@ -98,6 +98,11 @@ __all__ = [
 
 #: File name of a saved UAV frame session inside an output folder.
 FRAME_SESSION_FILE = "frame_session.pkl"
+#: a survey whose E, N are within this of the point's longitude and latitude (degrees, either
+#: order) and whose U within LONLAT_AS_ENU_H_M of its height is taken for lon/lat given as ENU
+#: (:meth:`FrameSession._check_survey_near`; 1e-3 deg is ~100 m)
+LONLAT_AS_ENU_DEG = 1e-3
+LONLAT_AS_ENU_H_M = 100.0
 _FORMAT = "blockgraph-frame-session/1"
 
 #: floor of the clamped curvature of the image-observation models (whitened units)
@@ -711,6 +716,7 @@ class FrameSession:
                 "are tie points eliminated at the start (marginalize_ties=True); open the session with "
                 "marginalize_ties=False to make them GCPs"
             )  # fmt: skip
+        self._check_survey_near(point_index, control_enu, sigma_h_m, sigma_v_m)
         self.fallback_batch_s = None
         history, batch, batch_s, block0 = list(self.history), self.batch, self.batch_s, self.block
         try:
@@ -773,6 +779,68 @@ class FrameSession:
                            time.perf_counter() - t0, 0.0, fallback=reason)  # fmt: skip
         self.history = history + [rep]
         return rep
+
+    def _check_survey_near(self, pj: Sequence[int], xyz: F64, sh: F64, sv: F64) -> None:
+        """Refuse a survey further than ``IMPOSSIBLE_SURVEY_M`` and ``IMPOSSIBLE_SURVEY_SIGMAS``
+        of its sigmas from where the session puts the point: its current estimate, or for a
+        point not in the graph yet (a check point) the intersection of its rays through the
+        current poses (a point with fewer than two rays cannot be checked so), as the satellite
+        session does (:meth:`~blockgraph.solvers.incremental.AdjustmentSession._check_survey_near`).
+        Before: a survey 1e7 m off, or lon/lat given as ENU, "converged"."""
+        from blockgraph.graphs.frame_block import triangulate_points
+        from blockgraph.solvers.incremental import (
+            IMPOSSIBLE_SURVEY_M,
+            IMPOSSIBLE_SURVEY_SIGMAS,
+            ImplausibleObservationError,
+        )
+
+        b = self.block
+        est = np.full((len(pj), 3), np.nan)
+        what = ["where the session puts the point"] * len(pj)
+        for q, j in enumerate(pj):
+            if self._used[j] and np.isfinite(self._pts[j]).all():
+                est[q] = self._pts[j]
+        new = [j for q, j in enumerate(pj) if not np.isfinite(est[q]).all()]
+        if new:
+            start, _ = triangulate_points(b, self._rot, self._cen, None, np.isin(b.obs_point, new))
+            for q, j in enumerate(pj):
+                if j in new:
+                    est[q] = start[j]
+                    what[q] = "the intersection of its rays through the session's poses"
+        ok = np.isfinite(est).all(axis=1)
+        geo = np.full((len(pj), 3), np.nan)
+        if ok.any():
+            geo[ok] = np.column_stack(b.frame.geodetic_from_enu(est[ok]))
+        for q, j in enumerate(pj):
+            if not ok[q]:
+                continue
+            d = xyz[q] - est[q]
+            dist = float(np.linalg.norm(d))
+            norm = float(np.hypot(np.hypot(d[0], d[1]) / sh[q], d[2] / sv[q]))
+            # a UAV block near its frame's origin has lon/lat given as ENU only some 100 m off:
+            # recognised as the point's own degrees (either order) and height
+            lon, lat, h = geo[q]
+            degrees = abs(xyz[q, 2] - h) < LONLAT_AS_ENU_H_M and any(
+                abs(xyz[q, 0] - a) < LONLAT_AS_ENU_DEG and abs(xyz[q, 1] - c) < LONLAT_AS_ENU_DEG
+                for a, c in ((lon, lat), (lat, lon))
+            )
+            if (dist > IMPOSSIBLE_SURVEY_M or degrees) and norm > IMPOSSIBLE_SURVEY_SIGMAS:
+                detail = (
+                    f"the survey of {b.point_names[j]!r} (control_enu[{q}]) lies {dist:.4g} m from "
+                    f"{what[q]} ({norm:.3g} of its sigmas)"
+                    + (
+                        f"; it is the point's longitude, latitude (deg) and height ({lon:.6f}, {lat:.6f}, {h:.2f} m)"
+                        if degrees
+                        else ""
+                    )  # fmt: skip
+                )
+                raise ImplausibleObservationError(
+                    f"FrameSession.add_gcps: {detail}: control_enu are ENU metres in the block's "
+                    "frame (not lon/lat or map coordinates: block.frame.enu_from_geodetic), or the "
+                    "point index is wrong",
+                    detail=detail,
+                    rows=[q],
+                )
 
     def _add_gcps(self, point_index: Sequence[int], control_enu: ArrayLike, sigma_h_m: ArrayLike, sigma_v_m: ArrayLike) -> UpdateReport:  # fmt: skip
         from blockgraph.graphs.frame_block import point_key, triangulate_points
