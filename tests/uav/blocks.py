@@ -153,7 +153,15 @@ def add_blunders(
         ks = np.flatnonzero(b.obs_point == j)
         k = rng.choice(ks)
         ang = rng.uniform(0, 2 * np.pi)
-        uv[k] += rng.uniform(10, 50) * np.array([np.cos(ang), np.sin(ang)])
+        step = rng.uniform(10, 50) * np.array([np.cos(ang), np.sin(ang)])
+        cam = b.cameras[int(b.camera_index[b.obs_image[k]])]
+        size = np.array([cam.width_px, cam.height_px], float)
+        # a wrong match lies inside its image (COLMAP/OpenSfM readers refuse keypoints outside):
+        # a step that leaves it goes the other way along each axis it leaves by
+        moved = uv[k] + step
+        out = (moved < -0.5) | (moved > size - 0.5)
+        step[out] = -step[out]
+        uv[k] += step
         blunder[k] = True
     gps = b.gps_enu.copy()
     n_jump = max(1, int(round(gps_fraction * b.n_images)))
