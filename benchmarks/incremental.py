@@ -48,7 +48,6 @@ import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -59,7 +58,14 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks._util
 
 import blockgraph.solvers.adjust as adjust_mod  # noqa: E402
-from benchmarks._util import THREAD_NOTE_OPENBLAS, add_out_arg, out_dir, positive_int  # noqa: E402
+from benchmarks._util import (  # noqa: E402
+    THREAD_NOTE_OPENBLAS,
+    add_out_arg,
+    machine_line,
+    out_dir,
+    positive_int,
+    record_machine,
+)
 from blockgraph.factors.robust import RobustSchedule  # noqa: E402
 from blockgraph.graphs.observations import PointRole  # noqa: E402
 from blockgraph.graphs.satellite_block import SatelliteBlock  # noqa: E402
@@ -184,7 +190,7 @@ def run(quick: bool, base: int, seed: int) -> dict[str, Any]:
     out: dict[str, Any] = {
         "benchmark": "incremental",
         "quick": quick,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": record_machine(),
         "block": {
             "images": len(sim.scenes),
             "observations": int(sim.observations.size),
@@ -306,7 +312,7 @@ def markdown(res: dict[str, Any]) -> str:
     b = res["block"]
     lines = [
         f"Incremental GCPs: {b['images']} images, {b['observations']} observations, "
-        f"{b['base_gcps']} GCPs in the base solve ({res['machine']['cpus']} cores)",
+        f"{b['base_gcps']} GCPs in the base solve; {machine_line(res['machine'])}",
         "",
         "Reference: the grown block's final robust loss minimised by the batch engine from the previous",
         "optimum to tight convergence (see `reference()`); Δ over determined, unambiguous points",
