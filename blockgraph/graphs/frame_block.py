@@ -326,6 +326,40 @@ def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
 #: at most this many rejected and kept control points are listed in the datum error
 DATUM_LISTED = 8
 
+#: Control positions (GCPs, no GPS) whose rms spread across their best-fit line is below this
+#: fraction of their rms spread along it cannot fix the block's rotation about the line: a GCP's
+#: error e turns the block by about e / across about the line, which moves a point a line's length
+#: away by (along / across) · e — a hundred times the GCPs' own error at 1 %. (The review's
+#: three GCPs 0.03 m off a 44 m line, ratio ~1e-3, stopped at the iteration limit with check
+#: points 7 m off; the real COPR kite block's GCPs, 2.5 m across 6 m, ratio 0.39, solve.)
+COLLINEAR_RATIO = 0.01
+
+
+def collinear_spread(positions: ArrayLike) -> tuple[float, float] | None:
+    """``(across_rms, along_rms)`` (m) of ``positions (N, 3)`` about their best-fit line when the
+    ratio is below :data:`COLLINEAR_RATIO` (they cannot fix the rotation about that line), else
+    None (also for fewer than 3 positions: too few for a datum anyway)."""
+    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if len(pos) < 3:
+        return None
+    s = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) / np.sqrt(len(pos))
+    if s[1] < COLLINEAR_RATIO * s[0]:
+        return float(s[1]), float(s[0])
+    return None
+
+
+def _collinear_gcps_message(block: FrameBlock, rows: I64, spread: tuple[float, float], lead: str) -> str:  # fmt: skip
+    names = [block.point_names[j] for j in rows.tolist()]
+    shown = ", ".join(names[:DATUM_LISTED]) + (f" and {len(names) - DATUM_LISTED} more" if len(names) > DATUM_LISTED else "")  # fmt: skip
+    across, along = spread
+    return (
+        f"{lead}the {len(names)} GCPs ({shown}) lie on a line — {across:.3g} m rms across it vs "
+        f"{along:.3g} m along it (below {COLLINEAR_RATIO:.0%}) — and no image has GPS: nothing fixes "
+        "the block's rotation about that line, so the solution would turn about it freely (check "
+        "points metres off, the adjustment at its iteration limit). Add GCPs off the line (their "
+        f"spread across it at least {COLLINEAR_RATIO:.0%} of that along it), or the photos' GPS (--gps)"
+    )
+
 
 def check_datum_after_weights(
     block: FrameBlock,
@@ -358,7 +392,10 @@ def check_datum_after_weights(
     n_eq = 3 * int(gps_ok.sum()) + int(np.where(rays[gcp_ok] >= 2, 3, 2).sum())
     pos = np.vstack([block.gps_enu[gps_ok], block.control_enu[gcp_ok]])
     spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) if len(pos) >= 3 else None
-    if n_eq >= 7 and spread is not None and spread[1] > 1e-6 * max(spread[0], 1e-9):
+    # GCPs alone, collinear within COLLINEAR_RATIO: the roll about their line is free, as the
+    # pre-solve test in build_frame_graph says (the kept ones may be so where the given are not)
+    line = None if gps_ok.any() else collinear_spread(pos)
+    if n_eq >= 7 and spread is not None and spread[1] > 1e-6 * max(spread[0], 1e-9) and line is None:  # fmt: skip
         return
     gps_res = None if gps_residual_enu is None else np.asarray(gps_residual_enu, float)
     gcp_res = None if gcp_residual_enu is None else np.asarray(gcp_residual_enu, float)
@@ -402,10 +439,13 @@ def check_datum_after_weights(
         f"the robust adjustment rejected the control that fixes the datum: {'; '.join(rejected) or 'none'}. "
         f"What it kept ({', '.join(kept) or 'nothing'}; {n_eq} of the 7 equations needed, from "
         "non-collinear positions) cannot fix the block's position, orientation and scale, so the "
-        f"solution is arbitrary. Give {' or '.join(hints) or 'more control'} if the control is "
+        "solution is arbitrary"
+        + (f" (the kept GCPs lie on a line, {line[0]:.3g} m rms across it vs {line[1]:.3g} m along "
+           f"it, below {COLLINEAR_RATIO:.0%}, and no GPS: nothing fixes the rotation about it)" if line else "")
+        + f". Give {' or '.join(hints) or 'more control'} if the control is "
         "less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
         ["datum.translation", "datum.rotation", "datum.scale"],
-    )
+    )  # fmt: skip
 
 
 def factor_rows(block: FrameBlock) -> tuple[I64, I64, I64, NDArray[np.bool_]]:
@@ -429,7 +469,8 @@ def build_frame_graph(
     """The GTSAM graph of ``block``: one built-in factor per observation, GPS prior and GCP prior.
 
     Raises :class:`UnderconstrainedError` when the datum is not fixed (fewer than 3 images with
-    GPS and fewer than 3 GCPs with observations) or when an image has no usable observation.
+    GPS and fewer than 3 GCPs with observations; or no GPS and GCPs collinear within
+    :data:`COLLINEAR_RATIO`, naming them) or when an image has no usable observation.
     ``warn_weak_datum``: log the nearly-collinear-control warning (once per solve, not per stage).
     """
     obs_rows, gps_rows, gcp_rows, point_used = factor_rows(block)
@@ -444,6 +485,13 @@ def build_frame_graph(
             "(need 3 of either)",
             ["datum.translation", "datum.rotation", "datum.scale"],
         )
+    if not len(gps_rows):
+        line = collinear_spread(block.control_enu[gcp_rows])
+        if line is not None:
+            raise UnderconstrainedError(
+                _collinear_gcps_message(block, gcp_rows, line, "the datum is not fixed: "),
+                ["datum.rotation"],
+            )
     if warn_weak_datum:
         _warn_weak_datum(block, gps_rows, gcp_rows)
     if isinstance(self_calibrate, (bool, np.bool_)):
