@@ -71,9 +71,45 @@ x=lon, y=lat, z=ellipsoidal height). --gcps / --checks: ODM gcp_list.txt (projec
 then 'x y z px py image [name] [sigma_h_m=.. sigma_v_m=.. role=check]'); heights in the CRS's
 vertical datum (a compound CRS such as EPSG:32633+5773 means geoid heights: give
 --geoid-undulation when PROJ has no geoid grid offline).
-Outputs in --out: report.json, residuals.csv, cameras.csv (image,x,y,z,omega_deg,phi_deg,
-kappa_deg in --crs), cameras.geojson and points.geojson (camera centres; GCPs and check points
-with their dE/dN/dH: WGS84 for GIS), colmap/ (adjusted model as COLMAP text) and residuals.png.
+DEM of difference (DoD): with --pre-dtm DTM.tif (a GeoTIFF in a projected CRS), post - pre on
+the DTM's grid, post being the --post-dsm raster (resampled onto that grid) or else the adjusted
+tie points (mean height per cell); a change smaller than --dod-min-change m is not counted.
+report.json dem_of_difference: loss, gain and net volumes (m3), loss, gain and valid areas
+(m2), cell area and that level of detection; dod.png maps it.
+
+outputs in --out DIR (written atomically, only when the run succeeds)
+  report.json          options, check point and GCP RMSEs (px and m), check_table and
+                       control_points with dE/dN/dH, per-image GPS residuals, the intrinsics, the
+                       Helmert georeferencing, termination, costs, outliers, warnings, timing;
+                       with --pre-dtm also dem_of_difference (above)
+  residuals.csv        image,point,role,dcol_px,drow_px,weight,outlier (measured - predicted)
+  cameras.csv          image,x,y,z,omega_deg,phi_deg,kappa_deg in --crs
+  cameras.geojson      camera centres (WGS84, for GIS)
+  points.geojson       GCPs and check points with their dE/dN/dH (WGS84, for GIS)
+  colmap/              the adjusted model as COLMAP text
+  residuals.png        planimetric errors of the GCPs and check points, GPS residuals, and a
+                       histogram of the image residuals (not with --no-plots)
+  dod.png              the DEM of difference (with --pre-dtm, not with --no-plots)
+  frame_session.pkl    the adjustment as a session (a Python pickle: open only folders you
+                       trust): `blockgraph update DIR --gcps FILE` adds GCPs to it (iSAM2) and
+                       keeps each earlier report.json as history/report_NNN.json; an adjust into
+                       DIR removes an earlier session and its history/
+"""
+
+EPILOG = """\
+examples:
+  blockgraph adjust frame --opensfm reconstruction.json --tracks tracks.csv --gps opensfm \\
+      --gcps ground_control_points.json --out result/
+                       an OpenSfM reconstruction, its shots' GPS and its GCPs
+  blockgraph adjust frame --images photos/ --gcps gcp_list.txt --check-names gcp04 \\
+      --gcp-sigma-h 3 --gcp-sigma-v 50 --out result/
+                       SIFT tie points between the photos, control from an ODM gcp_list.txt
+                       (gcp04 a check point), no GPS
+  blockgraph adjust frame --images photos/ --gps exif --gps-sigma-h 10 --gps-sigma-v 15 --out result/
+                       the photos' EXIF GPS as camera-centre priors
+  blockgraph adjust frame --colmap sparse/ --gps gps.csv --gcps gcp_list.txt --out result/
+  blockgraph update result/ --gcps new_gcp_list.txt
+                       add GCPs to the finished adjustment (the session in result/)
 """
 
 
@@ -599,51 +635,64 @@ def register_adjust(adjust_sub: Any) -> None:
     d = FrameDefaults()
     p = adjust_sub.add_parser(
         "frame", help="UAV / aerial frame-camera bundle adjustment with GPS, GCPs and robust tie points",
-        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )  # fmt: skip
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
-        "--colmap", metavar="DIR", help="COLMAP text model (cameras.txt, images.txt, points3D.txt)"
+        "--colmap",
+        metavar="DIR",
+        help="COLMAP text model (cameras.txt, images.txt, points3D.txt); one of --colmap, --opensfm, "
+        "--images is required",
     )
     src.add_argument(
         "--opensfm",
         metavar="FILE",
-        help="OpenSfM reconstruction.json (tracks from --tracks or tracks.csv beside it)",
+        help="OpenSfM reconstruction.json (tracks from --tracks or tracks.csv beside it); one of "
+        "--colmap, --opensfm, --images is required",
     )
     src.add_argument(
         "--images",
         metavar="DIR",
-        help="images: SIFT tie points, initialisation from GPS + EXIF focal length",
+        help="images: SIFT tie points, initialisation from GPS + EXIF focal length; one of --colmap, "
+        "--opensfm, --images is required",
     )
     p.add_argument(
-        "--tracks", metavar="FILE", help="OpenSfM tracks.csv (default: beside reconstruction.json)"
+        "--tracks",
+        metavar="FILE",
+        help="OpenSfM tracks.csv (default: tracks.csv beside reconstruction.json)",
     )
     p.add_argument(
-        "--image-dir", metavar="DIR", help="image folder for --gps exif with --colmap/--opensfm"
+        "--image-dir",
+        metavar="DIR",
+        help="image folder for --gps exif with --colmap/--opensfm (default: none; --images is its own)",
     )
     p.add_argument(
         "--gps",
         metavar="exif|opensfm|FILE",
-        help="GPS source: EXIF of the images, the OpenSfM shots, or a CSV image,x,y,z[,sigma_h_m,sigma_v_m]",
+        help="GPS source: EXIF of the images, the OpenSfM shots, or a CSV image,x,y,z[,sigma_h_m,sigma_v_m] "
+        "(default: the photos' EXIF GPS with --images, none with --colmap / --opensfm)",
     )
     p.add_argument(
         "--gps-crs",
         default=GEODETIC_3D,
         metavar="CRS",
-        help="CRS of the GPS coordinates (default %(default)s: lon, lat, ellipsoidal h)",
+        help="CRS of the GPS coordinates (default: %(default)s, lon, lat, ellipsoidal h)",
     )
     p.add_argument(
         "--gcps",
         metavar="FILE",
-        help="control points: ODM gcp_list.txt, or OpenSfM ground_control_points.json",
+        help="control points: ODM gcp_list.txt, or OpenSfM ground_control_points.json (default: none)",
     )
     p.add_argument(
         "--checks",
         metavar="FILE",
-        help="check points in gcp_list.txt format (never used in the solve)",
+        help="check points in gcp_list.txt format, never used in the solve (default: none; also "
+        "role=check in --gcps)",
     )
     p.add_argument(
-        "--check-names", metavar="A,B,...", help="names in --gcps to use as check points instead"
+        "--check-names",
+        metavar="A,B,...",
+        help="names in --gcps to use as check points instead (default: none)",
     )
     p.add_argument(
         "--crs",
@@ -655,66 +704,70 @@ def register_adjust(adjust_sub: Any) -> None:
         type=float,
         metavar="N_M",
         help="constant geoid undulation N (m, h = H + N) for the geoid heights of compound CRSs when "
-        "PROJ has no geoid grid (refused when no CRS of the run is compound)",
+        "PROJ has no geoid grid (refused when no CRS of the run is compound) (default: none, PROJ's "
+        "geoid grids)",
     )
     p.add_argument(
         "--robust",
         default="tukey",
         choices=[m.value for m in RobustLoss],
-        help="final robust loss (default %(default)s; reached via L2 -> Huber -> Tukey)",
+        help="final robust loss (default: %(default)s, reached via L2 -> Huber -> Tukey)",
     )
     p.add_argument(
         "--strategy",
         default="schedule",
         choices=[m.value for m in RobustStrategy],
-        help="robust strategy: loss schedule or GTSAM GNC (default %(default)s)",
+        help="robust strategy: schedule (L2 -> ... -> the final loss), gnc (GTSAM GNC from the L2 "
+        "optimum) or direct (the final loss only) (default: %(default)s)",
     )
     p.add_argument(
         "--tukey-c",
         type=float,
         default=4.685,
-        help="Tukey threshold on whitened residuals (default %(default)s)",
+        metavar="C",
+        help="Tukey threshold on whitened residuals (default: %(default)s)",
     )
     p.add_argument(
         "--outlier-probability",
         type=float,
         default=0.999,
-        help="flag residuals whose squared whitened norm exceeds this chi-square quantile (default %(default)s)",
+        metavar="P",
+        help="flag residuals whose squared whitened norm exceeds this chi-square quantile (default: %(default)s)",
     )
     p.add_argument(
         "--image-sigma",
         type=float,
         default=d.image_sigma_px,
         metavar="PX",
-        help="image observation sigma (default %(default)s px)",
+        help="image observation sigma (default: %(default)s px)",
     )
     p.add_argument(
         "--gcp-sigma-h",
         type=float,
         default=d.gcp_sigma_h_m,
         metavar="M",
-        help="GCP horizontal sigma when the file gives none (default %(default)s m)",
+        help="GCP horizontal sigma when the file gives none (default: %(default)s m)",
     )
     p.add_argument(
         "--gcp-sigma-v",
         type=float,
         default=d.gcp_sigma_v_m,
         metavar="M",
-        help="GCP vertical sigma when the file gives none (default %(default)s m)",
+        help="GCP vertical sigma when the file gives none (default: %(default)s m)",
     )
     p.add_argument(
         "--gps-sigma-h",
         type=float,
         default=d.gps_sigma_h_m,
         metavar="M",
-        help="GPS horizontal sigma when the file gives none (default %(default)s m)",
+        help="GPS horizontal sigma when the file gives none (default: %(default)s m)",
     )
     p.add_argument(
         "--gps-sigma-v",
         type=float,
         default=d.gps_sigma_v_m,
         metavar="M",
-        help="GPS vertical sigma when the file gives none (default %(default)s m)",
+        help="GPS vertical sigma when the file gives none (default: %(default)s m)",
     )
     p.add_argument(
         "--self-calibrate",
@@ -722,36 +775,50 @@ def register_adjust(adjust_sub: Any) -> None:
         help="estimate focal length, principal point and k1, k2, p1, p2 (default: intrinsics fixed)",
     )
     p.add_argument(
-        "--focal-px", type=float, help="focal length in pixels for --images when EXIF has none"
+        "--focal-px",
+        type=float,
+        metavar="PX",
+        help="focal length in pixels for --images when EXIF has none (default: the EXIF's)",
     )
     p.add_argument(
         "--max-iterations",
         type=int,
         default=100,
-        help="LM iterations per stage (default %(default)s)",
+        metavar="N",
+        help="LM iterations per stage (default: %(default)s)",
     )
     p.add_argument(
         "--pre-dtm",
         metavar="TIF",
-        help="pre-event DTM (GeoTIFF, projected CRS): report a DEM of difference",
+        help="pre-event DTM (GeoTIFF, projected CRS): report a DEM of difference, report.json "
+        "dem_of_difference and dod.png (default: none, no DoD)",
     )
     p.add_argument(
         "--post-dsm",
         metavar="TIF",
-        help="post-event DSM raster for the DoD (default: the adjusted tie points, gridded)",
+        help="post-event DSM raster for the DoD, with --pre-dtm (default: the adjusted tie points, gridded)",
     )
     p.add_argument(
         "--dod-min-change",
         type=float,
         default=0.0,
         metavar="M",
-        help="level of detection for the DoD (default %(default)s m)",
+        help="level of detection for the DoD: smaller changes are not counted (default: %(default)s m)",
     )
-    p.add_argument("--no-plots", action="store_true", help="skip residuals.png (and dod.png)")
     p.add_argument(
-        "--quiet", action="store_true", help="no progress output (matching, solve) on stderr"
+        "--no-plots",
+        action="store_true",
+        help="skip the plots, residuals.png and, with --pre-dtm, dod.png; report.json still has "
+        "dem_of_difference (default: drawn)",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (written atomically)")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress output (matching, solve) on stderr (default: shown)",
+    )
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="output folder, written atomically (required)"
+    )
     p.set_defaults(func=_cmd)
 
 

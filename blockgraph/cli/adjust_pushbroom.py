@@ -38,12 +38,18 @@ outputs in --out DIR (written only when the run succeeds)
                        whether the GCP's ground prior was rejected)
   points.csv           adjusted tie/GCP points and intersected check points with sigmas
   points.geojson       the same points (WGS84 lon/lat, ellipsoidal h) for GIS, check points and
-                       GCPs with their survey and error dx/dy/dh_m
+                       GCPs with their survey and error dx/dy/dh_m (not for a Mars or Moon model:
+                       GeoJSON is WGS84)
   rpc/<image>_RPC.TXT  RPC00B fitted to each adjusted rigorous model (GDAL format) over the
                        image and the surveyed points' heights ± 500 m (within the model's range;
                        report.json images.*.rpc_fit: fit/check errors, fit_h_range_m); points
                        outside that height range do not project through it
-  residuals.png        check point and GCP residual vectors over the image footprints
+  residuals.png        check point and GCP residual vectors over the image footprints (not with
+                       --no-plots)
+  residuals_hist.png   histograms of the radial image residuals (px): check points, GCPs, tie points
+                       (not with --no-plots)
+  no session.pkl: `blockgraph update` does not continue a pushbroom adjustment (an earlier run's
+  session.pkl and history/ in DIR are removed)
 """
 
 EPILOG = """\
@@ -138,6 +144,34 @@ def _rpc_fit_advice(f: Any) -> str:
     )
 
 
+def check_points_table(path: Path) -> None:
+    """Refuse a ``--points`` file that is an ASP ``.gcp`` file or GeoJSON (a ``.geojson``, or a
+    file whose text starts with ``{`` or ``[``): ``adjust satellite`` reads them, ``adjust
+    pushbroom`` takes points.csv only, and said "unknown column '{'" (review 10)."""
+    from blockgraph.errors import InvalidInputError
+    from blockgraph.io.gcp_geojson import is_gcp_geojson
+
+    what = None
+    if path.suffix.lower() == ".gcp":
+        what = "an ASP .gcp file"
+    elif is_gcp_geojson(path):
+        what = "a GeoJSON file"
+    elif path.is_file():
+        try:
+            with path.open("rb") as f:
+                head = f.read(256).decode("utf-8", errors="ignore").lstrip("\ufeff \t\r\n")
+        except OSError:
+            return  # (the reader says why it cannot be read)
+        if head[:1] in ("{", "["):
+            what = "JSON (a GeoJSON?)"
+    if what is not None:
+        raise InvalidInputError(
+            f"--points {path} is {what}: adjust pushbroom takes a points.csv "
+            "(id,role,lon_deg,lat_deg,h_m[,sigma_xy_m,sigma_h_m]) with the image marks in --observations "
+            "obs.csv (image,point,col,row[,sigma_px]); GeoJSON and ASP .gcp input is for adjust satellite only"
+        )
+
+
 def register_adjust(adjust_sub: Any) -> None:
     from blockgraph.cli.block_run import (
         add_height_arguments,
@@ -154,22 +188,28 @@ def register_adjust(adjust_sub: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--model", type=Path, nargs="+", required=True, metavar="FILE", help="physical model files, one per image")  # fmt: skip
-    p.add_argument("--points", type=Path, required=True, metavar="FILE", help="points.csv")
-    p.add_argument("--observations", type=Path, required=True, metavar="FILE", help="obs.csv")
-    p.add_argument("--attitude-order", type=int, default=0, metavar="N", help="attitude polynomial degree, 0..8 (default 0: constant offsets)")  # fmt: skip
-    p.add_argument("--position", action="store_true", help="also estimate an orbital along/across/radial position bias (m)")  # fmt: skip
-    p.add_argument("--position-prior-sigma", type=float, metavar="M", help="zero-mean prior sigma of the position bias (e.g. the ephemeris accuracy); needs --position")  # fmt: skip
-    p.add_argument("--look-scale", action="store_true", help="also estimate a look-angle (focal length) scale (ppm)")  # fmt: skip
-    p.add_argument("--look-scale-prior-sigma", type=float, metavar="PPM", help="zero-mean prior sigma of the look-angle scale; needs --look-scale")  # fmt: skip
-    p.add_argument("--attitude-prior-sigma", type=float, metavar="URAD", help="weak zero-mean prior on every attitude coefficient")  # fmt: skip
-    p.add_argument("--groups", type=Path, metavar="FILE", help="image,strip table: scenes sharing one correction")  # fmt: skip
+    p.add_argument("--model", type=Path, nargs="+", required=True, metavar="FILE", help="physical model files, one per image (required)")  # fmt: skip
+    p.add_argument("--points", type=Path, required=True, metavar="FILE", help="points.csv (required; an ASP .gcp file or a GeoJSON of GCP marks is for adjust satellite only)")  # fmt: skip
+    p.add_argument(
+        "--observations", type=Path, required=True, metavar="FILE", help="obs.csv (required)"
+    )
+    p.add_argument("--attitude-order", type=int, default=0, metavar="N", help="attitude polynomial degree, 0..8 (default: %(default)s, constant offsets)")  # fmt: skip
+    p.add_argument("--position", action="store_true", help="also estimate an orbital along/across/radial position bias (m) (default: off)")  # fmt: skip
+    p.add_argument("--position-prior-sigma", type=float, metavar="M", help="zero-mean prior sigma of the position bias (e.g. the ephemeris accuracy); needs --position (default: none, no prior)")  # fmt: skip
+    p.add_argument("--look-scale", action="store_true", help="also estimate a look-angle (focal length) scale (ppm) (default: off)")  # fmt: skip
+    p.add_argument("--look-scale-prior-sigma", type=float, metavar="PPM", help="zero-mean prior sigma of the look-angle scale; needs --look-scale (default: none, no prior)")  # fmt: skip
+    p.add_argument("--attitude-prior-sigma", type=float, metavar="URAD", help="weak zero-mean prior on every attitude coefficient (default: none, no prior)")  # fmt: skip
+    p.add_argument("--groups", type=Path, metavar="FILE", help="image,strip table: scenes sharing one correction (default: none, one correction per image)")  # fmt: skip
     add_robust_arguments(p)
     add_sigma_arguments(p)
-    add_height_arguments(p)
+    add_height_arguments(p, "points.csv")
     add_run_arguments(p)
-    p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis (3..101) and height layers (4..41), at least 60 nodes in all (default 15 7)")  # fmt: skip
-    p.add_argument("--no-rpc", action="store_true", help="skip the RPC regeneration")
+    p.add_argument("--rpc-grid", type=int, nargs=2, default=(15, 7), metavar=("NXY", "NH"), help="RPC fit grid: nodes per image axis (3..101) and height layers (4..41), at least 60 nodes in all (default: 15 7)")  # fmt: skip
+    p.add_argument(
+        "--no-rpc",
+        action="store_true",
+        help="skip the RPC regeneration: no rpc/ (default: RPCs fitted and written)",
+    )
     add_output_arguments(p)
     p.set_defaults(func=run)
 
@@ -199,6 +239,7 @@ def run(args: argparse.Namespace) -> int:
     check_options(args)
     check_needed_options(args, (("--position-prior-sigma", "--position"), ("--look-scale-prior-sigma", "--look-scale")))  # fmt: skip
     check_rpc_grid(*args.rpc_grid)
+    check_points_table(args.points)
     if not 0 <= args.attitude_order <= MAX_ATTITUDE_ORDER:
         raise InvalidInputError(
             f"--attitude-order must be in 0..{MAX_ATTITUDE_ORDER} (the degree of the attitude time "

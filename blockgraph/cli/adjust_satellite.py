@@ -46,8 +46,14 @@ outputs in --out DIR (written only when the run succeeds)
   points.geojson       the same points (WGS84 lon/lat, ellipsoidal h) for GIS, check points and
                        GCPs with their survey and error dx/dy/dh_m, GCPs rejected flagged
   rpc/<image>_RPC.TXT  adjusted RPCs (GDAL format) reproducing RPC + bias
-  residuals.png        check point and GCP residual vectors over the image footprints
+  residuals.png        check point and GCP residual vectors over the image footprints (not with
+                       --no-plots)
   residuals_hist.png   histograms of the radial image residuals (px): check points, GCPs, tie points
+                       (not with --no-plots)
+  session.pkl          the adjustment as a session (a Python pickle: open only folders you trust):
+                       `blockgraph update DIR` adds GCPs, tie points and observations to it
+                       (iSAM2) and keeps each earlier report.json as history/report_NNN.json; an
+                       adjust into DIR removes an earlier session and its history/
 """
 
 EPILOG = """\
@@ -133,14 +139,14 @@ def register_adjust(adjust_sub: Any) -> None:
         nargs="+",
         required=True,
         metavar="FILE",
-        help="RPC files, one per image",
+        help="RPC files, one per image (required)",
     )
     p.add_argument(
         "--points",
         type=Path,
         required=True,
         metavar="FILE",
-        help="points.csv (or an ASP .gcp file, or a GeoJSON of GCP marks)",
+        help="points.csv (or an ASP .gcp file, or a GeoJSON of GCP marks) (required)",
     )
     p.add_argument(
         "--observations",
@@ -152,32 +158,35 @@ def register_adjust(adjust_sub: Any) -> None:
         "--bias",
         default="affine",
         choices=["shift", "shift-drift", "affine", "poly2"],
-        help="image-space bias model (default: affine)",
+        help="image-space bias model (default: %(default)s)",
     )
     p.add_argument(
         "--strips",
         type=Path,
         metavar="FILE",
-        help="strips.csv (image,strip): enables virtual strips",
+        help="strips.csv (image,strip): enables virtual strips (default: none, no strips)",
     )
     p.add_argument("--scope", default="auto", choices=["auto", "scene", "virtual-strip"],
-                   help="which images share a bias: auto = virtual-strip when --strips is given, else scene")  # fmt: skip
+                   help="which images share a bias: auto = virtual-strip when --strips is given, else scene (default: %(default)s)")  # fmt: skip
     add_robust_arguments(p)
     p.add_argument(
         "--dem",
         type=Path,
         metavar="FILE",
-        help="DEM (SRTM .hgt or GeoTIFF) for the virtual-strip shifts (with --strips; unused otherwise)",
+        help="DEM (SRTM .hgt or GeoTIFF) for the virtual-strip shifts (with --strips; unused otherwise) "
+        "(default: none, the shifts at the mean height of the surveyed points)",
     )
     p.add_argument("--dem-geoid-offset", type=float, metavar="N_M",
-                   help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N); needs --dem")  # fmt: skip
+                   help="geoid undulation N (m) to add to a DEM of orthometric heights (h = H + N); needs --dem "
+                        "(default: none: the DEM must hold ellipsoidal heights; a geoid one, e.g. SRTM, is refused without it)")  # fmt: skip
     add_sigma_arguments(p)
-    add_height_arguments(p)
+    add_height_arguments(p, "points.csv (or of the ASP .gcp file, or of the GeoJSON of GCP marks)")
     p.add_argument(
         "--bias-prior-sigma",
         type=float,
         metavar="PX",
-        help="weak zero-mean prior on every bias parameter",
+        help="weak zero-mean prior on every bias parameter (default: none, no prior: every bias "
+        "parameter must be determined by the GCPs and tie points)",
     )
     add_run_arguments(p)
     add_output_arguments(p)

@@ -36,23 +36,25 @@ __all__ = [
 
 def add_robust_arguments(p: Any) -> None:
     """``--robust`` and ``--tukey-threshold``."""
-    p.add_argument("--robust", default="tukey", choices=["none", "huber", "tukey"], help="robust loss (default: tukey)")  # fmt: skip
-    p.add_argument("--tukey-threshold", type=float, default=4.685, help="Tukey threshold on whitened residuals (default 4.685)")  # fmt: skip
+    p.add_argument("--robust", default="tukey", choices=["none", "huber", "tukey"], help="robust loss (default: %(default)s, reached via L2 -> Huber -> Tukey)")  # fmt: skip
+    p.add_argument("--tukey-threshold", type=float, default=4.685, metavar="C", help="Tukey threshold on whitened residuals (default: %(default)s)")  # fmt: skip
 
 
 def add_sigma_arguments(p: Any) -> None:
     """``--image-sigma``, ``--gcp-sigma-xy`` and ``--gcp-sigma-h`` (the defaults of missing sigmas)."""
-    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX", help="image sigma where obs.csv gives none (default 1)")  # fmt: skip
-    p.add_argument("--gcp-sigma-xy", type=float, default=0.5, metavar="M", help="GCP horizontal sigma default (0.5 m)")  # fmt: skip
-    p.add_argument("--gcp-sigma-h", type=float, default=1.0, metavar="M", help="GCP vertical sigma default (1.0 m)")  # fmt: skip
+    p.add_argument("--image-sigma", type=float, default=1.0, metavar="PX", help="image sigma where obs.csv gives none (default: %(default)s px)")  # fmt: skip
+    p.add_argument("--gcp-sigma-xy", type=float, default=0.5, metavar="M", help="GCP horizontal sigma where points.csv gives none (default: %(default)s m)")  # fmt: skip
+    p.add_argument("--gcp-sigma-h", type=float, default=1.0, metavar="M", help="GCP height sigma where points.csv gives none (default: %(default)s m)")  # fmt: skip
 
 
-def add_height_arguments(p: Any) -> None:
-    """``--geoid-undulation``: the datum of the surveyed heights."""
+def add_height_arguments(p: Any, heights_of: str = "points.csv") -> None:
+    """``--geoid-undulation``: the datum of the surveyed heights of ``heights_of`` (the files the
+    command's ``--points`` takes: ``adjust satellite`` also an ASP .gcp file or a GeoJSON of GCP
+    marks, ``adjust pushbroom`` points.csv only)."""
     p.add_argument("--geoid-undulation", type=float, metavar="N_M",
-                   help="the surveyed heights of points.csv (or of the ASP .gcp file) are geoid (orthometric, "
+                   help=f"the surveyed heights of {heights_of} are geoid (orthometric, "
                         "e.g. mean-sea-level) heights: h = H + N with this undulation N (m) for the whole "
-                        "block (default: they are WGS84 ellipsoidal heights); every output stays ellipsoidal")  # fmt: skip
+                        "block (default: none, they are WGS84 ellipsoidal heights); every output stays ellipsoidal")  # fmt: skip
 
 
 def ellipsoidal_heights(points: GroundPoints, geoid_undulation_m: float | None) -> GroundPoints:
@@ -75,8 +77,8 @@ def ellipsoidal_heights(points: GroundPoints, geoid_undulation_m: float | None) 
 def add_run_arguments(p: Any) -> None:
     """``--gcps`` and ``--max-iterations``."""
     p.add_argument("--gcps", nargs="+", metavar="ID", help="use only these surveyed points as control: the GCPs listed stay GCPs, check points listed become GCPs, "
-                   "the other GCPs become check points")  # fmt: skip
-    p.add_argument("--max-iterations", type=int, default=50, help="LM iterations per robust stage (default 50)")  # fmt: skip
+                   "the other GCPs become check points (default: the roles of the points table)")  # fmt: skip
+    p.add_argument("--max-iterations", type=int, default=50, metavar="N", help="LM iterations per robust stage (default: %(default)s)")  # fmt: skip
 
 
 #: the reading options of `adjust satellite` / `adjust pushbroom` that report.json records (under
@@ -159,9 +161,9 @@ def check_needed_options(args: Any, pairs: Sequence[tuple[str, str]]) -> None:
 
 def add_output_arguments(p: Any) -> None:
     """``--no-plots``, ``--quiet`` and ``--out``."""
-    p.add_argument("--no-plots", action="store_true", help="skip residuals.png")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="skip both plots, residuals.png and residuals_hist.png (default: both drawn)")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr (default: progress shown)")  # fmt: skip
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder, written atomically (required)")  # fmt: skip
 
 
 def progress_output(
