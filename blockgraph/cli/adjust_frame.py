@@ -162,6 +162,8 @@ def _gps_from_args(
     )
     index = {nm: i for i, nm in enumerate(parts.image_names)}
     unknown = [nm for nm in table.images if nm not in index]
+    if unknown and len(unknown) == len(table.images):
+        _refuse_unmatched_gps(args.gps, table.images, parts.image_names)
     if unknown:
         log.warning(
             "%d of %d GPS rows name photos that are not in the model (left out: photos that did not "
@@ -176,6 +178,20 @@ def _gps_from_args(
             sh[index[nm]] = table.sigma_h_m[q]
             sv[index[nm]] = table.sigma_v_m[q]
     return llh, sh, sv
+
+
+def _refuse_unmatched_gps(path: str, table_images: Any, image_names: Any) -> None:
+    """A ``--gps`` CSV none of whose rows names an image of the model (or of the ``--images``
+    folder): an InvalidInputError naming the file, its names and the model's
+    (:func:`~blockgraph.graphs.frame_assembly.no_image_match_message`). Before: a warning, then
+    a run without any GPS. A partial mismatch is warned about only (photos that did not
+    register)."""
+    from blockgraph.graphs.frame_assembly import no_image_match_message
+
+    raise InvalidInputError(
+        f"--gps {path}: "
+        + no_image_match_message("GPS rows", list(table_images), list(image_names))
+    )
 
 
 def _first_names(names: list[str], n: int = 5) -> str:
@@ -252,6 +268,8 @@ def _validate_before_matching(
         table = read_gps_csv(Path(args.gps), args.gps_crs)
         unknown = [nm for nm in table.images if nm not in names]
         n_gps = len(set(table.images) & set(names))
+        if unknown and len(unknown) == len(table.images):
+            _refuse_unmatched_gps(args.gps, table.images, names)
         if unknown:
             log.warning(
                 "%d of %d GPS rows in %s name no image in %s (left out): %s",
