@@ -229,6 +229,36 @@ def _hints(unknown: list[str], valid: tuple[str, ...] | list[str]) -> str:
     return ", ".join(out) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
 
 
+def _check_image_folder(d: Path, names: list[str]) -> None:
+    """Refuse an ``--images`` folder holding fewer than 2 photos with a suffix of
+    :data:`~blockgraph.features.initialise.IMAGE_SUFFIXES`, naming the folder, the accepted
+    extensions and what it holds instead (before: an empty folder was "0 photos in DIR have a GPS
+    position ... need 3 of either", as if the GPS were at fault)."""
+    from blockgraph.features.initialise import IMAGE_SUFFIXES
+
+    if len(names) >= 2:
+        return
+    accepted = ", ".join(IMAGE_SUFFIXES)
+    if names:
+        raise InvalidInputError(
+            f"adjust frame: --images {d} holds one image ({names[0]}): a block needs at least 2 "
+            f"photos (accepted extensions, any case: {accepted})"
+        )
+    entries = sorted(d.iterdir()) if d.is_dir() else []
+    others = [q.name + ("/" if q.is_dir() else "") for q in entries if not q.name.startswith(".")]
+    held = (
+        f"it holds {len(others)} entries, none an image: {', '.join(others[:5])}"
+        + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+        + (" (subfolders are not searched)" if any(q.is_dir() for q in entries) else "")
+        if others
+        else "it is empty"
+    )
+    raise InvalidInputError(
+        f"adjust frame: no images in {d}: the photos must be files in it with the extension "
+        f"{accepted} (any case); {held}"
+    )
+
+
 def _validate_before_matching(
     args: argparse.Namespace, gcps: GcpList | Literal["opensfm"] | None, checks: GcpList | None
 ) -> int:
@@ -247,6 +277,7 @@ def _validate_before_matching(
         if d.is_dir()
         else []
     )
+    _check_image_folder(d, names)
     if isinstance(gcps, GcpList) and checks is not None:
         dup = sorted(set(gcps.names) & set(checks.names))
         if dup:
