@@ -26,6 +26,7 @@ __all__ = [
     "add_height_arguments",
     "check_positive",
     "SIGMA_FLAG_UNITS",
+    "MIN_PRIOR_SIGMA",
     "check_needed_options",
     "INPUT_OPTIONS",
     "input_options",
@@ -103,7 +104,41 @@ SIGMA_FLAG_UNITS = {
     "--gps-sigma-h": "m",
     "--gps-sigma-v": "m",
     "--position-prior-sigma": "m",
+    "--look-scale-prior-sigma": "ppm",
+    "--attitude-prior-sigma": "urad",
 }
+
+#: the smallest prior sigma of a pushbroom look-angle scale (ppm) and attitude coefficient (µrad)
+#: (the px / m bounds are :data:`~blockgraph.graphs.observations.MIN_SIGMA_PX` / ``MIN_SIGMA_M``).
+#: The best look-angle calibrations are good to about 1 ppm and the best attitude knowledge (star
+#: trackers, after calibration) to about 1 µrad: these bounds are a thousand times tighter, so no
+#: real prior is refused. Below them a prior is a typo or a "hold it fixed" hack (leave --look-scale
+#: out instead), and its weight 1/sigma² breaks the solve (measured on a simulated strip: 1e-7 ppm
+#: made the rank test call the weakly determined yaw "not determined, sigma 1e+150", 1e-300 ppm /
+#: µrad overflowed to a numpy LinAlgError traceback; 1e-6 ppm still solved, a decade from it).
+MIN_PRIOR_SIGMA = {"ppm": 1e-3, "urad": 1e-3}
+_BEST_PRIOR = {
+    "ppm": "the best look-angle calibrations are good to about 1 ppm",
+    "urad": "the best attitude knowledge is about 1 µrad",
+}
+
+
+def flag_sigma_problem(value: float, unit: str) -> str | None:
+    """:func:`~blockgraph.graphs.observations.sigma_problem` for a sigma flag of ``unit``
+    (:data:`SIGMA_FLAG_UNITS`), with the bounds of :data:`MIN_PRIOR_SIGMA` for ppm and µrad."""
+    from blockgraph.graphs.observations import sigma_problem
+
+    if unit not in MIN_PRIOR_SIGMA:
+        return sigma_problem(value, unit)
+    low = MIN_PRIOR_SIGMA[unit]
+    shown = "µrad" if unit == "urad" else unit
+    if value < low:
+        return (
+            f"must be at least {low:g} {shown}, got {value:g}: {_BEST_PRIOR[unit]}, and a smaller prior "
+            "weights its parameter so far above the observations that the adjustment cannot be solved "
+            "in float64"
+        )
+    return None
 
 
 def check_positive(args: Any, flags: Sequence[str], prefix: str = "") -> None:
@@ -114,7 +149,6 @@ def check_positive(args: Any, flags: Sequence[str], prefix: str = "") -> None:
     import math
 
     from blockgraph.errors import InvalidInputError
-    from blockgraph.graphs.observations import sigma_problem
 
     for flag in flags:
         v = getattr(args, flag[2:].replace("-", "_"), None)
@@ -123,7 +157,7 @@ def check_positive(args: Any, flags: Sequence[str], prefix: str = "") -> None:
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise InvalidInputError(f"{prefix}{flag} must be a positive number, got {v!r}")
         unit = SIGMA_FLAG_UNITS.get(flag)
-        why = None if unit is None else sigma_problem(v, unit)
+        why = None if unit is None else flag_sigma_problem(v, unit)
         if why is not None:
             raise InvalidInputError(f"{prefix}{flag} {why}")
 
@@ -134,7 +168,8 @@ def check_options(args: Any) -> None:
     and blamed on "obs.csv, line 2" when it does not)."""
     from blockgraph.errors import InvalidInputError
 
-    check_positive(args, ("--image-sigma", "--gcp-sigma-xy", "--gcp-sigma-h", "--tukey-threshold", "--bias-prior-sigma"))  # fmt: skip
+    check_positive(args, ("--image-sigma", "--gcp-sigma-xy", "--gcp-sigma-h", "--tukey-threshold", "--bias-prior-sigma",
+                          "--position-prior-sigma", "--look-scale-prior-sigma", "--attitude-prior-sigma"))  # fmt: skip
     n = getattr(args, "max_iterations", None)
     if n is not None and n < 1:
         raise InvalidInputError(f"--max-iterations must be at least 1, got {n}")
