@@ -292,7 +292,7 @@ class SatelliteBlock(NamedImages[RpcModel]):
                     )
                 )
             return tuple(groups), tuple(RpcImage(m, i) for i, m in enumerate(self.models)), ()
-        shifts = self._strip_shifts(None)
+        shifts = self.strip_shifts(None)  # (refuses a block without strips, by name)
         groups = []
         image_of: dict[str, RpcImage] = {}
         for g, s in enumerate(shifts):

@@ -176,8 +176,8 @@ class SatelliteBlock:
 
     def delivered(self) -> graphs_block.SatelliteBlock:
         """What a user of this block receives, as the block to adjust: the delivered RPCs, the
-        points as surveyed (roles, delivered coordinates and sigmas) and the measured image
-        observations (noise and blunders included), without the truth —
+        points as surveyed (roles, delivered coordinates and sigmas), the measured image
+        observations (noise and blunders included) and the strips table, without the truth —
         ``adjust_satellite(sim.delivered())``."""
         from blockgraph.graphs.satellite_block import SatelliteBlock as Block
 
@@ -185,6 +185,7 @@ class SatelliteBlock:
             self.rpcs,
             self.points.delivered(),
             self.observations.delivered(self.image_names, list(self.points.ids)),
+            strips=self.strips,  # (virtual-strip scope needs them)
         )
 
     def as_strip_products(self) -> SatelliteBlock:

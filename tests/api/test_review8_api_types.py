@@ -147,3 +147,24 @@ def test_a_simulated_block_is_adjusted_through_what_it_delivers() -> None:
     adj = adjust_satellite(block)
     # the delivered observations carry the truth's bias: the adjustment brings checks to noise
     assert adj.checkpoints.rmse_px < 0.5 * adj.initial_checkpoints.rmse_px
+
+
+def test_a_delivered_simulated_block_keeps_its_strips() -> None:
+    """Review 10: ``sim.delivered()`` dropped the strips table, and a virtual-strip adjustment
+    then died on a bare AssertionError; the strips travel, and a block without them is refused
+    by name."""
+    from blockgraph.analysis.satellite import SatelliteOptions
+    from blockgraph.graphs.satellite_block import BiasScope
+    from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
+
+    spec = Zy3BlockSpec(
+        scenes_per_pass=(3,), observations=ObservationSpec(n_gcp=12, n_check=10, n_tie=300)
+    )
+    sim = simulate_zy3_block(spec, seed=3)
+    block = sim.delivered()
+    assert block.strips == sim.strips
+    adj = adjust_satellite(block, SatelliteOptions(scope=BiasScope.VIRTUAL_STRIP))
+    assert len(adj.result.bias) == len(set(sim.strips.values()))
+    bare = SatelliteBlock(block.models, block.points, block.observations)
+    with pytest.raises(InvalidInputError, match="virtual strips need a strips table"):
+        adjust_satellite(bare, SatelliteOptions(scope=BiasScope.VIRTUAL_STRIP))
