@@ -30,6 +30,8 @@ from blockgraph.analysis.frame_report import (
     rejected_gcps_named,
 )
 from blockgraph.cli.block_run import (
+    RECENT_ITERATIONS,
+    CostFall,
     check_positive,
     progress_output,
     unconverged_message,
@@ -367,6 +369,52 @@ def _exif_altitude_warning(args: argparse.Namespace, n_exif_gps: int | None) -> 
 
 #: what `adjust frame` advises for a solve stopped at its iteration limit
 UNCONVERGED_ADVICE = "raise --max-iterations, or look at the datum (GPS / GCPs, the warnings above) and the outliers"  # fmt: skip
+#: how :func:`~blockgraph.cli.block_run.unconverged_message` begins
+UNCONVERGED_HEAD = "the adjustment stopped at its iteration limit after "
+
+
+def further_cost_fall(
+    result: Any, opts: FrameAdjustOptions, n: int = RECENT_ITERATIONS
+) -> CostFall | None:
+    """How much the cost of a frame solve stopped at its iteration limit still falls: ``n``
+    further LM iterations of its last stage (the same loss, tolerances and ordering) from its
+    solution, tried and not kept (the written solution is the solver's). GTSAM's LM reports no
+    cost per iteration to the solver's result, so the fall over the last iterations is measured
+    ahead instead (the real Berlin block: 1.3e-5 over its last 10 iterations, 1.1e-5 over 10
+    further ones, 0.2 s). None for a GNC solve, or when the restart does not start at the
+    solver's final cost (the last stage's graph could not be rebuilt as it was)."""
+    import dataclasses
+
+    import gtsam
+
+    from blockgraph.factors.frame import BehindCameraLog
+    from blockgraph.graphs.frame_block import (
+        build_frame_graph,
+        initial_values,
+        points_first_ordering,
+    )
+    from blockgraph.solvers import frame_adjust
+
+    if opts.strategy is RobustStrategy.GNC:
+        return None
+    try:
+        block = result.adjusted_block()
+        losses = frame_adjust.stage_losses(opts)[-1]
+        fgraph = build_frame_graph(block, losses, opts.self_calibrate, warn_weak_datum=False)
+        values = initial_values(block, fgraph)
+        order = points_first_ordering(block, fgraph)
+        params = frame_adjust._lm_params(dataclasses.replace(opts, max_iterations=n), True, order)
+        with BehindCameraLog().capture():  # (GTSAM's reports of points behind a camera: said once)
+            lm = gtsam.LevenbergMarquardtOptimizer(fgraph.graph, values, params)
+            e0 = lm.error()
+            lm.optimize()
+            e1, k = lm.error(), lm.iterations()
+    except Exception as exc:  # noqa: BLE001 - a diagnostic only: the warning then says less
+        log.debug("further iterations not tried: %s", exc)
+        return None
+    if not (np.isfinite(e1) and np.isclose(e0, result.final_cost, rtol=1e-6, atol=0.0)):
+        return None
+    return CostFall(int(k), float(e0), float(e1), further=True)
 
 
 def _missing_geoid_grid(crs: str) -> str | None:
@@ -587,8 +635,12 @@ def _run(args: argparse.Namespace, say: Any, logged: list[str], warned: list[str
         max_iterations=args.max_iterations, tukey_c=args.tukey_c, outlier_probability=args.outlier_probability,
     )  # fmt: skip
     result = adjust_frame_block(block, opts, progress=progress)
+    fall = None
+    if result.termination.value == "max_iterations":
+        progress(f"the solve stopped at its iteration limit: trying {RECENT_ITERATIONS} further iterations (not kept)")  # fmt: skip
+        fall = further_cost_fall(result, opts)
     unconverged = unconverged_message(
-        result.termination.value, result.iterations, UNCONVERGED_ADVICE
+        result.termination.value, result.iterations, UNCONVERGED_ADVICE, fall
     )
     crs = args.crs or (
         gcps.crs if gcps is not None else (checks.crs if checks is not None else GEODETIC_3D)
@@ -671,7 +723,12 @@ def _cmd(args: argparse.Namespace) -> int:
         + f"; outliers: {len(report['outliers'])}; "
         f"tie rmse {f(report['tie_points']['rmse_px'])} px -> {args.out}"
     )
-    warn_unconverged(report["termination"], report["iterations"], UNCONVERGED_ADVICE)
+    # the iteration-limit warning of the run (with how much the cost still falls), as report.json
+    limit = [w for w in report.get("warnings", ()) if w.startswith(UNCONVERGED_HEAD)]
+    if limit:
+        print(f"warning: {limit[0]}", file=sys.stderr)
+    else:
+        warn_unconverged(report["termination"], report["iterations"], UNCONVERGED_ADVICE)
     # every rejected GCP named, then the majority warning (report.json holds both)
     for text in (rejected_gcps_named(report), rejected_gcps(report), implausible_checks(report)):
         if text:

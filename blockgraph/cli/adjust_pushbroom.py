@@ -221,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
         write_pushbroom_outputs,
     )
     from blockgraph.cli.block_run import (
+        CostTrace,
         check_needed_options,
         check_options,
         ellipsoidal_heights,
@@ -265,7 +266,8 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     say(f"block: {len(points)} points, {len(obs)} observations, parameters {', '.join(options.corrections.param_names)}")  # fmt: skip
 
-    adj = adjust_pushbroom(block, options, callback=progress)
+    trace = CostTrace(progress)  # the costs of the last stage: how much they still fell
+    adj = adjust_pushbroom(block, options, callback=trace)
     extra = _output_warnings(adj)
     adj = dataclasses.replace(adj, warnings=adj.warnings + extra)
     out = write_pushbroom_outputs(
@@ -282,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
     fit = f"; RPC fit max error {adj.rpc_fit_max_px:.2e} px" if adj.rpc_fits else ""
     print_summary(s, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=estimates,
                   outliers_note=fit, out=out, t0=t0, solve_s=adj.timing["solve_s"],
-                  gcps_rejected=adj.rejected.ids)  # fmt: skip
+                  gcps_rejected=adj.rejected.ids, trace=trace)  # fmt: skip
     for w in extra:
         print(f"warning: {w}", file=sys.stderr)
     return 0

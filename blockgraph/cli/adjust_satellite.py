@@ -201,6 +201,7 @@ def run(args: argparse.Namespace) -> int:
         write_satellite_outputs,
     )
     from blockgraph.cli.block_run import (
+        CostTrace,
         check_needed_options,
         check_options,
         ellipsoidal_heights,
@@ -308,7 +309,8 @@ def run(args: argparse.Namespace) -> int:
         gcp_ids=tuple(args.gcps) if args.gcps else None,
     )  # fmt: skip
 
-    adj = adjust_satellite(block, options, callback=progress)
+    trace = CostTrace(progress)  # the costs of the last stage: how much they still fell
+    adj = adjust_satellite(block, options, callback=trace)
     if unused:
         adj = dataclasses.replace(adj, warnings=[*unused, *adj.warnings])
     out = write_satellite_outputs(
@@ -333,5 +335,5 @@ def run(args: argparse.Namespace) -> int:
     print_summary(adj.result, adj.checkpoints, adj.initial_checkpoints, adj.gcps, details=ties,
                   outliers_note=f"; RPC write-back max error {adj.rpc_writeback_max_px:.2e} px",
                   out=out, t0=t0, solve_s=adj.timing["solve_s"],
-                  gcps_rejected=solution_rejected_gcps(adj).ids)  # fmt: skip
+                  gcps_rejected=solution_rejected_gcps(adj).ids, trace=trace)  # fmt: skip
     return 0

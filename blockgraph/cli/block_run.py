@@ -7,7 +7,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -32,6 +32,9 @@ __all__ = [
     "input_options",
     "ellipsoidal_heights",
     "print_summary",
+    "CostFall",
+    "CostTrace",
+    "RECENT_ITERATIONS",
 ]
 
 
@@ -252,22 +255,98 @@ def say_promoted(points: GroundPoints, gcp_ids: Sequence[str] | None) -> None:
         print(f"note: --gcps makes {len(made)} check point(s) of the points table control: {listed}", file=sys.stderr)  # fmt: skip
 
 
-def unconverged_message(termination: str, iterations: int, advice: str) -> str | None:
+#: the iterations over which the iteration-limit warning measures how much the cost still fell
+RECENT_ITERATIONS = 10
+
+
+class CostFall(NamedTuple):
+    """How much the cost of a solve stopped at its iteration limit still fell: from ``before`` to
+    ``after`` over its last ``iterations`` iterations, or (``further``) over that many further
+    iterations tried from its solution and not kept (the frame solve reports no cost per
+    iteration)."""
+
+    iterations: int
+    before: float
+    after: float
+    further: bool = False
+
+    @property
+    def relative(self) -> float:
+        """The fall relative to ``before`` (0.01: 1 %)."""
+        return (self.before - self.after) / self.before if self.before > 0 else float("nan")
+
+
+def unconverged_message(
+    termination: str, iterations: int, advice: str, fall: CostFall | None = None
+) -> str | None:
     """What :func:`warn_unconverged` says (without ``warning:``), or None when the solve did not
-    stop at its iteration limit: for report.json ``warnings``."""
+    stop at its iteration limit: for report.json ``warnings``. With ``fall``, how much the cost
+    still fell over the last iterations (relative), so that the user can judge how far from the
+    optimum the solution may be (before: always "may be far from the optimum", also for the real
+    Berlin block, whose cost still fell by 0.0013 % over its last 10 of 124 iterations and ended
+    0.16 (9e-5) above the optimum)."""
     if termination != "max_iterations":
         return None
-    return (f"the adjustment stopped at its iteration limit after {iterations} iterations without "
-            f"converging: its solution and the figures reported for it may be far from the optimum; {advice}")  # fmt: skip
+    head = f"the adjustment stopped at its iteration limit after {iterations} iterations without converging"
+    if fall is None or not (np.isfinite(fall.relative) and fall.iterations > 0):
+        return (f"{head}: its solution and the figures reported for it may be far from the optimum; {advice}")  # fmt: skip
+    r = fall.relative
+    how = f"by {100.0 * r:.2g} %" if r > 0 else "no further"
+    span = (
+        f"{fall.iterations} further iteration{'s' * (fall.iterations != 1)} from its solution (tried, not kept) "
+        f"lower the cost {how}"
+        if fall.further
+        else f"over its last {fall.iterations} iteration{'s' * (fall.iterations != 1)} the cost still fell {how}"
+    )
+    return (f"{head}; {span} ({fall.before:.7g} -> {fall.after:.7g}): the smaller that fall, the closer "
+            "the solution and the figures reported for it probably are to the optimum's (a large one: they "
+            f"may be far from it); {advice}")  # fmt: skip
 
 
-def warn_unconverged(termination: str, iterations: int, advice: str) -> None:
+def warn_unconverged(
+    termination: str, iterations: int, advice: str, fall: CostFall | None = None
+) -> None:
     """A warning on stderr when a solve stopped at its iteration limit (``termination``
     ``"max_iterations"``): its solution, and every figure printed after it, may be far from the
-    optimum (before: only the summary's first word said so, and the exit status was 0)."""
-    msg = unconverged_message(termination, iterations, advice)
+    optimum (before: only the summary's first word said so, and the exit status was 0); with
+    ``fall``, how much the cost still fell (:func:`unconverged_message`)."""
+    msg = unconverged_message(termination, iterations, advice, fall)
     if msg is not None:
         print(f"warning: {msg}", file=sys.stderr)
+
+
+class CostTrace:
+    """An LM progress callback (``callback(iteration, cost, lambda)``, with the ``stage`` hook of
+    the CLI's) that records the cost after each iteration of the current robust stage and passes
+    everything on to ``inner`` (the progress output, or None when quiet): :meth:`fall` is the
+    :class:`CostFall` of a solve stopped at its iteration limit."""
+
+    def __init__(self, inner: Callable[[int, float, float], None] | None) -> None:
+        self.inner = inner
+        self.costs: list[float] = []
+
+    def __call__(self, iteration: int, cost: float, lam: float) -> None:
+        self.costs.append(float(cost))
+        if self.inner is not None:
+            self.inner(iteration, cost, lam)
+
+    def stage(self, q: int, n: int, st: Any) -> None:
+        self.costs = []  # a new stage: its own costs
+        announce = getattr(self.inner, "stage", None)
+        if callable(announce):
+            announce(q, n, st)
+
+    def fall(self, sol: BlockSolution, n: int = RECENT_ITERATIONS) -> CostFall | None:
+        """The fall of the cost over the last ``n`` iterations of ``sol``'s last stage, or None
+        when the trace is not that stage's (its last cost is not ``sol.final_cost``)."""
+        stages = getattr(sol, "stages", ())
+        if not stages or not self.costs:
+            return None
+        trace = [float(stages[-1].initial_cost), *self.costs]
+        if not np.isclose(trace[-1], sol.final_cost, rtol=1e-9, atol=0.0):
+            return None
+        k = min(n, len(trace) - 1)
+        return CostFall(k, trace[-1 - k], trace[-1])
 
 
 def print_summary(
@@ -282,16 +361,20 @@ def print_summary(
     t0: float,
     solve_s: float | None,
     gcps_rejected: Sequence[str] | None = None,
+    trace: CostTrace | None = None,
 ) -> None:
     """Termination, ``details`` (e.g. the estimates), check point and GCP accuracy (with how many
     GCPs, ``gcps_rejected``, the robust loss took no control from, when given), outliers
-    (followed by ``outliers_note``) and where the outputs went, on stdout."""
+    (followed by ``outliers_note``) and where the outputs went, on stdout; a solve stopped at its
+    iteration limit warned about on stderr, with how much the cost still fell by ``trace`` (the
+    solve's callback) when given."""
     from blockgraph.solvers.lm import Termination
 
     ended = Termination(sol.termination.value).phrase  # the words, not report.json's value
     print(f"{ended} after {sol.iterations} iterations; cost {sol.initial_cost:.6g} -> {sol.final_cost:.6g}")  # fmt: skip
     warn_unconverged(sol.termination.value, sol.iterations,
-                     "raise --max-iterations (per robust stage), or check the GCPs, the bias model and the outliers")  # fmt: skip
+                     "raise --max-iterations (per robust stage), or check the GCPs, the bias model and the outliers",
+                     None if trace is None else trace.fall(sol))  # fmt: skip
     for line in details:
         print(line)
     c, g = checkpoints, gcps
