@@ -1742,7 +1742,12 @@ class AdjustmentSession:
         m = len(pn)
         names = [im.name for im in self.problem.observations.images]
         # (one image name or index for one observation; before: 0 was "'int' object is not iterable")
-        raw = [image_index] if isinstance(image_index, str) or np.ndim(image_index) == 0 else list(image_index)  # fmt: skip
+        # (a scalar is a str or an integer; anything else iterable, a generator too, is a list)
+        scalar = isinstance(image_index, (str, int, np.integer)) or (isinstance(image_index, np.ndarray) and image_index.ndim == 0)  # fmt: skip
+        try:
+            raw = [image_index] if scalar else list(image_index)
+        except TypeError:
+            raise InvalidInputError(f"{op}: image_index must be image names or indices (one per observation), got {type(image_index).__name__}") from None  # fmt: skip
         if len(raw) != m:
             raise InvalidInputError(f"{op}: {len(raw)} image indices for {m} observations")
         ii = np.zeros(m, dtype=np.int64)

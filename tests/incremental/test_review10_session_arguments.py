@@ -58,3 +58,20 @@ def test_a_generator_of_names_and_a_scalar_image_index_are_taken(l2_session) -> 
     assert rep.converged and gcps[12] in s.problem.point_names
     rep = s.remove_gcps(n for n in [gcps[12]])  # type: ignore[arg-type]
     assert rep.converged and gcps[12] not in s.problem.point_names
+
+
+def test_a_generator_of_image_indices_is_a_sequence(l2_session) -> None:  # noqa: F811
+    """Review 10b: ``np.ndim(generator) == 0`` made a generator of image indices one scalar
+    ("1 image indices for 2 observations"); it is a sequence like the names' generator."""
+    block, gcps, prob, opts, base = l2_session
+    s = AdjustmentSession.from_result(prob, opts, base)
+    one = _new_gcp_args(block, gcps[12:13])
+    m = len(one["image_index"])
+    assert m >= 2
+    rep = s.add_gcps(
+        one["names"], one["points_enu"], 0.5, 1.0, image_index=(i for i in one["image_index"]),
+        obs_point_names=one["obs_point_names"], uv_px=one["uv_px"], sigma_px=one["sigma_px"],
+    )  # fmt: skip
+    assert rep.converged and gcps[12] in s.problem.point_names
+    with pytest.raises(InvalidInputError, match="image_index must be image names or indices"):
+        s.add_observations(3.5 + 0j, ["x"], [[1.0, 2.0]])  # type: ignore[arg-type]
