@@ -496,10 +496,19 @@ def posterior(
         except UnderconstrainedError as exc:
             # points the start determined, left with a ray or a prior that the robust loss
             # rejected (weight floored at 1e-6): say so (before: "not determined", unexplained)
-            n_rej, why = rejected()
-            if not n_rej:
-                raise
             names = list(dict.fromkeys(f.rsplit(".", 1)[0] for f in exc.free))
+            # the named points' own rays and priors: a point undetermined by its geometry in a
+            # block with an unrelated outlier keeps the plain message (review 10b)
+            index = {n: j for j, n in enumerate(prob.point_names)}
+            own = np.array([index[n] for n in names if n in index], dtype=np.int64)
+            rays = np.isin(prob.observations.point_index, own)
+            own_rej = int(np.count_nonzero(rays & ~(ws[0] > 1e-12)))
+            if prob.gcp is not None and gcp_w.size:
+                pri = np.isin(prob.gcp.point_index, own)
+                own_rej += int(np.count_nonzero(pri & ~(gcp_w > 1e-12)))
+            if not own_rej:
+                raise
+            _n_rej, why = rejected()
             shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")  # fmt: skip
             raise UnderconstrainedError(
                 f"at the solution, {len(names)} ground point(s) are no longer determined: {shown}. "

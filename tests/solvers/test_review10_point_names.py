@@ -60,3 +60,24 @@ def test_points_whose_priors_the_robust_loss_rejected_are_named_with_the_reason(
     # without the robust loss the same block solves (nothing rejected: nothing undetermined)
     res = adjust(prob, SolverOptions(robust=RobustSchedule.none()))
     assert np.isfinite(res.points_sigma_enu).all()
+
+
+def test_a_point_undetermined_by_its_geometry_keeps_the_plain_message(monkeypatch) -> None:
+    """Review 10b: the robust-rejection explanation was given whenever the block had any rejected
+    observation or prior; it needs the named points' own rays or priors rejected."""
+    import blockgraph.solvers.adjust as adjust_mod
+
+    prob = _one_image(sigma_px=0.001, survey_noise_m=2.0)
+    with pytest.raises(UnderconstrainedError) as exc:
+        adjust(prob)
+    rejected = {f.rsplit(".", 1)[0] for f in exc.value.free}
+    kept = next(n for n in prob.point_names if n not in rejected)
+    plain = f"1 ground point(s) are not determined by their observations and priors: {kept}"
+
+    def fake(*_a, **_k):
+        raise UnderconstrainedError(plain, free=[f"{kept}.{c}" for c in "ENU"])
+
+    monkeypatch.setattr(adjust_mod, "posterior_covariance", fake)
+    with pytest.raises(UnderconstrainedError) as exc2:
+        adjust(prob)
+    assert str(exc2.value) == plain  # its own rays and prior kept their weights
