@@ -156,10 +156,10 @@ def refine_subpixel(
     """Refine ``uv2_px (M, 2)`` to sub-pixel precision by least-squares (Lucas–Kanade) matching of
     a ``(2w+1)²`` window around ``uv1_px``, started at ``uv2_px`` (OpenCV ``calcOpticalFlowPyrLK``,
     one pyramid level). Returns the refined points and a mask of refinements accepted (converged,
-    moved ≤ ``max_shift_px``, mean absolute grey residual ≤ ``max_error``, both windows inside
-    their own image). Images of different sizes (two crops of a stereo pair) are padded to a
-    common size, which OpenCV ≥ 5 requires of ``calcOpticalFlowPyrLK`` (before: an assertion
-    in lkpyramid.cpp on every real pair); a window that reaches the padding is not accepted."""
+    moved ≤ ``max_shift_px``, mean absolute grey residual ≤ ``max_error``). Images of different
+    sizes (two crops of a stereo pair) are padded on the right and bottom to a common size,
+    which OpenCV ≥ 5 requires of ``calcOpticalFlowPyrLK`` (before: an assertion in
+    lkpyramid.cpp on every real pair); a window that reaches the padding is not accepted."""
     if len(uv1_px) == 0:
         return uv2_px.copy(), np.zeros(0, bool)
     shape1, shape2 = gray1.shape[:2], gray2.shape[:2]
@@ -190,12 +190,10 @@ def refine_subpixel(
     ok &= np.linalg.norm(refined - uv2_px, axis=1) <= max_shift_px
 
     def inside(uv: F64, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-        # the window's pixel centres within the image's own (unpadded) extent
+        # the window clear of the padding: the right and bottom beyond the image's own extent
+        # (the top and left edges are treated as for two images of one size: by OpenCV)
         h, w = shape[0], shape[1]
-        return (
-            (uv[:, 0] >= half_window_px) & (uv[:, 0] <= w - 1 - half_window_px)
-            & (uv[:, 1] >= half_window_px) & (uv[:, 1] <= h - 1 - half_window_px)
-        )  # fmt: skip
+        return (uv[:, 0] <= w - 1 - half_window_px) & (uv[:, 1] <= h - 1 - half_window_px)
 
     if shape1 != shape2:
         ok &= inside(np.asarray(uv1_px, float), shape1) & inside(refined, shape2)
