@@ -486,7 +486,20 @@ def _update_frame(out_dir: str | Path, new_points: Any, new_obs: Any, *, plots: 
                 # an update the session cannot follow (RTK GCPs arriving on a GPS-only block move it
                 # by metres, beyond its once-expanded models) is replaced by the session's own
                 # batch re-solve of the grown block (FrameSession.add_gcps, on_failure="batch")
-                reports = [session.add_gcps(pj, enu, sh, sv)]
+                from blockgraph.solvers.incremental import ImplausibleObservationError
+
+                try:
+                    reports = [session.add_gcps(pj, enu, sh, sv)]
+                except ImplausibleObservationError as exc:
+                    # a survey a km and 100 sigmas from where the session puts the point: a typo
+                    # in the coordinates (found in review: the API's advice on ENU arrays, no
+                    # file named); nothing changed
+                    q = exc.rows[0] if exc.rows else None
+                    at = f", point {new_points.ids[rows[q]]!r}" if q is not None and q < len(rows) else ""  # fmt: skip
+                    raise InvalidInputError(
+                        f"{source}{at}: {exc.detail.replace(f' (control_enu[{q}])', '')}: check its "
+                        f"surveyed coordinates (a typo?) and CRS; the update is not applied ({out} is unchanged)"
+                    ) from None
                 if reports[-1].fallback is not None:
                     fallback_warning = (
                         f"{reports[-1].fallback}; replaced by a batch re-solve of the grown block"
