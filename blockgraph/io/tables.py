@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from blockgraph.errors import FileFormatError, InvalidInputError, closest_key_hint
-from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole
+from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole, sigma_problem
 
 __all__ = [
     "read_points_csv",
@@ -424,10 +424,11 @@ def read_points_csv(path: str | Path) -> GroundPoints:
             check_height(coords[2], path=path, line=line, field="h_m")
         sig = [_number(row, c, path, line, allow_empty=True) for c in POINT_OPTIONAL]
         for c, s in zip(POINT_OPTIONAL, sig, strict=True):
-            if np.isfinite(s) and s <= 0:
-                raise FileFormatError(
-                    f"sigma must be positive, got {s}", path=path, line=line, field=c
-                )
+            # the bound GroundPoints holds every sigma to (MIN_SIGMA_M), checked per row for the
+            # file and line (before: "point 'g2': sigma_xy_m must be at least ...", no file)
+            why = sigma_problem(s, "m") if np.isfinite(s) else None  # (NaN: not given)
+            if why is not None:
+                raise FileFormatError(f"point {pid!r}: {c} {why}", path=path, line=line, field=c)
         ids.append(pid)
         roles.append(role)
         vals.append(coords + sig)
