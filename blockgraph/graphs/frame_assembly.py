@@ -401,12 +401,13 @@ MARK_SLACK_PX = OBSERVATION_TOLERANCE_PX
 
 
 def keypoint_slack_px(width_px: int, height_px: int) -> float:
-    """How far (px) a tie keypoint of an imported reconstruction (COLMAP ``images.txt``, OpenSfM
-    ``tracks.csv``) may lie outside its ``width_px x height_px`` image (``[-0.5, size - 0.5]``,
-    0-based pixel centres) before the reader refuses it: 2 px or 1 % of the larger side, whichever
-    is more — the rounding of OpenSfM's normalised coordinates, and the keypoints near the border
-    that an undistorted model's smaller image leaves just outside. A keypoint farther out is a
-    corrupt file (before: one at X 99999 of a 4000 px camera ruined a whole adjustment)."""
+    """How far (px) a keypoint of OpenSfM's ``tracks.csv`` may lie outside its ``width_px x
+    height_px`` image (``[-0.5, size - 0.5]``, 0-based pixel centres) before the reader refuses it:
+    2 px or 1 % of the larger side, whichever is more — the rounding of OpenSfM's normalised
+    coordinates, and some slack (its tracks are keypoints of the original, distorted photos). A
+    keypoint farther out is a corrupt file. COLMAP's ``images.txt`` has its own, wider rule
+    (:data:`blockgraph.io.colmap.KEYPOINT_OUTSIDE_IMAGES`: an undistorted model's border keypoints
+    lie far outside its cropped image)."""
     return max(2.0, 0.01 * max(width_px, height_px))
 
 

@@ -18,11 +18,15 @@ OPENCV_FISHEYE, Brown ones as OPENCV, distortion-free ones as PINHOLE. Others ra
 
 Reading checks what COLMAP guarantees: UTF-8 text (a leading byte-order mark is accepted), valid
 intrinsics (positive focal lengths and sizes), unique CAMERA_ID, IMAGE_ID, NAME and POINT3D_ID,
-two lines per image, integer POINT3D_IDs (−1 = no 3D point), keypoints with a 3D point inside
-their camera's image (X in [0, W], Y in [0, H], with the slack of OpenSfM's tracks,
-:func:`~blockgraph.graphs.frame_assembly.keypoint_slack_px`). A keypoint naming a POINT3D_ID that
-``points3D.txt`` does not hold is left out of the observations with a logged warning (count and
-first image). Every error names the file, the line and the field.
+two lines per image, integer POINT3D_IDs (−1 = no 3D point), keypoints with a 3D point no
+farther than one image width / height outside their camera's image (X in [−W, 2W], Y in [−H, 2H]:
+:data:`KEYPOINT_OUTSIDE_IMAGES`). Keypoints outside the image but within that are kept: COLMAP's
+``image_undistorter`` maps every keypoint into the undistorted pinhole camera and (blank_pixels
+0) crops its image, so border keypoints of a real undistorted model lie tens to hundreds of pixels
+outside it, valid observations of that pinhole camera; their count is logged in one line (INFO for
+distortion-free cameras, WARNING for others, whose keypoints come from their own image). A keypoint
+naming a POINT3D_ID that ``points3D.txt`` does not hold is left out of the observations with a
+logged warning (count and first image). Every error names the file, the line and the field.
 """
 
 from __future__ import annotations
@@ -41,10 +45,7 @@ from blockgraph.errors import (
     UnsupportedFormatError,
     closest_key_hint,
 )
-from blockgraph.graphs.frame_assembly import (  # FrameModelParts: re-exported for io users
-    FrameModelParts,
-    keypoint_slack_px,
-)
+from blockgraph.graphs.frame_assembly import FrameModelParts  # re-exported for io users
 from blockgraph.io.tables import number_error, parse_number, read_text_file
 from blockgraph.sensors.frame import BrownDistortion, FisheyeDistortion, FrameIntrinsics
 
@@ -65,6 +66,13 @@ __all__ = [
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 COLMAP_PIXEL_OFFSET = 0.5  #: internal = COLMAP − 0.5
+#: how far outside its camera's image a keypoint with a 3D point may lie, in image widths (X) and
+#: heights (Y), before ``images.txt`` is refused as corrupt: an undistorted model's cropped image
+#: leaves border keypoints some 50-300 px (a few % of the side) outside; X 99999 of a 4000 px
+#: camera (found in review: it ruined a whole adjustment) is not an observation of that camera
+KEYPOINT_OUTSIDE_IMAGES = 1.0
+#: distortion-free camera models: what ``colmap image_undistorter`` writes
+_PINHOLE_MODELS = ("SIMPLE_PINHOLE", "PINHOLE")
 
 _NPARAMS = {
     "SIMPLE_PINHOLE": 3,
@@ -467,23 +475,51 @@ def _read_images(path: Path, cameras: dict[int, ColmapCamera]) -> tuple[ColmapIm
 
 def _check_keypoints_in_image(path: Path, n: int, xy: F64, pid: F64, cam: ColmapCamera, name: str) -> None:  # fmt: skip
     """Refuse a keypoint with a 3D point (``xy (M, 2)``, COLMAP's convention: pixel corner at 0,
-    so X in ``[0, W]``: internal ``[-0.5, W - 0.5]``) outside its camera's image by more than
-    :func:`~blockgraph.graphs.frame_assembly.keypoint_slack_px`, the rule of OpenSfM's tracks.
-    Before: a keypoint at X 99999 of a 4000 px wide camera was adjusted as a tie observation (exit
-    0, every GCP rejected by the robust solve)."""
+    so the image is X ``[0, W]``, Y ``[0, H]``) more than :data:`KEYPOINT_OUTSIDE_IMAGES` image
+    widths / heights outside its camera's image. Nearer ones are kept (an undistorted model's
+    border keypoints lie outside its cropped image: see the module docstring). Before: a keypoint
+    at X 99999 of a 4000 px wide camera was adjusted as a tie observation (exit 0, every GCP
+    rejected by the robust solve)."""
     w, h = cam.width_px, cam.height_px
-    s = keypoint_slack_px(w, h)
+    f = KEYPOINT_OUTSIDE_IMAGES
     for q, (axis, size) in enumerate((("X", w), ("Y", h))):
-        out = (pid >= 0) & ((xy[:, q] < -s) | (xy[:, q] > size + s))
+        out = (pid >= 0) & ((xy[:, q] < -f * size) | (xy[:, q] > (1 + f) * size))
         if out.any():
             k = int(np.flatnonzero(out)[0])
             raise FileFormatError(
-                f"{axis} {xy[k, q]:.10g} outside image ({w} x {h}) of camera {cam.camera_id}: keypoint "
-                f"{k} of image {name!r}, POINT3D_ID {int(pid[k])} ({int(out.sum())} such on this line; "
-                f"COLMAP keypoints lie in X 0..{w}, Y 0..{h}, pixel corner at 0, within {s:g} px): a "
-                "corrupt or edited model, or the wrong cameras.txt?",
+                f"{axis} {xy[k, q]:.10g} far outside image ({w} x {h}) of camera {cam.camera_id}: "
+                f"keypoint {k} of image {name!r}, POINT3D_ID {int(pid[k])} ({int(out.sum())} such on "
+                f"this line; COLMAP keypoints lie in X 0..{w}, Y 0..{h}, pixel corner at 0, those of "
+                f"an undistorted model somewhat outside, not beyond X {-f * w:g}..{(1 + f) * w:g}, "
+                f"Y {-f * h:g}..{(1 + f) * h:g}): a corrupt or edited model, or the wrong cameras.txt?",
                 path=path, line=n, field="POINTS2D",
             )  # fmt: skip
+
+
+def _log_keypoints_outside(path: Path, images: tuple[ColmapImage, ...], cameras: dict[int, ColmapCamera]) -> None:  # fmt: skip
+    """One logged line: how many keypoints with a 3D point lie outside their camera's image (and
+    how far at most); kept, see the module docstring."""
+    count, n_img, far, distorted = 0, 0, 0.0, False
+    for im in images:
+        cam = cameras[im.camera_id]
+        xy = im.xys_px[im.point3d_ids >= 0] + COLMAP_PIXEL_OFFSET  # COLMAP's: image [0, W] x [0, H]
+        d = np.maximum(-xy, xy - np.array([cam.width_px, cam.height_px])).max(axis=1, initial=0.0)
+        m = d > 0
+        if m.any():
+            count += int(m.sum())
+            n_img += 1
+            far = max(far, float(d.max()))
+            distorted |= cam.model not in _PINHOLE_MODELS
+    if count:
+        log.log(
+            logging.WARNING if distorted else logging.INFO,
+            "%s: %d keypoints of %d images lie outside their camera's image (up to %.4g px), kept "
+            "as observations (%s)",
+            path, count, n_img, far,
+            "a camera with distortion, whose keypoints come from its own image: an edited model?"
+            if distorted
+            else "an undistorted model's cropped image leaves its border keypoints outside",
+        )  # fmt: skip
 
 
 def _lines_with_blank(path: Path) -> Iterator[tuple[int, str]]:
@@ -552,6 +588,7 @@ def read_colmap_text(directory: str | Path) -> ColmapModel:
             raise FileFormatError(f"COLMAP text model is missing {f}{hint}", path=d / f)
     cams = _read_cameras(d / "cameras.txt")
     images = _read_images(d / "images.txt", cams)
+    _log_keypoints_outside(d / "images.txt", images, cams)
     ids, xyz, rgb, err = _read_points(d / "points3D.txt")
     dangling = [(im, (im.point3d_ids >= 0) & ~np.isin(im.point3d_ids, ids)) for im in images]
     dangling = [(im, m) for im, m in dangling if m.any()]
