@@ -34,7 +34,7 @@ from blockgraph.analysis.block_outputs import (
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.factors.bias import BiasGroup, BiasModel, evaluate_bias
 from blockgraph.factors.robust import RobustLoss, RobustSchedule
-from blockgraph.graphs.observations import PointRole
+from blockgraph.graphs.observations import PointRole, sigma_problem
 from blockgraph.graphs.problem import RpcBlockProblem
 from blockgraph.graphs.satellite_block import (
     DEFAULT_GCP_SIGMA_H_M,
@@ -105,6 +105,14 @@ class SatelliteOptions:
                 np.isfinite(number_option("SatelliteOptions", name, v)) and v > 0
             ):
                 raise InvalidInputError(f"option {name} must be positive or None, got {v}")
+        # the bounds every sigma of a block is held to (MIN_SIGMA_M / MIN_SIGMA_PX; bias priors
+        # are in image pixels), named by these options' own fields (before: refused downstream
+        # under SolverOptions' / SatelliteBlock.problem's argument names)
+        for name, unit in (("gcp_sigma_xy_m", "m"), ("gcp_sigma_h_m", "m"), ("bias_prior_sigma_px", "px")):  # fmt: skip
+            v = getattr(self, name)
+            why = None if v is None else sigma_problem(v, unit)
+            if why is not None:
+                raise InvalidInputError(f"SatelliteOptions.{name} {why}")
         it = self.max_iterations
         if isinstance(it, bool) or not isinstance(it, (int, np.integer)):
             raise InvalidInputError(
