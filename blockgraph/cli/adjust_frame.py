@@ -32,6 +32,7 @@ from blockgraph.analysis.frame_report import (
 from blockgraph.cli.block_run import (
     RECENT_ITERATIONS,
     CostFall,
+    check_needed_options,
     check_positive,
     progress_output,
     unconverged_message,
@@ -500,6 +501,14 @@ def _check_options(args: argparse.Namespace) -> None:
     the image folders."""
 
     check_positive(args, ("--image-sigma", "--gcp-sigma-h", "--gcp-sigma-v", "--gps-sigma-h", "--gps-sigma-v", "--tukey-c", "--focal-px"), "adjust frame: ")  # fmt: skip
+    # the DoD options without --pre-dtm did nothing, without a word; a negative level of
+    # detection was refused after the solve as "min_change_m must be >= 0"
+    check_needed_options(args, (("--post-dsm", "--pre-dtm"), ("--dod-min-change", "--pre-dtm")))
+    lod = getattr(args, "dod_min_change", None)
+    if lod is not None and not (np.isfinite(lod) and lod >= 0):
+        raise InvalidInputError(
+            f"adjust frame: --dod-min-change must be a change in metres, 0 or more, got {lod}"
+        )
     if getattr(args, "max_iterations", None) is not None and args.max_iterations < 1:
         raise InvalidInputError(f"adjust frame: --max-iterations must be at least 1, got {args.max_iterations}")  # fmt: skip
     p = getattr(args, "outlier_probability", None)
@@ -704,7 +713,8 @@ def _dem_of_difference(
         pts = map_from_enu(result.points_enu[keep], pair.crs_wkt, b.frame, args.geoid_undulation)
         x0, dx, _, y0, _, dy = pair.transform
         post = grid_points(pts, x0, y0, dx, dy, pair.pre_z.shape)
-    return dem_of_difference(pair.pre_z, post, pair.cell_area_m2, args.dod_min_change), pair.extent
+    lod = 0.0 if args.dod_min_change is None else args.dod_min_change
+    return dem_of_difference(pair.pre_z, post, pair.cell_area_m2, lod), pair.extent
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -907,9 +917,8 @@ def register_adjust(adjust_sub: Any) -> None:
     p.add_argument(
         "--dod-min-change",
         type=float,
-        default=0.0,
         metavar="M",
-        help="level of detection for the DoD: smaller changes are not counted (default: %(default)s m)",
+        help="level of detection for the DoD, with --pre-dtm: smaller changes are not counted (default: 0 m)",
     )
     p.add_argument(
         "--no-plots",

@@ -105,7 +105,7 @@ def test_every_option_states_its_default_or_that_it_is_required(kind: str) -> No
         ("satellite", "--max-iterations", "(default: 50)"),
         ("frame", "--max-iterations", "(default: 100)"),
         ("frame", "--gcp-sigma-h", "(default: 0.02 m)"),
-        ("frame", "--dod-min-change", "(default: 0.0 m)"),
+        ("frame", "--dod-min-change", "(default: 0 m)"),
     ],
 )
 def test_defaults_are_the_codes(kind: str, flag: str, shown: str) -> None:
@@ -160,3 +160,25 @@ def test_pushbroom_refuses_satellite_only_points_input(tmp_path: Path, capsys, n
     assert f"--points {pts} is {what}: adjust pushbroom takes a points.csv" in err, err
     assert "GeoJSON and ASP .gcp input is for adjust satellite only" in err
     assert "unknown column" not in err
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (["--post-dsm", "post.tif"], "--post-dsm applies to --pre-dtm, which is not given"),
+        (["--dod-min-change", "0.2"], "--dod-min-change applies to --pre-dtm, which is not given"),
+        (["--pre-dtm", "pre.tif", "--dod-min-change", "-1"], "--dod-min-change must be a change in metres, 0 or more, got -1.0"),
+    ],
+)  # fmt: skip
+def test_dod_options_are_checked_before_anything_is_read(tmp_path: Path, capsys, extra: list[str], says: str) -> None:  # fmt: skip
+    argv = [
+        "adjust",
+        "frame",
+        "--colmap",
+        str(tmp_path / "none"),
+        *extra,
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    assert main(argv) == 2
+    assert says in capsys.readouterr().err
