@@ -68,15 +68,14 @@ def test_gps_csv_sigmas_are_used_with_images(tmp_path, truth, monkeypatch):
         assert rep["images"][nm]["gps_sigma_m"] == {"h": 0.05, "v": 0.1}  # not 3 / 5 m defaults
 
 
-def test_gps_names_without_extension_warn_and_fail_before_matching(
-    tmp_path, truth, monkeypatch, caplog
-):
+def test_gps_names_without_extension_fail_before_matching(tmp_path, truth, monkeypatch):
+    """A GPS file none of whose rows names a photo is an error naming the file and the near
+    miss (review 10: it was a warning, then '0 photos have a GPS position')."""
     _folder(tmp_path, truth, monkeypatch, matched=False)
     gps = tmp_path / "gps.csv"
     gps.write_text(gps.read_text().replace(".jpg,", ","))
-    with caplog.at_level(logging.WARNING), pytest.raises(UnderconstrainedError, match="0 photos"):
+    with pytest.raises(InvalidInputError, match=r"--gps .*gps\.csv.*did you mean 'img_000\.jpg'"):
         _run(tmp_path, "--gps", str(gps))
-    assert "did you mean 'img_000.jpg'?" in caplog.text and "name no image" in caplog.text
 
 
 def test_gcp_names_in_other_case_warn_and_fail_before_matching(
