@@ -67,9 +67,10 @@ def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
     """Read a GPS CSV; bad rows raise :class:`FileFormatError` with line and column.
 
     The table rules of :func:`blockgraph.io.tables.table_rows` hold: the header holds the
-    required columns and no unknown ones (before: a misspelt ``sigma_h`` was ignored and the
-    defaults used), and a row with more fields than the header is refused (before: a decimal
-    comma in z, ``47.369,499,323``, read z = 499)."""
+    required columns; other columns (a flight log's yaw, time, ...) are ignored with a warning,
+    but a near miss of a known one is refused (before: a misspelt ``sigma_h`` was ignored and the
+    defaults used); a row with more non-empty fields than the header is refused (before: a
+    decimal comma in z, ``47.369,499,323``, read z = 499), a trailing comma read."""
     p = Path(path)
     geographic = is_geographic(crs)  # an unknown CRS is refused before the file is read
     has_height = not parse_crs(crs).is_geocentric
@@ -77,7 +78,7 @@ def read_gps_csv(path: str | Path, crs: str = GEODETIC_3D) -> GpsTable:
     first: dict[str, int] = {}
     rows: list[list[float]] = []
     lines: list[int] = []
-    for n, rec in table_rows(p, REQUIRED, OPTIONAL, "GPS file", _gps_header):
+    for n, rec in table_rows(p, REQUIRED, OPTIONAL, "GPS file", _gps_header, ignore_unknown=True):
         name = rec["image"]
         if not name:
             raise FileFormatError("empty image name", path=p, line=n, field="image")

@@ -26,6 +26,7 @@ them to WGS84 degrees). Every problem — a missing file or a folder included �
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import tempfile
 from collections.abc import Callable, Iterator
@@ -35,6 +36,8 @@ import numpy as np
 
 from blockgraph.errors import FileFormatError, InvalidInputError, closest_key_hint
 from blockgraph.graphs.observations import GroundPoints, ImageObservations, PointRole, sigma_problem
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "read_points_csv",
@@ -251,6 +254,8 @@ def table_rows(
     optional: tuple[str, ...],
     what: str,
     check_header: Callable[[list[str]], str | None] | None = None,
+    *,
+    ignore_unknown: bool = False,
 ) -> Iterator[tuple[int, dict[str, str]]]:
     """The rows of the comma-separated table ``path`` (``what``: its role, for messages) as
     ``(line, {column: stripped cell})``, blank rows and rows starting with ``#`` skipped.
@@ -258,10 +263,13 @@ def table_rows(
     The header must hold the ``required`` columns, and no others than ``optional`` ones, each
     once (unknown ones are refused naming them and the known ones, with a did-you-mean); empty
     names after the last column (a trailing comma) are allowed when their cells are empty.
-    ``check_header(header)`` may refuse a header first (its message). A row with another number
-    of fields than the header is refused: more fields are said to be a decimal comma or an
-    unquoted comma in a name (before: read without them, in the GPS table: z 47.369,499 read as
-    499)."""
+    ``check_header(header)`` may refuse a header first (its message). With ``ignore_unknown``
+    (tables exported with other columns, e.g. a flight log's yaw and time) unknown columns are
+    logged and ignored, except a near miss of a known name (``sigma_h`` for ``sigma_h_m``),
+    which is refused with its did-you-mean. A row with more non-empty fields than the header is
+    refused: more fields are said to be a decimal comma or an unquoted comma in a name (before:
+    read without them, in the GPS table: z 47.369,499 read as 499); empty cells after the last
+    column (a trailing comma) are read."""
     lines = read_text_file(path, what).splitlines()
     reader = csv.reader(lines)
     try:
@@ -290,6 +298,13 @@ def table_rows(
                    f"{list(allowed)}" if unknown else ""),
                 path=path, line=1, field=name,
             )  # fmt: skip
+    if unknown and ignore_unknown:
+        near = [u for u in unknown if u and _near_known(u, allowed)]
+        if not near and all(unknown):
+            logger.warning("%s: %s: columns %s ignored (known: %s)", path, what, _quoted(unknown), list(allowed))  # fmt: skip
+            unknown = []
+        else:
+            unknown = near or unknown
     if unknown:
         name = unknown[0]
         raise FileFormatError(
@@ -304,7 +319,7 @@ def table_rows(
     for lineno, values in enumerate(reader, start=2):
         if not values or all(not v.strip() for v in values) or values[0].lstrip().startswith("#"):
             continue
-        if len(values) > len(header) or (len(values) > n_named and any(v.strip() for v in values[n_named:])):  # fmt: skip
+        if len(values) > n_named and any(v.strip() for v in values[n_named:]):
             raise FileFormatError(
                 f"expected {n_named} values, got {len(values)}: more fields than the header "
                 f"({','.join(named)}); a decimal comma (47,369 for 47.369: write a point) or a comma "
@@ -317,6 +332,23 @@ def table_rows(
                 path=path, line=lineno,
             )  # fmt: skip
         yield lineno, {h: v.strip() for h, v in zip(named, values, strict=False)}
+
+
+def _near_known(name: str, known: tuple[str, ...]) -> bool:
+    """Whether ``name`` looks like a misspelling of a known column (``sigma_h`` for ``sigma_h_m``,
+    ``Z`` for ``z``), not another column (``time`` is not ``image``, ``yaw_deg`` not ``y``): equal
+    ignoring case, a known name cut short (3 characters or more), or a close spelling (difflib
+    ratio ≥ 0.8)."""
+    import difflib
+
+    a = name.lower()
+    for k in known:
+        b = k.lower()
+        if a == b or (len(a) >= 3 and b.startswith(a)):  # (a truncated name: sigma_h)
+            return True
+        if difflib.SequenceMatcher(None, a, b).ratio() >= 0.8:
+            return True
+    return False
 
 
 def _quoted(names: list[str]) -> str:

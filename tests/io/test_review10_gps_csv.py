@@ -31,9 +31,17 @@ def test_misspelt_sigma_columns_are_refused_with_a_did_you_mean(tmp_path):
     assert "['image', 'x', 'y', 'z'], optional ['sigma_h_m', 'sigma_v_m']" in msg
 
 
-def test_an_extra_column_is_refused(tmp_path):
-    with pytest.raises(FileFormatError, match=r"line 1, field 'yaw': unknown column 'yaw'"):
-        read_gps_csv(_gps(tmp_path, f"image,x,y,z,yaw\n{ROW},12\n"))
+def test_other_columns_are_ignored_with_a_warning(tmp_path, caplog):
+    """Review 10b: flight-log exports carry yaw, time, ... columns, which the review's first fix
+    refused; they are ignored (a warning names them), and data rows ending in an empty cell
+    under a header without one are read."""
+    import logging
+
+    with caplog.at_level(logging.WARNING):
+        t = read_gps_csv(_gps(tmp_path, f"image,x,y,z,yaw_deg,time\n{ROW},12,10:01:02\n"))
+    assert t.images == ("IMG_0000.JPG",) and "columns 'yaw_deg', 'time' ignored" in caplog.text
+    t = read_gps_csv(_gps(tmp_path, f"image,x,y,z\n{ROW},\n"))
+    assert t.images == ("IMG_0000.JPG",)
 
 
 def test_a_decimal_comma_in_z_is_refused_not_cut(tmp_path):
