@@ -2,7 +2,8 @@
 
 Steps: EXIF (size, focal length, GPS) → SIFT → pairs (GPS proximity, else all) → ratio-test
 matches verified by the essential matrix (RANSAC) → least-squares sub-pixel refinement → union-find
-tracks → two-view start (``recoverPose``) → resection of further images (``solvePnPRansac``)
+tracks → two-view start (``recoverPose``) → resection of further images (``solvePnPRansac``, on
+the model's points and the narrow-baseline tracks too weak for it)
 with triangulation of new tracks and a robust (Huber) GTSAM bundle adjustment after each step
 (built-in factors; gauge fixed by the first pose and the second centre).
 
@@ -217,6 +218,38 @@ def _triangulate(
     return out
 
 
+def _resection_points(
+    tracks: Tracks,
+    reg: NDArray[np.bool_],
+    rot: F64,
+    cen: F64,
+    xyz: F64,
+    cameras: list[FrameIntrinsics],
+    max_error_px: float = 4.0,
+) -> F64:
+    """The model's points ``xyz`` plus, for resection only, the tracks it leaves out for their
+    small triangulation angle: seen by two or more registered images, well conditioned and
+    reprojecting within ``max_error_px`` in every registered view. An image taken next to the
+    registered ones sees most of its 3D tie points in their narrow-baseline tracks; a point's
+    depth error (σ/θ relative, for σ the rays' angular noise and θ their angle) moves its
+    projection in a view at an angle θ' from them by about σ·θ'/θ, small for such a neighbour:
+    these points fix its pose although they are too weak for the model (and are not put in it).
+    Found on the Lund walk-around: 16.jpg saw 110 tracks with two registered rays, 22 of them at
+    the model's 1.5 deg, and PnP kept 9 of those (10 needed) or 11, as the keypoints moved by
+    0.25 px; with the narrow ones 79 of 102."""
+    low = _triangulate(tracks, reg, rot, cen, cameras, min_angle_deg=0.0)
+    low[np.isfinite(xyz).all(axis=1)] = np.nan
+    k = np.flatnonzero(reg[tracks.image] & np.isfinite(low[tracks.track]).all(axis=1))
+    if k.size:
+        q = np.array([intrinsics_vector(cameras[i]) for i in tracks.image[k]])
+        uv, depth = project_points(
+            rot[tracks.image[k]], cen[tracks.image[k]], low[tracks.track[k]], q
+        )
+        err = np.linalg.norm(uv - tracks.uv_px[k], axis=1)
+        low[np.unique(tracks.track[k][~(err < max_error_px) | ~(depth > 0)])] = np.nan
+    return np.where(np.isfinite(xyz), xyz, low)
+
+
 def _bundle(
     tracks: Tracks,
     reg_idx: NDArray[np.int64],
@@ -292,9 +325,11 @@ def reconstruct(
 
     ``min_inliers``: triangulated points needed for the two-view start; ``min_pnp_inliers``:
     RANSAC inliers needed to resect a further image (low, because the bundle adjustment after each
-    step and the final robust adjustment check it; on the Lund walk-around 20 left 14 of 29
-    images unregistered, 8 left 5). ``progress``: receives a line as the images are registered
-    (default: the context's, :func:`~blockgraph.features.progress.reporting_to`)."""
+    step and the final robust adjustment check it). The next image is the one seeing most
+    resection points (:func:`_resection_points`: the model's, and the narrow-baseline tracks too
+    weak for it); one that fails is tried again once another image is registered.
+    ``progress``: receives a line as the images are registered (default: the context's,
+    :func:`~blockgraph.features.progress.reporting_to`)."""
     n = len(cameras)
     if not pair_stats:
         raise UnderconstrainedError("no image pair has enough verified matches", ["tie points"])
@@ -338,7 +373,10 @@ def reconstruct(
     bar.update(len(registered))
     failed: set[int] = set()
     while len(registered) + len(failed) < n:
-        has3d = np.isfinite(xyz[tracks.track]).all(axis=1)
+        reg = np.zeros(n, bool)
+        reg[registered] = True
+        xyz_res = _resection_points(tracks, reg, rot, cen, xyz, cameras)
+        has3d = np.isfinite(xyz_res[tracks.track]).all(axis=1)
         cand = [
             (int(((tracks.image == i) & has3d).sum()), i)
             for i in range(n)
@@ -348,7 +386,7 @@ def reconstruct(
         if cnt < min_pnp_inliers:
             break
         k = np.flatnonzero((tracks.image == i) & has3d)
-        obj = xyz[tracks.track[k]]
+        obj = xyz_res[tracks.track[k]]
         img = _normalised(cameras[i], tracks.uv_px[k])
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             obj,

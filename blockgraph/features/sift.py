@@ -67,6 +67,11 @@ def read_gray(path: str | Path) -> NDArray[np.uint8]:
     return cast(NDArray[np.uint8], img)
 
 
+#: the offset (px) of OpenCV SIFT's keypoints from their blob centres with its default, not
+#: precise, upscaling of the first octave (see :func:`detect_sift`)
+SIFT_UPSCALE_OFFSET_PX = 0.25
+
+
 def detect_sift(
     gray: NDArray[np.uint8],
     name: str = "",
@@ -89,7 +94,13 @@ def detect_sift(
     kps, desc = sift.detectAndCompute(small, None)
     if desc is None or not kps:
         return Features(name, w, h, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 128), np.float32))
-    uv = (np.array([k.pt for k in kps], float) + 0.5) * s - 0.5
+    # OpenCV's SIFT doubles the image for its first octave mapping pixel x to 2x + 0.5 and halves
+    # the keypoints at the end: every keypoint sits SIFT_UPSCALE_OFFSET_PX right and down of its
+    # blob (measured on Gaussian blobs: +0.2497, +0.2493 px in octave 0, as in the others), a
+    # bias that hand-measured GCP marks do not share. Removed here; enable_precise_upscale=True
+    # would avoid it but detects other keypoints (the real UAV blocks' tests lost registrations)
+    pt = np.array([k.pt for k in kps], float) - SIFT_UPSCALE_OFFSET_PX
+    uv = (pt + 0.5) * s - 0.5
     size = np.array([k.size for k in kps], float) * s
     d = desc.astype(np.float32)
     if root_sift:  # Arandjelović & Zisserman: L1-normalise, square root (Hellinger kernel)

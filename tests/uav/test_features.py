@@ -114,3 +114,21 @@ def test_refinement_of_images_of_different_sizes():
     assert ok[:-1].mean() > 0.9 and not ok[-1]
     err = np.linalg.norm(refined[:-1][ok[:-1]] - truth[ok[:-1]], axis=1)
     assert np.median(err) < 0.05
+
+
+def test_sift_keypoints_sit_on_the_blob_centres():
+    """OpenCV's SIFT without precise upscaling puts keypoints +0.25 px right and down of the
+    blob centre (found in review: 0.23 px on real images); blockgraph's convention is 0-based
+    pixel centres, so a keypoint must sit on its blob, as a hand-measured GCP mark does."""
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:600, 0:600].astype(float)
+    img = np.zeros((600, 600))
+    centres = rng.uniform(20, 580, size=(300, 2))
+    for c, s in zip(centres, rng.uniform(2.0, 4.0, 300), strict=True):
+        img += 200 * np.exp(-((xx - c[0]) ** 2 + (yy - c[1]) ** 2) / (2 * s * s))
+    f = detect_sift(np.clip(img + 20, 0, 255).astype(np.uint8), max_features=2000)
+    d = np.linalg.norm(f.uv_px[:, None, :] - centres[None], axis=2)
+    near = d.min(axis=1) < 1.0
+    assert near.sum() > 200
+    off = f.uv_px[near] - centres[d.argmin(axis=1)[near]]
+    assert np.all(np.abs(np.median(off, axis=0)) < 0.02)  # measured < 0.002 px (0.25 before)

@@ -179,7 +179,9 @@ def test_odm_copr_kap_gcp_only_block(shared_data, tmp_path):
 @pytest.mark.slow
 def test_opensfm_lund_tie_points_weak_gps(shared_data, tmp_path):
     """29 hand-held photos with ~10 m EXIF GPS: SIFT tie points, GPS Helmert, Tukey adjustment.
-    Measured: 24 of 29 images registered, tie RMSE 0.68 px, GPS plane RMSE 4.3 m, no GPS flagged."""
+    Measured: 29 of 29 images registered at every keypoint shift 0-0.4 px (before review 10, from
+    the model's wide-angle points only: 24, 15, 15, 24 at 0, 0.1, 0.25, 0.4 px), tie RMSE 0.68 px,
+    GPS plane RMSE 4.8 m, no GPS flagged."""
     d = shared_data / "opensfm_lund"
     ap = argparse.ArgumentParser()
     register(ap.add_subparsers(dest="command"))
@@ -189,7 +191,7 @@ def test_opensfm_lund_tie_points_weak_gps(shared_data, tmp_path):
     )  # fmt: skip
     assert args.func(args) == 0
     rep = json.loads((tmp_path / "report.json").read_text())
-    assert rep["matching"]["n_registered"] >= 20
+    assert rep["matching"]["n_registered"] >= 27
     assert rep["georeferencing"]["helmert"]["from"] == "gps"
     assert rep["tie_points"]["rmse_px"] < 1.0
     assert rep["gps"]["rmse_plane_m"] < 10.0
