@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from blockgraph.errors import InvalidInputError, UnderconstrainedError
 from blockgraph.frames.geodesy import LocalFrame
 from blockgraph.frames.helmert import Similarity3, similarity_robust
-from blockgraph.graphs.frame_block import FrameBlock, PointRole, triangulate_points
+from blockgraph.graphs.frame_block import FrameBlock, PointRole, control_line, triangulate_points
 from blockgraph.graphs.observations import OBSERVATION_TOLERANCE_PX
 from blockgraph.sensors.frame import FrameIntrinsics
 
@@ -639,19 +639,16 @@ MIN_ACROSS_LINE_DEG = 10.0
 _N_GRID = 720  # 0.5 degree steps, then a bounded 1-D refinement
 
 
-def collinear_axis(points_enu: F64, sigma_h_m: F64) -> tuple[F64, float] | None:
-    """``(direction (3,), spread_m)`` of the line that ``points_enu (N, 3)`` nearly lie on, when
-    their rms spread across it is below twice the median of ``sigma_h_m (N,)``: the test behind the
-    "weak datum" warning of :mod:`blockgraph.graphs.frame_block` (there on all GPS and GCP priors),
-    here on the pairs of the Helmert. None for N < 3 or well-spread points."""
-    pts = np.asarray(points_enu, dtype=float).reshape(-1, 3)
-    if len(pts) < 3:
-        return None
-    _, sv, vt = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)
-    spread = float(sv[1] / np.sqrt(len(pts)))
-    if spread < 2.0 * float(np.median(np.asarray(sigma_h_m, dtype=float))):
-        return vt[0] / np.linalg.norm(vt[0]), spread
-    return None
+def collinear_axis(points_enu: F64, sigma_h_m: F64, sigma_v_m: F64 | None = None) -> tuple[F64, float] | None:  # fmt: skip
+    """``(direction (3,), spread_m)`` of the line that ``points_enu (N, 3)`` nearly lie on, by the
+    one collinearity rule (:func:`~blockgraph.graphs.frame_block.control_line`: rms spread
+    across it below twice the median of their sigmas in the direction a rotation about it moves
+    them, ``sigma_h_m (N,)`` horizontally, ``sigma_v_m`` vertically, default ``sigma_h_m``) — that
+    of the "weak datum" warning and (with ``FREE_ROLL_SIGMAS``) of the refusal of collinear GCPs
+    in :mod:`blockgraph.graphs.frame_block`, here on the pairs of the Helmert. None for N < 3 or
+    well-spread points."""
+    line = control_line(points_enu, sigma_h_m, sigma_v_m)
+    return None if line is None else (line.direction, line.across_m)
 
 
 def _rotation_about(axis: F64, angle_rad: float) -> F64:
@@ -804,10 +801,10 @@ def _orientation_prior(
     targets' line by :func:`upright_rotation_about_line` when they are nearly collinear
     (:func:`collinear_axis`); unchanged otherwise. Returns it, its RMS (m) and the report entry
     (None when unchanged)."""
-    line = collinear_axis(tgt, sig[:, 0])
+    line = control_line(tgt, sig[:, 0], sig[:, 2])  # collinear_axis, with the sigma it used
     if line is None:
         return h, rms, None
-    axis, spread = line
+    axis, spread = line.direction, line.across_m
     up = upright_rotation_about_line(h.apply_rotation(rot), axis, tgt.mean(axis=0))
     turned = up.similarity.compose(h)
     res = tgt - turned.apply(src)
@@ -820,7 +817,7 @@ def _orientation_prior(
         "%.3g m vs sigma %.3g m); orientation prior 'horizontal' (photos upright: image x horizontal, "
         "looking down-forward, %s): turned %.1f deg about the line (azimuth %.0f deg, elevation %.0f deg); "
         "camera x-axis tilt rms %.1f -> %.1f deg, mean (y+z).up/sqrt2 %.2f -> %.2f, Helmert rms %.3g -> %.3g m",
-        len(tgt), what, spread, float(np.median(sig[:, 0])), up.criterion, np.degrees(up.angle_rad), az, el,
+        len(tgt), what, spread, line.sigma_m, up.criterion, np.degrees(up.angle_rad), az, el,
         up.x_tilt_rms_deg_before, up.x_tilt_rms_deg_after, up.yz_up_before, up.yz_up_after, rms, rms_after,
     )  # fmt: skip
     if up.criterion == "down_forward":

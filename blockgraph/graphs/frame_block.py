@@ -47,6 +47,10 @@ __all__ = [
     "calibration_key",
     "build_frame_graph",
     "check_datum_after_weights",
+    "COLLINEAR_SIGMAS",
+    "FREE_ROLL_SIGMAS",
+    "ControlLine",
+    "control_line",
     "points_first_ordering",
     "triangulate_points",
 ]
@@ -307,57 +311,120 @@ def used_observations(block: FrameBlock) -> NDArray[np.bool_]:
     return k_ok & determined[block.obs_point]
 
 
+#: Control positions (GPS centres, GCPs) are collinear when their rms spread across their best-fit
+#: line is below this many times their median sigma in the direction a rotation about the line
+#: moves them (:func:`control_line`): the rotation about the line is then weakly determined, by
+#: little more than the control's noise. The one collinearity test of the weak-datum warning, of
+#: the Helmert's orientation prior (:func:`blockgraph.graphs.frame_assembly.collinear_axis`) and,
+#: with :data:`FREE_ROLL_SIGMAS`, of the refusal of GCP-only blocks.
+COLLINEAR_SIGMAS = 2.0
+#: GCPs alone (no GPS) whose spread across their line is below this many sigmas (and that fix the
+#: tilt along it: :attr:`ControlLine.roll_free`) leave the rotation about the line undetermined
+#: beyond their noise — a GCP's 1-sigma error turns the block by about 1 / sqrt(N) rad — and are
+#: refused before solving and after a robust solve; between this and :data:`COLLINEAR_SIGMAS` they
+#: are warned about (weak datum). The review's 3 GCPs 0.03 m off a 44 m line (2 / 5 cm sigmas:
+#: 0.014 m rms across, 0.3 sigma) stopped at the iteration limit with check points 7 m off:
+#: refused. A 522 m corridor's 8 GCPs alternating 1 m either side of its centre line (2 / 5 cm),
+#: less than 1 % of their spread along it but 1.4 m (30 sigmas) across it, solve with check points
+#: 50 m off the line at 3.5 cm plane / 25 cm height (a68c427's rule, across < 1 % of along,
+#: refused them); 5 GCPs of 5 m sigmas 9.5 m rms across a 62 m line (1.9 sigma) solve, warned.
+FREE_ROLL_SIGMAS = 1.0
+
+
+@dataclass(frozen=True)
+class ControlLine:
+    """The line that control positions nearly lie on (:func:`control_line`): unit ``direction
+    (3,)``, their rms spread ``across_m`` and ``along_m`` (m) about it, and ``sigma_m``, the
+    median of their sigmas in the direction a rotation about the line (or across it) moves them:
+    the normal of their best-fit plane, horizontal and vertical sigmas combined by its components
+    (for control on flat ground: the vertical sigma)."""
+
+    direction: F64
+    across_m: float
+    along_m: float
+    sigma_m: float
+
+    @property
+    def roll_free(self) -> bool:
+        """The rotation about the line is not determined beyond the noise (spread across it below
+        :data:`FREE_ROLL_SIGMAS` sigmas) while the tilt along it is (spread along it at least
+        :data:`COLLINEAR_SIGMAS` sigmas): collinearity is what leaves the datum free. False too
+        when the sigmas fix neither tilt (e.g. hand-held GPS GCPs with Z = 0 and a 50 m vertical
+        sigma, the real COPR kite block: horizontal control, whose tilt rests on the Helmert's
+        upright start wherever the GCPs lie)."""
+        return self.across_m < FREE_ROLL_SIGMAS * self.sigma_m and self.along_m >= COLLINEAR_SIGMAS * self.sigma_m  # fmt: skip
+
+
+def control_line(positions: ArrayLike, sigma_h_m: ArrayLike, sigma_v_m: ArrayLike | None = None) -> ControlLine | None:  # fmt: skip
+    """The :class:`ControlLine` of ``positions (N, 3)`` (ENU, m) when they are collinear: their rms
+    spread across their best-fit line below :data:`COLLINEAR_SIGMAS` times the median of their
+    sigmas in the direction a rotation about the line moves them — ``sigma_h_m (N,)``
+    horizontally, ``sigma_v_m (N,)`` (default: ``sigma_h_m``) vertically, combined by that
+    direction's components. A position's error e turns the control about the line by about e /
+    across (a point a distance D off the line moves by about D e / across), so there the rotation
+    is determined by little more than the noise; below :data:`FREE_ROLL_SIGMAS` not beyond it
+    (:attr:`ControlLine.roll_free`). None for N < 3 (too few for a datum anyway) or well spread
+    positions."""
+    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if len(pos) < 3:
+        return None
+    sh = np.broadcast_to(np.asarray(sigma_h_m, dtype=float), (len(pos),))
+    sv = sh if sigma_v_m is None else np.broadcast_to(np.asarray(sigma_v_m, dtype=float), (len(pos),))  # fmt: skip
+    _, sing, vt = np.linalg.svd(pos - pos.mean(axis=0), full_matrices=False)
+    across, along = float(sing[1] / np.sqrt(len(pos))), float(sing[0] / np.sqrt(len(pos)))
+    up2 = float(vt[2][2] ** 2)  # the vertical share of the direction a rotation moves them
+    sigma = float(np.median(np.sqrt(sh**2 * (1.0 - up2) + sv**2 * up2)))
+    if across < COLLINEAR_SIGMAS * sigma:
+        return ControlLine(vt[0] / np.linalg.norm(vt[0]), across, along, sigma)
+    return None
+
+
 def _warn_weak_datum(block: FrameBlock, gps_rows: I64, gcp_rows: I64) -> None:
-    """Log a warning when the absolute control (GPS centres and GCPs) is nearly collinear: the
-    rotation about that line is then fixed only by the noise (e.g. three street-level photos)."""
-    pts = np.vstack([block.gps_enu[gps_rows], block.control_enu[gcp_rows]])
-    sig = np.concatenate([block.gps_sigma_h_m[gps_rows], block.control_sigma_h_m[gcp_rows]])
-    if len(pts) < 3:
-        return
-    s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-    if s[1] / np.sqrt(len(pts)) < 2.0 * float(np.median(sig)):
+    """Log a warning when the absolute control (GPS centres and GCPs) is collinear
+    (:func:`control_line`): the rotation about that line is then determined by little more than
+    the noise (e.g. three street-level photos). (GCPs alone that fix the tilt along their line are refused by
+    :func:`build_frame_graph` instead: :attr:`ControlLine.roll_free`.)"""
+    line = control_line(
+        np.vstack([block.gps_enu[gps_rows], block.control_enu[gcp_rows]]),
+        np.concatenate([block.gps_sigma_h_m[gps_rows], block.control_sigma_h_m[gcp_rows]]),
+        np.concatenate([block.gps_sigma_v_m[gps_rows], block.control_sigma_v_m[gcp_rows]]),
+    )
+    if line is not None:
         log.warning(
             "weak datum: GPS/GCP positions are nearly collinear (spread across the line %.3g m vs sigma %.3g m); "
             "the roll about that line is poorly determined — add GCPs off the line",
-            s[1] / np.sqrt(len(pts)), float(np.median(sig)),
+            line.across_m, line.sigma_m,
         )  # fmt: skip
 
 
 #: at most this many rejected and kept control points are listed in the datum error
 DATUM_LISTED = 8
 
-#: Control positions (GCPs, no GPS) whose rms spread across their best-fit line is below this
-#: fraction of their rms spread along it cannot fix the block's rotation about the line: a GCP's
-#: error e turns the block by about e / across about the line, which moves a point a line's length
-#: away by (along / across) · e — a hundred times the GCPs' own error at 1 %. (The review's
-#: three GCPs 0.03 m off a 44 m line, ratio ~1e-3, stopped at the iteration limit with check
-#: points 7 m off; the real COPR kite block's GCPs, 2.5 m across 6 m, ratio 0.39, solve.)
-COLLINEAR_RATIO = 0.01
+
+def _gcp_line(block: FrameBlock, rows: I64) -> ControlLine | None:
+    """:func:`control_line` of the GCPs ``rows`` when it leaves the datum free
+    (:attr:`ControlLine.roll_free`), else None."""
+    line = control_line(block.control_enu[rows], block.control_sigma_h_m[rows], block.control_sigma_v_m[rows])  # fmt: skip
+    return line if line is not None and line.roll_free else None
 
 
-def collinear_spread(positions: ArrayLike) -> tuple[float, float] | None:
-    """``(across_rms, along_rms)`` (m) of ``positions (N, 3)`` about their best-fit line when the
-    ratio is below :data:`COLLINEAR_RATIO` (they cannot fix the rotation about that line), else
-    None (also for fewer than 3 positions: too few for a datum anyway)."""
-    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
-    if len(pos) < 3:
-        return None
-    s = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) / np.sqrt(len(pos))
-    if s[1] < COLLINEAR_RATIO * s[0]:
-        return float(s[1]), float(s[0])
-    return None
+def _line_words(line: ControlLine) -> str:
+    return (
+        f"{line.across_m:.3g} m rms across it vs {line.along_m:.3g} m along it, below "
+        + ("their sigma" if FREE_ROLL_SIGMAS == 1 else f"{FREE_ROLL_SIGMAS:g} x their sigma")
+        + f" ({line.sigma_m:.3g} m)"
+    )
 
 
-def _collinear_gcps_message(block: FrameBlock, rows: I64, spread: tuple[float, float], lead: str) -> str:  # fmt: skip
+def _collinear_gcps_message(block: FrameBlock, rows: I64, line: ControlLine, lead: str) -> str:  # fmt: skip
     names = [block.point_names[j] for j in rows.tolist()]
     shown = ", ".join(names[:DATUM_LISTED]) + (f" and {len(names) - DATUM_LISTED} more" if len(names) > DATUM_LISTED else "")  # fmt: skip
-    across, along = spread
     return (
-        f"{lead}the {len(names)} GCPs ({shown}) lie on a line — {across:.3g} m rms across it vs "
-        f"{along:.3g} m along it (below {COLLINEAR_RATIO:.0%}) — and no image has GPS: nothing fixes "
-        "the block's rotation about that line, so the solution would turn about it freely (check "
-        "points metres off, the adjustment at its iteration limit). Add GCPs off the line (their "
-        f"spread across it at least {COLLINEAR_RATIO:.0%} of that along it), or the photos' GPS (--gps)"
+        f"{lead}the {len(names)} GCPs ({shown}) lie on a line — {_line_words(line)} — and no image "
+        "has GPS: nothing beyond the GCPs' noise fixes the block's rotation about that line, so the "
+        "solution would turn about it (check points metres off, the adjustment at its iteration "
+        f"limit). Add GCPs off the line (spread across it by more than {COLLINEAR_SIGMAS:g} sigmas, "
+        "the more the better), or the photos' GPS (--gps)"
     )
 
 
@@ -392,9 +459,9 @@ def check_datum_after_weights(
     n_eq = 3 * int(gps_ok.sum()) + int(np.where(rays[gcp_ok] >= 2, 3, 2).sum())
     pos = np.vstack([block.gps_enu[gps_ok], block.control_enu[gcp_ok]])
     spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) if len(pos) >= 3 else None
-    # GCPs alone, collinear within COLLINEAR_RATIO: the roll about their line is free, as the
-    # pre-solve test in build_frame_graph says (the kept ones may be so where the given are not)
-    line = None if gps_ok.any() else collinear_spread(pos)
+    # GCPs alone whose line leaves the roll about it free (ControlLine.roll_free), as the pre-solve
+    # test in build_frame_graph says (the kept ones may be so where the given are not)
+    line = None if gps_ok.any() else _gcp_line(block, np.flatnonzero(gcp_ok))
     if n_eq >= 7 and spread is not None and spread[1] > 1e-6 * max(spread[0], 1e-9) and line is None:  # fmt: skip
         return
     gps_res = None if gps_residual_enu is None else np.asarray(gps_residual_enu, float)
@@ -440,8 +507,8 @@ def check_datum_after_weights(
         f"What it kept ({', '.join(kept) or 'nothing'}; {n_eq} of the 7 equations needed, from "
         "non-collinear positions) cannot fix the block's position, orientation and scale, so the "
         "solution is arbitrary"
-        + (f" (the kept GCPs lie on a line, {line[0]:.3g} m rms across it vs {line[1]:.3g} m along "
-           f"it, below {COLLINEAR_RATIO:.0%}, and no GPS: nothing fixes the rotation about it)" if line else "")
+        + (f" (the kept GCPs lie on a line, {_line_words(line)}, and no GPS: nothing fixes the "
+           "rotation about it)" if line else "")
         + f". Give {' or '.join(hints) or 'more control'} if the control is "
         "less accurate than its sigmas, or check the marks and coordinates of the rejected points.",
         ["datum.translation", "datum.rotation", "datum.scale"],
@@ -469,8 +536,9 @@ def build_frame_graph(
     """The GTSAM graph of ``block``: one built-in factor per observation, GPS prior and GCP prior.
 
     Raises :class:`UnderconstrainedError` when the datum is not fixed (fewer than 3 images with
-    GPS and fewer than 3 GCPs with observations; or no GPS and GCPs collinear within
-    :data:`COLLINEAR_RATIO`, naming them) or when an image has no usable observation.
+    GPS and fewer than 3 GCPs with observations; or no GPS and GCPs on a line that leaves the
+    rotation about it free, :attr:`ControlLine.roll_free`, naming them) or when an image has no
+    usable observation.
     ``warn_weak_datum``: log the nearly-collinear-control warning (once per solve, not per stage).
     """
     obs_rows, gps_rows, gcp_rows, point_used = factor_rows(block)
@@ -486,7 +554,7 @@ def build_frame_graph(
             ["datum.translation", "datum.rotation", "datum.scale"],
         )
     if not len(gps_rows):
-        line = collinear_spread(block.control_enu[gcp_rows])
+        line = _gcp_line(block, gcp_rows)
         if line is not None:
             raise UnderconstrainedError(
                 _collinear_gcps_message(block, gcp_rows, line, "the datum is not fixed: "),
