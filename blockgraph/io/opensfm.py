@@ -420,8 +420,9 @@ def _json_number(path: Path, field: str, value: object) -> float:
     return float(value)
 
 
-def _gcp_position(path: Path, where: str, pos: object) -> list[float]:
-    """``[lon, lat, alt]`` of the ``position`` at ``where`` (``points[3]``), checked."""
+def _gcp_position(path: Path, where: str, pos: object) -> list[float] | None:
+    """``[lon, lat, alt]`` of the ``position`` at ``where`` (``points[3]``), checked; None when it
+    has no ``altitude`` (OpenSfM's horizontal-only control; latitude and longitude still checked)."""
     if not isinstance(pos, dict):
         raise FileFormatError(
             f"expected an object with latitude, longitude, altitude, got {pos!r}",
@@ -430,6 +431,8 @@ def _gcp_position(path: Path, where: str, pos: object) -> list[float]:
     vals = {}
     for key in ("latitude", "longitude", "altitude"):
         if key not in pos:
+            if key == "altitude":
+                continue
             raise FileFormatError(
                 f"position lacks {key!r} (a GCP needs latitude, longitude and altitude)",
                 path=path, field=f"{where}.position.{key}",
@@ -438,8 +441,14 @@ def _gcp_position(path: Path, where: str, pos: object) -> list[float]:
     check_geographic(vals["longitude"], vals["latitude"], path=path, line=None,
                      fields=(f"{where}.position.longitude", f"{where}.position.latitude"),
                      hint="latitude and longitude swapped?")  # fmt: skip
+    if "altitude" not in vals:
+        return None
     check_height(vals["altitude"], path=path, line=None, field=f"{where}.position.altitude")
     return [vals["longitude"], vals["latitude"], vals["altitude"]]
+
+
+def _listed(items: list[str], n: int = 5) -> str:
+    return ", ".join(items[:n]) + (f" and {len(items) - n} more" if len(items) > n else "")
 
 
 def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]]) -> GcpList:
@@ -450,11 +459,16 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
     object with finite ``latitude`` (in [-90, 90]), ``longitude`` (in [-180, 180]) and
     ``altitude`` (a plausible height); ``observations`` a list of objects with a ``shot_id``
     string and a ``projection`` of 2 finite normalised coordinates inside the image (±0.5, and
-    :data:`~blockgraph.graphs.frame_assembly.MARK_SLACK_PX`); a shot marked twice by one point is
-    refused. Points without a position are not control: skipped with a logged warning; a file
-    where no point has one is refused. Observations in shots not in ``image_sizes`` are dropped
-    with a logged warning, and a file none of whose observations is in one is refused (a shot named with a folder prefix matches its photo by file name,
-    :func:`~blockgraph.graphs.frame_assembly.match_image_names`).
+    :data:`~blockgraph.graphs.frame_assembly.MARK_SLACK_PX`).
+
+    As OpenSfM's own reader, which takes ``altitude`` as optional and warns about a second mark of
+    one point in one shot: points without a position, or with one without ``altitude``
+    (OpenSfM's horizontal-only control: blockgraph's frame blocks take GCPs with all three
+    coordinates only), are not control: skipped with a logged warning naming them and their JSON
+    path; a file where no point has a full position is refused. A second mark of one point in one
+    shot is left out, the first kept, with a logged warning naming both JSON paths. Observations in shots not in ``image_sizes`` are dropped with a logged warning, and a
+    file none of whose observations is in one is refused (a shot named with a folder prefix
+    matches its photo by file name, :func:`~blockgraph.graphs.frame_assembly.match_image_names`).
     """
     p = Path(path)
     data = _load_json(p, "OpenSfM GCP file")
@@ -482,8 +496,8 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
     obs_shot: list[str] = []
     obs_xy: list[list[float]] = []
     obs_field: list[str] = []
-    seen: dict[tuple[str, str], str] = {}
     no_position: list[str] = []
+    no_altitude: list[str] = []
     for q, pt in enumerate(points):
         where = f"points[{q}]"
         if not isinstance(pt, dict):
@@ -503,7 +517,11 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
         if pos is None:
             no_position.append(name)
             continue
-        xyz.append(_gcp_position(p, where, pos))
+        lla = _gcp_position(p, where, pos)
+        if lla is None:
+            no_altitude.append(f"{name!r} ({where}.position)")
+            continue
+        xyz.append(lla)
         names.append(name)
         if "observations" not in pt:
             raise FileFormatError(
@@ -540,12 +558,6 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
                     path=p, field=f"{at}.projection",
                 )  # fmt: skip
             xy = [_json_number(p, f"{at}.projection[{c}]", v) for c, v in enumerate(proj)]
-            if (name, shot) in seen:
-                raise FileFormatError(
-                    f"GCP {name!r} is marked twice in shot {shot!r} (also {seen[name, shot]})",
-                    path=p, field=f"{at}.shot_id",
-                )  # fmt: skip
-            seen[name, shot] = at
             obs_point.append(len(names) - 1)
             obs_shot.append(shot)
             obs_xy.append(xy)
@@ -553,7 +565,9 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
     if not names:
         raise FileFormatError(
             f"no GCPs in the file: none of its {len(points)} points has a position (latitude, "
-            "longitude, altitude); points without one are not control",
+            "longitude, altitude); points without one are not control"
+            + (f" ({len(no_altitude)} have one without altitude, OpenSfM's horizontal-only "
+               "control, which blockgraph's frame blocks do not take)" if no_altitude else ""),
             path=p, field="points",
         )  # fmt: skip
     if no_position:
@@ -562,9 +576,28 @@ def read_opensfm_gcps(path: str | Path, image_sizes: dict[str, tuple[int, int]])
             p, len(no_position), len(points), ", ".join(map(repr, no_position[:5]))
             + (", ..." if len(no_position) > 5 else ""),
         )  # fmt: skip
+    if no_altitude:
+        log.warning(
+            "%s: %d of %d points have a position without altitude (OpenSfM's horizontal-only "
+            "control; blockgraph's frame blocks take GCPs with all three coordinates) and are not "
+            "control (skipped): %s",
+            p, len(no_altitude), len(points), _listed(no_altitude),
+        )  # fmt: skip
     matched, _ = match_image_names(obs_shot, list(image_sizes))
     shots = [matched.get(s, s) for s in obs_shot]
     keep = [k for k, s in enumerate(shots) if s in image_sizes]
+    first_mark: dict[tuple[int, str], int] = {}
+    repeated: list[str] = []
+    for k in keep:
+        k0 = first_mark.setdefault((obs_point[k], shots[k]), k)
+        if k0 != k:
+            repeated.append(f"{obs_field[k]} (GCP {names[obs_point[k]]!r} in {shots[k]!r}, first {obs_field[k0]})")  # fmt: skip
+    if repeated:
+        log.warning(
+            "%s: %d repeated marks of a GCP in one shot are left out (the first kept): %s",
+            p, len(repeated), _listed(repeated),
+        )  # fmt: skip
+        keep = sorted(first_mark.values())
     dropped = [s for s in dict.fromkeys(obs_shot) if matched.get(s, s) not in image_sizes]
     if obs_shot and not keep:  # (before: a GcpList without marks, "GCPs: 0 pts" and exit 0)
         raise FileFormatError(

@@ -1,6 +1,7 @@
 """Review 10: every field of an OpenSfM ground_control_points.json is checked, errors naming the
 file and the JSON path (before: KeyError, TypeError, AttributeError, a numpy broadcast error,
-'unhashable type', or a NaN altitude that failed later without the file)."""
+'unhashable type', or a NaN altitude that failed later without the file). A missing altitude and a
+second mark in one shot are warned about, as OpenSfM does: tests/io/test_review10b_opensfm_gcps.py."""
 
 from __future__ import annotations
 
@@ -69,7 +70,8 @@ def test_a_good_file_is_read_and_its_marks_name_their_json_path(tmp_path, caplog
         (lambda d: _obs(0, 1)(d).pop("projection"), "points[0].observations[1].projection", "lacks 'projection'"),
         (lambda d: _obs(0, 1)(d).pop("shot_id"), "points[0].observations[1].shot_id", "lacks 'shot_id'"),
         (lambda d: d["points"][0]["position"].update(latitude="abc"), "points[0].position.latitude", "'abc'"),
-        (lambda d: d["points"][0]["position"].pop("altitude"), "points[0].position.altitude", "lacks 'altitude'"),
+        (lambda d: d["points"][0]["position"].pop("latitude"), "points[0].position.latitude", "lacks 'latitude'"),
+        (lambda d: d["points"][0]["position"].update(altitude=None), "points[0].position.altitude", "got None"),
         (lambda d: d["points"][2]["position"].update(altitude=float("nan")), "points[2].position.altitude", "nan"),
         (lambda d: d["points"][0]["position"].update(latitude=95.0), "points[0].position.latitude", "outside [-90, 90]"),
         (lambda d: d["points"][0].update(position=[52.5, 13.4, 45.0]), "points[0].position", "expected an object"),
@@ -82,7 +84,6 @@ def test_a_good_file_is_read_and_its_marks_name_their_json_path(tmp_path, caplog
         (lambda d: d["points"][0].pop("observations"), "points[0].observations", "has no 'observations'"),
         (lambda d: d["points"][0]["observations"].append(3), "points[0].observations[2]", "got 3"),
         (lambda d: _obs(0, 0)(d).update(shot_id={}), "points[0].observations[0].shot_id", "got {}"),
-        (lambda d: _obs(0, 1)(d).update(shot_id="01.jpg"), "points[0].observations[1].shot_id", "marked twice"),
         (lambda d: d["points"][2].update(id="0"), "points[2].id", "duplicate GCP id '0'"),
         (lambda d: d["points"][2].update(id=[1]), "points[2].id", "expected a GCP id"),
         (lambda d: d["points"].append("x"), "points[3]", "expected a GCP object"),
