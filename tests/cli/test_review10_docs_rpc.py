@@ -11,19 +11,7 @@ from pathlib import Path
 import pytest
 
 from blockgraph.cli.main import main
-from blockgraph.simulation.satellite import ObservationSpec, Zy3BlockSpec, simulate_zy3_block
-from blockgraph.simulation.writers import write_satellite_block
-
-
-@pytest.fixture(scope="module")
-def rpc_file(tmp_path_factory) -> Path:
-    spec = Zy3BlockSpec(
-        scenes_per_pass=(1,), observations=ObservationSpec(n_gcp=4, n_check=0, n_tie=0)
-    )
-    d = write_satellite_block(
-        simulate_zy3_block(spec, seed=1), tmp_path_factory.mktemp("rpc"), dem=False
-    )
-    return sorted(d.glob("*_RPC.TXT"))[0]
+from tests.cli.test_review8_api_rpc_messages import rpc_file  # noqa: F401  (the fixture)
 
 
 def _help(capsys, *argv: str) -> str:
@@ -66,7 +54,7 @@ def test_rpc_project_and_localise_help_give_columns_units_and_exit_codes(capsys)
     assert "Newton iterations on the forward RPC" in text
 
 
-def test_rpc_info_text_labels_the_normalisation_domain_json_keys_unchanged(rpc_file: Path, capsys) -> None:  # fmt: skip
+def test_rpc_info_text_labels_the_normalisation_domain_json_keys_unchanged(rpc_file: Path, capsys) -> None:  # noqa: F811  # fmt: skip
     assert main(["rpc", "info", str(rpc_file)]) == 0
     lines = capsys.readouterr().out.splitlines()
     col = next(t for t in lines if t.startswith("col_px"))
