@@ -30,6 +30,7 @@ from blockgraph.graphs.observations import (
 from blockgraph.solvers.adjust import SolverOptions
 from blockgraph.solvers.schur import invert_point_blocks
 from tests.solvers.synthetic_block import make_block
+from tests.solvers.test_point_blocks import _ray_info
 
 
 def test_an_observation_row_with_a_tiny_sigma_is_named_with_its_line() -> None:
@@ -113,14 +114,6 @@ def test_a_problem_built_through_the_factors_is_checked_too() -> None:
     name = prob.point_names[int(g.point_index[1])]
     with pytest.raises(InvalidInputError, match=rf"GCP '{name}': sigma_h_m must be at least 1e-05 m"):  # fmt: skip
         prob.replace(gcp=GroundPrior(g.point_index, g.points_enu, g.sigma_xy_m, sh))
-
-
-def _ray_info(directions: list[list[float]], w: float = 1.0) -> np.ndarray:
-    h = np.zeros((3, 3))
-    for d in directions:
-        u = np.asarray(d, dtype=float) / np.linalg.norm(d)
-        h += w * (np.eye(3) - np.outer(u, u))
-    return h
 
 
 def test_a_non_finite_point_block_is_named_not_a_numpy_traceback() -> None:
